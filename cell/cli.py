@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-import click
 import typer
 
 from cell.errors import UserError
@@ -18,7 +17,12 @@ from predictor.datasets import DatasetError
 
 __all__ = ["app", "main"]
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="celltwin: a digital twin of a manufacturing cell.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="celltwin: a digital twin of a manufacturing cell.",
+)
 
 USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError)
 """Exception types whose message is for the user; extended by the packages that define more."""
@@ -27,16 +31,10 @@ USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError)
 def main() -> None:
     """Console-script entry point."""
     try:
-        app(standalone_mode=False)
+        app()
     except USER_ERRORS as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except typer.Abort:
-        typer.echo("aborted", err=True)
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
 
 
 @app.command()
