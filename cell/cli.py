@@ -28,6 +28,11 @@ USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError)
 """Exception types whose message is for the user; extended by the packages that define more."""
 
 
+@app.callback()
+def _root() -> None:
+    """celltwin: a digital twin of a manufacturing cell."""
+
+
 def main() -> None:
     """Console-script entry point."""
     try:
