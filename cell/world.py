@@ -7,7 +7,10 @@ one process. Simulated time is ``t_ns = tick * dt_ns``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +58,8 @@ class World:
         self.dt_ns: int = self.config.physics.dt_ns
         self.dt_s: float = self.dt_ns * 1e-9
         self.tick: int = 0
-        self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        with _quiet_stdout():
+            self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.client.setTimeStep(self.dt_s)
         self.client.setGravity(0.0, 0.0, self.config.physics.gravity)
@@ -139,6 +143,21 @@ def arena_walls(layout: LayoutConfig) -> tuple[Box, ...]:
         Box(name="wall_east", xy=(cx + (sx + t) / 2, cy), size=(t, sy, hgt)),
         Box(name="wall_west", xy=(cx - (sx + t) / 2, cy), size=(t, sy, hgt)),
     )
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence the C library's banner (it prints ``argv[0]=`` on connect) at the file-descriptor level."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _box(
