@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from fractions import Fraction
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from cell.errors import ConfigError
+from robots.config import Strict
 
 __all__ = [
     "ArenaConfig",
@@ -29,12 +30,6 @@ __all__ = [
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
-
-
-class Strict(BaseModel):
-    """Base of every config: immutable, unknown keys rejected."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
 
 class PhysicsConfig(Strict):
