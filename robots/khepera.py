@@ -105,11 +105,15 @@ class KheperaConfig(Strict):
     caster_radius: float = Field(0.0025, gt=0)
     """Radius of the front and back frictionless caster spheres (m)."""
     caster_lift: float = Field(0.0003, ge=0)
-    """Height of the casters above the floor when the robot stands level (m): it rests on its wheels."""
+    """Height of the casters above the floor when the robot stands level (m). The centre of mass is
+    on the axle, so the robot rests on its wheels and tips onto one caster by lift/offset (0.7
+    degrees); with no lift the casters take weight off the wheels, which then slip."""
     caster_offset: float = Field(0.025, gt=0)
     """Distance of each caster from the axle along x (m)."""
-    motor_torque: float = Field(0.003, gt=0)
-    """Largest torque each wheel motor applies to reach its commanded speed (N·m)."""
+    motor_torque: float = Field(0.001, gt=0)
+    """Largest torque each wheel motor applies to reach its commanded speed (N·m). It bounds the
+    acceleration (~3.3 m/s² for 80 g); from ~0.002 N·m up, a sudden stop of a fast turn exceeds the wheels' grip
+    and the robot slides past its encoder count."""
     speed_range_mps: tuple[float, float] = (0.02, 0.5)
     """Working wheel speeds (m/s), from the dissertation: speed commands are clipped to ±max, and
     the cruise speeds of the position mode and of the waypoint tracker must lie in the range."""

@@ -120,7 +120,9 @@ class TrackerConfig(Strict):
     k_heading: float = Field(6.0, ge=0)
     """Heading feedback independent of the reference speed (1/s): corrects in-place turns."""
     tolerance_m: float = Field(0.002, gt=0)
-    """The goal is reached when the reference has ended and the position error is below this (m)."""
+    """The goal is reached when the reference has ended and the position error is below this (m)..."""
+    tolerance_rad: float = Field(0.01, gt=0)
+    """... and the heading error below this (rad)."""
 
 
 @dataclass(frozen=True)
@@ -225,7 +227,12 @@ class WaypointTracker:
     @property
     def done(self) -> bool:
         """The reference has ended and the robot is within tolerance of the goal."""
-        return self.t >= self.reference.duration and math.hypot(*self.error[:2]) < self.config.tolerance_m
+        c = self.config
+        return (
+            self.t >= self.reference.duration
+            and math.hypot(self.error[0], self.error[1]) < c.tolerance_m
+            and abs(self.error[2]) < c.tolerance_rad
+        )
 
     def update(self, pose: np.ndarray) -> np.ndarray:
         """One control period from the pose estimate (x, y, yaw); the speed command ((2,) units)."""
