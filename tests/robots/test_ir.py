@@ -1,0 +1,145 @@
+"""The IR ring: the K-Team calibration curve against a wall, the ambient floor, one ray batch per update."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from cell.world import World
+from robots.ir import CALIBRATION, IRConfig, IRRing, calibration_curve
+from robots.khepera import Khepera
+
+ARENA_CENTRE = (0.0, -1.2)
+EAST_WALL_X = 0.6
+"""Inner face of the default arena's east wall (m): centre 0 + 1.2 / 2."""
+SAMPLES = 12
+
+
+@pytest.fixture
+def world():
+    with World(seed=3) as w:
+        yield w
+
+
+def face_wall(robot: Khepera, ring: IRRing, sensor: int, distance_m: float) -> None:
+    """Place the robot so that ``sensor`` looks straight at the east wall from ``distance_m``."""
+    yaw = -math.radians(ring.config.headings_deg[sensor])
+    ox, oy, _ = ring.origins[sensor]
+    c, s = math.cos(yaw), math.sin(yaw)
+    x = EAST_WALL_X - distance_m - (c * ox - s * oy)
+    y = ARENA_CENTRE[1] - (s * ox + c * oy)
+    robot.reset_pose((x, y, yaw))
+
+
+def noise_std(config: IRConfig, counts: float) -> float:
+    return config.noise_std_counts + config.noise_rel * counts
+
+
+def test_the_curve_passes_through_the_calibration_and_decreases_to_the_floor():
+    config = IRConfig()
+    table_mm = np.array([d for d, _ in CALIBRATION])
+    table_counts = np.array([c for _, c in CALIBRATION])
+    assert calibration_curve(config, 60.0, table_mm) == pytest.approx(table_counts)
+    d = np.linspace(0.0, 400.0, 8001)
+    curve = calibration_curve(config, 60.0, d)
+    assert np.all(np.diff(curve) <= 1e-9), "the curve must be monotone non-increasing"
+    assert np.all(curve[d <= 8.0] == 1023)
+    assert curve[-1] == pytest.approx(60.0, abs=0.1)
+
+
+@pytest.mark.parametrize("sensor", range(8))
+def test_a_sensor_facing_white_wall_reads_the_k_team_table_within_noise(world, sensor):
+    robot = Khepera(world.client)
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    for distance_mm, counts in CALIBRATION:
+        face_wall(robot, ring, sensor, distance_mm * 1e-3)
+        assert ring.distances()[sensor] == pytest.approx(distance_mm * 1e-3, abs=1e-5)
+        assert ring.expected(ring.distances())[sensor] == pytest.approx(counts, abs=1.0)
+        reads = np.array([ring.sample(world.t_ns).true[sensor] for _ in range(SAMPLES)])
+        sigma = noise_std(ring.config, counts)
+        assert np.all(np.abs(reads - counts) <= 4 * sigma + 1), (distance_mm, reads)
+        # The mean agrees within its standard error; at 8 mm, clipping at 1023 pulls it down.
+        clip_bias = sigma * 0.4 if counts == 1023 else 0.0
+        assert abs(reads.mean() + clip_bias - counts) <= 4 * sigma / math.sqrt(SAMPLES) + 1, (distance_mm, reads)
+
+
+def test_far_from_everything_every_sensor_reads_its_ambient_floor(world):
+    robot = Khepera(world.client, pose=(*ARENA_CENTRE, 0.3))
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    lo, hi = ring.config.ambient_counts
+    assert np.all((ring.floor >= lo) & (ring.floor <= hi))
+    reads = np.array([ring.sample(world.t_ns).true for _ in range(200)])
+    assert np.all(ring.distances() == pytest.approx(ring.config.max_range_m))
+    assert np.all((reads >= 35) & (reads <= 100)), "far readings should look like the dissertation's 48-100"
+    assert reads.mean(axis=0) == pytest.approx(ring.floor, abs=1.5)
+    sigma = noise_std(ring.config, ring.floor)
+    assert reads.std(axis=0) == pytest.approx(sigma, rel=0.2), "the noise has the configured spread"
+
+
+def test_one_ray_batch_per_update_for_all_sensors_and_rays(world):
+    calls = []
+
+    class CountingClient:
+        def __init__(self, client):
+            self._client = client
+
+        def __getattr__(self, name):
+            return getattr(self._client, name)
+
+        def rayTestBatch(self, *args, **kwargs):
+            calls.append(len(args[0]))
+            return self._client.rayTestBatch(*args, **kwargs)
+
+    robot = Khepera(CountingClient(world.client), pose=(*ARENA_CENTRE, 0.0))
+    ring = IRRing(robot, IRConfig(rays_per_sensor=5), rng=world.generator("agv/ir"))
+    for _ in range(3):
+        ring.sample(world.t_ns)
+    assert calls == [40, 40, 40]
+
+
+def test_the_cone_sees_an_obstacle_off_the_axis(world):
+    narrow = Khepera(world.client)
+    axis_only = IRRing(narrow, IRConfig(rays_per_sensor=1), rng=world.generator("axis"))
+    cone = IRRing(narrow, IRConfig(rays_per_sensor=7, cone_half_angle_deg=20), rng=world.generator("cone"))
+    face_wall(narrow, axis_only, 2, 0.03)  # sensor 2 faces the wall square on, 30 mm off
+    square_on = cone.distances()[2]
+    assert square_on == pytest.approx(0.03, abs=1e-5)
+    # Turn the robot by 15 degrees: the axis now meets the wall obliquely,
+    # while a ray of the cone is still square on.
+    x, y, yaw = narrow.pose()
+    narrow.reset_pose((x, y, yaw + math.radians(15)))
+    assert axis_only.distances()[2] > cone.distances()[2]
+
+
+def test_readings_are_repeatable_by_seed_and_go_through_the_corrupt_slot():
+    def readings(seed):
+        with World(seed=seed) as w:
+            robot = Khepera(w.client, pose=(0.55, -1.2, 0.0))  # 50 mm from the east wall
+            ring = IRRing(robot, rng=w.generator("agv/ir"), corrupt=lambda v, t: np.where(v > 200, 1023.0, v))
+            return [ring.sample(w.t_ns) for _ in range(5)]
+
+    a, b, c = readings(1), readings(1), readings(2)
+    assert all(np.array_equal(x.true, y.true) for x, y in zip(a, b))
+    assert not all(np.array_equal(x.true, y.true) for x, y in zip(a, c))
+    first = a[0]
+    assert first.stream == "agv/ir" and first.true.shape == (8,)
+    assert np.array_equal(first.observed, np.where(first.true > 200, 1023.0, first.true))
+    assert np.all(first.true == np.rint(first.true)) and np.all((first.true >= 0) & (first.true <= 1023))
+
+
+def test_bad_ir_configuration_names_the_key():
+    with pytest.raises(ValidationError, match="rays_per_sensor"):
+        IRConfig(rays_per_sensor=0)
+    with pytest.raises(ValidationError, match="ambient_counts"):
+        IRConfig(ambient_counts=(50.0, 120.0))
+    with pytest.raises(ValidationError, match="headings_deg"):
+        IRConfig(headings_deg=(90.0, 45.0))
+    with pytest.raises(ValidationError, match="calibration"):
+        IRConfig(calibration=((10.0, 500), (20.0, 900)))
+    with pytest.raises(ValidationError, match="noise_sdt_counts"):
+        IRConfig(noise_sdt_counts=3.0)
+    with pytest.raises(ValueError, match="Generator"):
+        IRRing(object())
