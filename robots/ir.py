@@ -74,8 +74,9 @@ class IRConfig(Strict):
     positions_deg: tuple[float, ...] = (68.0, 43.0, 13.0, -13.0, -43.0, -68.0, -158.0, 158.0)
     """Where each sensor sits on the rim of the body, robot frame (deg)."""
     rays_per_sensor: int = Field(1, ge=1, le=15)
-    """Rays in each sensor's cone (1 = the axis only). Each ray costs about as much as a tenth of
-    a physics step (the ray test against the robot's own cylinder dominates), so the default is 1."""
+    """Rays in each sensor's cone (1 = the axis only). A ray that starts next to the robot's own
+    cylinder costs a few microseconds (Bullet's convex ray test against the cylinder, which a
+    collision filter mask does not skip), so the default is the axis alone."""
     cone_half_angle_deg: float = Field(15.0, ge=0, lt=90)
     """Half-angle of the cone the rays spread over (deg)."""
     max_range_m: float = Field(0.25, gt=0.1)
@@ -167,7 +168,7 @@ class IRRing:
         self._to = (start + (c.max_range_m - self._start_offset) * ray_dir).tolist()
         self._shape = (n, k)
         self._ray_batch = self.client.rayTestBatch
-        self._length_mm = (c.max_range_m - self._start_offset) * 1e3
+        self._length_m = c.max_range_m - self._start_offset
         grid = np.arange(0.0, c.max_range_m * 1e3 + _GRID_MM, _GRID_MM)
         self._table = np.stack([calibration_curve(c, f, grid) for f in self.floor])
         """Noise-free counts of each sensor on a 0.05 mm grid of distances ((8, G))."""
@@ -180,8 +181,10 @@ class IRRing:
         One ``rayTestBatch`` for all rays, cast in the robot's base frame.
         """
         hits = self._ray_batch(self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1)
-        frac = np.fromiter((h[2] for h in hits), dtype=float, count=len(hits)).reshape(self._shape)
-        return (self._start_offset * 1e3 + frac.min(axis=1) * self._length_mm) * 1e-3
+        frac = np.array([h[2] for h in hits])
+        if self._shape[1] > 1:
+            frac = frac.reshape(self._shape).min(axis=1)
+        return self._start_offset + frac * self._length_m
 
     def expected(self, distance_m: np.ndarray) -> np.ndarray:
         """Noise-free counts of each sensor at ``distance_m`` ((8,) m) from its surface ((8,) float).

@@ -424,6 +424,6 @@ def _build(client, cfg: KheperaConfig, pose: tuple[float, float, float]) -> int:
     )
     for joint in range(len(WHEELS)):
         client.changeDynamics(
-            body, joint, lateralFriction=cfg.wheel_friction, spinningFriction=0.0, rollingFriction=0.0, frictionAnchor=1
+            body, joint, lateralFriction=cfg.wheel_friction, spinningFriction=0.0, rollingFriction=0.0
         )
     return body

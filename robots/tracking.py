@@ -17,6 +17,7 @@ hands to :meth:`robots.khepera.Khepera.apply`.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -183,15 +184,23 @@ class WaypointReference:
         """Time to the end of the reference (s)."""
         self.goal = np.array([x, y, th])
         """The last reference pose (x, y, yaw)."""
+        self._ends = [leg.t0 + leg.duration for leg in legs]
 
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
         """The reference at time ``t`` (s): pose (x, y, yaw), speed v (m/s), turn rate w (rad/s)."""
-        for leg in self.legs:
-            if t < leg.t0 + leg.duration:
-                tau = max(0.0, t - leg.t0)
-                x, y, th = leg.pose0
-                return np.array([x + leg.v * tau * math.cos(th), y + leg.v * tau * math.sin(th), th + leg.w * tau]), leg.v, leg.w
-        return self.goal.copy(), 0.0, 0.0
+        (x, y, th), v, w = self.sample_tuple(t)
+        return np.array([x, y, th]), v, w
+
+    def sample_tuple(self, t: float) -> tuple[tuple[float, float, float], float, float]:
+        """:meth:`sample` as plain floats, for the control loop."""
+        index = bisect.bisect_right(self._ends, t)
+        if index >= len(self.legs):
+            x, y, th = self.goal
+            return (float(x), float(y), float(th)), 0.0, 0.0
+        leg = self.legs[index]
+        tau = max(0.0, t - leg.t0)
+        x, y, th = leg.pose0
+        return (x + leg.v * tau * math.cos(th), y + leg.v * tau * math.sin(th), th + leg.w * tau), leg.v, leg.w
 
 
 class WaypointTracker:
@@ -221,30 +230,31 @@ class WaypointTracker:
         self._period_s = robot.control_period_ms * 1e-3
         self.t = 0.0
         """Time along the reference (s)."""
-        self.error = np.zeros(3)
-        """The last error (e_x, e_y, e_theta) in the robot frame (m, m, rad)."""
+        self._error = (0.0, 0.0, 0.0)
+
+    @property
+    def error(self) -> np.ndarray:
+        """The last error (e_x, e_y, e_theta) of the reference in the robot frame (m, m, rad)."""
+        return np.array(self._error)
 
     @property
     def done(self) -> bool:
         """The reference has ended and the robot is within tolerance of the goal."""
         c = self.config
-        return (
-            self.t >= self.reference.duration
-            and math.hypot(self.error[0], self.error[1]) < c.tolerance_m
-            and abs(self.error[2]) < c.tolerance_rad
-        )
+        e_x, e_y, e_th = self._error
+        return self.t >= self.reference.duration and math.hypot(e_x, e_y) < c.tolerance_m and abs(e_th) < c.tolerance_rad
 
     def update(self, pose: np.ndarray) -> np.ndarray:
         """One control period from the pose estimate (x, y, yaw); the speed command ((2,) units)."""
         c = self.config
         self.t += self._period_s
-        ref, v_r, w_r = self.reference.sample(self.t)
-        x, y, th = pose
-        dx, dy = ref[0] - x, ref[1] - y
+        (rx, ry, rth), v_r, w_r = self.reference.sample_tuple(self.t)
+        x, y, th = (float(v) for v in pose)
+        dx, dy = rx - x, ry - y
         cos_t, sin_t = math.cos(th), math.sin(th)
-        e_th = math.atan2(math.sin(ref[2] - th), math.cos(ref[2] - th))
-        self.error = np.array([cos_t * dx + sin_t * dy, -sin_t * dx + cos_t * dy, e_th])
-        e_x, e_y, _ = self.error
+        e_th = math.atan2(math.sin(rth - th), math.cos(rth - th))
+        e_x, e_y = cos_t * dx + sin_t * dy, -sin_t * dx + cos_t * dy
+        self._error = (e_x, e_y, e_th)
         if self.done:
             return np.zeros(2)
         v = v_r * math.cos(e_th) + c.k_x * e_x

@@ -9,7 +9,10 @@ mode. The two sequences are read row by row from the dissertation's Tables 5 and
 - ``labyrinth``: go, turn, go, turn... with shrinking legs and a short straight finish.
 
 With the Khepera II geometry (0.08 mm per pulse, 52.6 mm track width) a ±150 pulse row turns
-by 2 * 12 mm / 52.6 mm = 26.1 degrees and a ±124 row by 21.6 degrees.
+by 2 * 12 mm / 52.6 mm = 26.1 degrees, a ±124 row by 21.6 degrees, and a 200 pulse row drives
+16 mm. Read this way the M-shaped rows alternate between headings +26 and 0 degrees (a rising
+staircase of four 16 mm legs, ending turned by +26 degrees) and the labyrinth turns left six times
+by 21.6 degrees; the numbers are kept exactly as the dissertation gives them.
 
 The kinematic model is the differential-drive unicycle: a row moves the left and right
 wheels by ``sl`` and ``sr`` metres, the robot by ``ds = (sl + sr) / 2`` along an arc of heading
