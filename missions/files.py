@@ -1,0 +1,51 @@
+"""Reading mission files: YAML text to a validated model, every error naming file and key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from cell.errors import ConfigError, format_validation_error
+
+__all__ = ["BUNDLED", "bundled", "load_model"]
+
+BUNDLED = Path(__file__).parent / "bundled"
+"""The folder of mission files shipped with celltwin."""
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def bundled(name: str) -> Path:
+    """Path of a bundled mission by name (``default`` -> ``bundled/default.yaml``)."""
+    path = BUNDLED / f"{name}.yaml"
+    if not path.is_file():
+        names = sorted(p.stem for p in BUNDLED.glob("*.yaml"))
+        raise ConfigError(f"no bundled mission {name!r}; bundled missions: {', '.join(names)}")
+    return path
+
+
+def load_model(path: str | Path, model: type[M]) -> M:
+    """Parse YAML at ``path`` into ``model``; raises ConfigError naming the file, line or key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{where}: not valid YAML: {problem}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a mission is a mapping of keys, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, str(path))) from exc
