@@ -24,7 +24,7 @@ commands every control period; :class:`Encoders` is the wheel encoder sensor.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet
@@ -246,10 +246,11 @@ class Khepera:
 
 
 class Encoders:
-    """The wheel encoders: (2,) integer pulse counts (left, right), 1 pulse = 0.08 mm of travel.
+    """The wheel encoders: (2,) pulse counts (left, right), 1 pulse = 0.08 mm of travel.
 
     Counts are the wheel travel divided by :data:`PULSE_M`, rounded down (a count increments
-    when a whole pulse has passed). The encoder is exact: its faults come through ``corrupt``.
+    when a whole pulse has passed): whole numbers, carried as float64 like every stream (exact
+    up to 2**53 pulses). The encoder is exact: its faults come through ``corrupt``.
     """
 
     stream = "agv/encoders"
@@ -260,9 +261,9 @@ class Encoders:
         self._pulses_per_rad = robot.config.wheel_radius / PULSE_M
 
     def counts(self) -> np.ndarray:
-        """The true counts now ((2,) int64 pulses)."""
+        """The true counts now ((2,) whole pulses, float64)."""
         left, right = self.robot.wheel_angles() * self._pulses_per_rad
-        return np.array([math.floor(left), math.floor(right)], dtype=np.int64)
+        return np.array([math.floor(left), math.floor(right)], dtype=float)
 
     def sample(self, t_ns: int) -> Reading:
         """One reading of ``agv/encoders`` at simulated time ``t_ns``."""
@@ -283,7 +284,6 @@ class _Move:
     t: float = 0.0
 
 
-@dataclass
 class PositionController:
     """The Khepera's position mode: increments in pulses -> speed commands in units.
 
@@ -291,24 +291,23 @@ class PositionController:
     ``max_speed_mps``, triangle if the move is short) along the larger of the two increments;
     the other wheel follows the same profile scaled by its own increment, so the robot drives an
     arc (a straight line or an in-place turn when the increments are equal or opposite). The
-    speed command is the profile's speed plus ``kp_per_s`` times the position error. Targets
-    accumulate: a move starts from the previous target, not from where the wheels stopped, so
-    small residuals do not add up over a sequence.
+    real firmware profiles each wheel on its own; for rows of equal magnitude, as in every row of
+    the dissertation's sequences, the two agree. The speed command is the profile's speed plus
+    ``kp_per_s`` times the position error. Targets accumulate: a move starts from the previous
+    target, not from where the wheels stopped, so residuals do not add up over a sequence.
 
     Args:
         config: the robot's config (profile, control period).
         counts: the encoder counts now ((2,) pulses), the first target.
     """
 
-    config: KheperaConfig
-    counts: np.ndarray
-    target: np.ndarray = field(init=False)
-    _move: _Move | None = field(init=False, default=None)
-
-    def __post_init__(self) -> None:
-        self.target = np.asarray(self.counts, dtype=float).copy()
-        self._period_s = self.config.control_period_ms * 1e-3
-        p = self.config.position
+    def __init__(self, config: KheperaConfig, counts: np.ndarray) -> None:
+        self.config = config
+        self.target = np.array(counts, dtype=float).reshape(2)
+        """Where the wheels are to be at the end of the current move ((2,) pulses)."""
+        self._move: _Move | None = None
+        self._period_s = config.control_period_ms * 1e-3
+        p = config.position
         self._vmax = p.max_speed_mps / PULSE_M
         self._accel = p.accel_mps2 / PULSE_M
         self._pulse_per_s_to_units = PULSE_M / SPEED_UNIT_MPS

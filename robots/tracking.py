@@ -82,14 +82,20 @@ class Odometry:
     pulse_m: float = PULSE_M
 
     def __post_init__(self) -> None:
-        self.counts = np.asarray(self.counts, dtype=np.int64).copy()
-        self.pose = np.asarray(self.pose, dtype=float).copy()
+        self.counts = np.array(self.counts, dtype=float).reshape(2)
+        self.pose = np.array(self.pose, dtype=float).reshape(3)
 
     def update(self, counts: np.ndarray) -> np.ndarray:
-        """Advance by the counts since the last update; the new pose estimate (x, y, yaw)."""
-        counts = np.asarray(counts, dtype=np.int64)
+        """Advance by the counts since the last update; the new pose estimate (x, y, yaw).
+
+        ``counts`` are (2,) pulses (left, right); they may be fractional (a masked stream's
+        expected values), not NaN.
+        """
+        counts = np.array(counts, dtype=float).reshape(2)
+        if not np.all(np.isfinite(counts)):
+            raise ValueError(f"odometry: encoder counts must be finite, got {counts}")
         sl, sr = (counts - self.counts) * self.pulse_m
-        self.counts = counts.copy()
+        self.counts = counts
         self.pose = arc_step(self.pose, float(sl), float(sr), self.axle_width)
         return self.pose
 

@@ -102,7 +102,7 @@ def test_encoder_counts_match_wheel_travel_at_0_08_mm_per_pulse(world):
     settle(world, 24)
     reading = encoders.sample(world.t_ns)
     assert reading.stream == "agv/encoders"
-    assert reading.true.dtype == np.int64 and reading.true.shape == (2,)
+    assert reading.true.shape == (2,) and np.array_equal(reading.true, np.floor(reading.true))
     driven = math.hypot(*(robot.pose()[:2] - pose0[:2]))
     pulses = reading.true - counts0
     assert driven > 0.19
@@ -177,3 +177,25 @@ def test_a_control_period_off_the_physics_grid_is_a_config_error():
     config = KheperaConfig(control_period_ms=10.0)
     with pytest.raises(ConfigError, match="agv.control_period_ms"):
         period_steps(config.control_period_ms, PhysicsConfig().dt_ns, "agv.control_period_ms")
+
+
+def test_two_fresh_worlds_drive_the_robot_bit_identically():
+    from robots.ir import IRRing
+
+    def run(seed: int) -> tuple[str, list[np.ndarray]]:
+        with World(seed=seed) as world:
+            robot = Khepera(world.client, pose=(0.45, -1.2, 0.2))
+            ring = IRRing(robot, rng=world.generator("agv/ir"))
+            reads = []
+            for tick in range(360):
+                if tick % 6 == 0:
+                    robot.apply(np.array([10.0 + tick % 7, 8.0 - tick % 5]))
+                world.step()
+                if tick % 12 == 0:
+                    reads.append(ring.sample(world.t_ns).true)
+            return world.state_hash(), reads
+
+    (hash_a, reads_a), (hash_b, reads_b) = run(5), run(5)
+    assert hash_a == hash_b
+    assert all(np.array_equal(a, b) for a, b in zip(reads_a, reads_b))
+    assert any(np.any(r > 150) for r in reads_a), "the run should come near the wall"
