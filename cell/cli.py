@@ -6,14 +6,21 @@ one-paragraph message naming where it is, and exit status 2; never a bare traceb
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
+from tqdm import tqdm
 
 from cell.errors import UserError
+from predictor import study
 from predictor.datasets import DatasetError
+from predictor import grasp
+from predictor.modelio import ModelFormatError
+from missions.files import bundled
+from missions.runner import load_mission, run_mission
 
 __all__ = ["app", "main"]
 
@@ -24,7 +31,7 @@ app = typer.Typer(
     help="celltwin: a digital twin of a manufacturing cell.",
 )
 
-USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError)
+USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError, ModelFormatError)
 """Exception types whose message is for the user; extended by the packages that define more."""
 
 
@@ -49,4 +56,76 @@ def run(
     gui: bool = typer.Option(False, "--gui", help="Open the pybullet GUI instead of running headless."),
 ) -> None:
     """Run a mission in the twin and print a summary."""
-    raise UserError("the mission runner is not built yet")
+    spec = load_mission(mission if mission is not None else bundled("default"))
+    if seed is not None:
+        spec = spec.model_copy(update={"seed": seed})
+    total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
+    with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
+        summary = run_mission(spec, gui=gui, progress=bar.update)
+    typer.echo("\n".join(summary.lines()))
+
+
+@app.command()
+def reproduce(
+    data: Optional[Path] = typer.Option(None, "--data", help="LP1 file; default lp1.data in $CELLTWIN_UCI_DATA."),
+    repeats: int = typer.Option(10, "--repeats", min=1, help="Repeats R of every cell."),
+    out: Path = typer.Option(Path("docs/reproduction"), "--out", help="Folder for report.md, CSVs and the plot."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Parallel worker processes."),
+    seed: int = typer.Option(2015, "--seed", help="Study seed."),
+    second_order_repeats: Optional[int] = typer.Option(
+        None, "--second-order-repeats", min=1, help="Fewer repeats for LM and BR, the expensive cells (default: R)."
+    ),
+    arch: list[str] = typer.Option([], "--arch", help="Only this hidden-layer list, e.g. 10-8-5-4 (repeatable)."),
+    max_iter: int = typer.Option(1000, "--max-iter", min=1, help="Iteration limit of every trainer."),
+    slow_repeats: Optional[int] = typer.Option(
+        None, "--slow-repeats", min=1, help="Fewer repeats for BPnet's per-sample training (default: R)."
+    ),
+    resume: bool = typer.Option(False, "--resume", help="Journal runs to OUT/runs.jsonl and reuse those already there."),
+) -> None:
+    """Reproduce the dissertation's neural-network study (Tables 7-11) and write a report."""
+    config = study.StudyConfig(
+        repeats=repeats,
+        seed=seed,
+        max_iter=max_iter,
+        repeats_by_method={
+            **({m: second_order_repeats for m in ("lm", "br")} if second_order_repeats else {}),
+            **({"bpnet": slow_repeats} if slow_repeats else {}),
+        },
+        **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
+    )
+    command = " ".join(["celltwin reproduce", *sys.argv[2:]])
+    _, paths = study.reproduce(data, out, config, jobs=jobs, command=command, resume=resume)
+    typer.echo(f"report: {paths.markdown}\nruns: {paths.runs_csv}\nsummary: {paths.summary_csv}\nplot: {paths.plot}")
+
+
+def _architecture(text: str) -> tuple[int, ...]:
+    try:
+        return study.parse_architecture(text)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--arch") from None
+
+
+@app.command()
+def train(
+    data: Path = typer.Option(..., "--data", help="LP file to train on (real UCI or twin-generated)."),
+    out: Path = typer.Option(..., "--out", help="Model file to write (.npz archive of arrays + JSON metadata)."),
+    model: str = typer.Option("features_mlp", "--model", help="Model kind: cnn, ensemble, features_mlp, gru, sample_mlp."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
+) -> None:
+    """Train the grasp classifier on every instance of an LP file and save it."""
+    if model not in grasp.MODEL_KINDS:
+        raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
+    summary = grasp.train_file(data, out, kind=model, seed=seed)
+    typer.echo(
+        f"trained {summary.kind} on {summary.n_instances} instances of {data} "
+        f"({', '.join(summary.classes)}); training-set accuracy {100 * summary.train_accuracy:.2f}%\nmodel: {summary.out}"
+    )
+
+
+@app.command()
+def predict(
+    model: Path = typer.Option(..., "--model", help="Model file written by `celltwin train`."),
+    data: Path = typer.Option(..., "--data", help="LP file whose instances to classify."),
+) -> None:
+    """Print the predicted class of every instance of an LP file, and the accuracy."""
+    typer.echo("\n".join(grasp.predict_file(model, data).lines()))

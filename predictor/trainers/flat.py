@@ -67,9 +67,11 @@ class FlatMLP:
         acts = [X]
         layers = self.unpack(w)
         for j, (W, b) in enumerate(layers):
-            z = acts[-1] @ W.T + b
-            last = j == len(layers) - 1
-            acts.append(z if last and self.output == "linear" else _sigmoid(z))
+            z = acts[-1] @ W.T
+            z += b
+            if j < len(layers) - 1 or self.output == "sigmoid":
+                _sigmoid(z, out=z)
+            acts.append(z)
         return acts
 
     def predict(self, w: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -86,9 +88,10 @@ class FlatMLP:
         if self.output == "sigmoid":
             delta = delta * acts[-1] * (1.0 - acts[-1])
         grads: list[np.ndarray] = []
+        ones = np.ones(len(X))
         for j in range(len(layers) - 1, -1, -1):
             W, _ = layers[j]
-            grads.append(delta.sum(axis=0))
+            grads.append(ones @ delta)
             grads.append((delta.T @ acts[j]).ravel())
             if j > 0:
                 delta = (delta @ W) * acts[j] * (1.0 - acts[j])

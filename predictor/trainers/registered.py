@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.special import expit
 
 from predictor.models import MLP, Elman
 from predictor.trainers import lm as _lm
@@ -116,7 +117,7 @@ def train_bpnet(model: MLP, data: TrainData, stop: StopRule, rng: np.random.Gene
     def mae() -> float:
         a = data.X
         for W, b in layers:
-            a = 1.0 / (1.0 + np.exp(-(a @ W.T + b)))
+            a = expit(a @ W.T + b)
         return float(np.mean(np.abs(a - data.T)))
 
     perf = mae()
@@ -126,7 +127,7 @@ def train_bpnet(model: MLP, data: TrainData, stop: StopRule, rng: np.random.Gene
         for i in rng.permutation(len(data.X)):
             acts = [data.X[i]]
             for W, b in layers:
-                acts.append(1.0 / (1.0 + np.exp(-(W @ acts[-1] + b))))
+                acts.append(expit(W @ acts[-1] + b))
             delta = (acts[-1] - data.T[i]) * acts[-1] * (1.0 - acts[-1])
             for j in range(len(layers) - 1, -1, -1):
                 W, b = layers[j]

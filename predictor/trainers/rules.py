@@ -74,7 +74,7 @@ def gdx(obj: Objective, w: np.ndarray, stop: StopRule, opts: GDXOptions = GDXOpt
         dX = opts.mc * dX + (1.0 - opts.mc) * lr * -g
         w2 = w + dX
         perf2, g2 = obj.value_and_grad(w2)
-        if perf2 / perf > opts.max_perf_inc:
+        if not np.isfinite(perf2) or perf2 / perf > opts.max_perf_inc:
             lr *= opts.lr_dec
             dX = lr * -g
         else:
