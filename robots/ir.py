@@ -1,7 +1,8 @@
 """The Khepera II ring of eight infrared proximity sensors.
 
-Layout (robot frame: x forward, y left; angles in degrees, counter-clockwise from x), after the
-K-Team manual's figure, with the angular positions on the body used by the KiKS simulator:
+Layout (robot frame: x forward, y left; angles in degrees, counter-clockwise from x): the K-Team
+numbering and headings (six front, two rear), with the angular positions on the body used by
+the KiKS Khepera simulator:
 
 ====== ============ ========= =================
 sensor where         heading   position on body
@@ -28,6 +29,9 @@ everywhere; beyond the last point it decays exponentially to the sensor's ambien
 once per sensor from ``ambient_counts`` (the dissertation's far sensors read 48-100). A healthy
 reading adds Gaussian noise of standard deviation ``noise_std_counts + noise_rel * counts`` and
 rounds to whole counts in 0..1023.
+
+Every surface reflects like the white paper of the calibration (the cell's walls are white);
+the sensor has no notion of colour or of ambient light sources.
 """
 
 from __future__ import annotations

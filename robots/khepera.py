@@ -243,6 +243,8 @@ class Khepera:
             self.body, (x, y, self.config.wheel_radius), self.client.getQuaternionFromEuler((0, 0, yaw))
         )
         self.client.resetBaseVelocity(self.body, (0, 0, 0), (0, 0, 0))
+        for joint, angle in zip(self.wheel_joints, self.wheel_angles()):
+            self.client.resetJointState(self.body, joint, targetValue=float(angle), targetVelocity=0.0)
 
 
 class Encoders:
