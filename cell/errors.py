@@ -24,7 +24,7 @@ def format_validation_error(exc: ValidationError, source: str = "config") -> str
     lines = []
     for err in exc.errors():
         key = ".".join(str(part) for part in err["loc"]) or "(root)"
-        message = err["msg"]
+        message = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             message = "unknown key"
         value = err.get("input")

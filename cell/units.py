@@ -11,7 +11,7 @@ import math
 from typing import Optional
 
 import numpy as np
-from pydantic import model_validator
+from pydantic import Field, model_validator
 
 from cell.config import period_steps
 from cell.twin import SensorSlot
@@ -33,14 +33,8 @@ class ArmSpec(Strict):
 
     robot: ArmConfig = ArmConfig()
     grasp: GraspConfig = GraspConfig()
-    parts: tuple[str, ...] = ("block1",)
+    parts: tuple[str, ...] = Field(("block1",), min_length=1)
     """Parts to approach, in order (names from ``world.layout.parts``); a name may repeat."""
-
-    @model_validator(mode="after")
-    def _some(self) -> "ArmSpec":
-        if not self.parts:
-            raise ValueError("parts: name at least one part to approach")
-        return self
 
 
 class AgvSpec(Strict):

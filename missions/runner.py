@@ -23,13 +23,15 @@ def load_mission(path: str | Path) -> Mission:
     return load_model(path, Mission)
 
 
-def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None) -> Twin:
+def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, world: World | None = None) -> Twin:
     """The world and units of ``mission``, composed into a Twin (not yet ticked).
 
-    Checks that need the world (sensor and control periods against the physics step, part
-    names against the layout) raise ConfigError naming the mission key.
+    ``world``, if given, is a fresh world built from ``mission.world`` and ``mission.seed``
+    (for callers that instrument its client); otherwise one is built here. Checks that need
+    the world (sensor and control periods against the physics step, part names against the
+    layout) raise ConfigError naming the mission key.
     """
-    world = World(mission.world, seed=mission.seed, gui=gui)
+    world = world or World(mission.world, seed=mission.seed, gui=gui)
     units = []
     try:
         if mission.arm is not None:

@@ -1,0 +1,115 @@
+"""Speed of the full twin tick against bare pybullet stepping of the same scene.
+
+Protocol (one process, one core):
+
+1. **twin**: build the mission's twin and run it for N ticks; every motor command the units
+   send to pybullet is recorded with its tick.
+2. **bare, same motion**: build the same scene afresh and step it N times, replaying only the
+   recorded motor calls at their ticks: the same physics, with none of the twin's planning,
+   sensing, masking or logging. Its final state hash must equal the twin's (printed), which
+   proves the baseline simulated the same thing.
+3. **bare, idle**: the same scene stepped N times with no command at all (the robots hold their
+   start posture), for reference.
+
+Each is repeated ``--repeats`` times, interleaved, and the median is reported. The ratio is
+twin ticks/s over bare same-motion steps/s; the real-time factor is simulated time over wall
+time of the twin run.
+
+    python bench/tick.py [--mission default] [--ticks 3000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from cell.world import World
+from missions.files import bundled
+from missions.runner import build_twin, load_mission
+
+MOTOR_CALLS = ("setJointMotorControlArray", "setJointMotorControl2")
+
+
+class RecordingClient:
+    """A pybullet client proxy that records motor calls by tick and passes everything through."""
+
+    def __init__(self, client, world) -> None:
+        self._client, self._world = client, world
+        self.calls: dict[int, list[tuple[str, tuple, dict]]] = defaultdict(list)
+
+    def __getattr__(self, name):
+        attr = getattr(self._client, name)
+        if name not in MOTOR_CALLS:
+            return attr
+
+        def record(*args, **kwargs):
+            self.calls[self._world.tick].append((name, args, kwargs))
+            return attr(*args, **kwargs)
+
+        return record
+
+
+def twin_run(mission, ticks: int) -> tuple[float, dict, str, float]:
+    """(seconds, recorded motor calls, final state hash, simulated seconds) of ``ticks`` twin ticks."""
+    world = World(mission.world, seed=mission.seed)
+    recorder = world.client = RecordingClient(world.client, world)
+    twin = build_twin(mission, world=world)
+    start = time.perf_counter()
+    for _ in range(ticks):
+        twin.tick()
+    seconds = time.perf_counter() - start
+    result = (seconds, dict(recorder.calls), world.state_hash(), world.t_ns * 1e-9)
+    world.close()
+    return result
+
+
+def bare_run(mission, ticks: int, calls: dict | None) -> tuple[float, str]:
+    """(seconds, final state hash) of ``ticks`` bare steps, replaying ``calls`` if given."""
+    twin = build_twin(mission)
+    world = twin.world
+    client, step = world.client, world.step
+    replay = {tick: [(getattr(client, name), a, k) for name, a, k in batch] for tick, batch in (calls or {}).items()}
+    start = time.perf_counter()
+    for tick in range(ticks):
+        for fn, args, kwargs in replay.get(tick, ()):
+            fn(*args, **kwargs)
+        step()
+    seconds = time.perf_counter() - start
+    digest = world.state_hash()
+    world.close()
+    return seconds, digest
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mission", default="default", help="bundled mission name or a mission file")
+    parser.add_argument("--ticks", type=int, default=3000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
+    mission = load_mission(path)
+    twin_s, bare_s, idle_s = [], [], []
+    same = True
+    for _ in range(args.repeats):
+        seconds, calls, twin_hash, sim_s = twin_run(mission, args.ticks)
+        twin_s.append(seconds)
+        seconds, bare_hash = bare_run(mission, args.ticks, calls)
+        bare_s.append(seconds)
+        same &= bare_hash == twin_hash
+        idle_s.append(bare_run(mission, args.ticks, None)[0])
+    n = args.ticks
+    twin_rate, bare_rate, idle_rate = (n / statistics.median(s) for s in (twin_s, bare_s, idle_s))
+    print(f"mission {mission.name}, {n} ticks at {mission.world.physics.rate_hz} Hz, median of {args.repeats}")
+    print(f"bare stepping, idle scene        {idle_rate:10.0f} steps/s")
+    print(f"bare stepping, same motion       {bare_rate:10.0f} steps/s   (state hash equal to the twin's: {same})")
+    print(f"full twin tick                   {twin_rate:10.0f} ticks/s")
+    print(f"ratio twin / bare same motion    {twin_rate / bare_rate:10.3f}   (target >= 0.75)")
+    print(f"ratio twin / bare idle           {twin_rate / idle_rate:10.3f}")
+    print(f"real-time factor                 {sim_s / statistics.median(twin_s):10.1f}   (target >= 30)")
+
+
+if __name__ == "__main__":
+    main()

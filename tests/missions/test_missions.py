@@ -1,0 +1,87 @@
+"""Mission files: bundled missions run headless; bad missions give errors naming file and key."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cell.errors import ConfigError
+from missions.files import BUNDLED, bundled
+from missions.runner import build_twin, load_mission, run_mission
+
+CELLTWIN = [sys.executable, "-c", "from cell.cli import main; main()"]
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in BUNDLED.glob("*.yaml")))
+def test_bundled_missions_run_to_completion(name):
+    summary = run_mission(load_mission(bundled(name)))
+    assert summary.completed, summary.lines()
+    assert summary.ticks > 0 and summary.sim_time_s > 0
+    if "arm" in summary.units:
+        arm = summary.units["arm"]
+        assert arm["approaches"] == arm["grasps_made"] > 0
+    if "agv" in summary.units:
+        agv = summary.units["agv"]
+        # the simulated robot ends where the kinematic model says, within a few millimetres
+        assert agv["position_error_m"] < 0.005
+        assert abs(agv["yaw_error_rad"]) < 0.02
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "mission.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("agv: {sequnce: m_shaped}\n", "agv.sequnce: unknown key"),
+        ("world: {physics: {rate_hz: -5}}\nagv: {}\n", "world.physics.rate_hz"),
+        ("agv:\n  start: [1, 2\n", "mission.yaml:3:1: not valid YAML"),
+        ("- a list\n", "a mission is a mapping"),
+        ("agv: {sequence: zigzag}\n", "'zigzag' is not one of"),
+        ("agv: {waypoints: [[0, 0]]}\n", "exactly one of sequence and waypoints"),
+        ("arm: {parts: []}\n", "arm.parts"),
+    ],
+)
+def test_malformed_mission_named(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=None) as info:
+        load_mission(_write(tmp_path, text))
+    assert message in str(info.value)
+    assert str(tmp_path / "mission.yaml") in str(info.value) or "mission.yaml" in str(info.value)
+
+
+def test_world_dependent_errors_name_the_key(tmp_path):
+    mission = load_mission(_write(tmp_path, "arm: {parts: [block1]}\n"))  # 21 ms F/T at 240 Hz
+    with pytest.raises(ConfigError, match=r"arm\.robot\.ft\.period_ms: 21\.0 ms is not a whole multiple"):
+        build_twin(mission)
+    mission = load_mission(_write(tmp_path, "arm: {parts: [nothing], robot: {ft: {period_ms: 20.833333}}}\n"))
+    with pytest.raises(ConfigError, match=r"arm\.parts\.0: no part 'nothing'"):
+        build_twin(mission)
+
+
+def test_21ms_wrench_period_at_1khz_is_accepted(tmp_path):
+    mission = load_mission(_write(tmp_path, "world: {physics: {rate_hz: 1000}}\narm: {parts: [block1]}\n"))
+    twin = build_twin(mission)
+    try:
+        assert twin.units[0].sensors[0].steps == 21
+    finally:
+        twin.world.close()
+
+
+def test_cli_run_prints_summary(tmp_path):
+    path = _write(tmp_path, "name: quick\nagv: {sequence: m_shaped}\n")
+    done = subprocess.run([*CELLTWIN, "run", str(path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    for field in ("mission      quick", "ticks", "real-time", "agv end", "model end"):
+        assert field in done.stdout
+
+
+def test_cli_bad_mission_exits_2_without_traceback(tmp_path):
+    path = _write(tmp_path, "agv: {sequnce: m_shaped}\n")
+    done = subprocess.run([*CELLTWIN, "run", str(path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert "agv.sequnce: unknown key" in done.stderr
+    assert "Traceback" not in done.stderr
