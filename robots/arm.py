@@ -1,0 +1,405 @@
+"""The arm: a Franka Panda with its two-finger gripper (pybullet_data ``franka_panda/panda.urdf``).
+
+Frames and units (SI: m, rad, N, N·m):
+
+- world frame: the cell's, z up.
+- tool point: the ``panda_grasptarget`` link, midway between the finger pads, 0.105 m out of the
+  hand along its z axis; the Cartesian skills (:mod:`robots.grasp`) move this point.
+- hand frame: the ``panda_hand`` link, origin on the flange, z along the tool axis pointing out
+  of the flange towards the fingertips. The wrist force/torque sensor (:mod:`robots.ft_sensor`)
+  sits on the fixed ``panda_hand_joint`` between the flange (``panda_link8``) and the hand, and
+  reports in this frame.
+
+The arm is position controlled: :meth:`Arm.apply` sets the seven joint targets and the gripper
+opening once per control period and pybullet's motors hold them in between, so nothing here runs
+every physics step. pybullet's position motor sets, each step, the joint velocity to
+``v + kd (v_target - v) + kp (q_target - q) / dt``. With fixed gains that response scales with the
+step (the default gains close a fixed fraction of the error per step: 4x faster at 1 kHz than at
+240 Hz, and each new target is an impulse whose peak grows as the step shrinks). Here
+``kp = (w dt)^2`` and ``kd = 2 z w dt``, so the joint follows ``q'' = w^2 (q_target - q) +
+2 z w (v_target - v)``: a critically damped servo of natural frequency ``w =
+2 pi servo_frequency_hz`` whatever the step, with bounded accelerations when targets change.
+The target velocity is the change of target over the control period (feed-forward), so a
+steady Cartesian motion is tracked without lag, and the motion between control periods is smooth.
+pybullet applies gravity before the motor rows are solved, so a servo with ``kd < 1`` sags by
+``(1 - kd) a_g / w^2`` (``a_g``: the joints' free-fall acceleration, ``-M(q)^-1 g(q)``), about a
+centimetre at the tool, and by a different amount at each physics rate; :meth:`Arm.apply` adds
+that offset to the targets, computed once per control period from pybullet's inverse dynamics
+and mass matrix, so the joints settle on their targets at any rate.
+
+Contact is compliant where the tool touches the world: the finger links get a contact stiffness
+and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
+pressing a part gives a force that grows with penetration instead of the timestep-dependent
+impulse of pybullet's default rigid contact. Each finger also gets a spherical pad at its end
+(added to the model's collision shapes when it is loaded; see :func:`_model_with_pads`), so
+that a press touches at one point per finger and the force does not jump with the number of
+points in pybullet's contact manifold.
+
+Joints and links are looked up by name; nothing here uses the global pybullet client.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from xml.etree import ElementTree
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pydantic import Field, model_validator
+
+from robots.config import Strict
+from robots.ft_sensor import FTSensorConfig, WristFTSensor
+from robots.sensors import Corrupter, identity
+
+__all__ = ["Arm", "ArmConfig", "ArmState", "COMMAND_SIZE", "READY_POSE", "down_orientation"]
+
+Vec3 = tuple[float, float, float]
+
+READY_POSE: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+"""The Panda's ready posture (rad, joints 1..7): tool pointing straight down."""
+
+COMMAND_SIZE = 8
+"""An arm command: 7 joint position targets (rad) then the gripper opening (m, between the pads)."""
+
+PEDESTAL_COLOR = (0.35, 0.35, 0.38, 1.0)
+
+
+class ArmConfig(Strict):
+    """The arm, its mount, its motors and its compliant finger pads."""
+
+    urdf: str = "franka_panda/panda.urdf"
+    """Model file: a path relative to pybullet_data's folder, or absolute."""
+    base_xyz: Vec3 = (0.1, 0.0, 0.4)
+    """Position of the arm's base, world frame (m): beside the table, at the height of its top."""
+    base_yaw: float = 0.0
+    """Rotation of the base about world z (rad)."""
+    pedestal: bool = True
+    """Build a static column from the floor up to the base."""
+    pedestal_size: tuple[float, float] = (0.2, 0.2)
+    """Footprint of the pedestal, x and y (m)."""
+    home: tuple[float, ...] = READY_POSE
+    """Joint positions at build time and the posture the IK null space pulls towards (rad)."""
+    arm_joints: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+    """The seven arm joints, base to wrist."""
+    finger_joints: tuple[str, str] = ("panda_finger_joint1", "panda_finger_joint2")
+    """The two prismatic finger joints; each opens by half the gripper opening."""
+    finger_links: tuple[str, str] = ("panda_leftfinger", "panda_rightfinger")
+    """Links that get a spherical fingertip pad and the compliant contact parameters."""
+    tool_link: str = "panda_grasptarget"
+    """The link whose origin is the tool point."""
+    sensor_joint: str = "panda_hand_joint"
+    """The fixed joint between flange and hand that carries the wrist F/T sensor."""
+    control_period_ms: float = Field(25.0, gt=0)
+    """Control period (ms); the caller turns it into whole physics steps (6 at 240 Hz, 25 at 1 kHz)."""
+    max_speed: float = Field(0.25, gt=0, le=1.0)
+    """Cartesian speed limit of the tool point (m/s); every skill segment must respect it."""
+    max_accel: float = Field(0.5, gt=0, le=10.0)
+    """Acceleration of the tool point at the start and end of every straight move (m/s²)."""
+    servo_frequency_hz: float = Field(4.0, gt=0, le=20)
+    """Natural frequency of the joint servo (Hz), the same at any physics rate."""
+    servo_damping_ratio: float = Field(1.0, gt=0)
+    """Damping ratio of the joint servo (1 = critically damped)."""
+    finger_time_constant_s: float = Field(0.02, gt=0)
+    """Time constant of the finger motors (s): each step closes dt / tau of the opening error."""
+    ik_damping: float = Field(0.01, gt=0)
+    """Damping of the least-squares IK step (m-equivalent)."""
+    nullspace_gain: float = Field(0.2, ge=0, le=1)
+    """Fraction of the posture error towards ``home`` removed per control period in the IK null space."""
+    grip_force: float = Field(10.0, gt=0)
+    """Force limit of each finger motor (N): the gripping force on a part."""
+    max_opening: float = Field(0.08, gt=0, le=0.08)
+    """Widest gripper opening (m)."""
+    pad_stiffness: float = Field(5000.0, gt=0)
+    """Contact stiffness of each finger (N/m), pad and mesh: two pads pressing 3 mm give about 30 N."""
+    pad_damping: float = Field(20.0, ge=0)
+    """Contact damping of each finger (N·s/m)."""
+    pad_radius: float = Field(0.006, gt=0, le=0.008)
+    """Radius of the spherical pad on each fingertip (m)."""
+    pad_protrusion: float = Field(0.005, gt=0, le=0.006)
+    """How far each pad reaches past the end of its finger (m)."""
+    ft: FTSensorConfig = FTSensorConfig()
+    """The wrist force/torque sensor on ``sensor_joint``."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ArmConfig":
+        if len(self.home) != len(self.arm_joints):
+            raise ValueError(f"home: {len(self.home)} positions for {len(self.arm_joints)} arm_joints")
+        if not all(np.isfinite(self.home)):
+            raise ValueError("home: positions must be finite")
+        if self.pad_protrusion > self.pad_radius:
+            raise ValueError(f"pad_protrusion: {self.pad_protrusion} m is more than pad_radius {self.pad_radius} m")
+        return self
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """A snapshot of the arm.
+
+    Attributes:
+        q: (7,) arm joint positions (rad).
+        tool_xyz: (3,) tool point, world frame (m).
+        tool_quat: (4,) tool orientation, world frame, quaternion x y z w.
+        opening: gripper opening between the pads (m).
+        q_movable: (9,) every movable joint in ``Arm.movable`` order (rad, m).
+    """
+
+    q: np.ndarray
+    tool_xyz: np.ndarray
+    tool_quat: np.ndarray
+    opening: float
+    q_movable: np.ndarray
+
+
+def down_orientation(client, yaw: float = 0.0) -> np.ndarray:
+    """Quaternion (x y z w) of a tool pointing straight down, its fingers closing along world
+    y rotated by ``yaw`` (rad) about world z."""
+    return np.array(client.getQuaternionFromEuler((np.pi, 0.0, yaw)))
+
+
+class Arm:
+    """A Panda arm built into the given client.
+
+    Args:
+        client: the world's pybullet client (a ``BulletClient``).
+        config: model, mount, motors and pads.
+        dt_ns: the physics step (ns); sets the motors' position gain.
+    """
+
+    def __init__(self, client, config: ArmConfig | None = None, dt_ns: int = 4_166_667) -> None:
+        self.client = client
+        self.config = c = config or ArmConfig()
+        self.dt_s = dt_ns * 1e-9
+        orn = client.getQuaternionFromEuler((0.0, 0.0, c.base_yaw))
+        model, self._finger_points = _model_with_pads(client, c)
+        with tempfile.TemporaryDirectory() as folder:
+            path = os.path.join(folder, "arm.urdf")
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(model)
+            self.body: int = client.loadURDF(path, basePosition=c.base_xyz, baseOrientation=orn, useFixedBase=True)
+        self.pedestal: int | None = _pedestal(client, c) if c.pedestal else None
+        joints, links, self._info = _names(client, self.body)
+        self.arm_joints = [_lookup(joints, name, "arm.arm_joints", c.urdf) for name in c.arm_joints]
+        self.finger_joints = [_lookup(joints, name, "arm.finger_joints", c.urdf) for name in c.finger_joints]
+        self.tool_link = _lookup(links, c.tool_link, "arm.tool_link", c.urdf)
+        self.sensor_joint = _lookup(joints, c.sensor_joint, "arm.sensor_joint", c.urdf)
+        self.movable = [j for j in range(len(self._info)) if self._info[j][2] != pybullet.JOINT_FIXED]
+        """Indices of every movable joint, the order pybullet's Jacobian and IK use."""
+        self._cols = np.array([self.movable.index(j) for j in self.arm_joints])
+        self._finger_cols = [self.movable.index(j) for j in self.finger_joints]
+        self.lower = np.array([self._info[j][8] for j in self.arm_joints])
+        self.upper = np.array([self._info[j][9] for j in self.arm_joints])
+        self.max_force = [self._info[j][10] for j in self.arm_joints]
+        self.home = np.array(c.home)
+        if np.any(self.home < self.lower) or np.any(self.home > self.upper):
+            raise ValueError(f"arm.home: {c.home} lies outside the joint limits of {c.urdf}")
+        self.finger_links = [_lookup(links, name, "arm.finger_links", c.urdf) for name in c.finger_links]
+        for link in self.finger_links:
+            client.changeDynamics(self.body, link, contactStiffness=c.pad_stiffness, contactDamping=c.pad_damping)
+        for j, q in zip(self.arm_joints, self.home):
+            client.resetJointState(self.body, j, float(q))
+        for j in self.finger_joints:
+            client.resetJointState(self.body, j, c.max_opening / 2)
+        w = 2 * np.pi * c.servo_frequency_hz
+        self.control_period_s = c.control_period_ms * 1e-3
+        self.position_gain = (w * self.dt_s) ** 2
+        self.velocity_gain = 2 * c.servo_damping_ratio * w * self.dt_s
+        self._sag = (1 - self.velocity_gain) / w**2
+        """Gravity sag of the servo per unit of free-fall joint acceleration (s²)."""
+        self.finger_gain = min(1.0, self.dt_s / c.finger_time_constant_s)
+        self._last_targets: np.ndarray | None = None
+        self.apply(np.concatenate([self.home, [c.max_opening]]))
+
+    # --- reading -----------------------------------------------------------------------------
+
+    def joint_positions(self) -> np.ndarray:
+        """(9,) positions of every movable joint in :attr:`movable` order (rad, m)."""
+        states = self.client.getJointStates(self.body, self.movable)
+        return np.fromiter((s[0] for s in states), dtype=float, count=len(states))
+
+    def state(self) -> ArmState:
+        """The arm's joint positions, tool pose and gripper opening now."""
+        q = self.joint_positions()
+        link = self.client.getLinkState(self.body, self.tool_link)
+        return ArmState(q[self._cols], np.array(link[4]), np.array(link[5]), float(q[self._finger_cols].sum()), q)
+
+    def fingertip_depth(self) -> float:
+        """How far (m) the lowest point of the fingers lies below the tool point along world z.
+
+        Meaningful when the tool points down. Read from the pads and the vertices of the fingers'
+        collision meshes (bounding boxes would include the collision margin, a few millimetres)."""
+        client = self.client
+        tool_z = client.getLinkState(self.body, self.tool_link)[4][2]
+        lowest = np.inf
+        for link, points in zip(self.finger_links, self._finger_points):
+            pos, orn = client.getLinkState(self.body, link)[4:6]
+            rot = np.array(client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            lowest = min(lowest, float((points @ rot.T + pos)[:, 2].min()))
+        return tool_z - lowest
+
+    def wrist_sensor(self, rng, corrupt: Corrupter = identity) -> WristFTSensor:
+        """The wrist F/T sensor on :attr:`sensor_joint`, enabled now (see :mod:`robots.ft_sensor`)."""
+        return WristFTSensor(self.client, self.body, self.sensor_joint, self.config.ft, rng, corrupt)
+
+    # --- inverse kinematics ------------------------------------------------------------------
+
+    def ik(self, xyz: np.ndarray, quat: np.ndarray, state: ArmState | None = None) -> np.ndarray:
+        """Joint targets (7,) rad that move the tool point towards ``xyz`` (world, m) with
+        orientation ``quat`` (x y z w), one damped least-squares step from the present joints.
+
+        Called once per control period on a path that moves a few millimetres per period, one step
+        is enough: the error it leaves is second order in the step. The exact null space of the
+        Jacobian pulls the posture towards ``home`` without moving the tool. Targets are clipped to the joint limits. ``state``, if given, is
+        a reading of :meth:`state` taken since the last physics step (saves reading it again).
+        """
+        c, client = self.config, self.client
+        s = state if state is not None else self.state()
+        zeros = [0.0] * len(s.q_movable)
+        lin, ang = client.calculateJacobian(self.body, self.tool_link, (0.0, 0.0, 0.0), s.q_movable.tolist(), zeros, zeros)
+        jac = np.vstack([np.asarray(lin)[:, self._cols], np.asarray(ang)[:, self._cols]])
+        err = np.concatenate([np.asarray(xyz) - s.tool_xyz, _rotation_error(np.asarray(quat), s.tool_quat)])
+        q = s.q
+        jjt = jac @ jac.T
+        step = jac.T @ np.linalg.solve(jjt + (c.ik_damping**2) * np.eye(6), err)
+        null = np.eye(len(q)) - jac.T @ np.linalg.solve(jjt, jac)
+        dq = step + c.nullspace_gain * null @ (self.home - q)
+        return np.clip(q + dq, self.lower, self.upper)
+
+    # --- acting ------------------------------------------------------------------------------
+
+    def apply(self, command: np.ndarray) -> None:
+        """Set the motors: ``command`` (8,) = 7 joint targets (rad), gripper opening (m).
+
+        The joints' target velocity is the change of target since the previous call over one
+        control period (zero on the first call). The opening is clipped to 0..max_opening; each
+        finger goes to half of it with a force limit of ``grip_force``. Targets persist in
+        pybullet until the next call."""
+        command = np.asarray(command, dtype=float)
+        if command.shape != (COMMAND_SIZE,) or not np.all(np.isfinite(command)):
+            raise ValueError(f"arm command: expected {COMMAND_SIZE} finite values (7 joints rad, opening m), got {command!r}")
+        c, client = self.config, self.client
+        targets = command[:7]
+        q = self.joint_positions().tolist()
+        zeros = [0.0] * len(q)
+        hold = np.asarray(client.calculateInverseDynamics(self.body, q, zeros, zeros))
+        mass = np.asarray(client.calculateMassMatrix(self.body, q))
+        offset = self._sag * np.linalg.solve(mass, hold)[self._cols]
+        previous = targets if self._last_targets is None else self._last_targets
+        self._last_targets = targets.copy()
+        client.setJointMotorControlArray(
+            self.body, self.arm_joints, pybullet.POSITION_CONTROL,
+            targetPositions=(targets + offset).tolist(), targetVelocities=((targets - previous) / self.control_period_s).tolist(),
+            forces=self.max_force, positionGains=[self.position_gain] * 7, velocityGains=[self.velocity_gain] * 7,
+        )
+        half = float(np.clip(command[7], 0.0, c.max_opening)) / 2
+        client.setJointMotorControlArray(
+            self.body, self.finger_joints, pybullet.POSITION_CONTROL,
+            targetPositions=[half, half], forces=[c.grip_force, c.grip_force],
+            positionGains=[self.finger_gain] * 2,
+        )
+
+
+def _rotation_error(desired: np.ndarray, actual: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) rad, world frame, that turns quaternion ``actual`` into ``desired``."""
+    x1, y1, z1, w1 = desired
+    x2, y2, z2, w2 = -actual[0], -actual[1], -actual[2], actual[3]
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    v = np.array([
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
+    if w < 0:
+        w, v = -w, -v
+    s = np.linalg.norm(v)
+    if s < 1e-12:
+        return 2.0 * v
+    return 2.0 * np.arctan2(s, w) * v / s
+
+
+def _names(client, body: int) -> tuple[dict[str, int], dict[str, int], list[tuple]]:
+    info = [client.getJointInfo(body, j) for j in range(client.getNumJoints(body))]
+    joints = {i[1].decode(): i[0] for i in info}
+    links = {i[12].decode(): i[0] for i in info}
+    return joints, links, info
+
+
+def _lookup(table: dict[str, int], name: str, key: str, model: str) -> int:
+    if name not in table:
+        raise ValueError(f"{key}: no {name!r} in {model}; it has {sorted(table)}")
+    return table[name]
+
+
+def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
+    """The arm's URDF text with a spherical pad added to each finger link's collision shapes.
+
+    The Panda's finger mesh ends in a nearly flat face, on which pybullet's contact manifold
+    keeps one to four points depending on sub-millimetre tilts, and each point carries the full
+    contact stiffness: the force of a press would jump with the point count (by 50 % between
+    240 Hz and 1 kHz in trials). A sphere touches a face at one point, so the force follows the
+    penetration alone. Each pad is centred on the end of its finger (along the link's z axis,
+    away from the hand) and reaches ``pad_protrusion`` past it. Mesh paths are made absolute so
+    the text loads from anywhere. Also returns, per finger link, points (n, 3) in the link frame
+    whose lowest bounds the finger from below: its mesh vertices and its pad's extremes.
+    """
+    path = c.urdf if os.path.isabs(c.urdf) else os.path.join(pybullet_data.getDataPath(), c.urdf)
+    if not os.path.isfile(path):
+        raise ValueError(f"arm.urdf: no model file {c.urdf!r}")
+    root = ElementTree.parse(path).getroot()
+    folder = os.path.dirname(path)
+    for mesh in root.iter("mesh"):
+        name = mesh.get("filename", "").removeprefix("package://")
+        mesh.set("filename", name if os.path.isabs(name) else os.path.join(folder, name))
+    links = {link.get("name"): link for link in root.findall("link")}
+    points = []
+    for name in c.finger_links:
+        if name not in links:
+            raise ValueError(f"arm.finger_links: no link {name!r} in {c.urdf}")
+        link = links[name]
+        vertices = _mesh_vertices(client, link)
+        tip = vertices[:, 2].max()
+        end = vertices[vertices[:, 2] >= tip - 0.001]
+        centre = np.array([end[:, 0].mean(), end[:, 1].mean(), tip + c.pad_protrusion - c.pad_radius])
+        origin = " ".join(f"{v:.6f}" for v in centre)
+        for tag in ("collision", "visual"):
+            element = ElementTree.SubElement(link, tag, name="pad")
+            ElementTree.SubElement(element, "origin", xyz=origin, rpy="0 0 0")
+            ElementTree.SubElement(ElementTree.SubElement(element, "geometry"), "sphere", radius=f"{c.pad_radius:.6f}")
+        extremes = centre + c.pad_radius * np.vstack([np.eye(3), -np.eye(3)])
+        points.append(np.vstack([vertices, extremes]))
+    return ElementTree.tostring(root, encoding="unicode"), points
+
+
+def _mesh_vertices(client, link: ElementTree.Element) -> np.ndarray:
+    """(n, 3) vertices of a URDF link's collision meshes (OBJ files), in the link frame (m)."""
+    out = []
+    for collision in link.findall("collision"):
+        mesh = collision.find("geometry/mesh")
+        if mesh is None:
+            continue
+        origin = collision.find("origin")
+        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
+        with open(mesh.get("filename"), encoding="utf-8") as f:
+            v = np.array([[float(x) for x in line.split()[1:4]] for line in f if line.startswith("v ")])
+        rot = np.array(client.getMatrixFromQuaternion(client.getQuaternionFromEuler(rpy))).reshape(3, 3)
+        out.append((v * scale) @ rot.T + xyz)
+    if not out:
+        raise ValueError(f"arm.finger_links: link {link.get('name')!r} has no collision mesh")
+    return np.vstack(out)
+
+
+def _pedestal(client, c: ArmConfig) -> int:
+    height = c.base_xyz[2]
+    if height <= 0:
+        raise ValueError(f"arm.pedestal: the base at z = {height} m leaves no room for a pedestal; set pedestal: false")
+    half = [c.pedestal_size[0] / 2, c.pedestal_size[1] / 2, height / 2]
+    shape = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+    visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=PEDESTAL_COLOR)
+    return client.createMultiBody(
+        baseMass=0.0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
+        basePosition=(c.base_xyz[0], c.base_xyz[1], height / 2),
+    )

@@ -1,0 +1,149 @@
+"""The wrist force/torque sensor: pybullet's joint reaction wrench, turned into raw device counts.
+
+Frame and sign. The sensor sits on a fixed joint between the flange and the tool (on the Panda,
+``panda_hand_joint``). Its frame is the tool-side link frame of that joint (the hand frame: origin
+on the flange, z along the tool axis pointing away from the arm, towards the fingertips). The
+wrench is the load the tool puts on the sensor, which in equilibrium is the sum of what the
+environment exerts on the tool, gravity included: force in N, torque in N·m about the frame's
+origin. Hanging at rest with the tool pointing down, the tool's weight reads as positive Fz;
+pressing the fingertips down on a part pushes the tool back towards the arm, so Fz falls, through
+zero and below when the push exceeds the tool's weight (the UCI LP "obstruction" instances read
+Fz in the negative hundreds). pybullet reports the opposite (the force the parent link exerts on
+the child, torque about the child's centre of mass); :meth:`WristFTSensor.wrench` converts.
+
+Device model. ``counts = round(wrench / resolution + bias + noise)``, saturated at
+``±saturation_counts``: the integer counts the UCI Robot Execution Failures files record, one
+line of six (Fx Fy Fz Tx Ty Tz) every 21 ms. Calibration against LP1: the real "normal"
+instances rest near Fx, Fy = -1, Fz = +60 to +63, Tx = -3, Ty = -1, Tz = 0 counts, with a
+within-window spread of about 0.3 (Fx, Fy), 1 (Fz) and 0.5 (Tx, Ty) counts in the quietest
+windows. The Panda's hand and fingers weigh 1.01 kg = 9.91 N, so a force resolution of
+0.165 N/count puts them at Fz = +60 at rest; the other channels' rest values are the bias.
+The torque resolution, 0.0165 N·m/count, is the force resolution over a 0.1 m lever: a lateral
+push on the fingertips then reads about as many counts in torque as in force, as in the LP
+collision instances. The noise is white, drawn from the sensor's own generator.
+
+pybullet returns an all-zero reaction wrench for a joint whose sensor was never enabled, which
+looks exactly like a dead sensor. The sensor is enabled when it is built, and every reading
+checks it: an exactly zero wrench (which a loaded tool never gives) raises
+:class:`FTSensorError`. pybullet computes reaction wrenches during a physics step, so sample only
+after the world has stepped at least once.
+
+Sampling: ``sample(t_ns)`` is called by the cell every ``period_ms``; the cell turns the period
+into whole physics steps with ``cell.config.period_steps`` (21 ms is 21 steps at 1 kHz; at 240 Hz
+it is not a whole number of steps, and 20.833 ms = 5 steps is the nearest).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from robots.config import Strict
+from robots.sensors import Corrupter, Reading, identity
+
+__all__ = ["CHANNELS", "FTSensorConfig", "FTSensorError", "WristFTSensor"]
+
+CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
+"""The six channels, in the order of the UCI LP files and of every wrench array here."""
+
+Six = tuple[float, float, float, float, float, float]
+
+
+class FTSensorError(RuntimeError):
+    """The F/T sensor is not delivering (its pybullet sensor is disabled)."""
+
+
+class FTSensorConfig(Strict):
+    """Device model of the wrist F/T sensor (counts unless named)."""
+
+    period_ms: float = Field(21.0, gt=0)
+    """Sampling period (ms): 21 ms gives the LP window of 15 samples over 315 ms."""
+    force_resolution: float = Field(0.165, gt=0)
+    """N per count on Fx, Fy, Fz."""
+    torque_resolution: float = Field(0.0165, gt=0)
+    """N·m per count on Tx, Ty, Tz."""
+    bias_counts: Six = (-1.0, -1.0, 0.0, -3.0, -1.0, 0.0)
+    """Offset added to every channel (counts)."""
+    noise_std_counts: Six = (0.3, 0.3, 1.0, 0.4, 0.5, 0.2)
+    """Standard deviation of the white noise on each channel (counts)."""
+    saturation_counts: int = Field(4095, gt=0)
+    """Readings are clipped to ± this (counts)."""
+
+    @property
+    def resolution(self) -> np.ndarray:
+        """(6,) N or N·m per count, channel by channel."""
+        return np.array([self.force_resolution] * 3 + [self.torque_resolution] * 3)
+
+
+class WristFTSensor:
+    """A six-axis force/torque sensor on a fixed joint: ``sample(t_ns)`` -> ``arm/wrench``.
+
+    Args:
+        client: the world's pybullet client.
+        body: the body that carries the sensor joint.
+        joint: index of the sensor joint (look it up by name, e.g. ``Arm.sensor_joint``).
+        config: the device model.
+        rng: this sensor's generator (``world.generator("arm/wrench")``).
+        corrupt: the fault layer's slot.
+    """
+
+    stream = "arm/wrench"
+
+    def __init__(self, client, body: int, joint: int, config: FTSensorConfig | None = None,
+                 rng: np.random.Generator | None = None, corrupt: Corrupter = identity) -> None:
+        if rng is None:
+            raise ValueError("WristFTSensor needs its own numpy Generator (world.generator('arm/wrench'))")
+        if not 0 <= joint < client.getNumJoints(body):
+            raise ValueError(f"WristFTSensor: body {body} has no joint {joint}")
+        self.client, self.body, self.joint = client, body, joint
+        self.config = c = config or FTSensorConfig()
+        self.rng = rng
+        self.corrupt = corrupt
+        self.name = client.getJointInfo(body, joint)[1].decode()
+        client.enableJointForceTorqueSensor(body, joint, True)
+        # pybullet reports the wrench at the child link's centre of mass, in its inertial frame.
+        dyn = client.getDynamicsInfo(body, joint)
+        self._com = np.array(dyn[3])
+        self._rot = np.array(client.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
+        self._resolution = c.resolution
+        self._bias = np.array(c.bias_counts)
+        self._noise = np.array(c.noise_std_counts)
+
+    def raw(self) -> np.ndarray:
+        """(6,) pybullet's reaction wrench as it reports it (force on the child, N; torque about its
+        centre of mass, N·m; child inertial frame). Raises FTSensorError when all zero."""
+        raw = np.array(self.client.getJointState(self.body, self.joint)[2])
+        if not raw.any():
+            raise FTSensorError(
+                f"arm/wrench: joint {self.name!r} reads an all-zero wrench: its force/torque sensor is not "
+                "enabled (enableJointForceTorqueSensor), or the world has not stepped since it was built"
+            )
+        return raw
+
+    def wrench(self) -> np.ndarray:
+        """(6,) Fx Fy Fz (N), Tx Ty Tz (N·m): the load of the tool on the sensor, sensor frame,
+        torque about the frame's origin (see the module docstring)."""
+        raw = self.raw()
+        force = self._rot @ raw[:3]
+        torque = self._rot @ raw[3:] + np.cross(self._com, force)
+        return -np.concatenate([force, torque])
+
+    def to_counts(self, wrench: np.ndarray) -> np.ndarray:
+        """Noise-free device reading (6,) of a wrench (6,) N, N·m: whole counts, bias included."""
+        s = self.config.saturation_counts
+        return np.clip(np.rint(np.asarray(wrench) / self._resolution + self._bias), -s, s)
+
+    def to_wrench(self, counts: np.ndarray) -> np.ndarray:
+        """The wrench (..., 6) N, N·m that counts (..., 6) stand for, bias removed."""
+        return (np.asarray(counts, dtype=float) - self._bias) * self._resolution
+
+    def counts(self) -> np.ndarray:
+        """A healthy reading now: (6,) whole counts (float) Fx Fy Fz Tx Ty Tz."""
+        s = self.config.saturation_counts
+        noisy = self.wrench() / self._resolution + self._bias + self._noise * self.rng.standard_normal(6)
+        return np.clip(np.rint(noisy), -s, s)
+
+    def sample(self, t_ns: int) -> Reading:
+        """One reading of ``arm/wrench`` at simulated time ``t_ns``: (6,) counts, sensor frame."""
+        true = self.counts()
+        return Reading(self.stream, t_ns, true, self.corrupt(true, t_ns))

@@ -1,0 +1,350 @@
+"""Cartesian skills of the arm: speed-limited straight-line segments, and the grasp approach.
+
+A :class:`CartesianPath` runs a list of :class:`Segment`s. Each segment moves the tool point in
+a straight line, world frame, from where the previous segment ended to its goal, speeding up and
+slowing down at the arm's ``max_accel`` and cruising at the segment's speed (at most the arm's
+``max_speed``), turning the tool to the goal orientation on the way,
+sets the gripper opening, then holds for ``dwell_s``. The path is a function of time: at each
+control period :meth:`CartesianPath.plan` evaluates the desired tool pose at ``t_ns`` and returns
+the arm command (7 joint targets from one IK step, the gripper opening); it never steps physics
+and has no other side effect than advancing its own phase. A segment ends once its motion and
+dwell are over and the tool is within ``tolerance`` of the goal, or ``timeout_s`` later if
+something (a part, an obstacle) keeps it away; its record says which.
+
+The grasp approach (:class:`GraspApproach`) is a path built per part: ``pregrasp`` (open, above
+the part at ``pregrasp_height``), ``approach`` (straight down at ``approach_speed`` until the
+pads straddle the part), ``grasp`` (close the fingers, force-limited), then ``release`` (open)
+and ``retreat`` (back up to the pre-grasp pose), so that approaches can follow one another. A
+grasp is made when the fingers, closed on the part, stay apart by at least ``min_grip_fraction``
+of the part's width. The approach is compliant through the arm (motor time constant, see
+:mod:`robots.arm`) and the finger pads' contact stiffness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from pydantic import Field
+
+from robots.arm import COMMAND_SIZE, Arm, ArmState, down_orientation
+from robots.config import Strict
+
+__all__ = [
+    "CartesianPath",
+    "GraspApproach",
+    "GraspConfig",
+    "GraspTarget",
+    "Segment",
+    "SegmentRecord",
+    "press_path",
+    "slerp",
+    "trapezoid",
+    "trapezoid_duration",
+]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One straight-line move of the tool point.
+
+    Attributes:
+        name: phase name (``pregrasp``, ``approach``...).
+        goal: (3,) tool point at the end, world frame (m).
+        quat: (4,) tool orientation at the end, world frame (x y z w).
+        speed: speed along the line (m/s).
+        opening: gripper opening during the segment (m).
+        dwell_s: time to hold at the goal once there (s).
+    """
+
+    name: str
+    goal: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    speed: float
+    opening: float
+    dwell_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SegmentRecord:
+    """How a segment went.
+
+    Attributes:
+        name: the segment's phase name.
+        index: its place in the path.
+        t_start_ns, t_end_ns: simulated times it started and ended (ns).
+        reached: the tool ended within tolerance of the goal (False: timed out).
+        state: the arm when the segment ended.
+    """
+
+    name: str
+    index: int
+    t_start_ns: int
+    t_end_ns: int
+    reached: bool
+    state: ArmState
+
+
+class CartesianPath:
+    """Runs segments in order; ``plan(t_ns)`` gives the arm command of the present control period.
+
+    Args:
+        arm: the arm to command.
+        segments: the moves, in order.
+        tolerance: distance (m) from the goal at which a segment counts as reached.
+        timeout_s: how long after its motion and dwell a segment waits for the tool to arrive (s).
+    """
+
+    def __init__(self, arm: Arm, segments: Sequence[Segment], tolerance: float = 0.003, timeout_s: float = 1.0) -> None:
+        if not segments:
+            raise ValueError("a Cartesian path needs at least one segment")
+        limit = arm.config.max_speed
+        for s in segments:
+            if not 0 < s.speed <= limit:
+                raise ValueError(f"segment {s.name!r}: speed {s.speed} m/s must lie in (0, arm.max_speed = {limit}]")
+        self.arm = arm
+        self.accel = arm.config.max_accel
+        self.segments = tuple(segments)
+        self.tolerance = tolerance
+        self.timeout_ns = round(timeout_s * 1e9)
+        self.records: list[SegmentRecord] = []
+        self._index = 0
+        self._t0: int | None = None
+        self._start: np.ndarray | None = None
+        self._start_quat: np.ndarray | None = None
+        self._last = np.concatenate([arm.home, [arm.config.max_opening]])
+        self._lookahead_ns = round(arm.config.control_period_ms * 1e6 / 2)
+        """Targets are the desired pose half a control period ahead: the middle of the period they hold for."""
+
+    @property
+    def done(self) -> bool:
+        """Every segment has ended."""
+        return self._index >= len(self.segments)
+
+    @property
+    def phase(self) -> str:
+        """Name of the segment under way (``done`` after the last)."""
+        return "done" if self.done else self.segments[self._index].name
+
+    @property
+    def index(self) -> int:
+        """Index of the segment under way (``len(segments)`` when done)."""
+        return self._index
+
+    def desired_pose(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """Tool point (3,) m, orientation (4,) and fraction of the line covered, at ``t_ns``
+        in the segment under way (which must have started)."""
+        seg = self.segments[self._index]
+        goal = np.asarray(seg.goal)
+        length = float(np.linalg.norm(goal - self._start))
+        elapsed = (t_ns - self._t0) * 1e-9
+        frac = 1.0 if length == 0 else trapezoid(length, seg.speed, self.accel, elapsed) / length
+        quat = slerp(self._start_quat, np.asarray(seg.quat), frac)
+        return self._start + frac * (goal - self._start), quat, frac
+
+    def plan(self, t_ns: int) -> np.ndarray:
+        """The arm command (8,) for the control period starting at ``t_ns``: 7 joint targets (rad)
+        and the gripper opening (m). After the last segment it holds the last command."""
+        if self.done:
+            return self._last
+        state = self.arm.state()
+        if self._t0 is None:
+            self._begin(t_ns, state.tool_xyz, state.tool_quat)
+        self._advance(t_ns, state)
+        if self.done:
+            return self._last
+        seg = self.segments[self._index]
+        xyz, quat, _ = self.desired_pose(t_ns + self._lookahead_ns)
+        command = np.empty(COMMAND_SIZE)
+        command[:7] = self.arm.ik(xyz, quat, state)
+        command[7] = seg.opening
+        self._last = command
+        return command
+
+    def _begin(self, t_ns: int, xyz: np.ndarray, quat: np.ndarray) -> None:
+        self._t0, self._start, self._start_quat = t_ns, np.asarray(xyz, dtype=float), np.asarray(quat, dtype=float)
+
+    def _advance(self, t_ns: int, state: ArmState) -> None:
+        """End the segment under way (and any that follow at once) when its time is up."""
+        while not self.done:
+            seg = self.segments[self._index]
+            goal = np.asarray(seg.goal)
+            motion_ns = round(trapezoid_duration(float(np.linalg.norm(goal - self._start)), seg.speed, self.accel) * 1e9)
+            over_ns = t_ns - self._t0 - motion_ns - round(seg.dwell_s * 1e9)
+            if over_ns < 0:
+                return
+            reached = float(np.linalg.norm(state.tool_xyz - goal)) <= self.tolerance
+            if not reached and over_ns < self.timeout_ns:
+                return
+            self.records.append(SegmentRecord(seg.name, self._index, self._t0, t_ns, reached, state))
+            self._index += 1
+            self._begin(t_ns, goal, np.asarray(seg.quat))
+
+
+class GraspConfig(Strict):
+    """The grasp approach: heights, speeds and timings (m, m/s, s)."""
+
+    pregrasp_height: float = Field(0.10, gt=0)
+    """Tool point above the part's top face at pre-grasp (m)."""
+    grasp_depth: float = Field(0.02, gt=0)
+    """Tool point (between the pads) below the part's top face when the fingers close (m)."""
+    transit_speed: float = Field(0.2, gt=0)
+    """Speed to the pre-grasp pose and back up (m/s)."""
+    approach_speed: float = Field(0.05, gt=0)
+    """Speed of the straight approach down to the part (m/s)."""
+    opening_margin: float = Field(0.03, ge=0)
+    """The open gripper is wider than the part by this (m), capped at the arm's max_opening."""
+    grasp_time_s: float = Field(0.4, ge=0)
+    """Time for the fingers to close on the part (s)."""
+    release_time_s: float = Field(0.3, ge=0)
+    """Time for the fingers to open before retreating (s)."""
+    tolerance: float = Field(0.004, gt=0)
+    """Distance from a segment's goal that counts as reached (m)."""
+    timeout_s: float = Field(1.0, gt=0)
+    """How long a segment waits past its schedule for the tool to arrive (s)."""
+    min_grip_fraction: float = Field(0.5, gt=0, le=1)
+    """A grasp is made when the closed fingers stay at least this fraction of the part's width apart."""
+
+
+@dataclass(frozen=True)
+class GraspTarget:
+    """A part to grasp.
+
+    Attributes:
+        name: the part's name.
+        top: (3,) centre of the part's top face, world frame (m).
+        width: the part's width across the fingers (m).
+        yaw: rotation of the part about world z (rad); the fingers close across it.
+    """
+
+    name: str
+    top: tuple[float, float, float]
+    width: float
+    yaw: float = 0.0
+
+
+class GraspApproach:
+    """Pre-grasp, approach, grasp, release, retreat, for each target in turn.
+
+    ``plan(t_ns)`` -> (8,) arm command; ``phase`` names the segment under way; ``done`` when
+    every target has been approached; ``grasps`` lists, per target approached so far, whether the
+    grasp was made.
+    """
+
+    PHASES = ("pregrasp", "approach", "grasp", "release", "retreat")
+
+    def __init__(self, arm: Arm, targets: Sequence[GraspTarget], config: GraspConfig | None = None) -> None:
+        self.arm = arm
+        self.config = c = config or GraspConfig()
+        self.targets = tuple(targets)
+        if not self.targets:
+            raise ValueError("a grasp approach needs at least one target")
+        segments = []
+        for target in self.targets:
+            segments.extend(self._segments(target))
+        self.path = CartesianPath(arm, segments, tolerance=c.tolerance, timeout_s=c.timeout_s)
+
+    def _segments(self, target: GraspTarget) -> list[Segment]:
+        c, arm = self.config, self.arm
+        if target.width >= arm.config.max_opening:
+            raise ValueError(f"part {target.name!r}: {target.width} m is wider than the gripper opens ({arm.config.max_opening} m)")
+        x, y, z = target.top
+        quat = tuple(down_orientation(arm.client, target.yaw))
+        above = (x, y, z + c.pregrasp_height)
+        at = (x, y, z - c.grasp_depth)
+        open_ = min(arm.config.max_opening, target.width + c.opening_margin)
+        return [
+            Segment("pregrasp", above, quat, c.transit_speed, open_),
+            Segment("approach", at, quat, c.approach_speed, open_),
+            Segment("grasp", at, quat, c.approach_speed, 0.0, c.grasp_time_s),
+            Segment("release", at, quat, c.approach_speed, open_, c.release_time_s),
+            Segment("retreat", above, quat, c.transit_speed, open_),
+        ]
+
+    @property
+    def done(self) -> bool:
+        return self.path.done
+
+    @property
+    def phase(self) -> str:
+        """The phase under way: one of :attr:`PHASES`, or ``done``."""
+        return self.path.phase
+
+    @property
+    def target(self) -> GraspTarget | None:
+        """The target being approached (None when done)."""
+        if self.done:
+            return None
+        return self.targets[self.path.index // len(self.PHASES)]
+
+    @property
+    def grasps(self) -> list[bool]:
+        """Per target whose grasp phase has ended: the fingers closed on the part."""
+        out = []
+        for record in self.path.records:
+            if record.name == "grasp":
+                target = self.targets[record.index // len(self.PHASES)]
+                out.append(record.state.opening >= self.config.min_grip_fraction * target.width)
+        return out
+
+    def plan(self, t_ns: int) -> np.ndarray:
+        """The arm command (8,) for the control period starting at ``t_ns`` (see CartesianPath.plan)."""
+        return self.path.plan(t_ns)
+
+
+def press_path(arm: Arm, top: tuple[float, float, float], depth: float, speed: float = 0.01,
+               clearance: float = 0.01, hold_s: float = 0.5, transit_speed: float = 0.1) -> CartesianPath:
+    """Closed fingers pressed straight down on a surface: ``above`` (fingertips ``clearance`` m over
+    ``top``, world frame), ``press`` (down at ``speed`` m/s until the fingertips would be ``depth`` m
+    below ``top``), ``hold`` (for ``hold_s`` s). The compliant pads stop the fingertips short of the
+    commanded depth; the contact force then follows pad stiffness times penetration.
+
+    The fingertips' depth below the tool point is read now, so call it with the tool pointing down
+    (the ready posture does)."""
+    tip = arm.fingertip_depth()
+    x, y, z = top
+    quat = tuple(down_orientation(arm.client, 0.0))
+    return CartesianPath(arm, [
+        Segment("above", (x, y, z + tip + clearance), quat, transit_speed, 0.0, 0.3),
+        Segment("press", (x, y, z + tip - depth), quat, speed, 0.0),
+        Segment("hold", (x, y, z + tip - depth), quat, speed, 0.0, hold_s),
+    ], tolerance=depth + 0.01)
+
+
+def trapezoid(length: float, speed: float, accel: float, t: float) -> float:
+    """Distance (m) covered after ``t`` s along a ``length`` m line, starting and ending at rest,
+    accelerating at ``accel`` m/s² up to ``speed`` m/s (or less, if the line is short)."""
+    peak = min(speed, float(np.sqrt(length * accel)))
+    ramp = peak / accel
+    cruise = (length - peak * ramp) / peak
+    if t <= 0:
+        return 0.0
+    if t < ramp:
+        return 0.5 * accel * t * t
+    if t < ramp + cruise:
+        return 0.5 * peak * ramp + peak * (t - ramp)
+    left = 2 * ramp + cruise - t
+    return length if left <= 0 else length - 0.5 * accel * left * left
+
+
+def trapezoid_duration(length: float, speed: float, accel: float) -> float:
+    """Time (s) the :func:`trapezoid` profile takes to cover ``length`` m."""
+    if length <= 0:
+        return 0.0
+    peak = min(speed, float(np.sqrt(length * accel)))
+    return peak / accel + length / peak
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, frac: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (x y z w), ``frac`` in [0, 1]."""
+    if frac >= 1.0:
+        return q1
+    dot = float(np.dot(q0, q1))
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = q0 + frac * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = np.arccos(dot)
+    return (np.sin((1 - frac) * theta) * q0 + np.sin(frac * theta) * q1) / np.sin(theta)

@@ -1,0 +1,141 @@
+"""The arm and its grasp approach: build by name, IK, the speed limit, and the phases of a grasp
+at stations s1 and s2."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
+from cell.errors import ConfigError
+from cell.world import World
+from robots.arm import Arm, ArmConfig, down_orientation
+from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
+
+BLOCK = 0.05
+
+
+def _targets(world: World, stations: tuple[str, ...]) -> list[GraspTarget]:
+    out = []
+    for name in stations:
+        x, y, z = world.layout.stations[name]
+        out.append(GraspTarget(f"at_{name}", (x, y, z + BLOCK), BLOCK))
+    return out
+
+
+def _run(world: World, arm: Arm, skill, max_s: float = 30.0, every=None) -> None:
+    steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
+    while not skill.done and world.t_ns < max_s * 1e9:
+        if world.tick % steps == 0:
+            arm.apply(skill.plan(world.t_ns))
+            if every is not None:
+                every(world, arm, skill)
+        world.step()
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ValidationError, match="gripper"):
+        ArmConfig(gripper="wsg50")
+    with pytest.raises(ValidationError, match="max_speed"):
+        ArmConfig(max_speed=-0.1)
+    with pytest.raises(ValidationError, match="home"):
+        ArmConfig(home=(0.0, 0.0))
+    with World(seed=0) as world:
+        with pytest.raises(ValueError, match=r"arm\.sensor_joint: no 'wrist_ft'"):
+            Arm(world.client, ArmConfig(sensor_joint="wrist_ft"), world.dt_ns)
+        with pytest.raises(ValueError, match=r"arm\.finger_links: no link 'pad'"):
+            Arm(world.client, ArmConfig(finger_links=("pad", "panda_rightfinger")), world.dt_ns)
+        with pytest.raises(ValueError, match=r"arm\.home: .* outside the joint limits"):
+            Arm(world.client, ArmConfig(home=(0.0, -0.785, 0.0, 0.5, 0.0, 1.571, 0.785)), world.dt_ns)
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=240)), seed=0) as world:
+        with pytest.raises(ConfigError, match=r"arm\.control_period_ms"):
+            period_steps(10.0, world.dt_ns, "arm.control_period_ms")
+
+
+def test_joints_are_found_by_name():
+    with World(seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        names = [world.client.getJointInfo(arm.body, j)[1].decode() for j in arm.arm_joints]
+        assert names == list(arm.config.arm_joints)
+        assert world.client.getJointInfo(arm.body, arm.sensor_joint)[1] == b"panda_hand_joint"
+        np.testing.assert_allclose(arm.state().q, arm.config.home, atol=1e-9)
+
+
+def test_apply_rejects_malformed_commands():
+    with World(seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        with pytest.raises(ValueError, match="arm command"):
+            arm.apply(np.zeros(7))
+        with pytest.raises(ValueError, match="arm command"):
+            arm.apply(np.array([0.0] * 7 + [np.nan]))
+
+
+@pytest.mark.parametrize("rate_hz", [240, 1000])
+def test_ik_holds_a_pose_at_any_rate(rate_hz):
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=rate_hz)), seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        goal, quat = np.array([0.55, 0.15, 0.55]), down_orientation(world.client, 0.3)
+        path = CartesianPath(arm, [Segment("hold", tuple(goal), tuple(quat), 0.2, 0.02, 1.5)])
+        _run(world, arm, path)
+        state = arm.state()
+    assert np.linalg.norm(state.tool_xyz - goal) < 0.001
+    angle = 2 * np.arccos(min(1.0, abs(float(np.dot(state.tool_quat, quat)))))
+    assert angle < 0.01
+    assert state.opening == pytest.approx(0.02, abs=0.002)
+
+
+def test_segments_respect_the_speed_limit():
+    with World(seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        with pytest.raises(ValueError, match="max_speed"):
+            CartesianPath(arm, [Segment("fast", (0.5, 0.0, 0.6), (1.0, 0.0, 0.0, 0.0), 0.5, 0.08)])
+        with pytest.raises(ValueError, match="wider than the gripper"):
+            GraspApproach(arm, [GraspTarget("big", (0.55, 0.0, 0.45), 0.09)])
+        speeds, last = [], []
+
+        def record(world, arm, skill):
+            xyz = arm.state().tool_xyz
+            if last:
+                speeds.append(np.linalg.norm(xyz - last[-1]) / (arm.config.control_period_ms * 1e-3))
+            last.append(xyz)
+
+        config = GraspConfig(transit_speed=0.15, approach_speed=0.04)
+        _run(world, arm, GraspApproach(arm, _targets(world, ("s1",)), config), every=record)
+    assert max(speeds) <= 0.15 * 1.1, f"tool speed up to {max(speeds):.3f} m/s for a 0.15 m/s limit"
+    assert max(speeds) >= 0.15 * 0.8, "the transit runs near its speed"
+
+
+def test_grasp_approach_at_both_stations():
+    layout = LayoutConfig(parts=(PartConfig(name="block1", station="s1"), PartConfig(name="block2", station="s2")))
+    with World(WorldConfig(layout=layout), seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        skill = GraspApproach(arm, _targets(world, ("s1", "s2")))
+        seen = []
+
+        def phases(world, arm, skill):
+            if not seen or seen[-1] != (skill.phase, skill.target):
+                seen.append((skill.phase, skill.target))
+
+        _run(world, arm, skill, every=phases)
+        parts = {name: np.array(world.client.getBasePositionAndOrientation(body)[0]) for name, body in world.layout.parts.items()}
+        stations = world.layout.stations
+    assert skill.done and skill.phase == "done"
+    names = [r.name for r in skill.path.records]
+    assert names == list(GraspApproach.PHASES) * 2
+    assert all(r.reached for r in skill.path.records), [(r.name, r.reached) for r in skill.path.records]
+    assert [p for p, _ in seen] == list(GraspApproach.PHASES) * 2 + ["done"]
+    assert skill.grasps == [True, True]
+    for record in skill.path.records:
+        if record.name == "grasp":
+            assert BLOCK * 0.8 < record.state.opening < BLOCK * 1.1
+    for part, station in (("block1", "s1"), ("block2", "s2")):
+        assert np.linalg.norm(parts[part][:2] - np.array(stations[station][:2])) < 0.01, "parts stay on their stations"
+
+
+def test_grasp_on_an_empty_station_is_not_made():
+    with World(seed=0) as world:  # the default layout has no part at s2
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        skill = GraspApproach(arm, _targets(world, ("s2",)), GraspConfig(release_time_s=0.1))
+        _run(world, arm, skill)
+    assert skill.grasps == [False]
