@@ -17,7 +17,8 @@ sensor where         heading   position on body
 7      back-left     +170       +158
 ====== ============ ========= =================
 
-Each sensor sits on the rim of the body at mid-height. Its distance to the nearest surface in a
+Each sensor sits on the rim of the body at mid-height, in the body's sensor groove (see
+:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`). Its distance to the nearest surface in a
 cone (``rays_per_sensor`` rays spread over ±``cone_half_angle_deg``; the nearest hit counts) is
 measured with ONE ``rayTestBatch`` per update for all sensors, cast in the robot's frame.
 
@@ -64,7 +65,9 @@ CALIBRATION: tuple[tuple[float, int], ...] = (
 
 MAX_COUNTS = 1023
 _GRID_MM = 0.05
-"""Resolution of the precomputed curve (mm); linear interpolation in between."""
+"""Resolution of the precomputed curve (mm); a distance reads the nearest grid point."""
+_NOISE_BLOCK = 256
+"""Readings' worth of noise drawn from the generator at a time."""
 
 
 class IRConfig(Strict):
@@ -154,7 +157,7 @@ class IRRing:
         self.floor = rng.uniform(*c.ambient_counts, size=n)
         """Each sensor's ambient floor ((8,) counts)."""
         rim = robot.config.body_diameter / 2
-        z = robot.config.ground_clearance + robot.config.body_height / 2 - robot.config.wheel_radius
+        z = robot.config.body_centre_z
         self._start_offset = 0.0005
         """Rays start this far (m) along their direction from the rim, clear of the body."""
         spread = np.linspace(-c.cone_half_angle_deg, c.cone_half_angle_deg, k) if k > 1 else np.zeros(1)
@@ -176,8 +179,11 @@ class IRRing:
         grid = np.arange(0.0, c.max_range_m * 1e3 + _GRID_MM, _GRID_MM)
         self._table = np.stack([calibration_curve(c, f, grid) for f in self.floor])
         """Noise-free counts of each sensor on a 0.05 mm grid of distances ((8, G))."""
+        self._table_lists = self._table.tolist()
         self._rows = np.arange(n)
         self._top_index = len(grid) - 1
+        self._noise: list[list[float]] = []
+        self._noise_row = 0
 
     def distances(self) -> np.ndarray:
         """Distance from each sensor to the nearest surface in its cone ((8,) m; max_range_m if none).
@@ -197,14 +203,35 @@ class IRRing:
         where it is steepest, well inside the noise; exact at the calibration distances).
         """
         index = np.minimum(np.rint(np.asarray(distance_m) * (1e3 / _GRID_MM)).astype(np.intp), self._top_index)
+        # (counts() reads the same grid point: Python's round and numpy's rint both round half to even.)
         return self._table[self._rows, index]
 
     def counts(self) -> np.ndarray:
-        """A healthy reading now: calibration curve, noise, whole counts in 0..1023 ((8,) float)."""
-        c = self.config
-        mean = self.expected(self.distances())
-        noisy = mean + self.rng.standard_normal(mean.shape) * (c.noise_std_counts + c.noise_rel * mean)
-        return np.minimum(np.maximum(np.rint(noisy), 0.0), float(MAX_COUNTS))
+        """A healthy reading now: calibration curve, noise, whole counts in 0..1023 ((8,) float).
+
+        The same as ``expected(distances())`` plus noise, written as one plain loop over the
+        sensors: for eight values that is several times cheaper than a chain of numpy calls.
+        """
+        hits = self._ray_batch(self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1)
+        n, k = self._shape
+        noise = self._next_noise()
+        start, length, scale, top = self._start_offset, self._length_m, 1e3 / _GRID_MM, self._top_index
+        a, b, tables = self.config.noise_std_counts, self.config.noise_rel, self._table_lists
+        out = []
+        for i in range(n):
+            frac = hits[i][2] if k == 1 else min(h[2] for h in hits[i * k:(i + 1) * k])
+            mean = tables[i][min(round((start + frac * length) * scale), top)]
+            out.append(min(max(round(mean + noise[i] * (a + b * mean)), 0), MAX_COUNTS))
+        return np.array(out, dtype=float)
+
+    def _next_noise(self) -> list[float]:
+        """Standard normal draws for one reading ((8,)), taken from blocks drawn ahead."""
+        if self._noise_row == len(self._noise):
+            self._noise = self.rng.standard_normal((_NOISE_BLOCK, self._shape[0])).tolist()
+            self._noise_row = 0
+        row = self._noise[self._noise_row]
+        self._noise_row += 1
+        return row
 
     def sample(self, t_ns: int) -> Reading:
         """One reading of ``agv/ir`` at simulated time ``t_ns``: (8,) counts, 0 far .. 1023 near."""

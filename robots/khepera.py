@@ -92,6 +92,12 @@ class KheperaConfig(Strict):
     """Body height (m)."""
     ground_clearance: float = Field(0.003, gt=0)
     """Gap between the floor and the underside of the body (m)."""
+    sensor_groove_height: float = Field(0.010, ge=0)
+    """Height of the groove round the body at the IR sensors' height (m), see sensor_groove_depth."""
+    sensor_groove_depth: float = Field(0.005, ge=0)
+    """Depth of that groove (m). Bullet's ray test is slow for rays that start next to a convex
+    surface; the groove keeps the IR rays 5 mm clear of the body, which makes an IR update about
+    three times cheaper. Walls and obstacles taller than the groove meet the full rim."""
     body_mass: float = Field(0.070, gt=0)
     """Mass of the body without wheels (kg); with the wheels the robot weighs ~80 g."""
     wheel_diameter: float = Field(0.015, gt=0)
@@ -133,7 +139,14 @@ class KheperaConfig(Strict):
             raise ValueError("axle_width + wheel_diameter must fit inside body_diameter")
         if self.caster_offset + self.caster_radius > self.body_diameter / 2:
             raise ValueError("caster_offset + caster_radius must fit inside the body radius")
+        if self.sensor_groove_height >= self.body_height or self.sensor_groove_depth >= self.body_diameter / 4:
+            raise ValueError("sensor_groove_height must be below body_height and sensor_groove_depth below a quarter of body_diameter")
         return self
+
+    @property
+    def body_centre_z(self) -> float:
+        """Height of the body's centre (and of the IR ring) in the robot frame (m)."""
+        return self.ground_clearance + self.body_height / 2 - self.wheel_radius
 
     @property
     def wheel_radius(self) -> float:
@@ -261,11 +274,13 @@ class Encoders:
         self.robot = robot
         self.corrupt = corrupt
         self._pulses_per_rad = robot.config.wheel_radius / PULSE_M
+        self._joint_states = robot.client.getJointStates
 
     def counts(self) -> np.ndarray:
         """The true counts now ((2,) whole pulses, float64)."""
-        left, right = self.robot.wheel_angles() * self._pulses_per_rad
-        return np.array([math.floor(left), math.floor(right)], dtype=float)
+        k = self._pulses_per_rad
+        left, right = self._joint_states(self.robot.body, self.robot.wheel_joints)
+        return np.array([math.floor(left[0] * k), math.floor(right[0] * k)], dtype=float)
 
     def sample(self, t_ns: int) -> Reading:
         """One reading of ``agv/encoders`` at simulated time ``t_ns``."""
@@ -275,10 +290,10 @@ class Encoders:
 
 @dataclass
 class _Move:
-    start: np.ndarray
-    """Target counts at the move's start ((2,) pulses)."""
-    increment: np.ndarray
-    """Pulses to add to each wheel ((2,))."""
+    start: tuple[float, float]
+    """Target counts at the move's start (pulses, left and right)."""
+    increment: tuple[float, float]
+    """Pulses to add to each wheel (left, right)."""
     length: float
     """The larger |increment| (pulses): the profile runs along it."""
     duration: float
@@ -305,8 +320,8 @@ class PositionController:
 
     def __init__(self, config: KheperaConfig, counts: np.ndarray) -> None:
         self.config = config
-        self.target = np.array(counts, dtype=float).reshape(2)
-        """Where the wheels are to be at the end of the current move ((2,) pulses)."""
+        left, right = (float(v) for v in counts)
+        self._target = (left, right)
         self._move: _Move | None = None
         self._period_s = config.control_period_ms * 1e-3
         p = config.position
@@ -315,23 +330,32 @@ class PositionController:
         self._pulse_per_s_to_units = PULSE_M / SPEED_UNIT_MPS
 
     @property
+    def target(self) -> np.ndarray:
+        """Where the wheels are to be at the end of the current move ((2,) pulses)."""
+        return np.array(self._target)
+
+    @property
     def done(self) -> bool:
         """No move under way."""
         return self._move is None
 
     def start(self, increment: np.ndarray) -> None:
         """Begin a move of ``increment`` ((2,) pulses, left and right) from the current target."""
-        inc = np.asarray(increment, dtype=float)
-        if inc.shape != (2,) or not np.all(np.isfinite(inc)):
-            raise ValueError(f"position increment: expected 2 finite pulse counts (left, right), got {increment!r}")
-        length = float(np.max(np.abs(inc)))
+        try:
+            il, ir = (float(v) for v in increment)
+        except (TypeError, ValueError):
+            raise ValueError(f"position increment: expected 2 pulse counts (left, right), got {increment!r}") from None
+        if not (math.isfinite(il) and math.isfinite(ir)):
+            raise ValueError(f"position increment: pulse counts must be finite, got {(il, ir)}")
+        length = max(abs(il), abs(ir))
         t_acc = self._vmax / self._accel
         if length >= self._vmax * t_acc:
             duration = length / self._vmax + t_acc
         else:
             duration = 2 * math.sqrt(length / self._accel)
-        self._move = _Move(self.target.copy(), inc, length, duration)
-        self.target = self.target + inc
+        tl, tr = self._target
+        self._move = _Move((tl, tr), (il, ir), length, duration)
+        self._target = (tl + il, tr + ir)
 
     def _profile(self, t: float, move: _Move) -> tuple[float, float]:
         """Fraction of the move done and its rate (1/s) at time t into the move."""
@@ -355,7 +379,7 @@ class PositionController:
         ``counts`` are the encoder counts the controller sees now ((2,) pulses).
         """
         cl, cr = (float(v) for v in counts)
-        tl, tr = float(self.target[0]), float(self.target[1])
+        tl, tr = self._target
         move = self._move
         if move is None:
             rl, rr, vl, vr = tl, tr, 0.0, 0.0
@@ -373,19 +397,26 @@ class PositionController:
 
 
 def _build(client, cfg: KheperaConfig, pose: tuple[float, float, float]) -> int:
-    """Create the multibody: base = body cylinder + two casters; links = the wheels in WHEELS order."""
+    """Create the multibody: base = grooved body cylinder + two casters; links = the wheels in WHEELS order."""
     r = cfg.wheel_radius
     body_r, body_h = cfg.body_diameter / 2, cfg.body_height
-    body_z = cfg.ground_clearance + body_h / 2 - r
+    body_z = cfg.body_centre_z
     """Centre of the body cylinder in the robot frame (origin at wheel-centre height)."""
     caster_z = cfg.caster_radius + cfg.caster_lift - r
     identity_q = (0.0, 0.0, 0.0, 1.0)
+    band, rim_h = cfg.sensor_groove_height, (body_h - cfg.sensor_groove_height) / 2
+    shells = [  # (radius, height, centre z): the rim below the groove, the groove's core, the rim above
+        (body_r, rim_h, body_z - (band + rim_h) / 2),
+        (body_r - cfg.sensor_groove_depth, band, body_z),
+        (body_r, rim_h, body_z + (band + rim_h) / 2),
+    ]
     base_shape = client.createCollisionShapeArray(
-        shapeTypes=[pybullet.GEOM_CYLINDER, pybullet.GEOM_SPHERE, pybullet.GEOM_SPHERE],
-        radii=[body_r, cfg.caster_radius, cfg.caster_radius],
-        lengths=[body_h, 0.0, 0.0],
-        collisionFramePositions=[(0, 0, body_z), (cfg.caster_offset, 0, caster_z), (-cfg.caster_offset, 0, caster_z)],
-        collisionFrameOrientations=[identity_q] * 3,
+        shapeTypes=[pybullet.GEOM_CYLINDER] * 3 + [pybullet.GEOM_SPHERE] * 2,
+        radii=[radius for radius, _, _ in shells] + [cfg.caster_radius] * 2,
+        lengths=[height for _, height, _ in shells] + [0.0, 0.0],
+        collisionFramePositions=[(0, 0, z) for _, _, z in shells]
+        + [(cfg.caster_offset, 0, caster_z), (-cfg.caster_offset, 0, caster_z)],
+        collisionFrameOrientations=[identity_q] * 5,
     )
     base_visual = client.createVisualShape(
         pybullet.GEOM_CYLINDER, radius=body_r, length=body_h, rgbaColor=BODY_COLOR, visualFramePosition=(0, 0, body_z)
@@ -419,9 +450,13 @@ def _build(client, cfg: KheperaConfig, pose: tuple[float, float, float]) -> int:
         linkJointAxis=[(0, 1, 0)] * len(WHEELS),
     )
     # The body and casters slide without friction; the wheels grip. No velocity damping, so
-    # the motors alone set the speed.
+    # the motors alone set the speed. Inertia of a solid cylinder about its centre, shifted to
+    # the centre of mass on the axle (pybullet would take the compound's bounding box).
+    m = cfg.body_mass
+    i_xy = m * (3 * body_r**2 + body_h**2) / 12 + m * body_z**2
     client.changeDynamics(
-        body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0
+        body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0,
+        localInertiaDiagonal=(i_xy, i_xy, m * body_r**2 / 2),
     )
     for joint in range(len(WHEELS)):
         client.changeDynamics(

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydantic import Field
 
 from robots.config import Strict
 from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig, PositionController
-from robots.trajectories import arc_step
+from robots.trajectories import arc_pose
 
 __all__ = [
     "Odometry",
@@ -65,7 +65,6 @@ class SequenceRunner:
         return self.controller.update(counts)
 
 
-@dataclass
 class Odometry:
     """Dead reckoning from encoder counts: each update moves the pose along one arc.
 
@@ -76,14 +75,19 @@ class Odometry:
         pulse_m: wheel travel per pulse (m).
     """
 
-    axle_width: float
-    counts: np.ndarray
-    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    pulse_m: float = PULSE_M
+    def __init__(self, axle_width: float, counts: np.ndarray, pose: np.ndarray = (0.0, 0.0, 0.0),
+                 pulse_m: float = PULSE_M) -> None:
+        self.axle_width = axle_width
+        self.pulse_m = pulse_m
+        left, right = (float(v) for v in counts)
+        self._counts = (left, right)
+        self.pose = np.array(pose, dtype=float).reshape(3)
+        """The pose estimate (x, y, yaw), world frame (m, m, rad); yaw accumulates (unwrapped)."""
 
-    def __post_init__(self) -> None:
-        self.counts = np.array(self.counts, dtype=float).reshape(2)
-        self.pose = np.array(self.pose, dtype=float).reshape(3)
+    @property
+    def counts(self) -> np.ndarray:
+        """The counts of the last update ((2,) pulses)."""
+        return np.array(self._counts)
 
     def update(self, counts: np.ndarray) -> np.ndarray:
         """Advance by the counts since the last update; the new pose estimate (x, y, yaw).
@@ -91,12 +95,16 @@ class Odometry:
         ``counts`` are (2,) pulses (left, right); they may be fractional (a masked stream's
         expected values), not NaN.
         """
-        counts = np.array(counts, dtype=float).reshape(2)
-        if not np.all(np.isfinite(counts)):
-            raise ValueError(f"odometry: encoder counts must be finite, got {counts}")
-        sl, sr = (counts - self.counts) * self.pulse_m
-        self.counts = counts
-        self.pose = arc_step(self.pose, float(sl), float(sr), self.axle_width)
+        left, right = (float(v) for v in counts)
+        if not (math.isfinite(left) and math.isfinite(right)):
+            raise ValueError(f"odometry: encoder counts must be finite, got {(left, right)}")
+        last_left, last_right = self._counts
+        self._counts = (left, right)
+        x, y, th = arc_pose(
+            float(self.pose[0]), float(self.pose[1]), float(self.pose[2]),
+            (left - last_left) * self.pulse_m, (right - last_right) * self.pulse_m, self.axle_width,
+        )
+        self.pose = np.array([x, y, th])
         return self.pose
 
 
@@ -104,11 +112,11 @@ def wheel_speeds(v: float, w: float, axle_width: float, max_speed: float) -> np.
     """Unicycle speeds -> wheel speeds ((2,) m/s, left and right), scaled down together so
     neither exceeds ``max_speed`` (the curvature is kept)."""
     half = w * axle_width / 2
-    speeds = np.array([v - half, v + half])
-    top = float(np.max(np.abs(speeds)))
+    left, right = v - half, v + half
+    top = max(abs(left), abs(right))
     if top > max_speed:
-        speeds *= max_speed / top
-    return speeds
+        left, right = left * max_speed / top, right * max_speed / top
+    return np.array([left, right])
 
 
 class TrackerConfig(Strict):

@@ -30,7 +30,7 @@ import numpy as np
 
 from robots.khepera import PULSE_M
 
-__all__ = ["SEQUENCES", "IncrementSequence", "LABYRINTH", "M_SHAPED", "arc_step", "register_sequence", "unicycle_poses"]
+__all__ = ["SEQUENCES", "IncrementSequence", "LABYRINTH", "M_SHAPED", "arc_pose", "arc_step", "register_sequence", "unicycle_poses"]
 
 
 @dataclass(frozen=True)
@@ -92,20 +92,24 @@ LABYRINTH = register_sequence(
 )
 
 
+def arc_pose(x: float, y: float, th: float, sl: float, sr: float, axle_width: float) -> tuple[float, float, float]:
+    """The pose ``(x, y, yaw)`` (m, m, rad, world frame) after the wheels roll ``sl`` and ``sr`` (m)
+    along one constant-curvature arc: plain floats, for control loops."""
+    ds = (sl + sr) / 2
+    dth = (sr - sl) / axle_width
+    if abs(dth) < 1e-12:
+        return x + ds * math.cos(th), y + ds * math.sin(th), th
+    radius = ds / dth
+    return x + radius * (math.sin(th + dth) - math.sin(th)), y - radius * (math.cos(th + dth) - math.cos(th)), th + dth
+
+
 def arc_step(pose: np.ndarray, sl: float, sr: float, axle_width: float) -> np.ndarray:
     """The pose after the wheels roll ``sl`` and ``sr`` (m) along one constant-curvature arc.
 
     ``pose`` is ``(x, y, yaw)`` in the world frame (m, m, rad); so is the result.
     """
-    x, y, th = pose
-    ds = (sl + sr) / 2
-    dth = (sr - sl) / axle_width
-    if abs(dth) < 1e-12:
-        return np.array([x + ds * math.cos(th), y + ds * math.sin(th), th])
-    radius = ds / dth
-    return np.array(
-        [x + radius * (math.sin(th + dth) - math.sin(th)), y - radius * (math.cos(th + dth) - math.cos(th)), th + dth]
-    )
+    x, y, th = (float(v) for v in pose)
+    return np.array(arc_pose(x, y, th, float(sl), float(sr), axle_width))
 
 
 def unicycle_poses(

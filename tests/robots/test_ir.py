@@ -143,3 +143,12 @@ def test_bad_ir_configuration_names_the_key():
         IRConfig(noise_sdt_counts=3.0)
     with pytest.raises(ValueError, match="Generator"):
         IRRing(object())
+
+
+def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(world):
+    robot = Khepera(world.client, pose=(0.52, -1.21, 0.3))  # near the east wall, at an angle
+    ring = IRRing(robot, IRConfig(noise_std_counts=0.0, noise_rel=0.0, rays_per_sensor=3), rng=world.generator("agv/ir"))
+    reading = ring.sample(world.t_ns).true
+    expected = ring.expected(ring.distances())
+    assert np.array_equal(reading, np.clip(np.rint(expected), 0, 1023))
+    assert reading.max() > 150 and reading.min() < 100
