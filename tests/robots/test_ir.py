@@ -152,3 +152,16 @@ def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(
     expected = ring.expected(ring.distances())
     assert np.array_equal(reading, np.clip(np.rint(expected), 0, 1023))
     assert reading.max() > 150 and reading.min() < 100
+
+
+def test_driving_into_a_wall_the_rim_stops_the_robot_and_the_front_sensors_saturate(world):
+    robot = Khepera(world.client, pose=(0.45, ARENA_CENTRE[1], 0.0))
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    robot.apply(np.array([12.5, 12.5]))
+    for _ in range(3 * 240):
+        world.step()
+    x = robot.pose()[0]
+    assert x == pytest.approx(EAST_WALL_X - robot.config.body_diameter / 2, abs=1e-3)
+    reads = np.array([ring.sample(world.t_ns).true for _ in range(SAMPLES)])
+    assert np.all(reads[:, [2, 3]].mean(axis=0) > 990), "touching the wall reads about 1023"
+    assert np.all(reads[:, [6, 7]] < 110), "the rear sensors see nothing"
