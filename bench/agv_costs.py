@@ -55,15 +55,15 @@ def main() -> None:
         command = np.array([1.0, 1.0])
 
         step = best_us(world.step, args.calls, args.repeats)
+        def cost(fn) -> float:
+            return best_us(fn, args.calls, args.repeats)
+
         figures = {
-            "IR ring sample (8 sensors, 1 ray batch)": (best_us(lambda: ring.sample(world.t_ns), args.calls, args.repeats), ir_steps),
-            "encoder sample": (best_us(lambda: encoders.sample(world.t_ns), args.calls, args.repeats), control_steps),
-            "position mode update": (best_us(lambda: position.update(counts), args.calls, args.repeats), control_steps),
-            "odometry + tracker update": (
-                best_us(lambda: tracker.update(odometry.update(counts)), args.calls, args.repeats),
-                control_steps,
-            ),
-            "apply (set both motors)": (best_us(lambda: robot.apply(command), args.calls, args.repeats), control_steps),
+            "IR ring sample (8 sensors, 1 ray batch)": (cost(lambda: ring.sample(world.t_ns)), ir_steps),
+            "encoder sample": (cost(lambda: encoders.sample(world.t_ns)), control_steps),
+            "position mode update": (cost(lambda: position.update(counts)), control_steps),
+            "odometry + tracker update": (cost(lambda: tracker.update(odometry.update(counts))), control_steps),
+            "apply (set both motors)": (cost(lambda: robot.apply(command)), control_steps),
         }
     print(f"bare physics step (same scene): {step:7.1f} us")
     print(f"{'call':42s} {'us/call':>8s} {'x step':>7s} {'period':>7s} {'us/step':>8s} {'% step':>7s}")

@@ -52,7 +52,10 @@ def main() -> None:
                 means[sensor], sds[sensor] = reads.mean(), reads.std()
             off = np.abs(means - counts)
             worst_rel = max(worst_rel, float(off.max() / counts))
-            print(f"{distance_mm:5.0f} {counts:7d} {means.mean():8.1f} {sds.mean():6.1f} {off.max():19.1f} {int(off.argmax()):8d}")
+            print(
+                f"{distance_mm:5.0f} {counts:7d} {means.mean():8.1f} {sds.mean():6.1f} "
+                f"{off.max():19.1f} {int(off.argmax()):8d}"
+            )
         print(f"worst relative offset of a sensor's mean from the table: {100 * worst_rel:.1f}% "
               "(at 8 mm the readings clip at 1023, which pulls the mean down)")
         robot.reset_pose((0.0, ARENA_Y, 0.3))

@@ -111,7 +111,9 @@ class IRConfig(Strict):
             raise ValueError("calibration: counts must be non-increasing and within 0..1023")
         lo, hi = self.ambient_counts
         if not 0 <= lo <= hi <= counts[-1]:
-            raise ValueError(f"ambient_counts must satisfy 0 <= min <= max <= {counts[-1]} (the last calibration count)")
+            raise ValueError(
+                f"ambient_counts must satisfy 0 <= min <= max <= {counts[-1]} (the last calibration count)"
+            )
         if self.max_range_m * 1e3 <= dist[-1]:
             raise ValueError(f"max_range_m must reach beyond the last calibration distance ({dist[-1]} mm)")
         return self
@@ -185,12 +187,18 @@ class IRRing:
         self._noise: list[list[float]] = []
         self._noise_row = 0
 
+    def _cast(self) -> list:
+        """The one ``rayTestBatch`` of an update: every ray, in the robot's base frame."""
+        return self._ray_batch(
+            self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1
+        )
+
     def distances(self) -> np.ndarray:
         """Distance from each sensor to the nearest surface in its cone ((8,) m; max_range_m if none).
 
         One ``rayTestBatch`` for all rays, cast in the robot's base frame.
         """
-        hits = self._ray_batch(self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1)
+        hits = self._cast()
         frac = np.array([h[2] for h in hits])
         if self._shape[1] > 1:
             frac = frac.reshape(self._shape).min(axis=1)
@@ -212,7 +220,7 @@ class IRRing:
         The same as ``expected(distances())`` plus noise, written as one plain loop over the
         sensors: for eight values that is several times cheaper than a chain of numpy calls.
         """
-        hits = self._ray_batch(self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1)
+        hits = self._cast()
         n, k = self._shape
         noise = self._next_noise()
         start, length, scale, top = self._start_offset, self._length_m, 1e3 / _GRID_MM, self._top_index

@@ -134,13 +134,18 @@ class KheperaConfig(Strict):
         if not 0 < lo < hi <= top:
             raise ValueError(f"speed_range_mps must satisfy 0 < min < max <= {top:g} m/s (127 units), got {(lo, hi)}")
         if not lo <= self.position.max_speed_mps <= hi:
-            raise ValueError(f"position.max_speed_mps must lie in speed_range_mps {(lo, hi)}, got {self.position.max_speed_mps}")
+            raise ValueError(
+                f"position.max_speed_mps must lie in speed_range_mps {(lo, hi)}, got {self.position.max_speed_mps}"
+            )
         if self.axle_width + self.wheel_diameter > self.body_diameter + 1e-9:
             raise ValueError("axle_width + wheel_diameter must fit inside body_diameter")
         if self.caster_offset + self.caster_radius > self.body_diameter / 2:
             raise ValueError("caster_offset + caster_radius must fit inside the body radius")
         if self.sensor_groove_height >= self.body_height or self.sensor_groove_depth >= self.body_diameter / 4:
-            raise ValueError("sensor_groove_height must be below body_height and sensor_groove_depth below a quarter of body_diameter")
+            raise ValueError(
+                "sensor_groove_height must be below body_height, "
+                "and sensor_groove_depth below a quarter of body_diameter"
+            )
         return self
 
     @property

@@ -240,7 +240,9 @@ class WaypointTracker:
         self.config = config or TrackerConfig()
         lo, hi = robot.speed_range_mps
         if not lo <= self.config.speed_mps <= hi:
-            raise ValueError(f"tracker.speed_mps: {self.config.speed_mps} m/s is outside the robot's speed_range_mps {(lo, hi)}")
+            raise ValueError(
+                f"tracker.speed_mps: {self.config.speed_mps} m/s is outside the robot's speed_range_mps {(lo, hi)}"
+            )
         self._period_s = robot.control_period_ms * 1e-3
         self.t = 0.0
         """Time along the reference (s)."""
@@ -256,7 +258,8 @@ class WaypointTracker:
         """The reference has ended and the robot is within tolerance of the goal."""
         c = self.config
         e_x, e_y, e_th = self._error
-        return self.t >= self.reference.duration and math.hypot(e_x, e_y) < c.tolerance_m and abs(e_th) < c.tolerance_rad
+        ended = self.t >= self.reference.duration
+        return ended and math.hypot(e_x, e_y) < c.tolerance_m and abs(e_th) < c.tolerance_rad
 
     def update(self, pose: np.ndarray) -> np.ndarray:
         """One control period from the pose estimate (x, y, yaw); the speed command ((2,) units)."""

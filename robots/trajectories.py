@@ -30,7 +30,16 @@ import numpy as np
 
 from robots.khepera import PULSE_M
 
-__all__ = ["SEQUENCES", "IncrementSequence", "LABYRINTH", "M_SHAPED", "arc_pose", "arc_step", "register_sequence", "unicycle_poses"]
+__all__ = [
+    "LABYRINTH",
+    "M_SHAPED",
+    "SEQUENCES",
+    "IncrementSequence",
+    "arc_pose",
+    "arc_step",
+    "register_sequence",
+    "unicycle_poses",
+]
 
 
 @dataclass(frozen=True)

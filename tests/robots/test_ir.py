@@ -147,7 +147,8 @@ def test_bad_ir_configuration_names_the_key():
 
 def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(world):
     robot = Khepera(world.client, pose=(0.52, -1.21, 0.3))  # near the east wall, at an angle
-    ring = IRRing(robot, IRConfig(noise_std_counts=0.0, noise_rel=0.0, rays_per_sensor=3), rng=world.generator("agv/ir"))
+    quiet = IRConfig(noise_std_counts=0.0, noise_rel=0.0, rays_per_sensor=3)
+    ring = IRRing(robot, quiet, rng=world.generator("agv/ir"))
     reading = ring.sample(world.t_ns).true
     expected = ring.expected(ring.distances())
     assert np.array_equal(reading, np.clip(np.rint(expected), 0, 1023))
