@@ -39,7 +39,7 @@ from __future__ import annotations
 
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from scipy.interpolate import PchipInterpolator
 
 from robots.config import Strict
@@ -99,16 +99,23 @@ class IRConfig(Strict):
     noise_rel: float = Field(0.02, ge=0)
     """Part of the noise standard deviation proportional to the reading."""
 
+    @field_validator("calibration")
+    @classmethod
+    def _calibration(cls, v: tuple[tuple[float, int], ...]) -> tuple[tuple[float, int], ...]:
+        dist = [d for d, _ in v]
+        counts = [c for _, c in v]
+        if len(dist) < 2 or any(b <= a for a, b in zip(dist, dist[1:])) or dist[0] <= 0:
+            raise ValueError("distances must be > 0 and strictly increasing")
+        if any(b > a for a, b in zip(counts, counts[1:])) or counts[0] > MAX_COUNTS or counts[-1] < 0:
+            raise ValueError("counts must be non-increasing and within 0..1023")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self) -> "IRConfig":
         if len(self.headings_deg) != len(self.positions_deg) or not self.headings_deg:
             raise ValueError("headings_deg and positions_deg must give one angle per sensor, the same number")
         dist = [d for d, _ in self.calibration]
         counts = [c for _, c in self.calibration]
-        if len(dist) < 2 or any(b <= a for a, b in zip(dist, dist[1:])) or dist[0] <= 0:
-            raise ValueError("calibration: distances must be > 0 and strictly increasing")
-        if any(b > a for a, b in zip(counts, counts[1:])) or counts[0] > MAX_COUNTS or counts[-1] < 0:
-            raise ValueError("calibration: counts must be non-increasing and within 0..1023")
         lo, hi = self.ambient_counts
         if not 0 <= lo <= hi <= counts[-1]:
             raise ValueError(

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from robots.config import Strict
 from robots.sensors import Corrupter, Reading, identity
@@ -127,12 +127,18 @@ class KheperaConfig(Strict):
     """Period of the wheel controllers (ms); a whole number of physics steps (6 at 240 Hz)."""
     position: PositionControllerConfig = PositionControllerConfig()
 
+    @field_validator("speed_range_mps")
+    @classmethod
+    def _speed_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = v
+        top = MAX_SPEED_UNITS * SPEED_UNIT_MPS
+        if not 0 < lo < hi <= top:
+            raise ValueError(f"must satisfy 0 < min < max <= {top:g} m/s (127 units)")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self) -> "KheperaConfig":
         lo, hi = self.speed_range_mps
-        top = MAX_SPEED_UNITS * SPEED_UNIT_MPS
-        if not 0 < lo < hi <= top:
-            raise ValueError(f"speed_range_mps must satisfy 0 < min < max <= {top:g} m/s (127 units), got {(lo, hi)}")
         if not lo <= self.position.max_speed_mps <= hi:
             raise ValueError(
                 f"position.max_speed_mps must lie in speed_range_mps {(lo, hi)}, got {self.position.max_speed_mps}"

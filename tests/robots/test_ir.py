@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from cell.config import PhysicsConfig, period_steps
+from cell.errors import ConfigError
 from cell.world import World
 from robots.ir import CALIBRATION, IRConfig, IRRing, calibration_curve
 from robots.khepera import Khepera
@@ -143,6 +145,13 @@ def test_bad_ir_configuration_names_the_key():
         IRConfig(noise_sdt_counts=3.0)
     with pytest.raises(ValueError, match="Generator"):
         IRRing(object())
+
+
+def test_an_ir_period_off_the_physics_grid_is_a_config_error_naming_the_key():
+    dt_ns = PhysicsConfig().dt_ns
+    assert period_steps(IRConfig().period_ms, dt_ns, "agv.ir.period_ms") == 12
+    with pytest.raises(ConfigError, match="agv.ir.period_ms"):
+        period_steps(IRConfig(period_ms=20.0).period_ms, dt_ns, "agv.ir.period_ms")
 
 
 def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(world):

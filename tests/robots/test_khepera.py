@@ -171,6 +171,8 @@ def test_unknown_key_and_out_of_range_speeds_name_the_key():
         KheperaConfig(axle_width=0.09)
     with pytest.raises(ValidationError, match="motor_torque"):
         KheperaConfig(motor_torque=-1.0)
+    with pytest.raises(ValidationError, match="sensor_groove_depth"):
+        KheperaConfig(sensor_groove_depth=0.02)
 
 
 def test_a_control_period_off_the_physics_grid_is_a_config_error():
