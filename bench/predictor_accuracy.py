@@ -1,0 +1,269 @@
+"""Whole-window grasp classifiers against a random forest, by repeated stratified k-fold CV.
+
+For each of LP1, LP4, LP5: ``RepeatedStratifiedKFold(n_splits=5, n_repeats=10, random_state=seed)``
+over instances; in every fold the same training instances train every model and the same test
+instances score them. Models:
+
+* ``forest`` (baseline): scikit-learn RandomForestClassifier(n_estimators=200, random_state=fold)
+  on per-channel summary statistics of the window (mean, std, min, max of each of the 6 channels:
+  24 features, raw counts).
+* the registered window models of :mod:`predictor.window` (``features_mlp``, ``features_forest``,
+  ``cnn``, ``gru``, ``sample_mlp``) with their default settings, seeded by the fold index;
+* ``ensemble``: the mean of the class probabilities of ``features_mlp`` and ``features_forest``
+  from the same fold (no extra training; the same as ``predictor.window.EnsembleClassifier.of()``).
+
+Accuracy of a repeat = correct predictions over all instances (each is tested once per repeat);
+the table gives the mean ± std over repeats and the ratio of the mean to the forest's. Writes a
+markdown report (default ``docs/window_models.md``) with the table, the protocol and the
+confusion matrix of the best model on LP1 summed over repeats.
+
+Run: ``python bench/predictor_accuracy.py --data DIR`` (DIR holds lp1.data, lp4.data, lp5.data;
+default ``$CELLTWIN_UCI_DATA``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import sklearn  # noqa: E402
+import torch  # noqa: E402
+from sklearn.ensemble import RandomForestClassifier  # noqa: E402
+from sklearn.model_selection import RepeatedStratifiedKFold  # noqa: E402
+
+from predictor.datasets import CHANNELS, DatasetError, LPDataset, default_data_dir, read_lp  # noqa: E402
+from predictor.window import WINDOW_MODELS, build  # noqa: E402
+
+FOREST = "forest"
+ENSEMBLE = "ensemble"
+ENSEMBLE_OF = ("features_mlp", "features_forest")
+FOREST_TREES = 200
+
+
+SAMPLE_MLP_TEXT = (
+    "- sample_mlp: the dissertation's per-sample network: each 6-value sample scaled to [-1, 1] by the training "
+    "fold's min/max, sigmoid MLP [10, 8, 5, 4], trained on every sample with its window's class (Adam lr 0.01, "
+    "300 full-batch steps, cross-entropy); a window's class is the mean of its 15 samples' probabilities."
+)
+
+
+def forest_features(windows: np.ndarray) -> np.ndarray:
+    """(n, T, 6) raw counts -> (n, 24): mean, std, min, max of each channel."""
+    x = np.asarray(windows, dtype=np.float64)
+    return np.concatenate([x.mean(1), x.std(1), x.min(1), x.max(1)], axis=1)
+
+
+@dataclass
+class Result:
+    """Per-model, per-repeat accuracies and the pooled confusion matrix on one dataset."""
+
+    classes: tuple[str, ...]
+    repeats: int
+    correct: dict[str, np.ndarray] = field(default_factory=dict)  # model -> (repeats,) correct counts
+    confusion: dict[str, np.ndarray] = field(default_factory=dict)  # model -> (k, k) true x predicted
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def add(self, model: str, repeat: int, y_true: np.ndarray, y_pred: np.ndarray, seconds: float) -> None:
+        k = len(self.classes)
+        self.correct.setdefault(model, np.zeros(self.repeats))
+        self.confusion.setdefault(model, np.zeros((k, k), dtype=np.int64))
+        self.seconds[model] = self.seconds.get(model, 0.0) + seconds
+        self.correct[model][repeat] += np.sum(y_true == y_pred)
+        np.add.at(self.confusion[model], (y_true, y_pred), 1)
+
+    def accuracy(self, model: str, n: int) -> np.ndarray:
+        """(repeats,) accuracy of each repeat."""
+        return self.correct[model] / n
+
+
+def evaluate(dataset: LPDataset, models: list[str], folds: int, repeats: int, seed: int, log=print) -> Result:
+    """Cross-validate ``models`` (and the forest) on ``dataset``; see the module docstring."""
+    windows, y = dataset.windows, dataset.y
+    result = Result(dataset.classes, repeats)
+    splitter = RepeatedStratifiedKFold(n_splits=folds, n_repeats=repeats, random_state=seed)
+    forest_x = forest_features(windows)
+    for fold, (train, test) in enumerate(splitter.split(windows, y)):
+        repeat = fold // folds
+        t0 = time.perf_counter()
+        forest = RandomForestClassifier(n_estimators=FOREST_TREES, random_state=fold, n_jobs=1)
+        forest.fit(forest_x[train], y[train])
+        result.add(FOREST, repeat, y[test], forest.predict(forest_x[test]), time.perf_counter() - t0)
+        proba = {}
+        for kind in models:
+            if kind == ENSEMBLE:
+                continue
+            t0 = time.perf_counter()
+            model = build(kind, seed=fold).fit(windows[train], y[train], dataset.classes)
+            proba[kind] = model.predict_proba(windows[test])
+            result.add(kind, repeat, y[test], proba[kind].argmax(1), time.perf_counter() - t0)
+        if ENSEMBLE in models:
+            mean = np.mean([proba[k] for k in ENSEMBLE_OF], axis=0)
+            result.add(ENSEMBLE, repeat, y[test], mean.argmax(1), 0.0)
+        if (fold + 1) % folds == 0:
+            line = "  ".join(f"{m} {100 * result.correct[m][repeat] / len(y):.1f}" for m in result.correct)
+            log(f"  repeat {repeat + 1}/{repeats}: {line}")
+    return result
+
+
+def _pm(acc: np.ndarray) -> str:
+    return f"{100 * acc.mean():.2f} ± {100 * acc.std():.2f}"
+
+
+def table(results: dict[str, tuple[Result, int]], models: list[str]) -> list[str]:
+    """Markdown table: one row per model, one column per dataset (mean ± std, ratio to forest)."""
+    names = list(results)
+    head = "| model | " + " | ".join(f"{n.upper()} accuracy % (ratio to forest)" for n in names) + " |"
+    rows = [head, "|---|" + "---|" * len(names)]
+    for model in [FOREST, *models]:
+        cells = []
+        for name in names:
+            res, n = results[name]
+            acc = res.accuracy(model, n)
+            ratio = acc.mean() / res.accuracy(FOREST, n).mean()
+            cells.append(f"{_pm(acc)} ({ratio:.4f})")
+        rows.append(f"| {model} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def confusion_table(res: Result, model: str) -> list[str]:
+    """Markdown confusion matrix (rows true, columns predicted), counts summed over repeats."""
+    rows = ["| true \\ predicted | " + " | ".join(res.classes) + " |", "|---|" + "---|" * len(res.classes)]
+    for i, c in enumerate(res.classes):
+        rows.append(f"| {c} | " + " | ".join(str(v) for v in res.confusion[model][i]) + " |")
+    return rows
+
+
+def report(results, models, args, wall: float, command: str) -> str:
+    lp1, n1 = results.get("lp1", next(iter(results.values())))
+    best = max(models, key=lambda m: lp1.accuracy(m, n1).mean())
+    target = lp1.accuracy(best, n1).mean() >= 0.99
+    lines = [
+        "# Whole-window grasp classifiers on the real UCI LP data",
+        "",
+        "Each instance (one 15 × 6 window of raw force/torque counts, 21 ms apart) gets one class. "
+        "All models are scored on the same folds as a random forest on per-channel summary statistics, "
+        "run in the same script.",
+        "",
+        "## Result",
+        "",
+        *table(results, models),
+        "",
+        f"Best window model on LP1: **{best}**, {_pm(lp1.accuracy(best, n1))}% against the forest's "
+        f"{_pm(lp1.accuracy(FOREST, n1))}%. The target of a 99.0% mean on LP1 is "
+        f"{'met' if target else '**not met**'}.",
+        "",
+        f"Confusion matrix of {best} on LP1 (rows: true class, columns: predicted; counts summed over "
+        f"the {args.repeats} repeats, each instance tested once per repeat):",
+        "",
+        *confusion_table(lp1, best),
+        "",
+        "Confusion matrix of the forest on LP1, same folds:",
+        "",
+        *confusion_table(lp1, FOREST),
+        "",
+        "## Protocol",
+        "",
+        f"- Split: scikit-learn `RepeatedStratifiedKFold(n_splits={args.folds}, n_repeats={args.repeats}, "
+        f"random_state={args.seed})` over instances (stratified by class). Every model sees the same folds.",
+        "- Accuracy of a repeat: correct test predictions over all instances of the file; reported as mean ± "
+        "(population) std over the repeats; ratio = mean accuracy / forest's mean accuracy.",
+        f"- forest: `RandomForestClassifier(n_estimators={FOREST_TREES}, random_state=<fold index>)`, other "
+        "settings scikit-learn's defaults, on 24 features: mean, std, min, max of each channel "
+        f"({', '.join(CHANNELS)}) in raw counts.",
+        "- features_mlp: `predictor.window.window_features`, 56 features standardised with the training "
+        "fold's mean and std: per channel the signed log, sign(v)·log(1+|v|), of mean, std, min, max, first, last, "
+        "least-squares slope and rms; and for the force and torque magnitudes |F|, |T| four shape numbers (where the "
+        "peak is, last/peak − 1, (last − first)/peak, (late third − early third)/peak). Sigmoid MLP "
+        "(`predictor.models.MLP`) with hidden layer [32], cross-entropy, full-batch Adam lr 0.01, weight decay 0.01, "
+        "150 steps; 3 copies with different initial weights, logits averaged.",
+        "- cnn: signed-log channels standardised per channel; Conv1d(6→16, k=3) → ReLU → Conv1d(16→16, k=3) → "
+        "ReLU → [mean, max] over time → Linear; cross-entropy, full-batch Adam lr 0.01, weight decay 1e-3, 300 steps.",
+        "- gru: the same inputs; GRU(6→16) → [mean, max over time of its outputs, last hidden state] → Linear; cross-entropy, full-batch Adam lr 0.01, "
+        "weight decay 1e-2, 200 steps.",
+        "- features_forest: `RandomForestClassifier(n_estimators=200, random_state=<fold index>)` on the same 56 "
+        "features as features_mlp (unscaled; trees are scale-free), its trees copied into plain arrays.",
+        "- ensemble: mean of the class probabilities of features_mlp and features_forest of the same fold.",
+        *([SAMPLE_MLP_TEXT] if "sample_mlp" in models else []),
+        "- Seeds: every network's initial weights are drawn from a torch generator seeded from "
+        "`SeedSequence([fold index, copy index])`; the forest uses `random_state=<fold index>`.",
+        "- Hyper-parameters were fixed before looking at the LP1/LP4/LP5 test folds, with no nested search: the "
+        "architectures and step counts a priori; the features_mlp weight decay (0.01 among 1e-3, 1e-2, 1e-1) and "
+        "step count (150 among 150, 300) by cross-validation on LP2 and LP3, which are not reported here. "
+        "Caveat: the shape features were designed after inspecting LP1 windows of front collisions and "
+        "obstructions (the forest's confusions) as a whole, so LP1 is not untouched by the design; LP4 and LP5 "
+        "were not inspected.",
+        f"- Wall time of this run: {wall:.0f} s on one thread (torch.set_num_threads(1)); per model "
+        "(training + prediction over all folds, seconds): "
+        + "; ".join(f"{name.upper()}: " + ", ".join(f"{m} {s:.0f}" for m, s in res.seconds.items() if s > 0)
+                    for name, (res, _) in results.items())
+        + ".",
+        f"- Software: Python {platform.python_version()}, torch {torch.__version__}, "
+        f"scikit-learn {sklearn.__version__}, numpy {np.__version__}.",
+        "",
+        "Reproduce:",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None, help="folder with lp1.data, lp4.data, lp5.data")
+    parser.add_argument("--datasets", default="lp1,lp4,lp5")
+    parser.add_argument("--models", default="features_mlp,features_forest,ensemble,cnn,gru")
+    parser.add_argument("--folds", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("docs/window_models.md"), help="report; '-' for none")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    folder = args.data or default_data_dir()
+    if folder is None:
+        print("error: pass --data DIR or set CELLTWIN_UCI_DATA", file=sys.stderr)
+        return 2
+    models = [m for m in args.models.split(",") if m]
+    for m in models:
+        if m != ENSEMBLE and m not in WINDOW_MODELS:
+            print(f"error: unknown model {m!r}", file=sys.stderr)
+            return 2
+    if ENSEMBLE in models:
+        models = [*dict.fromkeys([*[k for k in ENSEMBLE_OF], *models])]
+    start = time.perf_counter()
+    results: dict[str, tuple[Result, int]] = {}
+    for name in args.datasets.split(","):
+        try:
+            dataset = read_lp(Path(folder) / f"{name}.data")
+        except DatasetError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{name}: {len(dataset)} instances, classes {dataset.counts()}", flush=True)
+        res = evaluate(dataset, models, args.folds, args.repeats, args.seed, log=lambda s: print(s, flush=True))
+        results[name] = (res, len(dataset))
+    wall = time.perf_counter() - start
+    print()
+    print("\n".join(table(results, models)))
+    print(f"\nwall time {wall:.0f} s")
+    if str(args.out) != "-":
+        command = "python bench/predictor_accuracy.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        command = command.replace(str(folder), "$CELLTWIN_UCI_DATA")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(report(results, models, args, wall, command.strip()), encoding="utf-8")
+        print(f"report: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

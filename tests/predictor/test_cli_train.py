@@ -1,0 +1,71 @@
+"""`celltwin train` then `celltwin predict` on a small LP fixture; bad files exit 2 with a clear message."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from _window_data import CLASSES, separable_windows
+from cell.cli import app
+from predictor.datasets import write_lp
+
+CLI = [sys.executable, "-c", "from cell.cli import main; main()"]
+
+
+@pytest.fixture()
+def lp_file(tmp_path):
+    x, y = separable_windows(6, seed=31)
+    return write_lp(tmp_path / "grasps.data", x, [CLASSES[i] for i in y])
+
+
+def test_train_then_predict(tmp_path, lp_file):
+    runner = CliRunner()
+    model = tmp_path / "grasp.model"
+    trained = runner.invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"])
+    assert trained.exit_code == 0, trained.output
+    assert "trained features_forest on 18 instances" in trained.output and model.is_file()
+    predicted = runner.invoke(app, ["predict", "--model", str(model), "--data", str(lp_file)])
+    assert predicted.exit_code == 0, predicted.output
+    lines = predicted.output.strip().splitlines()
+    assert len(lines) == 1 + 18 + 1  # header, one line per instance, accuracy
+    assert lines[-1] == "accuracy: 100.00% (18/18)"
+    assert all(line.split()[1] in CLASSES and line.split()[2] in CLASSES for line in lines[1:-1])
+
+
+def test_predict_on_a_file_with_unknown_classes(tmp_path, lp_file):
+    runner = CliRunner()
+    model = tmp_path / "grasp.model"
+    assert runner.invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"]).exit_code == 0
+    x, _ = separable_windows(2, seed=32)
+    other = write_lp(tmp_path / "other.data", x, ["steady"] * 3 + ["lost"] * 3)
+    result = runner.invoke(app, ["predict", "--model", str(model), "--data", str(other)])
+    assert result.exit_code == 0, result.output
+    assert "excluded from accuracy: 3 instances of classes unknown to the model: lost" in result.output
+    assert re.search(r"accuracy: [0-9.]+% \([0-3]/3\)", result.output)
+
+
+def test_unknown_model_kind_is_a_usage_error(tmp_path, lp_file):
+    result = CliRunner().invoke(app, ["train", "--data", str(lp_file), "--out", str(tmp_path / "m"), "--model", "svm"])
+    assert result.exit_code == 2
+    assert "features_mlp" in result.output
+
+
+def test_malformed_data_file_exits_2_naming_file_and_line(tmp_path):
+    bad = tmp_path / "bad.data"
+    bad.write_text("normal\n\t1\t2\t3\t4\t5\t6\n\t1\t2\t3\t4\t5\n", encoding="utf-8")
+    result = subprocess.run([*CLI, "train", "--data", str(bad), "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert f"{bad}:3: expected 6 values" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_malformed_model_file_exits_2(tmp_path, lp_file):
+    junk = tmp_path / "junk.model"
+    junk.write_bytes(b"PK\x03\x04 not really a zip")
+    result = subprocess.run([*CLI, "predict", "--model", str(junk), "--data", str(lp_file)], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert f"error: {junk}: " in result.stderr and "Traceback" not in result.stderr
