@@ -58,6 +58,9 @@ class AgvSpec(Strict):
             raise ValueError(f"sequence {self.sequence!r} is not one of {sorted(SEQUENCES)}")
         if self.waypoints is not None and not self.waypoints:
             raise ValueError("waypoints: give at least one")
+        lo, hi = self.robot.speed_range_mps
+        if not lo <= self.tracker.speed_mps <= hi:
+            raise ValueError(f"tracker.speed_mps: {self.tracker.speed_mps} m/s is outside robot.speed_range_mps {(lo, hi)}")
         return self
 
 

@@ -44,6 +44,7 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("agv: {sequence: zigzag}\n", "'zigzag' is not one of"),
         ("agv: {waypoints: [[0, 0]]}\n", "exactly one of sequence and waypoints"),
         ("arm: {parts: []}\n", "arm.parts"),
+        ("agv: {tracker: {speed_mps: 0.9}}\n", "tracker.speed_mps: 0.9 m/s is outside robot.speed_range_mps"),
     ],
 )
 def test_malformed_mission_named(tmp_path, text, message):
