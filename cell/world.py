@@ -67,6 +67,7 @@ class World:
             numSolverIterations=self.config.physics.solver_iterations, deterministicOverlappingPairs=1
         )
         self.layout = build_layout(self.client, self.config.layout)
+        self._step_simulation = self.client.stepSimulation
 
     @property
     def t_ns(self) -> int:
@@ -79,7 +80,7 @@ class World:
 
     def step(self) -> None:
         """Advance physics by one fixed step. The only place that steps the simulation."""
-        self.client.stepSimulation()
+        self._step_simulation()
         self.tick += 1
 
     def state_hash(self) -> str:
