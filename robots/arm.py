@@ -24,8 +24,9 @@ steady Cartesian motion is tracked without lag, and the motion between control p
 pybullet applies gravity before the motor rows are solved, so a servo with ``kd < 1`` sags by
 ``(1 - kd) a_g / w^2`` (``a_g``: the joints' free-fall acceleration, ``-M(q)^-1 g(q)``), about a
 centimetre at the tool, and by a different amount at each physics rate; :meth:`Arm.apply` adds
-that offset to the targets, computed once per control period from pybullet's inverse dynamics
-and mass matrix, so the joints settle on their targets at any rate.
+that offset to the targets, computed from pybullet's inverse dynamics and mass matrix (again
+whenever a joint has moved ``gravity_update_rad`` since), so the joints settle on their targets
+at any rate. The finger motors are only set when the commanded opening changes.
 
 Contact is compliant where the tool touches the world: the finger links get a contact stiffness
 and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
@@ -40,6 +41,7 @@ Joints and links are looked up by name; nothing here uses the global pybullet cl
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -49,6 +51,7 @@ import numpy as np
 import pybullet
 import pybullet_data
 from pydantic import Field, model_validator
+from scipy.linalg.lapack import dgesv
 
 from robots.config import Strict
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
@@ -92,8 +95,11 @@ class ArmConfig(Strict):
     """The link whose origin is the tool point."""
     sensor_joint: str = "panda_hand_joint"
     """The fixed joint between flange and hand that carries the wrist F/T sensor."""
-    control_period_ms: float = Field(25.0, gt=0)
-    """Control period (ms); the caller turns it into whole physics steps (6 at 240 Hz, 25 at 1 kHz)."""
+    control_period_ms: float = Field(50.0, gt=0)
+    """Control period (ms); the caller turns it into whole physics steps (12 at 240 Hz, 50 at 1 kHz)."""
+    ik_every: int = Field(2, ge=1, le=20)
+    """The Cartesian skills take an IK step every this many control periods and interpolate the
+    joint targets in between."""
     max_speed: float = Field(0.25, gt=0, le=1.0)
     """Cartesian speed limit of the tool point (m/s); every skill segment must respect it."""
     max_accel: float = Field(0.5, gt=0, le=10.0)
@@ -102,6 +108,8 @@ class ArmConfig(Strict):
     """Natural frequency of the joint servo (Hz), the same at any physics rate."""
     servo_damping_ratio: float = Field(1.0, gt=0)
     """Damping ratio of the joint servo (1 = critically damped)."""
+    gravity_update_rad: float = Field(0.02, gt=0)
+    """The gravity offset is recomputed when a joint has moved this far since it last was (rad)."""
     finger_time_constant_s: float = Field(0.02, gt=0)
     """Time constant of the finger motors (s): each step closes dt / tau of the opening error."""
     ik_damping: float = Field(0.01, gt=0)
@@ -209,20 +217,36 @@ class Arm:
         self._sag = (1 - self.velocity_gain) / w**2
         """Gravity sag of the servo per unit of free-fall joint acceleration (s²)."""
         self.finger_gain = min(1.0, self.dt_s / c.finger_time_constant_s)
-        self._last_targets: np.ndarray | None = None
+        self._last_targets: list[float] | None = None
+        # pybullet_utils' BulletClient builds a new partial on every attribute access (~5 us):
+        # bind the calls made every control period once.
+        self._get_joint_states = client.getJointStates
+        self._get_link_state = client.getLinkState
+        self._jacobian = client.calculateJacobian
+        self._inverse_dynamics = client.calculateInverseDynamics
+        self._mass_matrix = client.calculateMassMatrix
+        self._set_motors = client.setJointMotorControlArray
+        self._read_q: np.ndarray | None = None
+        self._offset_q: np.ndarray | None = None
+        self._offset = np.zeros(len(self.arm_joints))
+        self._half_opening: float | None = None
+        self._holding = False
+        """The motors already hold the last targets with zero target velocity."""
+        self._zeros = [0.0] * len(self.movable)
+        self._damping = (c.ik_damping**2) * np.eye(6)
         self.apply(np.concatenate([self.home, [c.max_opening]]))
 
     # --- reading -----------------------------------------------------------------------------
 
     def joint_positions(self) -> np.ndarray:
         """(9,) positions of every movable joint in :attr:`movable` order (rad, m)."""
-        states = self.client.getJointStates(self.body, self.movable)
-        return np.fromiter((s[0] for s in states), dtype=float, count=len(states))
+        return np.array([s[0] for s in self._get_joint_states(self.body, self.movable)])
 
     def state(self) -> ArmState:
         """The arm's joint positions, tool pose and gripper opening now."""
         q = self.joint_positions()
-        link = self.client.getLinkState(self.body, self.tool_link)
+        link = self._get_link_state(self.body, self.tool_link)
+        self._read_q = q
         return ArmState(q[self._cols], np.array(link[4]), np.array(link[5]), float(q[self._finger_cols].sum()), q)
 
     def fingertip_depth(self) -> float:
@@ -251,21 +275,25 @@ class Arm:
 
         Called once per control period on a path that moves a few millimetres per period, one step
         is enough: the error it leaves is second order in the step. The exact null space of the
-        Jacobian pulls the posture towards ``home`` without moving the tool. Targets are clipped to the joint limits. ``state``, if given, is
-        a reading of :meth:`state` taken since the last physics step (saves reading it again).
+        Jacobian pulls the posture towards ``home`` without moving the tool. Targets are clipped
+        to the joint limits. ``state``, if given, is a reading of :meth:`state` taken since the
+        last physics step (saves reading it again).
         """
-        c, client = self.config, self.client
+        c = self.config
         s = state if state is not None else self.state()
-        zeros = [0.0] * len(s.q_movable)
-        lin, ang = client.calculateJacobian(self.body, self.tool_link, (0.0, 0.0, 0.0), s.q_movable.tolist(), zeros, zeros)
-        jac = np.vstack([np.asarray(lin)[:, self._cols], np.asarray(ang)[:, self._cols]])
-        err = np.concatenate([np.asarray(xyz) - s.tool_xyz, _rotation_error(np.asarray(quat), s.tool_quat)])
+        zeros = self._zeros
+        lin, ang = self._jacobian(self.body, self.tool_link, (0.0, 0.0, 0.0), s.q_movable.tolist(), zeros, zeros)
+        jac = np.array(lin + ang)[:, self._cols]
+        err = np.empty(6)
+        err[:3] = xyz - s.tool_xyz
+        err[3:] = _rotation_error(quat, s.tool_quat)
         q = s.q
         jjt = jac @ jac.T
-        step = jac.T @ np.linalg.solve(jjt + (c.ik_damping**2) * np.eye(6), err)
-        null = np.eye(len(q)) - jac.T @ np.linalg.solve(jjt, jac)
-        dq = step + c.nullspace_gain * null @ (self.home - q)
-        return np.clip(q + dq, self.lower, self.upper)
+        posture = c.nullspace_gain * (self.home - q)
+        task = _solve(jjt + self._damping, err, "the damped IK step")
+        null = _solve(jjt, jac @ posture, "the IK null space (the arm is at a singularity)")
+        dq = jac.T @ (task - null) + posture
+        return np.minimum(np.maximum(q + dq, self.lower), self.upper)
 
     # --- acting ------------------------------------------------------------------------------
 
@@ -273,50 +301,72 @@ class Arm:
         """Set the motors: ``command`` (8,) = 7 joint targets (rad), gripper opening (m).
 
         The joints' target velocity is the change of target since the previous call over one
-        control period (zero on the first call). The opening is clipped to 0..max_opening; each
-        finger goes to half of it with a force limit of ``grip_force``. Targets persist in
-        pybullet until the next call."""
+        control period (zero on the first call). The gravity offset (module docstring) is
+        computed at the joint positions the last :meth:`state` read, if it was read since the
+        previous call (the planner's reading of this control period), else read now, and
+        recomputed only when the posture has moved ``gravity_update_rad``. The opening is clipped
+        to 0..max_opening; each finger goes to half of it with a force limit of ``grip_force``,
+        set only when the opening changes. Nothing is set when the motors already hold these
+        targets at rest. Targets persist in pybullet until the next call."""
         command = np.asarray(command, dtype=float)
-        if command.shape != (COMMAND_SIZE,) or not np.all(np.isfinite(command)):
+        values = command.tolist() if command.shape == (COMMAND_SIZE,) else None
+        if values is None or not all(map(math.isfinite, values)):
             raise ValueError(f"arm command: expected {COMMAND_SIZE} finite values (7 joints rad, opening m), got {command!r}")
         c, client = self.config, self.client
-        targets = command[:7]
-        q = self.joint_positions().tolist()
-        zeros = [0.0] * len(q)
-        hold = np.asarray(client.calculateInverseDynamics(self.body, q, zeros, zeros))
-        mass = np.asarray(client.calculateMassMatrix(self.body, q))
-        offset = self._sag * np.linalg.solve(mass, hold)[self._cols]
+        targets = values[:7]
+        half = min(max(values[7], 0.0), c.max_opening) / 2
+        if half != self._half_opening:
+            self._half_opening = half
+            client.setJointMotorControlArray(
+                self.body, self.finger_joints, pybullet.POSITION_CONTROL,
+                targetPositions=[half, half], forces=[c.grip_force, c.grip_force],
+                positionGains=[self.finger_gain] * 2,
+            )
         previous = targets if self._last_targets is None else self._last_targets
-        self._last_targets = targets.copy()
-        client.setJointMotorControlArray(
+        still = targets == previous
+        if still and self._holding:
+            return
+        q = self._read_q if self._read_q is not None else self.joint_positions()
+        self._read_q = None
+        if self._offset_q is None or np.abs(q - self._offset_q).max() > c.gravity_update_rad:
+            qs = q.tolist()
+            hold = self._inverse_dynamics(self.body, qs, self._zeros, self._zeros)
+            mass = self._mass_matrix(self.body, qs)
+            self._offset = self._sag * _solve(np.array(mass), np.array(hold), "the mass matrix")[self._cols]
+            self._offset_q = q
+        self._holding = still
+        self._last_targets = targets
+        rate = 1.0 / self.control_period_s
+        self._set_motors(
             self.body, self.arm_joints, pybullet.POSITION_CONTROL,
-            targetPositions=(targets + offset).tolist(), targetVelocities=((targets - previous) / self.control_period_s).tolist(),
+            targetPositions=[t + o for t, o in zip(targets, self._offset.tolist())],
+            targetVelocities=[(t - p) * rate for t, p in zip(targets, previous)],
             forces=self.max_force, positionGains=[self.position_gain] * 7, velocityGains=[self.velocity_gain] * 7,
         )
-        half = float(np.clip(command[7], 0.0, c.max_opening)) / 2
-        client.setJointMotorControlArray(
-            self.body, self.finger_joints, pybullet.POSITION_CONTROL,
-            targetPositions=[half, half], forces=[c.grip_force, c.grip_force],
-            positionGains=[self.finger_gain] * 2,
-        )
 
 
-def _rotation_error(desired: np.ndarray, actual: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) rad, world frame, that turns quaternion ``actual`` into ``desired``."""
-    x1, y1, z1, w1 = desired
-    x2, y2, z2, w2 = -actual[0], -actual[1], -actual[2], actual[3]
+def _solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
+    """x with a x = b (LAPACK ``gesv``: a fifth of ``numpy.linalg.solve``'s overhead on these sizes)."""
+    _, _, x, info = dgesv(a, b)
+    if info != 0:
+        raise ValueError(f"arm: {what} is singular")
+    return x
+
+
+def _rotation_error(desired, actual) -> tuple[float, float, float]:
+    """Rotation vector (3,) rad, world frame, that turns quaternion ``actual`` into ``desired``
+    (both x y z w)."""
+    x1, y1, z1, w1 = (float(v) for v in desired)
+    x2, y2, z2, w2 = -float(actual[0]), -float(actual[1]), -float(actual[2]), float(actual[3])
     w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    v = np.array([
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
+    vx = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    vy = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    vz = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
     if w < 0:
-        w, v = -w, -v
-    s = np.linalg.norm(v)
-    if s < 1e-12:
-        return 2.0 * v
-    return 2.0 * np.arctan2(s, w) * v / s
+        w, vx, vy, vz = -w, -vx, -vy, -vz
+    norm = math.sqrt(vx * vx + vy * vy + vz * vz)
+    scale = 2.0 if norm < 1e-12 else 2.0 * math.atan2(norm, w) / norm
+    return scale * vx, scale * vy, scale * vz
 
 
 def _names(client, body: int) -> tuple[dict[str, int], dict[str, int], list[tuple]]:

@@ -48,6 +48,9 @@ CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 
 Six = tuple[float, float, float, float, float, float]
 
+NOISE_BLOCK = 256
+"""Readings' worth of noise drawn from the generator at a time."""
+
 
 class FTSensorError(RuntimeError):
     """The F/T sensor is not delivering (its pybullet sensor is disabled)."""
@@ -101,19 +104,25 @@ class WristFTSensor:
         self.corrupt = corrupt
         self.name = client.getJointInfo(body, joint)[1].decode()
         client.enableJointForceTorqueSensor(body, joint, True)
+        self._get_joint_state = client.getJointState
+        """Bound once: pybullet_utils' BulletClient builds a new partial on every attribute access."""
         # pybullet reports the wrench at the child link's centre of mass, in its inertial frame.
         dyn = client.getDynamicsInfo(body, joint)
-        self._com = np.array(dyn[3])
-        self._rot = np.array(client.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
+        self._com = tuple(float(v) for v in dyn[3])
+        rot = np.array(client.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
+        self._rot = None if np.allclose(rot, np.eye(3), atol=1e-12) else rot
         self._resolution = c.resolution
+        self._per_count = 1.0 / c.resolution
         self._bias = np.array(c.bias_counts)
         self._noise = np.array(c.noise_std_counts)
+        self._noise_block = np.empty((NOISE_BLOCK, 6))
+        self._drawn = NOISE_BLOCK
 
-    def raw(self) -> np.ndarray:
-        """(6,) pybullet's reaction wrench as it reports it (force on the child, N; torque about its
-        centre of mass, N·m; child inertial frame). Raises FTSensorError when all zero."""
-        raw = np.array(self.client.getJointState(self.body, self.joint)[2])
-        if not raw.any():
+    def raw(self) -> tuple[float, ...]:
+        """pybullet's reaction wrench as it reports it, 6 floats (force on the child, N; torque
+        about its centre of mass, N·m; child inertial frame). Raises FTSensorError when all zero."""
+        raw = self._get_joint_state(self.body, self.joint)[2]
+        if not any(raw):
             raise FTSensorError(
                 f"arm/wrench: joint {self.name!r} reads an all-zero wrench: its force/torque sensor is not "
                 "enabled (enableJointForceTorqueSensor), or the world has not stepped since it was built"
@@ -123,10 +132,15 @@ class WristFTSensor:
     def wrench(self) -> np.ndarray:
         """(6,) Fx Fy Fz (N), Tx Ty Tz (N·m): the load of the tool on the sensor, sensor frame,
         torque about the frame's origin (see the module docstring)."""
-        raw = self.raw()
-        force = self._rot @ raw[:3]
-        torque = self._rot @ raw[3:] + np.cross(self._com, force)
-        return -np.concatenate([force, torque])
+        fx, fy, fz, tx, ty, tz = self.raw()
+        if self._rot is not None:
+            fx, fy, fz = (self._rot @ (fx, fy, fz)).tolist()
+            tx, ty, tz = (self._rot @ (tx, ty, tz)).tolist()
+        rx, ry, rz = self._com
+        return np.array((
+            -fx, -fy, -fz,
+            -(tx + ry * fz - rz * fy), -(ty + rz * fx - rx * fz), -(tz + rx * fy - ry * fx),
+        ))
 
     def to_counts(self, wrench: np.ndarray) -> np.ndarray:
         """Noise-free device reading (6,) of a wrench (6,) N, N·m: whole counts, bias included."""
@@ -138,10 +152,20 @@ class WristFTSensor:
         return (np.asarray(counts, dtype=float) - self._bias) * self._resolution
 
     def counts(self) -> np.ndarray:
-        """A healthy reading now: (6,) whole counts (float) Fx Fy Fz Tx Ty Tz."""
+        """A healthy reading now: (6,) whole counts (float) Fx Fy Fz Tx Ty Tz.
+
+        The white noise is drawn from the sensor's generator in blocks of ``NOISE_BLOCK`` samples
+        (the same sequence as one draw per reading, fewer calls)."""
+        if self._drawn == NOISE_BLOCK:
+            self._noise_block = self._noise * self.rng.standard_normal((NOISE_BLOCK, 6)) + self._bias
+            self._drawn = 0
+        noisy = self.wrench() * self._per_count + self._noise_block[self._drawn]
+        self._drawn += 1
+        np.rint(noisy, out=noisy)
         s = self.config.saturation_counts
-        noisy = self.wrench() / self._resolution + self._bias + self._noise * self.rng.standard_normal(6)
-        return np.clip(np.rint(noisy), -s, s)
+        if not -s <= noisy.min() <= noisy.max() <= s:
+            np.clip(noisy, -s, s, out=noisy)
+        return noisy
 
     def sample(self, t_ns: int) -> Reading:
         """One reading of ``arm/wrench`` at simulated time ``t_ns``: (6,) counts, sensor frame."""

@@ -3,11 +3,12 @@
 A :class:`CartesianPath` runs a list of :class:`Segment`s. Each segment moves the tool point in
 a straight line, world frame, from where the previous segment ended to its goal, speeding up and
 slowing down at the arm's ``max_accel`` and cruising at the segment's speed (at most the arm's
-``max_speed``), turning the tool to the goal orientation on the way,
-sets the gripper opening, then holds for ``dwell_s``. The path is a function of time: at each
-control period :meth:`CartesianPath.plan` evaluates the desired tool pose at ``t_ns`` and returns
-the arm command (7 joint targets from one IK step, the gripper opening); it never steps physics
-and has no other side effect than advancing its own phase. A segment ends once its motion and
+``max_speed``), turning the tool to the goal orientation on the way, sets the gripper opening,
+then holds for ``dwell_s``. The path is a function of time: at each control period
+:meth:`CartesianPath.plan` returns the arm command (7 joint targets, the gripper opening) that
+follows the desired tool pose, taking one IK step every ``ik_every`` periods and interpolating
+the joint targets in between; it never steps physics and has no other side effect than
+advancing its own phase. A segment ends once its motion and
 dwell are over and the tool is within ``tolerance`` of the goal, or ``timeout_s`` later if
 something (a part, an obstacle) keeps it away; its record says which.
 
@@ -16,12 +17,13 @@ the part at ``pregrasp_height``), ``approach`` (straight down at ``approach_spee
 pads straddle the part), ``grasp`` (close the fingers, force-limited), then ``release`` (open)
 and ``retreat`` (back up to the pre-grasp pose), so that approaches can follow one another. A
 grasp is made when the fingers, closed on the part, stay apart by at least ``min_grip_fraction``
-of the part's width. The approach is compliant through the arm (motor time constant, see
-:mod:`robots.arm`) and the finger pads' contact stiffness.
+of the part's width. The approach is speed- and acceleration-limited, and compliant through the
+arm's servo (see :mod:`robots.arm`) and the fingers' contact stiffness.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -113,9 +115,12 @@ class CartesianPath:
         self._t0: int | None = None
         self._start: np.ndarray | None = None
         self._start_quat: np.ndarray | None = None
+        self._motion_ns = self._end_ns = 0
+        self._settled = False
+        self._issued = False
+        self._queue: deque[np.ndarray] = deque()
+        self._period_ns = round(arm.config.control_period_ms * 1e6)
         self._last = np.concatenate([arm.home, [arm.config.max_opening]])
-        self._lookahead_ns = round(arm.config.control_period_ms * 1e6 / 2)
-        """Targets are the desired pose half a control period ahead: the middle of the period they hold for."""
 
     @property
     def done(self) -> bool:
@@ -145,33 +150,67 @@ class CartesianPath:
 
     def plan(self, t_ns: int) -> np.ndarray:
         """The arm command (8,) for the control period starting at ``t_ns``: 7 joint targets (rad)
-        and the gripper opening (m). After the last segment it holds the last command."""
+        and the gripper opening (m). After the last segment it holds the last command.
+
+        Every ``arm.config.ik_every`` control periods it reads the arm and takes one IK step to
+        the desired pose at the middle of the last period of the coming block; the periods of the
+        block get joint targets interpolated linearly from the last command to that one (a
+        straight Cartesian line to well under a millimetre at these spacings). While a segment
+        dwells at its goal, once the goal's targets are out, it repeats them without reading the
+        arm (the servo holds them)."""
         if self.done:
             return self._last
-        state = self.arm.state()
+        state = None
         if self._t0 is None:
+            state = self.arm.state()
             self._begin(t_ns, state.tool_xyz, state.tool_quat)
-        self._advance(t_ns, state)
-        if self.done:
+        if t_ns - self._t0 >= self._end_ns:
+            state = self.arm.state() if state is None else state
+            index = self._index
+            self._advance(t_ns, state)
+            if self.done:
+                return self._last
+            if self._index != index:
+                self._queue.clear()
+        elif self._settled and not self._queue:
             return self._last
-        seg = self.segments[self._index]
-        xyz, quat, _ = self.desired_pose(t_ns + self._lookahead_ns)
+        if not self._queue:
+            state = self.arm.state() if state is None else state
+            self._plan_block(t_ns, state)
         command = np.empty(COMMAND_SIZE)
-        command[:7] = self.arm.ik(xyz, quat, state)
-        command[7] = seg.opening
+        command[:7] = self._queue.popleft()
+        command[7] = self.segments[self._index].opening
         self._last = command
+        self._issued = True
         return command
 
+    def _plan_block(self, t_ns: int, state: ArmState) -> None:
+        """Joint targets for the next ``ik_every`` control periods."""
+        m, period = self.arm.config.ik_every, self._period_ns
+        aim = t_ns + m * period - period // 2
+        xyz, quat, _ = self.desired_pose(aim)
+        end = self.arm.ik(xyz, quat, state)
+        start = self._last[:7] if self._issued else state.q
+        for j in range(1, m + 1):
+            self._queue.append(start + (end - start) * (j / m))
+        self._settled = aim - self._t0 >= self._motion_ns
+
     def _begin(self, t_ns: int, xyz: np.ndarray, quat: np.ndarray) -> None:
+        """Start the segment under way at ``t_ns`` from tool pose ``xyz``, ``quat``."""
+        seg = self.segments[self._index]
         self._t0, self._start, self._start_quat = t_ns, np.asarray(xyz, dtype=float), np.asarray(quat, dtype=float)
+        length = float(np.linalg.norm(np.asarray(seg.goal) - self._start))
+        self._motion_ns = round(trapezoid_duration(length, seg.speed, self.accel) * 1e9)
+        self._end_ns = self._motion_ns + round(seg.dwell_s * 1e9)
+        self._settled = False
 
     def _advance(self, t_ns: int, state: ArmState) -> None:
-        """End the segment under way (and any that follow at once) when its time is up."""
+        """End the segment under way (and any that follow at once) when its time is up and the
+        tool has arrived, or the timeout has passed."""
         while not self.done:
             seg = self.segments[self._index]
             goal = np.asarray(seg.goal)
-            motion_ns = round(trapezoid_duration(float(np.linalg.norm(goal - self._start)), seg.speed, self.accel) * 1e9)
-            over_ns = t_ns - self._t0 - motion_ns - round(seg.dwell_s * 1e9)
+            over_ns = t_ns - self._t0 - self._end_ns
             if over_ns < 0:
                 return
             reached = float(np.linalg.norm(state.tool_xyz - goal)) <= self.tolerance
@@ -179,7 +218,8 @@ class CartesianPath:
                 return
             self.records.append(SegmentRecord(seg.name, self._index, self._t0, t_ns, reached, state))
             self._index += 1
-            self._begin(t_ns, goal, np.asarray(seg.quat))
+            if not self.done:
+                self._begin(t_ns, goal, np.asarray(seg.quat))
 
 
 class GraspConfig(Strict):

@@ -1,0 +1,126 @@
+"""The arm's contact and cost figures, from one run of each.
+
+1. Press: the closed gripper presses 3 mm into block1's top at 10 mm/s and holds, at 240 Hz
+   (twice, fresh worlds) and at 1 kHz. Prints the peak contact force (N, the block's push on
+   the tool: Fz at rest minus Fz, from the wrist sensor's wrench in N), the largest change in
+   one physics step, whether the two 240 Hz runs are bit-identical, and the largest difference
+   between the 240 Hz and 1 kHz curves at the same time since the press began (N and % of peak).
+2. Cost: one grasp approach at each station at 240 Hz; microseconds per call of the skill's
+   ``plan``, the arm's ``apply`` and the F/T sensor's ``sample``, and what they add per
+   physics step at their periods, against a bare physics step of the same scene measured in
+   the same process.
+
+    python bench/arm_contact.py [--seed N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
+from cell.world import World
+from robots.arm import Arm
+from robots.grasp import GraspApproach, GraspTarget, press_path
+
+DEPTH, SPEED = 0.003, 0.01
+
+
+def press(rate_hz: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(t s since the press began, contact force N) at every physics step of press and hold."""
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=rate_hz)), seed=seed) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
+        steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
+        x, y, z = world.layout.stations["s1"]
+        path = press_path(arm, (x, y, z + 0.05), DEPTH, SPEED, hold_s=0.5)
+        rest, t0, rows = [], None, []
+        while not path.done:
+            if world.tick % steps == 0:
+                arm.apply(path.plan(world.t_ns))
+                if t0 is None and path.phase == "press":
+                    t0 = world.t_ns
+            world.step()
+            fz = sensor.wrench()[2]
+            if t0 is None:
+                rest.append(fz)
+            else:
+                rows.append(((world.t_ns - t0) * 1e-9, fz))
+        baseline = float(np.mean(rest[-round(0.2 / world.dt_s):]))
+    t, fz = np.array(rows).T
+    return t, baseline - fz
+
+
+def costs(seed: int) -> dict[str, float]:
+    layout = LayoutConfig(parts=(PartConfig(name="block1", station="s1"), PartConfig(name="block2", station="s2")))
+    with World(WorldConfig(layout=layout), seed=seed) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
+        control = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
+        ft = period_steps(20.833333, world.dt_ns, "arm.ft.period_ms")
+        targets = [GraspTarget(n, (*world.layout.stations[s][:2], world.layout.stations[s][2] + 0.05), 0.05)
+                   for n, s in (("block1", "s1"), ("block2", "s2"))]
+        skill = GraspApproach(arm, targets)
+        spent = {"plan": 0.0, "apply": 0.0, "sample": 0.0, "step": 0.0}
+        calls = {"plan": 0, "sample": 0, "step": 0}
+        clock = time.perf_counter
+        while not skill.done:
+            if world.tick % control == 0:
+                a = clock()
+                command = skill.plan(world.t_ns)
+                b = clock()
+                arm.apply(command)
+                spent["plan"] += b - a
+                spent["apply"] += clock() - b
+                calls["plan"] += 1
+            a = clock()
+            world.step()
+            spent["step"] += clock() - a
+            calls["step"] += 1
+            if world.tick % ft == 0:
+                a = clock()
+                sensor.sample(world.t_ns)
+                spent["sample"] += clock() - a
+                calls["sample"] += 1
+        made = skill.grasps
+    us = {
+        "plan": spent["plan"] / calls["plan"] * 1e6,
+        "apply": spent["apply"] / calls["plan"] * 1e6,
+        "sample": spent["sample"] / calls["sample"] * 1e6,
+        "step": spent["step"] / calls["step"] * 1e6,
+    }
+    us["per_step"] = (us["plan"] + us["apply"]) / control + us["sample"] / ft
+    us["control_steps"], us["ft_steps"], us["grasps"] = control, ft, float(sum(made))
+    return us
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    seed = parser.parse_args().seed
+
+    t240, f240 = press(240, seed)
+    _, f240b = press(240, seed)
+    t1k, f1k = press(1000, seed)
+    grid = np.arange(0.0, min(t240[-1], t1k[-1]), 0.001)
+    diff = np.abs(np.interp(grid, t240, f240) - np.interp(grid, t1k, f1k))
+    print(f"press {DEPTH * 1e3:g} mm at {SPEED * 1e3:g} mm/s into block1 (seed {seed})")
+    for name, t, f in (("240 Hz", t240, f240), ("1 kHz", t1k, f1k)):
+        print(f"  {name:>6}: peak {f.max():6.2f} N, held {f[-1]:6.2f} N, largest one-step change "
+              f"{np.abs(np.diff(f)).max():5.3f} N")
+    print(f"  240 Hz twice, fresh worlds: {'bit-identical' if np.array_equal(f240, f240b) else 'DIFFERENT'}")
+    print(f"  240 Hz vs 1 kHz at the same time: largest difference {diff.max():.3f} N "
+          f"({100 * diff.max() / f1k.max():.1f} % of the 1 kHz peak) at t = {grid[diff.argmax()]:.3f} s")
+
+    us = costs(seed)
+    print(f"grasp approaches at s1 and s2, 240 Hz: {us['grasps']:.0f} of 2 grasps made")
+    print(f"  skill.plan {us['plan']:6.1f} us/call, arm.apply {us['apply']:6.1f} us/call "
+          f"(every {us['control_steps']:.0f} steps), ft.sample {us['sample']:5.1f} us/call (every {us['ft_steps']:.0f} steps)")
+    print(f"  arm control + F/T: {us['per_step']:.1f} us per physics step; bare physics step of this scene "
+          f"{us['step']:.1f} us; ratio {us['per_step'] / us['step']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
