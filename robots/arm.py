@@ -273,8 +273,9 @@ class Arm:
         """Joint targets (7,) rad that move the tool point towards ``xyz`` (world, m) with
         orientation ``quat`` (x y z w), one damped least-squares step from the present joints.
 
-        Called once per control period on a path that moves a few millimetres per period, one step
-        is enough: the error it leaves is second order in the step. The exact null space of the
+        The skills call it every ``ik_every`` control periods on a path that has moved a
+        centimetre or two at most since; one step is enough, the error it leaves is second order
+        in that distance and the next step starts from where the arm really is. The exact null space of the
         Jacobian pulls the posture towards ``home`` without moving the tool. Targets are clipped
         to the joint limits. ``state``, if given, is a reading of :meth:`state` taken since the
         last physics step (saves reading it again).
