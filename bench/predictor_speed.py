@@ -90,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=None, help="LP file (default lp1.data in $CELLTWIN_UCI_DATA)")
     parser.add_argument("--calls", type=int, default=20000, help="timed calls per path")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="also write a markdown report here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     try:
@@ -118,15 +119,52 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((name, t_fast, t_slow, target))
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"{dataset.source}: {len(dataset)} windows; {args.calls} timed calls per path; load average {load:.2f} "
-          f"on {os.cpu_count()} cores; numpy {np.__version__}, torch {torch.__version__}")
-    print(f"numpy == torch class on every input: samples {100 * agree_s:.1f}%, windows {100 * agree_w:.1f}%")
-    print(f"{'path':<44} {'numpy p50':>10} {'p95':>8} {'torch p50':>10} {'p95':>8} {'torch/numpy':>12} {'target':>8}")
+    lines = [
+        f"{dataset.source}: {len(dataset)} windows; {args.calls} timed calls per path; load average {load:.2f} "
+        f"on {os.cpu_count()} cores; numpy {np.__version__}, torch {torch.__version__}",
+        f"numpy == torch class on every input: samples {100 * agree_s:.1f}%, windows {100 * agree_w:.1f}%",
+        f"{'path':<44} {'numpy p50':>10} {'p95':>8} {'torch p50':>10} {'p95':>8} {'torch/numpy':>12} {'target':>8}",
+    ]
+    table = ["| path | numpy p50 µs | numpy p95 µs | torch p50 µs | torch p95 µs | torch / numpy (p50) | target p50 |",
+             "|---|---|---|---|---|---|---|"]
     for name, t_fast, t_slow, target in rows:
         f50, f95 = np.percentile(t_fast, [50, 95])
         s50, s95 = np.percentile(t_slow, [50, 95])
         verdict = "met" if f50 <= target else "NOT met"
-        print(f"{name:<44} {f50:9.1f}µ {f95:7.1f}µ {s50:9.1f}µ {s95:7.1f}µ {s50 / f50:11.2f}x  ≤{target:.0f}µ {verdict}")
+        lines.append(f"{name:<44} {f50:9.1f}µ {f95:7.1f}µ {s50:9.1f}µ {s95:7.1f}µ {s50 / f50:11.2f}x  ≤{target:.0f}µ {verdict}")
+        table.append(f"| {name} | {f50:.1f} | {f95:.1f} | {s50:.1f} | {s95:.1f} | {s50 / f50:.1f}× | ≤ {target:.0f} µs: {verdict} |")
+    print("\n".join(lines))
+    if args.out is not None:
+        command = "python bench/predictor_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        command = command.replace(str(args.data), "$CELLTWIN_UCI_DATA/lp1.data") if args.data else command
+        doc = [
+            "# Grasp-classifier latency: numpy forward pass against torch",
+            "",
+            *table,
+            "",
+            f"Measured by `bench/predictor_speed.py`: both classifiers trained on LP1 (seed {args.seed}); "
+            f"{args.calls} calls per path, one input per call, cycling through the file's {len(samples)} samples "
+            f"or {len(wins)} windows, after 500 warm-up calls; garbage collection off while timing; one thread. "
+            f"Load average during the run: {load:.2f} on {os.cpu_count()} shared cores (other jobs were running). "
+            f"numpy {np.__version__}, torch {torch.__version__}.",
+            "",
+            "- numpy path: `predictor.fast.FastSampleMLP.predict_one` / `FastWindowMLP.predict_one`, raw counts in, "
+            "class index out; scaling folded into the first layer, sigmoids as tanh, biases on a constant unit, "
+            "members stacked into one network; window features in ~20 numpy calls.",
+            "- torch path: the same trained modules, raw counts in, class index out: scaling (or features) in numpy, "
+            "`torch.as_tensor`, the module(s) under `torch.no_grad()`, argmax.",
+            f"- The two paths gave the same class on every sample ({100 * agree_s:.1f}%) and window ({100 * agree_w:.1f}%).",
+            "",
+            "Reproduce:",
+            "",
+            "```",
+            command.strip(),
+            "```",
+            "",
+        ]
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text("\n".join(doc), encoding="utf-8")
+        print(f"report: {args.out}")
     return 0
 
 

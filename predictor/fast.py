@@ -103,15 +103,15 @@ class _Forward:
     def __init__(self, matrices: list[np.ndarray]) -> None:
         self.hidden = matrices[:-1]
         self.out = matrices[-1]
-        self.buffers = [np.empty(m.shape[1]) for m in self.hidden]
+        self.pairs = tuple((m, np.empty(m.shape[1])) for m in self.hidden)  # (weights, scratch output)
         self.x = np.empty(matrices[0].shape[0])
         self.x[-1] = 1.0
 
-    def logits(self, x_aug: np.ndarray) -> np.ndarray:
+    def logits(self, x_aug: np.ndarray, _dot=np.dot, _tanh=np.tanh) -> np.ndarray:
         """(n_in + 1,) input ending in 1.0 -> (k,) mean logits (a fresh array)."""
-        for w, buf in zip(self.hidden, self.buffers):
-            x_aug = np.tanh(np.dot(x_aug, w, out=buf), out=buf)
-        return np.dot(x_aug, self.out)
+        for w, buf in self.pairs:
+            x_aug = _tanh(_dot(x_aug, w, out=buf), out=buf)
+        return _dot(x_aug, self.out)
 
     def logits_batch(self, x: np.ndarray) -> np.ndarray:
         """(n, n_in) -> (n, k), for checks and batch use."""
@@ -132,12 +132,15 @@ class FastSampleMLP:
     def __init__(self, model: SampleMLPClassifier) -> None:
         self.classes = model.classes
         self.forward = _Forward(stack_mlps(model.nets, model.scale["mean"], model.scale["std"]))
+        self._hot = (self.forward.x, self.forward.pairs, self.forward.out)
 
     def predict_one(self, sample: np.ndarray) -> int:
-        """Class index of one (6,) sample of raw counts: the hot path."""
-        x = self.forward.x
+        """Class index of one (6,) sample of raw counts: the hot path (no call but numpy's)."""
+        x, pairs, out = self._hot
         x[:-1] = sample
-        return int(self.forward.logits(x).argmax())
+        for w, buf in pairs:
+            x = np.tanh(np.dot(x, w, out=buf), out=buf)
+        return int(np.dot(x, out).argmax())
 
     def predict_proba(self, samples: np.ndarray) -> np.ndarray:
         """(n, 6) raw counts -> (n, k) probabilities."""
@@ -246,7 +249,10 @@ class FastWindowMLP:
 
     def predict_one(self, window: np.ndarray) -> int:
         """Class index of one (T, 6) float64 window of raw counts: the hot path."""
-        return int(self.forward.logits(window_features_fast(window, self.plan)).argmax())
+        x = window_features_fast(window, self.plan)
+        for w, buf in self.forward.pairs:
+            x = np.tanh(np.dot(x, w, out=buf), out=buf)
+        return int(np.dot(x, self.forward.out).argmax())
 
     def predict_proba(self, windows: np.ndarray) -> np.ndarray:
         """(n, T, 6) raw counts -> (n, k) probabilities, one window at a time."""

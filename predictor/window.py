@@ -181,10 +181,15 @@ def _torch_generator(seed: int, member: int) -> torch.Generator:
 
 
 def _reinit(module: nn.Module, gen: torch.Generator) -> None:
-    """Re-draw every parameter from ``gen`` (uniform ±1/sqrt(fan_in), PyTorch's default range)."""
+    """Re-draw every parameter from ``gen``, uniform in ±1/sqrt(n).
+
+    n is a weight's fan-in (inputs × kernel size: ``p[0].numel()`` for a (out, in, ...) weight)
+    and a bias's own length. Drawing from an explicit generator makes training depend on the
+    seed alone, not on torch's global generator or on how many models were built before.
+    """
     with torch.no_grad():
         for p in module.parameters():
-            fan_in = p.shape[1] * (p[0, 0].numel() if p.ndim > 2 else 1) if p.ndim >= 2 else p.shape[0]
+            fan_in = p[0].numel() if p.ndim >= 2 else p.shape[0]
             bound = 1.0 / np.sqrt(fan_in)
             p.copy_(torch.rand(p.shape, generator=gen, dtype=p.dtype) * 2 * bound - bound)
 
@@ -254,16 +259,13 @@ class WindowClassifier(ABC):
         inputs = self._inputs(windows)
         self.scale = self._fit_scale(inputs)
         x = torch.as_tensor(self._apply_scale(inputs), dtype=self._dtype())
-        target = torch.as_tensor(self._targets(y, windows))
+        target = torch.as_tensor(y)
         self.nets = []
         for member in range(self.settings.members):
             net = self._make_net(self.n_in, len(self.classes)).to(self._dtype())
             _reinit(net, _torch_generator(self.seed, member))
             self.nets.append(_fit_adam(net, x, target, self.settings))
         return self
-
-    def _targets(self, y: np.ndarray, windows: np.ndarray) -> np.ndarray:
-        return y
 
     def _net_proba(self, x: torch.Tensor) -> torch.Tensor:
         """Softmax of the members' mean logits (a normalised geometric mean of their probabilities)."""
@@ -312,6 +314,10 @@ class WindowClassifier(ABC):
         model.classes = tuple(str(c) for c in meta["classes"])
         model.scale = {k[len("scale.") :]: v for k, v in arrays.items() if k.startswith("scale.")}
         n_in = int(meta["n_in"])
+        for key in ("mean", "std"):
+            value = arrays[f"scale.{key}"]
+            if value.shape != (n_in,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"array scale.{key} must hold {n_in} finite values, got shape {value.shape}")
         for i in range(model.settings.members):
             net = model._make_net(n_in, len(model.classes)).to(model._dtype())
             prefix = f"net{i}."
@@ -321,6 +327,8 @@ class WindowClassifier(ABC):
                 value = arrays[prefix + name]
                 if tuple(value.shape) != tuple(tensor.shape):
                     raise ValueError(f"array {prefix + name} has shape {value.shape}, expected {tuple(tensor.shape)}")
+                if not np.all(np.isfinite(value)):
+                    raise ValueError(f"array {prefix + name} holds non-finite values")
                 loaded[name] = torch.as_tensor(value, dtype=tensor.dtype)
             net.load_state_dict(loaded)
             net.eval()

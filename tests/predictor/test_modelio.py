@@ -184,6 +184,18 @@ def test_missing_and_misshapen_arrays(tmp_path, saved):
         load_model(_rewrite(tmp_path / "m2.npz", arrays, meta))
 
 
+def test_non_finite_weights_and_scaling(tmp_path, saved):
+    arrays, meta = _contents(saved)
+    nan_weights = dict(arrays)
+    nan_weights["m0/net0.layers.0.bias"] = np.full_like(arrays["m0/net0.layers.0.bias"], np.nan)
+    with pytest.raises(ModelFormatError, match="net0.layers.0.bias holds non-finite values"):
+        load_model(_rewrite(tmp_path / "m.npz", nan_weights, meta))
+    short_scale = dict(arrays)
+    short_scale["m0/scale.std"] = arrays["m0/scale.std"][:10]
+    with pytest.raises(ModelFormatError, match="scale.std must hold 56 finite values"):
+        load_model(_rewrite(tmp_path / "m2.npz", short_scale, meta))
+
+
 def test_forest_pointing_outside_its_nodes(tmp_path, trained):
     path = save_model(tmp_path / "f.npz", trained["features_forest"])
     arrays, meta = _contents(path)
