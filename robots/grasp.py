@@ -15,14 +15,16 @@ something (a part, an obstacle) keeps it away; its record says which.
 The grasp approach (:class:`GraspApproach`) is a path built per part: ``pregrasp`` (open, above
 the part at ``pregrasp_height``), ``approach`` (straight down at ``approach_speed`` until the
 pads straddle the part), ``grasp`` (close the fingers, force-limited), then ``release`` (open)
-and ``retreat`` (back up to the pre-grasp pose), so that approaches can follow one another. A
+and ``retreat`` (back up to the pre-grasp pose), so that approaches can follow one another; a
+guard on the wrist force ends an approach that runs into something. A
 grasp is made when the fingers, closed on the part, stay apart by at least ``min_grip_fraction``
-of the part's width. The approach is speed- and acceleration-limited, and compliant through the
+of the part's width and by no more than the width plus ``max_grip_excess``. The approach is speed- and acceleration-limited, and compliant through the
 arm's servo (see :mod:`robots.arm`) and the fingers' contact stiffness.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
@@ -184,6 +186,21 @@ class CartesianPath:
         self._issued = True
         return command
 
+    def interrupt(self, t_ns: int, resume: int) -> None:
+        """End the segment under way at ``t_ns``, not reached, and go on with segment ``resume``
+        (skipping those in between) from the pose the path had come to."""
+        if self.done or self._t0 is None:
+            return
+        if not self._index < resume <= len(self.segments):
+            raise ValueError(f"resume: segment {resume} does not follow segment {self._index}")
+        xyz, quat, _ = self.desired_pose(t_ns)
+        seg = self.segments[self._index]
+        self.records.append(SegmentRecord(seg.name, self._index, self._t0, t_ns, False, self.arm.state()))
+        self._index = resume
+        self._queue.clear()
+        if not self.done:
+            self._begin(t_ns, xyz, quat)
+
     def _plan_block(self, t_ns: int, state: ArmState) -> None:
         """Joint targets for the next ``ik_every`` control periods."""
         m, period = self.arm.config.ik_every, self._period_ns
@@ -244,7 +261,13 @@ class GraspConfig(Strict):
     timeout_s: float = Field(1.0, gt=0)
     """How long a segment waits past its schedule for the tool to arrive (s)."""
     min_grip_fraction: float = Field(0.5, gt=0, le=1)
-    """A grasp is made when the closed fingers stay at least this fraction of the part's width apart."""
+    """A grasp is made when the closed fingers stay at least this fraction of the part's width
+    apart (closed on the part, not on nothing)..."""
+    max_grip_excess: float = Field(0.005, ge=0)
+    """...and at most this much wider than the part (m) (not held open by something else)."""
+    guard_force: float | None = Field(40.0, gt=0)
+    """The approach stops, and the arm retreats without grasping, when the wrist senses the tool
+    pushed back along its axis by more than this since the approach began (N); null: no guard."""
 
 
 @dataclass(frozen=True)
@@ -270,6 +293,11 @@ class GraspApproach:
     ``plan(t_ns)`` -> (8,) arm command; ``phase`` names the segment under way; ``done`` when
     every target has been approached; ``grasps`` lists, per target approached so far, whether the
     grasp was made.
+
+    Guarded approach: fed the wrist readings through :meth:`observe`, the skill compares each
+    ``arm/wrench`` Fz during an approach with the first one of that approach; a fall of more than
+    ``guard_force`` (the part or an obstacle pushing the tool back) ends the approach there, and
+    the arm retreats with open fingers; that target's grasp is not made.
     """
 
     PHASES = ("pregrasp", "approach", "grasp", "release", "retreat")
@@ -284,6 +312,11 @@ class GraspApproach:
         for target in self.targets:
             segments.extend(self._segments(target))
         self.path = CartesianPath(arm, segments, tolerance=c.tolerance, timeout_s=c.timeout_s)
+        self.blocked: list[int] = []
+        """Indices of the targets whose approach the guard stopped."""
+        self._force_resolution = arm.config.ft.force_resolution
+        self._baseline: tuple[int, float] | None = None
+        """(path segment index, Fz counts) at the start of the approach under way."""
 
     def _segments(self, target: GraspTarget) -> list[Segment]:
         c, arm = self.config, self.arm
@@ -320,17 +353,41 @@ class GraspApproach:
 
     @property
     def grasps(self) -> list[bool]:
-        """Per target whose grasp phase has ended: the fingers closed on the part."""
+        """Per target whose grasp phase has ended (or whose approach the guard stopped): the
+        fingers closed on the part."""
         out = []
+        n = len(self.PHASES)
         for record in self.path.records:
+            target = record.index // n
             if record.name == "grasp":
-                target = self.targets[record.index // len(self.PHASES)]
-                out.append(record.state.opening >= self.config.min_grip_fraction * target.width)
+                width, opening = self.targets[target].width, record.state.opening
+                c = self.config
+                out.append(c.min_grip_fraction * width <= opening <= width + c.max_grip_excess)
+            elif record.name == "approach" and target in self.blocked:
+                out.append(False)
         return out
 
     def plan(self, t_ns: int) -> np.ndarray:
         """The arm command (8,) for the control period starting at ``t_ns`` (see CartesianPath.plan)."""
         return self.path.plan(t_ns)
+
+    def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
+        """Feed a sensor reading to the guard: ``arm/wrench`` (6,) counts; other streams, and
+        readings with a non-finite Fz, are ignored."""
+        guard = self.config.guard_force
+        if stream != "arm/wrench" or guard is None or self.phase != "approach":
+            return
+        fz = float(value[2])
+        if not math.isfinite(fz):
+            return
+        index = self.path.index
+        if self._baseline is None or self._baseline[0] != index:
+            self._baseline = (index, fz)
+            return
+        if (self._baseline[1] - fz) * self._force_resolution > guard:
+            target = index // len(self.PHASES)
+            self.blocked.append(target)
+            self.path.interrupt(t_ns, target * len(self.PHASES) + self.PHASES.index("retreat"))
 
 
 def press_path(arm: Arm, top: tuple[float, float, float], depth: float, speed: float = 0.01,

@@ -24,14 +24,22 @@ def _targets(world: World, stations: tuple[str, ...]) -> list[GraspTarget]:
     return out
 
 
-def _run(world: World, arm: Arm, skill, max_s: float = 30.0, every=None) -> None:
+def _run(world: World, arm: Arm, skill, max_s: float = 30.0, every=None, sensor=None) -> list[np.ndarray]:
+    """Tick like the Twin: plan and apply every control period, step, sample the wrist sensor
+    every 5 steps and feed it to the skill. Returns the wrist readings (counts)."""
     steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
+    readings = []
     while not skill.done and world.t_ns < max_s * 1e9:
         if world.tick % steps == 0:
             arm.apply(skill.plan(world.t_ns))
             if every is not None:
                 every(world, arm, skill)
         world.step()
+        if sensor is not None and world.tick % 5 == 0:
+            reading = sensor.sample(world.t_ns)
+            readings.append(reading.observed)
+            skill.observe(reading.stream, reading.t_ns, reading.observed)
+    return readings
 
 
 def test_config_errors_name_the_key():
@@ -117,7 +125,7 @@ def test_grasp_approach_at_both_stations():
             if not seen or seen[-1] != (skill.phase, skill.target):
                 seen.append((skill.phase, skill.target))
 
-        _run(world, arm, skill, every=phases)
+        _run(world, arm, skill, every=phases, sensor=arm.wrist_sensor(world.generator("arm/wrench")))
         parts = {name: np.array(world.client.getBasePositionAndOrientation(body)[0]) for name, body in world.layout.parts.items()}
         stations = world.layout.stations
     assert skill.done and skill.phase == "done"
@@ -138,4 +146,65 @@ def test_grasp_on_an_empty_station_is_not_made():
         arm = Arm(world.client, dt_ns=world.dt_ns)
         skill = GraspApproach(arm, _targets(world, ("s2",)), GraspConfig(release_time_s=0.1))
         _run(world, arm, skill)
+    assert skill.grasps == [False]
+
+
+def _side_landing(guard: float | None):
+    """Aimed 3.5 cm to the side of block1, one open finger comes down on its top."""
+    with World(seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
+        x, y, z = world.layout.stations["s1"]
+        target = GraspTarget("block1", (x, y + 0.035, z + BLOCK), BLOCK)
+        skill = GraspApproach(arm, [target], GraspConfig(guard_force=guard))
+        seen = []
+
+        def phases(world, arm, skill):
+            if not seen or seen[-1] != skill.phase:
+                seen.append(skill.phase)
+
+        readings = np.array(_run(world, arm, skill, every=phases, sensor=sensor))
+        block = np.array(world.client.getBasePositionAndOrientation(world.layout.parts["block1"])[0])
+    push = (np.median(readings[:40, 2]) - readings[:, 2]) * arm.config.ft.force_resolution
+    return skill, seen, push, block, (x, y, z)
+
+
+def test_guard_stops_an_approach_that_lands_on_the_part():
+    """The wrist senses the push, the approach ends there and the arm retreats without grasping;
+    unguarded, the same approach drives on to the grasp depth and pushes several times harder."""
+    skill, seen, push, block, (x, y, z) = _side_landing(15.0)
+    assert seen == ["pregrasp", "approach", "retreat", "done"]
+    assert skill.blocked == [0] and skill.grasps == [False]
+    approach = next(r for r in skill.path.records if r.name == "approach")
+    assert not approach.reached
+    assert approach.state.tool_xyz[2] > z + BLOCK - 0.02 + 0.005, "stopped above the grasp depth"
+    # the stop takes effect at the next control period (50 ms at 50 mm/s against one 5 kN/m pad)
+    assert 15.0 < push.max() < 40.0, f"peak push {push.max():.1f} N against a 15 N guard"
+    assert abs(block[0] - x) < 0.01 and abs(block[1] - y) < 0.01
+    unguarded, seen, push_unguarded, _, _ = _side_landing(None)
+    assert "grasp" in seen and unguarded.blocked == []
+    assert push_unguarded.max() > 2 * push.max()
+
+
+def test_guard_is_quiet_on_a_clean_approach_and_can_be_off():
+    with World(seed=0) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
+        skill = GraspApproach(arm, _targets(world, ("s1",)), GraspConfig(guard_force=5.0))
+        _run(world, arm, skill, sensor=sensor)
+    assert skill.blocked == [] and skill.grasps == [True]
+    skill = GraspApproach(arm, _targets(world, ("s1",)), GraspConfig(guard_force=None))
+    skill.observe("arm/wrench", 0, np.array([0.0, 0.0, -1e4, 0.0, 0.0, 0.0]))
+    assert skill.blocked == []
+
+
+def test_grasp_on_a_part_wider_than_expected_is_not_made():
+    """Fingers held apart by more than the part's stated width have not closed on that part."""
+    with World(seed=0) as world:  # block1 is 5 cm wide; the target says 3 cm
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        x, y, z = world.layout.stations["s1"]
+        skill = GraspApproach(arm, [GraspTarget("block1", (x, y, z + BLOCK), 0.03)], GraspConfig(release_time_s=0.1))
+        _run(world, arm, skill)
+    grasp = next(r for r in skill.path.records if r.name == "grasp")
+    assert grasp.state.opening > 0.03 + skill.config.max_grip_excess
     assert skill.grasps == [False]
