@@ -1,7 +1,8 @@
 """The arm's contact and cost figures, from one run of each.
 
 1. Press: the closed gripper presses 3 mm into block1's top at 10 mm/s and holds, at 240 Hz
-   (twice, fresh worlds) and at 1 kHz. Prints the peak contact force (N, the block's push on
+   (twice, fresh worlds) and at 1 kHz; with the compliant pads, then, as the baseline, with the
+   model's own flat finger ends and contact parameters (same arm servo). Prints the peak contact force (N, the block's push on
    the tool: Fz at rest minus Fz, from the wrist sensor's wrench in N), the largest change in
    one physics step, whether the two 240 Hz runs are bit-identical, and the largest difference
    between the 240 Hz and 1 kHz curves at the same time since the press began (N and % of peak).
@@ -22,16 +23,16 @@ import numpy as np
 
 from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
 from cell.world import World
-from robots.arm import Arm
+from robots.arm import Arm, ArmConfig
 from robots.grasp import GraspApproach, GraspTarget, press_path
 
 DEPTH, SPEED = 0.003, 0.01
 
 
-def press(rate_hz: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def press(rate_hz: int, seed: int, config: ArmConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(t s since the press began, contact force N) at every physics step of press and hold."""
     with World(WorldConfig(physics=PhysicsConfig(rate_hz=rate_hz)), seed=seed) as world:
-        arm = Arm(world.client, dt_ns=world.dt_ns)
+        arm = Arm(world.client, config, dt_ns=world.dt_ns)
         sensor = arm.wrist_sensor(world.generator("arm/wrench"))
         steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
         x, y, z = world.layout.stations["s1"]
@@ -101,18 +102,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     seed = parser.parse_args().seed
 
-    t240, f240 = press(240, seed)
-    _, f240b = press(240, seed)
-    t1k, f1k = press(1000, seed)
-    grid = np.arange(0.0, min(t240[-1], t1k[-1]), 0.001)
-    diff = np.abs(np.interp(grid, t240, f240) - np.interp(grid, t1k, f1k))
-    print(f"press {DEPTH * 1e3:g} mm at {SPEED * 1e3:g} mm/s into block1 (seed {seed})")
-    for name, t, f in (("240 Hz", t240, f240), ("1 kHz", t1k, f1k)):
-        print(f"  {name:>6}: peak {f.max():6.2f} N, held {f[-1]:6.2f} N, largest one-step change "
-              f"{np.abs(np.diff(f)).max():5.3f} N")
-    print(f"  240 Hz twice, fresh worlds: {'bit-identical' if np.array_equal(f240, f240b) else 'DIFFERENT'}")
-    print(f"  240 Hz vs 1 kHz at the same time: largest difference {diff.max():.3f} N "
-          f"({100 * diff.max() / f1k.max():.1f} % of the 1 kHz peak) at t = {grid[diff.argmax()]:.3f} s")
+    shipped = ArmConfig(pads=False, pad_stiffness=None)
+    for title, config in (("compliant pads (the default)", None), ("baseline: the model's flat finger ends, its own contact", shipped)):
+        t240, f240 = press(240, seed, config)
+        _, f240b = press(240, seed, config)
+        t1k, f1k = press(1000, seed, config)
+        grid = np.arange(0.0, min(t240[-1], t1k[-1]), 0.001)
+        diff = np.abs(np.interp(grid, t240, f240) - np.interp(grid, t1k, f1k))
+        print(f"press {DEPTH * 1e3:g} mm at {SPEED * 1e3:g} mm/s into block1 (seed {seed}), {title}")
+        for name, t, f in (("240 Hz", t240, f240), ("1 kHz", t1k, f1k)):
+            print(f"  {name:>6}: peak {f.max():7.2f} N, held {f[-1]:7.2f} N, largest one-step change "
+                  f"{np.abs(np.diff(f)).max():6.3f} N")
+        print(f"  240 Hz twice, fresh worlds: {'bit-identical' if np.array_equal(f240, f240b) else 'DIFFERENT'}")
+        print(f"  240 Hz vs 1 kHz at the same time: largest difference {diff.max():.3f} N "
+              f"({100 * diff.max() / f1k.max():.1f} % of the 1 kHz peak) at t = {grid[diff.argmax()]:.3f} s")
 
     us = costs(seed)
     print(f"grasp approaches at s1 and s2, 240 Hz: {us['grasps']:.0f} of 2 grasps made")

@@ -120,10 +120,13 @@ class ArmConfig(Strict):
     """Force limit of each finger motor (N): the gripping force on a part."""
     max_opening: float = Field(0.08, gt=0, le=0.08)
     """Widest gripper opening (m)."""
-    pad_stiffness: float = Field(5000.0, gt=0)
-    """Contact stiffness of each finger (N/m), pad and mesh: two pads pressing 3 mm give about 30 N."""
+    pads: bool = True
+    """Add the spherical fingertip pads (false: the model's flat finger ends, for comparison)."""
+    pad_stiffness: float | None = Field(5000.0, gt=0)
+    """Contact stiffness of each finger (N/m), pad and mesh: two pads pressing 3 mm give about 30 N.
+    Null keeps the model's own contact parameters (the Panda's: 30 kN/m, 1 kN·s/m)."""
     pad_damping: float = Field(20.0, ge=0)
-    """Contact damping of each finger (N·s/m)."""
+    """Contact damping of each finger (N·s/m), with ``pad_stiffness``."""
     pad_radius: float = Field(0.006, gt=0, le=0.008)
     """Radius of the spherical pad on each fingertip (m)."""
     pad_protrusion: float = Field(0.005, gt=0, le=0.006)
@@ -204,8 +207,9 @@ class Arm:
         if np.any(self.home < self.lower) or np.any(self.home > self.upper):
             raise ValueError(f"arm.home: {c.home} lies outside the joint limits of {c.urdf}")
         self.finger_links = [_lookup(links, name, "arm.finger_links", c.urdf) for name in c.finger_links]
-        for link in self.finger_links:
-            client.changeDynamics(self.body, link, contactStiffness=c.pad_stiffness, contactDamping=c.pad_damping)
+        if c.pad_stiffness is not None:
+            for link in self.finger_links:
+                client.changeDynamics(self.body, link, contactStiffness=c.pad_stiffness, contactDamping=c.pad_damping)
         for j, q in zip(self.arm_joints, self.home):
             client.resetJointState(self.body, j, float(q))
         for j in self.finger_joints:
@@ -412,6 +416,9 @@ def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
         vertices = _mesh_vertices(client, link)
         tip = vertices[:, 2].max()
         end = vertices[vertices[:, 2] >= tip - 0.001]
+        if not c.pads:
+            points.append(vertices)
+            continue
         centre = np.array([end[:, 0].mean(), end[:, 1].mean(), tip + c.pad_protrusion - c.pad_radius])
         origin = " ".join(f"{v:.6f}" for v in centre)
         for tag in ("collision", "visual"):

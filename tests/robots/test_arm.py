@@ -4,6 +4,7 @@ at stations s1 and s2."""
 from __future__ import annotations
 
 import numpy as np
+import pybullet
 import pytest
 from pydantic import ValidationError
 
@@ -208,3 +209,19 @@ def test_grasp_on_a_part_wider_than_expected_is_not_made():
     grasp = next(r for r in skill.path.records if r.name == "grasp")
     assert grasp.state.opening > 0.03 + skill.config.max_grip_excess
     assert skill.grasps == [False]
+
+
+def test_fingertip_pads_reach_past_the_fingers():
+    with World(seed=0) as world:
+        padded = Arm(world.client, dt_ns=world.dt_ns)
+        depth = padded.fingertip_depth()
+        collisions = world.client.getCollisionShapeData(padded.body, padded.finger_links[0])
+    with World(seed=0) as world:
+        bare = Arm(world.client, ArmConfig(pads=False, pad_stiffness=None), world.dt_ns)
+        bare_depth = bare.fingertip_depth()
+        dynamics = world.client.getDynamicsInfo(bare.body, bare.finger_links[0])
+    assert depth - bare_depth == pytest.approx(ArmConfig().pad_protrusion, abs=1e-6)
+    geometry = {shape[2] for shape in collisions}  # getCollisionShapeData: geometry type
+    assert geometry == {pybullet.GEOM_MESH, pybullet.GEOM_SPHERE}, "a mesh and a sphere on each finger"
+    stiffness = dynamics[9]  # getDynamicsInfo: contact stiffness
+    assert stiffness == pytest.approx(30000.0), "without pad_stiffness the model's own contact stays"
