@@ -2,10 +2,11 @@
 
 1. Press: the closed gripper presses 3 mm into block1's top at 10 mm/s and holds, at 240 Hz
    (twice, fresh worlds) and at 1 kHz; with the compliant pads, then, as the baseline, with the
-   model's own flat finger ends and contact parameters (same arm servo). Prints the peak contact force (N, the block's push on
-   the tool: Fz at rest minus Fz, from the wrist sensor's wrench in N), the largest change in
-   one physics step, whether the two 240 Hz runs are bit-identical, and the largest difference
-   between the 240 Hz and 1 kHz curves at the same time since the press began (N and % of peak).
+   model's own flat finger ends and contact parameters (same arm servo). Prints the peak
+   contact force (N, the block's push on the tool: Fz at rest minus Fz, from the wrist sensor's
+   wrench in N), the largest change in one physics step, whether the two 240 Hz runs are
+   bit-identical, and the largest difference between the 240 Hz and 1 kHz curves at the same
+   time since the press began (N and % of peak).
 2. Cost: one grasp approach at each station at 240 Hz; microseconds per call of the skill's
    ``plan``, the arm's ``apply`` and the F/T sensor's ``sample``, and what they add per
    physics step at their periods, against a bare physics step of the same scene measured in
@@ -103,7 +104,8 @@ def main() -> None:
     seed = parser.parse_args().seed
 
     shipped = ArmConfig(pads=False, pad_stiffness=None)
-    for title, config in (("compliant pads (the default)", None), ("baseline: the model's flat finger ends, its own contact", shipped)):
+    cases = (("compliant pads (the default)", None), ("baseline: the model's flat finger ends, its own contact", shipped))
+    for title, config in cases:
         t240, f240 = press(240, seed, config)
         _, f240b = press(240, seed, config)
         t1k, f1k = press(1000, seed, config)
@@ -120,7 +122,8 @@ def main() -> None:
     us = costs(seed)
     print(f"grasp approaches at s1 and s2, 240 Hz: {us['grasps']:.0f} of 2 grasps made")
     print(f"  skill.plan {us['plan']:6.1f} us/call, arm.apply {us['apply']:6.1f} us/call "
-          f"(every {us['control_steps']:.0f} steps), ft.sample {us['sample']:5.1f} us/call (every {us['ft_steps']:.0f} steps)")
+          f"(every {us['control_steps']:.0f} steps), ft.sample {us['sample']:5.1f} us/call "
+          f"(every {us['ft_steps']:.0f} steps)")
     print(f"  arm control + F/T: {us['per_step']:.1f} us per physics step; bare physics step of this scene "
           f"{us['step']:.1f} us; ratio {us['per_step'] / us['step']:.3f}")
 

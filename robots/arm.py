@@ -316,7 +316,9 @@ class Arm:
         command = np.asarray(command, dtype=float)
         values = command.tolist() if command.shape == (COMMAND_SIZE,) else None
         if values is None or not all(map(math.isfinite, values)):
-            raise ValueError(f"arm command: expected {COMMAND_SIZE} finite values (7 joints rad, opening m), got {command!r}")
+            raise ValueError(
+                f"arm command: expected {COMMAND_SIZE} finite values (7 joints rad, opening m), got {command!r}"
+            )
         c, client = self.config, self.client
         targets = values[:7]
         half = min(max(values[7], 0.0), c.max_opening) / 2

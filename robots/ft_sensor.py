@@ -115,8 +115,10 @@ class WristFTSensor:
         self._per_count = 1.0 / c.resolution
         self._bias = np.array(c.bias_counts)
         self._noise = np.array(c.noise_std_counts)
-        self._noise_block = np.empty((NOISE_BLOCK, 6))
+        self._noise_rows: list[list[float]] = []
         self._drawn = NOISE_BLOCK
+        self._per_count_list = self._per_count.tolist()
+        self._saturation = c.saturation_counts
 
     def raw(self) -> tuple[float, ...]:
         """pybullet's reaction wrench as it reports it, 6 floats (force on the child, N; torque
@@ -132,15 +134,18 @@ class WristFTSensor:
     def wrench(self) -> np.ndarray:
         """(6,) Fx Fy Fz (N), Tx Ty Tz (N·m): the load of the tool on the sensor, sensor frame,
         torque about the frame's origin (see the module docstring)."""
+        return np.array(self._wrench())
+
+    def _wrench(self) -> tuple[float, float, float, float, float, float]:
         fx, fy, fz, tx, ty, tz = self.raw()
         if self._rot is not None:
             fx, fy, fz = (self._rot @ (fx, fy, fz)).tolist()
             tx, ty, tz = (self._rot @ (tx, ty, tz)).tolist()
         rx, ry, rz = self._com
-        return np.array((
+        return (
             -fx, -fy, -fz,
             -(tx + ry * fz - rz * fy), -(ty + rz * fx - rx * fz), -(tz + rx * fy - ry * fx),
-        ))
+        )
 
     def to_counts(self, wrench: np.ndarray) -> np.ndarray:
         """Noise-free device reading (6,) of a wrench (6,) N, N·m: whole counts, bias included."""
@@ -154,18 +159,18 @@ class WristFTSensor:
     def counts(self) -> np.ndarray:
         """A healthy reading now: (6,) whole counts (float) Fx Fy Fz Tx Ty Tz.
 
-        The white noise is drawn from the sensor's generator in blocks of ``NOISE_BLOCK`` samples
+        The white noise is drawn from the sensor's generator in blocks of ``NOISE_BLOCK`` readings
         (the same sequence as one draw per reading, fewer calls)."""
         if self._drawn == NOISE_BLOCK:
-            self._noise_block = self._noise * self.rng.standard_normal((NOISE_BLOCK, 6)) + self._bias
+            block = self._noise * self.rng.standard_normal((NOISE_BLOCK, 6)) + self._bias
+            self._noise_rows = block.tolist()
             self._drawn = 0
-        noisy = self.wrench() * self._per_count + self._noise_block[self._drawn]
+        noise = self._noise_rows[self._drawn]
         self._drawn += 1
-        np.rint(noisy, out=noisy)
-        s = self.config.saturation_counts
-        if not -s <= noisy.min() <= noisy.max() <= s:
-            np.clip(noisy, -s, s, out=noisy)
-        return noisy
+        s = self._saturation
+        return np.array([
+            min(max(round(w * k + n), -s), s) for w, k, n in zip(self._wrench(), self._per_count_list, noise)
+        ], dtype=float)
 
     def sample(self, t_ns: int) -> Reading:
         """One reading of ``arm/wrench`` at simulated time ``t_ns``: (6,) counts, sensor frame."""

@@ -16,10 +16,11 @@ The grasp approach (:class:`GraspApproach`) is a path built per part: ``pregrasp
 the part at ``pregrasp_height``), ``approach`` (straight down at ``approach_speed`` until the
 pads straddle the part), ``grasp`` (close the fingers, force-limited), then ``release`` (open)
 and ``retreat`` (back up to the pre-grasp pose), so that approaches can follow one another; a
-guard on the wrist force ends an approach that runs into something. A
-grasp is made when the fingers, closed on the part, stay apart by at least ``min_grip_fraction``
-of the part's width and by no more than the width plus ``max_grip_excess``. The approach is speed- and acceleration-limited, and compliant through the
-arm's servo (see :mod:`robots.arm`) and the fingers' contact stiffness.
+guard on the wrist force ends an approach that runs into something. A grasp is made when the
+fingers, closed on the part, stay apart by at least ``min_grip_fraction`` of the part's width
+and by no more than the width plus ``max_grip_excess``. The approach is speed- and
+acceleration-limited, and compliant through the arm's servo (see :mod:`robots.arm`) and the
+fingers' contact stiffness.
 """
 
 from __future__ import annotations
@@ -321,7 +322,9 @@ class GraspApproach:
     def _segments(self, target: GraspTarget) -> list[Segment]:
         c, arm = self.config, self.arm
         if target.width >= arm.config.max_opening:
-            raise ValueError(f"part {target.name!r}: {target.width} m is wider than the gripper opens ({arm.config.max_opening} m)")
+            raise ValueError(
+                f"part {target.name!r}: {target.width} m is wider than the gripper opens ({arm.config.max_opening} m)"
+            )
         x, y, z = target.top
         quat = tuple(down_orientation(arm.client, target.yaw))
         above = (x, y, z + c.pregrasp_height)

@@ -127,7 +127,8 @@ def test_grasp_approach_at_both_stations():
                 seen.append((skill.phase, skill.target))
 
         _run(world, arm, skill, every=phases, sensor=arm.wrist_sensor(world.generator("arm/wrench")))
-        parts = {name: np.array(world.client.getBasePositionAndOrientation(body)[0]) for name, body in world.layout.parts.items()}
+        where = world.client.getBasePositionAndOrientation
+        parts = {name: np.array(where(body)[0]) for name, body in world.layout.parts.items()}
         stations = world.layout.stations
     assert skill.done and skill.phase == "done"
     names = [r.name for r in skill.path.records]
