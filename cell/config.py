@@ -37,8 +37,10 @@ class PhysicsConfig(Strict):
     """Physics rate (Hz); the fixed step is 1/rate_hz s, kept as integer nanoseconds."""
     gravity: float = -9.81
     """Gravity along world z (m/s²)."""
-    solver_iterations: int = Field(50, gt=0)
-    """Constraint solver iterations per step."""
+    solver_iterations: int = Field(20, gt=0)
+    """Constraint solver iterations per step. 20 keeps every behaviour test (grasps, the force
+    rise across rates, AGV paths) within tolerance at a fifth less cost per step than 50;
+    at 10 grasps slip and the AGV drifts."""
 
     @property
     def dt_ns(self) -> int:

@@ -93,6 +93,7 @@ class ArmUnit:
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
         self.last_wrench = value
+        self.skill.observe(stream, t_ns, value)
 
     @property
     def done(self) -> bool:
