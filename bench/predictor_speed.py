@@ -4,8 +4,8 @@ Trains, on LP1 (``--data FILE``, default lp1.data in ``$CELLTWIN_UCI_DATA``):
 
 * the per-sample classifier ``sample_mlp`` (the dissertation's [10, 8, 5, 4] sigmoid MLP on one
   6-value sample);
-* the whole-window classifier ``features_mlp`` (56 engineered features of a 15×6 window, a
-  [32] sigmoid MLP, 3 copies averaged in logit space).
+* the whole-window classifier ``features_mlp`` with its default settings (56 engineered
+  features of a 15×6 window, a sigmoid MLP, copies averaged in logit space).
 
 then times, in this process, one call at a time on the file's own samples and windows (cycled):
 
@@ -109,10 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     agree_s = np.mean([fast_sample.predict_one(s) == torch_sample(s) for s in samples])
     agree_w = np.mean([fast_window.predict_one(w) == torch_window(w) for w in wins])
 
+    sample_name = f"per 6-value sample (sample_mlp {list(sample_model.settings.hidden)})"
+    ws = window_model.settings
+    window_name = f"per 15x6 window (features_mlp {ws.members}x{list(ws.hidden)})"
     rows = []
     for name, fast, slow, inputs, target in (
-        ("per 6-value sample (sample_mlp [10,8,5,4])", fast_sample.predict_one, torch_sample, samples, TARGET_SAMPLE_US),
-        ("per 15x6 window (features_mlp, 3x[32])", fast_window.predict_one, torch_window, wins, TARGET_WINDOW_US),
+        (sample_name, fast_sample.predict_one, torch_sample, samples, TARGET_SAMPLE_US),
+        (window_name, fast_window.predict_one, torch_window, wins, TARGET_WINDOW_US),
     ):
         t_fast = time_calls(fast, inputs, args.calls)
         t_slow = time_calls(slow, inputs, args.calls)

@@ -5,7 +5,7 @@ Two exported paths:
 * :class:`FastSampleMLP` — the per-sample classifier (``sample_mlp``): one 6-value F/T sample
   (raw counts) → class.
 * :class:`FastWindowMLP` — the whole-window classifier (``features_mlp``): one 15×6 window (raw
-  counts) → engineered features computed in numpy with a few fused operations → class.
+  counts) → engineered features computed in about twenty numpy calls → class.
 
 How the forward pass is made cheap (each numpy call on arrays this small costs ~1 µs, so the
 number of calls is what matters):
@@ -218,22 +218,48 @@ def window_features_fast(window: np.ndarray, plan: np.ndarray) -> np.ndarray:
     sq = window * window
     mag = np.sqrt(np.dot(sq, _GROUP))  # (T, 2): |F|, |T|
     cols = np.concatenate((window, sq, mag), axis=1)  # (T, 14)
-    lin = np.dot(plan, cols)  # (7, 14)
     ordered = np.sort(cols, axis=0)  # first row: minima, last row: maxima
-    mean, ms = lin[0, :6], lin[0, 6:12]
-    shape = lin[4:, 12:] / (ordered[-1, 12:] + 1.0)  # (3, 2): last/peak, (last-first)/peak, (late-early)/peak
-    x = np.concatenate(
-        (mean, ms - mean * mean, ms, ordered[0, :6], ordered[-1, :6], lin[1:4, :6].ravel(), mag.argmax(axis=0), shape.ravel(), _UNIT)
-    )
+    # Every linear statistic of every column, the minima and maxima, and a 1.0, gathered at once
+    # into [48 stats, 2 peak positions, 6 shape numerators, 1.0, 2 peaks]; see _GATHER.
+    x = np.concatenate((np.dot(plan, cols).ravel(), ordered[0], ordered[-1], _UNIT)).take(_GATHER)
+    x[48:50] = mag.argmax(axis=0)
+    peak = x[57:]
+    peak += 1.0  # +1 count keeps an all-zero window finite
+    shape = x[50:56].reshape(3, 2)  # last, last - first, late - early of |F|, |T|
+    shape /= peak
+    np.subtract(x[6:12], np.square(x[:6]), out=x[6:12])  # mean square - mean² = variance
     stats = x[:48]
     magnitude = np.abs(stats)
     np.sqrt(magnitude[6:18], out=magnitude[6:18])  # variance, mean square -> std, rms
     np.log1p(magnitude, out=magnitude)
     np.copysign(magnitude, stats, out=stats)  # a variance rounded below zero gives -log1p(sqrt|v|) ~ -1e-6
+    x = x[:57]
     return x
 
 
 _UNIT = np.ones(1)
+
+
+def _gather_index() -> np.ndarray:
+    """Where each entry of the fast feature vector comes from in the gathered source.
+
+    Source: ``[(plan @ cols).ravel() (7 × 14), column minima (14), column maxima (14), 1.0]``
+    with cols = [x (6) | x² (6) | |F|, |T| (2)]; plan rows as :func:`_feature_plan`.
+    """
+    c = np.arange(6)
+    lin = lambda row, col: row * 14 + col  # noqa: E731
+    minima, maxima, unit = 98, 112, 126
+    return np.concatenate([
+        lin(0, c), lin(0, 6 + c), lin(0, 6 + c),  # mean; mean square (-> std, then rms)
+        minima + c, maxima + c, lin(1, c), lin(2, c), lin(3, c),  # min, max, first, last, slope
+        [unit, unit],  # peak positions, written after the gather
+        [lin(4, 12), lin(4, 13), lin(5, 12), lin(5, 13), lin(6, 12), lin(6, 13)],  # shape numerators
+        [unit],
+        [maxima + 12, maxima + 13],  # peaks of |F|, |T|
+    ])
+
+
+_GATHER = _gather_index()
 
 
 class FastWindowMLP:

@@ -352,7 +352,7 @@ class _Standardise:
 class FeatureMLPClassifier(_Standardise, WindowClassifier):
     """Engineered window features (:func:`window_features`) → standardise → sigmoid MLP."""
 
-    default_settings = TrainSettings(epochs=150, lr=0.01, weight_decay=1e-2, hidden=(32,), members=3)
+    default_settings = TrainSettings(epochs=150, lr=0.01, weight_decay=1e-2, hidden=(16,), members=3)
 
     def _dtype(self) -> torch.dtype:
         return torch.float64
