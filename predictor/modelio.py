@@ -82,6 +82,8 @@ def _flatten(model: Model) -> tuple[dict[str, np.ndarray], dict]:
     arrays: dict[str, np.ndarray] = {}
     member_meta = []
     for i, member in enumerate(members):
+        if not member.classes:
+            raise ValueError(f"cannot save an untrained {member.kind} model")
         member_arrays, meta = member.state()
         member_meta.append(meta)
         for name, value in member_arrays.items():
@@ -164,9 +166,9 @@ def _parse_meta(path: Path, arrays: dict[str, np.ndarray]) -> dict:
     return meta
 
 
-def _member(path: Path, arrays: dict[str, np.ndarray], meta: dict, index: int) -> WindowClassifier:
+def _member(path: Path, arrays: dict[str, np.ndarray], meta: dict, index: int, in_ensemble: bool) -> WindowClassifier:
     kind = meta.get("kind")
-    where = f"{path}: member {index}" if "members" in meta or index else f"{path}"
+    where = f"{path}: member {index}" if in_ensemble else f"{path}"
     if kind not in WINDOW_MODELS:
         raise ModelFormatError(f"{where}: unknown model kind {kind!r}; this version knows {', '.join(sorted(WINDOW_MODELS))}")
     prefix = f"m{index}/"
@@ -175,7 +177,9 @@ def _member(path: Path, arrays: dict[str, np.ndarray], meta: dict, index: int) -
         return WINDOW_MODELS[kind].from_state(own, meta)
     except KeyError as exc:
         raise ModelFormatError(f"{where}: missing entry {exc.args[0]!r} for a {kind} model") from None
-    except (ValueError, TypeError, RuntimeError) as exc:
+    except TypeError as exc:
+        raise ModelFormatError(f"{where}: malformed settings in the metadata of a {kind} model: {exc}") from None
+    except (ValueError, RuntimeError) as exc:
         raise ModelFormatError(f"{where}: arrays do not fit a {kind} model: {exc}") from None
 
 
@@ -191,11 +195,13 @@ def load_model(path: str | os.PathLike) -> Model:
         for i, member_meta in enumerate(members_meta):
             if not isinstance(member_meta, dict):
                 raise ModelFormatError(f"{path}: member {i} metadata must be a JSON object")
-        model: Model = EnsembleClassifier([_member(path, arrays, m, i) for i, m in enumerate(members_meta)])
+        model: Model = EnsembleClassifier([_member(path, arrays, m, i, True) for i, m in enumerate(members_meta)])
     else:
-        model = _member(path, arrays, meta, 0)
-    if list(model.classes) != list(meta["classes"]):
-        raise ModelFormatError(f"{path}: classes of the members {list(model.classes)} differ from {meta['classes']}")
+        model = _member(path, arrays, meta, 0, False)
+    members = model.members if isinstance(model, EnsembleClassifier) else [model]
+    for i, member in enumerate(members):
+        if list(member.classes) != list(meta["classes"]):
+            raise ModelFormatError(f"{path}: classes of member {i} {list(member.classes)} differ from {meta['classes']}")
     return model
 
 

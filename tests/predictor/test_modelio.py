@@ -160,6 +160,26 @@ def test_unsupported_version(tmp_path, saved):
         load_model(_rewrite(tmp_path / "m.npz", arrays, dict(meta, format_version=99)))
 
 
+def test_malformed_settings(tmp_path, saved):
+    arrays, meta = _contents(saved)
+    meta["settings"]["colour"] = "blue"
+    with pytest.raises(ModelFormatError, match="malformed settings"):
+        load_model(_rewrite(tmp_path / "m.npz", arrays, meta))
+
+
+def test_ensemble_member_errors_name_the_member(tmp_path, trained):
+    path = save_model(tmp_path / "e.npz", EnsembleClassifier([trained["features_mlp"], trained["cnn"]]))
+    arrays, meta = _contents(path)
+    meta["members"][1]["kind"] = "svm"
+    with pytest.raises(ModelFormatError, match=r"e2\.npz: member 1: unknown model kind 'svm'"):
+        load_model(_rewrite(tmp_path / "e2.npz", arrays, meta))
+
+
+def test_untrained_model_is_not_saved(tmp_path):
+    with pytest.raises(ValueError, match="untrained features_mlp"):
+        save_model(tmp_path / "m.npz", build("features_mlp"))
+
+
 def test_missing_metadata_key(tmp_path, saved):
     arrays, meta = _contents(saved)
     del meta["classes"]
