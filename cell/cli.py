@@ -109,7 +109,7 @@ def _architecture(text: str) -> tuple[int, ...]:
 def train(
     data: Path = typer.Option(..., "--data", help="LP file to train on (real UCI or twin-generated)."),
     out: Path = typer.Option(..., "--out", help="Model file to write (.npz archive of arrays + JSON metadata)."),
-    model: str = typer.Option("features_mlp", "--model", help="Model kind: cnn, ensemble, features_mlp, gru, sample_mlp."),
+    model: str = typer.Option("features_mlp", "--model", help=f"Model kind: {', '.join(grasp.MODEL_KINDS)}."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""
