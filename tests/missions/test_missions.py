@@ -10,7 +10,7 @@ from cell.errors import ConfigError
 from missions.files import BUNDLED, bundled
 from missions.runner import build_twin, load_mission, run_mission
 
-CELLTWIN = [sys.executable, "-c", "from cell.cli import main; main()"]
+CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in BUNDLED.glob("*.yaml")))

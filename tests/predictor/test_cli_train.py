@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from _window_data import CLASSES, separable_windows
-from cell.cli import app
+from missions.cli import app
 from predictor.datasets import write_lp
 
-CLI = [sys.executable, "-c", "from cell.cli import main; main()"]
+CLI = [sys.executable, "-c", "from missions.cli import main; main()"]
 
 
 @pytest.fixture()

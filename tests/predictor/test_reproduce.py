@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from cell.cli import main
+from missions.cli import main
 from predictor.datasets import write_lp
 from predictor.study import StudyConfig, parse_architecture, reproduce
 
