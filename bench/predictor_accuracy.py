@@ -205,7 +205,8 @@ def report(results, models, args, wall: float, command: str) -> str:
         "features were designed after inspecting the LP1 windows that the forest confuses (front collision vs "
         "obstruction); (2) the ensemble's members (features_mlp + features_forest) replaced an a-priori ensemble of "
         "features_mlp + cnn + gru after a 3-repeat LP1 run showed the latter below features_mlp alone (84% on one "
-        "repeat). LP4 and LP5 were not inspected before this run.",
+        "repeat). The gru's pooling over time was added after the last-state version failed a synthetic test; one "
+        "LP1 repeat of it was seen. LP4 and LP5 were not inspected before this run.",
         f"- The issue quotes 97.85 ± 0.65% on LP1 for its random forest on per-channel summary statistics; the "
         f"forest here (the features and seeds above) gets {_pm(lp1.accuracy(FOREST, n1))}%; the features and "
         "forest settings behind the quoted figure are not known.",
