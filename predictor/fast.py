@@ -7,7 +7,7 @@ Two exported paths:
 * :class:`FastWindowMLP` — the whole-window classifier (``features_mlp``): one 15×6 window (raw
   counts) → engineered features computed in about twenty numpy calls → class.
 
-How the forward pass is made cheap (each numpy call on arrays this small costs ~1 µs, so the
+How the forward pass is made cheap (each numpy call on arrays this small costs 1–2 µs, so the
 number of calls is what matters):
 
 * the input scaling is folded into the first layer;

@@ -88,7 +88,8 @@ def train_file(data: str | os.PathLike, out: str | os.PathLike, kind: str = "fea
     """Train a ``kind`` classifier on every instance of the LP file ``data``; save it to ``out``.
 
     Raises DatasetError for a malformed file or one with a single class, ValueError for an
-    unknown kind.
+    unknown kind. Sets torch to one thread (training these small models gains nothing from more,
+    and the machine may be shared).
     """
     if kind not in MODEL_KINDS:
         raise ValueError(f"unknown model kind {kind!r}; choose one of {', '.join(MODEL_KINDS)}")
