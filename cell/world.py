@@ -7,14 +7,15 @@ one process. Simulated time is ``t_ns = tick * dt_ns``.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
+
+from cell.quiet import quiet_fd
+
+with quiet_fd(2):  # the C module prints its build time on import
+    import pybullet
 import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
@@ -58,7 +59,7 @@ class World:
         self.dt_ns: int = self.config.physics.dt_ns
         self.dt_s: float = self.dt_ns * 1e-9
         self.tick: int = 0
-        with _quiet_stdout():
+        with quiet_fd(1):  # the C library prints argv[0]= on connect
             self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.client.setTimeStep(self.dt_s)
@@ -144,21 +145,6 @@ def arena_walls(layout: LayoutConfig) -> tuple[Box, ...]:
         Box(name="wall_east", xy=(cx + (sx + t) / 2, cy), size=(t, sy, hgt)),
         Box(name="wall_west", xy=(cx - (sx + t) / 2, cy), size=(t, sy, hgt)),
     )
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence the C library's banner (it prints ``argv[0]=`` on connect) at the file-descriptor level."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _box(
