@@ -98,7 +98,8 @@ class Unit(Protocol):
         ...
 
     def apply(self, command: np.ndarray) -> None:
-        """Drive the actuators with ``command``; they hold it until the next control period."""
+        """Drive the actuators with ``command``; they hold it until the next control period,
+        and for good once the unit is done (a done unit is no longer commanded)."""
         ...
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
@@ -134,7 +135,7 @@ class Twin:
         world, sink = self.world, self.sink
         tick, t_ns = world.tick, world.t_ns
         for unit in self.units:
-            if tick % unit.control_steps == 0:
+            if tick % unit.control_steps == 0 and not unit.done:
                 self._command(unit, t_ns)
         world.step()
         tick, t_ns = world.tick, world.t_ns

@@ -140,7 +140,8 @@ class AgvUnit:
         """The last masked encoder counts ((2,) pulses): the controllers' feedback."""
         self.last_ir: np.ndarray | None = None
         """The last masked IR reading ((8,) counts)."""
-        self.odometry = Odometry(spec.robot.axle_width, self.counts, np.asarray(spec.start, dtype=float))
+        self.odometry: Odometry | None = None
+        """Dead reckoning on the masked counts, the waypoint tracker's pose estimate."""
         if spec.sequence is not None:
             rows = SEQUENCES[spec.sequence].rows
             self.runner: SequenceRunner | None = SequenceRunner(PositionController(spec.robot, self.counts), rows)
@@ -152,6 +153,7 @@ class AgvUnit:
             )
             self.runner = None
             self.tracker = WaypointTracker(reference, spec.robot, spec.tracker)
+            self.odometry = Odometry(spec.robot.axle_width, self.counts, np.asarray(spec.start, dtype=float))
             self.expected_end = reference.goal
         self.finished_at_ns: int | None = None
 
@@ -172,7 +174,8 @@ class AgvUnit:
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
         if stream == self.encoders.stream:
             self.counts = value
-            self.odometry.update(value)
+            if self.odometry is not None:
+                self.odometry.update(value)
         else:
             self.last_ir = value
 
