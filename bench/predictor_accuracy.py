@@ -10,7 +10,9 @@ instances score them. Models:
 * the registered window models of :mod:`predictor.window` (``features_mlp``, ``features_forest``,
   ``cnn``, ``gru``, ``sample_mlp``) with their default settings, seeded by the fold index;
 * ``ensemble``: the mean of the class probabilities of ``features_mlp`` and ``features_forest``
-  from the same fold (no extra training; the same as ``predictor.window.EnsembleClassifier.of()``).
+  from the same fold (no extra training; the same as ``predictor.window.EnsembleClassifier.of()``);
+* ``rocket_forest``: the same for ``features_forest`` and ``multirocket`` (the latter's
+  probabilities are the softmax of its ridge decision values).
 
 Accuracy of a repeat = correct predictions over all instances (each is tested once per repeat);
 the table gives the mean ± std over repeats and the ratio of the mean to the forest's. Writes a
@@ -45,8 +47,8 @@ from predictor.datasets import CHANNELS, DatasetError, LPDataset, default_data_d
 from predictor.window import WINDOW_MODELS, build  # noqa: E402
 
 FOREST = "forest"
-ENSEMBLE = "ensemble"
-ENSEMBLE_OF = ("features_mlp", "features_forest")
+ENSEMBLES = {"ensemble": ("features_mlp", "features_forest"), "rocket_forest": ("features_forest", "multirocket")}
+"""Mean-of-probabilities ensembles scored from their members' predictions on the same fold."""
 FOREST_TREES = 200
 
 
@@ -72,14 +74,21 @@ class Result:
     correct: dict[str, np.ndarray] = field(default_factory=dict)  # model -> (repeats,) correct counts
     confusion: dict[str, np.ndarray] = field(default_factory=dict)  # model -> (k, k) true x predicted
     seconds: dict[str, float] = field(default_factory=dict)
+    wrong: dict[str, np.ndarray] = field(default_factory=dict)  # model -> (n,) repeats an instance was missed
+    n: int = 0
+    labels: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (n,) class indices
 
-    def add(self, model: str, repeat: int, y_true: np.ndarray, y_pred: np.ndarray, seconds: float) -> None:
+    def add(
+        self, model: str, repeat: int, test: np.ndarray, y_true: np.ndarray, y_pred: np.ndarray, seconds: float
+    ) -> None:
         k = len(self.classes)
         self.correct.setdefault(model, np.zeros(self.repeats))
         self.confusion.setdefault(model, np.zeros((k, k), dtype=np.int64))
+        self.wrong.setdefault(model, np.zeros(self.n, dtype=np.int64))
         self.seconds[model] = self.seconds.get(model, 0.0) + seconds
         self.correct[model][repeat] += np.sum(y_true == y_pred)
         np.add.at(self.confusion[model], (y_true, y_pred), 1)
+        self.wrong[model][test] += y_true != y_pred
 
     def accuracy(self, model: str, n: int) -> np.ndarray:
         """(repeats,) accuracy of each repeat."""
@@ -89,7 +98,7 @@ class Result:
 def evaluate(dataset: LPDataset, models: list[str], folds: int, repeats: int, seed: int, log=print) -> Result:
     """Cross-validate ``models`` (and the forest) on ``dataset``; see the module docstring."""
     windows, y = dataset.windows, dataset.y
-    result = Result(dataset.classes, repeats)
+    result = Result(dataset.classes, repeats, n=len(y), labels=y)
     splitter = RepeatedStratifiedKFold(n_splits=folds, n_repeats=repeats, random_state=seed)
     forest_x = forest_features(windows)
     for fold, (train, test) in enumerate(splitter.split(windows, y)):
@@ -97,18 +106,19 @@ def evaluate(dataset: LPDataset, models: list[str], folds: int, repeats: int, se
         t0 = time.perf_counter()
         forest = RandomForestClassifier(n_estimators=FOREST_TREES, random_state=fold, n_jobs=1)
         forest.fit(forest_x[train], y[train])
-        result.add(FOREST, repeat, y[test], forest.predict(forest_x[test]), time.perf_counter() - t0)
+        result.add(FOREST, repeat, test, y[test], forest.predict(forest_x[test]), time.perf_counter() - t0)
         proba = {}
         for kind in models:
-            if kind == ENSEMBLE:
+            if kind in ENSEMBLES:
                 continue
             t0 = time.perf_counter()
             model = build(kind, seed=fold).fit(windows[train], y[train], dataset.classes)
             proba[kind] = model.predict_proba(windows[test])
-            result.add(kind, repeat, y[test], proba[kind].argmax(1), time.perf_counter() - t0)
-        if ENSEMBLE in models:
-            mean = np.mean([proba[k] for k in ENSEMBLE_OF], axis=0)
-            result.add(ENSEMBLE, repeat, y[test], mean.argmax(1), 0.0)
+            result.add(kind, repeat, test, y[test], proba[kind].argmax(1), time.perf_counter() - t0)
+        for name, members in ENSEMBLES.items():
+            if name in models:
+                mean = np.mean([proba[k] for k in members], axis=0)
+                result.add(name, repeat, test, y[test], mean.argmax(1), 0.0)
         if (fold + 1) % folds == 0:
             line = "  ".join(f"{m} {100 * result.correct[m][repeat] / len(y):.1f}" for m in result.correct)
             log(f"  repeat {repeat + 1}/{repeats}: {line}")
@@ -143,6 +153,23 @@ def confusion_table(res: Result, model: str) -> list[str]:
     return rows
 
 
+def _instances(res: Result, index: np.ndarray) -> str:
+    return ", ".join(f"#{i} ({res.classes[res.labels[i]]})" for i in index) if len(index) else "none"
+
+
+def ceiling(res: Result, n: int, best: str, repeats: int) -> list[str]:
+    """Lines on the instances missed in every repeat and what they cost against the 99% target."""
+    always_best = np.flatnonzero(res.wrong[best] == repeats)
+    always_all = np.flatnonzero(np.all([w == repeats for w in res.wrong.values()], axis=0))
+    allowed = int(np.floor(0.01 * n * repeats + 1e-9))
+    return [
+        f"A 99.0% mean over {repeats} repeats of {n} instances allows at most {allowed} misses in {n * repeats} "
+        f"tests. {best} misses {int(res.wrong[best].sum())}; the instances it misses in every repeat (0-based "
+        f"instance index in the file, true class) are {_instances(res, always_best)}; missed in every repeat by "
+        f"every model, the forest included: {_instances(res, always_all)}.",
+    ]
+
+
 def report(results, models, args, wall: float, command: str) -> str:
     lp1, n1 = results.get("lp1", next(iter(results.values())))
     best = max(models, key=lambda m: (round(lp1.accuracy(m, n1).mean(), 12), -lp1.accuracy(m, n1).std()))
@@ -171,6 +198,8 @@ def report(results, models, args, wall: float, command: str) -> str:
         "",
         *confusion_table(lp1, FOREST),
         "",
+        *ceiling(lp1, n1, best, args.repeats),
+        "",
         "## Protocol",
         "",
         f"- Split: scikit-learn `RepeatedStratifiedKFold(n_splits={args.folds}, n_repeats={args.repeats}, "
@@ -193,6 +222,23 @@ def report(results, models, args, wall: float, command: str) -> str:
         "- features_forest: `RandomForestClassifier(n_estimators=200, random_state=<fold index>)` on the same 56 "
         "features as features_mlp (unscaled; trees are scale-free), its trees copied into plain arrays.",
         "- ensemble: mean of the class probabilities of features_mlp and features_forest of the same fold.",
+        "- minirocket: MiniRocket (Dempster, Schmidt & Webb 2021) implemented in numpy (`predictor.rocket`) from "
+        "the published multivariate algorithm with its published defaults, on the raw counts: 84 kernels of "
+        "length 9 (weights -1, and 2 at 3 of the 9 taps), the dilation rule (a 15-sample window gets dilation 1 "
+        "only), 10 000 features (84 × 119 biases = 9996), biases at the (i·φ mod 1) quantiles of one random "
+        "training window's convolution output, a random subset of 1..6 channels summed per kernel, padding on "
+        "every other kernel, PPV pooling. Then, as in the published classifier, each feature divided by its "
+        "training std and `RidgeClassifierCV(alphas=logspace(-3, 3, 10))` (its penalty chosen by leave-one-out "
+        "inside the training fold). Random draws from `numpy.random.default_rng(<fold index>)`.",
+        "- multirocket: MultiRocket (Tan, Dempster, Bergmeir & Webb 2022), same code: the raw counts and their "
+        "first difference, each with its own kernels' channel subsets and biases, 6250 (kernel, bias) pairs "
+        "aimed for per representation (84 × 74 = 6216), four pooling operators each (PPV; mean of the positive "
+        "values of output − bias; mean index of the positive values, −1 if none; longest run of positive "
+        "values; the last two as fractions of the output length), 49 728 features; the same scaling and ridge. "
+        "The pooling operators follow the paper's definitions, not the reference code's loop, whose "
+        "'longest stretch' counts runs between values below the bias.",
+        "- rocket_forest: mean of the class probabilities of features_forest and multirocket of the same fold "
+        "(multirocket's probabilities: softmax of its ridge decision values, which are not calibrated).",
         *([SAMPLE_MLP_TEXT] if "sample_mlp" in models else []),
         "- Seeds: every network's initial weights are drawn from a torch generator seeded from "
         "`SeedSequence([fold index, copy index])`; the forest uses `random_state=<fold index>`.",
@@ -206,7 +252,12 @@ def report(results, models, args, wall: float, command: str) -> str:
         "obstruction); (2) the ensemble's members (features_mlp + features_forest) replaced an a-priori ensemble of "
         "features_mlp + cnn + gru after a 3-repeat LP1 run showed the latter below features_mlp alone (84% on one "
         "repeat). The gru's pooling over time was added after the last-state version failed a synthetic test; one "
-        "LP1 repeat of it was seen. LP4 and LP5 were not inspected before this run.",
+        "LP1 repeat of it was seen. minirocket and multirocket use the published defaults unchanged (raw counts, "
+        "no normalisation). Before any LP1 run, a 3-repeat CV on LP2 and LP3 compared raw against signed-log "
+        "inputs (raw kept: MultiRocket LP2 72.3 vs 65.2%, LP3 74.5 vs 72.3%; MiniRocket LP2 65.2 vs 66.7%, "
+        "LP3 73.8 vs 72.3%) and chose the rocket_forest pairing (LP2/LP3 mean 73.4% against 72.0% for "
+        "features_forest and 73.4% for multirocket alone). The rocket models were then run once on LP1 with these "
+        "folds (MiniRocket 92.84%, MultiRocket 93.75%: the same figures as below) and nothing was changed after.",
         f"- The issue quotes 97.85 ± 0.65% on LP1 for its random forest on per-channel summary statistics; the "
         f"forest here (the features and seeds above) gets {_pm(lp1.accuracy(FOREST, n1))}%; the features and "
         "forest settings behind the quoted figure are not known.",
@@ -232,7 +283,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None, help="folder with lp1.data, lp4.data, lp5.data")
     parser.add_argument("--datasets", default="lp1,lp4,lp5")
-    parser.add_argument("--models", default="features_mlp,features_forest,ensemble,cnn,gru")
+    parser.add_argument(
+        "--models", default="features_mlp,features_forest,ensemble,cnn,gru,minirocket,multirocket,rocket_forest"
+    )
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
@@ -245,11 +298,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     models = [m for m in args.models.split(",") if m]
     for m in models:
-        if m != ENSEMBLE and m not in WINDOW_MODELS:
+        if m not in ENSEMBLES and m not in WINDOW_MODELS:
             print(f"error: unknown model {m!r}", file=sys.stderr)
             return 2
-    if ENSEMBLE in models:
-        models = [*dict.fromkeys([*[k for k in ENSEMBLE_OF], *models])]
+    members = [k for name, kinds in ENSEMBLES.items() if name in models for k in kinds]
+    models = [*dict.fromkeys([*members, *models])]
     start = time.perf_counter()
     results: dict[str, tuple[Result, int]] = {}
     for name in args.datasets.split(","):

@@ -16,6 +16,9 @@ Models (registered by name, see :data:`WINDOW_MODELS`):
   trees copied into plain arrays and walked with numpy.
 * ``ensemble`` (:class:`EnsembleClassifier`) — the mean of the class probabilities of several of
   the models above; by default ``features_mlp`` and ``features_forest``.
+* ``minirocket`` / ``multirocket`` (:class:`RocketClassifier`) — the MiniRocket and MultiRocket
+  random-convolution transforms (:mod:`predictor.rocket`, published defaults) followed by a ridge
+  classifier whose penalty is chosen by leave-one-out over ten values, as published.
 * ``sample_mlp`` — the dissertation's per-sample MLP (6 inputs scaled to [-1, 1] by min/max,
   sigmoid hidden layers [10, 8, 5, 4]), trained on every sample; a window's class is the mean of
   its 15 samples' probabilities. It is the per-sample classifier of the fast path.
@@ -34,10 +37,12 @@ from typing import ClassVar
 import numpy as np
 import torch
 from sklearn.ensemble import RandomForestClassifier
+from sklearn.linear_model import RidgeClassifierCV
 from torch import nn
 
 from predictor.datasets import CHANNELS, WINDOW
 from predictor.models import MLP
+from predictor.rocket import RocketParameters, fit_rocket, rocket_transform
 
 __all__ = [
     "FEATURE_NAMES",
@@ -47,6 +52,9 @@ __all__ = [
     "FeatureForestClassifier",
     "FeatureMLPClassifier",
     "GRUClassifier",
+    "MiniRocketClassifier",
+    "MultiRocketClassifier",
+    "RocketClassifier",
     "SampleMLPClassifier",
     "TrainSettings",
     "WindowClassifier",
@@ -595,6 +603,179 @@ class FeatureForestClassifier(WindowClassifier):
 
     def feature_definition(self) -> dict:
         return {"function": "predictor.window.window_features", "names": list(FEATURE_NAMES)}
+
+
+RIDGE_ALPHAS = np.logspace(-3, 3, 10)
+"""Ridge penalties tried by leave-one-out in :class:`RocketClassifier` (the published choice)."""
+
+_ROCKET_ARRAYS = ("dilations", "features_per_dilation", "channel_counts", "channel_indices", "biases")
+
+
+class RocketClassifier(WindowClassifier):
+    """A random-convolution transform (:mod:`predictor.rocket`) → divide by std → ridge classifier.
+
+    As in the published MiniRocket/MultiRocket classifiers: every feature is divided by its
+    training standard deviation (no centring; the ridge fits an intercept) and scikit-learn's
+    ``RidgeClassifierCV(alphas=logspace(-3, 3, 10))`` picks its penalty by efficient
+    leave-one-out on the training set. ``settings.hidden[0]`` is the transform's feature budget
+    (10 000 for MiniRocket, 50 000 for MultiRocket); the other settings are unused. The
+    transform's random draws come from ``numpy.random.default_rng(seed)``.
+
+    Probabilities are the softmax of the ridge decision values (one per class, about +1 for the
+    class and -1 for the others on the training set): they rank classes, they are not
+    calibrated. A class absent from a training set gets a zero weight row and intercept -1.
+    """
+
+    representations: ClassVar[tuple[str, ...]] = ("raw",)
+    poolings: ClassVar[int] = 1
+
+    def _inputs(self, windows: np.ndarray) -> np.ndarray:
+        x = np.asarray(windows, dtype=np.float64)
+        if x.ndim != 3 or x.shape[2] != len(CHANNELS):
+            raise ValueError(f"windows must be (n, T, 6), got {x.shape}")
+        return x
+
+    def _fit_scale(self, inputs: np.ndarray) -> dict[str, np.ndarray]:
+        return {}
+
+    def _apply_scale(self, inputs: np.ndarray) -> np.ndarray:
+        return inputs
+
+    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
+        raise NotImplementedError("a rocket classifier has no torch network")
+
+    @staticmethod
+    def _represent(x: np.ndarray, representation: str) -> np.ndarray:
+        """(n, T, 6) -> the series a transform sees: itself, or its first difference (n, T-1, 6)."""
+        return x if representation == "raw" else np.diff(x, axis=1)
+
+    def _pairs_per_representation(self) -> int:
+        return self.settings.hidden[0] // (len(self.representations) * self.poolings)
+
+    def transform(self, windows: np.ndarray) -> np.ndarray:
+        """(n, T, 6) raw counts -> (n, n_features) rocket features (before the std scaling)."""
+        if not self.params:
+            raise RuntimeError(f"{self.kind} classifier is not trained")
+        x = self._inputs(windows)
+        return np.concatenate(
+            [rocket_transform(self._represent(x, r), p) for r, p in zip(self.representations, self.params)], axis=1
+        )
+
+    @property
+    def n_in(self) -> int:
+        return len(CHANNELS)
+
+    def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
+        y = np.asarray(y, dtype=np.int64)
+        self.classes = tuple(classes)
+        if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
+            raise ValueError("labels must be indices into classes, one per window")
+        x = self._inputs(windows)
+        rng = np.random.default_rng(self.seed)
+        self.params = [
+            fit_rocket(self._represent(x, r), rng, n_features=self._pairs_per_representation(), poolings=self.poolings)
+            for r in self.representations
+        ]
+        features = self.transform(x)
+        std = features.std(axis=0)
+        std = np.where(std > 1e-12, std, 1.0)
+        ridge = RidgeClassifierCV(alphas=RIDGE_ALPHAS).fit(features / std, y)
+        k = len(self.classes)
+        coef = np.zeros((k, features.shape[1]))
+        intercept = np.full(k, -1.0)
+        if len(ridge.classes_) == 2:  # scikit-learn keeps one row: positive means classes_[1]
+            row, bias = np.ravel(ridge.coef_), float(np.ravel(ridge.intercept_)[0])
+            coef[ridge.classes_] = np.stack([-row, row])
+            intercept[ridge.classes_] = [-bias, bias]
+        else:
+            coef[ridge.classes_] = ridge.coef_
+            intercept[ridge.classes_] = ridge.intercept_
+        self.scale = {"std": std, "coef": coef, "intercept": intercept, "alpha": np.array([ridge.alpha_])}
+        self.nets = []
+        return self
+
+    def decision_function(self, windows: np.ndarray) -> np.ndarray:
+        """(n, T, 6) -> (n, n_classes) ridge decision values."""
+        return (self.transform(windows) / self.scale["std"]) @ self.scale["coef"].T + self.scale["intercept"]
+
+    def predict_proba(self, windows: np.ndarray) -> np.ndarray:
+        d = self.decision_function(windows)
+        e = np.exp(d - d.max(axis=1, keepdims=True))
+        return e / e.sum(axis=1, keepdims=True)
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        arrays = {f"scale.{k}": v for k, v in self.scale.items()}
+        for i, p in enumerate(self.params):
+            for name in _ROCKET_ARRAYS:
+                arrays[f"rocket{i}.{name}"] = getattr(p, name)
+        meta = {
+            "kind": self.kind,
+            "classes": list(self.classes),
+            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.settings).items()},
+            "seed": self.seed,
+            "n_in": self.n_in,
+            "window": WINDOW,
+            "channels": list(CHANNELS),
+            "features": self.feature_definition(),
+        }
+        return arrays, meta
+
+    @classmethod
+    def from_state(cls, arrays: dict[str, np.ndarray], meta: dict) -> WindowClassifier:
+        settings_raw = dict(meta["settings"])
+        settings_raw["hidden"] = tuple(int(h) for h in settings_raw["hidden"])
+        model = cls(TrainSettings(**settings_raw), seed=int(meta["seed"]))
+        model.classes = tuple(str(c) for c in meta["classes"])
+        model.params = []
+        for i in range(len(cls.representations)):
+            raw = {name: arrays[f"rocket{i}.{name}"] for name in _ROCKET_ARRAYS}
+            for name in _ROCKET_ARRAYS[:-1]:
+                if raw[name].dtype.kind not in "iu":
+                    raise ValueError(f"array rocket{i}.{name} must hold integers, got {raw[name].dtype}")
+                raw[name] = raw[name].astype(np.int64)
+            params = RocketParameters(**raw, poolings=cls.poolings)
+            try:
+                params.check(len(CHANNELS))
+            except ValueError as exc:
+                raise ValueError(f"rocket{i}: {exc}") from None
+            model.params.append(params)
+        model.scale = {k: arrays[f"scale.{k}"] for k in ("std", "coef", "intercept", "alpha")}
+        n_features = sum(p.n_features for p in model.params)
+        expected = {"std": (n_features,), "coef": (len(model.classes), n_features), "intercept": (len(model.classes),)}
+        for key, shape in expected.items():
+            value = model.scale[key]
+            if value.shape != shape or not np.all(np.isfinite(value)):
+                raise ValueError(f"array scale.{key} must hold {shape} finite values, got shape {value.shape}")
+        if np.any(model.scale["std"] <= 0):
+            raise ValueError("array scale.std must be positive")
+        return model
+
+    def __init__(self, settings: TrainSettings, seed: int = 0) -> None:
+        super().__init__(settings, seed)
+        self.params: list[RocketParameters] = []
+
+    def feature_definition(self) -> dict:
+        return {
+            "function": "predictor.rocket.rocket_transform",
+            "representations": list(self.representations),
+            "poolings": self.poolings,
+        }
+
+
+@register_window_model("minirocket")
+class MiniRocketClassifier(RocketClassifier):
+    """MiniRocket (Dempster et al. 2021) on the raw counts, PPV pooling, 10 000 features."""
+
+    default_settings = TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(10_000,), members=1)
+
+
+@register_window_model("multirocket")
+class MultiRocketClassifier(RocketClassifier):
+    """MultiRocket (Tan et al. 2022): raw counts and their first difference, 4 poolings, 50 000 features."""
+
+    default_settings = TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(50_000,), members=1)
+    representations = ("raw", "diff")
+    poolings = 4
 
 
 @dataclass

@@ -27,6 +27,8 @@ FAST = {  # fewer steps than the defaults: the synthetic set is easy
     "gru": TrainSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), members=1),
     "sample_mlp": TrainSettings(epochs=200, lr=0.02, weight_decay=0.0, hidden=(8, 4), members=1),
     "features_forest": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(30,), members=1),
+    "minirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(840,), members=1),
+    "multirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(2688,), members=1),
 }
 
 
@@ -83,7 +85,7 @@ def test_each_kind_learns_a_separable_set(kind):
     assert np.mean(model.predict(x_test) == y_test) >= 0.9
 
 
-@pytest.mark.parametrize("kind", ["features_mlp", "cnn", "features_forest"])
+@pytest.mark.parametrize("kind", ["features_mlp", "cnn", "features_forest", "minirocket"])
 def test_same_seed_same_model_other_seed_other_model(kind):
     x, y = separable_windows(8, seed=3)
     a = build(kind, FAST[kind], seed=5).fit(x, y, CLASSES).predict_proba(x)
