@@ -37,11 +37,12 @@ SPLIT_TITLES = {
 
 @dataclass(frozen=True)
 class Cell:
-    """Mean and standard deviation (ddof=1; 0 for one repeat) of each metric over the repeats."""
+    """Mean, standard deviation (ddof=1; 0 for one repeat) and median of each metric over the repeats."""
 
     n: int
     mean: dict[str, float]
     std: dict[str, float]
+    median: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,11 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0
 
 
+def _median(values: list[float]) -> float:
+    a = [v for v in values if not math.isnan(v)]
+    return float(np.median(a)) if a else float("nan")
+
+
 def summarise(records: list[dict[str, object]]) -> dict[tuple[str, str, str], Cell]:
     """(split, method, arch) -> :class:`Cell` over the repeats."""
     groups: dict[tuple[str, str, str], list[dict[str, object]]] = defaultdict(list)
@@ -67,7 +73,8 @@ def summarise(records: list[dict[str, object]]) -> dict[tuple[str, str, str], Ce
     out = {}
     for key, recs in groups.items():
         stats = {m: _mean_std([float(r[m]) for r in recs]) for m in METRICS}
-        out[key] = Cell(len(recs), {m: s[0] for m, s in stats.items()}, {m: s[1] for m, s in stats.items()})
+        medians = {m: _median([float(r[m]) for r in recs]) for m in METRICS}
+        out[key] = Cell(len(recs), {m: s[0] for m, s in stats.items()}, {m: s[1] for m, s in stats.items()}, medians)
     return out
 
 
@@ -135,9 +142,11 @@ def _write_runs(records, path: Path) -> None:
 def _write_summary(summary, path: Path) -> None:
     with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(["split", "method", "arch", "repeats"] + [f"{m}_{s}" for m in METRICS for s in ("mean", "std")])
+        stats = ("mean", "std", "median")
+        writer.writerow(["split", "method", "arch", "repeats"] + [f"{m}_{s}" for m in METRICS for s in stats])
         for (split, method, arch), cell in summary.items():
-            writer.writerow([split, method, arch, cell.n] + [f"{v:.6g}" for m in METRICS for v in (cell.mean[m], cell.std[m])])
+            writer.writerow([split, method, arch, cell.n]
+                            + [f"{getattr(cell, s)[m]:.6g}" for m in METRICS for s in stats])
 
 
 def _plot(result: StudyResult, summary, path: Path) -> None:
@@ -254,8 +263,11 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     for s in cfg.splits:
         parts.append(f"## Tables 7–9 analogue: test MSE, {SPLIT_TITLES[s]}\n")
-        parts.append("The dissertation's per-cell test MSEs are not quoted in the issue, so none are shown beside these.\n")
-        rows = [[a] + [_cell(summary, s, m, a, "test_mse", 4) for m in algos] for a in archs]
+        parts.append("The dissertation's per-cell test MSEs are not quoted in the issue, so none are shown beside these. "
+                     "Each cell: mean ± std, and the median in brackets. The test MSE is heavy-tailed: a network with "
+                     "large weights can map a test input outside the training range (a corrupted value, or an extreme "
+                     "of an unseen grasp) to outputs far from any target, and one such run can dominate the mean.\n")
+        rows = [[a] + [_cell(summary, s, m, a, "test_mse", 4, median=True) for m in algos] for a in archs]
         parts.append(_table(["hidden"] + [L.get(m, m) for m in algos], rows) + "\n")
 
     if cfg.bpnet:
@@ -274,7 +286,7 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
         ea, emse = ref.ELMAN_BEST_MSE
         parts.append(f"## Elman network (dissertation: best test MSE {emse} for [{arch_name(ea)}])\n")
         header = ["hidden"] + [f"{s}: test MSE" for s in cfg.splits] + [f"{s}: rate (%)" for s in cfg.splits]
-        rows = [[a] + [_cell(summary, s, "elman", a, "test_mse", 4) for s in cfg.splits]
+        rows = [[a] + [_cell(summary, s, "elman", a, "test_mse", 4, median=True) for s in cfg.splits]
                 + [_cell(summary, s, "elman", a, "rate") for s in cfg.splits] for a in elman_archs]
         parts.append(_table(header, rows) + "\n")
 
@@ -293,9 +305,12 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
     return "\n".join(parts)
 
 
-def _cell(summary, split, method, arch, metric, digits: int = 2) -> str:
+def _cell(summary, split, method, arch, metric, digits: int = 2, median: bool = False) -> str:
     c = summary.get((split, method, arch))
-    return _fmt(c.mean[metric], c.std[metric], digits) if c else "–"
+    if not c:
+        return "–"
+    text = _fmt(c.mean[metric], c.std[metric], digits)
+    return f"{text} ({c.median[metric]:.{digits}f})" if median else text
 
 
 def _comparison(result: StudyResult, summary) -> str:
@@ -325,6 +340,18 @@ def _comparison(result: StudyResult, summary) -> str:
         lines.append(f"- **Leakage**: averaged over the six algorithms, the per-sample rate on the instance-grouped split is "
                      f"{-drop:+.1f} points from the dissertation's split (no instance on both sides); voting over an "
                      f"instance's test samples gives {vote:.1f}% per instance.")
+    for split in cfg.splits:
+        extras = []
+        if cfg.bpnet:
+            mean, std, _ = _method_average(records, split, "bpnet")
+            extras.append(f"BPnet overall {_fmt(mean, std)}% (dissertation {ref.BPNET_OVERALL_RATE}%)")
+        elman = [(a, c) for (s_, m, a), c in summary.items() if s_ == split and m == "elman"]
+        if elman:
+            a, c = min(elman, key=lambda t: t[1].median["test_mse"])
+            extras.append(f"Elman best test MSE {c.median['test_mse']:.4f} (median; mean {_fmt(c.mean['test_mse'], c.std['test_mse'], 4)}) "
+                          f"for [{a}] (dissertation {ref.ELMAN_BEST_MSE[1]} for [{arch_name(ref.ELMAN_BEST_MSE[0])}])")
+        if extras:
+            lines.append(f"- **{split} split**: " + "; ".join(extras) + ".")
     lines.append(
         "- **Why they differ**: the issue fixes the architectures, algorithms, scaling, split and iteration limit, but "
         "not the MSE goal, the corruption's form, the initialisation, whether MATLAB's default validation stop "

@@ -222,10 +222,11 @@ def _run_one(samples: Samples, config: StudyConfig, run: Run) -> dict[str, objec
                   "iterations": result.iterations, "stop": result.stop, "n_train": len(train_rows),
                   "n_test": len(test_rows)}
         record["rate_instance"] = _instance_rate(out, samples, test_rows) if run.split == "instance" else float("nan")
-    n_params = sum(p.numel() for p in model.parameters()) if run.method != "elman" else record.pop("n_params")
+        record["n_params"] = sum(p.numel() for p in model.parameters())
+    n_params = int(record.pop("n_params"))
     return {
         "split": run.split, "repeat": run.repeat, "method": run.method, "arch": arch_name(run.hidden),
-        "n_params": int(n_params), "corruption_rate": prep.corruption_rate, **record,
+        "n_params": n_params, "corruption_rate": prep.corruption_rate, **record,
         "seconds": time.perf_counter() - start,
     }
 

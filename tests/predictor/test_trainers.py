@@ -14,6 +14,15 @@ from predictor.trainers.flat import FlatMLP
 from predictor.trainers.lm import bayesian_regularisation, trace_inverse
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small problems: torch's thread pool only adds overhead (and contends on a shared machine)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _blobs(n_per_class: int = 15, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Four well-separated classes in 6 dimensions, inputs within [-1, 1]."""
     rng = np.random.default_rng(seed)
@@ -72,7 +81,7 @@ def test_elman_lowers_the_loss_on_sequences() -> None:
     T = np.broadcast_to(np.eye(2)[labels][:, None, :], (12, 5, 2)).copy()
     mask = np.ones((12, 5), dtype=bool)
     model = init_elman(Elman(6, 3, 2), np.random.default_rng(5))
-    result = train("elman", model, SequenceData(X, T, mask), StopRule(goal=0.0, max_iter=300))
+    result = train("elman", model, SequenceData(X, T, mask), StopRule(goal=0.0, max_iter=120))
     assert result.history[-1] < 0.5 * result.history[0]
     with pytest.raises(TypeError, match="Elman"):
         train("elman", MLP(6, [2], 2), SequenceData(X, T, mask))
