@@ -11,8 +11,9 @@ instances score them. Models:
   ``cnn``, ``gru``, ``sample_mlp``) with their default settings, seeded by the fold index;
 * ``ensemble``: the mean of the class probabilities of ``features_mlp`` and ``features_forest``
   from the same fold (no extra training; the same as ``predictor.window.EnsembleClassifier.of()``);
-* ``rocket_forest``: the same for ``features_forest`` and ``multirocket`` (the latter's
-  probabilities are the softmax of its ridge decision values).
+* ``rocket_forest`` and ``rocket_extra_trees``: the same for ``features_forest`` (or
+  ``features_extra_trees``) and ``multirocket`` (the latter's probabilities are the softmax of
+  its ridge decision values).
 
 Accuracy of a repeat = correct predictions over all instances (each is tested once per repeat);
 the table gives the mean ± std over repeats and the ratio of the mean to the forest's. Writes a
@@ -47,7 +48,11 @@ from predictor.datasets import CHANNELS, DatasetError, LPDataset, default_data_d
 from predictor.window import WINDOW_MODELS, build  # noqa: E402
 
 FOREST = "forest"
-ENSEMBLES = {"ensemble": ("features_mlp", "features_forest"), "rocket_forest": ("features_forest", "multirocket")}
+ENSEMBLES = {
+    "ensemble": ("features_mlp", "features_forest"),
+    "rocket_forest": ("features_forest", "multirocket"),
+    "rocket_extra_trees": ("features_extra_trees", "multirocket"),
+}
 """Mean-of-probabilities ensembles scored from their members' predictions on the same fold."""
 FOREST_TREES = 200
 
@@ -239,6 +244,9 @@ def report(results, models, args, wall: float, command: str) -> str:
         "'longest stretch' counts runs between values below the bias.",
         "- rocket_forest: mean of the class probabilities of features_forest and multirocket of the same fold "
         "(multirocket's probabilities: softmax of its ridge decision values, which are not calibrated).",
+        "- features_extra_trees: `ExtraTreesClassifier(n_estimators=200, random_state=<fold index>)`, other "
+        "settings scikit-learn's defaults, on the same 56 features, its trees copied into plain arrays. "
+        "rocket_extra_trees: mean of its class probabilities and multirocket's.",
         *([SAMPLE_MLP_TEXT] if "sample_mlp" in models else []),
         "- Seeds: every network's initial weights are drawn from a torch generator seeded from "
         "`SeedSequence([fold index, copy index])`; the forest uses `random_state=<fold index>`.",
@@ -257,7 +265,16 @@ def report(results, models, args, wall: float, command: str) -> str:
         "inputs (raw kept: MultiRocket LP2 72.3 vs 65.2%, LP3 74.5 vs 72.3%; MiniRocket LP2 65.2 vs 66.7%, "
         "LP3 73.8 vs 72.3%) and chose the rocket_forest pairing (LP2/LP3 mean 73.4% against 72.0% for "
         "features_forest and 73.4% for multirocket alone). The rocket models were then run once on LP1 with these "
-        "folds (MiniRocket 92.84%, MultiRocket 93.75%: the same figures as below) and nothing was changed after.",
+        "folds (MiniRocket 92.84%, MultiRocket 93.75%: the same figures as below), and the rocket models were "
+        "left as they were. Having seen those LP1 figures and a first full LP1 run of this script (rocket_forest "
+        "about 97.6%), further candidates were compared by a 3-repeat CV on LP2 and LP3 only: random forest vs "
+        "extremely randomised trees on the 56 features, each with and without the same statistics of the first "
+        "difference, and 1-nearest-neighbour DTW on standardised signed-log channels (LP2 / LP3: 63.8 / 80.1, "
+        "65.2 / 82.3 extra trees, 65.2 / 78.0 and 68.1 / 80.1 with the difference, DTW 62.4 / 68.1); then a "
+        "10-repeat LP2/LP3 CV of the survivors (LP2 / LP3: features_forest 66.0 / 79.1, extra trees 68.7 / 81.3, "
+        "multirocket 72.6 / 73.6, features_forest + multirocket 70.0 / 79.6, extra trees + multirocket "
+        "71.5 / 79.1) added features_extra_trees and rocket_extra_trees, with scikit-learn's default settings. "
+        "So LP1 played a part in deciding to look further, not in choosing among the candidates.",
         f"- The issue quotes 97.85 ± 0.65% on LP1 for its random forest on per-channel summary statistics; the "
         f"forest here (the features and seeds above) gets {_pm(lp1.accuracy(FOREST, n1))}%; the features and "
         "forest settings behind the quoted figure are not known.",
@@ -284,7 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=None, help="folder with lp1.data, lp4.data, lp5.data")
     parser.add_argument("--datasets", default="lp1,lp4,lp5")
     parser.add_argument(
-        "--models", default="features_mlp,features_forest,ensemble,cnn,gru,minirocket,multirocket,rocket_forest"
+        "--models",
+        default="features_mlp,features_forest,features_extra_trees,ensemble,cnn,gru,minirocket,multirocket,"
+        "rocket_forest,rocket_extra_trees",
     )
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=10)

@@ -14,6 +14,8 @@ Models (registered by name, see :data:`WINDOW_MODELS`):
   its last hidden state feed one linear layer.
 * ``features_forest`` — a random forest (scikit-learn) on the same engineered features, its
   trees copied into plain arrays and walked with numpy.
+* ``features_extra_trees`` — the same with extremely randomised trees (scikit-learn's
+  ``ExtraTreesClassifier``).
 * ``ensemble`` (:class:`EnsembleClassifier`) — the mean of the class probabilities of several of
   the models above; by default ``features_mlp`` and ``features_forest``.
 * ``minirocket`` / ``multirocket`` (:class:`RocketClassifier`) — the MiniRocket and MultiRocket
@@ -36,7 +38,7 @@ from typing import ClassVar
 
 import numpy as np
 import torch
-from sklearn.ensemble import RandomForestClassifier
+from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
 from sklearn.linear_model import RidgeClassifierCV
 from torch import nn
 
@@ -49,6 +51,7 @@ __all__ = [
     "WINDOW_MODELS",
     "CNNClassifier",
     "EnsembleClassifier",
+    "FeatureExtraTreesClassifier",
     "FeatureForestClassifier",
     "FeatureMLPClassifier",
     "GRUClassifier",
@@ -507,6 +510,8 @@ class FeatureForestClassifier(WindowClassifier):
     """
 
     default_settings = TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(200,), members=1)
+    trees: ClassVar[type] = RandomForestClassifier
+    """The scikit-learn tree ensemble trained (its default settings apart from the tree count)."""
 
     def _inputs(self, windows: np.ndarray) -> np.ndarray:
         return window_features(windows)
@@ -529,7 +534,7 @@ class FeatureForestClassifier(WindowClassifier):
         self.classes = tuple(classes)
         if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
             raise ValueError("labels must be indices into classes, one per window")
-        forest = RandomForestClassifier(n_estimators=self.settings.hidden[0], random_state=self.seed, n_jobs=1)
+        forest = self.trees(n_estimators=self.settings.hidden[0], random_state=self.seed, n_jobs=1)
         forest.fit(self._inputs(windows), y)
         k = len(self.classes)
         parts: dict[str, list[np.ndarray]] = {"feature": [], "threshold": [], "left": [], "right": [], "value": []}
@@ -554,7 +559,7 @@ class FeatureForestClassifier(WindowClassifier):
 
     def predict_proba(self, windows: np.ndarray) -> np.ndarray:
         if "roots" not in self.scale:
-            raise RuntimeError("features_forest classifier is not trained")
+            raise RuntimeError(f"{self.kind} classifier is not trained")
         # scikit-learn compares float32 features with float64 thresholds; do the same.
         x = self._inputs(windows).astype(np.float32).astype(np.float64)
         f, thr, left, right = (self.scale[k] for k in ("feature", "threshold", "left", "right"))
@@ -603,6 +608,14 @@ class FeatureForestClassifier(WindowClassifier):
 
     def feature_definition(self) -> dict:
         return {"function": "predictor.window.window_features", "names": list(FEATURE_NAMES)}
+
+
+@register_window_model("features_extra_trees")
+class FeatureExtraTreesClassifier(FeatureForestClassifier):
+    """Extremely randomised trees (scikit-learn's ``ExtraTreesClassifier``: random split thresholds,
+    no bootstrap) on :func:`window_features`, kept and walked as plain arrays like ``features_forest``."""
+
+    trees = ExtraTreesClassifier
 
 
 RIDGE_ALPHAS = np.logspace(-3, 3, 10)

@@ -9,7 +9,7 @@ import pytest
 from _window_data import CLASSES, separable_windows
 from predictor.modelio import ModelFormatError, load_model, save_model
 from predictor.rocket import KERNEL_INDICES, RocketParameters, _pool, fit_rocket, rocket_transform
-from predictor.window import TrainSettings, build
+from predictor.window import EnsembleClassifier, TrainSettings, build
 
 SMALL = {
     "minirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(840,), members=1),
@@ -147,3 +147,14 @@ def test_a_corrupt_rocket_file_is_refused(tmp_path):
     path = save_model(tmp_path / "bad.npz", model)
     with pytest.raises(ModelFormatError, match="rocket0: biases length"):
         load_model(path)
+
+
+def test_rocket_and_trees_ensemble_round_trip(tmp_path):
+    x, y = separable_windows(8, seed=6)
+    trees = TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(20,), members=1)
+    model = EnsembleClassifier(
+        [build("features_extra_trees", trees, seed=1), build("multirocket", SMALL["multirocket"], seed=1)]
+    ).fit(x, y, CLASSES)
+    loaded = load_model(save_model(tmp_path / "pair.npz", model))
+    assert [m.kind for m in loaded.members] == ["features_extra_trees", "multirocket"]
+    np.testing.assert_allclose(loaded.predict_proba(x), model.predict_proba(x), atol=1e-12)

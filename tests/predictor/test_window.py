@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from sklearn.ensemble import RandomForestClassifier
+from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
 
 from _window_data import CLASSES, separable_windows
 from predictor.datasets import default_data_dir, read_lp
+from predictor.modelio import load_model, save_model
 from predictor.window import (
     FEATURE_NAMES,
     WINDOW_MODELS,
@@ -27,6 +28,7 @@ FAST = {  # fewer steps than the defaults: the synthetic set is easy
     "gru": TrainSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), members=1),
     "sample_mlp": TrainSettings(epochs=200, lr=0.02, weight_decay=0.0, hidden=(8, 4), members=1),
     "features_forest": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(30,), members=1),
+    "features_extra_trees": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(30,), members=1),
     "minirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(840,), members=1),
     "multirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(2688,), members=1),
 }
@@ -101,6 +103,23 @@ def test_forest_arrays_predict_as_scikit_learn():
     model = build("features_forest", FAST["features_forest"], seed=7).fit(x, y, CLASSES)
     reference = RandomForestClassifier(n_estimators=30, random_state=7, n_jobs=1).fit(window_features(x), y)
     np.testing.assert_allclose(model.predict_proba(x_test), reference.predict_proba(window_features(x_test)), atol=1e-12)
+
+
+def test_extra_trees_arrays_predict_as_scikit_learn(tmp_path):
+    x, y = separable_windows(10, seed=4)
+    x_test, _ = separable_windows(5, seed=5)
+    model = build("features_extra_trees", FAST["features_extra_trees"], seed=7).fit(x, y, CLASSES)
+    reference = ExtraTreesClassifier(n_estimators=30, random_state=7, n_jobs=1).fit(window_features(x), y)
+    expected = reference.predict_proba(window_features(x_test))
+    np.testing.assert_allclose(model.predict_proba(x_test), expected, atol=1e-12)
+    # Pure leaves make probabilities seed-free here; the split thresholds are not.
+    again = build("features_extra_trees", FAST["features_extra_trees"], seed=7).fit(x, y, CLASSES)
+    other = build("features_extra_trees", FAST["features_extra_trees"], seed=8).fit(x, y, CLASSES)
+    np.testing.assert_array_equal(again.scale["threshold"], model.scale["threshold"])
+    assert not np.array_equal(other.scale["threshold"][:50], model.scale["threshold"][:50])
+    loaded = load_model(save_model(tmp_path / "et.npz", model))
+    assert loaded.kind == "features_extra_trees"
+    np.testing.assert_allclose(loaded.predict_proba(x_test), expected, atol=1e-12)
 
 
 def test_ensemble_is_the_mean_of_its_members():
