@@ -45,15 +45,9 @@ from sklearn.ensemble import RandomForestClassifier  # noqa: E402
 from sklearn.model_selection import RepeatedStratifiedKFold  # noqa: E402
 
 from predictor.datasets import CHANNELS, DatasetError, LPDataset, default_data_dir, read_lp  # noqa: E402
-from predictor.window import WINDOW_MODELS, build  # noqa: E402
+from predictor.window import ENSEMBLES, WINDOW_MODELS, build  # noqa: E402
 
 FOREST = "forest"
-ENSEMBLES = {
-    "ensemble": ("features_mlp", "features_forest"),
-    "rocket_forest": ("features_forest", "multirocket"),
-    "rocket_extra_trees": ("features_extra_trees", "multirocket"),
-}
-"""Mean-of-probabilities ensembles scored from their members' predictions on the same fold."""
 FOREST_TREES = 200
 
 

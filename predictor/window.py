@@ -817,3 +817,11 @@ class EnsembleClassifier:
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         return self.predict_proba(windows).argmax(axis=1)
+
+
+ENSEMBLES: dict[str, tuple[str, ...]] = {
+    "ensemble": ("features_mlp", "features_forest"),
+    "rocket_forest": ("features_forest", "multirocket"),
+    "rocket_extra_trees": ("features_extra_trees", "multirocket"),
+}
+"""Named mean-of-probabilities ensembles: name -> member kinds (see docs/window_models.md)."""
