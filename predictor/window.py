@@ -300,7 +300,15 @@ class WindowClassifier(ABC):
         for i, net in enumerate(self.nets):
             for name, tensor in net.state_dict().items():
                 arrays[f"net{i}.{name}"] = tensor.detach().cpu().numpy()
-        meta = {
+        return arrays, self._meta()
+
+    def feature_definition(self) -> dict:
+        """What the network's inputs are, for the metadata."""
+        return {}
+
+    def _meta(self) -> dict:
+        """The JSON-able metadata every kind writes beside its arrays."""
+        return {
             "kind": self.kind,
             "classes": list(self.classes),
             "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.settings).items()},
@@ -310,19 +318,20 @@ class WindowClassifier(ABC):
             "channels": list(CHANNELS),
             "features": self.feature_definition(),
         }
-        return arrays, meta
-
-    def feature_definition(self) -> dict:
-        """What the network's inputs are, for the metadata."""
-        return {}
 
     @classmethod
-    def from_state(cls, arrays: dict[str, np.ndarray], meta: dict) -> WindowClassifier:
-        """Rebuild a trained classifier from :meth:`state` output. Raises KeyError/ValueError on mismatch."""
+    def _untrained_from(cls, meta: dict) -> WindowClassifier:
+        """A classifier with the settings, seed and classes of ``meta`` and no trained arrays yet."""
         settings_raw = dict(meta["settings"])
         settings_raw["hidden"] = tuple(int(h) for h in settings_raw["hidden"])
         model = cls(TrainSettings(**settings_raw), seed=int(meta["seed"]))
         model.classes = tuple(str(c) for c in meta["classes"])
+        return model
+
+    @classmethod
+    def from_state(cls, arrays: dict[str, np.ndarray], meta: dict) -> WindowClassifier:
+        """Rebuild a trained classifier from :meth:`state` output. Raises KeyError/ValueError on mismatch."""
+        model = cls._untrained_from(meta)
         model.scale = {k[len("scale.") :]: v for k, v in arrays.items() if k.startswith("scale.")}
         n_in = int(meta["n_in"])
         for key in ("mean", "std"):
@@ -574,24 +583,11 @@ class FeatureForestClassifier(WindowClassifier):
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         arrays = {f"scale.{k}": v for k, v in self.scale.items()}
-        meta = {
-            "kind": self.kind,
-            "classes": list(self.classes),
-            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.settings).items()},
-            "seed": self.seed,
-            "n_in": self.n_in,
-            "window": WINDOW,
-            "channels": list(CHANNELS),
-            "features": self.feature_definition(),
-        }
-        return arrays, meta
+        return arrays, self._meta()
 
     @classmethod
     def from_state(cls, arrays: dict[str, np.ndarray], meta: dict) -> WindowClassifier:
-        settings_raw = dict(meta["settings"])
-        settings_raw["hidden"] = tuple(int(h) for h in settings_raw["hidden"])
-        model = cls(TrainSettings(**settings_raw), seed=int(meta["seed"]))
-        model.classes = tuple(str(c) for c in meta["classes"])
+        model = cls._untrained_from(meta)
         names = ("feature", "threshold", "left", "right", "value", "roots")
         model.scale = {k: arrays[f"scale.{k}"] for k in names}
         n_nodes = len(model.scale["feature"])
@@ -721,24 +717,11 @@ class RocketClassifier(WindowClassifier):
         for i, p in enumerate(self.params):
             for name in _ROCKET_ARRAYS:
                 arrays[f"rocket{i}.{name}"] = getattr(p, name)
-        meta = {
-            "kind": self.kind,
-            "classes": list(self.classes),
-            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.settings).items()},
-            "seed": self.seed,
-            "n_in": self.n_in,
-            "window": WINDOW,
-            "channels": list(CHANNELS),
-            "features": self.feature_definition(),
-        }
-        return arrays, meta
+        return arrays, self._meta()
 
     @classmethod
     def from_state(cls, arrays: dict[str, np.ndarray], meta: dict) -> WindowClassifier:
-        settings_raw = dict(meta["settings"])
-        settings_raw["hidden"] = tuple(int(h) for h in settings_raw["hidden"])
-        model = cls(TrainSettings(**settings_raw), seed=int(meta["seed"]))
-        model.classes = tuple(str(c) for c in meta["classes"])
+        model = cls._untrained_from(meta)
         model.params = []
         for i in range(len(cls.representations)):
             raw = {name: arrays[f"rocket{i}.{name}"] for name in _ROCKET_ARRAYS}
