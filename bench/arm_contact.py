@@ -23,36 +23,18 @@ import time
 import numpy as np
 
 from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
+from cell.experiments import press_curve
 from cell.world import World
 from robots.arm import Arm, ArmConfig
-from robots.grasp import GraspApproach, GraspTarget, press_path
+from robots.grasp import GraspApproach, GraspTarget
 
 DEPTH, SPEED = 0.003, 0.01
 
 
 def press(rate_hz: int, seed: int, config: ArmConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(t s since the press began, contact force N) at every physics step of press and hold."""
-    with World(WorldConfig(physics=PhysicsConfig(rate_hz=rate_hz)), seed=seed) as world:
-        arm = Arm(world.client, config, dt_ns=world.dt_ns)
-        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
-        steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
-        x, y, z = world.layout.stations["s1"]
-        path = press_path(arm, (x, y, z + 0.05), DEPTH, SPEED, hold_s=0.5)
-        rest, t0, rows = [], None, []
-        while not path.done:
-            if world.tick % steps == 0:
-                arm.apply(path.plan(world.t_ns))
-                if t0 is None and path.phase == "press":
-                    t0 = world.t_ns
-            world.step()
-            fz = sensor.wrench()[2]
-            if t0 is None:
-                rest.append(fz)
-            else:
-                rows.append(((world.t_ns - t0) * 1e-9, fz))
-        baseline = float(np.mean(rest[-round(0.2 / world.dt_s):]))
-    t, fz = np.array(rows).T
-    return t, baseline - fz
+    curve = press_curve(rate_hz, seed, config, DEPTH, SPEED, hold_s=0.5)
+    return curve["t"], curve["force"]
 
 
 def costs(seed: int) -> dict[str, float]:

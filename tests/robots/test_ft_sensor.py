@@ -8,10 +8,10 @@ import pytest
 
 from cell.config import PhysicsConfig, WorldConfig, period_steps
 from cell.errors import ConfigError
+from cell.experiments import press_curve
 from cell.world import World
 from robots.arm import Arm
 from robots.ft_sensor import FTSensorConfig, FTSensorError, WristFTSensor
-from robots.grasp import press_path
 
 TOOL_MASS = 1.01
 """Panda hand (0.81 kg) and two fingers (0.1 kg each), below the sensor."""
@@ -138,41 +138,10 @@ def test_config_rejects_unknown_keys_and_bad_values():
 # --- pressing a block ----------------------------------------------------------------------
 
 
-def press_curve(rate_hz: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Closed fingers pressed PRESS_DEPTH into block1's top at PRESS_SPEED, then held.
-
-    Returns, for every physics step from the start of the press: ``t`` (s since the press
-    began), ``force`` (N, the push of the block on the tool: Fz at rest minus Fz), ``phase``.
-    """
-    with _world(rate_hz, seed) as world:
-        arm = Arm(world.client, dt_ns=world.dt_ns)
-        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
-        steps = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
-        x, y, z = world.layout.stations["s1"]
-        path = press_path(arm, (x, y, z + 0.05), PRESS_DEPTH, PRESS_SPEED, hold_s=0.5)
-        rest, t0, rows = [], None, []
-        while not path.done:
-            if world.tick % steps == 0:
-                arm.apply(path.plan(world.t_ns))
-                if t0 is None and path.phase == "press":
-                    t0 = world.t_ns
-            world.step()
-            fz = sensor.wrench()[2]
-            if t0 is None:
-                rest.append(fz)
-            else:
-                rows.append(((world.t_ns - t0) * 1e-9, fz, path.phase))
-    baseline = float(np.mean(rest[-round(0.2 / world.dt_s):]))
-    return {
-        "t": np.array([r[0] for r in rows]),
-        "force": baseline - np.array([r[1] for r in rows]),
-        "phase": np.array([r[2] for r in rows]),
-    }
-
-
 @pytest.fixture(scope="module")
 def curves() -> dict[str, dict[str, np.ndarray]]:
-    return {"240": press_curve(240), "240b": press_curve(240), "1000": press_curve(1000)}
+    press = {"depth": PRESS_DEPTH, "speed": PRESS_SPEED}
+    return {"240": press_curve(240, **press), "240b": press_curve(240, **press), "1000": press_curve(1000, **press)}
 
 
 def test_press_rises_smoothly(curves):
