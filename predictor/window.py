@@ -402,20 +402,24 @@ class _ConvNet(nn.Module):
         return self.head(torch.cat([h.mean(dim=2), h.amax(dim=2)], dim=1))
 
 
-@register_window_model("cnn")
-class CNNClassifier(_Standardise, WindowClassifier):
-    """Small 1-D CNN over time on signed-log channels standardised per channel."""
-
-    default_settings = TrainSettings(epochs=300, lr=0.01, weight_decay=1e-3, hidden=(16,), members=1)
+class _SequenceClassifier(_Standardise, WindowClassifier):
+    """A network over time on signed-log channels standardised per channel (:func:`sequence_inputs`)."""
 
     def _inputs(self, windows: np.ndarray) -> np.ndarray:
         return sequence_inputs(windows)
 
-    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
-        return _ConvNet(n_in, self.settings.hidden[0], n_out)
-
     def feature_definition(self) -> dict:
         return {"function": "predictor.window.sequence_inputs", "names": list(CHANNELS)}
+
+
+@register_window_model("cnn")
+class CNNClassifier(_SequenceClassifier):
+    """Small 1-D CNN over time on signed-log channels standardised per channel."""
+
+    default_settings = TrainSettings(epochs=300, lr=0.01, weight_decay=1e-3, hidden=(16,), members=1)
+
+    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
+        return _ConvNet(n_in, self.settings.hidden[0], n_out)
 
 
 class _GRUNet(nn.Module):
@@ -432,19 +436,13 @@ class _GRUNet(nn.Module):
 
 
 @register_window_model("gru")
-class GRUClassifier(_Standardise, WindowClassifier):
+class GRUClassifier(_SequenceClassifier):
     """One-layer GRU over time on signed-log channels standardised per channel."""
 
     default_settings = TrainSettings(epochs=200, lr=0.01, weight_decay=1e-2, hidden=(16,), members=1)
 
-    def _inputs(self, windows: np.ndarray) -> np.ndarray:
-        return sequence_inputs(windows)
-
     def _make_net(self, n_in: int, n_out: int) -> nn.Module:
         return _GRUNet(n_in, self.settings.hidden[0], n_out)
-
-    def feature_definition(self) -> dict:
-        return {"function": "predictor.window.sequence_inputs", "names": list(CHANNELS)}
 
 
 @register_window_model("sample_mlp")
