@@ -505,8 +505,21 @@ class SampleMLPClassifier(WindowClassifier):
         return {"function": "min/max scaling of one sample to [-1, 1]", "names": list(CHANNELS)}
 
 
+class _WithoutNetwork:
+    """For kinds that fit their own arrays: no input scaling and no torch network."""
+
+    def _fit_scale(self, inputs: np.ndarray) -> dict[str, np.ndarray]:
+        return {}
+
+    def _apply_scale(self, inputs: np.ndarray) -> np.ndarray:
+        return inputs
+
+    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
+        raise NotImplementedError(f"{type(self).__name__} has no torch network")
+
+
 @register_window_model("features_forest")
-class FeatureForestClassifier(WindowClassifier):
+class FeatureForestClassifier(_WithoutNetwork, WindowClassifier):
     """A random forest on :func:`window_features`, its trees kept as plain arrays.
 
     Trained with scikit-learn's ``RandomForestClassifier(n_estimators=hidden[0],
@@ -523,14 +536,6 @@ class FeatureForestClassifier(WindowClassifier):
     def _inputs(self, windows: np.ndarray) -> np.ndarray:
         return window_features(windows)
 
-    def _fit_scale(self, inputs: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
-
-    def _apply_scale(self, inputs: np.ndarray) -> np.ndarray:
-        return inputs
-
-    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
-        raise NotImplementedError("a forest has no torch network")
 
     @property
     def n_in(self) -> int:
@@ -618,7 +623,7 @@ RIDGE_ALPHAS = np.logspace(-3, 3, 10)
 _ROCKET_ARRAYS = ("dilations", "features_per_dilation", "channel_counts", "channel_indices", "biases")
 
 
-class RocketClassifier(WindowClassifier):
+class RocketClassifier(_WithoutNetwork, WindowClassifier):
     """A random-convolution transform (:mod:`predictor.rocket`) → divide by std → ridge classifier.
 
     As in the published MiniRocket/MultiRocket classifiers: every feature is divided by its
@@ -642,14 +647,6 @@ class RocketClassifier(WindowClassifier):
             raise ValueError(f"windows must be (n, T, 6), got {x.shape}")
         return x
 
-    def _fit_scale(self, inputs: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
-
-    def _apply_scale(self, inputs: np.ndarray) -> np.ndarray:
-        return inputs
-
-    def _make_net(self, n_in: int, n_out: int) -> nn.Module:
-        raise NotImplementedError("a rocket classifier has no torch network")
 
     @staticmethod
     def _represent(x: np.ndarray, representation: str) -> np.ndarray:
