@@ -9,8 +9,9 @@ checks that need the world (a sensor period against the physics step) go through
 from __future__ import annotations
 
 from fractions import Fraction
+from typing import Annotated
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
 from cell.errors import ConfigError
 from robots.config import Strict
@@ -30,6 +31,10 @@ __all__ = [
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
+Length = Annotated[float, Field(gt=0)]
+"""A length that must be > 0 (m)."""
+Extent2 = tuple[Length, Length]
+Extent3 = tuple[Length, Length, Length]
 
 
 class PhysicsConfig(Strict):
@@ -51,15 +56,8 @@ class PhysicsConfig(Strict):
 class TableConfig(Strict):
     center_xy: Vec2 = (0.65, 0.0)
     """Table centre in the world (m)."""
-    size: Vec3 = (0.6, 0.8, 0.4)
+    size: Extent3 = (0.6, 0.8, 0.4)
     """Table extent x, y, z (m); its top is at z = size[2]."""
-
-    @field_validator("size")
-    @classmethod
-    def _positive(cls, v: Vec3) -> Vec3:
-        if min(v) <= 0:
-            raise ValueError("every extent must be > 0")
-        return v
 
     @property
     def top_z(self) -> float:
@@ -77,7 +75,7 @@ class PartConfig(Strict):
     name: str
     station: str
     """Name of the station the part rests on."""
-    size: Vec3 = (0.05, 0.05, 0.05)
+    size: Extent3 = (0.05, 0.05, 0.05)
     """Box extent (m)."""
     mass: float = Field(0.2, gt=0)
     """Mass (kg)."""
@@ -91,7 +89,7 @@ class Box(Strict):
     name: str
     xy: Vec2
     """Centre, world frame (m)."""
-    size: Vec3
+    size: Extent3
     """Extent x, y, z (m)."""
     yaw: float = 0.0
 
@@ -104,18 +102,11 @@ class ObstacleConfig(Box):
 class ArenaConfig(Strict):
     center_xy: Vec2 = (0.0, -1.2)
     """Arena centre (m)."""
-    size: Vec2 = (1.2, 1.2)
+    size: Extent2 = (1.2, 1.2)
     """Inner extent x, y (m)."""
     wall_height: float = Field(0.06, gt=0)
     wall_thickness: float = Field(0.02, gt=0)
     obstacles: tuple[ObstacleConfig, ...] = ()
-
-    @field_validator("size")
-    @classmethod
-    def _positive(cls, v: Vec2) -> Vec2:
-        if min(v) <= 0:
-            raise ValueError("every extent must be > 0")
-        return v
 
 
 class LayoutConfig(Strict):

@@ -108,3 +108,18 @@ def test_period_steps(period_ms, rate_hz, steps):
 def test_period_not_a_multiple_names_key(period_ms):
     with pytest.raises(ConfigError, match=r"arm\.ft\.period_ms"):
         period_steps(period_ms, PhysicsConfig(rate_hz=240).dt_ns, "arm.ft.period_ms")
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"layout": {"table": {"size": [0.6, -1, 0.4]}}}, "layout.table.size.1"),
+        ({"layout": {"parts": [{"name": "p", "station": "s1", "size": [0.05, 0.05, 0]}]}}, "layout.parts.0.size.2"),
+        ({"layout": {"arena": {"obstacles": [{"name": "o", "xy": [0, 0], "size": [0.1, 0, 0.1]}]}}},
+         "layout.arena.obstacles.0.size.1"),
+    ],
+)
+def test_every_extent_positive_named(data, key):
+    with pytest.raises(ValidationError) as info:
+        WorldConfig.model_validate(data)
+    assert f"cfg: {key}: Input should be greater than 0" in format_validation_error(info.value, "cfg")
