@@ -25,9 +25,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cell.config import period_steps  # noqa: E402
+from cell.experiments import drive_sequence  # noqa: E402
 from cell.world import World  # noqa: E402
-from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController  # noqa: E402
-from robots.tracking import Odometry, SequenceRunner, WaypointReference, WaypointTracker  # noqa: E402
+from robots.khepera import Encoders, Khepera, KheperaConfig  # noqa: E402
+from robots.tracking import Odometry, WaypointReference, WaypointTracker  # noqa: E402
 from robots.trajectories import LABYRINTH, M_SHAPED, IncrementSequence, unicycle_poses  # noqa: E402
 
 START = (0.0, -1.2, 0.0)
@@ -55,33 +56,11 @@ def angle_error(a: float, b: float) -> float:
 
 def run_sequence(sequence: IncrementSequence, config: KheperaConfig, seed: int) -> Run:
     """Play ``sequence`` from START; true poses every control period and at each row start/end."""
-    with World(seed=seed) as world:
-        robot = Khepera(world.client, config, pose=START)
-        encoders = Encoders(robot)
-        steps = period_steps(config.control_period_ms, world.dt_ns, "agv.control_period_ms")
-        counts = encoders.counts()
-        runner = SequenceRunner(PositionController(config, counts), sequence.rows)
-        path, checkpoints, row = [robot.pose()], [], -1
-        t0 = time.perf_counter()
-        while not runner.finished and world.tick < 240 * 60:
-            if world.tick % steps == 0:
-                command = runner.update(counts)
-                if runner.row != row:
-                    checkpoints.append(robot.pose())
-                    row = runner.row
-                robot.apply(command, world.t_ns)
-            world.step()
-            if world.tick % steps == 0:
-                counts = encoders.sample(world.t_ns).observed
-                path.append(robot.pose())
-        robot.apply(np.zeros(2))
-        for _ in range(steps):
-            world.step()
-        wall = time.perf_counter() - t0
-        checkpoints.append(robot.pose())
-        path.append(robot.pose())
-        desired = unicycle_poses(sequence.rows, config.axle_width, START)
-        return Run(sequence.name, desired, np.array(path), np.array(checkpoints), world.tick, wall)
+    t0 = time.perf_counter()
+    drive = drive_sequence(sequence.rows, config, START, seed=seed)
+    wall = time.perf_counter() - t0
+    desired = unicycle_poses(sequence.rows, config.axle_width, START)
+    return Run(sequence.name, desired, drive.path, drive.checkpoints, drive.ticks, wall)
 
 
 def run_square(config: KheperaConfig, seed: int) -> Run:

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from cell import experiments
 from cell.config import period_steps
 from cell.world import World
-from robots.khepera import PULSE_M, Encoders, Khepera, KheperaConfig, PositionController
-from robots.tracking import Odometry, SequenceRunner, TrackerConfig, WaypointReference, WaypointTracker, wheel_speeds
+from robots.khepera import PULSE_M, Encoders, Khepera, KheperaConfig
+from robots.tracking import Odometry, TrackerConfig, WaypointReference, WaypointTracker, wheel_speeds
 from robots.trajectories import LABYRINTH, M_SHAPED, SEQUENCES, arc_step, unicycle_poses
 
 START = (0.0, -1.2, 0.0)
@@ -24,34 +25,9 @@ def angle_error(a: float, b: float) -> float:
 
 
 def drive_sequence(rows: np.ndarray, config: KheperaConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Play ``rows`` through the position mode, in the Twin's order (command, step, sense).
-
-    Returns the true pose at the start of each row and at the end ((n + 1, 3)), and the pulses
-    counted from start to end ((2,)).
-    """
-    with World(seed=0) as world:
-        robot = Khepera(world.client, config, pose=START)
-        encoders = Encoders(robot)
-        steps = period_steps(config.control_period_ms, world.dt_ns, "agv.control_period_ms")
-        counts = first = encoders.counts()
-        runner = SequenceRunner(PositionController(config, first), rows)
-        poses, row = [], -1
-        while not runner.finished:
-            assert world.tick < 240 * 30, "the sequence did not finish"
-            if world.tick % steps == 0:
-                command = runner.update(counts)
-                if runner.row != row:
-                    poses.append(robot.pose())
-                    row = runner.row
-                robot.apply(command, world.t_ns)
-            world.step()
-            if world.tick % steps == 0:
-                counts = encoders.sample(world.t_ns).observed
-        robot.apply(np.zeros(2))
-        for _ in range(steps):
-            world.step()
-        poses.append(robot.pose())
-        return np.array(poses), encoders.counts() - first
+    """The true pose at the start of each row and at the end ((n + 1, 3)), and the pulses counted."""
+    drive = experiments.drive_sequence(rows, config, START, seed=0, max_s=30.0)
+    return drive.checkpoints, drive.pulses
 
 
 def test_the_sequences_are_the_dissertations_numbers():
