@@ -261,12 +261,17 @@ class WindowClassifier(ABC):
     def n_in(self) -> int:
         return int(self.scale["mean"].shape[-1])
 
-    def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
-        """Train on (n, T, 6) windows with integer labels ``y`` (n,) indexing ``classes``."""
+    def _take_labels(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> np.ndarray:
+        """Record ``classes`` and return ``y`` (n,) as int64 indices into them, one per window."""
         y = np.asarray(y, dtype=np.int64)
         self.classes = tuple(classes)
         if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
             raise ValueError("labels must be indices into classes, one per window")
+        return y
+
+    def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
+        """Train on (n, T, 6) windows with integer labels ``y`` (n,) indexing ``classes``."""
+        y = self._take_labels(windows, y, classes)
         inputs = self._inputs(windows)
         self.scale = self._fit_scale(inputs)
         x = torch.as_tensor(self._apply_scale(inputs), dtype=self._dtype())
@@ -476,10 +481,7 @@ class SampleMLPClassifier(WindowClassifier):
 
     def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
         windows = np.asarray(windows)
-        y = np.asarray(y, dtype=np.int64)
-        self.classes = tuple(classes)
-        if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
-            raise ValueError("labels must be indices into classes, one per window")
+        y = self._take_labels(windows, y, classes)
         inputs = self._inputs(windows)
         self.scale = self._fit_scale(inputs)
         x = torch.as_tensor(self._apply_scale(inputs).reshape(-1, inputs.shape[-1]))
@@ -536,16 +538,12 @@ class FeatureForestClassifier(_WithoutNetwork, WindowClassifier):
     def _inputs(self, windows: np.ndarray) -> np.ndarray:
         return window_features(windows)
 
-
     @property
     def n_in(self) -> int:
         return len(FEATURE_NAMES)
 
     def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
-        y = np.asarray(y, dtype=np.int64)
-        self.classes = tuple(classes)
-        if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
-            raise ValueError("labels must be indices into classes, one per window")
+        y = self._take_labels(windows, y, classes)
         forest = self.trees(n_estimators=self.settings.hidden[0], random_state=self.seed, n_jobs=1)
         forest.fit(self._inputs(windows), y)
         k = len(self.classes)
@@ -670,10 +668,7 @@ class RocketClassifier(_WithoutNetwork, WindowClassifier):
         return len(CHANNELS)
 
     def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> WindowClassifier:
-        y = np.asarray(y, dtype=np.int64)
-        self.classes = tuple(classes)
-        if len(y) != len(windows) or y.min() < 0 or y.max() >= len(self.classes):
-            raise ValueError("labels must be indices into classes, one per window")
+        y = self._take_labels(windows, y, classes)
         x = self._inputs(windows)
         rng = np.random.default_rng(self.seed)
         self.params = [
