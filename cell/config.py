@@ -13,8 +13,8 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from cell.errors import ConfigError
-from robots.config import Strict
+from common.errors import ConfigError
+from common.config import Strict
 
 __all__ = [
     "ArenaConfig",

@@ -1,73 +1,87 @@
 """The Twin: composes the world, the robots and the stream stages, and owns the tick.
 
-One tick (see the project's DESIGN):
+One tick (see the project's DESIGN)::
 
-    plan -> desired command -> command faults -> predictor.mask -> actuators -> physics step
-    physics -> sensors (true) -> sensor faults (observed) -> predictor.mask -> controllers
-    every stage -> sink
+    plan -> desired command -> faults (commands) -> predictor.mask -> actuators -> hooks -> physics step
+    physics -> sensors (true) -> faults (observed) -> predictor.mask (masked + flags) -> controllers -> hooks
+    every stage -> sink (values and events)
 
-The Twin only orders these phases. Robots are wrapped as :class:`Unit`s; the fault layer,
-the predictor service and the log writer plug in through :class:`CommandFaults`,
-:class:`Masker` and :class:`Sink`, whose defaults pass values through unchanged and record
-nothing. Sensor faults sit inside each sensor (its corrupt slot), so a reading arrives here
-already carrying ``true`` and ``observed``.
+The Twin only orders these phases; it is the only caller of ``World.step``. Robots are wrapped
+as :class:`Unit`\\ s. Sensors return what a healthy device would read; the Twin passes every
+reading and every command through the same seam, :meth:`FaultLayer.apply`, which returns the
+observed value and the events it caused, then through :meth:`Masker.mask`. Scenarios and
+probes act through :class:`Hook`\\ s before and after the physics step. The defaults (no faults,
+a pass-through masker, a sink that records nothing, no hooks) change nothing.
+
+Anything that runs an episode (a mission, a staged grasp failure, a dataset generator, an
+experiment, a bench script) runs it through :meth:`Twin.tick`, usually via
+:meth:`Twin.run_episode`, which also drives the sink's lifecycle.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
 from cell.world import World
-from robots.sensors import Reading
+from common.events import Event
+from common.streams import MISSION_EVENTS, stream as catalogue_stream
+from logs.sink import NullSink, RunInfo, Sink
+from predictor.maskers import PassThrough
 
-__all__ = ["CommandFaults", "Masker", "NullSink", "PassThrough", "Sink", "SensorSlot", "Twin", "Unit"]
-
-
-class Sink(Protocol):
-    """Receives every stage of every stream: ``write("agv/ir/observed", t_ns, value)``."""
-
-    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None: ...
+__all__ = ["FaultLayer", "Hook", "Masker", "NoFaults", "Sensor", "SensorSlot", "Twin", "Unit"]
 
 
-class NullSink:
-    """Records nothing."""
+class FaultLayer(Protocol):
+    """The fault layer's seam, on commands and sensor readings alike."""
 
-    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
-        pass
-
-
-class CommandFaults(Protocol):
-    """The fault layer's slot on commands: ``(stream, t_ns, desired) -> commanded``."""
-
-    def __call__(self, stream: str, t_ns: int, value: np.ndarray) -> np.ndarray: ...
+    def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
+        """``(observed, events)`` for ``value`` of ``stream`` at ``t_ns``. Must not modify
+        ``value`` in place; ``events`` is the ground truth of what it did (may be empty)."""
+        ...
 
 
-def no_command_faults(stream: str, t_ns: int, value: np.ndarray) -> np.ndarray:
-    """The command slot when no fault is configured."""
-    return value
+class NoFaults:
+    """The seam when no fault is configured: every value passes unchanged, no event."""
+
+    def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
+        return value, ()
 
 
 class Masker(Protocol):
-    """The predictor service's slot: flags failed values and replaces them with expected ones.
-
-    ``mask(stream, t_ns, value) -> (masked, flags)``, ``flags`` a bool array of ``value``'s shape.
-    """
-
-    def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-class PassThrough:
-    """A masker that flags nothing and replaces nothing."""
+    """The predictor service's slot: flags failed values and replaces them with expected ones."""
 
     def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return value, np.zeros(value.shape, dtype=bool)
+        """``(masked, flags)``: ``masked`` finite, of ``value``'s shape; ``flags`` bool, the same shape."""
+        ...
+
+    def take_events(self) -> Sequence[Event]:
+        """Events decided since the last call (grasp verdicts...); the Twin asks once per tick."""
+        ...
+
+
+class Hook(Protocol):
+    """A scenario or probe: acts on the world before the physics step and reads it after.
+
+    Hooks see the Twin (its world, units and :meth:`Twin.emit`); they may place, move or push
+    bodies and read any state, but do not step the world.
+    """
+
+    def before_step(self, twin: "Twin") -> None: ...
+
+    def after_step(self, twin: "Twin") -> None: ...
 
 
 class Sensor(Protocol):
-    def sample(self, t_ns: int) -> Reading: ...
+    """A sensor as the Twin samples it: the healthy device value of its stream."""
+
+    stream: str
+
+    def sample(self, t_ns: int) -> np.ndarray:
+        """One healthy reading at simulated time ``t_ns`` (fixed shape, device units)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -109,6 +123,21 @@ class Unit(Protocol):
     @property
     def done(self) -> bool: ...
 
+    def summary(self) -> dict:
+        """What the unit did, in plain figures (JSON-serialisable)."""
+        ...
+
+
+class _Stages:
+    """The four topics of one stream, spelled once."""
+
+    __slots__ = ("stream", "true", "observed", "masked", "flags")
+
+    def __init__(self, name: str) -> None:
+        s = catalogue_stream(name)
+        self.stream = name
+        self.true, self.observed, self.masked, self.flags = (s.topic(stage) for stage in s.stages)
+
 
 @dataclass
 class Twin:
@@ -116,59 +145,71 @@ class Twin:
 
     world: World
     units: tuple[Unit, ...]
-    command_faults: CommandFaults = no_command_faults
+    faults: FaultLayer = field(default_factory=NoFaults)
     masker: Masker = field(default_factory=PassThrough)
     sink: Sink = field(default_factory=NullSink)
+    hooks: tuple[Hook, ...] = ()
 
     def __post_init__(self) -> None:
-        self._due: list[tuple[int, Unit, SensorSlot]] = [
-            (slot.steps, unit, slot) for unit in self.units for slot in unit.sensors
+        self._due: list[tuple[int, Unit, Sensor, _Stages]] = [
+            (slot.steps, unit, slot.sensor, _Stages(slot.sensor.stream)) for unit in self.units for slot in unit.sensors
         ]
+        self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
+        self.status: str | None = None
+        """How the last :meth:`run_episode` ended (one of ``logs.sink.END_STATES``)."""
 
     @property
     def done(self) -> bool:
         """Every unit has finished its plan."""
         return all(unit.done for unit in self.units)
 
+    def emit(self, event: Event) -> None:
+        """Send an event to the sink (hooks and scenarios use this for their ground truth)."""
+        self.sink.event(event)
+
     def tick(self) -> None:
         """One physics step with its command and sensing phases."""
-        world, sink = self.world, self.sink
+        world = self.world
         tick, t_ns = world.tick, world.t_ns
-        for unit in self.units:
+        for unit, stages in self._commands:
             if tick % unit.control_steps == 0 and not unit.done:
-                self._command(unit, t_ns)
+                unit.apply(self._through(stages, t_ns, unit.plan(t_ns)))
+        for hook in self.hooks:
+            hook.before_step(self)
         world.step()
         tick, t_ns = world.tick, world.t_ns
-        for steps, unit, slot in self._due:
+        for steps, unit, sensor, stages in self._due:
             if tick % steps == 0:
-                reading = slot.sensor.sample(t_ns)
-                stream = reading.stream
-                sink.write(stream + "/true", t_ns, reading.true)
-                sink.write(stream + "/observed", t_ns, reading.observed)
-                masked, flags = self.masker.mask(stream, t_ns, reading.observed)
-                sink.write(stream + "/masked", t_ns, masked)
-                sink.write(stream + "/flags", t_ns, flags)
-                unit.observe(stream, t_ns, masked)
+                unit.observe(stages.stream, t_ns, self._through(stages, t_ns, sensor.sample(t_ns)))
+        for hook in self.hooks:
+            hook.after_step(self)
+        for event in self.masker.take_events():
+            self.sink.event(event)
 
-    def _command(self, unit: Unit, t_ns: int) -> None:
-        stream, sink = unit.command_stream, self.sink
-        desired = unit.plan(t_ns)
-        sink.write(stream + "/true", t_ns, desired)
-        commanded = self.command_faults(stream, t_ns, desired)
-        sink.write(stream + "/observed", t_ns, commanded)
-        masked, flags = self.masker.mask(stream, t_ns, commanded)
-        sink.write(stream + "/masked", t_ns, masked)
-        sink.write(stream + "/flags", t_ns, flags)
-        unit.apply(masked)
+    def _through(self, stages: _Stages, t_ns: int, value: np.ndarray) -> np.ndarray:
+        """One value through the seam: true -> faults -> observed -> mask -> masked + flags."""
+        sink = self.sink
+        sink.write(stages.true, t_ns, value)
+        observed, events = self.faults.apply(stages.stream, t_ns, value)
+        for event in events:
+            sink.event(event)
+        sink.write(stages.observed, t_ns, observed)
+        masked, flags = self.masker.mask(stages.stream, t_ns, observed)
+        sink.write(stages.masked, t_ns, masked)
+        sink.write(stages.flags, t_ns, flags)
+        return masked
 
-    def run(self, max_ticks: int, progress=None) -> int:
-        """Tick until every unit is done or ``max_ticks``; returns the ticks run.
+    def run(self, max_ticks: int, progress: Callable[[int], None] | None = None,
+            until: Callable[["Twin"], bool] | None = None) -> int:
+        """Tick until every unit is done (or ``until(twin)`` is true, when given) or ``max_ticks``;
+        returns the ticks run.
 
         ``progress``, if given, is called with the number of ticks since its last call.
         """
+        finished = until or (lambda twin: twin.done)
         start = self.world.tick
         report_every = max(1, round(0.1 / self.world.dt_s))
-        while self.world.tick - start < max_ticks and not self.done:
+        while self.world.tick - start < max_ticks and not finished(self):
             self.tick()
             if progress is not None and (self.world.tick - start) % report_every == 0:
                 progress(report_every)
@@ -176,3 +217,23 @@ class Twin:
         if progress is not None:
             progress(ran % report_every)
         return ran
+
+    def run_episode(self, run: RunInfo, max_ticks: int, progress: Callable[[int], None] | None = None,
+                    until: Callable[["Twin"], bool] | None = None) -> int:
+        """:meth:`run` inside the sink's lifecycle: open with ``run``, close with how it ended
+        (``completed``, ``stopped`` at ``max_ticks``, ``error``, ``interrupted`` on Ctrl-C), the
+        close in a ``finally``. Returns the ticks run; :attr:`status` says how it ended."""
+        self.sink.open(run)
+        self.status = "error"
+        try:
+            self.emit(Event(MISSION_EVENTS, self.world.t_ns, "start", run.mission, {"seed": run.seed}))
+            ticks = self.run(max_ticks, progress=progress, until=until)
+            finished = until(self) if until is not None else self.done
+            self.status = "completed" if finished else "stopped"
+            self.emit(Event(MISSION_EVENTS, self.world.t_ns, "end", run.mission, {"status": self.status, "ticks": ticks}))
+            return ticks
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            raise
+        finally:
+            self.sink.close(self.status)

@@ -8,7 +8,7 @@ here too, so a mission names them under ``arm:`` and ``agv:``.
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -16,12 +16,13 @@ from pydantic import Field, model_validator
 from cell.config import period_steps
 from cell.twin import SensorSlot
 from cell.world import World
+from common.config import Strict
+from common.errors import ConfigError
+from common.streams import ENCODERS, IR, JOINT_CMD, WHEEL_CMD, WRENCH
 from robots.arm import Arm, ArmConfig
-from robots.config import Strict
-from robots.grasp import GraspApproach, GraspConfig, GraspTarget
+from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget
 from robots.ir import IRConfig, IRRing
 from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
-from robots.sensors import Corrupter, identity
 from robots.tracking import Odometry, SequenceRunner, TrackerConfig, WaypointReference, WaypointTracker
 from robots.trajectories import SEQUENCES, unicycle_poses
 
@@ -65,25 +66,49 @@ class AgvSpec(Strict):
 
 
 class ArmUnit:
-    """The arm running grasp approaches on named parts; ``arm/wrench`` is its sensor."""
+    """The arm running a skill (grasp approaches on named parts, or any Cartesian path);
+    ``arm/wrench`` is its sensor.
+
+    Build it from a mission's spec with :meth:`from_spec`, or directly with a skill of your own
+    (``skill(arm) -> GraspApproach | CartesianPath``) for an experiment or a scenario.
+
+    Args:
+        world: the world to build the arm in.
+        config: the arm and its F/T sensor.
+        skill: builds the skill from the arm once it exists.
+        key: the config's key path, for errors (``arm``).
+    """
 
     name = "arm"
-    command_stream = "arm/joint_cmd"
+    command_stream = JOINT_CMD.name
 
-    def __init__(self, world: World, spec: ArmSpec, key: str = "arm", corrupt_wrench: Corrupter = identity) -> None:
+    def __init__(self, world: World, config: ArmConfig, skill: Callable[[Arm], GraspApproach | CartesianPath],
+                 key: str = "arm") -> None:
+        self.control_steps = period_steps(config.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
+        ft_steps = period_steps(config.ft.period_ms, world.dt_ns, f"{key}.robot.ft.period_ms")
+        self.arm = Arm(world.client, config, dt_ns=world.dt_ns)
+        self.wrench = self.arm.wrist_sensor(world.generator(self.wrench_stream))
+        self.sensors = (SensorSlot(self.wrench, ft_steps),)
+        self.skill = skill(self.arm)
+
+    wrench_stream = WRENCH.name
+
+    @classmethod
+    def from_spec(cls, world: World, spec: ArmSpec, key: str = "arm") -> "ArmUnit":
+        """Grasp approaches on the spec's parts, in order; unknown parts are a ConfigError naming the key."""
         layout = world.layout
         for i, part in enumerate(spec.parts):
             if part not in layout.parts:
-                raise ValueError(f"{key}.parts.{i}: no part {part!r} in the layout (parts: {sorted(layout.parts)})")
-        self.control_steps = period_steps(spec.robot.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
-        ft_steps = period_steps(spec.robot.ft.period_ms, world.dt_ns, f"{key}.robot.ft.period_ms")
-        self.arm = Arm(world.client, spec.robot, world.dt_ns)
-        self.wrench = self.arm.wrist_sensor(world.generator("arm/wrench"), corrupt_wrench)
-        self.sensors = (SensorSlot(self.wrench, ft_steps),)
+                raise ConfigError(f"{key}.parts.{i}: no part {part!r} in the layout (parts: {sorted(layout.parts)})")
         sizes = {p.name: p.size for p in world.config.layout.parts}
-        self.skill = GraspApproach(self.arm, [_target(world, name, sizes[name]) for name in spec.parts], spec.grasp)
-        self.last_wrench: np.ndarray | None = None
-        """The last masked ``arm/wrench`` reading ((6,) counts)."""
+        for i, part in enumerate(spec.parts):
+            if sizes[part][1] >= spec.robot.max_opening:
+                raise ConfigError(
+                    f"{key}.parts.{i}: part {part!r} is {sizes[part][1]} m wide, wider than the gripper opens "
+                    f"({spec.robot.max_opening} m)"
+                )
+        targets = [_target(world, name, sizes[name]) for name in spec.parts]
+        return cls(world, spec.robot, lambda arm: GraspApproach(arm, targets, spec.grasp), key)
 
     def plan(self, t_ns: int) -> np.ndarray:
         return self.skill.plan(t_ns)
@@ -92,7 +117,6 @@ class ArmUnit:
         self.arm.apply(command)
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
-        self.last_wrench = value
         self.skill.observe(stream, t_ns, value)
 
     @property
@@ -100,8 +124,7 @@ class ArmUnit:
         return self.skill.done
 
     def summary(self) -> dict:
-        grasps = self.skill.grasps
-        return {"approaches": len(grasps), "grasps_made": int(sum(grasps)), "phase": self.skill.phase}
+        return self.skill.summary()
 
 
 def _target(world: World, name: str, size: tuple[float, float, float]) -> GraspTarget:
@@ -116,41 +139,41 @@ class AgvUnit:
 
     Sensors: ``agv/encoders`` every control period (the controllers' feedback) and ``agv/ir``
     at its own period.
+
+    Args:
+        world: the world to build the robot in.
+        spec: robot, IR ring, start and path.
+        key: the spec's key path, for errors (``agv``).
+        rows: increments to play instead of the spec's named sequence ((n, 2) pulses).
+        reference: a waypoint reference to track instead of the one built from the spec.
     """
 
     name = "agv"
-    command_stream = "agv/wheel_cmd"
+    command_stream = WHEEL_CMD.name
 
-    def __init__(
-        self,
-        world: World,
-        spec: AgvSpec,
-        key: str = "agv",
-        corrupt_ir: Corrupter = identity,
-        corrupt_encoders: Corrupter = identity,
-    ) -> None:
+    def __init__(self, world: World, spec: AgvSpec, key: str = "agv", rows: np.ndarray | None = None,
+                 reference: WaypointReference | None = None) -> None:
         self.spec = spec
         self.control_steps = period_steps(spec.robot.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
         ir_steps = period_steps(spec.ir.period_ms, world.dt_ns, f"{key}.ir.period_ms")
         self.robot = Khepera(world.client, spec.robot, spec.start)
-        self.encoders = Encoders(self.robot, corrupt_encoders)
-        self.ir = IRRing(self.robot, spec.ir, world.generator("agv/ir"), corrupt_ir)
+        self.encoders = Encoders(self.robot)
+        self.ir = IRRing(self.robot, spec.ir, world.generator(IR.name))
         self.sensors = (SensorSlot(self.encoders, self.control_steps), SensorSlot(self.ir, ir_steps))
         self.counts = self.encoders.counts()
         """The last masked encoder counts ((2,) pulses): the controllers' feedback."""
-        self.last_ir: np.ndarray | None = None
-        """The last masked IR reading ((8,) counts)."""
         self.odometry: Odometry | None = None
         """Dead reckoning on the masked counts, the waypoint tracker's pose estimate."""
-        if spec.sequence is not None:
-            rows = SEQUENCES[spec.sequence].rows
+        if reference is None and spec.sequence is not None:
+            rows = SEQUENCES[spec.sequence].rows if rows is None else np.asarray(rows)
             self.runner: SequenceRunner | None = SequenceRunner(PositionController(spec.robot, self.counts), rows)
             self.tracker: WaypointTracker | None = None
             self.expected_end = unicycle_poses(rows, spec.robot.axle_width, spec.start)[-1]
         else:
-            reference = WaypointReference(
-                spec.start, np.asarray(spec.waypoints), spec.tracker.speed_mps, spec.tracker.turn_rate_rad_s
-            )
+            if reference is None:
+                reference = WaypointReference(
+                    spec.start, np.asarray(spec.waypoints), spec.tracker.speed_mps, spec.tracker.turn_rate_rad_s
+                )
             self.runner = None
             self.tracker = WaypointTracker(reference, spec.robot, spec.tracker)
             self.odometry = Odometry(spec.robot.axle_width, self.counts, np.asarray(spec.start, dtype=float))
@@ -172,12 +195,11 @@ class AgvUnit:
         self.robot.apply(command)
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
-        if stream == self.encoders.stream:
+        """Encoder counts feed the controllers and the odometry; the IR ring has no consumer yet."""
+        if stream == ENCODERS.name:
             self.counts = value
             if self.odometry is not None:
                 self.odometry.update(value)
-        else:
-            self.last_ir = value
 
     @property
     def done(self) -> bool:
@@ -188,12 +210,17 @@ class AgvUnit:
         exp = self.expected_end
         dyaw = math.atan2(math.sin(pose[2] - exp[2]), math.cos(pose[2] - exp[2]))
         return {
-            "path": self.spec.sequence or f"{len(self.spec.waypoints)} waypoints",
+            "path": self._path_name(),
             "end_pose": pose.tolist(),
             "model_end_pose": [float(exp[0]), float(exp[1]), float(exp[2])],
             "position_error_m": float(math.hypot(pose[0] - exp[0], pose[1] - exp[1])),
             "yaw_error_rad": float(dyaw),
             "speed_clips": self.robot.clipped.count,
         }
+
+    def _path_name(self) -> str:
+        if self.runner is not None:
+            return self.spec.sequence or f"{len(self.runner.rows)} rows"
+        return f"{len(self.tracker.reference.waypoints)} waypoints"
 
 

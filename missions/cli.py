@@ -8,19 +8,18 @@ from __future__ import annotations
 
 import math
 import sys
+import traceback
 from pathlib import Path
 from typing import Optional
 
 import typer
+from pydantic import ValidationError
 from tqdm import tqdm
 
-from cell.errors import UserError
-from predictor import study
-from predictor.datasets import DatasetError
-from predictor import grasp
-from predictor.modelio import ModelFormatError
+from common.errors import ConfigError, UserError, format_validation_error
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
+from missions.schema import Mission
 
 __all__ = ["app", "main"]
 
@@ -31,8 +30,8 @@ app = typer.Typer(
     help="celltwin: a digital twin of a manufacturing cell.",
 )
 
-USER_ERRORS: tuple[type[Exception], ...] = (UserError, DatasetError, ModelFormatError)
-"""Exception types whose message is for the user; extended by the packages that define more."""
+USER_ERRORS: tuple[type[Exception], ...] = (UserError,)
+"""Exception types whose message is for the user (every package's input errors derive from it)."""
 
 
 @app.callback()
@@ -41,12 +40,17 @@ def _root() -> None:
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: user errors are one message and exit 2; anything else is a
+    bug, reported as an internal error with its traceback and exit 1."""
     try:
         app()
     except USER_ERRORS as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
+    except Exception:
+        typer.echo("internal error (a bug in celltwin, not in your input):", err=True)
+        traceback.print_exc()
+        sys.exit(1)
 
 
 @app.command()
@@ -56,12 +60,16 @@ def run(
     gui: bool = typer.Option(False, "--gui", help="Open the pybullet GUI instead of running headless."),
 ) -> None:
     """Run a mission in the twin and print a summary."""
-    spec = load_mission(mission if mission is not None else bundled("default"))
+    path = mission if mission is not None else bundled("default")
+    spec = load_mission(path)
     if seed is not None:
-        spec = spec.model_copy(update={"seed": seed})
+        try:  # validated like the file's own seed
+            spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error(exc, "--seed")) from None
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
     with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
-        summary = run_mission(spec, gui=gui, progress=bar.update)
+        summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path))
     typer.echo("\n".join(summary.lines()))
 
 
@@ -83,6 +91,7 @@ def reproduce(
     resume: bool = typer.Option(False, "--resume", help="Journal runs to OUT/runs.jsonl and reuse those already there."),
 ) -> None:
     """Reproduce the dissertation's neural-network study (Tables 7-11) and write a report."""
+    from predictor import study  # deferred: it imports torch (about 2 s), which `run` does not need
     config = study.StudyConfig(
         repeats=repeats,
         seed=seed,
@@ -99,6 +108,8 @@ def reproduce(
 
 
 def _architecture(text: str) -> tuple[int, ...]:
+    from predictor import study  # deferred: torch
+
     try:
         return study.parse_architecture(text)
     except ValueError as exc:
@@ -109,10 +120,11 @@ def _architecture(text: str) -> tuple[int, ...]:
 def train(
     data: Path = typer.Option(..., "--data", help="LP file to train on (real UCI or twin-generated)."),
     out: Path = typer.Option(..., "--out", help="Model file to write (.npz archive of arrays + JSON metadata)."),
-    model: str = typer.Option("features_mlp", "--model", help=f"Model kind: {', '.join(grasp.MODEL_KINDS)}."),
+    model: str = typer.Option("features_mlp", "--model", help="Model kind, e.g. features_mlp or rocket_extra_trees; an unknown name lists every kind."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""
+    from predictor import grasp  # deferred: it imports torch, which `run` does not need
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
     summary = grasp.train_file(data, out, kind=model, seed=seed)
@@ -128,4 +140,5 @@ def predict(
     data: Path = typer.Option(..., "--data", help="LP file whose instances to classify."),
 ) -> None:
     """Print the predicted class of every instance of an LP file, and the accuracy."""
+    from predictor import grasp  # deferred: torch
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))

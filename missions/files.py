@@ -8,7 +8,7 @@ from typing import TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from cell.errors import ConfigError, format_validation_error
+from common.errors import ConfigError, format_validation_error
 
 __all__ = ["BUNDLED", "bundled", "load_model"]
 

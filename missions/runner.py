@@ -1,21 +1,30 @@
-"""Running a mission: build the world and its units, tick the Twin, summarise the run."""
+"""Running a mission: build the world, its units and its stages, tick the Twin, summarise the run."""
 
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
-from cell.errors import ConfigError
-from cell.twin import Sink, Twin, NullSink
+import yaml
+
+from cell.twin import Twin
 from cell.units import AgvUnit, ArmUnit
 from cell.world import World
+from common.errors import ConfigError
+from faults import FaultLayer
+from logs.sink import SINKS, DigestSink, RunInfo, Sink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
+from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "run_mission"]
+__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission"]
+
+VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
+"""Packages whose versions are recorded with every run."""
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -23,28 +32,64 @@ def load_mission(path: str | Path) -> Mission:
     return load_model(path, Mission)
 
 
-def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, world: World | None = None) -> Twin:
-    """The world and units of ``mission``, composed into a Twin (not yet ticked).
+def mission_yaml(mission: Mission) -> str:
+    """The mission as YAML, every default filled in (what a log records and ``missions show`` prints)."""
+    return yaml.safe_dump(mission.model_dump(mode="json"), sort_keys=False)
+
+
+def run_info(mission: Mission, dt_ns: int) -> RunInfo:
+    """The metadata a sink is opened with: mission, seed, step, the mission text, package versions."""
+    versions = {}
+    for name in VERSIONED:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return RunInfo(mission.name, mission.seed, dt_ns, mission_yaml(mission), versions)
+
+
+def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, world: World | None = None,
+               source: str | None = None) -> Twin:
+    """The world, units, fault layer and masker of ``mission``, composed into a Twin (not yet ticked).
 
     ``world``, if given, is a fresh world built from ``mission.world`` and ``mission.seed``
     (for callers that instrument its client); otherwise one is built here. Checks that need
     the world (sensor and control periods against the physics step, part names against the
-    layout) raise ConfigError naming the mission key.
+    layout) raise ConfigError naming ``source`` (the mission file) and the key.
     """
+    where = source or f"mission {mission.name!r}"
     world = world or World(mission.world, seed=mission.seed, gui=gui)
-    units = []
     try:
+        units = []
         if mission.arm is not None:
-            units.append(ArmUnit(world, mission.arm, key="arm"))
+            units.append(ArmUnit.from_spec(world, mission.arm, key="arm"))
         if mission.agv is not None:
             units.append(AgvUnit(world, mission.agv, key="agv"))
+        if not units:
+            raise ConfigError("give at least one of arm and agv")
+        faults = FaultLayer(mission.faults, world.generator, world.dt_ns)
+        masker = _masker(mission)
+    except ConfigError as exc:
+        world.close()
+        raise ConfigError(f"{where}: {exc}") from exc
+    except BaseException:
+        world.close()
+        raise
+    twin = Twin(world, tuple(units), faults=faults, masker=masker)
+    if sink is not None:
+        twin.sink = sink
+    return twin
+
+
+def _masker(mission: Mission):
+    section = mission.predictor
+    if section.mode == "off":
+        return PassThrough()
+    try:
+        masker = MASKERS[section.masker](section.params)
     except ValueError as exc:
-        world.close()
-        raise ConfigError(f"mission {mission.name!r}: {exc}") from exc
-    if not units:
-        world.close()
-        raise ConfigError(f"mission {mission.name!r}: give at least one of arm and agv")
-    return Twin(world, tuple(units), sink=sink or NullSink())
+        raise ConfigError(f"predictor.params: {exc}") from exc
+    return FlagOnly(masker) if section.mode == "flag" else masker
 
 
 @dataclass
@@ -56,10 +101,19 @@ class RunSummary:
     ticks: int
     sim_time_s: float
     wall_time_s: float
-    completed: bool
-    """Every unit finished before max_duration_s."""
+    status: str
+    """How the run ended: ``completed`` (every unit done) or ``stopped`` at max_duration_s."""
     units: dict[str, dict] = field(default_factory=dict)
-    state_hash: str = ""
+    faults: dict[str, int] = field(default_factory=dict)
+    """Faults that started, by kind."""
+    records: int = 0
+    """Values and events the sink received."""
+    digest: str = ""
+    """SHA-256 over every record of the run (see ``logs.sink.DigestSink``)."""
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
 
     @property
     def real_time_factor(self) -> float:
@@ -87,20 +141,31 @@ class RunSummary:
             out.append(
                 f"difference   {agv['position_error_m'] * 1e3:.2f} mm, {math.degrees(agv['yaw_error_rad']):+.2f} deg"
             )
-        out.append(f"state hash   {self.state_hash[:16]}")
+        if self.faults:
+            out.append("faults       " + ", ".join(f"{kind} {n}" for kind, n in sorted(self.faults.items())))
+        out.append(f"records      {self.records}")
+        out.append(f"digest       {self.digest[:16]}")
         return out
 
 
-def run_mission(
-    mission: Mission, gui: bool = False, sink: Sink | None = None, progress: Callable[[int], None] | None = None
-) -> RunSummary:
-    """Run ``mission`` to completion (or max_duration_s) and summarise it."""
-    twin = build_twin(mission, gui=gui, sink=sink)
+def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
+                progress: Callable[[int], None] | None = None, source: str | None = None) -> RunSummary:
+    """Run ``mission`` to completion (or max_duration_s) and summarise it.
+
+    Every record goes to a digest (the summary's fingerprint), to the mission's ``log`` sink and
+    to ``sink`` if given; all are opened with the run's metadata and closed however the run ends
+    (an error, Ctrl-C), before the world is closed.
+    """
+    digest = DigestSink()
+    sinks: list[Sink] = [digest, SINKS[mission.log.sink](mission.log.path)]
+    if sink is not None:
+        sinks.append(sink)
+    twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)
     world = twin.world
     max_ticks = math.ceil(mission.max_duration_s / world.dt_s)
     try:
         start = time.perf_counter()
-        ticks = twin.run(max_ticks, progress=progress)
+        ticks = twin.run_episode(run_info(mission, world.dt_ns), max_ticks, progress=progress)
         wall = time.perf_counter() - start
         return RunSummary(
             mission=mission.name,
@@ -108,9 +173,11 @@ def run_mission(
             ticks=ticks,
             sim_time_s=world.t_ns * 1e-9,
             wall_time_s=wall,
-            completed=twin.done,
+            status=twin.status,
             units={unit.name: unit.summary() for unit in twin.units},
-            state_hash=world.state_hash(),
+            faults=twin.faults.counts(),
+            records=digest.records,
+            digest=digest.hexdigest(),
         )
     finally:
         world.close()

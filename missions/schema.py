@@ -1,38 +1,104 @@
-"""The mission: what the cell should do, under which seed, for how long at most.
+"""The mission: what the cell should do, under which seed, for how long at most, with which
+faults, which predictor (masker) and which log.
 
-A mission file is YAML; every key is validated (unknown keys rejected) and every error names
-the file and the key path. Example (the bundled ``default``)::
+A mission file is YAML; every key is validated (unknown keys, NaN and infinities rejected) and
+every error names the file and the key path. Example (the bundled ``default``)::
 
     name: default
     seed: 7
     world: {physics: {rate_hz: 240}}
     arm: {parts: [block1, block2]}
     agv: {sequence: m_shaped}
+    faults:
+      - {fault: bias, stream: agv/ir, indices: [2], start_s: 2.0, end_s: 4.0, params: {offset: 300}}
+    predictor: {masker: passthrough}
+    log: {sink: none}
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Literal, Optional
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
 from cell.config import WorldConfig
 from cell.units import AgvSpec, ArmSpec
-from robots.config import Strict
+from common.config import Strict
+from faults import FaultSpec
+from logs.sink import SINKS
+from predictor.maskers import MASKERS
 
-__all__ = ["Mission"]
+__all__ = ["LogSection", "Mission", "PredictorSection"]
+
+MAX_SEED = 2**63 - 1
+
+
+class PredictorSection(Strict):
+    """Which masker watches the streams, and what it may do."""
+
+    masker: str = "passthrough"
+    """Registry name of the masker (``passthrough``: flags nothing)."""
+    mode: Literal["off", "flag", "mask"] = "mask"
+    """off: the masker is not called; flag: its flags are logged but the raw values go on;
+    mask: its masked values go on to the controllers and actuators."""
+    learn: bool = True
+    """Give the masker the fault layer's ground truth as learning feedback."""
+    params: dict[str, Any] = {}
+    """The masker's own settings."""
+
+    @field_validator("masker")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in MASKERS:
+            raise ValueError(f"masker {v!r} is not available (maskers: {', '.join(sorted(MASKERS))})")
+        return v
+
+
+class LogSection(Strict):
+    """Where the run's records go (besides the digest that the summary prints)."""
+
+    sink: str = "none"
+    """Registry name of the sink (``none``)."""
+    path: Optional[str] = None
+    """File the sink writes, if it writes one."""
+
+    @field_validator("sink")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in SINKS:
+            raise ValueError(f"sink {v!r} is not available (sinks: {', '.join(sorted(SINKS))})")
+        return v
 
 
 class Mission(Strict):
     name: str = "unnamed"
     """Shown in the summary and recorded in the log."""
     description: str = ""
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     """The mission seed: every component's generator is derived from it by name."""
     world: WorldConfig = WorldConfig()
     arm: Optional[ArmSpec] = None
     """The arm's grasp approaches; null for no arm."""
     agv: Optional[AgvSpec] = None
     """The AGV's path; null for no AGV."""
-    max_duration_s: float = Field(300.0, gt=0)
+    max_duration_s: float = Field(300.0, gt=0, le=86_400)
     """Simulated time after which the run stops even if a unit is not done (s)."""
+    faults: tuple[FaultSpec, ...] = ()
+    """Faults on commands and readings (see :mod:`faults`)."""
+    predictor: PredictorSection = PredictorSection()
+    log: LogSection = LogSection()
+
+    @model_validator(mode="after")
+    def _agv_in_arena(self) -> "Mission":
+        if self.agv is None:
+            return self
+        arena = self.world.layout.arena
+        (cx, cy), (sx, sy) = arena.center_xy, arena.size
+        x, y, _ = self.agv.start
+        margin = self.agv.robot.body_diameter / 2
+        if not (abs(x - cx) <= sx / 2 - margin and abs(y - cy) <= sy / 2 - margin):
+            raise ValueError(
+                f"agv.start: ({x:g}, {y:g}) is not inside the arena (centre {arena.center_xy}, size {arena.size} m, "
+                f"keeping the robot's {margin:g} m radius clear of the walls)"
+            )
+        return self

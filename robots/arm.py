@@ -53,9 +53,8 @@ import pybullet_data
 from pydantic import Field, model_validator
 from scipy.linalg.lapack import dgesv
 
-from robots.config import Strict
+from common.config import Strict
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
-from robots.sensors import Corrupter, identity
 
 __all__ = ["Arm", "ArmConfig", "ArmState", "COMMAND_SIZE", "READY_POSE", "down_orientation"]
 
@@ -179,7 +178,7 @@ class Arm:
         dt_ns: the physics step (ns); sets the motors' position gain.
     """
 
-    def __init__(self, client, config: ArmConfig | None = None, dt_ns: int = 4_166_667) -> None:
+    def __init__(self, client, config: ArmConfig | None = None, *, dt_ns: int) -> None:
         self.client = client
         self.config = c = config or ArmConfig()
         self.dt_s = dt_ns * 1e-9
@@ -267,9 +266,9 @@ class Arm:
             lowest = min(lowest, float((points @ rot.T + pos)[:, 2].min()))
         return tool_z - lowest
 
-    def wrist_sensor(self, rng, corrupt: Corrupter = identity) -> WristFTSensor:
+    def wrist_sensor(self, rng) -> WristFTSensor:
         """The wrist F/T sensor on :attr:`sensor_joint`, enabled now (see :mod:`robots.ft_sensor`)."""
-        return WristFTSensor(self.client, self.body, self.sensor_joint, self.config.ft, rng, corrupt)
+        return WristFTSensor(self.client, self.body, self.sensor_joint, self.config.ft, rng)
 
     # --- inverse kinematics ------------------------------------------------------------------
 

@@ -38,8 +38,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from robots.config import Strict
-from robots.sensors import Corrupter, Reading, identity
+from common.config import Strict
+from common.streams import WRENCH
 
 __all__ = ["CHANNELS", "FTSensorConfig", "FTSensorError", "WristFTSensor"]
 
@@ -59,7 +59,7 @@ class FTSensorError(RuntimeError):
 class FTSensorConfig(Strict):
     """Device model of the wrist F/T sensor (counts unless named)."""
 
-    period_ms: float = Field(21.0, gt=0)
+    period_ms: float = Field(WRENCH.period_ms, gt=0)
     """Sampling period (ms): 21 ms gives the LP window of 15 samples over 315 ms."""
     force_resolution: float = Field(0.165, gt=0)
     """N per count on Fx, Fy, Fz."""
@@ -87,13 +87,12 @@ class WristFTSensor:
         joint: index of the sensor joint (look it up by name, e.g. ``Arm.sensor_joint``).
         config: the device model.
         rng: this sensor's generator (``world.generator("arm/wrench")``).
-        corrupt: the fault layer's slot.
     """
 
-    stream = "arm/wrench"
+    stream = WRENCH.name
 
     def __init__(self, client, body: int, joint: int, config: FTSensorConfig | None = None,
-                 rng: np.random.Generator | None = None, corrupt: Corrupter = identity) -> None:
+                 rng: np.random.Generator | None = None) -> None:
         if rng is None:
             raise ValueError("WristFTSensor needs its own numpy Generator (world.generator('arm/wrench'))")
         if not 0 <= joint < client.getNumJoints(body):
@@ -101,7 +100,6 @@ class WristFTSensor:
         self.client, self.body, self.joint = client, body, joint
         self.config = c = config or FTSensorConfig()
         self.rng = rng
-        self.corrupt = corrupt
         self.name = client.getJointInfo(body, joint)[1].decode()
         client.enableJointForceTorqueSensor(body, joint, True)
         self._get_joint_state = client.getJointState
@@ -172,7 +170,6 @@ class WristFTSensor:
             min(max(round(w * k + n), -s), s) for w, k, n in zip(self._wrench(), self._per_count_list, noise)
         ], dtype=float)
 
-    def sample(self, t_ns: int) -> Reading:
-        """One reading of ``arm/wrench`` at simulated time ``t_ns``: (6,) counts, sensor frame."""
-        true = self.counts()
-        return Reading(self.stream, t_ns, true, self.corrupt(true, t_ns))
+    def sample(self, t_ns: int) -> np.ndarray:
+        """One healthy reading of ``arm/wrench`` at simulated time ``t_ns``: (6,) counts, sensor frame."""
+        return self.counts()

@@ -33,8 +33,9 @@ from typing import Sequence
 import numpy as np
 from pydantic import Field
 
+from common.config import Strict
+from common.streams import WRENCH
 from robots.arm import COMMAND_SIZE, Arm, ArmState, down_orientation
-from robots.config import Strict
 
 __all__ = [
     "CartesianPath",
@@ -186,6 +187,13 @@ class CartesianPath:
         self._last = command
         self._issued = True
         return command
+
+    def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
+        """A plain path takes no sensor feedback (the grasp skill's guard does)."""
+
+    def summary(self) -> dict:
+        """Segments ended and reached, and the segment under way."""
+        return {"segments": len(self.records), "reached": sum(r.reached for r in self.records), "phase": self.phase}
 
     def interrupt(self, t_ns: int, resume: int) -> None:
         """End the segment under way at ``t_ns``, not reached, and go on with segment ``resume``
@@ -370,6 +378,12 @@ class GraspApproach:
                 out.append(False)
         return out
 
+    def summary(self) -> dict:
+        """Approaches begun, grasps made, approaches the guard stopped, and the phase under way."""
+        grasps = self.grasps
+        return {"approaches": len(grasps), "grasps_made": int(sum(grasps)), "blocked": len(self.blocked),
+                "phase": self.phase}
+
     def plan(self, t_ns: int) -> np.ndarray:
         """The arm command (8,) for the control period starting at ``t_ns`` (see CartesianPath.plan)."""
         return self.path.plan(t_ns)
@@ -378,7 +392,7 @@ class GraspApproach:
         """Feed a sensor reading to the guard: ``arm/wrench`` (6,) counts; other streams, and
         readings with a non-finite Fz, are ignored."""
         guard = self.config.guard_force
-        if stream != "arm/wrench" or guard is None or self.phase != "approach":
+        if stream != WRENCH.name or guard is None or self.phase != "approach":
             return
         fz = float(value[2])
         if not math.isfinite(fz):

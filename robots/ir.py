@@ -42,9 +42,9 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 from scipy.interpolate import PchipInterpolator
 
-from robots.config import Strict
+from common.config import Strict
+from common.streams import IR
 from robots.khepera import Khepera
-from robots.sensors import Corrupter, Reading, identity
 
 __all__ = ["CALIBRATION", "IRConfig", "IRRing", "calibration_curve"]
 
@@ -73,7 +73,7 @@ _NOISE_BLOCK = 256
 class IRConfig(Strict):
     """The IR ring: poses, ray cone, calibration and noise (angles in degrees, lengths in m unless named)."""
 
-    period_ms: float = Field(50.0, gt=0)
+    period_ms: float = Field(IR.period_ms, gt=0)
     """Sampling period (ms); a whole number of physics steps (12 at 240 Hz). The device refreshes
     its ring every 20 ms; the host reads it at its own rate, 20 Hz by default."""
     headings_deg: tuple[float, ...] = (90.0, 45.0, 10.0, -10.0, -45.0, -90.0, -170.0, 170.0)
@@ -148,20 +148,17 @@ class IRRing:
         robot: the Khepera the ring is mounted on (its client and body).
         config: poses, cone, calibration, noise.
         rng: this sensor's generator (ambient floors at construction, noise per sample).
-        corrupt: the fault layer's slot.
     """
 
-    stream = "agv/ir"
+    stream = IR.name
 
-    def __init__(self, robot: Khepera, config: IRConfig | None = None, rng: np.random.Generator | None = None,
-                 corrupt: Corrupter = identity) -> None:
+    def __init__(self, robot: Khepera, config: IRConfig | None = None, rng: np.random.Generator | None = None) -> None:
         if rng is None:
             raise ValueError("IRRing needs its own numpy Generator (world.generator('agv/ir'))")
         self.robot = robot
         self.client = robot.client
         self.config = c = config or IRConfig()
         self.rng = rng
-        self.corrupt = corrupt
         n, k = c.n_sensors, c.rays_per_sensor
         self.floor = rng.uniform(*c.ambient_counts, size=n)
         """Each sensor's ambient floor ((8,) counts)."""
@@ -248,7 +245,6 @@ class IRRing:
         self._noise_row += 1
         return row
 
-    def sample(self, t_ns: int) -> Reading:
-        """One reading of ``agv/ir`` at simulated time ``t_ns``: (8,) counts, 0 far .. 1023 near."""
-        true = self.counts()
-        return Reading(self.stream, t_ns, true, self.corrupt(true, t_ns))
+    def sample(self, t_ns: int) -> np.ndarray:
+        """One healthy reading of ``agv/ir`` at simulated time ``t_ns``: (8,) counts, 0 far .. 1023 near."""
+        return self.counts()

@@ -30,8 +30,8 @@ import numpy as np
 import pybullet
 from pydantic import Field, field_validator, model_validator
 
-from robots.config import Strict
-from robots.sensors import Corrupter, Reading, identity
+from common.config import Strict
+from common.streams import ENCODERS, WHEEL_CMD
 
 __all__ = [
     "MAX_SPEED_UNITS",
@@ -123,7 +123,7 @@ class KheperaConfig(Strict):
     speed_range_mps: tuple[float, float] = (0.02, 0.5)
     """Working wheel speeds (m/s), from the dissertation: speed commands are clipped to ±max, and
     the cruise speeds of the position mode and of the waypoint tracker must lie in the range."""
-    control_period_ms: float = Field(25.0, gt=0)
+    control_period_ms: float = Field(WHEEL_CMD.period_ms, gt=0)
     """Period of the wheel controllers (ms); a whole number of physics steps (6 at 240 Hz)."""
     position: PositionControllerConfig = PositionControllerConfig()
 
@@ -191,7 +191,7 @@ class Khepera:
         pose: start pose ``(x, y, yaw)`` in the world frame (m, m, rad).
     """
 
-    stream_cmd = "agv/wheel_cmd"
+    stream_cmd = WHEEL_CMD.name
     """Name of the wheel command stream: (2,) speed units (left, right)."""
 
     def __init__(self, client, config: KheperaConfig | None = None, pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
@@ -276,14 +276,13 @@ class Encoders:
 
     Counts are the wheel travel divided by :data:`PULSE_M`, rounded down (a count increments
     when a whole pulse has passed): whole numbers, carried as float64 like every stream (exact
-    up to 2**53 pulses). The encoder is exact: its faults come through ``corrupt``.
+    up to 2**53 pulses). The encoder is exact: its faults are the fault layer's.
     """
 
-    stream = "agv/encoders"
+    stream = ENCODERS.name
 
-    def __init__(self, robot: Khepera, corrupt: Corrupter = identity) -> None:
+    def __init__(self, robot: Khepera) -> None:
         self.robot = robot
-        self.corrupt = corrupt
         self._pulses_per_rad = robot.config.wheel_radius / PULSE_M
         self._joint_states = robot.client.getJointStates
 
@@ -293,10 +292,9 @@ class Encoders:
         left, right = self._joint_states(self.robot.body, self.robot.wheel_joints)
         return np.array([math.floor(left[0] * k), math.floor(right[0] * k)], dtype=float)
 
-    def sample(self, t_ns: int) -> Reading:
-        """One reading of ``agv/encoders`` at simulated time ``t_ns``."""
-        true = self.counts()
-        return Reading(self.stream, t_ns, true, self.corrupt(true, t_ns))
+    def sample(self, t_ns: int) -> np.ndarray:
+        """One healthy reading of ``agv/encoders`` at simulated time ``t_ns`` ((2,) pulses)."""
+        return self.counts()
 
 
 @dataclass

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import Field
 
-from robots.config import Strict
+from common.config import Strict
 from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig, PositionController
 from robots.trajectories import arc_pose
 
@@ -193,6 +193,8 @@ class WaypointReference:
             x, y = float(px), float(py)
         if final_yaw is not None:
             turn_to(final_yaw)
+        self.waypoints = pts
+        """(n, 2) the waypoints given (m, world frame)."""
         self.legs = tuple(legs)
         self.duration = t
         """Time to the end of the reference (s)."""

@@ -1,53 +1,58 @@
-"""The Twin's tick: phase order, the fault/predictor/log slots, determinism of whole runs."""
-
-import hashlib
+"""The Twin's tick: phase order, the fault seam, the masker, the sink's lifecycle, hooks, and the
+run digest."""
 
 import numpy as np
 import pytest
 
+from cell.probes import Probe
 from cell.twin import SensorSlot, Twin
 from cell.world import World
-from missions.runner import build_twin
+from common.events import Event
+from common.streams import FAULT_EVENTS, IR, MISSION_EVENTS, WHEEL_CMD
+from logs.sink import DigestSink, RunInfo
+from missions.runner import build_twin, run_info, run_mission
 from missions.schema import Mission
-from robots.sensors import Reading
 
 
 class RecordingSink:
     def __init__(self):
-        self.records = []
+        self.records, self.events, self.calls = [], [], []
+
+    def open(self, run):
+        self.calls.append(("open", run.mission))
 
     def write(self, topic, t_ns, value):
         self.records.append((topic, t_ns, np.array(value, copy=True)))
 
-    def digest(self) -> str:
-        h = hashlib.sha256()
-        for topic, t_ns, value in self.records:
-            h.update(topic.encode())
-            h.update(t_ns.to_bytes(8, "little"))
-            h.update(value.astype(np.float64).tobytes())
-        return h.hexdigest()
+    def event(self, event):
+        self.events.append(event)
+
+    def close(self, status):
+        self.calls.append(("close", status))
 
 
 class CountingSensor:
-    stream = "test/sensor"
+    """Reads the tick number on all eight IR elements."""
+
+    stream = IR.name
 
     def __init__(self, world):
         self.world = world
 
     def sample(self, t_ns):
-        value = np.array([float(self.world.tick)])
-        return Reading(self.stream, t_ns, value, value + 100.0)
+        return np.full(8, float(self.world.tick))
 
 
 class FakeUnit:
     name = "fake"
-    command_stream = "test/cmd"
+    command_stream = WHEEL_CMD.name
 
-    def __init__(self, world, control_steps=2, sensor_steps=3):
+    def __init__(self, world, control_steps=2, sensor_steps=3, last_tick=6):
         self.control_steps = control_steps
         self.sensors = (SensorSlot(CountingSensor(world), sensor_steps),)
         self.applied, self.observed = [], []
         self.world = world
+        self.last_tick = last_tick
 
     def plan(self, t_ns):
         return np.array([1.0, 2.0])
@@ -60,7 +65,10 @@ class FakeUnit:
 
     @property
     def done(self):
-        return self.world.tick >= 6
+        return self.world.tick >= self.last_tick
+
+    def summary(self):
+        return {}
 
 
 class Doubler:
@@ -70,59 +78,164 @@ class Doubler:
         flags = value > 50
         return np.where(flags, value / 2, value), flags
 
+    def take_events(self):
+        return ()
+
+
+class AddOnIndex:
+    """A fake fault: adds 100 to element 2 of agv/ir from tick 3 on, and says so once."""
+
+    def __init__(self, dt_ns):
+        self.start_ns, self.started = 3 * dt_ns, False
+
+    def apply(self, stream, t_ns, value):
+        if stream != IR.name or t_ns < self.start_ns:
+            return value, ()
+        out = value.copy()
+        out[2] += 100
+        events = () if self.started else (Event(FAULT_EVENTS, t_ns, "fault_start", "fake", {"indices": [2]}),)
+        self.started = True
+        return out, events
+
 
 def test_phases_in_order_with_every_slot():
     with World() as world:
         unit = FakeUnit(world)
         sink = RecordingSink()
-        faults = lambda stream, t_ns, v: v * 10  # noqa: E731
-        twin = Twin(world, (unit,), command_faults=faults, masker=Doubler(), sink=sink)
+        twin = Twin(world, (unit,), faults=AddOnIndex(world.dt_ns), masker=Doubler(), sink=sink)
         assert twin.run(max_ticks=100) == 6
-        # commands at ticks 0, 2, 4 (before the step): desired x10 by the fault slot, then masked
+        # commands at ticks 0, 2, 4 (before the step), unfaulted here, masked (nothing above 50)
         assert [t for t, _ in unit.applied] == [0, 2, 4]
-        assert np.array_equal(unit.applied[0][1], [10.0, 20.0])
-        # sensor at ticks 3 and 6 (after the step), observed = tick + 100, masked to half
-        assert [(t, s) for t, s, _ in unit.observed] == [(3, "test/sensor"), (6, "test/sensor")]
-        assert unit.observed[0][2][0] == pytest.approx(103 / 2)
+        assert np.array_equal(unit.applied[0][1], [1.0, 2.0])
+        # sensor at ticks 3 and 6 (after the step); the fault adds 100 to element 2 only, then
+        # the masker halves what is above 50
+        assert [(t, s) for t, s, _ in unit.observed] == [(3, IR.name), (6, IR.name)]
+        assert np.array_equal(unit.observed[0][2], [3, 3, 51.5, 3, 3, 3, 3, 3])
         topics = [r[0] for r in sink.records[:4]]
-        assert topics == ["test/cmd/true", "test/cmd/observed", "test/cmd/masked", "test/cmd/flags"]
-        sensor = {r[0]: r for r in sink.records if r[0].startswith("test/sensor") and r[1] == 3 * world.dt_ns}
-        assert set(sensor) == {"test/sensor/true", "test/sensor/observed", "test/sensor/masked", "test/sensor/flags"}
-        assert sensor["test/sensor/true"][2][0] == 3.0
-        assert sensor["test/sensor/flags"][2].dtype == bool and sensor["test/sensor/flags"][2][0]
+        assert topics == [WHEEL_CMD.topic(s) for s in ("true", "observed", "masked", "flags")]
+        at3 = {r[0]: r[2] for r in sink.records if r[0].startswith(IR.name) and r[1] == 3 * world.dt_ns}
+        assert np.array_equal(at3[IR.topic("true")], np.full(8, 3.0))
+        assert np.array_equal(at3[IR.topic("observed")], [3, 3, 103, 3, 3, 3, 3, 3])
+        assert at3[IR.topic("flags")].dtype == bool and at3[IR.topic("flags")].tolist() == [0, 0, 1, 0, 0, 0, 0, 0]
+        # the fault's ground truth went to the sink once, stamped with its first tick
+        assert [(e.kind, e.t_ns) for e in sink.events] == [("fault_start", 3 * world.dt_ns)]
+
+
+def test_hooks_run_before_and_after_the_step_and_see_the_tick():
+    with World() as world:
+        unit = FakeUnit(world)
+        before = Probe(lambda twin: len(unit.applied), when="before")
+        after = Probe(lambda twin: len(unit.observed))
+        Twin(world, (unit,), hooks=(before, after)).run(100)
+    # before the step of tick 0 the first command is already out; after the step of tick 3 the
+    # first reading is already observed
+    assert before.ticks[:3] == [0, 1, 2] and before.values[:3] == [1, 1, 2]
+    assert after.ticks[:3] == [1, 2, 3] and after.values[:3] == [0, 0, 1]
 
 
 SMALL = {
     "name": "small",
     "seed": 5,
-    "max_duration_s": 3.0,
+    "max_duration_s": 0.5,
     "arm": {"parts": ["block1"], "robot": {"ft": {"period_ms": 20.833333}}},
     "agv": {"sequence": "m_shaped"},
 }
 
 
-def _run(data, ticks=480):
+def _records(data, ticks=120):
     mission = Mission.model_validate(data)
     sink = RecordingSink()
     twin = build_twin(mission, sink=sink)
     try:
         for _ in range(ticks):
             twin.tick()
-        return twin.world.state_hash(), sink.digest(), sink
+        return sink.records
     finally:
         twin.world.close()
 
 
-def test_same_mission_and_seed_same_state_and_log():
-    a = _run(SMALL)
-    b = _run(SMALL)
-    assert a[0] == b[0]
-    assert a[1] == b[1]
-    topics = {r[0] for r in a[2].records}
-    assert {"arm/wrench/true", "agv/ir/observed", "agv/encoders/masked", "agv/wheel_cmd/true"} <= topics
+def test_default_slots_change_nothing_bit_for_bit():
+    """No faults and a pass-through masker: observed and masked are the true values exactly."""
+    records = _records(SMALL)
+    by_topic = {}
+    for topic, t_ns, value in records:
+        by_topic.setdefault(topic, []).append(value)
+    streams = {t.rsplit("/", 1)[0] for t in by_topic}
+    assert streams == {"arm/wrench", "arm/joint_cmd", "agv/ir", "agv/encoders", "agv/wheel_cmd"}
+    for s in streams:
+        true = np.array(by_topic[s + "/true"])
+        assert np.array_equal(true, np.array(by_topic[s + "/observed"]))
+        assert np.array_equal(true, np.array(by_topic[s + "/masked"]))
+        assert not np.array(by_topic[s + "/flags"]).any()
 
 
-def test_another_seed_changes_the_sensor_noise():
-    a = _run(SMALL, ticks=120)
-    b = _run({**SMALL, "seed": 6}, ticks=120)
-    assert a[1] != b[1]
+def test_a_mission_fault_changes_only_its_target_and_is_recorded():
+    fault = {"fault": "bias", "stream": "agv/ir", "indices": [3], "start_s": 0.1, "end_s": 0.3, "params": {"offset": 200}}
+    clean = _records(SMALL)
+    faulted = _records({**SMALL, "faults": [fault]})
+    assert len(clean) == len(faulted)
+    changed_topics = set()
+    for (topic, t_ns, a), (_, _, b) in zip(clean, faulted):
+        if not np.array_equal(a, b):
+            changed_topics.add(topic)
+            if topic == "agv/ir/observed":
+                assert 0.1e9 <= t_ns < 0.3e9
+                assert np.flatnonzero(a != b).tolist() == [3]
+    # the fault reaches what the IR stream observes and, through the pass-through masker, what
+    # goes on; the IR has no consumer, so nothing else moves
+    assert changed_topics == {"agv/ir/observed", "agv/ir/masked"}
+
+
+def _digest(data):
+    summary = run_mission(Mission.model_validate(data))
+    return summary.digest
+
+
+def test_digest_same_for_one_seed_and_differs_for_another():
+    a, b, c = _digest(SMALL), _digest(SMALL), _digest({**SMALL, "seed": 6})
+    assert a == b
+    assert a != c, "sensor noise differs by seed, and the digest covers every stream"
+
+
+class Boom:
+    """A hook that fails (or is interrupted) at a given tick."""
+
+    def __init__(self, tick, exc):
+        self.tick, self.exc = tick, exc
+
+    def before_step(self, twin):
+        if twin.world.tick == self.tick:
+            raise self.exc
+
+    def after_step(self, twin):
+        pass
+
+
+@pytest.mark.parametrize(("exc", "status"), [(RuntimeError("boom"), "error"), (KeyboardInterrupt(), "interrupted")])
+def test_sink_is_closed_on_error_and_on_ctrl_c(exc, status):
+    with World() as world:
+        sink = RecordingSink()
+        twin = Twin(world, (FakeUnit(world, last_tick=50),), sink=sink, hooks=(Boom(10, exc),))
+        with pytest.raises(type(exc)):
+            twin.run_episode(RunInfo("m", 0, world.dt_ns), max_ticks=100)
+    assert sink.calls == [("open", "m"), ("close", status)]
+    assert twin.status == status
+    assert [e.kind for e in sink.events] == ["start"] and sink.events[0].topic == MISSION_EVENTS
+
+
+def test_episode_status_completed_or_stopped():
+    with World() as world:
+        sink = DigestSink()
+        twin = Twin(world, (FakeUnit(world, last_tick=20),), sink=sink)
+        twin.run_episode(RunInfo("m", 0, world.dt_ns), max_ticks=10)
+        assert (twin.status, sink.status) == ("stopped", "stopped")
+        twin.run_episode(RunInfo("m", 0, world.dt_ns), max_ticks=100)
+        assert (twin.status, sink.status, world.tick) == ("completed", "completed", 20)
+
+
+def test_run_info_carries_the_mission_with_defaults_and_versions():
+    mission = Mission.model_validate(SMALL)
+    info = run_info(mission, 4_166_667)
+    assert info.seed == 5 and "max_duration_s: 0.5" in info.mission_text and "rate_hz: 240" in info.mission_text
+    assert Mission.model_validate(__import__("yaml").safe_load(info.mission_text)) == mission
+    assert info.versions["pybullet"] != "not installed"

@@ -5,7 +5,7 @@ import pytest
 from pydantic import ValidationError
 
 from cell.config import ObstacleConfig, PhysicsConfig, WorldConfig, period_steps
-from cell.errors import ConfigError, format_validation_error
+from common.errors import ConfigError, format_validation_error
 from cell.seeds import Seeds
 from cell.world import World
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cell.errors import ConfigError
+from common.errors import ConfigError
 from missions.files import BUNDLED, bundled
 from missions.runner import build_twin, load_mission, run_mission
 

@@ -9,7 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
-from cell.errors import ConfigError
+from common.errors import ConfigError
 from cell.world import World
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
@@ -38,8 +38,8 @@ def _run(world: World, arm: Arm, skill, max_s: float = 30.0, every=None, sensor=
         world.step()
         if sensor is not None and world.tick % 5 == 0:
             reading = sensor.sample(world.t_ns)
-            readings.append(reading.observed)
-            skill.observe(reading.stream, reading.t_ns, reading.observed)
+            readings.append(reading)
+            skill.observe(sensor.stream, world.t_ns, reading)
     return readings
 
 
@@ -52,11 +52,11 @@ def test_config_errors_name_the_key():
         ArmConfig(home=(0.0, 0.0))
     with World(seed=0) as world:
         with pytest.raises(ValueError, match=r"arm\.sensor_joint: no 'wrist_ft'"):
-            Arm(world.client, ArmConfig(sensor_joint="wrist_ft"), world.dt_ns)
+            Arm(world.client, ArmConfig(sensor_joint="wrist_ft"), dt_ns=world.dt_ns)
         with pytest.raises(ValueError, match=r"arm\.finger_links: no link 'pad'"):
-            Arm(world.client, ArmConfig(finger_links=("pad", "panda_rightfinger")), world.dt_ns)
+            Arm(world.client, ArmConfig(finger_links=("pad", "panda_rightfinger")), dt_ns=world.dt_ns)
         with pytest.raises(ValueError, match=r"arm\.home: .* outside the joint limits"):
-            Arm(world.client, ArmConfig(home=(0.0, -0.785, 0.0, 0.5, 0.0, 1.571, 0.785)), world.dt_ns)
+            Arm(world.client, ArmConfig(home=(0.0, -0.785, 0.0, 0.5, 0.0, 1.571, 0.785)), dt_ns=world.dt_ns)
     with World(WorldConfig(physics=PhysicsConfig(rate_hz=240)), seed=0) as world:
         with pytest.raises(ConfigError, match=r"arm\.control_period_ms"):
             period_steps(10.0, world.dt_ns, "arm.control_period_ms")
@@ -218,7 +218,7 @@ def test_fingertip_pads_reach_past_the_fingers():
         depth = padded.fingertip_depth()
         collisions = world.client.getCollisionShapeData(padded.body, padded.finger_links[0])
     with World(seed=0) as world:
-        bare = Arm(world.client, ArmConfig(pads=False, pad_stiffness=None), world.dt_ns)
+        bare = Arm(world.client, ArmConfig(pads=False, pad_stiffness=None), dt_ns=world.dt_ns)
         bare_depth = bare.fingertip_depth()
         dynamics = world.client.getDynamicsInfo(bare.body, bare.finger_links[0])
     assert depth - bare_depth == pytest.approx(ArmConfig().pad_protrusion, abs=1e-6)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cell.config import PhysicsConfig, WorldConfig, period_steps
-from cell.errors import ConfigError
-from cell.experiments import press_curve
+from common.errors import ConfigError
+from experiments import press_curve
 from cell.world import World
 from robots.arm import Arm
 from robots.ft_sensor import FTSensorConfig, FTSensorError, WristFTSensor
@@ -38,7 +38,7 @@ def test_rest_reads_the_lp1_baseline():
         for _ in range(15):
             for _ in range(steps):
                 world.step()
-            window.append(sensor.sample(world.t_ns).true)
+            window.append(sensor.sample(world.t_ns))
         window = np.array(window)
     assert np.array_equal(window, np.rint(window)), "counts are whole numbers"
     mean, spread = window.mean(axis=0), window.std(axis=0)
@@ -82,7 +82,7 @@ def test_a_disabled_sensor_raises():
         arm = Arm(world.client, dt_ns=world.dt_ns)
         sensor = arm.wrist_sensor(world.generator("arm/wrench"))
         world.step()
-        assert sensor.sample(world.t_ns).true[2] > 30
+        assert sensor.sample(world.t_ns)[2] > 30
         world.client.enableJointForceTorqueSensor(arm.body, arm.sensor_joint, False)
         world.step()
         with pytest.raises(FTSensorError, match="panda_hand_joint.*not enabled"):

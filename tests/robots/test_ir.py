@@ -9,7 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from cell.config import PhysicsConfig, period_steps
-from cell.errors import ConfigError
+from common.errors import ConfigError
 from cell.world import World
 from robots.ir import CALIBRATION, IRConfig, IRRing, calibration_curve
 from robots.khepera import Khepera
@@ -60,7 +60,7 @@ def test_a_sensor_facing_white_wall_reads_the_k_team_table_within_noise(world, s
         face_wall(robot, ring, sensor, distance_mm * 1e-3)
         assert ring.distances()[sensor] == pytest.approx(distance_mm * 1e-3, abs=1e-5)
         assert ring.expected(ring.distances())[sensor] == pytest.approx(counts, abs=1.0)
-        reads = np.array([ring.sample(world.t_ns).true[sensor] for _ in range(SAMPLES)])
+        reads = np.array([ring.sample(world.t_ns)[sensor] for _ in range(SAMPLES)])
         sigma = noise_std(ring.config, counts)
         assert np.all(np.abs(reads - counts) <= 4 * sigma + 1), (distance_mm, reads)
         # The mean agrees within its standard error; at 8 mm, clipping at 1023 pulls it down.
@@ -73,7 +73,7 @@ def test_far_from_everything_every_sensor_reads_its_ambient_floor(world):
     ring = IRRing(robot, rng=world.generator("agv/ir"))
     lo, hi = ring.config.ambient_counts
     assert np.all((ring.floor >= lo) & (ring.floor <= hi))
-    reads = np.array([ring.sample(world.t_ns).true for _ in range(200)])
+    reads = np.array([ring.sample(world.t_ns) for _ in range(200)])
     assert np.all(ring.distances() == pytest.approx(ring.config.max_range_m))
     assert np.all((reads >= 35) & (reads <= 100)), "far readings should look like the dissertation's 48-100"
     assert reads.mean(axis=0) == pytest.approx(ring.floor, abs=1.5)
@@ -116,20 +116,19 @@ def test_the_cone_sees_an_obstacle_off_the_axis(world):
     assert axis_only.distances()[2] > cone.distances()[2]
 
 
-def test_readings_are_repeatable_by_seed_and_go_through_the_corrupt_slot():
+def test_readings_are_repeatable_by_seed():
     def readings(seed):
         with World(seed=seed) as w:
             robot = Khepera(w.client, pose=(0.55, -1.2, 0.0))  # 50 mm from the east wall
-            ring = IRRing(robot, rng=w.generator("agv/ir"), corrupt=lambda v, t: np.where(v > 200, 1023.0, v))
+            ring = IRRing(robot, rng=w.generator("agv/ir"))
             return [ring.sample(w.t_ns) for _ in range(5)]
 
     a, b, c = readings(1), readings(1), readings(2)
-    assert all(np.array_equal(x.true, y.true) for x, y in zip(a, b))
-    assert not all(np.array_equal(x.true, y.true) for x, y in zip(a, c))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
     first = a[0]
-    assert first.stream == "agv/ir" and first.true.shape == (8,)
-    assert np.array_equal(first.observed, np.where(first.true > 200, 1023.0, first.true))
-    assert np.all(first.true == np.rint(first.true)) and np.all((first.true >= 0) & (first.true <= 1023))
+    assert first.shape == (8,) and first.max() > 200, "the east wall is seen"
+    assert np.all(first == np.rint(first)) and np.all((first >= 0) & (first <= 1023))
 
 
 def test_bad_ir_configuration_names_the_key():
@@ -158,7 +157,7 @@ def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(
     robot = Khepera(world.client, pose=(0.52, -1.21, 0.3))  # near the east wall, at an angle
     quiet = IRConfig(noise_std_counts=0.0, noise_rel=0.0, rays_per_sensor=3)
     ring = IRRing(robot, quiet, rng=world.generator("agv/ir"))
-    reading = ring.sample(world.t_ns).true
+    reading = ring.sample(world.t_ns)
     expected = ring.expected(ring.distances())
     assert np.array_equal(reading, np.clip(np.rint(expected), 0, 1023))
     assert reading.max() > 150 and reading.min() < 100
@@ -172,6 +171,6 @@ def test_driving_into_a_wall_the_rim_stops_the_robot_and_the_front_sensors_satur
         world.step()
     x = robot.pose()[0]
     assert x == pytest.approx(EAST_WALL_X - robot.config.body_diameter / 2, abs=1e-3)
-    reads = np.array([ring.sample(world.t_ns).true for _ in range(SAMPLES)])
+    reads = np.array([ring.sample(world.t_ns) for _ in range(SAMPLES)])
     assert np.all(reads[:, [2, 3]].mean(axis=0) > 990), "touching the wall reads about 1023"
     assert np.all(reads[:, [6, 7]] < 110), "the rear sensors see nothing"

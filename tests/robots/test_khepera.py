@@ -9,7 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from cell.config import PhysicsConfig, period_steps
-from cell.errors import ConfigError
+from common.errors import ConfigError
 from cell.world import World
 from robots.khepera import (
     PULSE_M,
@@ -101,24 +101,21 @@ def test_encoder_counts_match_wheel_travel_at_0_08_mm_per_pulse(world):
     robot.apply(np.zeros(2))
     settle(world, 24)
     reading = encoders.sample(world.t_ns)
-    assert reading.stream == "agv/encoders"
-    assert reading.true.shape == (2,) and np.array_equal(reading.true, np.floor(reading.true))
+    assert reading.shape == (2,) and np.array_equal(reading, np.floor(reading))
     driven = math.hypot(*(robot.pose()[:2] - pose0[:2]))
-    pulses = reading.true - counts0
+    pulses = reading - counts0
     assert driven > 0.19
     assert pulses * PULSE_M == pytest.approx([driven, driven], rel=0.005)
     assert pulses == pytest.approx(driven / 0.08e-3, rel=0.005)
 
 
-def test_encoders_count_backwards_and_pass_through_the_corrupt_slot(world):
+def test_encoders_count_backwards(world):
     robot = Khepera(world.client, pose=START)
-    encoders = Encoders(robot, corrupt=lambda value, t_ns: value + 1000)
+    encoders = Encoders(robot)
     settle(world)
     robot.apply(np.array([-12.5, -12.5]))
     settle(world, 120)
-    reading = encoders.sample(world.t_ns)
-    assert np.all(reading.true < -100)
-    assert np.array_equal(reading.observed, reading.true + 1000)
+    assert np.all(encoders.sample(world.t_ns) < -100)
 
 
 def test_speed_commands_beyond_the_configured_top_are_clipped_and_recorded(world):
@@ -194,7 +191,7 @@ def test_two_fresh_worlds_drive_the_robot_bit_identically():
                     robot.apply(np.array([10.0 + tick % 7, 8.0 - tick % 5]))
                 world.step()
                 if tick % 12 == 0:
-                    reads.append(ring.sample(world.t_ns).true)
+                    reads.append(ring.sample(world.t_ns))
             return world.state_hash(), reads
 
     (hash_a, reads_a), (hash_b, reads_b) = run(5), run(5)

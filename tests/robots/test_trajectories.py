@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from cell import experiments
+import experiments
 from cell.config import period_steps
 from cell.world import World
 from robots.khepera import PULSE_M, Encoders, Khepera, KheperaConfig
@@ -93,7 +93,7 @@ def test_waypoint_tracking_drives_a_square_and_comes_back():
                 worst = max(worst, math.hypot(*(robot.pose()[:2] - ref[:2])))
             world.step()
             if world.tick % steps == 0:
-                pose = odometry.update(encoders.sample(world.t_ns).observed)
+                pose = odometry.update(encoders.sample(world.t_ns))
         end = robot.pose()
     assert reference.duration == pytest.approx(1.2 / 0.1 + 2 * math.pi / 2.0)
     assert math.hypot(*(end[:2] - np.array(start[:2]))) < 6e-3

@@ -23,11 +23,11 @@ def format_validation_error(exc: ValidationError, source: str = "config") -> str
     """One line per problem, each naming the dotted key path: ``source: arm.ft.period_ms: ...``."""
     lines = []
     for err in exc.errors():
-        key = ".".join(str(part) for part in err["loc"]) or "(root)"
+        key = ".".join(str(part) for part in err["loc"])
         message = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             message = "unknown key"
         value = err.get("input")
         shown = "" if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict) else f" (got {value!r})"
-        lines.append(f"{source}: {key}: {message}{shown}")
+        lines.append(f"{source}: {key}: {message}{shown}" if key else f"{source}: {message}")
     return "\n".join(lines)

@@ -1,0 +1,172 @@
+"""Sinks: where every stage of every stream, and every event, goes during a run.
+
+A sink has a lifecycle: :meth:`Sink.open` with the run's metadata, :meth:`Sink.write` for
+stream values and :meth:`Sink.event` for events, :meth:`Sink.close` once, with how the run
+ended (``completed``, ``stopped`` at its time limit, ``error``, ``interrupted``). The runner
+closes the sink in a ``finally``, so a log is closed on an error and on Ctrl-C too.
+
+:class:`DigestSink` fingerprints every record (topic, time, dtype, shape, bytes; an event's
+canonical JSON): two runs of one mission and seed give one digest, and any difference in any
+stream gives another. The metadata is not digested (it carries package versions).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from common.events import Event
+
+__all__ = ["END_STATES", "SINKS", "DigestSink", "NullSink", "RunInfo", "Sink", "TeeSink", "register_sink"]
+
+END_STATES = ("completed", "stopped", "error", "interrupted")
+"""How a run can end: every unit done; stopped at its time limit; an exception; Ctrl-C."""
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a sink is told when a run opens.
+
+    Attributes:
+        mission: the mission's name.
+        seed: the mission seed.
+        dt_ns: the physics step (ns).
+        mission_text: the mission as it was run (YAML, defaults filled in).
+        versions: package name -> version of everything that shapes the run.
+        extra: anything else worth keeping with the log (JSON-serialisable).
+    """
+
+    mission: str
+    seed: int
+    dt_ns: int
+    mission_text: str = ""
+    versions: dict[str, str] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Sink(Protocol):
+    """Receives every stage of every stream and every event of a run."""
+
+    def open(self, run: RunInfo) -> None:
+        """Called once, before the first tick."""
+        ...
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        """One value of one stream stage (``agv/ir/observed``) at simulated time ``t_ns``."""
+        ...
+
+    def event(self, event: Event) -> None:
+        """One event (fault start or end, grasp outcome, verdict, mission step)."""
+        ...
+
+    def close(self, status: str) -> None:
+        """Called once, at the end, with one of :data:`END_STATES`."""
+        ...
+
+
+class NullSink:
+    """Records nothing."""
+
+    def open(self, run: RunInfo) -> None:
+        pass
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        pass
+
+    def event(self, event: Event) -> None:
+        pass
+
+    def close(self, status: str) -> None:
+        pass
+
+
+SINKS: dict[str, Callable[[str | None], Sink]] = {"none": lambda path: NullSink()}
+"""Sinks a mission's ``log:`` section can name: name -> factory taking the section's ``path``."""
+
+
+def register_sink(name: str):
+    """Decorator: register a sink factory (taking the log path, or None) under ``name``."""
+
+    def decorate(factory):
+        if name in SINKS:
+            raise ValueError(f"a sink named {name!r} is already registered")
+        SINKS[name] = factory
+        return factory
+
+    return decorate
+
+
+class DigestSink:
+    """SHA-256 over every record of a run, in order: the run's fingerprint.
+
+    A value record is its topic, time (8 bytes, little-endian), dtype, shape and bytes; an event
+    record is its topic, time and canonical JSON. ``records`` counts both.
+    """
+
+    def __init__(self) -> None:
+        self._hash = hashlib.sha256()
+        self._topics: dict[str, bytes] = {}
+        self.records = 0
+        self.events = 0
+        self.status: str | None = None
+
+    def open(self, run: RunInfo) -> None:
+        pass
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        key = self._topics.get(topic)
+        if key is None:
+            key = self._topics[topic] = topic.encode() + b"\0"
+        h = self._hash
+        h.update(key)
+        h.update(t_ns.to_bytes(8, "little", signed=True))
+        h.update(value.dtype.str.encode() + bytes(value.shape))
+        h.update(value.tobytes())
+        self.records += 1
+
+    def event(self, event: Event) -> None:
+        h = self._hash
+        h.update(event.topic.encode() + b"\1")
+        h.update(int(event.t_ns).to_bytes(8, "little", signed=True))
+        h.update(event.to_json())
+        self.records += 1
+        self.events += 1
+
+    def close(self, status: str) -> None:
+        self.status = status
+
+    def hexdigest(self) -> str:
+        """The digest of every record so far (hex)."""
+        return self._hash.hexdigest()
+
+
+class TeeSink:
+    """Hands every call to several sinks, in order; every one is closed even if another fails."""
+
+    def __init__(self, *sinks: Sink) -> None:
+        self.sinks = sinks
+
+    def open(self, run: RunInfo) -> None:
+        for s in self.sinks:
+            s.open(run)
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        for s in self.sinks:
+            s.write(topic, t_ns, value)
+
+    def event(self, event: Event) -> None:
+        for s in self.sinks:
+            s.event(event)
+
+    def close(self, status: str) -> None:
+        errors = []
+        for s in self.sinks:
+            try:
+                s.close(status)
+            except Exception as exc:  # close the others, then raise the first
+                errors.append(exc)
+        if errors:
+            raise errors[0]

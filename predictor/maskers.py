@@ -1,0 +1,61 @@
+"""Maskers by name: what a mission's ``predictor:`` section can choose.
+
+A masker answers ``mask(stream, t_ns, value) -> (masked, flags)`` and ``take_events()``; the
+Twin calls it on every command and reading (see ``cell.twin.Masker``). Registered here by
+stable name with :func:`register_masker`; an unknown name is a located error listing the
+known ones. This module imports neither torch nor pybullet.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from common.events import Event
+
+__all__ = ["MASKERS", "FlagOnly", "PassThrough", "register_masker"]
+
+MASKERS: dict[str, Callable[[dict[str, Any]], Any]] = {}
+"""Registered maskers: name -> factory taking the section's ``params``."""
+
+
+def register_masker(name: str):
+    """Decorator: register a masker factory (a class or a function of ``params``) under ``name``."""
+
+    def decorate(factory):
+        if name in MASKERS:
+            raise ValueError(f"a masker named {name!r} is already registered")
+        MASKERS[name] = factory
+        return factory
+
+    return decorate
+
+
+@register_masker("passthrough")
+class PassThrough:
+    """A masker that flags nothing and replaces nothing."""
+
+    def __init__(self, params: dict[str, Any] | None = None) -> None:
+        if params:
+            raise ValueError(f"passthrough takes no params, got {sorted(params)}")
+
+    def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return value, np.zeros(value.shape, dtype=bool)
+
+    def take_events(self) -> Sequence[Event]:
+        return ()
+
+
+class FlagOnly:
+    """A masker's flags with the raw values: the mission's ``mode: flag`` (watch, do not act)."""
+
+    def __init__(self, masker) -> None:
+        self.masker = masker
+
+    def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, flags = self.masker.mask(stream, t_ns, value)
+        return value, flags
+
+    def take_events(self) -> Sequence[Event]:
+        return self.masker.take_events()
