@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
+from missions.cli_dataset import dataset_app
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
@@ -37,6 +38,9 @@ USER_ERRORS: tuple[type[Exception], ...] = (UserError,)
 @app.callback()
 def _root() -> None:
     """celltwin: a digital twin of a manufacturing cell."""
+
+
+app.add_typer(dataset_app, name="dataset")
 
 
 def main() -> None:

@@ -1,0 +1,110 @@
+"""Running many independent episodes: in this process, in worker processes, or on a Ray cluster.
+
+Every task is a plain, picklable value (an episode's index, seed and parameters) and ``fn`` a
+module-level function of one task that builds its own world (one pybullet client per process)
+and returns plain arrays. Results come back in task order, whatever the backend or the number
+of workers, so a generated dataset is the same bytes for any of them; only speed changes.
+
+- ``workers=1``: in this process, no pool.
+- ``workers=N``: a pool of N spawned processes (``spawn``: a fresh interpreter, no pybullet
+  state inherited), tasks handed out in chunks.
+- ``backend="ray"``: one Ray task per chunk on the cluster that ``ray.init(address)`` joins
+  (``address=None`` starts a local one). Ray is an optional extra, ``celltwin[ray]``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Sequence, TypeVar
+
+from common.errors import UserError
+
+__all__ = ["BACKENDS", "run_tasks"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+BACKENDS = ("local", "ray")
+
+
+def _chunks(n: int, size: int) -> list[range]:
+    return [range(i, min(n, i + size)) for i in range(0, n, size)]
+
+
+def _run_chunk(fn: Callable[[T], R], tasks: Sequence[T]) -> list[R]:
+    return [fn(task) for task in tasks]
+
+
+def run_tasks(
+    fn: Callable[[T], R],
+    tasks: Sequence[T],
+    workers: int = 1,
+    backend: str = "local",
+    progress: Callable[[int], None] | None = None,
+    chunk: int | None = None,
+    address: str | None = None,
+) -> list[R]:
+    """``[fn(task) for task in tasks]``, spread over ``workers`` processes or a Ray cluster.
+
+    Args:
+        fn: a module-level function (it is pickled by name).
+        tasks: picklable task descriptions.
+        workers: processes (local) or concurrent Ray tasks; 1 runs here.
+        backend: ``local`` or ``ray``.
+        progress: called with the number of tasks finished since its last call.
+        chunk: tasks per job handed to a worker (default: about 4 jobs per worker).
+        address: the Ray cluster to join (``ray.init(address=...)``); None starts a local one.
+    """
+    if backend not in BACKENDS:
+        raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+    if workers < 1:
+        raise UserError(f"--workers: must be at least 1, got {workers}")
+    n = len(tasks)
+    size = chunk or max(1, -(-n // (4 * workers)))
+    groups = _chunks(n, size)
+    results: list[list[R] | None] = [None] * len(groups)
+    if backend == "ray":
+        return _run_ray(fn, tasks, groups, workers, progress, address)
+    if workers == 1:
+        out = []
+        for task in tasks:
+            out.append(fn(task))
+            if progress is not None:
+                progress(1)
+        return out
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {pool.submit(_run_chunk, fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
+        for future in as_completed(futures):
+            k = futures[future]
+            results[k] = future.result()
+            if progress is not None:
+                progress(len(groups[k]))
+    return [r for group in results for r in group]
+
+
+def _run_ray(fn, tasks, groups, workers, progress, address):
+    try:
+        import ray  # deferred: an optional extra (celltwin[ray]), 79 MB, only for this backend
+    except ImportError:
+        raise UserError("--backend ray needs Ray: pip install 'celltwin[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
+                 log_to_driver=False, configure_logging=False)
+    try:
+        remote = ray.remote(_run_chunk)
+        pending = {remote.remote(fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
+        results: list = [None] * len(groups)
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                k = pending.pop(ref)
+                results[k] = ray.get(ref)
+                if progress is not None:
+                    progress(len(groups[k]))
+        return [r for group in results for r in group]
+    finally:
+        if started:
+            ray.shutdown()
