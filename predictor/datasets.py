@@ -4,15 +4,22 @@ An LP file is a sequence of instances. Each instance is a class-name line follow
 ``WINDOW`` lines of six integers ``Fx Fy Fz Tx Ty Tz`` (raw force/torque sensor counts,
 one sample every 21 ms), each line starting with a tab. Instances are separated by blank
 lines; a file may end without a final newline.
+
+The reader is strict: anything that does not fit this format is an error naming the file and
+the line, never skipped or repaired.
 """
 
 from __future__ import annotations
 
 import os
+import re
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from common.errors import UserError
 
 __all__ = [
     "CHANNELS",
@@ -20,9 +27,14 @@ __all__ = [
     "DatasetError",
     "LPDataset",
     "LP1_CLASSES",
+    "LP_CLASSES",
+    "MAX_COUNT",
+    "UCI_CLASSES",
     "WINDOW",
     "default_data_dir",
+    "parse_lp",
     "read_lp",
+    "resolve_data_path",
     "write_lp",
 ]
 
@@ -35,12 +47,28 @@ CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 LP1_CLASSES = ("normal", "collision", "fr_collision", "obstruction")
 """LP1 class names as spelled in the file, in the order the dissertation lists them."""
 
+LP_CLASSES: dict[str, tuple[str, ...]] = {
+    "lp1.data": LP1_CLASSES,
+    "lp2.data": ("normal", "front_col", "back_col", "left_col", "right_col"),
+    "lp3.data": ("ok", "slightly_moved", "moved", "lost"),
+    "lp4.data": ("normal", "collision", "obstruction"),
+    "lp5.data": ("normal", "bottom_collision", "bottom_obstruction", "collision_in_part", "collision_in_tool"),
+}
+"""The class names each UCI file uses, as its data description lists them."""
+
+UCI_CLASSES: tuple[str, ...] = tuple(dict.fromkeys(c for names in LP_CLASSES.values() for c in names))
+"""Every class name of the five UCI files: what :func:`read_lp` accepts by default."""
+
+MAX_COUNT = 10**6
+"""Largest magnitude (counts) read as a sensor value. The UCI files peak at 3617; a value beyond
+this bound is not a reading but a corrupted line."""
+
 DATA_ENV = "CELLTWIN_UCI_DATA"
 """Environment variable naming the folder that holds lp1.data .. lp5.data."""
 
 
-class DatasetError(ValueError):
-    """A malformed LP file; the message names the file and line."""
+class DatasetError(UserError, ValueError):
+    """A malformed or missing LP file; the message names the file and, where there is one, the line."""
 
 
 @dataclass(frozen=True)
@@ -112,32 +140,48 @@ def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data") ->
     return candidate
 
 
-def read_lp(path: str | os.PathLike, window: int = WINDOW) -> LPDataset:
-    """Parse an LP file into an :class:`LPDataset`.
+def read_lp(path: str | os.PathLike, window: int = WINDOW, classes: Collection[str] = UCI_CLASSES) -> LPDataset:
+    """Parse an LP file into an :class:`LPDataset`; nothing in it is skipped or repaired.
 
-    Raises DatasetError naming the file and line for: a sample line outside an instance,
-    a line without exactly six integers, an instance with the wrong number of samples, or
-    a file with no instance at all.
+    Args:
+        path: the LP file (UTF-8; a leading byte-order mark is allowed).
+        window: samples per instance.
+        classes: the class names accepted; by default those of the five UCI files
+            (:data:`UCI_CLASSES`). A twin-generated file with other names passes its own.
+
+    Raises DatasetError naming the file and the line for: a file that cannot be read or is
+    not UTF-8, an empty file, a sample line before any class-name line, a line without exactly
+    six values, a value that is not a decimal integer, a value whose magnitude exceeds
+    :data:`MAX_COUNT`, a class-name line that is not one word, an unknown class name, and an
+    instance with fewer or more than ``window`` samples.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read: {exc}") from exc
-    return parse_lp(text, source=str(path), window=window)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise DatasetError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[exc.start]:02x})") from None
+    return parse_lp(text, source=str(path), window=window, classes=classes)
 
 
-def parse_lp(text: str, source: str = "<string>", window: int = WINDOW) -> LPDataset:
-    """Parse LP-format text; see :func:`read_lp`."""
+def parse_lp(
+    text: str, source: str = "<string>", window: int = WINDOW, classes: Collection[str] = UCI_CLASSES
+) -> LPDataset:
+    """Parse LP-format text; see :func:`read_lp`. ``source`` names the text in messages."""
+    accepted = frozenset(classes)
     labels: list[str] = []
     windows: list[list[list[int]]] = []
     starts: list[int] = []
 
-    def close(lineno: int) -> None:
-        if windows and len(windows[-1]) != window:
+    def close(lineno: int, why: str) -> None:
+        if windows and len(windows[-1]) < window:
             raise DatasetError(
                 f"{source}:{starts[-1]}: instance '{labels[-1]}' has {len(windows[-1])} samples, "
-                f"expected {window} (ends before line {lineno})"
+                f"expected {window} ({why} at line {lineno})"
             )
 
     lines = text.splitlines()
@@ -145,54 +189,83 @@ def parse_lp(text: str, source: str = "<string>", window: int = WINDOW) -> LPDat
         line = raw.strip()
         if not line:
             continue
-        if raw[0] in " \t" or _looks_numeric(line):
+        if raw[0].isspace() or line[0] in _SAMPLE_START:
             if not windows:
-                raise DatasetError(f"{source}:{lineno}: sample line before any class-name line")
-            fields = line.split()
-            if len(fields) != len(CHANNELS):
-                raise DatasetError(
-                    f"{source}:{lineno}: expected 6 values (Fx Fy Fz Tx Ty Tz), got {len(fields)}: {line!r}"
-                )
-            try:
-                values = [int(f) for f in fields]
-            except ValueError:
-                raise DatasetError(f"{source}:{lineno}: values must be integers: {line!r}") from None
-            if len(windows[-1]) >= window:
+                raise DatasetError(f"{source}:{lineno}: sample line before any class-name line: {line!r}")
+            if len(windows[-1]) == window:
                 raise DatasetError(
                     f"{source}:{lineno}: instance '{labels[-1]}' (line {starts[-1]}) has more than {window} samples"
                 )
-            windows[-1].append(values)
+            windows[-1].append(_sample(line, source, lineno))
         else:
-            close(lineno)
+            close(lineno, "next class line")
             if len(line.split()) != 1:
-                raise DatasetError(f"{source}:{lineno}: expected a class name, got {line!r}")
+                raise DatasetError(f"{source}:{lineno}: expected a class name (one word), got {line!r}")
+            if line not in accepted:
+                raise DatasetError(
+                    f"{source}:{lineno}: unknown class name {line!r}; accepted: {', '.join(sorted(accepted))}"
+                )
             labels.append(line)
             windows.append([])
             starts.append(lineno)
-    close(len(lines) + 1)
     if not labels:
-        raise DatasetError(f"{source}: no instances found")
+        raise DatasetError(f"{source}:1: empty file: no instances")
+    close(len(lines) + 1, "end of file")
     return LPDataset(np.array(windows, dtype=np.int64), tuple(labels), source)
 
 
-def _looks_numeric(line: str) -> bool:
-    first = line.split()[0]
-    return first.lstrip("+-").isdigit()
+_SAMPLE_START = frozenset("+-.0123456789")
+"""First characters of a line that is a sample even without the leading tab."""
+
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+"""A decimal integer in ASCII digits (``int()`` alone would also take ``1_000`` or non-ASCII digits)."""
 
 
-def write_lp(path: str | os.PathLike, windows: np.ndarray, labels: list[str] | tuple[str, ...]) -> Path:
+def _sample(line: str, source: str, lineno: int) -> list[int]:
+    """The six counts of one sample line; DatasetError naming the line otherwise."""
+    fields = line.split()
+    if len(fields) != len(CHANNELS):
+        raise DatasetError(
+            f"{source}:{lineno}: expected 6 values (Fx Fy Fz Tx Ty Tz), got {len(fields)}: {line!r}"
+        )
+    values = []
+    for name, field in zip(CHANNELS, fields):
+        if not _INTEGER.fullmatch(field):
+            raise DatasetError(f"{source}:{lineno}: {name} value {field!r} is not an integer: {line!r}")
+        digits = field.lstrip("+-").lstrip("0")
+        if len(digits) > len(str(MAX_COUNT)) or abs(int(field)) > MAX_COUNT:
+            shown = field if len(field) <= 20 else f"{field[:12]}... ({len(digits)} digits)"
+            raise DatasetError(
+                f"{source}:{lineno}: {name} value {shown} is out of range (magnitude above {MAX_COUNT} counts)"
+            )
+        values.append(int(field))
+    return values
+
+
+def write_lp(path: str | os.PathLike, windows: np.ndarray, labels: Sequence[str]) -> Path:
     """Write instances in the UCI LP format (tab-led integer lines, two blank lines between).
 
-    ``windows`` is (n, T, 6); values are rounded to integer counts.
+    ``windows`` is (n, T, 6), n >= 1; values are rounded to integer counts and must lie within
+    ±:data:`MAX_COUNT`. Each label must be one word that cannot be taken for a sample line. What
+    this writes, :func:`read_lp` reads back unchanged (given the labels among its ``classes``).
     """
     windows = np.asarray(windows)
-    if windows.ndim != 3 or windows.shape[2] != len(CHANNELS):
-        raise DatasetError(f"{path}: windows must be (n, T, 6), got {windows.shape}")
+    if windows.ndim != 3 or windows.shape[2] != len(CHANNELS) or len(windows) == 0:
+        raise DatasetError(f"{path}: windows must be (n>=1, T, 6), got {windows.shape}")
     if len(labels) != len(windows):
         raise DatasetError(f"{path}: {len(labels)} labels for {len(windows)} windows")
     if not np.all(np.isfinite(windows)):
         bad = np.argwhere(~np.isfinite(windows))[0]
         raise DatasetError(f"{path}: non-finite value in instance {bad[0]}, sample {bad[1]}, {CHANNELS[bad[2]]}")
+    if np.any(np.abs(windows) > MAX_COUNT):
+        bad = np.argwhere(np.abs(windows) > MAX_COUNT)[0]
+        raise DatasetError(
+            f"{path}: value {windows[tuple(bad)]} in instance {bad[0]}, sample {bad[1]}, {CHANNELS[bad[2]]} "
+            f"is out of range (magnitude above {MAX_COUNT} counts)"
+        )
+    for i, label in enumerate(labels):
+        if not isinstance(label, str) or len(label.split()) != 1 or label != label.strip() or label[0] in _SAMPLE_START:
+            raise DatasetError(f"{path}: label {label!r} of instance {i} is not one word that reads as a class name")
     counts = np.rint(windows).astype(np.int64)
     blocks = []
     for label, win in zip(labels, counts):

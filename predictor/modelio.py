@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import UserError
 from predictor.window import WINDOW_MODELS, EnsembleClassifier, WindowClassifier
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ModelFormatError", "data_sha256", "load_model", "save_model"]
@@ -46,7 +47,7 @@ _META = "__meta__"
 Model = WindowClassifier | EnsembleClassifier
 
 
-class ModelFormatError(ValueError):
+class ModelFormatError(UserError, ValueError):
     """A model file that cannot be used; the message names the file and what is wrong."""
 
 

@@ -9,11 +9,13 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from _window_data import CLASSES, separable_windows
+from _window_data import separable_windows
 from missions.cli import app
 from predictor.datasets import write_lp
 
 CLI = [sys.executable, "-c", "from missions.cli import main; main()"]
+CLASSES = ("normal", "collision", "obstruction")
+"""The fixture's three shapes under UCI class names, which the reader accepts by default."""
 
 
 @pytest.fixture()
@@ -41,7 +43,7 @@ def test_predict_on_a_file_with_unknown_classes(tmp_path, lp_file):
     model = tmp_path / "grasp.model"
     assert runner.invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"]).exit_code == 0
     x, _ = separable_windows(2, seed=32)
-    other = write_lp(tmp_path / "other.data", x, ["steady"] * 3 + ["lost"] * 3)
+    other = write_lp(tmp_path / "other.data", x, ["normal"] * 3 + ["lost"] * 3)
     result = runner.invoke(app, ["predict", "--model", str(model), "--data", str(other)])
     assert result.exit_code == 0, result.output
     assert "excluded from accuracy: 3 instances of classes unknown to the model: lost" in result.output
@@ -69,3 +71,16 @@ def test_malformed_model_file_exits_2(tmp_path, lp_file):
     result = subprocess.run([*CLI, "predict", "--model", str(junk), "--data", str(lp_file)], capture_output=True, text=True)
     assert result.returncode == 2
     assert f"error: {junk}: " in result.stderr and "Traceback" not in result.stderr
+
+
+
+def test_predict_on_a_malformed_data_file_exits_2_without_a_traceback(tmp_path, lp_file):
+    model = tmp_path / "grasp.model"
+    assert CliRunner().invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"]).exit_code == 0
+    bad = tmp_path / "bad.data"
+    # a 40-digit count: once an OverflowError from numpy, now a located DatasetError
+    bad.write_text("\n".join(["normal", *["\t1\t2\t3\t4\t5\t6"] * 14, "\t1\t2\t3\t4\t5\t" + "9" * 40]), encoding="utf-8")
+    result = subprocess.run([*CLI, "predict", "--model", str(model), "--data", str(bad)], capture_output=True, text=True)
+    assert result.returncode == 2, result.stderr
+    assert f"error: {bad}:16: Tz value" in result.stderr and "out of range" in result.stderr
+    assert "Traceback" not in result.stderr
