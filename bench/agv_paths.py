@@ -24,11 +24,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cell.config import period_steps  # noqa: E402
-from cell.experiments import drive_sequence  # noqa: E402
+from cell.probes import Probe  # noqa: E402
+from cell.twin import Twin  # noqa: E402
+from cell.units import AgvSpec, AgvUnit  # noqa: E402
 from cell.world import World  # noqa: E402
-from robots.khepera import Encoders, Khepera, KheperaConfig  # noqa: E402
-from robots.tracking import Odometry, WaypointReference, WaypointTracker  # noqa: E402
+from experiments import drive_sequence  # noqa: E402
+from robots.khepera import KheperaConfig  # noqa: E402
+from robots.tracking import WaypointReference  # noqa: E402
 from robots.trajectories import LABYRINTH, M_SHAPED, IncrementSequence, unicycle_poses  # noqa: E402
 
 START = (0.0, -1.2, 0.0)
@@ -64,27 +66,20 @@ def run_sequence(sequence: IncrementSequence, config: KheperaConfig, seed: int) 
 
 
 def run_square(config: KheperaConfig, seed: int) -> Run:
-    """Track the waypoint square with the Kanayama law on encoder odometry."""
+    """Track the waypoint square with the Kanayama law on encoder odometry, through the Twin."""
     with World(seed=seed) as world:
-        robot = Khepera(world.client, config, pose=SQUARE_START)
-        encoders = Encoders(robot)
-        steps = period_steps(config.control_period_ms, world.dt_ns, "agv.control_period_ms")
-        odometry = Odometry(config.axle_width, encoders.counts(), robot.pose())
         reference = WaypointReference(SQUARE_START, SQUARE, speed=0.1, turn_rate=2.0, final_yaw=0.0)
-        tracker = WaypointTracker(reference, config)
-        pose, path = odometry.pose, [robot.pose()]
+        spec = AgvSpec(robot=config, start=SQUARE_START, sequence=None, waypoints=tuple(map(tuple, SQUARE)))
+        unit = AgvUnit(world, spec, reference=reference)
+        start = unit.robot.pose()
+        path = Probe(lambda twin: unit.robot.pose(), every=unit.control_steps)
         t0 = time.perf_counter()
-        while not tracker.done and world.tick < 240 * 60:
-            if world.tick % steps == 0:
-                robot.apply(tracker.update(pose), world.t_ns)
-            world.step()
-            if world.tick % steps == 0:
-                pose = odometry.update(encoders.sample(world.t_ns).observed)
-                path.append(robot.pose())
+        Twin(world, (unit,), hooks=(path,)).run(round(60 / world.dt_s))
         wall = time.perf_counter() - t0
         desired = np.array([reference.sample(t)[0] for t in np.linspace(0, reference.duration, 400)])
-        checkpoints = np.array([path[0], path[-1]])
-        return Run("waypoint square", desired, np.array(path), checkpoints, world.tick, wall)
+        simulated = np.array([start] + path.values)
+        checkpoints = simulated[[0, -1]]
+        return Run("waypoint square", desired, simulated, checkpoints, world.tick, wall)
 
 
 def report(run: Run, desired_end: np.ndarray, desired_checkpoints: np.ndarray) -> str:

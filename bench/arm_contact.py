@@ -22,10 +22,13 @@ import time
 
 import numpy as np
 
-from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
-from cell.experiments import press_curve
+from cell.config import LayoutConfig, PartConfig, WorldConfig
+from cell.twin import Twin
+from cell.units import ArmUnit
 from cell.world import World
-from robots.arm import Arm, ArmConfig
+from experiments import press_curve
+from robots.arm import ArmConfig
+from robots.ft_sensor import FTSensorConfig
 from robots.grasp import GraspApproach, GraspTarget
 
 DEPTH, SPEED = 0.003, 0.01
@@ -37,44 +40,39 @@ def press(rate_hz: int, seed: int, config: ArmConfig | None = None) -> tuple[np.
     return curve["t"], curve["force"]
 
 
+def _timed(spent: dict, calls: dict, key: str, fn):
+    """``fn`` wrapped to add its wall time to ``spent[key]`` and count its calls."""
+    clock = time.perf_counter
+
+    def timed(*args):
+        t0 = clock()
+        out = fn(*args)
+        spent[key] += clock() - t0
+        calls[key] += 1
+        return out
+
+    return timed
+
+
 def costs(seed: int) -> dict[str, float]:
+    """One grasp approach at each station through the Twin, its skill, arm, sensor and physics
+    calls timed where the Twin makes them."""
     layout = LayoutConfig(parts=(PartConfig(name="block1", station="s1"), PartConfig(name="block2", station="s2")))
+    spent = {"plan": 0.0, "apply": 0.0, "sample": 0.0, "step": 0.0}
+    calls = dict.fromkeys(spent, 0)
     with World(WorldConfig(layout=layout), seed=seed) as world:
-        arm = Arm(world.client, dt_ns=world.dt_ns)
-        sensor = arm.wrist_sensor(world.generator("arm/wrench"))
-        control = period_steps(arm.config.control_period_ms, world.dt_ns, "arm.control_period_ms")
-        ft = period_steps(20.833333, world.dt_ns, "arm.ft.period_ms")
+        config = ArmConfig(ft=FTSensorConfig(period_ms=20.833333))
         targets = [GraspTarget(n, (*world.layout.stations[s][:2], world.layout.stations[s][2] + 0.05), 0.05)
                    for n, s in (("block1", "s1"), ("block2", "s2"))]
-        skill = GraspApproach(arm, targets)
-        spent = {"plan": 0.0, "apply": 0.0, "sample": 0.0, "step": 0.0}
-        calls = {"plan": 0, "sample": 0, "step": 0}
-        clock = time.perf_counter
-        while not skill.done:
-            if world.tick % control == 0:
-                a = clock()
-                command = skill.plan(world.t_ns)
-                b = clock()
-                arm.apply(command)
-                spent["plan"] += b - a
-                spent["apply"] += clock() - b
-                calls["plan"] += 1
-            a = clock()
-            world.step()
-            spent["step"] += clock() - a
-            calls["step"] += 1
-            if world.tick % ft == 0:
-                a = clock()
-                sensor.sample(world.t_ns)
-                spent["sample"] += clock() - a
-                calls["sample"] += 1
-        made = skill.grasps
-    us = {
-        "plan": spent["plan"] / calls["plan"] * 1e6,
-        "apply": spent["apply"] / calls["plan"] * 1e6,
-        "sample": spent["sample"] / calls["sample"] * 1e6,
-        "step": spent["step"] / calls["step"] * 1e6,
-    }
+        unit = ArmUnit(world, config, lambda arm: GraspApproach(arm, targets))
+        unit.skill.plan = _timed(spent, calls, "plan", unit.skill.plan)
+        unit.arm.apply = _timed(spent, calls, "apply", unit.arm.apply)
+        unit.wrench.sample = _timed(spent, calls, "sample", unit.wrench.sample)
+        world.step = _timed(spent, calls, "step", world.step)
+        Twin(world, (unit,)).run(round(120 / world.dt_s))
+        made = unit.skill.grasps
+    us = {key: spent[key] / calls[key] * 1e6 for key in spent}
+    control, ft = unit.control_steps, unit.sensors[0].steps
     us["per_step"] = (us["plan"] + us["apply"]) / control + us["sample"] / ft
     us["control_steps"], us["ft_steps"], us["grasps"] = control, ft, float(sum(made))
     return us

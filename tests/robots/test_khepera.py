@@ -10,6 +10,8 @@ from pydantic import ValidationError
 
 from cell.config import PhysicsConfig, period_steps
 from common.errors import ConfigError
+from cell.probes import Probe
+from cell.twin import Twin
 from cell.world import World
 from robots.khepera import (
     PULSE_M,
@@ -31,9 +33,9 @@ def world():
         yield w
 
 
-def settle(world: World, steps: int = 24) -> None:
-    for _ in range(steps):
-        world.step()
+def settle(world: World, steps: int = 24, *hooks) -> None:
+    """Step the world ``steps`` times through a Twin with no unit (and ``hooks``)."""
+    Twin(world, (), hooks=hooks).run(steps, until=lambda twin: False)
 
 
 def wrap(angle: float) -> float:
@@ -47,11 +49,9 @@ def test_rests_level_and_does_not_hop_while_driving(world):
     assert abs(robot.height() - r) < 5e-5
     assert robot.tilt() < 1e-3
     robot.apply(np.array([40.0, 40.0]))  # 0.32 m/s
-    heights, tilts = [], []
-    for _ in range(240):
-        world.step()
-        heights.append(robot.height())
-        tilts.append(robot.tilt())
+    probe = Probe(lambda twin: (robot.height(), robot.tilt()))
+    settle(world, 240, probe)
+    heights, tilts = zip(*probe.values)
     assert max(heights) - r < 1e-4, "the robot left the floor"
     assert min(heights) - r > -2e-4, "the wheels sank into the floor"
     resting_on_a_caster = robot.config.caster_lift / robot.config.caster_offset
@@ -185,14 +185,11 @@ def test_two_fresh_worlds_drive_the_robot_bit_identically():
         with World(seed=seed) as world:
             robot = Khepera(world.client, pose=(0.45, -1.2, 0.2))
             ring = IRRing(robot, rng=world.generator("agv/ir"))
-            reads = []
-            for tick in range(360):
-                if tick % 6 == 0:
-                    robot.apply(np.array([10.0 + tick % 7, 8.0 - tick % 5]))
-                world.step()
-                if tick % 12 == 0:
-                    reads.append(ring.sample(world.t_ns))
-            return world.state_hash(), reads
+            drive = Probe(lambda twin: robot.apply(np.array([10.0 + twin.world.tick % 7, 8.0 - twin.world.tick % 5])),
+                          every=6, when="before")
+            reads = Probe(lambda twin: ring.sample(twin.world.t_ns), every=12)
+            settle(world, 360, drive, reads)
+            return world.state_hash(), reads.values
 
     (hash_a, reads_a), (hash_b, reads_b) = run(5), run(5)
     assert hash_a == hash_b

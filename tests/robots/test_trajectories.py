@@ -9,10 +9,12 @@ import pytest
 from pydantic import ValidationError
 
 import experiments
-from cell.config import period_steps
+from cell.probes import Probe
+from cell.twin import Twin
+from cell.units import AgvSpec, AgvUnit
 from cell.world import World
-from robots.khepera import PULSE_M, Encoders, Khepera, KheperaConfig
-from robots.tracking import Odometry, TrackerConfig, WaypointReference, WaypointTracker, wheel_speeds
+from robots.khepera import PULSE_M, KheperaConfig
+from robots.tracking import TrackerConfig, WaypointReference, WaypointTracker, wheel_speeds
 from robots.trajectories import LABYRINTH, M_SHAPED, SEQUENCES, arc_step, unicycle_poses
 
 START = (0.0, -1.2, 0.0)
@@ -78,29 +80,22 @@ def test_waypoint_tracking_drives_a_square_and_comes_back():
     start = (-0.15, -1.35, 0.0)
     corners = np.array([[0.15, -1.35], [0.15, -1.05], [-0.15, -1.05], [-0.15, -1.35]])
     with World(seed=0) as world:
-        robot = Khepera(world.client, config, pose=start)
-        encoders = Encoders(robot)
-        steps = period_steps(config.control_period_ms, world.dt_ns, "agv.control_period_ms")
-        odometry = Odometry(config.axle_width, encoders.counts(), robot.pose())
         reference = WaypointReference(start, corners, speed=0.1, turn_rate=2.0, final_yaw=0.0)
-        tracker = WaypointTracker(reference, config)
-        pose, worst = odometry.pose, 0.0
-        while not tracker.done:
-            assert world.tick < 240 * 30, "the tracker did not reach the goal"
-            if world.tick % steps == 0:
-                robot.apply(tracker.update(pose), world.t_ns)
-                ref, _, _ = reference.sample(tracker.t)
-                worst = max(worst, math.hypot(*(robot.pose()[:2] - ref[:2])))
-            world.step()
-            if world.tick % steps == 0:
-                pose = odometry.update(encoders.sample(world.t_ns))
-        end = robot.pose()
+        spec = AgvSpec(robot=config, start=start, sequence=None, waypoints=tuple(map(tuple, corners)))
+        unit = AgvUnit(world, spec, reference=reference)
+        # after each command went out: how far the robot is from the reference at the tracker's time
+        stray = Probe(lambda twin: math.hypot(*(unit.robot.pose()[:2] - reference.sample(unit.tracker.t)[0][:2])),
+                      every=unit.control_steps, when="before")
+        twin = Twin(world, (unit,), hooks=(stray,))
+        twin.run(240 * 30)
+        assert twin.done, "the tracker did not reach the goal"
+        end, odometry, worst = unit.robot.pose(), unit.odometry, max(stray.values)
     assert reference.duration == pytest.approx(1.2 / 0.1 + 2 * math.pi / 2.0)
     assert math.hypot(*(end[:2] - np.array(start[:2]))) < 6e-3
     assert angle_error(end[2], 0.0) < math.radians(1.5)
     assert worst < 10e-3, "the robot strays from the reference"
     assert math.hypot(*(odometry.pose[:2] - end[:2])) < 5e-3, "odometry drifts from the truth"
-    assert robot.clipped.count == 0
+    assert unit.robot.clipped.count == 0
 
 
 def test_wheel_speeds_keep_the_curvature_when_scaled_to_the_top_speed():
