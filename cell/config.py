@@ -40,7 +40,7 @@ Extent3 = tuple[Length, Length, Length]
 class PhysicsConfig(Strict):
     rate_hz: int = Field(240, gt=0, le=10_000)
     """Physics rate (Hz); the fixed step is 1/rate_hz s, kept as integer nanoseconds."""
-    gravity: float = -9.81
+    gravity: float = Field(-9.81, ge=-100.0, le=100.0)
     """Gravity along world z (m/s²)."""
     solver_iterations: int = Field(20, gt=0)
     """Constraint solver iterations per step. 20 keeps every behaviour test (grasps, the force

@@ -37,6 +37,17 @@ class ArmSpec(Strict):
     parts: tuple[str, ...] = Field(("block1",), min_length=1)
     """Parts to approach, in order (names from ``world.layout.parts``); a name may repeat."""
 
+    @model_validator(mode="after")
+    def _reachable(self) -> "ArmSpec":
+        top = self.robot.max_speed
+        for key in ("transit_speed", "approach_speed"):
+            speed = getattr(self.grasp, key)
+            if speed > top:
+                raise ValueError(f"grasp.{key}: {speed} m/s is above robot.max_speed ({top} m/s)")
+        if self.grasp.pregrasp_height > 0.5:
+            raise ValueError(f"grasp.pregrasp_height: {self.grasp.pregrasp_height} m is out of the arm's reach (at most 0.5)")
+        return self
+
 
 class AgvSpec(Strict):
     """The AGV, its sensors and its path: a named increment sequence or waypoints."""
