@@ -122,8 +122,8 @@ def test_world_dependent_errors_name_the_file_and_key(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("agv: {}\nfaults: [{fault: nope, stream: agv/ir}]\n", "faults.0: fault 'nope' is not available"),
-        ("agv: {}\nfaults: [{fault: bias, stream: agv/nose, params: {offset: 1}}]\n", "faults.0: stream 'agv/nose'"),
+        ("agv: {}\nfaults: [{fault: nope, stream: agv/ir}]\n", "faults.0.fault: fault 'nope' is not available"),
+        ("agv: {}\nfaults: [{fault: bias, stream: agv/nose, params: {offset: 1}}]\n", "faults.0.stream: stream 'agv/nose'"),
         ("agv: {}\nfaults: [{fault: bias, stream: agv/ir, indices: [9], params: {offset: 1}}]\n", "indices: [9] outside"),
         ("agv: {}\nfaults: [{fault: bias, stream: agv/ir, params: {offest: 1}}]\n", "params.offest: unknown key"),
         ("agv: {}\nfaults: [{fault: bias, stream: agv/ir, start_s: 2, end_s: 1, params: {offset: 1}}]\n", "end_s"),
@@ -148,21 +148,21 @@ def test_cli_seed_override_is_validated(args):
 
 
 def test_cli_internal_errors_are_not_reported_as_input_errors(tmp_path):
-    """A bug (here: a controller handed a NaN through a masker that lets it pass) is an internal
-    error, exit 1 with its traceback, not a configuration message."""
+    """A bug (here: a masker that fails on its first value) is an internal error, exit 1 with its
+    traceback, not a configuration message."""
     script = (
-        "import numpy as np, sys\n"
+        "import sys\n"
         "from predictor import maskers\n"
-        "class NaNs(maskers.PassThrough):\n"
+        "class Broken(maskers.PassThrough):\n"
         "    def mask(self, stream, t_ns, value):\n"
-        "        return np.full(value.shape, np.nan), np.ones(value.shape, bool)\n"
-        "maskers.register_masker('nans')(NaNs)\n"
+        "        raise ZeroDivisionError('a bug')\n"
+        "maskers.register_masker('broken')(Broken)\n"
         "from missions.cli import main\n"
         "sys.argv = ['celltwin', 'run', sys.argv[1]]\n"
         "main()\n"
     )
     path = tmp_path / "mission.yaml"
-    path.write_text("agv: {}\npredictor: {masker: nans}\n")
+    path.write_text("agv: {}\npredictor: {masker: broken}\n")
     done = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=120)
     assert done.returncode == 1, done.stderr
-    assert "internal error" in done.stderr and "Traceback" in done.stderr
+    assert "internal error" in done.stderr and "ZeroDivisionError: a bug" in done.stderr
