@@ -26,12 +26,13 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from cell.world import World
+from common.errors import UserError
 from common.events import Event
 from common.streams import MISSION_EVENTS, stream as catalogue_stream
 from logs.sink import NullSink, RunInfo, Sink
 from predictor.maskers import PassThrough
 
-__all__ = ["FaultLayer", "Hook", "Masker", "NoFaults", "Sensor", "SensorSlot", "Twin", "Unit"]
+__all__ = ["FaultLayer", "Hook", "Masker", "MissingValueError", "NoFaults", "Sensor", "SensorSlot", "Twin", "Unit"]
 
 
 class FaultLayer(Protocol):
@@ -41,6 +42,17 @@ class FaultLayer(Protocol):
         """``(observed, events)`` for ``value`` of ``stream`` at ``t_ns``. Must not modify
         ``value`` in place; ``events`` is the ground truth of what it did (may be empty)."""
         ...
+
+
+class MissingValueError(UserError):
+    """A missing value (NaN, a fault's dropout) reached a unit's controllers or actuators: the
+    masker let it through (the pass-through masker does), and no controller can act on it."""
+
+
+def _missing(unit: "Unit", stream: str, t_ns: int, what: str) -> str:
+    return (f"{stream} at t = {t_ns * 1e-9:.3f} s: a missing value (NaN) reached the {unit.name}'s {what}; "
+            f"a dropout on a stream a controller uses needs a masker that replaces missing values "
+            f"(predictor.masker), or target a stream no controller reads")
 
 
 class NoFaults:
@@ -173,14 +185,25 @@ class Twin:
         tick, t_ns = world.tick, world.t_ns
         for unit, stages in self._commands:
             if tick % unit.control_steps == 0 and not unit.done:
-                unit.apply(self._through(stages, t_ns, unit.plan(t_ns)))
+                desired = unit.plan(t_ns)
+                command = self._through(stages, t_ns, desired)
+                if not np.isfinite(command).all():
+                    upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
+                    raise MissingValueError(_missing(unit, stages.stream, t_ns, "actuators" + upstream))
+                unit.apply(command)
         for hook in self.hooks:
             hook.before_step(self)
         world.step()
         tick, t_ns = world.tick, world.t_ns
         for steps, unit, sensor, stages in self._due:
             if tick % steps == 0:
-                unit.observe(stages.stream, t_ns, self._through(stages, t_ns, sensor.sample(t_ns)))
+                value = self._through(stages, t_ns, sensor.sample(t_ns))
+                try:
+                    unit.observe(stages.stream, t_ns, value)
+                except ValueError as exc:
+                    if np.isfinite(value).all():
+                        raise
+                    raise MissingValueError(f"{_missing(unit, stages.stream, t_ns, 'controllers')} ({exc})") from None
         for hook in self.hooks:
             hook.after_step(self)
         for event in self.masker.take_events():
