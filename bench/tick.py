@@ -10,23 +10,30 @@ Protocol (one process, one core):
    proves the baseline simulated the same thing.
 3. **bare, idle**: the same scene stepped N times with no command at all (the robots hold their
    start posture), for reference.
+4. **twin with the run digest**: step 1 again with a :class:`logs.sink.DigestSink` as the sink,
+   the fingerprint every ``celltwin run`` computes over every record.
+
+The bare baselines step ``World.step`` by hand on purpose: they measure pybullet alone.
 
 Each is repeated ``--repeats`` times, interleaved, and the median is reported. The ratio is
 twin ticks/s over bare same-motion steps/s; the real-time factor is simulated time over wall
 time of the twin run.
 
-    python bench/tick.py [--mission default] [--ticks 3000] [--repeats 3]
+    python bench/tick.py [--mission default] [--ticks 3000] [--repeats 3] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import time
 from collections import defaultdict
 from pathlib import Path
 
 from cell.world import World
+from logs.sink import DigestSink
 from missions.files import bundled
 from missions.runner import build_twin, load_mission
 
@@ -52,11 +59,11 @@ class RecordingClient:
         return record
 
 
-def twin_run(mission, ticks: int) -> tuple[float, dict, str, float]:
+def twin_run(mission, ticks: int, sink=None) -> tuple[float, dict, str, float]:
     """(seconds, recorded motor calls, final state hash, simulated seconds) of ``ticks`` twin ticks."""
     world = World(mission.world, seed=mission.seed)
     recorder = world.client = RecordingClient(world.client, world)
-    twin = build_twin(mission, world=world)
+    twin = build_twin(mission, world=world, sink=sink)
     start = time.perf_counter()
     for _ in range(ticks):
         twin.tick()
@@ -88,27 +95,45 @@ def main() -> None:
     parser.add_argument("--mission", default="default", help="bundled mission name or a mission file")
     parser.add_argument("--ticks", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
     path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
     mission = load_mission(path)
-    twin_s, bare_s, idle_s = [], [], []
+    twin_s, digest_s, bare_s, idle_s = [], [], [], []
     same = True
     for _ in range(args.repeats):
         seconds, calls, twin_hash, sim_s = twin_run(mission, args.ticks)
         twin_s.append(seconds)
+        digest_s.append(twin_run(mission, args.ticks, sink=DigestSink())[0])
         seconds, bare_hash = bare_run(mission, args.ticks, calls)
         bare_s.append(seconds)
         same &= bare_hash == twin_hash
         idle_s.append(bare_run(mission, args.ticks, None)[0])
     n = args.ticks
-    twin_rate, bare_rate, idle_rate = (n / statistics.median(s) for s in (twin_s, bare_s, idle_s))
-    print(f"mission {mission.name}, {n} ticks at {mission.world.physics.rate_hz} Hz, median of {args.repeats}")
+    twin_rate, digest_rate, bare_rate, idle_rate = (n / statistics.median(s) for s in (twin_s, digest_s, bare_s, idle_s))
+    load = os.getloadavg()[0]
+    print(f"mission {mission.name}, {n} ticks at {mission.world.physics.rate_hz} Hz, median of {args.repeats}, "
+          f"load average {load:.2f} on {os.cpu_count()} cores")
     print(f"bare stepping, idle scene        {idle_rate:10.0f} steps/s")
     print(f"bare stepping, same motion       {bare_rate:10.0f} steps/s   (state hash equal to the twin's: {same})")
-    print(f"full twin tick                   {twin_rate:10.0f} ticks/s")
-    print(f"ratio twin / bare same motion    {twin_rate / bare_rate:10.3f}   (target >= 0.75)")
-    print(f"ratio twin / bare idle           {twin_rate / idle_rate:10.3f}")
-    print(f"real-time factor                 {sim_s / statistics.median(twin_s):10.1f}   (target >= 30)")
+    print(f"full twin tick                   {twin_rate:10.0f} ticks/s   (no faults, pass-through masker, no sink)")
+    print(f"full twin tick with run digest   {digest_rate:10.0f} ticks/s   (what `celltwin run --no-log` records)")
+    figures = {
+        "tick_ratio": twin_rate / bare_rate,
+        "tick_ratio_with_digest": digest_rate / bare_rate,
+        "tick_ratio_idle": twin_rate / idle_rate,
+        "real_time_factor": sim_s / statistics.median(twin_s),
+        "ticks_per_s": twin_rate,
+        "bare_steps_per_s": bare_rate,
+        "same_motion": same,
+        "load_average": load,
+    }
+    print(f"tick ratio: {figures['tick_ratio']:.3f}   (twin / bare same motion, target >= 0.75)")
+    print(f"tick ratio with digest: {figures['tick_ratio_with_digest']:.3f}")
+    print(f"tick ratio idle: {figures['tick_ratio_idle']:.3f}")
+    print(f"real-time factor: {figures['real_time_factor']:.1f}   (target >= 30)")
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=2) + "\n")
 
 
 if __name__ == "__main__":
