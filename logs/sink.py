@@ -7,7 +7,9 @@ closes the sink in a ``finally``, so a log is closed on an error and on Ctrl-C t
 
 :class:`DigestSink` fingerprints every record (topic, time, dtype, shape, bytes; an event's
 canonical JSON): two runs of one mission and seed give one digest, and any difference in any
-stream gives another. The metadata is not digested (it carries package versions).
+stream gives another. The metadata is not digested (it carries package versions), nor are the
+scene event and frame poses (:data:`logs.topics.POSES`), which only a logged run records: a run has one digest
+whether it is logged or not.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from common.events import Event
+from common.streams import MISSION_EVENTS
+from logs.topics import POSES, SCENE_KIND
 
 __all__ = ["END_STATES", "SINKS", "DigestSink", "NullSink", "RunInfo", "Sink", "TeeSink", "register_sink"]
 
@@ -119,6 +123,8 @@ class DigestSink:
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
         key = self._topics.get(topic)
         if key is None:
+            if topic == POSES:  # a view of the world drawn only when a log is written
+                return
             key = self._topics[topic] = topic.encode() + b"\0"
         h = self._hash
         h.update(key)
@@ -128,6 +134,8 @@ class DigestSink:
         self.records += 1
 
     def event(self, event: Event) -> None:
+        if event.kind == SCENE_KIND and event.topic == MISSION_EVENTS:  # the log's view, see POSES
+            return
         h = self._hash
         h.update(event.topic.encode() + b"\1")
         h.update(int(event.t_ns).to_bytes(8, "little", signed=True))

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
 from missions.cli_dataset import dataset_app
+from missions.cli_logs import logs_app, with_log
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
@@ -41,6 +42,7 @@ def _root() -> None:
 
 
 app.add_typer(dataset_app, name="dataset")
+app.add_typer(logs_app, name="logs")
 
 
 def main() -> None:
@@ -62,8 +64,10 @@ def run(
     mission: Optional[Path] = typer.Argument(None, help="Mission file (YAML); the bundled default when omitted."),
     seed: Optional[int] = typer.Option(None, help="Override the mission's seed."),
     gui: bool = typer.Option(False, "--gui", help="Open the pybullet GUI instead of running headless."),
+    log: Optional[Path] = typer.Option(None, "--log", help="MCAP log to write (default runs/<mission>-<seed>.mcap)."),
+    no_log: bool = typer.Option(False, "--no-log", help="Write no log."),
 ) -> None:
-    """Run a mission in the twin and print a summary."""
+    """Run a mission in the twin, write its MCAP log and print a summary."""
     path = mission if mission is not None else bundled("default")
     spec = load_mission(path)
     if seed is not None:
@@ -71,10 +75,11 @@ def run(
             spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
         except ValidationError as exc:
             raise ConfigError(format_validation_error(exc, "--seed")) from None
+    spec = with_log(spec, log, no_log)
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
     with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
         summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path))
-    typer.echo("\n".join(summary.lines()))
+    typer.echo("\n".join(summary.lines() + ([f"log          {spec.log.path}"] if spec.log.path else [])))
 
 
 @app.command()

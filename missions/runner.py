@@ -11,6 +11,7 @@ from typing import Callable
 
 import yaml
 
+from cell.poses import PoseProbe
 from cell.twin import Twin
 from cell.units import AgvUnit, ArmUnit
 from cell.world import World
@@ -162,6 +163,8 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
         sinks.append(sink)
     twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)
     world = twin.world
+    if mission.log.sink != "none":  # the log's 3D view: the cell's bodies and their poses
+        twin.hooks = (*twin.hooks, PoseProbe.at_rate(world.dt_ns))
     max_ticks = math.ceil(mission.max_duration_s / world.dt_s)
     try:
         start = time.perf_counter()

@@ -1,0 +1,225 @@
+"""The MCAP sink: one file per run, every record of the tick on its topic (see :mod:`logs.topics`).
+
+Log time = publish time = simulated time (ns). Chunks are zstd-compressed and cut at every
+second of simulated time (or at ``chunk_bytes``, whichever comes first), and each finished
+chunk is flushed to the operating system: a run killed with SIGKILL leaves a file whose every
+chunk but the open one is readable (``celltwin logs recover``). The sink is opened with the
+run's metadata (a ``run`` metadata record and the mission as an attachment ``mission.yaml``) and
+closed with how the run ended (a ``result`` metadata record with the status and the run digest).
+
+The hot path is cheap by design: channels are registered once per topic, every stream's
+encoder is built before the first tick (:mod:`logs.wire`), events are their canonical JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.writer import CompressionType, Writer
+
+from common.errors import UserError
+from common.events import Event
+from common.streams import CATALOGUE, MISSION_EVENTS
+from logs.sink import DigestSink, RunInfo, register_sink
+from logs.topics import POSES, SCENE, SCENE_KIND, TF, TopicSpec, event_topics, stream_topics
+from logs.wire import FlatEncoder, TransformsEncoder
+
+__all__ = ["DEFAULT_DIR", "LogWriteError", "McapSink", "default_path", "PROFILE"]
+
+DEFAULT_DIR = Path("runs")
+"""Folder of the logs whose path is not given: ``runs/<mission>-<seed>.mcap``."""
+PROFILE = "celltwin"
+"""The MCAP profile named in the header."""
+CHUNK_NS = 1_000_000_000
+"""Simulated time covered by one chunk at most (ns)."""
+CHUNK_BYTES = 4 * 1024 * 1024
+"""Uncompressed size at which a chunk is cut before its second is over."""
+
+
+class LogWriteError(UserError):
+    """The log file cannot be created or written."""
+
+
+def default_path(mission: str, seed: int) -> Path:
+    """``runs/<mission>-<seed>.mcap``, the mission name reduced to safe file-name characters."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mission).strip("._") or "mission"
+    return DEFAULT_DIR / f"{safe}-{seed}.mcap"
+
+
+class McapSink:
+    """Writes a run to one MCAP file.
+
+    Args:
+        path: the file; ``runs/<mission>-<seed>.mcap`` when None (decided at :meth:`open`).
+        chunk_ns: simulated time covered by one chunk at most (ns).
+        chunk_bytes: uncompressed chunk size at which a chunk is cut early.
+
+    Attributes:
+        path: the file written (known once opened).
+        messages: messages written so far.
+        digest: the run digest over every record, as :class:`logs.sink.DigestSink` computes it.
+    """
+
+    def __init__(self, path: str | Path | None = None, chunk_ns: int = CHUNK_NS, chunk_bytes: int = CHUNK_BYTES) -> None:
+        self.path = Path(path) if path is not None else None
+        self.chunk_ns = int(chunk_ns)
+        self.chunk_bytes = int(chunk_bytes)
+        self.messages = 0
+        self.digest = DigestSink()
+        self._file: BinaryIO | None = None
+        self._writer: Writer | None = None
+        self._specs: dict[str, TopicSpec] = {**stream_topics(), **event_topics()}
+        self._schemas: dict[tuple[str, str], int] = {}
+        self._channels: dict[str, int] = {}
+        # topic -> (channel id or None until first use, encoder)
+        self._values: dict[str, list] = {}
+        for s in CATALOGUE.values():
+            for stage in s.stages:
+                self._values[s.topic(stage)] = [None, FlatEncoder(s.size, "bool" if stage == "flags" else "double").encode]
+        self._transforms: TransformsEncoder | None = None
+        self._flush_at = self.chunk_ns
+        self._run: RunInfo | None = None
+
+    # lifecycle -------------------------------------------------------------------------------
+
+    def open(self, run: RunInfo) -> None:
+        self._run = run
+        if self.path is None:
+            self.path = default_path(run.mission, run.seed)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")
+        except OSError as exc:
+            raise LogWriteError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from exc
+        self._writer = Writer(self._file, chunk_size=self.chunk_bytes, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="celltwin " + run.versions.get("celltwin", ""))
+        self._writer.add_metadata("run", {
+            "mission": run.mission,
+            "seed": str(run.seed),
+            "dt_ns": str(run.dt_ns),
+            "versions": json.dumps(run.versions, sort_keys=True),
+            **({"extra": json.dumps(run.extra, sort_keys=True)} if run.extra else {}),
+        })
+        if run.mission_text:
+            self._writer.add_attachment(0, 0, "mission.yaml", "application/yaml", run.mission_text.encode())
+        self._writer.flush()
+
+    def close(self, status: str) -> None:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        self.digest.close(status)
+        try:
+            writer.add_metadata("result", {
+                "status": status,
+                "digest": self.digest.hexdigest(),
+                "records": str(self.digest.records),
+                "messages": str(self.messages),
+            })
+            writer.finish()
+        finally:
+            self._file.close()
+            self._file = None
+
+    # records ---------------------------------------------------------------------------------
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        self.digest.write(topic, t_ns, value)
+        slot = self._values.get(topic)
+        if slot is not None:
+            cid = slot[0]
+            if cid is None:
+                cid = slot[0] = self._channel(topic)
+            self._add(cid, t_ns, slot[1](value))
+        elif topic == POSES:
+            if self._transforms is None:
+                raise ValueError(f"{POSES}: poses written before the scene event that names their frames")
+            self._add(self._channel(TF), t_ns, self._transforms.encode(t_ns, value))
+        else:
+            raise ValueError(f"no log topic for {topic!r}")
+
+    def event(self, event: Event) -> None:
+        self.digest.event(event)
+        topic = event.topic
+        if topic == MISSION_EVENTS:
+            if event.kind == SCENE_KIND:
+                self._scene(event)
+            data = _log_message(event)
+        elif topic in self._specs:
+            data = event.to_json()
+        else:
+            raise ValueError(f"no log topic for event topic {topic!r}")
+        self._add(self._channel(topic), event.t_ns, data)
+
+    def _add(self, cid: int, t_ns: int, data: bytes) -> None:
+        if t_ns >= self._flush_at:
+            self._writer.flush()  # the chunk of the last simulated second, out to the OS
+            self._flush_at = (t_ns // self.chunk_ns + 1) * self.chunk_ns
+        self._writer.add_message(cid, t_ns, data, t_ns)
+        self.messages += 1
+
+    def _channel(self, topic: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            spec = self._specs[topic]
+            key = (spec.schema_name, spec.schema_encoding)
+            sid = self._schemas.get(key)
+            if sid is None:
+                sid = self._schemas[key] = self._writer.register_schema(spec.schema_name, spec.schema_encoding,
+                                                                        spec.schema_data)
+            cid = self._channels[topic] = self._writer.register_channel(topic, spec.message_encoding, sid, spec.metadata)
+        return cid
+
+    def _scene(self, event: Event) -> None:
+        """The scene event: the frames' encoder, and the bodies as one SceneUpdate."""
+        data = event.data
+        self._transforms = TransformsEncoder(data["frames"], data.get("parent", "world"))
+        self._add(self._channel(SCENE), event.t_ns, scene_update(event.t_ns, data).SerializeToString())
+
+
+def scene_update(t_ns: int, data: dict) -> SceneUpdate:
+    """The ``foxglove.SceneUpdate`` of a scene event's data: one entity per body or link, in its
+    frame, and the AGV's desired path as a line in the world frame."""
+    update = SceneUpdate()
+    for spec in data["entities"]:
+        entity = update.entities.add(id=spec["id"], frame_id=spec["frame"], frame_locked=True)
+        entity.timestamp.FromNanoseconds(int(t_ns))
+        for shape in spec["shapes"]:
+            prim = {"cube": entity.cubes, "cylinder": entity.cylinders, "sphere": entity.spheres}[shape["type"]].add()
+            p = shape["pose"]
+            prim.pose.position.x, prim.pose.position.y, prim.pose.position.z = p[:3]
+            q = prim.pose.orientation
+            q.x, q.y, q.z, q.w = p[3:]
+            prim.size.x, prim.size.y, prim.size.z = shape["size"]
+            prim.color.CopyFrom(Color(r=shape["color"][0], g=shape["color"][1], b=shape["color"][2], a=shape["color"][3]))
+    path = data.get("agv_desired_path") or []
+    if path:
+        entity = update.entities.add(id="agv/desired_path", frame_id=data.get("parent", "world"), frame_locked=True)
+        entity.timestamp.FromNanoseconds(int(t_ns))
+        line = entity.lines.add(type=0, thickness=0.004, scale_invariant=False)  # LINE_STRIP
+        line.pose.orientation.w = 1.0
+        line.color.CopyFrom(Color(r=0.9, g=0.3, b=0.1, a=1.0))
+        for x, y in path:
+            line.points.add(x=x, y=y, z=0.002)
+    return update
+
+
+def _log_message(event: Event) -> bytes:
+    """A mission event as a ``foxglove.Log``: name = source, message = ``kind {data as JSON}``."""
+    failed = event.kind == "end" and event.data.get("status") in ("error", "interrupted")
+    log = Log(level=Log.WARNING if failed else Log.INFO, name=event.source,
+              message=f"{event.kind} {json.dumps(event.as_dict()['data'], sort_keys=True, separators=(',', ':'))}")
+    log.timestamp.FromNanoseconds(int(event.t_ns))
+    return log.SerializeToString()
+
+
+@register_sink("mcap")
+def _mcap(path: str | None) -> McapSink:
+    return McapSink(path)

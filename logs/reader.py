@@ -1,0 +1,258 @@
+"""Reading celltwin logs: what a file holds, its streams as arrays, its events and frame poses.
+
+:func:`open_log` checks the file first (there, an MCAP file, closed cleanly) and raises a
+:class:`LogError` naming it otherwise; a truncated file (a killed run) is pointed at
+``celltwin logs recover``. Messages are decoded with the schemas stored in the file itself
+(protobuf descriptors, JSON), not with the writer's code.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Optional
+
+import numpy as np
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+
+from common.errors import UserError
+from common.events import Event
+from common.streams import MISSION_EVENTS
+from logs.topics import SCENE, SCENE_KIND, TF
+
+__all__ = ["LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogError(UserError):
+    """A log that cannot be read: missing, not MCAP, truncated or corrupt, or without the topics asked for."""
+
+
+class _JsonDecoderFactory(McapDecoderFactory):
+    def decoder_for(self, message_encoding: str, schema: Optional[Schema]) -> Optional[Callable[[bytes], Any]]:
+        return json.loads if message_encoding == "json" else None
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str
+    schema: str
+    encoding: str
+    messages: int
+    metadata: dict[str, str]
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """What ``celltwin logs info`` prints.
+
+    Attributes:
+        path: the file.
+        topics: every channel, in the order they were registered.
+        start_ns, end_ns: first and last log time (simulated ns).
+        messages, chunks: totals.
+        metadata: metadata records by name (``run``, ``result``, ``recovered``).
+        attachments: attachment names.
+    """
+
+    path: Path
+    topics: tuple[TopicInfo, ...]
+    start_ns: int
+    end_ns: int
+    messages: int
+    chunks: int
+    metadata: dict[str, dict[str, str]]
+    attachments: tuple[str, ...]
+
+    def lines(self) -> list[str]:
+        run = self.metadata.get("run", {})
+        result = self.metadata.get("result", {})
+        out = [
+            f"file         {self.path}",
+            f"mission      {run.get('mission', '?')} (seed {run.get('seed', '?')})",
+            f"status       {result.get('status', 'unknown (no result record: the run did not close its log)')}",
+            f"digest       {result.get('digest', '-')}",
+            f"time         {self.start_ns * 1e-9:.3f} .. {self.end_ns * 1e-9:.3f} s simulated"
+            f" ({(self.end_ns - self.start_ns) * 1e-9:.3f} s)",
+            f"messages     {self.messages} in {self.chunks} chunks",
+        ]
+        if "recovered" in self.metadata:
+            rec = self.metadata["recovered"]
+            out.append(f"recovered    from {rec.get('source', '?')}: {rec.get('messages', '?')} messages up to "
+                       f"{int(rec.get('last_ns', 0)) * 1e-9:.3f} s")
+        versions = run.get("versions")
+        if versions:
+            out.append("versions     " + ", ".join(f"{k} {v}" for k, v in json.loads(versions).items()))
+        if self.attachments:
+            out.append("attachments  " + ", ".join(self.attachments))
+        width = max((len(t.topic) for t in self.topics), default=5)
+        out.append("topics")
+        for t in self.topics:
+            out.append(f"  {t.topic:<{width}}  {t.messages:>7}  {t.schema}")
+        return out
+
+
+def check_mcap(path: str | Path) -> Path:
+    """``path`` as a Path, if it is a readable file that starts like an MCAP file; LogError otherwise."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise LogError(f"{path}: is a folder, not a log file") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if head != MAGIC:
+        raise LogError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+    return path
+
+
+def open_log(path: str | Path) -> "LogFile":
+    """A cleanly closed celltwin log; LogError naming the file if it is missing, not MCAP or truncated."""
+    return LogFile(check_mcap(path))
+
+
+_READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError, OSError)
+"""What mcap raises on a damaged file."""
+
+
+class LogFile:
+    """A celltwin MCAP log, read through its summary and indexes."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            with open(path, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except _READ_ERRORS as exc:
+            summary, why = None, f" ({exc})"
+        else:
+            why = ""
+        if summary is None or summary.statistics is None:
+            raise LogError(
+                f"{path}: truncated or not closed cleanly, no summary at its end{why}; "
+                f"`celltwin logs recover {path} GOOD.mcap` writes a readable copy of what it holds"
+            )
+        self._summary = summary
+        self._topics = {c.topic: c for c in summary.channels.values()}
+
+    # what the file holds ----------------------------------------------------------------------
+
+    def info(self) -> LogInfo:
+        s = self._summary
+        stats = s.statistics
+        topics = tuple(
+            TopicInfo(c.topic, s.schemas[c.schema_id].name if c.schema_id in s.schemas else "", c.message_encoding,
+                      stats.channel_message_counts.get(cid, 0), dict(c.metadata))
+            for cid, c in s.channels.items()
+        )
+        return LogInfo(self.path, topics, stats.message_start_time, stats.message_end_time, stats.message_count,
+                       stats.chunk_count, self.metadata(), tuple(a.name for a in s.attachment_indexes))
+
+    @property
+    def topics(self) -> set[str]:
+        """Topics with at least one message."""
+        counts = self._summary.statistics.channel_message_counts
+        return {c.topic for cid, c in self._summary.channels.items() if counts.get(cid, 0)}
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        with self._reader() as reader:
+            return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+    def attachment(self, name: str) -> bytes | None:
+        with self._reader() as reader:
+            for a in reader.iter_attachments():
+                if a.name == name:
+                    return a.data
+        return None
+
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        c = self._topics.get(topic)
+        return dict(c.metadata) if c is not None else {}
+
+    # messages ----------------------------------------------------------------------------------
+
+    def decoded(self, topics: Iterable[str]) -> Iterator[tuple[str, int, Any]]:
+        """``(topic, log time, decoded message)`` of ``topics``, in log-time order."""
+        wanted = [t for t in topics if t in self._topics]
+        if not wanted:
+            return
+        with self._reader() as reader:
+            try:
+                for _, channel, message, decoded in reader.iter_decoded_messages(topics=wanted, log_time_order=True):
+                    yield channel.topic, message.log_time, decoded
+            except _READ_ERRORS as exc:
+                raise LogError(f"{self.path}: corrupt data while reading {', '.join(wanted)}: {exc}") from None
+
+    def stream(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(t_ns (k,), values (k, n))`` of one stream stage, the fields in the order the
+        channel's metadata lists them (the catalogue's channels); bool for flags."""
+        channels = json.loads(self.channel_metadata(topic).get("channels", "[]"))
+        times, rows = [], []
+        for _, t, msg in self.decoded([topic]):
+            names = channels or [f.name for f in msg.DESCRIPTOR.fields]
+            times.append(t)
+            rows.append([getattr(msg, n) for n in names])
+        dtype = bool if topic.endswith("/flags") else float
+        n = len(channels)
+        return np.array(times, dtype=np.int64), np.array(rows, dtype=dtype).reshape(len(rows), n)
+
+    def events(self, topic: str) -> list[Event]:
+        """The events of one event topic (mission events read back from their ``foxglove.Log``)."""
+        out = []
+        for _, t, msg in self.decoded([topic]):
+            if topic == MISSION_EVENTS:
+                kind, _, data = msg.message.partition(" ")
+                out.append(Event(topic, t, kind, msg.name, json.loads(data) if data else {}))
+            else:
+                out.append(Event(topic, int(msg["t_ns"]), msg["kind"], msg["source"], msg.get("data", {})))
+        return out
+
+    def scene(self) -> dict | None:
+        """The scene event's data (frames, bodies, the AGV's desired path), if the log has one."""
+        for event in self.events(MISSION_EVENTS):
+            if event.kind == SCENE_KIND:
+                return dict(event.data)
+        return None
+
+    def poses(self) -> tuple[np.ndarray, list[str], np.ndarray]:
+        """``(t_ns (k,), frames, poses (k, n, 7))`` from the frame transforms."""
+        times, frames, rows = [], [], []
+        for _, t, msg in self.decoded([TF]):
+            if not frames:
+                frames = [tr.child_frame_id for tr in msg.transforms]
+            times.append(t)
+            rows.append([(tr.translation.x, tr.translation.y, tr.translation.z,
+                          tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w) for tr in msg.transforms])
+        return np.array(times, dtype=np.int64), frames, np.array(rows, dtype=float).reshape(len(rows), len(frames), 7)
+
+    def require(self, topics: Iterable[str], what: str) -> None:
+        """LogError unless every topic in ``topics`` has messages in this log."""
+        missing = [t for t in topics if t not in self.topics]
+        if missing:
+            raise LogError(f"{self.path}: no {', '.join(missing)} messages, needed for {what}")
+
+    def _reader(self):
+        return _Reader(self.path)
+
+
+class _Reader:
+    """A seeking mcap reader on a freshly opened file, closed on exit."""
+
+    def __init__(self, path: Path) -> None:
+        self._file = open(path, "rb")
+
+    def __enter__(self):
+        return make_reader(self._file, decoder_factories=[ProtobufDecoderFactory(), _JsonDecoderFactory()])
+
+    def __exit__(self, *exc: object) -> None:
+        self._file.close()

@@ -1,0 +1,79 @@
+"""``celltwin logs ...``: post-mortem on a run's MCAP log, and the log options of ``celltwin run``.
+
+Every bad input (a missing file, a file that is not MCAP, a truncated or corrupt log, a log
+without the topics a command needs) is a :class:`logs.reader.LogError`: one line naming the
+file, exit status 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from logs.mcap_sink import default_path
+from logs.reader import open_log
+from logs.recover import recover as recover_log
+from missions.schema import LogSection, Mission
+
+__all__ = ["logs_app", "with_log"]
+
+logs_app = typer.Typer(no_args_is_help=True, help="Inspect, recover, report on and export run logs (MCAP).")
+
+
+def with_log(spec: Mission, log: Optional[Path], no_log: bool) -> Mission:
+    """The mission with the log ``celltwin run`` writes: none with ``--no-log``; an MCAP file at
+    ``--log PATH``; otherwise the mission's own ``log:`` section if it names a sink, or an MCAP
+    file at ``runs/<mission>-<seed>.mcap``."""
+    if no_log:
+        section = LogSection(sink="none")
+    elif log is not None:
+        section = LogSection(sink="mcap", path=str(log))
+    elif spec.log.sink != "none":
+        path = spec.log.path if spec.log.path is not None else str(default_path(spec.name, spec.seed))
+        section = LogSection(sink=spec.log.sink, path=path)
+    else:
+        section = LogSection(sink="mcap", path=str(default_path(spec.name, spec.seed)))
+    return spec.model_copy(update={"log": section})
+
+
+@logs_app.command()
+def info(file: Path = typer.Argument(..., help="A log written by `celltwin run`.")) -> None:
+    """Topics, message counts, time range, mission, seed and digest of a log."""
+    typer.echo("\n".join(open_log(file).info().lines()))
+
+
+@logs_app.command()
+def recover(
+    bad: Path = typer.Argument(..., help="A truncated log (a run that was killed)."),
+    good: Path = typer.Argument(..., help="The readable copy to write."),
+) -> None:
+    """Write a valid log from a truncated one: every record up to the damage (completed chunks)."""
+    result = recover_log(bad, good)
+    typer.echo("\n".join([*result.lines(), f"written      {good}"]))
+
+
+@logs_app.command()
+def report(
+    file: Path = typer.Argument(..., help="A log written by `celltwin run`."),
+    out: Path = typer.Option(..., "--out", help="Folder for report.md and the PNG plots."),
+) -> None:
+    """The run's metrics and plots: IR traces with flags and masked values, F/T per grasp,
+    desired against actual AGV path, fault timeline (each where the log has its topics)."""
+    from logs.report import write_report  # deferred: matplotlib, which the other commands do not need
+
+    result = write_report(open_log(file), out)
+    typer.echo("\n".join(result.lines()))
+
+
+@logs_app.command()
+def export(
+    file: Path = typer.Argument(..., help="A log written by `celltwin run`."),
+    lp1: Path = typer.Option(..., "--lp1", help="LP text file to write (UCI Robot Execution Failures format)."),
+) -> None:
+    """Write the grasp windows of a log in the UCI LP format."""
+    from logs.export import export_lp  # deferred with the predictor's dataset module
+
+    n, labels = export_lp(open_log(file), lp1)
+    typer.echo(f"exported {n} grasp windows ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {lp1}")
