@@ -21,14 +21,14 @@ experiment, a bench script) runs it through :meth:`Twin.tick`, usually via
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Protocol, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
 from cell.world import World
 from common.errors import UserError
 from common.events import Event
-from common.streams import MISSION_EVENTS, stream as catalogue_stream
+from common.streams import GRASP_EVENTS, MISSION_EVENTS, stream as catalogue_stream
 from logs.sink import NullSink, RunInfo, Sink
 from predictor.maskers import PassThrough
 
@@ -41,6 +41,11 @@ class FaultLayer(Protocol):
     def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
         """``(observed, events)`` for ``value`` of ``stream`` at ``t_ns``. Must not modify
         ``value`` in place; ``events`` is the ground truth of what it did (may be empty)."""
+        ...
+
+    def last_truth(self, stream: str) -> tuple[np.ndarray, np.ndarray]:
+        """Ground truth of the last value of ``stream`` through :meth:`apply`: ``(failed, kind)``
+        of the stream's shape (kind: an index into the layer's fault kinds, -1 for none)."""
         ...
 
 
@@ -61,6 +66,10 @@ class NoFaults:
     def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
         return value, ()
 
+    def last_truth(self, stream: str) -> tuple[np.ndarray, np.ndarray]:
+        shape = catalogue_stream(stream).shape
+        return np.zeros(shape, dtype=bool), np.full(shape, -1)
+
 
 class Masker(Protocol):
     """The predictor service's slot: flags failed values and replaces them with expected ones."""
@@ -71,6 +80,18 @@ class Masker(Protocol):
 
     def take_events(self) -> Sequence[Event]:
         """Events decided since the last call (grasp verdicts...); the Twin asks once per tick."""
+        ...
+
+    def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
+        """The planner's desired command, shared before it goes through the fault layer (when
+        the mission shares it: ``predictor.share_desired``)."""
+        ...
+
+    def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
+        """Learning feedback, after the value was masked (predict first, then learn): for a
+        stream, ``{"failed": (shape) bool, "kind": (shape) int}`` from the fault layer; for
+        ``arm/grasp`` events, the event's data (the staged class). Only when the mission turns
+        feedback on (``predictor.learn``): the one path from ground truth to the predictor."""
         ...
 
 
@@ -161,6 +182,10 @@ class Twin:
     masker: Masker = field(default_factory=PassThrough)
     sink: Sink = field(default_factory=NullSink)
     hooks: tuple[Hook, ...] = ()
+    share_desired: bool = False
+    """Show the masker each planned command before the fault layer (:meth:`Masker.plan`)."""
+    feedback: bool = False
+    """Give the masker the fault layer's ground truth and the grasp events (:meth:`Masker.feedback`)."""
 
     def __post_init__(self) -> None:
         self._due: list[tuple[int, Unit, Sensor, _Stages]] = [
@@ -176,8 +201,11 @@ class Twin:
         return all(unit.done for unit in self.units)
 
     def emit(self, event: Event) -> None:
-        """Send an event to the sink (hooks and scenarios use this for their ground truth)."""
+        """Send an event to the sink (hooks and scenarios use this for their ground truth); with
+        :attr:`feedback` on, grasp events also reach the masker as learning feedback."""
         self.sink.event(event)
+        if self.feedback and event.topic == GRASP_EVENTS:
+            self.masker.feedback(GRASP_EVENTS, event.t_ns, event.data)
 
     def tick(self) -> None:
         """One physics step with its command and sensing phases."""
@@ -186,6 +214,8 @@ class Twin:
         for unit, stages in self._commands:
             if tick % unit.control_steps == 0 and not unit.done:
                 desired = unit.plan(t_ns)
+                if self.share_desired:
+                    self.masker.plan(stages.stream, t_ns, desired)
                 command = self._through(stages, t_ns, desired)
                 if not np.isfinite(command).all():
                     upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
@@ -220,6 +250,9 @@ class Twin:
         masked, flags = self.masker.mask(stages.stream, t_ns, observed)
         sink.write(stages.masked, t_ns, masked)
         sink.write(stages.flags, t_ns, flags)
+        if self.feedback:
+            failed, kind = self.faults.last_truth(stages.stream)
+            self.masker.feedback(stages.stream, t_ns, {"failed": failed, "kind": kind})
         return masked
 
     def run(self, max_ticks: int, progress: Callable[[int], None] | None = None,

@@ -76,7 +76,10 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
     except BaseException:
         world.close()
         raise
-    twin = Twin(world, tuple(units), faults=faults, masker=masker)
+    section = mission.predictor
+    twin = Twin(world, tuple(units), faults=faults, masker=masker,
+                share_desired=section.share_desired and section.mode != "off",
+                feedback=section.learn and section.mode != "off")
     if sink is not None:
         twin.sink = sink
     return twin

@@ -41,8 +41,12 @@ class PredictorSection(Strict):
     mode: Literal["off", "flag", "mask"] = "mask"
     """off: the masker is not called; flag: its flags are logged but the raw values go on;
     mask: its masked values go on to the controllers and actuators."""
-    learn: bool = True
-    """Give the masker the fault layer's ground truth as learning feedback."""
+    learn: bool = False
+    """Give the masker the fault layer's ground truth (and the staged grasp classes) as learning
+    feedback, after each value is masked: the supervisor of a real cell, confirming what happened."""
+    share_desired: bool = True
+    """Show the masker each planned command before the fault layer, as a controller that shares
+    its set-point with the safety unit does."""
     params: dict[str, Any] = {}
     """The masker's own settings."""
 

@@ -8,7 +8,7 @@ known ones. This module imports neither torch nor pybullet.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -46,6 +46,12 @@ class PassThrough:
     def take_events(self) -> Sequence[Event]:
         return ()
 
+    def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
+        pass
+
+    def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
+        pass
+
 
 class FlagOnly:
     """A masker's flags with the raw values: the mission's ``mode: flag`` (watch, do not act)."""
@@ -59,3 +65,9 @@ class FlagOnly:
 
     def take_events(self) -> Sequence[Event]:
         return self.masker.take_events()
+
+    def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
+        self.masker.plan(stream, t_ns, desired)
+
+    def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
+        self.masker.feedback(topic, t_ns, truth)

@@ -239,3 +239,48 @@ def test_run_info_carries_the_mission_with_defaults_and_versions():
     assert info.seed == 5 and "max_duration_s: 0.5" in info.mission_text and "rate_hz: 240" in info.mission_text
     assert Mission.model_validate(__import__("yaml").safe_load(info.mission_text)) == mission
     assert info.versions["pybullet"] != "not installed"
+
+
+class Watching(Doubler):
+    """Records what the Twin shares with it, in order, beside the values it masks."""
+
+    def __init__(self):
+        self.calls = []
+
+    def mask(self, stream, t_ns, value):
+        self.calls.append(("mask", stream, t_ns))
+        return super().mask(stream, t_ns, value)
+
+    def plan(self, stream, t_ns, desired):
+        self.calls.append(("plan", stream, t_ns))
+
+    def feedback(self, topic, t_ns, truth):
+        self.calls.append(("feedback", topic, t_ns, truth["failed"].tolist() if "failed" in truth else dict(truth)))
+
+
+class Truthful(AddOnIndex):
+    def last_truth(self, stream):
+        failed = np.zeros(8 if stream == IR.name else 2, dtype=bool)
+        if stream == IR.name and self.started:
+            failed[2] = True
+        return failed, np.where(failed, 0, -1)
+
+
+def test_desired_commands_and_ground_truth_reach_the_masker_only_when_asked():
+    def run(**flags):
+        with World() as world:
+            masker = Watching()
+            twin = Twin(world, (FakeUnit(world),), faults=Truthful(world.dt_ns), masker=masker, **flags)
+            twin.run(100)
+            twin.emit(Event("arm/grasp", world.t_ns, "grasp", "scenario", {"label": "collision"}))
+            return masker.calls, world.dt_ns
+
+    calls, dt = run()
+    assert {c[0] for c in calls} == {"mask"}
+    calls, dt = run(share_desired=True, feedback=True)
+    # the plan comes before the command is masked; feedback after every mask, with the truth
+    assert calls[:3] == [("plan", WHEEL_CMD.name, 0), ("mask", WHEEL_CMD.name, 0),
+                         ("feedback", WHEEL_CMD.name, 0, [False, False])]
+    ir = [c for c in calls if c[0] == "feedback" and c[1] == IR.name]
+    assert [c[2] for c in ir] == [3 * dt, 6 * dt] and all(c[3][2] and sum(c[3]) == 1 for c in ir)
+    assert calls[-1] == ("feedback", "arm/grasp", 6 * dt, {"label": "collision"})
