@@ -18,6 +18,7 @@ import numpy as np
 
 from cell.config import period_steps
 from cell.world import World
+from common.streams import IR
 from robots.ir import IRConfig, IRRing
 from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
 from robots.tracking import Odometry, WaypointReference, WaypointTracker
@@ -42,7 +43,7 @@ def main() -> None:
     config, ir_config = KheperaConfig(), IRConfig()
     with World(seed=0) as world:
         robot = Khepera(world.client, config, pose=(0.0, -1.2, 0.0))
-        ring = IRRing(robot, ir_config, rng=world.generator("agv/ir"))
+        ring = IRRing(robot, ir_config, rng=world.generator(IR.name))
         encoders = Encoders(robot)
         control_steps = period_steps(config.control_period_ms, world.dt_ns, "agv.control_period_ms")
         ir_steps = period_steps(ir_config.period_ms, world.dt_ns, "agv.ir.period_ms")
