@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
 
@@ -133,13 +133,11 @@ class LogFile:
         try:
             with open(path, "rb") as f:
                 summary = make_reader(f).get_summary()
-        except _READ_ERRORS as exc:
-            summary, why = None, f" ({exc})"
-        else:
-            why = ""
+        except _READ_ERRORS:
+            summary = None
         if summary is None or summary.statistics is None:
             raise LogError(
-                f"{path}: truncated or not closed cleanly, no summary at its end{why}; "
+                f"{path}: truncated or not closed cleanly (no summary at its end); "
                 f"`celltwin logs recover {path} GOOD.mcap` writes a readable copy of what it holds"
             )
         self._summary = summary

@@ -53,6 +53,9 @@ def main() -> None:
     except USER_ERRORS as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
+    except KeyboardInterrupt:  # the run's log was closed on the way out (status interrupted)
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
     except Exception:
         typer.echo("internal error (a bug in celltwin, not in your input):", err=True)
         traceback.print_exc()

@@ -12,6 +12,7 @@ from typing import Optional
 
 import typer
 
+from logs.export import export_lp
 from logs.mcap_sink import default_path
 from logs.reader import open_log
 from logs.recover import recover as recover_log
@@ -73,7 +74,5 @@ def export(
     lp1: Path = typer.Option(..., "--lp1", help="LP text file to write (UCI Robot Execution Failures format)."),
 ) -> None:
     """Write the grasp windows of a log in the UCI LP format."""
-    from logs.export import export_lp  # deferred with the predictor's dataset module
-
     n, labels = export_lp(open_log(file), lp1)
     typer.echo(f"exported {n} grasp windows ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {lp1}")
