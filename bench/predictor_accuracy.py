@@ -10,7 +10,7 @@ instances score them. Models:
 * the registered window models of :mod:`predictor.window` (``features_mlp``, ``features_forest``,
   ``cnn``, ``gru``, ``sample_mlp``) with their default settings, seeded by the fold index;
 * ``ensemble``: the mean of the class probabilities of ``features_mlp`` and ``features_forest``
-  from the same fold (no extra training; the same as ``predictor.window.EnsembleClassifier.of()``);
+  from the same fold (no extra training; the same as ``predictor.window.build("ensemble")``);
 * ``rocket_forest`` and ``rocket_extra_trees``: the same for ``features_forest`` (or
   ``features_extra_trees``) and ``multirocket`` (the latter's probabilities are the softmax of
   its ridge decision values).

@@ -64,7 +64,7 @@ def time_calls(fn: Callable[[np.ndarray], int], inputs: list[np.ndarray], calls:
 
 def torch_sample_path(model: SampleMLPClassifier) -> Callable[[np.ndarray], int]:
     """Raw (6,) sample -> class index through the torch module."""
-    net, mean, std = model.nets[0], model.scale["mean"], model.scale["std"]
+    net, mean, std = model.nets[0], model.input_center, model.input_scale
 
     def predict(sample: np.ndarray) -> int:
         with torch.no_grad():
@@ -75,7 +75,7 @@ def torch_sample_path(model: SampleMLPClassifier) -> Callable[[np.ndarray], int]
 
 def torch_window_path(model: FeatureMLPClassifier) -> Callable[[np.ndarray], int]:
     """Raw (15, 6) window -> class index: numpy features, then the torch modules (mean logits)."""
-    nets, mean, std = model.nets, model.scale["mean"], model.scale["std"]
+    nets, mean, std = model.nets, model.input_center, model.input_scale
 
     def predict(window: np.ndarray) -> int:
         x = torch.as_tensor((window_features(window[None]) - mean) / std)
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
     sample_name = f"per 6-value sample (sample_mlp {list(sample_model.settings.hidden)})"
     ws = window_model.settings
-    window_name = f"per 15x6 window (features_mlp {ws.members}x{list(ws.hidden)})"
+    window_name = f"per 15x6 window (features_mlp {ws.copies}x{list(ws.hidden)})"
     rows = []
     for name, fast, slow, inputs, target in (
         (sample_name, fast_sample.predict_one, torch_sample, samples, TARGET_SAMPLE_US),

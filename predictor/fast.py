@@ -15,9 +15,9 @@ number of calls is what matters):
   part folded into the weights, so a hidden layer is ``tanh(x @ W)``;
 * biases ride on a constant unit: the input carries a trailing 1, and every hidden layer has one
   extra unit whose pre-activation is 40, so ``tanh`` keeps it at exactly 1.0 for the next layer;
-* several members (copies averaged in logit space) are stacked into one wider network:
+* several copies of a network (averaged in logit space) are stacked into one wider network:
   first-layer weights side by side, deeper layers block-diagonal, and the output layer sums the
-  members' logits (divided by their number) in the same ``dot``.
+  copies' logits (divided by their number) in the same ``dot``.
 
 Each hidden layer is then one ``dot`` and one in-place ``tanh``. The numpy result equals the
 torch forward to ~1e-12 (float64). The objects keep scratch buffers: one instance per thread.
@@ -57,24 +57,24 @@ def _mlp_weights(net: nn.Module) -> list[tuple[np.ndarray, np.ndarray]]:
 def stack_mlps(
     nets: list[nn.Module], mean: np.ndarray, std: np.ndarray, order: np.ndarray | None = None
 ) -> list[np.ndarray]:
-    """Augmented weight matrices of the members' stacked MLPs, input scaling ``(x - mean)/std`` folded in.
+    """Augmented weight matrices of the copies' stacked MLPs, input scaling ``(x - mean)/std`` folded in.
 
     Returns one (n_in + 1, n_out + 1) matrix per hidden layer (input's last entry is the constant
     1; output's last unit is the constant again after tanh) and one (n_in + 1, k) output matrix
-    giving the members' mean logits. The hidden matrices compute ``u = tanh(z/2)`` with
+    giving the copies' mean logits. The hidden matrices compute ``u = tanh(z/2)`` with
     ``σ(z) = (1 + u)/2``. ``order`` (optional) permutes the inputs: input ``j`` of the exported
     pass is the nets' input ``order[j]``; ``mean`` and ``std`` are then given in the exported order.
     """
     per_member = [_mlp_weights(net) for net in nets]
     depth = len(per_member[0])
     if any(len(m) != depth for m in per_member):
-        raise ValueError("members must have the same depth")
+        raise ValueError("copies must have the same depth")
     matrices = []
     for i in range(depth):
         ws, bs = [m[i][0] for m in per_member], [m[i][1] for m in per_member]
         last = i == depth - 1
         if last:
-            w = np.concatenate(ws, axis=0) / len(ws)  # sums the members' logits, divided by their number
+            w = np.concatenate(ws, axis=0) / len(ws)  # sums the copies' logits, divided by their number
             b = np.mean(bs, axis=0)
         else:
             w = np.concatenate(ws, axis=1) if i == 0 else _block_diag(ws)
@@ -131,7 +131,7 @@ class FastSampleMLP:
 
     def __init__(self, model: SampleMLPClassifier) -> None:
         self.classes = model.classes
-        self.forward = _Forward(stack_mlps(model.nets, model.scale["mean"], model.scale["std"]))
+        self.forward = _Forward(stack_mlps(model.nets, model.input_center, model.input_scale))
         self._hot = (self.forward.x, self.forward.pairs, self.forward.out)
 
     def predict_one(self, sample: np.ndarray) -> int:
@@ -269,8 +269,8 @@ class FastWindowMLP:
         self.classes = model.classes
         self.plan = _feature_plan(window)
         order, gain, offset = fast_feature_layout(window)
-        mean = (model.scale["mean"][order] - offset) / gain
-        std = model.scale["std"][order] / gain
+        mean = (model.input_center[order] - offset) / gain
+        std = model.input_scale[order] / gain
         self.forward = _Forward(stack_mlps(model.nets, mean, std, order=order))
 
     def predict_one(self, window: np.ndarray) -> int:

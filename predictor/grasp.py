@@ -15,12 +15,12 @@ import torch
 
 from predictor.datasets import DatasetError, read_lp
 from predictor.modelio import data_sha256, load_model, save_model
-from predictor.window import ENSEMBLES, WINDOW_MODELS, EnsembleClassifier, build
+from predictor.window import build_named, model_names
 
 __all__ = ["MODEL_KINDS", "Prediction", "TrainSummary", "predict_file", "train_file"]
 
-MODEL_KINDS: tuple[str, ...] = (*sorted(WINDOW_MODELS), *ENSEMBLES)
-"""Names accepted by :func:`train_file`: the window models and the named ensembles
+MODEL_KINDS: tuple[str, ...] = model_names()
+"""Names accepted by :func:`train_file`: the window model kinds and the named ensembles
 (:data:`predictor.window.ENSEMBLES`, e.g. ``rocket_extra_trees``, the most accurate on LP1)."""
 
 
@@ -98,7 +98,7 @@ def train_file(data: str | os.PathLike, out: str | os.PathLike, kind: str = "fea
     if len(dataset.classes) < 2:
         raise DatasetError(f"{data}: needs at least two classes to train a classifier, found {list(dataset.classes)}")
     torch.set_num_threads(1)
-    model = EnsembleClassifier.of(ENSEMBLES[kind], seed=seed) if kind in ENSEMBLES else build(kind, seed=seed)
+    model = build_named(kind, seed=seed)
     model.fit(dataset.windows, dataset.y, dataset.classes)
     train_accuracy = float(np.mean(model.predict(dataset.windows) == dataset.y))
     path = save_model(

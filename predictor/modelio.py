@@ -1,21 +1,25 @@
 """A safe file format for trained window classifiers: plain arrays plus JSON metadata.
 
 A model file is a NumPy ``.npz`` archive (a zip of ``.npy`` arrays) written and read with
-``allow_pickle=False``, so loading never unpickles an object. It holds:
+``allow_pickle=False``, so loading never unpickles an object. It holds what the classifier's
+:meth:`~predictor.window.WindowClassifier.state` gives, whatever its kind:
 
-* one array per tensor (network weights, scaling statistics), named ``<member>/<tensor>``;
-* ``__meta__``: the UTF-8 bytes (uint8 array) of a JSON object::
+* its named arrays (e.g. ``input_center``, ``net0.layers.0.weight``, ``node_threshold``,
+  ``ridge_coef``; an ensemble's member i under ``m<i>/``);
+* ``__meta__``: the UTF-8 bytes (uint8 array) of a JSON object, its metadata and the file's::
 
-    {"format": "celltwin-window-model", "format_version": 1, "kind": "features_mlp",
+    {"format": "celltwin-window-model", "format_version": 2, "kind": "features_mlp",
      "classes": [...], "settings": {...}, "seed": 0, "n_in": 56, "window": 15,
      "channels": [...], "features": {...}, "members": [...]   # ensembles only
-     "data_sha256": "...", "arrays_sha256": "...", "package_version": "0.1.0"}
+     "data_sha256": "...", "arrays_sha256": "...", "package_version": "0.1.0", "extra": {...}}
 
 ``arrays_sha256`` is a SHA-256 over every array's name, dtype, shape and bytes: a flipped byte
-anywhere in the weights is reported, not silently used. Anything wrong with a file (missing,
-truncated, not an archive, corrupted, missing or malformed metadata, another kind of file, a
-model kind this version does not know, arrays that do not fit the architecture) raises
-:class:`ModelFormatError` naming the file and the problem.
+anywhere in the weights is reported, not silently used. Files of format_version 1 (the layout
+before each kind had its own settings and array names) are read too, through
+:mod:`predictor.modelio_v1`. Anything wrong with a file (missing, truncated, not an archive,
+corrupted, missing or malformed metadata, another kind of file, a model kind this version does
+not know, arrays that do not fit the architecture) raises :class:`ModelFormatError` naming the
+file and the problem.
 """
 
 from __future__ import annotations
@@ -32,19 +36,30 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
-from predictor.window import WINDOW_MODELS, EnsembleClassifier, WindowClassifier
+from predictor import modelio_v1
+from predictor.window import StateError, WindowClassifier, from_state
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "ModelFormatError", "data_sha256", "load_model", "save_model"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "READ_VERSIONS",
+    "ModelFormatError",
+    "data_sha256",
+    "load_model",
+    "read_metadata",
+    "save_model",
+]
 
 FORMAT = "celltwin-window-model"
 """The ``format`` value every model file's metadata carries."""
 
-FORMAT_VERSION = 1
-"""Version of the layout described in this module's docstring."""
+FORMAT_VERSION = 2
+"""Version of the layout described in this module's docstring (the one written)."""
+
+READ_VERSIONS = (1, 2)
+"""Versions read."""
 
 _META = "__meta__"
-
-Model = WindowClassifier | EnsembleClassifier
 
 
 class ModelFormatError(UserError, ValueError):
@@ -77,35 +92,21 @@ def _package_version() -> str:
         return "unknown"
 
 
-def _flatten(model: Model) -> tuple[dict[str, np.ndarray], dict]:
-    """Arrays named ``m<i>/<tensor>`` and metadata; an ensemble lists its members' metadata."""
-    members = model.members if isinstance(model, EnsembleClassifier) else [model]
-    arrays: dict[str, np.ndarray] = {}
-    member_meta = []
-    for i, member in enumerate(members):
-        if not member.classes:
-            raise ValueError(f"cannot save an untrained {member.kind} model")
-        member_arrays, meta = member.state()
-        member_meta.append(meta)
-        for name, value in member_arrays.items():
-            arrays[f"m{i}/{name}"] = np.asarray(value)
-    if isinstance(model, EnsembleClassifier):
-        meta = {"kind": EnsembleClassifier.kind, "classes": list(model.classes), "members": member_meta}
-    else:
-        meta = dict(member_meta[0])
-    return arrays, meta
-
-
-def save_model(path: str | os.PathLike, model: Model, data_hash: str | None = None, extra: Mapping | None = None) -> Path:
-    """Write a trained ``model`` to ``path`` (exactly that name; no suffix is added).
+def save_model(
+    path: str | os.PathLike, model: WindowClassifier, data_hash: str | None = None, extra: Mapping | None = None
+) -> Path:
+    """Write a trained ``model`` of any kind to ``path`` (exactly that name; no suffix is added).
 
     Args:
         path: output file.
-        model: a trained :class:`WindowClassifier` or :class:`EnsembleClassifier`.
+        model: a trained :class:`~predictor.window.WindowClassifier`.
         data_hash: :func:`data_sha256` of the training set, recorded in the metadata.
         extra: more JSON-able metadata (e.g. the training data's source), stored under ``extra``.
     """
-    arrays, meta = _flatten(model)
+    if not model.classes:
+        raise ValueError(f"cannot save an untrained {model.kind} model")
+    state_arrays, meta = model.state()
+    arrays = {name: np.asarray(value) for name, value in state_arrays.items()}
     if _META in arrays:
         raise ValueError(f"array name {_META!r} is reserved")
     meta.update(
@@ -155,9 +156,10 @@ def _parse_meta(path: Path, arrays: dict[str, np.ndarray]) -> dict:
         raise ModelFormatError(f"{path}: metadata must be a JSON object, got {type(meta).__name__}")
     if meta.get("format") != FORMAT:
         raise ModelFormatError(f"{path}: wrong kind of file: format is {meta.get('format')!r}, expected {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READ_VERSIONS:
         raise ModelFormatError(
-            f"{path}: format_version {meta.get('format_version')!r} is not supported (this version reads {FORMAT_VERSION})"
+            f"{path}: format_version {meta.get('format_version')!r} is not supported "
+            f"(this version reads {', '.join(map(str, READ_VERSIONS))})"
         )
     for key in ("kind", "classes", "arrays_sha256"):
         if key not in meta:
@@ -167,42 +169,24 @@ def _parse_meta(path: Path, arrays: dict[str, np.ndarray]) -> dict:
     return meta
 
 
-def _member(path: Path, arrays: dict[str, np.ndarray], meta: dict, index: int, in_ensemble: bool) -> WindowClassifier:
-    kind = meta.get("kind")
-    where = f"{path}: member {index}" if in_ensemble else f"{path}"
-    if kind not in WINDOW_MODELS:
-        raise ModelFormatError(f"{where}: unknown model kind {kind!r}; this version knows {', '.join(sorted(WINDOW_MODELS))}")
-    prefix = f"m{index}/"
-    own = {name[len(prefix) :]: value for name, value in arrays.items() if name.startswith(prefix)}
-    try:
-        return WINDOW_MODELS[kind].from_state(own, meta)
-    except KeyError as exc:
-        raise ModelFormatError(f"{where}: missing entry {exc.args[0]!r} for a {kind} model") from None
-    except TypeError as exc:
-        raise ModelFormatError(f"{where}: malformed settings in the metadata of a {kind} model: {exc}") from None
-    except (ValueError, RuntimeError) as exc:
-        raise ModelFormatError(f"{where}: arrays do not fit a {kind} model: {exc}") from None
-
-
-def load_model(path: str | os.PathLike) -> Model:
-    """Read a model written by :func:`save_model`; raises :class:`ModelFormatError` on any problem."""
+def load_model(path: str | os.PathLike) -> WindowClassifier:
+    """Read a model written by :func:`save_model` (any kind); raises :class:`ModelFormatError` on any problem."""
     path = Path(path)
     arrays = _read_archive(path)
     meta = _parse_meta(path, arrays)
-    if meta["kind"] == EnsembleClassifier.kind:
-        members_meta = meta.get("members")
-        if not isinstance(members_meta, list) or not members_meta:
-            raise ModelFormatError(f"{path}: an ensemble's metadata must list its members")
-        for i, member_meta in enumerate(members_meta):
-            if not isinstance(member_meta, dict):
-                raise ModelFormatError(f"{path}: member {i} metadata must be a JSON object")
-        model: Model = EnsembleClassifier([_member(path, arrays, m, i, True) for i, m in enumerate(members_meta)])
-    else:
-        model = _member(path, arrays, meta, 0, False)
-    members = model.members if isinstance(model, EnsembleClassifier) else [model]
-    for i, member in enumerate(members):
-        if list(member.classes) != list(meta["classes"]):
-            raise ModelFormatError(f"{path}: classes of member {i} {list(member.classes)} differ from {meta['classes']}")
+    if meta["format_version"] == 1:
+        try:
+            arrays, meta = modelio_v1.upgrade(arrays, meta)
+        except modelio_v1.UpgradeError as exc:
+            raise ModelFormatError(f"{path}: {exc}") from None
+    try:
+        model = from_state(arrays, meta)
+    except StateError as exc:
+        raise ModelFormatError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # a value no check above foresaw
+        raise ModelFormatError(f"{path}: metadata or arrays do not fit a {meta['kind']} model: {exc!r}") from None
+    if list(model.classes) != list(meta["classes"]):
+        raise ModelFormatError(f"{path}: classes {list(model.classes)} differ from the metadata's {meta['classes']}")
     return model
 
 

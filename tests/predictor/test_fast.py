@@ -9,7 +9,7 @@ import torch
 from _window_data import CLASSES, separable_windows
 from predictor.fast import FastSampleMLP, FastWindowMLP, export, fast_feature_layout, window_features_fast
 from predictor.fast import _feature_plan as feature_plan
-from predictor.window import TrainSettings, build, window_features
+from predictor.window import NetSettings, build, window_features
 
 torch.set_num_threads(1)
 
@@ -20,15 +20,15 @@ def data():
 
 
 def _torch_logits(model, inputs: np.ndarray) -> np.ndarray:
-    x = torch.as_tensor((inputs - model.scale["mean"]) / model.scale["std"])
+    x = torch.as_tensor((inputs - model.input_center) / model.input_scale)
     with torch.no_grad():
         return torch.stack([net(x) for net in model.nets]).mean(0).numpy()
 
 
-@pytest.mark.parametrize("hidden,members", [((10, 8, 5, 4), 1), ((6,), 3), ((5, 3), 2)])
-def test_sample_path_equals_torch(data, hidden, members):
+@pytest.mark.parametrize("hidden,copies", [((10, 8, 5, 4), 1), ((6,), 3), ((5, 3), 2)])
+def test_sample_path_equals_torch(data, hidden, copies):
     x, y = data
-    settings = TrainSettings(epochs=30, lr=0.02, weight_decay=0.0, hidden=hidden, members=members)
+    settings = NetSettings(epochs=30, lr=0.02, weight_decay=0.0, hidden=hidden, copies=copies)
     model = build("sample_mlp", settings, seed=1).fit(x, y, CLASSES)
     fast = export(model)
     assert isinstance(fast, FastSampleMLP)
@@ -39,10 +39,10 @@ def test_sample_path_equals_torch(data, hidden, members):
     assert [fast.predict_window(w) for w in x.astype(float)] == list(model.predict(x))
 
 
-@pytest.mark.parametrize("hidden,members", [((32,), 3), ((8, 4), 2), ((4,), 1)])
-def test_window_path_equals_torch(data, hidden, members):
+@pytest.mark.parametrize("hidden,copies", [((32,), 3), ((8, 4), 2), ((4,), 1)])
+def test_window_path_equals_torch(data, hidden, copies):
     x, y = data
-    settings = TrainSettings(epochs=40, lr=0.02, weight_decay=1e-3, hidden=hidden, members=members)
+    settings = NetSettings(epochs=40, lr=0.02, weight_decay=1e-3, hidden=hidden, copies=copies)
     model = build("features_mlp", settings, seed=3).fit(x, y, CLASSES)
     fast = export(model)
     assert isinstance(fast, FastWindowMLP)
@@ -71,6 +71,6 @@ def test_fast_features_are_the_features_in_another_order():
 
 def test_export_refuses_kinds_without_a_numpy_path(data):
     x, y = data
-    cnn = build("cnn", TrainSettings(epochs=2, hidden=(4,)), seed=0).fit(x, y, CLASSES)
+    cnn = build("cnn", NetSettings(epochs=2, hidden=(4,)), seed=0).fit(x, y, CLASSES)
     with pytest.raises(TypeError, match="no numpy forward pass for model kind 'cnn'"):
         export(cnn)

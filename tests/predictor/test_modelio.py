@@ -13,16 +13,16 @@ import torch
 from _window_data import CLASSES, separable_windows
 from predictor import modelio
 from predictor.modelio import FORMAT, ModelFormatError, data_sha256, load_model, read_metadata, save_model
-from predictor.window import EnsembleClassifier, TrainSettings, build
+from predictor.window import EnsembleClassifier, NetSettings, TreeSettings, build
 
 torch.set_num_threads(1)
 
 SETTINGS = {
-    "features_mlp": TrainSettings(epochs=20, lr=0.02, weight_decay=1e-3, hidden=(8, 4), members=2),
-    "cnn": TrainSettings(epochs=10, lr=0.02, weight_decay=1e-3, hidden=(4,), members=2),
-    "gru": TrainSettings(epochs=10, lr=0.02, weight_decay=1e-3, hidden=(4,), members=1),
-    "sample_mlp": TrainSettings(epochs=10, lr=0.02, weight_decay=0.0, hidden=(5, 3), members=1),
-    "features_forest": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(10,), members=1),
+    "features_mlp": NetSettings(epochs=20, lr=0.02, weight_decay=1e-3, hidden=(8, 4), copies=2),
+    "cnn": NetSettings(epochs=10, lr=0.02, weight_decay=1e-3, hidden=(4,), copies=2),
+    "gru": NetSettings(epochs=10, lr=0.02, weight_decay=1e-3, hidden=(4,), copies=1),
+    "sample_mlp": NetSettings(epochs=10, lr=0.02, weight_decay=0.0, hidden=(5, 3), copies=1),
+    "features_forest": TreeSettings(n_trees=10),
 }
 
 
@@ -56,7 +56,7 @@ def test_round_trip_gives_the_same_predictions(tmp_path, trained, data, kind):
 
 def test_ensemble_round_trip(tmp_path, trained, data):
     x, _ = data
-    ensemble = EnsembleClassifier([trained["features_mlp"], trained["features_forest"]])
+    ensemble = EnsembleClassifier.from_members([trained["features_mlp"], trained["features_forest"]])
     loaded = load_model(save_model(tmp_path / "e.npz", ensemble))
     assert isinstance(loaded, EnsembleClassifier)
     assert [m.kind for m in loaded.members] == ["features_mlp", "features_forest"]
@@ -73,7 +73,7 @@ def test_metadata_records_kind_classes_scaling_features_and_data_hash(saved, dat
     assert len(meta["features"]["names"]) == 56
     assert meta["data_sha256"] == data_sha256(x, [CLASSES[i] for i in y])
     with np.load(saved, allow_pickle=False) as archive:
-        assert "m0/scale.mean" in archive.files and "m0/scale.std" in archive.files
+        assert "input_center" in archive.files and "input_scale" in archive.files
 
 
 def test_data_hash_depends_on_values_and_labels(data):
@@ -168,7 +168,7 @@ def test_malformed_settings(tmp_path, saved):
 
 
 def test_ensemble_member_errors_name_the_member(tmp_path, trained):
-    path = save_model(tmp_path / "e.npz", EnsembleClassifier([trained["features_mlp"], trained["cnn"]]))
+    path = save_model(tmp_path / "e.npz", EnsembleClassifier.from_members([trained["features_mlp"], trained["cnn"]]))
     arrays, meta = _contents(path)
     meta["members"][1]["kind"] = "svm"
     with pytest.raises(ModelFormatError, match=r"e2\.npz: member 1: unknown model kind 'svm'"):
@@ -189,37 +189,44 @@ def test_missing_metadata_key(tmp_path, saved):
 
 def test_modified_weights_fail_the_checksum(tmp_path, saved):
     arrays, meta = _contents(saved)
-    arrays["m0/net0.layers.0.weight"] = arrays["m0/net0.layers.0.weight"] + 1e-3
+    arrays["net0.layers.0.weight"] = arrays["net0.layers.0.weight"] + 1e-3
     with pytest.raises(ModelFormatError, match="checksum mismatch"):
         load_model(_rewrite(tmp_path / "m.npz", arrays, meta, rehash=False))
 
 
 def test_missing_and_misshapen_arrays(tmp_path, saved):
     arrays, meta = _contents(saved)
-    fewer = {k: v for k, v in arrays.items() if k != "m0/net1.layers.1.bias"}
-    with pytest.raises(ModelFormatError, match="missing entry 'net1.layers.1.bias' for a features_mlp model"):
+    fewer = {k: v for k, v in arrays.items() if k != "net1.layers.1.bias"}
+    with pytest.raises(ModelFormatError, match="missing array 'net1.layers.1.bias' for a features_mlp model"):
         load_model(_rewrite(tmp_path / "m.npz", fewer, meta))
-    arrays["m0/net0.layers.0.weight"] = arrays["m0/net0.layers.0.weight"][:, :3]
-    with pytest.raises(ModelFormatError, match="arrays do not fit a features_mlp model"):
+    more = dict(arrays, **{"net2.layers.0.bias": arrays["net0.layers.0.bias"]})
+    with pytest.raises(ModelFormatError, match="unexpected arrays for a features_mlp model: net2.layers.0.bias"):
+        load_model(_rewrite(tmp_path / "m1.npz", more, meta))
+    arrays["net0.layers.0.weight"] = arrays["net0.layers.0.weight"][:, :3]
+    with pytest.raises(ModelFormatError, match=r"array 'net0.layers.0.weight' has shape \(8, 3\), expected \(8, 56\)"):
         load_model(_rewrite(tmp_path / "m2.npz", arrays, meta))
 
 
 def test_non_finite_weights_and_scaling(tmp_path, saved):
     arrays, meta = _contents(saved)
     nan_weights = dict(arrays)
-    nan_weights["m0/net0.layers.0.bias"] = np.full_like(arrays["m0/net0.layers.0.bias"], np.nan)
-    with pytest.raises(ModelFormatError, match="net0.layers.0.bias holds non-finite values"):
+    nan_weights["net0.layers.0.bias"] = np.full_like(arrays["net0.layers.0.bias"], np.nan)
+    with pytest.raises(ModelFormatError, match="'net0.layers.0.bias' must hold finite floats"):
         load_model(_rewrite(tmp_path / "m.npz", nan_weights, meta))
     short_scale = dict(arrays)
-    short_scale["m0/scale.std"] = arrays["m0/scale.std"][:10]
-    with pytest.raises(ModelFormatError, match="scale.std must hold 56 finite values"):
+    short_scale["input_scale"] = arrays["input_scale"][:10]
+    with pytest.raises(ModelFormatError, match=r"array 'input_scale' has shape \(10,\), expected \(56,\)"):
         load_model(_rewrite(tmp_path / "m2.npz", short_scale, meta))
+    zero_scale = dict(arrays)
+    zero_scale["input_scale"] = np.zeros_like(arrays["input_scale"])
+    with pytest.raises(ModelFormatError, match="'input_scale' must be positive"):
+        load_model(_rewrite(tmp_path / "m3.npz", zero_scale, meta))
 
 
 def test_forest_pointing_outside_its_nodes(tmp_path, trained):
     path = save_model(tmp_path / "f.npz", trained["features_forest"])
     arrays, meta = _contents(path)
-    arrays["m0/scale.left"] = arrays["m0/scale.left"] + 10**6
+    arrays["node_left"] = arrays["node_left"] + 10**6
     with pytest.raises(ModelFormatError, match="points outside"):
         load_model(_rewrite(tmp_path / "f2.npz", arrays, meta))
 
@@ -261,3 +268,18 @@ def test_a_plain_zip_and_a_bare_npy_are_refused(tmp_path):
     np.save(bare, np.zeros(3))
     with pytest.raises(ModelFormatError, match="bare.npy: not a model archive"):
         load_model(bare)
+
+
+def test_ensemble_arrays_and_members_must_agree(tmp_path, trained):
+    path = save_model(tmp_path / "e.npz", EnsembleClassifier.from_members([trained["features_mlp"], trained["features_forest"]]))
+    arrays, meta = _contents(path)
+    with pytest.raises(ModelFormatError, match="arrays outside every member of an ensemble: m2/extra"):
+        load_model(_rewrite(tmp_path / "e1.npz", dict(arrays, **{"m2/extra": np.zeros(1)}), meta))
+    renamed = json.loads(json.dumps(meta))
+    renamed["members"][1]["classes"] = ["a", "b", "c"]
+    with pytest.raises(ModelFormatError, match="member 1: a features_forest model of classes"):
+        load_model(_rewrite(tmp_path / "e2.npz", arrays, renamed))
+    swapped = json.loads(json.dumps(meta))
+    swapped["settings"]["members"] = ["features_forest", "features_mlp"]
+    with pytest.raises(ModelFormatError, match="member 0: a features_mlp model .* expected a features_forest model"):
+        load_model(_rewrite(tmp_path / "e3.npz", arrays, swapped))

@@ -9,11 +9,11 @@ import pytest
 from _window_data import CLASSES, separable_windows
 from predictor.modelio import ModelFormatError, load_model, save_model
 from predictor.rocket import KERNEL_INDICES, RocketParameters, _pool, fit_rocket, rocket_transform
-from predictor.window import EnsembleClassifier, TrainSettings, build
+from predictor.window import EnsembleClassifier, RocketSettings, TreeSettings, build
 
 SMALL = {
-    "minirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(840,), members=1),
-    "multirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(2688,), members=1),
+    "minirocket": RocketSettings(n_features=840),
+    "multirocket": RocketSettings(n_features=2688),
 }
 
 
@@ -151,8 +151,8 @@ def test_a_corrupt_rocket_file_is_refused(tmp_path):
 
 def test_rocket_and_trees_ensemble_round_trip(tmp_path):
     x, y = separable_windows(8, seed=6)
-    trees = TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(20,), members=1)
-    model = EnsembleClassifier(
+    trees = TreeSettings(n_trees=20)
+    model = EnsembleClassifier.from_members(
         [build("features_extra_trees", trees, seed=1), build("multirocket", SMALL["multirocket"], seed=1)]
     ).fit(x, y, CLASSES)
     loaded = load_model(save_model(tmp_path / "pair.npz", model))

@@ -1,4 +1,5 @@
-"""Whole-window classifiers: features, learning a separable set, determinism, the forest's arrays."""
+"""Whole-window classifiers: features, one protocol for every kind, learning a separable set,
+determinism, the trees' arrays."""
 
 from __future__ import annotations
 
@@ -14,8 +15,13 @@ from predictor.window import (
     FEATURE_NAMES,
     WINDOW_MODELS,
     EnsembleClassifier,
-    TrainSettings,
+    EnsembleSettings,
+    NetSettings,
+    RocketSettings,
+    TreeSettings,
+    WindowClassifier,
     build,
+    from_state,
     signed_log,
     window_features,
 )
@@ -23,14 +29,15 @@ from predictor.window import (
 torch.set_num_threads(1)
 
 FAST = {  # fewer steps than the defaults: the synthetic set is easy
-    "features_mlp": TrainSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(16,), members=2),
-    "cnn": TrainSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), members=1),
-    "gru": TrainSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), members=1),
-    "sample_mlp": TrainSettings(epochs=200, lr=0.02, weight_decay=0.0, hidden=(8, 4), members=1),
-    "features_forest": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(30,), members=1),
-    "features_extra_trees": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(30,), members=1),
-    "minirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(840,), members=1),
-    "multirocket": TrainSettings(epochs=1, lr=1.0, weight_decay=0.0, hidden=(2688,), members=1),
+    "features_mlp": NetSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(16,), copies=2),
+    "cnn": NetSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), copies=1),
+    "gru": NetSettings(epochs=100, lr=0.02, weight_decay=1e-3, hidden=(8,), copies=1),
+    "sample_mlp": NetSettings(epochs=200, lr=0.02, weight_decay=0.0, hidden=(8, 4), copies=1),
+    "features_forest": TreeSettings(n_trees=30),
+    "features_extra_trees": TreeSettings(n_trees=30),
+    "minirocket": RocketSettings(n_features=840),
+    "multirocket": RocketSettings(n_features=2688),
+    "ensemble": EnsembleSettings(members=("features_forest", "minirocket")),  # members with default settings
 }
 
 
@@ -87,6 +94,44 @@ def test_each_kind_learns_a_separable_set(kind):
     assert np.mean(model.predict(x_test) == y_test) >= 0.9
 
 
+@pytest.mark.parametrize("kind", sorted(FAST))
+def test_every_kind_has_one_surface_and_round_trips_through_its_state(kind):
+    x, y = separable_windows(4, seed=9)
+    model = build(kind, FAST[kind], seed=3)
+    assert isinstance(model, WindowClassifier) and model.kind == kind and model.classes == ()
+    model.fit(x, y, CLASSES)
+    arrays, meta = model.state()
+    assert meta["kind"] == kind and meta["classes"] == list(CLASSES)
+    assert type(model.settings).model_validate(meta["settings"]) == model.settings
+    assert all(isinstance(v, np.ndarray) for v in arrays.values())
+    assert not any(name.split("/")[-1].startswith("scale") for name in arrays)  # every array has its own name
+    again = from_state(arrays, meta)
+    assert type(again) is type(model) and again.classes == CLASSES and again.settings == model.settings
+    np.testing.assert_array_equal(again.predict_proba(x), model.predict_proba(x))
+    np.testing.assert_array_equal(again.predict(x), model.predict(x))
+
+
+def test_settings_are_checked_and_belong_to_their_kind():
+    with pytest.raises(TypeError, match="features_forest takes TreeSettings, got NetSettings"):
+        build("features_forest", NetSettings())
+    with pytest.raises(ValueError, match="n_trees"):
+        TreeSettings(n_trees=0)
+    with pytest.raises(ValueError, match="extra"):
+        RocketSettings(n_features=840, hidden=(840,))
+    with pytest.raises(ValueError, match="lr"):
+        NetSettings(lr=float("nan"))
+    with pytest.raises(ValueError, match="one hidden size"):
+        build("cnn", NetSettings(hidden=(8, 4)))
+    with pytest.raises(ValueError, match="unknown model kind 'svm'"):
+        build("ensemble", EnsembleSettings(members=("features_forest", "svm")))
+
+
+def test_tree_depth_is_a_setting():
+    x, y = separable_windows(10, seed=4)
+    stumps = build("features_forest", TreeSettings(n_trees=5, max_depth=1), seed=0).fit(x, y, CLASSES)
+    assert len(stumps.nodes.feature) == 5 * 3  # a root and two leaves per tree
+
+
 @pytest.mark.parametrize("kind", ["features_mlp", "cnn", "features_forest", "minirocket"])
 def test_same_seed_same_model_other_seed_other_model(kind):
     x, y = separable_windows(8, seed=3)
@@ -115,8 +160,8 @@ def test_extra_trees_arrays_predict_as_scikit_learn(tmp_path):
     # Pure leaves make probabilities seed-free here; the split thresholds are not.
     again = build("features_extra_trees", FAST["features_extra_trees"], seed=7).fit(x, y, CLASSES)
     other = build("features_extra_trees", FAST["features_extra_trees"], seed=8).fit(x, y, CLASSES)
-    np.testing.assert_array_equal(again.scale["threshold"], model.scale["threshold"])
-    assert not np.array_equal(other.scale["threshold"][:50], model.scale["threshold"][:50])
+    np.testing.assert_array_equal(again.nodes.threshold, model.nodes.threshold)
+    assert not np.array_equal(other.nodes.threshold[:50], model.nodes.threshold[:50])
     loaded = load_model(save_model(tmp_path / "et.npz", model))
     assert loaded.kind == "features_extra_trees"
     np.testing.assert_allclose(loaded.predict_proba(x_test), expected, atol=1e-12)
@@ -125,7 +170,7 @@ def test_extra_trees_arrays_predict_as_scikit_learn(tmp_path):
 def test_ensemble_is_the_mean_of_its_members():
     x, y = separable_windows(8, seed=6)
     members = [build(k, FAST[k], seed=1) for k in ("features_mlp", "features_forest")]
-    ensemble = EnsembleClassifier(members).fit(x, y, CLASSES)
+    ensemble = EnsembleClassifier.from_members(members).fit(x, y, CLASSES)
     expected = np.mean([m.predict_proba(x) for m in members], axis=0)
     np.testing.assert_allclose(ensemble.predict_proba(x), expected)
     assert ensemble.classes == CLASSES
