@@ -1,6 +1,7 @@
 """How well the simulated IR ring reproduces the K-Team calibration curve, and its far-field floor.
 
-For every sensor of the ring and every calibration distance, the Khepera is placed so that the
+For every sensor of the ring (each an opening of a fan of rays, see ``robots.ir``) and every
+calibration distance, the Khepera is placed so that the
 sensor looks square onto the arena's white east wall from that distance, and ``--samples``
 readings are taken. The script prints, per distance, the K-Team count, the mean and standard
 deviation of the readings over all sensors, and the worst |mean - table| of any sensor; then
@@ -48,7 +49,7 @@ def main() -> None:
             means, sds = np.zeros(n), np.zeros(n)
             for sensor in range(n):
                 face_wall(robot, ring, sensor, distance_mm * 1e-3)
-                reads = np.array([ring.sample(world.t_ns).true[sensor] for _ in range(args.samples)])
+                reads = np.array([ring.sample(world.t_ns)[sensor] for _ in range(args.samples)])
                 means[sensor], sds[sensor] = reads.mean(), reads.std()
             off = np.abs(means - counts)
             worst_rel = max(worst_rel, float(off.max() / counts))
@@ -58,8 +59,11 @@ def main() -> None:
             )
         print(f"worst relative offset of a sensor's mean from the table: {100 * worst_rel:.1f}% "
               "(at 8 mm the readings clip at 1023, which pulls the mean down)")
+        c = ring.config
+        print(f"IR curve check: {100 * worst_rel:.1f}% worst (target <= 5%: {'met' if worst_rel <= 0.05 else 'NOT met'}), "
+              f"{c.rays_per_sensor} rays per sensor over +-{c.cone_half_angle_deg:g} deg, cos^{c.weight_power:g} weights")
         robot.reset_pose((0.0, ARENA_Y, 0.3))
-        far = np.array([ring.sample(world.t_ns).true for _ in range(args.samples)])
+        far = np.array([ring.sample(world.t_ns) for _ in range(args.samples)])
         print(f"nothing in range: floors {np.round(ring.floor, 1).tolist()}")
         print(f"  readings min {far.min():.0f}, max {far.max():.0f}, mean {far.mean():.1f}, "
               f"share inside the dissertation's 48-100: {100 * np.mean((far >= 48) & (far <= 100)):.1f}%")

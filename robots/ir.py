@@ -18,9 +18,13 @@ sensor where         heading   position on body
 ====== ============ ========= =================
 
 Each sensor sits on the rim of the body at mid-height, in the body's sensor groove (see
-:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`). Its distance to the nearest surface in a
-cone (``rays_per_sensor`` rays spread over ±``cone_half_angle_deg``; the nearest hit counts) is
-measured with ONE ``rayTestBatch`` per update for all sensors, cast in the robot's frame.
+:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`). It sees through an opening, a fan of
+``rays_per_sensor`` rays spread over ±``cone_half_angle_deg`` in the plane of the ring, all cast
+with ONE ``rayTestBatch`` per update for the whole ring, in the robot's frame. Each ray gives
+counts for the surface it meets; the sensor reads their mean weighted by ``cos(angle from the
+axis) ** weight_power``, so a post or a corner between two sensors is seen by both, more by the
+one that looks nearer to it, and a small object at the edge of the opening reads weaker than a
+wall at the same distance.
 
 Distance -> counts follows the K-Team calibration against white paper (counts 0 far .. 1023
 near): 1023 at 8 mm or less, 1000 @ 10, 450 @ 20, 275 @ 30, 190 @ 40, 150 @ 50, 125 @ 60,
@@ -31,12 +35,21 @@ once per sensor from ``ambient_counts`` (the dissertation's far sensors read 48-
 reading adds Gaussian noise of standard deviation ``noise_std_counts + noise_rel * counts`` and
 rounds to whole counts in 0..1023.
 
-Every surface reflects like the white paper of the calibration (the cell's walls are white);
-the sensor has no notion of colour or of ambient light sources.
+The per-ray response is the calibration curve corrected once, at construction, so that a white
+wall met square on reads the K-Team table exactly: the fan's off-axis rays meet such a wall
+farther away (``d / cos(angle)``), and the correction (a fixed-point deconvolution on the
+0.05 mm grid) lifts the per-ray curve by what they lose.
+
+Surfaces reflect like the white paper of the calibration (the cell's walls are white) unless a
+body is given a reflectivity (:meth:`IRRing.set_reflectivity`, 1 = white paper): the returned
+light falls with the square of the distance, so a surface of reflectivity ``r`` at distance
+``d`` reads as white paper at ``d / sqrt(r)`` (a darker object reads as if farther). The sensor
+has no notion of ambient light sources.
 """
 
 from __future__ import annotations
 
+import math
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator
@@ -80,13 +93,16 @@ class IRConfig(Strict):
     """Direction each sensor looks in, robot frame (deg, counter-clockwise from forward)."""
     positions_deg: tuple[float, ...] = (68.0, 43.0, 13.0, -13.0, -43.0, -68.0, -158.0, 158.0)
     """Where each sensor sits on the rim of the body, robot frame (deg)."""
-    rays_per_sensor: int = Field(1, ge=1, le=15)
-    """Rays in each sensor's cone (1 = the axis only). A ray that starts next to the robot's own
-    cylinder costs a few microseconds (Bullet's convex ray test against the cylinder, which a
-    collision filter mask does not skip), so the default is the axis alone."""
-    cone_half_angle_deg: float = Field(15.0, ge=0, lt=90)
-    """Half-angle of the cone the rays spread over (deg)."""
-    max_range_m: float = Field(0.25, gt=0.1)
+    rays_per_sensor: int = Field(5, ge=1, le=15)
+    """Rays in each sensor's opening (1 = the axis only), evenly spread over the half-angle. A
+    ray that starts next to the robot's own cylinder costs a few microseconds (Bullet's convex
+    ray test against the cylinder, which a collision filter mask does not skip)."""
+    cone_half_angle_deg: float = Field(20.0, ge=0, lt=60)
+    """Half-angle of the opening the rays spread over (deg)."""
+    weight_power: float = Field(1.0, ge=0, le=10)
+    """Each ray's counts weigh ``cos(angle from the axis) ** weight_power`` in the reading
+    (0: a plain mean; larger: a narrower effective opening)."""
+    max_range_m: float = Field(0.25, gt=0.1, le=2.0)
     """Length of each ray from the sensor (m); beyond it the sensor reads its ambient floor."""
     calibration: tuple[tuple[float, int], ...] = CALIBRATION
     """(distance mm, counts) points, distances increasing and counts decreasing."""
@@ -146,7 +162,7 @@ class IRRing:
 
     Args:
         robot: the Khepera the ring is mounted on (its client and body).
-        config: poses, cone, calibration, noise.
+        config: poses, opening, calibration, noise.
         rng: this sensor's generator (ambient floors at construction, noise per sample).
     """
 
@@ -167,6 +183,11 @@ class IRRing:
         self._start_offset = 0.0005
         """Rays start this far (m) along their direction from the rim, clear of the body."""
         spread = np.linspace(-c.cone_half_angle_deg, c.cone_half_angle_deg, k) if k > 1 else np.zeros(1)
+        self.ray_angles_deg = spread
+        """Angle of each ray of a sensor's fan from its axis ((k,) deg)."""
+        weights = np.cos(np.radians(spread)) ** c.weight_power
+        self.ray_weights = weights / weights.sum()
+        """Weight of each ray in a sensor's reading ((k,), summing to 1)."""
         pos = np.radians(np.asarray(c.positions_deg))
         head = np.radians(np.asarray(c.headings_deg))
         self.origins = np.stack([rim * np.cos(pos), rim * np.sin(pos), np.full(n, z)], axis=1)
@@ -184,12 +205,25 @@ class IRRing:
         self._length_m = c.max_range_m - self._start_offset
         grid = np.arange(0.0, c.max_range_m * 1e3 + _GRID_MM, _GRID_MM)
         self._table = np.stack([calibration_curve(c, f, grid) for f in self.floor])
-        """Noise-free counts of each sensor on a 0.05 mm grid of distances ((8, G))."""
-        self._table_lists = self._table.tolist()
+        """Noise-free counts of each sensor against white paper square on, on a 0.05 mm grid ((8, G))."""
+        self._ray_table = _deconvolve(self._table, spread, self.ray_weights)
+        """Counts of one ray meeting white paper on the same grid ((8, G)): the fan of rays on a
+        white wall square on reads :attr:`_table`."""
         self._rows = np.arange(n)
         self._top_index = len(grid) - 1
+        self._reflectivity: dict[int, float] = {}
         self._noise: list[list[float]] = []
         self._noise_row = 0
+
+    def set_reflectivity(self, body: int, reflectivity: float) -> None:
+        """Make ``body`` reflect ``reflectivity`` times as much IR as white paper (0 < r <= 4;
+        1 = white paper, the default of every body; about 0.1-0.3 for dark grey or black plastic)."""
+        if not 0 < reflectivity <= 4:
+            raise ValueError(f"reflectivity: must be in (0, 4] (1 = white paper), got {reflectivity}")
+        if reflectivity == 1:
+            self._reflectivity.pop(body, None)
+        else:
+            self._reflectivity[body] = 1.0 / math.sqrt(reflectivity)
 
     def _cast(self) -> list:
         """The one ``rayTestBatch`` of an update: every ray, in the robot's base frame."""
@@ -197,44 +231,50 @@ class IRRing:
             self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1
         )
 
-    def distances(self) -> np.ndarray:
-        """Distance from each sensor to the nearest surface in its cone ((8,) m; max_range_m if none).
-
-        One ``rayTestBatch`` for all rays, cast in the robot's base frame.
-        """
+    def ray_distances(self) -> tuple[np.ndarray, np.ndarray]:
+        """Distance along every ray to the surface it meets ((8, k) m; max_range_m if none) and
+        that surface's body id ((8, k); -1 if none). One ``rayTestBatch``."""
         hits = self._cast()
-        frac = np.array([h[2] for h in hits])
-        if self._shape[1] > 1:
-            frac = frac.reshape(self._shape).min(axis=1)
-        return self._start_offset + frac * self._length_m
+        frac = np.array([h[2] for h in hits]).reshape(self._shape)
+        bodies = np.array([h[0] for h in hits]).reshape(self._shape)
+        return self._start_offset + frac * self._length_m, bodies
+
+    def distances(self) -> np.ndarray:
+        """Distance from each sensor to the nearest surface in its opening ((8,) m; max_range_m if none)."""
+        return self.ray_distances()[0].min(axis=1)
 
     def expected(self, distance_m: np.ndarray) -> np.ndarray:
-        """Noise-free counts of each sensor at ``distance_m`` ((8,) m) from its surface ((8,) float).
+        """Noise-free counts of each sensor facing white paper square on at ``distance_m``
+        ((8,) m): the calibration curve ((8,) float).
 
         Read from the precomputed curve at the nearest 0.05 mm (at most ~1.5 counts off the curve
         where it is steepest, well inside the noise; exact at the calibration distances).
         """
         index = np.minimum(np.rint(np.asarray(distance_m) * (1e3 / _GRID_MM)).astype(np.intp), self._top_index)
-        # (counts() reads the same grid point: Python's round and numpy's rint both round half to even.)
         return self._table[self._rows, index]
 
-    def counts(self) -> np.ndarray:
-        """A healthy reading now: calibration curve, noise, whole counts in 0..1023 ((8,) float).
+    def mean_counts(self) -> np.ndarray:
+        """The noise-free reading now: each sensor's weighted mean of its rays' counts ((8,) float)."""
+        return self._means(self._cast())
 
-        The same as ``expected(distances())`` plus noise, written as one plain loop over the
-        sensors: for eight values that is several times cheaper than a chain of numpy calls.
-        """
-        hits = self._cast()
-        n, k = self._shape
+    def _means(self, hits: list) -> np.ndarray:
+        """Each sensor's weighted mean of its rays' counts for the hits of one cast ((8,) float)."""
+        d = self._start_offset + np.array([h[2] for h in hits]) * self._length_m
+        if self._reflectivity:
+            bodies = np.array([h[0] for h in hits])
+            for body, stretch in self._reflectivity.items():
+                d[bodies == body] *= stretch
+        index = np.minimum(np.rint(d * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
+        return self._ray_table[self._rows[:, None], index] @ self.ray_weights
+
+    def counts(self) -> np.ndarray:
+        """A healthy reading now: the fan's weighted mean, noise, whole counts in 0..1023 ((8,) float)."""
+        means = self._means(self._cast()).tolist()
         noise = self._next_noise()
-        start, length, scale, top = self._start_offset, self._length_m, 1e3 / _GRID_MM, self._top_index
-        a, b, tables = self.config.noise_std_counts, self.config.noise_rel, self._table_lists
-        out = []
-        for i in range(n):
-            frac = hits[i][2] if k == 1 else min(h[2] for h in hits[i * k:(i + 1) * k])
-            mean = tables[i][min(round((start + frac * length) * scale), top)]
-            out.append(min(max(round(mean + noise[i] * (a + b * mean)), 0), MAX_COUNTS))
-        return np.array(out, dtype=float)
+        a, b = self.config.noise_std_counts, self.config.noise_rel
+        # eight values: a plain loop is several times cheaper than a chain of numpy calls
+        return np.array([min(max(round(m + z * (a + b * m)), 0), MAX_COUNTS) for m, z in zip(means, noise)],
+                        dtype=float)
 
     def _next_noise(self) -> list[float]:
         """Standard normal draws for one reading ((8,)), taken from blocks drawn ahead."""
@@ -248,3 +288,33 @@ class IRRing:
     def sample(self, t_ns: int) -> np.ndarray:
         """One healthy reading of ``agv/ir`` at simulated time ``t_ns``: (8,) counts, 0 far .. 1023 near."""
         return self.counts()
+
+
+def _deconvolve(table: np.ndarray, angles_deg: np.ndarray, weights: np.ndarray, max_iterations: int = 20) -> np.ndarray:
+    """Per-ray counts ``g`` on the grid of ``table`` ((n, G)) such that a fan of rays at
+    ``angles_deg`` with ``weights``, meeting a flat wall square on at distance ``d`` (each ray at
+    ``d / cos(angle)``), reads ``sum_j weights[j] * g(d / cos(angle_j)) ~= table(d)``.
+
+    Fixed-point iteration ``g <- g + (table - A g)`` from ``g = table``: ``A`` averages ``g`` at
+    slightly larger distances. The residual falls to below a count in a few steps and then, on the
+    discrete grid, grows again (the curve's kink at saturation), so the iteration keeps the
+    ``g`` of the smallest residual.
+    """
+    top = table.shape[1] - 1
+    stretch = [np.minimum(np.rint(np.arange(top + 1) / math.cos(math.radians(a))).astype(np.intp), top)
+               for a in angles_deg]
+
+    def residual(g: np.ndarray) -> np.ndarray:
+        return table - sum(w * g[:, idx] for w, idx in zip(weights, stretch))
+
+    best, g = table, table
+    r = residual(g)
+    best_err = float(np.abs(r).max())
+    for _ in range(max_iterations):
+        g = g + r
+        r = residual(g)
+        err = float(np.abs(r).max())
+        if err >= best_err:
+            break
+        best, best_err = g, err
+    return best

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet
 import pytest
 from pydantic import ValidationError
 
@@ -153,14 +154,68 @@ def test_an_ir_period_off_the_physics_grid_is_a_config_error_naming_the_key():
         period_steps(IRConfig(period_ms=20.0).period_ms, dt_ns, "agv.ir.period_ms")
 
 
-def test_without_noise_a_reading_is_the_rounded_curve_at_the_measured_distances(world):
+def test_without_noise_a_reading_is_the_rounded_weighted_mean_of_the_rays(world):
     robot = Khepera(world.client, pose=(0.52, -1.21, 0.3))  # near the east wall, at an angle
     quiet = IRConfig(noise_std_counts=0.0, noise_rel=0.0, rays_per_sensor=3)
     ring = IRRing(robot, quiet, rng=world.generator("agv/ir"))
     reading = ring.sample(world.t_ns)
-    expected = ring.expected(ring.distances())
-    assert np.array_equal(reading, np.clip(np.rint(expected), 0, 1023))
+    assert np.array_equal(reading, np.clip(np.rint(ring.mean_counts()), 0, 1023))
     assert reading.max() > 150 and reading.min() < 100
+    # The fan's mean lies between what its nearest and its farthest ray alone would read.
+    rays, _ = ring.ray_distances()
+    near, far = ring.expected(rays.min(axis=1)), ring.expected(rays.max(axis=1))
+    assert np.all((ring.mean_counts() <= near + 2) & (ring.mean_counts() >= far - 2))
+
+
+def add_post(world, xy, radius=0.0075, height=0.05) -> int:
+    """A static vertical cylinder (a post) standing on the floor at ``xy`` (m)."""
+    c = world.client
+    shape = c.createCollisionShape(pybullet.GEOM_CYLINDER, radius=radius, height=height)
+    return c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=(*xy, height / 2))
+
+
+def test_the_fan_sees_an_off_axis_post_that_one_ray_misses_and_both_neighbours_see_it(world):
+    """A 15 mm post between sensors 1 (+45 deg) and 2 (+10 deg), 60 mm from the centre, on neither axis."""
+    x0, y0 = ARENA_CENTRE
+    robot = Khepera(world.client, pose=(x0, y0, 0.0))
+    quiet = {"noise_std_counts": 0.0, "noise_rel": 0.0}
+    axis = IRRing(robot, IRConfig(rays_per_sensor=1, **quiet), rng=world.generator("axis"))
+    fan = IRRing(robot, IRConfig(**quiet), rng=world.generator("fan"))
+    empty_axis, empty_fan = axis.mean_counts(), fan.mean_counts()
+    bearing = math.radians(27.5)
+    add_post(world, (x0 + 0.060 * math.cos(bearing), y0 + 0.060 * math.sin(bearing)), radius=0.0075)
+    assert axis.mean_counts() == pytest.approx(empty_axis), "one ray per sensor misses the post"
+    seen = fan.mean_counts() - empty_fan
+    assert seen[1] > 20 and seen[2] > 20, f"both neighbours see it: {seen}"
+    assert np.all(np.abs(np.delete(seen, [1, 2])) < 1), "the others do not"
+
+
+def test_the_fan_on_a_white_wall_square_on_reads_the_table(world):
+    robot = Khepera(world.client)
+    ring = IRRing(robot, IRConfig(noise_std_counts=0.0, noise_rel=0.0), rng=world.generator("agv/ir"))
+    assert ring.config.rays_per_sensor > 1
+    for distance_mm, counts in CALIBRATION[1:]:
+        face_wall(robot, ring, 3, distance_mm * 1e-3)
+        assert ring.mean_counts()[3] == pytest.approx(counts, rel=0.01), distance_mm
+
+
+def test_a_darker_body_reads_as_if_farther(world):
+    """Reflectivity r at distance d reads as white paper at d / sqrt(r)."""
+    x0, y0 = ARENA_CENTRE
+    robot = Khepera(world.client, pose=(x0, y0, 0.0))
+    ring = IRRing(robot, IRConfig(noise_std_counts=0.0, noise_rel=0.0), rng=world.generator("agv/ir"))
+    c = world.client
+    box = c.createMultiBody(0.0, c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(0.01, 0.2, 0.03)),
+                            basePosition=(x0 + 0.035 + 0.020 + 0.01, y0, 0.03))  # a face 20 mm ahead
+    white = ring.mean_counts()[[2, 3]]
+    ring.set_reflectivity(box, 0.25)
+    dark = ring.mean_counts()[[2, 3]]
+    assert np.all(dark < white - 100)
+    c.resetBasePositionAndOrientation(box, (x0 + 0.035 + 0.040 + 0.01, y0, 0.03), (0, 0, 0, 1))
+    ring.set_reflectivity(box, 1.0)
+    assert ring.mean_counts()[[2, 3]] == pytest.approx(dark, abs=6), "0.25 at 20 mm reads like white at 40 mm"
+    with pytest.raises(ValueError, match="reflectivity"):
+        ring.set_reflectivity(box, 0.0)
 
 
 def test_driving_into_a_wall_the_rim_stops_the_robot_and_the_front_sensors_saturate(world):
