@@ -5,8 +5,10 @@ mission event of kind :data:`logs.topics.SCENE_KIND`: the frames it will report,
 drawn in them (table, parts, arena walls, obstacles, the AGV, the arm's links), and the AGV's
 desired path. Then, every ``every``-th step, it writes the poses of those frames to the sink on
 :data:`logs.topics.POSES` as one (n, 7) array: x y z (m) and the quaternion qx qy qz qw, world
-frame, in the order the scene event lists them. Bodies that cannot move (a fixed base without
-joints, zero mass) are drawn in the world frame and have no frame of their own.
+frame, in the order the scene event lists them. A fixed base (the table, the walls, static obstacles,
+the arm's base) is drawn in the world frame and has no frame of its own; a mobile body (a part,
+an obstacle with mass, the AGV) has one frame, its links (wheels) not drawn; an arm has a frame
+per link.
 
 The probe only reads the world.
 """
@@ -100,8 +102,8 @@ class PoseProbe:
 
     def _body(self, c, name: str, body: int, color: tuple | None) -> list[dict]:
         """Entities of one body; registers a frame (and its reader) for each part that can move."""
-        joints = c.getNumJoints(body)
-        static = joints == 0 and c.getDynamicsInfo(body, -1)[0] == 0.0
+        fixed_base = c.getDynamicsInfo(body, -1)[0] == 0.0  # pybullet gives a fixed base zero mass
+        mobile = not fixed_base
         by_link: dict[int, list[dict]] = {}
         for shape in c.getVisualShapeData(body):
             link, geom, dims, pos, orn, rgba = shape[1], shape[2], shape[3], shape[5], shape[6], shape[7]
@@ -119,15 +121,17 @@ class PoseProbe:
             )
         out = []
         base_shapes = by_link.pop(-1, [])
-        if static:
-            pos, orn = c.getBasePositionAndOrientation(body)
-            shapes = [{**s, "pose": _compose(pos, orn, s["pose"])} for s in base_shapes]
-            return [{"id": name, "frame": WORLD_FRAME, "shapes": shapes}] if shapes else []
-        self.frames.append(name)
-        get_base = c.getBasePositionAndOrientation
-        self._reads.append(lambda: [(*p, *o) for p, o in (get_base(body),)])
-        if base_shapes:
-            out.append({"id": name, "frame": name, "shapes": base_shapes})
+        if mobile:
+            self.frames.append(name)
+            get_base = c.getBasePositionAndOrientation
+            self._reads.append(lambda: [(*p, *o) for p, o in (get_base(body),)])
+            if base_shapes:
+                out.append({"id": name, "frame": name, "shapes": base_shapes})
+            return out  # a mobile robot's links (wheels) are not drawn
+        pos, orn = c.getBasePositionAndOrientation(body)
+        shapes = [{**s, "pose": _compose(pos, orn, s["pose"])} for s in base_shapes]
+        if shapes:
+            out.append({"id": name, "frame": WORLD_FRAME, "shapes": shapes})
         links = sorted(by_link)
         if links:
             get_links = c.getLinkStates

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 from pathlib import Path
 from typing import BinaryIO
 
@@ -22,6 +23,7 @@ import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from common.errors import UserError
@@ -60,19 +62,25 @@ class McapSink:
         path: the file; ``runs/<mission>-<seed>.mcap`` when None (decided at :meth:`open`).
         chunk_ns: simulated time covered by one chunk at most (ns).
         chunk_bytes: uncompressed chunk size at which a chunk is cut early.
+        fast: add messages through the lean path (:class:`_FastMessages`) where mcap allows it.
 
     Attributes:
         path: the file written (known once opened).
         messages: messages written so far.
-        digest: the run digest over every record, as :class:`logs.sink.DigestSink` computes it.
+        digest: the run digest over every record (:class:`logs.sink.DigestSink`): its own, or
+            the run's when a :class:`logs.sink.TeeSink` shares it (:meth:`share_digest`).
     """
 
-    def __init__(self, path: str | Path | None = None, chunk_ns: int = CHUNK_NS, chunk_bytes: int = CHUNK_BYTES) -> None:
+    def __init__(self, path: str | Path | None = None, chunk_ns: int = CHUNK_NS, chunk_bytes: int = CHUNK_BYTES,
+                 fast: bool = True) -> None:
         self.path = Path(path) if path is not None else None
+        self.fast = fast
+        self._fast: _FastMessages | None = None
         self.chunk_ns = int(chunk_ns)
         self.chunk_bytes = int(chunk_bytes)
         self.messages = 0
         self.digest = DigestSink()
+        self._own_digest = True
         self._file: BinaryIO | None = None
         self._writer: Writer | None = None
         self._specs: dict[str, TopicSpec] = {**stream_topics(), **event_topics()}
@@ -99,6 +107,7 @@ class McapSink:
         except OSError as exc:
             raise LogWriteError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from exc
         self._writer = Writer(self._file, chunk_size=self.chunk_bytes, compression=CompressionType.ZSTD)
+        self._fast = _FastMessages(self._writer) if self.fast and _FastMessages.available(self._writer) else None
         self._writer.start(profile=PROFILE, library="celltwin " + run.versions.get("celltwin", ""))
         self._writer.add_metadata("run", {
             "mission": run.mission,
@@ -115,7 +124,8 @@ class McapSink:
         writer, self._writer = self._writer, None
         if writer is None:
             return
-        self.digest.close(status)
+        if self._own_digest:
+            self.digest.close(status)
         try:
             writer.add_metadata("result", {
                 "status": status,
@@ -130,8 +140,14 @@ class McapSink:
 
     # records ---------------------------------------------------------------------------------
 
+    def share_digest(self, digest: DigestSink) -> None:
+        """Record ``digest`` (the run's, fed the same records by a :class:`logs.sink.TeeSink`)
+        instead of computing a second one."""
+        self.digest, self._own_digest = digest, False
+
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
-        self.digest.write(topic, t_ns, value)
+        if self._own_digest:
+            self.digest.write(topic, t_ns, value)
         slot = self._values.get(topic)
         if slot is not None:
             cid = slot[0]
@@ -146,7 +162,8 @@ class McapSink:
             raise ValueError(f"no log topic for {topic!r}")
 
     def event(self, event: Event) -> None:
-        self.digest.event(event)
+        if self._own_digest:
+            self.digest.event(event)
         topic = event.topic
         if topic == MISSION_EVENTS:
             if event.kind == SCENE_KIND:
@@ -162,7 +179,13 @@ class McapSink:
         if t_ns >= self._flush_at:
             self._writer.flush()  # the chunk of the last simulated second, out to the OS
             self._flush_at = (t_ns // self.chunk_ns + 1) * self.chunk_ns
-        self._writer.add_message(cid, t_ns, data, t_ns)
+        fast = self._fast
+        if fast is not None:
+            fast.add(cid, t_ns, data)
+            if fast.size() > self.chunk_bytes:
+                self._writer.flush()
+        else:
+            self._writer.add_message(cid, t_ns, data, t_ns)
         self.messages += 1
 
     def _channel(self, topic: str) -> int:
@@ -182,6 +205,52 @@ class McapSink:
         data = event.data
         self._transforms = TransformsEncoder(data["frames"], data.get("parent", "world"))
         self._add(self._channel(SCENE), event.t_ns, scene_update(event.t_ns, data).SerializeToString())
+
+
+class _FastMessages:
+    """``Writer.add_message`` for the hot path: the same message record, chunk index entry and
+    statistics, without a ``Message`` object and five ``struct`` calls per message (about a
+    third of the cost). It works on the writer's chunk builder and statistics, which mcap keeps
+    private, so it checks for them and the sink falls back to ``add_message`` if a version of
+    mcap lays them out otherwise; a test checks that both give the same bytes."""
+
+    def __init__(self, writer: Writer) -> None:
+        self._stats = writer._Writer__statistics
+        self._chunk = writer._Writer__chunk_builder
+        self._counts = self._stats.channel_message_counts
+        self._head = struct.Struct("<BQHIQQ").pack
+
+    @staticmethod
+    def available(writer: Writer) -> bool:
+        chunk = getattr(writer, "_Writer__chunk_builder", None)
+        stats = getattr(writer, "_Writer__statistics", None)
+        return (chunk is not None and stats is not None and isinstance(getattr(chunk, "message_indices", None), dict)
+                and hasattr(getattr(chunk, "record_writer", None), "_buffer") and hasattr(chunk, "num_messages")
+                and hasattr(stats, "channel_message_counts"))
+
+    def add(self, cid: int, t_ns: int, data: bytes) -> None:
+        stats, chunk = self._stats, self._chunk
+        if stats.message_count == 0 or t_ns < stats.message_start_time:
+            stats.message_start_time = t_ns
+        if t_ns > stats.message_end_time:
+            stats.message_end_time = t_ns
+        stats.message_count += 1
+        self._counts[cid] += 1
+        if chunk.num_messages == 0 or t_ns < chunk.message_start_time:
+            chunk.message_start_time = t_ns
+        if t_ns > chunk.message_end_time:
+            chunk.message_end_time = t_ns
+        buf = chunk.record_writer._buffer
+        index = chunk.message_indices.get(cid)
+        if index is None:
+            index = chunk.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+        index.records.append((t_ns, buf.tell()))
+        chunk.num_messages += 1
+        buf.write(self._head(0x05, 22 + len(data), cid, 0, t_ns, t_ns))
+        buf.write(data)
+
+    def size(self) -> int:
+        return self._chunk.record_writer._buffer.tell()
 
 
 def scene_update(t_ns: int, data: dict) -> SceneUpdate:

@@ -152,10 +152,19 @@ class DigestSink:
 
 
 class TeeSink:
-    """Hands every call to several sinks, in order; every one is closed even if another fails."""
+    """Hands every call to several sinks, in order; every one is closed even if another fails.
+
+    A sink with a ``share_digest(digest)`` method (the MCAP sink) is handed the tee's
+    :class:`DigestSink`, whose final digest it records at close."""
 
     def __init__(self, *sinks: Sink) -> None:
         self.sinks = sinks
+        digest = next((s for s in sinks if isinstance(s, DigestSink)), None)
+        if digest is not None:  # a sink that records the run digest need not compute its own
+            for s in sinks:
+                share = getattr(s, "share_digest", None)
+                if share is not None:
+                    share(digest)
 
     def open(self, run: RunInfo) -> None:
         for s in self.sinks:
