@@ -11,8 +11,11 @@ Frames and units (SI: m, rad, N, N·m):
   reports in this frame.
 
 The arm is position controlled: :meth:`Arm.apply` sets the seven joint targets and the gripper
-opening once per control period and pybullet's motors hold them in between, so nothing here runs
-every physics step. pybullet's position motor sets, each step, the joint velocity to
+opening once per control period and pybullet's motors hold them in between. Held for a whole
+period, a target that jumps at every update puts a sawtooth at the control rate into the wrist
+force; :meth:`Arm.interpolator` gives a hook (``before_step``) that moves the targets along the
+line from the previous command to the present one at every physics step, so the commands are
+smooth at the physics rate, at the cost of one motor call per step. pybullet's position motor sets, each step, the joint velocity to
 ``v + kd (v_target - v) + kp (q_target - q) / dt``. With fixed gains that response scales with the
 step (the default gains close a fixed fraction of the error per step: 4x faster at 1 kHz than at
 240 Hz, and each new target is an impulse whose peak grows as the step shrinks). Here
@@ -26,7 +29,17 @@ pybullet applies gravity before the motor rows are solved, so a servo with ``kd 
 centimetre at the tool, and by a different amount at each physics rate; :meth:`Arm.apply` adds
 that offset to the targets, computed from pybullet's inverse dynamics and mass matrix (again
 whenever a joint has moved ``gravity_update_rad`` since), so the joints settle on their targets
-at any rate. The finger motors are only set when the commanded opening changes.
+at any rate.
+
+The fingers are coupled as on the real gripper, one driven and one mimicking it: the first
+finger's motor closes to the commanded half-opening with the grip force, and before every
+physics step the interpolator hook (:meth:`Arm.interpolator`) sets the second finger's target
+to the first finger's position, so the two always stand at the same distance from the tool axis
+and a closed grip centres the part between them instead of shoving it with whichever motor wins.
+A gear constraint (``createConstraint(JOINT_GEAR)``) would couple them without a per-step call,
+but pybullet's reaction wrench at the hand joint does not balance the gear's forces: closing
+the fingers read 13.7 N of spurious Fy on the wrist, so the sensor could not be trusted. Without
+the hook both fingers get the same target once (two motors, the older model).
 
 Contact is compliant where the tool touches the world: the finger links get a contact stiffness
 and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
@@ -56,7 +69,7 @@ from scipy.linalg.lapack import dgesv
 from common.config import Strict
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
 
-__all__ = ["Arm", "ArmConfig", "ArmState", "COMMAND_SIZE", "READY_POSE", "down_orientation"]
+__all__ = ["Arm", "ArmConfig", "ArmState", "COMMAND_SIZE", "READY_POSE", "TargetInterpolator", "down_orientation"]
 
 Vec3 = tuple[float, float, float]
 
@@ -117,6 +130,12 @@ class ArmConfig(Strict):
     """Fraction of the posture error towards ``home`` removed per control period in the IK null space."""
     grip_force: float = Field(10.0, gt=0)
     """Force limit of each finger motor (N): the gripping force on a part."""
+    finger_mimic: bool = True
+    """Drive the first finger and make the second mimic it at every step (needs the interpolator
+    hook); false: two independent motors, the older model, for comparison."""
+    visuals: bool = True
+    """Load the model's visual meshes (false: collision shapes only, for headless generation;
+    loading the Panda's visual meshes is most of the cost of building the arm)."""
     max_opening: float = Field(0.08, gt=0, le=0.08)
     """Widest gripper opening (m)."""
     pads: bool = True
@@ -217,6 +236,7 @@ class Arm:
         self.control_period_s = c.control_period_ms * 1e-3
         self.position_gain = (w * self.dt_s) ** 2
         self.velocity_gain = 2 * c.servo_damping_ratio * w * self.dt_s
+        self._gains_p, self._gains_v = [self.position_gain] * 7, [self.velocity_gain] * 7
         self._sag = (1 - self.velocity_gain) / w**2
         """Gravity sag of the servo per unit of free-fall joint acceleration (s²)."""
         self.finger_gain = min(1.0, self.dt_s / c.finger_time_constant_s)
@@ -229,6 +249,8 @@ class Arm:
         self._inverse_dynamics = client.calculateInverseDynamics
         self._mass_matrix = client.calculateMassMatrix
         self._set_motors = client.setJointMotorControlArray
+        self._set_finger = client.setJointMotorControl2
+        self._get_joint_state = client.getJointState
         self._read_q: np.ndarray | None = None
         self._offset_q: np.ndarray | None = None
         self._offset = np.zeros(len(self.arm_joints))
@@ -237,6 +259,19 @@ class Arm:
         """The motors already hold the last targets with zero target velocity."""
         self._zeros = [0.0] * len(self.movable)
         self._damping = (c.ik_damping**2) * np.eye(6)
+        self._interpolating = False
+        self._mimic = False
+        self._mimic_force = 4 * c.grip_force
+        """Force limit of the mimicking finger (N): stronger than the driven one, so that it holds
+        its place against the driven finger's push and the grip stays centred."""
+        """The second finger mimics the first at every step (set by :meth:`interpolator`)."""
+        self._from: list[float] | None = None
+        """Interpolation: motor targets (offset included) at the start of the present control period..."""
+        self._to: list[float] | None = None
+        """...and at its end; None when holding."""
+        self._velocity: list[float] = [0.0] * 7
+        self._sub = 0
+        self._steps = max(1, round(self.control_period_s / self.dt_s))
         self.apply(np.concatenate([self.home, [c.max_opening]]))
 
     # --- reading -----------------------------------------------------------------------------
@@ -299,6 +334,36 @@ class Arm:
         dq = jac.T @ (task - null) + posture
         return np.minimum(np.maximum(q + dq, self.lower), self.upper)
 
+    def reset_pose(self, xyz: np.ndarray, quat: np.ndarray, opening: float, iterations: int = 60,
+                   tolerance: float = 1e-5) -> np.ndarray:
+        """Put the arm, at rest, where the tool point is at ``xyz`` (world, m) with orientation
+        ``quat``, the gripper ``opening`` (m) wide, and make the motors hold it: kinematic IK
+        iterations from the present joints (``resetJointState``, no physics step), for an episode
+        that starts near its work instead of travelling from ``home``. Returns the (7,) joints.
+        Raises ValueError if the pose is not reached within ``tolerance`` (m)."""
+        client = self.client
+        half = min(max(opening, 0.0), self.config.max_opening) / 2
+        for j in self.finger_joints:
+            client.resetJointState(self.body, j, half)
+        xyz = np.asarray(xyz, dtype=float)
+        for _ in range(iterations):
+            state = self.state()
+            if np.linalg.norm(state.tool_xyz - xyz) < tolerance and abs(_angle(quat, state.tool_quat)) < 1e-4:
+                break
+            q = self.ik(xyz, np.asarray(quat, dtype=float), state)
+            for j, value in zip(self.arm_joints, q.tolist()):
+                client.resetJointState(self.body, j, value)
+        state = self.state()
+        if np.linalg.norm(state.tool_xyz - xyz) >= 10 * tolerance:
+            raise ValueError(f"arm.reset_pose: {xyz.tolist()} not reached (off by {np.linalg.norm(state.tool_xyz - xyz):.2e} m)")
+        command = np.concatenate([state.q, [opening]])
+        self._last_targets = None
+        self._holding = False
+        self._offset_q = None
+        self.apply(command)
+        self.apply(command)
+        return state.q
+
     # --- acting ------------------------------------------------------------------------------
 
     def apply(self, command: np.ndarray) -> None:
@@ -323,10 +388,10 @@ class Arm:
         half = min(max(values[7], 0.0), c.max_opening) / 2
         if half != self._half_opening:
             self._half_opening = half
+            joints = self.finger_joints[:1] if self._mimic else self.finger_joints
             client.setJointMotorControlArray(
-                self.body, self.finger_joints, pybullet.POSITION_CONTROL,
-                targetPositions=[half, half], forces=[c.grip_force, c.grip_force],
-                positionGains=[self.finger_gain] * 2,
+                self.body, joints, pybullet.POSITION_CONTROL, targetPositions=[half] * len(joints),
+                forces=[c.grip_force] * len(joints), positionGains=[self.finger_gain] * len(joints),
             )
         previous = targets if self._last_targets is None else self._last_targets
         still = targets == previous
@@ -343,12 +408,64 @@ class Arm:
         self._holding = still
         self._last_targets = targets
         rate = 1.0 / self.control_period_s
+        offset = self._offset.tolist()
+        goal = [t + o for t, o in zip(targets, offset)]
+        self._velocity = [(t - p) * rate for t, p in zip(targets, previous)]
+        if self._interpolating and not still:
+            self._from = [p + o for p, o in zip(previous, offset)]
+            self._to = goal
+            self._sub = 0
+            return  # the interpolator sets the motors before every step of the period
+        self._to = None
         self._set_motors(
             self.body, self.arm_joints, pybullet.POSITION_CONTROL,
-            targetPositions=[t + o for t, o in zip(targets, self._offset.tolist())],
-            targetVelocities=[(t - p) * rate for t, p in zip(targets, previous)],
+            targetPositions=goal, targetVelocities=self._velocity,
             forces=self.max_force, positionGains=[self.position_gain] * 7, velocityGains=[self.velocity_gain] * 7,
         )
+
+    def interpolator(self) -> "TargetInterpolator":
+        """A hook for the Twin (``before_step``) that sets the joint targets at every physics step
+        on the line from the previous command to the present one (see the module docstring).
+        From the call on, :meth:`apply` leaves a moving target to it; install it in the Twin
+        that drives this arm."""
+        self._interpolating = True
+        self._mimic = self.config.finger_mimic
+        return TargetInterpolator(self)
+
+    def _interpolate(self) -> None:
+        """Motor targets for the coming physics step: the second finger's (at the first finger's
+        position), and the joints' on the line of the present control period."""
+        if self._mimic:
+            first, second = self.finger_joints
+            self._set_finger(self.body, second, pybullet.POSITION_CONTROL, targetPosition=self._get_joint_state(self.body, first)[0],
+                             force=self._mimic_force, positionGain=1.0)
+        if self._to is None:
+            return
+        self._sub += 1
+        f = min(1.0, self._sub / self._steps)
+        self._set_motors(
+            self.body, self.arm_joints, pybullet.POSITION_CONTROL,
+            targetPositions=[a + (b - a) * f for a, b in zip(self._from, self._to)],
+            targetVelocities=self._velocity,
+            forces=self.max_force, positionGains=self._gains_p, velocityGains=self._gains_v,
+        )
+        if f >= 1.0:
+            self._to = None
+
+
+class TargetInterpolator:
+    """Twin hook: before every physics step, the arm's joint targets for that step and the
+    mimicking finger's target (see :meth:`Arm.interpolator`). It acts on its arm only and reads
+    nothing else of the twin."""
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm
+
+    def before_step(self, twin) -> None:
+        self.arm._interpolate()
+
+    def after_step(self, twin) -> None:
+        pass
 
 
 def _solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
@@ -357,6 +474,11 @@ def _solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
     if info != 0:
         raise ValueError(f"arm: {what} is singular")
     return x
+
+
+def _angle(desired, actual) -> float:
+    """Angle (rad) between two orientations (quaternions x y z w)."""
+    return float(np.linalg.norm(_rotation_error(desired, actual)))
 
 
 def _rotation_error(desired, actual) -> tuple[float, float, float]:
@@ -409,6 +531,10 @@ def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
         name = mesh.get("filename", "").removeprefix("package://")
         mesh.set("filename", name if os.path.isabs(name) else os.path.join(folder, name))
     links = {link.get("name"): link for link in root.findall("link")}
+    if not c.visuals:
+        for link in links.values():
+            for visual in link.findall("visual"):
+                link.remove(visual)
     points = []
     for name in c.finger_links:
         if name not in links:
@@ -422,7 +548,7 @@ def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
             continue
         centre = np.array([end[:, 0].mean(), end[:, 1].mean(), tip + c.pad_protrusion - c.pad_radius])
         origin = " ".join(f"{v:.6f}" for v in centre)
-        for tag in ("collision", "visual"):
+        for tag in ("collision", "visual") if c.visuals else ("collision",):
             element = ElementTree.SubElement(link, tag, name="pad")
             ElementTree.SubElement(element, "origin", xyz=origin, rpy="0 0 0")
             ElementTree.SubElement(ElementTree.SubElement(element, "geometry"), "sphere", radius=f"{c.pad_radius:.6f}")

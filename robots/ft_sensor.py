@@ -22,6 +22,25 @@ The torque resolution, 0.0165 N·m/count, is the force resolution over a 0.1 m l
 push on the fingertips then reads about as many counts in torque as in force, as in the LP
 collision instances. The noise is white, drawn from the sensor's own generator.
 
+Per-episode variation (:data:`LP1_SENSOR`, calibrated to the 21 real normal windows of LP1, whose
+window means differ from one another and whose samples scatter by several counts). Each sensor,
+when it is built (one per episode), draws from its generator:
+
+- an offset on every channel (``bias_spread_counts``, normal around ``bias_counts``): zero drift
+  and mounting;
+- a static lateral pull of the cable on the tool (``cable_spread_counts``, normal around
+  ``cable_counts``, Fx and Fy counts) acting ``cable_lever_m`` below the sensor, so it also reads
+  as torque: Tx = -10 L Fy, Ty = +10 L Fx in counts (``10 = force_resolution /
+  torque_resolution``), the Fy-Tx coupling of a load held off-axis (the real windows' means
+  follow Tx = -7 - 3.2 Fy, a lever of 0.32 m);
+- a vibration level, uniform in ``vibration_scale``: at every reading the moving arm's
+  structure-borne vibration adds white force noise of ``vibration_counts`` (Fx Fy Fz) times that
+  level, the lateral part acting ``vibration_lever_m`` below the sensor (within a real window
+  Tx follows -1.35 Fy, correlation -0.85, and Ty follows +Fx), the axial part alone.
+
+The default :class:`FTSensorConfig` has none of it (fixed offsets, small white noise): the
+calibrated model is :data:`LP1_SENSOR`, which the LP1 generator uses.
+
 pybullet returns an all-zero reaction wrench for a joint whose sensor was never enabled, which
 looks exactly like a dead sensor. The sensor is enabled when it is built, and every reading
 checks it: an exactly zero wrench (which a loaded tool never gives) raises
@@ -41,7 +60,7 @@ from pydantic import Field
 from common.config import Strict
 from common.streams import WRENCH
 
-__all__ = ["CHANNELS", "FTSensorConfig", "FTSensorError", "WristFTSensor"]
+__all__ = ["CHANNELS", "FTSensorConfig", "FTSensorError", "LP1_SENSOR", "WristFTSensor"]
 
 CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 """The six channels, in the order of the UCI LP files and of every wrench array here."""
@@ -71,11 +90,47 @@ class FTSensorConfig(Strict):
     """Standard deviation of the white noise on each channel (counts)."""
     saturation_counts: int = Field(4095, gt=0)
     """Readings are clipped to ± this (counts)."""
+    bias_spread_counts: Six = (0.0,) * 6
+    """Standard deviation of the per-episode offset around ``bias_counts`` (counts)."""
+    cable_counts: tuple[float, float] = (0.0, 0.0)
+    """Mean static lateral pull of the cable on the tool, Fx and Fy (counts)."""
+    cable_spread_counts: tuple[float, float] = (0.0, 0.0)
+    """Standard deviation of the per-episode cable pull, Fx and Fy (counts)."""
+    cable_lever_m: float = Field(0.0, ge=0)
+    """How far below the sensor the cable pulls (m): its torque is the pull times this."""
+    vibration_counts: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Standard deviation of the white vibration force, Fx Fy Fz (counts), at level 1."""
+    vibration_lever_m: float = Field(0.0, ge=0)
+    """How far below the sensor the lateral vibration force acts (m)."""
+    vibration_scale: tuple[float, float] = (1.0, 1.0)
+    """Range of the per-episode vibration level (uniform)."""
 
     @property
     def resolution(self) -> np.ndarray:
         """(6,) N or N·m per count, channel by channel."""
         return np.array([self.force_resolution] * 3 + [self.torque_resolution] * 3)
+
+    def lever_counts(self, lever_m: float) -> float:
+        """Torque counts per force count of a lateral force ``lever_m`` below the sensor."""
+        return lever_m * self.force_resolution / self.torque_resolution
+
+
+LP1_SENSOR = FTSensorConfig(
+    period_ms=21.0,
+    bias_counts=(-0.8, -0.2, 0.0, -7.2, -2.8, -0.2),
+    bias_spread_counts=(0.3, 0.3, 2.0, 1.6, 1.2, 0.3),
+    cable_counts=(0.0, 0.0),
+    cable_spread_counts=(0.2, 0.85),
+    cable_lever_m=0.32,
+    noise_std_counts=(0.2, 0.2, 0.5, 0.3, 0.3, 0.4),
+    vibration_counts=(0.95, 1.7, 4.6),
+    vibration_lever_m=0.135,
+    vibration_scale=(0.15, 1.35),
+)
+"""The wrist sensor calibrated to the real LP1 normal windows (21 windows of the approach): per
+channel the spread of the window means (0.4, 0.9, 2.0, 3.3, 1.6, 0.3 counts) and the median
+spread within a window (0.9, 1.5, 4.3, 2.6, 1.9, 0.5 counts), with the Fy-Tx coupling within
+windows (slope -1.35) and across them (slope -3.2). 21 ms sampling (1 kHz physics)."""
 
 
 class WristFTSensor:
@@ -111,12 +166,45 @@ class WristFTSensor:
         self._rot = None if np.allclose(rot, np.eye(3), atol=1e-12) else rot
         self._resolution = c.resolution
         self._per_count = 1.0 / c.resolution
-        self._bias = np.array(c.bias_counts)
+        self._bias = self._episode_bias(c, rng)
         self._noise = np.array(c.noise_std_counts)
+        lateral = c.lever_counts(c.vibration_lever_m)
+        level = rng.uniform(*c.vibration_scale) if c.vibration_scale[0] != c.vibration_scale[1] else c.vibration_scale[0]
+        vx, vy, vz = (level * v for v in c.vibration_counts)
+        self.vibration_level = float(level)
+        """This episode's vibration level (drawn when the sensor was built)."""
+        self._vibration = np.array([
+            [vx, 0.0, 0.0, 0.0, lateral * vx, 0.0],
+            [0.0, vy, 0.0, -lateral * vy, 0.0, 0.0],
+            [0.0, 0.0, vz, 0.0, 0.0, 0.0],
+        ])
+        """(3, 6): unit white vibration forces (Fx Fy Fz) -> counts on every channel."""
+        self._vibrates = bool(np.any(self._vibration))
         self._noise_rows: list[list[float]] = []
         self._drawn = NOISE_BLOCK
         self._per_count_list = self._per_count.tolist()
         self._saturation = c.saturation_counts
+
+    @staticmethod
+    def _episode_bias(c: FTSensorConfig, rng: np.random.Generator) -> np.ndarray:
+        """(6,) this episode's offsets (counts): the drawn offset and the cable's static pull."""
+        bias = np.array(c.bias_counts, dtype=float)
+        spread = np.array(c.bias_spread_counts)
+        if spread.any():
+            bias = bias + spread * rng.standard_normal(6)
+        cable_spread = np.array(c.cable_spread_counts)
+        pull = np.array(c.cable_counts, dtype=float)
+        if cable_spread.any():
+            pull = pull + cable_spread * rng.standard_normal(2)
+        if pull.any():
+            lever = c.lever_counts(c.cable_lever_m)
+            bias += (pull[0], pull[1], 0.0, -lever * pull[1], lever * pull[0], 0.0)
+        return bias
+
+    @property
+    def bias(self) -> np.ndarray:
+        """(6,) this sensor's offsets (counts), drawn when it was built (see the module docstring)."""
+        return self._bias.copy()
 
     def raw(self) -> tuple[float, ...]:
         """pybullet's reaction wrench as it reports it, 6 floats (force on the child, N; torque
@@ -157,10 +245,12 @@ class WristFTSensor:
     def counts(self) -> np.ndarray:
         """A healthy reading now: (6,) whole counts (float) Fx Fy Fz Tx Ty Tz.
 
-        The white noise is drawn from the sensor's generator in blocks of ``NOISE_BLOCK`` readings
+        The white noise (and the vibration, when the model has it) is drawn from the sensor's generator in blocks of ``NOISE_BLOCK`` readings
         (the same sequence as one draw per reading, fewer calls)."""
         if self._drawn == NOISE_BLOCK:
             block = self._noise * self.rng.standard_normal((NOISE_BLOCK, 6)) + self._bias
+            if self._vibrates:
+                block += self.rng.standard_normal((NOISE_BLOCK, 3)) @ self._vibration
             self._noise_rows = block.tolist()
             self._drawn = 0
         noise = self._noise_rows[self._drawn]

@@ -39,9 +39,11 @@ from robots.arm import COMMAND_SIZE, Arm, ArmState, down_orientation
 
 __all__ = [
     "CartesianPath",
+    "DetectorConfig",
     "GraspApproach",
     "GraspConfig",
     "GraspTarget",
+    "MonitoredApproach",
     "Segment",
     "SegmentRecord",
     "press_path",
@@ -261,6 +263,10 @@ class GraspConfig(Strict):
     """Speed of the straight approach down to the part (m/s)."""
     opening_margin: float = Field(0.03, ge=0)
     """The open gripper is wider than the part by this (m), capped at the arm's max_opening."""
+    settle_s: float = Field(0.3, ge=0)
+    """The tool holds at the grasp depth this long, fingers open, before they close (s): the
+    servo's last fraction of a millimetre of overshoot settles before the part is gripped, so a
+    grasp does not lift the part by that much."""
     grasp_time_s: float = Field(0.4, ge=0)
     """Time for the fingers to close on the part (s)."""
     release_time_s: float = Field(0.3, ge=0)
@@ -340,7 +346,7 @@ class GraspApproach:
         open_ = min(arm.config.max_opening, target.width + c.opening_margin)
         return [
             Segment("pregrasp", above, quat, c.transit_speed, open_),
-            Segment("approach", at, quat, c.approach_speed, open_),
+            Segment("approach", at, quat, c.approach_speed, open_, c.settle_s),
             Segment("grasp", at, quat, c.approach_speed, 0.0, c.grasp_time_s),
             Segment("release", at, quat, c.approach_speed, open_, c.release_time_s),
             Segment("retreat", above, quat, c.transit_speed, open_),
@@ -462,3 +468,104 @@ def slerp(q0: np.ndarray, q1: np.ndarray, frac: float) -> np.ndarray:
         return q / np.linalg.norm(q)
     theta = np.arccos(dot)
     return (np.sin((1 - frac) * theta) * q0 + np.sin(frac * theta) * q1) / np.sin(theta)
+
+
+class DetectorConfig(Strict):
+    """The failure-detection rule of a monitored approach, as on the real robot: a deviation of the
+    wrist reading from its value at the start of the motion (counts of the F/T sensor)."""
+
+    force_counts: float = Field(30.0, gt=0)
+    """Detection when the force deviation |F - F0| exceeds this (counts; 30 = 5 N)."""
+    torque_counts: float = Field(30.0, gt=0)
+    """...or the torque deviation |T - T0| exceeds this (counts; 30 = 0.5 N·m)."""
+    baseline_samples: int = Field(3, ge=1)
+    """Readings averaged into F0, T0 at the start of the approach."""
+    window: int = Field(15, ge=1)
+    """Readings in a window (the UCI LP files: 15, 21 ms apart)."""
+
+
+class MonitoredApproach:
+    """One straight approach down to a grasp pose, watched by the failure-detection rule, that
+    yields an LP window (what the real robot recorded).
+
+    The skill drives the tool from where it stands to ``goal`` at ``speed`` with the gripper
+    ``opening``, then closes the fingers (``grasp``). Every ``arm/wrench`` reading (counts) fed to
+    :meth:`observe` during the approach is kept. The baseline F0, T0 is the mean of the first
+    ``baseline_samples`` readings; the first later reading whose force or torque deviates from it
+    by more than the thresholds is the detection, and the window is that reading and the
+    ``window - 1`` after it. The arm keeps driving after a detection (no guard stops it): the
+    skill is :attr:`done` once the window is full. Without a detection the window is the last
+    ``window`` readings before the approach's motion ends (a normal approach), and the skill is
+    done then (what follows, closing the fingers, is not part of an LP window).
+
+    Attributes:
+        readings: every reading observed during the approach, in order ((6,) counts each).
+        detected_at: index into :attr:`readings` of the detection (None: none).
+        motion_end: index into :attr:`readings` of the first reading after the motion ended.
+    """
+
+    def __init__(self, arm: Arm, goal: Sequence[float], speed: float, opening: float,
+                 detector: DetectorConfig | None = None, yaw: float = 0.0, grasp_time_s: float = 0.3) -> None:
+        self.arm = arm
+        self.detector = d = detector or DetectorConfig()
+        quat = tuple(down_orientation(arm.client, yaw))
+        goal = tuple(float(v) for v in goal)
+        self.path = CartesianPath(arm, [
+            Segment("approach", goal, quat, speed, opening),
+            Segment("grasp", goal, quat, speed, 0.0, grasp_time_s),
+        ], tolerance=0.5, timeout_s=0.0)
+        self.readings: list[np.ndarray] = []
+        self.detected_at: int | None = None
+        self.motion_end: int | None = None
+        self._baseline: np.ndarray | None = None
+        self._force_limit2 = d.force_counts**2
+        self._torque_limit2 = d.torque_counts**2
+
+    @property
+    def phase(self) -> str:
+        return self.path.phase
+
+    @property
+    def done(self) -> bool:
+        if self.detected_at is not None:
+            return len(self.readings) >= self.detected_at + self.detector.window
+        return self.motion_end is not None or self.path.done
+
+    def plan(self, t_ns: int) -> np.ndarray:
+        return self.path.plan(t_ns)
+
+    def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
+        """Keep an ``arm/wrench`` reading (counts) of the approach; apply the detection rule."""
+        if stream != WRENCH.name:
+            return
+        path = self.path
+        if self.detected_at is None:
+            if self.motion_end is not None or path._t0 is None:
+                return
+            if path.index > 0 or t_ns - path._t0 >= path._motion_ns:
+                self.motion_end = len(self.readings)
+                return
+        self.readings.append(np.asarray(value, dtype=float))
+        n, d = len(self.readings), self.detector
+        if n == d.baseline_samples:
+            self._baseline = np.mean(self.readings, axis=0)
+        elif n > d.baseline_samples and self.detected_at is None:
+            dev = self.readings[-1] - self._baseline
+            if float(dev[:3] @ dev[:3]) > self._force_limit2 or float(dev[3:] @ dev[3:]) > self._torque_limit2:
+                self.detected_at = n - 1
+
+    def window(self) -> np.ndarray | None:
+        """(window, 6) counts: from the detection on, or the last readings of a normal approach's
+        motion; None if the approach has not produced one (yet)."""
+        w = self.detector.window
+        if self.detected_at is not None:
+            out = self.readings[self.detected_at:self.detected_at + w]
+        elif self.motion_end is not None and self.motion_end >= w:
+            out = self.readings[self.motion_end - w:self.motion_end]
+        else:
+            return None
+        return np.array(out) if len(out) == w else None
+
+    def summary(self) -> dict:
+        return {"readings": len(self.readings), "detected_at": self.detected_at, "motion_end": self.motion_end,
+                "phase": self.phase}
