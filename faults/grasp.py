@@ -1,0 +1,317 @@
+"""Grasp failures staged in the physics: the four LP1 outcomes of an approach to a grasp.
+
+Each scenario is registered by a stable name (:func:`register_scenario`) and has its parameters
+drawn from seeded distributions (:meth:`GraspScenario.draw`: sizes, masses, positions, speeds,
+stiffness, friction), so that any instance can be rebuilt from its parameters alone. A scenario
+places bodies in the world when it is built (:meth:`GraspScenario.build`) and acts as a Twin
+hook (``before_step`` / ``after_step``) at its chosen phase of the approach; the arm does not know
+about it, and its own failure-detection rule (:class:`robots.grasp.MonitoredApproach`) starts the
+window, as on the real robot.
+
+- ``normal``: nothing in the way; the window is the end of the approach.
+- ``collision``: a free body (a box of drawn size, mass and friction) is launched at the hand or
+  the fingers from the side, at a drawn time of the descent and a drawn speed; it strikes, and
+  bounces off. Short lateral transient, torque large beside the force.
+- ``front_collision``: a compliant post (drawn contact stiffness, 400..2500 N/m) stands under
+  one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
+  an axial ramp, off-axis (Tx), peaking at the end of the window.
+- ``obstruction``: a rigid plate (a foreign object, or a part seated wrong) lies on the part,
+  wider than the open gripper; both fingers land on it and the arm keeps pressing: Fz deepens by
+  hundreds of counts. In some instances (drawn) the plate gives way at a drawn force and drops
+  off the part, so the force spikes and falls back.
+
+Scenarios never import ``cell``: they get the twin in their hooks and the :class:`Scene`
+(the pybullet client, the arm and the part) when they are built.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+import pybullet
+
+from robots.arm import Arm
+
+__all__ = [
+    "GraspScenario",
+    "LP1_LABELS",
+    "SCENARIOS",
+    "Scene",
+    "UnknownScenario",
+    "register_scenario",
+    "scenario",
+    "tip_travel",
+]
+
+LP1_LABELS: dict[str, str] = {
+    "normal": "normal",
+    "collision": "collision",
+    "front_collision": "fr_collision",
+    "obstruction": "obstruction",
+}
+"""Scenario name -> class name as the UCI LP1 file spells it."""
+
+SCENARIOS: dict[str, type["GraspScenario"]] = {}
+"""Registered scenarios by name."""
+
+
+class UnknownScenario(KeyError):
+    """A scenario name that is not registered."""
+
+
+def register_scenario(name: str) -> Callable[[type["GraspScenario"]], type["GraspScenario"]]:
+    """Class decorator: register a :class:`GraspScenario` subclass under ``name``."""
+
+    def add(cls: type[GraspScenario]) -> type[GraspScenario]:
+        if name in SCENARIOS:
+            raise ValueError(f"grasp scenario {name!r} is registered twice")
+        cls.name = name
+        SCENARIOS[name] = cls
+        return cls
+
+    return add
+
+
+def scenario(name: str) -> type["GraspScenario"]:
+    """The scenario registered as ``name``; UnknownScenario listing the known ones otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise UnknownScenario(f"unknown grasp scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+
+
+def tip_travel(t: float, speed: float, accel: float) -> float:
+    """Distance (m) the tool covers in ``t`` s from rest, accelerating at ``accel`` up to ``speed``
+    (the start of :func:`robots.grasp.trapezoid` on a long line)."""
+    ramp = speed / accel
+    if t <= ramp:
+        return 0.5 * accel * t * t
+    return 0.5 * speed * ramp + speed * (t - ramp)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What a scenario may use to stage itself.
+
+    Attributes:
+        client: the world's pybullet client.
+        arm: the arm (its body, finger links, tool link).
+        part: body id of the part being approached.
+        part_top: (3,) centre of the part's top face, world frame (m).
+        part_size: (3,) the part's extent (m).
+        opening: the open gripper's width (m).
+        speed: approach speed (m/s).
+        accel: the arm's acceleration at the start of a move (m/s²).
+        dt_s: the physics step (s).
+    """
+
+    client: Any
+    arm: Arm
+    part: int
+    part_top: tuple[float, float, float]
+    part_size: tuple[float, float, float]
+    opening: float
+    speed: float
+    accel: float
+    dt_s: float
+
+
+class GraspScenario:
+    """A staged outcome of one approach. Subclasses set :attr:`ranges` (uniform draws),
+    :attr:`choices` (discrete draws, name -> (values, probabilities)), and override
+    :meth:`contact_z` and :meth:`build`, and the hooks if they act during the episode.
+
+    Every instance draws ``speed`` (approach speed, m/s) and ``lead_s`` (time from the start of
+    the motion until the fingertips reach :meth:`contact_z`), from which the episode places the
+    arm's start.
+    """
+
+    name: ClassVar[str] = ""
+    ranges: ClassVar[dict[str, tuple[float, float]]] = {}
+    choices: ClassVar[dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] = {}
+
+    def __init__(self, params: dict[str, float]) -> None:
+        missing = (set(self.ranges) | set(self.choices)) - set(params)
+        if missing:
+            raise ValueError(f"grasp scenario {self.name!r}: missing parameters {sorted(missing)}")
+        self.params = dict(params)
+        self.scene: Scene | None = None
+
+    @property
+    def label(self) -> str:
+        """The LP1 class name of this outcome."""
+        return LP1_LABELS[self.name]
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> dict[str, float]:
+        """Parameters drawn from this scenario's distributions, in a fixed order (sorted names)."""
+        out: dict[str, float] = {}
+        for key in sorted(cls.ranges):
+            low, high = cls.ranges[key]
+            out[key] = float(rng.uniform(low, high))
+        for key in sorted(cls.choices):
+            values, p = cls.choices[key]
+            out[key] = float(values[int(rng.choice(len(values), p=p))])
+        return out
+
+    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+        """Height (m) at which the fingertips meet what the scenario places (the part's top when
+        nothing is in the way)."""
+        return part_top[2]
+
+    def build(self, scene: Scene) -> None:
+        """Place the scenario's bodies (before the first step)."""
+        self.scene = scene
+
+    def before_step(self, twin) -> None:
+        pass
+
+    def after_step(self, twin) -> None:
+        pass
+
+
+SPEED = (0.03, 0.07)
+"""Approach speeds drawn (m/s)."""
+
+
+@register_scenario("normal")
+class Normal(GraspScenario):
+    """Nothing in the way: the approach runs to the grasp depth."""
+
+    ranges = {"speed": SPEED, "lead_s": (0.0, 0.15)}
+
+
+@register_scenario("collision")
+class Collision(GraspScenario):
+    """A box launched at the hand or the fingers from the side during the descent.
+
+    Parameters: ``t_strike_s`` (launch, s after the motion starts), ``mass`` (kg), ``size`` (edge, m),
+    ``hit_speed`` (m/s), ``heading`` (direction it comes from, rad about world z), ``height`` (aim point
+    above the centre of mass of the finger on the side it comes from, m),
+    ``gap`` (start distance from the hand's bounding box, m), ``stiffness`` (N/m) and ``damping``
+    (N·s/m) of its contact (a rubbery body: the impact lasts tens of milliseconds, as the
+    sensor's 21 ms samples saw), ``friction``, ``restitution``. The box floats (its weight is
+    cancelled) so that it flies straight.
+    """
+
+    ranges = {
+        "speed": SPEED, "lead_s": (0.1, 0.2), "t_strike_s": (0.1, 0.2), "mass": (0.1, 0.8),
+        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0), "heading": (0.0, 2 * math.pi),
+        "height": (-0.025, 0.005), "gap": (0.003, 0.015), "friction": (0.3, 0.9), "restitution": (0.0, 0.5),
+    }
+
+    def build(self, scene: Scene) -> None:
+        super().build(scene)
+        self.body: int | None = None
+        self._launch_tick = round(self.params["t_strike_s"] / scene.dt_s)
+        self._ticks = 0
+
+    def before_step(self, twin) -> None:
+        self._ticks += 1
+        if self.body is None and self._ticks >= self._launch_tick:
+            self._launch()
+        if self.body is not None:  # float: cancel the weight
+            p, c = self.params, self.scene.client
+            pos = c.getBasePositionAndOrientation(self.body)[0]
+            c.applyExternalForce(self.body, -1, (0.0, 0.0, 9.81 * p["mass"]), pos, pybullet.WORLD_FRAME)
+
+    def _launch(self) -> None:
+        p, s = self.params, self.scene
+        c, arm = s.client, s.arm
+        lows, highs = [], []
+        for link in (arm.sensor_joint, *arm.finger_links):
+            lo, hi = c.getAABB(arm.body, link)
+            lows.append(lo)
+            highs.append(hi)
+        lo, hi = np.min(lows, axis=0), np.max(highs, axis=0)
+        d = np.array([math.cos(p["heading"]), math.sin(p["heading"]), 0.0])
+        fingers = [np.array(c.getLinkState(arm.body, link)[0]) for link in arm.finger_links]
+        aim = max(fingers, key=lambda f: float(f @ d)) + (0.0, 0.0, p["height"])
+        # from the aim point out of the hand's bounding box along d, plus the gap and half the body
+        reach = min(((hi[k] if d[k] > 0 else lo[k]) - aim[k]) / d[k] for k in (0, 1) if abs(d[k]) > 1e-9)
+        start = aim + d * (reach + p["gap"] + p["size"] / 2)
+        h = p["size"] / 2
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(h, h, h))
+        self.body = c.createMultiBody(baseMass=p["mass"], baseCollisionShapeIndex=shape, basePosition=start.tolist())
+        c.changeDynamics(self.body, -1, lateralFriction=p["friction"], restitution=p["restitution"],
+                         contactStiffness=p["stiffness"], contactDamping=p["damping"])
+        c.resetBaseVelocity(self.body, (-d * p["hit_speed"]).tolist(), (0.0, 0.0, 0.0))
+
+
+@register_scenario("front_collision")
+class FrontCollision(GraspScenario):
+    """A compliant post under one finger, beside the part: the finger meets it and the arm drives on.
+
+    Parameters: ``side`` (+1 / -1: which finger), ``width`` (post footprint edge, m), ``dx``
+    (post offset along world x from the finger, m), ``dz`` (post top relative to the part top, m),
+    ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``.
+    """
+
+    ranges = {
+        "speed": SPEED, "lead_s": (0.12, 0.3), "width": (0.012, 0.025), "dx": (-0.006, 0.006),
+        "dz": (-0.008, 0.008), "stiffness": (200.0, 1000.0), "damping": (5.0, 40.0), "friction": (0.3, 0.9),
+    }
+    choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}
+    """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
+    the real front collisions."""
+
+    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+        return part_top[2] + self.params["dz"]
+
+    def build(self, scene: Scene) -> None:
+        super().build(scene)
+        p, c = self.params, scene.client
+        x, y, top = scene.part_top[0], scene.part_top[1], self.contact_z(scene.part_top)
+        floor = top - scene.part_size[2] - p["dz"] - 0.0  # the table top under the part
+        height = top - floor
+        half = (p["width"] / 2, p["width"] / 2, height / 2)
+        cy = y + p["side"] * (scene.opening / 2 + 0.002)
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        self.body = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                      basePosition=(x + p["dx"], cy, floor + height / 2))
+        c.changeDynamics(self.body, -1, contactStiffness=p["stiffness"], contactDamping=p["damping"],
+                         lateralFriction=p["friction"])
+
+
+@register_scenario("obstruction")
+class Obstruction(GraspScenario):
+    """A rigid plate on the part, wider than the open gripper: the fingers land on it and press.
+
+    Parameters: ``thickness``, ``length`` (along the fingers' closing direction, m; always wider
+    than the opening), ``depth`` (across it, m), ``dx``, ``dy`` (offset from the part's centre, m),
+    ``friction``, ``gives_way`` (1: a brittle object that breaks when the fingers push it with more
+    than ``break_force`` N, and is gone; 0: it holds).
+    """
+
+    ranges = {
+        "speed": (0.045, 0.09), "lead_s": (0.08, 0.2), "thickness": (0.004, 0.02), "length": (0.1, 0.14),
+        "depth": (0.03, 0.07), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "friction": (0.1, 0.5),
+        "break_force": (90.0, 250.0),
+    }
+    choices = {"gives_way": ((0.0, 1.0), (0.5, 0.5))}
+
+    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+        return part_top[2] + self.params["thickness"]
+
+    def build(self, scene: Scene) -> None:
+        super().build(scene)
+        p, c = self.params, scene.client
+        x, y, z = scene.part_top
+        half = (p["depth"] / 2, p["length"] / 2, p["thickness"] / 2)
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        centre = (x + p["dx"], y + p["dy"], z + p["thickness"] / 2)
+        self.gives_way = p["gives_way"] >= 0.5
+        self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=centre)
+        c.changeDynamics(self.body, -1, lateralFriction=p["friction"])
+
+    def after_step(self, twin) -> None:
+        if not self.gives_way or self.body is None:
+            return
+        c, arm = self.scene.client, self.scene.arm
+        push = sum(cp[9] for cp in c.getContactPoints(arm.body, self.body))
+        if push > self.params["break_force"]:
+            c.removeBody(self.body)  # it breaks: nothing is left under the fingers
+            self.body = None

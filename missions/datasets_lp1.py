@@ -1,0 +1,276 @@
+"""LP1 regenerated from the twin: one episode per instance, each a staged grasp outcome.
+
+An instance is ``(index, seed, scenario name)``; its generator is keyed by ``(seed, index)``
+(:func:`instance_seed`), so an instance is the same whatever ran before it, on whatever worker:
+the file is the same bytes for any number of workers and for the Ray backend. Each episode:
+
+1. builds a world at 1 kHz (21 ms = 21 steps) with the default cell (block1 at s1) and an arm
+   without visual meshes, its wrist sensor the LP1-calibrated model (:data:`robots.ft_sensor.LP1_SENSOR`);
+2. draws the scenario's parameters and stages it (:mod:`faults.grasp`);
+3. puts the arm at rest where the fingertips are ``lead_s`` of approach above the contact height
+   (kinematically, no travel from home), and runs a :class:`robots.grasp.MonitoredApproach`
+   down to the grasp depth through ``Twin.tick`` (the ArmUnit, the scenario as a hook, the arm's
+   per-step target interpolator), until the skill has its window;
+4. returns the window (15 x 6 counts), the LP1 label, the parameters and a few figures.
+
+:func:`generate` runs many through :func:`missions.parallel.run_tasks`; :func:`write_dataset`
+writes the UCI LP text file (:func:`predictor.datasets.write_lp`) and ``FILE.npz`` beside it
+(labels, scenario names, parameters as JSON, per-instance seeds, the run's seed, mix and
+corruption rate). :func:`replay` rebuilds one instance from the seed and its index alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+
+from cell.config import PhysicsConfig, WorldConfig
+from cell.twin import Twin
+from cell.units import ArmUnit
+from cell.world import World
+from common.errors import UserError
+from faults.grasp import LP1_LABELS, SCENARIOS, Scene, scenario, tip_travel
+from missions.parallel import run_tasks
+from predictor.datasets import LP1_CLASSES, WINDOW, write_lp
+from robots.arm import ArmConfig, down_orientation
+from robots.ft_sensor import LP1_SENSOR
+from robots.grasp import DetectorConfig, MonitoredApproach
+
+__all__ = [
+    "DEFAULT_MIX",
+    "Instance",
+    "Task",
+    "generate",
+    "instance_seed",
+    "parse_mix",
+    "plan_tasks",
+    "replay",
+    "run_instance",
+    "write_dataset",
+]
+
+DEFAULT_MIX: dict[str, int] = {"normal": 21, "collision": 17, "front_collision": 16, "obstruction": 34}
+"""Instances per scenario in the real lp1.data (88): the default class proportions."""
+
+RATE_HZ = 1000
+GRASP_DEPTH = 0.02
+"""Tool point below the part's top at the end of the approach (m), as :class:`robots.grasp.GraspConfig`."""
+OPENING_MARGIN = 0.03
+MAX_EPISODE_S = 3.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """One instance to generate: its place in the file, the run's seed, its scenario."""
+
+    index: int
+    seed: int
+    scenario: str
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One generated instance.
+
+    Attributes:
+        window: (15, 6) int64 counts Fx Fy Fz Tx Ty Tz.
+        label: LP1 class name.
+        scenario: scenario name.
+        params: the scenario's drawn parameters.
+        detected: the detection rule fired (False for a normal window).
+        ticks: physics steps of the episode.
+    """
+
+    window: np.ndarray
+    label: str
+    scenario: str
+    params: dict[str, float]
+    detected: bool
+    ticks: int
+
+
+def instance_seed(seed: int, index: int) -> int:
+    """The 64-bit seed of instance ``index`` of a run seeded ``seed`` (SHA-256 of both)."""
+    digest = hashlib.sha256(f"celltwin/lp1/{int(seed)}/{int(index)}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+def parse_mix(text: str | None) -> dict[str, int]:
+    """``normal=21,collision=17,...`` -> counts per scenario; LP1 spellings (``fr_collision``)
+    are accepted. None or empty: :data:`DEFAULT_MIX`. UserError naming the bad entry."""
+    if not text:
+        return dict(DEFAULT_MIX)
+    by_label = {label: name for name, label in LP1_LABELS.items()}
+    out: dict[str, int] = {}
+    for entry in text.split(","):
+        key, sep, value = entry.partition("=")
+        key = key.strip()
+        name = by_label.get(key, key)
+        if not sep or name not in SCENARIOS:
+            raise UserError(f"--mix: {entry!r} is not NAME=COUNT with NAME one of {', '.join(SCENARIOS)}")
+        try:
+            count = int(value)
+        except ValueError:
+            raise UserError(f"--mix: {entry!r}: the count {value.strip()!r} is not an integer") from None
+        if count < 0:
+            raise UserError(f"--mix: {entry!r}: the count must be >= 0")
+        if name in out:
+            raise UserError(f"--mix: {name!r} is given twice")
+        out[name] = count
+    if sum(out.values()) == 0:
+        raise UserError("--mix: every count is 0")
+    return out
+
+
+def plan_tasks(instances: int, seed: int, mix: Mapping[str, int] | None = None) -> list[Task]:
+    """``instances`` tasks whose scenarios follow ``mix``'s proportions (largest remainders), in
+    a seeded random order (so the file does not list classes in blocks)."""
+    if instances < 1:
+        raise UserError(f"--instances: must be at least 1, got {instances}")
+    mix = dict(mix or DEFAULT_MIX)
+    names = [n for n in SCENARIOS if mix.get(n, 0) > 0]
+    total = sum(mix[n] for n in names)
+    exact = [instances * mix[n] / total for n in names]
+    counts = [int(e) for e in exact]
+    for k in sorted(range(len(names)), key=lambda k: (counts[k] - exact[k], k))[: instances - sum(counts)]:
+        counts[k] += 1
+    order = [n for n, c in zip(names, counts) for _ in range(c)]
+    perm = np.random.default_rng(instance_seed(seed, -1)).permutation(len(order))
+    return [Task(i, int(seed), order[j]) for i, j in enumerate(perm)]
+
+
+def _arm_config() -> ArmConfig:
+    return ArmConfig(visuals=False, ft=LP1_SENSOR)
+
+
+ATTEMPTS = 8
+"""Draws tried per instance: a staged failure that the detection rule does not notice (a strike
+too weak, a box that glances off), or a normal approach that trips it, is drawn again."""
+
+
+def run_instance(task: Task) -> Instance:
+    """Generate one instance (see the module docstring). A module-level function of one task,
+    as :func:`missions.parallel.run_tasks` needs.
+
+    The instance's generator draws the parameters and the world's seed; if the outcome does not
+    match the scenario (a failure not detected, a normal approach detected), it draws again, up
+    to :data:`ATTEMPTS` times; ``params["attempt"]`` says which draw was kept."""
+    rng = np.random.default_rng(instance_seed(task.seed, task.index))
+    kind = scenario(task.scenario)
+    for attempt in range(ATTEMPTS):
+        params = kind.draw(rng)
+        world_seed = int(rng.integers(2**31))
+        instance = _episode(task, kind, params, world_seed)
+        if instance.detected == (task.scenario != "normal"):
+            instance.params["attempt"] = float(attempt)
+            return instance
+    raise RuntimeError(f"instance {task.index} ({task.scenario}): no draw in {ATTEMPTS} gave the staged outcome")
+
+
+def _episode(task: Task, kind, params: dict[str, float], world_seed: int) -> Instance:
+    """One episode of scenario ``kind`` with ``params`` in a world seeded ``world_seed``."""
+    staged = kind(params)
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ)), seed=world_seed) as world:
+        client = world.client
+        part = world.layout.parts["block1"]
+        size = next(p.size for p in world.config.layout.parts if p.name == "block1")
+        centre = client.getBasePositionAndOrientation(part)[0]
+        top = (centre[0], centre[1], centre[2] + size[2] / 2)
+        opening = min(0.08, size[1] + OPENING_MARGIN)
+        speed = params["speed"]
+        holder: dict[str, MonitoredApproach] = {}
+
+        def skill(arm):
+            tip = arm.fingertip_depth()
+            quat = down_orientation(client, 0.0)
+            start_z = staged.contact_z(top) + tip_travel(params["lead_s"], speed, arm.config.max_accel) + tip
+            arm.reset_pose(np.array([top[0], top[1], start_z]), quat, opening)
+            holder["skill"] = MonitoredApproach(arm, (top[0], top[1], top[2] - GRASP_DEPTH), speed, opening,
+                                                DetectorConfig())
+            return holder["skill"]
+
+        unit = ArmUnit(world, _arm_config(), skill)
+        staged.build(Scene(client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
+        twin = Twin(world, (unit,), hooks=(unit.arm.interpolator(), staged))
+        ticks = twin.run(round(MAX_EPISODE_S / world.dt_s))
+        approach = holder["skill"]
+        window = approach.window()
+    if window is None:
+        raise RuntimeError(f"instance {task.index} ({task.scenario}): the episode gave no window in {MAX_EPISODE_S} s")
+    return Instance(window.astype(np.int64), staged.label, task.scenario, params, approach.detected_at is not None, ticks)
+
+
+def replay(seed: int, index: int, instances: int, mix: Mapping[str, int] | None = None) -> Instance:
+    """Instance ``index`` of the run ``(instances, seed, mix)``, regenerated alone."""
+    tasks = plan_tasks(instances, seed, mix)
+    if not 0 <= index < len(tasks):
+        raise UserError(f"--only: index {index} is outside 0..{len(tasks) - 1}")
+    return run_instance(tasks[index])
+
+
+def generate(instances: int, seed: int, mix: Mapping[str, int] | None = None, workers: int = 1,
+             backend: str = "local", progress: Callable[[int], None] | None = None,
+             address: str | None = None) -> list[Instance]:
+    """Every instance of the run, in order, over ``workers`` processes or a Ray cluster."""
+    tasks = plan_tasks(instances, seed, mix)
+    return run_tasks(run_instance, tasks, workers=workers, backend=backend, progress=progress, address=address)
+
+
+@dataclass(frozen=True)
+class Written:
+    """What :func:`write_dataset` wrote."""
+
+    data: Path
+    arrays: Path
+    counts: dict[str, int] = field(default_factory=dict)
+    corrupted: int = 0
+
+
+def write_dataset(out: str | Path, results: list[Instance], seed: int, mix: Mapping[str, int] | None = None,
+                  error_rate: float = 0.0) -> Written:
+    """Write the LP file ``out`` and ``out.npz``.
+
+    ``error_rate`` (0..0.03) replaces that fraction of the file's values with erroneous ones, by
+    the dissertation's corruption (:func:`predictor.study.data.corrupt`, each a value drawn from
+    its channel's range), drawn from a generator keyed by the seed; the npz keeps the clean
+    windows and the mask of the corrupted entries.
+    """
+    if not 0.0 <= error_rate <= 0.03:
+        raise UserError(f"--errors: {error_rate} is outside 0..0.03 (the dissertation's 0-3% of values)")
+    out = Path(out)
+    windows = np.stack([r.window for r in results]).astype(np.int64)
+    labels = [r.label for r in results]
+    written = windows
+    mask = np.zeros(windows.shape, dtype=bool)
+    if error_rate > 0:
+        from predictor.study.data import corrupt  # deferred: predictor.study imports torch
+
+        flat, m = corrupt(windows.reshape(-1, 6), error_rate, np.random.default_rng(instance_seed(seed, -2)))
+        written = np.rint(flat).astype(np.int64).reshape(windows.shape)
+        mask = m.reshape(windows.shape)
+    write_lp(out, written, labels)
+    arrays = out.with_name(out.name + ".npz")
+    mix = dict(mix or DEFAULT_MIX)
+    with open(arrays, "wb") as f:
+        np.savez(
+            f,
+            labels=np.array(labels),
+            scenarios=np.array([r.scenario for r in results]),
+            params=np.array([json.dumps(r.params, sort_keys=True) for r in results]),
+            instance_seeds=np.array([instance_seed(seed, i) for i in range(len(results))], dtype=np.uint64),
+            detected=np.array([r.detected for r in results]),
+            clean_windows=windows,
+            corrupted=mask,
+            seed=np.int64(seed),
+            mix=np.array(json.dumps(mix, sort_keys=True)),
+            error_rate=np.float64(error_rate),
+            classes=np.array(LP1_CLASSES),
+            window=np.int64(WINDOW),
+        )
+    counts = {label: labels.count(label) for label in LP1_CLASSES}
+    return Written(out, arrays, counts, int(mask.sum()))
