@@ -19,6 +19,7 @@ from tqdm import tqdm
 from common.errors import ConfigError, UserError, format_validation_error
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
+import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
 from missions.cli_logs import logs_app, with_log
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
