@@ -12,7 +12,7 @@ window, as on the real robot.
 - ``collision``: a free body (a box of drawn size, mass and friction) is launched at the hand or
   the fingers from the side, at a drawn time of the descent and a drawn speed; it strikes, and
   bounces off. Short lateral transient, torque large beside the force.
-- ``front_collision``: a compliant post (drawn contact stiffness, 400..2500 N/m) stands under
+- ``front_collision``: a compliant post (drawn contact stiffness, 120..500 N/m) stands under
   one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
   an axial ramp, off-axis (Tx), peaking at the end of the window.
 - ``obstruction``: a rigid plate (a foreign object, or a part seated wrong) lies on the part,
@@ -179,9 +179,14 @@ SPEED = (0.03, 0.07)
 
 @register_scenario("normal")
 class Normal(GraspScenario):
-    """Nothing in the way: the approach runs to the grasp depth."""
+    """Nothing in the way: the approach runs to the grasp depth. Its :meth:`contact_z` is where
+    the fingertips end (about 3 cm below the part's top, the pads straddling it), so ``lead_s``
+    is the whole motion."""
 
-    ranges = {"speed": SPEED, "lead_s": (0.0, 0.15)}
+    ranges = {"speed": SPEED, "lead_s": (0.42, 0.6)}
+
+    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+        return part_top[2] - 0.03
 
 
 @register_scenario("collision")
@@ -189,8 +194,12 @@ class Collision(GraspScenario):
     """A box launched at the hand or the fingers from the side during the descent.
 
     Parameters: ``t_strike_s`` (launch, s after the motion starts), ``mass`` (kg), ``size`` (edge, m),
-    ``hit_speed`` (m/s), ``heading`` (direction it comes from, rad about world z), ``height`` (aim point
-    above the centre of mass of the finger on the side it comes from, m),
+    ``hit_speed`` (m/s), ``side`` (+1: it comes from +x, -1: from -x, across the fingers' closing
+    direction) and ``heading`` (rad about world z from that side; a strike along the closing
+    direction would only push a finger back against its force-limited motor, which a real
+    gripper's non-backdrivable fingers do not allow), ``height`` (aim point
+    above the fingertips, on the finger on the side it comes from, m: low on the fingers, the
+    longest lever the hand offers),
     ``gap`` (start distance from the hand's bounding box, m), ``stiffness`` (N/m) and ``damping``
     (N·s/m) of its contact (a rubbery body: the impact lasts tens of milliseconds, as the
     sensor's 21 ms samples saw), ``friction``, ``restitution``. The box floats (its weight is
@@ -198,10 +207,11 @@ class Collision(GraspScenario):
     """
 
     ranges = {
-        "speed": SPEED, "lead_s": (0.1, 0.2), "t_strike_s": (0.1, 0.2), "mass": (0.1, 0.8),
-        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0), "heading": (0.0, 2 * math.pi),
-        "height": (-0.025, 0.005), "gap": (0.003, 0.015), "friction": (0.3, 0.9), "restitution": (0.0, 0.5),
+        "speed": SPEED, "lead_s": (0.1, 0.2), "t_strike_s": (0.07, 0.15), "mass": (0.1, 0.8),
+        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0), "heading": (-0.6, 0.6),
+        "height": (0.003, 0.02), "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
     }
+    choices = {"side": ((1.0, -1.0), (0.5, 0.5))}
 
     def build(self, scene: Scene) -> None:
         super().build(scene)
@@ -227,9 +237,12 @@ class Collision(GraspScenario):
             lows.append(lo)
             highs.append(hi)
         lo, hi = np.min(lows, axis=0), np.max(highs, axis=0)
-        d = np.array([math.cos(p["heading"]), math.sin(p["heading"]), 0.0])
+        heading = p["heading"] + (0.0 if p["side"] > 0 else math.pi)
+        d = np.array([math.cos(heading), math.sin(heading), 0.0])
         fingers = [np.array(c.getLinkState(arm.body, link)[0]) for link in arm.finger_links]
-        aim = max(fingers, key=lambda f: float(f @ d)) + (0.0, 0.0, p["height"])
+        tips = c.getLinkState(arm.body, arm.tool_link)[4][2] - arm.fingertip_depth()
+        aim = max(fingers, key=lambda f: float(f @ d))
+        aim[2] = tips + p["height"]
         # from the aim point out of the hand's bounding box along d, plus the gap and half the body
         reach = min(((hi[k] if d[k] > 0 else lo[k]) - aim[k]) / d[k] for k in (0, 1) if abs(d[k]) > 1e-9)
         start = aim + d * (reach + p["gap"] + p["size"] / 2)
@@ -251,8 +264,8 @@ class FrontCollision(GraspScenario):
     """
 
     ranges = {
-        "speed": SPEED, "lead_s": (0.12, 0.3), "width": (0.012, 0.025), "dx": (-0.006, 0.006),
-        "dz": (-0.008, 0.008), "stiffness": (200.0, 1000.0), "damping": (5.0, 40.0), "friction": (0.3, 0.9),
+        "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.012, 0.025), "dx": (-0.006, 0.006),
+        "dz": (-0.008, 0.008), "stiffness": (120.0, 500.0), "damping": (5.0, 40.0), "friction": (0.3, 0.9),
     }
     choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}
     """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
@@ -287,7 +300,7 @@ class Obstruction(GraspScenario):
     """
 
     ranges = {
-        "speed": (0.045, 0.09), "lead_s": (0.08, 0.2), "thickness": (0.004, 0.02), "length": (0.1, 0.14),
+        "speed": (0.045, 0.09), "lead_s": (0.07, 0.15), "thickness": (0.004, 0.02), "length": (0.1, 0.14),
         "depth": (0.03, 0.07), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "friction": (0.1, 0.5),
         "break_force": (90.0, 250.0),
     }

@@ -58,6 +58,10 @@ DEFAULT_MIX: dict[str, int] = {"normal": 21, "collision": 17, "front_collision":
 """Instances per scenario in the real lp1.data (88): the default class proportions."""
 
 RATE_HZ = 1000
+SOLVER_ITERATIONS = 10
+"""Constraint solver iterations of the generator's worlds: half the cell's default (20, chosen so
+that held parts do not slip); nothing is held in an LP window, the windows' statistics are the
+same within their spread, and an episode costs a fifth less."""
 GRASP_DEPTH = 0.02
 """Tool point below the part's top at the end of the approach (m), as :class:`robots.grasp.GraspConfig`."""
 OPENING_MARGIN = 0.03
@@ -175,7 +179,7 @@ def run_instance(task: Task) -> Instance:
 def _episode(task: Task, kind, params: dict[str, float], world_seed: int) -> Instance:
     """One episode of scenario ``kind`` with ``params`` in a world seeded ``world_seed``."""
     staged = kind(params)
-    with World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ)), seed=world_seed) as world:
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ, solver_iterations=SOLVER_ITERATIONS)), seed=world_seed) as world:
         client = world.client
         part = world.layout.parts["block1"]
         size = next(p.size for p in world.config.layout.parts if p.name == "block1")

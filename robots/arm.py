@@ -511,6 +511,21 @@ def _lookup(table: dict[str, int], name: str, key: str, model: str) -> int:
 
 
 def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
+    """The model text and the fingers' points (see :func:`_build_model`), built once per process
+    for each distinct configuration (a dataset generator builds one arm per episode)."""
+    key = c.model_dump_json(include={"urdf", "finger_links", "pads", "pad_radius", "pad_protrusion", "visuals"})
+    if key not in _MODELS:
+        _MODELS[key] = _build_model(client, c)
+    text, points = _MODELS[key]
+    return text, [p.copy() for p in points]
+
+
+_MODELS: dict[str, tuple[str, list[np.ndarray]]] = {}
+"""Model texts by the configuration fields they depend on (the mesh files do not change while a
+process runs)."""
+
+
+def _build_model(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
     """The arm's URDF text with a spherical pad added to each finger link's collision shapes.
 
     The Panda's finger mesh ends in a nearly flat face, on which pybullet's contact manifold
