@@ -1,0 +1,128 @@
+"""celltwin logs info / report / export / recover through the command line, and bad input: one
+line naming the file, exit 2, no traceback."""
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from common.events import Event
+from common.streams import GRASP_EVENTS, WRENCH
+from logs.mcap_sink import McapSink
+from logs.sink import RunInfo
+from predictor.datasets import read_lp
+
+from conftest import CELLTWIN
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([*CELLTWIN, *map(str, args)], capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+def test_info_names_mission_seed_digest_topics_and_time(small_run):
+    out = _cli("logs", "info", small_run.path)
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "small (seed 5)" in text and small_run.summary.digest in text
+    assert "agv/ir/observed" in text and "cell/tf" in text and "foxglove.SceneUpdate" in text
+    assert "0.000 .. 2.500 s" in text and "mission.yaml" in text
+
+
+def test_report_writes_the_sections_the_log_has(small_run, tmp_path):
+    out = _cli("logs", "report", small_run.path, "--out", tmp_path / "rep")
+    assert out.returncode == 0, out.stderr
+    for name in ("ir.png", "wrench.png", "agv_path.png", "faults.png", "report.md"):
+        assert (tmp_path / "rep" / name).stat().st_size > 1000 or name == "report.md"
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## IR ring" in md and "## Fault timeline" in md and "bias" in md and small_run.summary.digest in md
+    assert "grasp_windows.png" not in md, "no grasp windows in this log: no per-grasp plot"
+
+
+def _main(monkeypatch, capsys, *args):
+    """``celltwin ARGS`` in this process, through the same entry point: (exit status, stderr)."""
+    from missions.cli import main
+
+    monkeypatch.setattr("sys.argv", ["celltwin", *map(str, args)])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    return exit_.value.code, capsys.readouterr().err
+
+
+def _grasp_log(path):
+    """A log with grasp windows in both forms: inline counts, and a span of the observed wrench."""
+    sink = McapSink(path)
+    sink.open(RunInfo("grasps", 3, 1_000_000))
+    rng = np.random.default_rng(3)
+    dt = 21_000_000
+    for i in range(40):
+        sink.write(WRENCH.topic("observed"), i * dt, np.rint(rng.normal(0, 50, 6)))
+    inline = np.rint(rng.normal(0, 80, (15, 6)))
+    sink.event(Event(GRASP_EVENTS, 0, "window", "arm", {"label": "normal", "window": inline}))
+    sink.event(Event(GRASP_EVENTS, 20 * dt, "window", "arm", {"label": "collision", "start_ns": 20 * dt,
+                                                              "end_ns": 35 * dt}))
+    sink.close("completed")
+    return inline
+
+
+def test_export_writes_grasp_windows_as_lp(tmp_path):
+    inline = _grasp_log(tmp_path / "g.mcap")
+    out = _cli("logs", "export", tmp_path / "g.mcap", "--lp1", tmp_path / "g.lp")
+    assert out.returncode == 0, out.stderr
+    assert "exported 2 grasp windows (collision 1, normal 1)" in out.stdout
+    data = read_lp(tmp_path / "g.lp")
+    assert data.labels == ("normal", "collision")
+    assert np.array_equal(data.windows[0], inline)
+    assert data.windows.shape == (2, 15, 6)
+
+
+def test_export_without_grasp_windows_is_a_clear_error(small_run, tmp_path, monkeypatch, capsys):
+    code, err = _main(monkeypatch, capsys, "logs", "export", small_run.path, "--lp1", tmp_path / "x.lp")
+    assert code == 2 and "Traceback" not in err
+    assert f"{small_run.path}: no grasp windows to export" in err
+    assert not (tmp_path / "x.lp").exists()
+
+
+def _bad_inputs(tmp_path, small_run):
+    (tmp_path / "text.mcap").write_text("name: not a log\n")
+    data = small_run.path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    sink = McapSink(tmp_path / "empty.mcap")
+    sink.open(RunInfo("empty", 0, 1000))
+    sink.close("completed")
+    return {
+        "missing": (tmp_path / "nope.mcap", "no such file"),
+        "folder": (tmp_path, "is a folder"),
+        "not mcap": (tmp_path / "text.mcap", "not an MCAP file"),
+        "truncated": (tmp_path / "cut.mcap", "truncated or not closed cleanly"),
+        "no topics": (tmp_path / "empty.mcap", "nothing to report"),
+    }
+
+
+BAD = [(case, command) for case in ("missing", "folder", "not mcap", "truncated") for command in
+       ("info", "report", "export", "recover") if (case, command) != ("truncated", "recover")]
+"""Every command on every kind of bad file (recovering a truncated file is test_crash's)."""
+
+
+@pytest.mark.parametrize(("case", "command"), BAD + [("no topics", "report"), ("no topics", "export")])
+def test_bad_logs_give_one_located_line_and_exit_2(case, command, tmp_path, small_run, monkeypatch, capsys):
+    path, message = _bad_inputs(tmp_path, small_run)[case]
+    if case == "no topics":
+        message = {"report": "nothing to report", "export": "no grasp windows"}[command]
+    extra = {"info": (), "report": ("--out", tmp_path / "r"), "export": ("--lp1", tmp_path / "x.lp"),
+             "recover": (tmp_path / "good.mcap",)}[command]
+    code, err = _main(monkeypatch, capsys, "logs", command, path, *extra)
+    assert code == 2, err
+    assert "Traceback" not in err
+    line = err.strip()
+    assert "\n" not in line and line.startswith(f"error: {path}: ") and message in line
+
+
+def test_a_truncated_log_through_the_command_line_points_at_recover(tmp_path, small_run):
+    data = small_run.path.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    out = _cli("logs", "info", tmp_path / "cut.mcap")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == (
+        f"error: {tmp_path / 'cut.mcap'}: truncated or not closed cleanly (no summary at its end); "
+        f"`celltwin logs recover {tmp_path / 'cut.mcap'} GOOD.mcap` writes a readable copy of what it holds"
+    )

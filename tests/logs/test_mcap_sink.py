@@ -1,0 +1,182 @@
+"""The MCAP sink: a run's records round-trip through the file; the file reads with the schemas it
+carries alone (protobuf descriptors, Foxglove's definitions, JSON Schema) and mcap's plain reader;
+chunks cover at most one simulated second; metadata, attachment and digest."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+import yaml
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from google.protobuf import descriptor_pool, message_factory
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from common.events import Event
+from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS
+from logs.mcap_sink import McapSink
+from logs.reader import open_log
+from logs.sink import SINKS, RunInfo
+from logs.topics import POSES, SCENE, TF
+from missions.runner import mission_yaml
+
+
+def _plain(path):
+    """Every message of the file as (schema, channel, message), read with mcap's plain reader."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        return list(reader.iter_messages(log_time_order=False)), reader.get_summary(), \
+            {m.name: m.metadata for m in reader.iter_metadata()}, list(reader.iter_attachments())
+
+
+def _classes(schema):
+    pool = descriptor_pool.DescriptorPool()
+    files = {fd.name: fd for fd in FileDescriptorSet.FromString(schema.data).file}
+    added = set()
+
+    def add(name):
+        if name in added:
+            return
+        for dep in files[name].dependency:
+            add(dep)
+        pool.Add(files[name])
+        added.add(name)
+
+    for name in files:
+        add(name)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+def test_the_mcap_sink_is_registered():
+    assert isinstance(SINKS["mcap"]("x.mcap"), McapSink)
+
+
+def test_every_value_and_event_reads_back_with_the_files_own_schemas(small_run):
+    """Independent of the writer: each stream message decoded with a class built from the
+    FileDescriptorSet stored in the file, events with plain JSON, mission events and poses with
+    Foxglove's published definitions."""
+    messages, summary, _, _ = _plain(small_run.path)
+    classes = {}
+    got_values, got_events, tf, scenes = [], [], [], []
+    for schema, channel, message in messages:
+        topic = channel.topic
+        if topic in (TF,):
+            assert schema.name == "foxglove.FrameTransforms"
+            tf.append((message.log_time, FrameTransforms.FromString(message.data)))
+        elif topic == SCENE:
+            assert schema.name == "foxglove.SceneUpdate"
+            scenes.append(SceneUpdate.FromString(message.data))
+        elif topic == MISSION_EVENTS:
+            assert schema.name == "foxglove.Log"
+            log = Log.FromString(message.data)
+            kind, _, data = log.message.partition(" ")
+            assert log.timestamp.ToNanoseconds() == message.log_time
+            got_events.append((topic, message.log_time, kind, log.name, json.loads(data)))
+        elif topic in EVENT_TOPICS:
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            required = json.loads(schema.data)["required"]
+            event = json.loads(message.data)
+            assert set(required) <= set(event)
+            got_events.append((topic, event["t_ns"], event["kind"], event["source"], event["data"]))
+        else:
+            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
+            cls = classes.get(schema.id) or classes.setdefault(schema.id, _classes(schema))
+            msg = cls.FromString(message.data)
+            channels = json.loads(channel.metadata["channels"])
+            got_values.append((topic, message.log_time, [getattr(msg, c) for c in channels]))
+        assert message.log_time == message.publish_time
+    rec = small_run.recording
+    want_values = [(t, ns, v.reshape(-1).tolist()) for t, ns, v in rec.values if t != POSES]
+    assert got_values == want_values
+    want_events = [(e.topic, e.t_ns, e.kind, e.source, e.as_dict()["data"]) for e in rec.events]
+    assert got_events == want_events
+    assert any(e[0] == FAULT_EVENTS and e[2] == "fault_start" for e in got_events)
+    # poses: one FrameTransforms per sample, the scene once, with the cell's bodies
+    poses = [(ns, v) for t, ns, v in rec.values if t == POSES]
+    assert len(tf) == len(poses) > 2
+    for (ns, msg), (want_ns, value) in zip(tf, poses):
+        assert ns == want_ns
+        assert [[t.translation.x, t.translation.y, t.translation.z, t.rotation.x, t.rotation.y, t.rotation.z,
+                 t.rotation.w] for t in msg.transforms] == value.tolist()
+    assert len(scenes) == 1
+    ids = {e.id for e in scenes[0].entities}
+    assert {"table", "parts/block1", "walls/0", "agv", "arm", "arm/panda_hand", "agv/desired_path"} <= ids
+    frames = {t.child_frame_id for t in tf[0][1].transforms}
+    assert all(e.frame_id in frames | {"world"} for e in scenes[0].entities)
+
+
+def test_stream_channels_carry_the_catalogue(small_run):
+    _, summary, _, _ = _plain(small_run.path)
+    by_topic = {c.topic: c for c in summary.channels.values()}
+    ir = by_topic[IR.topic("observed")].metadata
+    assert ir["unit"] == IR.unit and json.loads(ir["channels"]) == list(IR.channels)
+    assert json.loads(ir["shape"]) == [8] and ir["stage"] == "observed" and ir["stream"] == IR.name
+    expected = {s.topic(stage) for s in CATALOGUE.values() for stage in s.stages}
+    assert expected <= set(by_topic)
+
+
+def test_metadata_attachment_and_digest(small_run):
+    _, summary, metadata, attachments = _plain(small_run.path)
+    run, result = metadata["run"], metadata["result"]
+    assert run["mission"] == "small" and run["seed"] == "5"
+    assert json.loads(run["versions"])["mcap"] != "not installed"
+    assert result["digest"] == small_run.summary.digest
+    assert result["status"] == small_run.summary.status
+    assert int(result["records"]) == small_run.summary.records
+    (mission,) = [a for a in attachments if a.name == "mission.yaml"]
+    assert mission.data.decode() == mission_yaml(small_run.mission)
+    assert yaml.safe_load(mission.data)["seed"] == 5
+
+
+def test_chunks_cover_at_most_one_simulated_second(small_run):
+    _, summary, _, _ = _plain(small_run.path)
+    chunks = summary.chunk_indexes
+    assert len(chunks) >= 3, "2.5 s of simulated time make at least three chunks"
+    for c in chunks:
+        assert c.compression == "zstd"
+        assert c.message_start_time // 10**9 == c.message_end_time // 10**9, "a chunk stays inside one second"
+
+
+def test_the_fast_message_path_writes_what_mcaps_writer_writes(tmp_path):
+    paths = []
+    for fast in (True, False):
+        rng = np.random.default_rng(0)
+        sink = McapSink(tmp_path / f"{fast}.mcap", fast=fast)
+        sink.open(RunInfo("m", 1, 1000, "name: m\n", {"x": "1"}))
+        for i in range(3000):
+            t = i * 7_000_000
+            sink.write(IR.topic(("true", "observed", "masked")[i % 3]), t, rng.normal(size=8))
+            if i % 500 == 0:
+                sink.event(Event(FAULT_EVENTS, t, "fault_start", "f", {"i": i}))
+        sink.close("completed")
+        paths.append(sink.path)
+    assert sink._fast is None
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_a_closed_log_reads_back_through_the_reader(small_run):
+    log = open_log(small_run.path)
+    info = log.info()
+    assert info.metadata["result"]["status"] == small_run.summary.status
+    t, values = log.stream(IR.topic("observed"))
+    want = [(ns, v) for topic, ns, v in small_run.recording.values if topic == IR.topic("observed")]
+    assert t.tolist() == [ns for ns, _ in want]
+    assert np.array_equal(values, np.array([v for _, v in want]))
+    flags_t, flags = log.stream(IR.topic("flags"))
+    assert flags.dtype == bool and flags.shape == (len(t), 8)
+    assert log.scene()["frames"][0] and len(log.poses()[1]) == len(log.scene()["frames"])
+
+
+def test_unknown_topic_is_refused(tmp_path):
+    sink = McapSink(tmp_path / "x.mcap")
+    sink.open(RunInfo("m", 1, 1000))
+    with pytest.raises(ValueError, match="no log topic"):
+        sink.write("agv/lidar/true", 0, np.zeros(3))
+    with pytest.raises(ValueError, match="before the scene"):
+        sink.write(POSES, 0, np.zeros((1, 7)))
+    sink.close("error")
+    assert open_log(tmp_path / "x.mcap").info().metadata["result"]["status"] == "error"
