@@ -21,6 +21,7 @@ from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
 from missions.cli_logs import logs_app, with_log
+from missions.cli_missions import missions_app
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
@@ -45,6 +46,7 @@ def _root() -> None:
 
 app.add_typer(dataset_app, name="dataset")
 app.add_typer(logs_app, name="logs")
+app.add_typer(missions_app, name="missions")
 
 
 def main() -> None:

@@ -1,0 +1,37 @@
+"""celltwin missions list / show: the bundled library, and a mission with its defaults filled in."""
+
+import subprocess
+import sys
+
+import yaml
+
+from missions.files import bundled
+from missions.runner import load_mission
+from missions.schema import Mission
+
+CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
+
+
+def _cli(*args):
+    return subprocess.run([*CELLTWIN, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_list_and_show():
+    out = _cli("missions", "list")
+    assert out.returncode == 0, out.stderr
+    names = {line.split()[0] for line in out.stdout.splitlines()}
+    assert {"default", "m_shaped", "labyrinth", "waypoints"} <= names
+    assert "AGV on the M-shaped increment sequence" in out.stdout
+    out = _cli("missions", "show", "m_shaped")
+    assert out.returncode == 0, out.stderr
+    shown = yaml.safe_load(out.stdout)
+    assert Mission.model_validate(shown) == load_mission(bundled("m_shaped"))
+    # the defaults are spelled out: what the file leaves out is there
+    assert shown["world"]["physics"]["rate_hz"] == 240 and "solver_iterations" in shown["world"]["physics"]
+    assert shown["agv"]["ir"]["period_ms"] and shown["arm"] is None and shown["log"] == {"sink": "none", "path": None}
+
+
+def test_show_unknown_mission_is_one_line_exit_2():
+    out = _cli("missions", "show", "zigzag")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip().startswith("error: no bundled mission 'zigzag'; bundled missions: ")
