@@ -35,8 +35,8 @@ when it is built (one per episode), draws from its generator:
   follow Tx = -7 - 3.2 Fy, a lever of 0.32 m);
 - a vibration level, uniform in ``vibration_scale``: at every reading the moving arm's
   structure-borne vibration adds white force noise of ``vibration_counts`` (Fx Fy Fz) times that
-  level, the lateral part acting ``vibration_lever_m`` below the sensor (within a real window
-  Tx follows -1.35 Fy, correlation -0.85, and Ty follows +Fx), the axial part alone.
+  level, the lateral part acting ``vibration_levers_m`` below the sensor (within a real window
+  Tx follows -1.35 Fy, correlation -0.85, and Ty follows +Fx, 0.68), the axial part alone.
 
 The default :class:`FTSensorConfig` has none of it (fixed offsets, small white noise): the
 calibrated model is :data:`LP1_SENSOR`, which the LP1 generator uses.
@@ -100,8 +100,8 @@ class FTSensorConfig(Strict):
     """How far below the sensor the cable pulls (m): its torque is the pull times this."""
     vibration_counts: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Standard deviation of the white vibration force, Fx Fy Fz (counts), at level 1."""
-    vibration_lever_m: float = Field(0.0, ge=0)
-    """How far below the sensor the lateral vibration force acts (m)."""
+    vibration_levers_m: tuple[float, float] = (0.0, 0.0)
+    """How far below the sensor the lateral vibration forces act (m): Fx's (read as Ty), Fy's (as Tx)."""
     vibration_scale: tuple[float, float] = (1.0, 1.0)
     """Range of the per-episode vibration level (uniform)."""
 
@@ -122,9 +122,9 @@ LP1_SENSOR = FTSensorConfig(
     cable_counts=(0.0, 0.0),
     cable_spread_counts=(0.2, 0.85),
     cable_lever_m=0.32,
-    noise_std_counts=(0.2, 0.2, 0.5, 0.3, 0.3, 0.4),
+    noise_std_counts=(0.2, 0.2, 0.5, 0.8, 0.6, 0.4),
     vibration_counts=(0.95, 1.7, 4.6),
-    vibration_lever_m=0.135,
+    vibration_levers_m=(0.2, 0.15),
     vibration_scale=(0.15, 1.35),
 )
 """The wrist sensor calibrated to the real LP1 normal windows (21 windows of the approach): per
@@ -168,14 +168,14 @@ class WristFTSensor:
         self._per_count = 1.0 / c.resolution
         self._bias = self._episode_bias(c, rng)
         self._noise = np.array(c.noise_std_counts)
-        lateral = c.lever_counts(c.vibration_lever_m)
+        lever_x, lever_y = (c.lever_counts(v) for v in c.vibration_levers_m)
         level = rng.uniform(*c.vibration_scale) if c.vibration_scale[0] != c.vibration_scale[1] else c.vibration_scale[0]
         vx, vy, vz = (level * v for v in c.vibration_counts)
         self.vibration_level = float(level)
         """This episode's vibration level (drawn when the sensor was built)."""
         self._vibration = np.array([
-            [vx, 0.0, 0.0, 0.0, lateral * vx, 0.0],
-            [0.0, vy, 0.0, -lateral * vy, 0.0, 0.0],
+            [vx, 0.0, 0.0, 0.0, lever_x * vx, 0.0],
+            [0.0, vy, 0.0, -lever_y * vy, 0.0, 0.0],
             [0.0, 0.0, vz, 0.0, 0.0, 0.0],
         ])
         """(3, 6): unit white vibration forces (Fx Fy Fz) -> counts on every channel."""

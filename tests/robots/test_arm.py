@@ -226,3 +226,76 @@ def test_fingertip_pads_reach_past_the_fingers():
     assert geometry == {pybullet.GEOM_MESH, pybullet.GEOM_SPHERE}, "a mesh and a sphere on each finger"
     stiffness = dynamics[9]  # getDynamicsInfo: contact stiffness
     assert stiffness == pytest.approx(30000.0), "without pad_stiffness the model's own contact stays"
+
+
+# --- coupled fingers, smooth commands, reset -------------------------------------------------
+
+
+def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True):
+    """One grasp on block1 at 1 kHz through the Twin, aimed ``offset`` m beside it along the
+    fingers' closing direction. Returns per step (phase, Fz N, block xyz, finger positions)."""
+    from cell.probes import Probe
+    from cell.twin import Twin
+    from cell.units import ArmUnit
+
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=1000)), seed=0) as world:
+        x, y, z = world.layout.stations["s1"]
+        target = GraspTarget("block1", (x, y + offset, z + BLOCK), BLOCK)
+        config = ArmConfig(visuals=False, finger_mimic=mimic, ft={"period_ms": 21.0})
+        unit = ArmUnit(world, config, lambda arm: GraspApproach(arm, [target], GraspConfig(release_time_s=0.1)))
+        c, arm, block = world.client, unit.arm, world.layout.parts["block1"]
+        probe = Probe(lambda twin: (
+            unit.skill.phase, unit.wrench.wrench()[2], c.getBasePositionAndOrientation(block)[0],
+            [c.getJointState(arm.body, j)[0] for j in arm.finger_joints], arm.state().tool_xyz,
+        ))
+        hooks = (arm.interpolator(), probe) if interpolate else (probe,)
+        Twin(world, (unit,), hooks=hooks).run(20_000, until=lambda twin: unit.skill.phase == "release")
+    return probe.values, (x, y, z)
+
+
+def test_coupled_fingers_hold_a_part_centred():
+    """Aimed 6 mm beside the block, the closing fingers stay mirror images of each other and
+    centre the block between them; the grasp does not lift it."""
+    values, (x, y, z) = _twin_grasp(0.006)
+    phase, _, block, fingers, tool = values[-2]  # the last step of the grasp
+    assert phase == "grasp"
+    assert abs(fingers[0] - fingers[1]) < 2e-4, f"fingers at {fingers} m"
+    assert abs(block[1] - tool[1]) < 1.5e-3, f"block at y {block[1]:.4f}, between the fingers at {tool[1]:.4f}"
+    rest = values[0][2][2]
+    lift = max(v[2][2] for v in values) - rest
+    assert lift < 2e-4, f"the grasp lifts the block by {lift * 1e3:.2f} mm"
+
+
+def test_independent_fingers_are_not_centred():
+    """The older model, two motors: the block is not centred (what the coupling fixes)."""
+    values, _ = _twin_grasp(0.006, mimic=False)
+    _, _, block, fingers, tool = values[-2]
+    assert abs(fingers[0] - fingers[1]) > 1e-3 or abs(block[1] - tool[1]) > 1.5e-3
+
+
+def test_interpolated_targets_remove_the_control_rate_sawtooth():
+    """Held for a 50 ms period, each new target jolts the wrist force (1.5 N per update at 1 kHz);
+    moved along at every step, the cruise of the approach is smooth."""
+    def jumps(interpolate):
+        values, _ = _twin_grasp(0.0, interpolate=interpolate)
+        fz = np.array([v[1] for v in values if v[0] == "approach"])
+        cruise = fz[200:-400]  # past the start of the move and before its end
+        return np.abs(np.diff(cruise)).max()
+
+    held, smooth = jumps(False), jumps(True)
+    assert held > 1.0, f"without interpolation the largest step change is {held:.2f} N"
+    assert smooth < 0.3, f"with interpolation the largest step change is {smooth:.2f} N"
+
+
+def test_reset_pose_puts_the_tool_there_at_rest():
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=1000)), seed=0) as world:
+        arm = Arm(world.client, ArmConfig(visuals=False), dt_ns=world.dt_ns)
+        goal, quat = np.array([0.55, -0.15, 0.5]), down_orientation(world.client, 0.0)
+        arm.reset_pose(goal, quat, 0.06)
+        for _ in range(200):
+            world.step()
+        state = arm.state()
+        with pytest.raises(ValueError, match="reset_pose"):
+            arm.reset_pose(np.array([3.0, 0.0, 0.5]), quat, 0.06)
+    assert np.linalg.norm(state.tool_xyz - goal) < 2e-3, "the servo holds the pose it was put in"
+    assert state.opening == pytest.approx(0.06, abs=1e-3)

@@ -171,3 +171,44 @@ def test_press_agrees_across_timesteps(curves):
     worst = np.abs(fa - fb).max()
     assert worst <= 0.1 * fb.max(), f"240 Hz and 1 kHz differ by up to {worst:.2f} N (peak {fb.max():.1f} N)"
     assert np.abs(np.diff(b["force"])).max() <= 1.5
+
+
+# --- the LP1-calibrated model: per-episode variation ----------------------------------------
+
+
+def _lp1_windows(episodes: int = 60) -> np.ndarray:
+    """(episodes, 15, 6) readings of a tool hanging still, one LP1_SENSOR per episode (its own
+    generator, as each episode's world gives it)."""
+    from robots.ft_sensor import LP1_SENSOR
+
+    with _world(1000) as world:
+        arm = Arm(world.client, dt_ns=world.dt_ns)
+        world.client.enableJointForceTorqueSensor(arm.body, arm.sensor_joint, True)
+        _settle(world, 0.3)
+        out = []
+        for episode in range(episodes):
+            sensor = WristFTSensor(world.client, arm.body, arm.sensor_joint, LP1_SENSOR, np.random.default_rng(episode))
+            out.append([sensor.sample(world.t_ns) for _ in range(15)])
+    return np.array(out)
+
+
+def test_lp1_sensor_windows_differ_like_the_real_normal_ones():
+    """Real LP1 normal windows: the window means spread by (0.4, 0.9, 2.0, 3.3, 1.6, 0.3) counts,
+    the samples within a window by about (0.9, 1.5, 4.3, 2.6, 1.9, 0.5), Fy and Tx follow each
+    other with a negative slope (a load held off-axis), within windows and across them."""
+    w = _lp1_windows()
+    across = w.mean(axis=1).std(axis=0)
+    within = np.median(w.std(axis=1), axis=0)
+    np.testing.assert_allclose(across, [0.4, 0.9, 2.0, 3.3, 1.6, 0.3], rtol=0.45, atol=0.25)
+    np.testing.assert_allclose(within, [0.9, 1.5, 4.3, 2.6, 1.9, 0.5], rtol=0.35, atol=0.25)
+    residual = (w - w.mean(axis=1, keepdims=True)).reshape(-1, 6)
+    assert np.corrcoef(residual[:, 1], residual[:, 3])[0, 1] < -0.6, "Fy-Tx coupling within a window"
+    means = w.mean(axis=1)
+    assert np.corrcoef(means[:, 1], means[:, 3])[0, 1] < -0.6, "Fy-Tx coupling across windows"
+    assert 57 <= np.median(means[:, 2]) <= 63, "Fz rests at the tool's weight"
+
+
+def test_lp1_sensor_same_generator_same_readings():
+    a, b = _lp1_windows(3), _lp1_windows(3)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[0], a[1]), "each episode draws its own offsets"
