@@ -264,7 +264,7 @@ class FrontCollision(GraspScenario):
     """
 
     ranges = {
-        "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.012, 0.025), "dx": (-0.006, 0.006),
+        "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.02, 0.035), "dx": (-0.006, 0.006),
         "dz": (-0.008, 0.008), "stiffness": (120.0, 500.0), "damping": (5.0, 40.0), "friction": (0.3, 0.9),
     }
     choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}

@@ -50,6 +50,7 @@ __all__ = [
     "parse_mix",
     "plan_tasks",
     "replay",
+    "run_episode",
     "run_instance",
     "write_dataset",
 ]
@@ -169,16 +170,17 @@ def run_instance(task: Task) -> Instance:
     for attempt in range(ATTEMPTS):
         params = kind.draw(rng)
         world_seed = int(rng.integers(2**31))
-        instance = _episode(task, kind, params, world_seed)
+        instance = run_episode(task.scenario, params, world_seed)
         if instance.detected == (task.scenario != "normal"):
             instance.params["attempt"] = float(attempt)
             return instance
     raise RuntimeError(f"instance {task.index} ({task.scenario}): no draw in {ATTEMPTS} gave the staged outcome")
 
 
-def _episode(task: Task, kind, params: dict[str, float], world_seed: int) -> Instance:
-    """One episode of scenario ``kind`` with ``params`` in a world seeded ``world_seed``."""
-    staged = kind(params)
+def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instance:
+    """One episode of scenario ``name`` with ``params`` in a world seeded ``world_seed`` (the
+    whole of an instance but the draws; ``detected`` says whether the rule fired)."""
+    staged = scenario(name)(params)
     with World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ, solver_iterations=SOLVER_ITERATIONS)), seed=world_seed) as world:
         client = world.client
         part = world.layout.parts["block1"]
@@ -205,8 +207,8 @@ def _episode(task: Task, kind, params: dict[str, float], world_seed: int) -> Ins
         approach = holder["skill"]
         window = approach.window()
     if window is None:
-        raise RuntimeError(f"instance {task.index} ({task.scenario}): the episode gave no window in {MAX_EPISODE_S} s")
-    return Instance(window.astype(np.int64), staged.label, task.scenario, params, approach.detected_at is not None, ticks)
+        raise RuntimeError(f"scenario {name}: the episode gave no window in {MAX_EPISODE_S} s")
+    return Instance(window.astype(np.int64), staged.label, name, dict(params), approach.detected_at is not None, ticks)
 
 
 def replay(seed: int, index: int, instances: int, mix: Mapping[str, int] | None = None) -> Instance:

@@ -231,7 +231,7 @@ def test_fingertip_pads_reach_past_the_fingers():
 # --- coupled fingers, smooth commands, reset -------------------------------------------------
 
 
-def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True):
+def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True, until: str = "release"):
     """One grasp on block1 at 1 kHz through the Twin, aimed ``offset`` m beside it along the
     fingers' closing direction. Returns per step (phase, Fz N, block xyz, finger positions)."""
     from cell.probes import Probe
@@ -249,7 +249,7 @@ def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True):
             [c.getJointState(arm.body, j)[0] for j in arm.finger_joints], arm.state().tool_xyz,
         ))
         hooks = (arm.interpolator(), probe) if interpolate else (probe,)
-        Twin(world, (unit,), hooks=hooks).run(20_000, until=lambda twin: unit.skill.phase == "release")
+        Twin(world, (unit,), hooks=hooks).run(20_000, until=lambda twin: unit.skill.phase == until)
     return probe.values, (x, y, z)
 
 
@@ -277,7 +277,7 @@ def test_interpolated_targets_remove_the_control_rate_sawtooth():
     """Held for a 50 ms period, each new target jolts the wrist force (1.5 N per update at 1 kHz);
     moved along at every step, the cruise of the approach is smooth."""
     def jumps(interpolate):
-        values, _ = _twin_grasp(0.0, interpolate=interpolate)
+        values, _ = _twin_grasp(0.0, interpolate=interpolate, until="grasp")
         fz = np.array([v[1] for v in values if v[0] == "approach"])
         cruise = fz[200:-400]  # past the start of the move and before its end
         return np.abs(np.diff(cruise)).max()

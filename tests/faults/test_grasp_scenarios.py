@@ -1,0 +1,117 @@
+"""Grasp failures staged in the physics: the registry, seeded parameters, the window anchor of the
+failure-detection rule, and each scenario's physical signature in the wrist readings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.config import PhysicsConfig, WorldConfig
+from cell.world import World
+from faults.grasp import LP1_LABELS, SCENARIOS, GraspScenario, UnknownScenario, register_scenario, scenario
+from missions.datasets_lp1 import run_episode
+from robots.arm import Arm, ArmConfig
+from robots.grasp import DetectorConfig, MonitoredApproach
+
+REST = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
+"""The real LP1 rest reading (counts)."""
+
+
+def test_registry_names_and_errors():
+    assert set(SCENARIOS) == {"normal", "collision", "front_collision", "obstruction"}
+    assert set(LP1_LABELS.values()) == {"normal", "collision", "fr_collision", "obstruction"}
+    with pytest.raises(UnknownScenario, match="unknown grasp scenario 'colision'; known: normal"):
+        scenario("colision")
+    with pytest.raises(ValueError, match="registered twice"):
+        register_scenario("normal")(type("Again", (GraspScenario,), {}))
+    with pytest.raises(ValueError, match="missing parameters"):
+        scenario("obstruction")({"speed": 0.05})
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_parameters_are_seeded_draws_within_their_ranges(name):
+    kind = scenario(name)
+    a, b = kind.draw(np.random.default_rng(3)), kind.draw(np.random.default_rng(3))
+    assert a == b
+    assert a != kind.draw(np.random.default_rng(4))
+    for key, (low, high) in kind.ranges.items():
+        assert low <= a[key] <= high, key
+    for key, (values, _) in kind.choices.items():
+        assert a[key] in values, key
+
+
+def test_window_anchor():
+    """The window starts at the first reading whose force (or torque) deviates from the mean of
+    the first three by more than the threshold; a normal window is the last 15 before the
+    motion ends."""
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=1000)), seed=0) as world:
+        arm = Arm(world.client, ArmConfig(visuals=False), dt_ns=world.dt_ns)
+        skill = MonitoredApproach(arm, (0.55, -0.15, 0.43), 0.05, 0.08, DetectorConfig(force_counts=30.0))
+        skill.plan(0)
+        base = np.array([-1.0, -1.0, 60.0, -7.0, -3.0, 0.0])
+        for k in range(6):
+            skill.observe("arm/wrench", (k + 1) * 21_000_000, base + [0, 0, -29.0 * (k == 5), 0, 0, 0])
+        assert skill.detected_at is None, "29 counts is below the 30-count threshold"
+        skill.observe("arm/wrench", 7 * 21_000_000, base + [0, 0, -31.0, 0, 0, 0])
+        assert skill.detected_at == 6
+        for k in range(13):
+            skill.observe("arm/wrench", (8 + k) * 21_000_000, base + [0, 0, -40.0 - k, 0, 0, 0])
+        assert not skill.done and skill.window() is None
+        skill.observe("arm/wrench", 22 * 21_000_000, base)
+        assert skill.done
+        window = skill.window()
+        assert window.shape == (15, 6) and window[0, 2] == base[2] - 31 and window[1, 2] == base[2] - 40
+
+        normal = MonitoredApproach(arm, (0.55, -0.15, 0.43), 0.05, 0.08)
+        normal.plan(0)
+        motion_ns = normal.path._motion_ns
+        t, k = 0, 0
+        while t < motion_ns + 100_000_000:
+            t += 21_000_000
+            normal.observe("arm/wrench", t, base + [0, 0, k % 7, 0, 0, 0])
+            k += 1
+        assert normal.detected_at is None and normal.done
+        last_before_end = motion_ns // 21_000_000 - 1  # the last reading while the tool still moved
+        expected = base[2] + np.arange(last_before_end - 14, last_before_end + 1) % 7
+        np.testing.assert_array_equal(normal.window()[:, 2], expected)
+
+
+def _episode(name: str, seed: int, **fixed) -> np.ndarray:
+    params = {**scenario(name).draw(np.random.default_rng(seed)), **fixed}
+    instance = run_episode(name, params, world_seed=seed)
+    assert instance.detected == (name != "normal"), f"{name}: detection {instance.detected}"
+    return instance.window.astype(float) - REST
+
+
+def test_normal_approach_stays_at_rest():
+    dev = _episode("normal", 1)
+    assert np.linalg.norm(dev[:, :3], axis=1).max() < 25
+
+
+def test_obstruction_is_a_large_sustained_push_deepening_over_the_window():
+    dev = _episode("obstruction", 2, gives_way=0.0)
+    fz = dev[:, 2]
+    assert fz.min() < -400, f"deepest Fz {fz.min():.0f} counts below rest"
+    assert fz[-1] < fz[0] - 300, "deepens over the window"
+    assert np.all(fz[5:] < -100), "sustained"
+    assert np.abs(fz).max() > np.abs(dev[:, :2]).max(), "mostly axial"
+
+
+def test_collision_is_a_short_lateral_transient_with_a_long_lever():
+    dev = _episode("collision", 3, heading=0.1, height=0.005, side=1.0, hit_speed=0.6, mass=0.5)
+    f, t = np.linalg.norm(dev[:, :3], axis=1), np.linalg.norm(dev[:, 3:], axis=1)
+    peak = int(f.argmax())
+    assert peak <= 2, f"peak at sample {peak}"
+    assert f[-5:].max() < 25, "back to rest by the end of the window"
+    assert np.abs(dev[peak, :2]).max() > abs(dev[peak, 2]), "lateral"
+    assert t.max() / f.max() > 1.0, f"|T|/|F| = {t.max() / f.max():.2f}"
+
+
+def test_front_collision_is_an_axial_ramp_peaking_late():
+    dev = _episode("front_collision", 4, side=-1.0)
+    f = np.linalg.norm(dev[:, :3], axis=1)
+    assert int(f.argmax()) >= 12, f"peak at sample {int(f.argmax())}"
+    fz = dev[:, 2]
+    assert fz[-1] < fz[0] - 40, "the push grows"
+    assert np.all(np.diff(fz[::3]) < 5), "ramps down steadily"
+    assert abs(fz[-1]) > np.abs(dev[-1, :2]).max(), "axial"
