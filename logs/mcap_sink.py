@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+from itertools import chain
 from pathlib import Path
 from typing import BinaryIO
 
@@ -23,6 +24,7 @@ import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
@@ -133,6 +135,8 @@ class McapSink:
                 "records": str(self.digest.records),
                 "messages": str(self.messages),
             })
+            if self._fast is not None:
+                self._fast.sync()
             writer.finish()
         finally:
             self._file.close()
@@ -177,16 +181,20 @@ class McapSink:
 
     def _add(self, cid: int, t_ns: int, data: bytes) -> None:
         if t_ns >= self._flush_at:
-            self._writer.flush()  # the chunk of the last simulated second, out to the OS
+            self._flush()  # the chunk of the last simulated second, out to the OS
             self._flush_at = (t_ns // self.chunk_ns + 1) * self.chunk_ns
         fast = self._fast
         if fast is not None:
-            fast.add(cid, t_ns, data)
-            if fast.size() > self.chunk_bytes:
-                self._writer.flush()
+            if fast.add(cid, t_ns, data) > self.chunk_bytes:
+                self._flush()
         else:
             self._writer.add_message(cid, t_ns, data, t_ns)
         self.messages += 1
+
+    def _flush(self) -> None:
+        if self._fast is not None:
+            self._fast.sync()
+        self._writer.flush()
 
     def _channel(self, topic: str) -> int:
         cid = self._channels.get(topic)
@@ -207,18 +215,35 @@ class McapSink:
         self._add(self._channel(SCENE), event.t_ns, scene_update(event.t_ns, data).SerializeToString())
 
 
+class _PackedIndex(MessageIndex):
+    """A chunk's message index for one channel, written with one ``struct`` call for all its
+    entries instead of two per entry (the same bytes as :class:`mcap.records.MessageIndex`)."""
+
+    def write(self, stream) -> None:
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(n * 16)
+        stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
 class _FastMessages:
-    """``Writer.add_message`` for the hot path: the same message record, chunk index entry and
-    statistics, without a ``Message`` object and five ``struct`` calls per message (about a
-    third of the cost). It works on the writer's chunk builder and statistics, which mcap keeps
-    private, so it checks for them and the sink falls back to ``add_message`` if a version of
-    mcap lays them out otherwise; a test checks that both give the same bytes."""
+    """``Writer.add_message`` for the hot path: the same message record and chunk index entry,
+    without a ``Message`` object and five ``struct`` calls per message, with the writer's
+    statistics and chunk bounds brought up to date in one go (:meth:`sync`) before the writer
+    cuts a chunk or finishes. It works on the writer's chunk builder and statistics, which mcap
+    keeps private, so it checks for them and the sink falls back to ``add_message`` if a version
+    of mcap lays them out otherwise; a test checks that both give the same bytes."""
 
     def __init__(self, writer: Writer) -> None:
         self._stats = writer._Writer__statistics
         self._chunk = writer._Writer__chunk_builder
-        self._counts = self._stats.channel_message_counts
+        self._indices = self._chunk.message_indices
         self._head = struct.Struct("<BQHIQQ").pack
+        self._pending: dict[int, int] = {}
+        self._n = 0
+        self._t0 = self._t1 = 0
 
     @staticmethod
     def available(writer: Writer) -> bool:
@@ -226,31 +251,52 @@ class _FastMessages:
         stats = getattr(writer, "_Writer__statistics", None)
         return (chunk is not None and stats is not None and isinstance(getattr(chunk, "message_indices", None), dict)
                 and hasattr(getattr(chunk, "record_writer", None), "_buffer") and hasattr(chunk, "num_messages")
-                and hasattr(stats, "channel_message_counts"))
+                and hasattr(stats, "channel_message_counts") and hasattr(stats, "message_count"))
 
-    def add(self, cid: int, t_ns: int, data: bytes) -> None:
-        stats, chunk = self._stats, self._chunk
-        if stats.message_count == 0 or t_ns < stats.message_start_time:
-            stats.message_start_time = t_ns
-        if t_ns > stats.message_end_time:
-            stats.message_end_time = t_ns
-        stats.message_count += 1
-        self._counts[cid] += 1
-        if chunk.num_messages == 0 or t_ns < chunk.message_start_time:
-            chunk.message_start_time = t_ns
-        if t_ns > chunk.message_end_time:
-            chunk.message_end_time = t_ns
-        buf = chunk.record_writer._buffer
-        index = chunk.message_indices.get(cid)
+    def add(self, cid: int, t_ns: int, data: bytes) -> int:
+        """Add one message to the open chunk; returns the chunk's size so far (bytes)."""
+        buf = self._chunk.record_writer._buffer
+        offset = buf.tell()
+        index = self._indices.get(cid)
         if index is None:
-            index = chunk.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
-        index.records.append((t_ns, buf.tell()))
-        chunk.num_messages += 1
+            index = self._indices[cid] = _PackedIndex(channel_id=cid, records=[])
+        index.records.append((t_ns, offset))
         buf.write(self._head(0x05, 22 + len(data), cid, 0, t_ns, t_ns))
         buf.write(data)
+        pending = self._pending
+        pending[cid] = pending.get(cid, 0) + 1
+        if self._n == 0:
+            self._t0 = self._t1 = t_ns
+        elif t_ns > self._t1:
+            self._t1 = t_ns
+        elif t_ns < self._t0:
+            self._t0 = t_ns
+        self._n += 1
+        return offset
 
-    def size(self) -> int:
-        return self._chunk.record_writer._buffer.tell()
+    def sync(self) -> None:
+        """Bring the chunk builder's and the writer's counts and time bounds up to date."""
+        n = self._n
+        if not n:
+            return
+        chunk, stats = self._chunk, self._stats
+        if chunk.num_messages == 0:
+            chunk.message_start_time, chunk.message_end_time = self._t0, self._t1
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, self._t0)
+            chunk.message_end_time = max(chunk.message_end_time, self._t1)
+        chunk.num_messages += n
+        if stats.message_count == 0:
+            stats.message_start_time = self._t0
+        else:
+            stats.message_start_time = min(stats.message_start_time, self._t0)
+        stats.message_end_time = max(stats.message_end_time, self._t1)
+        stats.message_count += n
+        counts = stats.channel_message_counts
+        for cid, k in self._pending.items():
+            counts[cid] += k
+        self._pending.clear()
+        self._n = 0
 
 
 def scene_update(t_ns: int, data: dict) -> SceneUpdate:
