@@ -205,7 +205,6 @@ class _Active:
         self.occurrences = 0
         self.failed = 0
         """Values failed in the occurrence under way."""
-        self.failed_total = 0
 
     def targets(self) -> np.ndarray:
         t = self.spec.targets
@@ -270,7 +269,8 @@ class FaultLayer:
             failed, kind = np.zeros(s.size, dtype=bool), np.zeros(s.size, dtype=np.int8)
             failed.flags.writeable = kind.flags.writeable = False
             self._healthy[name] = (failed, kind)
-        self._truth: dict[str, tuple[np.ndarray, np.ndarray]] = dict(self._healthy)
+        self._hits: dict[str, list[tuple[np.ndarray, int]]] = {}
+        """Per stream, the elements each fault failed in the last value, and its kind index."""
 
     def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
         """The observed ``value`` of ``stream`` at ``t_ns`` and the events this call caused."""
@@ -279,8 +279,7 @@ class FaultLayer:
             return value, ()
         history = self._history.get(stream)
         out: np.ndarray | None = None
-        failed_mask: np.ndarray | None = None
-        kind: np.ndarray | None = None
+        hits: list[tuple[np.ndarray, int]] = []
         events: list[Event] = []
         for f in targeting:
             if f.active and f.end_ns is not None and t_ns >= f.end_ns:
@@ -294,32 +293,40 @@ class FaultLayer:
                     "occurrence": f.occurrences, "indices": f.index.tolist(), "params": f.params,
                 }))
             if out is None:
-                out = np.array(value, dtype=float, copy=True)
-                failed_mask = np.zeros(out.shape, dtype=bool)
-                kind = np.zeros(out.shape, dtype=np.int8)
+                out = value.astype(float)  # a copy
             index = f.index
-            observed, failed = f.model.corrupt(out[index], t_ns, f.rng)
-            out[index] = observed
-            hit = index[failed]
-            failed_mask[hit] = True
-            kind[hit] = f.code
-            n = len(hit)
-            f.failed += n
-            f.failed_total += n
+            if len(index) == len(out):  # every element: the model may work on the layer's own copy
+                observed, failed = f.model.corrupt(out, t_ns, f.rng)
+                out = observed
+            else:
+                observed, failed = f.model.corrupt(out[index], t_ns, f.rng)
+                out[index] = observed
+            if failed is getattr(f.model, "every", None):
+                hits.append((index, f.code))
+                f.failed += len(index)
+            else:
+                hit = index[failed]
+                hits.append((hit, f.code))
+                f.failed += len(hit)
         if history is not None:
-            history.append(np.array(value, dtype=float, copy=True))
-        if out is None:
-            self._truth[stream] = self._healthy[stream]
-            return value, events
-        self._truth[stream] = (failed_mask, kind)
-        return out, events
+            history.append(value.astype(float))
+        self._hits[stream] = hits
+        return (value if out is None else out), events
 
     def last_truth(self, stream: str) -> tuple[np.ndarray, np.ndarray]:
         """Ground truth of the last value of ``stream`` through :meth:`apply`: ``(failed, kind)``,
         a bool mask and the index in :attr:`kinds` of the fault that made each value (the last
-        one applied, where several overlap), both of the stream's shape. Read-only arrays; for
-        datasets and tests, never an input of the masker."""
-        return self._truth[stream]
+        one applied, where several overlap), both of the stream's shape; for datasets and tests,
+        never an input of the masker. Built on request, so a run that does not ask pays nothing."""
+        hits = self._hits.get(stream)
+        if not hits:
+            return self._healthy[stream]
+        size = CATALOGUE[stream].size
+        failed, kind = np.zeros(size, dtype=bool), np.zeros(size, dtype=np.int8)
+        for hit, code in hits:
+            failed[hit] = True
+            kind[hit] = code
+        return failed, kind
 
     def counts(self) -> dict[str, int]:
         """Fault occurrences that started in the run so far, by fault kind."""

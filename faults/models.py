@@ -96,20 +96,21 @@ class StreamFault:
     def begin(self, index: np.ndarray, t_ns: int, rng: np.random.Generator, history: Sequence[np.ndarray]) -> None:
         self.low, self.high = self._all_low[index], self._all_high[index]
         self.t0_ns = t_ns
+        self.every = np.ones(len(index), dtype=bool)
+        """The failed mask of a fault that fails every targeted value (shared, not to be changed)."""
 
     def device(self, value: np.ndarray) -> np.ndarray:
         """``value`` as the device could read it: whole counts where it speaks integers, clipped
         into the valid range (NaN stays NaN)."""
         if self.integer:
-            value = np.rint(value)
-        return np.clip(value, self.low, self.high)
+            value = np.rint(value, out=value)
+        return np.minimum(np.maximum(value, self.low, out=value), self.high, out=value)
 
     def corrupt(self, value: np.ndarray, t_ns: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
-    @staticmethod
-    def _all(value: np.ndarray) -> np.ndarray:
-        return np.ones(value.shape, dtype=bool)
+    def _all(self, value: np.ndarray) -> np.ndarray:
+        return self.every
 
 
 class BiasParams(Strict):
@@ -167,9 +168,12 @@ class DeadParams(Strict):
 class Dead(StreamFault):
     """A dead device: reads 0 (or the floor of its range) whatever happens."""
 
+    def begin(self, index, t_ns, rng, history):
+        super().begin(index, t_ns, rng, history)
+        self._level = self.low.copy() if self.params.reads == "floor" else np.minimum(np.maximum(0.0, self.low), self.high)
+
     def corrupt(self, value, t_ns, rng):
-        level = self.low if self.params.reads == "floor" else np.clip(0.0, self.low, self.high)
-        return np.broadcast_to(level, value.shape).astype(float), self._all(value)
+        return self._level.copy(), self._all(value)
 
 
 class CoveredParams(Strict):
@@ -252,9 +256,9 @@ class Replace(StreamFault):
         self._held = None
 
     def _draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        if self.integer:
-            return np.minimum(np.floor(rng.uniform(self.low, self.high + 1.0, size=n)), self.high)
-        return rng.uniform(self.low, self.high, size=n)
+        if self.integer:  # floor(uniform(low, high + 1)), as predictor.study.data.corrupt draws
+            return np.minimum(np.floor(self.low + (self.high + 1.0 - self.low) * rng.random(n)), self.high)
+        return self.low + (self.high - self.low) * rng.random(n)
 
     def corrupt(self, value, t_ns, rng):
         if not self.params.hold:
@@ -279,10 +283,10 @@ class Spike(StreamFault):
     def corrupt(self, value, t_ns, rng):
         p = self.params
         if p.sign == "random":
-            sign = np.where(rng.random(value.shape) < 0.5, -1.0, 1.0)
+            step = np.where(rng.random(value.shape) < 0.5, -p.magnitude, p.magnitude)
         else:
-            sign = 1.0 if p.sign == "positive" else -1.0
-        return self.device(value + sign * p.magnitude), self._all(value)
+            step = p.magnitude if p.sign == "positive" else -p.magnitude
+        return self.device(value + step), self._all(value)
 
 
 class DriftParams(Strict):
@@ -317,7 +321,7 @@ class Drift(StreamFault):
         if p.mode == "ramp":
             offset = p.rate_per_s * (t_ns - self.t0_ns) * 1e-9
         else:
-            dt = (t_ns - self._last_ns) * 1e-9
+            dt = max(0, t_ns - self._last_ns) * 1e-9
             self._offset = self._offset + p.std_per_sqrt_s * math.sqrt(dt) * rng.standard_normal(value.shape)
             offset = self._offset
         self._last_ns = t_ns
