@@ -71,3 +71,8 @@ class FlagOnly:
 
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
         self.masker.feedback(topic, t_ns, truth)
+
+
+# The predictor service registers itself as "service" when imported, as the fault models do;
+# importing it here lets every reader of MASKERS see it (it imports neither torch nor pybullet).
+from predictor import service as _service  # noqa: E402,F401

@@ -1,0 +1,30 @@
+"""The predictor service: flags and masks failed values of every stream, classifies grasps and
+learns online; the Twin's masker ``service`` and, through :mod:`predictor.service.endpoint`, a
+local endpoint for a controller in another process. See docs/service.md.
+
+Importing this package registers the masker ``service`` (:data:`predictor.maskers.MASKERS`).
+It imports neither pybullet, nor ``cell``, nor torch (a grasp classifier loads torch when it
+is read from a file or trained).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from predictor.maskers import register_masker
+from predictor.service.core import PredictorService, ServiceSettings
+from predictor.service.store import ServiceModelError, load_service, save_service
+from predictor.service.verdict import ServiceError, Verdict
+
+__all__ = ["PredictorService", "ServiceError", "ServiceModelError", "ServiceSettings", "Verdict", "load_service",
+           "save_service", "service_masker"]
+
+
+@register_masker("service")
+def service_masker(params: dict[str, Any]) -> PredictorService:
+    """The masker of a mission's ``predictor: {masker: service, params: {...}}``: a warm start
+    from ``params.model`` when given, else a cold start."""
+    settings = ServiceSettings.model_validate(params or {})
+    if settings.model is not None:
+        return load_service(settings.model, settings)
+    return PredictorService(settings)

@@ -1,0 +1,270 @@
+"""The predictor service: one object that watches every stream, flags failed values, replaces
+them with expected ones, classifies grasps and learns while the cell runs.
+
+:class:`PredictorService` registers streams from the catalogue (:mod:`common.streams`) and
+answers ``observe(stream, t_ns, values) -> Verdict`` for one value of one stream. It is also the
+Twin's masker (``mask``, ``take_events``, ``plan``, ``feedback``), registered as ``service`` in
+:data:`predictor.maskers.MASKERS`, so a mission chooses it with
+``predictor: {masker: service, mode: off | flag | mask}``.
+
+Bad input never crashes it: NaN, infinities and values outside the stream's valid range are
+flagged and masked; a value of the wrong shape, a non-numeric value or a stream that is unknown
+or not registered is a :class:`~predictor.service.verdict.ServiceError` naming the stream; any
+other well-formed call gets a verdict. Learning is prequential: a value is judged first, then
+the feedback for it (``learn``/``feedback``) is stored, and a learning step runs every
+``learn_every`` feedback values, outside ``observe``. Memory is bounded (fixed buffers), and so
+is the work per observe (fixed-size arrays, no growing history).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Optional
+
+import numpy as np
+from pydantic import Field
+
+from common.config import Strict
+from common.events import Event
+from common.streams import CATALOGUE, GRASP_EVENTS, IR, WRENCH, StreamError
+from common.streams import stream as catalogue_stream
+from predictor.service.grasp import GraspMonitor
+from predictor.service.ir import IRWatcher
+from predictor.service.verdict import ServiceError, Verdict
+from predictor.service.watchers import CommandWatcher, HistoryWatcher, Watcher
+
+__all__ = ["PredictorService", "ServiceSettings"]
+
+
+class ServiceSettings(Strict):
+    """The service's settings (a mission's ``predictor.params`` for masker ``service``)."""
+
+    model: Optional[str] = None
+    """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
+    streams: tuple[str, ...] = tuple(CATALOGUE)
+    """Streams to watch (catalogue names)."""
+    false_alarm: float = Field(0.005, gt=0, lt=0.5)
+    """Target false-alarm rate per clean IR value of the learned threshold."""
+    learn_every: int = Field(200, ge=1)
+    """Feedback values of a stream between its learning steps."""
+    command_tolerance: float = Field(1e-6, ge=0)
+    """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
+    command_gate: float = Field(6.0, gt=0)
+    """Without a shared desired command: innovation standard deviations that flag a command."""
+    onset_counts: float = Field(30.0, gt=0)
+    """Force deviation (F/T counts) that starts a grasp window."""
+    map_gate: float = Field(5.0, gt=0)
+    """An IR reading this many noise deviations from the map's prediction is failed."""
+    seed: int = Field(0, ge=0)
+    """Initial weights of the learned detectors."""
+
+
+class _Tally:
+    """Prequential counts of one stream: verdicts judged against the feedback that followed."""
+
+    __slots__ = ("tp", "fp", "fn", "tn", "curve", "_window")
+
+    def __init__(self) -> None:
+        self.tp = self.fp = self.fn = self.tn = 0
+        self.curve: list[tuple[int, float]] = []
+        """(t_ns, per-value accuracy over the last 200 feedback values) every 200 values."""
+        self._window = [0, 0]
+
+    def add(self, t_ns: int, flags: np.ndarray, truth: np.ndarray) -> None:
+        tp = int((flags & truth).sum())
+        fp = int((flags & ~truth).sum())
+        fn = int((~flags & truth).sum())
+        self.tp += tp
+        self.fp += fp
+        self.fn += fn
+        self.tn += truth.size - tp - fp - fn
+        self._window[0] += truth.size - fp - fn
+        self._window[1] += 1
+        if self._window[1] >= 200:
+            self.curve.append((t_ns, self._window[0] / (self._window[1] * truth.size)))
+            self._window = [0, 0]
+
+    def as_dict(self) -> dict[str, Any]:
+        pos, neg = self.tp + self.fn, self.fp + self.tn
+        return {"tp": self.tp, "fp": self.fp, "fn": self.fn, "tn": self.tn,
+                "recall": self.tp / pos if pos else None, "false_alarm": self.fp / neg if neg else None}
+
+
+class _Slot:
+    """A registered stream: its watcher and its checks, looked up once per observe."""
+
+    __slots__ = ("name", "watcher", "low", "high", "mid", "shape", "last_flags", "tally")
+
+    def __init__(self, name: str, watcher: Watcher) -> None:
+        s = catalogue_stream(name)
+        self.name, self.watcher = name, watcher
+        self.low, self.high = s._low.reshape(-1), s._high.reshape(-1)
+        self.mid = 0.5 * (self.low + self.high)
+        self.shape = s.shape
+        self.last_flags: np.ndarray | None = None
+        self.tally = _Tally()
+
+
+class PredictorService:
+    """Flags and masks failed values of every registered stream; classifies grasps; learns online.
+
+    Args:
+        settings: a :class:`ServiceSettings` (or the dict of one); default settings if None.
+    """
+
+    def __init__(self, settings: ServiceSettings | Mapping[str, Any] | None = None) -> None:
+        if settings is None:
+            settings = ServiceSettings()
+        elif not isinstance(settings, ServiceSettings):
+            settings = ServiceSettings.model_validate(dict(settings))
+        self.settings = settings
+        self._slots: dict[str, _Slot] = {}
+        self.grasp_outcomes: list[tuple[Optional[str], str]] = []
+        """(predicted, staged) class of every grasp window with feedback, in order."""
+        self._pending_grasp: list[Event] = []
+        for name in settings.streams:
+            self.register(name)
+
+    # registration ------------------------------------------------------------------------------
+    def register(self, name: str) -> Watcher:
+        """Watch stream ``name`` (a catalogue name) with its detector; returns the detector."""
+        try:
+            s = catalogue_stream(name)
+        except StreamError as exc:
+            raise ServiceError(str(exc)) from None
+        cfg = self.settings
+        if name == IR.name:
+            watcher: Watcher = IRWatcher(s, false_alarm=cfg.false_alarm, learn_every=cfg.learn_every,
+                                         map_gate=cfg.map_gate, seed=cfg.seed)
+        elif name == WRENCH.name:
+            watcher = GraspMonitor(s, onset_counts=cfg.onset_counts)
+        elif s.kind == "command":
+            watcher = CommandWatcher(s, tolerance=cfg.command_tolerance, gate=cfg.command_gate)
+        else:
+            watcher = HistoryWatcher(s, q=1e9, r=1.0, gate=8.0, floor=4.0)
+        self._slots[name] = _Slot(name, watcher)
+        return watcher
+
+    @property
+    def streams(self) -> tuple[str, ...]:
+        """Registered streams."""
+        return tuple(self._slots)
+
+    def watcher(self, name: str) -> Watcher:
+        """The detector of a registered stream."""
+        return self._slot(name).watcher
+
+    def _slot(self, name: str) -> _Slot:
+        slot = self._slots.get(name)
+        if slot is None:
+            if name not in CATALOGUE:
+                raise ServiceError(f"unknown stream {name!r}; streams: {', '.join(CATALOGUE)}")
+            raise ServiceError(f"stream {name!r} is not registered with this service (registered: {', '.join(self._slots)})")
+        return slot
+
+    # the hot path ------------------------------------------------------------------------------
+    def observe(self, stream: str, t_ns: int, values) -> Verdict:
+        """The verdict on one value of ``stream`` at simulated time ``t_ns`` (ns).
+
+        ``values``: the stream's shape, in its unit; NaN, infinities and out-of-range elements
+        are flagged and masked. A wrong shape, a non-numeric value or an unknown stream is a
+        ServiceError naming the stream.
+        """
+        slot = self._slots.get(stream)
+        if slot is None:
+            slot = self._slot(stream)
+        try:
+            v = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise ServiceError(f"{stream}: a value must be {slot.shape} numbers, got {type(values).__name__}") from None
+        if v.shape != slot.shape:
+            raise ServiceError(f"{stream}: expected shape {slot.shape}, got {v.shape}")
+        invalid = ~((v >= slot.low) & (v <= slot.high))
+        failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
+        masked = np.where(failed, expected, v)
+        if invalid.any():  # keep the promise: finite and in range, whatever a detector let through
+            masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
+        slot.last_flags = failed
+        return Verdict(stream, t_ns, failed, masked, expected, score)
+
+    def plan(self, stream: str, t_ns: int, desired) -> None:
+        """The planner's desired command for ``t_ns``, shared before the fault layer."""
+        self._slot(stream).watcher.plan(t_ns, desired)
+
+    def expect(self, stream: str, t_ns: int, expected, std=0.0) -> None:
+        """An expected value for the next observe at ``t_ns`` from outside the service (the IR
+        reading predicted from a pose estimate and the map), with its error's deviation."""
+        watcher = self._slot(stream).watcher
+        if not hasattr(watcher, "expect"):
+            raise ServiceError(f"{stream}: its detector takes no outside expectation")
+        watcher.expect(t_ns, expected, std)
+
+    def trigger_window(self, t_ns: int) -> None:
+        """Start a grasp window with the next ``arm/wrench`` sample (an onset chosen outside)."""
+        self._slot(WRENCH.name).watcher.trigger(t_ns)
+
+    def reset_history(self) -> None:
+        """Forget recent values of every stream (a new episode); keep what was learned."""
+        for slot in self._slots.values():
+            reset = getattr(slot.watcher, "reset_history", None)
+            if reset is not None:
+                reset()
+            if isinstance(slot.watcher, HistoryWatcher):
+                slot.watcher.kf.reset()
+            slot.last_flags = None
+
+    # learning ----------------------------------------------------------------------------------
+    def learn(self, stream: str, t_ns: int, failed, kind=None) -> None:
+        """Feedback for the last value of ``stream``: which elements were failed (bool, its shape)
+        and, optionally, the fault kind of each. Judged against the verdict first (prequential)."""
+        slot = self._slot(stream)
+        truth = np.asarray(failed, dtype=bool)
+        if truth.shape != slot.shape:
+            raise ServiceError(f"{stream}: feedback expected shape {slot.shape}, got {truth.shape}")
+        if slot.last_flags is not None:
+            slot.tally.add(t_ns, slot.last_flags, truth)
+        slot.watcher.learn(t_ns, truth, np.zeros(slot.shape, dtype=int) if kind is None else np.asarray(kind))
+
+    def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
+        """The Twin's learning feedback: a stream's ``{"failed", "kind"}``, or a grasp event's data."""
+        if topic == GRASP_EVENTS:
+            staged = truth.get("class", truth.get("label"))
+            if staged is None:
+                return
+            predicted = None
+            if self._pending_grasp:
+                predicted = self._pending_grasp.pop(0).data.get("class")
+            self.grasp_outcomes.append((predicted, str(staged)))
+            return
+        if topic in self._slots:
+            self.learn(topic, t_ns, truth["failed"], truth.get("kind"))
+
+    def report(self) -> dict[str, Any]:
+        """Prequential figures so far: per stream, the flags judged against the feedback."""
+        out: dict[str, Any] = {name: slot.tally.as_dict() for name, slot in self._slots.items()}
+        if self.grasp_outcomes:
+            out["grasp"] = {"windows": len(self.grasp_outcomes),
+                            "accuracy": float(np.mean([p == t for p, t in self.grasp_outcomes]))}
+        return out
+
+    def curve(self, stream: str) -> list[tuple[int, float]]:
+        """The prequential per-value accuracy curve of ``stream`` (t_ns, accuracy)."""
+        return list(self._slot(stream).tally.curve)
+
+    # the Twin's masker -------------------------------------------------------------------------
+    def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(masked, flags)`` of one value (the Twin's Masker); unregistered streams pass unflagged."""
+        if stream not in self._slots:
+            return value, np.zeros(np.shape(value), dtype=bool)
+        v = self.observe(stream, t_ns, value)
+        return v.masked, v.failed
+
+    def take_events(self) -> Sequence[Event]:
+        """Grasp verdicts decided since the last call (on ``predictor/events``)."""
+        slot = self._slots.get(WRENCH.name)
+        if slot is None:
+            return ()
+        events = slot.watcher.take_events()
+        self._pending_grasp.extend(events)
+        del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
+        return events

@@ -1,0 +1,111 @@
+"""Warm starts: the service's detectors fitted from datasets before the cell runs.
+
+* IR (:func:`fit_ir`): readings of the ring with the per-value ground truth, in episodes, are
+  replayed through the service exactly as the cell would give them (observe, then learn: the
+  features are the ones the hot path computes, including the detector's own recent flags), for
+  ``passes`` passes, then the classifier takes a long training step.
+* Wheel commands (:func:`fit_wheel`): observed and desired commands with the ground truth set
+  the fallback's Kalman gate for ``false_alarm`` per clean value when no desired command is
+  shared.
+* Grasps (:func:`fit_grasp`): a window classifier (any :mod:`predictor.window` kind, the
+  ``rocket_extra_trees`` ensemble by default) on LP windows.
+
+A dataset file is an ``.npz`` archive (read with ``allow_pickle=False``): for IR, ``observed``
+(n, 8) counts, ``failed`` (n, 8) bool, optional ``episode`` (n,) int; for wheel commands,
+``observed`` (n, 2), ``desired`` (n, 2), ``failed`` (n, 2), optional ``episode``; for grasps,
+an LP file in the UCI format.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+
+import numpy as np
+
+from common.streams import IR, WHEEL_CMD, WRENCH
+from predictor.service.core import PredictorService
+from predictor.service.verdict import ServiceError
+
+__all__ = ["fit_grasp", "fit_ir", "fit_wheel", "read_dataset"]
+
+
+def read_dataset(path: str | os.PathLike, keys: tuple[str, ...], width: int) -> dict[str, np.ndarray]:
+    """The named arrays of a dataset archive, checked (ServiceError naming file and key otherwise)."""
+    where = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {k: npz[k] for k in npz.files}
+    except FileNotFoundError:
+        raise ServiceError(f"{where}: no such file") from None
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise ServiceError(f"{where}: not a readable .npz dataset ({exc})") from None
+    n = None
+    for key in keys:
+        if key not in data:
+            raise ServiceError(f"{where}: missing array {key!r} (has: {', '.join(sorted(data)) or 'none'})")
+        a = data[key]
+        if a.ndim != 2 or a.shape[1] != width:
+            raise ServiceError(f"{where}: {key}: expected shape (n, {width}), got {a.shape}")
+        if n is not None and len(a) != n:
+            raise ServiceError(f"{where}: {key}: {len(a)} rows, but {keys[0]} has {n}")
+        n = len(a)
+    if "episode" in data and data["episode"].shape != (n,):
+        raise ServiceError(f"{where}: episode: expected shape ({n},), got {data['episode'].shape}")
+    return data
+
+
+def _episodes(n: int, episode: np.ndarray | None) -> list[np.ndarray]:
+    if episode is None:
+        return [np.arange(n)]
+    cuts = np.flatnonzero(np.diff(episode) != 0) + 1
+    return np.split(np.arange(n), cuts)
+
+
+def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
+           passes: int = 2, final_steps: int = 600) -> dict:
+    """Replay IR readings with their ground truth through ``service`` (observe, then learn)."""
+    watcher = service.watcher(IR.name)
+    observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
+    period = round(IR.period_ms * 1e6)
+    for _ in range(passes):
+        for rows in _episodes(len(observed), episode):
+            watcher.reset_history()
+            for k, i in enumerate(rows):
+                service.observe(IR.name, k * period, observed[i])
+                service.learn(IR.name, k * period, failed[i])
+        watcher.step(steps=final_steps)
+    return {"readings": len(observed), "passes": passes, "threshold": watcher.threshold}
+
+
+def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
+              false_alarm: float = 0.001) -> dict:
+    """Set the wheel fallback's gate (no desired command shared) for ``false_alarm`` per clean value."""
+    watcher = service.watcher(WHEEL_CMD.name)
+    observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
+    period = round(WHEEL_CMD.period_ms * 1e6)
+    ratios = []
+    for rows in _episodes(len(observed), episode):
+        watcher.kf.reset()
+        for k, i in enumerate(rows):
+            x, s = watcher.kf.predict()
+            dev = np.abs(observed[i] - x) - watcher.floor
+            ok = ~failed[i] & watcher.kf.started
+            ratios.extend((dev[ok] / np.sqrt(s[ok])).tolist())
+            watcher.kf.update(observed[i], ~failed[i])
+    if ratios:
+        watcher.gate = float(max(np.quantile(ratios, 1 - false_alarm), 1.0))
+    watcher.kf.reset()
+    return {"commands": len(observed), "gate": watcher.gate}
+
+
+def fit_grasp(service: PredictorService, windows: np.ndarray, y: np.ndarray, classes, kind: str = "rocket_extra_trees",
+              seed: int = 0) -> dict:
+    """Train the grasp classifier ((n, 15, 6) raw-count windows, labels indexing ``classes``)."""
+    # deferred: the window classifiers import torch, which the rest of the service does not need
+    from predictor.window import build_named
+
+    model = build_named(kind, seed=seed)
+    model.fit(np.asarray(windows, dtype=float), np.asarray(y), list(classes))
+    service.watcher(WRENCH.name).classifier = model
+    return {"windows": len(windows), "kind": kind, "classes": list(model.classes)}

@@ -1,0 +1,274 @@
+"""The IR ring's detector: which of the eight readings failed, and what each should read.
+
+Evidence, per sensor and per reading (the ring's eight values at once):
+
+* the stream's own recent history: a constant-velocity Kalman prediction
+  (:class:`~predictor.service.kalman.ConstantVelocity`, gated residual) and the median of the
+  last five masked values;
+* the other sensors of the ring: a linear reconstruction of each sensor from the other seven
+  (least squares on clean readings, refitted from running sums as feedback arrives);
+* the device itself: a reading below the sensor's ambient floor (a dead sensor reads 0), at
+  saturation without an approach (a white cover), the same count repeated while a healthy
+  sensor's noise (``noise_std + noise_rel * counts``) would move it (stuck);
+* where a pose estimate and the map are known, the predicted reading given with
+  :meth:`IRWatcher.expect` (the twin computes it; the service does not know the map).
+
+Thirteen features per sensor (the last: the rules' own score) go to a small classifier (:class:`~predictor.service.net.TinyNet`,
+trained at warm start and every K feedback readings); until it is trained, those fixed rules
+on the same evidence decide. The flag threshold is set on the clean values of the learning buffer for
+``false_alarm`` per clean value. Failed readings are replaced by the map's prediction when there
+is one, else by the Kalman prediction (whose velocity is zeroed while a sensor is flagged, so a
+long failure holds the last healthy level instead of extrapolating).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from common.streams import Stream
+from predictor.service.kalman import ConstantVelocity
+from predictor.service.net import TinyNet
+from predictor.service.watchers import Watcher
+
+__all__ = ["FEATURES", "IRWatcher"]
+
+FEATURES = (
+    "counts", "previous", "previous_masked", "kalman_residual", "ring_residual", "repeat_run",
+    "saturated", "above_floor", "ring_mean", "median_residual", "step", "flagged_run", "rules",
+)
+"""The classifier's features per sensor, in order (see :meth:`IRWatcher.features`)."""
+
+FULL = 1023.0
+
+
+class IRWatcher(Watcher):
+    """The detector of ``agv/ir`` (any ring of ``stream.size`` sensors in counts 0..1023).
+
+    Args:
+        stream: the catalogue entry.
+        noise_std, noise_rel: the healthy device's noise, ``noise_std + noise_rel * counts``.
+        false_alarm: the flag threshold's target rate per clean value.
+        learn_every: feedback readings between learning steps.
+        buffer: rows (sensor values) kept for learning; the oldest are overwritten.
+        train_steps: Adam steps per learning step (the first training takes ``8 *`` as many).
+        map_gate: a reading further than this many noise deviations from the map's prediction
+            is failed.
+        seed: the classifier's initial weights.
+    """
+
+    def __init__(self, stream: Stream, noise_std: float = 3.0, noise_rel: float = 0.02, false_alarm: float = 0.005,
+                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 5.0,
+                 seed: int = 0) -> None:
+        super().__init__(stream)
+        n = stream.size
+        self.n = n
+        self.noise_std, self.noise_rel = noise_std, noise_rel
+        self.false_alarm, self.learn_every, self.train_steps, self.map_gate = false_alarm, learn_every, train_steps, map_gate
+        dt = stream.period_ms * 1e-3
+        self.kf = ConstantVelocity(n, dt, q=4e6, r=(noise_std + noise_rel * 100) ** 2)
+        self.net = TinyNet(len(FEATURES), seed=seed)
+        self.threshold = 0.5
+        self.others = ~np.eye(n, dtype=bool)
+        self.ring_coef = np.zeros((n, n + 1))  # z_i ~ c_i0 + sum_j c_ij z_j (c_ii = 0)
+        self.ring_coef[:, 0] = 60.0
+        self.ring_std = np.full(n, 200.0)
+        self.ring_sums = np.zeros((n + 1, n + 1))
+        self.ring_fitted = False
+        self.floor = np.full(n, 50.0)
+        self.buffer_x = np.zeros((buffer, len(FEATURES)))
+        self.buffer_y = np.zeros(buffer)
+        self.buffer_n = 0
+        self.seen = 0
+        self.batch = 2048
+        self._rng = np.random.default_rng(seed)
+        self.reset_history()
+
+    def reset_history(self) -> None:
+        """Forget the recent readings (a new episode), keep what was learned."""
+        n = self.n
+        self.kf.reset()
+        self.prev = np.full(n, np.nan)
+        self.prev_masked = np.full(n, 60.0)
+        self.run = np.zeros(n)
+        self.flag_run = np.zeros(n)
+        self.hist = np.zeros((5, n))
+        self.hist_i = 0
+        self.hist_full = False
+        self.last_x: np.ndarray | None = None
+        self.last_failed = np.zeros(n, dtype=bool)
+        self.last_v = np.zeros(n)
+        self._map: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    def expect(self, t_ns: int, expected: np.ndarray, std: np.ndarray | float) -> None:
+        """The predicted reading at ``t_ns`` from a pose estimate and the map (counts), with the
+        standard deviation of its error (counts); used for the next observe at ``t_ns``."""
+        e = np.clip(np.asarray(expected, dtype=float).reshape(-1), 0.0, FULL)
+        self._map = (t_ns, e, np.broadcast_to(np.asarray(std, dtype=float), e.shape))
+
+    # the hot path ----------------------------------------------------------------------------
+    def features(self, v: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(features (n, 13), kalman prior, ring estimate, median)`` of reading ``v``; updates
+        nothing but the Kalman prediction."""
+        z = np.where(valid, v, 0.0)
+        x, s = self.kf.predict()
+        started = self.kf.started
+        prev = np.where(np.isnan(self.prev), z, self.prev)
+        c = self.ring_coef
+        ring = c[:, 0] + (c[:, 1:] * z).sum(axis=1)
+        if not self.hist_full:  # the first reading of an episode fills the history
+            self.hist[:] = z
+            self.hist_full = True
+        med = np.sort(self.hist, axis=0)[2]
+        noise = self.noise_std + self.noise_rel * med
+        kres = np.where(started, (z - x) / np.sqrt(s), 0.0)
+        mean_others = (z.sum() - z) / (self.n - 1)
+        f = np.empty((self.n, len(FEATURES)))
+        f[:, 0] = z / FULL
+        f[:, 1] = prev / FULL
+        f[:, 2] = self.prev_masked / FULL
+        f[:, 3] = np.clip(kres, -30, 30) / 10
+        f[:, 4] = np.clip((z - ring) / self.ring_std, -30, 30) / 10
+        f[:, 5] = np.minimum(self.run + (z == prev), 10) / 10
+        f[:, 6] = z >= 1015
+        f[:, 7] = np.clip((z - self.floor) / 100, -1, 10)
+        f[:, 8] = mean_others / FULL
+        f[:, 9] = np.clip((z - med) / noise, -30, 30) / 10
+        f[:, 10] = np.clip(np.abs(z - prev) / noise, 0, 60) / 10
+        f[:, 11] = np.minimum(self.flag_run, 20) / 20
+        f[:, 12] = self.rules(f)
+        return f, np.where(started, x, z), ring, med
+
+    def rules(self, f: np.ndarray) -> np.ndarray:
+        """Scores in 0..1 from fixed rules on the features (before the classifier is trained)."""
+        kal = np.abs(f[:, 3]) * 10 / 8
+        med = np.abs(f[:, 9]) * 10 / 8
+        history = np.minimum(kal, med)  # both history views must disagree
+        stuck = np.where(f[:, 5] >= 0.4, 1.0, 0.0)
+        dead = np.where(f[:, 7] < -0.15, 1.0, 0.0)
+        cover = np.where((f[:, 6] > 0) & (f[:, 2] < 800 / FULL), 1.0, 0.0)
+        return np.clip(np.maximum.reduce([history, stuck, dead, cover]), 0.0, 1.0)
+
+    def observe(self, t_ns, v, invalid):
+        valid = ~invalid
+        f, x, ring, med = self.features(v, valid)
+        score = self.net.proba(f) if self.net.trained else f[:, 12]
+        failed = invalid | (score >= self.threshold)
+        expected = np.clip(x, 0.0, FULL)
+        m = self._map
+        if m is not None:
+            self._map = None
+            if m[0] == t_ns:
+                e, std = m[1], m[2]
+                dev = np.abs(v - e) / (std + self.noise_std + self.noise_rel * e)
+                with np.errstate(invalid="ignore"):
+                    failed = failed | (dev > self.map_gate)
+                expected = e
+        score = np.where(invalid, 1.0, score)
+        # history for the next reading
+        z = np.where(valid, v, expected)
+        self.run = np.where(z == self.prev, self.run + 1, 0)
+        self.prev = z
+        masked = np.where(failed, expected, z)
+        self.prev_masked = masked
+        self.hist[self.hist_i] = masked
+        self.hist_i = (self.hist_i + 1) % 5
+        self.flag_run = np.where(failed, self.flag_run + 1, 0)
+        kf = self.kf
+        kf.update(z, ~failed)
+        kf.v = np.where(failed, 0.0, kf.v)
+        self.last_x, self.last_failed, self.last_v = f, failed, z
+        return failed, expected, score
+
+    # learning (off the hot path) -------------------------------------------------------------
+    def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
+        """Feedback for the last reading: ``failed`` (n,) bool per sensor."""
+        if self.last_x is None:
+            return
+        truth = np.asarray(failed, dtype=bool).reshape(-1)
+        self.add_rows(self.last_x, truth)
+        clean = ~truth
+        if clean.all():
+            self._ring_add(self.last_v)
+        self.floor = np.where(clean, np.minimum(self.floor, np.maximum(self.last_v, 30.0)), self.floor)
+        self.seen += 1
+        if self.seen % self.learn_every == 0:
+            self.step()
+
+    def add_rows(self, x: np.ndarray, y: np.ndarray) -> None:
+        size = len(self.buffer_y)
+        i = np.arange(self.buffer_n, self.buffer_n + len(y)) % size
+        self.buffer_x[i] = x
+        self.buffer_y[i] = y
+        self.buffer_n += len(y)
+
+    def _ring_add(self, v: np.ndarray) -> None:
+        a = np.concatenate(([1.0], v))
+        self.ring_sums += np.outer(a, a)
+
+    def fit_ring(self) -> None:
+        """Refit the ring reconstruction from the running sums of clean readings."""
+        g = self.ring_sums
+        if g[0, 0] < 4 * self.n:
+            return
+        n = self.n
+        for i in range(n):
+            keep = np.concatenate(([0], 1 + np.flatnonzero(self.others[i])))
+            a = g[np.ix_(keep, keep)] + 1e-3 * g[0, 0] * np.diag(np.r_[0.0, np.ones(n - 1)])
+            b = g[keep, 1 + i]
+            coef = np.linalg.solve(a, b)
+            row = np.zeros(n + 1)
+            row[keep] = coef
+            self.ring_coef[i] = row
+            # residual variance from the sums: E[(z_i - a.coef)^2]
+            var = (g[1 + i, 1 + i] - 2 * coef @ b + coef @ g[np.ix_(keep, keep)] @ coef) / g[0, 0]
+            self.ring_std[i] = max(np.sqrt(max(var, 0.0)), 5.0)
+        self.ring_fitted = True
+
+    def step(self, steps: int | None = None) -> None:
+        """One learning step: refit the ring, train the classifier on the buffer, reset the threshold."""
+        self.fit_ring()
+        n = min(self.buffer_n, len(self.buffer_y))
+        x, y = self.buffer_x[:n], self.buffer_y[:n]
+        positives = int(y.sum())
+        if n < 400 or positives < 20 or positives == n:
+            return
+        first = not self.net.trained
+        if first:
+            self.net.set_scaling(x)
+        weight = max(1.0, (n - positives) / positives / 4)
+        if steps is None and n > self.batch:  # an online step: a random batch of the buffer, bounded time
+            pick = self._rng.choice(n, self.batch, replace=False)
+            bx, by = x[pick], y[pick]
+        else:
+            bx, by = x, y
+        self.net.train(bx, by, steps=steps or (8 * self.train_steps if first else self.train_steps), lr=0.01,
+                       pos_weight=weight)
+        self.set_threshold(self.net.proba(x[y < 0.5]))
+
+    def set_threshold(self, clean_scores: np.ndarray) -> None:
+        if len(clean_scores):
+            self.threshold = float(np.clip(np.quantile(clean_scores, 1 - self.false_alarm), 0.02, 0.98))
+
+    # state -----------------------------------------------------------------------------------
+    def state(self, prefix: str) -> dict[str, np.ndarray]:
+        out = self.net.state(prefix + "net.")
+        out.update({
+            prefix + "threshold": np.array([self.threshold]),
+            prefix + "ring_coef": self.ring_coef.copy(),
+            prefix + "ring_std": self.ring_std.copy(),
+            prefix + "ring_sums": self.ring_sums.copy(),
+            prefix + "floor": self.floor.copy(),
+        })
+        return out
+
+    def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
+        self.net.load(arrays, prefix + "net.")
+        self.threshold = float(np.asarray(arrays[prefix + "threshold"]).reshape(-1)[0])
+        for name in ("ring_coef", "ring_std", "ring_sums", "floor"):
+            a = np.asarray(arrays[prefix + name], dtype=float)
+            if a.shape != getattr(self, name).shape:
+                raise ValueError(f"{prefix}{name}: expected shape {getattr(self, name).shape}, got {a.shape}")
+            setattr(self, name, a.copy())
+        self.ring_fitted = bool(self.ring_sums[0, 0] > 0)

@@ -1,0 +1,94 @@
+"""Detection figures from plain arrays: what the bench and the in-loop report print.
+
+What counts as a failed value to find: a failed value whose error exceeds 3× the device's noise
+at the true value, or 2% of the stream's range (whichever is smaller); the other failed values
+(a replacement near the truth, a value stuck while the scene is still) cannot be seen and do no
+harm, and are reported apart. False alarms count flags on values no fault touched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["detectable", "detection", "ir_noise", "obstacle_side", "path_rms", "side_accuracy"]
+
+
+def ir_noise(true: np.ndarray, std: float = 3.0, rel: float = 0.02) -> np.ndarray:
+    """The IR ring's healthy noise deviation at ``true`` counts."""
+    return std + rel * np.asarray(true, dtype=float)
+
+
+def detectable(true: np.ndarray, observed: np.ndarray, failed: np.ndarray, noise: np.ndarray | float,
+               span: float) -> np.ndarray:
+    """Failed values whose error exceeds ``min(3 * noise, 0.02 * span)`` (a NaN error always does)."""
+    err = np.abs(np.asarray(observed, dtype=float) - true)
+    limit = np.minimum(3 * np.asarray(noise, dtype=float), 0.02 * span)
+    with np.errstate(invalid="ignore"):
+        big = (err > limit) | ~np.isfinite(err)
+    return np.asarray(failed, dtype=bool) & big
+
+
+def detection(flags: np.ndarray, failed: np.ndarray, found: np.ndarray, kind: np.ndarray | None = None,
+              kinds: Sequence[str] = ()) -> dict:
+    """Recall on ``found`` (the detectable failed values), precision, false alarms per clean value
+    and per reading (a reading: one row), the undetectable failed values apart, and per kind."""
+    flags, failed, found = (np.asarray(a, dtype=bool) for a in (flags, failed, found))
+    clean = ~failed
+    hidden = failed & ~found
+    n_found, n_clean = int(found.sum()), int(clean.sum())
+    false = flags & clean
+    rows_false = false.reshape(len(false), -1).any(axis=1) if false.ndim > 1 else false
+    out = {
+        "values": int(flags.size),
+        "failed": int(failed.sum()),
+        "detectable": n_found,
+        "recall": float((flags & found).sum() / n_found) if n_found else None,
+        "precision": float((flags & failed).sum() / flags.sum()) if flags.sum() else None,
+        "false_alarm": float(false.sum() / n_clean) if n_clean else None,
+        "false_alarm_per_reading": float(rows_false.mean()) if len(rows_false) else None,
+        "undetectable": int(hidden.sum()),
+        "undetectable_flagged": int((flags & hidden).sum()),
+    }
+    if kind is not None and len(kinds):
+        per = {}
+        kind = np.asarray(kind)
+        for code in np.unique(kind[failed]):
+            sel = kind == code
+            n = int((found & sel).sum())
+            per[kinds[int(code)]] = {
+                "failed": int((failed & sel).sum()), "detectable": n,
+                "recall": float((flags & found & sel).sum() / n) if n else None,
+                "undetectable_flagged": int((flags & hidden & sel).sum()), "undetectable": int((hidden & sel).sum()),
+            }
+        out["per_fault"] = per
+    return out
+
+
+def obstacle_side(ir: np.ndarray) -> np.ndarray:
+    """+1 where the obstacle is on the left (sensors 0-2 read more than 3-5), -1 on the right."""
+    ir = np.asarray(ir, dtype=float)
+    return np.where(ir[..., 0:3].sum(axis=-1) >= ir[..., 3:6].sum(axis=-1), 1, -1)
+
+
+def side_accuracy(true: np.ndarray, seen: np.ndarray, failed: np.ndarray, near: float = 150.0) -> dict:
+    """Obstacle side from ``seen`` against the true side, on readings with an obstacle near
+    (a front sensor truly above ``near`` counts): on every such reading and on the faulted ones
+    (a front sensor failed)."""
+    true, seen = np.nan_to_num(np.asarray(true, dtype=float)), np.nan_to_num(np.asarray(seen, dtype=float))
+    obstacle = true[:, :6].max(axis=1) > near
+    faulted = obstacle & np.asarray(failed, dtype=bool)[:, :6].any(axis=1)
+    ok = obstacle_side(true) == obstacle_side(seen)
+    return {"readings": int(obstacle.sum()), "accuracy": float(ok[obstacle].mean()) if obstacle.any() else None,
+            "faulted_readings": int(faulted.sum()), "faulted_accuracy": float(ok[faulted].mean()) if faulted.any() else None}
+
+
+def path_rms(positions: np.ndarray, path: np.ndarray) -> float:
+    """RMS distance (m) of ``positions`` ((n, 2) m) from the polyline ``path`` ((m, 2) m)."""
+    p = np.asarray(positions, dtype=float)[:, None, :]
+    a, b = path[:-1][None], path[1:][None]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0, 1)
+    d = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1).min(axis=1)
+    return float(np.sqrt(np.mean(d * d)))

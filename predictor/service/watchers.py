@@ -1,0 +1,129 @@
+"""Per-stream detectors: what the service runs for one stream on every value.
+
+A watcher answers ``observe(t_ns, value, invalid) -> (failed, expected, score)`` for one
+value of its stream (``invalid``: NaN, infinite or outside the valid range, already flagged by
+the service), may be told the planner's desired command (``plan``) and learns from feedback
+(``learn``) after the value was masked. ``step()`` is a learning step, called every K feedback
+values, off the hot path. ``state()``/``load()`` give and take its named arrays.
+
+* :class:`CommandWatcher` — commands (``agv/wheel_cmd``, ``arm/joint_cmd``): with the desired
+  command shared for the same tick, a value away from it by more than ``tolerance`` is failed
+  and the desired one is expected; without it, a constant-velocity Kalman prediction from the
+  stream's own masked history, gated at ``gate`` standard deviations.
+* :class:`HistoryWatcher` — other sensors (``agv/encoders``): the same Kalman gate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.streams import Stream
+from predictor.service.kalman import ConstantVelocity
+
+__all__ = ["CommandWatcher", "HistoryWatcher", "Watcher"]
+
+
+class Watcher:
+    """Base: no learning, no state; subclasses implement :meth:`observe`."""
+
+    def __init__(self, stream: Stream) -> None:
+        self.stream = stream
+        self.low = stream._low.reshape(-1)
+        self.high = stream._high.reshape(-1)
+
+    def observe(self, t_ns: int, v: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def plan(self, t_ns: int, desired: np.ndarray) -> None:
+        pass
+
+    def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
+        pass
+
+    def step(self) -> None:
+        pass
+
+    def state(self, prefix: str) -> dict[str, np.ndarray]:
+        return {}
+
+    def load(self, arrays, prefix: str) -> None:
+        pass
+
+
+class HistoryWatcher(Watcher):
+    """Kalman-gated expectation from the stream's own masked history.
+
+    Args:
+        stream: the catalogue entry.
+        gate: standard deviations of the innovation beyond which a value is failed.
+        q: white-noise acceleration variance of the filter (unit²/s³).
+        r: measurement variance (unit²).
+        floor: an absolute margin added to the gate (unit), so a filter that has settled to a
+            tiny variance does not flag rounding.
+    """
+
+    def __init__(self, stream: Stream, gate: float = 8.0, q: float = 1e4, r: float = 1.0, floor: float = 2.0) -> None:
+        super().__init__(stream)
+        self.gate, self.floor = gate, floor
+        self.kf = ConstantVelocity(stream.size, stream.period_ms * 1e-3, q, r)
+        self.restart_after = 4
+        """Consecutive flags after which an element's filter restarts from the value it reads
+        (a filter that lost the signal would otherwise flag every value after)."""
+        self.run = np.zeros(stream.size)
+
+    def observe(self, t_ns, v, invalid):
+        kf = self.kf
+        x, s = kf.predict()
+        started = kf.started
+        dev = np.abs(v - x)
+        with np.errstate(invalid="ignore"):
+            failed = invalid | (started & (dev > self.gate * np.sqrt(s) + self.floor))
+        expected = np.where(started, x, np.where(invalid, 0.5 * (self.low + self.high), v))
+        expected = np.clip(expected, self.low, self.high)
+        kf.update(np.where(failed, expected, v), ~failed)
+        self.run = np.where(failed, self.run + 1, 0)
+        lost = (self.run >= self.restart_after) & ~invalid
+        if lost.any():
+            kf.started = kf.started & ~lost
+            self.run[lost] = 0
+        with np.errstate(invalid="ignore"):
+            score = np.where(invalid, 1.0, np.minimum(1.0, dev / (self.gate * np.sqrt(s) + self.floor) * 0.5))
+        return failed, expected, np.where(np.isfinite(score), score, 1.0)
+
+
+class CommandWatcher(HistoryWatcher):
+    """A command: the shared desired command when there is one for this tick, else the Kalman gate.
+
+    Args:
+        stream: the catalogue entry.
+        tolerance: largest |observed - desired| still healthy (the stream's unit).
+        gate, q, r, floor: the fallback's Kalman gate (see :class:`HistoryWatcher`).
+    """
+
+    def __init__(self, stream: Stream, tolerance: float = 1e-6, gate: float = 6.0, q: float = 1e7, r: float = 0.25,
+                 floor: float = 1.0) -> None:
+        super().__init__(stream, gate=gate, q=q, r=r, floor=floor)
+        self.tolerance = tolerance
+        self._all = np.ones(self.low.shape, dtype=bool)
+        self._desired: np.ndarray | None = None
+        self._desired_t = -1
+
+    def plan(self, t_ns: int, desired: np.ndarray) -> None:
+        d = np.asarray(desired, dtype=float).reshape(-1)
+        if d.shape != self.low.shape or not np.isfinite(d).all():
+            self._desired = None  # a missing or malformed set-point is no evidence; fall back
+            return
+        self._desired, self._desired_t = d, t_ns
+
+    def observe(self, t_ns, v, invalid):
+        d = self._desired
+        if d is None or self._desired_t != t_ns:
+            return super().observe(t_ns, v, invalid)
+        self._desired = None
+        # The desired command itself may lie outside the valid range (the robot clips it): a
+        # command equal to it is healthy, and the service only clips the masked value.
+        failed = ~(np.abs(v - d) <= self.tolerance)
+        expected = np.clip(d, self.low, self.high)
+        self.kf.predict()  # keep the fallback filter on the healthy command
+        self.kf.update(expected, self._all)
+        return failed, expected, failed.astype(float)

@@ -1,0 +1,300 @@
+"""The predictor service's contract on plain arrays (no physics)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from common.errors import UserError
+from common.events import Event
+from common.streams import CATALOGUE, GRASP_EVENTS, IR, PREDICTOR_EVENTS, WHEEL_CMD, WRENCH
+from predictor.maskers import MASKERS
+from predictor.service import PredictorService, ServiceError, ServiceModelError, load_service, save_service
+from predictor.service.fit import fit_ir
+from predictor.service.kalman import ConstantVelocity, filterpy_twin
+from predictor.service.scoring import detectable, detection, ir_noise
+
+MS = 1_000_000
+IR_NS = round(IR.period_ms * MS)
+CMD_NS = round(WHEEL_CMD.period_ms * MS)
+
+
+def synthetic_ir(n: int, rng: np.random.Generator, fault_rate: float = 0.3):
+    """IR-like episodes on arrays: a floor per sensor, obstacles passing as smooth bumps, the
+    device's noise, and faults on 1-3 of the six front sensors (white cover, dead, arbitrary
+    value, spike). Returns (true, observed, failed)."""
+    t = np.arange(n) * IR.period_ms * 1e-3
+    floor = rng.uniform(50, 80, 8)
+    true = np.tile(floor, (n, 1))
+    for _ in range(max(1, n // 60)):
+        centre, width, peak = rng.uniform(0, t[-1]), rng.uniform(0.5, 2.0), rng.uniform(100, 900)
+        sensors = rng.choice(6, size=2, replace=False)
+        bump = peak * np.exp(-0.5 * ((t - centre) / width) ** 2)
+        true[:, sensors[0]] += bump
+        true[:, sensors[1]] += 0.5 * bump
+    true = np.clip(np.round(true + rng.normal(0, 1, true.shape) * (3 + 0.02 * true)), 0, 1023)
+    observed, failed = true.copy(), np.zeros(true.shape, dtype=bool)
+    i = 0
+    while i < n:
+        if rng.random() < fault_rate / 10:
+            length = int(rng.integers(1, 20))
+            targets = rng.choice(6, size=int(rng.integers(1, 4)), replace=False)
+            kind = rng.integers(4)
+            rows = slice(i, min(n, i + length))
+            for s in targets:
+                if kind == 0:
+                    observed[rows, s] = np.clip(np.round(1020 + rng.normal(0, 2, len(t[rows]))), 0, 1023)
+                elif kind == 1:
+                    observed[rows, s] = 0
+                elif kind == 2:
+                    observed[rows, s] = rng.integers(0, 1024, len(t[rows]))
+                else:
+                    observed[rows, s] = np.clip(true[rows, s] + rng.choice([-500, 500]), 0, 1023)
+                failed[rows, s] = True
+            i += length + 5
+        i += 1
+    return true, observed, failed
+
+
+def smooth_command(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A wheel command like the position mode's: trapezoidal speed ramps (units)."""
+    out = np.zeros((n, 2))
+    k = 0
+    while k < n:
+        length, peak = int(rng.integers(20, 60)), rng.uniform(-60, 60)
+        ramp = np.minimum(1, np.minimum(np.arange(length), length - 1 - np.arange(length)) / 8)
+        out[k:k + length, 0] = peak * ramp[: n - k]
+        out[k:k + length, 1] = rng.choice([-1, 1]) * peak * ramp[: n - k]
+        k += length
+    return out
+
+
+def test_every_stream_gets_a_verdict_and_bad_values_are_flagged_and_masked_finite():
+    service = PredictorService()
+    for name, s in CATALOGUE.items():
+        mid = (s._low + s._high) / 2
+        first = service.observe(name, 0, mid)
+        assert first.failed.shape == first.masked.shape == first.expected.shape == first.score.shape == s.shape
+        assert not first.failed.any()
+        bad = mid.copy()
+        bad[0], bad[-1] = np.nan, np.inf
+        if s.size > 2:
+            bad[1] = s.high[1] + 1
+        v = service.observe(name, 10 * MS, bad)
+        assert v.failed[0] and v.failed[-1] and (s.size <= 2 or v.failed[1]), name
+        assert np.isfinite(v.masked).all(), name
+        assert ((v.masked >= s._low) & (v.masked <= s._high)).all(), name
+        assert ((v.score >= 0) & (v.score <= 1)).all(), name
+
+
+def test_wrong_shape_unknown_stream_and_garbage_are_errors_naming_the_stream():
+    service = PredictorService({"streams": [IR.name]})
+    with pytest.raises(ServiceError, match="agv/ir: expected shape"):
+        service.observe(IR.name, 0, np.zeros(7))
+    with pytest.raises(ServiceError, match="unknown stream 'agv/laser'"):
+        service.observe("agv/laser", 0, np.zeros(8))
+    with pytest.raises(ServiceError, match="agv/wheel_cmd.*not registered"):
+        service.observe(WHEEL_CMD.name, 0, np.zeros(2))
+    with pytest.raises(ServiceError, match="agv/ir: a value must be"):
+        service.observe(IR.name, 0, ["a"] * 8)
+    with pytest.raises(ServiceError, match="agv/ir: feedback expected shape"):
+        service.learn(IR.name, 0, np.zeros(3, dtype=bool))
+    assert issubclass(ServiceError, UserError)
+    # the service still answers after the errors
+    assert service.observe(IR.name, 0, np.full(8, 60.0)).masked.shape == (8,)
+
+
+def test_kalman_equations_are_filterpy_s():
+    rng = np.random.default_rng(3)
+    dt, q, r = 0.05, 4e3, 9.0
+    ours = ConstantVelocity(1, dt, q, r)
+    theirs = filterpy_twin(dt, q, r)
+    z = np.cumsum(rng.normal(0, 5, 200)) + 100
+    ours.update(z[:1], np.array([True]))  # a first value sets the position outright
+    theirs.update(z[0])
+    theirs.x[0, 0], theirs.x[1, 0] = z[0], 0.0
+    for k in range(1, 200):
+        x, s = ours.predict()
+        theirs.predict()
+        assert x[0] == pytest.approx(theirs.x[0, 0], rel=1e-9)
+        assert s[0] == pytest.approx(theirs.P[0, 0] + r, rel=1e-6)
+        use = k % 7 != 0  # a flagged value: predict only
+        ours.update(z[k:k + 1], np.array([use]))
+        theirs.update(z[k] if use else None)
+        assert ours.x[0] == pytest.approx(theirs.x[0, 0], rel=1e-6)
+        assert ours.v[0] == pytest.approx(theirs.x[1, 0], rel=1e-5, abs=1e-6)
+
+
+def test_wheel_commands_against_the_shared_desired_command():
+    rng = np.random.default_rng(5)
+    service = PredictorService({"streams": [WHEEL_CMD.name]})
+    desired = smooth_command(3000, rng)
+    desired[100] = [140.0, -140.0]  # beyond the range: the robot clips it; equal is healthy
+    flags, failed = [], []
+    for k, d in enumerate(desired):
+        observed = d.copy()
+        hit = rng.random(2) < 0.1
+        observed[hit] = rng.uniform(-127, 127, hit.sum())
+        service.plan(WHEEL_CMD.name, k * CMD_NS, d)
+        v = service.observe(WHEEL_CMD.name, k * CMD_NS, observed)
+        assert np.array_equal(v.masked, np.clip(d, -127, 127))
+        flags.append(v.failed)
+        failed.append(hit)
+    assert np.array_equal(np.array(flags), np.array(failed))
+
+
+def test_wheel_commands_without_the_desired_one_use_the_stream_history():
+    rng = np.random.default_rng(6)
+    service = PredictorService({"streams": [WHEEL_CMD.name]})
+    desired = smooth_command(4000, rng)
+    flags, failed, big = [], [], []
+    for k, d in enumerate(desired):
+        observed = d.copy()
+        hit = rng.random(2) < 0.01
+        observed[hit] = np.clip(d[hit] + rng.choice([-1, 1], hit.sum()) * rng.uniform(20, 100, hit.sum()), -127, 127)
+        v = service.observe(WHEEL_CMD.name, k * CMD_NS, observed)
+        flags.append(v.failed)
+        failed.append(hit)
+        big.append(np.abs(v.masked - d) < 10)
+    flags, failed = np.array(flags), np.array(failed)
+    found = failed & (np.abs(np.clip(desired, -127, 127) - desired) < 1)
+    assert (flags & found).sum() / found.sum() > 0.95
+    assert (flags & ~failed).sum() / (~failed).sum() < 0.01
+    assert np.array(big).mean() > 0.99  # masked values track the healthy command
+
+
+def run_ir(service, observed):
+    service.watcher(IR.name).reset_history()
+    return np.array([service.observe(IR.name, k * IR_NS, o).failed for k, o in enumerate(observed)])
+
+
+def test_ir_cold_start_rules_then_learning_from_feedback():
+    rng = np.random.default_rng(7)
+    true, observed, failed = synthetic_ir(1500, rng)
+    cold = PredictorService({"streams": [IR.name]})
+    flags = run_ir(cold, observed)
+    found = detectable(true, observed, failed, ir_noise(true), 1023)
+    r = detection(flags, failed, found)
+    assert r["recall"] > 0.9 and r["false_alarm"] < 0.02, r
+    warm = PredictorService({"streams": [IR.name], "learn_every": 100})
+    fit_ir(warm, observed, failed, passes=1, final_steps=200)
+    true2, observed2, failed2 = synthetic_ir(1500, np.random.default_rng(8))
+    found2 = detectable(true2, observed2, failed2, ir_noise(true2), 1023)
+    r2 = detection(run_ir(warm, observed2), failed2, found2)
+    assert warm.watcher(IR.name).net.trained
+    assert r2["recall"] > 0.85 and r2["false_alarm"] < 0.02, r2
+
+
+def test_ir_map_expectation_is_used_and_replaces_failed_values():
+    service = PredictorService({"streams": [IR.name]})
+    for k in range(20):
+        service.observe(IR.name, k * IR_NS, np.full(8, 60.0) + k % 2)
+    predicted = np.array([60, 400, 60, 60, 60, 60, 60, 60.0])
+    service.expect(IR.name, 20 * IR_NS, predicted, 5.0)
+    v = service.observe(IR.name, 20 * IR_NS, np.array([60, 60, 60, 60, 60, 60, 60, 61.0]))  # a black cap on 1
+    assert v.failed[1] and not v.failed[0] and v.masked[1] == 400
+    with pytest.raises(ServiceError, match="agv/wheel_cmd: its detector takes no outside expectation"):
+        PredictorService().expect(WHEEL_CMD.name, 0, np.zeros(2))
+
+
+def test_prequential_report_judges_each_verdict_before_learning():
+    service = PredictorService({"streams": [IR.name]})
+    service.observe(IR.name, 0, np.full(8, 60.0))
+    service.learn(IR.name, 0, np.zeros(8, dtype=bool))
+    v = service.observe(IR.name, IR_NS, np.array([0, 60, 60, 60, 60, 60, 60, 60.0]))
+    assert v.failed[0]
+    service.learn(IR.name, IR_NS, np.eye(8, dtype=bool)[0])
+    report = service.report()[IR.name]
+    assert (report["tp"], report["fp"], report["fn"], report["tn"]) == (1, 0, 0, 15)
+
+
+class FakeClassifier:
+    """A window classifier without torch: 'collision' when the mean |Fz| is large."""
+
+    classes = ("normal", "collision")
+
+    def predict_proba(self, windows):
+        big = np.abs(windows[:, :, 2]).mean(axis=1) > 200
+        return np.stack([np.where(big, 0.1, 0.9), np.where(big, 0.9, 0.1)], axis=1)
+
+
+def test_grasp_onset_window_and_verdict_event():
+    service = PredictorService({"streams": [WRENCH.name], "onset_counts": 30})
+    service.watcher(WRENCH.name).classifier = FakeClassifier()
+    period = round(WRENCH.period_ms * MS)
+    rng = np.random.default_rng(9)
+    samples = [rng.normal(0, 3, 6) for _ in range(40)]
+    samples += [np.array([0, 0, -500.0 - 10 * k, 0, 0, 0]) for k in range(20)]
+    samples += [rng.normal(0, 3, 6) for _ in range(40)]
+    events = []
+    for k, s in enumerate(samples):
+        service.observe(WRENCH.name, k * period, s)
+        events.extend(service.take_events())
+    assert len(events) == 1
+    e = events[0]
+    assert e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"
+    assert e.data["window_start_ns"] == 40 * period and e.t_ns == 54 * period and e.data["samples"] == 15
+    assert e.data["class"] == "collision" and e.data["probabilities"]["collision"] == pytest.approx(0.9)
+    service.feedback(GRASP_EVENTS, e.t_ns, {"class": "collision"})
+    assert service.report()["grasp"] == {"windows": 1, "accuracy": 1.0}
+    # an onset chosen outside: the next 15 samples, whatever their force
+    service.trigger_window(100 * period)
+    for k in range(15):
+        service.observe(WRENCH.name, (100 + k) * period, np.zeros(6))
+    (e2,) = service.take_events()
+    assert e2.data["class"] == "normal" and e2.data["window_start_ns"] == 100 * period
+    Event(e2.topic, e2.t_ns, e2.kind, e2.source, e2.data).to_json()  # plain JSON
+
+
+def test_save_load_round_trip_and_corrupt_files_are_refused(tmp_path):
+    rng = np.random.default_rng(10)
+    _, observed, failed = synthetic_ir(800, rng)
+    service = PredictorService({"streams": [IR.name, WHEEL_CMD.name]})
+    fit_ir(service, observed, failed, passes=1, final_steps=50)
+    path = save_service(service, tmp_path / "service.npz")
+    again = load_service(path)
+    assert again.streams == service.streams
+    a, b = run_ir(service, observed[:200]), run_ir(again, observed[:200])
+    assert np.array_equal(a, b)
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("agv/ir.ring_coef.npy")
+    name_len, extra_len = int.from_bytes(raw[info.header_offset + 26:info.header_offset + 28], "little"), \
+        int.from_bytes(raw[info.header_offset + 28:info.header_offset + 30], "little")
+    raw[info.header_offset + 30 + name_len + extra_len + info.compress_size // 2] ^= 0xFF  # one array's stored bytes
+    bad = tmp_path / "flipped.npz"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ServiceModelError, match="flipped.npz"):
+        load_service(bad)
+    short = tmp_path / "short.npz"
+    short.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ServiceModelError, match="short.npz: not a readable service model archive"):
+        load_service(short)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(ServiceModelError, match="other.npz: no __meta__"):
+        load_service(other)
+    with pytest.raises(ServiceModelError, match="no such file"):
+        load_service(tmp_path / "missing.npz")
+
+
+def test_registered_as_the_service_masker_and_params_are_checked(tmp_path):
+    masker = MASKERS["service"]({"false_alarm": 0.01})
+    assert isinstance(masker, PredictorService)
+    masked, flags = masker.mask(IR.name, 0, np.array([np.nan] + [60.0] * 7))
+    assert flags[0] and np.isfinite(masked).all()
+    with pytest.raises(ValueError, match="unknown_key"):
+        MASKERS["service"]({"unknown_key": 1})
+    path = save_service(PredictorService({"streams": [IR.name]}), tmp_path / "m.npz")
+    assert MASKERS["service"]({"model": str(path)}).streams == (IR.name,)
+
+
+def test_importing_the_service_pulls_in_neither_torch_nor_pybullet_nor_cell():
+    code = ("import sys, predictor.maskers, predictor.service; "
+            "bad = [m for m in ('torch', 'pybullet', 'cell', 'filterpy') if m in sys.modules]; "
+            "assert not bad, bad; assert 'service' in predictor.maskers.MASKERS")
+    subprocess.run([sys.executable, "-c", code], check=True)
