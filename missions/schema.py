@@ -62,7 +62,7 @@ class LogSection(Strict):
     """Where the run's records go (besides the digest that the summary prints)."""
 
     sink: str = "none"
-    """Registry name of the sink (``none``)."""
+    """Registry name of the sink (``none``; ``mcap`` writes an MCAP file, see ``docs/logs.md``)."""
     path: Optional[str] = None
     """File the sink writes, if it writes one."""
 
