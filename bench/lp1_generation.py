@@ -115,7 +115,7 @@ def training(model: str, repeats: int, twin_instances: int, seed: int, data: Pat
     from sklearn.model_selection import RepeatedStratifiedKFold
 
     from predictor.datasets import read_lp
-    from predictor.window import ENSEMBLES, EnsembleClassifier, build
+    from predictor.window import build_named
 
     torch.set_num_threads(1)
     real = read_lp(resolve_data_path(data))
@@ -127,7 +127,7 @@ def training(model: str, repeats: int, twin_instances: int, seed: int, data: Pat
     x, y = real.windows, real.y
 
     def make(fold):
-        return EnsembleClassifier.of(ENSEMBLES[model], seed=fold) if model in ENSEMBLES else build(model, seed=fold)
+        return build_named(model, seed=fold)
 
     correct = {"real": np.zeros(repeats, int), "real+twin": np.zeros(repeats, int)}
     splitter = RepeatedStratifiedKFold(n_splits=5, n_repeats=repeats, random_state=0)

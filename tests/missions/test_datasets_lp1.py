@@ -117,3 +117,19 @@ def test_command_line(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0
     assert "error: --mix: 'normal=two': the count 'two' is not an integer" in bad.stderr
+
+
+def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
+    from missions.cli_lp1 import class_stats, compare_lines, sim_to_real
+
+    ramp = np.zeros((2, 15, 6)) + [-1, -1, 62, -3, -1, 0]
+    ramp[:, :, 2] -= np.arange(15) * 10  # Fz falls 10 counts a sample: peak at the last, 140 counts
+    stats = class_stats(ramp)
+    assert list(stats.t_peak) == [14, 14] and stats.peak_f[0] == pytest.approx(140)
+    assert stats.signs.split()[2] == "Fz-" and stats.signs.split()[0] == "Fx0"
+    _, written = _bytes(tmp_path, "twin.data", one_worker)
+    data = read_lp(written.data)
+    lines = compare_lines(data, data)
+    assert lines[0] == "normal: real 2, twin 2" and all("NO" not in line for line in lines)
+    accuracy, recall = sim_to_real(written.data, written.data, "features_extra_trees")
+    assert accuracy == 1.0 and set(recall) == {"normal", "collision", "fr_collision", "obstruction"}
