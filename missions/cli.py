@@ -22,6 +22,7 @@ import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset com
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
 from missions.cli_logs import logs_app, with_log
 from missions.cli_missions import missions_app
+from missions.cli_service import register as register_service
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
@@ -47,6 +48,7 @@ def _root() -> None:
 app.add_typer(dataset_app, name="dataset")
 app.add_typer(logs_app, name="logs")
 app.add_typer(missions_app, name="missions")
+register_service(app)  # celltwin service ..., celltwin serve
 
 
 def main() -> None:

@@ -32,7 +32,7 @@ from predictor.service import PredictorService
 from predictor.service.scoring import detectable, detection, ir_noise, path_rms, side_accuracy
 from robots.trajectories import SEQUENCES, unicycle_poses
 
-__all__ = ["MapExpectation", "StageRecorder", "TruthTap", "evaluate", "model_path", "service_app"]
+__all__ = ["MapExpectation", "StageRecorder", "TruthTap", "evaluate", "model_path", "register", "report_lines", "serve", "service_app"]
 
 service_app = typer.Typer(no_args_is_help=True, help="Warm-start, evaluate and inspect the predictor service.")
 
@@ -178,3 +178,116 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
         return out
     finally:
         world.close()
+
+
+def _load_or_new(model: Optional[Path]) -> PredictorService:
+    from predictor.service import load_service
+
+    return load_service(model) if model is not None else PredictorService()
+
+
+@service_app.command("fit")
+def fit(
+    out: Path = typer.Option(..., "--out", help="Service model file to write (.npz arrays + JSON metadata)."),
+    ir: Optional[Path] = typer.Option(None, "--ir", help="IR dataset (.npz: observed, failed, episode)."),
+    wheel: Optional[Path] = typer.Option(None, "--wheel", help="Wheel-command dataset (.npz: observed, failed, episode)."),
+    lp1: Optional[Path] = typer.Option(None, "--lp1", help="LP file of grasp windows (UCI format, real or twin)."),
+    grasp_model: str = typer.Option("rocket_extra_trees", "--grasp-model", help="Window classifier kind for grasps."),
+    start: Optional[Path] = typer.Option(None, "--from", help="A service model to continue from (default: cold)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the learned detectors' initial weights."),
+) -> None:
+    """Warm-start the predictor service from datasets and save it."""
+    from predictor.service import save_service
+    from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
+
+    service = _load_or_new(start) if start is not None else PredictorService({"seed": seed})
+    lines = []
+    if ir is not None:
+        d = read_dataset(ir, ("observed", "failed"), IR.size)
+        lines.append(f"ir: {fit_ir(service, d['observed'], d['failed'], d.get('episode'))}")
+    if wheel is not None:
+        d = read_dataset(wheel, ("observed", "failed"), WHEEL_CMD.size)
+        lines.append(f"wheel: {fit_wheel(service, d['observed'], d['failed'], d.get('episode'))}")
+    if lp1 is not None:
+        from predictor.datasets import read_lp  # deferred with the classifier below (torch)
+
+        data = read_lp(lp1)
+        lines.append(f"grasp: {fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model, seed=seed)}")
+    path = save_service(service, out, extra={"ir": str(ir) if ir else None, "wheel": str(wheel) if wheel else None,
+                                             "lp1": str(lp1) if lp1 else None})
+    typer.echo("\n".join(lines + [f"model: {path}"]))
+
+
+@service_app.command("eval")
+def eval_command(
+    mission: Optional[Path] = typer.Argument(None, help="Mission file; the bundled service_ir when omitted."),
+    mode: list[str] = typer.Option([], "--mode", help="off, flag or mask (repeatable; default all three)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Service model to warm-start from (default: the mission's)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Override the mission's seed."),
+    use_map: bool = typer.Option(False, "--map", help="Give the service the twin's predicted IR reading (pose and map)."),
+) -> None:
+    """Run a mission with the predictor service in each mode and print its figures."""
+    from missions.files import bundled
+    from missions.runner import load_mission
+
+    spec = load_mission(mission if mission is not None else bundled("service_ir"))
+    if seed is not None:
+        spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
+    for m in mode or ["off", "flag", "mask"]:
+        if m not in ("off", "flag", "mask"):
+            raise typer.BadParameter(f"{m!r} is not one of off, flag, mask", param_hint="--mode")
+        service = _load_or_new(model) if model is not None else None
+        typer.echo("\n".join(report_lines(evaluate(spec, mode=m, map_expectation=use_map, service=service))))
+
+
+def report_lines(r: dict[str, Any]) -> list[str]:
+    """An :func:`evaluate` result as text lines."""
+    def pct(v):
+        return "n/a" if v is None else f"{100 * v:.2f}%"
+
+    out = [f"mission {r['mission']} seed {r['seed']} mode {r['mode']}: {r['status']} after {r['ticks']} ticks"]
+    for key in ("ir", "wheel"):
+        d = r.get(key)
+        if d:
+            out.append(f"  {key:<5} recall {pct(d['recall'])} of {d['detectable']} detectable, precision "
+                       f"{pct(d['precision'])}, false alarms {pct(d['false_alarm'])} per clean value / "
+                       f"{pct(d['false_alarm_per_reading'])} per reading; undetectable {d['undetectable']} "
+                       f"({d['undetectable_flagged']} flagged)")
+            for kind, f in sorted(d.get("per_fault", {}).items()):
+                out.append(f"        {kind:<10} recall {pct(f['recall'])} of {f['detectable']}")
+    for key in ("side_masked", "side_observed"):
+        d = r.get(key)
+        if d:
+            out.append(f"  obstacle side ({key.split('_')[1]}): {pct(d['accuracy'])} of {d['readings']} readings, "
+                       f"{pct(d['faulted_accuracy'])} of {d['faulted_readings']} faulted")
+    if "rms_m" in r:
+        out.append(f"  RMS distance from the model path: {1e3 * r['rms_m']:.3f} mm")
+    g = r.get("grasp", {})
+    out.append(f"  grasp verdicts {g.get('verdicts', 0)}, staged grasps {g.get('staged', 0)}")
+    return out
+
+
+def serve(
+    socket_path: Optional[Path] = typer.Option(None, "--socket", help="Unix socket path to serve on."),
+    port: Optional[int] = typer.Option(None, "--port", min=0, max=65535, help="TCP port on 127.0.0.1 (never another address)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Service model to serve (default: a cold start)."),
+    queue_size: int = typer.Option(64, "--queue", min=1, help="Requests waiting for the service at most."),
+) -> None:
+    """Serve the predictor service to a controller in another process (JSON lines; docs/service.md)."""
+    from predictor.service.endpoint import ServiceServer
+
+    if (socket_path is None) == (port is None):
+        raise typer.BadParameter("give exactly one of --socket and --port", param_hint="--socket/--port")
+    server = ServiceServer(_load_or_new(model), path=socket_path, port=port, queue_size=queue_size)
+    where = server.address if socket_path is not None else f"127.0.0.1:{server.address[1]}"
+    typer.echo(f"serving {', '.join(server.handler.service.streams)} on {where}", err=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``celltwin service ...`` and ``celltwin serve`` to the command line."""
+    app.add_typer(service_app, name="service")
+    app.command("serve")(serve)
