@@ -12,6 +12,7 @@ from typing import Callable
 import yaml
 
 from cell.poses import PoseProbe
+from cell.timeline import Timeline
 from cell.twin import Twin
 from cell.units import AgvUnit, ArmUnit
 from cell.world import World
@@ -82,6 +83,12 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
                 feedback=section.learn and section.mode != "off")
     if sink is not None:
         twin.sink = sink
+    if mission.timeline:
+        try:
+            twin.hooks = (*twin.hooks, Timeline.for_twin(twin, mission.timeline))
+        except ConfigError as exc:
+            world.close()
+            raise ConfigError(f"{where}: {exc}") from exc
     return twin
 
 

@@ -22,6 +22,7 @@ from typing import Any, Literal, Optional
 from pydantic import Field, field_validator, model_validator
 
 from cell.config import WorldConfig
+from cell.timeline import TimelineEntry
 from cell.units import AgvSpec, ArmSpec
 from common.config import Strict
 from faults import FaultSpec
@@ -91,6 +92,8 @@ class Mission(Strict):
     """Faults on commands and readings (see :mod:`faults`)."""
     predictor: PredictorSection = PredictorSection()
     log: LogSection = LogSection()
+    timeline: tuple[TimelineEntry, ...] = ()
+    """Scripted events at given simulated times: notes, obstacles placed (see :mod:`cell.timeline`)."""
 
     @model_validator(mode="after")
     def _agv_in_arena(self) -> "Mission":
