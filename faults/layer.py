@@ -28,7 +28,7 @@ from collections import deque
 from typing import Any, Callable, Literal, Optional, Sequence, Union
 
 import numpy as np
-from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from common.config import Strict
 from common.errors import ConfigError
@@ -37,8 +37,6 @@ from common.streams import CATALOGUE, FAULT_EVENTS
 from faults.registry import FAULTS, FaultModel, fault_kinds
 
 __all__ = ["FaultLayer", "FaultSpec", "KOfN", "RandomSchedule"]
-
-NonNegative = Field(ge=0)
 
 
 class KOfN(Strict):

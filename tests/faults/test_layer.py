@@ -12,7 +12,7 @@ import pytest
 from cell.twin import MissingValueError, NoFaults
 from common.errors import ConfigError
 from common.streams import FAULT_EVENTS, IR
-from faults import FaultLayer, FaultSpec
+from faults import FaultLayer
 from logs.sink import DigestSink, RunInfo
 from missions.files import bundled
 from missions.runner import build_twin, load_mission, run_mission
