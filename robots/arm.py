@@ -45,7 +45,7 @@ Contact is compliant where the tool touches the world: the finger links get a co
 and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
 pressing a part gives a force that grows with penetration instead of the timestep-dependent
 impulse of pybullet's default rigid contact. Each finger also gets a spherical pad at its end
-(added to the model's collision shapes when it is loaded; see :func:`_model_with_pads`), so
+(added to the model's collision shapes when it is loaded; see :func:`_build_model`), so
 that a press touches at one point per finger and the force does not jump with the number of
 points in pybullet's contact manifold.
 
@@ -54,8 +54,10 @@ Joints and links are looked up by name; nothing here uses the global pybullet cl
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from xml.etree import ElementTree
@@ -202,12 +204,8 @@ class Arm:
         self.config = c = config or ArmConfig()
         self.dt_s = dt_ns * 1e-9
         orn = client.getQuaternionFromEuler((0.0, 0.0, c.base_yaw))
-        model, self._finger_points = _model_with_pads(client, c)
-        with tempfile.TemporaryDirectory() as folder:
-            path = os.path.join(folder, "arm.urdf")
-            with open(path, "w", encoding="utf-8") as f:
-                f.write(model)
-            self.body: int = client.loadURDF(path, basePosition=c.base_xyz, baseOrientation=orn, useFixedBase=True)
+        path, self._finger_points = _model_file(client, c)
+        self.body: int = client.loadURDF(path, basePosition=c.base_xyz, baseOrientation=orn, useFixedBase=True)
         self.pedestal: int | None = _pedestal(client, c) if c.pedestal else None
         joints, links, self._info = _names(client, self.body)
         self.arm_joints = [_lookup(joints, name, "arm.arm_joints", c.urdf) for name in c.arm_joints]
@@ -510,19 +508,32 @@ def _lookup(table: dict[str, int], name: str, key: str, model: str) -> int:
     return table[name]
 
 
-def _model_with_pads(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
-    """The model text and the fingers' points (see :func:`_build_model`), built once per process
-    for each distinct configuration (a dataset generator builds one arm per episode)."""
+def _model_file(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
+    """A model file with the pads (see :func:`_build_model`) and the fingers' points, written once
+    per process for each distinct configuration (a dataset generator builds one arm per episode)
+    into a folder of this process's that is removed when it exits."""
+    global _FOLDER
     key = c.model_dump_json(include={"urdf", "finger_links", "pads", "pad_radius", "pad_protrusion", "visuals"})
     if key not in _MODELS:
-        _MODELS[key] = _build_model(client, c)
-    text, points = _MODELS[key]
-    return text, [p.copy() for p in points]
+        text, points = _build_model(client, c)
+        if _FOLDER is None:
+            _FOLDER = tempfile.mkdtemp(prefix="celltwin-arm-")
+            atexit.register(shutil.rmtree, _FOLDER, True)
+        path = os.path.join(_FOLDER, f"arm{len(_MODELS)}.urdf")
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(text)
+        _MODELS[key] = (path, points)
+    path, points = _MODELS[key]
+    if not os.path.isfile(path):  # removed from under us: write it again
+        _MODELS.pop(key)
+        return _model_file(client, c)
+    return path, [p.copy() for p in points]
 
 
 _MODELS: dict[str, tuple[str, list[np.ndarray]]] = {}
-"""Model texts by the configuration fields they depend on (the mesh files do not change while a
+"""Model files by the configuration fields they depend on (the mesh files do not change while a
 process runs)."""
+_FOLDER: str | None = None
 
 
 def _build_model(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
