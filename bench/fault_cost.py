@@ -5,7 +5,7 @@ M-shaped sequence, 240 Hz). The faulted run adds every registered fault kind at 
 from the first tick to the last: eight on the IR ring, three on the wheel commands, one on the
 wrench, half of them on random schedules with k-of-n targets (see ``FAULTS`` below). Both runs
 are built fresh for every repeat and timed over the same ``--ticks`` in this process,
-alternating; each time is the median of ``--repeats``, each ratio the median of the ratios of
+alternating (in reverse order every other repeat); each time is the median of ``--repeats``, each ratio the median of the ratios of
 runs made one after the other.
 
 The headline ratio is the tick with every fault computed but the healthy values handed on
@@ -105,12 +105,19 @@ def main() -> None:
     run_once(clean, 100)  # warm up imports and caches
     times: dict[str, list[float]] = {"clean": [], "shadow": [], "live": [], "inside": []}
     counts: dict = {}
-    for _ in range(args.repeats):
-        times["clean"].append(run_once(clean, args.ticks)[0])
-        times["shadow"].append(run_once(clean, args.ticks, faulted.faults, ShadowLayer)[0])
-        wall, inside, counts = run_once(clean, args.ticks, faulted.faults)
-        times["live"].append(wall)
-        times["inside"].append(inside)
+    for repeat in range(args.repeats):
+        runs = ["clean", "shadow", "live"]
+        if repeat % 2:  # every other repeat in the reverse order, so no run always goes first
+            runs.reverse()
+        for name in runs:
+            if name == "clean":
+                times["clean"].append(run_once(clean, args.ticks)[0])
+            elif name == "shadow":
+                times["shadow"].append(run_once(clean, args.ticks, faulted.faults, ShadowLayer)[0])
+            else:
+                wall, inside, counts = run_once(clean, args.ticks, faulted.faults)
+                times["live"].append(wall)
+                times["inside"].append(inside)
     per_tick = {name: statistics.median(v) / args.ticks * 1e6 for name, v in times.items()}
     # ratios of runs next to each other in time, then their median: robust to a machine whose
     # load drifts during the bench

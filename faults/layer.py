@@ -223,7 +223,12 @@ class _Active:
             if end <= t_ns:  # at least the first sample (a zero duration, or the window's end)
                 end = t_ns + 1
         self.end_ns = end
-        self.model.begin(self.index, t_ns, self.rng, history)
+        index = self.index
+        lo = int(index[0])
+        contiguous = np.array_equal(index, np.arange(lo, lo + len(index)))
+        self.select = slice(lo, lo + len(index)) if contiguous else index
+        """The targets as a slice where they are contiguous (a view, cheaper than a gather)."""
+        self.model.begin(index, t_ns, self.rng, history)
 
     def finish(self) -> None:
         self.active = False
@@ -296,9 +301,10 @@ class FaultLayer:
             if len(index) == len(out):  # every element: the model may work on the layer's own copy
                 observed, failed = f.model.corrupt(out, t_ns, f.rng)
                 out = observed
-            else:
-                observed, failed = f.model.corrupt(out[index], t_ns, f.rng)
-                out[index] = observed
+            else:  # the layer's own copy too, or a gather of it; either way the result goes back
+                select = f.select
+                observed, failed = f.model.corrupt(out[select], t_ns, f.rng)
+                out[select] = observed
             if failed is getattr(f.model, "every", None):
                 hits.append((index, f.code))
                 f.failed += len(index)

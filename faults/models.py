@@ -123,7 +123,8 @@ class Bias(StreamFault):
     """A constant offset on every targeted element, clipped into the stream's valid range."""
 
     def corrupt(self, value, t_ns, rng):
-        return self.device(value + self.params.offset), self._all(value)
+        value += self.params.offset
+        return self.device(value), self._all(value)
 
 
 class StuckParams(Strict):
@@ -286,7 +287,8 @@ class Spike(StreamFault):
             step = np.where(rng.random(value.shape) < 0.5, -p.magnitude, p.magnitude)
         else:
             step = p.magnitude if p.sign == "positive" else -p.magnitude
-        return self.device(value + step), self._all(value)
+        value += step
+        return self.device(value), self._all(value)
 
 
 class DriftParams(Strict):
@@ -325,7 +327,8 @@ class Drift(StreamFault):
             self._offset = self._offset + p.std_per_sqrt_s * math.sqrt(dt) * rng.standard_normal(value.shape)
             offset = self._offset
         self._last_ns = t_ns
-        return self.device(value + offset), self._all(value)
+        value += offset
+        return self.device(value), self._all(value)
 
 
 class NoiseParams(Strict):
@@ -338,7 +341,8 @@ class Noise(StreamFault):
     """A noise burst: Gaussian noise of ``std`` on every sample of the occurrence."""
 
     def corrupt(self, value, t_ns, rng):
-        return self.device(value + self.params.std * rng.standard_normal(value.shape)), self._all(value)
+        value += self.params.std * rng.standard_normal(value.shape)
+        return self.device(value), self._all(value)
 
 
 @register_fault("dropout", NoParams)
@@ -366,7 +370,8 @@ class Gain(StreamFault):
     """A wrong gain: the value scaled by ``factor`` (clipped into the range)."""
 
     def corrupt(self, value, t_ns, rng):
-        return self.device(value * self.params.factor), self._all(value)
+        value *= self.params.factor
+        return self.device(value), self._all(value)
 
 
 @register_fault("sign_flip", NoParams)
@@ -380,7 +385,8 @@ class SignFlip(StreamFault):
         super().__init__(params, stream)
 
     def corrupt(self, value, t_ns, rng):
-        return self.device(-value), self._all(value)
+        np.negative(value, out=value)
+        return self.device(value), self._all(value)
 
 
 class DelayParams(Strict):

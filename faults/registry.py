@@ -37,8 +37,9 @@ class FaultModel(Protocol):
     time, the fault's generator, and the stream's last ``history`` healthy values before this
     sample (oldest first, full-shape arrays; fewer at the start of a run). It resets any state.
 
-    ``corrupt(value, t_ns, rng)`` gets the targeted elements of one value (a 1-D float array,
-    a copy it may change and return), the time and the fault's own generator, and returns the
+    ``corrupt(value, t_ns, rng)`` gets the targeted elements of one value (a 1-D float array
+    of the layer's own copy, which it may change and return, but must not keep: copy what it
+    holds), the time and the fault's own generator, and returns the
     observed elements and a bool mask of those it failed. A fault may leave a value unchanged
     (a stuck sensor whose true value does not move, a replacement that lands on the truth); it
     is failed all the same, and the model says so with ``may_leave_unchanged``. Models are pure
