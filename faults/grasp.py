@@ -15,10 +15,10 @@ window, as on the real robot.
 - ``front_collision``: a compliant post (drawn contact stiffness, 120..500 N/m) stands under
   one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
   an axial ramp, off-axis (Tx), peaking at the end of the window.
-- ``obstruction``: a rigid plate (a foreign object, or a part seated wrong) lies on the part,
-  wider than the open gripper; both fingers land on it and the arm keeps pressing: Fz deepens by
-  hundreds of counts. In some instances (drawn) the plate gives way at a drawn force and drops
-  off the part, so the force spikes and falls back.
+- ``obstruction``: the descent is blocked by something rigid and the arm keeps pressing: a plate
+  on the part under both fingertips (Fz deepens by hundreds of counts), the same plate brittle
+  (it breaks at a drawn force: the force spikes and falls back), or a tall object between the
+  fingers that reaches the palm (a rigid contact: the force jumps at once).
 
 Scenarios never import ``cell``: they get the twin in their hooks and the :class:`Scene`
 (the pybullet client, the arm and the part) when they are built.
@@ -291,37 +291,55 @@ class FrontCollision(GraspScenario):
 
 @register_scenario("obstruction")
 class Obstruction(GraspScenario):
-    """A rigid plate on the part, wider than the open gripper: the fingers land on it and press.
+    """The descent blocked by something rigid while the arm keeps pressing, one of three ways
+    (``form``, drawn):
 
-    Parameters: ``thickness``, ``length`` (along the fingers' closing direction, m; always wider
-    than the opening), ``depth`` (across it, m), ``dx``, ``dy`` (offset from the part's centre, m),
-    ``friction``, ``gives_way`` (1: a brittle object that breaks when the fingers push it with more
-    than ``break_force`` N, and is gone; 0: it holds).
+    - 0, a plate: a rigid plate (a foreign object, a part seated wrong) lies on the part, wider
+      than the open gripper; both fingertips land on it, the force deepening at the pads'
+      stiffness;
+    - 1, a brittle plate: the same, breaking (removed) once the fingers push it with more than
+      ``break_force`` N: the force spikes and falls back;
+    - 2, a tall object: something standing on the part between the open fingers, ``tall`` m high,
+      reaches the palm of the hand (a rigid contact): the force jumps within a sample or two and
+      is held at what the arm's joints give.
+
+    Parameters: ``thickness`` (plate, m), ``length`` (along the fingers' closing direction, m;
+    a plate is wider than the opening), ``depth`` (across it, m; also a tall object's footprint),
+    ``dx``, ``dy`` (offset from the part's centre, m), ``friction``, ``break_force`` (N), ``tall`` (m).
     """
 
     ranges = {
         "speed": (0.045, 0.09), "lead_s": (0.07, 0.15), "thickness": (0.004, 0.02), "length": (0.1, 0.14),
-        "depth": (0.03, 0.07), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "friction": (0.1, 0.5),
-        "break_force": (90.0, 250.0),
+        "depth": (0.02, 0.035), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "friction": (0.1, 0.5),
+        "break_force": (90.0, 250.0), "tall": (0.04, 0.065),
     }
-    choices = {"gives_way": ((0.0, 1.0), (0.5, 0.5))}
+    choices = {"form": ((0.0, 1.0, 2.0), (0.25, 0.25, 0.5))}
+
+    PALM_TO_TIPS = 0.047
+    """Height of the hand's palm (its collision shape's lowest point) above the fingertips (m)."""
 
     def contact_z(self, part_top: tuple[float, float, float]) -> float:
+        if self.params["form"] == 2.0:
+            return part_top[2] + self.params["tall"] - self.PALM_TO_TIPS
         return part_top[2] + self.params["thickness"]
 
     def build(self, scene: Scene) -> None:
         super().build(scene)
         p, c = self.params, scene.client
         x, y, z = scene.part_top
-        half = (p["depth"] / 2, p["length"] / 2, p["thickness"] / 2)
+        if p["form"] == 2.0:
+            half = (p["depth"] / 2, p["depth"] / 2, p["tall"] / 2)
+            centre = (x + p["dx"], y + p["dy"] * 0.5, z + p["tall"] / 2)
+        else:
+            half = (p["depth"] / 2 + 0.015, p["length"] / 2, p["thickness"] / 2)
+            centre = (x + p["dx"], y + p["dy"], z + p["thickness"] / 2)
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        centre = (x + p["dx"], y + p["dy"], z + p["thickness"] / 2)
-        self.gives_way = p["gives_way"] >= 0.5
+        self.brittle = p["form"] == 1.0
         self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=centre)
         c.changeDynamics(self.body, -1, lateralFriction=p["friction"])
 
     def after_step(self, twin) -> None:
-        if not self.gives_way or self.body is None:
+        if not self.brittle or self.body is None:
             return
         c, arm = self.scene.client, self.scene.arm
         push = sum(cp[9] for cp in c.getContactPoints(arm.body, self.body))

@@ -88,11 +88,16 @@ def test_normal_approach_stays_at_rest():
     assert np.linalg.norm(dev[:, :3], axis=1).max() < 25
 
 
-def test_obstruction_is_a_large_sustained_push_deepening_over_the_window():
-    dev = _episode("obstruction", 2, gives_way=0.0)
+@pytest.mark.parametrize("form", [0.0, 2.0])
+def test_obstruction_is_a_large_sustained_push_deepening_over_the_window(form):
+    """On a plate under the fingertips (form 0) and on a tall object reaching the palm (form 2,
+    a rigid contact: deep from the first samples on)."""
+    dev = _episode("obstruction", 2, form=form)
     fz = dev[:, 2]
+    if form == 2.0:
+        assert fz[1] < -300, f"Fz {fz[1]:.0f} counts below rest at sample 1"
     assert fz.min() < -400, f"deepest Fz {fz.min():.0f} counts below rest"
-    assert fz[-1] < fz[0] - 300, "deepens over the window"
+    assert fz[-1] < fz[0] - 300 and fz[-1] <= fz[5:].max(), "deepens over the window"
     assert np.all(fz[5:] < -100), "sustained"
     assert np.abs(fz).max() > np.abs(dev[:, :2]).max(), "mostly axial"
 
