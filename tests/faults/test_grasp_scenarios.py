@@ -49,8 +49,9 @@ def test_window_anchor():
         skill = MonitoredApproach(arm, (0.55, -0.15, 0.43), 0.05, 0.08, DetectorConfig(force_counts=30.0))
         skill.plan(0)
         base = np.array([-1.0, -1.0, 60.0, -7.0, -3.0, 0.0])
+        first = [12.0, -12.0, 0.0, 0.0, 0.0, -29.0]  # the baseline is the mean of the first three
         for k in range(6):
-            skill.observe("arm/wrench", (k + 1) * 21_000_000, base + [0, 0, -29.0 * (k == 5), 0, 0, 0])
+            skill.observe("arm/wrench", (k + 1) * 21_000_000, base + [0, 0, first[k], 0, 0, 0])
         assert skill.detected_at is None, "29 counts is below the 30-count threshold"
         skill.observe("arm/wrench", 7 * 21_000_000, base + [0, 0, -31.0, 0, 0, 0])
         assert skill.detected_at == 6
