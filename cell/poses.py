@@ -25,7 +25,7 @@ from common.streams import MISSION_EVENTS
 from logs.topics import POSES, SCENE_KIND, WORLD_FRAME
 from robots.trajectories import unicycle_poses
 
-__all__ = ["DEFAULT_RATE_HZ", "PoseProbe"]
+__all__ = ["DEFAULT_RATE_HZ", "PoseProbe", "desired_path"]
 
 DEFAULT_RATE_HZ = 20.0
 """Pose samples per second of simulated time, by default."""
@@ -89,7 +89,7 @@ class PoseProbe:
             if body is not None:
                 bodies.append((unit.name, body, _ARM_COLOR if unit.name == "arm" else None))
             if hasattr(unit, "runner") or hasattr(unit, "tracker"):
-                paths.append(_desired_path(unit))
+                paths.append(desired_path(unit))
         entities = []
         for name, body, color in bodies:
             entities += self._body(c, name, body, color)
@@ -158,7 +158,7 @@ def _compose(pos, orn, local: list[float]) -> list[float]:
     return [pos[0] + rx, pos[1] + ry, pos[2] + rz, *q]
 
 
-def _desired_path(unit) -> list[list[float]]:
+def desired_path(unit) -> list[list[float]]:
     """The AGV's desired path as (x, y) points (m): the kinematic model of its sequence (each
     row cut in 16 steps, so arcs stay arcs), or its start and waypoints."""
     spec = unit.spec

@@ -20,7 +20,7 @@ from common.errors import ConfigError, UserError, format_validation_error
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
-from missions.cli_logs import logs_app, with_log
+from missions.cli_logs import gui_view, logs_app, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
 from missions.files import bundled
@@ -72,11 +72,15 @@ def main() -> None:
 def run(
     mission: Optional[Path] = typer.Argument(None, help="Mission file (YAML); the bundled default when omitted."),
     seed: Optional[int] = typer.Option(None, help="Override the mission's seed."),
-    gui: bool = typer.Option(False, "--gui", help="Open the pybullet GUI instead of running headless."),
+    gui: bool = typer.Option(False, "--gui", help="Watch the run in pybullet's window, camera on the cell."),
+    speed: Optional[str] = typer.Option(
+        None, "--speed", help="With --gui: simulated seconds per wall second (default 1, real time; max: unpaced)."),
+    hold: bool = typer.Option(True, "--hold/--no-hold", help="With --gui: keep the window open after the run until closed."),
     log: Optional[Path] = typer.Option(None, "--log", help="MCAP log to write (default runs/<mission>-<seed>.mcap)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no log."),
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
+    view = gui_view(gui, speed)
     path = mission if mission is not None else bundled("default")
     spec = load_mission(path)
     if seed is not None:
@@ -86,9 +90,20 @@ def run(
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
+    def lines(summary) -> str:
+        return "\n".join(summary.lines() + ([f"log          {spec.log.path}"] if spec.log.path else []))
+
+    def before_close(twin, summary) -> None:  # the GUI's window stays open on the finished cell
+        typer.echo(lines(summary))
+        if hold:
+            typer.echo("close the window (or Ctrl-C) to end", err=True)
+            view.hold(twin)
+
     with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
-        summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path))
-    typer.echo("\n".join(summary.lines() + ([f"log          {spec.log.path}"] if spec.log.path else [])))
+        summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path), sink=view,
+                              hooks=(view,) if view else (), before_close=before_close if view else None)
+    if view is None:
+        typer.echo(lines(summary))
 
 
 @app.command()

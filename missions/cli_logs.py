@@ -1,4 +1,4 @@
-"""``celltwin logs ...``: post-mortem on a run's MCAP log, and the log options of ``celltwin run``.
+"""``celltwin logs ...``: post-mortem on a run's MCAP log, and the log and GUI options of ``celltwin run``.
 
 Every bad input (a missing file, a file that is not MCAP, a truncated or corrupt log, a log
 without the topics a command needs) is a :class:`logs.reader.LogError`: one line naming the
@@ -12,13 +12,14 @@ from typing import Optional
 
 import typer
 
+from cell.gui import GuiView
 from logs.export import export_lp
 from logs.mcap_sink import default_path
 from logs.reader import open_log
 from logs.recover import recover as recover_log
 from missions.schema import LogSection, Mission
 
-__all__ = ["logs_app", "with_log"]
+__all__ = ["gui_view", "logs_app", "with_log"]
 
 logs_app = typer.Typer(no_args_is_help=True, help="Inspect, recover, report on and export run logs (MCAP).")
 
@@ -37,6 +38,23 @@ def with_log(spec: Mission, log: Optional[Path], no_log: bool) -> Mission:
     else:
         section = LogSection(sink="mcap", path=str(default_path(spec.name, spec.seed)))
     return spec.model_copy(update={"log": section})
+
+
+def gui_view(gui: bool, speed: Optional[str]) -> GuiView | None:
+    """The GUI's view for ``celltwin run --gui [--speed S|max]``, or None without ``--gui``."""
+    if not gui:
+        if speed is not None:
+            raise typer.BadParameter("only with --gui (a headless run is never paced)", param_hint="--speed")
+        return None
+    if speed is None or speed == "max":
+        return GuiView(None if speed == "max" else 1.0)
+    try:
+        value = float(speed)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise typer.BadParameter(f"{speed!r} is not a positive number or max", param_hint="--speed")
+    return GuiView(value)
 
 
 @logs_app.command()

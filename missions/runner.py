@@ -160,12 +160,15 @@ class RunSummary:
 
 
 def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
-                progress: Callable[[int], None] | None = None, source: str | None = None) -> RunSummary:
+                progress: Callable[[int], None] | None = None, source: str | None = None,
+                hooks: tuple = (), before_close: Callable[[Twin, "RunSummary"], None] | None = None) -> RunSummary:
     """Run ``mission`` to completion (or max_duration_s) and summarise it.
 
     Every record goes to a digest (the summary's fingerprint), to the mission's ``log`` sink and
     to ``sink`` if given; all are opened with the run's metadata and closed however the run ends
-    (an error, Ctrl-C), before the world is closed.
+    (an error, Ctrl-C), before the world is closed. ``hooks`` are added to the Twin's;
+    ``before_close(twin, summary)``, if given, is called after a run that ended without an
+    exception, while the world is still open (the GUI keeps its window there).
     """
     digest = DigestSink()
     sinks: list[Sink] = [digest, SINKS[mission.log.sink](mission.log.path)]
@@ -175,12 +178,13 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     world = twin.world
     if mission.log.sink != "none":  # the log's 3D view: the cell's bodies and their poses
         twin.hooks = (*twin.hooks, PoseProbe.at_rate(world.dt_ns))
+    twin.hooks = (*twin.hooks, *hooks)
     max_ticks = math.ceil(mission.max_duration_s / world.dt_s)
     try:
         start = time.perf_counter()
         ticks = twin.run_episode(run_info(mission, world.dt_ns), max_ticks, progress=progress)
         wall = time.perf_counter() - start
-        return RunSummary(
+        summary = RunSummary(
             mission=mission.name,
             seed=mission.seed,
             ticks=ticks,
@@ -192,5 +196,8 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             records=digest.records,
             digest=digest.hexdigest(),
         )
+        if before_close is not None:
+            before_close(twin, summary)
+        return summary
     finally:
         world.close()
