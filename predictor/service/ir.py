@@ -36,9 +36,21 @@ __all__ = ["FEATURES", "IRWatcher"]
 
 FEATURES = (
     "counts", "previous", "previous_masked", "kalman_residual", "ring_residual", "repeat_run",
-    "saturated", "above_floor", "ring_mean", "median_residual", "step", "flagged_run", "rules",
+    "saturated", "above_floor", "ring_mean", "median_residual", "step", "flagged_run", "spread",
+    "above_level", "rules",
 )
-"""The classifier's features per sensor, in order (see :meth:`IRWatcher.features`)."""
+"""The classifier's features per sensor, in order (see :meth:`IRWatcher.features`): the reading,
+the previous raw and masked readings, the Kalman and ring residuals (in their deviations), the
+run of equal readings, saturation, the distance above the sensor's lowest healthy reading, the
+mean of the other sensors, the residual from the median of the last five, the step from the
+previous reading (in noise deviations), the run of flagged readings, the spread of the last
+five raw readings (in noise deviations), the distance from the sensor's usual far level (in
+noise deviations), and the fixed rules' own score."""
+
+# each feature's clip range in its raw unit, and the factor that scales it to about -3..3
+_LO = np.array([0, 0, 0, -30, -30, 0, 0, -100, 0, -30, 0, 0, 0, -30])[:, None].astype(float)
+_HI = np.array([1023, 1023, 1023, 30, 30, 10, 1, 1000, 1023, 30, 60, 20, 10, 30])[:, None].astype(float)
+_SCALE = np.array([1 / 1023, 1 / 1023, 1 / 1023, 0.1, 0.1, 0.1, 1, 0.01, 1 / 1023, 0.1, 0.1, 0.05, 0.3, 0.1])[:, None]
 
 FULL = 1023.0
 
@@ -66,8 +78,8 @@ class IRWatcher(Watcher):
         self.n = n
         self.noise_std, self.noise_rel = noise_std, noise_rel
         self.false_alarm, self.learn_every, self.train_steps, self.map_gate = false_alarm, learn_every, train_steps, map_gate
-        dt = stream.period_ms * 1e-3
-        self.kf = ConstantVelocity(n, dt, q=4e6, r=(noise_std + noise_rel * 100) ** 2)
+        self.dt = stream.period_ms * 1e-3
+        self._steady_state(q=4e6, r=(noise_std + noise_rel * 100) ** 2)
         self.net = TinyNet(len(FEATURES), seed=seed)
         self.threshold = 0.5
         self.others = ~np.eye(n, dtype=bool)
@@ -88,18 +100,35 @@ class IRWatcher(Watcher):
     def reset_history(self) -> None:
         """Forget the recent readings (a new episode), keep what was learned."""
         n = self.n
-        self.kf.reset()
-        self.prev = np.full(n, np.nan)
+        self.x = np.zeros(n)
+        self.v = np.zeros(n)
+        self.started = False
+        self.prev = np.zeros(n)
         self.prev_masked = np.full(n, 60.0)
         self.run = np.zeros(n)
         self.flag_run = np.zeros(n)
         self.hist = np.zeros((5, n))
+        self.raw = np.zeros((5, n))
         self.hist_i = 0
-        self.hist_full = False
+        self.level = self.floor + 10.0
         self.last_x: np.ndarray | None = None
         self.last_failed = np.zeros(n, dtype=bool)
         self.last_v = np.zeros(n)
         self._map: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    def _steady_state(self, q: float, r: float) -> None:
+        """The constant-velocity Kalman filter's steady-state gains and innovation deviation (the
+        equations of :class:`ConstantVelocity`, iterated to convergence): the per-reading path
+        runs the filter in this fixed-gain (alpha-beta) form, two products per update."""
+        kf = ConstantVelocity(1, self.dt, q, r)
+        one = np.ones(1, dtype=bool)
+        for _ in range(500):
+            kf.predict()
+            s = kf.p00 + kf.r
+            k0, k1 = kf.p00 / s, kf.p01 / s
+            kf.update(np.zeros(1), one)
+        self.k0, self.k1 = float(k0[0]), float(k1[0])
+        self.inv_sqrt_s = float(1 / np.sqrt(s[0]))
 
     def expect(self, t_ns: int, expected: np.ndarray, std: np.ndarray | float) -> None:
         """The predicted reading at ``t_ns`` from a pose estimate and the map (counts), with the
@@ -108,76 +137,84 @@ class IRWatcher(Watcher):
         self._map = (t_ns, e, np.broadcast_to(np.asarray(std, dtype=float), e.shape))
 
     # the hot path ----------------------------------------------------------------------------
-    def features(self, v: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(features (n, 13), kalman prior, ring estimate, median)`` of reading ``v``; updates
-        nothing but the Kalman prediction."""
-        z = np.where(valid, v, 0.0)
-        x, s = self.kf.predict()
-        started = self.kf.started
-        prev = np.where(np.isnan(self.prev), z, self.prev)
-        c = self.ring_coef
-        ring = c[:, 0] + (c[:, 1:] * z).sum(axis=1)
-        if not self.hist_full:  # the first reading of an episode fills the history
+    def features(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(features (n, 15), kalman prediction)`` of reading ``z`` (invalid values already
+        replaced); changes no state."""
+        if not self.started:  # the first reading of an episode fills the history
+            self.x[:] = z
+            self.prev[:] = z
             self.hist[:] = z
-            self.hist_full = True
+            self.raw[:] = z
+            self.started = True
+        xp = self.x + self.dt * self.v
         med = np.sort(self.hist, axis=0)[2]
         noise = self.noise_std + self.noise_rel * med
-        kres = np.where(started, (z - x) / np.sqrt(s), 0.0)
-        mean_others = (z.sum() - z) / (self.n - 1)
-        f = np.empty((self.n, len(FEATURES)))
-        f[:, 0] = z / FULL
-        f[:, 1] = prev / FULL
-        f[:, 2] = self.prev_masked / FULL
-        f[:, 3] = np.clip(kres, -30, 30) / 10
-        f[:, 4] = np.clip((z - ring) / self.ring_std, -30, 30) / 10
-        f[:, 5] = np.minimum(self.run + (z == prev), 10) / 10
-        f[:, 6] = z >= 1015
-        f[:, 7] = np.clip((z - self.floor) / 100, -1, 10)
-        f[:, 8] = mean_others / FULL
-        f[:, 9] = np.clip((z - med) / noise, -30, 30) / 10
-        f[:, 10] = np.clip(np.abs(z - prev) / noise, 0, 60) / 10
-        f[:, 11] = np.minimum(self.flag_run, 20) / 20
-        f[:, 12] = self.rules(f)
-        return f, np.where(started, x, z), ring, med
+        # a flagged sensor's prediction ages: its deviation grows as the filter's covariance
+        # would without updates, so a detector that lost the signal lets it back in
+        aged = 1.0 / np.sqrt(1.0 + 0.5 * self.flag_run * self.flag_run)
+        prev = self.prev
+        raw = self.raw
+        f = np.empty((len(FEATURES), self.n))
+        f[0] = z
+        f[1] = prev
+        f[2] = self.prev_masked
+        f[3] = (z - xp) * self.inv_sqrt_s * aged
+        f[4] = (z - self.ring_coef[:, 0] - self.ring_coef[:, 1:] @ z) / self.ring_std
+        f[5] = self.run + (z == prev)
+        f[6] = z >= 1015
+        f[7] = z - self.floor
+        f[8] = (z.sum() - z) / (self.n - 1)
+        f[9] = (z - med) / noise * aged
+        f[10] = np.abs(z - prev) / noise
+        f[11] = self.flag_run
+        f[12] = (raw.max(axis=0) - raw.min(axis=0)) / noise
+        f[13] = (z - self.level) / noise
+        g = f[:14]
+        np.minimum(np.maximum(g, _LO, out=g), _HI, out=g)
+        g *= _SCALE
+        f[14] = self.rules(f)
+        return f.T, xp
 
     def rules(self, f: np.ndarray) -> np.ndarray:
-        """Scores in 0..1 from fixed rules on the features (before the classifier is trained)."""
-        kal = np.abs(f[:, 3]) * 10 / 8
-        med = np.abs(f[:, 9]) * 10 / 8
-        history = np.minimum(kal, med)  # both history views must disagree
-        stuck = np.where(f[:, 5] >= 0.4, 1.0, 0.0)
-        dead = np.where(f[:, 7] < -0.15, 1.0, 0.0)
-        cover = np.where((f[:, 6] > 0) & (f[:, 2] < 800 / FULL), 1.0, 0.0)
-        return np.clip(np.maximum.reduce([history, stuck, dead, cover]), 0.0, 1.0)
+        """Scores in 0..1 from fixed rules on the scaled features ((15, n), rows as :data:`FEATURES`),
+        what decides before the classifier is trained."""
+        history = np.minimum(np.abs(f[3]), np.abs(f[9])) * 1.25  # both history views must disagree
+        hard = (f[5] >= 0.4) | (f[7] < -0.15) | ((f[6] > 0) & (f[2] < 800 / FULL))  # stuck, dead, cover
+        return np.minimum(np.maximum(history, hard), 1.0)
 
     def observe(self, t_ns, v, invalid):
-        valid = ~invalid
-        f, x, ring, med = self.features(v, valid)
-        score = self.net.proba(f) if self.net.trained else f[:, 12]
+        if invalid.any():
+            z = np.where(invalid, self.prev_masked, v)
+        else:
+            z = v.copy()
+        f, xp = self.features(z)
+        score = self.net.proba(f) if self.net.trained else f[:, 14]
         failed = invalid | (score >= self.threshold)
-        expected = np.clip(x, 0.0, FULL)
+        expected = np.minimum(np.maximum(xp, 0.0), FULL)
         m = self._map
         if m is not None:
             self._map = None
             if m[0] == t_ns:
                 e, std = m[1], m[2]
-                dev = np.abs(v - e) / (std + self.noise_std + self.noise_rel * e)
-                with np.errstate(invalid="ignore"):
-                    failed = failed | (dev > self.map_gate)
+                failed = failed | ~(np.abs(z - e) <= self.map_gate * (std + self.noise_std + self.noise_rel * e))
                 expected = e
-        score = np.where(invalid, 1.0, score)
+        if invalid.any():
+            score = np.where(invalid, 1.0, score)
         # history for the next reading
-        z = np.where(valid, v, expected)
         self.run = np.where(z == self.prev, self.run + 1, 0)
         self.prev = z
         masked = np.where(failed, expected, z)
         self.prev_masked = masked
-        self.hist[self.hist_i] = masked
-        self.hist_i = (self.hist_i + 1) % 5
+        i = self.hist_i
+        self.hist[i] = masked
+        self.raw[i] = z
+        self.hist_i = (i + 1) % 5
         self.flag_run = np.where(failed, self.flag_run + 1, 0)
-        kf = self.kf
-        kf.update(z, ~failed)
-        kf.v = np.where(failed, 0.0, kf.v)
+        # the fixed-gain Kalman update on healthy values; a flagged sensor holds its level
+        y = np.where(failed, 0.0, z - xp)
+        self.x = xp + self.k0 * y
+        self.v = np.where(failed, 0.0, self.v + self.k1 * y)
+        self.level += np.where(failed | (z > self.level + 30), 0.0, 0.05 * (z - self.level))
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
 

@@ -105,6 +105,9 @@ class CommandWatcher(HistoryWatcher):
         super().__init__(stream, gate=gate, q=q, r=r, floor=floor)
         self.tolerance = tolerance
         self._all = np.ones(self.low.shape, dtype=bool)
+        self._stale = False
+        self._last = np.zeros(self.low.shape)
+        self._expected = self._last
         self._desired: np.ndarray | None = None
         self._desired_t = -1
 
@@ -114,16 +117,20 @@ class CommandWatcher(HistoryWatcher):
             self._desired = None  # a missing or malformed set-point is no evidence; fall back
             return
         self._desired, self._desired_t = d, t_ns
+        self._expected = np.minimum(np.maximum(d, self.low), self.high)
 
     def observe(self, t_ns, v, invalid):
         d = self._desired
         if d is None or self._desired_t != t_ns:
+            if self._stale:  # the filter restarts from the last healthy command it was shown
+                self.kf.reset()
+                self.kf.update(self._last, self._all)
+                self._stale = False
             return super().observe(t_ns, v, invalid)
         self._desired = None
         # The desired command itself may lie outside the valid range (the robot clips it): a
-        # command equal to it is healthy, and the service only clips the masked value.
+        # command equal to it is healthy; the masked value is the desired one, clipped.
         failed = ~(np.abs(v - d) <= self.tolerance)
-        expected = np.clip(d, self.low, self.high)
-        self.kf.predict()  # keep the fallback filter on the healthy command
-        self.kf.update(expected, self._all)
-        return failed, expected, failed.astype(float)
+        expected = self._last = self._expected
+        self._stale = True
+        return failed, expected, failed * 1.0
