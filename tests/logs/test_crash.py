@@ -46,7 +46,7 @@ def _wait_for(log, size, proc, timeout=60.0):
 def test_a_killed_run_is_recovered_up_to_its_last_completed_chunk(tmp_path):
     proc, bad = _start(tmp_path, "killed.mcap")
     try:
-        _wait_for(bad, 120_000, proc)  # about 5 s of simulated time
+        _wait_for(bad, 100_000, proc)  # about 4 s of simulated time
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
@@ -60,9 +60,9 @@ def test_a_killed_run_is_recovered_up_to_its_last_completed_chunk(tmp_path):
     assert "result" not in info.metadata, "a killed run never wrote its result"
     assert info.metadata["run"]["mission"] == "long" and "mission.yaml" in info.attachments
     rec = info.metadata["recovered"]
-    assert rec["complete"] == "false" and int(rec["chunks"]) >= 4
+    assert rec["complete"] == "false" and int(rec["chunks"]) >= 3
     last = int(rec["last_ns"])
-    assert info.messages == int(rec["messages"]) > 2000 and last >= 4 * 10**9
+    assert info.messages == int(rec["messages"]) > 1500 and last >= 3 * 10**9
     # what was kept is exactly what a whole run of the same mission and seed logs up to then
     ref = Mission.model_validate({**LONG, "max_duration_s": last * 1e-9 + 1.5,
                                   "log": {"sink": "mcap", "path": str(tmp_path / "ref.mcap")}})

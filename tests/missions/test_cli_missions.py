@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from missions.files import bundled
@@ -31,7 +32,12 @@ def test_list_and_show():
     assert shown["agv"]["ir"]["period_ms"] and shown["arm"] is None and shown["log"] == {"sink": "none", "path": None}
 
 
-def test_show_unknown_mission_is_one_line_exit_2():
-    out = _cli("missions", "show", "zigzag")
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert out.stderr.strip().startswith("error: no bundled mission 'zigzag'; bundled missions: ")
+def test_show_unknown_mission_is_one_line_exit_2(monkeypatch, capsys):
+    from missions.cli import main
+
+    monkeypatch.setattr("sys.argv", ["celltwin", "missions", "show", "zigzag"])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "Traceback" not in err
+    assert err.strip().startswith("error: no bundled mission 'zigzag'; bundled missions: ")
