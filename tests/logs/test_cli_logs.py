@@ -126,3 +126,14 @@ def test_a_truncated_log_through_the_command_line_points_at_recover(tmp_path, sm
         f"error: {tmp_path / 'cut.mcap'}: truncated or not closed cleanly (no summary at its end); "
         f"`celltwin logs recover {tmp_path / 'cut.mcap'} GOOD.mcap` writes a readable copy of what it holds"
     )
+
+
+def test_report_plots_grasp_windows_when_the_log_has_them(tmp_path):
+    from logs.reader import open_log
+    from logs.report import write_report
+
+    _grasp_log(tmp_path / "g.mcap")
+    report = write_report(open_log(tmp_path / "g.mcap"), tmp_path / "rep")
+    assert report.sections == ["Wrist force/torque"], "only the wrench is in this log"
+    assert (tmp_path / "rep" / "grasp_windows.png").stat().st_size > 1000
+    assert "2 grasp windows, classes: collision, normal." in (tmp_path / "rep" / "report.md").read_text()
