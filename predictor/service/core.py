@@ -31,7 +31,7 @@ from common.streams import stream as catalogue_stream
 from predictor.service.grasp import GraspMonitor
 from predictor.service.ir import IRWatcher
 from predictor.service.verdict import ServiceError, Verdict
-from predictor.service.watchers import CommandWatcher, HistoryWatcher, Watcher
+from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher
 
 __all__ = ["PredictorService", "ServiceSettings"]
 
@@ -141,7 +141,7 @@ class PredictorService:
         elif s.kind == "command":
             watcher = CommandWatcher(s, tolerance=cfg.command_tolerance, gate=cfg.command_gate)
         else:
-            watcher = HistoryWatcher(s, q=1e9, r=1.0, gate=8.0, floor=4.0)
+            watcher = StepWatcher(s)
         self._slots[name] = _Slot(name, watcher)
         return watcher
 

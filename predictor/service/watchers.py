@@ -10,7 +10,9 @@ values, off the hot path. ``state()``/``load()`` give and take its named arrays.
   command shared for the same tick, a value away from it by more than ``tolerance`` is failed
   and the desired one is expected; without it, a constant-velocity Kalman prediction from the
   stream's own masked history, gated at ``gate`` standard deviations.
-* :class:`HistoryWatcher` — other sensors (``agv/encoders``): the same Kalman gate.
+* :class:`HistoryWatcher` — the Kalman gate on its own, for any stream.
+* :class:`StepWatcher` — counters (``agv/encoders``): the next value extrapolated from the last
+  two healthy ones (a constant rate), gated at a fixed step; a few operations per value.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 from common.streams import Stream
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["CommandWatcher", "HistoryWatcher", "Watcher"]
+__all__ = ["CommandWatcher", "HistoryWatcher", "StepWatcher", "Watcher"]
 
 
 class Watcher:
@@ -134,3 +136,47 @@ class CommandWatcher(HistoryWatcher):
         expected = self._last = self._expected
         self._stale = True
         return failed, expected, failed * 1.0
+
+
+class StepWatcher(Watcher):
+    """Counters such as encoder pulses: the value extrapolated at the last healthy rate; one
+    further than ``gate`` (the stream's unit) is failed and replaced by the extrapolation.
+
+    Args:
+        stream: the catalogue entry.
+        gate: largest healthy change of the rate between two samples (the stream's unit).
+        restart_after: consecutive flags after which the extrapolation restarts from the value read.
+    """
+
+    def __init__(self, stream: Stream, gate: float = 60.0, restart_after: int = 4) -> None:
+        super().__init__(stream)
+        self.gate, self.restart_after = gate, restart_after
+        self.reset_history()
+
+    def reset_history(self) -> None:
+        self.last: np.ndarray | None = None
+        self.rate = np.zeros(self.stream.size)
+        self.run = np.zeros(self.stream.size)
+
+    def observe(self, t_ns, v, invalid):
+        last = self.last
+        if last is None:
+            start = np.where(invalid, np.minimum(np.maximum(0.0, self.low), self.high), v)
+            self.last = start
+            return invalid.copy(), start, invalid * 1.0
+        expected = last + self.rate
+        dev = np.abs(v - expected)
+        failed = invalid | ~(dev <= self.gate)
+        if failed.any():
+            self.run = np.where(failed, self.run + 1, 0)
+            lost = (self.run >= self.restart_after) & ~invalid
+            if lost.any():  # the counter moved on for good: follow it
+                failed = failed & ~lost
+                self.run[lost] = 0
+            healthy = np.where(failed, expected, v)
+        else:
+            self.run[:] = 0
+            healthy = v
+        self.rate = np.where(failed, self.rate, healthy - last)
+        self.last = healthy
+        return failed, np.minimum(np.maximum(expected, self.low), self.high), np.fmin(dev / (2 * self.gate), 1.0)

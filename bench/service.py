@@ -1,0 +1,387 @@
+"""The predictor service's figures, each beside its target (issue 9), on missions, seeds and
+datasets the tests do not use.
+
+What it runs (``--quick`` shrinks every count for a smoke run; figures then are not the ones
+docs/service.md quotes):
+
+* **IR, dataset replay**: the twin's IR dataset (``celltwin dataset ir``) — training file
+  ``--ir-train-episodes`` episodes of seed 1 with the bundled ``service_ir`` mission's readings at
+  seeds 101..108 (run without a masker), test file ``--ir-test-episodes`` of seed 2 — the
+  service warm-started on the first (:func:`predictor.service.fit.fit_ir`), then every test
+  reading replayed through ``observe`` (prequential feedback on): recall on detectable failed
+  values, false alarms per clean value and per reading, obstacle side from the masked readings,
+  per fault kind, observe times.
+* **IR, in the loop**: the bundled ``service_ir`` mission at seeds 21, 22, 23 with that model,
+  ``mode: mask``, learning on; once without and once with the map prediction (the twin's
+  noise-free reading at the simulator's pose, one physics step before the reading).
+* **Wheel commands, in the loop**: the bundled ``service_wheel`` mission (M-shaped) and the same
+  on the labyrinth sequence, seeds 41, 42, 43: fault-free (no faults), ``mode: off`` (unmasked)
+  and ``mode: mask``; recall and false alarms, RMS distance of the true path from the model path
+  (ratios to the fault-free run); and the fallback without the desired command shared.
+* **Grasps**: the real LP1 under ``RepeatedStratifiedKFold(5, --lp1-repeats, random_state=0)``
+  (the folds of ``bench/predictor_accuracy.py``), the fold's classifier trained by the service
+  and every test window replayed sample by sample through ``observe`` (onset from the file, as
+  the real monitor chose it); twin windows: ``celltwin dataset lp1`` seed 1 to train, seed 2 to
+  test, replayed the same way.
+
+``--json FILE`` writes the headline figures under the keys of issue 9, plus ``details``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.streams import IR, WHEEL_CMD, WRENCH  # noqa: E402
+from faults.registry import fault_kinds  # noqa: E402
+from missions.cli_service import evaluate  # noqa: E402
+from missions.files import bundled  # noqa: E402
+from missions.runner import load_mission  # noqa: E402
+from missions.schema import Mission  # noqa: E402
+from predictor.service import PredictorService, load_service, save_service  # noqa: E402
+from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
+from predictor.service.scoring import detectable, detection, ir_noise, side_accuracy  # noqa: E402
+
+IR_SEEDS = (21, 22, 23)
+TRAIN_SEEDS = (101, 102, 103, 104, 105, 106, 107, 108)
+WHEEL_SEEDS = (41, 42, 43)
+UCI = ROOT.parent / "shared" / "data" / "uci-robot-execution-failures"
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None else f"{100 * v:.2f}%"
+
+
+def line(name: str, value: str, target: str, met: bool | None) -> str:
+    mark = "" if met is None else ("  [met]" if met else "  [NOT met]")
+    return f"{name:<44} {value:<28} target {target}{mark}"
+
+
+def ir_dataset(cache: Path, episodes: int, seed: int) -> dict:
+    from missions.datasets_agv import generate_ir, write_npz
+
+    path = cache / f"ir-{episodes}-s{seed}.npz"
+    if not path.exists():
+        write_npz(path, generate_ir(episodes, seed))
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in ("true", "observed", "failed", "fault", "episode")}
+
+
+def replay_ir(service: PredictorService, d: dict, learn: bool = True) -> tuple[dict, np.ndarray, list[int]]:
+    watcher = service.watcher(IR.name)
+    period = round(IR.period_ms * 1e6)
+    flags, masked, times = [], [], []
+    cuts = np.flatnonzero(np.diff(d["episode"]) != 0) + 1
+    clock = time.perf_counter_ns
+    for rows in np.split(np.arange(len(d["observed"])), cuts):
+        watcher.reset_history()
+        for k, i in enumerate(rows):
+            t0 = clock()
+            v = service.observe(IR.name, k * period, d["observed"][i])
+            times.append(clock() - t0)
+            flags.append(v.failed)
+            masked.append(v.masked)
+            if learn:
+                service.learn(IR.name, k * period, d["failed"][i])
+    flags, masked = np.array(flags), np.array(masked)
+    found = detectable(d["true"], d["observed"], d["failed"], ir_noise(d["true"]), 1023.0)
+    strict = d["failed"] & (np.abs(d["observed"] - d["true"]) > np.maximum(3 * ir_noise(d["true"]), 20.46))
+    out = detection(flags, d["failed"], found, d["fault"], fault_kinds())
+    out["recall_error_above_both"] = float((flags & strict).sum() / strict.sum()) if strict.any() else None
+    out["side"] = side_accuracy(d["true"], masked, d["failed"])
+    out["side_unmasked"] = side_accuracy(d["true"], d["observed"], d["failed"])
+    return out, flags, times
+
+
+def with_seed(mission: Mission, seed: int, **changes) -> Mission:
+    data = mission.model_dump()
+    data["seed"] = seed
+    for key, value in changes.items():
+        node = data
+        *path, last = key.split(".")
+        for p in path:
+            node = node[p]
+        node[last] = value
+    return Mission.model_validate(data)
+
+
+def merge(results: list[dict], key: str) -> dict:
+    """Pooled detection counts over runs (recall and false alarms from summed counts)."""
+    tot = {"detectable": 0, "hit": 0, "clean": 0, "false": 0, "readings": 0, "false_readings": 0}
+    per: dict[str, list[int]] = {}
+    for r in results:
+        d = r[key]
+        tot["detectable"] += d["detectable"]
+        tot["hit"] += round((d["recall"] or 0) * d["detectable"])
+        clean = d["values"] - d["failed"]
+        tot["clean"] += clean
+        tot["false"] += round((d["false_alarm"] or 0) * clean)
+        n_read = d["values"] // (IR.size if key == "ir" else WHEEL_CMD.size)
+        tot["readings"] += n_read
+        tot["false_readings"] += round((d["false_alarm_per_reading"] or 0) * n_read)
+        for kind, f in d.get("per_fault", {}).items():
+            acc = per.setdefault(kind, [0, 0])
+            acc[0] += round((f["recall"] or 0) * f["detectable"])
+            acc[1] += f["detectable"]
+    return {"recall": tot["hit"] / tot["detectable"] if tot["detectable"] else None, "detectable": tot["detectable"],
+            "false_alarm": tot["false"] / tot["clean"] if tot["clean"] else None,
+            "false_alarm_per_reading": tot["false_readings"] / tot["readings"] if tot["readings"] else None,
+            "per_fault": {k: {"recall": h / n if n else None, "detectable": n} for k, (h, n) in per.items()}}
+
+
+def timed_observe(service: PredictorService) -> dict[str, list[int]]:
+    """Wrap ``service.observe`` to record its time per stream (ns)."""
+    times: dict[str, list[int]] = {}
+    inner = service.observe
+    clock = time.perf_counter_ns
+
+    def observe(stream, t_ns, values):
+        t0 = clock()
+        v = inner(stream, t_ns, values)
+        times.setdefault(stream, []).append(clock() - t0)
+        return v
+
+    service.observe = observe
+    return times
+
+
+def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | None]:
+    period = round(WRENCH.period_ms * 1e6)
+    out = []
+    for k, w in enumerate(windows):
+        t0 = k * 100 * period
+        service.trigger_window(t0)
+        for j, sample in enumerate(w):
+            service.observe(WRENCH.name, t0 + j * period, sample)
+        (event,) = service.take_events()
+        out.append(event.data["class"])
+    return out
+
+
+def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
+    index = {c: i for i, c in enumerate(classes)}
+    m = np.zeros((len(classes), len(classes)), dtype=int)
+    for t, p in zip(true, pred):
+        m[index[t], index[p]] += 1
+    return m.tolist()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench_service")
+    parser.add_argument("--ir-train-episodes", type=int, default=240)
+    parser.add_argument("--ir-test-episodes", type=int, default=100)
+    parser.add_argument("--lp1-repeats", type=int, default=2)
+    parser.add_argument("--quick", action="store_true", help="small counts for a smoke run")
+    args = parser.parse_args()
+    if args.quick:
+        args.ir_train_episodes, args.ir_test_episodes, args.lp1_repeats = 30, 10, 1
+    args.cache.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    out: dict = {}
+    details: dict = {}
+    lines: list[str] = []
+
+    # IR: dataset replay ---------------------------------------------------------------------
+    train = ir_dataset(args.cache, args.ir_train_episodes, 1)
+    test = ir_dataset(args.cache, args.ir_test_episodes, 2)
+    # and the bundled service_ir mission at seeds of its own, run without a masker
+    base = load_mission(bundled("service_ir"))
+    runs = [evaluate(with_seed(base, seed), mode="off", arrays=True)["arrays"] for seed in TRAIN_SEEDS[: 2 if args.quick else None]]
+    offset = int(train["episode"].max()) + 1
+    for key in ("observed", "failed"):
+        train[key] = np.concatenate([train[key]] + [r[key] for r in runs])
+    train["episode"] = np.concatenate([train["episode"]] + [np.full(len(r["observed"]), offset + i) for i, r in enumerate(runs)])
+    service = PredictorService()
+    details["ir_fit"] = fit_ir(service, train["observed"], train["failed"], train["episode"])
+    model = save_service(service, args.cache / "service.npz")
+    ir, _, ir_times = replay_ir(load_service(model), test)
+    details["ir_dataset"] = ir
+    out["ir_recall"], out["ir_false_alarm"] = ir["recall"], ir["false_alarm"]
+    out["ir_false_alarm_per_reading"] = ir["false_alarm_per_reading"]
+    out["side_accuracy"] = ir["side"]["faulted_accuracy"]
+    lines += [f"IR, dataset replay: train {len(train['observed'])} readings (celltwin dataset ir, {args.ir_train_episodes} "
+              f"episodes, seed 1; service_ir seeds {TRAIN_SEEDS[0]}..{TRAIN_SEEDS[-1]}), test {len(test['observed'])} readings ({args.ir_test_episodes} episodes, seed 2)",
+              line("  IR failed-value recall", f"{_pct(ir['recall'])} of {ir['detectable']}", ">= 99.5%",
+                   ir["recall"] is not None and ir["recall"] >= 0.995),
+              line("  IR false alarms per clean value", _pct(ir["false_alarm"]), "<= 0.5%", ir["false_alarm"] <= 0.005),
+              line("  IR false alarms per reading", _pct(ir["false_alarm_per_reading"]), "(reported)", None),
+              line("  IR precision", _pct(ir["precision"]), "(reported)", None),
+              line("  IR recall, error above 3 noise AND 2% range", _pct(ir["recall_error_above_both"]), "(reported)", None),
+              line("  undetectable failed values, flagged", f"{ir['undetectable_flagged']} of {ir['undetectable']}",
+                   "(reported apart)", None),
+              line("  obstacle side, faulted readings (masked)",
+                   f"{_pct(ir['side']['faulted_accuracy'])} of {ir['side']['faulted_readings']}", ">= 99.5%",
+                   (ir["side"]["faulted_accuracy"] or 0) >= 0.995),
+              line("  obstacle side, faulted readings (unmasked)", _pct(ir["side_unmasked"]["faulted_accuracy"]),
+                   "(baseline)", None)]
+    for kind, f in sorted(ir["per_fault"].items()):
+        lines.append(line(f"    {kind}", f"{_pct(f['recall'])} of {f['detectable']}", ">= 99.5%",
+                          f["recall"] is not None and f["recall"] >= 0.995))
+
+    # IR: in the loop ------------------------------------------------------------------------
+    loop_times: dict[str, list[int]] = {}
+    for use_map in (False, True):
+        runs = []
+        for seed in IR_SEEDS:
+            svc = load_service(model)
+            times = timed_observe(svc)
+            runs.append(evaluate(with_seed(base, seed), mode="mask", map_expectation=use_map, service=svc))
+            for s, t in times.items():
+                loop_times.setdefault(s, []).extend(t)
+        pooled = merge(runs, "ir")
+        side = [r["side_masked"] for r in runs]
+        n_side = sum(s["faulted_readings"] for s in side)
+        ok_side = sum(round((s["faulted_accuracy"] or 0) * s["faulted_readings"]) for s in side)
+        pooled["side_faulted_accuracy"] = ok_side / n_side if n_side else None
+        pooled["side_faulted_readings"] = n_side
+        key = "ir_loop_map" if use_map else "ir_loop"
+        details[key] = {"pooled": pooled, "runs": runs}
+        what = "with the map prediction (simulator pose)" if use_map else "history, ring and classifier only"
+        lines += [f"IR in the loop, service_ir seeds {list(IR_SEEDS)}, mode mask, learning on, {what}:",
+                  line("  IR failed-value recall", f"{_pct(pooled['recall'])} of {pooled['detectable']}", ">= 99.5%",
+                       (pooled["recall"] or 0) >= 0.995),
+                  line("  IR false alarms per clean value / reading",
+                       f"{_pct(pooled['false_alarm'])} / {_pct(pooled['false_alarm_per_reading'])}", "<= 0.5% per value",
+                       (pooled["false_alarm"] or 0) <= 0.005),
+                  line("  obstacle side, faulted readings", f"{_pct(pooled['side_faulted_accuracy'])} of {n_side}",
+                       ">= 99.5%", (pooled["side_faulted_accuracy"] or 0) >= 0.995)]
+        for kind, f in sorted(pooled["per_fault"].items()):
+            lines.append(line(f"    {kind}", f"{_pct(f['recall'])} of {f['detectable']}", "", None))
+    out["ir_loop_map_recall"] = details["ir_loop_map"]["pooled"]["recall"]
+    out["ir_loop_map_false_alarm"] = details["ir_loop_map"]["pooled"]["false_alarm"]
+    out["side_accuracy_loop_map"] = details["ir_loop_map"]["pooled"]["side_faulted_accuracy"]
+
+    # Wheel commands in the loop ----------------------------------------------------------------
+    wheel_base = load_mission(bundled("service_wheel"))
+    wheel_runs, fallback_runs = [], []
+    for sequence in ("m_shaped", "labyrinth"):
+        ratios, unmasked = [], []
+        for seed in WHEEL_SEEDS:
+            m = with_seed(wheel_base, seed, **{"agv.sequence": sequence})
+            clean = evaluate(Mission.model_validate({**m.model_dump(), "faults": []}), mode="off")
+            off = evaluate(m, mode="off")
+            svc = PredictorService()
+            times = timed_observe(svc)
+            masked = evaluate(m, mode="mask", service=svc)
+            for s, t in times.items():
+                loop_times.setdefault(s, []).extend(t)
+            nodesired = evaluate(with_seed(wheel_base, seed, **{"agv.sequence": sequence,
+                                                                 "predictor.share_desired": False}), mode="mask")
+            wheel_runs.append(masked)
+            fallback_runs.append(nodesired)
+            ratios.append(masked["rms_m"] / clean["rms_m"])
+            unmasked.append(off["rms_m"] / clean["rms_m"])
+            details.setdefault("wheel_rms_mm", []).append({"sequence": sequence, "seed": seed,
+                                                           "fault_free": 1e3 * clean["rms_m"], "unmasked": 1e3 * off["rms_m"],
+                                                           "masked": 1e3 * masked["rms_m"],
+                                                           "no_desired": 1e3 * nodesired["rms_m"]})
+        out[f"rms_ratio_{sequence}"] = float(max(ratios))
+        out[f"rms_unmasked_ratio_{sequence}"] = float(max(unmasked))
+    wheel = merge(wheel_runs, "wheel")
+    fallback = merge(fallback_runs, "wheel")
+    details["wheel"], details["wheel_no_desired"] = wheel, fallback
+    out["wheel_recall"], out["wheel_false_alarm"] = wheel["recall"], wheel["false_alarm"]
+    lines += [f"Wheel commands in the loop, service_wheel (M-shaped, labyrinth), seeds {list(WHEEL_SEEDS)}, desired shared:",
+              line("  wheel failed-command recall", f"{_pct(wheel['recall'])} of {wheel['detectable']}", ">= 99.9%",
+                   (wheel["recall"] or 0) >= 0.999),
+              line("  wheel false alarms per clean value", _pct(wheel["false_alarm"]), "<= 0.1%",
+                   (wheel["false_alarm"] or 0) <= 0.001)]
+    for seq in ("m_shaped", "labyrinth"):
+        lines.append(line(f"  masked RMS / fault-free RMS, {seq} (worst)", f"{out[f'rms_ratio_{seq}']:.3f}", "<= 1.1",
+                          out[f"rms_ratio_{seq}"] <= 1.1))
+        lines.append(line(f"  unmasked RMS / fault-free RMS, {seq} (worst)", f"{out[f'rms_unmasked_ratio_{seq}']:.3f}",
+                          "(printed beside)", None))
+    lines += ["  without the desired command shared (Kalman fallback):",
+              line("    wheel recall / false alarms", f"{_pct(fallback['recall'])} / {_pct(fallback['false_alarm'])}",
+                   "(reported)", None)]
+    for kind, f in sorted(wheel["per_fault"].items()):
+        fb = fallback["per_fault"].get(kind, {})
+        lines.append(line(f"    {kind}", f"{_pct(f['recall'])} (fallback {_pct(fb.get('recall'))})", "", None))
+
+    # Grasps ---------------------------------------------------------------------------------
+    from predictor.datasets import read_lp
+    from sklearn.model_selection import RepeatedStratifiedKFold
+
+    lp1 = UCI / "lp1.data"
+    if lp1.exists():
+        d = read_lp(lp1)
+        true, pred = [], []
+        splitter = RepeatedStratifiedKFold(n_splits=5, n_repeats=args.lp1_repeats, random_state=0)
+        for fold, (tr, te) in enumerate(splitter.split(d.windows, d.y)):
+            svc = PredictorService({"streams": [WRENCH.name]})
+            fit_grasp(svc, d.windows[tr], d.y[tr], d.classes, seed=fold)
+            pred += grasp_replay(svc, d.windows[te])
+            true += [d.classes[i] for i in d.y[te]]
+        acc = float(np.mean([t == p for t, p in zip(true, pred)]))
+        out["grasp_accuracy_real_lp1"] = acc
+        details["grasp_real_lp1"] = {"accuracy": acc, "windows": len(true), "classes": list(d.classes),
+                                     "confusion": confusion(true, pred, d.classes), "repeats": args.lp1_repeats}
+        lines += [f"Grasps, real LP1 replayed through the service, 5-fold CV x {args.lp1_repeats} (random_state 0):",
+                  line("  accuracy", f"{_pct(acc)} of {len(true)}", ">= 97.84%", acc >= 0.9784),
+                  f"  confusion (rows true, columns predicted; {', '.join(d.classes)}): {details['grasp_real_lp1']['confusion']}"]
+    else:
+        out["grasp_accuracy_real_lp1"] = None
+        lines.append(f"Grasps, real LP1: not measured: {lp1} is not there")
+    twin_files = []
+    for seed in (1, 2):
+        path = args.cache / f"twin-lp1-s{seed}.data"
+        if not path.exists():
+            subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "dataset", "lp1",
+                            "--instances", "88" if not args.quick else "24", "--seed", str(seed), "--out", str(path)],
+                           check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        twin_files.append(read_lp(path))
+    tr_d, te_d = twin_files
+    svc = PredictorService({"streams": [WRENCH.name]})
+    fit_grasp(svc, tr_d.windows, tr_d.y, tr_d.classes)
+    pred = grasp_replay(svc, te_d.windows)
+    true = list(te_d.labels)
+    acc = float(np.mean([t == p for t, p in zip(true, pred)]))
+    out["grasp_accuracy_twin"] = acc
+    details["grasp_twin"] = {"accuracy": acc, "windows": len(true), "classes": list(tr_d.classes),
+                             "confusion": confusion(true, pred, tr_d.classes)}
+    lines += ["Grasps, twin windows (celltwin dataset lp1: seed 1 trains, seed 2 tests), replayed through the service:",
+              line("  accuracy", f"{_pct(acc)} of {len(true)}", ">= 99%", acc >= 0.99),
+              f"  confusion (rows true, columns predicted; {', '.join(tr_d.classes)}): {details['grasp_twin']['confusion']}",
+              "  in the loop (a mission's own grasp approaches with staged failures): not measured: missions do not "
+              "stage grasp failures yet (the staged scenarios run in `celltwin dataset lp1` only)"]
+
+    # Timing ---------------------------------------------------------------------------------
+    every = [t for ts in loop_times.values() for t in ts]
+    p50, p99 = (float(np.percentile(every, q)) / 1e3 for q in (50, 99))
+    out["observe_p50_us"], out["observe_p99_us"] = p50, p99
+    per_stream = {s: [float(np.percentile(t, q)) / 1e3 for q in (50, 99)] for s, t in loop_times.items()}
+    per_stream["agv/ir (dataset replay)"] = [float(np.percentile(ir_times, q)) / 1e3 for q in (50, 99)]
+    details["observe_us"] = per_stream
+    lines += ["Per observe (every call in the in-loop runs above; this machine's load in the note):",
+              line("  p50", f"{p50:.1f} us", "<= 20 us", p50 <= 20), line("  p99", f"{p99:.1f} us", "<= 100 us", p99 <= 100)]
+    for s, (a, b) in per_stream.items():
+        lines.append(line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None))
+
+    per_fault = {f"ir/{k}": v for k, v in ir["per_fault"].items()}
+    per_fault.update({f"ir_loop_map/{k}": v for k, v in details["ir_loop_map"]["pooled"]["per_fault"].items()})
+    per_fault.update({f"wheel/{k}": v for k, v in wheel["per_fault"].items()})
+    per_fault.update({f"wheel_no_desired/{k}": v for k, v in fallback["per_fault"].items()})
+    out["per_fault"] = per_fault
+    lines.append("Drift (a fault kind unseen at warm start appearing mid-mission): not measured: not built yet")
+    import os
+
+    lines.append(f"wall time {time.perf_counter() - started:.0f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print("\n".join(lines))
+    if args.json is not None:
+        args.json.write_text(json.dumps({**out, "details": details}, indent=1, default=float))
+        print(f"json: {args.json}")
+
+
+if __name__ == "__main__":
+    main()
