@@ -15,18 +15,20 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
 
 import numpy as np
+from google.protobuf.message import DecodeError
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from zstandard import ZstdError
 
 from common.errors import UserError
 from common.events import Event
 from common.streams import MISSION_EVENTS
 from logs.topics import SCENE, SCENE_KIND, TF
 
-__all__ = ["LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
+__all__ = ["READ_ERRORS", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -121,8 +123,10 @@ def open_log(path: str | Path) -> "LogFile":
     return LogFile(check_mcap(path))
 
 
-_READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError, OSError)
-"""What mcap raises on a damaged file."""
+READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError, OSError, OverflowError, MemoryError,
+                ZstdError, RuntimeError, DecodeError, TypeError)
+"""What mcap, its decompressors and protobuf raise on a damaged file (lz4 raises RuntimeError;
+protobuf a TypeError for a schema it cannot build)."""
 
 
 class LogFile:
@@ -133,7 +137,7 @@ class LogFile:
         try:
             with open(path, "rb") as f:
                 summary = make_reader(f).get_summary()
-        except _READ_ERRORS:
+        except READ_ERRORS:
             summary = None
         if summary is None or summary.statistics is None:
             raise LogError(
@@ -163,14 +167,20 @@ class LogFile:
         return {c.topic for cid, c in self._summary.channels.items() if counts.get(cid, 0)}
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        with self._reader() as reader:
-            return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        try:
+            with self._reader() as reader:
+                return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except READ_ERRORS as exc:
+            raise LogError(f"{self.path}: corrupt metadata: {exc}") from None
 
     def attachment(self, name: str) -> bytes | None:
-        with self._reader() as reader:
-            for a in reader.iter_attachments():
-                if a.name == name:
-                    return a.data
+        try:
+            with self._reader() as reader:
+                for a in reader.iter_attachments():
+                    if a.name == name:
+                        return a.data
+        except READ_ERRORS as exc:
+            raise LogError(f"{self.path}: corrupt attachment: {exc}") from None
         return None
 
     def channel_metadata(self, topic: str) -> dict[str, str]:
@@ -188,7 +198,7 @@ class LogFile:
             try:
                 for _, channel, message, decoded in reader.iter_decoded_messages(topics=wanted, log_time_order=True):
                     yield channel.topic, message.log_time, decoded
-            except _READ_ERRORS as exc:
+            except READ_ERRORS as exc:
                 raise LogError(f"{self.path}: corrupt data while reading {', '.join(wanted)}: {exc}") from None
 
     def stream(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
@@ -250,7 +260,8 @@ class _Reader:
         self._file = open(path, "rb")
 
     def __enter__(self):
-        return make_reader(self._file, decoder_factories=[ProtobufDecoderFactory(), _JsonDecoderFactory()])
+        return make_reader(self._file, validate_crcs=True,
+                           decoder_factories=[ProtobufDecoderFactory(), _JsonDecoderFactory()])
 
     def __exit__(self, *exc: object) -> None:
         self._file.close()

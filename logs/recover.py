@@ -1,7 +1,8 @@
 """Recovering a truncated log: everything up to the first unreadable record, written as a valid file.
 
 A run killed mid-way (SIGKILL, power loss) leaves an MCAP file without its summary, and its
-last chunk cut short or never written. mcap's indexed reader refuses such a file; its stream
+last chunk cut short or never written. A chunk whose record is whole but whose data is damaged
+(a CRC or decompression error) is left out and the reading goes on after it. mcap's indexed reader refuses such a file; its stream
 reader reads records one after the other until the damage. :func:`recover` keeps every record
 read before it (schemas, channels, every message of every completed chunk, metadata,
 attachments) and writes them to a new file, closed cleanly, with a ``recovered`` metadata
@@ -10,16 +11,14 @@ record saying what was kept.
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from logs.reader import LogError, check_mcap
+from logs.reader import READ_ERRORS, LogError, check_mcap
 
 __all__ = ["Recovered", "recover"]
 
@@ -35,6 +34,7 @@ class Recovered:
         complete: the source was a whole file (its footer was read).
         damage: what stopped the reading (empty if the file was whole).
         bytes_read, bytes_total: how far into the source the readable records went, of its size.
+        skipped: damaged chunks left out (their record whole, their data not), the reading going on after them.
     """
 
     messages: int
@@ -44,10 +44,11 @@ class Recovered:
     damage: str
     bytes_read: int
     bytes_total: int
+    skipped: int = 0
 
     def lines(self) -> list[str]:
         lost = self.bytes_total - self.bytes_read
-        state = "whole file, nothing lost" if self.complete else f"stopped at: {self.damage}"
+        state = "whole file, nothing lost" if self.complete else f"damage: {self.damage}"
         return [
             f"recovered    {self.messages} messages in {self.chunks} chunks, up to {self.last_ns * 1e-9:.3f} s simulated",
             f"source       {self.bytes_read} of {self.bytes_total} bytes readable ({lost} unreadable); {state}",
@@ -62,7 +63,8 @@ def recover(bad: str | Path, good: str | Path) -> Recovered:
     total = bad.stat().st_size
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
-    messages = chunks = last_ns = 0
+    messages = chunks = last_ns = skipped = 0
+    skip_note = ""
     complete, damage = False, ""
     try:
         out = open(good, "wb")
@@ -81,7 +83,12 @@ def recover(bad: str | Path, good: str | Path) -> Recovered:
                     read_to = src.tell()
                     continue
                 if isinstance(record, Chunk):
-                    inner = breakup_chunk(record, validate_crc=True)  # a damaged chunk raises here
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except READ_ERRORS as exc:  # a damaged chunk whose record is whole: skip it, go on
+                        skipped += 1
+                        skip_note = f"{type(exc).__name__}: {exc}"
+                        continue
                     chunks += 1
                 else:
                     inner = [record]
@@ -108,13 +115,17 @@ def recover(bad: str | Path, good: str | Path) -> Recovered:
                 if isinstance(record, DataEnd):
                     complete = True
                     break  # the summary section repeats what was read
-        except (McapError, struct.error, EOFError, ValueError, MemoryError) as exc:
+        except READ_ERRORS as exc:
             damage = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         if not header_seen:
             writer.start()
+        if skipped and not damage:
+            damage = f"{skipped} damaged chunks skipped ({skip_note})"
+        elif skipped:
+            damage += f"; {skipped} damaged chunks skipped before it ({skip_note})"
         writer.add_metadata("recovered", {
             "source": bad.name, "messages": str(messages), "chunks": str(chunks), "last_ns": str(last_ns),
-            "complete": str(complete).lower(), "damage": damage,
+            "complete": str(complete and not skipped).lower(), "skipped_chunks": str(skipped), "damage": damage,
         })
         writer.finish()
-    return Recovered(messages, chunks, last_ns, complete, damage, min(read_to, total), total)
+    return Recovered(messages, chunks, last_ns, complete and not skipped, damage, min(read_to, total), total, skipped)

@@ -137,3 +137,23 @@ def test_report_plots_grasp_windows_when_the_log_has_them(tmp_path):
     assert report.sections == ["Wrist force/torque"], "only the wrench is in this log"
     assert (tmp_path / "rep" / "grasp_windows.png").stat().st_size > 1000
     assert "2 grasp windows, classes: collision, normal." in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, small_run, monkeypatch, capsys):
+    data = bytearray(small_run.path.read_bytes())
+    for i in range(len(data) // 2, len(data) // 2 + 64):
+        data[i] ^= 0x5A
+    bad = tmp_path / "corrupt.mcap"
+    bad.write_bytes(bytes(data))
+    code, err = _main(monkeypatch, capsys, "logs", "report", bad, "--out", tmp_path / "r")
+    assert code == 2 and "Traceback" not in err
+    assert err.strip().startswith(f"error: {bad}: corrupt data while reading")
+    from logs.reader import open_log
+    from logs.recover import recover
+
+    kept = recover(bad, tmp_path / "good.mcap")
+    whole = open_log(small_run.path).info()
+    assert not kept.complete and kept.skipped == 1 and "damaged chunks skipped" in kept.damage
+    assert kept.chunks == whole.chunks - 1 and 0 < kept.messages < whole.messages
+    assert open_log(tmp_path / "good.mcap").info().messages == kept.messages
+
