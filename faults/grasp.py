@@ -207,8 +207,8 @@ class Collision(GraspScenario):
     """
 
     ranges = {
-        "speed": SPEED, "lead_s": (0.1, 0.2), "t_strike_s": (0.07, 0.15), "mass": (0.15, 0.8),
-        "size": (0.015, 0.04), "hit_speed": (0.3, 0.8), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0), "heading": (-0.6, 0.6),
+        "speed": SPEED, "lead_s": (0.1, 0.2), "t_strike_s": (0.07, 0.15), "mass": (0.1, 0.8),
+        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0), "heading": (-0.6, 0.6),
         "height": (0.003, 0.02), "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
     }
     choices = {"side": ((1.0, -1.0), (0.5, 0.5))}
