@@ -241,9 +241,6 @@ class _FastMessages:
         self._chunk = writer._Writer__chunk_builder
         self._indices = self._chunk.message_indices
         self._head = struct.Struct("<BQHIQQ").pack
-        self._pending: dict[int, int] = {}
-        self._n = 0
-        self._t0 = self._t1 = 0
 
     @staticmethod
     def available(writer: Writer) -> bool:
@@ -254,49 +251,43 @@ class _FastMessages:
                 and hasattr(stats, "channel_message_counts") and hasattr(stats, "message_count"))
 
     def add(self, cid: int, t_ns: int, data: bytes) -> int:
-        """Add one message to the open chunk; returns the chunk's size so far (bytes)."""
+        """Add one message to the open chunk; returns the chunk's size before it (bytes)."""
         buf = self._chunk.record_writer._buffer
         offset = buf.tell()
         index = self._indices.get(cid)
         if index is None:
             index = self._indices[cid] = _PackedIndex(channel_id=cid, records=[])
         index.records.append((t_ns, offset))
-        buf.write(self._head(0x05, 22 + len(data), cid, 0, t_ns, t_ns))
-        buf.write(data)
-        pending = self._pending
-        pending[cid] = pending.get(cid, 0) + 1
-        if self._n == 0:
-            self._t0 = self._t1 = t_ns
-        elif t_ns > self._t1:
-            self._t1 = t_ns
-        elif t_ns < self._t0:
-            self._t0 = t_ns
-        self._n += 1
+        buf.write(self._head(0x05, 22 + len(data), cid, 0, t_ns, t_ns) + data)
         return offset
 
     def sync(self) -> None:
-        """Bring the chunk builder's and the writer's counts and time bounds up to date."""
-        n = self._n
+        """Bring the chunk builder's and the writer's counts and time bounds up to date from the
+        open chunk's message index; call it right before the writer cuts the chunk or finishes."""
+        chunk, stats = self._chunk, self._stats
+        if chunk.num_messages:
+            return  # counted already (messages added through the writer count themselves)
+        counts = stats.channel_message_counts
+        n, t0, t1 = 0, None, None
+        for cid, index in self._indices.items():
+            records = index.records
+            if not records:
+                continue
+            counts[cid] += len(records)
+            n += len(records)
+            lo, hi = min(records)[0], max(records)[0]
+            t0 = lo if t0 is None else min(t0, lo)
+            t1 = hi if t1 is None else max(t1, hi)
         if not n:
             return
-        chunk, stats = self._chunk, self._stats
-        if chunk.num_messages == 0:
-            chunk.message_start_time, chunk.message_end_time = self._t0, self._t1
-        else:
-            chunk.message_start_time = min(chunk.message_start_time, self._t0)
-            chunk.message_end_time = max(chunk.message_end_time, self._t1)
-        chunk.num_messages += n
+        chunk.message_start_time, chunk.message_end_time = t0, t1
+        chunk.num_messages = n
         if stats.message_count == 0:
-            stats.message_start_time = self._t0
+            stats.message_start_time = t0
         else:
-            stats.message_start_time = min(stats.message_start_time, self._t0)
-        stats.message_end_time = max(stats.message_end_time, self._t1)
+            stats.message_start_time = min(stats.message_start_time, t0)
+        stats.message_end_time = max(stats.message_end_time, t1)
         stats.message_count += n
-        counts = stats.channel_message_counts
-        for cid, k in self._pending.items():
-            counts[cid] += k
-        self._pending.clear()
-        self._n = 0
 
 
 def scene_update(t_ns: int, data: dict) -> SceneUpdate:

@@ -159,6 +159,7 @@ class TeeSink:
 
     def __init__(self, *sinks: Sink) -> None:
         self.sinks = sinks
+        self._writes = tuple(s.write for s in sinks)  # the hot path: bound once
         digest = next((s for s in sinks if isinstance(s, DigestSink)), None)
         if digest is not None:  # a sink that records the run digest need not compute its own
             for s in sinks:
@@ -171,8 +172,8 @@ class TeeSink:
             s.open(run)
 
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
-        for s in self.sinks:
-            s.write(topic, t_ns, value)
+        for write in self._writes:
+            write(topic, t_ns, value)
 
     def event(self, event: Event) -> None:
         for s in self.sinks:
