@@ -14,7 +14,8 @@ printed beside it (on a shared machine it is the noisier one). Both give the sam
 (checked). The script also measures the two
 message encodings the log could use for a stream value (an 8-channel IR reading): protobuf
 from a pre-built template, as the sink writes it, and JSON with named channels, each written
-through mcap's writer with zstd chunks: messages per second and compressed bytes per message.
+through mcap's writer with zstd chunks: messages per second and compressed bytes per message;
+and a 16-frame ``foxglove.FrameTransforms`` from its template against message objects.
 
     python bench/logging_cost.py [--mission default] [--repeats 3] [--json FILE]
 """
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from mcap.writer import CompressionType, Writer
 
 from cell.poses import PoseProbe
@@ -39,7 +41,7 @@ from logs.mcap_sink import McapSink
 from logs.reader import open_log
 from logs.sink import DigestSink, TeeSink
 from logs.topics import stream_schema
-from logs.wire import FlatEncoder
+from logs.wire import FlatEncoder, TransformsEncoder
 from missions.files import bundled
 from missions.runner import build_twin, load_mission, run_info
 
@@ -100,6 +102,34 @@ def _encodings_once(n: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def transforms(n_frames: int = 16, n: int = 2000, rounds: int = 5) -> dict[str, float]:
+    """µs per ``foxglove.FrameTransforms`` of ``n_frames`` frames: the template encoder against
+    building the message objects (best of ``rounds``)."""
+    frames = [f"arm/link{i}" for i in range(n_frames)]
+    poses = np.random.default_rng(0).normal(size=(n_frames, 7))
+    encoder = TransformsEncoder(frames)
+
+    def objects(t_ns: int) -> bytes:
+        msg = FrameTransforms()
+        for name, row in zip(frames, poses.tolist()):
+            tr = msg.transforms.add(parent_frame_id="world", child_frame_id=name)
+            tr.timestamp.FromNanoseconds(t_ns)
+            tr.translation.x, tr.translation.y, tr.translation.z = row[:3]
+            tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = row[3:]
+        return msg.SerializeToString()
+
+    out = {}
+    for label, encode in (("template", lambda t: encoder.encode(t, poses)), ("objects", objects)):
+        best = math.inf
+        for _ in range(rounds):
+            start = time.perf_counter()
+            for i in range(n):
+                encode(i * 50_000_000)
+            best = min(best, time.perf_counter() - start)
+        out[label] = 1e6 * best / n
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mission", default="default", help="bundled mission name or a mission file")
@@ -138,12 +168,15 @@ def main() -> None:
     for label, e in enc.items():
         print(f"encoding {label}: {e['messages_per_s']:.0f} messages/s through mcap's writer, "
               f"{e['us_per_message']:.2f} us each (best of 5 rounds), {e['bytes_per_message']:.1f} bytes/message compressed")
+    tf = transforms()
+    print(f"frame transforms (16 frames): {tf['template']:.1f} us from the template, "
+          f"{tf['objects']:.1f} us through message objects")
     if args.json:
         args.json.write_text(json.dumps({
             "mission": mission.name, "seed": mission.seed, "repeats": args.repeats, "sim_time_s": sim_s,
             "unlogged_cpu_s": plain, "logged_cpu_s": logged, "unlogged_wall_s": plain_wall,
             "logged_wall_s": logged_wall, "ratio": ratio, "wall_ratio": wall_ratio, "messages": messages, "chunks": chunks,
-            "file_bytes": size, "encodings": enc,
+            "file_bytes": size, "encodings": enc, "frame_transforms_us": tf,
         }, indent=2) + "\n")
 
 
