@@ -1,8 +1,8 @@
 """Protobuf wire encoding for the log's hot path, by hand, byte-compatible with the schemas.
 
 The log writes thousands of small messages per wall second; building them through message
-objects costs more than the tick (a 16-frame ``foxglove.FrameTransforms`` takes about 190 µs
-that way, 10 µs here). These encoders write the same wire format from pre-built templates:
+objects costs more than the tick (a 16-frame ``foxglove.FrameTransforms`` takes about 96 µs
+that way, 13 µs here: ``bench/logging_cost.py``). These encoders write the same wire format from pre-built templates:
 the fixed bytes (field tags, lengths, frame names) are laid out once, and each message only
 fills in its numbers. Every encoder is checked against the protobuf library's own parser in
 the tests (``tests/logs``).
