@@ -8,7 +8,9 @@ Protocol (one invocation):
    class mix) in this process; wall time from the call to the last result.
 2. **2 workers**: the same N instances over 2 spawned worker processes (``run_tasks``), wall time
    including the pool's start-up; the two runs must give the same windows (checked).
-   Efficiency = rate(2) / (2 rate(1)).
+   Efficiency = rate(2) / (2 rate(1)). Also the steady-state rate of the 2-worker run, from its
+   first finished chunk to its last (the pool's start-up, about a second and a half of spawning
+   and importing, left out).
 3. **bare**: for every instance, the same world, arm, start pose and staged bodies built afresh
    and stepped by hand (``World.step``) as many physics steps as its episode took, with no twin:
    no planning, commands, sensing, hooks or detection. Per-worker ratio = rate(1) / bare rate.
@@ -87,8 +89,11 @@ def throughput(instances: int, seed: int) -> dict:
     t0 = time.perf_counter()
     one = lp1.generate(instances, seed, workers=1)
     t1 = time.perf_counter()
-    two = lp1.generate(instances, seed, workers=2)
+    marks: list[tuple[float, int]] = []
+    two = lp1.generate(instances, seed, workers=2, progress=lambda n: marks.append((time.perf_counter(), n)))
     t2 = time.perf_counter()
+    # steady state: from the first finished chunk to the last (the pool's start-up left out)
+    steady = (instances - marks[0][1]) / (marks[-1][0] - marks[0][0]) if len(marks) > 1 else float("nan")
     same = all(np.array_equal(a.window, b.window) for a, b in zip(one, two))
     tasks = lp1.plan_tasks(instances, seed)
     seeds = _world_seeds(list(zip(tasks, [r.params for r in one])))
@@ -103,6 +108,7 @@ def throughput(instances: int, seed: int) -> dict:
         "instances": instances, "seed": seed,
         "seconds_1_worker": t1 - t0, "seconds_2_workers": t2 - t1, "seconds_bare": t4 - t3,
         "rate_1_worker": rate1, "rate_2_workers": rate2, "efficiency": rate2 / (2 * rate1),
+        "rate_2_workers_steady": steady, "efficiency_steady": steady / (2 * rate1),
         "bare_rate": bare, "per_worker_ratio_to_bare": rate1 / bare,
         "ticks": int(sum(r.ticks for r in one)), "redrawn_attempts": attempts, "same_windows": same,
         "cpus": os.cpu_count(), "load_average": os.getloadavg(), "python": platform.python_version(),
@@ -162,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  2 workers: {t['rate_2_workers']:.2f} instances/s ({t['seconds_2_workers']:.1f} s, pool start-up included); "
           f"same windows: {t['same_windows']}")
     print(f"  parallel efficiency: {t['efficiency']:.2f}")
+    print(f"  2 workers, steady state (first finished chunk to last, start-up left out): "
+          f"{t['rate_2_workers_steady']:.2f} instances/s, efficiency {t['efficiency_steady']:.2f}")
     print(f"  bare stepping of the same episodes: {t['bare_rate']:.2f} episodes/s; per-worker ratio to bare "
           f"{t['per_worker_ratio_to_bare']:.2f}")
     print(f"  load average {t['load_average'][0]:.2f} on {t['cpus']} CPUs")
