@@ -26,7 +26,7 @@ from zstandard import ZstdError
 from common.errors import UserError
 from common.events import Event
 from common.streams import MISSION_EVENTS
-from logs.topics import SCENE, SCENE_KIND, TF
+from logs.topics import SCENE_KIND, TF
 
 __all__ = ["READ_ERRORS", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
 

@@ -2,7 +2,6 @@
 carries alone (protobuf descriptors, Foxglove's definitions, JSON Schema) and mcap's plain reader;
 chunks cover at most one simulated second; metadata, attachment and digest."""
 
-import io
 import json
 
 import numpy as np
@@ -14,7 +13,6 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pool, message_factory
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from common.events import Event
 from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS
