@@ -55,7 +55,7 @@ def test_hold_waits_until_the_window_is_closed():
 
 
 GUI_RUN = """
-from cell.gui import GuiView
+from cell.gui import GuiView, camera_on_cell
 from missions.runner import run_mission
 from missions.schema import Mission
 view = GuiView(None)
