@@ -106,6 +106,7 @@ class CommandWatcher(HistoryWatcher):
                  floor: float = 1.0) -> None:
         super().__init__(stream, gate=gate, q=q, r=r, floor=floor)
         self.tolerance = tolerance
+        self.restart_after = 1  # in closed loop, holding a prediction against a moving command runs away
         self._all = np.ones(self.low.shape, dtype=bool)
         self._stale = False
         self._last = np.zeros(self.low.shape)
