@@ -204,7 +204,8 @@ class LogFile:
     def stream(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
         """``(t_ns (k,), values (k, n))`` of one stream stage, the fields in the order the
         channel's metadata lists them (the catalogue's channels); bool for flags."""
-        channels = json.loads(self.channel_metadata(topic).get("channels", "[]"))
+        meta = self.channel_metadata(topic)
+        channels = json.loads(meta.get("fields") or meta.get("channels") or "[]")
         times, rows = [], []
         for _, t, msg in self.decoded([topic]):
             names = channels or [f.name for f in msg.DESCRIPTOR.fields]

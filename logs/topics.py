@@ -21,6 +21,7 @@ rows are named by the scene event (see :mod:`cell.poses`).
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
@@ -39,6 +40,7 @@ __all__ = [
     "TF",
     "TopicSpec",
     "event_topics",
+    "field_names",
     "foxglove_schema",
     "stream_schema",
     "stream_topics",
@@ -96,6 +98,21 @@ def _message_name(stream: Stream, flags: bool) -> str:
     return base + ("Flags" if flags else "")
 
 
+def field_names(stream: Stream) -> list[str]:
+    """The protobuf field name of each channel: the channel's name where it is an identifier,
+    otherwise the name with every other character replaced by ``_`` (``c`` before a leading digit),
+    numbered if two collide."""
+    out: list[str] = []
+    for i, channel in enumerate(stream.channels):
+        name = re.sub(r"\W", "_", channel)
+        if not name or name[0].isdigit():
+            name = "c" + name
+        if name in out:
+            name = f"{name}_{i}"
+        out.append(name)
+    return out
+
+
 def stream_schema(stream: Stream, flags: bool) -> tuple[str, bytes]:
     """(full name, serialised FileDescriptorSet) of a stream's message: one field per channel,
     numbered from 1, ``double`` (``bool`` for the flags stage)."""
@@ -104,10 +121,8 @@ def stream_schema(stream: Stream, flags: bool) -> tuple[str, bytes]:
                                               syntax="proto3")
     message = file.message_type.add(name=name)
     kind = descriptor_pb2.FieldDescriptorProto.TYPE_BOOL if flags else descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE
-    for i, channel in enumerate(stream.channels, start=1):
-        if not channel.isidentifier():
-            raise ValueError(f"{stream.name}: channel {channel!r} is not a valid field name")
-        message.field.add(name=channel, number=i, type=kind, label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+    for i, field in enumerate(field_names(stream), start=1):
+        message.field.add(name=field, number=i, type=kind, label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
     fds = descriptor_pb2.FileDescriptorSet(file=[file])
     return f"celltwin.streams.{name}", fds.SerializeToString()
 
@@ -120,6 +135,7 @@ def _stream_metadata(stream: Stream, stage: str) -> dict[str, str]:
         "unit": "true/false" if stage == "flags" else stream.unit,
         "shape": json.dumps(list(stream.shape)),
         "channels": json.dumps(list(stream.channels)),
+        "fields": json.dumps(field_names(stream)),
         "frame": stream.frame,
         "period_ms": repr(stream.period_ms),
         "low": json.dumps(list(stream.low)),

@@ -44,32 +44,44 @@ class FlatEncoder:
     """A message of ``n`` scalar fields numbered 1..n, all ``double`` or all ``bool``.
 
     Every field is written, zeros included (valid proto3: a parser reads an explicit zero as
-    the default). ``encode(value)`` takes any array of ``n`` elements.
+    the default). ``encode(value)`` takes any array of ``n`` elements. Up to 15 fields every
+    tag is one byte and the numbers are filled into a template with one numpy assignment;
+    beyond, the fields are joined one by one (slower, the same format).
 
     Args:
-        n: number of fields (at most 15, so that every tag is one byte).
+        n: number of fields (>= 1).
         kind: ``double`` (fixed64) or ``bool`` (varint 0/1).
     """
 
     def __init__(self, n: int, kind: str) -> None:
-        if not 1 <= n <= 15:
-            raise ValueError(f"a flat message has 1..15 fields, got {n}")
+        if n < 1:
+            raise ValueError(f"a flat message has at least one field, got {n}")
         if kind == "double":
             wire, width, dtype = _FIXED64, 8, "<f8"
         elif kind == "bool":
             wire, width, dtype = _VARINT, 1, "u1"
         else:
             raise ValueError(f"kind must be double or bool, got {kind!r}")
+        self.n = n
+        if n > 15:
+            self._tags = [_tag(i + 1, wire) for i in range(n)]
+            self._dtype = dtype
+            self.encode = self._encode_long
+            return
         stride = 1 + width
         self._buf = bytearray(n * stride)
         for i in range(n):
             self._buf[i * stride] = (i + 1) << 3 | wire
         self._view = np.ndarray((n,), dtype=dtype, buffer=self._buf, offset=1, strides=(stride,))
-        self.n = n
 
     def encode(self, value: np.ndarray) -> bytes:
         self._view[:] = value.reshape(-1)
         return bytes(self._buf)
+
+    def _encode_long(self, value: np.ndarray) -> bytes:
+        raw = np.ascontiguousarray(value.reshape(-1), dtype=self._dtype).tobytes()
+        w = np.dtype(self._dtype).itemsize
+        return b"".join(tag + raw[i * w:(i + 1) * w] for i, tag in enumerate(self._tags))
 
 
 class TransformsEncoder:

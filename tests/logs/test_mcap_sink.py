@@ -84,7 +84,7 @@ def test_every_value_and_event_reads_back_with_the_files_own_schemas(small_run):
             assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
             cls = classes.get(schema.id) or classes.setdefault(schema.id, _classes(schema))
             msg = cls.FromString(message.data)
-            channels = json.loads(channel.metadata["channels"])
+            channels = json.loads(channel.metadata["fields"])
             got_values.append((topic, message.log_time, [getattr(msg, c) for c in channels]))
         assert message.log_time == message.publish_time
     rec = small_run.recording

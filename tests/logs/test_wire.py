@@ -44,3 +44,21 @@ def test_frame_transforms_parse_back(t_ns):
         got = [tr.translation.x, tr.translation.y, tr.translation.z, tr.rotation.x, tr.rotation.y, tr.rotation.z,
                tr.rotation.w]
         assert got == row.tolist()
+
+
+def test_long_streams_and_odd_channel_names_encode_too():
+    """A stream of more than 15 channels (two-byte tags) with names that are not identifiers."""
+    from common.streams import Stream
+
+    s = Stream(name="cell/long", kind="sensor", shape=(20,), unit="u", frame="f", period_ms=10.0,
+               low=(0.0,) * 20, high=(1.0,) * 20, channels=tuple(f"{i}-x" for i in range(19)) + ("0-x",),
+               description="d")
+    value = np.linspace(-1, 1, 20)
+    msg = _message_class(s, False).FromString(FlatEncoder(20, "double").encode(value))
+    fields = [f.name for f in msg.DESCRIPTOR.fields]
+    assert fields[0] == "c0_x" and len(set(fields)) == 20
+    assert [getattr(msg, f) for f in fields] == value.tolist()
+    flags = value > 0
+    msg = _message_class(s, True).FromString(FlatEncoder(20, "bool").encode(flags))
+    assert [getattr(msg, f) for f in fields] == flags.tolist()
+
