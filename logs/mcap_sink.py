@@ -32,8 +32,9 @@ from common.errors import UserError
 from common.events import Event
 from common.streams import CATALOGUE, MISSION_EVENTS
 from logs.sink import DigestSink, RunInfo, register_sink
-from logs.topics import POSES, SCENE, SCENE_KIND, TF, TopicSpec, event_topics, stream_topics
-from logs.wire import FlatEncoder, TransformsEncoder
+from logs.topics import (EVENT_SCHEMA, POSES, SCENE, SCENE_KIND, TF, TopicSpec, array_topic, event_topics,
+                         stream_topics)
+from logs.wire import FlatEncoder, TransformsEncoder, encode_array
 
 __all__ = ["DEFAULT_DIR", "LogWriteError", "McapSink", "default_path", "PROFILE"]
 
@@ -162,8 +163,10 @@ class McapSink:
             if self._transforms is None:
                 raise ValueError(f"{POSES}: poses written before the scene event that names their frames")
             self._add(self._channel(TF), t_ns, self._transforms.encode(t_ns, value))
-        else:
-            raise ValueError(f"no log topic for {topic!r}")
+        else:  # a topic the catalogue does not declare: kept, as a plain array
+            if topic not in self._specs:
+                self._specs[topic] = array_topic(topic, tuple(np.shape(value)))
+            self._add(self._channel(topic), t_ns, encode_array(value))
 
     def event(self, event: Event) -> None:
         if self._own_digest:
@@ -173,10 +176,12 @@ class McapSink:
             if event.kind == SCENE_KIND:
                 self._scene(event)
             data = _log_message(event)
-        elif topic in self._specs:
+        else:  # the declared event topics, and any other topic an event names, as JSON
+            if topic not in self._specs:
+                self._specs[topic] = TopicSpec(topic, EVENT_SCHEMA["title"], "jsonschema",
+                                               json.dumps(EVENT_SCHEMA, sort_keys=True).encode(), "json",
+                                               {"content": "events on a topic the catalogue does not declare"})
             data = event.to_json()
-        else:
-            raise ValueError(f"no log topic for event topic {topic!r}")
         self._add(self._channel(topic), event.t_ns, data)
 
     def _add(self, cid: int, t_ns: int, data: bytes) -> None:

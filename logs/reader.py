@@ -26,7 +26,7 @@ from zstandard import ZstdError
 from common.errors import UserError
 from common.events import Event
 from common.streams import MISSION_EVENTS
-from logs.topics import SCENE_KIND, TF
+from logs.topics import ARRAY_SCHEMA, SCENE_KIND, TF
 
 __all__ = ["READ_ERRORS", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
 
@@ -208,11 +208,13 @@ class LogFile:
         channels = json.loads(meta.get("fields") or meta.get("channels") or "[]")
         times, rows = [], []
         for _, t, msg in self.decoded([topic]):
-            names = channels or [f.name for f in msg.DESCRIPTOR.fields]
             times.append(t)
-            rows.append([getattr(msg, n) for n in names])
+            if msg.DESCRIPTOR.full_name == ARRAY_SCHEMA:
+                rows.append(list(msg.values))
+            else:
+                rows.append([getattr(msg, n) for n in channels or [f.name for f in msg.DESCRIPTOR.fields]])
         dtype = bool if topic.endswith("/flags") else float
-        n = len(channels)
+        n = len(rows[0]) if rows else len(channels)
         return np.array(times, dtype=np.int64), np.array(rows, dtype=dtype).reshape(len(rows), n)
 
     def events(self, topic: str) -> list[Event]:

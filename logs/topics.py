@@ -33,12 +33,14 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from common.streams import CATALOGUE, EVENT_TOPICS, MISSION_EVENTS, Stream
 
 __all__ = [
+    "ARRAY_SCHEMA",
     "EVENT_SCHEMA",
     "POSES",
     "SCENE",
     "SCENE_KIND",
     "TF",
     "TopicSpec",
+    "array_topic",
     "event_topics",
     "field_names",
     "foxglove_schema",
@@ -154,6 +156,25 @@ def stream_topics() -> dict[str, TopicSpec]:
             topic = stream.topic(stage)
             out[topic] = TopicSpec(topic, name, "protobuf", data, "protobuf", _stream_metadata(stream, stage))
     return out
+
+
+ARRAY_SCHEMA = "celltwin.Array"
+"""Schema of a value on a topic the catalogue does not declare: ``values`` (packed doubles, in
+C order) and ``shape``."""
+
+
+def array_topic(topic: str, value_shape: tuple[int, ...]) -> TopicSpec:
+    """A topic outside the catalogue (a new stage, a new stream not declared yet): logged as
+    :data:`ARRAY_SCHEMA` rather than refused, so a run is not stopped by its log."""
+    file = descriptor_pb2.FileDescriptorProto(name="celltwin/Array.proto", package="celltwin", syntax="proto3")
+    message = file.message_type.add(name="Array")
+    repeated = descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED
+    message.field.add(name="values", number=1, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE, label=repeated)
+    message.field.add(name="shape", number=2, type=descriptor_pb2.FieldDescriptorProto.TYPE_UINT32, label=repeated)
+    data = descriptor_pb2.FileDescriptorSet(file=[file]).SerializeToString()
+    return TopicSpec(topic, ARRAY_SCHEMA, "protobuf", data, "protobuf",
+                     {"content": "a value on a topic the catalogue does not declare",
+                      "shape": json.dumps(list(value_shape))})
 
 
 def foxglove_schema(message_class) -> tuple[str, bytes]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FlatEncoder", "TransformsEncoder", "varint"]
+__all__ = ["FlatEncoder", "TransformsEncoder", "encode_array", "varint"]
 
 _FIXED64 = 1
 _VARINT = 0
@@ -123,3 +123,14 @@ class TransformsEncoder:
         if heads is None:  # the frames' length prefixes for this timestamp length, made once
             heads = self._heads[len(ts)] = [b"\x0a" + varint(fixed + len(ts)) for fixed, _, _ in self._slices]
         return b"".join([head + ts + ids + raw[cut] for head, (_, ids, cut) in zip(heads, self._slices)])
+
+
+def encode_array(value: np.ndarray) -> bytes:
+    """A ``celltwin.Array``: field 1 the values as packed doubles (C order), field 2 the shape
+    as packed varints."""
+    v = np.asarray(value, dtype="<f8")
+    raw = np.ascontiguousarray(v).tobytes()
+    shape = b"".join(varint(int(d)) for d in v.shape)
+    out = b"\x0a" + varint(len(raw)) + raw
+    return out + (b"\x12" + varint(len(shape)) + shape if shape else b"")
+

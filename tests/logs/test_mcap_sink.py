@@ -169,12 +169,17 @@ def test_a_closed_log_reads_back_through_the_reader(small_run):
     assert log.scene()["frames"][0] and len(log.poses()[1]) == len(log.scene()["frames"])
 
 
-def test_unknown_topic_is_refused(tmp_path):
+def test_topics_outside_the_catalogue_are_kept_not_refused(tmp_path):
     sink = McapSink(tmp_path / "x.mcap")
     sink.open(RunInfo("m", 1, 1000))
-    with pytest.raises(ValueError, match="no log topic"):
-        sink.write("agv/lidar/true", 0, np.zeros(3))
+    value = np.arange(6.0).reshape(2, 3)
+    sink.write("agv/lidar/true", 5, value)
+    sink.event(Event("cell/notes", 6, "note", "me", {"a": 1}))
     with pytest.raises(ValueError, match="before the scene"):
         sink.write(POSES, 0, np.zeros((1, 7)))
     sink.close("error")
-    assert open_log(tmp_path / "x.mcap").info().metadata["result"]["status"] == "error"
+    log = open_log(tmp_path / "x.mcap")
+    assert log.info().metadata["result"]["status"] == "error"
+    t, got = log.stream("agv/lidar/true")
+    assert t.tolist() == [5] and got.tolist() == [value.reshape(-1).tolist()]
+    assert [(e.kind, e.data) for e in log.events("cell/notes")] == [("note", {"a": 1})]
