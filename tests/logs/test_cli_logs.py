@@ -157,3 +157,11 @@ def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, s
     assert kept.chunks == whole.chunks - 1 and 0 < kept.messages < whole.messages
     assert open_log(tmp_path / "good.mcap").info().messages == kept.messages
 
+
+
+def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, monkeypatch, capsys):
+    mission = tmp_path / "m.yaml"
+    mission.write_text("name: m\nmax_duration_s: 0.1\nagv: {sequence: m_shaped}\n")
+    code, err = _main(monkeypatch, capsys, "run", mission, "--log", tmp_path)
+    assert code == 2 and "Traceback" not in err
+    assert err.strip() == f"error: {tmp_path}: cannot write the log: Is a directory"
