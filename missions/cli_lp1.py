@@ -173,6 +173,8 @@ def lp1(
         typer.echo("\n".join("\t" + "\t".join(str(v) for v in row) for row in instance.window))
         return
     plan_tasks(instances, seed, parsed)  # checks before any worker starts
+    if not out.parent.is_dir():
+        raise UserError(f"--out: {out}: the folder {out.parent} does not exist")
     with tqdm(total=instances, unit="instance", desc="lp1", leave=False, disable=None) as bar:
         results = generate(instances, seed, parsed, workers=workers, backend=backend, progress=bar.update,
                            address=address)
