@@ -3,25 +3,31 @@
 :class:`GuiView` is a hook and a sink. As a hook it frames the camera on the cell (the table
 and the AGV arena) and hides pybullet's side panels and synthetic-camera previews before the
 first step, draws the AGV's desired path, and paces the run at ``speed`` times real time (None:
-as fast as it goes). As a sink it marks every fault that starts, above the robot it affects, as
-the log records it. :meth:`hold` keeps the window open after the run until it is closed.
+as fast as it goes). As a sink it marks, above the robot they concern, every fault that starts
+and the channels the masker flags (at most every half second per stream), as the log records
+them. :meth:`hold` keeps the window open after the run until it is closed.
 """
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from cell.poses import desired_path
 from cell.twin import Twin
 from cell.world import pybullet  # imported there, its banner silenced; only its constants are used
 from common.events import Event
-from common.streams import FAULT_EVENTS
+from common.streams import FAULT_EVENTS, stream as catalogue_stream
 from logs.sink import RunInfo
 
 __all__ = ["GuiView", "camera_on_cell"]
 
 _PATH_COLOR = (0.9, 0.3, 0.1)
 _FAULT_COLOR = (0.85, 0.0, 0.0)
+_FLAG_COLOR = (0.9, 0.55, 0.0)
+_FLAGS = "/flags"
+_FLAG_EVERY_NS = 500_000_000
 
 
 def camera_on_cell(layout) -> dict:
@@ -51,6 +57,7 @@ class GuiView:
         self._twin: Twin | None = None
         self._start_wall = 0.0
         self._start_ns = 0
+        self._flag_quiet: dict[str, int] = {}
 
     # hook --------------------------------------------------------------------------------------
 
@@ -87,19 +94,28 @@ class GuiView:
         pass
 
     def write(self, topic: str, t_ns: int, value) -> None:
-        pass
+        if not topic.endswith(_FLAGS) or self._twin is None or not value.any() or t_ns < self._flag_quiet.get(topic, 0):
+            return
+        self._flag_quiet[topic] = t_ns + _FLAG_EVERY_NS  # one marker per stream every half second
+        stream = topic[: -len(_FLAGS)]
+        channels = catalogue_stream(stream).channels
+        flagged = [channels[i] for i in np.flatnonzero(np.asarray(value).reshape(-1))]
+        self._mark(stream, f"flagged {', '.join(flagged)}", _FLAG_COLOR, 0.18, 0.5)
 
     def event(self, event: Event) -> None:
         if event.topic != FAULT_EVENTS or event.kind != "fault_start" or self._twin is None:
             return
         stream = str(event.data.get("stream", ""))
+        self._mark(stream, f"{event.data.get('fault', 'fault')} on {stream}", _FAULT_COLOR, 0.12, 3.0)
+
+    def _mark(self, stream: str, text: str, color, height: float, seconds: float) -> None:
+        """A short-lived text above the robot whose stream it is."""
         unit = next((u for u in self._twin.units if stream.startswith(u.name + "/")), None)
         robot = getattr(unit, "robot", None) or getattr(unit, "arm", None)
         body = getattr(robot, "body", None)
         c = self._twin.world.client
         pos = c.getBasePositionAndOrientation(body)[0] if body is not None else (0.0, 0.0, 0.0)
-        c.addUserDebugText(f"{event.data.get('fault', 'fault')} on {stream}", (pos[0], pos[1], pos[2] + 0.12),
-                           _FAULT_COLOR, textSize=1.2, lifeTime=3.0)
+        c.addUserDebugText(text, (pos[0], pos[1], pos[2] + height), color, textSize=1.2, lifeTime=seconds)
 
     def close(self, status: str) -> None:
         pass

@@ -86,3 +86,35 @@ def test_the_window_opens_under_xvfb_with_the_camera_on_the_cell():
     finally:
         xvfb.terminate()
         xvfb.wait(timeout=10)
+
+
+class _Marks:
+    def __init__(self):
+        self.texts = []
+
+    def getBasePositionAndOrientation(self, body):
+        return (1.0, 2.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+
+    def addUserDebugText(self, text, pos, color, textSize, lifeTime):
+        self.texts.append((text, pos, lifeTime))
+
+
+def test_faults_and_flags_are_marked_above_their_robot():
+    import numpy as np
+
+    from common.events import Event
+    from common.streams import FAULT_EVENTS
+
+    client = _Marks()
+    robot = type("R", (), {"body": 7})()
+    agv = type("U", (), {"name": "agv", "robot": robot})()
+    view = GuiView()
+    view._twin = type("T", (), {"units": (agv,), "world": type("W", (), {"client": client})()})()
+    view.event(Event(FAULT_EVENTS, 0, "fault_start", "f", {"fault": "stuck", "stream": "agv/ir"}))
+    flags = np.zeros(8, dtype=bool)
+    view.write("agv/ir/flags", 0, flags)  # nothing flagged: no mark
+    flags[[2, 3]] = True
+    for t in (0, 100_000_000, 600_000_000):  # at most one mark per half second
+        view.write("agv/ir/flags", t, flags)
+    assert [t for t, _, _ in client.texts] == ["stuck on agv/ir", "flagged ir2, ir3", "flagged ir2, ir3"]
+    assert client.texts[0][1][:2] == (1.0, 2.0)
