@@ -156,7 +156,7 @@ def test_the_bundled_faulty_mission_counts_its_faults_by_kind():
     mission = load_mission(bundled("faulty_agv"))
     assert len({f.fault for f in mission.faults}) >= 4
     done = subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "run",
-                           str(bundled("faulty_agv"))], capture_output=True, text=True, timeout=120)
+                           str(bundled("faulty_agv")), "--no-log"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     line = next(line for line in done.stdout.splitlines() if line.startswith("faults"))
     for kind in {f.fault for f in mission.faults}:

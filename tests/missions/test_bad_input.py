@@ -163,6 +163,7 @@ def test_cli_internal_errors_are_not_reported_as_input_errors(tmp_path):
     )
     path = tmp_path / "mission.yaml"
     path.write_text("agv: {}\npredictor: {masker: broken}\n")
-    done = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
     assert done.returncode == 1, done.stderr
     assert "internal error" in done.stderr and "ZeroDivisionError: a bug" in done.stderr

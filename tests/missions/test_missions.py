@@ -74,10 +74,11 @@ def test_21ms_wrench_period_at_1khz_is_accepted(tmp_path):
 
 def test_cli_run_prints_summary(tmp_path):
     path = _write(tmp_path, "name: quick\nagv: {sequence: m_shaped}\n")
-    done = subprocess.run([*CELLTWIN, "run", str(path)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run([*CELLTWIN, "run", str(path)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    for field in ("mission      quick", "ticks", "real-time", "agv end", "model end"):
+    for field in ("mission      quick", "ticks", "real-time", "agv end", "model end", "digest"):
         assert field in done.stdout
+    assert (tmp_path / "runs" / "quick-0.mcap").stat().st_size > 0, "a run writes a log by default"
 
 
 def test_cli_bad_mission_exits_2_without_traceback(tmp_path):
