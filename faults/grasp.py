@@ -12,7 +12,7 @@ window, as on the real robot.
 - ``collision``: a free body (a box of drawn size, mass and friction) is launched at the hand or
   the fingers from the side, at a drawn time of the descent and a drawn speed; it strikes, and
   bounces off. Short lateral transient, torque large beside the force.
-- ``front_collision``: a compliant post (drawn contact stiffness, 120..500 N/m) stands under
+- ``front_collision``: a compliant post (drawn contact stiffness, 200..500 N/m) stands under
   one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
   an axial ramp, off-axis (Tx), peaking at the end of the window.
 - ``obstruction``: the descent is blocked by something rigid and the arm keeps pressing: a plate
@@ -258,14 +258,16 @@ class Collision(GraspScenario):
 class FrontCollision(GraspScenario):
     """A compliant post under one finger, beside the part: the finger meets it and the arm drives on.
 
-    Parameters: ``side`` (+1 / -1: which finger), ``width`` (post footprint edge, m), ``dx``
-    (post offset along world x from the finger, m), ``dz`` (post top relative to the part top, m),
+    Parameters: ``side`` (+1 / -1: which finger), ``width`` (post footprint edge, m: wide enough
+    that the finger does not slip off it), ``dx`` (post offset along world x from the finger, m),
+    ``dz`` (post top above the part top, m: high enough that the arm is still driving down through
+    the whole window),
     ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``.
     """
 
     ranges = {
-        "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.02, 0.035), "dx": (-0.006, 0.006),
-        "dz": (-0.008, 0.008), "stiffness": (120.0, 500.0), "damping": (5.0, 40.0), "friction": (0.3, 0.9),
+        "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.03, 0.045), "dx": (-0.006, 0.006),
+        "dz": (0.01, 0.03), "stiffness": (200.0, 500.0), "damping": (5.0, 40.0), "friction": (0.2, 0.6),
     }
     choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}
     """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
