@@ -111,6 +111,7 @@ class IRWatcher(Watcher):
         self.raw = np.zeros((5, n))
         self.hist_i = 0
         self.level = self.floor + 10.0
+        self.readings = 0
         self.last_x: np.ndarray | None = None
         self.last_failed = np.zeros(n, dtype=bool)
         self.last_v = np.zeros(n)
@@ -145,6 +146,8 @@ class IRWatcher(Watcher):
             self.prev[:] = z
             self.hist[:] = z
             self.raw[:] = z
+            self.level = np.where(z < 150, z, self.level)  # a far reading is the sensor's own level
+            self.readings = 0
             self.started = True
         xp = self.x + self.dt * self.v
         med = np.sort(self.hist, axis=0)[2]
@@ -214,7 +217,9 @@ class IRWatcher(Watcher):
         y = np.where(failed, 0.0, z - xp)
         self.x = xp + self.k0 * y
         self.v = np.where(failed, 0.0, self.v + self.k1 * y)
-        self.level += np.where(failed | (z > self.level + 30), 0.0, 0.05 * (z - self.level))
+        self.readings += 1
+        rate = 0.3 if self.readings < 10 else 0.05  # settle fast at the start of an episode
+        self.level += np.where(failed | (z > self.level + 30), 0.0, rate * (z - self.level))
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
 
