@@ -18,6 +18,9 @@ docs/service.md quotes):
   on the labyrinth sequence, seeds 41, 42, 43: fault-free (no faults), ``mode: off`` (unmasked)
   and ``mode: mask``; recall and false alarms, RMS distance of the true path from the model path
   (ratios to the fault-free run); and the fallback without the desired command shared.
+* **Drift**: the bundled ``service_drift`` mission (covers, a kind the warm start never saw,
+  from 20 s), learning on and off, from a model fitted on the IR dataset's episodes without
+  covers; the prequential recall per 2 s, the recovery time, docs/service_drift.png.
 * **Grasps**: the real LP1 under ``RepeatedStratifiedKFold(5, --lp1-repeats, random_state=0)``
   (the folds of ``bench/predictor_accuracy.py``), the fold's classifier trained by the service
   and every test window replayed sample by sample through ``observe`` (onset from the file, as
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -175,6 +179,79 @@ def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
     return m.tolist()
 
 
+def drift(args, train_kinds: dict) -> list[str]:
+    """The prequential recall over the service_drift mission, learning on and off, from a warm
+    start that never saw a cover; the recovery time after the covers appear at 20 s."""
+    covered = fault_kinds().index("covered")
+    episodes = np.unique(train_kinds["episode"][(train_kinds["fault"] == covered).any(axis=1)])
+    keep = ~np.isin(train_kinds["episode"], episodes)
+    service = PredictorService({"learn_every": 40})
+    fit_ir(service, train_kinds["observed"][keep], train_kinds["failed"][keep], train_kinds["episode"][keep])
+    model = save_service(service, args.cache / "service-no-covers.npz")
+    mission = load_mission(bundled("service_drift"))
+    window, onset_s, period_s = 40, 20.0, IR.period_ms * 1e-3
+    curves = {}
+    for learn in (True, False):
+        m = with_seed(mission, mission.seed, **{"predictor.learn": learn})
+        a = evaluate(m, mode="mask", service=load_service(model, {"learn_every": 40}), arrays=True)["arrays"]
+        found = detectable(a["true"], a["observed"], a["failed"], ir_noise(a["true"]), 1023.0)
+        hit = (a["flags"] & found).sum(axis=1)
+        n = found.sum(axis=1)
+        false = (a["flags"] & ~a["failed"]).sum(axis=1)
+        clean = (~a["failed"]).sum(axis=1)
+        points = []
+        for start in range(0, len(n) - window + 1, window // 2):
+            sl = slice(start, start + window)
+            if n[sl].sum():
+                points.append(((start + window / 2) * period_s, hit[sl].sum() / n[sl].sum(), false[sl].sum() / clean[sl].sum()))
+        curves[learn] = points
+    before = [r for t, r, _ in curves[True] if t + window / 2 * period_s <= onset_s]
+    level = float(np.mean(before)) if before else None
+    after = [(t, r) for t, r, _ in curves[True] if t - window / 2 * period_s >= onset_s]
+    dip = min((r for _, r in after), default=None)
+    recovered = next((t for (t, r), (_, r2) in zip(after, after[1:]) if level is not None and r >= level - 0.05
+                      and r2 >= level - 0.05 and t > (after[0][0] if after else 0)), None)
+    lines = [f"Drift: service_drift seed {mission.seed}, warm start without covers ({keep.sum()} readings), covers from "
+             f"{onset_s:.0f} s; prequential recall per {window} readings ({window * period_s:.0f} s), learning on / off:"]
+    for (t, r, fa), (_, r_off, fa_off) in zip(curves[True], curves[False]):
+        lines.append(f"    t {t:5.1f} s  recall {_pct(r):>8} / {_pct(r_off):>8}   false alarms {_pct(fa):>6} / {_pct(fa_off):>6}")
+    if level is not None and dip is not None:
+        lines.append(f"  before the covers {_pct(level)}; lowest after {_pct(dip)}; first back within 5 points for two "
+                     f"windows " + (f"at t = {recovered:.1f} s ({recovered - onset_s:.1f} s after the onset)" if recovered else
+                                    "not within the mission"))
+    means = {}
+    for learn in (True, False):
+        post = [(r, fa) for t, r, fa in curves[learn] if t - window / 2 * period_s >= onset_s]
+        means[learn] = (float(np.mean([r for r, _ in post])), float(np.mean([fa for _, fa in post]))) if post else (None, None)
+    lines.append(f"  after the onset, mean windowed recall / false alarms: learning on {_pct(means[True][0])} / "
+                 f"{_pct(means[True][1])}, off {_pct(means[False][0])} / {_pct(means[False][1])}")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        for learn, style in ((True, "-"), (False, "--")):
+            t, r, _ = zip(*curves[learn])
+            ax.plot(t, np.array(r) * 100, style, label="learning on" if learn else "learning off")
+        ax.axvline(onset_s, color="grey", lw=0.8)
+        ax.set_xlabel("mission time (s)")
+        ax.set_ylabel("recall per 2 s (%)")
+        ax.set_title("IR recall when an unseen fault kind (covers) appears at 20 s")
+        ax.legend()
+        fig.tight_layout()
+        out = ROOT / "docs" / "service_drift.png"
+        fig.savefig(out, dpi=110)
+        lines.append(f"  plot: {out.relative_to(ROOT)}")
+    except ImportError:
+        lines.append("  plot: not drawn: matplotlib is not installed")
+    args.drift = {"curve_learning": curves[True], "curve_frozen": curves[False], "before": level, "lowest_after": dip,
+                  "recovered_at_s": recovered, "onset_s": onset_s,
+                  "after_onset_learning": means[True], "after_onset_frozen": means[False]}
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", type=Path, default=None)
@@ -194,6 +271,7 @@ def main() -> None:
 
     # IR: dataset replay ---------------------------------------------------------------------
     train = ir_dataset(args.cache, args.ir_train_episodes, 1)
+    dataset_train = dict(train)
     test = ir_dataset(args.cache, args.ir_test_episodes, 2)
     # and the bundled service_ir mission at seeds of its own, run without a masker
     base = load_mission(bundled("service_ir"))
@@ -373,9 +451,8 @@ def main() -> None:
     per_fault.update({f"wheel/{k}": v for k, v in wheel["per_fault"].items()})
     per_fault.update({f"wheel_no_desired/{k}": v for k, v in fallback["per_fault"].items()})
     out["per_fault"] = per_fault
-    lines.append("Drift (a fault kind unseen at warm start appearing mid-mission): not measured: not built yet")
-    import os
-
+    lines += drift(args, train_kinds=dataset_train)
+    details["drift"] = args.drift
     lines.append(f"wall time {time.perf_counter() - started:.0f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("\n".join(lines))
     if args.json is not None:
