@@ -193,7 +193,7 @@ def drift(args, train_kinds: dict) -> list[str]:
     curves = {}
     for learn in (True, False):
         m = with_seed(mission, mission.seed, **{"predictor.learn": learn})
-        a = evaluate(m, mode="mask", service=load_service(model, {"learn_every": 40}), arrays=True)["arrays"]
+        a = evaluate(m, mode="mask", service=load_service(model, {"learn_every": 40}), arrays=True)["arrays"][IR.name]
         found = detectable(a["true"], a["observed"], a["failed"], ir_noise(a["true"]), 1023.0)
         hit = (a["flags"] & found).sum(axis=1)
         n = found.sum(axis=1)
@@ -275,7 +275,7 @@ def main() -> None:
     test = ir_dataset(args.cache, args.ir_test_episodes, 2)
     # and the bundled service_ir mission at seeds of its own, run without a masker
     base = load_mission(bundled("service_ir"))
-    runs = [evaluate(with_seed(base, seed), mode="off", arrays=True)["arrays"] for seed in TRAIN_SEEDS[: 2 if args.quick else None]]
+    runs = [evaluate(with_seed(base, seed), mode="off", arrays=True)["arrays"][IR.name] for seed in TRAIN_SEEDS[: 2 if args.quick else None]]
     offset = int(train["episode"].max()) + 1
     for key in ("observed", "failed"):
         train[key] = np.concatenate([train[key]] + [r[key] for r in runs])

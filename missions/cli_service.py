@@ -126,8 +126,9 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
              service: PredictorService | None = None, source: str | None = None, arrays: bool = False) -> dict[str, Any]:
     """Run ``mission`` (``mode`` overrides its ``predictor.mode``) and return its figures: IR and
     wheel detection, obstacle side, RMS distance from the model path, grasp verdicts. With
-    ``arrays``, also the IR stages and ground truth under ``arrays`` (``true``, ``observed``,
-    ``masked``, ``flags``, ``failed``, ``fault``: one row per reading), a dataset of the run."""
+    ``arrays``, also the stages and ground truth of the IR ring and the wheel commands under
+    ``arrays[stream]`` (``true``, ``observed``, ``masked``, ``flags``, ``failed``, ``fault``: one
+    row per value; in mode off the flags are the pass-through's), a dataset of the run."""
     if mode is not None:
         mission = Mission.model_validate({**mission.model_dump(), "predictor": {**mission.predictor.model_dump(), "mode": mode}})
     streams = (IR.name, WHEEL_CMD.name)
@@ -166,9 +167,9 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
             if mission.predictor.mode == "off":
                 flags = np.zeros_like(failed)
             out[key] = detection(flags, failed, found, kind, kinds)
-            if key == "ir" and arrays:
-                out["arrays"] = {"true": true, "observed": observed, "masked": masked, "flags": flags,
-                                 "failed": failed, "fault": kind}
+            if arrays:
+                out.setdefault("arrays", {})[name] = {"true": true, "observed": observed, "masked": masked,
+                                                      "flags": flags, "failed": failed, "fault": kind}
             if key == "ir":
                 out["side_masked"] = side_accuracy(true, masked, failed)
                 out["side_observed"] = side_accuracy(true, observed, failed)

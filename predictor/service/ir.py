@@ -2,9 +2,10 @@
 
 Evidence, per sensor and per reading (the ring's eight values at once):
 
-* the stream's own recent history: a constant-velocity Kalman prediction
-  (:class:`~predictor.service.kalman.ConstantVelocity`, gated residual) and the median of the
-  last five masked values;
+* the stream's own recent history: a constant-velocity Kalman prediction (the equations of
+  :class:`~predictor.service.kalman.ConstantVelocity` in their steady-state fixed-gain form, the
+  deviation growing while a sensor stays flagged), the median of the last five masked values,
+  the spread of the last five raw ones and the sensor's usual far level;
 * the other sensors of the ring: a linear reconstruction of each sensor from the other seven
   (least squares on clean readings, refitted from running sums as feedback arrives);
 * the device itself: a reading below the sensor's ambient floor (a dead sensor reads 0), at
@@ -13,10 +14,10 @@ Evidence, per sensor and per reading (the ring's eight values at once):
 * where a pose estimate and the map are known, the predicted reading given with
   :meth:`IRWatcher.expect` (the twin computes it; the service does not know the map).
 
-Thirteen features per sensor (the last: the rules' own score) go to a small classifier (:class:`~predictor.service.net.TinyNet`,
-trained at warm start and every K feedback readings); until it is trained, those fixed rules
-on the same evidence decide. The flag threshold is set on the clean values of the learning buffer for
-``false_alarm`` per clean value. Failed readings are replaced by the map's prediction when there
+Fifteen features per sensor (:data:`FEATURES`; the last is the fixed rules' own score) go to a
+small classifier (:class:`~predictor.service.net.TinyNet`), trained at warm start and every K
+feedback readings; until it is trained, the rules decide. The flag threshold is set on the clean
+values of the learning buffer for ``false_alarm`` per clean value. Failed readings are replaced by the map's prediction when there
 is one, else by the Kalman prediction (whose velocity is zeroed while a sensor is flagged, so a
 long failure holds the last healthy level instead of extrapolating).
 """
@@ -111,7 +112,6 @@ class IRWatcher(Watcher):
         self.raw = np.zeros((5, n))
         self.hist_i = 0
         self.level = self.floor + 10.0
-        self.readings = 0
         self.last_x: np.ndarray | None = None
         self.last_failed = np.zeros(n, dtype=bool)
         self.last_v = np.zeros(n)
@@ -146,8 +146,6 @@ class IRWatcher(Watcher):
             self.prev[:] = z
             self.hist[:] = z
             self.raw[:] = z
-            self.level = np.where(z < 150, z, self.level)  # a far reading is the sensor's own level
-            self.readings = 0
             self.started = True
         xp = self.x + self.dt * self.v
         med = np.sort(self.hist, axis=0)[2]
@@ -217,9 +215,7 @@ class IRWatcher(Watcher):
         y = np.where(failed, 0.0, z - xp)
         self.x = xp + self.k0 * y
         self.v = np.where(failed, 0.0, self.v + self.k1 * y)
-        self.readings += 1
-        rate = 0.3 if self.readings < 10 else 0.05  # settle fast at the start of an episode
-        self.level += np.where(failed | (z > self.level + 30), 0.0, rate * (z - self.level))
+        self.level += np.where(failed | (z > self.level + 30), 0.0, 0.05 * (z - self.level))
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
 

@@ -6,60 +6,48 @@ import numpy as np
 import pytest
 
 from common.streams import IR, WHEEL_CMD
-from missions.cli_service import StageRecorder, evaluate, report_lines
+from missions.cli_service import evaluate, report_lines
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
-
-recorders: list[StageRecorder] = []
-
 
 @pytest.fixture(scope="module")
 def runs():
     mission = load_mission(bundled("service_ir"))
-    original = StageRecorder.__init__
+    return {mode: evaluate(mission, mode=mode, arrays=True) for mode in ("off", "flag", "mask")}
 
-    def keep(self, streams):
-        original(self, streams)
-        recorders.append(self)
 
-    StageRecorder.__init__ = keep
-    try:
-        out = {}
-        for mode in ("off", "flag", "mask"):
-            out[mode] = (evaluate(mission, mode=mode), recorders[-1])
-        return out
-    finally:
-        StageRecorder.__init__ = original
+def stage(r, stream, key):
+    return r["arrays"][stream][key]
 
 
 def test_off_flags_nothing_and_changes_nothing(runs):
-    r, rec = runs["off"]
+    r = runs["off"]
     assert r["status"] == "completed"
-    assert not rec.stage(IR.name, "flags").any() and not rec.stage(WHEEL_CMD.name, "flags").any()
-    assert np.array_equal(rec.stage(IR.name, "masked"), rec.stage(IR.name, "observed"))
+    assert not stage(r, IR.name, "flags").any() and not stage(r, WHEEL_CMD.name, "flags").any()
+    assert np.array_equal(stage(r, IR.name, "masked"), stage(r, IR.name, "observed"))
     assert r["ir"]["failed"] > 50 and r["wheel"]["failed"] > 20  # the mission does fail values
     assert r["ir"]["recall"] == 0.0
 
 
 def test_flag_watches_but_the_raw_values_go_on(runs):
-    r, rec = runs["flag"]
-    flags = rec.stage(IR.name, "flags")
+    r = runs["flag"]
+    flags = stage(r, IR.name, "flags")
     assert flags.any()
-    assert np.array_equal(rec.stage(IR.name, "masked"), rec.stage(IR.name, "observed"))
+    assert np.array_equal(stage(r, IR.name, "masked"), stage(r, IR.name, "observed"))
     assert r["wheel"]["recall"] == 1.0 and r["wheel"]["false_alarm"] == 0.0
     assert r["ir"]["recall"] > 0.6 and r["ir"]["false_alarm"] < 0.05
 
 
 def test_mask_replaces_failed_values_and_commands(runs):
-    r, rec = runs["mask"]
+    r = runs["mask"]
     assert r["status"] == "completed"
-    flags, masked, observed = (rec.stage(IR.name, s) for s in ("flags", "masked", "observed"))
+    flags, masked, observed = (stage(r, IR.name, s) for s in ("flags", "masked", "observed"))
     assert np.array_equal(masked[~flags], observed[~flags])
     assert (masked[flags] != observed[flags]).mean() > 0.9
     assert np.isfinite(masked).all()
     w = r["wheel"]
     assert w["recall"] == 1.0 and w["false_alarm"] == 0.0
-    wm, wd = rec.stage(WHEEL_CMD.name, "masked"), rec.stage(WHEEL_CMD.name, "true")
+    wm, wd = stage(r, WHEEL_CMD.name, "masked"), stage(r, WHEEL_CMD.name, "true")
     assert np.allclose(wm, np.clip(wd, -127, 127))  # every command the motors got is the planner's
     assert r["ir"]["recall"] > 0.6 and r["side_masked"]["readings"] > 20
     lines = report_lines(r)

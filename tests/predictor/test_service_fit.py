@@ -1,0 +1,49 @@
+"""Warm starts: `celltwin service fit` from dataset files, and a grasp classifier kept in the model file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from common.streams import IR, WHEEL_CMD, WRENCH
+from missions.cli import app
+from predictor.maskers import MASKERS
+from predictor.service import PredictorService, ServiceError, load_service, save_service
+from predictor.service.fit import fit_grasp, read_dataset
+
+from test_service import smooth_command, synthetic_ir
+
+
+def test_fit_command_from_ir_and_wheel_files_and_bad_files(tmp_path):
+    rng = np.random.default_rng(21)
+    true, observed, failed = synthetic_ir(600, rng)
+    np.savez(tmp_path / "ir.npz", observed=observed, failed=failed, true=true, episode=np.repeat([0, 1], 300))
+    cmd = smooth_command(800, rng)
+    np.savez(tmp_path / "wheel.npz", observed=cmd, desired=cmd, failed=np.zeros(cmd.shape, dtype=bool))
+    out = tmp_path / "service.model"
+    result = CliRunner().invoke(app, ["service", "fit", "--ir", str(tmp_path / "ir.npz"), "--wheel",
+                                      str(tmp_path / "wheel.npz"), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "model:" in result.output and out.exists()
+    service = MASKERS["service"]({"model": str(out)})
+    assert service.watcher(IR.name).net.trained
+    assert service.watcher(WHEEL_CMD.name).gate >= 1.0
+    np.savez(tmp_path / "bad.npz", observed=observed[:, :5], failed=failed)
+    with pytest.raises(ServiceError, match=r"bad.npz: observed: expected shape \(n, 8\)"):
+        read_dataset(tmp_path / "bad.npz", ("observed", "failed"), IR.size)
+    with pytest.raises(ServiceError, match="missing array 'failed'"):
+        np.savez(tmp_path / "half.npz", observed=observed)
+        read_dataset(tmp_path / "half.npz", ("observed", "failed"), IR.size)
+
+
+def test_a_grasp_classifier_survives_save_and_load(tmp_path):
+    rng = np.random.default_rng(22)
+    y = np.repeat(np.arange(3), 12)
+    windows = rng.normal(0, 5, (36, 15, 6)) + (y * 150.0)[:, None, None]
+    service = PredictorService({"streams": [WRENCH.name]})
+    fit_grasp(service, windows, y, ("normal", "collision", "obstruction"), kind="features_forest")
+    again = load_service(save_service(service, tmp_path / "grasp.model"))
+    a = service.watcher(WRENCH.name).classifier.predict_proba(windows)
+    b = again.watcher(WRENCH.name).classifier.predict_proba(windows)
+    assert np.allclose(a, b) and (a.argmax(axis=1) == y).mean() > 0.9
