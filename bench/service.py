@@ -18,6 +18,9 @@ docs/service.md quotes):
   on the labyrinth sequence, seeds 41, 42, 43: fault-free (no faults), ``mode: off`` (unmasked)
   and ``mode: mask``; recall and false alarms, RMS distance of the true path from the model path
   (ratios to the fault-free run); and the fallback without the desired command shared.
+* **Slow faults**: bias (+40, +100 counts) and drift ramps (40, 15 counts/s) on single front
+  sensors of the ``service_ir`` square, seeds 61 and 62, the warm model with learning off, without
+  and with the map prediction: the delay to the first flag and the fault's size then.
 * **Drift**: the bundled ``service_drift`` mission (covers, a kind the warm start never saw,
   from 20 s), learning on and off, from a model fitted on the IR dataset's episodes without
   covers; the prequential recall per 2 s, the recovery time, docs/service_drift.png.
@@ -177,6 +180,53 @@ def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
     for t, p in zip(true, pred):
         m[index[t], index[p]] += 1
     return m.tolist()
+
+
+SLOW_SEEDS = (61, 62)
+SLOW_FAULTS = [
+    {"fault": "bias", "stream": "agv/ir", "indices": [1], "start_s": 2.0, "end_s": 6.0, "params": {"offset": 40}},
+    {"fault": "bias", "stream": "agv/ir", "indices": [4], "start_s": 7.0, "end_s": 11.0, "params": {"offset": 100}},
+    {"fault": "drift", "stream": "agv/ir", "indices": [2], "start_s": 3.0, "end_s": 9.0, "params": {"rate_per_s": 40}},
+    {"fault": "drift", "stream": "agv/ir", "indices": [3], "start_s": 8.0, "end_s": 13.0, "params": {"rate_per_s": 15}},
+]
+
+
+def slow_faults(model: Path) -> tuple[list[str], list[dict]]:
+    """Bias and drift on the service_ir square: per occurrence, the delay to the first flag and
+    the fault's size (|observed - true|, counts) then; learning off (the warm model alone)."""
+    base = load_mission(bundled("service_ir"))
+    period_s = IR.period_ms * 1e-3
+    rows = []
+    for seed, use_map in ((seed, use_map) for use_map in (False, True) for seed in SLOW_SEEDS):
+        m = Mission.model_validate({**with_seed(base, seed, **{"predictor.learn": False}).model_dump(), "faults": SLOW_FAULTS})
+        a = evaluate(m, mode="mask", service=load_service(model), arrays=True, map_expectation=use_map)["arrays"][IR.name]
+        err = np.abs(a["observed"] - a["true"])
+        for spec in SLOW_FAULTS:
+            j = spec["indices"][0]
+            on = np.flatnonzero(a["failed"][:, j])
+            if not len(on):
+                continue
+            first = on[0]
+            flagged = on[a["flags"][on, j]]
+            row = {"seed": seed, "map": use_map, "fault": spec["fault"], "params": spec["params"], "sensor": j,
+                   "readings": int(len(on)), "max_size": float(err[on, j].max())}
+            if len(flagged):
+                row.update(delay_s=float((flagged[0] - first) * period_s), size_at_detection=float(err[flagged[0], j]),
+                           flagged=float(len(flagged) / len(on)))
+            rows.append(row)
+    lines = [f"Slow faults (bias, drift) on service_ir seeds {list(SLOW_SEEDS)}, warm model, learning off, without "
+             f"and with the map prediction:"]
+    for r in rows:
+        what = (f"{'map ' if r['map'] else ''}{r['fault']} {', '.join(f'{k} {v:g}' for k, v in r['params'].items())} "
+                f"on sensor {r['sensor']}")
+        if "delay_s" in r:
+            lines.append(f"    seed {r['seed']} {what:<38} detected after {r['delay_s']:.2f} s at {r['size_at_detection']:.0f} "
+                         f"counts off; {100 * r['flagged']:.0f}% of its {r['readings']} readings flagged (largest error "
+                         f"{r['max_size']:.0f})")
+        else:
+            lines.append(f"    seed {r['seed']} {what:<38} not detected in {r['readings']} readings (largest error "
+                         f"{r['max_size']:.0f} counts)")
+    return lines, rows
 
 
 def drift(args, train_kinds: dict) -> list[str]:
@@ -451,6 +501,8 @@ def main() -> None:
     per_fault.update({f"wheel/{k}": v for k, v in wheel["per_fault"].items()})
     per_fault.update({f"wheel_no_desired/{k}": v for k, v in fallback["per_fault"].items()})
     out["per_fault"] = per_fault
+    slow_lines, details["slow_faults"] = slow_faults(model)
+    lines += slow_lines
     lines += drift(args, train_kinds=dataset_train)
     details["drift"] = args.drift
     lines.append(f"wall time {time.perf_counter() - started:.0f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
