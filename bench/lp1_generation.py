@@ -4,15 +4,16 @@ and the per-worker rate against bare pybullet stepping of the same episodes; opt
 
 Protocol (one invocation):
 
-1. **1 worker**: :func:`missions.datasets_lp1.generate` of N instances (seed S, the real file's
-   class mix) in this process; wall time from the call to the last result.
+1. **1 worker**: the N instances (seed S, the real file's class mix) one after the other in this
+   process (:func:`missions.datasets_lp1.run_instance`), each followed by its bare run (step 3),
+   so that both see the same load on a shared machine; the sum of the instances' wall times.
 2. **2 workers**: the same N instances over 2 spawned worker processes (``run_tasks``), wall time
    including the pool's start-up; the two runs must give the same windows (checked).
    Efficiency = rate(2) / (2 rate(1)). Also the steady-state rate of the 2-worker run, from its
    first finished chunk to its last (the pool's start-up, about a second and a half of spawning
    and importing, left out).
-3. **bare**: for every instance, the same world, arm, start pose and staged bodies built afresh
-   and stepped by hand (``World.step``) as many physics steps as its episode took, with no twin:
+3. **bare** (interleaved with step 1): for every instance, the same world, arm, start pose and
+   staged bodies built afresh and stepped by hand (``World.step``) as many physics steps as its episode took, with no twin:
    no planning, commands, sensing, hooks or detection. Per-worker ratio = rate(1) / bare rate.
    The arm holds still in the bare run, so it meets no contact: the baseline is, if anything,
    cheaper than the episodes' physics, and the ratio a lower bound.
@@ -86,8 +87,18 @@ def _world_seeds(tasks) -> list[int]:
 
 
 def throughput(instances: int, seed: int) -> dict:
-    t0 = time.perf_counter()
-    one = lp1.generate(instances, seed, workers=1)
+    tasks = lp1.plan_tasks(instances, seed)
+    one, twin_s, bare_s = [], 0.0, 0.0
+    for task in tasks:  # interleaved, so that both see the same load on a shared machine
+        t = time.perf_counter()
+        result = lp1.run_instance(task)
+        twin_s += time.perf_counter() - t
+        one.append(result)
+        world_seed = _world_seeds([(task, result.params)])[0]
+        params = {k: v for k, v in result.params.items() if k != "attempt"}
+        t = time.perf_counter()
+        bare_episode(task.scenario, params, world_seed, result.ticks)
+        bare_s += time.perf_counter() - t
     t1 = time.perf_counter()
     marks: list[tuple[float, int]] = []
     two = lp1.generate(instances, seed, workers=2, progress=lambda n: marks.append((time.perf_counter(), n)))
@@ -95,18 +106,11 @@ def throughput(instances: int, seed: int) -> dict:
     # steady state: from the first finished chunk to the last (the pool's start-up left out)
     steady = (instances - marks[0][1]) / (marks[-1][0] - marks[0][0]) if len(marks) > 1 else float("nan")
     same = all(np.array_equal(a.window, b.window) for a, b in zip(one, two))
-    tasks = lp1.plan_tasks(instances, seed)
-    seeds = _world_seeds(list(zip(tasks, [r.params for r in one])))
-    t3 = time.perf_counter()
-    for task, result, world_seed in zip(tasks, one, seeds):
-        params = {k: v for k, v in result.params.items() if k != "attempt"}
-        bare_episode(task.scenario, params, world_seed, result.ticks)
-    t4 = time.perf_counter()
-    rate1, rate2, bare = instances / (t1 - t0), instances / (t2 - t1), instances / (t4 - t3)
+    rate1, rate2, bare = instances / twin_s, instances / (t2 - t1), instances / bare_s
     attempts = sum(int(r.params["attempt"]) for r in one)
     return {
         "instances": instances, "seed": seed,
-        "seconds_1_worker": t1 - t0, "seconds_2_workers": t2 - t1, "seconds_bare": t4 - t3,
+        "seconds_1_worker": twin_s, "seconds_2_workers": t2 - t1, "seconds_bare": bare_s,
         "rate_1_worker": rate1, "rate_2_workers": rate2, "efficiency": rate2 / (2 * rate1),
         "rate_2_workers_steady": steady, "efficiency_steady": steady / (2 * rate1),
         "bare_rate": bare, "per_worker_ratio_to_bare": rate1 / bare,

@@ -259,6 +259,7 @@ class Arm:
         self._damping = (c.ik_damping**2) * np.eye(6)
         self._interpolating = False
         self._mimic = False
+        self._mimic_target = math.inf
         self._mimic_force = 4 * c.grip_force
         """Force limit of the mimicking finger (N): stronger than the driven one, so that it holds
         its place against the driven finger's push and the grip stays centred."""
@@ -435,8 +436,11 @@ class Arm:
         position), and the joints' on the line of the present control period."""
         if self._mimic:
             first, second = self.finger_joints
-            self._set_finger(self.body, second, pybullet.POSITION_CONTROL, targetPosition=self._get_joint_state(self.body, first)[0],
-                             force=self._mimic_force, positionGain=1.0)
+            q = self._get_joint_state(self.body, first)[0]
+            if abs(q - self._mimic_target) > 1e-8:  # the same target again would change nothing
+                self._mimic_target = q
+                self._set_finger(self.body, second, pybullet.POSITION_CONTROL, targetPosition=q,
+                                 force=self._mimic_force, positionGain=1.0)
         if self._to is None:
             return
         self._sub += 1
