@@ -28,7 +28,8 @@ docs/service.md quotes):
   (the folds of ``bench/predictor_accuracy.py``), the fold's classifier trained by the service
   and every test window replayed sample by sample through ``observe`` (onset from the file, as
   the real monitor chose it); twin windows: ``celltwin dataset lp1`` seed 1 to train, seed 2 to
-  test, replayed the same way.
+  test, replayed the same way, and seed 2's staged episodes run again with the service as the
+  Twin's masker (its own onset detection, window and verdict).
 
 ``--json FILE`` writes the headline figures under the keys of issue 9, plus ``details``.
 """
@@ -172,6 +173,55 @@ def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | N
         (event,) = service.take_events()
         out.append(event.data["class"])
     return out
+
+
+def grasp_loop(classifier, instances: int, seed: int) -> dict:
+    """The twin's staged grasp episodes (``celltwin dataset lp1``'s tasks for ``seed``) run again
+    with the service as the Twin's masker: its own onset detection, window and verdict per
+    episode ("normal" when no onset fired), against the staged class."""
+    from unittest import mock
+
+    import missions.datasets_lp1 as lp1gen
+    from cell.twin import Twin
+
+    class Recording:
+        """The service as a masker, keeping the verdicts it hands the Twin."""
+
+        def __init__(self) -> None:
+            self.service = PredictorService({"streams": [WRENCH.name]})
+            self.service.watcher(WRENCH.name).classifier = classifier
+            self.events: list = []
+
+        def mask(self, stream, t_ns, value):
+            return self.service.mask(stream, t_ns, value)
+
+        def take_events(self):
+            events = self.service.take_events()
+            self.events.extend(events)
+            return events
+
+        def plan(self, stream, t_ns, desired):
+            pass
+
+        def feedback(self, topic, t_ns, truth):
+            pass
+
+    last: list[Recording] = []
+
+    def twin(world, units, hooks=()):
+        last.append(Recording())
+        return Twin(world, units, masker=last[-1], hooks=hooks)
+
+    true, pred, agree = [], [], 0
+    with mock.patch.object(lp1gen, "Twin", twin):
+        for task in lp1gen.plan_tasks(instances, seed):
+            instance = lp1gen.run_instance(task)
+            events = last[-1].events
+            fired = bool(events)
+            agree += fired == instance.detected
+            true.append(instance.label)
+            pred.append(events[0].data["class"] if fired else "normal")
+    return {"true": true, "pred": pred, "onset_agreement": agree / len(true)}
 
 
 def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
@@ -481,8 +531,19 @@ def main() -> None:
     lines += ["Grasps, twin windows (celltwin dataset lp1: seed 1 trains, seed 2 tests), replayed through the service:",
               line("  accuracy", f"{_pct(acc)} of {len(true)}", ">= 99%", acc >= 0.99),
               f"  confusion (rows true, columns predicted; {', '.join(tr_d.classes)}): {details['grasp_twin']['confusion']}",
-              "  in the loop (a mission's own grasp approaches with staged failures): not measured: missions do not "
-              "stage grasp failures yet (the staged scenarios run in `celltwin dataset lp1` only)"]
+              ]
+    loop = grasp_loop(svc.watcher(WRENCH.name).classifier, 88 if not args.quick else 24, 2)
+    acc_loop = float(np.mean([t == p for t, p in zip(loop["true"], loop["pred"])]))
+    out["grasp_accuracy_twin_loop"] = acc_loop
+    details["grasp_twin_loop"] = {"accuracy": acc_loop, "episodes": len(loop["true"]),
+                                  "onset_agreement": loop["onset_agreement"],
+                                  "confusion": confusion(loop["true"], loop["pred"], tr_d.classes)}
+    lines += ["Grasps in the loop: the staged episodes of seed 2 run again with the service as the Twin's masker "
+              "(its own onset, window and verdict; no onset = normal):",
+              line("  accuracy", f"{_pct(acc_loop)} of {len(loop['true'])}", ">= 99%", acc_loop >= 0.99),
+              f"  onset fired exactly where the robot's monitor fired: {_pct(loop['onset_agreement'])}",
+              f"  confusion: {details['grasp_twin_loop']['confusion']}",
+              "  in a mission's own approaches: not measured: missions do not stage grasp failures yet"]
 
     # Timing ---------------------------------------------------------------------------------
     every = [t for ts in loop_times.values() for t in ts]

@@ -1,14 +1,17 @@
 """Grasp verdicts from the wrist force/torque stream, as the real robot's monitor gave them.
 
-The monitor keeps a baseline of the force (the mean of the quiet samples before an onset); the
-first sample whose force differs from it by more than ``onset_counts`` in any of Fx, Fy, Fz
-starts a window, which collects ``window`` samples at the stream's period (the onset sample
-first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window classifier
-(:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the class and
-the probabilities. After a window the monitor waits for the force to settle back within the
-threshold for ``settle`` samples before it arms again. An onset can also be given from outside
-(:meth:`GraspMonitor.trigger`), for windows whose onset the real robot's monitor already chose
-(replaying the LP files).
+The monitor takes a baseline of the wrench when it arms (the mean of its first
+``baseline_samples`` samples, 3, then fixed, as the real robot took F0, T0 at the start of a
+motion). The first later sample whose force deviates from it by more than ``onset_counts``
+(the norm of the Fx, Fy, Fz deviation) or whose torque deviates by more than ``torque_counts``
+starts a window: the rule of the real robot's monitor (:class:`robots.grasp.DetectorConfig`,
+30 counts: 5 N and 0.5 N·m). The window collects ``window`` samples at the stream's period (the
+onset sample first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window
+classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the
+class and the probabilities. After a window the monitor waits for the wrench to stay within the
+thresholds of its baseline for ``settle`` samples, then arms again with a new baseline. An onset
+can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset the real
+robot's monitor already chose (replaying the LP files).
 
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
@@ -31,16 +34,18 @@ class GraspMonitor(Watcher):
 
     Args:
         stream: the catalogue entry.
-        onset_counts: force deviation from the baseline that starts a window (counts).
+        onset_counts: force deviation (norm) from the baseline that starts a window (counts).
+        torque_counts: torque deviation (norm) from the baseline that starts a window (counts).
         window: samples per window.
         settle: quiet samples before the monitor arms again.
-        baseline_samples: quiet samples the baseline averages over.
+        baseline_samples: samples the baseline averages over when the monitor arms.
     """
 
     def __init__(self, stream: Stream, onset_counts: float = 30.0, window: int = 15, settle: int = 10,
-                 baseline_samples: int = 20) -> None:
+                 baseline_samples: int = 3, torque_counts: float = 30.0) -> None:
         super().__init__(stream)
         self.onset_counts, self.window_len, self.settle, self.baseline_samples = onset_counts, window, settle, baseline_samples
+        self.torque_counts = torque_counts
         self.classifier = None
         """A :class:`predictor.window.WindowClassifier`, or None (windows are reported without a class)."""
         self.events: list[Event] = []
@@ -66,24 +71,21 @@ class GraspMonitor(Watcher):
         self.last_good = masked
         if self.collecting is not None:
             self._collect(t_ns, masked)
-        else:
-            force = masked[:3]
-            if self.baseline is None:
-                self.baseline = force.copy()
-            deviation = np.abs(force - self.baseline).max()
-            if self.armed and deviation > self.onset_counts:
-                self.collecting, self.start_ns = [], t_ns
-                self._collect(t_ns, masked)
-            elif deviation <= self.onset_counts:
-                self.calm += 1
-                if self.calm >= self.settle:
-                    self.armed = True
-                self.quiet.append(force.copy())
-                if len(self.quiet) > self.baseline_samples:
-                    self.quiet.pop(0)
+        elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
+            self.quiet.append(masked.copy())
+            if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)
-            else:
+        else:
+            dev = masked - self.baseline
+            if float(dev[:3] @ dev[:3]) > self.onset_counts**2 or float(dev[3:] @ dev[3:]) > self.torque_counts**2:
+                if self.armed:
+                    self.collecting, self.start_ns = [], t_ns
+                    self._collect(t_ns, masked)
                 self.calm = 0
+            elif not self.armed:
+                self.calm += 1
+                if self.calm >= self.settle:  # settled after a window: take a new baseline
+                    self.armed, self.baseline, self.quiet = True, None, []
         return failed, masked, failed.astype(float)
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
