@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -17,9 +17,9 @@ class ServiceError(UserError, StreamError):
     shape, a malformed message or model file. The message names the stream (or the file)."""
 
 
-@dataclass(frozen=True)
-class Verdict:
-    """The service's answer for one value of a stream.
+class Verdict(NamedTuple):
+    """The service's answer for one value of a stream (an immutable named tuple: cheap to make
+    on the hot path).
 
     Attributes:
         stream: the stream (``agv/ir``).

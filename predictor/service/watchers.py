@@ -152,12 +152,14 @@ class StepWatcher(Watcher):
     def __init__(self, stream: Stream, gate: float = 60.0, restart_after: int = 4) -> None:
         super().__init__(stream)
         self.gate, self.restart_after = gate, restart_after
+        self._inv2g = 0.5 / gate
         self.reset_history()
 
     def reset_history(self) -> None:
         self.last: np.ndarray | None = None
         self.rate = np.zeros(self.stream.size)
         self.run = np.zeros(self.stream.size)
+        self._running = False
 
     def observe(self, t_ns, v, invalid):
         last = self.last
@@ -167,17 +169,23 @@ class StepWatcher(Watcher):
             return invalid.copy(), start, invalid * 1.0
         expected = last + self.rate
         dev = np.abs(v - expected)
-        failed = invalid | ~(dev <= self.gate)
-        if failed.any():
+        failed = ~(dev <= self.gate)  # NaN and out-of-range values are far from any expectation
+        if failed.any() or invalid.any():
+            failed |= invalid
+            self._running = True
             self.run = np.where(failed, self.run + 1, 0)
             lost = (self.run >= self.restart_after) & ~invalid
             if lost.any():  # the counter moved on for good: follow it
                 failed = failed & ~lost
                 self.run[lost] = 0
             healthy = np.where(failed, expected, v)
+            self.rate = np.where(failed, self.rate, healthy - last)
+            expected = np.minimum(np.maximum(expected, self.low), self.high)
         else:
-            self.run[:] = 0
+            if self._running:
+                self.run[:] = 0
+                self._running = False
             healthy = v
-        self.rate = np.where(failed, self.rate, healthy - last)
+            self.rate = v - last
         self.last = healthy
-        return failed, np.minimum(np.maximum(expected, self.low), self.high), np.fmin(dev / (2 * self.gate), 1.0)
+        return failed, expected, np.fmin(dev * self._inv2g, 1.0)
