@@ -270,6 +270,12 @@ def test_save_load_round_trip_and_corrupt_files_are_refused(tmp_path):
     bad.write_bytes(bytes(raw))
     with pytest.raises(ServiceModelError, match="flipped.npz"):
         load_service(bad)
+    with np.load(path, allow_pickle=False) as z:  # a changed weight under the old metadata
+        arrays = {k: z[k] for k in z.files}
+    arrays["agv/ir.threshold"] = arrays["agv/ir.threshold"] + 0.1
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(ServiceModelError, match="edited.npz: arrays_sha256: the arrays do not match"):
+        load_service(tmp_path / "edited.npz")
     short = tmp_path / "short.npz"
     short.write_bytes(path.read_bytes()[:100])
     with pytest.raises(ServiceModelError, match="short.npz: not a readable service model archive"):
