@@ -28,12 +28,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
 import numpy as np
 import pybullet
 
-from robots.arm import Arm
+from common.registry import Registry
+
+if TYPE_CHECKING:  # for the annotation only: the fault layer does not import a robot at run time
+    from robots.arm import Arm
+
 
 __all__ = [
     "GraspScenario",
@@ -54,7 +58,7 @@ LP1_LABELS: dict[str, str] = {
 }
 """Scenario name -> class name as the UCI LP1 file spells it."""
 
-SCENARIOS: dict[str, type["GraspScenario"]] = {}
+SCENARIOS: Registry[type["GraspScenario"]] = Registry("grasp scenario")
 """Registered scenarios by name."""
 
 
@@ -66,11 +70,8 @@ def register_scenario(name: str) -> Callable[[type["GraspScenario"]], type["Gras
     """Class decorator: register a :class:`GraspScenario` subclass under ``name``."""
 
     def add(cls: type[GraspScenario]) -> type[GraspScenario]:
-        if name in SCENARIOS:
-            raise ValueError(f"grasp scenario {name!r} is registered twice")
         cls.name = name
-        SCENARIOS[name] = cls
-        return cls
+        return SCENARIOS.add(name, cls)
 
     return add
 

@@ -133,9 +133,7 @@ class FaultSpec(Strict):
     @field_validator("fault")
     @classmethod
     def _known_fault(cls, v: str) -> str:
-        if v not in FAULTS:
-            raise ValueError(f"fault {v!r} is not available (faults: {', '.join(sorted(FAULTS)) or 'none'})")
-        return v
+        return FAULTS.require(v)
 
     @field_validator("stream")
     @classmethod

@@ -17,6 +17,7 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from common.config import Strict
+from common.registry import Registry
 
 __all__ = ["FAULTS", "FaultModel", "NoParams", "fault_kinds", "kind_index", "register_fault"]
 
@@ -57,7 +58,7 @@ class FaultModel(Protocol):
     def corrupt(self, value: np.ndarray, t_ns: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-FAULTS: dict[str, tuple[type[Strict], Callable[..., FaultModel]]] = {}
+FAULTS: Registry[tuple[type[Strict], Callable[..., FaultModel]]] = Registry("fault")
 """Registered fault models: name -> (parameter model, factory taking the parameters and the stream)."""
 
 
@@ -65,11 +66,9 @@ def register_fault(name: str, params: type[Strict] = NoParams):
     """Class decorator: register a fault model under ``name`` with its parameter model."""
 
     def decorate(factory):
-        if name in FAULTS:
-            raise ValueError(f"a fault named {name!r} is already registered")
         if name == "none":
             raise ValueError("'none' is the kind of a healthy value, not a fault name")
-        FAULTS[name] = (params, factory)
+        FAULTS.add(name, (params, factory))
         return factory
 
     return decorate

@@ -21,6 +21,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from common.events import Event
+from common.registry import Registry
 from common.streams import MISSION_EVENTS
 from logs.topics import POSES, SCENE_KIND
 
@@ -87,20 +88,12 @@ class NullSink:
         pass
 
 
-SINKS: dict[str, Callable[[str | None], Sink]] = {"none": lambda path: NullSink()}
+SINKS: Registry[Callable[[str | None], Sink]] = Registry("sink")
 """Sinks a mission's ``log:`` section can name: name -> factory taking the section's ``path``."""
+SINKS.add("none", lambda path: NullSink())
 
-
-def register_sink(name: str):
-    """Decorator: register a sink factory (taking the log path, or None) under ``name``."""
-
-    def decorate(factory):
-        if name in SINKS:
-            raise ValueError(f"a sink named {name!r} is already registered")
-        SINKS[name] = factory
-        return factory
-
-    return decorate
+register_sink = SINKS.register
+"""Decorator: register a sink factory (taking the log path, or None) under a name."""
 
 
 class DigestSink:

@@ -54,9 +54,7 @@ class PredictorSection(Strict):
     @field_validator("masker")
     @classmethod
     def _known(cls, v: str) -> str:
-        if v not in MASKERS:
-            raise ValueError(f"masker {v!r} is not available (maskers: {', '.join(sorted(MASKERS))})")
-        return v
+        return MASKERS.require(v)
 
 
 class LogSection(Strict):
@@ -70,9 +68,7 @@ class LogSection(Strict):
     @field_validator("sink")
     @classmethod
     def _known(cls, v: str) -> str:
-        if v not in SINKS:
-            raise ValueError(f"sink {v!r} is not available (sinks: {', '.join(sorted(SINKS))})")
-        return v
+        return SINKS.require(v)
 
 
 class Mission(Strict):

@@ -13,23 +13,15 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from common.events import Event
+from common.registry import Registry
 
 __all__ = ["MASKERS", "FlagOnly", "PassThrough", "register_masker"]
 
-MASKERS: dict[str, Callable[[dict[str, Any]], Any]] = {}
+MASKERS: Registry[Callable[[dict[str, Any]], Any]] = Registry("masker")
 """Registered maskers: name -> factory taking the section's ``params``."""
 
-
-def register_masker(name: str):
-    """Decorator: register a masker factory (a class or a function of ``params``) under ``name``."""
-
-    def decorate(factory):
-        if name in MASKERS:
-            raise ValueError(f"a masker named {name!r} is already registered")
-        MASKERS[name] = factory
-        return factory
-
-    return decorate
+register_masker = MASKERS.register
+"""Decorator: register a masker factory (a class or a function of ``params``) under a name."""
 
 
 @register_masker("passthrough")

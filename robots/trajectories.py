@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from common.registry import Registry
 from robots.khepera import PULSE_M
 
 __all__ = [
@@ -71,16 +72,13 @@ class IncrementSequence:
         return len(self.left)
 
 
-SEQUENCES: dict[str, IncrementSequence] = {}
+SEQUENCES: Registry[IncrementSequence] = Registry("sequence")
 """Every known sequence by name (see :func:`register_sequence`)."""
 
 
 def register_sequence(seq: IncrementSequence) -> IncrementSequence:
     """Add ``seq`` to :data:`SEQUENCES` under its name (names are unique)."""
-    if seq.name in SEQUENCES:
-        raise ValueError(f"sequence {seq.name!r} is already registered")
-    SEQUENCES[seq.name] = seq
-    return seq
+    return SEQUENCES.add(seq.name, seq)
 
 
 M_SHAPED = register_sequence(

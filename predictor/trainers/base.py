@@ -9,6 +9,8 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from common.registry import Registry
+
 __all__ = [
     "Objective",
     "SequenceData",
@@ -116,20 +118,11 @@ class Objective(Protocol):
 
 Trainer = Callable[[torch.nn.Module, "TrainData | SequenceData", StopRule, np.random.Generator], TrainResult]
 
-TRAINERS: dict[str, Trainer] = {}
+TRAINERS: Registry[Trainer] = Registry("trainer")
 """Trainers by registry name, filled by :func:`register_trainer`."""
 
-
-def register_trainer(name: str) -> Callable[[Trainer], Trainer]:
-    """Class the decorated function as the trainer called ``name``."""
-
-    def decorate(fn: Trainer) -> Trainer:
-        if name in TRAINERS:
-            raise ValueError(f"trainer {name!r} registered twice")
-        TRAINERS[name] = fn
-        return fn
-
-    return decorate
+register_trainer = TRAINERS.register
+"""Decorator: the decorated function is the trainer called by the given name."""
 
 
 def get_trainer(name: str) -> Trainer:

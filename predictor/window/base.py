@@ -17,6 +17,7 @@ from pydantic import ValidationError
 
 from common.config import Strict
 from common.errors import format_validation_error
+from common.registry import Registry
 from predictor.datasets import CHANNELS, WINDOW
 
 __all__ = [
@@ -73,7 +74,7 @@ class WindowClassifier(ABC):
         """Rebuild a trained classifier from :meth:`state` output; StateError when they do not fit."""
 
 
-WINDOW_MODELS: dict[str, type[WindowClassifier]] = {}
+WINDOW_MODELS: Registry[type[WindowClassifier]] = Registry("window model")
 """Window classifier kinds by stable name (filled by :func:`register_window_model`)."""
 
 _C = TypeVar("_C", bound=type[WindowClassifier])
@@ -83,11 +84,8 @@ def register_window_model(name: str) -> Callable[[_C], _C]:
     """Class decorator: make a :class:`WindowClassifier` class buildable and loadable by ``name``."""
 
     def decorate(cls: _C) -> _C:
-        if name in WINDOW_MODELS:
-            raise ValueError(f"window model {name!r} registered twice")
         cls.kind = name
-        WINDOW_MODELS[name] = cls
-        return cls
+        return WINDOW_MODELS.add(name, cls)
 
     return decorate
 
