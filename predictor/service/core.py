@@ -52,7 +52,9 @@ class ServiceSettings(Strict):
     command_gate: float = Field(6.0, gt=0)
     """Without a shared desired command: innovation standard deviations that flag a command."""
     onset_counts: float = Field(30.0, gt=0)
-    """Force deviation (F/T counts) that starts a grasp window."""
+    """Force deviation (norm, F/T counts) that starts a grasp window (30 counts: 5 N)."""
+    torque_counts: float = Field(30.0, gt=0)
+    """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     map_gate: float = Field(5.0, gt=0)
     """An IR reading this many noise deviations from the map's prediction is failed."""
     seed: int = Field(0, ge=0)
@@ -137,7 +139,7 @@ class PredictorService:
             watcher: Watcher = IRWatcher(s, false_alarm=cfg.false_alarm, learn_every=cfg.learn_every,
                                          map_gate=cfg.map_gate, seed=cfg.seed)
         elif name == WRENCH.name:
-            watcher = GraspMonitor(s, onset_counts=cfg.onset_counts)
+            watcher = GraspMonitor(s, onset_counts=cfg.onset_counts, torque_counts=cfg.torque_counts)
         elif s.kind == "command":
             watcher = CommandWatcher(s, tolerance=cfg.command_tolerance, gate=cfg.command_gate)
         else:
