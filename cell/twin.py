@@ -133,12 +133,15 @@ class Unit(Protocol):
         command_stream: stream name of its command (``agv/wheel_cmd``).
         control_steps: control period in whole physics steps.
         sensors: its sensors with their periods.
+        hooks: hooks the unit's own devices need around every physics step (the arm's
+            per-step target interpolator); the Twin runs them before its other hooks.
     """
 
     name: str
     command_stream: str
     control_steps: int
     sensors: tuple[SensorSlot, ...]
+    hooks: tuple[Hook, ...]
 
     def plan(self, t_ns: int) -> np.ndarray:
         """The desired command for this control period (fixed shape, device units)."""
@@ -192,6 +195,7 @@ class Twin:
             (slot.steps, unit, slot.sensor, _Stages(slot.sensor.stream)) for unit in self.units for slot in unit.sensors
         ]
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
+        self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
         self.status: str | None = None
         """How the last :meth:`run_episode` ended (one of ``logs.sink.END_STATES``)."""
 

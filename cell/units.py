@@ -36,6 +36,11 @@ class ArmSpec(Strict):
     grasp: GraspConfig = GraspConfig()
     parts: tuple[str, ...] = Field(("block1",), min_length=1)
     """Parts to approach, in order (names from ``world.layout.parts``); a name may repeat."""
+    interpolate: bool = False
+    """Joint targets set at every physics step along the line between control updates, the second
+    finger mimicking the first (the real gripper's coupling, as the LP1 generator runs it); it
+    costs about 4 µs per physics step, 0.02 of the default mission's tick ratio to bare stepping.
+    False: targets change once per control period and both fingers have their own motors."""
 
     @model_validator(mode="after")
     def _reachable(self) -> "ArmSpec":
@@ -88,19 +93,24 @@ class ArmUnit:
         config: the arm and its F/T sensor.
         skill: builds the skill from the arm once it exists.
         key: the config's key path, for errors (``arm``).
+        interpolate: set the joint targets at every physics step along the line between control
+            updates, the second finger mimicking the first (:meth:`robots.arm.Arm.interpolator`);
+            off: targets change once per control period, both fingers on their own motors.
     """
 
     name = "arm"
     command_stream = JOINT_CMD.name
 
     def __init__(self, world: World, config: ArmConfig, skill: Callable[[Arm], GraspApproach | CartesianPath],
-                 key: str = "arm") -> None:
+                 key: str = "arm", interpolate: bool = False) -> None:
         self.control_steps = period_steps(config.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
         ft_steps = period_steps(config.ft.period_ms, world.dt_ns, f"{key}.robot.ft.period_ms")
         self.arm = Arm(world.client, config, dt_ns=world.dt_ns)
         self.wrench = self.arm.wrist_sensor(world.generator(self.wrench_stream))
         self.sensors = (SensorSlot(self.wrench, ft_steps),)
         self.skill = skill(self.arm)
+        self.hooks = (self.arm.interpolator(),) if interpolate else ()
+        """The arm's per-step target interpolator (and finger mimic), unless ``interpolate`` is off."""
 
     wrench_stream = WRENCH.name
 
@@ -119,7 +129,7 @@ class ArmUnit:
                     f"({spec.robot.max_opening} m)"
                 )
         targets = [_target(world, name, sizes[name]) for name in spec.parts]
-        return cls(world, spec.robot, lambda arm: GraspApproach(arm, targets, spec.grasp), key)
+        return cls(world, spec.robot, lambda arm: GraspApproach(arm, targets, spec.grasp), key, spec.interpolate)
 
     def plan(self, t_ns: int) -> np.ndarray:
         return self.skill.plan(t_ns)
@@ -171,6 +181,7 @@ class AgvUnit:
         self.encoders = Encoders(self.robot)
         self.ir = IRRing(self.robot, spec.ir, world.generator(IR.name))
         self.sensors = (SensorSlot(self.encoders, self.control_steps), SensorSlot(self.ir, ir_steps))
+        self.hooks = ()
         self.counts = self.encoders.counts()
         """The last masked encoder counts ((2,) pulses): the controllers' feedback."""
         self.odometry: Odometry | None = None

@@ -200,9 +200,9 @@ def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instanc
                                                 DetectorConfig())
             return holder["skill"]
 
-        unit = ArmUnit(world, _arm_config(), skill)
+        unit = ArmUnit(world, _arm_config(), skill, interpolate=True)
         staged.build(Scene(client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
-        twin = Twin(world, (unit,), hooks=(unit.arm.interpolator(), staged))
+        twin = Twin(world, (unit,), hooks=(staged,))  # after the unit's own interpolator
         ticks = twin.run(round(MAX_EPISODE_S / world.dt_s))
         approach = holder["skill"]
         window = approach.window()

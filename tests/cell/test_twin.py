@@ -46,6 +46,7 @@ class CountingSensor:
 class FakeUnit:
     name = "fake"
     command_stream = WHEEL_CMD.name
+    hooks = ()
 
     def __init__(self, world, control_steps=2, sensor_steps=3, last_tick=6):
         self.control_steps = control_steps

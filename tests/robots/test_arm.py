@@ -242,14 +242,14 @@ def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True, unt
         x, y, z = world.layout.stations["s1"]
         target = GraspTarget("block1", (x, y + offset, z + BLOCK), BLOCK)
         config = ArmConfig(visuals=False, finger_mimic=mimic, ft={"period_ms": 21.0})
-        unit = ArmUnit(world, config, lambda arm: GraspApproach(arm, [target], GraspConfig(release_time_s=0.1)))
+        unit = ArmUnit(world, config, lambda arm: GraspApproach(arm, [target], GraspConfig(release_time_s=0.1)),
+                       interpolate=interpolate)
         c, arm, block = world.client, unit.arm, world.layout.parts["block1"]
         probe = Probe(lambda twin: (
             unit.skill.phase, unit.wrench.wrench()[2], c.getBasePositionAndOrientation(block)[0],
             [c.getJointState(arm.body, j)[0] for j in arm.finger_joints], arm.state().tool_xyz,
         ))
-        hooks = (arm.interpolator(), probe) if interpolate else (probe,)
-        Twin(world, (unit,), hooks=hooks).run(20_000, until=lambda twin: unit.skill.phase == until)
+        Twin(world, (unit,), hooks=(probe,)).run(20_000, until=lambda twin: unit.skill.phase == until)
     return probe.values, (x, y, z)
 
 
