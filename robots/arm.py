@@ -69,6 +69,7 @@ from pydantic import Field, model_validator
 from scipy.linalg.lapack import dgesv
 
 from common.config import Strict
+from common.errors import ConfigError
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
 
 __all__ = ["Arm", "ArmConfig", "ArmState", "COMMAND_SIZE", "READY_POSE", "TargetInterpolator", "down_orientation"]
@@ -126,7 +127,7 @@ class ArmConfig(Strict):
     """The gravity offset is recomputed when a joint has moved this far since it last was (rad)."""
     finger_time_constant_s: float = Field(0.02, gt=0)
     """Time constant of the finger motors (s): each step closes dt / tau of the opening error."""
-    ik_damping: float = Field(0.01, gt=0)
+    ik_damping: float = Field(0.01, gt=0, le=1.0)
     """Damping of the least-squares IK step (m-equivalent)."""
     nullspace_gain: float = Field(0.2, ge=0, le=1)
     """Fraction of the posture error towards ``home`` removed per control period in the IK null space."""
@@ -508,7 +509,7 @@ def _names(client, body: int) -> tuple[dict[str, int], dict[str, int], list[tupl
 
 def _lookup(table: dict[str, int], name: str, key: str, model: str) -> int:
     if name not in table:
-        raise ValueError(f"{key}: no {name!r} in {model}; it has {sorted(table)}")
+        raise ConfigError(f"{key}: no {name!r} in {model}; it has {sorted(table)}")
     return table[name]
 
 

@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig, period_steps
 from common.errors import ConfigError
+from common.streams import WRENCH
 from cell.world import World
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
@@ -195,9 +196,26 @@ def test_guard_is_quiet_on_a_clean_approach_and_can_be_off():
         skill = GraspApproach(arm, _targets(world, ("s1",)), GraspConfig(guard_force=5.0))
         _run(world, arm, skill, sensor=sensor)
     assert skill.blocked == [] and skill.grasps == [True]
-    skill = GraspApproach(arm, _targets(world, ("s1",)), GraspConfig(guard_force=None))
-    skill.observe("arm/wrench", 0, np.array([0.0, 0.0, -1e4, 0.0, 0.0, 0.0]))
-    assert skill.blocked == []
+
+
+@pytest.mark.parametrize(("guard", "blocked"), [(5.0, [0]), (None, [])])
+def test_a_push_during_the_approach_stops_it_unless_the_guard_is_off(guard, blocked):
+    """In the approach phase, a reading 1000 counts (165 N) below the first one of the approach
+    trips a 5 N guard and ends the approach; with the guard off the same readings change nothing."""
+    from cell.twin import Twin
+    from cell.units import ArmUnit
+
+    with World(seed=0) as world:
+        targets = _targets(world, ("s1",))
+        unit = ArmUnit(world, ArmConfig(ft={"period_ms": 20.833333}),
+                       lambda arm: GraspApproach(arm, targets, GraspConfig(guard_force=guard)))
+        skill = unit.skill
+        Twin(world, (unit,)).run(round(10 / world.dt_s), until=lambda twin: skill.phase == "approach")
+        assert skill.phase == "approach"
+        rest = np.array([-1.0, -1.0, 60.0, -3.0, -1.0, 0.0])
+        skill.observe(WRENCH.name, world.t_ns, rest)
+        skill.observe(WRENCH.name, world.t_ns + 1, rest - [0, 0, 1000, 0, 0, 0])
+        assert skill.blocked == blocked
 
 
 def test_grasp_on_a_part_wider_than_expected_is_not_made():
