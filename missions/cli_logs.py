@@ -1,8 +1,9 @@
 """``celltwin logs ...``: post-mortem on a run's MCAP log, and the log and GUI options of ``celltwin run``.
 
 Every bad input (a missing file, a file that is not MCAP, a truncated or corrupt log, a log
-without the topics a command needs) is a :class:`logs.reader.LogError`: one line naming the
-file, exit status 2.
+without the topics a command needs) is a :class:`logs.reader.LogError`, and a service model
+file ``logs replay`` cannot use a :class:`predictor.service.ServiceModelError`: one line naming
+the file, exit status 2.
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ from logs.export import export_lp
 from logs.mcap_sink import default_path
 from logs.reader import open_log
 from logs.recover import recover as recover_log
+from logs.replay import recorded_predictor
+from logs.replay import replay as replay_log
 from missions.schema import LogSection, Mission
+from predictor.service import PredictorService, ServiceModelError, load_service
 
 __all__ = ["gui_view", "logs_app", "with_log"]
 
@@ -94,3 +98,51 @@ def export(
     """Write the grasp windows of a log in the UCI LP format."""
     n, labels = export_lp(open_log(file), lp1)
     typer.echo(f"exported {n} grasp windows ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {lp1}")
+
+
+COLD_START = "service"
+"""``--model`` word for a cold-start predictor service with default settings."""
+
+
+def replay_service(model: str) -> tuple[PredictorService, str]:
+    """The service ``celltwin logs replay --model`` names, and how to describe it: a cold start
+    with default settings for the word ``service``, else the state of a service model file."""
+    if model == COLD_START:
+        return PredictorService(), "service, cold start, default settings"
+    if not Path(model).exists():
+        raise ServiceModelError(f"{model}: no such file (--model takes a service model file from "
+                                f"`celltwin service fit`, or the word {COLD_START})")
+    return load_service(model), f"service model {model}"
+
+
+@logs_app.command()
+def replay(
+    file: Path = typer.Argument(..., help="A log written by `celltwin run`."),
+    model: str = typer.Option(..., "--model", help="A service model file (`celltwin service fit`), or `service` "
+                              "for a cold-start service with default settings."),
+    out: Optional[Path] = typer.Option(None, "--out",
+                                       help="CSV file to write every difference to (flags and predictor events)."),
+) -> None:
+    """Re-run a predictor service over a log's observed values (and desired commands) and list
+    where its flags and predictor events differ from the recorded ones."""
+    log = open_log(file)
+    section = recorded_predictor(log)
+    service, label = replay_service(model)
+    mode = section.get("mode", "mask")
+    share = bool(section.get("share_desired", True)) and mode != "off"
+    result = replay_log(log, service, share_desired=share)
+    if section.get("learn") and mode != "off":
+        result.notes.insert(0, "the run gave its masker learning feedback (predictor.learn); the replay gives none, "
+                               "so flags after its first learning step may differ")
+    if section and mode == "off":
+        result.notes.insert(0, "the run called no masker (predictor.mode: off): its recorded flags are all false")
+    recorded = "unknown (the log has no mission.yaml)"
+    if section:
+        recorded = (f"masker {section.get('masker', '?')}, mode {mode}, desired commands "
+                    f"{'shared' if share else 'not shared'}, {'learning' if section.get('learn') else 'no learning'}, "
+                    f"params {section.get('params') or {}}")
+    lines = [f"file         {log.path}", f"recorded     {recorded}", f"replayed     {label}", *result.lines()]
+    if out is not None:
+        n = len(result.differences) + len(result.event_differences)
+        lines.append(f"written      {result.write_csv(out)} ({n} differences)")
+    typer.echo("\n".join(lines))
