@@ -19,12 +19,12 @@ an LP file in the UCI format.
 from __future__ import annotations
 
 import os
-import zipfile
 
 import numpy as np
 
 from common.streams import IR, WHEEL_CMD, WRENCH
 from predictor.service.core import PredictorService
+from predictor.service.store import load_npz
 from predictor.service.verdict import ServiceError
 
 __all__ = ["fit_grasp", "fit_ir", "fit_wheel", "read_dataset"]
@@ -33,13 +33,7 @@ __all__ = ["fit_grasp", "fit_ir", "fit_wheel", "read_dataset"]
 def read_dataset(path: str | os.PathLike, keys: tuple[str, ...], width: int) -> dict[str, np.ndarray]:
     """The named arrays of a dataset archive, checked (ServiceError naming file and key otherwise)."""
     where = str(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except FileNotFoundError:
-        raise ServiceError(f"{where}: no such file") from None
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise ServiceError(f"{where}: not a readable .npz dataset ({exc})") from None
+    data = load_npz(path, ServiceError, ".npz dataset")
     n = None
     for key in keys:
         if key not in data:
@@ -83,7 +77,6 @@ def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarra
     """Set the wheel fallback's gate (no desired command shared) for ``false_alarm`` per clean value."""
     watcher = service.watcher(WHEEL_CMD.name)
     observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
-    period = round(WHEEL_CMD.period_ms * 1e6)
     ratios = []
     for rows in _episodes(len(observed), episode):
         watcher.kf.reset()

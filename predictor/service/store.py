@@ -89,16 +89,23 @@ def save_service(service: PredictorService, path: str | os.PathLike, extra: Mapp
     return path
 
 
-def read_service_file(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
-    """``(arrays, meta)`` of a service model file, checked (ServiceModelError otherwise)."""
+def load_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` archive at ``path`` (no pickles), or ``error`` naming the file:
+    missing, or not a readable ``what``."""
     where = str(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
+            return {k: npz[k] for k in npz.files}
     except FileNotFoundError:
-        raise ServiceModelError(f"{where}: no such file") from None
+        raise error(f"{where}: no such file") from None
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
-        raise ServiceModelError(f"{where}: not a readable service model archive ({type(exc).__name__}: {exc})") from None
+        raise error(f"{where}: not a readable {what} ({type(exc).__name__}: {exc})") from None
+
+
+def read_service_file(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+    """``(arrays, meta)`` of a service model file, checked (ServiceModelError otherwise)."""
+    where = str(path)
+    arrays = load_npz(path, ServiceModelError, "service model archive")
     raw = arrays.pop("__meta__", None)
     if raw is None:
         raise ServiceModelError(f"{where}: no __meta__ entry (not a service model file)")
