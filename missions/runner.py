@@ -11,6 +11,7 @@ from typing import Callable
 
 import yaml
 
+from cell.campaign import CampaignUnit
 from cell.poses import PoseProbe
 from cell.timeline import Timeline
 from cell.twin import Twin
@@ -65,10 +66,12 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
         units = []
         if mission.arm is not None:
             units.append(ArmUnit.from_spec(world, mission.arm, key="arm"))
+        if mission.campaign is not None:
+            units.append(CampaignUnit(world, mission.campaign, key="campaign"))
         if mission.agv is not None:
             units.append(AgvUnit(world, mission.agv, key="agv"))
         if not units:
-            raise ConfigError("give at least one of arm and agv")
+            raise ConfigError("give at least one of arm, campaign and agv")
         faults = FaultLayer(mission.faults, world.generator, world.dt_ns)
         masker = _masker(mission)
     except ConfigError as exc:
@@ -142,6 +145,11 @@ class RunSummary:
         arm = self.units.get("arm")
         if arm:
             out.append(f"grasps       {arm['grasps_made']} made of {arm['approaches']} approaches")
+        campaign = self.units.get("campaign")
+        if campaign:
+            labels = ", ".join(f"{label} {n}" for label, n in sorted(campaign["labels"].items()))
+            out.append(f"campaign     {campaign['approaches']} of {campaign['planned']} approaches ({labels}); "
+                       f"{campaign['as_staged']} as staged, {campaign['windows']} windows")
         agv = self.units.get("agv")
         if agv:
             x, y, yaw = agv["end_pose"]

@@ -21,6 +21,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
+from cell.campaign import CampaignSpec
 from cell.config import WorldConfig
 from cell.timeline import TimelineEntry
 from cell.units import AgvSpec, ArmSpec
@@ -82,6 +83,9 @@ class Mission(Strict):
     """The arm's grasp approaches; null for no arm."""
     agv: Optional[AgvSpec] = None
     """The AGV's path; null for no AGV."""
+    campaign: Optional[CampaignSpec] = None
+    """Staged grasp approaches one after another (see :mod:`cell.campaign`); it drives the arm,
+    so it excludes ``arm``; null for none."""
     max_duration_s: float = Field(300.0, gt=0, le=86_400)
     """Simulated time after which the run stops even if a unit is not done (s)."""
     faults: tuple[FaultSpec, ...] = ()
@@ -90,6 +94,12 @@ class Mission(Strict):
     log: LogSection = LogSection()
     timeline: tuple[TimelineEntry, ...] = ()
     """Scripted events at given simulated times: notes, obstacles placed (see :mod:`cell.timeline`)."""
+
+    @model_validator(mode="after")
+    def _one_arm_user(self) -> "Mission":
+        if self.arm is not None and self.campaign is not None:
+            raise ValueError("give arm or campaign, not both: the campaign drives the arm")
+        return self
 
     @model_validator(mode="after")
     def _agv_in_arena(self) -> "Mission":
