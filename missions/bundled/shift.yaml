@@ -64,7 +64,7 @@ faults:
   - {fault: delay, stream: agv/ir, targets: {k_of: [0, 1, 2, 3, 4, 5], k: [1, 2]},
      schedule: {rate_per_s: 0.2, duration_s: [0.3, 1.0]}, params: {samples: 5}}
   - {fault: dropout, stream: agv/ir, targets: {k_of: [0, 1, 2, 3, 4, 5], k: [1, 2]},
-     schedule: {rate_per_s: 0.2, duration_s: [0.1, 0.5]}}
+     schedule: {rate_per_s: 0.4, duration_s: [0.1, 0.5]}}
 
   # wheel commands: one or both wheels; the service replaces them with the planner's desired ones
   - {fault: replace, stream: agv/wheel_cmd, targets: {k_of: [0, 1], k: [1, 2]},
