@@ -45,12 +45,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from cell.campaign import LP1_ARM, opening_for, place_for_approach  # noqa: E402
 from cell.config import PhysicsConfig, WorldConfig  # noqa: E402
 from cell.world import World  # noqa: E402
-from faults.grasp import Scene, scenario, tip_travel  # noqa: E402
+from common.streams import WRENCH  # noqa: E402
+from faults.grasp import Scene, scenario  # noqa: E402
 from missions import datasets_lp1 as lp1  # noqa: E402
 from predictor.datasets import resolve_data_path  # noqa: E402
-from robots.arm import Arm, down_orientation  # noqa: E402
+from robots.arm import Arm  # noqa: E402
 
 
 def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: int) -> None:
@@ -63,11 +65,10 @@ def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: in
         size = next(p.size for p in world.config.layout.parts if p.name == "block1")
         centre = client.getBasePositionAndOrientation(part)[0]
         top = (centre[0], centre[1], centre[2] + size[2] / 2)
-        opening = min(0.08, size[1] + lp1.OPENING_MARGIN)
-        arm = Arm(client, lp1._arm_config(), dt_ns=world.dt_ns)
-        arm.wrist_sensor(world.generator("arm/wrench"))
-        start_z = staged.contact_z(top) + tip_travel(params["lead_s"], params["speed"], arm.config.max_accel) + arm.fingertip_depth()
-        arm.reset_pose(np.array([top[0], top[1], start_z]), down_orientation(client, 0.0), opening)
+        opening = opening_for(size)
+        arm = Arm(client, LP1_ARM, dt_ns=world.dt_ns)
+        arm.wrist_sensor(world.generator(WRENCH.name))
+        place_for_approach(arm, staged, top, opening, params["speed"], params["lead_s"])
         staged.build(Scene(client, arm, part, top, size, opening, params["speed"], arm.config.max_accel, world.dt_s))
         for _ in range(ticks):
             world.step()

@@ -43,7 +43,8 @@ from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import LP1_SENSOR
 from robots.grasp import DetectorConfig, MonitoredApproach
 
-__all__ = ["Campaign", "CampaignSpec", "CampaignUnit", "plan_classes"]
+__all__ = ["LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
+           "plan_classes"]
 
 GRASP_DEPTH = 0.02
 """Tool point below the part's top at the end of an approach (m), as in the LP1 generator."""
@@ -53,6 +54,28 @@ MAX_APPROACH_S = 3.0
 """An approach that has no window after this long ends without one (s)."""
 EVENT_KIND = "window"
 """Kind of the grasp event each approach ends with."""
+LP1_ARM = ArmConfig(visuals=False, ft=LP1_SENSOR)
+"""The arm of staged approaches: no visual meshes, the LP1-calibrated wrist sensor (21 ms)."""
+
+
+def opening_for(size: tuple[float, float, float]) -> float:
+    """The open gripper's width for a part of extent ``size`` (m): wider by OPENING_MARGIN, at most 0.08 m."""
+    return min(0.08, size[1] + OPENING_MARGIN)
+
+
+def place_for_approach(arm: Arm, staged: GraspScenario, top: tuple[float, float, float], opening: float,
+                       speed: float, lead_s: float) -> np.ndarray:
+    """Put ``arm`` at rest, tool down and open by ``opening``, where its fingertips are ``lead_s``
+    of approach at ``speed`` above the scenario's contact height over the part's ``top``
+    (kinematically); returns its joint targets ((7,) rad)."""
+    start_z = staged.contact_z(top) + tip_travel(lead_s, speed, arm.config.max_accel) + arm.fingertip_depth()
+    return arm.reset_pose(np.array([top[0], top[1], start_z]), down_orientation(arm.client, 0.0), opening)
+
+
+def approach_from(arm: Arm, top: tuple[float, float, float], speed: float, opening: float,
+                  detector: DetectorConfig) -> MonitoredApproach:
+    """The monitored approach from where the arm is down to GRASP_DEPTH below the part's ``top``."""
+    return MonitoredApproach(arm, (top[0], top[1], top[2] - GRASP_DEPTH), speed, opening, detector)
 
 
 class CampaignSpec(Strict):
@@ -64,7 +87,7 @@ class CampaignSpec(Strict):
     """Relative weight of each staged outcome (scenario names; default: the real LP1 file's 88)."""
     part: str = "block1"
     """The part approached (a name from ``world.layout.parts``)."""
-    robot: ArmConfig = ArmConfig(visuals=False, ft=LP1_SENSOR)
+    robot: ArmConfig = LP1_ARM
     """The arm; by default the LP1 generator's (no visual meshes, the LP1-calibrated wrist
     sensor, 21 ms: physics.rate_hz 1000)."""
     detector: DetectorConfig = DetectorConfig()
@@ -121,7 +144,7 @@ class Campaign:
         self.part = layout.parts[spec.part]
         self.size = next(p.size for p in world.config.layout.parts if p.name == spec.part)
         self._part_pose = c.getBasePositionAndOrientation(self.part)
-        self.opening = min(0.08, self.size[1] + OPENING_MARGIN)
+        self.opening = opening_for(self.size)
         if self.size[1] >= spec.robot.max_opening:
             raise ConfigError(f"{key}.part: part {spec.part!r} is {self.size[1]} m wide, wider than the gripper "
                               f"opens ({spec.robot.max_opening} m)")
@@ -199,15 +222,11 @@ class Campaign:
         params = scenario(name).draw(self.rng)
         staged = scenario(name)(params)
         arm, speed = self.arm, params["speed"]
-        quat = down_orientation(c, 0.0)
-        tip = arm.fingertip_depth()
-        start_z = staged.contact_z(top) + tip_travel(params["lead_s"], speed, arm.config.max_accel) + tip
-        q = arm.reset_pose(np.array([top[0], top[1], start_z]), quat, self.opening)
+        q = place_for_approach(arm, staged, top, self.opening, speed, params["lead_s"])
         self._hold = np.concatenate([q, [self.opening]])
         self._bodies = {c.getBodyUniqueId(i) for i in range(c.getNumBodies())}
         staged.build(Scene(c, arm, self.part, top, self.size, self.opening, speed, arm.config.max_accel, world.dt_s))
-        self.approach = MonitoredApproach(arm, (top[0], top[1], top[2] - GRASP_DEPTH), speed, self.opening,
-                                          self.spec.detector)
+        self.approach = approach_from(arm, top, speed, self.opening, self.spec.detector)
         self.staged = staged
         self._start_ns = world.t_ns
         self._move_tick = world.tick + self.settle_periods * self.control_steps

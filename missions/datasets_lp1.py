@@ -29,16 +29,15 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach, plan_classes
 from cell.config import PhysicsConfig, WorldConfig
 from cell.twin import Twin
 from cell.units import ArmUnit
 from cell.world import World
 from common.errors import UserError
-from faults.grasp import LP1_LABELS, SCENARIOS, Scene, scenario, tip_travel
+from faults.grasp import LP1_LABELS, SCENARIOS, Scene, scenario
 from missions.parallel import run_tasks
 from predictor.datasets import LP1_CLASSES, WINDOW, write_lp
-from robots.arm import ArmConfig, down_orientation
-from robots.ft_sensor import LP1_SENSOR
 from robots.grasp import DetectorConfig, MonitoredApproach
 
 __all__ = [
@@ -63,9 +62,6 @@ SOLVER_ITERATIONS = 10
 """Constraint solver iterations of the generator's worlds: half the cell's default (20, chosen so
 that held parts do not slip); nothing is held in an LP window, the windows' statistics are the
 same within their spread, and an episode costs a fifth less."""
-GRASP_DEPTH = 0.02
-"""Tool point below the part's top at the end of the approach (m), as :class:`robots.grasp.GraspConfig`."""
-OPENING_MARGIN = 0.03
 MAX_EPISODE_S = 3.0
 
 
@@ -137,20 +133,8 @@ def plan_tasks(instances: int, seed: int, mix: Mapping[str, int] | None = None) 
     a seeded random order (so the file does not list classes in blocks)."""
     if instances < 1:
         raise UserError(f"--instances: must be at least 1, got {instances}")
-    mix = dict(mix or DEFAULT_MIX)
-    names = [n for n in SCENARIOS if mix.get(n, 0) > 0]
-    total = sum(mix[n] for n in names)
-    exact = [instances * mix[n] / total for n in names]
-    counts = [int(e) for e in exact]
-    for k in sorted(range(len(names)), key=lambda k: (counts[k] - exact[k], k))[: instances - sum(counts)]:
-        counts[k] += 1
-    order = [n for n, c in zip(names, counts) for _ in range(c)]
-    perm = np.random.default_rng(instance_seed(seed, -1)).permutation(len(order))
-    return [Task(i, int(seed), order[j]) for i, j in enumerate(perm)]
-
-
-def _arm_config() -> ArmConfig:
-    return ArmConfig(visuals=False, ft=LP1_SENSOR)
+    order = plan_classes(instances, dict(mix or DEFAULT_MIX), np.random.default_rng(instance_seed(seed, -1)))
+    return [Task(i, int(seed), name) for i, name in enumerate(order)]
 
 
 ATTEMPTS = 8
@@ -187,20 +171,16 @@ def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instanc
         size = next(p.size for p in world.config.layout.parts if p.name == "block1")
         centre = client.getBasePositionAndOrientation(part)[0]
         top = (centre[0], centre[1], centre[2] + size[2] / 2)
-        opening = min(0.08, size[1] + OPENING_MARGIN)
+        opening = opening_for(size)
         speed = params["speed"]
         holder: dict[str, MonitoredApproach] = {}
 
         def skill(arm):
-            tip = arm.fingertip_depth()
-            quat = down_orientation(client, 0.0)
-            start_z = staged.contact_z(top) + tip_travel(params["lead_s"], speed, arm.config.max_accel) + tip
-            arm.reset_pose(np.array([top[0], top[1], start_z]), quat, opening)
-            holder["skill"] = MonitoredApproach(arm, (top[0], top[1], top[2] - GRASP_DEPTH), speed, opening,
-                                                DetectorConfig())
+            place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
+            holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
             return holder["skill"]
 
-        unit = ArmUnit(world, _arm_config(), skill, interpolate=True)
+        unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
         staged.build(Scene(client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
         twin = Twin(world, (unit,), hooks=(staged,))  # after the unit's own interpolator
         ticks = twin.run(round(MAX_EPISODE_S / world.dt_s))
