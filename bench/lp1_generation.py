@@ -46,8 +46,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from cell.campaign import LP1_ARM, opening_for, place_for_approach  # noqa: E402
-from cell.config import PhysicsConfig, WorldConfig  # noqa: E402
-from cell.world import World  # noqa: E402
 from common.streams import WRENCH  # noqa: E402
 from faults.grasp import Scene, scenario  # noqa: E402
 from missions import datasets_lp1 as lp1  # noqa: E402
@@ -58,13 +56,9 @@ from robots.arm import Arm  # noqa: E402
 def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: int) -> None:
     """The instance's scene built as the generator builds it, stepped ``ticks`` times by hand."""
     staged = scenario(name)(params)
-    with World(WorldConfig(physics=PhysicsConfig(rate_hz=lp1.RATE_HZ, solver_iterations=lp1.SOLVER_ITERATIONS)),
-               seed=world_seed) as world:
+    with lp1.episode_world(world_seed) as world:
         client = world.client
-        part = world.layout.parts["block1"]
-        size = next(p.size for p in world.config.layout.parts if p.name == "block1")
-        centre = client.getBasePositionAndOrientation(part)[0]
-        top = (centre[0], centre[1], centre[2] + size[2] / 2)
+        part, size, top = lp1.part_top(world)
         opening = opening_for(size)
         arm = Arm(client, LP1_ARM, dt_ns=world.dt_ns)
         arm.wrist_sensor(world.generator(WRENCH.name))

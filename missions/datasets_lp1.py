@@ -161,16 +161,26 @@ def run_instance(task: Task) -> Instance:
     raise RuntimeError(f"instance {task.index} ({task.scenario}): no draw in {ATTEMPTS} gave the staged outcome")
 
 
+def episode_world(world_seed: int) -> World:
+    """The world of one instance: the default cell at RATE_HZ with SOLVER_ITERATIONS."""
+    return World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ, solver_iterations=SOLVER_ITERATIONS)), seed=world_seed)
+
+
+def part_top(world: World, name: str = "block1") -> tuple[int, tuple[float, float, float], tuple[float, float, float]]:
+    """The part's body id, its extent (m) and the centre of its top face where it rests (m)."""
+    part = world.layout.parts[name]
+    size = next(p.size for p in world.config.layout.parts if p.name == name)
+    centre = world.client.getBasePositionAndOrientation(part)[0]
+    return part, size, (centre[0], centre[1], centre[2] + size[2] / 2)
+
+
 def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instance:
     """One episode of scenario ``name`` with ``params`` in a world seeded ``world_seed`` (the
     whole of an instance but the draws; ``detected`` says whether the rule fired)."""
     staged = scenario(name)(params)
-    with World(WorldConfig(physics=PhysicsConfig(rate_hz=RATE_HZ, solver_iterations=SOLVER_ITERATIONS)), seed=world_seed) as world:
+    with episode_world(world_seed) as world:
         client = world.client
-        part = world.layout.parts["block1"]
-        size = next(p.size for p in world.config.layout.parts if p.name == "block1")
-        centre = client.getBasePositionAndOrientation(part)[0]
-        top = (centre[0], centre[1], centre[2] + size[2] / 2)
+        part, size, top = part_top(world)
         opening = opening_for(size)
         speed = params["speed"]
         holder: dict[str, MonitoredApproach] = {}
