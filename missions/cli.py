@@ -23,7 +23,7 @@ import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset whee
 from missions.cli_logs import gui_view, logs_app, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
-from missions.files import bundled
+from missions.files import RUN_DEFAULT, bundled
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
 
@@ -70,7 +70,7 @@ def main() -> None:
 
 @app.command()
 def run(
-    mission: Optional[Path] = typer.Argument(None, help="Mission file (YAML); the bundled default when omitted."),
+    mission: Optional[Path] = typer.Argument(None, help="Mission file (YAML) or a bundled mission's name; the bundled shift when omitted."),
     seed: Optional[int] = typer.Option(None, help="Override the mission's seed."),
     gui: bool = typer.Option(False, "--gui", help="Watch the run in pybullet's window, camera on the cell."),
     speed: Optional[str] = typer.Option(
@@ -81,7 +81,12 @@ def run(
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
-    path = mission if mission is not None else bundled("default")
+    if mission is None:
+        path = bundled(RUN_DEFAULT)
+    elif mission.suffix == "" and not mission.exists():  # a bundled mission's name
+        path = bundled(str(mission))
+    else:
+        path = mission
     spec = load_mission(path)
     if seed is not None:
         try:  # validated like the file's own seed

@@ -10,10 +10,13 @@ from pydantic import BaseModel, ValidationError
 
 from common.errors import ConfigError, format_validation_error
 
-__all__ = ["BUNDLED", "bundled", "load_model"]
+__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model"]
 
 BUNDLED = Path(__file__).parent / "bundled"
 """The folder of mission files shipped with celltwin."""
+RUN_DEFAULT = "shift"
+"""The bundled mission ``celltwin run`` runs when given none: the arm and the AGV at once, every
+fault kind, the predictor service masking and learning online."""
 
 M = TypeVar("M", bound=BaseModel)
 
