@@ -22,7 +22,7 @@ import typer
 from cell.probes import Probe
 from cell.twin import Twin
 from common.events import Event
-from common.streams import GRASP_EVENTS, IR, PREDICTOR_EVENTS, WHEEL_CMD
+from common.streams import GRASP_EVENTS, IR, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, stream as catalogue_stream
 from faults.registry import fault_kinds
 from logs.sink import RunInfo
 from missions.runner import build_twin, run_info
@@ -64,7 +64,7 @@ class StageRecorder:
     def __init__(self, streams: Sequence[str]) -> None:
         self.values: dict[str, list[np.ndarray]] = {}
         self.times: dict[str, list[int]] = {}
-        self.topics = {f"{s}/{stage}" for s in streams for stage in ("true", "observed", "masked", "flags")}
+        self.topics = {catalogue_stream(s).topic(stage) for s in streams for stage in STAGES}
         self.events: list[Event] = []
 
     def open(self, run: RunInfo) -> None:

@@ -49,7 +49,7 @@ from cell.twin import Twin
 from cell.units import AgvSpec, AgvUnit
 from cell.world import World
 from common.errors import UserError
-from common.streams import IR, WHEEL_CMD
+from common.streams import IR, WHEEL_CMD, stream as catalogue_stream
 from faults import FAULTS, FaultLayer, FaultSpec, fault_kinds
 from logs.sink import NullSink
 from missions.parallel import run_tasks
@@ -135,8 +135,8 @@ class _Collect(NullSink):
     """Records one stream's true and observed values with the fault layer's truth for each."""
 
     def __init__(self, stream: str, faults: FaultLayer) -> None:
-        s = IR if stream == IR.name else WHEEL_CMD
-        self.stream, self.faults = stream, faults
+        s = catalogue_stream(stream)
+        self.stream, self.faults, self.width = stream, faults, s.size
         self.true_topic, self.observed_topic = s.topic("true"), s.topic("observed")
         self.t_ns: list[int] = []
         self.true: list[np.ndarray] = []
@@ -155,11 +155,12 @@ class _Collect(NullSink):
             self.kind.append(kind.copy())
 
     def arrays(self) -> dict[str, np.ndarray]:
+        n = self.width
         return {
-            "true": np.array(self.true).reshape(-1, 8 if self.stream == IR.name else 2),
-            "observed": np.array(self.observed).reshape(-1, 8 if self.stream == IR.name else 2),
-            "failed": np.array(self.failed, dtype=bool).reshape(-1, 8 if self.stream == IR.name else 2),
-            "fault": np.array(self.kind, dtype=np.int8).reshape(-1, 8 if self.stream == IR.name else 2),
+            "true": np.array(self.true).reshape(-1, n),
+            "observed": np.array(self.observed).reshape(-1, n),
+            "failed": np.array(self.failed, dtype=bool).reshape(-1, n),
+            "fault": np.array(self.kind, dtype=np.int8).reshape(-1, n),
             "t_ns": np.array(self.t_ns, dtype=np.int64),
         }
 
