@@ -105,9 +105,10 @@ class Stream:
         with np.errstate(invalid="ignore"):
             return np.isfinite(v) & (v >= self._low) & (v <= self._high)
 
-    def clip(self, value: np.ndarray) -> np.ndarray:
-        """``value`` clipped into the valid range (NaN stays NaN)."""
-        return np.clip(value, self._low, self._high)
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The valid range as two float arrays of the stream's shape: ``(low, high)``."""
+        return self._low, self._high
 
     def check_shape(self, value: np.ndarray, where: str = "") -> np.ndarray:
         """``value`` as a float array of this stream's shape, or StreamError naming the stream."""

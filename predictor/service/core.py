@@ -100,7 +100,8 @@ class _Slot:
     def __init__(self, name: str, watcher: Watcher) -> None:
         s = catalogue_stream(name)
         self.name, self.watcher = name, watcher
-        self.low, self.high = s._low.reshape(-1), s._high.reshape(-1)
+        low, high = s.bounds
+        self.low, self.high = low.reshape(-1), high.reshape(-1)
         self.mid = 0.5 * (self.low + self.high)
         self.shape = s.shape
         self.last_flags: np.ndarray | None = None

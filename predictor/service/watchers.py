@@ -30,8 +30,8 @@ class Watcher:
 
     def __init__(self, stream: Stream) -> None:
         self.stream = stream
-        self.low = stream._low.reshape(-1)
-        self.high = stream._high.reshape(-1)
+        low, high = stream.bounds
+        self.low, self.high = low.reshape(-1), high.reshape(-1)
 
     def observe(self, t_ns: int, v: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
