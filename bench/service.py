@@ -11,16 +11,21 @@ docs/service.md quotes):
   reading replayed through ``observe`` (prequential feedback on): recall on detectable failed
   values, false alarms per clean value and per reading, obstacle side from the masked readings,
   per fault kind, observe times.
-* **IR, in the loop**: the bundled ``service_ir`` mission at seeds 21, 22, 23 with that model,
-  ``mode: mask``, learning on; once without and once with the map prediction (the twin's
-  noise-free reading at the simulator's pose, one physics step before the reading).
+* **IR, in the loop** (the headline IR figures): the bundled ``service_ir`` mission at seeds
+  21..28 and ``obstacle_detection`` at seeds 31..34 with that model, ``mode: mask``, learning on,
+  ``agv.localise: true``: the AGV localises itself from its encoders and its IR ring against the
+  map (:mod:`robots.localise`) and shows the service each expected reading with its deviation
+  (``predictor.share_expected``). Beside it, ``service_ir`` seeds 21..28 without the map
+  (history, ring and classifier only), and with the map at the simulator's own pose (the twin's
+  noise-free reading one physics step before the reading: the bound of a perfect localisation).
 * **Wheel commands, in the loop**: the bundled ``service_wheel`` mission (M-shaped) and the same
   on the labyrinth sequence, seeds 41, 42, 43: fault-free (no faults), ``mode: off`` (unmasked)
   and ``mode: mask``; recall and false alarms, RMS distance of the true path from the model path
   (ratios to the fault-free run); and the fallback without the desired command shared.
 * **Slow faults**: bias (+40, +100 counts) and drift ramps (40, 15 counts/s) on single front
   sensors of the ``service_ir`` square, seeds 61 and 62, the warm model with learning off, without
-  and with the map prediction: the delay to the first flag and the fault's size then.
+  and with the map prediction from the AGV's localisation: the delay to the first flag and the
+  fault's size then.
 * **Drift**: the bundled ``service_drift`` mission (covers, a kind the warm start never saw,
   from 20 s), learning on and off, from a model fitted on the IR dataset's episodes without
   covers; the prequential recall per 2 s, the recovery time, docs/service_drift.png.
@@ -59,7 +64,8 @@ from predictor.service import PredictorService, load_service, save_service  # no
 from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
 from predictor.service.scoring import detectable, detection, ir_noise, side_accuracy  # noqa: E402
 
-IR_SEEDS = (21, 22, 23)
+IR_SEEDS = (21, 22, 23, 24, 25, 26, 27, 28)
+OBSTACLE_SEEDS = (31, 32, 33, 34)
 TRAIN_SEEDS = (101, 102, 103, 104, 105, 106, 107, 108)
 WHEEL_SEEDS = (41, 42, 43)
 UCI = ROOT.parent / "shared" / "data" / "uci-robot-execution-failures"
@@ -248,8 +254,9 @@ def slow_faults(model: Path) -> tuple[list[str], list[dict]]:
     period_s = IR.period_ms * 1e-3
     rows = []
     for seed, use_map in ((seed, use_map) for use_map in (False, True) for seed in SLOW_SEEDS):
-        m = Mission.model_validate({**with_seed(base, seed, **{"predictor.learn": False}).model_dump(), "faults": SLOW_FAULTS})
-        a = evaluate(m, mode="mask", service=load_service(model), arrays=True, map_expectation=use_map)["arrays"][IR.name]
+        m = Mission.model_validate({**with_seed(base, seed, **{"predictor.learn": False, "agv.localise": use_map}).model_dump(),
+                                    "faults": SLOW_FAULTS})
+        a = evaluate(m, mode="mask", service=load_service(model), arrays=True)["arrays"][IR.name]
         err = np.abs(a["observed"] - a["true"])
         for spec in SLOW_FAULTS:
             j = spec["indices"][0]
@@ -265,7 +272,7 @@ def slow_faults(model: Path) -> tuple[list[str], list[dict]]:
                            flagged=float(len(flagged) / len(on)))
             rows.append(row)
     lines = [f"Slow faults (bias, drift) on service_ir seeds {list(SLOW_SEEDS)}, warm model, learning off, without "
-             f"and with the map prediction:"]
+             f"and with the map prediction (from the AGV's own localisation):"]
     for r in rows:
         what = (f"{'map ' if r['map'] else ''}{r['fault']} {', '.join(f'{k} {v:g}' for k, v in r['params'].items())} "
                 f"on sensor {r['sensor']}")
@@ -385,10 +392,10 @@ def main() -> None:
     model = save_service(service, args.cache / "service.npz")
     ir, _, ir_times = replay_ir(load_service(model), test)
     details["ir_dataset"] = ir
-    out["ir_recall"], out["ir_false_alarm"] = ir["recall"], ir["false_alarm"]
-    out["ir_false_alarm_per_reading"] = ir["false_alarm_per_reading"]
-    out["side_accuracy"] = ir["side"]["faulted_accuracy"]
-    lines += [f"IR, dataset replay: train {len(train['observed'])} readings (celltwin dataset ir, {args.ir_train_episodes} "
+    out["ir_dataset_recall"], out["ir_dataset_false_alarm"] = ir["recall"], ir["false_alarm"]
+    out["ir_dataset_false_alarm_per_reading"] = ir["false_alarm_per_reading"]
+    out["side_accuracy_dataset"] = ir["side"]["faulted_accuracy"]
+    lines += [f"IR, dataset replay (no pose, so no map prediction): train {len(train['observed'])} readings (celltwin dataset ir, {args.ir_train_episodes} "
               f"episodes, seed 1; service_ir seeds {TRAIN_SEEDS[0]}..{TRAIN_SEEDS[-1]}), test {len(test['observed'])} readings ({args.ir_test_episodes} episodes, seed 2)",
               line("  IR failed-value recall", f"{_pct(ir['recall'])} of {ir['detectable']}", ">= 99.5%",
                    ir["recall"] is not None and ir["recall"] >= 0.995),
@@ -409,24 +416,33 @@ def main() -> None:
 
     # IR: in the loop ------------------------------------------------------------------------
     loop_times: dict[str, list[int]] = {}
-    for use_map in (False, True):
+    obstacle = load_mission(bundled("obstacle_detection"))
+    variants = (
+        ("ir_loop", "history, ring and classifier only (no map)", ((base, IR_SEEDS),), {"agv.localise": False}, False),
+        ("ir_loop_localised", "with the map prediction from the AGV's own localisation (encoders + IR against the map)",
+         ((base, IR_SEEDS), (obstacle, OBSTACLE_SEEDS)), {"agv.localise": True}, False),
+        ("ir_loop_map", "with the map prediction at the simulator's pose (the bound of a perfect localisation)",
+         ((base, IR_SEEDS),), {"agv.localise": False}, True),
+    )
+    for key, what, plan, changes, use_map in variants:
         runs = []
-        for seed in IR_SEEDS:
-            svc = load_service(model)
-            times = timed_observe(svc)
-            runs.append(evaluate(with_seed(base, seed), mode="mask", map_expectation=use_map, service=svc))
-            for s, t in times.items():
-                loop_times.setdefault(s, []).extend(t)
+        for mission, seeds in plan:
+            for seed in seeds[: 2 if args.quick else None]:
+                svc = load_service(model)
+                times = timed_observe(svc)
+                runs.append(evaluate(with_seed(mission, seed, **changes), mode="mask", map_expectation=use_map, service=svc))
+                for s, t in times.items():
+                    loop_times.setdefault(s, []).extend(t)
         pooled = merge(runs, "ir")
         side = [r["side_masked"] for r in runs]
         n_side = sum(s["faulted_readings"] for s in side)
         ok_side = sum(round((s["faulted_accuracy"] or 0) * s["faulted_readings"]) for s in side)
         pooled["side_faulted_accuracy"] = ok_side / n_side if n_side else None
         pooled["side_faulted_readings"] = n_side
-        key = "ir_loop_map" if use_map else "ir_loop"
+        pooled["localisation_error_mm"] = [r["localisation_error_mm"] for r in runs if "localisation_error_mm" in r]
         details[key] = {"pooled": pooled, "runs": runs}
-        what = "with the map prediction (simulator pose)" if use_map else "history, ring and classifier only"
-        lines += [f"IR in the loop, service_ir seeds {list(IR_SEEDS)}, mode mask, learning on, {what}:",
+        where = "; ".join(f"{m.name} seeds {list(seeds[: 2 if args.quick else None])}" for m, seeds in plan)
+        lines += [f"IR in the loop, {where}, mode mask, learning on, {what}:",
                   line("  IR failed-value recall", f"{_pct(pooled['recall'])} of {pooled['detectable']}", ">= 99.5%",
                        (pooled["recall"] or 0) >= 0.995),
                   line("  IR false alarms per clean value / reading",
@@ -434,8 +450,17 @@ def main() -> None:
                        (pooled["false_alarm"] or 0) <= 0.005),
                   line("  obstacle side, faulted readings", f"{_pct(pooled['side_faulted_accuracy'])} of {n_side}",
                        ">= 99.5%", (pooled["side_faulted_accuracy"] or 0) >= 0.995)]
+        if pooled["localisation_error_mm"]:
+            worst = max(e["p90"] for e in pooled["localisation_error_mm"])
+            lines.append(line("  localisation error against the simulator's pose",
+                              f"median {np.median([e['median'] for e in pooled['localisation_error_mm']]):.2f} mm, "
+                              f"worst run p90 {worst:.2f} mm", "(reported)", None))
         for kind, f in sorted(pooled["per_fault"].items()):
             lines.append(line(f"    {kind}", f"{_pct(f['recall'])} of {f['detectable']}", "", None))
+    headline = details["ir_loop_localised"]["pooled"]
+    out["ir_recall"], out["ir_false_alarm"] = headline["recall"], headline["false_alarm"]
+    out["ir_false_alarm_per_reading"] = headline["false_alarm_per_reading"]
+    out["side_accuracy"] = headline["side_faulted_accuracy"]
     out["ir_loop_map_recall"] = details["ir_loop_map"]["pooled"]["recall"]
     out["ir_loop_map_false_alarm"] = details["ir_loop_map"]["pooled"]["false_alarm"]
     out["side_accuracy_loop_map"] = details["ir_loop_map"]["pooled"]["side_faulted_accuracy"]
@@ -557,7 +582,8 @@ def main() -> None:
     for s, (a, b) in per_stream.items():
         lines.append(line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None))
 
-    per_fault = {f"ir/{k}": v for k, v in ir["per_fault"].items()}
+    per_fault = {f"ir/{k}": v for k, v in details["ir_loop_localised"]["pooled"]["per_fault"].items()}
+    per_fault.update({f"ir_dataset/{k}": v for k, v in ir["per_fault"].items()})
     per_fault.update({f"ir_loop_map/{k}": v for k, v in details["ir_loop_map"]["pooled"]["per_fault"].items()})
     per_fault.update({f"wheel/{k}": v for k, v in wheel["per_fault"].items()})
     per_fault.update({f"wheel_no_desired/{k}": v for k, v in fallback["per_fault"].items()})

@@ -87,6 +87,11 @@ class Masker(Protocol):
         the mission shares it: ``predictor.share_desired``)."""
         ...
 
+    def expect(self, stream: str, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None:
+        """The reading a unit expects next on ``stream`` at ``t_ns``, with the standard deviation
+        of that expectation, shared before the sensor is read (``predictor.share_expected``)."""
+        ...
+
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
         """Learning feedback, after the value was masked (predict first, then learn): for a
         stream, ``{"failed": (shape) bool, "kind": (shape) int}`` from the fault layer; for
@@ -189,11 +194,16 @@ class Twin:
     """Show the masker each planned command before the fault layer (:meth:`Masker.plan`)."""
     feedback: bool = False
     """Give the masker the fault layer's ground truth and the grasp events (:meth:`Masker.feedback`)."""
+    share_expected: bool = False
+    """Show the masker the reading a unit expects before each of its sensors is read
+    (:meth:`Masker.expect`), for units that predict their readings (an ``expect(stream, t_ns)``
+    method returning ``(expected, std)`` or None, as the AGV's localiser does)."""
 
     def __post_init__(self) -> None:
         self._due: list[tuple[int, Unit, Sensor, _Stages]] = [
             (slot.steps, unit, slot.sensor, _Stages(slot.sensor.stream)) for unit in self.units for slot in unit.sensors
         ]
+        self._expects = {id(unit): getattr(unit, "expect", None) for unit in self.units}
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
         self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
         self.status: str | None = None
@@ -231,6 +241,8 @@ class Twin:
         tick, t_ns = world.tick, world.t_ns
         for steps, unit, sensor, stages in self._due:
             if tick % steps == 0:
+                if self.share_expected:
+                    self._share_expected(unit, stages.stream, t_ns)
                 value = self._through(stages, t_ns, sensor.sample(t_ns))
                 try:
                     unit.observe(stages.stream, t_ns, value)
@@ -242,6 +254,12 @@ class Twin:
             hook.after_step(self)
         for event in self.masker.take_events():
             self.sink.event(event)
+
+    def _share_expected(self, unit: Unit, stream: str, t_ns: int) -> None:
+        expect = self._expects[id(unit)]
+        expected = expect(stream, t_ns) if expect is not None else None
+        if expected is not None:
+            self.masker.expect(stream, t_ns, *expected)
 
     def _through(self, stages: _Stages, t_ns: int, value: np.ndarray) -> np.ndarray:
         """One value through the seam: true -> faults -> observed -> mask -> masked + flags."""

@@ -23,6 +23,7 @@ from robots.arm import Arm, ArmConfig
 from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget
 from robots.ir import IRConfig, IRRing
 from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
+from robots.localise import IRLocaliser, LocaliserConfig
 from robots.tracking import Odometry, SequenceRunner, TrackerConfig, WaypointReference, WaypointTracker
 from robots.trajectories import SEQUENCES, unicycle_poses
 
@@ -66,6 +67,11 @@ class AgvSpec(Strict):
     waypoints: Optional[tuple[tuple[float, float], ...]] = None
     """Positions to visit in order (m, world frame), when ``sequence`` is null."""
     tracker: TrackerConfig = TrackerConfig()
+    localise: bool = False
+    """Estimate the pose from the encoders and the IR ring against the map
+    (:class:`robots.localise.IRLocaliser`), and expect each IR reading from it: the masker is
+    shown the expectation before the ring is read (``predictor.share_expected``)."""
+    localiser: LocaliserConfig = LocaliserConfig()
 
     @model_validator(mode="after")
     def _one_path(self) -> "AgvSpec":
@@ -201,6 +207,10 @@ class AgvUnit:
             self.odometry = Odometry(spec.robot.axle_width, self.counts, np.asarray(spec.start, dtype=float))
             self.expected_end = reference.goal
         self.finished_at_ns: int | None = None
+        self.localiser = (IRLocaliser(self.ir, spec.robot.axle_width, self.counts, spec.start, spec.localiser)
+                          if spec.localise else None)
+        """The pose from the encoders and the IR ring against the map (``spec.localise``)."""
+        self._pose_errors: list[float] = []
 
     def plan(self, t_ns: int) -> np.ndarray:
         if self.runner is not None:
@@ -217,11 +227,25 @@ class AgvUnit:
         self.robot.apply(command)
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
-        """Encoder counts feed the controllers and the odometry; the IR ring has no consumer yet."""
+        """Encoder counts feed the controllers, the odometry and the localiser; the IR ring
+        feeds the localiser."""
         if stream == ENCODERS.name:
             self.counts = value
             if self.odometry is not None:
                 self.odometry.update(value)
+            if self.localiser is not None:
+                self.localiser.advance(value)
+        elif stream == IR.name and self.localiser is not None:
+            self.localiser.correct(value)
+            true = self.robot.pose()
+            self._pose_errors.append(math.hypot(*(self.localiser.pose[:2] - true[:2])))
+
+    def expect(self, stream: str, t_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The IR reading expected from the localised pose and the map, with its deviation; None
+        for other streams or without a localiser."""
+        if stream == IR.name and self.localiser is not None:
+            return self.localiser.expect()
+        return None
 
     @property
     def done(self) -> bool:
@@ -238,7 +262,16 @@ class AgvUnit:
             "position_error_m": float(math.hypot(pose[0] - exp[0], pose[1] - exp[1])),
             "yaw_error_rad": float(dyaw),
             "speed_clips": self.robot.clipped.count,
+            **self._localisation(),
         }
+
+    def _localisation(self) -> dict:
+        """The localiser's position error against the simulator's pose, over its IR readings (m)."""
+        if not self._pose_errors:
+            return {}
+        e = np.array(self._pose_errors)
+        return {"localisation_error_m": {"median": float(np.median(e)), "p90": float(np.quantile(e, 0.9)),
+                                         "max": float(e.max())}}
 
     def _path_name(self) -> str:
         if self.runner is not None:

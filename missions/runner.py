@@ -83,7 +83,8 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
     section = mission.predictor
     twin = Twin(world, tuple(units), faults=faults, masker=masker,
                 share_desired=section.share_desired and section.mode != "off",
-                feedback=section.learn and section.mode != "off")
+                feedback=section.learn and section.mode != "off",
+                share_expected=section.share_expected and section.mode != "off")
     if sink is not None:
         twin.sink = sink
     if mission.timeline:
@@ -160,6 +161,10 @@ class RunSummary:
             out.append(
                 f"difference   {agv['position_error_m'] * 1e3:.2f} mm, {math.degrees(agv['yaw_error_rad']):+.2f} deg"
             )
+            loc = agv.get("localisation_error_m")
+            if loc:
+                out.append(f"localised    median {loc['median'] * 1e3:.2f} mm, p90 {loc['p90'] * 1e3:.2f} mm, "
+                           f"max {loc['max'] * 1e3:.2f} mm from the true pose")
         if self.faults:
             out.append("faults       " + ", ".join(f"{kind} {n}" for kind, n in sorted(self.faults.items())))
         out.append(f"records      {self.records}")

@@ -49,6 +49,9 @@ class PredictorSection(Strict):
     share_desired: bool = True
     """Show the masker each planned command before the fault layer, as a controller that shares
     its set-point with the safety unit does."""
+    share_expected: bool = True
+    """Show the masker the reading a unit expects before each of its sensors is read (the IR
+    ring's reading from the AGV's localised pose and the map, with ``agv.localise``)."""
     params: dict[str, Any] = {}
     """The masker's own settings."""
 

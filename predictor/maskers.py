@@ -41,6 +41,9 @@ class PassThrough:
     def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
         pass
 
+    def expect(self, stream: str, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None:
+        pass
+
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
         pass
 
@@ -60,6 +63,9 @@ class FlagOnly:
 
     def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
         self.masker.plan(stream, t_ns, desired)
+
+    def expect(self, stream: str, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None:
+        self.masker.expect(stream, t_ns, expected, std)
 
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
         self.masker.feedback(topic, t_ns, truth)

@@ -264,8 +264,83 @@ class IRRing:
             bodies = np.array([h[0] for h in hits])
             for body, stretch in self._reflectivity.items():
                 d[bodies == body] *= stretch
-        index = np.minimum(np.rint(d * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
-        return self._ray_table[self._rows[:, None], index] @ self.ray_weights
+        index = np.minimum(np.rint(d * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(-1, *self._shape)
+        means = self._ray_table[self._rows[:, None], index] @ self.ray_weights
+        return means[0] if len(means) == 1 else means
+
+    def predict_at(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The noise-free reading at another pose of the robot ((3,) x, y, yaw, world frame) and
+        its derivative with respect to the pose: ``(counts (8,), jacobian (8, 3))``, counts per m
+        and per rad. One ``rayTestBatch`` (the rays of :meth:`mean_counts_at`); the derivative is
+        exact for the surfaces the rays meet, from each hit's normal: a ray from ``o`` along
+        ``u`` meets a plane of normal ``n`` at ``d = n.(q - o) / n.u``, so moving the pose by
+        ``(dx, dy, dyaw)`` moves ``d`` by ``-(n.do + d n.du) / n.u``. A ray that meets nothing
+        has no derivative; nor does one switching from one surface to another (a post's edge)."""
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        hits, start, direction = self._cast_at(pose[None])
+        frac = np.array([h[2] for h in hits])
+        along = frac * self._length_m
+        d = self._start_offset + along
+        stretch = np.ones_like(d)
+        if self._reflectivity:
+            bodies = np.array([h[0] for h in hits])
+            for body, s in self._reflectivity.items():
+                stretch[bodies == body] = s
+        index = np.minimum(np.rint(d * stretch * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
+        rows = self._rows[:, None]
+        counts = self._ray_table[rows, index] @ self.ray_weights
+        normal = np.array([h[4][:2] if h[0] >= 0 else (0.0, 0.0) for h in hits])
+        u = direction.reshape(-1, 3)[:, :2]
+        arm = start.reshape(-1, 3)[:, :2] - pose[:2]  # from the robot's centre to each ray's start
+        nu = np.einsum("ij,ij->i", normal, u)
+        facing = nu < -0.05  # a hit met at a grazing angle has no useful derivative
+        safe = np.where(facing, nu, -1.0)
+        perp_arm = np.stack([-arm[:, 1], arm[:, 0]], axis=1)
+        perp_u = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        dd = np.empty((len(d), 3))
+        dd[:, 0] = -normal[:, 0] / safe
+        dd[:, 1] = -normal[:, 1] / safe
+        dd[:, 2] = -(np.einsum("ij,ij->i", normal, perp_arm) + along * np.einsum("ij,ij->i", normal, perp_u)) / safe
+        dd[~facing] = 0.0
+        slope = self._ray_slope[rows, index].reshape(-1) * stretch  # counts per m of true distance
+        jac = (slope[:, None] * dd).reshape(*self._shape, 3)
+        return counts, np.einsum("nkj,k->nj", jac, self.ray_weights)
+
+    def _cast_at(self, poses: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
+        """Cast the ring's rays from ``poses`` ((m, 3)) in the world frame: the hits, and the
+        rays' starts and unit directions ((m, 8 k, 3))."""
+        if not hasattr(self, "_local_from"):
+            self._local_from = np.asarray(self._from)
+            self._local_dir = (np.asarray(self._to) - self._local_from) / self._length_m
+            # the slope over +-0.5 mm: the per-ray curve's grid steps and the small ripples the
+            # deconvolution leaves average out, as they do in a sensor's fan of rays
+            half = round(0.5 / _GRID_MM)
+            padded = np.pad(self._ray_table, ((0, 0), (half, half)), mode="edge")
+            self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * _GRID_MM * 1e-3)
+        z = self.client.getBasePositionAndOrientation(self.robot.body)[0][2]
+        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+        lx, ly, lz = self._local_from.T
+        dx, dy = self._local_dir[:, 0], self._local_dir[:, 1]
+        start = np.empty((len(poses), len(lx), 3))
+        start[..., 0] = poses[:, :1] + c * lx - s * ly
+        start[..., 1] = poses[:, 1:2] + s * lx + c * ly
+        start[..., 2] = z + lz
+        direction = np.zeros_like(start)
+        direction[..., 0] = c * dx - s * dy
+        direction[..., 1] = s * dx + c * dy
+        end = start + self._length_m * direction
+        hits = self._ray_batch(start.reshape(-1, 3).tolist(), end.reshape(-1, 3).tolist(), numThreads=1)
+        return hits, start, direction
+
+    def mean_counts_at(self, poses: np.ndarray) -> np.ndarray:
+        """The noise-free readings the ring would give at other poses of the robot ((m, 3) x, y,
+        yaw in the world frame) -> (m, 8) counts: the rays of :meth:`mean_counts` cast from each
+        pose in the world frame, all in one ``rayTestBatch``, at the body's current height and
+        with the body level. The robot's own body is still where it is: a ray from a pose a few
+        millimetres off starts outside it and points away from it, so it never meets it."""
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        hits = self._cast_at(poses)[0]
+        return self._means(hits).reshape(len(poses), -1)
 
     def counts(self) -> np.ndarray:
         """A healthy reading now: the fan's weighted mean, noise, whole counts in 0..1023 ((8,) float)."""

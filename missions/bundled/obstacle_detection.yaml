@@ -20,6 +20,9 @@ agv:
   start: [-0.45, -1.2, 0.0]
   sequence: null
   waypoints: [[0.45, -1.2]]
+  # localise from the encoders and the IR ring against the map; the service is shown each
+  # expected IR reading (predictor.share_expected, on by default)
+  localise: true
 
 faults:
   - fault: covered

@@ -22,6 +22,9 @@ agv:
   start: [-0.3, -1.2, 0.0]
   sequence: null
   waypoints: [[0.0, -1.2], [0.0, -0.9], [-0.3, -0.9], [-0.3, -1.2]]
+  # localise from the encoders and the IR ring against the map; the service is shown each
+  # expected IR reading (predictor.share_expected, on by default)
+  localise: true
 
 faults:
   - fault: covered

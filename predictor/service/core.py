@@ -55,8 +55,11 @@ class ServiceSettings(Strict):
     """Force deviation (norm, F/T counts) that starts a grasp window (30 counts: 5 N)."""
     torque_counts: float = Field(30.0, gt=0)
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
-    map_gate: float = Field(5.0, gt=0)
-    """An IR reading this many noise deviations from the map's prediction is failed."""
+    map_gate: float = Field(3.2, gt=0)
+    """An IR reading this many deviations from the map's prediction is failed (the prediction's
+    own deviation beside the sensor's noise)."""
+    map_trust: float = Field(1.0, ge=0)
+    """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""
 
@@ -138,7 +141,7 @@ class PredictorService:
         cfg = self.settings
         if name == IR.name:
             watcher: Watcher = IRWatcher(s, false_alarm=cfg.false_alarm, learn_every=cfg.learn_every,
-                                         map_gate=cfg.map_gate, seed=cfg.seed)
+                                         map_gate=cfg.map_gate, map_trust=cfg.map_trust, seed=cfg.seed)
         elif name == WRENCH.name:
             watcher = GraspMonitor(s, onset_counts=cfg.onset_counts, torque_counts=cfg.torque_counts)
         elif s.kind == "command":
@@ -197,10 +200,22 @@ class PredictorService:
     def expect(self, stream: str, t_ns: int, expected, std=0.0) -> None:
         """An expected value for the next observe at ``t_ns`` from outside the service (the IR
         reading predicted from a pose estimate and the map), with its error's deviation."""
-        watcher = self._slot(stream).watcher
+        slot = self._slot(stream)
+        watcher = slot.watcher
         if not hasattr(watcher, "expect"):
             raise ServiceError(f"{stream}: its detector takes no outside expectation")
-        watcher.expect(t_ns, expected, std)
+        size = watcher.stream.size
+        try:
+            e = np.asarray(expected, dtype=float).reshape(-1)
+            s = np.asarray(std, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ServiceError(f"{stream}: expectation: not numbers ({exc})") from None
+        if e.shape != (size,) or s.shape not in ((), (size,)):
+            raise ServiceError(f"{stream}: expectation: expected {size} values and one std or {size}, "
+                               f"got {e.shape[0]} and {s.shape or 'one'}")
+        if not (np.isfinite(e).all() and np.isfinite(s).all() and (s >= 0).all()):
+            raise ServiceError(f"{stream}: expectation: values must be finite and std non-negative")
+        watcher.expect(t_ns, e, s)
 
     def trigger_window(self, t_ns: int) -> None:
         """Start a grasp window with the next ``arm/wrench`` sample (an onset chosen outside)."""

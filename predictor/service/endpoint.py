@@ -10,7 +10,7 @@ Requests (``op`` and its fields)::
 
     {"op": "observe", "stream": "agv/ir", "t_ns": 50000000, "values": [60, 61, ...]}
     {"op": "plan",    "stream": "agv/wheel_cmd", "t_ns": 0, "values": [10.0, 10.0]}
-    {"op": "expect",  "stream": "agv/ir", "t_ns": 50000000, "values": [...], "std": 5.0}
+    {"op": "expect",  "stream": "agv/ir", "t_ns": 50000000, "values": [...], "std": 5.0}  # or one std per value
     {"op": "learn",   "stream": "agv/ir", "t_ns": 50000000, "failed": [false, true, ...]}
     {"op": "events"}       # grasp verdicts since the last call
     {"op": "report"}       # prequential figures
@@ -93,8 +93,10 @@ class _Handler:
                 return {"ok": True}
             if op == "expect":
                 std = msg.get("std", 0.0)
-                if not isinstance(std, (int, float)) or isinstance(std, bool):
-                    raise ServiceError(f"message: field 'std' must be a number, got {std!r}")
+                if isinstance(std, list):
+                    std = _floats(std, "std")
+                elif not isinstance(std, (int, float)) or isinstance(std, bool):
+                    raise ServiceError(f"message: field 'std' must be a number or a list of numbers, got {std!r}")
                 s.expect(_field(msg, "stream", str), _field(msg, "t_ns", int), _floats(msg.get("values"), "values"), std)
                 return {"ok": True}
             if op == "learn":
@@ -260,9 +262,10 @@ class ServiceClient:
     def plan(self, stream: str, t_ns: int, desired: Sequence[float]) -> None:
         self.request({"op": "plan", "stream": stream, "t_ns": int(t_ns), "values": [float(x) for x in desired]})
 
-    def expect(self, stream: str, t_ns: int, expected: Sequence[float], std: float = 0.0) -> None:
+    def expect(self, stream: str, t_ns: int, expected: Sequence[float], std: float | Sequence[float] = 0.0) -> None:
+        spread = float(std) if np.ndim(std) == 0 else [float(x) for x in std]
         self.request({"op": "expect", "stream": stream, "t_ns": int(t_ns), "values": [float(x) for x in expected],
-                      "std": float(std)})
+                      "std": spread})
 
     def learn(self, stream: str, t_ns: int, failed: Sequence[bool]) -> None:
         self.request({"op": "learn", "stream": stream, "t_ns": int(t_ns), "failed": [bool(f) for f in failed]})

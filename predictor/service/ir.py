@@ -24,6 +24,7 @@ long failure holds the last healthy level instead of extrapolating).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -54,6 +55,10 @@ _HI = np.array([1023, 1023, 1023, 30, 30, 10, 1, 1000, 1023, 30, 60, 20, 10, 30]
 _SCALE = np.array([1 / 1023, 1 / 1023, 1 / 1023, 0.1, 0.1, 0.1, 1, 0.01, 1 / 1023, 0.1, 0.1, 0.05, 0.3, 0.1])[:, None]
 
 FULL = 1023.0
+MAP_ALPHA = 0.3
+"""Weight of the newest reading in the running mean of a sensor's residual from the map."""
+MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
+"""The running mean's standard deviation when the residuals are independent unit normals."""
 
 
 class IRWatcher(Watcher):
@@ -66,19 +71,22 @@ class IRWatcher(Watcher):
         learn_every: feedback readings between learning steps.
         buffer: rows (sensor values) kept for learning; the oldest are overwritten.
         train_steps: Adam steps per learning step (the first training takes ``8 *`` as many).
-        map_gate: a reading further than this many noise deviations from the map's prediction
-            is failed.
+        map_gate: a reading further than this many deviations from the map's prediction is
+            failed (the prediction's own deviation, the sensor's noise and one count of rounding).
+        map_trust: where the prediction's deviation is at most this many times the sensor's
+            noise, the map alone decides (the classifier's flags are not added).
         seed: the classifier's initial weights.
     """
 
     def __init__(self, stream: Stream, noise_std: float = 3.0, noise_rel: float = 0.02, false_alarm: float = 0.005,
-                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 5.0,
-                 seed: int = 0) -> None:
+                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.2,
+                 map_trust: float = 1.0, seed: int = 0) -> None:
         super().__init__(stream)
         n = stream.size
         self.n = n
         self.noise_std, self.noise_rel = noise_std, noise_rel
         self.false_alarm, self.learn_every, self.train_steps, self.map_gate = false_alarm, learn_every, train_steps, map_gate
+        self.map_trust = map_trust
         self.dt = stream.period_ms * 1e-3
         self._steady_state(q=4e6, r=(noise_std + noise_rel * 100) ** 2)
         self.net = TinyNet(len(FEATURES), seed=seed)
@@ -113,9 +121,11 @@ class IRWatcher(Watcher):
         self.hist_i = 0
         self.level = self.floor + 10.0
         self.last_x: np.ndarray | None = None
+        """The last reading's classifier features (None when the map alone decided it)."""
         self.last_failed = np.zeros(n, dtype=bool)
-        self.last_v = np.zeros(n)
+        self.last_v: np.ndarray | None = None
         self._map: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.map_mean = np.zeros(n)
 
     def _steady_state(self, q: float, r: float) -> None:
         """The constant-velocity Kalman filter's steady-state gains and innovation deviation (the
@@ -141,12 +151,8 @@ class IRWatcher(Watcher):
     def features(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(features (n, 15), kalman prediction)`` of reading ``z`` (invalid values already
         replaced); changes no state."""
-        if not self.started:  # the first reading of an episode fills the history
-            self.x[:] = z
-            self.prev[:] = z
-            self.hist[:] = z
-            self.raw[:] = z
-            self.started = True
+        if not self.started:
+            self._start(z)
         xp = self.x + self.dt * self.v
         med = np.sort(self.hist, axis=0)[2]
         noise = self.noise_std + self.noise_rel * med
@@ -184,27 +190,68 @@ class IRWatcher(Watcher):
         return np.minimum(np.maximum(history, hard), 1.0)
 
     def observe(self, t_ns, v, invalid):
-        if invalid.any():
-            z = np.where(invalid, self.prev_masked, v)
-        else:
-            z = v.copy()
-        f, xp = self.features(z)
-        score = self.net.proba(f) if self.net.trained else f[:, 14]
-        failed = invalid | (score >= self.threshold)
-        expected = np.minimum(np.maximum(xp, 0.0), FULL)
+        any_invalid = invalid.any()
+        z = np.where(invalid, self.prev_masked, v) if any_invalid else v.copy()
         m = self._map
-        if m is not None:
-            self._map = None
-            if m[0] == t_ns:
-                e, std = m[1], m[2]
-                failed = failed | ~(np.abs(z - e) <= self.map_gate * (std + self.noise_std + self.noise_rel * e))
-                expected = e
-        if invalid.any():
+        self._map = None
+        on_map = None
+        if m is not None and m[0] == t_ns:
+            on_map = self._against_map(z, m[1], m[2])
+        if on_map is not None and on_map[2].all():
+            # the map predicts every sensor within its noise: it decides, and the classifier's
+            # features are not computed (this reading adds no row to its learning buffer)
+            if not self.started:
+                self._start(z)
+            off_map, r, _, expected = on_map
+            failed = invalid | off_map
+            score = np.minimum(np.abs(r) * (0.5 / self.map_gate), 1.0)
+            f = None
+            xp = self.x + self.dt * self.v
+        else:
+            f, xp = self.features(z)
+            score = self.net.proba(f) if self.net.trained else f[:, 14]
+            failed = invalid | (score >= self.threshold)
+            expected = np.minimum(np.maximum(xp, 0.0), FULL)
+            if on_map is not None:
+                # where the pose is known well enough that the map predicts the reading within
+                # the sensor's own noise, the map decides; elsewhere both views may flag
+                off_map, _, trusted, expected = on_map
+                failed = invalid | off_map | (~trusted & failed)
+        if any_invalid:
             score = np.where(invalid, 1.0, score)
-        # history for the next reading
+        self._remember(z, failed, np.where(failed, expected, z), xp)
+        self.last_x, self.last_failed, self.last_v = f, failed, z
+        return failed, expected, score
+
+    def _against_map(self, z: np.ndarray, e: np.ndarray, std: np.ndarray):
+        """``(off_map, residual, trusted, e)`` of reading ``z`` against the map's prediction ``e``
+        (deviation ``std``); updates the running mean of the residuals."""
+        noise = self.noise_std + self.noise_rel * e
+        r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
+        gross = np.abs(r) > self.map_gate
+        # a persistent offset from the map (a cap at a level near the far reading, a value stuck
+        # while the scene changes, a slow bias): the mean residual of the last few readings
+        # (gross ones left out), flagged while the reading stays on the offset's side
+        self.map_mean = np.where(gross, self.map_mean, self.map_mean + MAP_ALPHA * (r - self.map_mean))
+        persistent = (np.abs(self.map_mean) > self.map_gate * MAP_MEAN_STD) & (r * np.sign(self.map_mean) > 1.5)
+        # a value repeated exactly while the map expects it elsewhere: three equal readings of a
+        # healthy sensor (noise of several counts) are rare, and rarer still off the prediction
+        # (not at the device's limits, where readings repeat)
+        stuck = (z == self.prev) & (self.run >= 1) & (np.abs(r) > 1.5) & (z > 0) & (z < 1015)
+        return gross | persistent | stuck, r, std <= self.map_trust * noise, e
+
+    def _start(self, z: np.ndarray) -> None:
+        """The first reading of an episode fills the history."""
+        self.x[:] = z
+        self.prev[:] = z
+        self.hist[:] = z
+        self.raw[:] = z
+        self.started = True
+
+    def _remember(self, z: np.ndarray, failed: np.ndarray, masked: np.ndarray, xp: np.ndarray) -> None:
+        """The history for the next reading."""
         self.run = np.where(z == self.prev, self.run + 1, 0)
         self.prev = z
-        masked = np.where(failed, expected, z)
         self.prev_masked = masked
         i = self.hist_i
         self.hist[i] = masked
@@ -216,16 +263,15 @@ class IRWatcher(Watcher):
         self.x = xp + self.k0 * y
         self.v = np.where(failed, 0.0, self.v + self.k1 * y)
         self.level += np.where(failed | (z > self.level + 30), 0.0, 0.05 * (z - self.level))
-        self.last_x, self.last_failed, self.last_v = f, failed, z
-        return failed, expected, score
 
     # learning (off the hot path) -------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
         """Feedback for the last reading: ``failed`` (n,) bool per sensor."""
-        if self.last_x is None:
+        if self.last_v is None:
             return
         truth = np.asarray(failed, dtype=bool).reshape(-1)
-        self.add_rows(self.last_x, truth)
+        if self.last_x is not None:
+            self.add_rows(self.last_x, truth)
         clean = ~truth
         if clean.all():
             self._ring_add(self.last_v)

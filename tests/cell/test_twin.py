@@ -285,3 +285,29 @@ def test_desired_commands_and_ground_truth_reach_the_masker_only_when_asked():
     ir = [c for c in calls if c[0] == "feedback" and c[1] == IR.name]
     assert [c[2] for c in ir] == [3 * dt, 6 * dt] and all(c[3][2] and sum(c[3]) == 1 for c in ir)
     assert calls[-1] == ("feedback", "arm/grasp", 6 * dt, {"label": "collision"})
+
+
+class Expecting(FakeUnit):
+    """A unit that predicts its IR readings (as the AGV's localiser does)."""
+
+    def expect(self, stream, t_ns):
+        return (np.full(8, 60.0), np.ones(8)) if stream == IR.name else None
+
+
+class ExpectWatching(Watching):
+    def expect(self, stream, t_ns, expected, std):
+        self.calls.append(("expect", stream, t_ns))
+
+
+def test_a_units_expected_reading_reaches_the_masker_just_before_the_reading_only_when_asked():
+    def run(**flags):
+        with World() as world:
+            masker = ExpectWatching()
+            Twin(world, (Expecting(world),), masker=masker, **flags).run(100)
+            return [c for c in masker.calls if c[1] == IR.name]
+
+    assert {c[0] for c in run()} == {"mask"}
+    calls = run(share_expected=True)
+    assert len(calls) >= 4
+    # every IR reading is announced, at its own time, right before it is masked
+    assert calls == [(kind, IR.name, t) for _, _, t in calls[1::2] for kind in ("expect", "mask")]

@@ -304,3 +304,33 @@ def test_importing_the_service_pulls_in_neither_torch_nor_pybullet_nor_cell():
             "bad = [m for m in ('torch', 'pybullet', 'cell', 'filterpy') if m in sys.modules]; "
             "assert not bad, bad; assert 'service' in predictor.maskers.MASKERS")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_ir_map_catches_a_cap_near_the_expected_level_by_its_persistence():
+    rng = np.random.default_rng(12)
+    service = PredictorService({"streams": [IR.name]})
+    expected = np.full(8, 60.0)
+    noise = 3 + 0.02 * expected
+    flags, failed = [], []
+    for k in range(1200):
+        z = np.round(expected + rng.normal(0, 1, 8) * noise)
+        cap = 300 <= k < 340
+        if cap:  # a black cap whose level is 2.5 deviations above the far reading: no single reading stands out
+            z[2] = np.round(71 + rng.normal(0, 2))
+        service.expect(IR.name, k * IR_NS, expected, 0.5)
+        flags.append(service.observe(IR.name, k * IR_NS, z).failed)
+        failed.append(np.eye(8, dtype=bool)[2] & cap)
+    flags, failed = np.array(flags), np.array(failed)
+    assert flags[303:340, 2].mean() > 0.9, "a level held off the map's prediction is flagged within a few readings"
+    assert (flags & ~failed).sum() / (~failed).sum() < 0.005
+
+
+def test_an_expectation_of_the_wrong_shape_or_not_finite_is_refused_by_name():
+    service = PredictorService({"streams": [IR.name]})
+    with pytest.raises(ServiceError, match="agv/ir: expectation: expected 8 values"):
+        service.expect(IR.name, 0, np.zeros(7))
+    with pytest.raises(ServiceError, match="agv/ir: expectation: expected 8 values and one std or 8"):
+        service.expect(IR.name, 0, np.zeros(8), np.ones(3))
+    with pytest.raises(ServiceError, match="finite"):
+        service.expect(IR.name, 0, np.full(8, np.nan))
+    service.expect(IR.name, 0, np.zeros(8), np.ones(8))  # one std per value is fine

@@ -1,0 +1,138 @@
+"""Where the Khepera is, from its wheel encoders and its IR ring read against the map.
+
+Odometry alone drifts (millimetres over a metre: wheel slip, the pulse quantisation), too coarse
+to predict a near IR reading, which changes by tens of counts per millimetre. Near a wall or a
+post the ring itself measures the distance across to it far more finely than that, so an
+extended Kalman filter on the pose (x, y, yaw):
+
+* **predicts** from the encoders, the odometry's arc since the last update, with process noise
+  growing with the distance driven and the angle turned (:class:`LocaliserConfig`);
+* **expects** the next IR reading from the predicted pose and the map: the ring's own model
+  (:meth:`robots.ir.IRRing.predict_at`, the rays cast from that pose against the world's
+  bodies), with the derivative of every sensor's counts with respect to the pose, so the
+  expectation comes with its standard deviation ``sqrt(J P J')`` beside the sensor's noise;
+* **corrects** with the reading: every sensor whose innovation stays within ``gate`` of its
+  standard deviation, so a covered, dead, stuck or spiking sensor does not pull the pose. A value
+  equal to the expectation is one a masker put back in a failed sensor's place; it carries no
+  measurement and is left out too.
+
+Only the directions the ring sees are corrected: along a wall the estimate is the odometry's, and
+there the reading does not depend on it. The map is the world as built (walls, posts, parts):
+a body that moves is a surprise the gate keeps out. Two fresh worlds with the same inputs give
+the same estimates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from common.config import Strict
+from robots.ir import IRRing
+from robots.tracking import Odometry
+
+__all__ = ["IRLocaliser", "LocaliserConfig"]
+
+
+class LocaliserConfig(Strict):
+    """Noise levels and the gate of :class:`IRLocaliser` (SI units)."""
+
+    start_std_m: float = Field(0.0005, ge=0)
+    """Standard deviation of the start pose's position (m)."""
+    start_std_rad: float = Field(0.002, ge=0)
+    """Standard deviation of the start pose's yaw (rad)."""
+    per_metre: float = Field(0.01, ge=0)
+    """Position noise of the odometry per metre driven (standard deviation, m per m)."""
+    turn_per_rad: float = Field(0.01, ge=0)
+    """Yaw noise per radian turned (rad per rad)."""
+    turn_per_metre: float = Field(0.02, ge=0)
+    """Yaw noise per metre driven (rad per m): wheel slip on a straight line."""
+    model_counts: float = Field(1.0, ge=0)
+    """Standard deviation of the ring model's own error (counts), beside the sensor's noise."""
+    linear_m: float = Field(0.0002, ge=0)
+    """Position change over which a steep sensor's counts stop being linear in the pose (m): its
+    weight in the correction is capped by the counts it would change over that distance."""
+    gate: float = Field(3.5, gt=0)
+    """Innovations beyond this many standard deviations are not used to correct."""
+
+
+class IRLocaliser:
+    """The pose of a Khepera from its encoders and its IR ring (an extended Kalman filter).
+
+    Args:
+        ring: the robot's IR ring (its model predicts a reading at any pose).
+        axle_width: the robot's track (m).
+        counts: the encoder counts at the start pose ((2,) pulses).
+        pose: the start pose (x, y, yaw), world frame.
+        config: noise levels and gate.
+    """
+
+    def __init__(self, ring: IRRing, axle_width: float, counts: np.ndarray, pose, config: LocaliserConfig | None = None):
+        self.ring = ring
+        self.config = c = config or LocaliserConfig()
+        self.odometry = Odometry(axle_width, counts, pose)
+        self.pose = np.array(pose, dtype=float).reshape(3)
+        """The estimate (x, y, yaw), world frame (m, m, rad)."""
+        self.cov = np.diag([c.start_std_m**2, c.start_std_m**2, c.start_std_rad**2])
+        """Its covariance (3, 3)."""
+        self._last_odometry = self.odometry.pose.copy()
+        self._expected: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.corrections = 0
+        """Readings that corrected the pose (at least one sensor used)."""
+
+    def advance(self, counts: np.ndarray) -> None:
+        """New encoder counts: move the estimate along the odometry's arc since the last ones."""
+        c = self.config
+        before = self._last_odometry
+        after = self.odometry.update(counts).copy()
+        self._last_odometry = after
+        ch, sh = np.cos(before[2]), np.sin(before[2])
+        dx, dy = after[0] - before[0], after[1] - before[1]
+        forward, left = ch * dx + sh * dy, -sh * dx + ch * dy  # the step in the old robot frame
+        turn = after[2] - before[2]
+        yaw = self.pose[2]
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        self.pose = self.pose + np.array([cy * forward - sy * left, sy * forward + cy * left, turn])
+        f = np.eye(3)
+        f[0, 2] = -sy * forward - cy * left
+        f[1, 2] = cy * forward - sy * left
+        dist = np.hypot(forward, left)
+        q_pos = (c.per_metre * dist) ** 2
+        q = np.diag([q_pos, q_pos, (c.turn_per_rad * abs(turn) + c.turn_per_metre * dist) ** 2])
+        self.cov = f @ self.cov @ f.T + q
+        self._expected = None
+
+    def expect(self) -> tuple[np.ndarray, np.ndarray]:
+        """The IR reading expected at the estimate, and its standard deviation from the pose's
+        uncertainty alone ((8,), (8,) counts)."""
+        counts, jac = self.ring.predict_at(self.pose)
+        spread = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, self.cov, jac), 0.0))
+        self._expected = (counts, jac, spread)
+        return counts, spread
+
+    def correct(self, reading: np.ndarray) -> int:
+        """Correct the estimate with an IR reading ((8,) counts, a masker's output); returns the
+        number of sensors used."""
+        if self._expected is None:
+            self.expect()
+        counts, jac, spread = self._expected
+        self._expected = None
+        c, ring = self.config, self.ring.config
+        z = np.asarray(reading, dtype=float)
+        noise = ring.noise_std_counts + ring.noise_rel * counts
+        lin = np.linalg.norm(jac[:, :2], axis=1) * c.linear_m
+        r = noise**2 + c.model_counts**2 + lin**2
+        innovation = z - counts
+        use = (np.abs(innovation) <= c.gate * np.sqrt(r + spread**2)) & (z != counts) & (z < 1015)
+        use &= np.abs(jac).sum(axis=1) > 0
+        k = int(use.sum())
+        if not k:
+            return 0
+        h = jac[use]
+        s = h @ self.cov @ h.T + np.diag(r[use])
+        gain = np.linalg.solve(s, h @ self.cov).T
+        self.pose = self.pose + gain @ innovation[use]
+        i_kh = np.eye(3) - gain @ h
+        self.cov = i_kh @ self.cov @ i_kh.T + gain @ np.diag(r[use]) @ gain.T
+        self.corrections += 1
+        return k
