@@ -58,7 +58,7 @@ class ServiceSettings(Strict):
     map_gate: float = Field(3.2, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
     own deviation beside the sensor's noise)."""
-    map_trust: float = Field(1.0, ge=0)
+    map_trust: float = Field(3.0, ge=0)
     """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""

@@ -80,7 +80,7 @@ class IRWatcher(Watcher):
 
     def __init__(self, stream: Stream, noise_std: float = 3.0, noise_rel: float = 0.02, false_alarm: float = 0.005,
                  learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.2,
-                 map_trust: float = 1.0, seed: int = 0) -> None:
+                 map_trust: float = 3.0, seed: int = 0) -> None:
         super().__init__(stream)
         n = stream.size
         self.n = n
@@ -196,32 +196,81 @@ class IRWatcher(Watcher):
         self._map = None
         on_map = None
         if m is not None and m[0] == t_ns:
-            on_map = self._against_map(z, m[1], m[2])
-        if on_map is not None and on_map[2].all():
-            # the map predicts every sensor within its noise: it decides, and the classifier's
-            # features are not computed (this reading adds no row to its learning buffer)
             if not self.started:
                 self._start(z)
-            off_map, r, _, expected = on_map
-            failed = invalid | off_map
-            score = np.minimum(np.abs(r) * (0.5 / self.map_gate), 1.0)
-            f = None
-            xp = self.x + self.dt * self.v
-        else:
-            f, xp = self.features(z)
-            score = self.net.proba(f) if self.net.trained else f[:, 14]
-            failed = invalid | (score >= self.threshold)
-            expected = np.minimum(np.maximum(xp, 0.0), FULL)
-            if on_map is not None:
-                # where the pose is known well enough that the map predicts the reading within
-                # the sensor's own noise, the map decides; elsewhere both views may flag
-                off_map, _, trusted, expected = on_map
-                failed = invalid | off_map | (~trusted & failed)
+            if not any_invalid:
+                fast = self._map_decides(z, m[1], m[2])
+                if fast is not None:
+                    return fast
+            on_map = self._against_map(z, m[1], m[2])
+        f, xp = self.features(z)
+        score = self.net.proba(f) if self.net.trained else f[:, 14]
+        failed = invalid | (score >= self.threshold)
+        expected = np.minimum(np.maximum(xp, 0.0), FULL)
+        if on_map is not None:
+            # where the pose is known well enough that the map predicts the reading within the
+            # sensor's own noise, the map decides; elsewhere both views may flag
+            off_map, _, trusted, expected = on_map
+            failed = invalid | off_map | (~trusted & failed)
         if any_invalid:
             score = np.where(invalid, 1.0, score)
         self._remember(z, failed, np.where(failed, expected, z), xp)
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
+
+    def _map_decides(self, z: np.ndarray, e: np.ndarray, std: np.ndarray):
+        """The verdict on a valid reading when the map predicts every sensor within its noise:
+        the map's tests of :meth:`_against_map` and the history update of :meth:`_remember`,
+        element by element on Python floats (eight values: several times cheaper than the chain
+        of numpy calls), without the classifier's features (the reading adds no row to its
+        learning buffer). None, with no state changed, when some sensor's prediction is not good
+        enough; the numpy path then decides."""
+        a, b, trust = self.noise_std, self.noise_rel, self.map_trust
+        es, ss = e.tolist(), std.tolist()
+        noise = [a + b * ei for ei in es]
+        if any(si > trust * ni for si, ni in zip(ss, noise)):
+            return None
+        zs = z.tolist()
+        gate, alpha, mean_gate = self.map_gate, MAP_ALPHA, self.map_gate * MAP_MEAN_STD
+        prev, run, means = self.prev.tolist(), self.run.tolist(), self.map_mean.tolist()
+        flag_run, xs, vs, levels = self.flag_run.tolist(), self.x.tolist(), self.v.tolist(), self.level.tolist()
+        dt, k0, k1 = self.dt, self.k0, self.k1
+        failed, score, masked = [False] * self.n, [0.0] * self.n, list(zs)
+        for i, (zi, ei, si, ni) in enumerate(zip(zs, es, ss, noise)):
+            r = (zi - ei) / math.sqrt(si * si + ni * ni + 1.0)
+            gross = abs(r) > gate
+            mean = means[i]
+            if not gross:
+                mean += alpha * (r - mean)
+                means[i] = mean
+            repeated = zi == prev[i]
+            bad = (gross or (abs(mean) > mean_gate and r * math.copysign(1.0, mean) > 1.5)
+                   or (repeated and run[i] >= 1 and abs(r) > 1.5 and 0 < zi < 1015))
+            run[i] = run[i] + 1 if repeated else 0
+            score[i] = min(abs(r) * (0.5 / gate), 1.0)
+            xp = xs[i] + dt * vs[i]
+            if bad:
+                failed[i] = True
+                masked[i] = ei
+                flag_run[i] += 1
+                xs[i], vs[i] = xp, 0.0
+            else:
+                flag_run[i] = 0
+                y = zi - xp
+                xs[i], vs[i] = xp + k0 * y, vs[i] + k1 * y
+                if zi <= levels[i] + 30:
+                    levels[i] += 0.05 * (zi - levels[i])
+        flags = np.array(failed)
+        self.map_mean, self.run, self.flag_run = np.array(means), np.array(run), np.array(flag_run)
+        self.x, self.v, self.level = np.array(xs), np.array(vs), np.array(levels)
+        self.prev = z
+        self.prev_masked = out = np.array(masked)
+        i = self.hist_i
+        self.hist[i] = out
+        self.raw[i] = z
+        self.hist_i = (i + 1) % 5
+        self.last_x, self.last_failed, self.last_v = None, flags, z
+        return flags, e, np.array(score)
 
     def _against_map(self, z: np.ndarray, e: np.ndarray, std: np.ndarray):
         """``(off_map, residual, trusted, e)`` of reading ``z`` against the map's prediction ``e``

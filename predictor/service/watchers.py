@@ -167,6 +167,16 @@ class StepWatcher(Watcher):
             start = np.where(invalid, np.minimum(np.maximum(0.0, self.low), self.high), v)
             self.last = start
             return invalid.copy(), start, invalid * 1.0
+        if not self._running:
+            # the common case, element by element on Python floats (two values: several times
+            # cheaper than numpy calls): every value within the gate of the extrapolation
+            values, lasts, rates = v.tolist(), last.tolist(), self.rate.tolist()
+            guess = [a + b for a, b in zip(lasts, rates)]
+            devs = [abs(x - g) for x, g in zip(values, guess)]
+            if all(d <= self.gate for d in devs) and not invalid.any():  # NaN fails the comparison
+                self.rate = v - last
+                self.last = v
+                return np.zeros(len(devs), dtype=bool), np.array(guess), np.array([min(d * self._inv2g, 1.0) for d in devs])
         expected = last + self.rate
         dev = np.abs(v - expected)
         failed = ~(dev <= self.gate)  # NaN and out-of-range values are far from any expectation
