@@ -142,6 +142,9 @@ def merge(results: list[dict], key: str) -> dict:
         n_read = d["values"] // (IR.size if key == "ir" else WHEEL_CMD.size)
         tot["readings"] += n_read
         tot["false_readings"] += round((d["false_alarm_per_reading"] or 0) * n_read)
+        if d.get("noise_free_detectable"):
+            tot["nf_detectable"] = tot.get("nf_detectable", 0) + d["noise_free_detectable"]
+            tot["nf_hit"] = tot.get("nf_hit", 0) + round(d["noise_free_recall"] * d["noise_free_detectable"])
         for kind, f in d.get("per_fault", {}).items():
             acc = per.setdefault(kind, [0, 0])
             acc[0] += round((f["recall"] or 0) * f["detectable"])
@@ -149,6 +152,8 @@ def merge(results: list[dict], key: str) -> dict:
     return {"recall": tot["hit"] / tot["detectable"] if tot["detectable"] else None, "detectable": tot["detectable"],
             "false_alarm": tot["false"] / tot["clean"] if tot["clean"] else None,
             "false_alarm_per_reading": tot["false_readings"] / tot["readings"] if tot["readings"] else None,
+            "noise_free_recall": tot["nf_hit"] / tot["nf_detectable"] if tot.get("nf_detectable") else None,
+            "noise_free_detectable": tot.get("nf_detectable", 0),
             "per_fault": {k: {"recall": h / n if n else None, "detectable": n} for k, (h, n) in per.items()}}
 
 
@@ -416,6 +421,8 @@ def main() -> None:
 
     # IR: in the loop ------------------------------------------------------------------------
     loop_times: dict[str, list[int]] = {}
+    """Observe times of the headline configuration: the localised IR runs and the masked wheel runs."""
+    other_times: dict[str, dict[str, list[int]]] = {}
     obstacle = load_mission(bundled("obstacle_detection"))
     variants = (
         ("ir_loop", "history, ring and classifier only (no map)", ((base, IR_SEEDS),), {"agv.localise": False}, False),
@@ -431,8 +438,9 @@ def main() -> None:
                 svc = load_service(model)
                 times = timed_observe(svc)
                 runs.append(evaluate(with_seed(mission, seed, **changes), mode="mask", map_expectation=use_map, service=svc))
+                keep = loop_times if key == "ir_loop_localised" else other_times.setdefault(key, {})
                 for s, t in times.items():
-                    loop_times.setdefault(s, []).extend(t)
+                    keep.setdefault(s, []).extend(t)
         pooled = merge(runs, "ir")
         side = [r["side_masked"] for r in runs]
         n_side = sum(s["faulted_readings"] for s in side)
@@ -450,6 +458,8 @@ def main() -> None:
                        (pooled["false_alarm"] or 0) <= 0.005),
                   line("  obstacle side, faulted readings", f"{_pct(pooled['side_faulted_accuracy'])} of {n_side}",
                        ">= 99.5%", (pooled["side_faulted_accuracy"] or 0) >= 0.995)]
+        lines.append(line("  IR recall, error > 3 noise deviations from the noise-free reading",
+                          f"{_pct(pooled['noise_free_recall'])} of {pooled['noise_free_detectable']}", "(reported)", None))
         if pooled["localisation_error_mm"]:
             worst = max(e["p90"] for e in pooled["localisation_error_mm"])
             lines.append(line("  localisation error against the simulator's pose",
@@ -575,9 +585,15 @@ def main() -> None:
     p50, p99 = (float(np.percentile(every, q)) / 1e3 for q in (50, 99))
     out["observe_p50_us"], out["observe_p99_us"] = p50, p99
     per_stream = {s: [float(np.percentile(t, q)) / 1e3 for q in (50, 99)] for s, t in loop_times.items()}
-    per_stream["agv/ir (dataset replay)"] = [float(np.percentile(ir_times, q)) / 1e3 for q in (50, 99)]
+    per_stream["agv/ir (dataset replay, no map)"] = [float(np.percentile(ir_times, q)) / 1e3 for q in (50, 99)]
+    for key, times in other_times.items():
+        if IR.name in times:
+            per_stream[f"agv/ir ({key})"] = [float(np.percentile(times[IR.name], q)) / 1e3 for q in (50, 99)]
     details["observe_us"] = per_stream
-    lines += ["Per observe (every call in the in-loop runs above; this machine's load in the note):",
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    details["observe_load_average"] = load
+    lines += [f"Per observe (every call of the localised IR runs and the masked wheel runs above; load average "
+              f"{load:.1f} on {os.cpu_count()} cores):",
               line("  p50", f"{p50:.1f} us", "<= 20 us", p50 <= 20), line("  p99", f"{p99:.1f} us", "<= 100 us", p99 <= 100)]
     for s, (a, b) in per_stream.items():
         lines.append(line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None))

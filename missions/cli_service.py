@@ -108,6 +108,24 @@ class MapExpectation:
         pass
 
 
+class NoiseFree:
+    """A hook keeping the IR ring's noise-free reading at the simulator's pose after every IR
+    reading (the same step's pose): the reference for recall against the expected reading
+    rather than against one noisy healthy sample."""
+
+    def __init__(self, agv) -> None:
+        self.agv = agv
+        self.steps = next(slot.steps for slot in agv.sensors if slot.sensor.stream == IR.name)
+        self.values: list[np.ndarray] = []
+
+    def before_step(self, twin: Twin) -> None:
+        pass
+
+    def after_step(self, twin: Twin) -> None:
+        if twin.world.tick % self.steps == 0:
+            self.values.append(self.agv.ir.mean_counts())
+
+
 def _service_of(twin: Twin) -> PredictorService | None:
     m = twin.masker
     m = m.masker if isinstance(m, FlagOnly) else m
@@ -141,13 +159,15 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
     world = twin.world
     agv = next((u for u in twin.units if u.name == "agv"), None)
     hooks = []
-    probe = None
+    probe = noise_free = None
     if agv is not None:
         probe = Probe(lambda t: agv.robot.pose()[:2].copy(), every=max(1, round(0.05 / world.dt_s)))
         hooks.append(probe)
         svc = _service_of(twin)
         if map_expectation and svc is not None:
             hooks.insert(0, MapExpectation(svc))
+        noise_free = NoiseFree(agv)
+        hooks.append(noise_free)
     twin.hooks = (*twin.hooks, *hooks)
     try:
         start = time.perf_counter()
@@ -170,6 +190,12 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
             if arrays:
                 out.setdefault("arrays", {})[name] = {"true": true, "observed": observed, "masked": masked,
                                                       "flags": flags, "failed": failed, "fault": kind}
+            if key == "ir" and noise_free is not None:
+                # recall on failed values more than 3 noise deviations from the noise-free reading
+                mean = np.array(noise_free.values)[: len(true)]
+                far = failed & (np.abs(observed - mean) > 3 * ir_noise(mean))
+                out[key]["noise_free_detectable"] = int(far.sum())
+                out[key]["noise_free_recall"] = float((flags & far).sum() / far.sum()) if far.any() else None
             if key == "ir":
                 out["side_masked"] = side_accuracy(true, masked, failed)
                 out["side_observed"] = side_accuracy(true, observed, failed)

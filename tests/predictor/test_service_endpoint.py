@@ -55,6 +55,12 @@ def test_the_contract_over_the_socket(served):
             b'{"op": "observe", "stream": "agv/ir", "t_ns": 0, "values": ["x", 1, 1, 1, 1, 1, 1, 1]}')["error"]
         assert client.send_raw(b"[1, 2]")["error"].startswith("message: expected a JSON object")
         assert client.observe(IR.name, 100_000_000, [60.0] * 8).masked.shape == (8,)
+        # an expected reading with one deviation per sensor: a cap on sensor 1 reads far from it
+        client.expect(IR.name, 150_000_000, [60, 400, 60, 60, 60, 60, 60, 60], [0.5] * 8)
+        v = client.observe(IR.name, 150_000_000, [60.0] * 8)
+        assert v.failed.tolist() == [False, True] + [False] * 6 and v.masked[1] == 400
+        assert "one std or 8" in client.send_raw(
+            b'{"op": "expect", "stream": "agv/ir", "t_ns": 0, "values": [1, 1, 1, 1, 1, 1, 1, 1], "std": [1, 2]}')["error"]
     with ServiceClient(path=served) as client:  # an over-long line closes only its own connection
         assert "longer than" in client.send_raw(b"x" * (MAX_LINE + 10))["error"]
     with ServiceClient(path=served) as client:
