@@ -2,25 +2,34 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+RUN_STAMP  := $(VENV)/.installed-run
+TEST_STAMP := $(VENV)/.installed-test
 DATA   ?= ../shared/data/uci-robot-execution-failures
 
 .PHONY: run test bench setup clean
 
-setup: $(STAMP)
+setup: $(TEST_STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet -c constraints.txt -e '.[test,ray]'
-	touch $(STAMP)
 
-run: $(STAMP)
+# run: the package alone; test and bench: with pytest and the optional Ray backend (its tests
+# start a local Ray instance)
+$(RUN_STAMP): pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/pip install --quiet -c constraints.txt -e .
+	touch $(RUN_STAMP)
+
+$(TEST_STAMP): pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[test,ray]'
+	touch $(TEST_STAMP) $(RUN_STAMP)
+
+run: $(RUN_STAMP)
 	$(BIN)/celltwin run
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	CELLTWIN_UCI_DATA=$(abspath $(DATA)) $(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(TEST_STAMP)
 	CELLTWIN_UCI_DATA=$(abspath $(DATA)) $(BIN)/python bench/tick.py
 
 clean:
