@@ -98,13 +98,17 @@ class _Tally:
 class _Slot:
     """A registered stream: its watcher and its checks, looked up once per observe."""
 
-    __slots__ = ("name", "watcher", "low", "high", "mid", "shape", "last_flags", "tally")
+    __slots__ = ("name", "watcher", "low", "high", "low_list", "high_list", "all_valid", "mid", "shape", "last_flags",
+                 "tally")
 
     def __init__(self, name: str, watcher: Watcher) -> None:
         s = catalogue_stream(name)
         self.name, self.watcher = name, watcher
         low, high = s.bounds
         self.low, self.high = low.reshape(-1), high.reshape(-1)
+        self.low_list, self.high_list = self.low.tolist(), self.high.tolist()
+        self.all_valid = np.zeros(self.low.shape, dtype=bool)
+        self.all_valid.flags.writeable = False  # the "invalid" mask of every valid value, shared
         self.mid = 0.5 * (self.low + self.high)
         self.shape = s.shape
         self.last_flags: np.ndarray | None = None
@@ -185,10 +189,15 @@ class PredictorService:
             raise ServiceError(f"{stream}: a value must be {slot.shape} numbers, got {type(values).__name__}") from None
         if v.shape != slot.shape:
             raise ServiceError(f"{stream}: expected shape {slot.shape}, got {v.shape}")
-        invalid = ~((v >= slot.low) & (v <= slot.high))
-        failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
-        masked = np.where(failed, expected, v)
-        if invalid.any():  # keep the promise: finite and in range, whatever a detector let through
+        # the range check on Python floats (a few values: cheaper than numpy calls); NaN fails it
+        if all(lo <= x <= hi for x, lo, hi in zip(v.ravel().tolist(), slot.low_list, slot.high_list)):
+            failed, expected, score = slot.watcher.observe(t_ns, v, slot.all_valid)
+            masked = np.where(failed, expected, v)
+        else:
+            invalid = ~((v >= slot.low) & (v <= slot.high))
+            failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
+            # keep the promise: finite and in range, whatever a detector let through
+            masked = np.where(failed, expected, v)
             masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
         return Verdict(stream, t_ns, failed, masked, expected, score)
