@@ -448,6 +448,7 @@ def main() -> None:
         pooled["side_faulted_accuracy"] = ok_side / n_side if n_side else None
         pooled["side_faulted_readings"] = n_side
         pooled["localisation_error_mm"] = [r["localisation_error_mm"] for r in runs if "localisation_error_mm" in r]
+        pooled["dead_reckoning_error_mm"] = [r["dead_reckoning_error_mm"] for r in runs if "dead_reckoning_error_mm" in r]
         details[key] = {"pooled": pooled, "runs": runs}
         where = "; ".join(f"{m.name} seeds {list(seeds[: 2 if args.quick else None])}" for m, seeds in plan)
         lines += [f"IR in the loop, {where}, mode mask, learning on, {what}:",
@@ -462,9 +463,13 @@ def main() -> None:
                           f"{_pct(pooled['noise_free_recall'])} of {pooled['noise_free_detectable']}", "(reported)", None))
         if pooled["localisation_error_mm"]:
             worst = max(e["p90"] for e in pooled["localisation_error_mm"])
+            dead = pooled["dead_reckoning_error_mm"]
             lines.append(line("  localisation error against the simulator's pose",
                               f"median {np.median([e['median'] for e in pooled['localisation_error_mm']]):.2f} mm, "
                               f"worst run p90 {worst:.2f} mm", "(reported)", None))
+            lines.append(line("  dead reckoning on the same counts",
+                              f"median {np.median([e['median'] for e in dead]):.2f} mm, "
+                              f"worst run p90 {max(e['p90'] for e in dead):.2f} mm", "(reported)", None))
         for kind, f in sorted(pooled["per_fault"].items()):
             lines.append(line(f"    {kind}", f"{_pct(f['recall'])} of {f['detectable']}", "", None))
     headline = details["ir_loop_localised"]["pooled"]

@@ -210,7 +210,7 @@ class AgvUnit:
         self.localiser = (IRLocaliser(self.ir, spec.robot.axle_width, self.counts, spec.start, spec.localiser)
                           if spec.localise else None)
         """The pose from the encoders and the IR ring against the map (``spec.localise``)."""
-        self._pose_errors: list[float] = []
+        self._pose_errors: list[tuple[float, float]] = []
 
     def plan(self, t_ns: int) -> np.ndarray:
         if self.runner is not None:
@@ -237,8 +237,9 @@ class AgvUnit:
                 self.localiser.advance(value)
         elif stream == IR.name and self.localiser is not None:
             self.localiser.correct(value)
-            true = self.robot.pose()
-            self._pose_errors.append(math.hypot(*(self.localiser.pose[:2] - true[:2])))
+            true = self.robot.pose()[:2]
+            self._pose_errors.append((math.hypot(*(self.localiser.pose[:2] - true)),
+                                      math.hypot(*(self.localiser.odometry.pose[:2] - true))))
 
     def expect(self, stream: str, t_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
         """The IR reading expected from the localised pose and the map, with its deviation; None
@@ -266,12 +267,13 @@ class AgvUnit:
         }
 
     def _localisation(self) -> dict:
-        """The localiser's position error against the simulator's pose, over its IR readings (m)."""
+        """The localiser's position error against the simulator's pose over its IR readings, and
+        that of dead reckoning on the same encoder counts (m)."""
         if not self._pose_errors:
             return {}
-        e = np.array(self._pose_errors)
-        return {"localisation_error_m": {"median": float(np.median(e)), "p90": float(np.quantile(e, 0.9)),
-                                         "max": float(e.max())}}
+        errors = np.array(self._pose_errors)
+        return {key: {"median": float(np.median(e)), "p90": float(np.quantile(e, 0.9)), "max": float(e.max())}
+                for key, e in (("localisation_error_m", errors[:, 0]), ("dead_reckoning_error_m", errors[:, 1]))}
 
     def _path_name(self) -> str:
         if self.runner is not None:

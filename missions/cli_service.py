@@ -201,6 +201,7 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
                 out["side_observed"] = side_accuracy(true, observed, failed)
         if agv is not None and "localisation_error_m" in (summary := agv.summary()):
             out["localisation_error_mm"] = {k: 1e3 * v for k, v in summary["localisation_error_m"].items()}
+            out["dead_reckoning_error_mm"] = {k: 1e3 * v for k, v in summary["dead_reckoning_error_m"].items()}
         if probe is not None and agv.spec.sequence is not None:
             out["rms_m"] = path_rms(np.array(probe.values), model_path(agv))
         verdicts = [e for e in recorder.events if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
@@ -296,8 +297,10 @@ def report_lines(r: dict[str, Any]) -> list[str]:
                        f"{pct(d['faulted_accuracy'])} of {d['faulted_readings']} faulted")
     if "localisation_error_mm" in r:
         e = r["localisation_error_mm"]
+        d = r["dead_reckoning_error_mm"]
         out.append(f"  localisation error (against the simulator's pose): median {e['median']:.2f} mm, p90 "
-                   f"{e['p90']:.2f} mm, max {e['max']:.2f} mm")
+                   f"{e['p90']:.2f} mm, max {e['max']:.2f} mm; dead reckoning median {d['median']:.2f} mm, "
+                   f"max {d['max']:.2f} mm")
     if "rms_m" in r:
         out.append(f"  RMS distance from the model path: {1e3 * r['rms_m']:.3f} mm")
     g = r.get("grasp", {})

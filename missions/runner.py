@@ -163,8 +163,10 @@ class RunSummary:
             )
             loc = agv.get("localisation_error_m")
             if loc:
+                dead = agv["dead_reckoning_error_m"]
                 out.append(f"localised    median {loc['median'] * 1e3:.2f} mm, p90 {loc['p90'] * 1e3:.2f} mm, "
-                           f"max {loc['max'] * 1e3:.2f} mm from the true pose")
+                           f"max {loc['max'] * 1e3:.2f} mm from the true pose (dead reckoning: median "
+                           f"{dead['median'] * 1e3:.2f} mm, max {dead['max'] * 1e3:.2f} mm)")
         if self.faults:
             out.append("faults       " + ", ".join(f"{kind} {n}" for kind, n in sorted(self.faults.items())))
         out.append(f"records      {self.records}")
