@@ -3,11 +3,16 @@ scripts and the tests (pytest puts this folder on its path; a bench script finds
 
 - :func:`press_curve`: the closed gripper pressed into a block, the wrist force every physics step;
 - :func:`drive_sequence`: an increment sequence played through the Khepera's position mode, the
-  true pose at every row start and every control period.
+  true pose at every row start and every control period;
+- :class:`RecordingClient` and :class:`Replay`: the bare-stepping baselines of ``tick.py`` and
+  ``lp1_generation.py``; the calls a twin run sends to pybullet recorded by tick, then made again
+  at their ticks in the same scene built afresh and stepped by hand (the same physics, none of
+  the twin's planning, sensing, faults, hooks or detection).
 """
 
 from __future__ import annotations
 
+from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +26,7 @@ from robots.arm import ArmConfig
 from robots.grasp import press_path
 from robots.khepera import KheperaConfig
 
-__all__ = ["SequenceDrive", "drive_sequence", "press_curve"]
+__all__ = ["BODY_CALLS", "MOTOR_CALLS", "RecordingClient", "Replay", "SequenceDrive", "drive_sequence", "press_curve"]
 
 
 def press_curve(
@@ -106,3 +111,66 @@ def drive_sequence(
         end = unit.robot.pose()
         pulses = unit.encoders.counts() - first
         return SequenceDrive(np.array(checkpoints + [end]), np.array([start_pose] + path.values[:driven] + [end]), pulses, world.tick)
+
+
+MOTOR_CALLS = ("setJointMotorControlArray", "setJointMotorControl2")
+"""The pybullet calls by which the units set their motors."""
+
+BODY_CALLS = (
+    "createCollisionShape", "createMultiBody", "changeDynamics", "resetBasePositionAndOrientation",
+    "resetBaseVelocity", "applyExternalForce", "removeBody",
+)
+"""The pybullet calls by which a staged scenario changes the scene while it runs (a body
+launched, held afloat by a force, removed)."""
+
+
+class RecordingClient:
+    """A pybullet client proxy that records the calls named ``names`` by tick and passes
+    everything through.
+
+    Install it as ``world.client`` before the robots are built, so that they bind it.
+    :attr:`calls` maps a tick to the recorded calls made while the world was at that tick, in
+    order, each ``(name, args, kwargs)``: a call made after physics step n (an ``after_step``
+    hook) is under tick n + 1, before that tick's step, where :class:`Replay` makes it again.
+    """
+
+    def __init__(self, client, world, names: tuple[str, ...] = MOTOR_CALLS) -> None:
+        self._client, self._world, self._names = client, world, frozenset(names)
+        self.calls: dict[int, list[tuple[str, tuple, dict]]] = defaultdict(list)
+
+    def __getattr__(self, name):
+        attr = getattr(self._client, name)
+        if name not in self._names:
+            return attr
+
+        def record(*args, **kwargs):
+            self.calls[self._world.tick].append((name, args, kwargs))
+            return attr(*args, **kwargs)
+
+        return record
+
+
+class Replay:
+    """Recorded calls (:attr:`RecordingClient.calls`) bound to ``world``'s client, made again
+    at their ticks while :meth:`run` steps the world by hand (``World.step``).
+
+    The world must be the recorded run's scene built afresh the same way (bodies created in the
+    same order), so that the recorded body ids name the same bodies.
+    """
+
+    def __init__(self, world: World, calls: dict[int, list[tuple[str, tuple, dict]]]) -> None:
+        self._world = world
+        bound = {name: getattr(world.client, name) for batch in calls.values() for name, _, _ in batch}
+        self._script = {tick: [(bound[name], args, kwargs) for name, args, kwargs in batch]
+                        for tick, batch in calls.items()}
+
+    def run(self, ticks: int) -> None:
+        """Step the world ``ticks`` times from tick 0, making each tick's calls before its step,
+        then the calls recorded after the last step."""
+        script, step = self._script, self._world.step
+        for tick in range(ticks):
+            for call, args, kwargs in script.get(tick, ()):
+                call(*args, **kwargs)
+            step()
+        for call, args, kwargs in script.get(ticks, ()):
+            call(*args, **kwargs)

@@ -1,31 +1,37 @@
 """LP1 generation in the twin: instances per second at 1 and 2 workers, the parallel efficiency,
-and the per-worker rate against bare pybullet stepping of the same episodes; optionally, the
-"twin data for training" figure on the real LP1.
+and the per-worker rate against bare pybullet stepping of the same episodes.
 
-Protocol (one invocation):
+Protocol (one invocation; at the real file's size, 88 instances, seed 0 by default):
 
 1. **1 worker**: the N instances (seed S, the real file's class mix) one after the other in this
-   process (:func:`missions.datasets_lp1.run_instance`), each followed by its bare run (step 3),
-   so that both see the same load on a shared machine; the sum of the instances' wall times.
-2. **2 workers**: the same N instances over 2 spawned worker processes (``run_tasks``), wall time
-   including the pool's start-up; the two runs must give the same windows (checked).
-   Efficiency = rate(2) / (2 rate(1)). Also the steady-state rate of the 2-worker run, from its
-   first finished chunk to its last (the pool's start-up, about a second and a half of spawning
-   and importing, left out).
-3. **bare** (interleaved with step 1): for every instance, the same world, arm, start pose and
-   staged bodies built afresh and stepped by hand (``World.step``) as many physics steps as its episode took, with no twin:
-   no planning, commands, sensing, hooks or detection. Per-worker ratio = rate(1) / bare rate.
-   The arm holds still in the bare run, so it meets no contact: the baseline is, if anything,
-   cheaper than the episodes' physics, and the ratio a lower bound.
+   process (:func:`missions.datasets_lp1.run_instance`, draws that miss their staged outcome
+   drawn again as the generator does), each followed by its recording and bare runs (step 3), so
+   that the twin and the bare runs see the same load on a shared machine; the sum of the
+   instances' wall times.
+2. **2 workers**: the same N instances over 2 worker processes (``run_tasks``, forked where the
+   platform can), wall time including the pool's start-up; the two runs must give the same
+   windows (checked). Efficiency = rate(2) / (2 rate(1)). Also the steady-state rate of the
+   2-worker run, from its first finished chunk to its last (the pool's start-up left out).
+3. **bare** (interleaved with step 1): every episode the instance ran (the kept draw and any
+   redrawn one) is run once more untimed with an ``experiments.RecordingClient`` on its world's
+   client, recording by physics tick every motor call the arm's unit sends to pybullet and every
+   body call the staged scenario makes while it runs (the collision's box launched and held
+   afloat, the brittle plate removed); its window must equal the generator's (checked). Then
+   the same world, arm, start pose and staged bodies are built afresh and stepped by hand
+   (``World.step``) as many physics steps as the episode took, making only the recorded calls
+   at their ticks (``experiments.Replay``): the episode's physics, contacts included, with none
+   of the twin's planning, sensing, faults, hooks or detection. Timed: the build, the stepping
+   and closing the world, as in the twin's time. Per-worker ratio = rate(1) / bare rate, both
+   in instances per second. The bare run's final state (``World.state_hash``: every body's pose
+   and velocity, every joint's position and velocity) is compared with the recorded episode's:
+   at seed 0 they are bit-identical in every episode, so the baseline stepped the same physics.
 
-With ``--training-repeats R`` it also scores, on the real LP1 under ``RepeatedStratifiedKFold(
-n_splits=5, n_repeats=R, random_state=0)`` (the protocol of ``bench/predictor_accuracy.py``),
-the window model ``--model`` trained on the real training folds alone, and on the real training
-folds plus ``--twin-instances`` twin instances (generated here, seed S + 1); both are tested on the
-same real test folds. R defaults to 0 (skipped): it is slow.
+The figures depend on what else the machine runs (the 2-worker run most, as it needs both cores
+of a 2-core machine); the load average is printed at the start and at the end. Each headline
+figure is printed on a line of its own (``per-worker ratio: 0.90``); ``--json FILE`` writes them
+all, with the bare runs' checks.
 
     python bench/lp1_generation.py [--instances 88] [--seed 0] [--json FILE]
-                                   [--training-repeats 3 --twin-instances 176 --model rocket_extra_trees]
 """
 
 from __future__ import annotations
@@ -45,18 +51,70 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from cell.campaign import LP1_ARM, opening_for, place_for_approach  # noqa: E402
+from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach  # noqa: E402
+from cell.twin import Twin  # noqa: E402
+from cell.units import ArmUnit  # noqa: E402
 from common.streams import WRENCH  # noqa: E402
+from experiments import BODY_CALLS, MOTOR_CALLS, RecordingClient, Replay  # noqa: E402
 from faults.grasp import Scene, scenario  # noqa: E402
 from missions import datasets_lp1 as lp1  # noqa: E402
-from predictor.datasets import resolve_data_path  # noqa: E402
 from robots.arm import Arm  # noqa: E402
+from robots.grasp import DetectorConfig  # noqa: E402
+
+RECORDED = MOTOR_CALLS + BODY_CALLS
+"""The calls the bare run makes again: the arm's motor commands and the staged scenario's body changes."""
 
 
-def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: int) -> None:
-    """The instance's scene built as the generator builds it, stepped ``ticks`` times by hand."""
+def _final_state(world, arm_body: int, part: int) -> np.ndarray:
+    """The position of every joint of the arm (rad; m for the fingers), then the part's position
+    (m) and orientation quaternion: (joints + 7,)."""
+    c = world.client
+    q = [s[0] for s in c.getJointStates(arm_body, range(c.getNumJoints(arm_body)))]
+    pos, orn = c.getBasePositionAndOrientation(part)
+    return np.array([*q, *pos, *orn])
+
+
+def recorded_episode(name: str, params: dict[str, float], world_seed: int) -> dict:
+    """:func:`missions.datasets_lp1.run_episode`'s episode, built and run the same way, with a
+    :class:`experiments.RecordingClient` on the world's client from before the arm is built; the
+    calls of the build are dropped (the bare run builds the scene itself), those of the run kept.
+    It must stay the generator's episode: :func:`throughput` checks its window and ticks against
+    the generator's for every instance.
+
+    Returns ``window`` ((15, 6) counts or None), ``ticks``, ``calls`` (tick -> recorded calls),
+    ``hash`` (``World.state_hash`` at the end) and ``state`` (:func:`_final_state`).
+    """
     staged = scenario(name)(params)
     with lp1.episode_world(world_seed) as world:
+        recorder = world.client = RecordingClient(world.client, world, RECORDED)
+        part, size, top = lp1.part_top(world)
+        opening = opening_for(size)
+        speed = params["speed"]
+        holder = {}
+
+        def skill(arm):
+            place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
+            holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
+            return holder["skill"]
+
+        unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
+        staged.build(Scene(recorder, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
+        recorder.calls.clear()
+        twin = Twin(world, (unit,), hooks=(staged,))
+        ticks = twin.run(round(lp1.MAX_EPISODE_S / world.dt_s))
+        return {"window": holder["skill"].window(), "ticks": ticks, "calls": dict(recorder.calls),
+                "hash": world.state_hash(), "state": _final_state(world, unit.arm.body, part)}
+
+
+def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: int, calls: dict) -> dict:
+    """The episode's scene built as the generator builds it, stepped ``ticks`` times by hand,
+    making the recorded ``calls`` at their ticks. Returns ``seconds`` (build, stepping and
+    closing the world; the state read at the end left out), ``hash`` and ``state`` as
+    :func:`recorded_episode`."""
+    start = time.perf_counter()
+    staged = scenario(name)(params)
+    world = lp1.episode_world(world_seed)
+    try:
         client = world.client
         part, size, top = lp1.part_top(world)
         opening = opening_for(size)
@@ -64,36 +122,50 @@ def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: in
         arm.wrist_sensor(world.generator(WRENCH.name))
         place_for_approach(arm, staged, top, opening, params["speed"], params["lead_s"])
         staged.build(Scene(client, arm, part, top, size, opening, params["speed"], arm.config.max_accel, world.dt_s))
-        for _ in range(ticks):
-            world.step()
+        Replay(world, calls).run(ticks)
+        stepped = time.perf_counter()
+        out = {"hash": world.state_hash(), "state": _final_state(world, arm.body, part)}
+    finally:
+        read = time.perf_counter()
+        world.close()
+    out["seconds"] = stepped - start + time.perf_counter() - read
+    return out
 
 
-def _world_seeds(tasks) -> list[int]:
-    """The world seed each instance's kept draw used (replaying its generator's draws)."""
+def instance_draws(task: lp1.Task, attempts: int) -> list[tuple[dict[str, float], int]]:
+    """(parameters, world seed) of the instance's first ``attempts`` draws (replaying its generator)."""
+    rng = np.random.default_rng(lp1.instance_seed(task.seed, task.index))
+    kind = scenario(task.scenario)
     out = []
-    for task, params in tasks:
-        rng = np.random.default_rng(lp1.instance_seed(task.seed, task.index))
-        kind = scenario(task.scenario)
-        for _ in range(int(params["attempt"]) + 1):
-            kind.draw(rng)
-            seed = int(rng.integers(2**31))
-        out.append(seed)
+    for _ in range(attempts):
+        params = kind.draw(rng)
+        out.append((params, int(rng.integers(2**31))))
     return out
 
 
 def throughput(instances: int, seed: int) -> dict:
+    load_start = os.getloadavg()
     tasks = lp1.plan_tasks(instances, seed)
-    one, twin_s, bare_s = [], 0.0, 0.0
-    for task in tasks:  # interleaved, so that both see the same load on a shared machine
+    one, twin_s, bare_s, bare_kept_s = [], 0.0, 0.0, 0.0
+    episodes, same_hash, max_diff, bare_ticks = 0, 0, 0.0, 0
+    for task in tasks:  # interleaved, so that the twin and the bare runs see the same load on a shared machine
         t = time.perf_counter()
         result = lp1.run_instance(task)
         twin_s += time.perf_counter() - t
         one.append(result)
-        world_seed = _world_seeds([(task, result.params)])[0]
-        params = {k: v for k, v in result.params.items() if k != "attempt"}
-        t = time.perf_counter()
-        bare_episode(task.scenario, params, world_seed, result.ticks)
-        bare_s += time.perf_counter() - t
+        draws = instance_draws(task, int(result.params["attempt"]) + 1)
+        for attempt, (params, world_seed) in enumerate(draws):
+            rec = recorded_episode(task.scenario, params, world_seed)
+            kept = attempt == len(draws) - 1
+            if kept and (rec["ticks"] != result.ticks or not np.array_equal(rec["window"], result.window)):
+                raise RuntimeError(f"instance {task.index}: the recorded episode differs from the generator's")
+            bare = bare_episode(task.scenario, params, world_seed, rec["ticks"], rec["calls"])
+            bare_s += bare["seconds"]
+            bare_kept_s += bare["seconds"] if kept else 0.0
+            episodes += 1
+            bare_ticks += rec["ticks"]
+            same_hash += bare["hash"] == rec["hash"]
+            max_diff = max(max_diff, float(np.abs(bare["state"] - rec["state"]).max()))
     t1 = time.perf_counter()
     marks: list[tuple[float, int]] = []
     two = lp1.generate(instances, seed, workers=2, progress=lambda n: marks.append((time.perf_counter(), n)))
@@ -101,7 +173,7 @@ def throughput(instances: int, seed: int) -> dict:
     # steady state: from the first finished chunk to the last (the pool's start-up left out)
     steady = (instances - marks[0][1]) / (marks[-1][0] - marks[0][0]) if len(marks) > 1 else float("nan")
     same = all(np.array_equal(a.window, b.window) for a, b in zip(one, two))
-    rate1, rate2, bare = instances / twin_s, instances / (t2 - t1), instances / bare_s
+    rate1, rate2, bare, bare_kept = instances / twin_s, instances / (t2 - t1), instances / bare_s, instances / bare_kept_s
     attempts = sum(int(r.params["attempt"]) for r in one)
     return {
         "instances": instances, "seed": seed,
@@ -109,55 +181,20 @@ def throughput(instances: int, seed: int) -> dict:
         "rate_1_worker": rate1, "rate_2_workers": rate2, "efficiency": rate2 / (2 * rate1),
         "rate_2_workers_steady": steady, "efficiency_steady": steady / (2 * rate1),
         "bare_rate": bare, "per_worker_ratio_to_bare": rate1 / bare,
+        "bare_rate_kept_draws_only": bare_kept, "per_worker_ratio_kept_draws_only": rate1 / bare_kept,
+        "bare_episodes": episodes, "bare_ticks": bare_ticks, "bare_same_state_hash": same_hash,
+        "bare_max_state_difference": max_diff,
         "ticks": int(sum(r.ticks for r in one)), "redrawn_attempts": attempts, "same_windows": same,
-        "cpus": os.cpu_count(), "load_average": os.getloadavg(), "python": platform.python_version(),
+        "cpus": os.cpu_count(), "load_average_start": load_start, "load_average": os.getloadavg(),
+        "python": platform.python_version(),
     }
-
-
-def training(model: str, repeats: int, twin_instances: int, seed: int, data: Path | None) -> dict:
-    """Real folds alone vs real folds + twin data, same real test folds."""
-    import torch
-    from sklearn.model_selection import RepeatedStratifiedKFold
-
-    from predictor.datasets import read_lp
-    from predictor.window import build_named
-
-    torch.set_num_threads(1)
-    real = read_lp(resolve_data_path(data))
-    twin = lp1.generate(twin_instances, seed + 1, workers=2)
-    classes = real.classes
-    index = {c: i for i, c in enumerate(classes)}
-    tw_x = np.stack([r.window for r in twin])
-    tw_y = np.array([index[r.label] for r in twin])
-    x, y = real.windows, real.y
-
-    def make(fold):
-        return build_named(model, seed=fold)
-
-    correct = {"real": np.zeros(repeats, int), "real+twin": np.zeros(repeats, int)}
-    splitter = RepeatedStratifiedKFold(n_splits=5, n_repeats=repeats, random_state=0)
-    for fold, (train, test) in enumerate(splitter.split(x, y)):
-        r = fold // 5
-        alone = make(fold).fit(x[train], y[train], classes)
-        correct["real"][r] += int(np.sum(alone.predict(x[test]) == y[test]))
-        both = make(fold).fit(np.concatenate([x[train], tw_x]), np.concatenate([y[train], tw_y]), classes)
-        correct["real+twin"][r] += int(np.sum(both.predict(x[test]) == y[test]))
-        print(f"fold {fold + 1}/{5 * repeats}: real {correct['real'][r]} real+twin {correct['real+twin'][r]}", flush=True)
-    acc = {k: 100 * v / len(y) for k, v in correct.items()}
-    return {"model": model, "repeats": repeats, "twin_instances": twin_instances,
-            **{f"{k}_mean": float(v.mean()) for k, v in acc.items()},
-            **{f"{k}_std": float(v.std(ddof=1)) if repeats > 1 else 0.0 for k, v in acc.items()}}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--instances", type=int, default=88)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", type=Path, default=None)
-    parser.add_argument("--training-repeats", type=int, default=0)
-    parser.add_argument("--twin-instances", type=int, default=176)
-    parser.add_argument("--model", default="rocket_extra_trees")
-    parser.add_argument("--data", type=Path, default=None, help="real lp1.data (default: $CELLTWIN_UCI_DATA)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     out = {"throughput": throughput(args.instances, args.seed)}
     t = out["throughput"]
@@ -166,17 +203,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  1 worker : {t['rate_1_worker']:.2f} instances/s ({t['seconds_1_worker']:.1f} s)")
     print(f"  2 workers: {t['rate_2_workers']:.2f} instances/s ({t['seconds_2_workers']:.1f} s, pool start-up included); "
           f"same windows: {t['same_windows']}")
-    print(f"  parallel efficiency: {t['efficiency']:.2f}")
     print(f"  2 workers, steady state (first finished chunk to last, start-up left out): "
           f"{t['rate_2_workers_steady']:.2f} instances/s, efficiency {t['efficiency_steady']:.2f}")
-    print(f"  bare stepping of the same episodes: {t['bare_rate']:.2f} episodes/s; per-worker ratio to bare "
-          f"{t['per_worker_ratio_to_bare']:.2f}")
-    print(f"  load average {t['load_average'][0]:.2f} on {t['cpus']} CPUs")
-    if args.training_repeats > 0:
-        out["training"] = tr = training(args.model, args.training_repeats, args.twin_instances, args.seed, args.data)
-        print(f"real LP1, 5-fold CV x {tr['repeats']}, {tr['model']}: real folds alone {tr['real_mean']:.2f} ± "
-              f"{tr['real_std']:.2f}%, real folds + {tr['twin_instances']} twin instances "
-              f"{tr['real+twin_mean']:.2f} ± {tr['real+twin_std']:.2f}%")
+    print(f"  bare pybullet stepping of the same {t['bare_episodes']} episodes ({t['bare_ticks']} steps, the redone "
+          f"draws included): {t['bare_rate']:.2f} instances/s ({t['seconds_bare']:.1f} s); kept draws only "
+          f"{t['bare_rate_kept_draws_only']:.2f} instances/s (ratio {t['per_worker_ratio_kept_draws_only']:.2f})")
+    print(f"  bare final state equal to the episode's: {t['bare_same_state_hash']} of {t['bare_episodes']} "
+          f"(state hash); largest difference of the arm's joints and the part's pose {t['bare_max_state_difference']:.1e}")
+    print(f"rate 1 worker: {t['rate_1_worker']:.2f}   (instances/s)")
+    print(f"rate 2 workers: {t['rate_2_workers']:.2f}   (instances/s, pool start-up included, target >= 10)")
+    print(f"parallel efficiency: {t['efficiency']:.2f}   (target >= 0.85)")
+    print(f"per-worker ratio: {t['per_worker_ratio_to_bare']:.2f}   (1 worker / bare stepping of the same episodes, "
+          f"target >= 0.75)")
+    print(f"load average: {t['load_average_start'][0]:.2f} at the start, {t['load_average'][0]:.2f} at the end "
+          f"({t['cpus']} CPUs)")
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0

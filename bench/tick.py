@@ -3,10 +3,10 @@
 Protocol (one process, one core):
 
 1. **twin**: build the mission's twin and run it for N ticks; every motor command the units
-   send to pybullet is recorded with its tick.
+   send to pybullet is recorded with its tick (``experiments.RecordingClient``).
 2. **bare, same motion**: build the same scene afresh and step it N times, replaying only the
-   recorded motor calls at their ticks: the same physics, with none of the twin's planning,
-   sensing, masking or logging. Its final state hash must equal the twin's (printed), which
+   recorded motor calls at their ticks (``experiments.Replay``): the same physics, with none
+   of the twin's planning, sensing, masking or logging. Its final state hash must equal the twin's (printed), which
    proves the baseline simulated the same thing.
 3. **bare, idle**: the same scene stepped N times with no command at all (the robots hold their
    start posture), for reference.
@@ -29,34 +29,13 @@ import json
 import os
 import statistics
 import time
-from collections import defaultdict
 from pathlib import Path
 
 from cell.world import World
+from experiments import RecordingClient, Replay
 from logs.sink import DigestSink
 from missions.files import bundled
 from missions.runner import build_twin, load_mission
-
-MOTOR_CALLS = ("setJointMotorControlArray", "setJointMotorControl2")
-
-
-class RecordingClient:
-    """A pybullet client proxy that records motor calls by tick and passes everything through."""
-
-    def __init__(self, client, world) -> None:
-        self._client, self._world = client, world
-        self.calls: dict[int, list[tuple[str, tuple, dict]]] = defaultdict(list)
-
-    def __getattr__(self, name):
-        attr = getattr(self._client, name)
-        if name not in MOTOR_CALLS:
-            return attr
-
-        def record(*args, **kwargs):
-            self.calls[self._world.tick].append((name, args, kwargs))
-            return attr(*args, **kwargs)
-
-        return record
 
 
 def twin_run(mission, ticks: int, sink=None) -> tuple[float, dict, str, float]:
@@ -77,13 +56,9 @@ def bare_run(mission, ticks: int, calls: dict | None) -> tuple[float, str]:
     """(seconds, final state hash) of ``ticks`` bare steps, replaying ``calls`` if given."""
     twin = build_twin(mission)
     world = twin.world
-    client, step = world.client, world.step
-    replay = {tick: [(getattr(client, name), a, k) for name, a, k in batch] for tick, batch in (calls or {}).items()}
+    replay = Replay(world, calls or {})
     start = time.perf_counter()
-    for tick in range(ticks):
-        for fn, args, kwargs in replay.get(tick, ()):
-            fn(*args, **kwargs)
-        step()
+    replay.run(ticks)
     seconds = time.perf_counter() - start
     digest = world.state_hash()
     world.close()
