@@ -173,6 +173,52 @@ def timed_observe(service: PredictorService) -> dict[str, list[int]]:
     return times
 
 
+def filterpy_step_us(n: int = 3000) -> float:
+    """Median time of one filterpy ``KalmanFilter`` predict + update (constant velocity, one
+    element): the cost the issue quotes for the hot path, measured in this process."""
+    from predictor.service.kalman import filterpy_twin
+
+    kf = filterpy_twin(IR.period_ms * 1e-3, 4e6, 25.0)
+    z = np.array([[60.0]])
+    clock = time.perf_counter_ns
+    times = []
+    for _ in range(n):
+        t0 = clock()
+        kf.predict()
+        kf.update(z)
+        times.append(clock() - t0)
+    return float(np.median(times)) / 1e3
+
+
+def isolated_observe_us(model: Path, n: int = 3000) -> dict[str, list[float]]:
+    """Observe times of the headline configuration's calls made back to back: a wheel command
+    with its desired one shared, encoder counts, an IR reading with its expected reading (p50,
+    p99 in us); the service warm-started from ``model``."""
+    service = load_service(model)
+    rng = np.random.default_rng(0)
+    desired = np.array([10.0, 12.0])
+    expected = np.full(IR.size, 60.0)
+    spread = np.full(IR.size, 0.5)
+    clock = time.perf_counter_ns
+    out = {}
+    calls = (
+        (WHEEL_CMD.name, lambda k: service.plan(WHEEL_CMD.name, k, desired), lambda k: desired.copy()),
+        ("agv/encoders", lambda k: None, lambda k: np.array([5.0 * k, 5.0 * k])),
+        (IR.name, lambda k: service.expect(IR.name, k, expected, spread),
+         lambda k: np.round(expected + 4.2 * rng.standard_normal(IR.size))),
+    )
+    for stream, before, value in calls:
+        times = []
+        for k in range(n):
+            before(k)
+            v = value(k)
+            t0 = clock()
+            service.observe(stream, k, v)
+            times.append(clock() - t0)
+        out[stream] = [float(np.percentile(times, q)) / 1e3 for q in (50, 99)]
+    return out
+
+
 def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | None]:
     period = round(WRENCH.period_ms * 1e6)
     out = []
@@ -597,10 +643,21 @@ def main() -> None:
     details["observe_us"] = per_stream
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     details["observe_load_average"] = load
+    baseline = filterpy_step_us()
+    isolated = isolated_observe_us(model)
+    details["observe_isolated_us"] = isolated
+    details["filterpy_predict_update_us"] = baseline
+    out["observe_p50_ratio_to_filterpy"] = p50 / baseline
     lines += [f"Per observe (every call of the localised IR runs and the masked wheel runs above; load average "
               f"{load:.1f} on {os.cpu_count()} cores):",
               line("  p50", f"{p50:.1f} us", "<= 20 us", p50 <= 20), line("  p99", f"{p99:.1f} us", "<= 100 us", p99 <= 100)]
     for s, (a, b) in per_stream.items():
+        lines.append(line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None))
+    lines.append(line("  baseline: one filterpy predict + update (1 element), same process", f"{baseline:.1f} us",
+                      "(reported)", None))
+    lines.append(line("  observe p50 / filterpy predict + update", f"{p50 / baseline:.2f}", "(reported)", None))
+    lines.append("  the same calls back to back, outside the twin's loop (warm caches), p50 / p99:")
+    for s, (a, b) in isolated.items():
         lines.append(line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None))
 
     per_fault = {f"ir/{k}": v for k, v in details["ir_loop_localised"]["pooled"]["per_fault"].items()}
