@@ -334,3 +334,25 @@ def test_an_expectation_of_the_wrong_shape_or_not_finite_is_refused_by_name():
     with pytest.raises(ServiceError, match="finite"):
         service.expect(IR.name, 0, np.full(8, np.nan))
     service.expect(IR.name, 0, np.zeros(8), np.ones(8))  # one std per value is fine
+
+
+def test_the_ir_fast_path_on_python_floats_decides_and_remembers_as_the_numpy_path():
+    rng = np.random.default_rng(13)
+    true, observed, failed = synthetic_ir(600, rng)
+    fast = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+    slow = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+    slow._map_decides = lambda z, e, std: None  # always the numpy path
+    none = np.zeros(8, dtype=bool)
+    expected = np.clip(true + rng.normal(0, 1, true.shape), 0, 1023)
+    # a sensor stuck while the expected reading moves away from it, through every test's range
+    observed[300:340, 1] = observed[299, 1]
+    expected[300:340, 1] = observed[299, 1] + np.linspace(0, 40, 40)
+    for k, (z, e) in enumerate(zip(observed, expected)):
+        for w in (fast, slow):
+            w.expect(k * IR_NS, e, 0.5)
+        a, b = fast.observe(k * IR_NS, z, none), slow.observe(k * IR_NS, z, none)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]), k
+        for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
+            assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), (k, name)
+    assert fast.last_x is None and slow.last_x is not None  # the fast path computed no features
+    assert 0 < np.array(failed).sum()
