@@ -28,7 +28,7 @@ import numpy as np
 from cell.world import World
 from common.errors import UserError
 from common.events import Event
-from common.streams import GRASP_EVENTS, MISSION_EVENTS, stream as catalogue_stream
+from common.streams import EXPECTED_STAGES, GRASP_EVENTS, MISSION_EVENTS, STAGES, stream as catalogue_stream
 from logs.sink import NullSink, RunInfo, Sink
 from predictor.maskers import PassThrough
 
@@ -170,14 +170,16 @@ class Unit(Protocol):
 
 
 class _Stages:
-    """The four topics of one stream, spelled once."""
+    """The topics of one stream, spelled once: its four stages, and the two of an expected
+    reading when the stream has them (None otherwise)."""
 
-    __slots__ = ("stream", "true", "observed", "masked", "flags")
+    __slots__ = ("stream", "true", "observed", "masked", "flags", "expected", "expected_std")
 
     def __init__(self, name: str) -> None:
         s = catalogue_stream(name)
         self.stream = name
-        self.true, self.observed, self.masked, self.flags = (s.topic(stage) for stage in s.stages)
+        self.true, self.observed, self.masked, self.flags = (s.topic(stage) for stage in STAGES)
+        self.expected, self.expected_std = (s.topic(stage) if stage in s.stages else None for stage in EXPECTED_STAGES)
 
 
 @dataclass
@@ -242,7 +244,7 @@ class Twin:
         for steps, unit, sensor, stages in self._due:
             if tick % steps == 0:
                 if self.share_expected:
-                    self._share_expected(unit, stages.stream, t_ns)
+                    self._share_expected(unit, stages, t_ns)
                 value = self._through(stages, t_ns, sensor.sample(t_ns))
                 try:
                     unit.observe(stages.stream, t_ns, value)
@@ -255,11 +257,18 @@ class Twin:
         for event in self.masker.take_events():
             self.sink.event(event)
 
-    def _share_expected(self, unit: Unit, stream: str, t_ns: int) -> None:
+    def _share_expected(self, unit: Unit, stages: _Stages, t_ns: int) -> None:
+        """The unit's expected reading, to the masker and (on the stream's expected stages) to the
+        sink, so a replay of the log can show the masker the same."""
         expect = self._expects[id(unit)]
-        expected = expect(stream, t_ns) if expect is not None else None
-        if expected is not None:
-            self.masker.expect(stream, t_ns, *expected)
+        expected = expect(stages.stream, t_ns) if expect is not None else None
+        if expected is None:
+            return
+        value, std = expected
+        self.masker.expect(stages.stream, t_ns, value, std)
+        if stages.expected is not None:
+            self.sink.write(stages.expected, t_ns, np.asarray(value, dtype=float))
+            self.sink.write(stages.expected_std, t_ns, np.broadcast_to(np.asarray(std, dtype=float), np.shape(value)))
 
     def _through(self, stages: _Stages, t_ns: int, value: np.ndarray) -> np.ndarray:
         """One value through the seam: true -> faults -> observed -> mask -> masked + flags."""

@@ -28,6 +28,7 @@ __all__ = [
     "JOINT_CMD",
     "MISSION_EVENTS",
     "PREDICTOR_EVENTS",
+    "EXPECTED_STAGES",
     "STAGES",
     "Stream",
     "StreamError",
@@ -40,6 +41,12 @@ STAGES = ("true", "observed", "masked", "flags")
 """The stages of a stream in a tick. For a sensor: the healthy device value, what the cell sees
 after the fault layer, after the predictor's masking, and the predictor's per-value flags. For
 a command: the planner's desired command, after the fault layer, after masking, and the flags."""
+
+
+EXPECTED_STAGES = ("expected", "expected_std")
+"""Two more stages of a sensor whose unit predicts its readings (the IR ring of a localised AGV):
+the reading expected before the sensor is read, as shown to the masker, and its standard
+deviation; written only when a unit shares an expectation."""
 
 
 class StreamError(ValueError):
@@ -156,6 +163,7 @@ IR = Stream(
     high=(1023.0,) * 8,
     channels=tuple(f"ir{i}" for i in range(8)),
     description="Khepera II infrared proximity ring",
+    stages=STAGES + EXPECTED_STAGES,
 )
 ENCODERS = Stream(
     name="agv/encoders",

@@ -1,12 +1,13 @@
 """Replaying a log through a masker: where a predictor's verdicts differ from the recorded ones.
 
 :func:`replay` reads every catalogue stream's ``/observed`` values from a log and hands them to
-a masker (any object with the Twin's ``mask``, ``plan`` and ``take_events``; see
+a masker (any object with the Twin's ``mask``, ``plan``, ``expect`` and ``take_events``; see
 ``cell.twin.Masker``) in the order the Twin did: by log time, and at one time the sensor
 readings (taken after the physics step that ends there) before the commands (sent before the
 next one). With ``share_desired`` (the Twin's ``predictor.share_desired``), each command's
 ``/true`` value, the planner's desired command, goes to ``plan`` just before its observed value
-goes to ``mask``. The replayed flags are compared element by element with the recorded
+goes to ``mask``; a sensor reading whose expected value the run recorded (``/expected`` and
+``/expected_std``, a localised AGV's IR ring) has it handed to ``expect`` first. The replayed flags are compared element by element with the recorded
 ``/flags``, and the events the masker gives with those on :data:`common.streams.PREDICTOR_EVENTS`.
 
 The replay gives the masker no learning feedback (``feedback``): a run that had
@@ -39,6 +40,8 @@ class ReplayMasker(Protocol):
     def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None: ...
+
+    def expect(self, stream: str, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None: ...
 
     def take_events(self) -> Sequence[Event]: ...
 
@@ -223,7 +226,12 @@ def replay(log: LogFile, masker: ReplayMasker, share_desired: bool = True) -> Re
                 desired = dict(zip(*_stage(log, s, "true")))
             else:
                 result.notes.append(f"{s.topic('true')} is not in the log: {s.name}'s desired commands are not planned")
-        data[s.name] = (observed, flags, desired)
+        expected: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        if s.kind == "sensor" and "expected" in s.stages and s.topic("expected") in topics:
+            t_e, values = _stage(log, s, "expected")
+            spread = dict(zip(*_stage(log, s, "expected_std"))) if s.topic("expected_std") in topics else {}
+            expected = {t: (v, spread.get(t, np.zeros_like(v))) for t, v in zip(t_e, values)}
+        data[s.name] = (observed, flags, desired, expected)
         if flags:
             result.streams[s.name] = StreamTally(s.name, size=s.size)
         order = 1 if s.kind == "command" else 0
@@ -233,13 +241,16 @@ def replay(log: LogFile, masker: ReplayMasker, share_desired: bool = True) -> Re
     queue.sort(key=lambda q: q[:3])
     replayed_events: list[Event] = []
     for t_ns, _, _, s, i in queue:
-        observed, flags, desired = data[s.name]
+        observed, flags, desired, expected = data[s.name]
         tally = result.streams.get(s.name)
         want = desired.get(t_ns)
         if want is not None:
             masker.plan(s.name, t_ns, np.array(want, dtype=float).reshape(s.shape))
             if tally is not None:
                 tally.planned += 1
+        seen = expected.get(t_ns)
+        if seen is not None:
+            masker.expect(s.name, t_ns, np.array(seen[0], dtype=float).reshape(s.shape), np.array(seen[1], dtype=float))
         _, got = masker.mask(s.name, t_ns, np.array(observed[i], dtype=float).reshape(s.shape))
         replayed_events += masker.take_events()
         recorded = flags.get(t_ns)

@@ -21,7 +21,10 @@ def test_check_shape_and_unknown_names_are_stream_errors():
         stream("agv/nose")
     with pytest.raises(StreamError, match="no stage 'raw'"):
         IR.topic("raw")
-    assert [IR.topic(s) for s in IR.stages] == ["agv/ir/true", "agv/ir/observed", "agv/ir/masked", "agv/ir/flags"]
+    assert [IR.topic(s) for s in IR.stages] == ["agv/ir/true", "agv/ir/observed", "agv/ir/masked", "agv/ir/flags",
+                                                "agv/ir/expected", "agv/ir/expected_std"]
+    with pytest.raises(StreamError, match="no stage 'expected'"):
+        WHEEL_CMD.topic("expected")  # only a sensor a unit can predict has them
 
 
 def test_every_stream_has_one_range_and_one_name_per_element():

@@ -15,7 +15,7 @@ from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 
 from common.events import Event
-from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS
+from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS, STAGES
 from logs.mcap_sink import McapSink
 from logs.reader import open_log
 from logs.sink import SINKS, RunInfo
@@ -113,8 +113,9 @@ def test_stream_channels_carry_the_catalogue(small_run):
     ir = by_topic[IR.topic("observed")].metadata
     assert ir["unit"] == IR.unit and json.loads(ir["channels"]) == list(IR.channels)
     assert json.loads(ir["shape"]) == [8] and ir["stage"] == "observed" and ir["stream"] == IR.name
-    expected = {s.topic(stage) for s in CATALOGUE.values() for stage in s.stages}
-    assert expected <= set(by_topic)
+    # every stage of every stream (the expected readings' only when a unit shares them: not here)
+    expected = {s.topic(stage) for s in CATALOGUE.values() for stage in STAGES}
+    assert expected <= set(by_topic) and IR.topic("expected") not in by_topic
 
 
 def test_metadata_attachment_and_digest(small_run):

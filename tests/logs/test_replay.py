@@ -82,6 +82,9 @@ class _Calls(PassThrough):
     def plan(self, stream, t_ns, desired):
         self.calls.append(("plan", stream, t_ns))
 
+    def expect(self, stream, t_ns, expected, std):
+        self.calls.append(("expect", stream, t_ns))
+
 
 def test_values_come_in_the_twins_order_with_each_desired_command_just_before_its_value(service_log):
     masker = _Calls()
@@ -91,6 +94,9 @@ def test_values_come_in_the_twins_order_with_each_desired_command_just_before_it
     plans = [i for i, c in enumerate(calls) if c[0] == "plan"]
     assert plans and all(calls[i + 1] == ("mask", *calls[i][1:]) for i in plans)
     assert {calls[i][1] for i in plans} == {WHEEL_CMD.name}
+    # the localised AGV's expected IR readings were recorded: each goes to the masker just before its reading
+    expects = [i for i, c in enumerate(calls) if c[0] == "expect"]
+    assert expects and all(calls[i + 1] == ("mask", IR.name, calls[i][2]) for i in expects)
     at = {}
     for what, stream, t in calls:
         at.setdefault(t, []).append(stream)
@@ -157,6 +163,9 @@ class _Verdicts:
         return value, np.zeros(value.shape, dtype=bool)
 
     def plan(self, stream, t_ns, desired):
+        pass
+
+    def expect(self, stream, t_ns, expected, std):
         pass
 
     def take_events(self):
