@@ -10,6 +10,9 @@ max_duration_s: 30
 agv:
   start: [-0.3, -1.2, 0.0]
   sequence: m_shaped
+  # localised like the other service missions: the service judges the IR ring against the
+  # reading expected from the AGV's pose (the wheel figures do not depend on it)
+  localise: true
 
 faults:
   - {fault: replace, stream: agv/wheel_cmd, targets: {k_of: [0, 1], k: [1, 2]},

@@ -227,16 +227,16 @@ class IRWatcher(Watcher):
         enough; the numpy path then decides."""
         a, b, trust = self.noise_std, self.noise_rel, self.map_trust
         es, ss = e.tolist(), std.tolist()
-        noise = [a + b * ei for ei in es]
-        if any(si > trust * ni for si, ni in zip(ss, noise)):
-            return None
         zs = z.tolist()
         gate, alpha, mean_gate = self.map_gate, MAP_ALPHA, self.map_gate * MAP_MEAN_STD
         prev, run, means = self.prev.tolist(), self.run.tolist(), self.map_mean.tolist()
         flag_run, xs, vs, levels = self.flag_run.tolist(), self.x.tolist(), self.v.tolist(), self.level.tolist()
         dt, k0, k1 = self.dt, self.k0, self.k1
         failed, score, masked = [False] * self.n, [0.0] * self.n, list(zs)
-        for i, (zi, ei, si, ni) in enumerate(zip(zs, es, ss, noise)):
+        for i, (zi, ei, si) in enumerate(zip(zs, es, ss)):
+            ni = a + b * ei
+            if si > trust * ni:
+                return None  # nothing is stored before the loop ends
             r = (zi - ei) / math.sqrt(si * si + ni * ni + 1.0)
             gross = abs(r) > gate
             mean = means[i]
@@ -261,8 +261,9 @@ class IRWatcher(Watcher):
                 if zi <= levels[i] + 30:
                     levels[i] += 0.05 * (zi - levels[i])
         flags = np.array(failed)
-        self.map_mean, self.run, self.flag_run = np.array(means), np.array(run), np.array(flag_run)
-        self.x, self.v, self.level = np.array(xs), np.array(vs), np.array(levels)
+        # one array for the six histories, each attribute a row of it
+        self.map_mean, self.run, self.flag_run, self.x, self.v, self.level = np.array(
+            [means, run, flag_run, xs, vs, levels], dtype=float)
         self.prev = z
         self.prev_masked = out = np.array(masked)
         i = self.hist_i
