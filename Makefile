@@ -5,6 +5,9 @@ BIN    := $(VENV)/bin
 RUN_STAMP  := $(VENV)/.installed-run
 TEST_STAMP := $(VENV)/.installed-test
 DATA   ?= ../shared/data/uci-robot-execution-failures
+# the real UCI files for the tests and bench scripts that use them: the folder when it is there
+# (a wrong DATA given on the command line still fails loudly, in those tests)
+UCI    := $(if $(or $(wildcard $(DATA)),$(filter command line,$(origin DATA))),$(abspath $(DATA)),)
 
 .PHONY: run test bench setup clean
 
@@ -27,10 +30,10 @@ run: $(RUN_STAMP)
 	$(BIN)/celltwin run
 
 test: $(TEST_STAMP)
-	CELLTWIN_UCI_DATA=$(abspath $(DATA)) $(BIN)/python -m pytest -q
+	CELLTWIN_UCI_DATA=$(UCI) $(BIN)/python -m pytest -q
 
 bench: $(TEST_STAMP)
-	CELLTWIN_UCI_DATA=$(abspath $(DATA)) $(BIN)/python bench/tick.py
+	CELLTWIN_UCI_DATA=$(UCI) $(BIN)/python bench/tick.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
