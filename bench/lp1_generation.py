@@ -51,15 +51,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach  # noqa: E402
-from cell.twin import Twin  # noqa: E402
-from cell.units import ArmUnit  # noqa: E402
+from cell.campaign import LP1_ARM, opening_for, place_for_approach  # noqa: E402
 from common.streams import WRENCH  # noqa: E402
 from experiments import BODY_CALLS, MOTOR_CALLS, RecordingClient, Replay  # noqa: E402
 from faults.grasp import Scene, scenario  # noqa: E402
 from missions import datasets_lp1 as lp1  # noqa: E402
 from robots.arm import Arm  # noqa: E402
-from robots.grasp import DetectorConfig  # noqa: E402
 
 RECORDED = MOTOR_CALLS + BODY_CALLS
 """The calls the bare run makes again: the arm's motor commands and the staged scenario's body changes."""
@@ -87,23 +84,11 @@ def recorded_episode(name: str, params: dict[str, float], world_seed: int) -> di
     staged = scenario(name)(params)
     with lp1.episode_world(world_seed) as world:
         recorder = world.client = RecordingClient(world.client, world, RECORDED)
-        part, size, top = lp1.part_top(world)
-        opening = opening_for(size)
-        speed = params["speed"]
-        holder = {}
-
-        def skill(arm):
-            place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
-            holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
-            return holder["skill"]
-
-        unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
-        staged.build(Scene(recorder, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
+        episode = lp1.build_episode(world, staged, params)
         recorder.calls.clear()
-        twin = Twin(world, (unit,), hooks=(staged,))
-        ticks = twin.run(round(lp1.MAX_EPISODE_S / world.dt_s))
-        return {"window": holder["skill"].window(), "ticks": ticks, "calls": dict(recorder.calls),
-                "hash": world.state_hash(), "state": _final_state(world, unit.arm.body, part)}
+        ticks = episode.twin.run(round(lp1.MAX_EPISODE_S / world.dt_s))
+        return {"window": episode.approach.window(), "ticks": ticks, "calls": dict(recorder.calls),
+                "hash": world.state_hash(), "state": _final_state(world, episode.unit.arm.body, episode.part)}
 
 
 def bare_episode(name: str, params: dict[str, float], world_seed: int, ticks: int, calls: dict) -> dict:

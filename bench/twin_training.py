@@ -54,7 +54,6 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from sklearn.linear_model import RidgeClassifierCV  # noqa: E402
 from sklearn.model_selection import RepeatedStratifiedKFold, StratifiedKFold  # noqa: E402
 
 from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
@@ -235,29 +234,6 @@ def members_of(model: WindowClassifier) -> list[WindowClassifier]:
     return list(model.members) if isinstance(model, EnsembleClassifier) else [model]
 
 
-def weighted_readout(features: np.ndarray, y: np.ndarray, weight: np.ndarray | None, n_classes: int,
-                     alphas: Sequence[float]) -> RidgeReadout:
-    """:meth:`RidgeReadout.fit` with sample weights (the weighted std scales the features).
-    ``weight`` None is the unweighted fit itself."""
-    if weight is None:
-        return RidgeReadout.fit(features, y, n_classes, alphas)
-    w = weight / weight.sum()
-    mean = w @ features
-    std = np.sqrt(w @ (features - mean) ** 2)
-    std = np.where(std > 1e-12, std, 1.0)
-    ridge = RidgeClassifierCV(alphas=np.asarray(alphas, dtype=np.float64)).fit(features / std, y, sample_weight=weight)
-    coef = np.zeros((n_classes, features.shape[1]))
-    intercept = np.full(n_classes, -1.0)
-    if len(ridge.classes_) == 2:  # as RidgeReadout.fit: one row, positive means classes_[1]
-        row, bias = np.ravel(ridge.coef_), float(np.ravel(ridge.intercept_)[0])
-        coef[ridge.classes_] = np.stack([-row, row])
-        intercept[ridge.classes_] = [-bias, bias]
-    else:
-        coef[ridge.classes_] = ridge.coef_
-        intercept[ridge.classes_] = ridge.intercept_
-    return RidgeReadout(std, coef, intercept, np.array([ridge.alpha_]))
-
-
 class FeatureCache:
     """Each member's input features of named window sets within one fold (rocket transforms are the
     costly part: computed once per set). ``features(i, key, windows)``: member i's features."""
@@ -315,7 +291,7 @@ def refit(real_model: WindowClassifier, cache: FeatureCache, parts: Sequence[tup
             x = np.concatenate([cache.features(i, key, wins) for key, wins, _, _ in parts])
             new = type(m)(m.settings, seed=m.seed)
             new.classes, new.params = tuple(classes), m.params
-            new.readout = weighted_readout(x, y, w, len(classes), m.settings.ridge_alphas)
+            new.readout = RidgeReadout.fit(x, y, len(classes), m.settings.ridge_alphas, sample_weight=w)
         elif isinstance(m, FeatureForestClassifier):
             x = np.concatenate([cache.features(i, key, wins) for key, wins, _, _ in parts])
             s = m.settings

@@ -174,27 +174,49 @@ def part_top(world: World, name: str = "block1") -> tuple[int, tuple[float, floa
     return part, size, (centre[0], centre[1], centre[2] + size[2] / 2)
 
 
+@dataclass
+class Episode:
+    """One instance's episode built in its world: the arm unit running the staged approach, the
+    part, and the Twin (with the scenario's hook) that runs it."""
+
+    twin: Twin
+    unit: ArmUnit
+    part: int
+    holder: dict[str, MonitoredApproach]
+
+    @property
+    def approach(self) -> MonitoredApproach:
+        """The monitored approach (there once the arm has built its skill, at the unit's build)."""
+        return self.holder["skill"]
+
+
+def build_episode(world: World, staged, params: Mapping[str, float]) -> Episode:
+    """The arm, the staged scene and the Twin of one episode in ``world`` (an
+    :func:`episode_world`), built through ``world.client``."""
+    part, size, top = part_top(world)
+    opening = opening_for(size)
+    speed = params["speed"]
+    holder: dict[str, MonitoredApproach] = {}
+
+    def skill(arm):
+        place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
+        holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
+        return holder["skill"]
+
+    unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
+    staged.build(Scene(world.client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
+    twin = Twin(world, (unit,), hooks=(staged,))  # after the unit's own interpolator
+    return Episode(twin, unit, part, holder)
+
+
 def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instance:
     """One episode of scenario ``name`` with ``params`` in a world seeded ``world_seed`` (the
     whole of an instance but the draws; ``detected`` says whether the rule fired)."""
     staged = scenario(name)(params)
     with episode_world(world_seed) as world:
-        client = world.client
-        part, size, top = part_top(world)
-        opening = opening_for(size)
-        speed = params["speed"]
-        holder: dict[str, MonitoredApproach] = {}
-
-        def skill(arm):
-            place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
-            holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
-            return holder["skill"]
-
-        unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
-        staged.build(Scene(client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
-        twin = Twin(world, (unit,), hooks=(staged,))  # after the unit's own interpolator
-        ticks = twin.run(round(MAX_EPISODE_S / world.dt_s))
-        approach = holder["skill"]
+        episode = build_episode(world, staged, params)
+        ticks = episode.twin.run(round(MAX_EPISODE_S / world.dt_s))
+        approach = episode.approach
         window = approach.window()
     if window is None:
         raise RuntimeError(f"scenario {name}: the episode gave no window in {MAX_EPISODE_S} s")

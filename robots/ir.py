@@ -209,6 +209,15 @@ class IRRing:
         self._ray_table = _deconvolve(self._table, spread, self.ray_weights)
         """Counts of one ray meeting white paper on the same grid ((8, G)): the fan of rays on a
         white wall square on reads :attr:`_table`."""
+        self._local_from = np.asarray(self._from)
+        """Each ray's start in the robot frame ((8 k, 3) m); :attr:`_local_dir` its unit direction."""
+        self._local_dir = (np.asarray(self._to) - self._local_from) / self._length_m
+        # the slope over +-0.5 mm: the per-ray curve's grid steps and the small ripples the
+        # deconvolution leaves average out, as they do in a sensor's fan of rays
+        half = round(0.5 / _GRID_MM)
+        padded = np.pad(self._ray_table, ((0, 0), (half, half)), mode="edge")
+        self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * _GRID_MM * 1e-3)
+        """d counts / d distance of one ray ((8, G), counts per m), for :meth:`predict_at`."""
         self._rows = np.arange(n)
         self._top_index = len(grid) - 1
         self._reflectivity: dict[int, float] = {}
@@ -309,14 +318,6 @@ class IRRing:
     def _cast_at(self, poses: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
         """Cast the ring's rays from ``poses`` ((m, 3)) in the world frame: the hits, and the
         rays' starts and unit directions ((m, 8 k, 3))."""
-        if not hasattr(self, "_local_from"):
-            self._local_from = np.asarray(self._from)
-            self._local_dir = (np.asarray(self._to) - self._local_from) / self._length_m
-            # the slope over +-0.5 mm: the per-ray curve's grid steps and the small ripples the
-            # deconvolution leaves average out, as they do in a sensor's fan of rays
-            half = round(0.5 / _GRID_MM)
-            padded = np.pad(self._ray_table, ((0, 0), (half, half)), mode="edge")
-            self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * _GRID_MM * 1e-3)
         z = self.client.getBasePositionAndOrientation(self.robot.body)[0][2]
         c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
         lx, ly, lz = self._local_from.T

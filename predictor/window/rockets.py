@@ -78,11 +78,18 @@ class RidgeReadout:
     alpha: np.ndarray
 
     @classmethod
-    def fit(cls, features: np.ndarray, y: np.ndarray, n_classes: int, alphas: Sequence[float]) -> RidgeReadout:
-        """Fit on (n, F) features and (n,) labels in 0..n_classes-1 (some may be absent)."""
-        std = features.std(axis=0)
+    def fit(cls, features: np.ndarray, y: np.ndarray, n_classes: int, alphas: Sequence[float],
+            sample_weight: np.ndarray | None = None) -> RidgeReadout:
+        """Fit on (n, F) features and (n,) labels in 0..n_classes-1 (some may be absent); with
+        ``sample_weight`` ((n,)), a weighted fit on features scaled by their weighted std."""
+        if sample_weight is None:
+            std = features.std(axis=0)
+        else:
+            w = sample_weight / sample_weight.sum()
+            std = np.sqrt(w @ (features - w @ features) ** 2)
         std = np.where(std > 1e-12, std, 1.0)
-        ridge = RidgeClassifierCV(alphas=np.asarray(alphas, dtype=np.float64)).fit(features / std, y)
+        ridge = RidgeClassifierCV(alphas=np.asarray(alphas, dtype=np.float64)).fit(features / std, y,
+                                                                                   sample_weight=sample_weight)
         coef = np.zeros((n_classes, features.shape[1]))
         intercept = np.full(n_classes, -1.0)
         if len(ridge.classes_) == 2:  # scikit-learn keeps one row: positive means classes_[1]

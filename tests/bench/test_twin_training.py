@@ -52,7 +52,7 @@ def test_refit_without_twin_instances_is_the_model_itself():
     again = tt.refit(model, cache, [("real", x, y, 1.0)], LP1_CLASSES)
     np.testing.assert_allclose(again.predict_proba(test_x), model.predict_proba(test_x), atol=1e-12)
     rocket = model.members[1]
-    ones = tt.weighted_readout(cache.features(1, "real", x), y, np.ones(len(y)), 4, rocket.settings.ridge_alphas)
+    ones = RidgeReadout.fit(cache.features(1, "real", x), y, 4, rocket.settings.ridge_alphas, sample_weight=np.ones(len(y)))
     plain = RidgeReadout.fit(cache.features(1, "real", x), y, 4, rocket.settings.ridge_alphas)
     np.testing.assert_allclose(ones.coef, plain.coef, atol=1e-8)
 
