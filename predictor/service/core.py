@@ -31,7 +31,7 @@ from common.streams import stream as catalogue_stream
 from predictor.service.grasp import GraspMonitor
 from predictor.service.ir import IRWatcher
 from predictor.service.verdict import ServiceError, Verdict
-from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher
+from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher, none_failed
 
 __all__ = ["PredictorService", "ServiceSettings"]
 
@@ -107,8 +107,7 @@ class _Slot:
         low, high = s.bounds
         self.low, self.high = low.reshape(-1), high.reshape(-1)
         self.low_list, self.high_list = self.low.tolist(), self.high.tolist()
-        self.all_valid = np.zeros(self.low.shape, dtype=bool)
-        self.all_valid.flags.writeable = False  # the "invalid" mask of every valid value, shared
+        self.all_valid = none_failed(self.low.size)  # the "invalid" mask of every valid value, shared
         self.mid = 0.5 * (self.low + self.high)
         self.shape = s.shape
         self.last_flags: np.ndarray | None = None
@@ -192,7 +191,8 @@ class PredictorService:
         # the range check on Python floats (a few values: cheaper than numpy calls); NaN fails it
         if all(lo <= x <= hi for x, lo, hi in zip(v.ravel().tolist(), slot.low_list, slot.high_list)):
             failed, expected, score = slot.watcher.observe(t_ns, v, slot.all_valid)
-            masked = np.where(failed, expected, v)
+            # nothing flagged (the watcher returned the shared empty mask): the value is its own mask
+            masked = v if failed is slot.all_valid else np.where(failed, expected, v)
         else:
             invalid = ~((v >= slot.low) & (v <= slot.high))
             failed, expected, score = slot.watcher.observe(t_ns, v, invalid)

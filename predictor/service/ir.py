@@ -61,6 +61,34 @@ MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
 
 
+_ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked")
+"""The per-sensor histories, each a row of one array (:attr:`IRWatcher._rows`)."""
+
+
+class _Row:
+    """An attribute of :class:`IRWatcher` that is a row of its history array ``_rows``: read,
+    it is the row (a view); assigned, the value is copied into the row.
+
+    The map's path (:meth:`IRWatcher._map_decides`) keeps the histories as Python floats from
+    one reading to the next (``_floats``); the array is rebuilt from them when a row is next
+    read or written here, so every other path sees the same values."""
+
+    def __init__(self, i: int) -> None:
+        self.i = i
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        if obj._floats is not None:
+            obj._sync()
+        return obj._rows[self.i]
+
+    def __set__(self, obj, value) -> None:
+        if obj._floats is not None:
+            obj._sync()
+        obj._rows[self.i] = value
+
+
 class IRWatcher(Watcher):
     """The detector of ``agv/ir`` (any ring of ``stream.size`` sensors in counts 0..1023).
 
@@ -106,16 +134,18 @@ class IRWatcher(Watcher):
         self._rng = np.random.default_rng(seed)
         self.reset_history()
 
+    map_mean, run, flag_run, x, v, level, prev, prev_masked = (_Row(i) for i in range(len(_ROWS)))
+    """Per sensor: the running mean of the residuals from the map, the run of equal readings,
+    the run of flagged readings, the Kalman level and rate, the usual far level, the previous raw
+    and masked readings."""
+
     def reset_history(self) -> None:
         """Forget the recent readings (a new episode), keep what was learned."""
         n = self.n
-        self.x = np.zeros(n)
-        self.v = np.zeros(n)
+        self._rows = np.zeros((len(_ROWS), n))
+        self._floats: list | None = None
+        self.prev_masked = 60.0
         self.started = False
-        self.prev = np.zeros(n)
-        self.prev_masked = np.full(n, 60.0)
-        self.run = np.zeros(n)
-        self.flag_run = np.zeros(n)
         self.hist = np.zeros((5, n))
         self.raw = np.zeros((5, n))
         self.hist_i = 0
@@ -125,7 +155,11 @@ class IRWatcher(Watcher):
         self.last_failed = np.zeros(n, dtype=bool)
         self.last_v: np.ndarray | None = None
         self._map: tuple[int, np.ndarray, np.ndarray] | None = None
-        self.map_mean = np.zeros(n)
+
+    def _sync(self) -> None:
+        """The history array from the map path's Python floats."""
+        self._rows = np.array(self._floats, dtype=float)
+        self._floats = None
 
     def _steady_state(self, q: float, r: float) -> None:
         """The constant-velocity Kalman filter's steady-state gains and innovation deviation (the
@@ -226,48 +260,39 @@ class IRWatcher(Watcher):
         learning buffer). None, with no state changed, when some sensor's prediction is not good
         enough; the numpy path then decides."""
         a, b, trust = self.noise_std, self.noise_rel, self.map_trust
-        es, ss = e.tolist(), std.tolist()
-        zs = z.tolist()
-        gate, alpha, mean_gate = self.map_gate, MAP_ALPHA, self.map_gate * MAP_MEAN_STD
-        prev, run, means = self.prev.tolist(), self.run.tolist(), self.map_mean.tolist()
-        flag_run, xs, vs, levels = self.flag_run.tolist(), self.x.tolist(), self.v.tolist(), self.level.tolist()
+        gate, alpha, mean_gate, to_score = self.map_gate, MAP_ALPHA, self.map_gate * MAP_MEAN_STD, 0.5 / self.map_gate
         dt, k0, k1 = self.dt, self.k0, self.k1
-        failed, score, masked = [False] * self.n, [0.0] * self.n, list(zs)
-        for i, (zi, ei, si) in enumerate(zip(zs, es, ss)):
+        zs = z.tolist()
+        means, run, flag_run, xs, vs, levels, prev, _ = self._rows.tolist() if self._floats is None else self._floats
+        out = []  # per sensor: its eight histories (the rows of _rows), then its flag and score
+        for zi, ei, si, mean, pv, rn, fr, xi, vi, lv in zip(zs, e.tolist(), std.tolist(), means, prev, run,
+                                                            flag_run, xs, vs, levels):
             ni = a + b * ei
             if si > trust * ni:
                 return None  # nothing is stored before the loop ends
             r = (zi - ei) / math.sqrt(si * si + ni * ni + 1.0)
-            gross = abs(r) > gate
-            mean = means[i]
+            ar = abs(r)
+            gross = ar > gate
             if not gross:
                 mean += alpha * (r - mean)
-                means[i] = mean
-            repeated = zi == prev[i]
-            bad = (gross or (abs(mean) > mean_gate and r * math.copysign(1.0, mean) > 1.5)
-                   or (repeated and run[i] >= 1 and abs(r) > 1.5 and 0 < zi < 1015))
-            run[i] = run[i] + 1 if repeated else 0
-            score[i] = min(abs(r) * (0.5 / gate), 1.0)
-            xp = xs[i] + dt * vs[i]
+            repeated = zi == pv
+            bad = (gross or (mean > mean_gate and r > 1.5) or (mean < -mean_gate and r < -1.5)
+                   or (repeated and rn >= 1 and ar > 1.5 and 0 < zi < 1015))
+            xp = xi + dt * vi
             if bad:
-                failed[i] = True
-                masked[i] = ei
-                flag_run[i] += 1
-                xs[i], vs[i] = xp, 0.0
+                out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, True,
+                            min(ar * to_score, 1.0)))
             else:
-                flag_run[i] = 0
                 y = zi - xp
-                xs[i], vs[i] = xp + k0 * y, vs[i] + k1 * y
-                if zi <= levels[i] + 30:
-                    levels[i] += 0.05 * (zi - levels[i])
-        flags = np.array(failed)
-        # one array for the six histories, each attribute a row of it
-        self.map_mean, self.run, self.flag_run, self.x, self.v, self.level = np.array(
-            [means, run, flag_run, xs, vs, levels], dtype=float)
-        self.prev = z
-        self.prev_masked = out = np.array(masked)
+                if zi <= lv + 30:
+                    lv += 0.05 * (zi - lv)
+                out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, False,
+                            min(ar * to_score, 1.0)))
+        *rows, failed, score = zip(*out)
+        self._floats = rows  # the histories, kept as floats for the next reading
+        flags = np.array(failed) if True in failed else self.nothing
         i = self.hist_i
-        self.hist[i] = out
+        self.hist[i] = rows[7]
         self.raw[i] = z
         self.hist_i = (i + 1) % 5
         self.last_x, self.last_failed, self.last_v = None, flags, z

@@ -22,7 +22,23 @@ import numpy as np
 from common.streams import Stream
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["CommandWatcher", "HistoryWatcher", "StepWatcher", "Watcher"]
+__all__ = ["CommandWatcher", "HistoryWatcher", "StepWatcher", "Watcher", "none_failed"]
+
+_NONE_FAILED: dict[int, np.ndarray] = {}
+
+
+def none_failed(size: int) -> np.ndarray:
+    """The shared read-only all-False mask of ``size`` elements.
+
+    The service passes it as ``invalid`` when every element is valid, and a watcher returns it
+    as ``failed`` when it flags nothing: the service then tells a healthy value by identity and
+    skips the masking (the hot path's common case, without a numpy call).
+    """
+    mask = _NONE_FAILED.get(size)
+    if mask is None:
+        mask = _NONE_FAILED[size] = np.zeros(size, dtype=bool)
+        mask.flags.writeable = False
+    return mask
 
 
 class Watcher:
@@ -32,6 +48,8 @@ class Watcher:
         self.stream = stream
         low, high = stream.bounds
         self.low, self.high = low.reshape(-1), high.reshape(-1)
+        self.nothing = none_failed(stream.size)
+        """``failed`` of a value with no element flagged (see :func:`none_failed`)."""
 
     def observe(self, t_ns: int, v: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
@@ -112,14 +130,17 @@ class CommandWatcher(HistoryWatcher):
         self._last = np.zeros(self.low.shape)
         self._expected = self._last
         self._desired: np.ndarray | None = None
+        self._desired_list: list[float] = []
         self._desired_t = -1
+        self._zeros = np.zeros(self.low.shape)
+        self._zeros.flags.writeable = False
 
     def plan(self, t_ns: int, desired: np.ndarray) -> None:
         d = np.asarray(desired, dtype=float).reshape(-1)
         if d.shape != self.low.shape or not np.isfinite(d).all():
             self._desired = None  # a missing or malformed set-point is no evidence; fall back
             return
-        self._desired, self._desired_t = d, t_ns
+        self._desired, self._desired_t, self._desired_list = d, t_ns, d.tolist()
         self._expected = np.minimum(np.maximum(d, self.low), self.high)
 
     def observe(self, t_ns, v, invalid):
@@ -133,9 +154,12 @@ class CommandWatcher(HistoryWatcher):
         self._desired = None
         # The desired command itself may lie outside the valid range (the robot clips it): a
         # command equal to it is healthy; the masked value is the desired one, clipped.
-        failed = ~(np.abs(v - d) <= self.tolerance)
         expected = self._last = self._expected
         self._stale = True
+        tolerance = self.tolerance
+        if all(abs(x - y) <= tolerance for x, y in zip(v.tolist(), self._desired_list)):  # NaN fails it
+            return self.nothing, expected, self._zeros
+        failed = ~(np.abs(v - d) <= tolerance)
         return failed, expected, failed * 1.0
 
 
@@ -156,28 +180,30 @@ class StepWatcher(Watcher):
         self.reset_history()
 
     def reset_history(self) -> None:
-        self.last: np.ndarray | None = None
-        self.rate = np.zeros(self.stream.size)
+        self._last: list[float] | None = None
+        """The last healthy value (Python floats: the common case below makes no numpy call)."""
+        self._rate = [0.0] * self.stream.size
         self.run = np.zeros(self.stream.size)
         self._running = False
 
     def observe(self, t_ns, v, invalid):
-        last = self.last
-        if last is None:
+        if self._last is None:
             start = np.where(invalid, np.minimum(np.maximum(0.0, self.low), self.high), v)
-            self.last = start
+            self._last = start.tolist()
             return invalid.copy(), start, invalid * 1.0
-        if not self._running:
+        if not self._running and invalid is self.nothing:
             # the common case, element by element on Python floats (two values: several times
             # cheaper than numpy calls): every value within the gate of the extrapolation
-            values, lasts, rates = v.tolist(), last.tolist(), self.rate.tolist()
-            guess = [a + b for a, b in zip(lasts, rates)]
-            devs = [abs(x - g) for x, g in zip(values, guess)]
-            if all(d <= self.gate for d in devs) and not invalid.any():  # NaN fails the comparison
-                self.rate = v - last
-                self.last = v
-                return np.zeros(len(devs), dtype=bool), np.array(guess), np.array([min(d * self._inv2g, 1.0) for d in devs])
-        expected = last + self.rate
+            values, lasts = v.tolist(), self._last
+            guess = [a + b for a, b in zip(lasts, self._rate)]
+            gate = self.gate
+            if all(abs(x - g) <= gate for x, g in zip(values, guess)):  # NaN fails the comparison
+                self._rate = [x - a for x, a in zip(values, lasts)]
+                self._last = values
+                k = self._inv2g
+                return self.nothing, np.array(guess), np.array([min(abs(x - g) * k, 1.0) for x, g in zip(values, guess)])
+        last, rate = np.array(self._last), np.array(self._rate)
+        expected = last + rate
         dev = np.abs(v - expected)
         failed = ~(dev <= self.gate)  # NaN and out-of-range values are far from any expectation
         if failed.any() or invalid.any():
@@ -189,13 +215,13 @@ class StepWatcher(Watcher):
                 failed = failed & ~lost
                 self.run[lost] = 0
             healthy = np.where(failed, expected, v)
-            self.rate = np.where(failed, self.rate, healthy - last)
+            rate = np.where(failed, rate, healthy - last)
             expected = np.minimum(np.maximum(expected, self.low), self.high)
         else:
             if self._running:
                 self.run[:] = 0
                 self._running = False
             healthy = v
-            self.rate = v - last
-        self.last = healthy
+            rate = v - last
+        self._last, self._rate = healthy.tolist(), rate.tolist()
         return failed, expected, np.fmin(dev * self._inv2g, 1.0)

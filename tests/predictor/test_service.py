@@ -356,3 +356,26 @@ def test_the_ir_fast_path_on_python_floats_decides_and_remembers_as_the_numpy_pa
             assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), (k, name)
     assert fast.last_x is None and slow.last_x is not None  # the fast path computed no features
     assert 0 < np.array(failed).sum()
+
+
+def test_the_ir_fast_path_hands_its_history_to_the_numpy_path_between_readings():
+    # runs of readings on the float path (nothing read back between them), then one whose
+    # prediction is not trusted: the numpy path must start from the float path's history
+    rng = np.random.default_rng(14)
+    true, observed, _ = synthetic_ir(400, rng)
+    fast = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+    slow = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+    slow._map_decides = lambda z, e, std: None
+    none = np.zeros(8, dtype=bool)
+    expected = np.clip(true + rng.normal(0, 1, true.shape), 0, 1023)
+    flagged = 0
+    for k, (z, e) in enumerate(zip(observed, expected)):
+        std = 500.0 if k % 7 == 6 else 0.5  # every seventh reading: the map is not trusted
+        for w in (fast, slow):
+            w.expect(k * IR_NS, e, std)
+        a, b = fast.observe(k * IR_NS, z, none), slow.observe(k * IR_NS, z, none)
+        assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1], rtol=0, atol=1e-9), k
+        flagged += int(a[0].sum())
+    for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
+        assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), name
+    assert flagged > 0
