@@ -57,6 +57,9 @@ _SCALE = np.array([1 / 1023, 1 / 1023, 1 / 1023, 0.1, 0.1, 0.1, 1, 0.01, 1 / 102
 FULL = 1023.0
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
+STUCK_REPEATS = 3
+"""Repeats of a reading (five equal values in a row) after which it is held stuck, whatever the
+map expects."""
 MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
 
@@ -277,7 +280,7 @@ class IRWatcher(Watcher):
                 mean += alpha * (r - mean)
             repeated = zi == pv
             bad = (gross or (mean > mean_gate and r > 1.5) or (mean < -mean_gate and r < -1.5)
-                   or (repeated and rn >= 1 and ar > 1.5 and 0 < zi < 1015))
+                   or (repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > 1.5)) and 0 < zi < 1015))
             xp = xi + dt * vi
             if bad:
                 out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, True,
@@ -310,9 +313,11 @@ class IRWatcher(Watcher):
         self.map_mean = np.where(gross, self.map_mean, self.map_mean + MAP_ALPHA * (r - self.map_mean))
         persistent = (np.abs(self.map_mean) > self.map_gate * MAP_MEAN_STD) & (r * np.sign(self.map_mean) > 1.5)
         # a value repeated exactly while the map expects it elsewhere: three equal readings of a
-        # healthy sensor (noise of several counts) are rare, and rarer still off the prediction
-        # (not at the device's limits, where readings repeat)
-        stuck = (z == self.prev) & (self.run >= 1) & (np.abs(r) > 1.5) & (z > 0) & (z < 1015)
+        # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
+        # five in a row are stuck wherever they lie (not at the device's limits, where readings
+        # repeat)
+        stuck = ((z == self.prev) & ((self.run >= STUCK_REPEATS) | ((self.run >= 1) & (np.abs(r) > 1.5)))
+                 & (z > 0) & (z < 1015))
         return gross | persistent | stuck, r, std <= self.map_trust * noise, e
 
     def _start(self, z: np.ndarray) -> None:

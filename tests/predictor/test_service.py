@@ -325,6 +325,28 @@ def test_ir_map_catches_a_cap_near_the_expected_level_by_its_persistence():
     assert (flags & ~failed).sum() / (~failed).sum() < 0.005
 
 
+def test_ir_map_holds_a_value_read_five_times_in_a_row_stuck_even_where_the_map_expects_it():
+    rng = np.random.default_rng(15)
+    expected = np.full(8, 120.0)
+    noise = 3 + 0.02 * expected
+    for path in ("float", "numpy"):
+        watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+        if path == "numpy":
+            watcher._map_decides = lambda z, e, std: None
+        none = np.zeros(8, dtype=bool)
+        flags = []
+        for k in range(60):
+            z = np.round(expected + rng.normal(0, 1, 8) * noise)
+            if k >= 40:  # sensor 4 stuck at a value one deviation from the prediction
+                z[4] = expected[4] + noise[4]
+            watcher.expect(k * IR_NS, expected, 0.5)
+            flags.append(watcher.observe(k * IR_NS, z, none)[0].copy())
+        flags = np.array(flags)
+        assert not flags[40:44, 4].any(), path  # one deviation off: no single reading, nor four, is evidence
+        assert flags[44:, 4].all(), path  # the fifth equal reading is
+        assert not flags[:40].any() and not np.delete(flags, 4, axis=1).any(), path
+
+
 def test_an_expectation_of_the_wrong_shape_or_not_finite_is_refused_by_name():
     service = PredictorService({"streams": [IR.name]})
     with pytest.raises(ServiceError, match="agv/ir: expectation: expected 8 values"):
