@@ -3,35 +3,37 @@ and the per-worker rate against bare pybullet stepping of the same episodes.
 
 Protocol (one invocation; at the real file's size, 88 instances, seed 0 by default):
 
-1. **1 worker**: the N instances (seed S, the real file's class mix) one after the other in this
-   process (:func:`missions.datasets_lp1.run_instance`, draws that miss their staged outcome
-   drawn again as the generator does), each followed by its recording and bare runs (step 3), so
-   that the twin and the bare runs see the same load on a shared machine; the sum of the
-   instances' wall times.
-2. **2 workers**: the same N instances over 2 worker processes (``run_tasks``, forked where the
-   platform can), wall time including the pool's start-up; the two runs must give the same
-   windows (checked). Efficiency = rate(2) / (2 rate(1)). Also the steady-state rate of the
-   2-worker run, from its first finished chunk to its last (the pool's start-up left out).
-3. **bare** (interleaved with step 1): every episode the instance ran (the kept draw and any
-   redrawn one) is run once more untimed with an ``experiments.RecordingClient`` on its world's
-   client, recording by physics tick every motor call the arm's unit sends to pybullet and every
-   body call the staged scenario makes while it runs (the collision's box launched and held
-   afloat, the brittle plate removed); its window must equal the generator's (checked). Then
-   the same world, arm, start pose and staged bodies are built afresh and stepped by hand
-   (``World.step``) as many physics steps as the episode took, making only the recorded calls
-   at their ticks (``experiments.Replay``): the episode's physics, contacts included, with none
-   of the twin's planning, sensing, faults, hooks or detection. Timed: the build, the stepping
-   and closing the world, as in the twin's time. Per-worker ratio = rate(1) / bare rate, both
-   in instances per second. The bare run's final state (``World.state_hash``: every body's pose
-   and velocity, every joint's position and velocity) is compared with the recorded episode's:
-   at seed 0 they are bit-identical in every episode, so the baseline stepped the same physics.
+1. **1 and 2 workers**, ``--repeats`` pairs (2 by default): the N instances (seed S, the real
+   file's class mix) generated as ``celltwin dataset lp1`` does (``datasets_lp1.generate``, draws
+   that miss their staged outcome drawn again), first on 1 worker (in this process), then on 2
+   worker processes (forked where the platform can); wall time of each whole run, the pool's
+   start-up included. Every run must give the same windows (checked). Efficiency = rate(2) /
+   (2 rate(1)) of each pair, one pair right after the other so that both see the same load; the
+   median pair is the headline. Also the steady-state rate of each 2-worker run, from its first
+   finished chunk to its last (the pool's start-up left out).
+2. **per-worker ratio to bare stepping**: the N instances once more, one after the other in this
+   process (``datasets_lp1.run_instance``), each followed by its bare runs, so that the twin and
+   the bare runs see the same load on a shared machine. Every episode the instance ran (the kept
+   draw and any redrawn one) is run once more untimed with an ``experiments.RecordingClient`` on
+   its world's client, recording by physics tick every motor call the arm's unit sends to
+   pybullet and every body call the staged scenario makes while it runs (the collision's box
+   launched and held afloat, the brittle plate removed); its window must equal the generator's
+   (checked). Then the same world, arm, start pose and staged bodies are built afresh and
+   stepped by hand (``World.step``) as many physics steps as the episode took, making only the
+   recorded calls at their ticks (``experiments.Replay``): the episode's physics, contacts
+   included, with none of the twin's planning, sensing, faults, hooks or detection. Timed: the
+   build, the stepping and closing the world, as in the twin's time. Per-worker ratio = rate of
+   the instances (the sum of their wall times) / bare rate, both in instances per second. The
+   bare run's final state (``World.state_hash``: every body's pose and velocity, every joint's
+   position and velocity) is compared with the recorded episode's: at seed 0 they are
+   bit-identical in every episode, so the baseline stepped the same physics.
 
 The figures depend on what else the machine runs (the 2-worker run most, as it needs both cores
 of a 2-core machine); the load average is printed at the start and at the end. Each headline
 figure is printed on a line of its own (``per-worker ratio: 0.90``); ``--json FILE`` writes them
 all, with the bare runs' checks.
 
-    python bench/lp1_generation.py [--instances 88] [--seed 0] [--json FILE]
+    python bench/lp1_generation.py [--instances 88] [--seed 0] [--repeats 2] [--json FILE]
 """
 
 from __future__ import annotations
@@ -128,16 +130,48 @@ def instance_draws(task: lp1.Task, attempts: int) -> list[tuple[dict[str, float]
     return out
 
 
-def throughput(instances: int, seed: int) -> dict:
-    load_start = os.getloadavg()
+def scaling(instances: int, seed: int, repeats: int) -> dict:
+    """Step 1: ``repeats`` pairs of a 1-worker and a 2-worker run of the whole generation."""
+    pairs, reference = [], None
+    for _ in range(repeats):
+        pair = {}
+        for workers in (1, 2):
+            marks: list[tuple[float, int]] = []
+            t = time.perf_counter()
+            results = lp1.generate(instances, seed, workers=workers,
+                                   progress=lambda n: marks.append((time.perf_counter(), n)))
+            seconds = time.perf_counter() - t
+            if reference is None:
+                reference = results
+            elif not all(np.array_equal(a.window, b.window) for a, b in zip(reference, results)):
+                raise RuntimeError(f"the {workers}-worker run gave other windows than the first run")
+            pair[f"seconds_{workers}"] = seconds
+            if workers == 2:  # steady state: from the first finished chunk to the last
+                pair["steady_2"] = ((instances - marks[0][1]) / (marks[-1][0] - marks[0][0])
+                                    if len(marks) > 1 else float("nan"))
+        pair["efficiency"] = pair["seconds_1"] / (2 * pair["seconds_2"])
+        pair["load_average"] = os.getloadavg()[0]
+        pairs.append(pair)
+    middle = sorted(pairs, key=lambda p: p["efficiency"])[(len(pairs) - 1) // 2]
+    return {
+        "pairs": pairs, "same_windows": True,
+        "rate_1_worker": instances / middle["seconds_1"], "rate_2_workers": instances / middle["seconds_2"],
+        "efficiency": middle["efficiency"], "rate_2_workers_steady": middle["steady_2"],
+        "efficiency_steady": middle["steady_2"] * middle["seconds_1"] / (2 * instances),
+    }
+
+
+def bare_ratio(instances: int, seed: int) -> dict:
+    """Step 2: the instances one by one, each followed by its bare runs."""
     tasks = lp1.plan_tasks(instances, seed)
-    one, twin_s, bare_s, bare_kept_s = [], 0.0, 0.0, 0.0
-    episodes, same_hash, max_diff, bare_ticks = 0, 0, 0.0, 0
+    twin_s, bare_s, bare_kept_s = 0.0, 0.0, 0.0
+    episodes, same_hash, max_diff, bare_ticks, ticks, attempts = 0, 0, 0.0, 0, 0, 0
     for task in tasks:  # interleaved, so that the twin and the bare runs see the same load on a shared machine
         t = time.perf_counter()
         result = lp1.run_instance(task)
         twin_s += time.perf_counter() - t
-        one.append(result)
+        ticks += result.ticks
+        attempts += int(result.params["attempt"])
         draws = instance_draws(task, int(result.params["attempt"]) + 1)
         for attempt, (params, world_seed) in enumerate(draws):
             rec = recorded_episode(task.scenario, params, world_seed)
@@ -151,45 +185,48 @@ def throughput(instances: int, seed: int) -> dict:
             bare_ticks += rec["ticks"]
             same_hash += bare["hash"] == rec["hash"]
             max_diff = max(max_diff, float(np.abs(bare["state"] - rec["state"]).max()))
-    t1 = time.perf_counter()
-    marks: list[tuple[float, int]] = []
-    two = lp1.generate(instances, seed, workers=2, progress=lambda n: marks.append((time.perf_counter(), n)))
-    t2 = time.perf_counter()
-    # steady state: from the first finished chunk to the last (the pool's start-up left out)
-    steady = (instances - marks[0][1]) / (marks[-1][0] - marks[0][0]) if len(marks) > 1 else float("nan")
-    same = all(np.array_equal(a.window, b.window) for a, b in zip(one, two))
-    rate1, rate2, bare, bare_kept = instances / twin_s, instances / (t2 - t1), instances / bare_s, instances / bare_kept_s
-    attempts = sum(int(r.params["attempt"]) for r in one)
+    rate, bare, bare_kept = instances / twin_s, instances / bare_s, instances / bare_kept_s
     return {
-        "instances": instances, "seed": seed,
-        "seconds_1_worker": twin_s, "seconds_2_workers": t2 - t1, "seconds_bare": bare_s,
-        "rate_1_worker": rate1, "rate_2_workers": rate2, "efficiency": rate2 / (2 * rate1),
-        "rate_2_workers_steady": steady, "efficiency_steady": steady / (2 * rate1),
-        "bare_rate": bare, "per_worker_ratio_to_bare": rate1 / bare,
-        "bare_rate_kept_draws_only": bare_kept, "per_worker_ratio_kept_draws_only": rate1 / bare_kept,
+        "seconds_instances": twin_s, "rate_instances": rate, "seconds_bare": bare_s,
+        "bare_rate": bare, "per_worker_ratio_to_bare": rate / bare,
+        "bare_rate_kept_draws_only": bare_kept, "per_worker_ratio_kept_draws_only": rate / bare_kept,
         "bare_episodes": episodes, "bare_ticks": bare_ticks, "bare_same_state_hash": same_hash,
-        "bare_max_state_difference": max_diff,
-        "ticks": int(sum(r.ticks for r in one)), "redrawn_attempts": attempts, "same_windows": same,
-        "cpus": os.cpu_count(), "load_average_start": load_start, "load_average": os.getloadavg(),
-        "python": platform.python_version(),
+        "bare_max_state_difference": max_diff, "ticks": ticks, "redrawn_attempts": attempts,
     }
+
+
+def throughput(instances: int, seed: int, repeats: int = 2) -> dict:
+    load_start = os.getloadavg()
+    out = {"instances": instances, "seed": seed, "repeats": repeats, **scaling(instances, seed, repeats)}
+    out.update(bare_ratio(instances, seed))
+    out.update({"cpus": os.cpu_count(), "load_average_start": load_start, "load_average": os.getloadavg(),
+                "python": platform.python_version()})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--instances", type=int, default=88)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=2, help="pairs of 1- and 2-worker runs (the median pair is the headline)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = {"throughput": throughput(args.instances, args.seed)}
+    if args.instances < 1 or args.repeats < 1:
+        parser.error("--instances and --repeats must be at least 1")
+    out = {"throughput": throughput(args.instances, args.seed, args.repeats)}
     t = out["throughput"]
     print(f"LP1 generation, {t['instances']} instances (seed {t['seed']}, {t['ticks']} physics steps, "
           f"{t['redrawn_attempts']} draws redone)")
-    print(f"  1 worker : {t['rate_1_worker']:.2f} instances/s ({t['seconds_1_worker']:.1f} s)")
-    print(f"  2 workers: {t['rate_2_workers']:.2f} instances/s ({t['seconds_2_workers']:.1f} s, pool start-up included); "
-          f"same windows: {t['same_windows']}")
-    print(f"  2 workers, steady state (first finished chunk to last, start-up left out): "
+    for i, p in enumerate(t["pairs"]):
+        print(f"  pair {i + 1}: 1 worker {t['instances'] / p['seconds_1']:.2f} instances/s ({p['seconds_1']:.1f} s), "
+              f"2 workers {t['instances'] / p['seconds_2']:.2f} instances/s ({p['seconds_2']:.1f} s, pool start-up "
+              f"included; steady state {p['steady_2']:.2f}), efficiency {p['efficiency']:.2f}, "
+              f"load average {p['load_average']:.2f}")
+    print(f"  every run gave the same windows: {t['same_windows']}")
+    print(f"  the median pair's 2-worker steady state (first finished chunk to last, start-up left out): "
           f"{t['rate_2_workers_steady']:.2f} instances/s, efficiency {t['efficiency_steady']:.2f}")
+    print(f"  the instances one by one, each followed by its bare runs: {t['rate_instances']:.2f} instances/s "
+          f"({t['seconds_instances']:.1f} s)")
     print(f"  bare pybullet stepping of the same {t['bare_episodes']} episodes ({t['bare_ticks']} steps, the redone "
           f"draws included): {t['bare_rate']:.2f} instances/s ({t['seconds_bare']:.1f} s); kept draws only "
           f"{t['bare_rate_kept_draws_only']:.2f} instances/s (ratio {t['per_worker_ratio_kept_draws_only']:.2f})")
@@ -198,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"rate 1 worker: {t['rate_1_worker']:.2f}   (instances/s)")
     print(f"rate 2 workers: {t['rate_2_workers']:.2f}   (instances/s, pool start-up included, target >= 10)")
     print(f"parallel efficiency: {t['efficiency']:.2f}   (target >= 0.85)")
-    print(f"per-worker ratio: {t['per_worker_ratio_to_bare']:.2f}   (1 worker / bare stepping of the same episodes, "
+    print(f"per-worker ratio: {t['per_worker_ratio_to_bare']:.2f}   (the instances one by one / bare stepping of the same episodes, "
           f"target >= 0.75)")
     print(f"load average: {t['load_average_start'][0]:.2f} at the start, {t['load_average'][0]:.2f} at the end "
           f"({t['cpus']} CPUs)")
