@@ -55,9 +55,13 @@ class ServiceSettings(Strict):
     """Force deviation (norm, F/T counts) that starts a grasp window (30 counts: 5 N)."""
     torque_counts: float = Field(30.0, gt=0)
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
-    map_gate: float = Field(3.2, gt=0)
+    map_gate: float = Field(3.3, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
     own deviation beside the sensor's noise)."""
+    map_gate_flagged: float = Field(2.0, gt=0)
+    """The map gate of a sensor whose previous reading was failed (a fault tends to last: a
+    replacement or a cap that landed once beyond the gate is watched closer until a reading
+    falls back inside this one)."""
     map_trust: float = Field(3.0, ge=0)
     """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
     seed: int = Field(0, ge=0)
@@ -144,7 +148,8 @@ class PredictorService:
         cfg = self.settings
         if name == IR.name:
             watcher: Watcher = IRWatcher(s, false_alarm=cfg.false_alarm, learn_every=cfg.learn_every,
-                                         map_gate=cfg.map_gate, map_trust=cfg.map_trust, seed=cfg.seed)
+                                         map_gate=cfg.map_gate, map_gate_flagged=cfg.map_gate_flagged,
+                                         map_trust=cfg.map_trust, seed=cfg.seed)
         elif name == WRENCH.name:
             watcher = GraspMonitor(s, onset_counts=cfg.onset_counts, torque_counts=cfg.torque_counts)
         elif s.kind == "command":

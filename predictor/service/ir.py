@@ -104,20 +104,21 @@ class IRWatcher(Watcher):
         train_steps: Adam steps per learning step (the first training takes ``8 *`` as many).
         map_gate: a reading further than this many deviations from the map's prediction is
             failed (the prediction's own deviation, the sensor's noise and one count of rounding).
+        map_gate_flagged: the same gate for a sensor whose previous reading was failed.
         map_trust: where the prediction's deviation is at most this many times the sensor's
             noise, the map alone decides (the classifier's flags are not added).
         seed: the classifier's initial weights.
     """
 
     def __init__(self, stream: Stream, noise_std: float = 3.0, noise_rel: float = 0.02, false_alarm: float = 0.005,
-                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.2,
-                 map_trust: float = 3.0, seed: int = 0) -> None:
+                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.3,
+                 map_gate_flagged: float = 2.0, map_trust: float = 3.0, seed: int = 0) -> None:
         super().__init__(stream)
         n = stream.size
         self.n = n
         self.noise_std, self.noise_rel = noise_std, noise_rel
         self.false_alarm, self.learn_every, self.train_steps, self.map_gate = false_alarm, learn_every, train_steps, map_gate
-        self.map_trust = map_trust
+        self.map_trust, self.map_gate_flagged = map_trust, map_gate_flagged
         self.dt = stream.period_ms * 1e-3
         self._steady_state(q=4e6, r=(noise_std + noise_rel * 100) ** 2)
         self.net = TinyNet(len(FEATURES), seed=seed)
@@ -264,6 +265,7 @@ class IRWatcher(Watcher):
         enough; the numpy path then decides."""
         a, b, trust = self.noise_std, self.noise_rel, self.map_trust
         gate, alpha, mean_gate, to_score = self.map_gate, MAP_ALPHA, self.map_gate * MAP_MEAN_STD, 0.5 / self.map_gate
+        gate_flagged = self.map_gate_flagged
         dt, k0, k1 = self.dt, self.k0, self.k1
         zs = z.tolist()
         means, run, flag_run, xs, vs, levels, prev, _ = self._rows.tolist() if self._floats is None else self._floats
@@ -275,7 +277,7 @@ class IRWatcher(Watcher):
                 return None  # nothing is stored before the loop ends
             r = (zi - ei) / math.sqrt(si * si + ni * ni + 1.0)
             ar = abs(r)
-            gross = ar > gate
+            gross = ar > (gate_flagged if fr else gate)
             if not gross:
                 mean += alpha * (r - mean)
             repeated = zi == pv
@@ -306,7 +308,7 @@ class IRWatcher(Watcher):
         (deviation ``std``); updates the running mean of the residuals."""
         noise = self.noise_std + self.noise_rel * e
         r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
-        gross = np.abs(r) > self.map_gate
+        gross = np.abs(r) > np.where(self.flag_run > 0, self.map_gate_flagged, self.map_gate)
         # a persistent offset from the map (a cap at a level near the far reading, a value stuck
         # while the scene changes, a slow bias): the mean residual of the last few readings
         # (gross ones left out), flagged while the reading stays on the offset's side

@@ -347,6 +347,30 @@ def test_ir_map_holds_a_value_read_five_times_in_a_row_stuck_even_where_the_map_
         assert not flags[:40].any() and not np.delete(flags, 4, axis=1).any(), path
 
 
+def test_ir_map_watches_a_sensor_closer_right_after_it_failed():
+    expected = np.full(8, 120.0)
+    noise = 3 + 0.02 * expected
+    spread = np.sqrt(0.5**2 + noise**2 + 1.0)
+    for path in ("float", "numpy"):
+        watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+        if path == "numpy":
+            watcher._map_decides = lambda z, e, std: None
+        none = np.zeros(8, dtype=bool)
+        readings = [expected.copy() for _ in range(30)]
+        readings[10][3] += 2.6 * spread[3]  # 2.6 deviations off, the sensor healthy before: within the gate
+        readings[20][3] += 6.0 * spread[3]  # gross: failed
+        readings[21][3] -= 2.6 * spread[3]  # 2.6 deviations off right after: failed too
+        readings[22][3] -= 1.0 * spread[3]  # back within the closer gate: healthy
+        flags = []
+        for k, z in enumerate(readings):
+            z = np.round(z + (k % 3) - 1.0)  # small changes, so that no value repeats
+            watcher.expect(k * IR_NS, expected, 0.5)
+            flags.append(watcher.observe(k * IR_NS, z, none)[0].copy())
+        flags = np.array(flags)
+        assert list(np.flatnonzero(flags[:, 3])) == [20, 21], path
+        assert not np.delete(flags, 3, axis=1).any(), path
+
+
 def test_an_expectation_of_the_wrong_shape_or_not_finite_is_refused_by_name():
     service = PredictorService({"streams": [IR.name]})
     with pytest.raises(ServiceError, match="agv/ir: expectation: expected 8 values"):
