@@ -55,10 +55,10 @@ class ServiceSettings(Strict):
     """Force deviation (norm, F/T counts) that starts a grasp window (30 counts: 5 N)."""
     torque_counts: float = Field(30.0, gt=0)
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
-    map_gate: float = Field(3.3, gt=0)
+    map_gate: float = Field(3.4, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
     own deviation beside the sensor's noise)."""
-    map_gate_flagged: float = Field(2.0, gt=0)
+    map_gate_flagged: float = Field(2.2, gt=0)
     """The map gate of a sensor whose previous reading was failed (a fault tends to last: a
     replacement or a cap that landed once beyond the gate is watched closer until a reading
     falls back inside this one)."""

@@ -57,6 +57,9 @@ _SCALE = np.array([1 / 1023, 1 / 1023, 1 / 1023, 0.1, 0.1, 0.1, 1, 0.01, 1 / 102
 FULL = 1023.0
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
+MAP_SIDE = 1.0
+"""Deviations off the map's prediction that a reading must lie, on the offset's side, to be
+failed by the running mean's test, or while it repeats the previous reading exactly."""
 STUCK_REPEATS = 3
 """Repeats of a reading (five equal values in a row) after which it is held stuck, whatever the
 map expects."""
@@ -111,8 +114,8 @@ class IRWatcher(Watcher):
     """
 
     def __init__(self, stream: Stream, noise_std: float = 3.0, noise_rel: float = 0.02, false_alarm: float = 0.005,
-                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.3,
-                 map_gate_flagged: float = 2.0, map_trust: float = 3.0, seed: int = 0) -> None:
+                 learn_every: int = 200, buffer: int = 16384, train_steps: int = 25, map_gate: float = 3.4,
+                 map_gate_flagged: float = 2.2, map_trust: float = 3.0, seed: int = 0) -> None:
         super().__init__(stream)
         n = stream.size
         self.n = n
@@ -281,8 +284,8 @@ class IRWatcher(Watcher):
             if not gross:
                 mean += alpha * (r - mean)
             repeated = zi == pv
-            bad = (gross or (mean > mean_gate and r > 1.5) or (mean < -mean_gate and r < -1.5)
-                   or (repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > 1.5)) and 0 < zi < 1015))
+            bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
+                   or (repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE)) and 0 < zi < 1015))
             xp = xi + dt * vi
             if bad:
                 out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, True,
@@ -313,12 +316,12 @@ class IRWatcher(Watcher):
         # while the scene changes, a slow bias): the mean residual of the last few readings
         # (gross ones left out), flagged while the reading stays on the offset's side
         self.map_mean = np.where(gross, self.map_mean, self.map_mean + MAP_ALPHA * (r - self.map_mean))
-        persistent = (np.abs(self.map_mean) > self.map_gate * MAP_MEAN_STD) & (r * np.sign(self.map_mean) > 1.5)
+        persistent = (np.abs(self.map_mean) > self.map_gate * MAP_MEAN_STD) & (r * np.sign(self.map_mean) > MAP_SIDE)
         # a value repeated exactly while the map expects it elsewhere: three equal readings of a
         # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
         # five in a row are stuck wherever they lie (not at the device's limits, where readings
         # repeat)
-        stuck = ((z == self.prev) & ((self.run >= STUCK_REPEATS) | ((self.run >= 1) & (np.abs(r) > 1.5)))
+        stuck = ((z == self.prev) & ((self.run >= STUCK_REPEATS) | ((self.run >= 1) & (np.abs(r) > MAP_SIDE)))
                  & (z > 0) & (z < 1015))
         return gross | persistent | stuck, r, std <= self.map_trust * noise, e
 

@@ -337,12 +337,12 @@ def test_ir_map_holds_a_value_read_five_times_in_a_row_stuck_even_where_the_map_
         flags = []
         for k in range(60):
             z = np.round(expected + rng.normal(0, 1, 8) * noise)
-            if k >= 40:  # sensor 4 stuck at a value one deviation from the prediction
-                z[4] = expected[4] + noise[4]
+            if k >= 40:  # sensor 4 stuck at a value 0.7 deviations from the prediction
+                z[4] = np.round(expected[4] + 0.7 * noise[4])
             watcher.expect(k * IR_NS, expected, 0.5)
             flags.append(watcher.observe(k * IR_NS, z, none)[0].copy())
         flags = np.array(flags)
-        assert not flags[40:44, 4].any(), path  # one deviation off: no single reading, nor four, is evidence
+        assert not flags[40:44, 4].any(), path  # near the prediction: no single reading, nor four, is evidence
         assert flags[44:, 4].all(), path  # the fifth equal reading is
         assert not flags[:40].any() and not np.delete(flags, 4, axis=1).any(), path
 
