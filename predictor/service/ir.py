@@ -329,6 +329,7 @@ class IRWatcher(Watcher):
         """The first reading of an episode fills the history."""
         self.x[:] = z
         self.prev[:] = z
+        self.run[:] = -1  # the first reading is its own previous one: no repeat yet
         self.hist[:] = z
         self.raw[:] = z
         self.started = True

@@ -347,6 +347,18 @@ def test_ir_map_holds_a_value_read_five_times_in_a_row_stuck_even_where_the_map_
         assert not flags[:40].any() and not np.delete(flags, 4, axis=1).any(), path
 
 
+def test_ir_map_counts_repeats_from_an_episodes_first_reading():
+    for path in ("float", "numpy"):
+        watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
+        if path == "numpy":
+            watcher._map_decides = lambda z, e, std: None
+        flags = []
+        for k in range(5):  # the same reading, on the map's prediction, from the first one on
+            watcher.expect(k * IR_NS, np.full(8, 60.0), 0.5)
+            flags.append(watcher.observe(k * IR_NS, np.full(8, 60.0), np.zeros(8, dtype=bool))[0].any())
+        assert flags == [False] * 4 + [True], path  # the fifth equal reading, not the fourth
+
+
 def test_ir_map_watches_a_sensor_closer_right_after_it_failed():
     expected = np.full(8, 120.0)
     noise = 3 + 0.02 * expected
