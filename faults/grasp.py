@@ -16,9 +16,10 @@ window, as on the real robot.
   one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
   an axial ramp, off-axis (Tx), peaking at the end of the window.
 - ``obstruction``: the descent is blocked by something rigid and the arm keeps pressing: a plate
-  on the part under both fingertips (Fz deepens by hundreds of counts), the same plate brittle
-  (it breaks at a drawn force: the force spikes and falls back), or a tall object between the
-  fingers that reaches the palm (a rigid contact: the force jumps at once).
+  on the part under both fingertips (Fz deepens at the pads' stiffness), the same plate brittle
+  (it breaks at a drawn force: the force rises and falls back), or a tall object between the
+  fingers that reaches the palm, held or brittle (a stiff contact: the force is hundreds of
+  counts deep within the first sample; a brittle one peaks within a few samples and is gone).
 
 Scenarios never import ``cell``: they get the twin in their hooks and the :class:`Scene`
 (the pybullet client, the arm and the part) when they are built.
@@ -294,35 +295,56 @@ class FrontCollision(GraspScenario):
 
 @register_scenario("obstruction")
 class Obstruction(GraspScenario):
-    """The descent blocked by something rigid while the arm keeps pressing, one of three ways
+    """The descent blocked by something rigid while the arm keeps pressing, one of four ways
     (``form``, drawn):
 
     - 0, a plate: a rigid plate (a foreign object, a part seated wrong) lies on the part, wider
       than the open gripper; both fingertips land on it, the force deepening at the pads'
       stiffness;
     - 1, a brittle plate: the same, breaking (removed) once the fingers push it with more than
-      ``break_force`` N: the force spikes and falls back;
+      ``break_force`` N: the force rises and falls back;
     - 2, a tall object: something standing on the part between the open fingers, ``tall`` m high,
-      reaches the palm of the hand (a rigid contact): the force jumps within a sample or two and
-      is held at what the arm's joints give.
+      reaches the palm of the hand. The palm has no compliant pad, so the contact is as stiff as
+      the object (``stiffness``, 30-150 kN/m, and ``damping``): the arm's motors drive the hand
+      into it at the approach speed, the force rises by hundreds of counts within the first
+      sample and is held at what the arm's joints give;
+    - 3, a brittle tall object: the same, breaking (removed) once the palm pushes it with more
+      than ``break_force`` N: deep at once, a peak within a few samples, then nothing.
+
+    Whatever is in the way is tilted (``tilt_x``, ``tilt_y``: rad about world x and y), as a
+    plate resting on a chip or a leaning object is, so that its face pushes the tool sideways
+    one way or the other, and its ``friction`` is low: the tool slides on it rather than
+    holding the sideways pull of the arm's own deflection under the push.
 
     Parameters: ``thickness`` (plate, m), ``length`` (along the fingers' closing direction, m;
     a plate is wider than the opening), ``depth`` (across it, m; also a tall object's footprint),
-    ``dx``, ``dy`` (offset from the part's centre, m), ``friction``, ``break_force`` (N), ``tall`` (m).
+    ``dx``, ``dy`` (offset from the part's centre, m), ``tilt_x``, ``tilt_y`` (rad),
+    ``friction``, ``break_force`` (N), ``tall`` (m), ``stiffness`` (N/m) and ``damping``
+    (N·s/m) of a tall object's contact (a plate meets the fingers' pads, whose own contact
+    parameters set its contact).
     """
 
     ranges = {
         "speed": (0.045, 0.09), "lead_s": (0.07, 0.15), "thickness": (0.004, 0.02), "length": (0.1, 0.14),
-        "depth": (0.02, 0.035), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "friction": (0.1, 0.5),
-        "break_force": (90.0, 250.0), "tall": (0.04, 0.065),
+        "depth": (0.02, 0.035), "dx": (-0.01, 0.01), "dy": (-0.012, 0.012), "tilt_x": (-0.15, 0.15),
+        "tilt_y": (-0.15, 0.15), "friction": (0.02, 0.2), "break_force": (90.0, 250.0), "tall": (0.04, 0.065),
+        "stiffness": (3e4, 1.5e5), "damping": (500.0, 2000.0),
     }
-    choices = {"form": ((0.0, 1.0, 2.0), (0.25, 0.25, 0.5))}
+    choices = {"form": ((0.0, 1.0, 2.0, 3.0), (0.25, 0.1, 0.1, 0.55))}
+    """Plates (a ramp at the pads' stiffness, peaking late) in 35 %, tall objects (deep from the
+    first sample) in 65 %, most of them brittle: about the real mix of windows that ramp up
+    and windows that start deep and peak early."""
 
     PALM_TO_TIPS = 0.047
     """Height of the hand's palm (its collision shape's lowest point) above the fingertips (m)."""
 
+    @property
+    def tall_form(self) -> bool:
+        """A tall object reaching the palm (forms 2 and 3), not a plate under the fingertips."""
+        return self.params["form"] >= 2.0
+
     def contact_z(self, part_top: tuple[float, float, float]) -> float:
-        if self.params["form"] == 2.0:
+        if self.tall_form:
             return part_top[2] + self.params["tall"] - self.PALM_TO_TIPS
         return part_top[2] + self.params["thickness"]
 
@@ -330,16 +352,20 @@ class Obstruction(GraspScenario):
         super().build(scene)
         p, c = self.params, scene.client
         x, y, z = scene.part_top
-        if p["form"] == 2.0:
+        if self.tall_form:
             half = (p["depth"] / 2, p["depth"] / 2, p["tall"] / 2)
             centre = (x + p["dx"], y + p["dy"] * 0.5, z + p["tall"] / 2)
         else:
             half = (p["depth"] / 2 + 0.015, p["length"] / 2, p["thickness"] / 2)
             centre = (x + p["dx"], y + p["dy"], z + p["thickness"] / 2)
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        self.brittle = p["form"] == 1.0
-        self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=centre)
+        tilt = c.getQuaternionFromEuler((p["tilt_x"], p["tilt_y"], 0.0))
+        self.brittle = p["form"] in (1.0, 3.0)
+        self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=centre,
+                                                  baseOrientation=tilt)
         c.changeDynamics(self.body, -1, lateralFriction=p["friction"])
+        if self.tall_form:  # the palm has no pad: the object's own stiffness sets the contact
+            c.changeDynamics(self.body, -1, contactStiffness=p["stiffness"], contactDamping=p["damping"])
 
     def after_step(self, twin) -> None:
         if not self.brittle or self.body is None:
@@ -347,5 +373,5 @@ class Obstruction(GraspScenario):
         c, arm = self.scene.client, self.scene.arm
         push = sum(cp[9] for cp in c.getContactPoints(arm.body, self.body))
         if push > self.params["break_force"]:
-            c.removeBody(self.body)  # it breaks: nothing is left under the fingers
+            c.removeBody(self.body)  # it breaks: nothing is left in the way
             self.body = None

@@ -89,18 +89,32 @@ def test_normal_approach_stays_at_rest():
     assert np.linalg.norm(dev[:, :3], axis=1).max() < 25
 
 
-@pytest.mark.parametrize("form", [0.0, 2.0])
-def test_obstruction_is_a_large_sustained_push_deepening_over_the_window(form):
-    """On a plate under the fingertips (form 0) and on a tall object reaching the palm (form 2,
-    a rigid contact: deep from the first samples on)."""
-    dev = _episode("obstruction", 2, form=form)
+def test_obstruction_on_a_plate_is_a_large_push_deepening_over_the_window():
+    """A plate under the fingertips (form 0): the pads' compliance makes a ramp that starts near
+    rest and deepens by hundreds of counts, peaking late."""
+    dev = _episode("obstruction", 5, form=0.0)
     fz = dev[:, 2]
-    if form == 2.0:
-        assert fz[1] < -300, f"Fz {fz[1]:.0f} counts below rest at sample 1"
+    assert fz[0] > -150, f"Fz {fz[0]:.0f} counts below rest at sample 0"
     assert fz.min() < -400, f"deepest Fz {fz.min():.0f} counts below rest"
-    assert fz[-1] < fz[0] - 300 and fz[-1] <= fz[5:].max(), "deepens over the window"
-    assert np.all(fz[5:] < -100), "sustained"
+    assert int(fz.argmin()) >= 10 and fz[-1] < fz[0] - 300, "deepens over the window"
     assert np.abs(fz).max() > np.abs(dev[:, :2]).max(), "mostly axial"
+
+
+@pytest.mark.parametrize("brittle", [False, True])
+def test_obstruction_at_the_palm_is_deep_at_once(brittle):
+    """A tall object reaching the palm (forms 2 and 3), a stiff contact: hundreds of counts deep
+    at sample 0; held near its deepest from sample 1 to the end of the window, or, brittle,
+    broken within a few samples, after which the wrist is back at rest."""
+    dev = _episode("obstruction", 5, form=3.0 if brittle else 2.0, break_force=140.0)
+    fz = dev[:, 2]
+    assert fz[0] < -300, f"Fz {fz[0]:.0f} counts below rest at sample 0"
+    assert np.abs(fz).max() > np.abs(dev[:, :2]).max(), "mostly axial"
+    if brittle:
+        assert int(fz.argmin()) <= 4, f"peak at sample {int(fz.argmin())}"
+        assert np.abs(dev[-5:, :3]).max() < 40, "nothing left in the way"
+    else:
+        assert fz[1] < 0.8 * fz.min(), f"Fz {fz[1]:.0f} at sample 1, deepest {fz.min():.0f}"
+        assert np.all(fz < -300), "sustained"
 
 
 def test_collision_is_a_short_lateral_transient_with_a_long_lever():
