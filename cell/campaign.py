@@ -68,7 +68,7 @@ def place_for_approach(arm: Arm, staged: GraspScenario, top: tuple[float, float,
     """Put ``arm`` at rest, tool down and open by ``opening``, where its fingertips are ``lead_s``
     of approach at ``speed`` above the scenario's contact height over the part's ``top``
     (kinematically); returns its joint targets ((7,) rad)."""
-    start_z = staged.contact_z(top) + tip_travel(lead_s, speed, arm.config.max_accel) + arm.fingertip_depth()
+    start_z = staged.contact_z(top, opening) + tip_travel(lead_s, speed, arm.config.max_accel) + arm.fingertip_depth()
     return arm.reset_pose(np.array([top[0], top[1], start_z]), down_orientation(arm.client, 0.0), opening)
 
 

@@ -159,9 +159,9 @@ class GraspScenario:
             out[key] = float(values[int(rng.choice(len(values), p=p))])
         return out
 
-    def contact_z(self, part_top: tuple[float, float, float]) -> float:
-        """Height (m) at which the fingertips meet what the scenario places (the part's top when
-        nothing is in the way)."""
+    def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
+        """Height (m) of the fingertips, the gripper ``opening`` (m) wide over the part's centre,
+        when they meet what the scenario places (the part's top when nothing is in the way)."""
         return part_top[2]
 
     def build(self, scene: Scene) -> None:
@@ -187,7 +187,7 @@ class Normal(GraspScenario):
 
     ranges = {"speed": SPEED, "lead_s": (0.4, 0.5)}
 
-    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+    def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
         return part_top[2] - 0.03
 
 
@@ -275,13 +275,13 @@ class FrontCollision(GraspScenario):
     """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
     the real front collisions."""
 
-    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+    def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
         return part_top[2] + self.params["dz"]
 
     def build(self, scene: Scene) -> None:
         super().build(scene)
         p, c = self.params, scene.client
-        x, y, top = scene.part_top[0], scene.part_top[1], self.contact_z(scene.part_top)
+        x, y, top = scene.part_top[0], scene.part_top[1], self.contact_z(scene.part_top, scene.opening)
         floor = top - scene.part_size[2] - p["dz"] - 0.0  # the table top under the part
         height = top - floor
         half = (p["width"] / 2, p["width"] / 2, height / 2)
@@ -291,6 +291,15 @@ class FrontCollision(GraspScenario):
                                       basePosition=(x + p["dx"], cy, floor + height / 2))
         c.changeDynamics(self.body, -1, contactStiffness=p["stiffness"], contactDamping=p["damping"],
                          lateralFriction=p["friction"])
+
+
+def _tilt_matrix(tilt_x: float, tilt_y: float) -> np.ndarray:
+    """The rotation of a body tilted ``tilt_x`` about world x, then ``tilt_y`` about world y
+    (pybullet's Euler order, no yaw)."""
+    cx, sx, cy, sy = math.cos(tilt_x), math.sin(tilt_x), math.cos(tilt_y), math.sin(tilt_y)
+    about_x = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+    about_y = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+    return about_y @ about_x
 
 
 @register_scenario("obstruction")
@@ -330,7 +339,7 @@ class Obstruction(GraspScenario):
         "tilt_y": (-0.15, 0.15), "friction": (0.02, 0.2), "break_force": (90.0, 250.0), "tall": (0.04, 0.065),
         "stiffness": (3e4, 1.5e5), "damping": (500.0, 2000.0),
     }
-    choices = {"form": ((0.0, 1.0, 2.0, 3.0), (0.25, 0.1, 0.1, 0.55))}
+    choices = {"form": ((0.0, 1.0, 2.0, 3.0), (0.16, 0.06, 0.12, 0.66))}
     """Plates (a ramp at the pads' stiffness, peaking late) in 35 %, tall objects (deep from the
     first sample) in 65 %, most of them brittle: about the real mix of windows that ramp up
     and windows that start deep and peak early."""
@@ -343,10 +352,23 @@ class Obstruction(GraspScenario):
         """A tall object reaching the palm (forms 2 and 3), not a plate under the fingertips."""
         return self.params["form"] >= 2.0
 
-    def contact_z(self, part_top: tuple[float, float, float]) -> float:
+    def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
+        """Where the tool first meets the tilted body: a tall object's highest top corner under
+        the palm (wider than the object); a plate's top face under either fingertip, the
+        fingers ``opening`` apart along y over the part's centre (a tilt of 0.15 rad lifts the
+        face under one finger by several millimetres, more than the shortest leads)."""
+        p = self.params
+        x, y, z = part_top
+        rot = _tilt_matrix(p["tilt_x"], p["tilt_y"])
         if self.tall_form:
-            return part_top[2] + self.params["tall"] - self.PALM_TO_TIPS
-        return part_top[2] + self.params["thickness"]
+            half = np.array([p["depth"] / 2, p["depth"] / 2, p["tall"] / 2])
+            corners = np.array([[sx, sy, 1.0] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)]) * half
+            return z + p["tall"] / 2 + float((corners @ rot.T)[:, 2].max()) - self.PALM_TO_TIPS
+        centre = np.array([x + p["dx"], y + p["dy"], z + p["thickness"] / 2])
+        normal = rot[:, 2]
+        face = centre + normal * p["thickness"] / 2  # the top face's centre
+        return max(float(face[2] - (normal[0] * (x - face[0]) + normal[1] * (fy - face[1])) / normal[2])
+                   for fy in (y - opening / 2, y + opening / 2))
 
     def build(self, scene: Scene) -> None:
         super().build(scene)

@@ -9,7 +9,7 @@ import pytest
 from cell.config import PhysicsConfig, WorldConfig
 from cell.world import World
 from faults.grasp import LP1_LABELS, SCENARIOS, GraspScenario, UnknownScenario, register_scenario, scenario
-from missions.datasets_lp1 import run_episode
+from missions.datasets_lp1 import MAX_EPISODE_S, build_episode, episode_world, run_episode
 from robots.arm import Arm, ArmConfig
 from robots.grasp import DetectorConfig, MonitoredApproach
 
@@ -115,6 +115,22 @@ def test_obstruction_at_the_palm_is_deep_at_once(brittle):
     else:
         assert fz[1] < 0.8 * fz.min(), f"Fz {fz[1]:.0f} at sample 1, deepest {fz.min():.0f}"
         assert np.all(fz < -300), "sustained"
+
+
+@pytest.mark.parametrize("form", [0.0, 1.0, 2.0, 3.0])
+@pytest.mark.parametrize("tilt", [-0.15, 0.15])
+def test_an_obstruction_tilted_its_most_is_met_during_the_descent_not_before(form, tilt):
+    """The arm starts its shortest lead above the highest point the tool can meet: at rest when
+    the motion starts, the failure detected during it."""
+    params = {**scenario("obstruction").draw(np.random.default_rng(7)), "form": form, "tilt_x": tilt,
+              "tilt_y": tilt, "lead_s": 0.07, "speed": 0.045}
+    with episode_world(7) as world:
+        episode = build_episode(world, scenario("obstruction")(params), params)
+        episode.twin.run(round(MAX_EPISODE_S / world.dt_s))
+        approach = episode.approach
+        start = np.array(approach.readings[0])
+    assert np.abs(start - REST)[:3].max() < 25, f"the motion starts under load: {start[:3].round()}"
+    assert approach.detected_at is not None
 
 
 def test_collision_is_a_short_lateral_transient_with_a_long_lever():
