@@ -135,6 +135,8 @@ class PredictorService:
         self.grasp_outcomes: list[tuple[Optional[str], str]] = []
         """(predicted, staged) class of every grasp window with feedback, in order."""
         self._pending_grasp: list[Event] = []
+        self._paired_early: set[int] = set()
+        """Verdicts paired with their outcome before they were taken (by ``id``)."""
         for name in settings.streams:
             self.register(name)
 
@@ -266,6 +268,14 @@ class PredictorService:
             predicted = None
             if self._pending_grasp:
                 predicted = self._pending_grasp.pop(0).data.get("class")
+            else:
+                # a verdict decided on this very sample, which the Twin takes after the unit's
+                # feedback: it is this outcome's, and is not paired again when taken
+                slot = self._slots.get(WRENCH.name)
+                fresh = [e for e in (slot.watcher.events if slot is not None else ()) if id(e) not in self._paired_early]
+                if fresh:
+                    predicted = fresh[0].data.get("class")
+                    self._paired_early.add(id(fresh[0]))
             self.grasp_outcomes.append((predicted, str(staged)))
             return
         if topic in self._slots:
@@ -297,6 +307,7 @@ class PredictorService:
         if slot is None:
             return ()
         events = slot.watcher.take_events()
-        self._pending_grasp.extend(events)
+        self._pending_grasp.extend(e for e in events if id(e) not in self._paired_early)
+        self._paired_early.clear()
         del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
         return events

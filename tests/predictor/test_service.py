@@ -437,3 +437,23 @@ def test_the_ir_fast_path_hands_its_history_to_the_numpy_path_between_readings()
     for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
         assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), name
     assert flagged > 0
+
+
+def test_a_grasp_verdict_decided_on_the_sample_its_outcome_arrives_is_paired_with_that_outcome():
+    class Always:
+        classes = ("normal", "collision")
+
+        def predict_proba(self, windows):
+            return np.array([[0.0, 1.0]] * len(windows))
+
+    period = round(WRENCH.period_ms * MS)
+    service = PredictorService({"streams": [WRENCH.name]})
+    service.watcher(WRENCH.name).classifier = Always()
+    service.trigger_window(0)
+    for j in range(15):
+        service.observe(WRENCH.name, j * period, [-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
+    # the unit's outcome reaches the service before the Twin takes the verdict of the same sample
+    service.feedback(GRASP_EVENTS, 14 * period, {"label": "collision"})
+    assert [e.data["class"] for e in service.take_events()] == ["collision"]
+    service.feedback(GRASP_EVENTS, 100 * period, {"label": "normal"})  # the next approach: no verdict
+    assert service.grasp_outcomes == [("collision", "collision"), (None, "normal")]
