@@ -34,7 +34,10 @@ docs/service.md quotes):
   and every test window replayed sample by sample through ``observe`` (onset from the file, as
   the real monitor chose it); twin windows: ``celltwin dataset lp1`` seed 1 to train, seed 2 to
   test, replayed the same way, and seed 2's staged episodes run again with the service as the
-  Twin's masker (its own onset detection, window and verdict).
+  Twin's masker (its own onset detection, window and verdict); and a mission's own approaches:
+  the bundled ``grasp_campaign`` at seeds 71..73, 30 approaches each in the real file's class mix,
+  the service (with the twin-trained classifier) as the masker, its prequential verdicts judged
+  against each approach's staged outcome (no verdict: normal).
 
 ``--json FILE`` writes the headline figures under the keys of issue 9, plus ``details``.
 """
@@ -54,7 +57,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common.streams import IR, WHEEL_CMD, WRENCH  # noqa: E402
+from common.streams import GRASP_EVENTS, IR, WHEEL_CMD, WRENCH  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
 from missions.cli_service import evaluate  # noqa: E402
 from missions.files import bundled  # noqa: E402
@@ -68,6 +71,8 @@ IR_SEEDS = (21, 22, 23, 24, 25, 26, 27, 28)
 OBSTACLE_SEEDS = (31, 32, 33, 34)
 TRAIN_SEEDS = (101, 102, 103, 104, 105, 106, 107, 108)
 WHEEL_SEEDS = (41, 42, 43)
+CAMPAIGN_SEEDS = (71, 72, 73)
+CAMPAIGN_APPROACHES = 30
 UCI = ROOT.parent / "shared" / "data" / "uci-robot-execution-failures"
 
 
@@ -279,6 +284,43 @@ def grasp_loop(classifier, instances: int, seed: int) -> dict:
             true.append(instance.label)
             pred.append(events[0].data["class"] if fired else "normal")
     return {"true": true, "pred": pred, "onset_agreement": agree / len(true)}
+
+
+def grasp_campaign(classifier, seeds, approaches: int) -> dict:
+    """The bundled ``grasp_campaign`` mission (``approaches`` staged outcomes in the real file's
+    class mix, one after another in one world) with the service, holding ``classifier``, as the
+    Twin's masker: its verdicts as the service itself pairs them with each approach's staged
+    outcome (its prequential record), "normal" where no onset fired. A campaign does not draw
+    again when a staged failure does not happen (the box misses the hand, the object breaks
+    between two readings): ``matched`` marks the approaches whose outcome the robot's own
+    detection rule confirmed (a failure detected, a normal approach not)."""
+    base = load_mission(bundled("grasp_campaign"))
+    true, pred, matched, verdicts = [], [], [], 0
+    for seed in seeds:
+        mission = with_seed(base, seed, **{"campaign.approaches": approaches,
+                                           "campaign.mix": {"normal": 21, "collision": 17, "front_collision": 16,
+                                                            "obstruction": 34},
+                                           "max_duration_s": 3.0 * approaches})
+        service = PredictorService()
+        service.watcher(WRENCH.name).classifier = classifier
+        outcomes: list[bool] = []
+        feedback = service.feedback
+
+        def confirmed(topic, t_ns, truth, feedback=feedback, outcomes=outcomes):
+            if topic == GRASP_EVENTS:
+                outcomes.append(bool(truth["detected"]) == (truth["label"] != "normal"))
+            feedback(topic, t_ns, truth)
+
+        service.feedback = confirmed
+        result = evaluate(mission, mode="mask", service=service)
+        if result["grasp"]["staged"] != approaches or len(service.grasp_outcomes) != approaches:
+            raise RuntimeError(f"grasp_campaign seed {seed}: {result['grasp']['staged']} of {approaches} approaches ran")
+        verdicts += result["grasp"]["verdicts"]
+        for predicted, staged in service.grasp_outcomes:
+            true.append(staged)
+            pred.append(predicted or "normal")
+        matched += outcomes
+    return {"true": true, "pred": pred, "matched": matched, "verdicts": verdicts, "seeds": list(seeds)}
 
 
 def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
@@ -628,8 +670,26 @@ def main() -> None:
               "(its own onset, window and verdict; no onset = normal):",
               line("  accuracy", f"{_pct(acc_loop)} of {len(loop['true'])}", ">= 99%", acc_loop >= 0.99),
               f"  onset fired exactly where the robot's monitor fired: {_pct(loop['onset_agreement'])}",
-              f"  confusion: {details['grasp_twin_loop']['confusion']}",
-              "  in a mission's own approaches: not measured: missions do not stage grasp failures yet"]
+              f"  confusion: {details['grasp_twin_loop']['confusion']}"]
+    campaign = grasp_campaign(svc.watcher(WRENCH.name).classifier, CAMPAIGN_SEEDS[: 1 if args.quick else None],
+                              8 if args.quick else CAMPAIGN_APPROACHES)
+    kept = [(t, p) for t, p, m in zip(campaign["true"], campaign["pred"], campaign["matched"]) if m]
+    other = [(t, p) for t, p, m in zip(campaign["true"], campaign["pred"], campaign["matched"]) if not m]
+    acc_mission = float(np.mean([t == p for t, p in kept]))
+    out["grasp_accuracy_twin_mission"] = acc_mission
+    details["grasp_twin_mission"] = {
+        "accuracy": acc_mission, "approaches": len(campaign["true"]), "confirmed": len(kept),
+        "verdicts": campaign["verdicts"], "seeds": campaign["seeds"],
+        "confusion": confusion([t for t, _ in kept], [p for _, p in kept], tr_d.classes),
+        "unconfirmed": [{"staged": t, "service": p} for t, p in other]}
+    lines += [f"Grasps in a mission's own approaches: grasp_campaign seeds {campaign['seeds']}, "
+              f"{len(campaign['true']) // len(campaign['seeds'])} approaches each in the real file's mix, the service "
+              f"as the masker (its prequential verdicts; no verdict = normal):",
+              line("  accuracy, approaches whose staged outcome the robot's rule confirmed",
+                   f"{_pct(acc_mission)} of {len(kept)}", ">= 99%", acc_mission >= 0.99),
+              f"  confusion: {details['grasp_twin_mission']['confusion']}",
+              f"  staged failures that did not happen (the robot's rule saw none; a campaign does not draw again): "
+              f"{len(other)}, the service read {sum(p == 'normal' for _, p in other)} of them as normal"]
 
     # Timing ---------------------------------------------------------------------------------
     every = [t for ts in loop_times.values() for t in ts]
