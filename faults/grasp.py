@@ -123,7 +123,6 @@ class Scene:
 
 class GraspScenario:
     """A staged outcome of one approach. Subclasses set :attr:`ranges` (uniform draws),
-    :attr:`log_ranges` (log-uniform draws, for a quantity whose spread spans a decade),
     :attr:`choices` (discrete draws, name -> (values, probabilities)), and override
     :meth:`contact_z` and :meth:`build`, and the hooks if they act during the episode.
 
@@ -134,11 +133,10 @@ class GraspScenario:
 
     name: ClassVar[str] = ""
     ranges: ClassVar[dict[str, tuple[float, float]]] = {}
-    log_ranges: ClassVar[dict[str, tuple[float, float]]] = {}
     choices: ClassVar[dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] = {}
 
     def __init__(self, params: dict[str, float]) -> None:
-        missing = (set(self.ranges) | set(self.log_ranges) | set(self.choices)) - set(params)
+        missing = (set(self.ranges) | set(self.choices)) - set(params)
         if missing:
             raise ValueError(f"grasp scenario {self.name!r}: missing parameters {sorted(missing)}")
         self.params = dict(params)
@@ -156,9 +154,6 @@ class GraspScenario:
         for key in sorted(cls.ranges):
             low, high = cls.ranges[key]
             out[key] = float(rng.uniform(low, high))
-        for key in sorted(cls.log_ranges):
-            low, high = cls.log_ranges[key]
-            out[key] = float(math.exp(rng.uniform(math.log(low), math.log(high))))
         for key in sorted(cls.choices):
             values, p = cls.choices[key]
             out[key] = float(values[int(rng.choice(len(values), p=p))])
@@ -274,11 +269,8 @@ class FrontCollision(GraspScenario):
 
     ranges = {
         "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.03, 0.045), "dx": (-0.006, 0.006),
-        "dz": (0.01, 0.03), "damping": (5.0, 40.0), "friction": (0.2, 0.6),
+        "dz": (0.01, 0.03), "stiffness": (200.0, 500.0), "damping": (5.0, 40.0), "friction": (0.2, 0.6),
     }
-    log_ranges = {"stiffness": (100.0, 1200.0)}
-    """The post's contact stiffness (N/m), log-uniform: the real front collisions' peaks span
-    52..241 counts (p10..p90) around a median of 75."""
     choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}
     """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
     the real front collisions."""

@@ -34,17 +34,10 @@ def test_parameters_are_seeded_draws_within_their_ranges(name):
     a, b = kind.draw(np.random.default_rng(3)), kind.draw(np.random.default_rng(3))
     assert a == b
     assert a != kind.draw(np.random.default_rng(4))
-    for key, (low, high) in {**kind.ranges, **kind.log_ranges}.items():
+    for key, (low, high) in kind.ranges.items():
         assert low <= a[key] <= high, key
     for key, (values, _) in kind.choices.items():
         assert a[key] in values, key
-
-
-def test_a_log_range_spreads_its_draws_over_the_decade():
-    draws = [scenario("front_collision").draw(np.random.default_rng(k))["stiffness"] for k in range(400)]
-    low, high = scenario("front_collision").log_ranges["stiffness"]
-    below_middle = np.mean(np.array(draws) < np.sqrt(low * high))  # the geometric middle
-    assert 0.4 < below_middle < 0.6, below_middle  # a uniform draw would put 22 % below it
 
 
 def test_window_anchor():
@@ -151,7 +144,7 @@ def test_collision_is_a_short_lateral_transient_with_a_long_lever():
 
 
 def test_front_collision_is_an_axial_ramp_peaking_late():
-    dev = _episode("front_collision", 4, side=-1.0, stiffness=350.0)
+    dev = _episode("front_collision", 4, side=-1.0)
     f = np.linalg.norm(dev[:, :3], axis=1)
     assert int(f.argmax()) >= 12, f"peak at sample {int(f.argmax())}"
     fz = dev[:, 2]
