@@ -136,11 +136,15 @@ def test_grasp_campaign_one_event_per_approach_with_its_label(tmp_path):
     assert [e.data["approach"] for e in events] == list(range(spec.approaches))
     for e in events:
         assert np.asarray(e.data["window"]).shape == (15, 6)
-        assert e.data["detected"] == (e.data["scenario"] != "normal"), e.data
+    # a campaign does not draw again: a staged failure that did not happen (an object that broke
+    # between two readings) is reported as such, and the summary counts the others
+    as_staged = sum(e.data["detected"] == (e.data["scenario"] != "normal") for e in events)
+    assert as_staged >= spec.approaches - 2, [e.data["detected"] for e in events]
     times = [e.t_ns for e in events]
     assert times == sorted(times) and len(set(times)) == len(times)
-    assert summary.units["campaign"]["as_staged"] == spec.approaches
-    assert any(line.startswith("campaign     8 of 8 approaches") for line in summary.lines())
+    assert summary.units["campaign"]["as_staged"] == as_staged
+    line = next(line for line in summary.lines() if line.startswith("campaign     8 of 8 approaches"))
+    assert f"; {as_staged} as staged, 8 windows" in line, line
     # the service got each staged class as feedback; the log's windows export as an LP file
     assert [staged for _, staged in kept["grasps"]] == drawn
     n, counts = export_lp(open_log(path), tmp_path / "campaign.data")
