@@ -135,8 +135,9 @@ class PredictorService:
         self.grasp_outcomes: list[tuple[Optional[str], str]] = []
         """(predicted, staged) class of every grasp window with feedback, in order."""
         self._pending_grasp: list[Event] = []
-        self._paired_early: set[int] = set()
-        """Verdicts paired with their outcome before they were taken (by ``id``)."""
+        """Grasp verdicts decided and not yet paired with a staged outcome (feedback)."""
+        self._undelivered: list[Event] = []
+        """Grasp verdicts decided and not yet handed out by :meth:`take_events`."""
         for name in settings.streams:
             self.register(name)
 
@@ -265,17 +266,10 @@ class PredictorService:
             staged = truth.get("class", truth.get("label"))
             if staged is None:
                 return
-            predicted = None
-            if self._pending_grasp:
-                predicted = self._pending_grasp.pop(0).data.get("class")
-            else:
-                # a verdict decided on this very sample, which the Twin takes after the unit's
-                # feedback: it is this outcome's, and is not paired again when taken
-                slot = self._slots.get(WRENCH.name)
-                fresh = [e for e in (slot.watcher.events if slot is not None else ()) if id(e) not in self._paired_early]
-                if fresh:
-                    predicted = fresh[0].data.get("class")
-                    self._paired_early.add(id(fresh[0]))
+            # a verdict decided on this very sample counts too: the Twin takes events after the
+            # unit's feedback
+            self._collect_grasp()
+            predicted = self._pending_grasp.pop(0).data.get("class") if self._pending_grasp else None
             self.grasp_outcomes.append((predicted, str(staged)))
             return
         if topic in self._slots:
@@ -303,11 +297,16 @@ class PredictorService:
 
     def take_events(self) -> Sequence[Event]:
         """Grasp verdicts decided since the last call (on ``predictor/events``)."""
+        self._collect_grasp()
+        events, self._undelivered = self._undelivered, []
+        return events
+
+    def _collect_grasp(self) -> None:
+        """Move the verdicts the grasp monitor decided into the pending and undelivered lists."""
         slot = self._slots.get(WRENCH.name)
         if slot is None:
-            return ()
+            return
         events = slot.watcher.take_events()
-        self._pending_grasp.extend(e for e in events if id(e) not in self._paired_early)
-        self._paired_early.clear()
+        self._undelivered.extend(events)
+        self._pending_grasp.extend(events)
         del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
-        return events
