@@ -12,9 +12,9 @@ window, as on the real robot.
 - ``collision``: a free body (a box of drawn size, mass and friction) is launched at the hand or
   the fingers from the side, at a drawn time of the descent and a drawn speed; it strikes, and
   bounces off. Short lateral transient, torque large beside the force.
-- ``front_collision``: a compliant post (drawn contact stiffness, 200..500 N/m) stands under
-  one finger, beside the part; the finger meets it during the descent and the arm keeps driving:
-  an axial ramp, off-axis (Tx), peaking at the end of the window.
+- ``front_collision``: a sprung post (a cap on a slide held by a progressive spring) stands
+  under one finger, beside the part; the finger meets it during the descent and the arm keeps
+  driving: an axial ramp that steepens, off-axis (Tx), peaking at the end of the window.
 - ``obstruction``: the descent is blocked by something rigid and the arm keeps pressing: a plate
   on the part under both fingertips (Fz deepens at the pads' stiffness), the same plate brittle
   (it breaks at a drawn force: the force rises and falls back), or a tall object between the
@@ -123,6 +123,7 @@ class Scene:
 
 class GraspScenario:
     """A staged outcome of one approach. Subclasses set :attr:`ranges` (uniform draws),
+    :attr:`log_ranges` (log-uniform draws, for a quantity whose spread spans a decade),
     :attr:`choices` (discrete draws, name -> (values, probabilities)), and override
     :meth:`contact_z` and :meth:`build`, and the hooks if they act during the episode.
 
@@ -133,10 +134,11 @@ class GraspScenario:
 
     name: ClassVar[str] = ""
     ranges: ClassVar[dict[str, tuple[float, float]]] = {}
+    log_ranges: ClassVar[dict[str, tuple[float, float]]] = {}
     choices: ClassVar[dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] = {}
 
     def __init__(self, params: dict[str, float]) -> None:
-        missing = (set(self.ranges) | set(self.choices)) - set(params)
+        missing = (set(self.ranges) | set(self.log_ranges) | set(self.choices)) - set(params)
         if missing:
             raise ValueError(f"grasp scenario {self.name!r}: missing parameters {sorted(missing)}")
         self.params = dict(params)
@@ -154,6 +156,9 @@ class GraspScenario:
         for key in sorted(cls.ranges):
             low, high = cls.ranges[key]
             out[key] = float(rng.uniform(low, high))
+        for key in sorted(cls.log_ranges):
+            low, high = cls.log_ranges[key]
+            out[key] = float(math.exp(rng.uniform(math.log(low), math.log(high))))
         for key in sorted(cls.choices):
             values, p = cls.choices[key]
             out[key] = float(values[int(rng.choice(len(values), p=p))])
@@ -258,22 +263,35 @@ class Collision(GraspScenario):
 
 @register_scenario("front_collision")
 class FrontCollision(GraspScenario):
-    """A compliant post under one finger, beside the part: the finger meets it and the arm drives on.
+    """A sprung post under one finger, beside the part: the finger meets it and the arm drives on.
 
-    Parameters: ``side`` (+1 / -1: which finger), ``width`` (post footprint edge, m: wide enough
-    that the finger does not slip off it), ``dx`` (post offset along world x from the finger, m),
-    ``dz`` (post top above the part top, m: high enough that the arm is still driving down through
-    the whole window),
-    ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``.
+    The post's cap rides on a vertical slide held up by a progressive spring (a rubber buffer or
+    a spring-loaded locating pin): pushed down by ``d`` m it pushes back with
+    ``stiffness * d * (1 + (d / stiffening) ** 2)`` N plus ``damping`` times its speed, so the
+    force ramps up slowly when the finger meets it and steepens as the arm drives on, as the
+    real front collisions' ramps do.
+
+    Parameters: ``side`` (+1 / -1: which finger), ``width`` (cap footprint edge, m: wide enough
+    that the finger does not slip off it), ``dx`` (cap offset along world x from the finger, m),
+    ``dz`` (cap top above the part top, m: high enough that the arm is still driving down through
+    the whole window), ``stiffness`` (N/m, at first touch), ``stiffening`` (m: the compression at
+    which the spring is four times as stiff), ``damping`` (N·s/m), ``friction``.
+    The stiffness is drawn log-uniformly over 150-1200 N/m: posts from a soft buffer to a firm pin.
     """
 
     ranges = {
         "speed": SPEED, "lead_s": (0.08, 0.2), "width": (0.03, 0.045), "dx": (-0.006, 0.006),
-        "dz": (0.01, 0.03), "stiffness": (200.0, 500.0), "damping": (5.0, 40.0), "friction": (0.2, 0.6),
+        "dz": (0.02, 0.04), "stiffening": (0.015, 0.05), "damping": (2.0, 10.0), "friction": (0.2, 0.6),
     }
+    log_ranges = {"stiffness": (150.0, 1200.0)}
     choices = {"side": ((-1.0, 1.0), (0.85, 0.15))}
     """Which finger meets the post: -1 mostly, the side whose contact reads Tx < 0 as in most of
     the real front collisions."""
+
+    CAP = 0.01
+    """Height of the post's cap (m): the body on the slide, the finger's only contact."""
+    CAP_MASS = 0.05
+    """Mass of the cap (kg); the spring carries its weight at rest."""
 
     def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
         return part_top[2] + self.params["dz"]
@@ -282,15 +300,32 @@ class FrontCollision(GraspScenario):
         super().build(scene)
         p, c = self.params, scene.client
         x, y, top = scene.part_top[0], scene.part_top[1], self.contact_z(scene.part_top, scene.opening)
-        floor = top - scene.part_size[2] - p["dz"] - 0.0  # the table top under the part
-        height = top - floor
-        half = (p["width"] / 2, p["width"] / 2, height / 2)
-        cy = y + p["side"] * (scene.opening / 2 + 0.002)
-        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        self.body = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                      basePosition=(x + p["dx"], cy, floor + height / 2))
-        c.changeDynamics(self.body, -1, contactStiffness=p["stiffness"], contactDamping=p["damping"],
-                         lateralFriction=p["friction"])
+        # under the finger, its inner edge clear of the part so that it can be pushed down past it
+        cy = y + p["side"] * (max(scene.opening / 2 + 0.002, scene.part_size[1] / 2 + 0.002 + p["width"] / 2))
+        cap = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(p["width"] / 2, p["width"] / 2, self.CAP / 2))
+        # a static base (no shape) with the cap on a prismatic joint along world z
+        self.body = c.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=-1, basePosition=(x + p["dx"], cy, top - self.CAP / 2),
+            linkMasses=[self.CAP_MASS], linkCollisionShapeIndices=[cap], linkVisualShapeIndices=[-1],
+            linkPositions=[(0.0, 0.0, 0.0)], linkOrientations=[(0.0, 0.0, 0.0, 1.0)],
+            linkInertialFramePositions=[(0.0, 0.0, 0.0)], linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)],
+            linkParentIndices=[0], linkJointTypes=[pybullet.JOINT_PRISMATIC], linkJointAxis=[(0.0, 0.0, 1.0)])
+        # until the approach moves, the cap is held at the top of its slide (its spring's preload
+        # against the stop); from then on the spring below acts on a free slide
+        c.setJointMotorControl2(self.body, 0, pybullet.POSITION_CONTROL, targetPosition=0.0,
+                                force=2 * 9.81 * self.CAP_MASS)
+        c.changeDynamics(self.body, 0, lateralFriction=p["friction"], linearDamping=0.0)
+        self._sprung = False
+
+    def before_step(self, twin) -> None:
+        p, c = self.params, self.scene.client
+        if not self._sprung:
+            c.setJointMotorControl2(self.body, 0, pybullet.VELOCITY_CONTROL, force=0.0)
+            self._sprung = True
+        q, v = c.getJointState(self.body, 0)[:2]
+        d = max(0.0, -q)  # compression (m)
+        push = p["stiffness"] * d * (1.0 + (d / p["stiffening"]) ** 2) - p["damping"] * v
+        c.setJointMotorControl2(self.body, 0, pybullet.TORQUE_CONTROL, force=push + 9.81 * self.CAP_MASS)
 
 
 def _tilt_matrix(tilt_x: float, tilt_y: float) -> np.ndarray:

@@ -34,7 +34,7 @@ def test_parameters_are_seeded_draws_within_their_ranges(name):
     a, b = kind.draw(np.random.default_rng(3)), kind.draw(np.random.default_rng(3))
     assert a == b
     assert a != kind.draw(np.random.default_rng(4))
-    for key, (low, high) in kind.ranges.items():
+    for key, (low, high) in (kind.ranges | kind.log_ranges).items():
         assert low <= a[key] <= high, key
     for key, (values, _) in kind.choices.items():
         assert a[key] in values, key
@@ -141,6 +141,32 @@ def test_collision_is_a_short_lateral_transient_with_a_long_lever():
     assert f[-5:].max() < 25, "back to rest by the end of the window"
     assert np.abs(dev[peak, :2]).max() > abs(dev[peak, 2]), "lateral"
     assert t.max() / f.max() > 1.0, f"|T|/|F| = {t.max() / f.max():.2f}"
+
+
+def test_front_collision_ramp_steepens_as_the_sprung_post_is_pushed_down():
+    """The post's progressive spring: the end of the window ramps much faster than its start (a
+    linear spring, ``stiffening`` far beyond the compression reached, ramps about evenly)."""
+    t = np.arange(15) / 14
+
+    def end_over_start(stiffening: float) -> float:
+        dev = _episode("front_collision", 4, side=-1.0, stiffness=500.0, stiffening=stiffening, speed=0.06)
+        c2, c1, _ = np.polyfit(t, dev[:, 2], 2)
+        return (c1 + 2 * c2) / c1  # dFz/dt at the window's end over its start
+
+    assert end_over_start(0.02) > 2.0
+    assert end_over_start(10.0) < 1.4
+
+
+def test_front_collision_post_stands_while_its_approach_waits():
+    """Before the approach moves (a campaign's settle: the scenario's hooks do not run yet) the
+    post's cap stays at the top of its slide, so the finger meets it where it was placed."""
+    staged = scenario("front_collision")(scenario("front_collision").draw(np.random.default_rng(2)))
+    with episode_world(2) as world:
+        build_episode(world, staged, staged.params)
+        for _ in range(500):
+            world.client.stepSimulation()
+        position = world.client.getJointState(staged.body, 0)[0]
+    assert abs(position) < 1e-3, f"the cap moved {position * 1e3:.1f} mm"
 
 
 def test_front_collision_is_an_axial_ramp_peaking_late():
