@@ -150,6 +150,13 @@ def merge(results: list[dict], key: str) -> dict:
         if d.get("noise_free_detectable"):
             tot["nf_detectable"] = tot.get("nf_detectable", 0) + d["noise_free_detectable"]
             tot["nf_hit"] = tot.get("nf_hit", 0) + round(d["noise_free_recall"] * d["noise_free_detectable"])
+        if "world" in d:
+            w, acc = d["world"], tot.setdefault("world", {"near_world": 0, "near_world_flagged": 0, "far_detectable": 0,
+                                                           "far_hit": 0, "oracle_hits": 0, "oracle_gates": []})
+            for k in ("near_world", "near_world_flagged", "far_detectable", "oracle_hits"):
+                acc[k] += w[k]
+            acc["far_hit"] += round((w["recall_far"] or 0) * w["far_detectable"])
+            acc["oracle_gates"].append(w["oracle_gate"])
         for kind, f in d.get("per_fault", {}).items():
             acc = per.setdefault(kind, [0, 0])
             acc[0] += round((f["recall"] or 0) * f["detectable"])
@@ -159,7 +166,17 @@ def merge(results: list[dict], key: str) -> dict:
             "false_alarm_per_reading": tot["false_readings"] / tot["readings"] if tot["readings"] else None,
             "noise_free_recall": tot["nf_hit"] / tot["nf_detectable"] if tot.get("nf_detectable") else None,
             "noise_free_detectable": tot.get("nf_detectable", 0),
-            "per_fault": {k: {"recall": h / n if n else None, "detectable": n} for k, (h, n) in per.items()}}
+            "per_fault": {k: {"recall": h / n if n else None, "detectable": n} for k, (h, n) in per.items()},
+            **({"world": _world(tot["world"], tot["detectable"])} if "world" in tot else {})}
+
+
+def _world(acc: dict, detectable: int) -> dict:
+    """Pooled :func:`predictor.service.scoring.against_world` counts."""
+    return {"near_world": acc["near_world"], "near_world_flagged": acc["near_world_flagged"],
+            "far_detectable": acc["far_detectable"],
+            "recall_far": acc["far_hit"] / acc["far_detectable"] if acc["far_detectable"] else None,
+            "oracle_recall": acc["oracle_hits"] / detectable if detectable else None,
+            "oracle_gate": [min(acc["oracle_gates"]), max(acc["oracle_gates"])]}
 
 
 def timed_observe(service: PredictorService) -> dict[str, list[int]]:
@@ -549,6 +566,14 @@ def main() -> None:
                        ">= 99.5%", (pooled["side_faulted_accuracy"] or 0) >= 0.995)]
         lines.append(line("  IR recall, error > 3 noise deviations from the noise-free reading",
                           f"{_pct(pooled['noise_free_recall'])} of {pooled['noise_free_detectable']}", "(reported)", None))
+        if "world" in pooled:
+            w = pooled["world"]
+            lines.append(line("  of them, reading within 3 noise deviations of the noise-free reading",
+                              f"{w['near_world']} ({w['near_world_flagged']} flagged); recall on the other "
+                              f"{w['far_detectable']}: {_pct(w['recall_far'])}", "(reported)", None))
+            lines.append(line("  a per-reading test knowing the noise-free reading, at 0.5% false alarms",
+                              f"recall {_pct(w['oracle_recall'])} (gate {w['oracle_gate'][0]:.2f}.."
+                              f"{w['oracle_gate'][1]:.2f} deviations)", "(bound)", None))
         if pooled["localisation_error_mm"]:
             worst = max(e["p90"] for e in pooled["localisation_error_mm"])
             dead = pooled["dead_reckoning_error_mm"]

@@ -29,7 +29,7 @@ from missions.runner import build_twin, run_info
 from missions.schema import Mission
 from predictor.maskers import FlagOnly
 from predictor.service import PredictorService
-from predictor.service.scoring import detectable, detection, ir_noise, path_rms, side_accuracy
+from predictor.service.scoring import against_world, detectable, detection, ir_noise, path_rms, side_accuracy
 from robots.trajectories import SEQUENCES, unicycle_poses
 
 __all__ = ["MapExpectation", "StageRecorder", "TruthTap", "evaluate", "model_path", "register", "report_lines", "serve", "service_app"]
@@ -146,7 +146,8 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
     wheel detection, obstacle side, RMS distance from the model path, grasp verdicts. With
     ``arrays``, also the stages and ground truth of the IR ring and the wheel commands under
     ``arrays[stream]`` (``true``, ``observed``, ``masked``, ``flags``, ``failed``, ``fault``: one
-    row per value; in mode off the flags are the pass-through's), a dataset of the run."""
+    row per value; in mode off the flags are the pass-through's; for the IR ring of an AGV also
+    ``world``, its noise-free reading), a dataset of the run."""
     if mode is not None:
         mission = Mission.model_validate({**mission.model_dump(), "predictor": {**mission.predictor.model_dump(), "mode": mode}})
     streams = (IR.name, WHEEL_CMD.name)
@@ -196,6 +197,9 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
                 far = failed & (np.abs(observed - mean) > 3 * ir_noise(mean))
                 out[key]["noise_free_detectable"] = int(far.sum())
                 out[key]["noise_free_recall"] = float((flags & far).sum() / far.sum()) if far.any() else None
+                out[key]["world"] = against_world(flags, found, failed, observed, true, mean)
+                if arrays:
+                    out["arrays"][name]["world"] = mean
             if key == "ir":
                 out["side_masked"] = side_accuracy(true, masked, failed)
                 out["side_observed"] = side_accuracy(true, observed, failed)

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["detectable", "detection", "ir_noise", "obstacle_side", "path_rms", "side_accuracy"]
+__all__ = ["against_world", "detectable", "detection", "ir_noise", "obstacle_side", "path_rms", "side_accuracy"]
 
 
 def ir_noise(true: np.ndarray, std: float = 3.0, rel: float = 0.02) -> np.ndarray:
@@ -64,6 +64,36 @@ def detection(flags: np.ndarray, failed: np.ndarray, found: np.ndarray, kind: np
             }
         out["per_fault"] = per
     return out
+
+
+def against_world(flags: np.ndarray, found: np.ndarray, failed: np.ndarray, observed: np.ndarray, true: np.ndarray,
+                  world: np.ndarray, noise=ir_noise, budget: float = 0.005) -> dict:
+    """The detectable failed values (``found``, counted against the noisy healthy reading ``true``)
+    split by the noise-free reading ``world`` (what the scene gives without sensor noise):
+
+    - ``near_world``: those that read within 3 noise deviations of ``world``, as close to the
+      scene as a healthy reading is (their error against ``true`` is mostly the healthy
+      reading's own noise), and how many were flagged; ``recall_far``: recall on the others;
+    - ``oracle_recall``: recall on ``found`` of a per-reading test that knows ``world`` exactly,
+      flagging ``|observed - world| > gate * noise(world)``, with ``gate`` set so that it flags
+      ``budget`` of the clean values: what a test on each reading alone can reach at that
+      false-alarm rate, however good its expected reading."""
+    flags, found, failed = (np.asarray(a, dtype=bool) for a in (flags, found, failed))
+    observed, true, world = (np.asarray(a, dtype=float) for a in (observed, true, world))
+    sigma = noise(world)
+    with np.errstate(invalid="ignore"):
+        z_obs = np.abs(observed - world) / sigma
+    z_obs = np.where(np.isfinite(z_obs), z_obs, np.inf)
+    near = found & (z_obs <= 3.0)
+    far = found & ~near
+    clean = ~failed
+    gate = float(np.quantile(np.abs(true[clean] - world[clean]) / sigma[clean], 1.0 - budget)) if clean.any() else np.inf
+    oracle = z_obs > gate
+    n_found = int(found.sum())
+    return {"near_world": int(near.sum()), "near_world_flagged": int((near & flags).sum()),
+            "far_detectable": int(far.sum()), "recall_far": float((far & flags).sum() / far.sum()) if far.any() else None,
+            "oracle_gate": gate, "oracle_hits": int((oracle & found).sum()),
+            "oracle_recall": float((oracle & found).sum() / n_found) if n_found else None}
 
 
 def obstacle_side(ir: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from predictor.maskers import MASKERS
 from predictor.service import PredictorService, ServiceError, ServiceModelError, load_service, save_service
 from predictor.service.fit import fit_ir
 from predictor.service.kalman import ConstantVelocity, filterpy_twin
-from predictor.service.scoring import detectable, detection, ir_noise
+from predictor.service.scoring import against_world, detectable, detection, ir_noise
 
 MS = 1_000_000
 IR_NS = round(IR.period_ms * MS)
@@ -457,3 +457,25 @@ def test_a_grasp_verdict_decided_on_the_sample_its_outcome_arrives_is_paired_wit
     assert [e.data["class"] for e in service.take_events()] == ["collision"]
     service.feedback(GRASP_EVENTS, 100 * period, {"label": "normal"})  # the next approach: no verdict
     assert service.grasp_outcomes == [("collision", "collision"), (None, "normal")]
+
+
+def test_against_world_sets_a_near_world_failure_apart_and_bounds_a_per_reading_test():
+    rng = np.random.default_rng(3)
+    world = rng.uniform(50, 400, (4000, 8))
+    true = world + rng.normal(0, 1, world.shape) * ir_noise(world)
+    observed, failed = true.copy(), np.zeros(world.shape, dtype=bool)
+    # a cap that reads the scene's own level while the healthy sample was 4 deviations off it:
+    # counted as detectable against the healthy sample, yet as close to the scene as health
+    true[0, 0] = world[0, 0] + 4 * ir_noise(world[0, 0])
+    observed[0, 0], failed[0, 0] = world[0, 0] + 0.5, True
+    # a replacement far from both
+    observed[1, 1], failed[1, 1] = world[1, 1] + 300, True
+    found = detectable(true, observed, failed, ir_noise(true), 1023.0)
+    assert found[0, 0] and found[1, 1]
+    flags = failed.copy()
+    flags[0, 0] = False
+    w = against_world(flags, found, failed, observed, true, world)
+    assert (w["near_world"], w["near_world_flagged"], w["far_detectable"], w["recall_far"]) == (1, 0, 1, 1.0)
+    # the oracle's gate flags 0.5 % of the clean values: about 2.8 deviations of a Gaussian
+    assert 2.6 < w["oracle_gate"] < 3.0
+    assert w["oracle_hits"] == 1 and w["oracle_recall"] == 0.5
