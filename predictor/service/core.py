@@ -136,6 +136,8 @@ class PredictorService:
         """(predicted, staged) class of every grasp window with feedback, in order."""
         self._pending_grasp: list[Event] = []
         """Grasp verdicts decided and not yet paired with a staged outcome (feedback)."""
+        self._awaiting: list[tuple[int, int, str]] = []
+        """Staged outcomes (approach start, outcome time, class) not yet paired with a verdict."""
         self._undelivered: list[Event] = []
         """Grasp verdicts decided and not yet handed out by :meth:`take_events`."""
         for name in settings.streams:
@@ -261,16 +263,18 @@ class PredictorService:
         slot.watcher.learn(t_ns, truth, np.zeros(slot.shape, dtype=int) if kind is None else np.asarray(kind))
 
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
-        """The Twin's learning feedback: a stream's ``{"failed", "kind"}``, or a grasp event's data."""
+        """The Twin's learning feedback: a stream's ``{"failed", "kind"}``, or a grasp event's data
+        (its ``label`` or ``class``, and ``start_ns``, when its approach started: the outcome is
+        paired with the verdict of a window that started since, see :meth:`_pair`)."""
         if topic == GRASP_EVENTS:
             staged = truth.get("class", truth.get("label"))
             if staged is None:
                 return
+            start = truth.get("start_ns")
+            self._awaiting.append((-1 if start is None else int(start), int(t_ns), str(staged)))
             # a verdict decided on this very sample counts too: the Twin takes events after the
             # unit's feedback
             self._collect_grasp()
-            predicted = self._pending_grasp.pop(0).data.get("class") if self._pending_grasp else None
-            self.grasp_outcomes.append((predicted, str(staged)))
             return
         if topic in self._slots:
             self.learn(topic, t_ns, truth["failed"], truth.get("kind"))
@@ -304,9 +308,30 @@ class PredictorService:
     def _collect_grasp(self) -> None:
         """Move the verdicts the grasp monitor decided into the pending and undelivered lists."""
         slot = self._slots.get(WRENCH.name)
-        if slot is None:
-            return
-        events = slot.watcher.take_events()
-        self._undelivered.extend(events)
-        self._pending_grasp.extend(events)
-        del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
+        if slot is not None:
+            events = slot.watcher.take_events()
+            self._undelivered.extend(events)
+            self._pending_grasp.extend(events)
+            del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
+        self._pair(None if slot is None else slot.watcher)
+
+    def _pair(self, monitor) -> None:
+        """Pair each staged outcome, oldest first, with the verdict whose window started during
+        its approach (from the approach's start to the outcome): the service's own onset may
+        come a few samples after the robot's, so its verdict may be decided after the outcome
+        arrives, and the outcome waits for it while the monitor is collecting that window. An
+        outcome without a verdict of its approach is paired with none (read as normal);
+        verdicts whose window started before the approach are left unpaired."""
+        while self._awaiting:
+            start, end, staged = self._awaiting[0]
+            pending = self._pending_grasp
+            while pending and pending[0].data.get("window_start_ns", end) < start:
+                pending.pop(0)  # from before this approach: no outcome claims it
+            if pending and pending[0].data.get("window_start_ns", end) <= end:
+                predicted = pending.pop(0).data.get("class")
+            elif monitor is not None and monitor.collecting is not None and start <= monitor.start_ns <= end:
+                return  # its verdict is on the way
+            else:
+                predicted = None
+            self._awaiting.pop(0)
+            self.grasp_outcomes.append((predicted, staged))

@@ -459,6 +459,34 @@ def test_a_grasp_verdict_decided_on_the_sample_its_outcome_arrives_is_paired_wit
     assert service.grasp_outcomes == [("collision", "collision"), (None, "normal")]
 
 
+def test_an_outcome_waits_for_the_verdict_of_a_window_its_approach_started():
+    """The service's own onset can come a few samples after the robot's, so the robot's outcome
+    arrives while the service still collects the window: the verdict, decided later, is this
+    approach's, not the next one's; a verdict from before an approach is nobody's."""
+    class Always:
+        classes = ("normal", "fr_collision")
+
+        def predict_proba(self, windows):
+            return np.array([[0.0, 1.0]] * len(windows))
+
+    period = round(WRENCH.period_ms * MS)
+    rest = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
+    service = PredictorService({"streams": [WRENCH.name]})
+    service.watcher(WRENCH.name).classifier = Always()
+    for j in range(10):  # arms on the quiet samples
+        service.observe(WRENCH.name, j * period, rest)
+    for j in range(10, 20):  # onset at sample 10
+        service.observe(WRENCH.name, j * period, rest + [0, 0, -40.0 - j, 0, 0, 0])
+    # the robot's outcome of the approach that started at sample 2 arrives mid-window
+    service.feedback(GRASP_EVENTS, 19 * period, {"label": "fr_collision", "start_ns": 2 * period})
+    assert service.grasp_outcomes == []
+    for j in range(20, 25):
+        service.observe(WRENCH.name, j * period, rest + [0, 0, -60.0, 0, 0, 0])
+    assert [e.data["class"] for e in service.take_events()] == ["fr_collision"]
+    service.feedback(GRASP_EVENTS, 200 * period, {"label": "normal", "start_ns": 100 * period})
+    assert service.grasp_outcomes == [("fr_collision", "fr_collision"), (None, "normal")]
+
+
 def test_against_world_sets_a_near_world_failure_apart_and_bounds_a_per_reading_test():
     rng = np.random.default_rng(3)
     world = rng.uniform(50, 400, (4000, 8))
