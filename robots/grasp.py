@@ -474,8 +474,10 @@ class DetectorConfig(Strict):
     """The failure-detection rule of a monitored approach, as on the real robot: a deviation of the
     wrist reading from its value at the start of the motion (counts of the F/T sensor)."""
 
-    force_counts: float = Field(30.0, gt=0)
-    """Detection when the force deviation |F - F0| exceeds this (counts; 30 = 5 N)."""
+    force_counts: float = Field(20.0, gt=0)
+    """Detection when the force deviation |F - F0| exceeds this (counts; 20 = 3.3 N). The real
+    LP1 windows' first samples set it: the front collisions' first sample lies a median 21
+    counts from rest (p10 12), where a 30-count rule put the twin's at 35."""
     torque_counts: float = Field(30.0, gt=0)
     """...or the torque deviation |T - T0| exceeds this (counts; 30 = 0.5 N·m)."""
     baseline_samples: int = Field(3, ge=1)

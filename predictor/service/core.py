@@ -51,8 +51,9 @@ class ServiceSettings(Strict):
     """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
     command_gate: float = Field(6.0, gt=0)
     """Without a shared desired command: innovation standard deviations that flag a command."""
-    onset_counts: float = Field(30.0, gt=0)
-    """Force deviation (norm, F/T counts) that starts a grasp window (30 counts: 5 N)."""
+    onset_counts: float = Field(20.0, gt=0)
+    """Force deviation (norm, F/T counts) that starts a grasp window (20 counts: 3.3 N, the
+    robot's own rule, :class:`robots.grasp.DetectorConfig`)."""
     torque_counts: float = Field(30.0, gt=0)
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     map_gate: float = Field(3.4, gt=0)

@@ -5,7 +5,7 @@ The monitor takes a baseline of the wrench when it arms (the mean of its first
 motion). The first later sample whose force deviates from it by more than ``onset_counts``
 (the norm of the Fx, Fy, Fz deviation) or whose torque deviates by more than ``torque_counts``
 starts a window: the rule of the real robot's monitor (:class:`robots.grasp.DetectorConfig`,
-30 counts: 5 N and 0.5 N·m). The window collects ``window`` samples at the stream's period (the
+20 counts, 3.3 N, and 30 counts, 0.5 N·m). The window collects ``window`` samples at the stream's period (the
 onset sample first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window
 classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the
 class and the probabilities. After a window the monitor waits for the wrench to stay within the
@@ -41,7 +41,7 @@ class GraspMonitor(Watcher):
         baseline_samples: samples the baseline averages over when the monitor arms.
     """
 
-    def __init__(self, stream: Stream, onset_counts: float = 30.0, window: int = 15, settle: int = 10,
+    def __init__(self, stream: Stream, onset_counts: float = 20.0, window: int = 15, settle: int = 10,
                  baseline_samples: int = 3, torque_counts: float = 30.0) -> None:
         super().__init__(stream)
         self.onset_counts, self.window_len, self.settle, self.baseline_samples = onset_counts, window, settle, baseline_samples

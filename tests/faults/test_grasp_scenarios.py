@@ -153,8 +153,8 @@ def test_front_collision_ramp_steepens_as_the_sprung_post_is_pushed_down():
         c2, c1, _ = np.polyfit(t, dev[:, 2], 2)
         return (c1 + 2 * c2) / c1  # dFz/dt at the window's end over its start
 
-    assert end_over_start(0.02) > 2.0
-    assert end_over_start(10.0) < 1.4
+    assert end_over_start(0.015) > 3.0
+    assert end_over_start(10.0) < 2.0
 
 
 def test_front_collision_post_stands_while_its_approach_waits():
