@@ -2,7 +2,8 @@
 vs twin, side by side, and the sim-to-real score).
 
 Statistics of a class (windows of raw counts, deviations from the real LP1 rest
-:data:`REST`): per-channel baseline (median of the first sample), peak |F - rest| and
+:data:`REST`): per-channel baseline (median of the first sample), |F - rest| at the first
+sample (where the failure-detection rule fired), peak |F - rest| and
 |T - rest| over the window (median, p10..p90 over instances), |T|/|F| of those peaks, time to
 the force peak (sample index), and the sign pattern (per channel, the sign of the median
 deviation at the force peak). The sim-to-real score trains a window classifier on the twin
@@ -42,6 +43,7 @@ class ClassStats:
 
     n: int
     baseline: np.ndarray
+    onset_f: np.ndarray
     peak_f: np.ndarray
     peak_t: np.ndarray
     ratio: np.ndarray
@@ -69,7 +71,8 @@ def class_stats(windows: np.ndarray) -> ClassStats:
         f"{name}{'+' if m > 0 else '-'}" if abs(m) > 0.25 * s and abs(m) >= 3 else f"{name}0"
         for name, m, s in zip(CHANNELS, med, scale)
     )
-    return ClassStats(len(w), np.median(w[:, 0], axis=0), peak_f, peak_t, peak_t / np.maximum(peak_f, 1.0), at, signs)
+    return ClassStats(len(w), np.median(w[:, 0], axis=0), f[:, 0], peak_f, peak_t, peak_t / np.maximum(peak_f, 1.0),
+                      at, signs)
 
 
 def _fmt(values: np.ndarray, digits: int = 0) -> str:
@@ -92,7 +95,8 @@ def compare_lines(real: LPDataset, sim: LPDataset) -> list[str]:
         out.append(f"  {'figure':<26} {'real median [p10..p90]':<28} {'twin median [p10..p90]':<28} twin in real range")
         base = lambda b: " ".join(f"{v:.0f}" for v in b)  # noqa: E731
         out.append(f"  {'baseline (sample 0)':<26} {base(r.baseline):<28} {base(s.baseline):<28}")
-        for name, a, b, d in (("peak |F - rest|", r.peak_f, s.peak_f, 0), ("peak |T - rest|", r.peak_t, s.peak_t, 0),
+        for name, a, b, d in (("|F - rest| at sample 0", r.onset_f, s.onset_f, 0),
+                              ("peak |F - rest|", r.peak_f, s.peak_f, 0), ("peak |T - rest|", r.peak_t, s.peak_t, 0),
                               ("|T|/|F|", r.ratio, s.ratio, 2), ("time to peak (sample)", r.t_peak, s.t_peak, 0)):
             _, lo, hi = ClassStats.summary(a)
             med = float(np.median(b))

@@ -126,6 +126,8 @@ def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
     ramp[:, :, 2] -= np.arange(15) * 10  # Fz falls 10 counts a sample: peak at the last, 140 counts
     stats = class_stats(ramp)
     assert list(stats.t_peak) == [14, 14] and stats.peak_f[0] == pytest.approx(140)
+    ramp[1, :, 2] -= 25  # the second window starts 25 counts from rest
+    assert list(class_stats(ramp).onset_f) == pytest.approx([0, 25])
     assert stats.signs.split()[2] == "Fz-" and stats.signs.split()[0] == "Fx0"
     _, written = _bytes(tmp_path, "twin.data", one_worker)
     data = read_lp(written.data)
