@@ -52,6 +52,9 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's code, not another one installed in the environment
+
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from sklearn.model_selection import RepeatedStratifiedKFold, StratifiedKFold  # noqa: E402
@@ -69,8 +72,6 @@ from predictor.window import (  # noqa: E402
     model_names,
     window_features,
 )
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 # --------------------------------------------------------------------------------------------
