@@ -316,7 +316,7 @@ class PredictorService:
             del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
         self._pair(None if slot is None else slot.watcher)
 
-    def _pair(self, monitor) -> None:
+    def _pair(self, monitor: GraspMonitor | None) -> None:
         """Pair each staged outcome, oldest first, with the verdict whose window started during
         its approach (from the approach's start to the outcome): the service's own onset may
         come a few samples after the robot's, so its verdict may be decided after the outcome
@@ -325,12 +325,13 @@ class PredictorService:
         verdicts whose window started before the approach are left unpaired."""
         while self._awaiting:
             start, end, staged = self._awaiting[0]
+            since = None if monitor is None else monitor.collecting_since()
             pending = self._pending_grasp
             while pending and pending[0].data.get("window_start_ns", end) < start:
                 pending.pop(0)  # from before this approach: no outcome claims it
             if pending and pending[0].data.get("window_start_ns", end) <= end:
                 predicted = pending.pop(0).data.get("class")
-            elif monitor is not None and monitor.collecting is not None and start <= monitor.start_ns <= end:
+            elif since is not None and start <= since <= end:
                 return  # its verdict is on the way
             else:
                 predicted = None

@@ -61,6 +61,10 @@ class GraspMonitor(Watcher):
         self.calm = self.settle
         self.armed = True
 
+    def collecting_since(self) -> int | None:
+        """When the window being collected started (ns), or None if none is."""
+        return None if self.collecting is None else self.start_ns
+
     def trigger(self, t_ns: int) -> None:
         """Start a window with the next sample (an onset chosen outside the service)."""
         self.collecting, self.start_ns = [], t_ns
