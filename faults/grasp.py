@@ -291,7 +291,7 @@ class FrontCollision(GraspScenario):
     CAP = 0.01
     """Height of the post's cap (m): the body on the slide, the finger's only contact."""
     CAP_MASS = 0.05
-    """Mass of the cap (kg); the spring carries its weight at rest."""
+    """Mass of the cap (kg); the slide's force carries its weight besides the spring's push."""
 
     def contact_z(self, part_top: tuple[float, float, float], opening: float = 0.0) -> float:
         return part_top[2] + self.params["dz"]
