@@ -151,12 +151,12 @@ def merge(results: list[dict], key: str) -> dict:
             tot["nf_detectable"] = tot.get("nf_detectable", 0) + d["noise_free_detectable"]
             tot["nf_hit"] = tot.get("nf_hit", 0) + round(d["noise_free_recall"] * d["noise_free_detectable"])
         if "world" in d:
-            w, acc = d["world"], tot.setdefault("world", {"near_world": 0, "near_world_flagged": 0, "far_detectable": 0,
-                                                           "far_hit": 0, "oracle_hits": 0, "oracle_gates": []})
-            for k in ("near_world", "near_world_flagged", "far_detectable", "oracle_hits"):
-                acc[k] += w[k]
-            acc["far_hit"] += round((w["recall_far"] or 0) * w["far_detectable"])
-            acc["oracle_gates"].append(w["oracle_gate"])
+            w, pool = d["world"], tot.setdefault("world", {"near_world": 0, "near_world_flagged": 0,
+                                                            "far_detectable": 0, "far_hits": 0, "oracle_hits": 0,
+                                                            "oracle_gates": []})
+            for k in ("near_world", "near_world_flagged", "far_detectable", "far_hits", "oracle_hits"):
+                pool[k] += w[k]
+            pool["oracle_gates"].append(w["oracle_gate"])
         for kind, f in d.get("per_fault", {}).items():
             acc = per.setdefault(kind, [0, 0])
             acc[0] += round((f["recall"] or 0) * f["detectable"])
@@ -170,13 +170,13 @@ def merge(results: list[dict], key: str) -> dict:
             **({"world": _world(tot["world"], tot["detectable"])} if "world" in tot else {})}
 
 
-def _world(acc: dict, detectable: int) -> dict:
+def _world(pool: dict, detectable: int) -> dict:
     """Pooled :func:`predictor.service.scoring.against_world` counts."""
-    return {"near_world": acc["near_world"], "near_world_flagged": acc["near_world_flagged"],
-            "far_detectable": acc["far_detectable"],
-            "recall_far": acc["far_hit"] / acc["far_detectable"] if acc["far_detectable"] else None,
-            "oracle_recall": acc["oracle_hits"] / detectable if detectable else None,
-            "oracle_gate": [min(acc["oracle_gates"]), max(acc["oracle_gates"])]}
+    return {"near_world": pool["near_world"], "near_world_flagged": pool["near_world_flagged"],
+            "far_detectable": pool["far_detectable"],
+            "recall_far": pool["far_hits"] / pool["far_detectable"] if pool["far_detectable"] else None,
+            "oracle_recall": pool["oracle_hits"] / detectable if detectable else None,
+            "oracle_gate": [min(pool["oracle_gates"]), max(pool["oracle_gates"])]}
 
 
 def timed_observe(service: PredictorService) -> dict[str, list[int]]:

@@ -310,8 +310,8 @@ class FrontCollision(GraspScenario):
             linkPositions=[(0.0, 0.0, 0.0)], linkOrientations=[(0.0, 0.0, 0.0, 1.0)],
             linkInertialFramePositions=[(0.0, 0.0, 0.0)], linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)],
             linkParentIndices=[0], linkJointTypes=[pybullet.JOINT_PRISMATIC], linkJointAxis=[(0.0, 0.0, 1.0)])
-        # until the approach moves, the cap is held at the top of its slide (its spring's preload
-        # against the stop); from then on the spring below acts on a free slide
+        # until the approach moves, a position motor holds the cap at the top of its slide; from
+        # the first step of the approach on, the spring (before_step) acts on a free slide
         c.setJointMotorControl2(self.body, 0, pybullet.POSITION_CONTROL, targetPosition=0.0,
                                 force=2 * 9.81 * self.CAP_MASS)
         c.changeDynamics(self.body, 0, lateralFriction=p["friction"], linearDamping=0.0)

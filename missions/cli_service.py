@@ -192,12 +192,11 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
                 out.setdefault("arrays", {})[name] = {"true": true, "observed": observed, "masked": masked,
                                                       "flags": flags, "failed": failed, "fault": kind}
             if key == "ir" and noise_free is not None:
-                # recall on failed values more than 3 noise deviations from the noise-free reading
+                # the misses against the noise-free reading (the scene without the sensor's noise)
                 mean = np.array(noise_free.values)[: len(true)]
-                far = failed & (np.abs(observed - mean) > 3 * ir_noise(mean))
-                out[key]["noise_free_detectable"] = int(far.sum())
-                out[key]["noise_free_recall"] = float((flags & far).sum() / far.sum()) if far.any() else None
-                out[key]["world"] = against_world(flags, found, failed, observed, true, mean)
+                split = out[key]["world"] = against_world(flags, found, failed, observed, true, mean)
+                out[key]["noise_free_detectable"] = split["noise_free_detectable"]
+                out[key]["noise_free_recall"] = split["noise_free_recall"]
                 if arrays:
                     out["arrays"][name]["world"] = mean
             if key == "ir":

@@ -323,9 +323,9 @@ class PredictorService:
         arrives, and the outcome waits for it while the monitor is collecting that window. An
         outcome without a verdict of its approach is paired with none (read as normal);
         verdicts whose window started before the approach are left unpaired."""
+        since = None if monitor is None else monitor.collecting_since()
         while self._awaiting:
             start, end, staged = self._awaiting[0]
-            since = None if monitor is None else monitor.collecting_since()
             pending = self._pending_grasp
             while pending and pending[0].data.get("window_start_ns", end) < start:
                 pending.pop(0)  # from before this approach: no outcome claims it

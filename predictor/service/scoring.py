@@ -74,6 +74,8 @@ def against_world(flags: np.ndarray, found: np.ndarray, failed: np.ndarray, obse
     - ``near_world``: those that read within 3 noise deviations of ``world``, as close to the
       scene as a healthy reading is (their error against ``true`` is mostly the healthy
       reading's own noise), and how many were flagged; ``recall_far``: recall on the others;
+    - ``noise_free_detectable``, ``noise_free_recall``: every failed value more than 3 noise
+      deviations from ``world``, and the recall on them (detectability judged against the scene);
     - ``oracle_recall``: recall on ``found`` of a per-reading test that knows ``world`` exactly,
       flagging ``|observed - world| > gate * noise(world)``, with ``gate`` set so that it flags
       ``budget`` of the clean values: what a test on each reading alone can reach at that
@@ -84,14 +86,19 @@ def against_world(flags: np.ndarray, found: np.ndarray, failed: np.ndarray, obse
     with np.errstate(invalid="ignore"):
         z_obs = np.abs(observed - world) / sigma
     z_obs = np.where(np.isfinite(z_obs), z_obs, np.inf)
-    near = found & (z_obs <= 3.0)
-    far = found & ~near
+    off_world = z_obs > 3.0
+    near = found & ~off_world
+    far = found & off_world
+    noise_free = failed & off_world
     clean = ~failed
     gate = float(np.quantile(np.abs(true[clean] - world[clean]) / sigma[clean], 1.0 - budget)) if clean.any() else np.inf
     oracle = z_obs > gate
     n_found = int(found.sum())
     return {"near_world": int(near.sum()), "near_world_flagged": int((near & flags).sum()),
-            "far_detectable": int(far.sum()), "recall_far": float((far & flags).sum() / far.sum()) if far.any() else None,
+            "far_detectable": int(far.sum()), "far_hits": int((far & flags).sum()),
+            "recall_far": float((far & flags).sum() / far.sum()) if far.any() else None,
+            "noise_free_detectable": int(noise_free.sum()),
+            "noise_free_recall": float((flags & noise_free).sum() / noise_free.sum()) if noise_free.any() else None,
             "oracle_gate": gate, "oracle_hits": int((oracle & found).sum()),
             "oracle_recall": float((oracle & found).sum() / n_found) if n_found else None}
 
