@@ -18,7 +18,7 @@ is the work per observe (fixed-size arrays, no growing history).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Optional
 
 import numpy as np
@@ -26,7 +26,7 @@ from pydantic import Field
 
 from common.config import Strict
 from common.events import Event
-from common.streams import CATALOGUE, GRASP_EVENTS, IR, WRENCH, StreamError
+from common.streams import CATALOGUE, GRASP_EVENTS, IR, JOINT_CMD, WRENCH, StreamError
 from common.streams import stream as catalogue_stream
 from predictor.service.grasp import GraspMonitor
 from predictor.service.ir import IRWatcher
@@ -104,7 +104,7 @@ class _Slot:
     """A registered stream: its watcher and its checks, looked up once per observe."""
 
     __slots__ = ("name", "watcher", "low", "high", "low_list", "high_list", "all_valid", "mid", "shape", "last_flags",
-                 "tally")
+                 "tally", "follower")
 
     def __init__(self, name: str, watcher: Watcher) -> None:
         s = catalogue_stream(name)
@@ -117,6 +117,8 @@ class _Slot:
         self.shape = s.shape
         self.last_flags: np.ndarray | None = None
         self.tally = _Tally()
+        self.follower: Callable[[int, np.ndarray], None] | None = None
+        """Called with every masked value: another stream's detector that uses this one."""
 
 
 class PredictorService:
@@ -163,6 +165,9 @@ class PredictorService:
         else:
             watcher = StepWatcher(s)
         self._slots[name] = _Slot(name, watcher)
+        if JOINT_CMD.name in self._slots and WRENCH.name in self._slots:
+            # the grasp monitor takes its baseline at the start of each arm motion
+            self._slots[JOINT_CMD.name].follower = self._slots[WRENCH.name].watcher.command
         return watcher
 
     @property
@@ -211,6 +216,8 @@ class PredictorService:
             masked = np.where(failed, expected, v)
             masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
+        if slot.follower is not None:
+            slot.follower(t_ns, masked)
         return Verdict(stream, t_ns, failed, masked, expected, score)
 
     def plan(self, stream: str, t_ns: int, desired) -> None:

@@ -9,7 +9,12 @@ starts a window: the rule of the real robot's monitor (:class:`robots.grasp.Dete
 onset sample first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window
 classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the
 class and the probabilities. After a window the monitor waits for the wrench to stay within the
-thresholds of its baseline for ``settle`` samples, then arms again with a new baseline. An onset
+thresholds of its baseline for ``settle`` samples, then arms again with a new baseline. Where the
+service also sees the arm's joint commands, a motion that starts from rest (the command moves
+after ``still`` equal commands) arms the monitor at once, with its baseline from the samples that
+follow: the real robot took F0, T0 at the start of each motion, and a baseline taken while the
+arm rested between two approaches can lie a few counts off it (after the arm was put at a new
+start, or the previous approach's contact relaxed). An onset
 can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset the real
 robot's monitor already chose (replaying the LP files).
 
@@ -42,10 +47,10 @@ class GraspMonitor(Watcher):
     """
 
     def __init__(self, stream: Stream, onset_counts: float = 20.0, window: int = 15, settle: int = 10,
-                 baseline_samples: int = 3, torque_counts: float = 30.0) -> None:
+                 baseline_samples: int = 3, torque_counts: float = 30.0, still: int = 3) -> None:
         super().__init__(stream)
         self.onset_counts, self.window_len, self.settle, self.baseline_samples = onset_counts, window, settle, baseline_samples
-        self.torque_counts = torque_counts
+        self.torque_counts, self.still = torque_counts, still
         self.classifier = None
         """A :class:`predictor.window.WindowClassifier`, or None (windows are reported without a class)."""
         self.events: list[Event] = []
@@ -60,10 +65,24 @@ class GraspMonitor(Watcher):
         self.start_ns = 0
         self.calm = self.settle
         self.armed = True
+        self._command: list[float] | None = None
+        self._still = 0
 
     def collecting_since(self) -> int | None:
         """When the window being collected started (ns), or None if none is."""
         return None if self.collecting is None else self.start_ns
+
+    def command(self, t_ns: int, command: np.ndarray) -> None:
+        """The arm's joint command for ``t_ns`` (masked), seen before the wrench samples it moves:
+        a command that moves after ``still`` equal ones starts a motion from rest, and the monitor
+        arms with a new baseline from the next samples (unless it is collecting a window)."""
+        c = command.tolist()
+        if c == self._command:
+            self._still += 1
+            return
+        if self._still >= self.still and self.collecting is None:
+            self.armed, self.baseline, self.quiet = True, None, []
+        self._command, self._still = c, 0
 
     def trigger(self, t_ns: int) -> None:
         """Start a window with the next sample (an onset chosen outside the service)."""

@@ -11,7 +11,7 @@ import pytest
 
 from common.errors import UserError
 from common.events import Event
-from common.streams import CATALOGUE, GRASP_EVENTS, IR, PREDICTOR_EVENTS, WHEEL_CMD, WRENCH
+from common.streams import CATALOGUE, GRASP_EVENTS, IR, JOINT_CMD, PREDICTOR_EVENTS, WHEEL_CMD, WRENCH
 from predictor.maskers import MASKERS
 from predictor.service import PredictorService, ServiceError, ServiceModelError, load_service, save_service
 from predictor.service.fit import fit_ir
@@ -248,6 +248,29 @@ def test_grasp_onset_window_and_verdict_event():
     (e2,) = service.take_events()
     assert e2.data["class"] == "normal" and e2.data["window_start_ns"] == 100 * period
     Event(e2.topic, e2.t_ns, e2.kind, e2.source, e2.data).to_json()  # plain JSON
+
+
+def _motion_onset(streams) -> int:
+    """Where a slow ramp's window starts (in samples) when the wrench's rest level moved by 15
+    counts while the arm rested (under the 20-count rule: no onset), then the arm moved."""
+    service = PredictorService({"streams": streams})
+    period = round(WRENCH.period_ms * MS)
+    start = 40  # the command moves from here; the wrench ramps from start + 3
+    rest = np.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2, 0.0, 0.0])
+    for k in range(start + 30):
+        if JOINT_CMD.name in streams:
+            service.observe(JOINT_CMD.name, k * period, rest + 1e-3 * max(0, k - start + 1))
+        fz = 0.0 if k < 20 else 15.0 - 3.0 * max(0, k - start - 2)
+        service.observe(WRENCH.name, k * period, np.array([0.0, 0.0, fz, 0.0, 0.0, 0.0]))
+    (event,) = service.take_events()
+    return event.data["window_start_ns"] // period
+
+
+def test_the_grasp_monitor_takes_its_baseline_when_the_arm_starts_to_move():
+    # the robot's rule: F0 at the start of the motion (15 counts), so the ramp 15 - 3j is detected
+    # at j = 7 (-6, 21 counts off); a baseline from the rest before (0) would see it at j = 12
+    assert _motion_onset([WRENCH.name, JOINT_CMD.name]) == 40 + 9
+    assert _motion_onset([WRENCH.name]) == 40 + 14
 
 
 def test_save_load_round_trip_and_corrupt_files_are_refused(tmp_path):
