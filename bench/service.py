@@ -57,7 +57,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common.streams import GRASP_EVENTS, IR, WHEEL_CMD, WRENCH  # noqa: E402
+from common.streams import GRASP_EVENTS, IR, JOINT_CMD, WHEEL_CMD, WRENCH  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
 from missions.cli_service import evaluate  # noqa: E402
 from missions.files import bundled  # noqa: E402
@@ -72,8 +72,9 @@ OBSTACLE_SEEDS = (31, 32, 33, 34)
 TRAIN_SEEDS = (101, 102, 103, 104, 105, 106, 107, 108)
 WHEEL_SEEDS = (41, 42, 43)
 CAMPAIGN_SEEDS = (71, 72, 73)
+TWIN_TEST = ((2, 88), (3, 352))
+"""The twin-window test files: (seed, instances) of ``celltwin dataset lp1``."""
 CAMPAIGN_APPROACHES = 30
-UCI = ROOT.parent / "shared" / "data" / "uci-robot-execution-failures"
 
 
 def _pct(v) -> str:
@@ -257,18 +258,31 @@ def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | N
 def grasp_loop(classifier, instances: int, seed: int) -> dict:
     """The twin's staged grasp episodes (``celltwin dataset lp1``'s tasks for ``seed``) run again
     with the service as the Twin's masker: its own onset detection, window and verdict per
-    episode ("normal" when no onset fired), against the staged class."""
+    episode ("normal" when no onset fired), against the staged class. ``agree``: per episode,
+    whether the service's onset matched the robot's monitor: no window where the robot saw no
+    failure, else the very window the robot recorded (the same samples: the same onset)."""
     from unittest import mock
 
     import missions.datasets_lp1 as lp1gen
     from cell.twin import Twin
 
-    class Recording:
-        """The service as a masker, keeping the verdicts it hands the Twin."""
+    class Keeping:
+        """The classifier, keeping each window it is given."""
 
         def __init__(self) -> None:
-            self.service = PredictorService({"streams": [WRENCH.name]})
-            self.service.watcher(WRENCH.name).classifier = classifier
+            self.classes, self.windows = classifier.classes, []
+
+        def predict_proba(self, windows):
+            self.windows.extend(windows)
+            return classifier.predict_proba(windows)
+
+    class Recording:
+        """The service as a masker, keeping the verdicts it hands the Twin and their windows."""
+
+        def __init__(self) -> None:
+            self.service = PredictorService({"streams": [WRENCH.name, JOINT_CMD.name]})
+            self.kept = Keeping()
+            self.service.watcher(WRENCH.name).classifier = self.kept
             self.events: list = []
 
         def mask(self, stream, t_ns, value):
@@ -291,16 +305,17 @@ def grasp_loop(classifier, instances: int, seed: int) -> dict:
         last.append(Recording())
         return Twin(world, units, masker=last[-1], hooks=hooks)
 
-    true, pred, agree = [], [], 0
+    true, pred, agree = [], [], []
     with mock.patch.object(lp1gen, "Twin", twin):
         for task in lp1gen.plan_tasks(instances, seed):
             instance = lp1gen.run_instance(task)
             events = last[-1].events
             fired = bool(events)
-            agree += fired == instance.detected
+            windows = last[-1].kept.windows
+            agree.append(np.array_equal(windows[0], instance.window) if instance.detected else not fired)
             true.append(instance.label)
             pred.append(events[0].data["class"] if fired else "normal")
-    return {"true": true, "pred": pred, "onset_agreement": agree / len(true)}
+    return {"true": true, "pred": pred, "agree": agree, "onset_agreement": float(np.mean(agree))}
 
 
 def grasp_campaign(classifier, seeds, approaches: int) -> dict:
@@ -472,6 +487,8 @@ def drift(args, train_kinds: dict) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--data", type=Path, default=None,
+                        help="folder with lp1.data, or the file (default $CELLTWIN_UCI_DATA); without it the real LP1 figure is not measured")
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench_service")
     parser.add_argument("--ir-train-episodes", type=int, default=240)
     parser.add_argument("--ir-test-episodes", type=int, default=100)
@@ -641,11 +658,14 @@ def main() -> None:
         lines.append(line(f"    {kind}", f"{_pct(f['recall'])} (fallback {_pct(fb.get('recall'))})", "", None))
 
     # Grasps ---------------------------------------------------------------------------------
-    from predictor.datasets import read_lp
+    from predictor.datasets import DatasetError, read_lp, resolve_data_path
     from sklearn.model_selection import RepeatedStratifiedKFold
 
-    lp1 = UCI / "lp1.data"
-    if lp1.exists():
+    try:
+        lp1 = resolve_data_path(args.data)
+    except DatasetError as exc:
+        lp1, missing = None, str(exc)
+    if lp1 is not None:
         d = read_lp(lp1)
         true, pred = [], []
         splitter = RepeatedStratifiedKFold(n_splits=5, n_repeats=args.lp1_repeats, random_state=0)
@@ -663,40 +683,59 @@ def main() -> None:
                   f"  confusion (rows true, columns predicted; {', '.join(d.classes)}): {details['grasp_real_lp1']['confusion']}"]
     else:
         out["grasp_accuracy_real_lp1"] = None
-        lines.append(f"Grasps, real LP1: not measured: {lp1} is not there")
-    twin_files = []
-    for seed in (1, 2):
-        path = args.cache / f"twin-lp1-s{seed}.data"
+        lines.append(f"Grasps, real LP1: not measured: {missing}")
+    def twin_file(seed: int, instances: int):
+        path = args.cache / f"twin-lp1-s{seed}-{instances}.data"
         if not path.exists():
             subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "dataset", "lp1",
-                            "--instances", "88" if not args.quick else "24", "--seed", str(seed), "--out", str(path)],
+                            "--instances", str(instances), "--seed", str(seed), "--out", str(path), "--workers", "2"],
                            check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-        twin_files.append(read_lp(path))
-    tr_d, te_d = twin_files
+        return read_lp(path)
+
+    tr_d = twin_file(1, 24 if args.quick else 88)
     svc = PredictorService({"streams": [WRENCH.name]})
     fit_grasp(svc, tr_d.windows, tr_d.y, tr_d.classes)
-    pred = grasp_replay(svc, te_d.windows)
-    true = list(te_d.labels)
+    classifier = svc.watcher(WRENCH.name).classifier
+    true, pred, loop_true, loop_pred, agree, per_set = [], [], [], [], [], {}
+    for seed, instances in TWIN_TEST[:1] if args.quick else TWIN_TEST:
+        n = 24 if args.quick else instances
+        te_d = twin_file(seed, n)
+        got = grasp_replay(svc, te_d.windows)
+        loop = grasp_loop(classifier, n, seed)
+        per_set[f"seed {seed}"] = {
+            "windows": n, "accuracy": float(np.mean([t == p for t, p in zip(te_d.labels, got)])),
+            "loop_accuracy": float(np.mean([t == p for t, p in zip(loop["true"], loop["pred"])])),
+            "onset_agreement": loop["onset_agreement"]}
+        true += list(te_d.labels)
+        pred += got
+        loop_true += loop["true"]
+        loop_pred += loop["pred"]
+        agree += loop["agree"]
     acc = float(np.mean([t == p for t, p in zip(true, pred)]))
     out["grasp_accuracy_twin"] = acc
     details["grasp_twin"] = {"accuracy": acc, "windows": len(true), "classes": list(tr_d.classes),
-                             "confusion": confusion(true, pred, tr_d.classes)}
-    lines += ["Grasps, twin windows (celltwin dataset lp1: seed 1 trains, seed 2 tests), replayed through the service:",
+                             "confusion": confusion(true, pred, tr_d.classes), "per_set": per_set}
+    sets = ", ".join(f"{k}: {_pct(v['accuracy'])} of {v['windows']}" for k, v in per_set.items())
+    lines += [f"Grasps, twin windows (celltwin dataset lp1: seed 1's {len(tr_d.y)} windows train; "
+              f"{' and '.join(per_set)} test), replayed through the service:",
               line("  accuracy", f"{_pct(acc)} of {len(true)}", ">= 99%", acc >= 0.99),
+              f"  per test file: {sets}",
               f"  confusion (rows true, columns predicted; {', '.join(tr_d.classes)}): {details['grasp_twin']['confusion']}",
               ]
-    loop = grasp_loop(svc.watcher(WRENCH.name).classifier, 88 if not args.quick else 24, 2)
-    acc_loop = float(np.mean([t == p for t, p in zip(loop["true"], loop["pred"])]))
+    acc_loop = float(np.mean([t == p for t, p in zip(loop_true, loop_pred)]))
     out["grasp_accuracy_twin_loop"] = acc_loop
-    details["grasp_twin_loop"] = {"accuracy": acc_loop, "episodes": len(loop["true"]),
-                                  "onset_agreement": loop["onset_agreement"],
-                                  "confusion": confusion(loop["true"], loop["pred"], tr_d.classes)}
-    lines += ["Grasps in the loop: the staged episodes of seed 2 run again with the service as the Twin's masker "
+    details["grasp_twin_loop"] = {"accuracy": acc_loop, "episodes": len(loop_true),
+                                  "onset_agreement": float(np.mean(agree)),
+                                  "confusion": confusion(loop_true, loop_pred, tr_d.classes)}
+    sets = ", ".join(f"{k}: {_pct(v['loop_accuracy'])} (onset agreement {_pct(v['onset_agreement'])})"
+                     for k, v in per_set.items())
+    lines += ["Grasps in the loop: the same staged episodes run again with the service as the Twin's masker "
               "(its own onset, window and verdict; no onset = normal):",
-              line("  accuracy", f"{_pct(acc_loop)} of {len(loop['true'])}", ">= 99%", acc_loop >= 0.99),
-              f"  onset fired exactly where the robot's monitor fired: {_pct(loop['onset_agreement'])}",
+              line("  accuracy", f"{_pct(acc_loop)} of {len(loop_true)}", ">= 99%", acc_loop >= 0.99),
+              f"  onset fired exactly where the robot's monitor fired: {_pct(float(np.mean(agree)))}",
+              f"  per test file: {sets}",
               f"  confusion: {details['grasp_twin_loop']['confusion']}"]
-    campaign = grasp_campaign(svc.watcher(WRENCH.name).classifier, CAMPAIGN_SEEDS[: 1 if args.quick else None],
+    campaign = grasp_campaign(classifier, CAMPAIGN_SEEDS[: 1 if args.quick else None],
                               8 if args.quick else CAMPAIGN_APPROACHES)
     kept = [(t, p) for t, p, m in zip(campaign["true"], campaign["pred"], campaign["matched"]) if m]
     other = [(t, p) for t, p, m in zip(campaign["true"], campaign["pred"], campaign["matched"]) if not m]
