@@ -13,12 +13,14 @@ from missions.schema import Mission
 
 from conftest import CELLTWIN, stream_hash
 
+# long enough that no test outlives it: 60 grasps, about 390 s of simulated time (20 s or more
+# of wall time), where the tests stop it after 2 to 4 s
 LONG = {
     "name": "long",
     "seed": 1,
-    "max_duration_s": 120,
+    "max_duration_s": 600,
     "world": {"layout": {"parts": [{"name": "block1", "station": "s1"}, {"name": "block2", "station": "s2"}]}},
-    "arm": {"parts": ["block1", "block2"] * 6, "robot": {"ft": {"period_ms": 20.833333}}},
+    "arm": {"parts": ["block1", "block2"] * 30, "robot": {"ft": {"period_ms": 20.833333}}},
     "agv": {"sequence": "labyrinth"},
 }
 
@@ -78,6 +80,7 @@ def test_ctrl_c_closes_the_log_as_interrupted(tmp_path):
     proc, log = _start(tmp_path, "interrupted.mcap")
     try:
         _wait_for(log, 60_000, proc)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
