@@ -23,7 +23,7 @@ import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset whee
 from missions.cli_logs import gui_view, logs_app, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
-from missions.files import RUN_DEFAULT, bundled
+from missions.files import mission_path
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
 
@@ -81,12 +81,7 @@ def run(
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
-    if mission is None:
-        path = bundled(RUN_DEFAULT)
-    elif mission.suffix == "" and not mission.exists():  # a bundled mission's name
-        path = bundled(str(mission))
-    else:
-        path = mission
+    path = mission_path(mission)
     spec = load_mission(path)
     if seed is not None:
         try:  # validated like the file's own seed

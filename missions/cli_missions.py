@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import typer
 
 from common.errors import ConfigError
-from missions.files import BUNDLED, bundled
+from missions.files import BUNDLED, mission_path
 from missions.runner import load_mission, mission_yaml
 
 __all__ = ["missions_app"]
@@ -31,5 +30,4 @@ def list_() -> None:
 @missions_app.command()
 def show(name: str = typer.Argument(..., help="A bundled mission's name, or a mission file.")) -> None:
     """A mission as it runs: the file with every default filled in (YAML)."""
-    path = Path(name) if name.endswith((".yaml", ".yml")) or Path(name).is_file() else bundled(name)
-    typer.echo(mission_yaml(load_mission(path)), nl=False)
+    typer.echo(mission_yaml(load_mission(mission_path(name))), nl=False)

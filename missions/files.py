@@ -10,7 +10,7 @@ from pydantic import BaseModel, ValidationError
 
 from common.errors import ConfigError, format_validation_error
 
-__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model"]
+__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model", "mission_path"]
 
 BUNDLED = Path(__file__).parent / "bundled"
 """The folder of mission files shipped with celltwin."""
@@ -28,6 +28,15 @@ def bundled(name: str) -> Path:
         names = sorted(p.stem for p in BUNDLED.glob("*.yaml"))
         raise ConfigError(f"no bundled mission {name!r}; bundled missions: {', '.join(names)}")
     return path
+
+
+def mission_path(given: str | Path | None, default: str = RUN_DEFAULT) -> Path:
+    """A mission argument of the command line: a file's path, or a bundled mission's name (no
+    suffix, and no such file here); the bundled ``default`` when none is given."""
+    if given is None:
+        return bundled(default)
+    path = Path(given)
+    return bundled(str(given)) if path.suffix == "" and not path.exists() else path
 
 
 def load_model(path: str | Path, model: type[M]) -> M:
