@@ -65,7 +65,7 @@ from missions.runner import load_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
 from predictor.service import PredictorService, load_service, save_service  # noqa: E402
 from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
-from predictor.service.scoring import detectable, detection, ir_noise, side_accuracy  # noqa: E402
+from predictor.service.scoring import confusion, detectable, detection, ir_noise, side_accuracy  # noqa: E402
 
 IR_SEEDS = (21, 22, 23, 24, 25, 26, 27, 28)
 OBSTACLE_SEEDS = (31, 32, 33, 34)
@@ -353,14 +353,6 @@ def grasp_campaign(classifier, seeds, approaches: int) -> dict:
             pred.append(predicted or "normal")
         matched += outcomes
     return {"true": true, "pred": pred, "matched": matched, "verdicts": verdicts, "seeds": list(seeds)}
-
-
-def confusion(true: list[str], pred: list[str], classes) -> list[list[int]]:
-    index = {c: i for i, c in enumerate(classes)}
-    m = np.zeros((len(classes), len(classes)), dtype=int)
-    for t, p in zip(true, pred):
-        m[index[t], index[p]] += 1
-    return m.tolist()
 
 
 SLOW_SEEDS = (61, 62)

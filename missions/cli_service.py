@@ -22,14 +22,15 @@ import typer
 from cell.probes import Probe
 from cell.twin import Twin
 from common.events import Event
-from common.streams import GRASP_EVENTS, IR, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, stream as catalogue_stream
+from common.streams import GRASP_EVENTS, IR, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, WRENCH, stream as catalogue_stream
 from faults.registry import fault_kinds
 from logs.sink import RunInfo
 from missions.runner import build_twin, run_info
 from missions.schema import Mission
 from predictor.maskers import FlagOnly
 from predictor.service import PredictorService
-from predictor.service.scoring import against_world, detectable, detection, ir_noise, path_rms, side_accuracy
+from predictor.datasets import LP1_CLASSES
+from predictor.service.scoring import against_world, confusion, detectable, detection, ir_noise, path_rms, side_accuracy
 from robots.trajectories import SEQUENCES, unicycle_poses
 
 __all__ = ["MapExpectation", "StageRecorder", "TruthTap", "evaluate", "model_path", "register", "report_lines", "serve", "service_app"]
@@ -213,6 +214,16 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
         svc = _service_of(twin)
         if svc is not None:
             out["prequential"] = svc.report()
+            monitor = svc.watcher(WRENCH.name) if WRENCH.name in svc.streams else None
+            if monitor is not None and monitor.classifier is None:
+                out["grasp"]["unclassified"] = True
+            elif svc.grasp_outcomes:  # the service's own pairing of verdicts with staged outcomes
+                pred = [p or "normal" for p, _ in svc.grasp_outcomes]
+                true = [t for _, t in svc.grasp_outcomes]
+                classes = [*LP1_CLASSES, *sorted(set(true + pred) - set(LP1_CLASSES))]
+                out["grasp"].update({"accuracy": float(np.mean([t == p for t, p in zip(true, pred)])),
+                                     "judged": len(true), "classes": classes,
+                                     "confusion": confusion(true, pred, classes)})
         return out
     finally:
         world.close()
@@ -258,17 +269,17 @@ def fit(
 
 @service_app.command("eval")
 def eval_command(
-    mission: Optional[Path] = typer.Argument(None, help="Mission file; the bundled service_ir when omitted."),
+    mission: Optional[Path] = typer.Argument(None, help="Mission file or a bundled mission's name; the bundled service_ir when omitted."),
     mode: list[str] = typer.Option([], "--mode", help="off, flag or mask (repeatable; default all three)."),
     model: Optional[Path] = typer.Option(None, "--model", help="Service model to warm-start from (default: the mission's)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Override the mission's seed."),
     use_map: bool = typer.Option(False, "--map", help="Give the service the twin's predicted IR reading (pose and map)."),
 ) -> None:
     """Run a mission with the predictor service in each mode and print its figures."""
-    from missions.files import bundled
+    from missions.files import mission_path
     from missions.runner import load_mission
 
-    spec = load_mission(mission if mission is not None else bundled("service_ir"))
+    spec = load_mission(mission_path(mission, "service_ir"))
     if seed is not None:
         spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
     for m in mode or ["off", "flag", "mask"]:
@@ -308,6 +319,13 @@ def report_lines(r: dict[str, Any]) -> list[str]:
         out.append(f"  RMS distance from the model path: {1e3 * r['rms_m']:.3f} mm")
     g = r.get("grasp", {})
     out.append(f"  grasp verdicts {g.get('verdicts', 0)}, staged grasps {g.get('staged', 0)}")
+    if "accuracy" in g:
+        out.append(f"  grasp accuracy {pct(g['accuracy'])} of {g['judged']} staged outcomes (no verdict: normal); "
+                   f"confusion, rows staged, columns verdict ({', '.join(g['classes'])}): {g['confusion']}")
+    elif g.get("unclassified"):
+        out.append("  grasp accuracy n/a: the service has no grasp classifier (celltwin service fit --lp1 FILE, then --model)")
+    elif g.get("staged") and r["mode"] != "off":
+        out.append("  grasp accuracy n/a: the staged outcomes reach the service as feedback only with predictor.learn on")
     return out
 
 

@@ -12,7 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["against_world", "detectable", "detection", "ir_noise", "obstacle_side", "path_rms", "side_accuracy"]
+__all__ = ["against_world", "confusion", "detectable", "detection", "ir_noise", "obstacle_side", "path_rms",
+           "side_accuracy"]
 
 
 def ir_noise(true: np.ndarray, std: float = 3.0, rel: float = 0.02) -> np.ndarray:
@@ -101,6 +102,16 @@ def against_world(flags: np.ndarray, found: np.ndarray, failed: np.ndarray, obse
             "noise_free_recall": float((flags & noise_free).sum() / noise_free.sum()) if noise_free.any() else None,
             "oracle_gate": gate, "oracle_hits": int((oracle & found).sum()),
             "oracle_recall": float((oracle & found).sum() / n_found) if n_found else None}
+
+
+def confusion(true: Sequence[str], pred: Sequence[str], classes: Sequence[str]) -> list[list[int]]:
+    """Counts per (true, predicted) class pair, rows true and columns predicted, in ``classes``'
+    order (every label of ``true`` and ``pred`` must be one of them)."""
+    index = {c: i for i, c in enumerate(classes)}
+    m = np.zeros((len(classes), len(classes)), dtype=int)
+    for t, p in zip(true, pred):
+        m[index[t], index[p]] += 1
+    return m.tolist()
 
 
 def obstacle_side(ir: np.ndarray) -> np.ndarray:

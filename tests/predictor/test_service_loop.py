@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.streams import IR, WHEEL_CMD
+from common.streams import IR, WHEEL_CMD, WRENCH
 from missions.cli_service import evaluate, report_lines
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
@@ -58,3 +58,30 @@ def test_the_bundled_mission_runs_from_the_runner():
     mission = load_mission(bundled("service_ir"))
     summary = run_mission(mission.model_copy(update={"max_duration_s": 1.0}))
     assert summary.ticks == 240 and summary.faults
+
+
+class Obstruction:
+    """A grasp classifier that reads every window as an obstruction."""
+
+    classes = ("normal", "collision", "fr_collision", "obstruction")
+
+    def predict_proba(self, windows):
+        return np.tile([0.1, 0.1, 0.1, 0.7], (len(windows), 1))
+
+
+def test_a_campaign_reports_grasp_accuracy_and_confusion_from_the_services_pairing():
+    from predictor.service import PredictorService
+
+    mission = load_mission(bundled("grasp_campaign"))
+    service = PredictorService()
+    service.watcher(WRENCH.name).classifier = Obstruction()
+    g = evaluate(mission, mode="mask", service=service)["grasp"]
+    m = np.array(g["confusion"])
+    assert g["classes"] == list(Obstruction.classes) and g["judged"] == g["staged"] == 8
+    # rows: the staged classes, two of each; columns: "obstruction" where a verdict of the approach
+    # came, "normal" where none (a verdict from after an outcome is no approach's)
+    assert m.sum(axis=1).tolist() == [2, 2, 2, 2] and m[:, 1:3].sum() == 0
+    assert 6 <= m[:, 3].sum() <= g["verdicts"]
+    assert g["accuracy"] == pytest.approx((m[0, 0] + m[3, 3]) / 8)
+    assert any(line.startswith(f"  grasp accuracy {100 * g['accuracy']:.2f}% of 8") for line in report_lines(
+        {"mission": "c", "seed": 0, "mode": "mask", "status": "completed", "ticks": 1, "grasp": g}))
