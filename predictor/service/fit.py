@@ -57,18 +57,30 @@ def _episodes(n: int, episode: np.ndarray | None) -> list[np.ndarray]:
 
 
 def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
-           passes: int = 2, final_steps: int = 600) -> dict:
-    """Replay IR readings with their ground truth through ``service`` (observe, then learn)."""
+           passes: int = 2, final_steps: int = 1500, batch: int = 16384) -> dict:
+    """Replay IR readings with their ground truth through ``service`` (observe, then learn), then
+    train the classifier on every sensor value of the last pass (not only the learning buffer's
+    most recent ones): ``final_steps`` Adam steps in rounds of 25, each on a new random batch of
+    ``batch`` rows."""
     watcher = service.watcher(IR.name)
     observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
     period = round(IR.period_ms * 1e6)
-    for _ in range(passes):
+    for last in [False] * (passes - 1) + [True]:
+        rows_x, rows_y = [], []
         for rows in _episodes(len(observed), episode):
             watcher.reset_history()
             for k, i in enumerate(rows):
                 service.observe(IR.name, k * period, observed[i])
+                if last and watcher.last_x is not None:
+                    rows_x.append(watcher.last_x)
+                    rows_y.append(failed[i])
                 service.learn(IR.name, k * period, failed[i])
-        watcher.step(steps=final_steps)
+        if not last:
+            watcher.step(steps=max(final_steps // 2, 1))
+    watcher.fit_ring()
+    if rows_x:
+        x, y = np.concatenate(rows_x), np.concatenate(rows_y).astype(float)
+        watcher.train_on(x, y, steps=25, rounds=max(final_steps // 25, 1), batch=batch)
     return {"readings": len(observed), "passes": passes, "threshold": watcher.threshold}
 
 

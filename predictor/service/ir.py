@@ -400,7 +400,15 @@ class IRWatcher(Watcher):
         """One learning step: refit the ring, train the classifier on the buffer, reset the threshold."""
         self.fit_ring()
         n = min(self.buffer_n, len(self.buffer_y))
-        x, y = self.buffer_x[:n], self.buffer_y[:n]
+        self.train_on(self.buffer_x[:n], self.buffer_y[:n], steps)
+
+    def train_on(self, x: np.ndarray, y: np.ndarray, steps: int | None = None, rounds: int = 1,
+                 batch: int | None = None) -> None:
+        """Train the classifier on rows ``x`` (features) labelled ``y`` and reset the threshold from
+        the clean rows' scores. ``steps`` None: an online step, ``train_steps`` Adam steps on a
+        random batch of :attr:`batch` rows (bounded time); else ``rounds`` times ``steps`` steps,
+        each round on a new random batch of ``batch`` rows (None: on every row)."""
+        n = len(y)
         positives = int(y.sum())
         if n < 400 or positives < 20 or positives == n:
             return
@@ -408,13 +416,15 @@ class IRWatcher(Watcher):
         if first:
             self.net.set_scaling(x)
         weight = max(1.0, (n - positives) / positives / 4)
-        if steps is None and n > self.batch:  # an online step: a random batch of the buffer, bounded time
-            pick = self._rng.choice(n, self.batch, replace=False)
-            bx, by = x[pick], y[pick]
-        else:
-            bx, by = x, y
-        self.net.train(bx, by, steps=steps or (8 * self.train_steps if first else self.train_steps), lr=0.01,
-                       pos_weight=weight)
+        if steps is None:
+            steps, batch = 8 * self.train_steps if first else self.train_steps, self.batch
+        for _ in range(rounds):
+            if batch is not None and n > batch:
+                pick = self._rng.choice(n, batch, replace=False)
+                bx, by = x[pick], y[pick]
+            else:
+                bx, by = x, y
+            self.net.train(bx, by, steps=steps, lr=0.01, pos_weight=weight)
         self.set_threshold(self.net.proba(x[y < 0.5]))
 
     def set_threshold(self, clean_scores: np.ndarray) -> None:

@@ -189,6 +189,24 @@ def test_ir_cold_start_rules_then_learning_from_feedback():
     assert r2["recall"] > 0.85 and r2["false_alarm"] < 0.02, r2
 
 
+def test_the_ir_warm_start_learns_from_every_reading_not_only_the_buffers_latest():
+    # faults only in the first 600 readings; the learning buffer (16,384 sensor values: 2,048
+    # readings) keeps only the last, fault-free ones, so a warm start that trained on the buffer
+    # alone would learn nothing
+    rng = np.random.default_rng(12)
+    _, observed, failed = synthetic_ir(600, rng)
+    _, clean, _ = synthetic_ir(2100, rng, fault_rate=0.0)
+    service = PredictorService({"streams": [IR.name]})
+    fit_ir(service, np.concatenate([observed, clean]), np.concatenate([failed, np.zeros((2100, 8), dtype=bool)]),
+           passes=1, final_steps=200)
+    assert service.watcher(IR.name).net.trained
+    # and what it learned is a detector (on these easy synthetic faults the fixed rules alone reach
+    # about 97% at 1.8%: the point here is only that the early faults were learned from)
+    true2, observed2, failed2 = synthetic_ir(1500, np.random.default_rng(13))
+    r = detection(run_ir(service, observed2), failed2, detectable(true2, observed2, failed2, ir_noise(true2), 1023))
+    assert r["recall"] > 0.8 and r["false_alarm"] < 0.03, r
+
+
 def test_ir_map_expectation_is_used_and_replaces_failed_values():
     service = PredictorService({"streams": [IR.name]})
     for k in range(20):
