@@ -32,14 +32,17 @@ docs/service.md quotes):
 * **Grasps**: the real LP1 under ``RepeatedStratifiedKFold(5, --lp1-repeats, random_state=0)``
   (the folds of ``bench/predictor_accuracy.py``), the fold's classifier trained by the service
   and every test window replayed sample by sample through ``observe`` (onset from the file, as
-  the real monitor chose it); twin windows: ``celltwin dataset lp1`` seed 1 to train, seed 2 to
-  test, replayed the same way, and seed 2's staged episodes run again with the service as the
-  Twin's masker (its own onset detection, window and verdict); and a mission's own approaches:
+  the real monitor chose it); twin windows: ``celltwin dataset lp1`` seed 1 (88) to train, seed 2
+  (88) and seed 3 (352) to test (:data:`TWIN_TEST`), replayed the same way, and those files'
+  staged episodes run again with the service as the Twin's masker (its own onset detection,
+  window and verdict; and whether its window is the robot's own); and a mission's own approaches:
   the bundled ``grasp_campaign`` at seeds 71..73, 30 approaches each in the real file's class mix,
   the service (with the twin-trained classifier) as the masker, its prequential verdicts judged
   against each approach's staged outcome (no verdict: normal).
 
-``--json FILE`` writes the headline figures under the keys of issue 9, plus ``details``.
+The real LP1 comes from ``--data`` (the folder or the file; default ``$CELLTWIN_UCI_DATA``);
+without it that figure is not measured. ``--json FILE`` writes the headline figures under the
+keys of issue 9, plus ``details``.
 """
 
 from __future__ import annotations
