@@ -29,7 +29,7 @@ from missions.datasets_lp1 import DEFAULT_MIX, generate, parse_mix, plan_tasks, 
 from missions.parallel import BACKENDS
 from predictor.datasets import CHANNELS, LP1_CLASSES, LPDataset, read_lp, resolve_data_path
 
-__all__ = ["REST", "ClassStats", "class_stats", "compare_lines", "plot_windows", "sim_to_real"]
+__all__ = ["REST", "ClassStats", "class_stats", "compare_lines", "plot_windows", "sim_to_real", "telling_apart"]
 
 REST = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
 """The real LP1 rest reading (counts), from which deviations are measured in both files."""
@@ -151,6 +151,33 @@ def sim_to_real(real_path: Path, sim_path: Path, model: str = DEFAULT_MODEL, see
     return float(np.mean(true == pred)), recall
 
 
+def telling_apart(real: LPDataset, sim: LPDataset, seed: int = 0, folds: int = 5) -> dict[str, float | None]:
+    """Per class, how well a classifier tells the twin's windows from the real ones: the
+    cross-validated ROC AUC (``folds``-fold, stratified) of extra trees on the window features,
+    real against twin. 0.5: the twin's windows cannot be told from the real ones; 1.0: every one
+    can. None where a side has fewer than ``folds`` windows of the class."""
+    from sklearn.ensemble import ExtraTreesClassifier
+    from sklearn.metrics import roc_auc_score
+    from sklearn.model_selection import StratifiedKFold, cross_val_predict
+
+    from predictor.window.features import window_features
+
+    out: dict[str, float | None] = {}
+    for c in LP1_CLASSES:
+        r_w = real.windows[np.array(real.labels) == c]
+        s_w = sim.windows[np.array(sim.labels) == c]
+        if min(len(r_w), len(s_w)) < folds:
+            out[c] = None
+            continue
+        x = window_features(np.concatenate([r_w, s_w]).astype(float))
+        y = np.r_[np.zeros(len(r_w)), np.ones(len(s_w))]
+        trees = ExtraTreesClassifier(n_estimators=200, random_state=seed, n_jobs=1)
+        split = StratifiedKFold(folds, shuffle=True, random_state=seed)
+        p = cross_val_predict(trees, x, y, cv=split, method="predict_proba")[:, 1]
+        out[c] = float(roc_auc_score(y, p))
+    return out
+
+
 @dataset_app.command("lp1")
 def lp1(
     instances: int = typer.Option(88, "--instances", min=1, help="Instances to generate."),
@@ -204,6 +231,9 @@ def compare(
     typer.echo("\n".join(compare_lines(real_data, sim_data)))
     if plot is not None:
         typer.echo(f"plot: {plot_windows(real_data, sim_data, plot)}")
+    apart = telling_apart(real_data, sim_data, seed)
+    typer.echo("real vs twin, told apart (cross-validated AUC of extra trees on the window features; 0.5: "
+               "indistinguishable): " + ", ".join(f"{c} {'n/a' if a is None else f'{a:.3f}'}" for c, a in apart.items()))
     accuracy, recall = sim_to_real(real_path, sim, model, seed)
     typer.echo(f"sim-to-real accuracy: {100 * accuracy:.2f}% ({model} trained on the twin file only, tested on the real file)")
     typer.echo("per-class recall: " + ", ".join(f"{c} {100 * r:.2f}%" for c, r in recall.items()))

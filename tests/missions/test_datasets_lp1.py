@@ -135,3 +135,23 @@ def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
     assert lines[0] == "normal: real 2, twin 2" and all("NO" not in line for line in lines)
     accuracy, recall = sim_to_real(written.data, written.data, "features_extra_trees")
     assert accuracy == 1.0 and set(recall) == {"normal", "collision", "fr_collision", "obstruction"}
+
+
+def test_telling_real_from_twin_apart():
+    from missions.cli_lp1 import telling_apart
+    from predictor.datasets import LPDataset
+
+    rng = np.random.default_rng(5)
+
+    def windows(n, fz_drop):
+        w = rng.normal(0, 3, (n, 15, 6)) + [0, 0, 60, 0, 0, 0]
+        w[:, :, 2] -= np.arange(15) * fz_drop  # an obstruction-like fall of Fz
+        return np.round(w).astype(np.int64)
+
+    labels = ("obstruction",) * 30
+    real = LPDataset(windows(30, 10.0), labels)
+    alike = LPDataset(windows(30, 10.0), labels)  # the same process: cannot be told apart
+    unlike = LPDataset(windows(30, 14.0), labels)  # falls 40% faster
+    a, b = telling_apart(real, alike)["obstruction"], telling_apart(real, unlike)["obstruction"]
+    assert a < 0.75 and b > 0.95, (a, b)
+    assert telling_apart(real, alike)["normal"] is None  # no normal windows on either side
