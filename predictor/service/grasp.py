@@ -9,14 +9,16 @@ starts a window: the rule of the real robot's monitor (:class:`robots.grasp.Dete
 onset sample first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window
 classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the
 class and the probabilities. After a window the monitor waits for the wrench to stay within the
-thresholds of its baseline for ``settle`` samples, then arms again with a new baseline. Where the
-service also sees the arm's joint commands, a motion that starts from rest (the command moves
-after ``still`` equal commands) arms the monitor at once, with its baseline from the samples that
-follow: the real robot took F0, T0 at the start of each motion, and a baseline taken while the
-arm rested between two approaches can lie a few counts off it (after the arm was put at a new
-start, or the previous approach's contact relaxed). An onset
-can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset the real
-robot's monitor already chose (replaying the LP files).
+thresholds of its baseline for ``settle`` samples, then arms again with a new baseline.
+
+Where the service also sees the arm's joint commands, a motion that starts from rest (the command
+moves after staying the same for ``still`` control periods) arms the monitor at once, its
+baseline from the samples that follow: the real robot took F0, T0 at the start of each motion,
+and a baseline taken while the arm rested between two approaches can lie a few counts off it
+(after the arm was put at a new start, or the previous approach's contact relaxed).
+
+An onset can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset
+the real robot's monitor already chose (replaying the LP files).
 
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
@@ -44,6 +46,8 @@ class GraspMonitor(Watcher):
         window: samples per window.
         settle: quiet samples before the monitor arms again.
         baseline_samples: samples the baseline averages over when the monitor arms.
+        still: control periods an arm joint command must stay the same before a change of it
+            counts as a motion starting from rest (:meth:`command`).
     """
 
     def __init__(self, stream: Stream, onset_counts: float = 20.0, window: int = 15, settle: int = 10,
@@ -74,8 +78,9 @@ class GraspMonitor(Watcher):
 
     def command(self, t_ns: int, command: np.ndarray) -> None:
         """The arm's joint command for ``t_ns`` (masked), seen before the wrench samples it moves:
-        a command that moves after ``still`` equal ones starts a motion from rest, and the monitor
-        arms with a new baseline from the next samples (unless it is collecting a window)."""
+        a command that moves after staying the same for ``still`` periods starts a motion from
+        rest, and the monitor arms with a new baseline from the next samples (unless it is
+        collecting a window)."""
         c = command.tolist()
         if c == self._command:
             self._still += 1
