@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import typer
 
 from common.errors import ConfigError

@@ -27,9 +27,9 @@ from faults.registry import fault_kinds
 from logs.sink import RunInfo
 from missions.runner import build_twin, run_info
 from missions.schema import Mission
+from predictor.datasets import LP1_CLASSES
 from predictor.maskers import FlagOnly
 from predictor.service import PredictorService
-from predictor.datasets import LP1_CLASSES
 from predictor.service.scoring import against_world, confusion, detectable, detection, ir_noise, path_rms, side_accuracy
 from robots.trajectories import SEQUENCES, unicycle_poses
 
@@ -214,10 +214,10 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
         svc = _service_of(twin)
         if svc is not None:
             out["prequential"] = svc.report()
-            monitor = svc.watcher(WRENCH.name) if WRENCH.name in svc.streams else None
+            monitor = svc.watcher(WRENCH.name) if staged and WRENCH.name in svc.streams else None
             if monitor is not None and monitor.classifier is None:
                 out["grasp"]["unclassified"] = True
-            elif svc.grasp_outcomes:  # the service's own pairing of verdicts with staged outcomes
+            elif monitor is not None and svc.grasp_outcomes:  # the service's own pairing of verdicts with outcomes
                 pred = [p or "normal" for p, _ in svc.grasp_outcomes]
                 true = [t for _, t in svc.grasp_outcomes]
                 classes = [*LP1_CLASSES, *sorted(set(true + pred) - set(LP1_CLASSES))]
