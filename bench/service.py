@@ -679,6 +679,7 @@ def main() -> None:
     else:
         out["grasp_accuracy_real_lp1"] = None
         lines.append(f"Grasps, real LP1: not measured: {missing}")
+
     def twin_file(seed: int, instances: int):
         path = args.cache / f"twin-lp1-s{seed}-{instances}.data"
         if not path.exists():

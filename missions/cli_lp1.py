@@ -85,8 +85,8 @@ def compare_lines(real: LPDataset, sim: LPDataset) -> list[str]:
     median of each figure lies inside the real p10..p90."""
     out = []
     for c in LP1_CLASSES:
-        r_w = real.windows[np.array(real.labels) == c]
-        s_w = sim.windows[np.array(sim.labels) == c]
+        r_w = real.of_class(c)
+        s_w = sim.of_class(c)
         out.append(f"{c}: real {len(r_w)}, twin {len(s_w)}")
         if len(r_w) == 0 or len(s_w) == 0:
             out.append("  (no instances on one side)")
@@ -117,7 +117,7 @@ def plot_windows(real: LPDataset, sim: LPDataset, out: Path) -> Path:
     x = np.arange(real.windows.shape[1])
     for i, c in enumerate(LP1_CLASSES):
         for data, colour, name in ((real, "tab:blue", "real"), (sim, "tab:orange", "twin")):
-            w = data.windows[np.array(data.labels) == c].astype(float)
+            w = data.of_class(c).astype(float)
             if not len(w):
                 continue
             mean, std = w.mean(axis=0), w.std(axis=0)
@@ -164,8 +164,8 @@ def telling_apart(real: LPDataset, sim: LPDataset, seed: int = 0, folds: int = 5
 
     out: dict[str, float | None] = {}
     for c in LP1_CLASSES:
-        r_w = real.windows[np.array(real.labels) == c]
-        s_w = sim.windows[np.array(sim.labels) == c]
+        r_w = real.of_class(c)
+        s_w = sim.of_class(c)
         if min(len(r_w), len(s_w)) < folds:
             out[c] = None
             continue

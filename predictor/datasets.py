@@ -110,6 +110,10 @@ class LPDataset:
     def __len__(self) -> int:
         return len(self.labels)
 
+    def of_class(self, name: str) -> np.ndarray:
+        """The windows labelled ``name`` ((k, T, 6); k may be 0)."""
+        return self.windows[np.array(self.labels) == name]
+
     def counts(self) -> dict[str, int]:
         """Instances per class, in :attr:`classes` order."""
         return {c: self.labels.count(c) for c in self.classes}

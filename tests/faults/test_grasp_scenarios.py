@@ -40,6 +40,13 @@ def test_parameters_are_seeded_draws_within_their_ranges(name):
         assert a[key] in values, key
 
 
+def test_a_log_range_spreads_its_draws_over_the_decade():
+    draws = [scenario("front_collision").draw(np.random.default_rng(k))["stiffness"] for k in range(400)]
+    low, high = scenario("front_collision").log_ranges["stiffness"]
+    below_middle = np.mean(np.array(draws) < np.sqrt(low * high))  # the geometric middle
+    assert 0.4 < below_middle < 0.6, below_middle  # a uniform draw would put 26 % below it
+
+
 def test_window_anchor():
     """The window starts at the first reading whose force (or torque) deviates from the mean of
     the first three by more than the threshold; a normal window is the last 15 before the
