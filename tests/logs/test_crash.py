@@ -25,11 +25,17 @@ LONG = {
 }
 
 
+# Ctrl-C as a terminal's foreground process gets it: a process started in the background of a
+# shell without job control inherits SIGINT ignored, and Python then leaves it ignored
+INTERACTIVE = [CELLTWIN[0], "-c", "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+               + CELLTWIN[2]]
+
+
 def _start(tmp_path, name):
     mission = tmp_path / "long.yaml"
     mission.write_text(yaml.safe_dump(LONG))
     log = tmp_path / name
-    proc = subprocess.Popen([*CELLTWIN, "run", str(mission), "--log", str(log)], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([*INTERACTIVE, "run", str(mission), "--log", str(log)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     return proc, log
 
