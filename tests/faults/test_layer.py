@@ -3,8 +3,6 @@ no-fault identity, located errors, missing values, and a bundled mission with fa
 
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -152,11 +150,10 @@ def test_a_dropout_reaching_a_controller_is_a_located_error_and_on_the_ir_ring_i
     assert summary.faults == {"dropout": 1}
 
 
-def test_the_bundled_faulty_mission_counts_its_faults_by_kind():
+def test_the_bundled_faulty_mission_counts_its_faults_by_kind(celltwin):
     mission = load_mission(bundled("faulty_agv"))
     assert len({f.fault for f in mission.faults}) >= 4
-    done = subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "run",
-                           str(bundled("faulty_agv")), "--no-log"], capture_output=True, text=True, timeout=120)
+    done = celltwin("run", bundled("faulty_agv"), "--no-log")
     assert done.returncode == 0, done.stderr
     line = next(line for line in done.stdout.splitlines() if line.startswith("faults"))
     for kind in {f.fault for f in mission.faults}:

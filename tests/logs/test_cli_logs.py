@@ -1,8 +1,6 @@
 """celltwin logs info / report / export / recover through the command line, and bad input: one
 line naming the file, exit 2, no traceback."""
 
-import subprocess
-
 import numpy as np
 import pytest
 
@@ -12,15 +10,8 @@ from logs.mcap_sink import McapSink
 from logs.sink import RunInfo
 from predictor.datasets import read_lp
 
-from conftest import CELLTWIN
-
-
-def _cli(*args, cwd=None):
-    return subprocess.run([*CELLTWIN, *map(str, args)], capture_output=True, text=True, timeout=120, cwd=cwd)
-
-
-def test_info_names_mission_seed_digest_topics_and_time(small_run):
-    out = _cli("logs", "info", small_run.path)
+def test_info_names_mission_seed_digest_topics_and_time(small_run, celltwin):
+    out = celltwin("logs", "info", small_run.path)
     assert out.returncode == 0, out.stderr
     text = out.stdout
     assert "small (seed 5)" in text and small_run.summary.digest in text
@@ -28,24 +19,14 @@ def test_info_names_mission_seed_digest_topics_and_time(small_run):
     assert "0.000 .. 2.500 s" in text and "mission.yaml" in text
 
 
-def test_report_writes_the_sections_the_log_has(small_run, tmp_path):
-    out = _cli("logs", "report", small_run.path, "--out", tmp_path / "rep")
+def test_report_writes_the_sections_the_log_has(small_run, tmp_path, celltwin):
+    out = celltwin("logs", "report", small_run.path, "--out", tmp_path / "rep")
     assert out.returncode == 0, out.stderr
     for name in ("ir.png", "wrench.png", "agv_path.png", "faults.png", "report.md"):
         assert (tmp_path / "rep" / name).stat().st_size > 1000 or name == "report.md"
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## IR ring" in md and "## Fault timeline" in md and "bias" in md and small_run.summary.digest in md
     assert "grasp_windows.png" not in md, "no grasp windows in this log: no per-grasp plot"
-
-
-def _main(monkeypatch, capsys, *args):
-    """``celltwin ARGS`` in this process, through the same entry point: (exit status, stderr)."""
-    from missions.cli import main
-
-    monkeypatch.setattr("sys.argv", ["celltwin", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_:
-        main()
-    return exit_.value.code, capsys.readouterr().err
 
 
 def _grasp_log(path):
@@ -64,9 +45,9 @@ def _grasp_log(path):
     return inline
 
 
-def test_export_writes_grasp_windows_as_lp(tmp_path):
+def test_export_writes_grasp_windows_as_lp(tmp_path, celltwin):
     inline = _grasp_log(tmp_path / "g.mcap")
-    out = _cli("logs", "export", tmp_path / "g.mcap", "--lp1", tmp_path / "g.lp")
+    out = celltwin("logs", "export", tmp_path / "g.mcap", "--lp1", tmp_path / "g.lp")
     assert out.returncode == 0, out.stderr
     assert "exported 2 grasp windows (collision 1, normal 1)" in out.stdout
     data = read_lp(tmp_path / "g.lp")
@@ -75,9 +56,10 @@ def test_export_writes_grasp_windows_as_lp(tmp_path):
     assert data.windows.shape == (2, 15, 6)
 
 
-def test_export_without_grasp_windows_is_a_clear_error(small_run, tmp_path, monkeypatch, capsys):
-    code, err = _main(monkeypatch, capsys, "logs", "export", small_run.path, "--lp1", tmp_path / "x.lp")
-    assert code == 2 and "Traceback" not in err
+def test_export_without_grasp_windows_is_a_clear_error(small_run, tmp_path, celltwin):
+    done = celltwin("logs", "export", small_run.path, "--lp1", tmp_path / "x.lp")
+    err = done.stderr
+    assert done.returncode == 2 and "Traceback" not in err
     assert f"{small_run.path}: no grasp windows to export" in err
     assert not (tmp_path / "x.lp").exists()
 
@@ -104,23 +86,24 @@ BAD = [(case, command) for case in ("missing", "folder", "not mcap", "truncated"
 
 
 @pytest.mark.parametrize(("case", "command"), BAD + [("no topics", "report"), ("no topics", "export")])
-def test_bad_logs_give_one_located_line_and_exit_2(case, command, tmp_path, small_run, monkeypatch, capsys):
+def test_bad_logs_give_one_located_line_and_exit_2(case, command, tmp_path, small_run, celltwin):
     path, message = _bad_inputs(tmp_path, small_run)[case]
     if case == "no topics":
         message = {"report": "nothing to report", "export": "no grasp windows"}[command]
     extra = {"info": (), "report": ("--out", tmp_path / "r"), "export": ("--lp1", tmp_path / "x.lp"),
              "recover": (tmp_path / "good.mcap",)}[command]
-    code, err = _main(monkeypatch, capsys, "logs", command, path, *extra)
-    assert code == 2, err
+    done = celltwin("logs", command, path, *extra)
+    err = done.stderr
+    assert done.returncode == 2, err
     assert "Traceback" not in err
     line = err.strip()
     assert "\n" not in line and line.startswith(f"error: {path}: ") and message in line
 
 
-def test_a_truncated_log_through_the_command_line_points_at_recover(tmp_path, small_run):
+def test_a_truncated_log_through_the_command_line_points_at_recover(tmp_path, small_run, celltwin):
     data = small_run.path.read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
-    out = _cli("logs", "info", tmp_path / "cut.mcap")
+    out = celltwin("logs", "info", tmp_path / "cut.mcap")
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (
         f"error: {tmp_path / 'cut.mcap'}: truncated or not closed cleanly (no summary at its end); "
@@ -139,14 +122,15 @@ def test_report_plots_grasp_windows_when_the_log_has_them(tmp_path):
     assert "2 grasp windows, classes: collision, normal." in (tmp_path / "rep" / "report.md").read_text()
 
 
-def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, small_run, monkeypatch, capsys):
+def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, small_run, celltwin):
     data = bytearray(small_run.path.read_bytes())
     for i in range(len(data) // 2, len(data) // 2 + 64):
         data[i] ^= 0x5A
     bad = tmp_path / "corrupt.mcap"
     bad.write_bytes(bytes(data))
-    code, err = _main(monkeypatch, capsys, "logs", "report", bad, "--out", tmp_path / "r")
-    assert code == 2 and "Traceback" not in err
+    done = celltwin("logs", "report", bad, "--out", tmp_path / "r")
+    err = done.stderr
+    assert done.returncode == 2 and "Traceback" not in err
     assert err.strip().startswith(f"error: {bad}: corrupt data while reading")
     from logs.reader import open_log
     from logs.recover import recover
@@ -158,10 +142,10 @@ def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, s
     assert open_log(tmp_path / "good.mcap").info().messages == kept.messages
 
 
-
-def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, monkeypatch, capsys):
+def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, celltwin):
     mission = tmp_path / "m.yaml"
     mission.write_text("name: m\nmax_duration_s: 0.1\nagv: {sequence: m_shaped}\n")
-    code, err = _main(monkeypatch, capsys, "run", mission, "--log", tmp_path)
-    assert code == 2 and "Traceback" not in err
+    done = celltwin("run", mission, "--log", tmp_path)
+    err = done.stderr
+    assert done.returncode == 2 and "Traceback" not in err
     assert err.strip() == f"error: {tmp_path}: cannot write the log: Is a directory"

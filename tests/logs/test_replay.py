@@ -39,25 +39,14 @@ def service_log(tmp_path_factory) -> Path:
     return _record(tmp_path_factory.mktemp("replay") / "service_ir.mcap", 3.0)
 
 
-def _main(monkeypatch, capsys, *args):
-    """``celltwin ARGS`` in this process: (exit status, stdout, stderr)."""
-    from missions.cli import main
-
-    monkeypatch.setattr("sys.argv", ["celltwin", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_:
-        main()
-    captured = capsys.readouterr()
-    return exit_.value.code, captured.out, captured.err
-
-
 def _rows(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
 
 
-def test_the_same_service_agrees_with_every_recorded_flag(service_log, tmp_path, monkeypatch, capsys):
-    code, out, err = _main(monkeypatch, capsys, "logs", "replay", service_log, "--model", "service",
-                           "--out", tmp_path / "d.csv")
+def test_the_same_service_agrees_with_every_recorded_flag(service_log, tmp_path, celltwin):
+    code, out, err = celltwin("logs", "replay", service_log, "--model", "service",
+                            "--out", tmp_path / "d.csv")
     assert code == 0, err
     assert "flag agreement: 100.00%" in out
     assert "recorded     masker service, mode mask" in out and "learning feedback" not in out
@@ -105,9 +94,9 @@ def test_values_come_in_the_twins_order_with_each_desired_command_just_before_it
         "at one time, the readings after the step before the commands of the next one"
 
 
-def test_a_run_that_did_not_share_its_desired_commands_is_replayed_without_them(tmp_path, monkeypatch, capsys):
+def test_a_run_that_did_not_share_its_desired_commands_is_replayed_without_them(tmp_path, celltwin):
     log = _record(tmp_path / "unshared.mcap", 1.5, share_desired=False)
-    code, out, err = _main(monkeypatch, capsys, "logs", "replay", log, "--model", "service")
+    code, out, err = celltwin("logs", "replay", log, "--model", "service")
     assert code == 0, err
     assert "desired commands not shared" in out and "flag agreement: 100.00%" in out
     assert replay(open_log(log), PredictorService(), share_desired=True).streams[WHEEL_CMD.name].differing_values > 0
@@ -135,10 +124,10 @@ def test_without_the_desired_commands_the_service_flags_commands_otherwise(servi
     assert result.streams[IR.name].differing_values == 0
 
 
-def test_a_model_with_other_settings_lists_its_differences(service_log, tmp_path, monkeypatch, capsys):
+def test_a_model_with_other_settings_lists_its_differences(service_log, tmp_path, celltwin):
     model = save_service(PredictorService(ServiceSettings(command_tolerance=200.0)), tmp_path / "loose.npz")
-    code, out, err = _main(monkeypatch, capsys, "logs", "replay", service_log, "--model", model,
-                           "--out", tmp_path / "d.csv")
+    code, out, err = celltwin("logs", "replay", service_log, "--model", model,
+                            "--out", tmp_path / "d.csv")
     assert code == 0, err
     rows = _rows(tmp_path / "d.csv")
     cmd = replay(open_log(service_log), PredictorService()).streams[WHEEL_CMD.name]
@@ -223,9 +212,9 @@ def _bad(tmp_path, service_log):
 
 
 @pytest.mark.parametrize("case", ["missing log", "not mcap", "no streams", "corrupt model", "missing model"])
-def test_bad_input_is_one_located_line_and_exit_2(case, tmp_path, service_log, monkeypatch, capsys):
+def test_bad_input_is_one_located_line_and_exit_2(case, tmp_path, service_log, celltwin):
     (log, model), message = _bad(tmp_path, service_log)[case]
-    code, out, err = _main(monkeypatch, capsys, "logs", "replay", log, "--model", model)
+    code, out, err = celltwin("logs", "replay", log, "--model", model)
     assert code == 2, err
     assert "Traceback" not in err and out == ""
     line = err.strip()

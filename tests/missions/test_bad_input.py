@@ -21,7 +21,6 @@ from common.errors import ConfigError
 from missions.files import bundled
 from missions.runner import build_twin, load_mission, mission_yaml
 
-CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
 WRONG = ("text", float("nan"), float("inf"), -1e308, 1e308, [], {}, -1, 0)
 
 
@@ -141,8 +140,8 @@ def test_mission_sections_name_what_is_not_available(tmp_path, text, message):
 
 
 @pytest.mark.parametrize("args", [["--seed", "-1"], ["--seed", str(2**64)]])
-def test_cli_seed_override_is_validated(args):
-    done = subprocess.run([*CELLTWIN, "run", *args], capture_output=True, text=True, timeout=120)
+def test_cli_seed_override_is_validated(args, celltwin):
+    done = celltwin("run", *args)
     assert done.returncode == 2, done.stderr
     assert "--seed" in done.stderr and "Traceback" not in done.stderr
 

@@ -1,29 +1,18 @@
 """celltwin missions list / show: the bundled library, and a mission with its defaults filled in."""
 
-import subprocess
-import sys
-
-import pytest
 import yaml
 
 from missions.files import bundled
 from missions.runner import load_mission
 from missions.schema import Mission
 
-CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
-
-
-def _cli(*args):
-    return subprocess.run([*CELLTWIN, *args], capture_output=True, text=True, timeout=120)
-
-
-def test_list_and_show():
-    out = _cli("missions", "list")
+def test_list_and_show(celltwin):
+    out = celltwin("missions", "list")
     assert out.returncode == 0, out.stderr
     names = {line.split()[0] for line in out.stdout.splitlines()}
     assert {"default", "m_shaped", "labyrinth", "waypoints"} <= names
     assert "AGV on the M-shaped increment sequence" in out.stdout
-    out = _cli("missions", "show", "m_shaped")
+    out = celltwin("missions", "show", "m_shaped")
     assert out.returncode == 0, out.stderr
     shown = yaml.safe_load(out.stdout)
     assert Mission.model_validate(shown) == load_mission(bundled("m_shaped"))
@@ -32,12 +21,8 @@ def test_list_and_show():
     assert shown["agv"]["ir"]["period_ms"] and shown["arm"] is None and shown["log"] == {"sink": "none", "path": None}
 
 
-def test_show_unknown_mission_is_one_line_exit_2(monkeypatch, capsys):
-    from missions.cli import main
-
-    monkeypatch.setattr("sys.argv", ["celltwin", "missions", "show", "zigzag"])
-    with pytest.raises(SystemExit) as exit_:
-        main()
-    err = capsys.readouterr().err
-    assert exit_.value.code == 2 and "Traceback" not in err
+def test_show_unknown_mission_is_one_line_exit_2(celltwin):
+    done = celltwin("missions", "show", "zigzag")
+    err = done.stderr
+    assert done.returncode == 2 and "Traceback" not in err
     assert err.strip().startswith("error: no bundled mission 'zigzag'; bundled missions: ")

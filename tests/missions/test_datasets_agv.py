@@ -4,16 +4,12 @@ bytes for any number of workers, and the command line."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from common.errors import UserError
 from missions.datasets_agv import SIDES, generate_ir, generate_wheel, write_npz
-
-CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
 
 
 @pytest.fixture(scope="module")
@@ -92,10 +88,9 @@ def test_same_seed_same_bytes_for_one_and_two_workers(tmp_path):
     assert write_npz(tmp_path / "other.npz", generate_ir(3, seed=10)).read_bytes() != one
 
 
-def test_the_cli_writes_both_files_and_refuses_bad_input(tmp_path):
+def test_the_cli_writes_both_files_and_refuses_bad_input(tmp_path, celltwin):
     out = tmp_path / "wheel.npz"
-    done = subprocess.run([*CELLTWIN, "dataset", "wheel", "--episodes", "2", "--seed", "1", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    done = celltwin("dataset", "wheel", "--episodes", "2", "--seed", "1", "--out", out)
     assert done.returncode == 0, done.stderr
     assert f"wrote {out}" in done.stdout
     with np.load(out) as data:

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -17,7 +15,6 @@ from missions.datasets_lp1 import (
 )
 from predictor.datasets import read_lp
 
-CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
 MIX = {"normal": 2, "collision": 2, "front_collision": 2, "obstruction": 2}
 
 
@@ -106,15 +103,13 @@ def test_one_instance_replays_alone(one_worker):
         replay(11, 8, 8, MIX)
 
 
-def test_command_line(tmp_path):
+def test_command_line(tmp_path, celltwin):
     out = tmp_path / "cli.data"
-    done = subprocess.run([*CELLTWIN, "dataset", "lp1", "--instances", "2", "--seed", "1", "--mix", "normal=1,obstruction=1",
-                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    done = celltwin("dataset", "lp1", "--instances", "2", "--seed", "1", "--mix", "normal=1,obstruction=1", "--out", out)
     assert done.returncode == 0, done.stderr
     assert "wrote 2 instances (normal 1, collision 0, fr_collision 0, obstruction 1)" in done.stdout
     assert len(read_lp(out)) == 2 and (tmp_path / "cli.data.npz").is_file()
-    bad = subprocess.run([*CELLTWIN, "dataset", "lp1", "--instances", "2", "--mix", "normal=two", "--out", str(out)],
-                         capture_output=True, text=True, timeout=120)
+    bad = celltwin("dataset", "lp1", "--instances", "2", "--mix", "normal=two", "--out", out)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0
     assert "error: --mix: 'normal=two': the count 'two' is not an integer" in bad.stderr
 

@@ -81,19 +81,17 @@ def test_cli_run_prints_summary(tmp_path):
     assert (tmp_path / "runs" / "quick-0.mcap").stat().st_size > 0, "a run writes a log by default"
 
 
-def test_cli_bad_mission_exits_2_without_traceback(tmp_path):
+def test_cli_bad_mission_exits_2_without_traceback(tmp_path, celltwin):
     path = _write(tmp_path, "agv: {sequnce: m_shaped}\n")
-    done = subprocess.run([*CELLTWIN, "run", str(path)], capture_output=True, text=True, timeout=120)
+    done = celltwin("run", path)
     assert done.returncode == 2
     assert "agv.sequnce: unknown key" in done.stderr
     assert "Traceback" not in done.stderr
 
 
-def test_cli_runs_a_bundled_mission_by_name_and_names_the_ones_it_has(tmp_path):
-    done = subprocess.run([*CELLTWIN, "run", "labyrinth", "--no-log"], capture_output=True, text=True, timeout=120,
-                          cwd=tmp_path)
+def test_cli_runs_a_bundled_mission_by_name_and_names_the_ones_it_has(tmp_path, celltwin):
+    done = celltwin("run", "labyrinth", "--no-log", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "mission      labyrinth" in done.stdout
-    done = subprocess.run([*CELLTWIN, "run", "labyrint", "--no-log"], capture_output=True, text=True, timeout=120,
-                          cwd=tmp_path)
+    done = celltwin("run", "labyrint", "--no-log")
     assert done.returncode == 2 and "no bundled mission 'labyrint'" in done.stderr and "labyrinth" in done.stderr

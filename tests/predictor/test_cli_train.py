@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 
 import pytest
 from typer.testing import CliRunner
@@ -13,7 +11,6 @@ from _window_data import separable_windows
 from missions.cli import app
 from predictor.datasets import write_lp
 
-CLI = [sys.executable, "-c", "from missions.cli import main; main()"]
 CLASSES = ("normal", "collision", "obstruction")
 """The fixture's three shapes under UCI class names, which the reader accepts by default."""
 
@@ -56,31 +53,30 @@ def test_unknown_model_kind_is_a_usage_error(tmp_path, lp_file):
     assert "features_mlp" in result.output
 
 
-def test_malformed_data_file_exits_2_naming_file_and_line(tmp_path):
+def test_malformed_data_file_exits_2_naming_file_and_line(tmp_path, celltwin):
     bad = tmp_path / "bad.data"
     bad.write_text("normal\n\t1\t2\t3\t4\t5\t6\n\t1\t2\t3\t4\t5\n", encoding="utf-8")
-    result = subprocess.run([*CLI, "train", "--data", str(bad), "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    result = celltwin("train", "--data", bad, "--out", tmp_path / "m")
     assert result.returncode == 2
     assert f"{bad}:3: expected 6 values" in result.stderr
     assert "Traceback" not in result.stderr
 
 
-def test_malformed_model_file_exits_2(tmp_path, lp_file):
+def test_malformed_model_file_exits_2(tmp_path, lp_file, celltwin):
     junk = tmp_path / "junk.model"
     junk.write_bytes(b"PK\x03\x04 not really a zip")
-    result = subprocess.run([*CLI, "predict", "--model", str(junk), "--data", str(lp_file)], capture_output=True, text=True)
+    result = celltwin("predict", "--model", junk, "--data", lp_file)
     assert result.returncode == 2
     assert f"error: {junk}: " in result.stderr and "Traceback" not in result.stderr
 
 
-
-def test_predict_on_a_malformed_data_file_exits_2_without_a_traceback(tmp_path, lp_file):
+def test_predict_on_a_malformed_data_file_exits_2_without_a_traceback(tmp_path, lp_file, celltwin):
     model = tmp_path / "grasp.model"
     assert CliRunner().invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"]).exit_code == 0
     bad = tmp_path / "bad.data"
     # a 40-digit count: once an OverflowError from numpy, now a located DatasetError
     bad.write_text("\n".join(["normal", *["\t1\t2\t3\t4\t5\t6"] * 14, "\t1\t2\t3\t4\t5\t" + "9" * 40]), encoding="utf-8")
-    result = subprocess.run([*CLI, "predict", "--model", str(model), "--data", str(bad)], capture_output=True, text=True)
+    result = celltwin("predict", "--model", model, "--data", bad)
     assert result.returncode == 2, result.stderr
     assert f"error: {bad}:16: Tz value" in result.stderr and "out of range" in result.stderr
     assert "Traceback" not in result.stderr

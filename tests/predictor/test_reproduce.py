@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import csv
-import sys
 
 import numpy as np
 import pytest
 
-from missions.cli import main
 from predictor.datasets import write_lp
 from predictor.study import StudyConfig, parse_architecture, reproduce
 
@@ -53,31 +51,24 @@ def test_parse_architecture() -> None:
         parse_architecture("10-x")
 
 
-def test_cli_reproduce_with_a_missing_file_exits_2(tmp_path, monkeypatch, capsys) -> None:
-    monkeypatch.setattr(sys, "argv", ["celltwin", "reproduce", "--data", str(tmp_path / "nope.data"), "--out", str(tmp_path)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    assert exit_info.value.code == 2
-    assert "nope.data: no such data file" in capsys.readouterr().err
+def test_cli_reproduce_with_a_missing_file_exits_2(tmp_path, celltwin) -> None:
+    done = celltwin("reproduce", "--data", tmp_path / "nope.data", "--out", tmp_path)
+    assert done.returncode == 2
+    assert "nope.data: no such data file" in done.stderr
 
 
-def test_cli_reproduce_with_a_malformed_file_names_the_line(tmp_path, monkeypatch, capsys) -> None:
+def test_cli_reproduce_with_a_malformed_file_names_the_line(tmp_path, celltwin) -> None:
     bad = tmp_path / "bad.data"
     bad.write_text("normal\n\t1\t2\t3\n", encoding="utf-8")
-    monkeypatch.setattr(sys, "argv", ["celltwin", "reproduce", "--data", str(bad), "--out", str(tmp_path)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    assert exit_info.value.code == 2
-    assert "bad.data:2: expected 6 values" in capsys.readouterr().err
+    done = celltwin("reproduce", "--data", bad, "--out", tmp_path)
+    assert done.returncode == 2
+    assert "bad.data:2: expected 6 values" in done.stderr
 
 
-def test_cli_reproduce_writes_the_report(tmp_path, monkeypatch, capsys) -> None:
+def test_cli_reproduce_writes_the_report(tmp_path, celltwin) -> None:
     data = _fixture(tmp_path / "lp1.data")
     out = tmp_path / "out"
-    argv = ["celltwin", "reproduce", "--data", str(data), "--out", str(out), "--repeats", "1", "--arch", "2", "--max-iter", "3"]
-    monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    assert exit_info.value.code == 0
+    done = celltwin("reproduce", "--data", data, "--out", out, "--repeats", "1", "--arch", "2", "--max-iter", "3")
+    assert done.returncode == 0, done.stderr
     assert (out / "report.md").is_file() and (out / "rates.png").is_file()
-    assert "report:" in capsys.readouterr().out
+    assert "report:" in done.stdout
