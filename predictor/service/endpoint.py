@@ -34,6 +34,7 @@ import os
 import queue
 import socket
 import socketserver
+import stat
 import threading
 from pathlib import Path
 from typing import Any, Sequence
@@ -48,6 +49,30 @@ __all__ = ["MAX_LINE", "ServiceClient", "ServiceServer"]
 
 MAX_LINE = 1 << 16
 """Longest request line (bytes, with its newline)."""
+
+
+def _clear_stale_socket(path: Path) -> None:
+    """Make room for a Unix socket at ``path``: remove a socket file that no server listens on any
+    more (one killed before it could remove it); refuse any other file and a live server's socket."""
+    try:
+        mode = path.lstat().st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise ServiceError(f"{path}: cannot serve on it: {exc.strerror}") from None
+    if not stat.S_ISSOCK(mode):
+        raise ServiceError(f"{path}: exists and is not a socket; give a new path (it is left as it is)")
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.connect(str(path))
+    except ConnectionRefusedError:
+        path.unlink()  # nobody listens: a stale socket file
+        return
+    except OSError as exc:
+        raise ServiceError(f"{path}: cannot serve on it: {exc.strerror}") from None
+    finally:
+        probe.close()
+    raise ServiceError(f"{path}: another server is listening on it")
 
 
 def _floats(values: Any, what: str) -> np.ndarray:
@@ -126,6 +151,9 @@ class ServiceServer:
         path: Unix socket path; or
         port: TCP port on 127.0.0.1.
         queue_size: requests waiting for the worker at most; beyond, a ``busy`` error reply.
+
+    A path where a socket file was left behind by a server that is gone is reused; any other
+    file there, a live server's socket, a missing folder or a port in use is a ServiceError.
     """
 
     def __init__(self, service: PredictorService, path: str | os.PathLike | None = None, port: int | None = None,
@@ -155,19 +183,23 @@ class ServiceServer:
 
         if path is not None:
             self.address: Any = str(path)
-            if Path(self.address).exists():
-                Path(self.address).unlink()
+            _clear_stale_socket(Path(self.address))
 
             class Server(socketserver.ThreadingMixIn, socketserver.UnixStreamServer):
                 daemon_threads = True
 
-            self.server = Server(self.address, Connection)
+            where, make = self.address, lambda: Server(self.address, Connection)
         else:
             class TCPServer(socketserver.ThreadingMixIn, socketserver.TCPServer):
                 daemon_threads = True
                 allow_reuse_address = True
 
-            self.server = TCPServer(("127.0.0.1", port), Connection)
+            where, make = f"127.0.0.1:{port}", lambda: TCPServer(("127.0.0.1", port), Connection)
+        try:
+            self.server = make()
+        except OSError as exc:  # a missing folder, no permission, a port in use
+            raise ServiceError(f"{where}: cannot serve on it: {exc.strerror or exc}") from None
+        if port is not None:
             self.address = self.server.server_address
 
     def _submit(self, line: bytes) -> dict:

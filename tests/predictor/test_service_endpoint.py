@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -65,3 +66,36 @@ def test_the_contract_over_the_socket(served):
         assert "longer than" in client.send_raw(b"x" * (MAX_LINE + 10))["error"]
     with ServiceClient(path=served) as client:
         assert client.request({"op": "ping"})["ok"]
+
+
+def test_a_path_or_port_it_cannot_serve_on_is_a_located_error_and_nothing_is_removed(tmp_path, celltwin):
+    from predictor.service import PredictorService
+    from predictor.service.endpoint import ServiceServer
+
+    kept = tmp_path / "notes.txt"
+    kept.write_text("not a socket")
+    with pytest.raises(ServiceError, match="exists and is not a socket"):
+        ServiceServer(PredictorService(), path=kept)
+    done = celltwin("serve", "--socket", kept)  # (would serve, not return, had it taken the path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.strip() == f"error: {kept}: exists and is not a socket; give a new path (it is left as it is)"
+    assert kept.read_text() == "not a socket"
+    with pytest.raises(ServiceError, match="cannot serve on it: No such file or directory"):
+        ServiceServer(PredictorService(), path=tmp_path / "missing" / "s.sock")
+    live = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    live.bind(str(tmp_path / "live.sock"))
+    live.listen()
+    tcp = socket.socket()
+    tcp.bind(("127.0.0.1", 0))
+    tcp.listen()
+    try:
+        with pytest.raises(ServiceError, match="another server is listening on it"):
+            ServiceServer(PredictorService(), path=tmp_path / "live.sock")
+        with pytest.raises(ServiceError, match=f"127.0.0.1:{tcp.getsockname()[1]}: cannot serve on it"):
+            ServiceServer(PredictorService(), port=tcp.getsockname()[1])
+    finally:
+        live.close()
+        tcp.close()
+    # the socket file a server left behind when it went away is reused
+    server = ServiceServer(PredictorService(), path=tmp_path / "live.sock")
+    server.server.server_close()
