@@ -645,9 +645,14 @@ def main() -> None:
                           out[f"rms_ratio_{seq}"] <= 1.1))
         lines.append(line(f"  unmasked RMS / fault-free RMS, {seq} (worst)", f"{out[f'rms_unmasked_ratio_{seq}']:.3f}",
                           "(printed beside)", None))
-    lines += ["  without the desired command shared (Kalman fallback):",
+    # without the desired command: what masking does to the tracking, against leaving the commands alone
+    no_desired = [r["no_desired"] / r["unmasked"] for r in details["wheel_rms_mm"]]
+    out["rms_no_desired_over_unmasked"] = no_desired
+    lines += ["  without the desired command shared (Kalman fallback on the command plus the controller's gain times the counts):",
               line("    wheel recall / false alarms", f"{_pct(fallback['recall'])} / {_pct(fallback['false_alarm'])}",
-                   "(reported)", None)]
+                   "(reported)", None),
+              line("    masked RMS / unmasked RMS, per run", " ".join(f"{x:.2f}" for x in no_desired)
+                   + f" (worse than unmasked in {sum(x > 1 for x in no_desired)} of {len(no_desired)})", "(reported)", None)]
     for kind, f in sorted(wheel["per_fault"].items()):
         fb = fallback["per_fault"].get(kind, {})
         lines.append(line(f"    {kind}", f"{_pct(f['recall'])} (fallback {_pct(fb.get('recall'))})", "", None))

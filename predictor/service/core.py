@@ -26,7 +26,7 @@ from pydantic import Field
 
 from common.config import Strict
 from common.events import Event
-from common.streams import CATALOGUE, GRASP_EVENTS, IR, JOINT_CMD, WRENCH, StreamError
+from common.streams import CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, WHEEL_CMD, WRENCH, StreamError
 from common.streams import stream as catalogue_stream
 from predictor.service.grasp import GraspMonitor
 from predictor.service.ir import IRWatcher
@@ -34,6 +34,11 @@ from predictor.service.verdict import ServiceError, Verdict
 from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher, none_failed
 
 __all__ = ["PredictorService", "ServiceSettings"]
+
+
+WHEEL_Q = 1e6
+"""White-noise acceleration variance of the wheel fallback's filter (speed units²/s³): the plan
+term's rate changes by at most about 2.5 units per 25 ms period at a profile's corners."""
 
 
 class ServiceSettings(Strict):
@@ -51,6 +56,15 @@ class ServiceSettings(Strict):
     """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
     command_gate: float = Field(6.0, gt=0)
     """Without a shared desired command: innovation standard deviations that flag a command."""
+    wheel_feedback_gain: float = Field(0.2, ge=0)
+    """Without a shared desired command, with ``agv/encoders`` watched too: the wheel
+    controller's gain on the encoder counts (speed units per pulse; the Khepera's position mode:
+    kp 20/s times 0.01 units per pulse/s, kept equal by hand: the service does not import the
+    robot). The fallback gates the command plus this times the counts, which follows the plan
+    alone; 0, or without the encoders: the command alone, at ``command_gate``."""
+    wheel_gate: float = Field(3.0, gt=0)
+    """Without a shared desired command: innovation standard deviations that flag a wheel command
+    (the gate on the command plus the counts term)."""
     onset_counts: float = Field(20.0, gt=0)
     """Force deviation (norm, F/T counts) that starts a grasp window (20 counts: 3.3 N, the
     robot's own rule, :class:`robots.grasp.DetectorConfig`)."""
@@ -168,6 +182,12 @@ class PredictorService:
         if JOINT_CMD.name in self._slots and WRENCH.name in self._slots:
             # the grasp monitor takes its baseline at the start of each arm motion
             self._slots[JOINT_CMD.name].follower = self._slots[WRENCH.name].watcher.command
+        if (name in (ENCODERS.name, WHEEL_CMD.name) and ENCODERS.name in self._slots and WHEEL_CMD.name in self._slots
+                and cfg.wheel_feedback_gain > 0):
+            # the wheel controller's next command is computed from these counts
+            wheel = self._slots[WHEEL_CMD.name].watcher
+            wheel.close_loop(cfg.wheel_feedback_gain, cfg.wheel_gate, WHEEL_Q)
+            self._slots[ENCODERS.name].follower = wheel.feedback
         return watcher
 
     @property

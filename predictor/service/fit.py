@@ -86,8 +86,15 @@ def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, 
 
 def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
               false_alarm: float = 0.001) -> dict:
-    """Set the wheel fallback's gate (no desired command shared) for ``false_alarm`` per clean value."""
+    """Set the wheel fallback's gate (no desired command shared) for ``false_alarm`` per clean value.
+
+    Only for a fallback on the command alone: when the service watches the encoders too, the
+    fallback gates the command plus the controller's counts term, which a dataset of commands
+    alone cannot show; its gate stays the settings' ``wheel_gate``."""
     watcher = service.watcher(WHEEL_CMD.name)
+    if watcher.feedback_gain > 0:
+        return {"commands": len(observed), "gate": watcher.gate,
+                "fitted": "no: the fallback gates the command plus the counts term, which this dataset does not hold"}
     observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
     ratios = []
     for rows in _episodes(len(observed), episode):

@@ -9,7 +9,8 @@ values, off the hot path. ``state()``/``load()`` give and take its named arrays.
 * :class:`CommandWatcher` — commands (``agv/wheel_cmd``, ``arm/joint_cmd``): with the desired
   command shared for the same tick, a value away from it by more than ``tolerance`` is failed
   and the desired one is expected; without it, a constant-velocity Kalman prediction from the
-  stream's own masked history, gated at ``gate`` standard deviations.
+  stream's own masked history (for the wheels, of the command plus the controller's gain times
+  the encoder counts), gated at ``gate`` standard deviations.
 * :class:`HistoryWatcher` — the Kalman gate on its own, for any stream.
 * :class:`StepWatcher` — counters (``agv/encoders``): the next value extrapolated from the last
   two healthy ones (a constant rate), gated at a fixed step; a few operations per value.
@@ -90,21 +91,31 @@ class HistoryWatcher(Watcher):
         """Consecutive flags after which an element's filter restarts from the value it reads
         (a filter that lost the signal would otherwise flag every value after)."""
         self.run = np.zeros(stream.size)
+        self.reanchor = False
 
     def observe(self, t_ns, v, invalid):
+        return self._gate(v, invalid, 0.0)
+
+    def _gate(self, v: np.ndarray, invalid: np.ndarray, offset: np.ndarray | float):
+        """The Kalman gate on ``v + offset`` (the filter runs on the sum); the expected value is
+        the prediction less the offset, within the stream's range."""
         kf = self.kf
         x, s = kf.predict()
         started = kf.started
-        dev = np.abs(v - x)
+        z = v + offset
+        dev = np.abs(z - x)
         with np.errstate(invalid="ignore"):
             failed = invalid | (started & (dev > self.gate * np.sqrt(s) + self.floor))
-        expected = np.where(started, x, np.where(invalid, 0.5 * (self.low + self.high), v))
+        expected = np.where(started, x - offset, np.where(invalid, 0.5 * (self.low + self.high), v))
         expected = np.clip(expected, self.low, self.high)
-        kf.update(np.where(failed, expected, v), ~failed)
+        kf.update(np.where(failed, expected + offset, z), ~failed)
         self.run = np.where(failed, self.run + 1, 0)
         lost = (self.run >= self.restart_after) & ~invalid
         if lost.any():
-            kf.started = kf.started & ~lost
+            if self.reanchor:  # follow the value read from here, at the rate the filter had
+                kf.x = np.where(lost, z, kf.x)
+            else:
+                kf.started = kf.started & ~lost
             self.run[lost] = 0
         with np.errstate(invalid="ignore"):
             score = np.where(invalid, 1.0, np.minimum(1.0, dev / (self.gate * np.sqrt(s) + self.floor) * 0.5))
@@ -113,6 +124,12 @@ class HistoryWatcher(Watcher):
 
 class CommandWatcher(HistoryWatcher):
     """A command: the shared desired command when there is one for this tick, else the Kalman gate.
+
+    Without the desired command, once :meth:`close_loop` is called the gate runs on the command
+    plus a gain times the feedback the controller closes its loop on (:meth:`feedback`, the
+    latest masked value of that stream). For a proportional controller, ``command = plan_term -
+    gain * feedback``, so the sum follows the plan alone: it stays smooth when a disturbance
+    makes the controller command a hard catch-up, where the command itself jumps.
 
     Args:
         stream: the catalogue entry.
@@ -124,6 +141,8 @@ class CommandWatcher(HistoryWatcher):
                  floor: float = 1.0) -> None:
         super().__init__(stream, gate=gate, q=q, r=r, floor=floor)
         self.tolerance = tolerance
+        self.feedback_gain = 0.0
+        self._feedback: np.ndarray | float = 0.0
         self.restart_after = 1  # in closed loop, holding a prediction against a moving command runs away
         self._all = np.ones(self.low.shape, dtype=bool)
         self._stale = False
@@ -143,14 +162,45 @@ class CommandWatcher(HistoryWatcher):
         self._desired, self._desired_t, self._desired_list = d, t_ns, d.tolist()
         self._expected = np.minimum(np.maximum(d, self.low), self.high)
 
+    def close_loop(self, gain: float, gate: float, q: float) -> None:
+        """Gate the command plus ``gain`` times the feedback (command units per feedback unit),
+        at ``gate`` deviations of a filter with white-noise acceleration ``q``, instead of the
+        command alone. After a flag the filter then follows the value read at the rate it had
+        (the plan's rate is still good evidence), where on the command alone it restarts from the
+        next value (the command may have jumped for good)."""
+        self.feedback_gain, self.gate, self.reanchor = gain, gate, True
+        kf = self.kf
+        self.kf = ConstantVelocity(kf.n, kf.dt, q, kf.r)
+
+    def feedback(self, t_ns: int, value: np.ndarray) -> None:
+        """The feedback the controller's next command is computed from (its masked value; kept
+        as it is, the product taken only when the fallback needs it)."""
+        self._feedback = value
+
+    def reset_history(self) -> None:
+        """A new episode: the feedback starts again."""
+        self._feedback = 0.0
+
+    def state(self, prefix: str) -> dict[str, np.ndarray]:
+        return {prefix + "gate": np.array([self.gate])}
+
+    def load(self, arrays, prefix: str) -> None:
+        if prefix + "gate" not in arrays:  # a file from before the gate was kept: the settings' gate
+            return
+        gate = np.asarray(arrays[prefix + "gate"], dtype=float).reshape(-1)
+        if gate.shape != (1,) or not (np.isfinite(gate[0]) and gate[0] > 0):
+            raise ValueError(f"{prefix}gate: expected one positive number, got {gate.tolist()}")
+        self.gate = float(gate[0])
+
     def observe(self, t_ns, v, invalid):
         d = self._desired
         if d is None or self._desired_t != t_ns:
+            offset = self.feedback_gain * self._feedback
             if self._stale:  # the filter restarts from the last healthy command it was shown
                 self.kf.reset()
-                self.kf.update(self._last, self._all)
+                self.kf.update(self._last + offset, self._all)
                 self._stale = False
-            return super().observe(t_ns, v, invalid)
+            return self._gate(v, invalid, offset)
         self._desired = None
         # The desired command itself may lie outside the valid range (the robot clips it): a
         # command equal to it is healthy; the masked value is the desired one, clipped.

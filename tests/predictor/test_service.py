@@ -11,7 +11,7 @@ import pytest
 
 from common.errors import UserError
 from common.events import Event
-from common.streams import CATALOGUE, GRASP_EVENTS, IR, JOINT_CMD, PREDICTOR_EVENTS, WHEEL_CMD, WRENCH
+from common.streams import CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, PREDICTOR_EVENTS, WHEEL_CMD, WRENCH
 from predictor.maskers import MASKERS
 from predictor.service import PredictorService, ServiceError, ServiceModelError, load_service, save_service
 from predictor.service.fit import fit_ir
@@ -165,6 +165,50 @@ def test_wheel_commands_without_the_desired_one_use_the_stream_history():
     assert (flags & found).sum() / found.sum() > 0.95
     assert (flags & ~failed).sum() / (~failed).sum() < 0.01
     assert np.array(big).mean() > 0.99  # masked values track the healthy command
+
+
+def p_controlled_wheels(service, n: int, seed: int) -> dict[str, np.ndarray]:
+    """Two wheels under a proportional position controller, ``command = 0.01 v_ref + 0.2 (r_ref -
+    counts)`` (speed units; pulses and pulses/s), through ``service``: each period the counts are
+    observed (when the service watches them), then the command computed from the masked counts;
+    1% of commands are replaced by a value 20-100 units off. Every 40 periods a wheel is held
+    back 150 pulses over 4 periods and let go over 4 (within the encoder watcher's gate), and
+    the healthy command catches up, its rate changing by up to 9 units a period."""
+    rng = np.random.default_rng(seed)
+    dt = WHEEL_CMD.period_ms * 1e-3
+    t = np.arange(n) * dt
+    v_ref = 900.0 * np.stack([np.sin(2 * np.pi * t / 1.5), np.sin(2 * np.pi * t / 2.1 + 1)], axis=1)
+    r_ref = np.cumsum(v_ref, axis=0) * dt
+    k = np.arange(n)
+    bump = 150.0 * np.sin(np.pi * np.minimum(k % 40, 8) / 8) ** 2
+    counts = np.floor(r_ref - np.stack([np.where(k // 40 % 2 == 0, bump, 0.0), np.where(k // 40 % 2 == 1, bump, 0.0)], axis=1))
+    true, flags, failed, masked = (np.zeros((n, 2)) for _ in range(4))
+    for i in range(n):
+        seen = counts[i]
+        if ENCODERS.name in service.streams:
+            seen = service.observe(ENCODERS.name, i * CMD_NS, counts[i]).masked
+        true[i] = 0.01 * v_ref[i] + 0.2 * (r_ref[i] - seen)
+        observed = true[i].copy()
+        hit = rng.random(2) < 0.01
+        observed[hit] += rng.choice([-1, 1], hit.sum()) * rng.uniform(20, 100, hit.sum())
+        v = service.observe(WHEEL_CMD.name, i * CMD_NS, np.clip(observed, -127, 127))
+        flags[i], failed[i], masked[i] = v.failed, hit, v.masked
+    return {"true": true, "flags": flags.astype(bool), "failed": failed.astype(bool), "masked": masked}
+
+
+def test_wheel_commands_without_the_desired_one_follow_the_plan_through_the_encoder_counts():
+    """With the counts watched too, the fallback gates the command plus the controller's gain
+    times the counts, which follows the plan: a replaced command is caught and masked with what
+    the controller commands, catch-up included; the catch-ups themselves are not flagged. After a
+    flag the filter follows the value read, so the value after a replaced one may be flagged."""
+    r = p_controlled_wheels(PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name]}), 4000, seed=8)
+    flags, failed = r["flags"], r["failed"]
+    assert (flags & failed).sum() / failed.sum() > 0.95
+    after = np.zeros_like(failed)
+    after[1:] = failed[:-1]
+    assert (flags & ~failed & ~after).sum() == 0, "no false alarm but right after a replaced command"
+    assert (flags & ~failed).sum() <= failed.sum()
+    assert np.mean(np.abs(r["masked"] - r["true"])[failed] < 2.0) > 0.95
 
 
 def run_ir(service, observed):

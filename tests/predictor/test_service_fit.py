@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from common.streams import IR, WHEEL_CMD, WRENCH
+from common.streams import ENCODERS, IR, WHEEL_CMD, WRENCH
 from missions.cli import app
 from predictor.maskers import MASKERS
 from predictor.service import PredictorService, ServiceError, load_service, save_service
-from predictor.service.fit import fit_grasp, read_dataset
+from predictor.service.fit import fit_grasp, fit_wheel, read_dataset
 
 from test_service import smooth_command, synthetic_ir
 
@@ -47,3 +47,15 @@ def test_a_grasp_classifier_survives_save_and_load(tmp_path):
     a = service.watcher(WRENCH.name).classifier.predict_proba(windows)
     b = again.watcher(WRENCH.name).classifier.predict_proba(windows)
     assert np.allclose(a, b) and (a.argmax(axis=1) == y).mean() > 0.9
+
+
+def test_the_fitted_wheel_gate_is_kept_in_the_model_and_left_alone_when_the_encoders_are_watched(tmp_path):
+    rng = np.random.default_rng(23)
+    cmd = smooth_command(800, rng)
+    alone = PredictorService({"streams": [WHEEL_CMD.name]})
+    fitted = fit_wheel(alone, cmd, np.zeros(cmd.shape, dtype=bool))["gate"]
+    assert fitted != alone.settings.command_gate
+    assert load_service(save_service(alone, tmp_path / "wheel.model")).watcher(WHEEL_CMD.name).gate == fitted
+    both = PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name]})
+    result = fit_wheel(both, cmd, np.zeros(cmd.shape, dtype=bool))
+    assert result["fitted"].startswith("no:") and both.watcher(WHEEL_CMD.name).gate == both.settings.wheel_gate
