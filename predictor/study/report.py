@@ -119,7 +119,6 @@ def write_report(result: StudyResult, out_dir: str | Path, command: str = "") ->
     """Write report.md, runs.csv, summary.csv and rates.png into ``out_dir`` (created)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = result.config
     records = result.records
     summary = summarise(records)
     paths = ReportPaths(out / "report.md", out / "runs.csv", out / "summary.csv", out / "rates.png")
