@@ -265,7 +265,9 @@ class StepWatcher(Watcher):
                 failed = failed & ~lost
                 self.run[lost] = 0
             healthy = np.where(failed, expected, v)
-            rate = np.where(failed, rate, healthy - last)
+            # a value taken after a restart keeps the rate from before: the step from the
+            # extrapolation to it is the jump the counter made, not its rate
+            rate = np.where(failed | lost, rate, healthy - last)
             expected = np.minimum(np.maximum(expected, self.low), self.high)
         else:
             if self._running:

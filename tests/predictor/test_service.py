@@ -592,3 +592,14 @@ def test_against_world_sets_a_near_world_failure_apart_and_bounds_a_per_reading_
     # the oracle's gate flags 0.5 % of the clean values: about 2.8 deviations of a Gaussian
     assert 2.6 < w["oracle_gate"] < 3.0
     assert w["oracle_hits"] == 1 and w["oracle_recall"] == 0.5
+
+
+def test_a_counter_that_jumps_for_good_is_followed_after_a_few_flags_at_its_rate():
+    """Encoder counts at 20 pulses a period jump by 500 (a wheel slipped): the first readings
+    after the jump are flagged, then the counter is followed at its rate, not at the jump's."""
+    service = PredictorService({"streams": [ENCODERS.name]})
+    counts = 20.0 * np.arange(300)[:, None] + np.array([0.0, 7.0])
+    counts[100:, 0] += 500.0
+    flags = np.array([service.observe(ENCODERS.name, k * CMD_NS, c).failed for k, c in enumerate(counts)])
+    assert not flags[:100].any() and flags[100:103, 0].all()
+    assert not flags[103:].any(), f"flagged again after the restart: {np.flatnonzero(flags[103:, 0])[:5] + 103}"
