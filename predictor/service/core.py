@@ -38,7 +38,8 @@ __all__ = ["PredictorService", "ServiceSettings"]
 
 WHEEL_Q = 1e6
 """White-noise acceleration variance of the wheel fallback's filter (speed units²/s³): the plan
-term's rate changes by at most about 2.5 units per 25 ms period at a profile's corners."""
+term's rate changes by up to about 2.5 units per 25 ms period at a profile's corners (0.62 at
+the median, 3.3 at most on ``service_wheel``)."""
 
 
 class ServiceSettings(Strict):

@@ -106,7 +106,7 @@ def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarra
             ratios.extend((dev[ok] / np.sqrt(s[ok])).tolist())
             watcher.kf.update(observed[i], ~failed[i])
     if ratios:
-        watcher.gate = float(max(np.quantile(ratios, 1 - false_alarm), 1.0))
+        watcher.gate = watcher.fitted_gate = float(max(np.quantile(ratios, 1 - false_alarm), 1.0))
     watcher.kf.reset()
     return {"commands": len(observed), "gate": watcher.gate}
 

@@ -143,6 +143,9 @@ class CommandWatcher(HistoryWatcher):
         self.tolerance = tolerance
         self.feedback_gain = 0.0
         self._feedback: np.ndarray | float = 0.0
+        self.fitted_gate: float | None = None
+        """The gate fitted on a dataset of commands (``celltwin service fit --wheel``), kept in the
+        model file; None: the settings' gate."""
         self.restart_after = 1  # in closed loop, holding a prediction against a moving command runs away
         self._all = np.ones(self.low.shape, dtype=bool)
         self._stale = False
@@ -182,15 +185,17 @@ class CommandWatcher(HistoryWatcher):
         self._feedback = 0.0
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
-        return {prefix + "gate": np.array([self.gate])}
+        return {} if self.fitted_gate is None else {prefix + "fitted_gate": np.array([self.fitted_gate])}
 
     def load(self, arrays, prefix: str) -> None:
-        if prefix + "gate" not in arrays:  # a file from before the gate was kept: the settings' gate
+        if prefix + "fitted_gate" not in arrays:  # none fitted (or a file from before it was kept)
             return
-        gate = np.asarray(arrays[prefix + "gate"], dtype=float).reshape(-1)
+        gate = np.asarray(arrays[prefix + "fitted_gate"], dtype=float).reshape(-1)
         if gate.shape != (1,) or not (np.isfinite(gate[0]) and gate[0] > 0):
-            raise ValueError(f"{prefix}gate: expected one positive number, got {gate.tolist()}")
-        self.gate = float(gate[0])
+            raise ValueError(f"{prefix}fitted_gate: expected one positive number, got {gate.tolist()}")
+        self.fitted_gate = float(gate[0])
+        if self.feedback_gain == 0:  # fitted on the command alone: not the gate of the sum
+            self.gate = self.fitted_gate
 
     def observe(self, t_ns, v, invalid):
         d = self._desired

@@ -59,3 +59,9 @@ def test_the_fitted_wheel_gate_is_kept_in_the_model_and_left_alone_when_the_enco
     both = PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name]})
     result = fit_wheel(both, cmd, np.zeros(cmd.shape, dtype=bool))
     assert result["fitted"].startswith("no:") and both.watcher(WHEEL_CMD.name).gate == both.settings.wheel_gate
+
+
+def test_a_missions_wheel_gate_is_not_overridden_by_the_model_file(tmp_path):
+    """Only a fitted gate is kept in the file: a gate given in the settings of a loaded service wins."""
+    path = save_service(PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name]}), tmp_path / "both.model")
+    assert load_service(path, {"wheel_gate": 4.5}).watcher(WHEEL_CMD.name).gate == 4.5
