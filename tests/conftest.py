@@ -19,10 +19,10 @@ class Ran(NamedTuple):
 @pytest.fixture()
 def celltwin(capsys, monkeypatch):
     """Run the console script's ``main()`` in this process with the given arguments: its exit
-    status and what it printed (:class:`Ran`). The same code as the script (its
-    handling of user errors and of bugs included), without a new interpreter's start-up and
-    imports (torch's alone takes seconds). What only a process of its own shows (signals, a
-    kill, the entry point's wiring) is tested with a subprocess."""
+    status and what it printed (:class:`Ran`). The same code as the script, its handling of user
+    errors and of bugs included, without a new interpreter's start-up and imports (torch's alone
+    takes seconds). What only a process of its own shows (signals, a kill, the entry point's
+    wiring) is tested with a subprocess."""
     from missions.cli import main
 
     def run(*args, cwd=None) -> Ran:

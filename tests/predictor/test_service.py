@@ -170,7 +170,7 @@ def test_wheel_commands_without_the_desired_one_use_the_stream_history():
 def p_controlled_wheels(service, n: int, seed: int) -> dict[str, np.ndarray]:
     """Two wheels under a proportional position controller, ``command = 0.01 v_ref + 0.2 (r_ref -
     counts)`` (speed units; pulses and pulses/s), through ``service``: each period the counts are
-    observed (when the service watches them), then the command computed from the masked counts;
+    observed, then the command is computed from the masked counts;
     1% of commands are replaced by a value 20-100 units off. Every 40 periods a wheel is held
     back 150 pulses over 4 periods and let go over 4 (within the encoder watcher's gate), and
     the healthy command catches up, its rate changing by up to 9 units a period."""
@@ -184,9 +184,7 @@ def p_controlled_wheels(service, n: int, seed: int) -> dict[str, np.ndarray]:
     counts = np.floor(r_ref - np.stack([np.where(k // 40 % 2 == 0, bump, 0.0), np.where(k // 40 % 2 == 1, bump, 0.0)], axis=1))
     true, flags, failed, masked = (np.zeros((n, 2)) for _ in range(4))
     for i in range(n):
-        seen = counts[i]
-        if ENCODERS.name in service.streams:
-            seen = service.observe(ENCODERS.name, i * CMD_NS, counts[i]).masked
+        seen = service.observe(ENCODERS.name, i * CMD_NS, counts[i]).masked
         true[i] = 0.01 * v_ref[i] + 0.2 * (r_ref[i] - seen)
         observed = true[i].copy()
         hit = rng.random(2) < 0.01
