@@ -92,6 +92,8 @@ class HistoryWatcher(Watcher):
         (a filter that lost the signal would otherwise flag every value after)."""
         self.run = np.zeros(stream.size)
         self.reanchor = False
+        """At a restart, follow the value read at the filter's rate (True) instead of starting the
+        filter afresh from the next value (False)."""
 
     def observe(self, t_ns, v, invalid):
         return self._gate(v, invalid, 0.0)
