@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from cell.probes import Probe  # noqa: E402
 from cell.twin import Twin  # noqa: E402
-from cell.units import AgvSpec, AgvUnit  # noqa: E402
+from cell.robot_units import AgvSpec, AgvUnit  # noqa: E402
 from cell.world import World  # noqa: E402
 from experiments import drive_sequence  # noqa: E402
 from robots.khepera import KheperaConfig  # noqa: E402

@@ -24,12 +24,12 @@ import numpy as np
 
 from cell.config import LayoutConfig, PartConfig, WorldConfig
 from cell.twin import Twin
-from cell.units import ArmUnit
+from cell.robot_units import ArmUnit
 from cell.world import World
 from experiments import press_curve
 from robots.arm import ArmConfig
 from robots.ft_sensor import FTSensorConfig
-from robots.grasp import GraspApproach, GraspTarget
+from robots.grasp_skill import GraspApproach, GraspTarget
 
 DEPTH, SPEED = 0.003, 0.01
 

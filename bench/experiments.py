@@ -20,10 +20,10 @@ import numpy as np
 from cell.config import PhysicsConfig, WorldConfig
 from cell.probes import Probe
 from cell.twin import Twin
-from cell.units import AgvSpec, AgvUnit, ArmUnit
+from cell.robot_units import AgvSpec, AgvUnit, ArmUnit
 from cell.world import World
 from robots.arm import ArmConfig
-from robots.grasp import press_path
+from robots.grasp_skill import press_path
 from robots.khepera import KheperaConfig
 
 __all__ = ["BODY_CALLS", "MOTOR_CALLS", "RecordingClient", "Replay", "SequenceDrive", "drive_sequence", "press_curve"]

@@ -56,7 +56,7 @@ import numpy as np  # noqa: E402
 from cell.campaign import LP1_ARM, opening_for, place_for_approach  # noqa: E402
 from common.streams import WRENCH  # noqa: E402
 from experiments import BODY_CALLS, MOTOR_CALLS, RecordingClient, Replay  # noqa: E402
-from faults.grasp import Scene, scenario  # noqa: E402
+from faults.grasp_scenarios import Scene, scenario  # noqa: E402
 from missions import datasets_lp1 as lp1  # noqa: E402
 from robots.arm import Arm  # noqa: E402
 

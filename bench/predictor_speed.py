@@ -9,8 +9,8 @@ Trains, on LP1 (``--data FILE``, default lp1.data in ``$CELLTWIN_UCI_DATA``):
 
 then times, in this process, one call at a time on the file's own samples and windows (cycled):
 
-* numpy: :class:`predictor.fast.FastSampleMLP` ``.predict_one(sample)`` and
-  :class:`predictor.fast.FastWindowMLP` ``.predict_one(window)`` (raw counts in, class index out);
+* numpy: :class:`predictor.numpy_inference.FastSampleMLP` ``.predict_one(sample)`` and
+  :class:`predictor.numpy_inference.FastWindowMLP` ``.predict_one(window)`` (raw counts in, class index out);
 * torch: the same trained models through their torch modules, raw counts in, class index out
   (scaling or features in numpy, ``torch.as_tensor``, the module(s) under ``torch.no_grad``,
   argmax).
@@ -37,7 +37,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
-from predictor.fast import FastSampleMLP, FastWindowMLP  # noqa: E402
+from predictor.numpy_inference import FastSampleMLP, FastWindowMLP  # noqa: E402
 from predictor.window import FeatureMLPClassifier, SampleMLPClassifier, build, window_features  # noqa: E402
 
 TARGET_SAMPLE_US = 15.0
@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             f"Load average during the run: {load:.2f} on {os.cpu_count()} shared cores (other jobs were running). "
             f"numpy {np.__version__}, torch {torch.__version__}.",
             "",
-            "- numpy path: `predictor.fast.FastSampleMLP.predict_one` / `FastWindowMLP.predict_one`, raw counts in, "
+            "- numpy path: `predictor.numpy_inference.FastSampleMLP.predict_one` / `FastWindowMLP.predict_one`, raw counts in, "
             "class index out; scaling folded into the first layer, sigmoids as tanh, biases on a constant unit, "
             "members stacked into one network; window features in ~20 numpy calls.",
             "- torch path: the same trained modules, raw counts in, class index out: scaling (or features) in numpy, "

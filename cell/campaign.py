@@ -1,7 +1,7 @@
 """A grasp campaign: staged grasp outcomes, one approach after another, in one world.
 
 A mission's ``campaign:`` section (:class:`CampaignSpec`) asks for ``approaches`` approaches to
-one part with a class mix of staged outcomes (:mod:`faults.grasp`: ``normal``, ``collision``,
+one part with a class mix of staged outcomes (:mod:`faults.grasp_scenarios`: ``normal``, ``collision``,
 ``front_collision``, ``obstruction``). The classes follow ``mix``'s proportions (largest
 remainders) in a seeded random order, and each approach draws its scenario's parameters, all
 from the world's ``campaign`` generator, so the same mission and seed give the same campaign.
@@ -10,7 +10,7 @@ Each approach is the LP1 generator's episode (``missions.datasets_lp1``) run ins
 mission's world: the part is put back at rest where it stood at the start, the scenario places
 its bodies, the arm is put at rest where the fingertips are ``lead_s`` of approach above the
 contact height (kinematically) and rests there ``settle_s``, then a
-:class:`robots.grasp.MonitoredApproach` drives down to the grasp depth, its own detection rule
+:class:`robots.grasp_skill.MonitoredApproach` drives down to the grasp depth, its own detection rule
 choosing the window (the scenario acts from the start of the motion). Once it has its window, the outcome
 becomes an event on :data:`common.streams.GRASP_EVENTS` (kind ``window``) with the LP1 ``label``,
 the ``window`` itself ((15, 6) counts), the ``scenario``, the approach's index, whether the rule
@@ -32,16 +32,16 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from cell.config import period_steps
-from cell.units import ArmUnit
+from cell.robot_units import ArmUnit
 from cell.world import World
 from common.config import Strict
 from common.errors import ConfigError
 from common.events import Event
 from common.streams import GRASP_EVENTS
-from faults.grasp import SCENARIOS, GraspScenario, Scene, scenario, tip_travel
+from faults.grasp_scenarios import SCENARIOS, GraspScenario, Scene, scenario, tip_travel
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import LP1_SENSOR
-from robots.grasp import DetectorConfig, MonitoredApproach
+from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = ["LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
            "plan_classes"]

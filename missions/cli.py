@@ -157,7 +157,7 @@ def train(
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""
-    from predictor import grasp  # deferred: it imports torch, which `run` does not need
+    from predictor import classifier_files as grasp  # deferred: it imports torch, which `run` does not need
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
     summary = grasp.train_file(data, out, kind=model, seed=seed)
@@ -173,5 +173,5 @@ def predict(
     data: Path = typer.Option(..., "--data", help="LP file whose instances to classify."),
 ) -> None:
     """Print the predicted class of every instance of an LP file, and the accuracy."""
-    from predictor import grasp  # deferred: torch
+    from predictor import classifier_files as grasp  # deferred: torch
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))

@@ -7,8 +7,8 @@ sample (where the failure-detection rule fired), peak |F - rest| and
 |T - rest| over the window (median, p10..p90 over instances), |T|/|F| of those peaks, time to
 the force peak (sample index), and the sign pattern (per channel, the sign of the median
 deviation at the force peak). The sim-to-real score trains a window classifier on the twin
-file alone (:func:`predictor.grasp.train_file`) and tests it on the real file
-(:func:`predictor.grasp.predict_file`); the real file never enters training.
+file alone (:func:`predictor.classifier_files.train_file`) and tests it on the real file
+(:func:`predictor.classifier_files.predict_file`); the real file never enters training.
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def plot_windows(real: LPDataset, sim: LPDataset, out: Path) -> Path:
 
 def sim_to_real(real_path: Path, sim_path: Path, model: str = DEFAULT_MODEL, seed: int = 0) -> tuple[float, dict[str, float]]:
     """Accuracy on the real file of a ``model`` trained on the twin file alone, and per-class recall."""
-    from predictor import grasp  # deferred: it imports torch
+    from predictor import classifier_files as grasp  # deferred: it imports torch
 
     if model not in grasp.MODEL_KINDS:
         raise UserError(f"--model: {model!r} is not one of {', '.join(grasp.MODEL_KINDS)}")

@@ -46,7 +46,7 @@ import pybullet
 
 from cell.probes import Probe
 from cell.twin import Twin
-from cell.units import AgvSpec, AgvUnit
+from cell.robot_units import AgvSpec, AgvUnit
 from cell.world import World
 from common.errors import UserError
 from common.streams import IR, WHEEL_CMD, stream as catalogue_stream

@@ -6,9 +6,9 @@ the file is the same bytes for any number of workers and for the Ray backend. Ea
 
 1. builds a world at 1 kHz (21 ms = 21 steps) with the default cell (block1 at s1) and an arm
    without visual meshes, its wrist sensor the LP1-calibrated model (:data:`robots.ft_sensor.LP1_SENSOR`);
-2. draws the scenario's parameters and stages it (:mod:`faults.grasp`);
+2. draws the scenario's parameters and stages it (:mod:`faults.grasp_scenarios`);
 3. puts the arm at rest where the fingertips are ``lead_s`` of approach above the contact height
-   (kinematically, no travel from home), and runs a :class:`robots.grasp.MonitoredApproach`
+   (kinematically, no travel from home), and runs a :class:`robots.grasp_skill.MonitoredApproach`
    down to the grasp depth through ``Twin.tick`` (the ArmUnit, the scenario as a hook, the arm's
    per-step target interpolator), until the skill has its window;
 4. returns the window (15 x 6 counts), the LP1 label, the parameters and a few figures.
@@ -32,13 +32,13 @@ import numpy as np
 from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach, plan_classes
 from cell.config import PhysicsConfig, WorldConfig
 from cell.twin import Twin
-from cell.units import ArmUnit
+from cell.robot_units import ArmUnit
 from cell.world import World
 from common.errors import UserError
-from faults.grasp import LP1_LABELS, SCENARIOS, Scene, scenario
+from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, Scene, scenario
 from missions.parallel import run_tasks
 from predictor.datasets import LP1_CLASSES, WINDOW, write_lp
-from robots.grasp import DetectorConfig, MonitoredApproach
+from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = [
     "DEFAULT_MIX",

@@ -15,7 +15,7 @@ from cell.campaign import CampaignUnit
 from cell.poses import PoseProbe
 from cell.timeline import Timeline
 from cell.twin import Twin
-from cell.units import AgvUnit, ArmUnit
+from cell.robot_units import AgvUnit, ArmUnit
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer

@@ -24,7 +24,7 @@ from pydantic import Field, field_validator, model_validator
 from cell.campaign import CampaignSpec
 from cell.config import WorldConfig
 from cell.timeline import TimelineEntry
-from cell.units import AgvSpec, ArmSpec
+from cell.robot_units import AgvSpec, ArmSpec
 from common.config import Strict
 from faults import FaultSpec
 from logs.sink import SINKS

@@ -4,7 +4,7 @@ Frames and units (SI: m, rad, N, N·m):
 
 - world frame: the cell's, z up.
 - tool point: the ``panda_grasptarget`` link, midway between the finger pads, 0.105 m out of the
-  hand along its z axis; the Cartesian skills (:mod:`robots.grasp`) move this point.
+  hand along its z axis; the Cartesian skills (:mod:`robots.grasp_skill`) move this point.
 - hand frame: the ``panda_hand`` link, origin on the flange, z along the tool axis pointing out
   of the flange towards the fingertips. The wrist force/torque sensor (:mod:`robots.ft_sensor`)
   sits on the fixed ``panda_hand_joint`` between the flange (``panda_link8``) and the hand, and

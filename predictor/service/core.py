@@ -28,7 +28,7 @@ from common.config import Strict
 from common.events import Event
 from common.streams import CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, WHEEL_CMD, WRENCH, StreamError
 from common.streams import stream as catalogue_stream
-from predictor.service.grasp import GraspMonitor
+from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.ir import IRWatcher
 from predictor.service.verdict import ServiceError, Verdict
 from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher, none_failed
@@ -68,7 +68,7 @@ class ServiceSettings(Strict):
     (the gate on the command plus the counts term)."""
     onset_counts: float = Field(20.0, gt=0)
     """Force deviation (norm, F/T counts) that starts a grasp window (20 counts: 3.3 N, the
-    robot's own rule, :class:`robots.grasp.DetectorConfig`)."""
+    robot's own rule, :class:`robots.grasp_skill.DetectorConfig`)."""
     torque_counts: float = Field(30.0, gt=0)
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     map_gate: float = Field(3.4, gt=0)

@@ -8,10 +8,10 @@ import pytest
 
 from cell.config import PhysicsConfig, WorldConfig
 from cell.world import World
-from faults.grasp import LP1_LABELS, SCENARIOS, GraspScenario, UnknownScenario, register_scenario, scenario
+from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, GraspScenario, UnknownScenario, register_scenario, scenario
 from missions.datasets_lp1 import MAX_EPISODE_S, build_episode, episode_world, run_episode
 from robots.arm import Arm, ArmConfig
-from robots.grasp import DetectorConfig, MonitoredApproach
+from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 REST = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
 """The real LP1 rest reading (counts)."""

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cell.units import AgvUnit
+from cell.robot_units import AgvUnit
 from common.errors import ConfigError
 from missions.files import bundled
 from missions.runner import build_twin, load_mission, mission_yaml

@@ -12,7 +12,7 @@ import pytest
 from common.errors import ConfigError
 from common.streams import ENCODERS, FAULT_EVENTS, GRASP_EVENTS, IR, WHEEL_CMD, WRENCH
 from faults import fault_kinds
-from faults.grasp import LP1_LABELS
+from faults.grasp_scenarios import LP1_LABELS
 from logs.export import export_lp
 from logs.reader import open_log
 from missions.files import bundled

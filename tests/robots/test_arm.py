@@ -13,7 +13,7 @@ from common.errors import ConfigError
 from common.streams import WRENCH
 from cell.world import World
 from robots.arm import Arm, ArmConfig, down_orientation
-from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
+from robots.grasp_skill import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
 
 BLOCK = 0.05
 
@@ -203,7 +203,7 @@ def test_a_push_during_the_approach_stops_it_unless_the_guard_is_off(guard, bloc
     """In the approach phase, a reading 1000 counts (165 N) below the first one of the approach
     trips a 5 N guard and ends the approach; with the guard off the same readings change nothing."""
     from cell.twin import Twin
-    from cell.units import ArmUnit
+    from cell.robot_units import ArmUnit
 
     with World(seed=0) as world:
         targets = _targets(world, ("s1",))
@@ -254,7 +254,7 @@ def _twin_grasp(offset: float, mimic: bool = True, interpolate: bool = True, unt
     fingers' closing direction. Returns per step (phase, Fz N, block xyz, finger positions)."""
     from cell.probes import Probe
     from cell.twin import Twin
-    from cell.units import ArmUnit
+    from cell.robot_units import ArmUnit
 
     with World(WorldConfig(physics=PhysicsConfig(rate_hz=1000)), seed=0) as world:
         x, y, z = world.layout.stations["s1"]

@@ -11,7 +11,7 @@ from pydantic import ValidationError
 import experiments
 from cell.probes import Probe
 from cell.twin import Twin
-from cell.units import AgvSpec, AgvUnit
+from cell.robot_units import AgvSpec, AgvUnit
 from cell.world import World
 from robots.khepera import PULSE_M, KheperaConfig
 from robots.tracking import TrackerConfig, WaypointReference, WaypointTracker, wheel_speeds

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from _window_data import CLASSES, separable_windows
-from predictor.fast import FastSampleMLP, FastWindowMLP, export, fast_feature_layout, window_features_fast
-from predictor.fast import _feature_plan as feature_plan
+from predictor.numpy_inference import FastSampleMLP, FastWindowMLP, export, fast_feature_layout, window_features_fast
+from predictor.numpy_inference import _feature_plan as feature_plan
 from predictor.window import NetSettings, build, window_features
 
 torch.set_num_threads(1)

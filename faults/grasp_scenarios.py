@@ -5,7 +5,7 @@ drawn from seeded distributions (:meth:`GraspScenario.draw`: sizes, masses, posi
 stiffness, friction), so that any instance can be rebuilt from its parameters alone. A scenario
 places bodies in the world when it is built (:meth:`GraspScenario.build`) and acts as a Twin
 hook (``before_step`` / ``after_step``) at its chosen phase of the approach; the arm does not know
-about it, and its own failure-detection rule (:class:`robots.grasp.MonitoredApproach`) starts the
+about it, and its own failure-detection rule (:class:`robots.grasp_skill.MonitoredApproach`) starts the
 window, as on the real robot.
 
 - ``normal``: nothing in the way; the window is the end of the approach.
@@ -87,7 +87,7 @@ def scenario(name: str) -> type["GraspScenario"]:
 
 def tip_travel(t: float, speed: float, accel: float) -> float:
     """Distance (m) the tool covers in ``t`` s from rest, accelerating at ``accel`` up to ``speed``
-    (the start of :func:`robots.grasp.trapezoid` on a long line)."""
+    (the start of :func:`robots.grasp_skill.trapezoid` on a long line)."""
     ramp = speed / accel
     if t <= ramp:
         return 0.5 * accel * t * t

@@ -20,7 +20,7 @@ from common.config import Strict
 from common.errors import ConfigError
 from common.streams import ENCODERS, IR, JOINT_CMD, WHEEL_CMD, WRENCH
 from robots.arm import Arm, ArmConfig
-from robots.grasp import CartesianPath, GraspApproach, GraspConfig, GraspTarget
+from robots.grasp_skill import CartesianPath, GraspApproach, GraspConfig, GraspTarget
 from robots.ir import IRConfig, IRRing
 from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
 from robots.localise import IRLocaliser, LocaliserConfig

@@ -4,7 +4,7 @@ The monitor takes a baseline of the wrench when it arms (the mean of its first
 ``baseline_samples`` samples, 3, then fixed, as the real robot took F0, T0 at the start of a
 motion). The first later sample whose force deviates from it by more than ``onset_counts``
 (the norm of the Fx, Fy, Fz deviation) or whose torque deviates by more than ``torque_counts``
-starts a window: the rule of the real robot's monitor (:class:`robots.grasp.DetectorConfig`,
+starts a window: the rule of the real robot's monitor (:class:`robots.grasp_skill.DetectorConfig`,
 20 counts, 3.3 N, and 30 counts, 0.5 N·m). The window collects ``window`` samples at the stream's period (the
 onset sample first, as in the UCI LP files: 15 samples, 21 ms apart), is classified by a window
 classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` event with the

@@ -1,0 +1,80 @@
+"""Constants of the cell's devices, declared once: the robot side models the device with them and
+the service side expects the device to behave by them.
+
+Each is a property of the real device (the Khepera II and its IR ring, the arm's wrist sensor
+and the monitor that recorded the UCI LP files), not a setting of either side. This module
+imports nothing of the project and no pybullet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "ENCODER_PULSE_M",
+    "IR_FULL_SCALE",
+    "IR_NOISE_REL",
+    "IR_NOISE_STD_COUNTS",
+    "IR_SATURATED_COUNTS",
+    "KHEPERA_POSITION_GAIN_PER_S",
+    "KHEPERA_SPEED_UNIT_PULSES_PER_S",
+    "LP_RULE",
+    "LPRule",
+    "WHEEL_FEEDBACK_GAIN",
+    "ir_noise_std",
+]
+
+
+# --- the arm's wrist F/T sensor and the real robot's failure monitor (the UCI LP files) --------
+@dataclass(frozen=True)
+class LPRule:
+    """The failure-detection rule of the real robot's monitor, which opened every window of the
+    UCI LP files: the wrist reading's deviation from its value at the start of the motion (F/T
+    counts)."""
+
+    force_counts: float = 20.0
+    """A window opens when |F - F0| exceeds this (counts; 20 = 3.3 N). The real LP1 windows'
+    first samples set it: the front collisions' first sample lies a median 21 counts from rest
+    (p10 12), where a 30-count rule put the twin's at 35."""
+    torque_counts: float = 30.0
+    """...or when |T - T0| exceeds this (counts; 30 = 0.5 N·m)."""
+    baseline_samples: int = 3
+    """Readings averaged into F0, T0 at the start of the motion."""
+    window: int = 15
+    """Readings in a window (15, one every 21 ms: a 315 ms window)."""
+
+
+LP_RULE = LPRule()
+"""The rule as the real robot ran it."""
+
+
+# --- the Khepera II's IR proximity ring ----------------------------------------------------------
+IR_FULL_SCALE = 1023.0
+"""The largest IR reading (counts): 0 far .. 1023 near."""
+IR_SATURATED_COUNTS = 1015.0
+"""A reading at or above this is at saturation (an obstacle at 8 mm or less, or a white cover):
+the noise of a healthy sensor there is clipped by the full scale, so readings repeat."""
+IR_NOISE_STD_COUNTS = 3.0
+"""Constant part of a healthy IR reading's noise standard deviation (counts)."""
+IR_NOISE_REL = 0.02
+"""Part of a healthy IR reading's noise standard deviation proportional to the reading."""
+
+
+def ir_noise_std(counts: np.ndarray | float) -> np.ndarray:
+    """The healthy noise deviation of an IR reading of ``counts`` (counts, any shape)."""
+    return IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.asarray(counts, dtype=float)
+
+
+# --- the Khepera II's wheels, encoders and position controller -----------------------------------
+ENCODER_PULSE_M = 0.08e-3
+"""Wheel travel of one encoder pulse (m): the dissertation's "1/12 mm"."""
+KHEPERA_SPEED_UNIT_PULSES_PER_S = 100.0
+"""One Khepera speed unit: 1 pulse per 10 ms (pulses/s)."""
+KHEPERA_POSITION_GAIN_PER_S = 20.0
+"""The position mode's gain from position error (pulses) to corrective speed (pulses/s) (1/s)."""
+WHEEL_FEEDBACK_GAIN = KHEPERA_POSITION_GAIN_PER_S / KHEPERA_SPEED_UNIT_PULSES_PER_S
+"""The wheel command's gain on the encoder counts in position mode (speed units per pulse):
+``command = plan term - WHEEL_FEEDBACK_GAIN * counts``, so the command plus this times the
+counts follows the plan alone."""
