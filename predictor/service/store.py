@@ -1,71 +1,47 @@
-"""Service model files: what the service learned, as plain arrays plus JSON metadata.
+"""Service model files: what the service learned, in a model file (:mod:`predictor.modelfile`,
+kind ``service``).
 
-A service model file is a NumPy ``.npz`` archive written and read with ``allow_pickle=False``
-(loading never unpickles an object), the layout of :mod:`predictor.modelio`:
+A service model file holds every detector's named arrays under its stream's prefix
+(``agv/ir.net.w1``, ``agv/ir.ring_coef``, ``agv/ir.threshold``...) and the grasp classifier's
+arrays, if any, under ``grasp/``; its metadata's ``content`` is::
 
-* every detector's named arrays under its stream's prefix (``agv/ir.net.w1``,
-  ``agv/ir.ring_coef``, ``agv/ir.threshold``...), and the grasp classifier's arrays, if any,
-  under ``grasp/``;
-* ``__meta__``: the UTF-8 bytes (uint8 array) of a JSON object::
+    {"streams": [...], "settings": {...}, "grasp": null | {"meta": {...the classifier's metadata...}}}
 
-    {"format": "celltwin-service-model", "format_version": 1, "streams": [...],
-     "settings": {...}, "grasp": null | {"meta": {...the classifier's metadata...}},
-     "arrays_sha256": "...", "package_version": "...", "extra": {...}}
-
-``arrays_sha256`` covers every array's name, dtype, shape and bytes. Anything wrong with a file
-(missing, not an archive, truncated, corrupted, missing or malformed metadata, another format
-or a version this code does not read, arrays that do not fit) raises :class:`ServiceModelError`
-naming the file and the problem.
+beside the envelope every model file has (format, format_version, kind ``service``,
+package_version, digest, extra). Files of the layout before that format
+(``celltwin-service-model`` format_version 1) are read too. Anything wrong with a file raises a
+:class:`ServiceModelError` (the :class:`~predictor.modelfile.ModelFileError` of every model file,
+under its former name here) naming the file and the problem.
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import os
 import zipfile
 from collections.abc import Mapping
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from common.streams import WRENCH
+from predictor import modelfile
+from predictor.modelfile import ModelFileError
 from predictor.service.core import PredictorService, ServiceSettings
-from predictor.service.verdict import ServiceError
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "ServiceModelError", "load_service", "save_service"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "load_service", "read_service_file", "save_service"]
 
-FORMAT = "celltwin-service-model"
-FORMAT_VERSION = 1
+FORMAT = modelfile.FORMAT
+FORMAT_VERSION = modelfile.FORMAT_VERSION
+KIND = modelfile.SERVICE
+"""The ``kind`` of a service model file."""
 
-
-class ServiceModelError(ServiceError):
-    """A service model file that cannot be used; the message names the file and the problem."""
-
-
-def _digest(arrays: Mapping[str, np.ndarray]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(name.encode())
-        h.update(str(a.dtype).encode())
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def _version() -> str:
-    try:
-        return importlib_metadata.version("celltwin")
-    except importlib_metadata.PackageNotFoundError:
-        return "unknown"
+ServiceModelError = ModelFileError
+"""A service model file that cannot be used (the name this module has always raised)."""
 
 
 def save_service(service: PredictorService, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
-    """Write ``service``'s learned state to ``path``; returns the path."""
+    """Write ``service``'s learned state to ``path``, replacing any file there atomically; returns the path."""
     arrays: dict[str, np.ndarray] = {}
     for name in service.streams:
         arrays.update(service.watcher(name).state(f"{name}."))
@@ -76,17 +52,8 @@ def save_service(service: PredictorService, path: str | os.PathLike, extra: Mapp
         grasp = {"meta": c_meta}
     settings = service.settings.model_dump(mode="json")
     settings.pop("model", None)
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "streams": list(service.streams),
-            "settings": settings, "grasp": grasp, "arrays_sha256": _digest(arrays),
-            "package_version": _version(), "extra": dict(extra or {})}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, __meta__=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8), **arrays)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, path)
-    return path
+    content = {"streams": list(service.streams), "settings": settings, "grasp": grasp}
+    return modelfile.write(path, KIND, arrays, content, extra)
 
 
 def load_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict[str, np.ndarray]:
@@ -103,25 +70,9 @@ def load_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict
 
 
 def read_service_file(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
-    """``(arrays, meta)`` of a service model file, checked (ServiceModelError otherwise)."""
-    where = str(path)
-    arrays = load_npz(path, ServiceModelError, "service model archive")
-    raw = arrays.pop("__meta__", None)
-    if raw is None:
-        raise ServiceModelError(f"{where}: no __meta__ entry (not a service model file)")
-    try:
-        meta = json.loads(np.asarray(raw, dtype=np.uint8).tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
-        raise ServiceModelError(f"{where}: __meta__: not valid JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ServiceModelError(f"{where}: __meta__.format: expected {FORMAT!r}, got {got!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise ServiceModelError(f"{where}: __meta__.format_version: {meta.get('format_version')!r} is not read by "
-                                f"this version (reads {FORMAT_VERSION})")
-    if _digest(arrays) != meta.get("arrays_sha256"):
-        raise ServiceModelError(f"{where}: arrays_sha256: the arrays do not match their checksum (the file is corrupted)")
-    return arrays, meta
+    """``(arrays, content)`` of a service model file, checked (ServiceModelError otherwise)."""
+    file = modelfile.read(path, KIND)
+    return file.arrays, file.content
 
 
 def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[str, Any] | None = None) -> PredictorService:

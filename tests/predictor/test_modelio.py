@@ -1,4 +1,4 @@
-"""The model file format: round trips, and a clear ModelFormatError for every kind of bad file."""
+"""Window classifiers in model files: round trips, and a clear ModelFormatError for every kind of bad file."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from _window_data import CLASSES, separable_windows
-from predictor import modelio
+from predictor import modelfile, modelio
 from predictor.modelio import FORMAT, ModelFormatError, data_sha256, load_model, read_metadata, save_model
 from predictor.window import EnsembleClassifier, NetSettings, TreeSettings, build
 
@@ -66,12 +66,14 @@ def test_ensemble_round_trip(tmp_path, trained, data):
 def test_metadata_records_kind_classes_scaling_features_and_data_hash(saved, data):
     x, y = data
     meta = read_metadata(saved)
-    assert meta["format"] == FORMAT and meta["format_version"] == modelio.FORMAT_VERSION
-    assert meta["kind"] == "features_mlp" and meta["classes"] == list(CLASSES)
-    assert meta["settings"]["hidden"] == [8, 4] and meta["n_in"] == 56
-    assert meta["features"]["function"] == "predictor.window.window_features"
-    assert len(meta["features"]["names"]) == 56
-    assert meta["data_sha256"] == data_sha256(x, [CLASSES[i] for i in y])
+    assert meta["format"] == FORMAT == "celltwin-model" and meta["format_version"] == modelio.FORMAT_VERSION
+    assert meta["kind"] == "window_classifier" and meta["package_version"] and len(meta["digest"]) == 64
+    content = meta["content"]
+    assert content["kind"] == "features_mlp" and content["classes"] == list(CLASSES)
+    assert content["settings"]["hidden"] == [8, 4] and content["n_in"] == 56
+    assert content["features"]["function"] == "predictor.window.window_features"
+    assert len(content["features"]["names"]) == 56
+    assert content["data_sha256"] == data_sha256(x, [CLASSES[i] for i in y])
     with np.load(saved, allow_pickle=False) as archive:
         assert "input_center" in archive.files and "input_scale" in archive.files
 
@@ -114,7 +116,7 @@ def _rewrite(path, arrays: dict, meta: dict | None, rehash: bool = True):
     """Write an archive with the given arrays and metadata (checksum recomputed unless told not to)."""
     if meta is not None:
         if rehash:
-            meta = dict(meta, arrays_sha256=modelio._arrays_sha256(arrays))
+            meta = dict(meta, digest=modelfile.digest(arrays, meta))
         arrays = dict(arrays, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
     buffer = io.BytesIO()
     np.savez(buffer, allow_pickle=False, **arrays)
@@ -150,8 +152,9 @@ def test_wrong_kind_of_file(tmp_path, saved):
 
 def test_unknown_model_kind(tmp_path, saved):
     arrays, meta = _contents(saved)
+    meta["content"]["kind"] = "svm"
     with pytest.raises(ModelFormatError, match="unknown model kind 'svm'"):
-        load_model(_rewrite(tmp_path / "m.npz", arrays, dict(meta, kind="svm")))
+        load_model(_rewrite(tmp_path / "m.npz", arrays, meta))
 
 
 def test_unsupported_version(tmp_path, saved):
@@ -162,7 +165,7 @@ def test_unsupported_version(tmp_path, saved):
 
 def test_malformed_settings(tmp_path, saved):
     arrays, meta = _contents(saved)
-    meta["settings"]["colour"] = "blue"
+    meta["content"]["settings"]["colour"] = "blue"
     with pytest.raises(ModelFormatError, match="malformed settings"):
         load_model(_rewrite(tmp_path / "m.npz", arrays, meta))
 
@@ -170,7 +173,7 @@ def test_malformed_settings(tmp_path, saved):
 def test_ensemble_member_errors_name_the_member(tmp_path, trained):
     path = save_model(tmp_path / "e.npz", EnsembleClassifier.from_members([trained["features_mlp"], trained["cnn"]]))
     arrays, meta = _contents(path)
-    meta["members"][1]["kind"] = "svm"
+    meta["content"]["members"][1]["kind"] = "svm"
     with pytest.raises(ModelFormatError, match=r"e2\.npz: member 1: unknown model kind 'svm'"):
         load_model(_rewrite(tmp_path / "e2.npz", arrays, meta))
 
@@ -182,7 +185,7 @@ def test_untrained_model_is_not_saved(tmp_path):
 
 def test_missing_metadata_key(tmp_path, saved):
     arrays, meta = _contents(saved)
-    del meta["classes"]
+    del meta["content"]["classes"]
     with pytest.raises(ModelFormatError, match="lacks the key 'classes'"):
         load_model(_rewrite(tmp_path / "m.npz", arrays, meta))
 
@@ -276,10 +279,10 @@ def test_ensemble_arrays_and_members_must_agree(tmp_path, trained):
     with pytest.raises(ModelFormatError, match="arrays outside every member of an ensemble: m2/extra"):
         load_model(_rewrite(tmp_path / "e1.npz", dict(arrays, **{"m2/extra": np.zeros(1)}), meta))
     renamed = json.loads(json.dumps(meta))
-    renamed["members"][1]["classes"] = ["a", "b", "c"]
+    renamed["content"]["members"][1]["classes"] = ["a", "b", "c"]
     with pytest.raises(ModelFormatError, match="member 1: a features_forest model of classes"):
         load_model(_rewrite(tmp_path / "e2.npz", arrays, renamed))
     swapped = json.loads(json.dumps(meta))
-    swapped["settings"]["members"] = ["features_forest", "features_mlp"]
+    swapped["content"]["settings"]["members"] = ["features_forest", "features_mlp"]
     with pytest.raises(ModelFormatError, match="member 0: a features_mlp model .* expected a features_forest model"):
         load_model(_rewrite(tmp_path / "e3.npz", arrays, swapped))

@@ -11,7 +11,7 @@ import torch
 
 import _v1_models
 from _window_data import separable_windows
-from predictor import modelio
+from predictor import modelfile
 from predictor.modelio import FORMAT_VERSION, ModelFormatError, load_model, read_metadata, save_model
 from predictor.window import EnsembleSettings, NetSettings, RocketSettings, TreeSettings
 
@@ -48,9 +48,9 @@ def test_version_1_settings_become_each_kinds_own(tmp_path):
     assert trees.settings == TreeSettings(n_trees=2)
     assert rocket.settings == RocketSettings(n_features=84)
     assert model.settings == EnsembleSettings(members=("features_mlp", "features_extra_trees", "minirocket"))
-    # saved again, it is a version 2 file with the same predictions
+    # saved again, it is a file of the one model-file format with the same predictions
     again = save_model(tmp_path / "e2.model", model)
-    assert read_metadata(again)["format_version"] == FORMAT_VERSION == 2
+    assert (read_metadata(again)["format"], read_metadata(again)["format_version"]) == ("celltwin-model", FORMAT_VERSION)
     x = separable_windows(3, seed=41)[0]
     np.testing.assert_array_equal(load_model(again).predict_proba(x), model.predict_proba(x))
 
@@ -61,7 +61,7 @@ def _rewritten(path, change):
         arrays = {k: archive[k] for k in archive.files}
     meta = json.loads(arrays.pop("__meta__").tobytes())
     change(arrays, meta)
-    meta["arrays_sha256"] = modelio._arrays_sha256(arrays)
+    meta["arrays_sha256"] = modelfile.LEGACY_FORMATS[meta["format"]].checksum(arrays)
     buffer = io.BytesIO()
     np.savez(buffer, allow_pickle=False, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
     path.write_bytes(buffer.getvalue())

@@ -357,7 +357,7 @@ def test_save_load_round_trip_and_corrupt_files_are_refused(tmp_path):
         arrays = {k: z[k] for k in z.files}
     arrays["agv/ir.threshold"] = arrays["agv/ir.threshold"] + 0.1
     np.savez(tmp_path / "edited.npz", **arrays)
-    with pytest.raises(ServiceModelError, match="edited.npz: arrays_sha256: the arrays do not match"):
+    with pytest.raises(ServiceModelError, match="edited.npz: checksum mismatch"):
         load_service(tmp_path / "edited.npz")
     short = tmp_path / "short.npz"
     short.write_bytes(path.read_bytes()[:100])
@@ -365,9 +365,9 @@ def test_save_load_round_trip_and_corrupt_files_are_refused(tmp_path):
         load_service(short)
     other = tmp_path / "other.npz"
     np.savez(other, x=np.zeros(3))
-    with pytest.raises(ServiceModelError, match="other.npz: no __meta__"):
+    with pytest.raises(ServiceModelError, match="other.npz: missing metadata"):
         load_service(other)
-    with pytest.raises(ServiceModelError, match="no such file"):
+    with pytest.raises(ServiceModelError, match="missing.npz: no such model file"):
         load_service(tmp_path / "missing.npz")
 
 
