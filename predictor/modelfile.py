@@ -348,9 +348,9 @@ def _read_arrays(path: Path, kind: str | None) -> dict[str, np.ndarray]:
     except ModelFileError:
         raise
     except zipfile.BadZipFile as exc:
-        where = f"entry {entry!r}: " if entry else ""
-        what = "corrupted" if entry else "truncated or corrupted"
-        raise ModelFileCorrupted(f"{unreadable}: {what} ({where}{exc}){_refit(kind)}") from None
+        problem = (f"corrupted (entry {entry!r}: {exc})" if entry is not None else
+                   f"truncated or corrupted (its zip directory is missing or damaged: {exc})")
+        raise ModelFileCorrupted(f"{unreadable}: {problem}{_refit(kind)}") from None
     except (zlib.error, EOFError, OSError, zipfile.LargeZipFile) as exc:
         raise ModelFileCorrupted(f"{unreadable}: corrupted (entry {entry!r}: {exc}){_refit(kind)}") from None
     except ValueError as exc:  # an object (pickled) array, or a malformed .npy header
