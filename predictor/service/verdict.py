@@ -14,7 +14,8 @@ __all__ = ["ServiceError", "Verdict"]
 
 class ServiceError(UserError, StreamError):
     """A call the service cannot answer: an unknown or unregistered stream, a value of the wrong
-    shape, a malformed message or model file. The message names the stream (or the file)."""
+    shape, a malformed message or dataset file. The message names the stream (or the file). (A
+    model file that cannot be used is a :class:`predictor.modelfile.ModelFileError`.)"""
 
 
 class Verdict(NamedTuple):
