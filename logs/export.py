@@ -24,11 +24,16 @@ __all__ = ["GraspWindow", "export_lp", "grasp_windows"]
 
 @dataclass(frozen=True)
 class GraspWindow:
-    """One grasp window: when it started (ns), its class and its (T, 6) counts."""
+    """One grasp window: its event's time (ns), its class and its (T, 6) counts.
+
+    ``span_ns`` is the approach or window it stands for, ``(start, end)`` in simulated ns: from
+    the event's ``start_ns`` (or the previous grasp event) to its ``end_ns`` (or its own time),
+    where a predictor verdict whose window started belongs to it."""
 
     t_ns: int
     label: str
     values: np.ndarray
+    span_ns: tuple[int, int] = (0, 0)
 
 
 def grasp_windows(log: LogFile) -> list[GraspWindow]:
@@ -38,8 +43,11 @@ def grasp_windows(log: LogFile) -> list[GraspWindow]:
     events = log.events(GRASP_EVENTS)
     wrench = None
     out = []
+    previous_ns = 0
     for e in events:
         data = e.data
+        span = (int(data.get("start_ns", previous_ns)), max(e.t_ns, int(data.get("end_ns", e.t_ns))))
+        previous_ns = e.t_ns
         label = data.get("label", data.get("class"))
         if label is None:
             continue
@@ -55,7 +63,7 @@ def grasp_windows(log: LogFile) -> list[GraspWindow]:
         if values.ndim != 2 or values.shape[1] != WRENCH.size or len(values) == 0:
             raise LogError(f"{log.path}: grasp window at {e.t_ns * 1e-9:.3f} s has shape {values.shape}, "
                            f"expected (T, {WRENCH.size})")
-        out.append(GraspWindow(e.t_ns, str(label), values))
+        out.append(GraspWindow(e.t_ns, str(label), values, span))
     return out
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
 
 import numpy as np
+import yaml
 from google.protobuf.message import DecodeError
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.exceptions import McapError
@@ -25,10 +26,11 @@ from zstandard import ZstdError
 
 from common.errors import UserError
 from common.events import Event
-from common.streams import MISSION_EVENTS
+from common.streams import FAULT_EVENTS, MISSION_EVENTS
 from logs.topics import ARRAY_SCHEMA, SCENE_KIND, TF
 
-__all__ = ["READ_ERRORS", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap", "open_log"]
+__all__ = ["READ_ERRORS", "FaultOccurrence", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap",
+           "describe_faults", "describe_messages", "describe_records", "open_log", "pair_faults"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -40,6 +42,94 @@ class LogError(UserError):
 class _JsonDecoderFactory(McapDecoderFactory):
     def decoder_for(self, message_encoding: str, schema: Optional[Schema]) -> Optional[Callable[[bytes], Any]]:
         return json.loads if message_encoding == "json" else None
+
+
+def describe_records(records: int | str) -> str:
+    """What a run's record count counts, in the words ``run``, ``logs info`` and ``logs report`` share."""
+    return f"{records} values and events (what the run digest covers)"
+
+
+def describe_messages(messages: int, records: int | str | None, noun: bool = True) -> str:
+    """A log's message count, and how it relates to the run's records: the log also holds the
+    frame poses and the scene, which the digest leaves out. ``noun``: say "messages"."""
+    text = f"{messages} messages" if noun else f"{messages}"
+    if records is None or not str(records).isdigit():
+        return text
+    extra = messages - int(records)
+    return f"{text} (the {records} records and {extra} of frame poses and scene)" if extra > 0 else \
+        f"{text} (the {records} records)"
+
+
+def describe_faults(occurrences: int, specs: int | None, by_kind: dict[str, int] | None = None,
+                    open_at_end: int = 0) -> str:
+    """Fault counts in one vocabulary: *occurrences* (a start and its end; a recurring fault
+    has several) of *fault specs* (the mission's ``faults:`` entries), optionally by kind."""
+    text = f"{occurrences} occurrence{'s' * (occurrences != 1)}"
+    if specs is not None:
+        text += f" of {specs} fault spec{'s' * (specs != 1)}"
+    if open_at_end:
+        text += f", {open_at_end} open at the end"
+    if by_kind:
+        text += " (by kind: " + ", ".join(f"{k} {n}" for k, n in sorted(by_kind.items())) + ")"
+    return text
+
+
+@dataclass(frozen=True)
+class FaultOccurrence:
+    """One occurrence of a fault, from its ``fault_start`` event to its own ``fault_end``.
+
+    Attributes:
+        name: the fault spec's name (the events' source, ``<fault>:<stream>:<position>`` by default).
+        kind: the fault model's registry name.
+        stream: the stream it acted on.
+        occurrence: its number among the spec's occurrences (1, 2, ...).
+        start_ns, end_ns: its first sample and its end (simulated ns); ``end_ns`` is the log's
+            last time for an occurrence still open when the run ended.
+        open: True if it had not ended when the log closed.
+        indices: the elements it failed.
+        failed_values: values it failed, from its end event (None while open).
+    """
+
+    name: str
+    kind: str
+    stream: str
+    occurrence: int
+    start_ns: int
+    end_ns: int
+    open: bool
+    indices: tuple[int, ...]
+    failed_values: Optional[int] = None
+
+
+def pair_faults(events: Iterable[Event], end_ns: int) -> list[FaultOccurrence]:
+    """Pair every ``fault_start`` with its own ``fault_end`` (same source and occurrence number;
+    in events without occurrence numbers, the next end of the same source); one still open is
+    open until ``end_ns``. Sorted by stream, then start time, then name."""
+    open_: dict[str, dict[Any, Event]] = {}
+    starts: dict[str, int] = {}
+    out: list[FaultOccurrence] = []
+
+    def occurrence(start: Event, end: Optional[Event]) -> FaultOccurrence:
+        d = start.data
+        stop = end_ns if end is None else end.t_ns
+        return FaultOccurrence(start.source, str(d.get("fault", "?")), str(d.get("stream", "?")),
+                               int(d.get("occurrence", 0) or 0), start.t_ns, max(stop, start.t_ns), end is None,
+                               tuple(int(i) for i in d.get("indices", ())),
+                               None if end is None else end.data.get("failed_values"))
+
+    for e in sorted(events, key=lambda e: e.t_ns):
+        if e.kind == "fault_start":
+            starts[e.source] = starts.get(e.source, 0) + 1
+            open_.setdefault(e.source, {})[e.data.get("occurrence", ("start", starts[e.source]))] = e
+        elif e.kind == "fault_end":
+            pending = open_.get(e.source)
+            if not pending:
+                continue  # an end without its start (a recovered log that lost it)
+            key = e.data.get("occurrence")
+            start = pending.pop(key if key in pending else next(iter(pending)))
+            out.append(occurrence(start, e))
+    out += [occurrence(start, None) for pending in open_.values() for start in pending.values()]
+    return sorted(out, key=lambda o: (o.stream, o.start_ns, o.name))
 
 
 @dataclass(frozen=True)
@@ -62,6 +152,9 @@ class LogInfo:
         messages, chunks: totals.
         metadata: metadata records by name (``run``, ``result``, ``recovered``).
         attachments: attachment names.
+        fault_events: messages on ``faults/events``; fault_occurrences, faults_open: the
+            occurrences they make and how many were open at the end; fault_specs: the entries
+            of the mission's ``faults:`` (None without its ``mission.yaml``).
     """
 
     path: Path
@@ -72,6 +165,10 @@ class LogInfo:
     chunks: int
     metadata: dict[str, dict[str, str]]
     attachments: tuple[str, ...]
+    fault_events: int = 0
+    fault_occurrences: int = 0
+    faults_open: int = 0
+    fault_specs: Optional[int] = None
 
     def lines(self) -> list[str]:
         run = self.metadata.get("run", {})
@@ -83,8 +180,13 @@ class LogInfo:
             f"digest       {result.get('digest', '-')}",
             f"time         {self.start_ns * 1e-9:.3f} .. {self.end_ns * 1e-9:.3f} s simulated"
             f" ({(self.end_ns - self.start_ns) * 1e-9:.3f} s)",
-            f"messages     {self.messages} in {self.chunks} chunks",
+            f"messages     {describe_messages(self.messages, result.get('records'), noun=False)} in {self.chunks} chunks",
         ]
+        if "records" in result:
+            out.append(f"records      {describe_records(result['records'])}")
+        if self.fault_events:
+            out.append(f"faults       {describe_faults(self.fault_occurrences, self.fault_specs, open_at_end=self.faults_open)}"
+                       f" ({self.fault_events} fault events)")
         if "recovered" in self.metadata:
             rec = self.metadata["recovered"]
             out.append(f"recovered    from {rec.get('source', '?')}: {rec.get('messages', '?')} messages up to "
@@ -157,8 +259,14 @@ class LogFile:
                       stats.channel_message_counts.get(cid, 0), dict(c.metadata))
             for cid, c in s.channels.items()
         )
+        faults: dict[str, int] = {}
+        n_events = sum(t.messages for t in topics if t.topic == FAULT_EVENTS)
+        if n_events:
+            occurrences = self.fault_occurrences()
+            faults = {"fault_occurrences": len(occurrences), "faults_open": sum(o.open for o in occurrences)}
         return LogInfo(self.path, topics, stats.message_start_time, stats.message_end_time, stats.message_count,
-                       stats.chunk_count, self.metadata(), tuple(a.name for a in s.attachment_indexes))
+                       stats.chunk_count, self.metadata(), tuple(a.name for a in s.attachment_indexes),
+                       fault_events=n_events, fault_specs=self.fault_specs(), **faults)
 
     @property
     def topics(self) -> set[str]:
@@ -182,6 +290,30 @@ class LogFile:
         except READ_ERRORS as exc:
             raise LogError(f"{self.path}: corrupt attachment: {exc}") from None
         return None
+
+    def mission(self) -> dict[str, Any]:
+        """The mission as it ran (the ``mission.yaml`` attachment), or {} if the log has none."""
+        text = self.attachment("mission.yaml")
+        if text is None:
+            return {}
+        try:
+            mission = yaml.safe_load(text.decode("utf-8"))
+        except (UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise LogError(f"{self.path}: mission.yaml: not readable YAML ({exc})") from None
+        return mission if isinstance(mission, dict) else {}
+
+    def fault_specs(self) -> Optional[int]:
+        """How many fault specs (``faults:`` entries) the mission had; None without its ``mission.yaml``."""
+        if "mission.yaml" not in {a.name for a in self._summary.attachment_indexes}:
+            return None
+        faults = self.mission().get("faults")
+        return len(faults) if isinstance(faults, list) else 0
+
+    def fault_occurrences(self) -> list[FaultOccurrence]:
+        """Every fault occurrence of the log (:func:`pair_faults`), sorted by stream then time."""
+        if FAULT_EVENTS not in self.topics:
+            return []
+        return pair_faults(self.events(FAULT_EVENTS), self._summary.statistics.message_end_time)
 
     def channel_metadata(self, topic: str) -> dict[str, str]:
         c = self._topics.get(topic)

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
-import yaml
 
 from common.events import Event
 from common.streams import CATALOGUE, PREDICTOR_EVENTS, Stream
@@ -188,13 +187,7 @@ def _flag(flagged: bool) -> str:
 def recorded_predictor(log: LogFile) -> dict[str, Any]:
     """The ``predictor`` section of the mission the log recorded (its ``mission.yaml``), or {}
     if the log has none."""
-    text = log.attachment("mission.yaml")
-    if text is None:
-        return {}
-    try:
-        mission = yaml.safe_load(text.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise LogError(f"{log.path}: mission.yaml: not readable YAML ({exc})") from None
+    mission = log.mission()
     section = mission.get("predictor") if isinstance(mission, dict) else None
     return dict(section) if isinstance(section, dict) else {}
 

@@ -18,9 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common.streams import FAULT_EVENTS, GRASP_EVENTS, IR, WRENCH  # noqa: E402
-from logs.export import grasp_windows  # noqa: E402
-from logs.reader import LogError, LogFile  # noqa: E402
+from common.streams import FAULT_EVENTS, GRASP_EVENTS, IR, PREDICTOR_EVENTS, WRENCH  # noqa: E402
+from logs.export import GraspWindow, grasp_windows  # noqa: E402
+from logs.reader import LogError, LogFile, describe_faults, describe_messages  # noqa: E402
 from logs.topics import SCENE, TF  # noqa: E402
 
 __all__ = ["Report", "SECTIONS", "section", "write_report"]
@@ -72,14 +72,15 @@ def write_report(log: LogFile, out: str | Path) -> Report:
     info = log.info()
     run, result = info.metadata.get("run", {}), info.metadata.get("result", {})
     report = Report(out)
+    messages = describe_messages(info.messages, result.get("records"))
     report.metrics += [
         f"mission      {run.get('mission', '?')} (seed {run.get('seed', '?')}), {result.get('status', 'not closed')}",
-        f"sim time     {(info.end_ns - info.start_ns) * 1e-9:.3f} s, {info.messages} messages",
+        f"sim time     {(info.end_ns - info.start_ns) * 1e-9:.3f} s, {messages}",
     ]
     md = [f"# Run report: {run.get('mission', '?')} (seed {run.get('seed', '?')})", "",
           f"- log: `{log.path}`", f"- status: {result.get('status', 'not closed')}",
           f"- digest: `{result.get('digest', '-')}`",
-          f"- simulated time: {info.start_ns * 1e-9:.3f} .. {info.end_ns * 1e-9:.3f} s; {info.messages} messages", ""]
+          f"- simulated time: {info.start_ns * 1e-9:.3f} .. {info.end_ns * 1e-9:.3f} s; {messages}", ""]
     topics = log.topics
     for sec in SECTIONS:
         if all(t in topics for t in sec.requires):
@@ -101,21 +102,18 @@ def _save(fig, out: Path, name: str, report: Report) -> str:
 
 
 def _faults_on(log: LogFile, stream: str) -> list[tuple[float, float, list[int]]]:
-    """(start s, end s, indices) of the faults on ``stream`` (end = the log's end if it never ended)."""
-    if FAULT_EVENTS not in log.topics:
-        return []
-    end_s = log.info().end_ns * 1e-9
-    spans, open_ = [], {}
-    for e in log.events(FAULT_EVENTS):
-        if e.data.get("stream") != stream:
-            continue
-        if e.kind == "fault_start":
-            open_[e.source] = (e.t_ns * 1e-9, list(e.data.get("indices", [])))
-        elif e.kind == "fault_end" and e.source in open_:
-            start, idx = open_.pop(e.source)
-            spans.append((start, e.t_ns * 1e-9, idx))
-    spans += [(start, end_s, idx) for start, idx in open_.values()]
-    return spans
+    """(start s, end s, indices) of every fault occurrence on ``stream`` (end = the log's end
+    for one still open)."""
+    return [(o.start_ns * 1e-9, o.end_ns * 1e-9, list(o.indices)) for o in log.fault_occurrences() if o.stream == stream]
+
+
+def _missing(values: np.ndarray) -> int:
+    """Values that are missing (NaN: a dropout's, or a sensor's that gave none)."""
+    return int(np.count_nonzero(np.isnan(values)))
+
+
+def _missing_text(n: int) -> str:
+    return f"{n} values missing (NaN, left out of the figures)" if n else "no values missing"
 
 
 @section("IR ring: true, observed and masked counts, flagged values", (IR.topic("true"), IR.topic("observed")))
@@ -146,10 +144,46 @@ def _ir(log: LogFile, out: Path, report: Report) -> list[str]:
     fig.suptitle(f"agv/ir ({IR.unit}); shaded: faults on the sensor")
     fig.tight_layout()
     n_flag = int(flags.sum())
-    differ = int(np.count_nonzero(true != observed))
-    report.metrics.append(f"ir           {len(t)} samples, {differ} observed values differ from true, {n_flag} flagged")
-    return [f"{len(t)} samples; {differ} observed values differ from the true ones; {n_flag} flagged by the masker; "
-            f"{len(faults)} faults on the ring.", "", _save(fig, out, "ir.png", report)]
+    missing = _missing(observed)
+    differ = int(np.count_nonzero((true != observed) & ~np.isnan(observed)))
+    report.metrics.append(f"ir           {len(t)} samples; observed: {differ} values differ from true, "
+                          f"{_missing_text(missing)}; {n_flag} values flagged")
+    return [f"{len(t)} samples; {differ} observed values differ from the true ones; {_missing_text(missing)}; "
+            f"{n_flag} values flagged by the masker; {describe_faults(len(faults), None)} of faults on the ring.",
+            "", _save(fig, out, "ir.png", report)]
+
+
+NO_ONSET = "normal (no onset)"
+
+
+def _agrees(verdict: str, label: str) -> bool:
+    return verdict == label or (verdict == NO_ONSET and label == "normal")
+
+
+def _verdicts(log: LogFile, windows: list[GraspWindow]) -> list[str] | None:
+    """The predictor service's verdict on each grasp window, paired as the service pairs them:
+    each window, oldest first, takes the first verdict whose own window started inside its
+    span; ``unclassified`` for a verdict without a class (a service without a grasp
+    classifier), ``normal (no onset)`` where none started in the span (the service saw no
+    onset, which it reads as normal). None if the log has no verdicts at all."""
+    if PREDICTOR_EVENTS not in log.topics:
+        return None
+    verdicts = sorted((e for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"),
+                      key=lambda e: int(e.data.get("window_start_ns", e.t_ns)))
+    if not verdicts:
+        return None
+    out, i = [], 0
+    for w in windows:
+        start, end = w.span_ns
+        while i < len(verdicts) and int(verdicts[i].data.get("window_start_ns", verdicts[i].t_ns)) < start:
+            i += 1
+        if i < len(verdicts) and int(verdicts[i].data.get("window_start_ns", verdicts[i].t_ns)) <= end:
+            label = verdicts[i].data.get("class")
+            out.append("unclassified" if label is None else str(label))
+            i += 1
+        else:
+            out.append(NO_ONSET)
+    return out
 
 
 @section("Wrist force/torque", (WRENCH.topic("observed"),))
@@ -157,41 +191,65 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
     windows = grasp_windows(log)
     lines = []
     if windows:
+        verdicts = _verdicts(log, windows)
         n = len(windows)
         cols = min(n, 4)
         rows = math.ceil(n / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
-        for ax, w in zip(axes.flat, windows):
+        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows + 0.4), squeeze=False)
+        for k, (ax, w) in enumerate(zip(axes.flat, windows)):
             for j, ch in enumerate(WRENCH.channels):
                 ax.plot(w.values[:, j], lw=1, label=ch)
-            ax.set_title(f"{w.t_ns * 1e-9:.2f} s: {w.label}", fontsize=9)
+            title = f"{w.t_ns * 1e-9:.2f} s: staged {w.label}"
+            if verdicts is not None:
+                agree = _agrees(verdicts[k], w.label)
+                title += f"\nservice: {verdicts[k]}"
+                ax.set_title(title, fontsize=9, color="black" if agree else "tab:red")
+            else:
+                ax.set_title(title, fontsize=9)
+            ax.set_xlabel("sample", fontsize=7)
         for ax in list(axes.flat)[n:]:
             ax.axis("off")
         axes.flat[0].legend(fontsize=6)
-        fig.suptitle("F/T window per grasp (counts)")
+        fig.suptitle("F/T window per grasp (counts): the staged label" +
+                     ("; the service's verdict beside it (red where they differ)" if verdicts is not None else
+                      "; the log has no service verdicts"))
         fig.tight_layout()
         labels = sorted({w.label for w in windows})
-        report.metrics.append(f"grasps       {n} windows ({', '.join(labels)})")
-        lines += [f"{n} grasp windows, classes: {', '.join(labels)}.", "", _save(fig, out, "grasp_windows.png", report), ""]
+        missing = sum(_missing(w.values) for w in windows)
+        judged = ""
+        if verdicts is not None:
+            agree = sum(_agrees(v, w.label) for v, w in zip(verdicts, windows))
+            judged = f"; the service's verdict agrees with the staged label on {agree} of {n} windows"
+        report.metrics.append(f"grasps       {n} windows ({', '.join(labels)}){judged}")
+        lines += [f"{n} grasp windows, classes: {', '.join(labels)}{judged}; {_missing_text(missing)}.", ""]
+        if verdicts is not None:
+            lines += ["| window | time (s) | staged label | service verdict |", "|---|---|---|---|",
+                      *(f"| {k + 1} | {w.t_ns * 1e-9:.3f} | {w.label} | {v} |"
+                        for k, (w, v) in enumerate(zip(windows, verdicts))), ""]
+        lines += [_save(fig, out, "grasp_windows.png", report), ""]
     t, v = log.stream(WRENCH.topic("observed"))
     s = t * 1e-9
     fig, (axf, axt) = plt.subplots(2, 1, figsize=(12, 5), sharex=True)
     for j, ch in enumerate(WRENCH.channels):
         (axf if j < 3 else axt).plot(s, v[:, j], lw=0.8, label=ch)
-    if GRASP_EVENTS in log.topics:
-        for e in log.events(GRASP_EVENTS):
-            for ax in (axf, axt):
-                ax.axvline(e.t_ns * 1e-9, color="0.5", lw=0.6, ls=":")
+    grasp_events = log.events(GRASP_EVENTS) if GRASP_EVENTS in log.topics else []
+    for e in grasp_events:
+        for ax in (axf, axt):
+            ax.axvline(e.t_ns * 1e-9, color="0.5", lw=0.6, ls=":")
     axf.set_ylabel("force (counts)")
     axt.set_ylabel("torque (counts)")
     axt.set_xlabel("simulated time (s)")
     axf.legend(fontsize=7, ncol=3)
     axt.legend(fontsize=7, ncol=3)
-    fig.suptitle("arm/wrench observed; dotted: grasp events")
+    missing = _missing(v)
+    fig.suptitle("arm/wrench observed" + ("; dotted: grasp events" if grasp_events else "") +
+                 (f"; {missing} missing values (NaN) left out" if missing else ""))
     fig.tight_layout()
-    peak = float(np.abs(v[:, :3]).max()) if len(v) else 0.0
-    report.metrics.append(f"wrench       {len(t)} samples, peak |F| component {peak:.0f} counts")
-    return [*lines, f"{len(t)} samples; largest force component {peak:.0f} counts.", "",
+    force = v[:, :3]
+    present = force[~np.isnan(force)]
+    peak = f"{float(np.abs(present).max()):.0f} counts" if present.size else "none (every value missing)"
+    report.metrics.append(f"wrench       {len(t)} samples, {_missing_text(missing)}, peak |F| component {peak}")
+    return [*lines, f"{len(t)} samples; {_missing_text(missing)}; largest force component {peak}.", "",
             _save(fig, out, "wrench.png", report)]
 
 
@@ -238,27 +296,37 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
 
 @section("Fault timeline (ground truth)", (FAULT_EVENTS,))
 def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
-    events = log.events(FAULT_EVENTS)
+    """One table row and one bar per fault occurrence (a start paired with its own end), sorted
+    by stream then time; the bars of one fault spec share a lane."""
+    n_events = len(log.events(FAULT_EVENTS))
+    occurrences = log.fault_occurrences()
     end_s = log.info().end_ns * 1e-9
-    rows: dict[str, list] = {}
-    for e in events:
-        row = rows.setdefault(e.source, [None, None, e.data.get("fault", "?"), e.data.get("stream", "?")])
-        if e.kind == "fault_start":
-            row[0] = e.t_ns * 1e-9
-        elif e.kind == "fault_end":
-            row[1] = e.t_ns * 1e-9
-    fig, ax = plt.subplots(figsize=(10, 1 + 0.4 * len(rows)))
-    table = ["| fault | kind | stream | start (s) | end (s) |", "|---|---|---|---|---|"]
-    for i, (name, (start, end, kind, stream)) in enumerate(rows.items()):
-        if start is None:
-            continue
-        stop = end if end is not None else end_s
-        ax.barh(i, stop - start, left=start, height=0.6, color="tab:red", alpha=0.7)
-        ax.text(start, i, f" {kind} on {stream}", va="center", fontsize=8)
-        table.append(f"| {name} | {kind} | {stream} | {start:.3f} | {'-' if end is None else f'{end:.3f}'} |")
-    ax.set_yticks(range(len(rows)), list(rows))
+    lanes: dict[str, int] = {}
+    for o in occurrences:  # sorted by stream then time: a spec's lane where its first occurrence comes
+        lanes.setdefault(o.name, len(lanes))
+    fig, ax = plt.subplots(figsize=(10, 1.2 + 0.3 * max(len(lanes), 1)))
+    table = ["| fault spec | occurrence | kind | stream | elements | start (s) | end (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for o in occurrences:
+        lane = lanes[o.name]
+        start, stop = o.start_ns * 1e-9, o.end_ns * 1e-9
+        width = max(stop - start, end_s * 2e-4)  # a one-sample occurrence stays visible
+        ax.barh(lane, width, left=start, height=0.6, color="tab:red", alpha=0.4 if o.open else 0.7,
+                hatch="//" if o.open else None, edgecolor="tab:red")
+        if o.open:
+            ax.text(stop, lane, " open", va="center", fontsize=7)
+        elements = ",".join(map(str, o.indices)) or "all"
+        end_text = f"{stop:.3f} (open at the end of the run)" if o.open else f"{stop:.3f}"
+        table.append(f"| {o.name} | {o.occurrence or '-'} | {o.kind} | {o.stream} | {elements} | {start:.3f} | "
+                     f"{end_text} |")
+    ax.set_yticks(range(len(lanes)), list(lanes), fontsize=7)
+    ax.invert_yaxis()
     ax.set_xlim(0, max(end_s, 1e-3))
     ax.set_xlabel("simulated time (s)")
+    ax.set_title("fault occurrences, one bar each (hatched: still open at the end of the run)", fontsize=9)
     fig.tight_layout()
-    report.metrics.append(f"faults       {len(rows)} ({len(events)} events)")
-    return [*table, "", _save(fig, out, "faults.png", report)]
+    n_open = sum(o.open for o in occurrences)
+    counted = describe_faults(len(occurrences), log.fault_specs(), open_at_end=n_open)
+    report.metrics.append(f"faults       {counted} ({n_events} fault events)")
+    return [f"{counted}, from {n_events} fault events (a start and an end per occurrence). One row per "
+            f"occurrence, sorted by stream then time.", "", *table, "", _save(fig, out, "faults.png", report)]

@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
+from logs.reader import LogError, describe_faults, describe_messages, describe_records, open_log
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
@@ -90,8 +91,9 @@ def run(
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
+
     def lines(summary) -> str:
-        return "\n".join(summary.lines() + ([f"log          {spec.log.path}"] if spec.log.path else []))
+        return "\n".join(summary_lines(spec, summary))
 
     def before_close(twin, summary) -> None:  # the GUI's window stays open on the finished cell
         typer.echo(lines(summary))
@@ -104,6 +106,37 @@ def run(
                               hooks=(view,) if view else (), before_close=before_close if view else None)
     if view is None:
         typer.echo(lines(summary))
+
+
+def summary_lines(spec: Mission, summary) -> list[str]:
+    """The run summary as ``celltwin run`` prints it: the runner's lines, with the counts in the
+    words ``logs info`` and ``logs report`` use (fault *occurrences* of fault *specs*; *records*,
+    the values and events the digest covers; the log's *messages*) and the campaign's figures
+    said in full."""
+    out = []
+    for line in summary.lines():
+        key = line[:12].strip()
+        if key == "faults":
+            line = f"faults       {describe_faults(sum(summary.faults.values()), len(spec.faults), summary.faults)}"
+        elif key == "records":
+            line = f"records      {describe_records(summary.records)}"
+        elif key == "campaign" and "campaign" in summary.units:
+            c = summary.units["campaign"]
+            labels = ", ".join(f"{label} {n}" for label, n in sorted(c["labels"].items()))
+            line = (f"campaign     {c['approaches']} of {c['planned']} approaches ({labels}); the robot's detection "
+                    f"rule agreed with the staged outcome on {c['as_staged']} of {c['approaches']} (a failure "
+                    f"detected where one was staged, none on a normal approach); {c['windows']} gave an F/T window")
+        out.append(line)
+    if summary.faults == {} and spec.faults:
+        out.insert(-2, f"faults       {describe_faults(0, len(spec.faults))}")
+    if spec.log.path:
+        where = spec.log.path
+        try:
+            where = f"{spec.log.path}, {describe_messages(open_log(spec.log.path).info().messages, summary.records)}"
+        except LogError:  # a sink that wrote no MCAP file: the path alone
+            pass
+        out.append(f"log          {where}")
+    return out
 
 
 @app.command()
