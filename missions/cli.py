@@ -7,6 +7,7 @@ one-paragraph message naming where it is, and exit status 2; never a bare traceb
 from __future__ import annotations
 
 import math
+import re
 import sys
 import traceback
 from pathlib import Path
@@ -53,20 +54,81 @@ register_service(app)  # celltwin service ..., celltwin serve
 
 
 def main() -> None:
-    """Console-script entry point: user errors are one message and exit 2; anything else is a
-    bug, reported as an internal error with its traceback and exit 1."""
+    """Console-script entry point. Every user error, whether typer found it in the command line
+    (an unknown option, a value out of range) or a command found it in the input (a mission, a
+    dataset, a log), is one message in one form, ``error: WHERE: WHAT``, and exit status 2;
+    Ctrl-C exits 130; anything else is a bug, reported as an internal error with its traceback
+    and exit 1."""
     try:
-        app()
+        code = app(prog_name=PROG, standalone_mode=False)
     except USER_ERRORS as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except KeyboardInterrupt:  # the run's log was closed on the way out (status interrupted)
+        _fail(str(exc))
+    except typer.TyperException as exc:  # typer's (click's) own: usage and parameter errors
+        _fail(usage_message(exc))
+    except typer.Abort:  # end of input at a prompt
+        _fail("aborted")
+    except KeyboardInterrupt:  # outside a command (a run says what it left behind itself)
         typer.echo("interrupted", err=True)
         sys.exit(130)
     except Exception:
         typer.echo("internal error (a bug in celltwin, not in your input):", err=True)
         traceback.print_exc()
         sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+PROG = "celltwin"
+"""The program's name in messages, however it was started."""
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    sys.exit(2)
+
+
+_PYDANTIC_BOUNDS = {"greater_than_equal": ("ge", "must be at least"), "greater_than": ("gt", "must be more than"),
+                    "less_than_equal": ("le", "must be at most"), "less_than": ("lt", "must be less than")}
+
+
+def _either(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
+def usage_message(exc: Exception) -> str:
+    """A usage or parameter error of typer in the form of every other error: ``WHERE: WHAT``,
+    WHERE the option (``--instances: must be at least 1, got -5``), or the command for an
+    unknown option or command, with where to look."""
+    param = getattr(exc, "param", None)
+    hint = getattr(exc, "param_hint", None)
+    if hint is None and param is not None:
+        opts = [o for o in getattr(param, "opts", []) if o.startswith("-")]
+        hint = "/".join(opts) if opts else (getattr(param, "human_readable_name", None) or param.name or "").upper()
+    elif isinstance(hint, (list, tuple)):
+        hint = "/".join(hint)
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path if ctx is not None else PROG
+    if type(exc).__name__ == "MissingParameter" and hint:
+        return f"{hint}: required, not given (see `{command} --help`)"
+    if hint:
+        cause = exc.__cause__
+        message = getattr(exc, "message", None) or exc.format_message()
+        if isinstance(cause, ValidationError) and cause.errors():
+            err = cause.errors()[0]
+            bound = _PYDANTIC_BOUNDS.get(err["type"])
+            if bound and bound[0] in err.get("ctx", {}):
+                message = f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
+            elif err["type"] in ("int_parsing", "int_from_float"):
+                message = f"{err.get('input')!r} is not a whole number"
+            elif err["type"] == "float_parsing":
+                message = f"{err.get('input')!r} is not a number"
+            else:
+                message = err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+        return f"{hint}: {message}"
+    message = exc.format_message().rstrip(".")
+    message = re.sub(r"\s*\(Possible options: (.*)\)$", lambda m: f"; did you mean {_either(m[1].split(', '))}?",
+                     message)
+    message = re.sub(r"\.?\s+Did you mean (.*)\?$", r"; did you mean \1?", message)
+    return f"{command}: {message[:1].lower()}{message[1:]} (see `{command} --help`)"
 
 
 @app.command()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+import typing
 from pathlib import Path
 from typing import TypeVar
 
@@ -60,4 +62,44 @@ def load_model(path: str | Path, model: type[M]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, str(path))) from exc
+        raise ConfigError(_with_suggestions(exc, model, str(path))) from exc
+
+
+def _with_suggestions(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+    """The located error lines, an unknown key followed by the known key it most resembles
+    (``agv.sequnce: unknown key; did you mean 'sequence'?``)."""
+    lines = format_validation_error(exc, source).split("\n")
+    errors = exc.errors()
+    if len(lines) != len(errors):
+        return "\n".join(lines)
+    for i, err in enumerate(errors):
+        if err["type"] != "extra_forbidden" or not err["loc"]:
+            continue
+        close = difflib.get_close_matches(str(err["loc"][-1]), sorted(_keys_at(model, err["loc"][:-1])), n=1)
+        if close:
+            lines[i] += f"; did you mean {close[0]!r}?"
+    return "\n".join(lines)
+
+
+def _keys_at(model: type[BaseModel], loc: tuple) -> set[str]:
+    """The keys the models at ``loc`` (a validation error's location, below ``model``) accept."""
+    models = [model]
+    for part in loc:
+        if isinstance(part, int):
+            continue  # an element of a list or tuple: the element models were taken already
+        nxt = []
+        for m in models:
+            field = m.model_fields.get(part)
+            if field is None:
+                nxt.append(m)  # a union member's tag in the location, or a mapping's key
+            else:
+                nxt += _models_in(field.annotation)
+        models = nxt
+    return {name for m in models for name in m.model_fields}
+
+
+def _models_in(annotation) -> list[type[BaseModel]]:
+    """The pydantic models an annotation names, inside Optional, unions, lists and mappings."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in typing.get_args(annotation) for m in _models_in(arg)]

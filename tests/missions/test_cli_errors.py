@@ -1,0 +1,51 @@
+"""One error style for the whole command line: typer's own parameter and usage errors read like
+the errors the commands raise themselves: ``error: WHERE: WHAT``, one line, exit status 2, no
+box, no traceback."""
+
+import pytest
+
+
+def _one_error(done) -> str:
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    err = done.stderr
+    assert "Traceback" not in err and "╭" not in err and "Usage:" not in err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
+def test_a_bound_checked_by_typer_reads_like_one_checked_by_hand(tmp_path, celltwin):
+    by_hand = _one_error(celltwin("dataset", "ir", "--episodes", "-5", "--out", tmp_path / "ir.npz"))
+    by_typer = _one_error(celltwin("dataset", "lp1", "--instances", "-5", "--out", tmp_path / "lp1.data"))
+    assert by_hand == "error: --episodes: must be at least 1, got -5"
+    assert by_typer == "error: --instances: must be at least 1, got -5"
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("run", "--seed", "x"), "error: --seed: 'x' is not a whole number"),
+    (("reproduce", "--repeats", "0"), "error: --repeats: must be at least 1, got 0"),
+    (("run", "--lg", "x.mcap"), "error: celltwin run: no such option: --lg; did you mean --gui, --log or --no-log? "
+                                "(see `celltwin run --help`)"),
+    (("logs", "inf"), "error: celltwin logs: no such command 'inf'; did you mean 'info'? (see `celltwin logs --help`)"),
+    (("dataset", "lp1"), "error: --out: required, not given (see `celltwin dataset lp1 --help`)"),
+    (("run", "--speed", "2"), "error: --speed: only with --gui (a headless run is never paced)"),
+])
+def test_usage_errors(args, expected, celltwin):
+    assert _one_error(celltwin(*args)) == expected
+
+
+def test_an_unknown_mission_key_suggests_the_known_one(tmp_path, celltwin):
+    (tmp_path / "typo.yaml").write_text("name: t\nagv:\n  sequnce: m_shaped\npredictor: {maskr: service}\n")
+    done = celltwin("run", tmp_path / "typo.yaml", "--no-log")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert f"{tmp_path / 'typo.yaml'}: agv.sequnce: unknown key; did you mean 'sequence'?" in done.stderr
+    assert "predictor.maskr: unknown key; did you mean 'masker'?" in done.stderr
+
+
+def test_the_console_script_uses_the_same_form(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "dataset", "lp1",
+                           "--instances", "-5", "--out", str(tmp_path / "x.data")], capture_output=True, text=True)
+    assert done.returncode == 2 and done.stderr.strip() == "error: --instances: must be at least 1, got -5"
