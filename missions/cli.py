@@ -22,7 +22,7 @@ from logs.reader import LogError, describe_faults, describe_messages, describe_r
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
-from missions.cli_logs import gui_view, logs_app, with_log
+from missions.cli_logs import gui_view, logs_app, require_display, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
 from missions.files import mission_path
@@ -144,6 +144,8 @@ def run(
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
+    if gui:
+        require_display()  # pybullet's C library would end the process without one
     path = mission_path(mission)
     spec = load_mission(path)
     if seed is not None:
@@ -157,17 +159,40 @@ def run(
     def lines(summary) -> str:
         return "\n".join(summary_lines(spec, summary))
 
+    finished = []
+
     def before_close(twin, summary) -> None:  # the GUI's window stays open on the finished cell
         typer.echo(lines(summary))
+        finished.append(True)
         if hold:
             typer.echo("close the window (or Ctrl-C) to end", err=True)
             view.hold(twin)
 
-    with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
-        summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path), sink=view,
-                              hooks=(view,) if view else (), before_close=before_close if view else None)
+    try:
+        with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
+            summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path), sink=view,
+                                  hooks=(view,) if view else (), before_close=before_close if view else None)
+    except KeyboardInterrupt:
+        if finished:  # Ctrl-C on the finished cell's window: the run and its log were complete
+            raise typer.Exit(0) from None
+        typer.echo(interrupted_message(spec.log.path), err=True)
+        raise typer.Exit(130) from None
     if view is None:
         typer.echo(lines(summary))
+
+
+def interrupted_message(log_path: Optional[str]) -> str:
+    """What ``celltwin run`` says when Ctrl-C stops it: the run's log was closed on the way out,
+    complete up to the stop, with status ``interrupted``."""
+    if not log_path:
+        return "interrupted (Ctrl-C): the run stopped; it wrote no log"
+    try:
+        info = open_log(log_path).info()
+    except LogError as exc:
+        return f"interrupted (Ctrl-C): the run stopped; its log could not be read back: {exc}"
+    status = info.metadata.get("result", {}).get("status", "unknown")
+    return (f"interrupted (Ctrl-C) at {info.end_ns * 1e-9:.3f} s simulated: the run stopped; its log {log_path} is "
+            f"complete up to there, status {status}, {info.messages} messages (`celltwin logs info {log_path}`)")
 
 
 def summary_lines(spec: Mission, summary) -> list[str]:

@@ -8,6 +8,9 @@ the file, exit status 2.
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 from pathlib import Path
 from typing import Optional
 
@@ -23,7 +26,7 @@ from logs.replay import replay as replay_log
 from missions.schema import LogSection, Mission
 from predictor.service import PredictorService, ServiceModelError, load_service
 
-__all__ = ["gui_view", "logs_app", "with_log"]
+__all__ = ["display_problem", "gui_view", "logs_app", "require_display", "with_log"]
 
 logs_app = typer.Typer(no_args_is_help=True, help="Inspect, recover, report on and export run logs (MCAP).")
 
@@ -59,6 +62,44 @@ def gui_view(gui: bool, speed: Optional[str]) -> GuiView | None:
     if not (value > 0 and value != float("inf")):
         raise typer.BadParameter(f"{speed!r} is not a positive number or max", param_hint="--speed")
     return GuiView(value)
+
+
+def require_display() -> None:
+    """A located error (``--gui: no display ...``) unless pybullet's window can open here."""
+    problem = display_problem()
+    if problem is not None:
+        raise typer.BadParameter(f"no display for pybullet's window: {problem}; leave out --gui to run headless "
+                                 f"(the run is the same, its log opens in Foxglove), or run under a virtual "
+                                 f"display (xvfb-run celltwin run ... --gui)", param_hint="--gui")
+
+
+def display_problem(env: Optional[dict] = None) -> str | None:
+    """Why pybullet's window could not open here, or None if it can. On Linux the GUI needs an
+    X server: without one, pybullet's C library ends the process (exit 1, "cannot connect to X
+    server") before Python can catch anything, so the display is checked first: ``DISPLAY`` set,
+    and its server's socket accepting a connection. Other systems are not checked."""
+    if not sys.platform.startswith("linux"):
+        return None
+    display = (os.environ if env is None else env).get("DISPLAY", "")
+    if not display:
+        return "DISPLAY is not set"
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return f"DISPLAY={display} is not a display name (host:number)"
+    try:
+        if host in ("", "unix"):
+            with socket.socket(socket.AF_UNIX) as s:
+                s.settimeout(1.0)
+                try:
+                    s.connect(f"\0/tmp/.X11-unix/X{number}")  # the abstract socket, then the file
+                except OSError:
+                    s.connect(f"/tmp/.X11-unix/X{number}")
+        else:
+            socket.create_connection((host, 6000 + int(number)), timeout=1.0).close()
+    except OSError as exc:
+        return f"no X server answers on DISPLAY={display} ({exc.strerror or exc})"
+    return None
 
 
 @logs_app.command()

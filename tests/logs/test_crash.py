@@ -95,3 +95,7 @@ def test_ctrl_c_closes_the_log_as_interrupted(tmp_path):
     info = open_log(log).info()
     assert info.metadata["result"]["status"] == "interrupted"
     assert info.end_ns > 2 * 10**9
+    # and it says so: where it stopped, and that the log is complete up to there
+    assert err.strip().splitlines()[-1] == (
+        f"interrupted (Ctrl-C) at {info.end_ns * 1e-9:.3f} s simulated: the run stopped; its log {log} is complete "
+        f"up to there, status interrupted, {info.messages} messages (`celltwin logs info {log}`)")

@@ -49,3 +49,17 @@ def test_the_console_script_uses_the_same_form(tmp_path):
     done = subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "dataset", "lp1",
                            "--instances", "-5", "--out", str(tmp_path / "x.data")], capture_output=True, text=True)
     assert done.returncode == 2 and done.stderr.strip() == "error: --instances: must be at least 1, got -5"
+
+
+@pytest.mark.parametrize("display, why", [(None, "DISPLAY is not set"), (":97", "no X server answers on DISPLAY=:97")])
+def test_gui_without_a_display_is_a_located_error_naming_the_headless_way(display, why, monkeypatch, celltwin):
+    if display is None:
+        monkeypatch.delenv("DISPLAY", raising=False)
+    else:
+        monkeypatch.setenv("DISPLAY", display)
+    import missions.cli_logs
+
+    monkeypatch.setattr(missions.cli_logs.sys, "platform", "linux")
+    line = _one_error(celltwin("run", "m_shaped", "--gui", "--no-log"))
+    assert line.startswith(f"error: --gui: no display for pybullet's window: {why}")
+    assert "leave out --gui to run headless" in line
