@@ -47,11 +47,16 @@ class Recovered:
     skipped: int = 0
 
     def lines(self) -> list[str]:
-        lost = self.bytes_total - self.bytes_read
-        state = "whole file, nothing lost" if self.complete else f"damage: {self.damage}"
+        rest = self.bytes_total - self.bytes_read
+        if self.complete:  # what follows the data end is the summary, which the copy rebuilds
+            source = (f"source       whole file, nothing lost: every record read up to its data end; the "
+                      f"{rest} bytes of summary after it rebuilt, not copied")
+        else:
+            source = (f"source       {self.bytes_read} of {self.bytes_total} bytes readable ({rest} unreadable); "
+                      f"damage: {self.damage}")
         return [
             f"recovered    {self.messages} messages in {self.chunks} chunks, up to {self.last_ns * 1e-9:.3f} s simulated",
-            f"source       {self.bytes_read} of {self.bytes_total} bytes readable ({lost} unreadable); {state}",
+            source,
         ]
 
 

@@ -26,6 +26,7 @@ from missions.cli_logs import gui_view, logs_app, require_display, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
 from missions.files import mission_path
+from predictor.datasets import resolve_data_path
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
 
@@ -226,11 +227,17 @@ def summary_lines(spec: Mission, summary) -> list[str]:
     return out
 
 
+DATA_HELP = ("default: lp1.data in $CELLTWIN_UCI_DATA (a folder takes its lp1.data): the UCI \"Robot Execution "
+             "Failures\" files, or a twin-generated LP file (`celltwin dataset lp1`).")
+"""The one rule of every command that reads real LP data: ``--data FILE``, else ``$CELLTWIN_UCI_DATA``."""
+
+
 @app.command()
 def reproduce(
-    data: Optional[Path] = typer.Option(None, "--data", help="LP1 file; default lp1.data in $CELLTWIN_UCI_DATA."),
+    data: Optional[Path] = typer.Option(None, "--data", help=DATA_HELP),
     repeats: int = typer.Option(10, "--repeats", min=1, help="Repeats R of every cell."),
-    out: Path = typer.Option(Path("docs/reproduction"), "--out", help="Folder for report.md, CSVs and the plot."),
+    out: Path = typer.Option(Path("out/reproduction"), "--out",
+                             help="Folder for report.md, CSVs and the plot (the repository's own report is docs/reproduction)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Parallel worker processes."),
     seed: int = typer.Option(2015, "--seed", help="Study seed."),
     second_order_repeats: Optional[int] = typer.Option(
@@ -256,8 +263,10 @@ def reproduce(
         **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
     )
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
-    _, paths = study.reproduce(data, out, config, jobs=jobs, command=command, resume=resume)
-    typer.echo(f"report: {paths.markdown}\nruns: {paths.runs_csv}\nsummary: {paths.summary_csv}\nplot: {paths.plot}")
+    _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
+                               command=command, resume=resume)
+    typer.echo("\n".join([*paths.headline, f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
+                          f"summary: {paths.summary_csv}", f"plot: {paths.plot}"]))
 
 
 def _architecture(text: str) -> tuple[int, ...]:
@@ -271,15 +280,21 @@ def _architecture(text: str) -> tuple[int, ...]:
 
 @app.command()
 def train(
-    data: Path = typer.Option(..., "--data", help="LP file to train on (real UCI or twin-generated)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="LP file to train on (real UCI or twin-generated); " + DATA_HELP),
     out: Path = typer.Option(..., "--out", help="Model file to write (.npz archive of arrays + JSON metadata)."),
-    model: str = typer.Option("features_mlp", "--model", help="Model kind, e.g. features_mlp or rocket_extra_trees; an unknown name lists every kind."),
+    model: str = typer.Option(
+        "features_mlp", "--model",
+        help="Model kind; an unknown name lists every kind. Default features_mlp: its fused numpy path meets the "
+             "per-window latency target of a model beside a robot. rocket_extra_trees is the most accurate on LP1 "
+             "(97.84 %, the service's grasp classifier); `dataset compare` scores with features_extra_trees, the best "
+             "single model when its figures were first taken."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""
     from predictor import classifier_files as grasp  # deferred: it imports torch, which `run` does not need
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
+    data = resolve_data_path(data, "lp1.data", option="--data")
     summary = grasp.train_file(data, out, kind=model, seed=seed)
     typer.echo(
         f"trained {summary.kind} on {summary.n_instances} instances of {data} "
@@ -290,8 +305,9 @@ def train(
 @app.command()
 def predict(
     model: Path = typer.Option(..., "--model", help="Model file written by `celltwin train`."),
-    data: Path = typer.Option(..., "--data", help="LP file whose instances to classify."),
+    data: Optional[Path] = typer.Option(None, "--data", help="LP file whose instances to classify; " + DATA_HELP),
 ) -> None:
     """Print the predicted class of every instance of an LP file, and the accuracy."""
     from predictor import classifier_files as grasp  # deferred: torch
+    data = resolve_data_path(data, "lp1.data", option="--data")
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))

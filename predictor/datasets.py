@@ -125,22 +125,37 @@ def default_data_dir() -> Path | None:
     return Path(value) if value else None
 
 
-def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data") -> Path:
-    """A data file from an explicit path, or ``name`` inside ``$CELLTWIN_UCI_DATA``.
+UCI_SOURCE = ("the UCI \"Robot Execution Failures\" dataset (lp1.data .. lp5.data, "
+              "https://archive.ics.uci.edu/dataset/138/robot+execution+failures)")
+"""Where the real LP files come from, for messages."""
 
-    Raises DatasetError saying what to pass when neither is given or the file is missing.
+WITHOUT_UCI = ("without them, a twin-generated LP file serves as well (`celltwin dataset lp1 --out twin.data`, "
+               "then name twin.data)")
+"""What works without the real files, for messages."""
+
+
+def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data", option: str | None = None) -> Path:
+    """A data file from an explicit path (a folder: ``name`` inside it), or ``name`` inside
+    ``$CELLTWIN_UCI_DATA``: the one rule of every command that reads real LP data.
+
+    Raises DatasetError saying what to pass (``option``, the command's flag; by default the
+    flags the commands use), where the real files come from and what works without them, when
+    neither is given or the file is missing.
     """
+    flag = f"{option} FILE" if option else "--data FILE (--real FILE for `dataset compare`)"
     if path is None:
         folder = default_data_dir()
         if folder is None:
-            raise DatasetError(f"no data file given: pass --data FILE or set ${DATA_ENV} to the folder holding {name}")
+            raise DatasetError(f"no LP data file given: pass {flag}, or set ${DATA_ENV} to the folder holding {name} "
+                               f"from {UCI_SOURCE}; {WITHOUT_UCI}")
         candidate = folder / name
     else:
         candidate = Path(path)
         if candidate.is_dir():
             candidate = candidate / name
     if not candidate.is_file():
-        raise DatasetError(f"{candidate}: no such data file")
+        where = f" (${DATA_ENV} names {candidate.parent})" if path is None else ""
+        raise DatasetError(f"{candidate}: no such data file{where}; the real LP files are {UCI_SOURCE}; {WITHOUT_UCI}")
     return candidate
 
 
@@ -168,7 +183,8 @@ def read_lp(path: str | os.PathLike, window: int = WINDOW, classes: Collection[s
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise DatasetError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[exc.start]:02x})") from None
+        raise DatasetError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}): expected a UCI LP text "
+                           f"file (the format of lp1.data .. lp5.data, or of `celltwin dataset lp1`)") from None
     return parse_lp(text, source=str(path), window=window, classes=classes)
 
 

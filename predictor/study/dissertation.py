@@ -1,5 +1,5 @@
-"""The figures the dissertation reports for its neural-network study, as quoted in the project's
-issue. Where it gives no per-cell number, there is none here: the report says so."""
+"""The figures the dissertation reports for its neural-network study, as far as celltwin holds
+them. Where no per-cell number is held, there is none here: the report says so."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ BPNET_OVERALL_RATE = 70.83
 """Table 11: the BPnet tool's overall prediction rate (%)."""
 
 ELMAN_ARCHITECTURES: tuple[tuple[int, ...], ...] = ((1,), (2,), (3,), (5,), (8,), (10,))
-"""Single hidden layers tried for the Elman network (the issue names only the best, [10])."""
+"""Single hidden layers tried for the Elman network (the dissertation names only the best, [10])."""
 
 ELMAN_BEST_MSE = ((10,), 0.0539)
 """The Elman network's best test MSE and its architecture."""

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from predictor.study import dissertation as ref  # noqa: E402
 from predictor.study.sweep import StudyResult, arch_name  # noqa: E402
 
-__all__ = ["Cell", "ReportPaths", "summarise", "write_report"]
+__all__ = ["Cell", "ReportPaths", "headline", "summarise", "write_report"]
 
 METRICS = ("test_mse", "test_mae", "rate", "rate_instance", "train_perf", "iterations", "seconds")
 SPLIT_TITLES = {
@@ -51,6 +51,8 @@ class ReportPaths:
     runs_csv: Path
     summary_csv: Path
     plot: Path
+    headline: tuple[str, ...] = ()
+    """The headline figures, one line each: the best cell of every split beside the dissertation's."""
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
@@ -121,12 +123,29 @@ def write_report(result: StudyResult, out_dir: str | Path, command: str = "") ->
     out.mkdir(parents=True, exist_ok=True)
     records = result.records
     summary = summarise(records)
-    paths = ReportPaths(out / "report.md", out / "runs.csv", out / "summary.csv", out / "rates.png")
+    paths = ReportPaths(out / "report.md", out / "runs.csv", out / "summary.csv", out / "rates.png",
+                        headline(result, summary))
     _write_runs(records, paths.runs_csv)
     _write_summary(summary, paths.summary_csv)
     _plot(result, summary, paths.plot)
     paths.markdown.write_text(_markdown(result, summary, command, paths), encoding="utf-8")
     return paths
+
+
+def headline(result: StudyResult, summary=None) -> tuple[str, ...]:
+    """``best cell, random split: BR [8 4] 77.47 ± 2.55 % (dissertation: BR [10 8 5 4] 95.45 %)``, per split."""
+    summary = summarise(result.records) if summary is None else summary
+    L = ref.ALGORITHM_LABELS
+    bm, barch, brate = ref.BEST_RATE
+    out = []
+    for s in result.config.splits:
+        best = _best(summary, s, tuple(result.config.algorithms))
+        if best is not None:
+            m, a, c = best
+            out.append(f"best cell, {s} split: {L.get(m, m)} [{a.replace('-', ' ')}] "
+                       f"{_fmt(c.mean['rate'], c.std['rate'])} % (dissertation: {L[bm]} "
+                       f"[{' '.join(map(str, barch))}] {brate} %)")
+    return tuple(out)
 
 
 def _write_runs(records, path: Path) -> None:
@@ -248,8 +267,8 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     for s in cfg.splits:
         parts.append(f"## Table 10 analogue: prediction rate (%), {SPLIT_TITLES[s]}\n")
-        parts.append("The dissertation's per-cell rates are not quoted in the issue; only its best cell "
-                     f"({L[bm]} {arch_name(barch)}: {brate}%) and the per-algorithm averages (last row).\n")
+        parts.append("celltwin holds none of the dissertation's per-cell rates, only its best cell "
+                     f"({L[bm]} {arch_name(barch)}: {brate}%) and its per-algorithm averages (last row).\n")
         rows = [[a] + [_cell(summary, s, m, a, "rate") for m in algos] for a in archs]
         rows.append(["**mean over architectures**"] + [_fmt(*_method_average(records, s, m)[:2]) for m in algos])
         rows.append(["dissertation mean"] + [f"{ref.MEAN_RATE.get(m, float('nan')):.2f}" for m in algos])
@@ -262,7 +281,7 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     for s in cfg.splits:
         parts.append(f"## Tables 7–9 analogue: test MSE, {SPLIT_TITLES[s]}\n")
-        parts.append("The dissertation's per-cell test MSEs are not quoted in the issue, so none are shown beside these. "
+        parts.append("celltwin holds none of the dissertation's per-cell test MSEs, so none are shown beside these. "
                      "Each cell: mean ± std, and the median in brackets. The test MSE is heavy-tailed: a network with "
                      "large weights can map a test input outside the training range (a corrupted value, or an extreme "
                      "of an unseen grasp) to outputs far from any target, and one such run can dominate the mean.\n")
@@ -271,7 +290,7 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     if cfg.bpnet:
         parts.append(f"## Table 11 analogue: BPnet (dissertation overall: {ref.BPNET_OVERALL_RATE}%)\n")
-        parts.append("The issue gives only the overall rate, not the per-architecture MAEs.\n")
+        parts.append("celltwin holds only the dissertation's overall rate, not its per-architecture MAEs.\n")
         header = ["hidden"] + [f"{s}: test MAE" for s in cfg.splits] + [f"{s}: rate (%)" for s in cfg.splits] + [f"{s}: passes" for s in cfg.splits]
         rows = [[a] + [_cell(summary, s, "bpnet", a, "test_mae", 4) for s in cfg.splits]
                 + [_cell(summary, s, "bpnet", a, "rate") for s in cfg.splits]
@@ -352,7 +371,7 @@ def _comparison(result: StudyResult, summary) -> str:
         if extras:
             lines.append(f"- **{split} split**: " + "; ".join(extras) + ".")
     lines.append(
-        "- **Why they differ**: the issue fixes the architectures, algorithms, scaling, split and iteration limit, but "
+        "- **Why they differ**: the dissertation fixes the architectures, algorithms, scaling, split and iteration limit, but "
         "not the MSE goal, the corruption's form, the initialisation, whether MATLAB's default validation stop "
         "(`max_fail` 6) or `tansig` hidden units were used, nor how many trials Table 10's cells are the best or the "
         "mean of. The dissertation's split puts samples of the same instance on both sides; within an instance "

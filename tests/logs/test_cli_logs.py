@@ -149,3 +149,10 @@ def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, celltwin):
     err = done.stderr
     assert done.returncode == 2 and "Traceback" not in err
     assert err.strip() == f"error: {tmp_path}: cannot write the log: Is a directory"
+
+
+def test_recover_of_an_intact_log_loses_nothing_and_says_only_that(small_run, tmp_path, celltwin):
+    done = celltwin("logs", "recover", small_run.path, tmp_path / "copy.mcap")
+    assert done.returncode == 0, done.stderr
+    assert "unreadable" not in done.stdout
+    assert "whole file, nothing lost" in done.stdout

@@ -9,7 +9,7 @@ from missions.schema import Mission
 def test_list_and_show(celltwin):
     out = celltwin("missions", "list")
     assert out.returncode == 0, out.stderr
-    names = {line.split()[0] for line in out.stdout.splitlines()}
+    names = {line.lstrip("* ").split()[0] for line in out.stdout.splitlines()}
     assert {"default", "m_shaped", "labyrinth", "waypoints"} <= names
     assert "AGV on the M-shaped increment sequence" in out.stdout
     out = celltwin("missions", "show", "m_shaped")
@@ -26,3 +26,18 @@ def test_show_unknown_mission_is_one_line_exit_2(celltwin):
     err = done.stderr
     assert done.returncode == 2 and "Traceback" not in err
     assert err.strip().startswith("error: no bundled mission 'zigzag'; bundled missions: ")
+
+
+def test_list_marks_the_default(celltwin):
+    out = celltwin("missions", "list").stdout.splitlines()
+    assert [line.split()[1] for line in out[:-1] if line.startswith("* ")] == ["shift"]
+    assert out[-1] == "* the default: what `celltwin run` runs when given no mission"
+
+
+def test_show_keeps_numeric_lists_inline_and_loads_back(celltwin):
+    out = celltwin("missions", "show", "shift")
+    assert out.returncode == 0, out.stderr
+    assert "    home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]" in out.stdout
+    assert not any(line.strip().startswith("- ") and line.strip()[2:].replace(".", "").lstrip("-").isdigit()
+                   for line in out.stdout.splitlines()), "no number alone on a line"
+    assert Mission.model_validate(yaml.safe_load(out.stdout)) == load_mission(bundled("shift"))

@@ -72,3 +72,7 @@ def test_cli_reproduce_writes_the_report(tmp_path, celltwin) -> None:
     assert done.returncode == 0, done.stderr
     assert (out / "report.md").is_file() and (out / "rates.png").is_file()
     assert "report:" in done.stdout
+    # the headline figure on a line of its own, beside the dissertation's
+    first = done.stdout.splitlines()[0]
+    assert first.startswith("best cell, ") and first.endswith("(dissertation: BR [10 8 5 4] 95.45 %)"), first
+    assert "issue" not in (out / "report.md").read_text()

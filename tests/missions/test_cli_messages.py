@@ -1,0 +1,36 @@
+"""What the command line says about its inputs: the one real-data rule, a file of the wrong
+type, `reproduce`'s default folder."""
+
+import numpy as np
+
+
+def test_train_and_predict_follow_the_one_data_rule(tmp_path, monkeypatch, celltwin):
+    monkeypatch.delenv("CELLTWIN_UCI_DATA", raising=False)
+    for args in (("train", "--out", tmp_path / "g.model"), ("predict", "--model", tmp_path / "g.model")):
+        done = celltwin(*args)
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        err = done.stderr
+        assert err.startswith("error: no LP data file given: pass --data FILE, or set $CELLTWIN_UCI_DATA")
+        assert 'UCI "Robot Execution Failures" dataset' in err and "celltwin dataset lp1" in err
+    monkeypatch.setenv("CELLTWIN_UCI_DATA", str(tmp_path))
+    done = celltwin("train", "--out", tmp_path / "g.model")
+    assert done.returncode == 2
+    assert f"{tmp_path / 'lp1.data'}: no such data file ($CELLTWIN_UCI_DATA names {tmp_path})" in done.stderr
+
+
+def test_a_file_of_another_type_says_what_was_expected(tmp_path, celltwin):
+    np.savez_compressed(tmp_path / "ir5.npz", observed=np.arange(1000.0))
+    done = celltwin("train", "--data", tmp_path / "ir5.npz", "--out", tmp_path / "g.model")
+    assert done.returncode == 2
+    assert f"{tmp_path / 'ir5.npz'}:1: not UTF-8 text" in done.stderr
+    assert "expected a UCI LP text file" in done.stderr
+
+
+def test_reproduce_does_not_default_to_the_tracked_report():
+    import inspect
+
+    from missions.cli import reproduce
+
+    default = inspect.signature(reproduce).parameters["out"].default.default
+    assert not str(default).startswith("docs"), default
+
