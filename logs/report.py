@@ -62,8 +62,9 @@ def section(title: str, requires: tuple[str, ...]):
     return decorate
 
 
-def write_report(log: LogFile, out: str | Path) -> Report:
-    """Write ``report.md`` and the plots of every section the log has topics for into ``out``."""
+def write_report(log: LogFile, out: str | Path, progress: Callable[[str], None] | None = None) -> Report:
+    """Write ``report.md`` and the plots of every section the log has topics for into ``out``;
+    ``progress(title)``, if given, is called as each section is done."""
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -86,6 +87,8 @@ def write_report(log: LogFile, out: str | Path) -> Report:
         if all(t in topics for t in sec.requires):
             report.sections.append(sec.title)
             md += [f"## {sec.title}", "", *sec.draw(log, out, report), ""]
+        if progress is not None:
+            progress(sec.title)
     if not report.sections:
         raise LogError(f"{log.path}: nothing to report: none of the streams, poses or events the report plots "
                        f"are in the log")

@@ -295,7 +295,10 @@ def train(
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
     data = resolve_data_path(data, "lp1.data", option="--data")
-    summary = grasp.train_file(data, out, kind=model, seed=seed)
+    with tqdm(total=1, desc=f"train {model}", unit="model", leave=False, disable=None,
+              bar_format="{desc}: {elapsed}") as bar:  # no steps to count: the time it has taken
+        summary = grasp.train_file(data, out, kind=model, seed=seed)
+        bar.update()
     typer.echo(
         f"trained {summary.kind} on {summary.n_instances} instances of {data} "
         f"({', '.join(summary.classes)}); training-set accuracy {100 * summary.train_accuracy:.2f}%\nmodel: {summary.out}"

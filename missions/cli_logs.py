@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from tqdm import tqdm
 
 from cell.gui import GuiView
 from logs.export import export_lp
@@ -127,7 +128,11 @@ def report(
     desired against actual AGV path, fault timeline (each where the log has its topics)."""
     from logs.report import write_report  # deferred: matplotlib, which the other commands do not need
 
-    result = write_report(open_log(file), out)
+    from logs.report import SECTIONS
+
+    log = open_log(file)
+    with tqdm(total=len(SECTIONS), unit="section", desc="logs report", leave=False, disable=None) as bar:
+        result = write_report(log, out, progress=lambda title: bar.update())
     typer.echo("\n".join(result.lines()))
 
 
