@@ -7,6 +7,7 @@ one-paragraph message naming where it is, and exit status 2; never a bare traceb
 from __future__ import annotations
 
 import math
+import re
 import sys
 import traceback
 from pathlib import Path
@@ -17,13 +18,15 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
+from logs.reader import LogError, describe_faults, describe_messages, describe_records, open_log
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
-from missions.cli_logs import gui_view, logs_app, with_log
+from missions.cli_logs import gui_view, logs_app, require_display, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
 from missions.files import mission_path
+from predictor.datasets import resolve_data_path
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
 
@@ -52,20 +55,81 @@ register_service(app)  # celltwin service ..., celltwin serve
 
 
 def main() -> None:
-    """Console-script entry point: user errors are one message and exit 2; anything else is a
-    bug, reported as an internal error with its traceback and exit 1."""
+    """Console-script entry point. Every user error, whether typer found it in the command line
+    (an unknown option, a value out of range) or a command found it in the input (a mission, a
+    dataset, a log), is one message in one form, ``error: WHERE: WHAT``, and exit status 2;
+    Ctrl-C exits 130; anything else is a bug, reported as an internal error with its traceback
+    and exit 1."""
     try:
-        app()
+        code = app(prog_name=PROG, standalone_mode=False)
     except USER_ERRORS as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except KeyboardInterrupt:  # the run's log was closed on the way out (status interrupted)
+        _fail(str(exc))
+    except typer.TyperException as exc:  # typer's (click's) own: usage and parameter errors
+        _fail(usage_message(exc))
+    except typer.Abort:  # end of input at a prompt
+        _fail("aborted")
+    except KeyboardInterrupt:  # outside a command (a run says what it left behind itself)
         typer.echo("interrupted", err=True)
         sys.exit(130)
     except Exception:
         typer.echo("internal error (a bug in celltwin, not in your input):", err=True)
         traceback.print_exc()
         sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+PROG = "celltwin"
+"""The program's name in messages, however it was started."""
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    sys.exit(2)
+
+
+_PYDANTIC_BOUNDS = {"greater_than_equal": ("ge", "must be at least"), "greater_than": ("gt", "must be more than"),
+                    "less_than_equal": ("le", "must be at most"), "less_than": ("lt", "must be less than")}
+
+
+def _either(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
+def usage_message(exc: Exception) -> str:
+    """A usage or parameter error of typer in the form of every other error: ``WHERE: WHAT``,
+    WHERE the option (``--instances: must be at least 1, got -5``), or the command for an
+    unknown option or command, with where to look."""
+    param = getattr(exc, "param", None)
+    hint = getattr(exc, "param_hint", None)
+    if hint is None and param is not None:
+        opts = [o for o in getattr(param, "opts", []) if o.startswith("-")]
+        hint = "/".join(opts) if opts else (getattr(param, "human_readable_name", None) or param.name or "").upper()
+    elif isinstance(hint, (list, tuple)):
+        hint = "/".join(hint)
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path if ctx is not None else PROG
+    if type(exc).__name__ == "MissingParameter" and hint:
+        return f"{hint}: required, not given (see `{command} --help`)"
+    if hint:
+        cause = exc.__cause__
+        message = getattr(exc, "message", None) or exc.format_message()
+        if isinstance(cause, ValidationError) and cause.errors():
+            err = cause.errors()[0]
+            bound = _PYDANTIC_BOUNDS.get(err["type"])
+            if bound and bound[0] in err.get("ctx", {}):
+                message = f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
+            elif err["type"] in ("int_parsing", "int_from_float"):
+                message = f"{err.get('input')!r} is not a whole number"
+            elif err["type"] == "float_parsing":
+                message = f"{err.get('input')!r} is not a number"
+            else:
+                message = err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+        return f"{hint}: {message}"
+    message = exc.format_message().rstrip(".")
+    message = re.sub(r"\s*\(Possible options: (.*)\)$", lambda m: f"; did you mean {_either(m[1].split(', '))}?",
+                     message)
+    message = re.sub(r"\.?\s+Did you mean (.*)\?$", r"; did you mean \1?", message)
+    return f"{command}: {message[:1].lower()}{message[1:]} (see `{command} --help`)"
 
 
 @app.command()
@@ -81,6 +145,8 @@ def run(
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
+    if gui:
+        require_display()  # pybullet's C library would end the process without one
     path = mission_path(mission)
     spec = load_mission(path)
     if seed is not None:
@@ -90,27 +156,88 @@ def run(
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
+
     def lines(summary) -> str:
-        return "\n".join(summary.lines() + ([f"log          {spec.log.path}"] if spec.log.path else []))
+        return "\n".join(summary_lines(spec, summary))
+
+    finished = []
 
     def before_close(twin, summary) -> None:  # the GUI's window stays open on the finished cell
         typer.echo(lines(summary))
+        finished.append(True)
         if hold:
             typer.echo("close the window (or Ctrl-C) to end", err=True)
             view.hold(twin)
 
-    with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
-        summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path), sink=view,
-                              hooks=(view,) if view else (), before_close=before_close if view else None)
+    try:
+        with tqdm(total=total, unit="tick", desc=spec.name, leave=False, disable=None) as bar:
+            summary = run_mission(spec, gui=gui, progress=bar.update, source=str(path), sink=view,
+                                  hooks=(view,) if view else (), before_close=before_close if view else None)
+    except KeyboardInterrupt:
+        if finished:  # Ctrl-C on the finished cell's window: the run and its log were complete
+            raise typer.Exit(0) from None
+        typer.echo(interrupted_message(spec.log.path), err=True)
+        raise typer.Exit(130) from None
     if view is None:
         typer.echo(lines(summary))
 
 
+def interrupted_message(log_path: Optional[str]) -> str:
+    """What ``celltwin run`` says when Ctrl-C stops it: the run's log was closed on the way out,
+    complete up to the stop, with status ``interrupted``."""
+    if not log_path:
+        return "interrupted (Ctrl-C): the run stopped; it wrote no log"
+    try:
+        info = open_log(log_path).info()
+    except LogError as exc:
+        return f"interrupted (Ctrl-C): the run stopped; its log could not be read back: {exc}"
+    status = info.metadata.get("result", {}).get("status", "unknown")
+    return (f"interrupted (Ctrl-C) at {info.end_ns * 1e-9:.3f} s simulated: the run stopped; its log {log_path} is "
+            f"complete up to there, status {status}, {info.messages} messages (`celltwin logs info {log_path}`)")
+
+
+def summary_lines(spec: Mission, summary) -> list[str]:
+    """The run summary as ``celltwin run`` prints it: the runner's lines, with the counts in the
+    words ``logs info`` and ``logs report`` use (fault *occurrences* of fault *specs*; *records*,
+    the values and events the digest covers; the log's *messages*) and the campaign's figures
+    said in full."""
+    out = []
+    for line in summary.lines():
+        key = line[:12].strip()
+        if key == "faults":
+            line = f"faults       {describe_faults(sum(summary.faults.values()), len(spec.faults), summary.faults)}"
+        elif key == "records":
+            line = f"records      {describe_records(summary.records)}"
+        elif key == "campaign" and "campaign" in summary.units:
+            c = summary.units["campaign"]
+            labels = ", ".join(f"{label} {n}" for label, n in sorted(c["labels"].items()))
+            line = (f"campaign     {c['approaches']} of {c['planned']} approaches ({labels}); the robot's detection "
+                    f"rule agreed with the staged outcome on {c['as_staged']} of {c['approaches']} (a failure "
+                    f"detected where one was staged, none on a normal approach); {c['windows']} gave an F/T window")
+        out.append(line)
+    if summary.faults == {} and spec.faults:
+        out.insert(-2, f"faults       {describe_faults(0, len(spec.faults))}")
+    if spec.log.path:
+        where = spec.log.path
+        try:
+            where = f"{spec.log.path}, {describe_messages(open_log(spec.log.path).info().messages, summary.records)}"
+        except LogError:  # a sink that wrote no MCAP file: the path alone
+            pass
+        out.append(f"log          {where}")
+    return out
+
+
+DATA_HELP = ("default: lp1.data in $CELLTWIN_UCI_DATA (a folder takes its lp1.data): the UCI \"Robot Execution "
+             "Failures\" files, or a twin-generated LP file (`celltwin dataset lp1`).")
+"""The one rule of every command that reads real LP data: ``--data FILE``, else ``$CELLTWIN_UCI_DATA``."""
+
+
 @app.command()
 def reproduce(
-    data: Optional[Path] = typer.Option(None, "--data", help="LP1 file; default lp1.data in $CELLTWIN_UCI_DATA."),
+    data: Optional[Path] = typer.Option(None, "--data", help=DATA_HELP),
     repeats: int = typer.Option(10, "--repeats", min=1, help="Repeats R of every cell."),
-    out: Path = typer.Option(Path("docs/reproduction"), "--out", help="Folder for report.md, CSVs and the plot."),
+    out: Path = typer.Option(Path("out/reproduction"), "--out",
+                             help="Folder for report.md, CSVs and the plot (the repository's own report is docs/reproduction)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Parallel worker processes."),
     seed: int = typer.Option(2015, "--seed", help="Study seed."),
     second_order_repeats: Optional[int] = typer.Option(
@@ -136,8 +263,10 @@ def reproduce(
         **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
     )
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
-    _, paths = study.reproduce(data, out, config, jobs=jobs, command=command, resume=resume)
-    typer.echo(f"report: {paths.markdown}\nruns: {paths.runs_csv}\nsummary: {paths.summary_csv}\nplot: {paths.plot}")
+    _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
+                               command=command, resume=resume)
+    typer.echo("\n".join([*paths.headline, f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
+                          f"summary: {paths.summary_csv}", f"plot: {paths.plot}"]))
 
 
 def _architecture(text: str) -> tuple[int, ...]:
@@ -151,16 +280,25 @@ def _architecture(text: str) -> tuple[int, ...]:
 
 @app.command()
 def train(
-    data: Path = typer.Option(..., "--data", help="LP file to train on (real UCI or twin-generated)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="LP file to train on (real UCI or twin-generated); " + DATA_HELP),
     out: Path = typer.Option(..., "--out", help="Model file to write (.npz archive of arrays + JSON metadata)."),
-    model: str = typer.Option("features_mlp", "--model", help="Model kind, e.g. features_mlp or rocket_extra_trees; an unknown name lists every kind."),
+    model: str = typer.Option(
+        "features_mlp", "--model",
+        help="Model kind; an unknown name lists every kind. Default features_mlp: its fused numpy path meets the "
+             "per-window latency target of a model beside a robot. rocket_extra_trees is the most accurate on LP1 "
+             "(97.84 %, the service's grasp classifier); `dataset compare` scores with features_extra_trees, the best "
+             "single model when its figures were first taken."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""
     from predictor import classifier_files as grasp  # deferred: it imports torch, which `run` does not need
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
-    summary = grasp.train_file(data, out, kind=model, seed=seed)
+    data = resolve_data_path(data, "lp1.data", option="--data")
+    with tqdm(total=1, desc=f"train {model}", unit="model", leave=False, disable=None,
+              bar_format="{desc}: {elapsed}") as bar:  # no steps to count: the time it has taken
+        summary = grasp.train_file(data, out, kind=model, seed=seed)
+        bar.update()
     typer.echo(
         f"trained {summary.kind} on {summary.n_instances} instances of {data} "
         f"({', '.join(summary.classes)}); training-set accuracy {100 * summary.train_accuracy:.2f}%\nmodel: {summary.out}"
@@ -170,8 +308,9 @@ def train(
 @app.command()
 def predict(
     model: Path = typer.Option(..., "--model", help="Model file written by `celltwin train`."),
-    data: Path = typer.Option(..., "--data", help="LP file whose instances to classify."),
+    data: Optional[Path] = typer.Option(None, "--data", help="LP file whose instances to classify; " + DATA_HELP),
 ) -> None:
     """Print the predicted class of every instance of an LP file, and the accuracy."""
     from predictor import classifier_files as grasp  # deferred: torch
+    data = resolve_data_path(data, "lp1.data", option="--data")
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))
