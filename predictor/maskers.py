@@ -3,7 +3,8 @@
 A masker answers ``mask(stream, t_ns, value) -> (masked, flags)`` and ``take_events()``; the
 Twin calls it on every command and reading (see ``cell.twin.Masker``). Registered here by
 stable name with :func:`register_masker`; an unknown name is a located error listing the
-known ones. This module imports neither torch nor pybullet.
+known ones. The predictor service is declared by where it lives (``predictor.service``) and
+imported when a mission names it. This module imports neither torch nor pybullet.
 """
 
 from __future__ import annotations
@@ -71,6 +72,6 @@ class FlagOnly:
         self.masker.feedback(topic, t_ns, truth)
 
 
-# The predictor service registers itself as "service" when imported, as the fault models do;
-# importing it here lets every reader of MASKERS see it (it imports neither torch nor pybullet).
-from predictor import service as _service  # noqa: E402,F401
+MASKERS.declare("service", "predictor.service:service_masker")
+"""The predictor service: known by name here, imported on its first lookup (it registers itself
+there with :func:`register_masker` and imports this module for it)."""

@@ -1,6 +1,9 @@
 """The Twin's tick: phase order, the fault seam, the masker, the sink's lifecycle, hooks, and the
 run digest."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -311,3 +314,16 @@ def test_a_units_expected_reading_reaches_the_masker_just_before_the_reading_onl
     assert len(calls) >= 4
     # every IR reading is announced, at its own time, right before it is masked
     assert calls == [(kind, IR.name, t) for _, _, t in calls[1::2] for kind in ("expect", "mask")]
+
+
+def test_importing_the_twin_loads_no_predictor_service_until_a_mission_names_it():
+    """The masker registry knows the service by name without importing it; the first lookup does."""
+    code = ("import sys, cell.twin, missions.runner\n"
+            "loaded = sorted(m for m in sys.modules if m.startswith('predictor.service'))\n"
+            "assert not loaded, loaded\n"
+            "from predictor.maskers import MASKERS\n"
+            "assert 'service' in MASKERS and MASKERS.require('service') == 'service'\n"
+            "assert 'predictor.service' not in sys.modules\n"
+            "from predictor.service import PredictorService\n"
+            "assert isinstance(MASKERS.get('service')({}), PredictorService)\n")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,5 +1,7 @@
 """The shared vocabulary: the stream catalogue's checks, events' canonical bytes, registries."""
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -48,3 +50,33 @@ def test_a_registry_refuses_a_second_item_under_one_name_and_lists_what_it_has()
         reg.add("a", 3)
     with pytest.raises(ValueError, match=r"widget 'c' is not available \(widgets: a, b\)"):
         reg.require("c")
+
+
+def test_a_declared_entry_is_known_at_once_and_imported_on_its_first_lookup(tmp_path, monkeypatch):
+    """An entry declared by ``module:attribute`` is listed and required without its module; the
+    first lookup imports it, whose own ``@register`` under the name fills the entry."""
+    reg = Registry("widget")
+    (tmp_path / "widget_maker.py").write_text(
+        "import sys\n"
+        "reg = sys.modules['__registry_under_test__']\n"
+        "@reg.register('made')\n"
+        "def make():\n"
+        "    return 'made'\n"
+        "def other():\n"
+        "    return 'other'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(sys.modules, "__registry_under_test__", reg)
+    monkeypatch.delitem(sys.modules, "widget_maker", raising=False)
+    reg.add("a", 1)
+    reg.declare("made", "widget_maker:make")
+    reg.declare("plain", "widget_maker:other")
+    assert list(reg) == ["a", "made", "plain"] and reg.require("made") == "made" and "plain" in reg
+    assert "widget_maker" not in sys.modules
+    assert reg["made"]() == "made" and "widget_maker" in sys.modules
+    assert reg.get("plain")() == "other" and dict(reg) == {"a": 1, "made": reg["made"], "plain": reg["plain"]}
+    with pytest.raises(ValueError, match="widget 'made' is registered twice"):
+        reg.add("made", lambda: None)  # only the declared item may fill the entry
+    with pytest.raises(ValueError, match="widget 'a' is registered twice"):
+        reg.declare("a", "widget_maker:other")
+    with pytest.raises(ValueError, match="not a 'module:attribute' path"):
+        reg.declare("b", "widget_maker.other")
