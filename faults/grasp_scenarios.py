@@ -21,30 +21,28 @@ window, as on the real robot.
   fingers that reaches the palm, held or brittle (a stiff contact: the force is hundreds of
   counts deep within the first sample; a brittle one peaks within a few samples and is gone).
 
-Scenarios never import ``cell``: they get the twin in their hooks and the :class:`Scene`
-(the pybullet client, the arm and the part) when they are built.
+Scenarios import neither ``cell`` nor a robot: they get the twin in their hooks and the
+:class:`Scene` (the pybullet client, the arm's tool as a :class:`Tool`, and the part) when they
+are built.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, Protocol
 
 import numpy as np
 import pybullet
 
 from common.registry import Registry
 
-if TYPE_CHECKING:  # for the annotation only: the fault layer does not import a robot at run time
-    from robots.arm import Arm
-
-
 __all__ = [
     "GraspScenario",
     "LP1_LABELS",
     "SCENARIOS",
     "Scene",
+    "Tool",
     "UnknownScenario",
     "register_scenario",
     "scenario",
@@ -94,13 +92,31 @@ def tip_travel(t: float, speed: float, accel: float) -> float:
     return 0.5 * speed * ramp + speed * (t - ramp)
 
 
+class Tool(Protocol):
+    """What a scenario may ask of the arm's tool (the hand and its fingers), now, in the world
+    frame: the arm provides it (``robots.arm.Arm``)."""
+
+    def hand_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,), (3,): the lowest and highest corners of the bounding box of the hand and its
+        fingers (m)."""
+
+    def finger_positions(self) -> list[np.ndarray]:
+        """(3,) position of each finger (its link frame's origin, m)."""
+
+    def fingertip_height(self) -> float:
+        """Height of the fingertips' lowest point (m; the tool pointing down)."""
+
+    def contact_force(self, body: int) -> float:
+        """Sum of the normal forces of the tool's arm on ``body``'s contacts (N)."""
+
+
 @dataclass(frozen=True)
 class Scene:
     """What a scenario may use to stage itself.
 
     Attributes:
         client: the world's pybullet client.
-        arm: the arm (its body, finger links, tool link).
+        tool: the arm's tool (:class:`Tool`).
         part: body id of the part being approached.
         part_top: (3,) centre of the part's top face, world frame (m).
         part_size: (3,) the part's extent (m).
@@ -111,7 +127,7 @@ class Scene:
     """
 
     client: Any
-    arm: Arm
+    tool: Tool
     part: int
     part_top: tuple[float, float, float]
     part_size: tuple[float, float, float]
@@ -237,17 +253,12 @@ class Collision(GraspScenario):
 
     def _launch(self) -> None:
         p, s = self.params, self.scene
-        c, arm = s.client, s.arm
-        lows, highs = [], []
-        for link in (arm.sensor_joint, *arm.finger_links):
-            lo, hi = c.getAABB(arm.body, link)
-            lows.append(lo)
-            highs.append(hi)
-        lo, hi = np.min(lows, axis=0), np.max(highs, axis=0)
+        c, tool = s.client, s.tool
+        lo, hi = tool.hand_bounds()
         heading = p["heading"] + (0.0 if p["side"] > 0 else math.pi)
         d = np.array([math.cos(heading), math.sin(heading), 0.0])
-        fingers = [np.array(c.getLinkState(arm.body, link)[0]) for link in arm.finger_links]
-        tips = c.getLinkState(arm.body, arm.tool_link)[4][2] - arm.fingertip_depth()
+        fingers = tool.finger_positions()
+        tips = tool.fingertip_height()
         aim = max(fingers, key=lambda f: float(f @ d))
         aim[2] = tips + p["height"]
         # from the aim point out of the hand's bounding box along d, plus the gap and half the body
@@ -427,8 +438,8 @@ class Obstruction(GraspScenario):
     def after_step(self, twin) -> None:
         if not self.brittle or self.body is None:
             return
-        c, arm = self.scene.client, self.scene.arm
-        push = sum(cp[9] for cp in c.getContactPoints(arm.body, self.body))
+        c = self.scene.client
+        push = self.scene.tool.contact_force(self.body)
         if push > self.params["break_force"]:
             c.removeBody(self.body)  # it breaks: nothing is left in the way
             self.body = None

@@ -301,6 +301,30 @@ class Arm:
             lowest = min(lowest, float((points @ rot.T + pos)[:, 2].min()))
         return tool_z - lowest
 
+    # --- the tool as a staged scenario sees it (faults.grasp_scenarios.Tool) -------------------
+
+    def hand_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,), (3,): the lowest and highest corners of the world-frame bounding box of the hand
+        (the link after :attr:`sensor_joint`) and the fingers (m)."""
+        lows, highs = [], []
+        for link in (self.sensor_joint, *self.finger_links):
+            lo, hi = self.client.getAABB(self.body, link)
+            lows.append(lo)
+            highs.append(hi)
+        return np.min(lows, axis=0), np.max(highs, axis=0)
+
+    def finger_positions(self) -> list[np.ndarray]:
+        """(3,) world position of each finger link's frame (m)."""
+        return [np.array(self.client.getLinkState(self.body, link)[0]) for link in self.finger_links]
+
+    def fingertip_height(self) -> float:
+        """World height of the fingers' lowest point (m; the tool pointing down)."""
+        return self.client.getLinkState(self.body, self.tool_link)[4][2] - self.fingertip_depth()
+
+    def contact_force(self, body: int) -> float:
+        """Sum of the normal forces (N) of the arm's contacts with ``body`` now."""
+        return sum(cp[9] for cp in self.client.getContactPoints(self.body, body))
+
     def wrist_sensor(self, rng) -> WristFTSensor:
         """The wrist F/T sensor on :attr:`sensor_joint`, enabled now (see :mod:`robots.ft_sensor`)."""
         return WristFTSensor(self.client, self.body, self.sensor_joint, self.config.ft, rng)

@@ -3,12 +3,22 @@ failure-detection rule, and each scenario's physical signature in the wrist read
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
 from cell.config import PhysicsConfig, WorldConfig
 from cell.world import World
-from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, GraspScenario, UnknownScenario, register_scenario, scenario
+from faults.grasp_scenarios import (
+    LP1_LABELS,
+    SCENARIOS,
+    GraspScenario,
+    Tool,
+    UnknownScenario,
+    register_scenario,
+    scenario,
+)
 from missions.datasets_lp1 import MAX_EPISODE_S, build_episode, episode_world, run_episode
 from robots.arm import Arm, ArmConfig
 from robots.grasp_skill import DetectorConfig, MonitoredApproach
@@ -26,6 +36,25 @@ def test_registry_names_and_errors():
         register_scenario("normal")(type("Again", (GraspScenario,), {}))
     with pytest.raises(ValueError, match="missing parameters"):
         scenario("obstruction")({"speed": 0.05})
+
+
+def test_the_arm_provides_the_tool_a_scenario_asks_of():
+    """Every query of :class:`Tool` is a method of the arm, with the same parameters, and reads
+    the hand and fingers where pybullet has them."""
+    members = [n for n, v in vars(Tool).items() if callable(v) and not n.startswith("_")]
+    assert sorted(members) == ["contact_force", "finger_positions", "fingertip_height", "hand_bounds"]
+    for name in members:
+        assert inspect.signature(getattr(Arm, name)) == inspect.signature(getattr(Tool, name)), name
+    with World(WorldConfig(physics=PhysicsConfig(rate_hz=1000)), seed=0) as world:
+        arm = Arm(world.client, ArmConfig(visuals=False), dt_ns=world.dt_ns)
+        c = world.client
+        lo, hi = arm.hand_bounds()
+        fingers = arm.finger_positions()
+        assert len(fingers) == 2 and all(np.all(lo <= f) and np.all(f <= hi) for f in fingers)
+        tool_z = c.getLinkState(arm.body, arm.tool_link)[4][2]
+        assert lo[2] < arm.fingertip_height() < tool_z  # the fingertips below the tool point, inside the box
+        assert arm.fingertip_height() == pytest.approx(tool_z - arm.fingertip_depth())
+        assert arm.contact_force(arm.body + 100) == 0.0  # no such body, no contact
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
