@@ -48,6 +48,7 @@ from cell.probes import Probe
 from cell.twin import Twin
 from cell.robot_units import AgvSpec, AgvUnit
 from cell.world import World
+from common.devices import ENCODER_PULSE_M
 from common.errors import UserError
 from common.streams import IR, WHEEL_CMD, stream as catalogue_stream
 from faults import FAULTS, FaultLayer, FaultSpec, fault_kinds
@@ -203,7 +204,7 @@ def ir_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
     yaw0 = float(rng.uniform(-math.pi, math.pi))
     spec = AgvSpec(start=(*ARENA_CENTRE, yaw0), sequence="m_shaped")
     drive = ahead + 0.08
-    pulses = round(drive / 0.08e-3)
+    pulses = round(drive / ENCODER_PULSE_M)
     params = {"side": SIDES[side], "shape": shape, "reflectivity": reflectivity, "near": near, "gap_m": gap,
               "heading_deg": heading, "size_m": size, "ahead_m": ahead, "fault": fault_name, "world_seed": world_seed}
     with World(seed=world_seed) as world:

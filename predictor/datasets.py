@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.devices import LP_RULE
 from common.errors import UserError
 
 __all__ = [
@@ -38,8 +39,9 @@ __all__ = [
     "write_lp",
 ]
 
-WINDOW = 15
-"""Samples per instance in the UCI LP files (15 samples, 21 ms apart: a 315 ms window)."""
+WINDOW = LP_RULE.window
+"""Samples per instance in the UCI LP files (15 samples, 21 ms apart: a 315 ms window): the
+real robot's window, :data:`common.devices.LP_RULE`."""
 
 CHANNELS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 """The six force/torque channels, in file order."""

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from torch import nn
 
-from predictor.datasets import CHANNELS
+from predictor.datasets import CHANNELS, WINDOW
 from predictor.models import MLP
 from predictor.window import FEATURE_NAMES, FeatureMLPClassifier, SampleMLPClassifier, WindowClassifier
 
@@ -265,7 +265,7 @@ _GATHER = _gather_index()
 class FastWindowMLP:
     """Numpy forward pass of a trained ``features_mlp``: one raw (T, 6) window → class."""
 
-    def __init__(self, model: FeatureMLPClassifier, window: int = 15) -> None:
+    def __init__(self, model: FeatureMLPClassifier, window: int = WINDOW) -> None:
         self.classes = model.classes
         self.plan = _feature_plan(window)
         order, gain, offset = fast_feature_layout(window)

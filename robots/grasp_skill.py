@@ -34,6 +34,7 @@ import numpy as np
 from pydantic import Field
 
 from common.config import Strict
+from common.devices import LP_RULE
 from common.streams import WRENCH
 from robots.arm import COMMAND_SIZE, Arm, ArmState, down_orientation
 
@@ -472,17 +473,16 @@ def slerp(q0: np.ndarray, q1: np.ndarray, frac: float) -> np.ndarray:
 
 class DetectorConfig(Strict):
     """The failure-detection rule of a monitored approach, as on the real robot: a deviation of the
-    wrist reading from its value at the start of the motion (counts of the F/T sensor)."""
+    wrist reading from its value at the start of the motion (counts of the F/T sensor). The
+    defaults are the real robot's rule, :data:`common.devices.LP_RULE`."""
 
-    force_counts: float = Field(20.0, gt=0)
-    """Detection when the force deviation |F - F0| exceeds this (counts; 20 = 3.3 N). The real
-    LP1 windows' first samples set it: the front collisions' first sample lies a median 21
-    counts from rest (p10 12), where a 30-count rule put the twin's at 35."""
-    torque_counts: float = Field(30.0, gt=0)
+    force_counts: float = Field(LP_RULE.force_counts, gt=0)
+    """Detection when the force deviation |F - F0| exceeds this (counts; 20 = 3.3 N)."""
+    torque_counts: float = Field(LP_RULE.torque_counts, gt=0)
     """...or the torque deviation |T - T0| exceeds this (counts; 30 = 0.5 N·m)."""
-    baseline_samples: int = Field(3, ge=1)
+    baseline_samples: int = Field(LP_RULE.baseline_samples, ge=1)
     """Readings averaged into F0, T0 at the start of the approach."""
-    window: int = Field(15, ge=1)
+    window: int = Field(LP_RULE.window, ge=1)
     """Readings in a window (the UCI LP files: 15, 21 ms apart)."""
 
 

@@ -56,6 +56,7 @@ from pydantic import Field, field_validator, model_validator
 from scipy.interpolate import PchipInterpolator
 
 from common.config import Strict
+from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
 from common.streams import IR
 from robots.khepera import Khepera
 
@@ -76,7 +77,8 @@ CALIBRATION: tuple[tuple[float, int], ...] = (
 )
 """K-Team calibration against white paper: (distance from the sensor in mm, counts)."""
 
-MAX_COUNTS = 1023
+MAX_COUNTS = int(IR_FULL_SCALE)
+"""The largest reading (counts, :data:`common.devices.IR_FULL_SCALE`)."""
 _GRID_MM = 0.05
 """Resolution of the precomputed curve (mm); a distance reads the nearest grid point."""
 _NOISE_BLOCK = 256
@@ -110,10 +112,12 @@ class IRConfig(Strict):
     """Range each sensor's ambient floor is drawn from, once (counts); at most the last calibration count."""
     ambient_decay_mm: float = Field(20.0, gt=0)
     """Length over which the curve decays from the last calibration point to the floor (mm)."""
-    noise_std_counts: float = Field(3.0, ge=0)
-    """Constant part of the noise standard deviation (counts)."""
-    noise_rel: float = Field(0.02, ge=0)
-    """Part of the noise standard deviation proportional to the reading."""
+    noise_std_counts: float = Field(IR_NOISE_STD_COUNTS, ge=0)
+    """Constant part of the noise standard deviation (counts; the device's,
+    :data:`common.devices.IR_NOISE_STD_COUNTS`, by default)."""
+    noise_rel: float = Field(IR_NOISE_REL, ge=0)
+    """Part of the noise standard deviation proportional to the reading (the device's,
+    :data:`common.devices.IR_NOISE_REL`, by default)."""
 
     @field_validator("calibration")
     @classmethod

@@ -31,6 +31,7 @@ import pybullet
 from pydantic import Field, field_validator, model_validator
 
 from common.config import Strict
+from common.devices import ENCODER_PULSE_M, KHEPERA_POSITION_GAIN_PER_S, KHEPERA_SPEED_UNIT_PULSES_PER_S
 from common.streams import ENCODERS, WHEEL_CMD
 
 __all__ = [
@@ -47,12 +48,14 @@ __all__ = [
     "units_to_mps",
 ]
 
-SPEED_UNIT_MPS = 0.008
-"""One Khepera speed unit (m/s of wheel travel): 1 pulse per 10 ms."""
+PULSE_M = ENCODER_PULSE_M
+"""Wheel travel of one encoder pulse (m): the dissertation's "1/12 mm"
+(:data:`common.devices.ENCODER_PULSE_M`)."""
+SPEED_UNIT_MPS = KHEPERA_SPEED_UNIT_PULSES_PER_S * PULSE_M
+"""One Khepera speed unit (m/s of wheel travel): 1 pulse per 10 ms, 0.008 m/s
+(:data:`common.devices.KHEPERA_SPEED_UNIT_PULSES_PER_S` pulses of :data:`PULSE_M`)."""
 MAX_SPEED_UNITS = 127
 """The largest speed command the Khepera II accepts (units), ±1.016 m/s."""
-PULSE_M = 0.08e-3
-"""Wheel travel of one encoder pulse (m): the dissertation's "1/12 mm"."""
 
 BODY_COLOR = (0.25, 0.45, 0.25, 1.0)
 WHEEL_COLOR = (0.1, 0.1, 0.1, 1.0)
@@ -77,8 +80,9 @@ class PositionControllerConfig(Strict):
     """Cruise wheel speed of a position move (m/s); the firmware default is 20 units."""
     accel_mps2: float = Field(0.4, gt=0)
     """Wheel acceleration and deceleration of a move (m/s²)."""
-    kp_per_s: float = Field(20.0, ge=0)
-    """Gain from position error (pulses) to corrective speed (pulses/s) on top of the profile (1/s)."""
+    kp_per_s: float = Field(KHEPERA_POSITION_GAIN_PER_S, ge=0)
+    """Gain from position error (pulses) to corrective speed (pulses/s) on top of the profile (1/s);
+    the device's own, :data:`common.devices.KHEPERA_POSITION_GAIN_PER_S`, by default."""
     tolerance_pulses: int = Field(2, ge=0)
     """A move is done when the profile has ended and both wheels are this close to target (pulses)."""
 

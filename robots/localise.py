@@ -28,6 +28,7 @@ import numpy as np
 from pydantic import Field
 
 from common.config import Strict
+from common.devices import IR_SATURATED_COUNTS
 from robots.ir import IRRing
 from robots.tracking import Odometry
 
@@ -123,7 +124,7 @@ class IRLocaliser:
         lin = np.linalg.norm(jac[:, :2], axis=1) * c.linear_m
         r = noise**2 + c.model_counts**2 + lin**2
         innovation = z - counts
-        use = (np.abs(innovation) <= c.gate * np.sqrt(r + spread**2)) & (z != counts) & (z < 1015)
+        use = (np.abs(innovation) <= c.gate * np.sqrt(r + spread**2)) & (z != counts) & (z < IR_SATURATED_COUNTS)
         use &= np.abs(jac).sum(axis=1) > 0
         k = int(use.sum())
         if not k:

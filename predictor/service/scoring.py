@@ -12,12 +12,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS
+
 __all__ = ["against_world", "confusion", "detectable", "detection", "ir_noise", "obstacle_side", "path_rms",
            "side_accuracy"]
 
 
-def ir_noise(true: np.ndarray, std: float = 3.0, rel: float = 0.02) -> np.ndarray:
-    """The IR ring's healthy noise deviation at ``true`` counts."""
+def ir_noise(true: np.ndarray, std: float = IR_NOISE_STD_COUNTS, rel: float = IR_NOISE_REL) -> np.ndarray:
+    """The IR ring's healthy noise deviation at ``true`` counts (the device's,
+    :func:`common.devices.ir_noise_std`, by default)."""
     return std + rel * np.asarray(true, dtype=float)
 
 

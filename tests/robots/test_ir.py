@@ -10,6 +10,7 @@ import pytest
 from pydantic import ValidationError
 
 from cell.config import PhysicsConfig, period_steps
+from common.devices import ir_noise_std
 from common.errors import ConfigError
 from cell.world import World
 from robots.ir import CALIBRATION, IRConfig, IRRing, calibration_curve
@@ -37,10 +38,6 @@ def face_wall(robot: Khepera, ring: IRRing, sensor: int, distance_m: float) -> N
     robot.reset_pose((x, y, yaw))
 
 
-def noise_std(config: IRConfig, counts: float) -> float:
-    return config.noise_std_counts + config.noise_rel * counts
-
-
 def test_the_curve_passes_through_the_calibration_and_decreases_to_the_floor():
     config = IRConfig()
     table_mm = np.array([d for d, _ in CALIBRATION])
@@ -62,7 +59,7 @@ def test_a_sensor_facing_white_wall_reads_the_k_team_table_within_noise(world, s
         assert ring.distances()[sensor] == pytest.approx(distance_mm * 1e-3, abs=1e-5)
         assert ring.expected(ring.distances())[sensor] == pytest.approx(counts, abs=1.0)
         reads = np.array([ring.sample(world.t_ns)[sensor] for _ in range(SAMPLES)])
-        sigma = noise_std(ring.config, counts)
+        sigma = ir_noise_std(counts)
         assert np.all(np.abs(reads - counts) <= 4 * sigma + 1), (distance_mm, reads)
         # The mean agrees within its standard error; at 8 mm, clipping at 1023 pulls it down.
         clip_bias = sigma * 0.4 if counts == 1023 else 0.0
@@ -78,8 +75,23 @@ def test_far_from_everything_every_sensor_reads_its_ambient_floor(world):
     assert np.all(ring.distances() == pytest.approx(ring.config.max_range_m))
     assert np.all((reads >= 35) & (reads <= 100)), "far readings should look like the dissertation's 48-100"
     assert reads.mean(axis=0) == pytest.approx(ring.floor, abs=1.5)
-    sigma = noise_std(ring.config, ring.floor)
-    assert reads.std(axis=0) == pytest.approx(sigma, rel=0.2), "the noise has the configured spread"
+    sigma = ir_noise_std(ring.floor)
+    assert reads.std(axis=0) == pytest.approx(sigma, rel=0.2), "the noise has the device's spread"
+
+
+def test_on_a_still_scene_the_noise_is_the_devices_that_the_service_expects(world):
+    """Readings of a still scene spread about the noise-free reading by ``ir_noise_std`` of it
+    (the device's noise, :mod:`common.devices`, which the service's IR detector expects): near
+    (a wall at 20 mm, about 450 counts) and far (the ambient floor)."""
+    robot = Khepera(world.client)
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    face_wall(robot, ring, 2, 0.02)
+    mean = ring.mean_counts()
+    assert 400 < mean[2] < 500 and mean.max() < 900, mean  # nothing clipped at the full scale
+    reads = np.array([ring.sample(world.t_ns) for _ in range(1000)])
+    ratio = (reads - mean).std(axis=0) / ir_noise_std(mean)
+    assert ratio == pytest.approx(np.ones(8), abs=0.08), ratio
+    assert ((reads - mean) / ir_noise_std(mean)).std() == pytest.approx(1.0, abs=0.03)
 
 
 def test_one_ray_batch_per_update_for_all_sensors_and_rays(world):
