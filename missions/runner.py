@@ -73,7 +73,7 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
         if not units:
             raise ConfigError("give at least one of arm, campaign and agv")
         faults = FaultLayer(mission.faults, world.generator, world.dt_ns)
-        masker = _masker(mission)
+        masker = _masker(mission, world)
     except ConfigError as exc:
         world.close()
         raise ConfigError(f"{where}: {exc}") from exc
@@ -96,12 +96,22 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
     return twin
 
 
-def _masker(mission: Mission):
+SERVICE_COMPONENT = "predictor/service"
+"""The predictor service's component name: its seed is drawn from the world's generator of this
+name, so it follows the mission's seed as every component's randomness does."""
+
+
+def _masker(mission: Mission, world: World):
+    """The masker of the mission's ``predictor:`` section. The service (``masker: service``) gets
+    a ``seed`` derived from the mission's (:data:`SERVICE_COMPONENT`) unless its params set one."""
     section = mission.predictor
     if section.mode == "off":
         return PassThrough()
+    params = dict(section.params)
+    if section.masker == "service" and "seed" not in params:
+        params["seed"] = int(world.generator(SERVICE_COMPONENT).integers(2**63))
     try:
-        masker = MASKERS[section.masker](section.params)
+        masker = MASKERS[section.masker](params)
     except ValueError as exc:
         raise ConfigError(f"predictor.params: {exc}") from exc
     return FlagOnly(masker) if section.mode == "flag" else masker

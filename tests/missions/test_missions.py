@@ -6,9 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from cell.seeds import Seeds
 from common.errors import ConfigError
 from missions.files import BUNDLED, bundled
-from missions.runner import build_twin, load_mission, run_mission
+from missions.runner import SERVICE_COMPONENT, build_twin, load_mission, run_mission
+from missions.schema import Mission
 
 CELLTWIN = [sys.executable, "-c", "from missions.cli import main; main()"]
 
@@ -70,6 +72,24 @@ def test_21ms_wrench_period_at_1khz_is_accepted(tmp_path):
         assert twin.units[0].sensors[0].steps == 21
     finally:
         twin.world.close()
+
+
+def test_the_service_draws_its_seed_from_the_missions_unless_its_params_set_one():
+    """Like every component's generator, the service's seed depends on the mission's seed and
+    its name alone; a seed in the mission's params wins."""
+    def seed_of(seed: int, params: dict | None = None, mode: str = "mask") -> int:
+        mission = Mission.model_validate({"seed": seed, "agv": {},
+                                          "predictor": {"masker": "service", "mode": mode, "params": params or {}}})
+        twin = build_twin(mission)
+        try:
+            service = twin.masker.masker if mode == "flag" else twin.masker
+            return service.settings.seed
+        finally:
+            twin.world.close()
+
+    derived = int(Seeds(3).generator(SERVICE_COMPONENT).integers(2**63))
+    assert seed_of(3) == seed_of(3, mode="flag") == derived != seed_of(4)
+    assert seed_of(3, {"seed": 5}) == 5 and seed_of(4, {"seed": 0}) == 0
 
 
 def test_cli_run_prints_summary(tmp_path):
