@@ -9,17 +9,6 @@ from missions.runner import build_twin
 from missions.schema import Mission
 
 
-class Recording:
-    def __init__(self):
-        self.values, self.events = [], []
-
-    def write(self, topic, t_ns, value):
-        self.values.append((topic, t_ns, np.array(value, copy=True)))
-
-    def event(self, event):
-        self.events.append(event)
-
-
 def test_compose_matches_pybullet():
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -33,11 +22,11 @@ def test_compose_matches_pybullet():
         assert np.allclose(q, want_q, atol=1e-6) or np.allclose(-q, want_q, atol=1e-6), "the same rotation"
 
 
-def test_scene_and_poses_follow_the_world():
+def test_scene_and_poses_follow_the_world(recording_sink):
     mission = Mission.model_validate({"arm": {"parts": ["block1"], "robot": {"ft": {"period_ms": 20.833333}}},
                                       "agv": {"sequence": "m_shaped"}})
     twin = build_twin(mission)
-    sink = Recording()
+    sink = recording_sink()
     twin.sink = sink
     probe = PoseProbe.at_rate(twin.world.dt_ns)
     twin.hooks = (probe,)

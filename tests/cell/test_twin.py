@@ -17,23 +17,6 @@ from missions.runner import build_twin, run_info, run_mission
 from missions.schema import Mission
 
 
-class RecordingSink:
-    def __init__(self):
-        self.records, self.events, self.calls = [], [], []
-
-    def open(self, run):
-        self.calls.append(("open", run.mission))
-
-    def write(self, topic, t_ns, value):
-        self.records.append((topic, t_ns, np.array(value, copy=True)))
-
-    def event(self, event):
-        self.events.append(event)
-
-    def close(self, status):
-        self.calls.append(("close", status))
-
-
 class CountingSensor:
     """Reads the tick number on all eight IR elements."""
 
@@ -102,10 +85,10 @@ class AddOnIndex:
         return out, events
 
 
-def test_phases_in_order_with_every_slot():
+def test_phases_in_order_with_every_slot(recording_sink):
     with World() as world:
         unit = FakeUnit(world)
-        sink = RecordingSink()
+        sink = recording_sink()
         twin = Twin(world, (unit,), faults=AddOnIndex(world.dt_ns), masker=Doubler(), sink=sink)
         assert twin.run(max_ticks=100) == 6
         # commands at ticks 0, 2, 4 (before the step), unfaulted here, masked (nothing above 50)
@@ -115,9 +98,9 @@ def test_phases_in_order_with_every_slot():
         # the masker halves what is above 50
         assert [(t, s) for t, s, _ in unit.observed] == [(3, IR.name), (6, IR.name)]
         assert np.array_equal(unit.observed[0][2], [3, 3, 51.5, 3, 3, 3, 3, 3])
-        topics = [r[0] for r in sink.records[:4]]
+        topics = [r[0] for r in sink.values[:4]]
         assert topics == [WHEEL_CMD.topic(s) for s in ("true", "observed", "masked", "flags")]
-        at3 = {r[0]: r[2] for r in sink.records if r[0].startswith(IR.name) and r[1] == 3 * world.dt_ns}
+        at3 = {r[0]: r[2] for r in sink.values if r[0].startswith(IR.name) and r[1] == 3 * world.dt_ns}
         assert np.array_equal(at3[IR.topic("true")], np.full(8, 3.0))
         assert np.array_equal(at3[IR.topic("observed")], [3, 3, 103, 3, 3, 3, 3, 3])
         assert at3[IR.topic("flags")].dtype == bool and at3[IR.topic("flags")].tolist() == [0, 0, 1, 0, 0, 0, 0, 0]
@@ -146,21 +129,21 @@ SMALL = {
 }
 
 
-def _records(data, ticks=120):
+def _records(data, sink, ticks=120):
+    """The values ``sink`` (a fresh recording sink) received over ``ticks`` ticks of a mission of ``data``."""
     mission = Mission.model_validate(data)
-    sink = RecordingSink()
     twin = build_twin(mission, sink=sink)
     try:
         for _ in range(ticks):
             twin.tick()
-        return sink.records
+        return sink.values
     finally:
         twin.world.close()
 
 
-def test_default_slots_change_nothing_bit_for_bit():
+def test_default_slots_change_nothing_bit_for_bit(recording_sink):
     """No faults and a pass-through masker: observed and masked are the true values exactly."""
-    records = _records(SMALL)
+    records = _records(SMALL, recording_sink())
     by_topic = {}
     for topic, t_ns, value in records:
         by_topic.setdefault(topic, []).append(value)
@@ -173,10 +156,10 @@ def test_default_slots_change_nothing_bit_for_bit():
         assert not np.array(by_topic[s + "/flags"]).any()
 
 
-def test_a_mission_fault_changes_only_its_target_and_is_recorded():
+def test_a_mission_fault_changes_only_its_target_and_is_recorded(recording_sink):
     fault = {"fault": "bias", "stream": "agv/ir", "indices": [3], "start_s": 0.1, "end_s": 0.3, "params": {"offset": 200}}
-    clean = _records(SMALL)
-    faulted = _records({**SMALL, "faults": [fault]})
+    clean = _records(SMALL, recording_sink())
+    faulted = _records({**SMALL, "faults": [fault]}, recording_sink())
     assert len(clean) == len(faulted)
     changed_topics = set()
     for (topic, t_ns, a), (_, _, b) in zip(clean, faulted):
@@ -216,9 +199,9 @@ class Boom:
 
 
 @pytest.mark.parametrize(("exc", "status"), [(RuntimeError("boom"), "error"), (KeyboardInterrupt(), "interrupted")])
-def test_sink_is_closed_on_error_and_on_ctrl_c(exc, status):
+def test_sink_is_closed_on_error_and_on_ctrl_c(exc, status, recording_sink):
     with World() as world:
-        sink = RecordingSink()
+        sink = recording_sink()
         twin = Twin(world, (FakeUnit(world, last_tick=50),), sink=sink, hooks=(Boom(10, exc),))
         with pytest.raises(type(exc)):
             twin.run_episode(RunInfo("m", 0, world.dt_ns), max_ticks=100)
@@ -245,23 +228,6 @@ def test_run_info_carries_the_mission_with_defaults_and_versions():
     assert info.versions["pybullet"] != "not installed"
 
 
-class Watching(Doubler):
-    """Records what the Twin shares with it, in order, beside the values it masks."""
-
-    def __init__(self):
-        self.calls = []
-
-    def mask(self, stream, t_ns, value):
-        self.calls.append(("mask", stream, t_ns))
-        return super().mask(stream, t_ns, value)
-
-    def plan(self, stream, t_ns, desired):
-        self.calls.append(("plan", stream, t_ns))
-
-    def feedback(self, topic, t_ns, truth):
-        self.calls.append(("feedback", topic, t_ns, truth["failed"].tolist() if "failed" in truth else dict(truth)))
-
-
 class Truthful(AddOnIndex):
     def last_truth(self, stream):
         failed = np.zeros(8 if stream == IR.name else 2, dtype=bool)
@@ -270,10 +236,10 @@ class Truthful(AddOnIndex):
         return failed, np.where(failed, 0, -1)
 
 
-def test_desired_commands_and_ground_truth_reach_the_masker_only_when_asked():
+def test_desired_commands_and_ground_truth_reach_the_masker_only_when_asked(recording_masker):
     def run(**flags):
         with World() as world:
-            masker = Watching()
+            masker = recording_masker(Doubler())
             twin = Twin(world, (FakeUnit(world),), faults=Truthful(world.dt_ns), masker=masker, **flags)
             twin.run(100)
             twin.emit(Event("arm/grasp", world.t_ns, "grasp", "scenario", {"label": "collision"}))
@@ -297,15 +263,10 @@ class Expecting(FakeUnit):
         return (np.full(8, 60.0), np.ones(8)) if stream == IR.name else None
 
 
-class ExpectWatching(Watching):
-    def expect(self, stream, t_ns, expected, std):
-        self.calls.append(("expect", stream, t_ns))
-
-
-def test_a_units_expected_reading_reaches_the_masker_just_before_the_reading_only_when_asked():
+def test_a_units_expected_reading_reaches_the_masker_just_before_the_reading_only_when_asked(recording_masker):
     def run(**flags):
         with World() as world:
-            masker = ExpectWatching()
+            masker = recording_masker(Doubler())
             Twin(world, (Expecting(world),), masker=masker, **flags).run(100)
             return [c for c in masker.calls if c[1] == IR.name]
 

@@ -4,7 +4,6 @@ import hashlib
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -24,35 +23,16 @@ SMALL = {
 }
 
 
-class RecordingSink:
-    """Keeps every value and event the run sends, as the MCAP sink receives them."""
-
-    def __init__(self):
-        self.values, self.events = [], []
-
-    def open(self, run):
-        self.run = run
-
-    def write(self, topic, t_ns, value):
-        self.values.append((topic, t_ns, np.array(value, copy=True)))
-
-    def event(self, event):
-        self.events.append(event)
-
-    def close(self, status):
-        self.status = status
-
-
 class SmallRun:
     def __init__(self, path, summary, recording, mission):
         self.path, self.summary, self.recording, self.mission = path, summary, recording, mission
 
 
 @pytest.fixture(scope="session")
-def small_run(tmp_path_factory) -> SmallRun:
+def small_run(tmp_path_factory, recording_sink) -> SmallRun:
     path = tmp_path_factory.mktemp("logs") / "small.mcap"
     mission = Mission.model_validate({**SMALL, "log": {"sink": "mcap", "path": str(path)}})
-    recording = RecordingSink()
+    recording = recording_sink()
     summary = run_mission(mission, sink=recording)
     return SmallRun(path, summary, recording, mission)
 

@@ -58,25 +58,8 @@ def test_the_same_service_agrees_with_every_recorded_flag(service_log, tmp_path,
     assert result.differences == [] and _rows(tmp_path / "d.csv") == []
 
 
-class _Calls(PassThrough):
-    """A pass-through masker that records the calls it gets."""
-
-    def __init__(self):
-        self.calls = []
-
-    def mask(self, stream, t_ns, value):
-        self.calls.append(("mask", stream, t_ns))
-        return super().mask(stream, t_ns, value)
-
-    def plan(self, stream, t_ns, desired):
-        self.calls.append(("plan", stream, t_ns))
-
-    def expect(self, stream, t_ns, expected, std):
-        self.calls.append(("expect", stream, t_ns))
-
-
-def test_values_come_in_the_twins_order_with_each_desired_command_just_before_its_value(service_log):
-    masker = _Calls()
+def test_values_come_in_the_twins_order_with_each_desired_command_just_before_its_value(service_log, recording_masker):
+    masker = recording_masker()
     replay(open_log(service_log), masker)
     calls = masker.calls
     assert [t for _, _, t in calls] == sorted(t for _, _, t in calls), "log-time order"

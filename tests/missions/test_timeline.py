@@ -25,33 +25,16 @@ TIMELINE = [
 ]
 
 
-class Recording:
-    def __init__(self):
-        self.values, self.events = [], []
-
-    def open(self, run):
-        pass
-
-    def write(self, topic, t_ns, value):
-        self.values.append((topic, t_ns, np.array(value, copy=True)))
-
-    def event(self, event):
-        self.events.append(event)
-
-    def close(self, status):
-        pass
-
-
-def _run(data, tmp_path=None):
+def _run(data, sink, tmp_path=None):
+    """Run a mission of ``data`` into ``sink`` (and logged to ``tmp_path / "t.mcap"`` when given)."""
     if tmp_path is not None:
         data = {**data, "log": {"sink": "mcap", "path": str(tmp_path / "t.mcap")}}
-    rec = Recording()
-    run_mission(Mission.model_validate(data), sink=rec)
-    return rec
+    run_mission(Mission.model_validate(data), sink=sink)
+    return sink
 
 
-def test_entries_happen_at_their_time_act_on_the_world_and_reach_the_log(tmp_path):
-    rec = _run({**BASE, "timeline": TIMELINE}, tmp_path)
+def test_entries_happen_at_their_time_act_on_the_world_and_reach_the_log(tmp_path, recording_sink):
+    rec = _run({**BASE, "timeline": TIMELINE}, recording_sink(), tmp_path)
     steps = [e for e in rec.events if e.kind == "timeline"]
     assert [(e.data["do"], e.source) for e in steps] == [("note", "timeline"), ("place", "box")]
     dt = round(1e9 / 240)
@@ -62,7 +45,7 @@ def test_entries_happen_at_their_time_act_on_the_world_and_reach_the_log(tmp_pat
     before = np.array([v for t, v in ir if t < steps[1].t_ns])
     after = np.array([v for t, v in ir if t > steps[1].t_ns])
     assert after[:, 2:4].mean() > before[:, 2:4].mean() + 200
-    plain = [(t, v) for topic, t, v in _run(BASE).values if topic == IR.topic("true")]
+    plain = [(t, v) for topic, t, v in _run(BASE, recording_sink()).values if topic == IR.topic("true")]
     assert np.array_equal(np.array([v for t, v in plain if t < steps[1].t_ns]), before)
     events = [e for e in open_log(tmp_path / "t.mcap").events(MISSION_EVENTS) if e.kind == "timeline"]
     assert [e.data["text"] for e in events] == ["operator enters", "a box in the way"]
