@@ -39,7 +39,7 @@ and a closed grip centres the part between them instead of shoving it with which
 A gear constraint (``createConstraint(JOINT_GEAR)``) would couple them without a per-step call,
 but pybullet's reaction wrench at the hand joint does not balance the gear's forces: closing
 the fingers read 13.7 N of spurious Fy on the wrist, so the sensor could not be trusted. Without
-the hook both fingers get the same target once (two motors, the older model).
+the hook both fingers get the same target once (two independent motors).
 
 Contact is compliant where the tool touches the world: the finger links get a contact stiffness
 and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
@@ -135,7 +135,7 @@ class ArmConfig(Strict):
     """Force limit of each finger motor (N): the gripping force on a part."""
     finger_mimic: bool = True
     """Drive the first finger and make the second mimic it at every step (needs the interpolator
-    hook); false: two independent motors, the older model, for comparison."""
+    hook); false: two independent motors, each given the same target, for comparison."""
     visuals: bool = True
     """Load the model's visual meshes (false: collision shapes only, for headless generation;
     loading the Panda's visual meshes is most of the cost of building the arm)."""

@@ -248,8 +248,9 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     for s in cfg.splits:
         parts.append(f"## Table 10 analogue: prediction rate (%), {SPLIT_TITLES[s]}\n")
-        parts.append("The dissertation's per-cell rates are not quoted in the issue; only its best cell "
-                     f"({L[bm]} {arch_name(barch)}: {brate}%) and the per-algorithm averages (last row).\n")
+        parts.append("Of the dissertation's rates, this report has its best cell "
+                     f"({L[bm]} {arch_name(barch)}: {brate}%) and the per-algorithm averages (last row), not "
+                     "its per-cell rates.\n")
         rows = [[a] + [_cell(summary, s, m, a, "rate") for m in algos] for a in archs]
         rows.append(["**mean over architectures**"] + [_fmt(*_method_average(records, s, m)[:2]) for m in algos])
         rows.append(["dissertation mean"] + [f"{ref.MEAN_RATE.get(m, float('nan')):.2f}" for m in algos])
@@ -262,7 +263,7 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
 
     for s in cfg.splits:
         parts.append(f"## Tables 7–9 analogue: test MSE, {SPLIT_TITLES[s]}\n")
-        parts.append("The dissertation's per-cell test MSEs are not quoted in the issue, so none are shown beside these. "
+        parts.append("This report has none of the dissertation's per-cell test MSEs to show beside these. "
                      "Each cell: mean ± std, and the median in brackets. The test MSE is heavy-tailed: a network with "
                      "large weights can map a test input outside the training range (a corrupted value, or an extreme "
                      "of an unseen grasp) to outputs far from any target, and one such run can dominate the mean.\n")

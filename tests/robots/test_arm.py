@@ -285,7 +285,7 @@ def test_coupled_fingers_hold_a_part_centred():
 
 
 def test_independent_fingers_are_not_centred():
-    """The older model, two motors: the block is not centred (what the coupling fixes)."""
+    """Two independent finger motors: the block is not centred (what the coupling fixes)."""
     values, _ = _twin_grasp(0.006, mimic=False)
     _, _, block, fingers, tool = values[-2]
     assert abs(fingers[0] - fingers[1]) > 1e-3 or abs(block[1] - tool[1]) > 1.5e-3
