@@ -39,7 +39,7 @@ and a closed grip centres the part between them instead of shoving it with which
 A gear constraint (``createConstraint(JOINT_GEAR)``) would couple them without a per-step call,
 but pybullet's reaction wrench at the hand joint does not balance the gear's forces: closing
 the fingers read 13.7 N of spurious Fy on the wrist, so the sensor could not be trusted. Without
-the hook both fingers get the same target once (two motors, the older model).
+the hook both fingers get the same target once (two independent motors).
 
 Contact is compliant where the tool touches the world: the finger links get a contact stiffness
 and damping (``changeDynamics(contactStiffness, contactDamping)``), a spring-damper, so that
@@ -135,7 +135,7 @@ class ArmConfig(Strict):
     """Force limit of each finger motor (N): the gripping force on a part."""
     finger_mimic: bool = True
     """Drive the first finger and make the second mimic it at every step (needs the interpolator
-    hook); false: two independent motors, the older model, for comparison."""
+    hook); false: two independent motors, each given the same target, for comparison."""
     visuals: bool = True
     """Load the model's visual meshes (false: collision shapes only, for headless generation;
     loading the Panda's visual meshes is most of the cost of building the arm)."""
@@ -300,6 +300,30 @@ class Arm:
             rot = np.array(client.getMatrixFromQuaternion(orn)).reshape(3, 3)
             lowest = min(lowest, float((points @ rot.T + pos)[:, 2].min()))
         return tool_z - lowest
+
+    # --- the tool as a staged scenario sees it (faults.grasp_scenarios.Tool) -------------------
+
+    def hand_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,), (3,): the lowest and highest corners of the world-frame bounding box of the hand
+        (the link after :attr:`sensor_joint`) and the fingers (m)."""
+        lows, highs = [], []
+        for link in (self.sensor_joint, *self.finger_links):
+            lo, hi = self.client.getAABB(self.body, link)
+            lows.append(lo)
+            highs.append(hi)
+        return np.min(lows, axis=0), np.max(highs, axis=0)
+
+    def finger_positions(self) -> list[np.ndarray]:
+        """(3,) world position of each finger link's frame (m)."""
+        return [np.array(self.client.getLinkState(self.body, link)[0]) for link in self.finger_links]
+
+    def fingertip_height(self) -> float:
+        """World height of the fingers' lowest point (m; the tool pointing down)."""
+        return self.client.getLinkState(self.body, self.tool_link)[4][2] - self.fingertip_depth()
+
+    def contact_force(self, body: int) -> float:
+        """Sum of the normal forces (N) of the arm's contacts with ``body`` now."""
+        return sum(cp[9] for cp in self.client.getContactPoints(self.body, body))
 
     def wrist_sensor(self, rng) -> WristFTSensor:
         """The wrist F/T sensor on :attr:`sensor_joint`, enabled now (see :mod:`robots.ft_sensor`)."""
