@@ -67,10 +67,13 @@ class AgvSpec(Strict):
     waypoints: Optional[tuple[tuple[float, float], ...]] = None
     """Positions to visit in order (m, world frame), when ``sequence`` is null."""
     tracker: TrackerConfig = TrackerConfig()
-    localise: bool = False
-    """Estimate the pose from the encoders and the IR ring against the map
-    (:class:`robots.localise.IRLocaliser`), and expect each IR reading from it: the masker is
-    shown the expectation before the ring is read (``predictor.share_expected``)."""
+    localise: bool = True
+    """Estimate the pose from the encoders and the IR ring against the map (the arena as laid
+    out, :class:`robots.localise.IRLocaliser`), and expect each IR reading from it: the masker is
+    shown the expectation before the ring is read (``predictor.share_expected``). On by default:
+    without it the service judges each reading on its history and the ring alone (``shift``:
+    72.2 % of detectable failed IR values at 8.4 % false alarms, against 98.9 % at 0.43 % with it);
+    false for an AGV whose map is not known."""
     localiser: LocaliserConfig = LocaliserConfig()
 
     @model_validator(mode="after")
