@@ -19,17 +19,17 @@ TINY = GraspRecipe(seeds=(3,), instances=4)
 def test_the_recipe_gives_the_same_model_on_one_and_two_workers(tmp_path):
     one = read_metadata(build_grasp_model(tmp_path / "one.npz", TINY, workers=1))
     two = read_metadata(build_grasp_model(tmp_path / "two.npz", TINY, workers=2))
-    assert one["arrays_sha256"] == two["arrays_sha256"]
-    assert one["data_sha256"] == two["data_sha256"]
+    assert one["digest"] == two["digest"]  # arrays and metadata
+    assert one["content"]["data_sha256"] == two["content"]["data_sha256"]
     # another seed is another dataset, so another model
     other = read_metadata(build_grasp_model(tmp_path / "other.npz", GraspRecipe(seeds=(4,), instances=4)))
-    assert other["data_sha256"] != one["data_sha256"]
+    assert other["content"]["data_sha256"] != one["content"]["data_sha256"]
 
 
 def test_the_shipped_model_is_the_recipes_twin_only_classifier():
     meta = read_metadata(DEFAULT_GRASP_MODEL)
-    assert meta["kind"] == RECIPE.kind
-    assert tuple(meta["classes"]) == LP1_CLASSES
+    assert meta["content"]["kind"] == RECIPE.kind
+    assert tuple(meta["content"]["classes"]) == LP1_CLASSES
     assert meta["extra"]["training_data"] == "twin LP1 only"
     assert meta["extra"]["recipe"] == {**asdict(RECIPE), "seeds": list(RECIPE.seeds)}
     assert meta["extra"]["n_instances"] == RECIPE.total
