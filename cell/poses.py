@@ -2,13 +2,19 @@
 
 A :class:`PoseProbe` is a hook. Before the first step it describes the scene once, as a
 mission event of kind :data:`logs.topics.SCENE_KIND`: the frames it will report, the bodies
-drawn in them (table, parts, arena walls, obstacles, the AGV, the arm's links), and the AGV's
-desired path. Then, every ``every``-th step, it writes the poses of those frames to the sink on
+drawn in them (table, parts, arena walls, obstacles, the AGV, the arm's links), the AGV's
+desired path and its IR ring. Then, every ``every``-th step, it writes the poses of those frames to the sink on
 :data:`logs.topics.POSES` as one (n, 7) array: x y z (m) and the quaternion qx qy qz qw, world
 frame, in the order the scene event lists them. A fixed base (the table, the walls, static obstacles,
 the arm's base) is drawn in the world frame and has no frame of its own; a mobile body (a part,
 an obstacle with mass, the AGV) has one frame, its links (wheels) not drawn; an arm has a frame
 per link.
+
+Boxes, spheres, cylinders and capsules are drawn as such; a mesh (the Panda's links) is drawn
+from its own file, named by :func:`logs.meshes.mesh_name` (the log embeds it once, as a model).
+The IR ring is described by where each sensor sits and looks in the AGV's frame and by the
+calibration that turns a reading back into a distance, so that the log can draw each sensor's
+ray at every reading (:mod:`logs.scene`).
 
 The probe only reads the world.
 """
@@ -22,19 +28,19 @@ import numpy as np
 from cell.twin import Twin
 from common.events import Event
 from common.streams import MISSION_EVENTS
+from logs.meshes import mesh_name
 from logs.topics import POSES, SCENE_KIND, WORLD_FRAME
 from robots.trajectories import unicycle_poses
 
-__all__ = ["DEFAULT_RATE_HZ", "PoseProbe", "desired_path"]
+__all__ = ["DEFAULT_RATE_HZ", "PoseProbe", "desired_path", "ir_ring", "shape_file"]
 
 DEFAULT_RATE_HZ = 20.0
 """Pose samples per second of simulated time, by default."""
 
-_SHAPES = {2: "sphere", 3: "cube", 4: "cylinder", 7: "cylinder"}
-"""pybullet geometry types drawn as they are; meshes (5) are drawn as spheres."""
-_MESH_SIZE = 0.08
-"""Diameter of the sphere that stands for a mesh link (m)."""
-_ARM_COLOR = (0.85, 0.85, 0.88, 1.0)
+_SHAPES = {2: "sphere", 3: "cube", 4: "cylinder", 5: "model", 7: "cylinder"}
+"""pybullet geometry type -> what the scene draws (5: a mesh, drawn from its file)."""
+_OTHER_SIZE = 0.02
+"""Edge of the cube that stands for a shape of another kind (a plane, a heightfield) (m)."""
 
 
 class PoseProbe:
@@ -82,14 +88,16 @@ class PoseProbe:
         bodies += [(f"parts/{name}", body, None) for name, body in layout.parts.items()]
         bodies += [(f"walls/{i}", body, None) for i, body in enumerate(layout.walls)]
         bodies += [(f"obstacles/{name}", body, None) for name, body in layout.obstacles.items()]
-        paths = []
+        paths, rings = [], []
         for unit in twin.units:
             robot = getattr(unit, "arm", None) or getattr(unit, "robot", None)
             body = getattr(robot, "body", None)
             if body is not None:
-                bodies.append((unit.name, body, _ARM_COLOR if unit.name == "arm" else None))
+                bodies.append((unit.name, body, None))
             if hasattr(unit, "runner") or hasattr(unit, "tracker"):
                 paths.append(desired_path(unit))
+            if getattr(unit, "ir", None) is not None:
+                rings.append(ir_ring(unit.name, unit.ir))
         entities = []
         for name, body, color in bodies:
             entities += self._body(c, name, body, color)
@@ -98,6 +106,7 @@ class PoseProbe:
             "parent": WORLD_FRAME,
             "entities": entities,
             "agv_desired_path": paths[0] if paths else [],
+            "ir_ring": rings[0] if rings else None,
         }
 
     def _body(self, c, name: str, body: int, color: tuple | None) -> list[dict]:
@@ -105,20 +114,23 @@ class PoseProbe:
         fixed_base = c.getDynamicsInfo(body, -1)[0] == 0.0  # pybullet gives a fixed base zero mass
         mobile = not fixed_base
         by_link: dict[int, list[dict]] = {}
-        for shape in c.getVisualShapeData(body):
-            link, geom, dims, pos, orn, rgba = shape[1], shape[2], shape[3], shape[5], shape[6], shape[7]
-            kind = _SHAPES.get(geom, "sphere")
+        for shape_data in c.getVisualShapeData(body):
+            link, geom, dims, pos, orn, rgba = (shape_data[i] for i in (1, 2, 3, 5, 6, 7))
+            if geom == 5 and not shape_file(shape_data):
+                geom = -1  # a mesh made from vertices in memory has no file to draw it from
+            kind = _SHAPES.get(geom, "cube")
+            shape = {"type": kind, "pose": [*pos, *orn], "color": list(color or rgba)}
             if geom == 3:
-                size = list(dims)
+                shape["size"] = list(dims)
             elif geom in (4, 7):
-                size = [2 * dims[1], 2 * dims[1], dims[0]]
+                shape["size"] = [2 * dims[1], 2 * dims[1], dims[0]]
             elif geom == 2:
-                size = [2 * dims[0]] * 3
+                shape["size"] = [2 * dims[0]] * 3
+            elif geom == 5:
+                shape["mesh"], shape["scale"] = mesh_name(shape_file(shape_data)), list(dims)
             else:
-                size = [_MESH_SIZE] * 3
-            by_link.setdefault(link, []).append(
-                {"type": kind, "pose": [*pos, *orn], "size": size, "color": list(color or rgba)}
-            )
+                shape["size"] = [_OTHER_SIZE] * 3
+            by_link.setdefault(link, []).append(shape)
         out = []
         base_shapes = by_link.pop(-1, [])
         if mobile:
@@ -156,6 +168,24 @@ def _compose(pos, orn, local: list[float]) -> list[float]:
     q = (w * qx + x * qw + y * qz - z * qy, w * qy - x * qz + y * qw + z * qx,
          w * qz + x * qy - y * qx + z * qw, w * qw - x * qx - y * qy - z * qz)
     return [pos[0] + rx, pos[1] + ry, pos[2] + rz, *q]
+
+
+def shape_file(shape_data) -> str:
+    """The mesh file of one row of ``getVisualShapeData``."""
+    name = shape_data[4]
+    return name.decode() if isinstance(name, bytes) else str(name)
+
+
+def ir_ring(frame: str, ring) -> dict:
+    """An IR ring as the scene records it: the frame it is drawn in (the AGV's), each sensor's
+    position (m) and axis in that frame, and the calibration ``[mm, counts]`` points, distances
+    increasing, that turn a reading back into a distance."""
+    return {
+        "frame": frame,
+        "origins": np.round(ring.origins, 9).tolist(),
+        "directions": np.round(ring.directions, 9).tolist(),
+        "calibration": [[float(d), float(n)] for d, n in ring.config.calibration],
+    }
 
 
 def desired_path(unit) -> list[list[float]]:

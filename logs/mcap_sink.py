@@ -21,18 +21,17 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
-from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.Log_pb2 import Log
-from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from common.errors import UserError
 from common.events import Event
-from common.streams import CATALOGUE, MISSION_EVENTS
+from common.streams import CATALOGUE, FAULT_EVENTS, IR, MISSION_EVENTS
 from logs.sink import DigestSink, RunInfo, register_sink
-from logs.topics import (EVENT_SCHEMA, POSES, SCENE, SCENE_KIND, TF, TopicSpec, array_topic, event_topics,
+from logs.scene import IrRays, scene_update
+from logs.topics import (EVENT_SCHEMA, IR_RAYS, POSES, SCENE, SCENE_KIND, TF, TopicSpec, array_topic, event_topics,
                          stream_topics)
 from logs.wire import FlatEncoder, TransformsEncoder, encode_array
 
@@ -89,12 +88,14 @@ class McapSink:
         self._specs: dict[str, TopicSpec] = {**stream_topics(), **event_topics()}
         self._schemas: dict[tuple[str, str], int] = {}
         self._channels: dict[str, int] = {}
-        # topic -> (channel id or None until first use, encoder)
+        # topic -> (channel id or None until first use, encoder, what else the value draws or None)
         self._values: dict[str, list] = {}
         for s in CATALOGUE.values():
             for stage in s.stages:
-                self._values[s.topic(stage)] = [None, FlatEncoder(s.size, "bool" if stage == "flags" else "double").encode]
+                self._values[s.topic(stage)] = [None, FlatEncoder(s.size, "bool" if stage == "flags" else "double").encode,
+                                                None]
         self._transforms: TransformsEncoder | None = None
+        self._rays: IrRays | None = None
         self._flush_at = self.chunk_ns
         self._run: RunInfo | None = None
 
@@ -159,6 +160,8 @@ class McapSink:
             if cid is None:
                 cid = slot[0] = self._channel(topic)
             self._add(cid, t_ns, slot[1](value))
+            if slot[2] is not None:
+                slot[2](t_ns, value)
         elif topic == POSES:
             if self._transforms is None:
                 raise ValueError(f"{POSES}: poses written before the scene event that names their frames")
@@ -177,6 +180,8 @@ class McapSink:
                 self._scene(event)
             data = _log_message(event)
         else:  # the declared event topics, and any other topic an event names, as JSON
+            if topic == FAULT_EVENTS and self._rays is not None:
+                self._rays.fault(event)
             if topic not in self._specs:
                 self._specs[topic] = TopicSpec(topic, EVENT_SCHEMA["title"], "jsonschema",
                                                json.dumps(EVENT_SCHEMA, sort_keys=True).encode(), "json",
@@ -214,10 +219,18 @@ class McapSink:
         return cid
 
     def _scene(self, event: Event) -> None:
-        """The scene event: the frames' encoder, and the bodies as one SceneUpdate."""
+        """The scene event: the frames' encoder, the bodies as one SceneUpdate, and the IR rays
+        drawn from each IR reading from now on (when the scene has an IR ring)."""
         data = event.data
         self._transforms = TransformsEncoder(data["frames"], data.get("parent", "world"))
         self._add(self._channel(SCENE), event.t_ns, scene_update(event.t_ns, data).SerializeToString())
+        if data.get("ir_ring"):
+            self._rays = rays = IrRays(data["ir_ring"])
+            self._values[IR.topic("observed")][2] = rays.observed
+            self._values[IR.topic("flags")][2] = self._write_rays
+
+    def _write_rays(self, t_ns: int, flags: np.ndarray) -> None:
+        self._add(self._channel(IR_RAYS), t_ns, self._rays.encode(t_ns, flags))
 
 
 class _PackedIndex(MessageIndex):
@@ -293,33 +306,6 @@ class _FastMessages:
             stats.message_start_time = min(stats.message_start_time, t0)
         stats.message_end_time = max(stats.message_end_time, t1)
         stats.message_count += n
-
-
-def scene_update(t_ns: int, data: dict) -> SceneUpdate:
-    """The ``foxglove.SceneUpdate`` of a scene event's data: one entity per body or link, in its
-    frame, and the AGV's desired path as a line in the world frame."""
-    update = SceneUpdate()
-    for spec in data["entities"]:
-        entity = update.entities.add(id=spec["id"], frame_id=spec["frame"], frame_locked=True)
-        entity.timestamp.FromNanoseconds(int(t_ns))
-        for shape in spec["shapes"]:
-            prim = {"cube": entity.cubes, "cylinder": entity.cylinders, "sphere": entity.spheres}[shape["type"]].add()
-            p = shape["pose"]
-            prim.pose.position.x, prim.pose.position.y, prim.pose.position.z = p[:3]
-            q = prim.pose.orientation
-            q.x, q.y, q.z, q.w = p[3:]
-            prim.size.x, prim.size.y, prim.size.z = shape["size"]
-            prim.color.CopyFrom(Color(r=shape["color"][0], g=shape["color"][1], b=shape["color"][2], a=shape["color"][3]))
-    path = data.get("agv_desired_path") or []
-    if path:
-        entity = update.entities.add(id="agv/desired_path", frame_id=data.get("parent", "world"), frame_locked=True)
-        entity.timestamp.FromNanoseconds(int(t_ns))
-        line = entity.lines.add(type=0, thickness=0.004, scale_invariant=False)  # LINE_STRIP
-        line.pose.orientation.w = 1.0
-        line.color.CopyFrom(Color(r=0.9, g=0.3, b=0.1, a=1.0))
-        for x, y in path:
-            line.points.add(x=x, y=y, z=0.002)
-    return update
 
 
 def _log_message(event: Event) -> bytes:

@@ -12,7 +12,9 @@ Every topic of a celltwin MCAP file, with its schema and message encoding:
 - :data:`common.streams.MISSION_EVENTS`: ``foxglove.Log`` (``name`` the source, ``message``
   the kind and the data as JSON), so the run's own steps show in Foxglove's Log panel;
 - :data:`TF`: ``foxglove.FrameTransforms``, the poses of the robots' and bodies' frames;
-- :data:`SCENE`: ``foxglove.SceneUpdate``, the cell's bodies attached to those frames.
+- :data:`SCENE`: ``foxglove.SceneUpdate``, the cell's bodies attached to those frames;
+- :data:`IR_RAYS`: ``foxglove.SceneUpdate``, the AGV's IR rays at every reading, coloured by
+  whether each sensor is flagged and whether a fault is on it (:mod:`logs.scene`).
 
 What the Twin hands the sink for poses is :data:`POSES`, an (n, 7) array per sample, whose
 rows are named by the scene event (see :mod:`cell.poses`).
@@ -35,6 +37,7 @@ from common.streams import CATALOGUE, EVENT_TOPICS, MISSION_EVENTS, Stream
 __all__ = [
     "ARRAY_SCHEMA",
     "EVENT_SCHEMA",
+    "IR_RAYS",
     "POSES",
     "SCENE",
     "SCENE_KIND",
@@ -54,6 +57,8 @@ TF = "cell/tf"
 """Log topic of the frames' poses (``foxglove.FrameTransforms``)."""
 SCENE = "cell/scene"
 """Log topic of the cell's bodies (``foxglove.SceneUpdate``)."""
+IR_RAYS = "cell/ir_rays"
+"""Log topic of the AGV's IR rays, one ``foxglove.SceneUpdate`` per IR reading."""
 SCENE_KIND = "scene"
 """Kind of the mission event that describes the scene (frames and bodies) at the start of a run."""
 WORLD_FRAME = "world"
@@ -183,7 +188,7 @@ def foxglove_schema(message_class) -> tuple[str, bytes]:
 
 
 def event_topics() -> dict[str, TopicSpec]:
-    """The event topics, the pose topic and the scene topic, by topic."""
+    """The event topics, the pose topic and the scene topics, by topic."""
     schema = json.dumps(EVENT_SCHEMA, sort_keys=True).encode()
     out = {}
     for topic in EVENT_TOPICS:
@@ -196,4 +201,7 @@ def event_topics() -> dict[str, TopicSpec]:
     out[TF] = TopicSpec(TF, name, "protobuf", data, "protobuf", {"content": "frame poses", "parent": WORLD_FRAME})
     name, data = foxglove_schema(SceneUpdate)
     out[SCENE] = TopicSpec(SCENE, name, "protobuf", data, "protobuf", {"content": "cell bodies"})
+    out[IR_RAYS] = TopicSpec(IR_RAYS, name, "protobuf", data, "protobuf",
+                             {"content": "IR rays: green ok, amber flagged, blue faulted and flagged, "
+                                         "red faulted and not flagged"})
     return out

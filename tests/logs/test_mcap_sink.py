@@ -7,11 +7,9 @@ import json
 import numpy as np
 import pytest
 import yaml
-from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.Log_pb2 import Log
-from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pool, message_factory
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from google.protobuf.unknown_fields import UnknownFieldSet
 from mcap.reader import make_reader
 
 from common.events import Event
@@ -19,7 +17,7 @@ from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EV
 from logs.mcap_sink import McapSink
 from logs.reader import open_log
 from logs.sink import SINKS, RunInfo
-from logs.topics import POSES, SCENE, TF
+from logs.topics import IR_RAYS, POSES, SCENE, TF
 from missions.runner import mission_yaml
 
 
@@ -54,26 +52,34 @@ def test_the_mcap_sink_is_registered():
 
 
 def test_every_value_and_event_reads_back_with_the_files_own_schemas(small_run):
-    """Independent of the writer: each stream message decoded with a class built from the
-    FileDescriptorSet stored in the file, events with plain JSON, mission events and poses with
-    Foxglove's published definitions."""
+    """Independent of the writer and of any generated code: every protobuf message, Foxglove's
+    included (frame transforms, the scene with its embedded models, the IR rays, the Log of the
+    mission events), decoded with a class built from the FileDescriptorSet stored in the file,
+    as Foxglove decodes it; events with plain JSON against their JSON Schema."""
     messages, summary, _, _ = _plain(small_run.path)
     classes = {}
-    got_values, got_events, tf, scenes = [], [], [], []
+    got_values, got_events, tf, scenes, rays = [], [], [], [], []
     for schema, channel, message in messages:
         topic = channel.topic
-        if topic in (TF,):
+        if schema.encoding == "protobuf":
+            assert channel.message_encoding == "protobuf"
+            cls = classes.get(schema.id) or classes.setdefault(schema.id, _classes(schema))
+            msg = cls.FromString(message.data)
+            assert not len(UnknownFieldSet(msg)), f"{topic}: fields the schema does not declare"
+        if topic == TF:
             assert schema.name == "foxglove.FrameTransforms"
-            tf.append((message.log_time, FrameTransforms.FromString(message.data)))
+            tf.append((message.log_time, msg))
         elif topic == SCENE:
             assert schema.name == "foxglove.SceneUpdate"
-            scenes.append(SceneUpdate.FromString(message.data))
+            scenes.append(msg)
+        elif topic == IR_RAYS:
+            assert schema.name == "foxglove.SceneUpdate"
+            rays.append((message.log_time, msg))
         elif topic == MISSION_EVENTS:
             assert schema.name == "foxglove.Log"
-            log = Log.FromString(message.data)
-            kind, _, data = log.message.partition(" ")
-            assert log.timestamp.ToNanoseconds() == message.log_time
-            got_events.append((topic, message.log_time, kind, log.name, json.loads(data)))
+            kind, _, data = msg.message.partition(" ")
+            assert msg.timestamp.seconds * 10**9 + msg.timestamp.nanos == message.log_time
+            got_events.append((topic, message.log_time, kind, msg.name, json.loads(data)))
         elif topic in EVENT_TOPICS:
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
             required = json.loads(schema.data)["required"]
@@ -81,9 +87,6 @@ def test_every_value_and_event_reads_back_with_the_files_own_schemas(small_run):
             assert set(required) <= set(event)
             got_events.append((topic, event["t_ns"], event["kind"], event["source"], event["data"]))
         else:
-            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
-            cls = classes.get(schema.id) or classes.setdefault(schema.id, _classes(schema))
-            msg = cls.FromString(message.data)
             channels = json.loads(channel.metadata["fields"])
             got_values.append((topic, message.log_time, [getattr(msg, c) for c in channels]))
         assert message.log_time == message.publish_time
@@ -105,6 +108,17 @@ def test_every_value_and_event_reads_back_with_the_files_own_schemas(small_run):
     assert {"table", "parts/block1", "walls/0", "agv", "arm", "arm/panda_hand", "agv/desired_path"} <= ids
     frames = {t.child_frame_id for t in tf[0][1].transforms}
     assert all(e.frame_id in frames | {"world"} for e in scenes[0].entities)
+    # the arm's links are its own meshes, embedded as GLB (spheres only for the fingers' pads)
+    arm = [e for e in scenes[0].entities if e.id == "arm" or e.id.startswith("arm/")]
+    models = [m for e in arm for m in e.models]
+    assert len(models) == 11 and {e.id for e in arm if e.spheres} <= {"arm/panda_leftfinger", "arm/panda_rightfinger"}
+    for m in models:
+        assert m.media_type == "model/gltf-binary" and m.data[:4] == b"glTF" and not m.url
+    # the IR rays: one SceneUpdate per IR reading, a line per sensor in the AGV's frame
+    ir_times = [ns for t, ns, _ in rec.values if t == IR.topic("flags")]
+    assert [ns for ns, _ in rays] == ir_times
+    (entity,) = rays[0][1].entities
+    assert entity.frame_id == "agv" and len(entity.lines) == 8 and all(len(line.points) == 2 for line in entity.lines)
 
 
 def test_stream_channels_carry_the_catalogue(small_run):
