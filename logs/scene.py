@@ -36,7 +36,7 @@ from logs.meshes import GLB_MEDIA_TYPE, glb
 
 __all__ = ["IR_COLORS", "IR_RAY_ID", "IR_STATES", "IrRays", "scene_update"]
 
-IR_STATES = ("ok", "flagged", "caught", "missed")
+IR_STATES = ("ok", "flagged", "missed", "caught")
 """What a sensor's value is, indexed by ``flagged + 2 * faulted``."""
 IR_COLORS = {
     "ok": (0.2, 0.8, 0.3, 0.9),
