@@ -3,6 +3,7 @@ line naming the file, exit 2, no traceback."""
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from common.events import Event
 from common.streams import GRASP_EVENTS, WRENCH
@@ -124,7 +125,10 @@ def test_report_plots_grasp_windows_when_the_log_has_them(tmp_path):
 
 def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, small_run, celltwin):
     data = bytearray(small_run.path.read_bytes())
-    for i in range(len(data) // 2, len(data) // 2 + 64):
+    with open(small_run.path, "rb") as f:  # the middle of the second chunk (the first holds the scene's meshes)
+        chunk = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    for i in range(middle, middle + 64):
         data[i] ^= 0x5A
     bad = tmp_path / "corrupt.mcap"
     bad.write_bytes(bytes(data))
