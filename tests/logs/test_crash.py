@@ -40,15 +40,23 @@ def _start(tmp_path, name):
     return proc, log
 
 
+SCENE_CHUNK = 500_000
+"""Bytes the first chunk surely holds: the scene, with the arm's meshes (about 1 MB)."""
+
+
 def _wait_for(log, size, proc, timeout=60.0):
-    """Until the log holds ``size`` bytes (some chunks), while the run goes on."""
+    """Until the log holds ``size`` bytes (some chunks) beyond its first chunk, while the run goes on."""
     end = time.monotonic() + timeout
+    base = None
     while time.monotonic() < end:
-        if log.exists() and log.stat().st_size >= size:
+        now = log.stat().st_size if log.exists() else 0
+        if base is None and now >= SCENE_CHUNK:
+            base = now
+        if base is not None and now >= base + size:
             return
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
-    raise AssertionError(f"the log did not reach {size} bytes in {timeout} s")
+    raise AssertionError(f"the log did not reach {size} bytes beyond its first chunk in {timeout} s")
 
 
 def test_a_killed_run_is_recovered_up_to_its_last_completed_chunk(tmp_path):
