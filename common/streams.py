@@ -69,6 +69,9 @@ class Stream:
         description: one line for people and log schemas.
         dtype: element type of every stage but ``flags`` (which is ``bool``).
         stages: the stages this stream is written in (see :data:`STAGES`).
+        watcher: the predictor service's watcher of this stream, by its registry name
+            (``predictor.service.watchers``: ``ir``, ``grasp``, ``command``, ``wheel_command``,
+            ``counter``, ``history``); a mission may choose another.
     """
 
     name: str
@@ -83,6 +86,7 @@ class Stream:
     description: str
     dtype: str = "float64"
     stages: tuple[str, ...] = STAGES
+    watcher: str = "history"
     _low: np.ndarray = field(init=False, repr=False, compare=False)
     _high: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -139,6 +143,7 @@ WRENCH = Stream(
     high=(4095.0,) * 6,
     channels=("Fx", "Fy", "Fz", "Tx", "Ty", "Tz"),
     description="wrist force/torque, raw integer counts as in the UCI LP files",
+    watcher="grasp",
 )
 JOINT_CMD = Stream(
     name="arm/joint_cmd",
@@ -151,6 +156,7 @@ JOINT_CMD = Stream(
     high=_PANDA_HIGH,
     channels=tuple(f"q{i}" for i in range(1, 8)) + ("opening",),
     description="Panda joint position targets and gripper opening",
+    watcher="command",
 )
 IR = Stream(
     name="agv/ir",
@@ -164,6 +170,7 @@ IR = Stream(
     channels=tuple(f"ir{i}" for i in range(8)),
     description="Khepera II infrared proximity ring",
     stages=STAGES + EXPECTED_STAGES,
+    watcher="ir",
 )
 ENCODERS = Stream(
     name="agv/encoders",
@@ -176,6 +183,7 @@ ENCODERS = Stream(
     high=(2.0**31 - 1,) * 2,
     channels=("left", "right"),
     description="Khepera II wheel encoder counts",
+    watcher="counter",
 )
 WHEEL_CMD = Stream(
     name="agv/wheel_cmd",
@@ -188,6 +196,7 @@ WHEEL_CMD = Stream(
     high=(127.0,) * 2,
     channels=("left", "right"),
     description="Khepera II wheel speed commands",
+    watcher="wheel_command",
 )
 
 CATALOGUE: dict[str, Stream] = {s.name: s for s in (WRENCH, JOINT_CMD, IR, ENCODERS, WHEEL_CMD)}

@@ -18,70 +18,20 @@ is the work per observe (fixed-size arrays, no growing history).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
 import numpy as np
-from pydantic import Field
 
-from common.config import Strict
 from common.events import Event
-from common.streams import CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, WHEEL_CMD, WRENCH, StreamError
+from common.streams import CATALOGUE, StreamError
 from common.streams import stream as catalogue_stream
-from predictor.service.grasp_monitor import GraspMonitor
-from predictor.service.ir import IRWatcher
+from predictor.service import watchers as _builtin  # noqa: F401  (registers the built-in watchers)
+from predictor.service.protocol import WATCHERS, Listener, Watcher, none_failed
+from predictor.service.settings import ServiceSettings
 from predictor.service.verdict import ServiceError, Verdict
-from predictor.service.watchers import CommandWatcher, HistoryWatcher, StepWatcher, Watcher, none_failed
 
 __all__ = ["PredictorService", "ServiceSettings"]
-
-
-WHEEL_Q = 1e6
-"""White-noise acceleration variance of the wheel fallback's filter (speed units²/s³): the plan
-term's rate changes by up to about 2.5 units per 25 ms period at a profile's corners (0.62 at
-the median, 3.3 at most on ``service_wheel``)."""
-
-
-class ServiceSettings(Strict):
-    """The service's settings (a mission's ``predictor.params`` for masker ``service``)."""
-
-    model: Optional[str] = None
-    """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
-    streams: tuple[str, ...] = tuple(CATALOGUE)
-    """Streams to watch (catalogue names)."""
-    false_alarm: float = Field(0.005, gt=0, lt=0.5)
-    """Target false-alarm rate per clean IR value of the learned threshold."""
-    learn_every: int = Field(200, ge=1)
-    """Feedback values of a stream between its learning steps."""
-    command_tolerance: float = Field(1e-6, ge=0)
-    """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
-    command_gate: float = Field(6.0, gt=0)
-    """Without a shared desired command: innovation standard deviations that flag a command."""
-    wheel_feedback_gain: float = Field(0.2, ge=0)
-    """Without a shared desired command, with ``agv/encoders`` watched too: the wheel
-    controller's gain on the encoder counts (speed units per pulse; the Khepera's position mode:
-    kp 20/s times 0.01 units per pulse/s, kept equal by hand: the service does not import the
-    robot). The fallback gates the command plus this times the counts, which follows the plan
-    alone; 0, or without the encoders: the command alone, at ``command_gate``."""
-    wheel_gate: float = Field(3.0, gt=0)
-    """Without a shared desired command: innovation standard deviations that flag a wheel command
-    (the gate on the command plus the counts term)."""
-    onset_counts: float = Field(20.0, gt=0)
-    """Force deviation (norm, F/T counts) that starts a grasp window (20 counts: 3.3 N, the
-    robot's own rule, :class:`robots.grasp_skill.DetectorConfig`)."""
-    torque_counts: float = Field(30.0, gt=0)
-    """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
-    map_gate: float = Field(3.4, gt=0)
-    """An IR reading this many deviations from the map's prediction is failed (the prediction's
-    own deviation beside the sensor's noise)."""
-    map_gate_flagged: float = Field(2.2, gt=0)
-    """The map gate of a sensor whose previous reading was failed (a fault tends to last: a
-    replacement or a cap that landed once beyond the gate is watched closer until a reading
-    falls back inside this one)."""
-    map_trust: float = Field(3.0, ge=0)
-    """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
-    seed: int = Field(0, ge=0)
-    """Initial weights of the learned detectors."""
 
 
 class _Tally:
@@ -119,7 +69,7 @@ class _Slot:
     """A registered stream: its watcher and its checks, looked up once per observe."""
 
     __slots__ = ("name", "watcher", "low", "high", "low_list", "high_list", "all_valid", "mid", "shape", "last_flags",
-                 "tally", "follower")
+                 "tally", "listeners")
 
     def __init__(self, name: str, watcher: Watcher) -> None:
         s = catalogue_stream(name)
@@ -132,12 +82,17 @@ class _Slot:
         self.shape = s.shape
         self.last_flags: np.ndarray | None = None
         self.tally = _Tally()
-        self.follower: Callable[[int, np.ndarray], None] | None = None
-        """Called with every masked value: another stream's detector that uses this one."""
+        self.listeners: tuple[Listener, ...] = ()
+        """Called with every masked value: the watchers of other streams that listen to this one."""
 
 
 class PredictorService:
     """Flags and masks failed values of every registered stream; classifies grasps; learns online.
+
+    Each stream is watched by the watcher its catalogue entry names (``Stream.watcher``, or the
+    settings' ``watchers``), built from :data:`~predictor.service.protocol.WATCHERS`. The service
+    checks every value, keeps the prequential tallies and wires the watchers together as they
+    declare (a watcher's ``listens`` and ``feedback_topics``); it knows no stream itself.
 
     Args:
         settings: a :class:`ServiceSettings` (or the dict of one); default settings if None.
@@ -150,46 +105,43 @@ class PredictorService:
             settings = ServiceSettings.model_validate(dict(settings))
         self.settings = settings
         self._slots: dict[str, _Slot] = {}
-        self.grasp_outcomes: list[tuple[Optional[str], str]] = []
-        """(predicted, staged) class of every grasp window with feedback, in order."""
-        self._pending_grasp: list[Event] = []
-        """Grasp verdicts decided and not yet paired with a staged outcome (feedback)."""
-        self._awaiting: list[tuple[int, int, str]] = []
-        """Staged outcomes (approach start, outcome time, class) not yet paired with a verdict."""
-        self._undelivered: list[Event] = []
-        """Grasp verdicts decided and not yet handed out by :meth:`take_events`."""
+        self._topics: dict[str, list[Watcher]] = {}
+        """Per event topic, the watchers that take its learning feedback."""
         for name in settings.streams:
             self.register(name)
 
     # registration ------------------------------------------------------------------------------
     def register(self, name: str) -> Watcher:
-        """Watch stream ``name`` (a catalogue name) with its detector; returns the detector."""
+        """Watch stream ``name`` (a catalogue name) with its watcher; returns the watcher."""
         try:
             s = catalogue_stream(name)
         except StreamError as exc:
             raise ServiceError(str(exc)) from None
-        cfg = self.settings
-        if name == IR.name:
-            watcher: Watcher = IRWatcher(s, false_alarm=cfg.false_alarm, learn_every=cfg.learn_every,
-                                         map_gate=cfg.map_gate, map_gate_flagged=cfg.map_gate_flagged,
-                                         map_trust=cfg.map_trust, seed=cfg.seed)
-        elif name == WRENCH.name:
-            watcher = GraspMonitor(s, onset_counts=cfg.onset_counts, torque_counts=cfg.torque_counts)
-        elif s.kind == "command":
-            watcher = CommandWatcher(s, tolerance=cfg.command_tolerance, gate=cfg.command_gate)
-        else:
-            watcher = StepWatcher(s)
+        if name in self._slots:
+            raise ServiceError(f"stream {name!r} is registered twice")
+        kind = self.settings.watchers.get(name, s.watcher)
+        try:
+            factory = WATCHERS[WATCHERS.require(kind)]
+        except ValueError as exc:
+            raise ServiceError(f"{name}: {exc}") from None
+        watcher = factory(s, self.settings)
         self._slots[name] = _Slot(name, watcher)
-        if JOINT_CMD.name in self._slots and WRENCH.name in self._slots:
-            # the grasp monitor takes its baseline at the start of each arm motion
-            self._slots[JOINT_CMD.name].follower = self._slots[WRENCH.name].watcher.command
-        if (name in (ENCODERS.name, WHEEL_CMD.name) and ENCODERS.name in self._slots and WHEEL_CMD.name in self._slots
-                and cfg.wheel_feedback_gain > 0):
-            # the wheel controller's next command is computed from these counts
-            wheel = self._slots[WHEEL_CMD.name].watcher
-            wheel.close_loop(cfg.wheel_feedback_gain, cfg.wheel_gate, WHEEL_Q)
-            self._slots[ENCODERS.name].follower = wheel.feedback
+        for topic in watcher.feedback_topics:
+            self._topics.setdefault(topic, []).append(watcher)
+        # the declared links: this watcher to the streams it listens to, others' to this one
+        for source in watcher.listens:
+            if source in self._slots and source != name:
+                self._connect(watcher, source)
+        for other in self._slots.values():
+            if other.name != name and name in other.watcher.listens:
+                self._connect(other.watcher, name)
         return watcher
+
+    def _connect(self, watcher: Watcher, source: str) -> None:
+        listener = watcher.connect(source)
+        if listener is not None:
+            slot = self._slots[source]
+            slot.listeners = (*slot.listeners, listener)
 
     @property
     def streams(self) -> tuple[str, ...]:
@@ -197,7 +149,7 @@ class PredictorService:
         return tuple(self._slots)
 
     def watcher(self, name: str) -> Watcher:
-        """The detector of a registered stream."""
+        """The watcher of a registered stream."""
         return self._slot(name).watcher
 
     def _slot(self, name: str) -> _Slot:
@@ -207,6 +159,44 @@ class PredictorService:
                 raise ServiceError(f"unknown stream {name!r}; streams: {', '.join(CATALOGUE)}")
             raise ServiceError(f"stream {name!r} is not registered with this service (registered: {', '.join(self._slots)})")
         return slot
+
+    # windows -----------------------------------------------------------------------------------
+    def _windows(self, stream: str | None) -> Watcher:
+        """The watcher that classifies windows: of ``stream``, or the one registered."""
+        if stream is not None:
+            return self._slot(stream).watcher
+        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
+        if len(found) != 1:
+            which = ", ".join(w.stream.name for w in found) or "none"
+            raise ServiceError(f"no single registered stream classifies windows (streams that do: {which}); name one")
+        return found[0]
+
+    def set_classifier(self, classifier: Any, stream: str | None = None) -> None:
+        """Classify windows with ``classifier`` (a :class:`predictor.window.WindowClassifier`, or
+        None), on ``stream``'s watcher or the one registered watcher that classifies windows."""
+        self._windows(stream).set_classifier(classifier)
+
+    @property
+    def classifier(self) -> Any:
+        """The window classifier of the one watcher that classifies windows; None if it has none
+        or no registered watcher classifies windows."""
+        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
+        return found[0].classifier if len(found) == 1 else None
+
+    @property
+    def outcomes(self) -> list[tuple[Optional[str], str]]:
+        """(predicted, staged) class of every window with feedback, in order (of the one watcher
+        that classifies windows; empty without one)."""
+        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
+        return found[0].outcomes if len(found) == 1 else []
+
+    grasp_outcomes = outcomes
+    """The former name of :attr:`outcomes`, kept while callers move to it."""
+
+    def trigger_window(self, t_ns: int, stream: str | None = None) -> None:
+        """Start a window with the next value (an onset chosen outside), on ``stream`` or the one
+        registered stream whose watcher classifies windows."""
+        self._windows(stream).trigger(t_ns)
 
     # the hot path ------------------------------------------------------------------------------
     def observe(self, stream: str, t_ns: int, values) -> Verdict:
@@ -237,8 +227,8 @@ class PredictorService:
             masked = np.where(failed, expected, v)
             masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
-        if slot.follower is not None:
-            slot.follower(t_ns, masked)
+        for listener in slot.listeners:
+            listener(t_ns, masked)
         return Verdict(stream, t_ns, failed, masked, expected, score)
 
     def plan(self, stream: str, t_ns: int, desired) -> None:
@@ -248,10 +238,7 @@ class PredictorService:
     def expect(self, stream: str, t_ns: int, expected, std=0.0) -> None:
         """An expected value for the next observe at ``t_ns`` from outside the service (the IR
         reading predicted from a pose estimate and the map), with its error's deviation."""
-        slot = self._slot(stream)
-        watcher = slot.watcher
-        if not hasattr(watcher, "expect"):
-            raise ServiceError(f"{stream}: its detector takes no outside expectation")
+        watcher = self._slot(stream).watcher
         size = watcher.stream.size
         try:
             e = np.asarray(expected, dtype=float).reshape(-1)
@@ -265,18 +252,10 @@ class PredictorService:
             raise ServiceError(f"{stream}: expectation: values must be finite and std non-negative")
         watcher.expect(t_ns, e, s)
 
-    def trigger_window(self, t_ns: int) -> None:
-        """Start a grasp window with the next ``arm/wrench`` sample (an onset chosen outside)."""
-        self._slot(WRENCH.name).watcher.trigger(t_ns)
-
     def reset_history(self) -> None:
         """Forget recent values of every stream (a new episode); keep what was learned."""
         for slot in self._slots.values():
-            reset = getattr(slot.watcher, "reset_history", None)
-            if reset is not None:
-                reset()
-            if isinstance(slot.watcher, HistoryWatcher):
-                slot.watcher.kf.reset()
+            slot.watcher.reset_history()
             slot.last_flags = None
 
     # learning ----------------------------------------------------------------------------------
@@ -292,18 +271,12 @@ class PredictorService:
         slot.watcher.learn(t_ns, truth, np.zeros(slot.shape, dtype=int) if kind is None else np.asarray(kind))
 
     def feedback(self, topic: str, t_ns: int, truth: Mapping[str, Any]) -> None:
-        """The Twin's learning feedback: a stream's ``{"failed", "kind"}``, or a grasp event's data
-        (its ``label`` or ``class``, and ``start_ns``, when its approach started: the outcome is
-        paired with the verdict of a window that started since, see :meth:`_pair`)."""
-        if topic == GRASP_EVENTS:
-            staged = truth.get("class", truth.get("label"))
-            if staged is None:
-                return
-            start = truth.get("start_ns")
-            self._awaiting.append((-1 if start is None else int(start), int(t_ns), str(staged)))
-            # a verdict decided on this very sample counts too: the Twin takes events after the
-            # unit's feedback
-            self._collect_grasp()
+        """The Twin's learning feedback: a stream's ``{"failed", "kind"}``, or an event's data on
+        a topic some watcher takes (the staged grasp outcomes), handed to those watchers."""
+        takers = self._topics.get(topic)
+        if takers is not None:
+            for watcher in takers:
+                watcher.feedback(topic, t_ns, truth)
             return
         if topic in self._slots:
             self.learn(topic, t_ns, truth["failed"], truth.get("kind"))
@@ -311,9 +284,8 @@ class PredictorService:
     def report(self) -> dict[str, Any]:
         """Prequential figures so far: per stream, the flags judged against the feedback."""
         out: dict[str, Any] = {name: slot.tally.as_dict() for name, slot in self._slots.items()}
-        if self.grasp_outcomes:
-            out["grasp"] = {"windows": len(self.grasp_outcomes),
-                            "accuracy": float(np.mean([p == t for p, t in self.grasp_outcomes]))}
+        for slot in self._slots.values():
+            out.update(slot.watcher.report())
         return out
 
     def curve(self, stream: str) -> list[tuple[int, float]]:
@@ -329,39 +301,8 @@ class PredictorService:
         return v.masked, v.failed
 
     def take_events(self) -> Sequence[Event]:
-        """Grasp verdicts decided since the last call (on ``predictor/events``)."""
-        self._collect_grasp()
-        events, self._undelivered = self._undelivered, []
+        """Events the watchers decided since the last call (grasp verdicts, on ``predictor/events``)."""
+        events: list[Event] = []
+        for slot in self._slots.values():
+            events.extend(slot.watcher.take_events())
         return events
-
-    def _collect_grasp(self) -> None:
-        """Move the verdicts the grasp monitor decided into the pending and undelivered lists."""
-        slot = self._slots.get(WRENCH.name)
-        if slot is not None:
-            events = slot.watcher.take_events()
-            self._undelivered.extend(events)
-            self._pending_grasp.extend(events)
-            del self._pending_grasp[:-16]  # bounded: verdicts never confirmed are dropped
-        self._pair(None if slot is None else slot.watcher)
-
-    def _pair(self, monitor: GraspMonitor | None) -> None:
-        """Pair each staged outcome, oldest first, with the verdict whose window started during
-        its approach (from the approach's start to the outcome): the service's own onset may
-        come a few samples after the robot's, so its verdict may be decided after the outcome
-        arrives, and the outcome waits for it while the monitor is collecting that window. An
-        outcome without a verdict of its approach is paired with none (read as normal);
-        verdicts whose window started before the approach are left unpaired."""
-        since = None if monitor is None else monitor.collecting_since()
-        while self._awaiting:
-            start, end, staged = self._awaiting[0]
-            pending = self._pending_grasp
-            while pending and pending[0].data.get("window_start_ns", end) < start:
-                pending.pop(0)  # from before this approach: no outcome claims it
-            if pending and pending[0].data.get("window_start_ns", end) <= end:
-                predicted = pending.pop(0).data.get("class")
-            elif since is not None and start <= since <= end:
-                return  # its verdict is on the way
-            else:
-                predicted = None
-            self._awaiting.pop(0)
-            self.grasp_outcomes.append((predicted, staged))

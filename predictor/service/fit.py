@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from common.streams import IR, WHEEL_CMD, WRENCH
+from common.streams import IR, WHEEL_CMD
 from predictor.service.core import PredictorService
 from predictor.service.store import load_npz
 from predictor.service.verdict import ServiceError
@@ -77,11 +77,12 @@ def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, 
                 service.learn(IR.name, k * period, failed[i])
         if not last:
             watcher.step(steps=max(final_steps // 2, 1))
-    watcher.fit_ring()
+    learner = watcher.learner
+    learner.fit_ring()
     if rows_x:
         x, y = np.concatenate(rows_x), np.concatenate(rows_y).astype(float)
-        watcher.train_on(x, y, steps=25, rounds=max(final_steps // 25, 1), batch=batch)
-    return {"readings": len(observed), "passes": passes, "threshold": watcher.threshold}
+        learner.train_on(x, y, steps=25, rounds=max(final_steps // 25, 1), batch=batch)
+    return {"readings": len(observed), "passes": passes, "threshold": learner.threshold}
 
 
 def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
@@ -119,5 +120,5 @@ def fit_grasp(service: PredictorService, windows: np.ndarray, y: np.ndarray, cla
 
     model = build_named(kind, seed=seed)
     model.fit(np.asarray(windows, dtype=float), np.asarray(y), list(classes))
-    service.watcher(WRENCH.name).classifier = model
+    service.set_classifier(model)
     return {"windows": len(windows), "kind": kind, "classes": list(model.classes)}

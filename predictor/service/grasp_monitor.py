@@ -20,6 +20,11 @@ and a baseline taken while the arm rested between two approaches can lie a few c
 An onset can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset
 the real robot's monitor already chose (replaying the LP files).
 
+The staged outcomes a supervisor confirms (the event topic ``arm/grasp``) are this watcher's
+learning feedback: each is paired with the verdict of its approach
+(:class:`~predictor.service.grasp_pairing.GraspPairing`), and the service's report gets a
+``grasp`` entry with the accuracy of the paired verdicts.
+
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
 the last good one.
@@ -27,39 +32,96 @@ the last good one.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any, Optional
+
 import numpy as np
 
+from common.devices import LP_RULE
 from common.events import Event
-from common.streams import PREDICTOR_EVENTS, Stream
-from predictor.service.watchers import Watcher
+from common.streams import GRASP_EVENTS, JOINT_CMD, PREDICTOR_EVENTS, Stream
+from predictor.service.grasp_pairing import GraspPairing
+from predictor.service.protocol import Listener, Watcher, register_watcher
+from predictor.service.settings import ServiceSettings
 
 __all__ = ["GraspMonitor"]
 
 
+@register_watcher("grasp")
 class GraspMonitor(Watcher):
     """The ``arm/wrench`` watcher: bad-sample masking, onset detection, windows and verdicts.
 
-    Args:
-        stream: the catalogue entry.
-        onset_counts: force deviation (norm) from the baseline that starts a window (counts).
-        torque_counts: torque deviation (norm) from the baseline that starts a window (counts).
-        window: samples per window.
-        settle: quiet samples before the monitor arms again.
-        baseline_samples: samples the baseline averages over when the monitor arms.
-        still: control periods an arm joint command must stay the same before a change of it
-            counts as a motion starting from rest (:meth:`command`).
+    From the settings: ``onset_counts`` and ``torque_counts``, the force and torque deviations
+    (norms, counts) from the baseline that start a window; ``grasp_settle``, quiet samples before
+    the monitor arms again; ``grasp_still``, control periods an arm joint command must stay the
+    same before a change of it counts as a motion starting from rest (:meth:`command`). From the
+    real robot's rule (:data:`common.devices.LP_RULE`): samples per window, and samples the
+    baseline averages over when the monitor arms.
     """
 
-    def __init__(self, stream: Stream, onset_counts: float = 20.0, window: int = 15, settle: int = 10,
-                 baseline_samples: int = 3, torque_counts: float = 30.0, still: int = 3) -> None:
-        super().__init__(stream)
-        self.onset_counts, self.window_len, self.settle, self.baseline_samples = onset_counts, window, settle, baseline_samples
-        self.torque_counts, self.still = torque_counts, still
-        self.classifier = None
-        """A :class:`predictor.window.WindowClassifier`, or None (windows are reported without a class)."""
+    listens = (JOINT_CMD.name,)
+    feedback_topics = (GRASP_EVENTS,)
+    classifies_windows = True
+
+    def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
+        super().__init__(stream, settings)
+        self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
+        self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
+        self.settle, self.still = settings.grasp_settle, settings.grasp_still
+        self._classifier = None
         self.events: list[Event] = []
+        """Verdicts decided and not yet collected by the pairing."""
         self.verdicts = 0
+        self.pairing = GraspPairing()
         self.reset_history()
+
+    # windows ---------------------------------------------------------------------------------
+    @property
+    def classifier(self):
+        """A :class:`predictor.window.WindowClassifier`, or None (windows are reported without a
+        class); set with :meth:`set_classifier`."""
+        return self._classifier
+
+    def set_classifier(self, classifier: Any) -> None:
+        self._classifier = classifier
+
+    @property
+    def outcomes(self) -> list[tuple[Optional[str], str]]:
+        """(predicted, staged) class of every grasp window with feedback, in order."""
+        return self.pairing.outcomes
+
+    # wiring and feedback ---------------------------------------------------------------------
+    def connect(self, stream: str) -> Listener | None:
+        """The arm's joint commands are registered: a motion from rest arms the monitor."""
+        return self.command
+
+    def feedback(self, topic: str, t_ns: int, data: Mapping[str, Any]) -> None:
+        """A staged outcome (its ``label`` or ``class``, and ``start_ns``, when its approach
+        started): paired with the verdict of a window that started since (:class:`GraspPairing`)."""
+        staged = data.get("class", data.get("label"))
+        if staged is None:
+            return
+        start = data.get("start_ns")
+        self.pairing.staged(-1 if start is None else int(start), int(t_ns), str(staged))
+        # a verdict decided on this very sample counts too: the Twin takes events after the
+        # unit's feedback
+        self._collect_verdicts()
+
+    def take_events(self) -> list[Event]:
+        """Grasp verdicts decided since the last call."""
+        self._collect_verdicts()
+        return self.pairing.take()
+
+    def _collect_verdicts(self) -> None:
+        verdicts, self.events = self.events, []
+        self.pairing.collect(verdicts)
+        self.pairing.pair(self.collecting_since())
+
+    def report(self) -> dict[str, Any]:
+        outcomes = self.pairing.outcomes
+        if not outcomes:
+            return {}
+        return {"grasp": {"windows": len(outcomes), "accuracy": float(np.mean([p == t for p, t in outcomes]))}}
 
     def reset_history(self) -> None:
         self.last_good = np.zeros(self.stream.size)
@@ -129,15 +191,12 @@ class GraspMonitor(Watcher):
         """The event for one collected window ((window, 6) counts)."""
         self.verdicts += 1
         data: dict = {"window_start_ns": int(start_ns), "samples": len(window), "index": self.verdicts}
-        if self.classifier is not None:
-            proba = self.classifier.predict_proba(window[None])[0]
-            classes = list(self.classifier.classes)
+        classifier = self._classifier
+        if classifier is not None:
+            proba = classifier.predict_proba(window[None])[0]
+            classes = list(classifier.classes)
             data.update({"class": classes[int(np.argmax(proba))],
                          "probabilities": {c: float(p) for c, p in zip(classes, proba)}})
         else:
             data.update({"class": None, "probabilities": {}})
         return Event(PREDICTOR_EVENTS, t_ns, "grasp_verdict", "predictor/service", data)
-
-    def take_events(self) -> list[Event]:
-        out, self.events = self.events, []
-        return out

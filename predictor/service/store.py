@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from common.streams import WRENCH
 from predictor.service.core import PredictorService, ServiceSettings
 from predictor.service.verdict import ServiceError
 
@@ -70,8 +69,8 @@ def save_service(service: PredictorService, path: str | os.PathLike, extra: Mapp
     for name in service.streams:
         arrays.update(service.watcher(name).state(f"{name}."))
     grasp = None
-    if WRENCH.name in service.streams and service.watcher(WRENCH.name).classifier is not None:
-        c_arrays, c_meta = service.watcher(WRENCH.name).classifier.state()
+    if service.classifier is not None:
+        c_arrays, c_meta = service.classifier.state()
         arrays.update({f"grasp/{k}": np.asarray(v) for k, v in c_arrays.items()})
         grasp = {"meta": c_meta}
     settings = service.settings.model_dump(mode="json")
@@ -152,7 +151,7 @@ def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[st
 
         c_arrays = {k[len("grasp/"):]: v for k, v in arrays.items() if k.startswith("grasp/")}
         try:
-            service.watcher(WRENCH.name).classifier = from_state(c_arrays, grasp["meta"])
+            service.set_classifier(from_state(c_arrays, grasp["meta"]))
         except (StateError, KeyError, TypeError, ValueError) as exc:
             raise ServiceModelError(f"{where}: grasp classifier: {exc}") from None
     return service

@@ -227,7 +227,7 @@ def test_ir_cold_start_rules_then_learning_from_feedback():
     true2, observed2, failed2 = synthetic_ir(1500, np.random.default_rng(8))
     found2 = detectable(true2, observed2, failed2, ir_noise(true2), 1023)
     r2 = detection(run_ir(warm, observed2), failed2, found2)
-    assert warm.watcher(IR.name).net.trained
+    assert warm.watcher(IR.name).learner.net.trained
     assert r2["recall"] > 0.85 and r2["false_alarm"] < 0.02, r2
 
 
@@ -241,7 +241,7 @@ def test_the_ir_warm_start_learns_from_every_reading_not_only_the_buffers_latest
     service = PredictorService({"streams": [IR.name]})
     fit_ir(service, np.concatenate([observed, clean]), np.concatenate([failed, np.zeros((2100, 8), dtype=bool)]),
            passes=1, final_steps=200)
-    assert service.watcher(IR.name).net.trained
+    assert service.watcher(IR.name).learner.net.trained
     # and what it learned is a detector (on these easy synthetic faults the fixed rules alone reach
     # about 97% at 1.8%: the point here is only that the early faults were learned from)
     true2, observed2, failed2 = synthetic_ir(1500, np.random.default_rng(13))
@@ -284,7 +284,7 @@ class FakeClassifier:
 
 def test_grasp_onset_window_and_verdict_event():
     service = PredictorService({"streams": [WRENCH.name], "onset_counts": 30})
-    service.watcher(WRENCH.name).classifier = FakeClassifier()
+    service.set_classifier(FakeClassifier())
     period = round(WRENCH.period_ms * MS)
     rng = np.random.default_rng(9)
     samples = [rng.normal(0, 3, 6) for _ in range(40)]
@@ -415,7 +415,7 @@ def test_ir_map_holds_a_value_read_five_times_in_a_row_stuck_even_where_the_map_
     for path in ("float", "numpy"):
         watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
         if path == "numpy":
-            watcher._map_decides = lambda z, e, std: None
+            watcher.fast_path = None
         none = np.zeros(8, dtype=bool)
         flags = []
         for k in range(60):
@@ -434,7 +434,7 @@ def test_ir_map_counts_repeats_from_an_episodes_first_reading():
     for path in ("float", "numpy"):
         watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
         if path == "numpy":
-            watcher._map_decides = lambda z, e, std: None
+            watcher.fast_path = None
         flags = []
         for k in range(5):  # the same reading, on the map's prediction, from the first one on
             watcher.expect(k * IR_NS, np.full(8, 60.0), 0.5)
@@ -449,7 +449,7 @@ def test_ir_map_watches_a_sensor_closer_right_after_it_failed():
     for path in ("float", "numpy"):
         watcher = PredictorService({"streams": [IR.name]}).watcher(IR.name)
         if path == "numpy":
-            watcher._map_decides = lambda z, e, std: None
+            watcher.fast_path = None
         none = np.zeros(8, dtype=bool)
         readings = [expected.copy() for _ in range(30)]
         readings[10][3] += 2.6 * spread[3]  # 2.6 deviations off, the sensor healthy before: within the gate
@@ -482,7 +482,7 @@ def test_the_ir_fast_path_on_python_floats_decides_and_remembers_as_the_numpy_pa
     true, observed, failed = synthetic_ir(600, rng)
     fast = PredictorService({"streams": [IR.name]}).watcher(IR.name)
     slow = PredictorService({"streams": [IR.name]}).watcher(IR.name)
-    slow._map_decides = lambda z, e, std: None  # always the numpy path
+    slow.fast_path = None  # always the numpy path
     none = np.zeros(8, dtype=bool)
     expected = np.clip(true + rng.normal(0, 1, true.shape), 0, 1023)
     # a sensor stuck while the expected reading moves away from it, through every test's range
@@ -493,8 +493,9 @@ def test_the_ir_fast_path_on_python_floats_decides_and_remembers_as_the_numpy_pa
             w.expect(k * IR_NS, e, 0.5)
         a, b = fast.observe(k * IR_NS, z, none), slow.observe(k * IR_NS, z, none)
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]), k
+        a_h, b_h = fast.history.named(), slow.history.named()
         for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
-            assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), (k, name)
+            assert np.allclose(a_h[name], b_h[name], rtol=0, atol=1e-9), (k, name)
     assert fast.last_x is None and slow.last_x is not None  # the fast path computed no features
     assert 0 < np.array(failed).sum()
 
@@ -506,7 +507,7 @@ def test_the_ir_fast_path_hands_its_history_to_the_numpy_path_between_readings()
     true, observed, _ = synthetic_ir(400, rng)
     fast = PredictorService({"streams": [IR.name]}).watcher(IR.name)
     slow = PredictorService({"streams": [IR.name]}).watcher(IR.name)
-    slow._map_decides = lambda z, e, std: None
+    slow.fast_path = None
     none = np.zeros(8, dtype=bool)
     expected = np.clip(true + rng.normal(0, 1, true.shape), 0, 1023)
     flagged = 0
@@ -517,8 +518,9 @@ def test_the_ir_fast_path_hands_its_history_to_the_numpy_path_between_readings()
         a, b = fast.observe(k * IR_NS, z, none), slow.observe(k * IR_NS, z, none)
         assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1], rtol=0, atol=1e-9), k
         flagged += int(a[0].sum())
+    a_h, b_h = fast.history.named(), slow.history.named()
     for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
-        assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9), name
+        assert np.allclose(a_h[name], b_h[name], rtol=0, atol=1e-9), name
     assert flagged > 0
 
 
@@ -531,7 +533,7 @@ def test_a_grasp_verdict_decided_on_the_sample_its_outcome_arrives_is_paired_wit
 
     period = round(WRENCH.period_ms * MS)
     service = PredictorService({"streams": [WRENCH.name]})
-    service.watcher(WRENCH.name).classifier = Always()
+    service.set_classifier(Always())
     service.trigger_window(0)
     for j in range(15):
         service.observe(WRENCH.name, j * period, [-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
@@ -539,7 +541,7 @@ def test_a_grasp_verdict_decided_on_the_sample_its_outcome_arrives_is_paired_wit
     service.feedback(GRASP_EVENTS, 14 * period, {"label": "collision"})
     assert [e.data["class"] for e in service.take_events()] == ["collision"]
     service.feedback(GRASP_EVENTS, 100 * period, {"label": "normal"})  # the next approach: no verdict
-    assert service.grasp_outcomes == [("collision", "collision"), (None, "normal")]
+    assert service.outcomes == [("collision", "collision"), (None, "normal")]
 
 
 def test_an_outcome_waits_for_the_verdict_of_a_window_its_approach_started():
@@ -555,19 +557,19 @@ def test_an_outcome_waits_for_the_verdict_of_a_window_its_approach_started():
     period = round(WRENCH.period_ms * MS)
     rest = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
     service = PredictorService({"streams": [WRENCH.name]})
-    service.watcher(WRENCH.name).classifier = Always()
+    service.set_classifier(Always())
     for j in range(10):  # arms on the quiet samples
         service.observe(WRENCH.name, j * period, rest)
     for j in range(10, 20):  # onset at sample 10
         service.observe(WRENCH.name, j * period, rest + [0, 0, -40.0 - j, 0, 0, 0])
     # the robot's outcome of the approach that started at sample 2 arrives mid-window
     service.feedback(GRASP_EVENTS, 19 * period, {"label": "fr_collision", "start_ns": 2 * period})
-    assert service.grasp_outcomes == []
+    assert service.outcomes == []
     for j in range(20, 25):
         service.observe(WRENCH.name, j * period, rest + [0, 0, -60.0, 0, 0, 0])
     assert [e.data["class"] for e in service.take_events()] == ["fr_collision"]
     service.feedback(GRASP_EVENTS, 200 * period, {"label": "normal", "start_ns": 100 * period})
-    assert service.grasp_outcomes == [("fr_collision", "fr_collision"), (None, "normal")]
+    assert service.outcomes == [("fr_collision", "fr_collision"), (None, "normal")]
 
 
 def test_against_world_sets_a_near_world_failure_apart_and_bounds_a_per_reading_test():

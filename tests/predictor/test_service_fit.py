@@ -27,7 +27,7 @@ def test_fit_command_from_ir_and_wheel_files_and_bad_files(tmp_path):
     assert result.exit_code == 0, result.output
     assert "model:" in result.output and out.exists()
     service = MASKERS["service"]({"model": str(out)})
-    assert service.watcher(IR.name).net.trained
+    assert service.watcher(IR.name).learner.net.trained
     assert service.watcher(WHEEL_CMD.name).gate >= 1.0
     np.savez(tmp_path / "bad.npz", observed=observed[:, :5], failed=failed)
     with pytest.raises(ServiceError, match=r"bad.npz: observed: expected shape \(n, 8\)"):
@@ -44,8 +44,8 @@ def test_a_grasp_classifier_survives_save_and_load(tmp_path):
     service = PredictorService({"streams": [WRENCH.name]})
     fit_grasp(service, windows, y, ("normal", "collision", "obstruction"), kind="features_forest")
     again = load_service(save_service(service, tmp_path / "grasp.model"))
-    a = service.watcher(WRENCH.name).classifier.predict_proba(windows)
-    b = again.watcher(WRENCH.name).classifier.predict_proba(windows)
+    a = service.classifier.predict_proba(windows)
+    b = again.classifier.predict_proba(windows)
     assert np.allclose(a, b) and (a.argmax(axis=1) == y).mean() > 0.9
 
 

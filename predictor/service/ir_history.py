@@ -1,0 +1,116 @@
+"""The IR ring's recent history, per sensor, and the fixed-gain Kalman filter it runs.
+
+The per-sensor histories are the rows of one ``(8, n)`` array, named by :data:`ROWS` and read
+by their index constants (``rows[RUN]``). The map's fast path (:func:`predictor.service.ir_map.
+map_decides`) works on Python floats and may keep the histories as floats from one reading to
+the next (:meth:`IRHistory.keep_floats`); :meth:`IRHistory.arrays` turns them back into the
+array when another path needs it, so both paths see the same values.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from predictor.service.kalman import ConstantVelocity
+
+__all__ = ["FLAG_RUN", "IRHistory", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "ROWS", "RUN", "V", "X",
+           "steady_state"]
+
+ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked")
+"""Per sensor: the running mean of the residuals from the map, the run of equal readings, the
+run of flagged readings, the Kalman level and rate, the usual far level, the previous raw and
+masked readings."""
+MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(len(ROWS))
+
+
+def steady_state(dt: float, q: float, r: float) -> tuple[float, float, float]:
+    """``(k0, k1, 1 / innovation deviation)``: the constant-velocity Kalman filter's steady-state
+    gains (the equations of :class:`ConstantVelocity`, iterated to convergence) for period ``dt``
+    (s), white-noise acceleration ``q`` and measurement variance ``r``. The per-reading path runs
+    the filter in this fixed-gain (alpha-beta) form, two products per update."""
+    kf = ConstantVelocity(1, dt, q, r)
+    one = np.ones(1, dtype=bool)
+    for _ in range(500):
+        kf.predict()
+        s = kf.p00 + kf.r
+        k0, k1 = kf.p00 / s, kf.p01 / s
+        kf.update(np.zeros(1), one)
+    return float(k0[0]), float(k1[0]), float(1 / np.sqrt(s[0]))
+
+
+class IRHistory:
+    """The recent readings of a ring of ``n`` sensors (a new one per episode).
+
+    Attributes:
+        hist, raw: the last five masked and raw readings ((5, n) counts), ``hist_i`` the next row.
+        started: whether the episode's first reading was seen (:meth:`start`).
+    """
+
+    __slots__ = ("_rows", "_floats", "hist", "raw", "hist_i", "started")
+
+    def __init__(self, n: int, level: np.ndarray) -> None:
+        self._rows = np.zeros((len(ROWS), n))
+        self._floats: tuple | list | None = None
+        self._rows[PREV_MASKED] = 60.0
+        self._rows[LEVEL] = level
+        self.started = False
+        self.hist = np.zeros((5, n))
+        self.raw = np.zeros((5, n))
+        self.hist_i = 0
+
+    def arrays(self) -> np.ndarray:
+        """The histories as the ``(8, n)`` array (rows as :data:`ROWS`), to read and write."""
+        if self._floats is not None:
+            self._rows = np.array(self._floats, dtype=float)
+            self._floats = None
+        return self._rows
+
+    def floats(self) -> tuple | list:
+        """The histories as eight sequences of Python floats (rows as :data:`ROWS`), to read."""
+        return self._rows.tolist() if self._floats is None else self._floats
+
+    def keep_floats(self, rows: tuple, masked: np.ndarray | tuple, z: np.ndarray) -> None:
+        """After a reading decided on floats: its histories ``rows`` (as :meth:`floats`), and the
+        masked and raw readings for the last five."""
+        self._floats = rows
+        i = self.hist_i
+        self.hist[i] = masked
+        self.raw[i] = z
+        self.hist_i = (i + 1) % 5
+
+    def named(self) -> dict[str, np.ndarray]:
+        """Every history by name (copies: for inspection, off the hot path)."""
+        rows = self.arrays()
+        out = {name: rows[i].copy() for i, name in enumerate(ROWS)}
+        out.update(hist=self.hist.copy(), raw=self.raw.copy())
+        return out
+
+    def start(self, z: np.ndarray) -> None:
+        """The first reading of an episode fills the history."""
+        rows = self.arrays()
+        rows[X] = z
+        rows[PREV] = z
+        rows[RUN] = -1  # the first reading is its own previous one: no repeat yet
+        self.hist[:] = z
+        self.raw[:] = z
+        self.started = True
+
+    def remember(self, z: np.ndarray, failed: np.ndarray, masked: np.ndarray, xp: np.ndarray, k0: float,
+                 k1: float) -> None:
+        """The history for the next reading, after reading ``z`` was judged ``failed`` and masked
+        (``xp``: the Kalman prediction it was judged against; ``k0``, ``k1``: the filter's gains)."""
+        rows = self.arrays()
+        rows[RUN] = np.where(z == rows[PREV], rows[RUN] + 1, 0)
+        rows[PREV] = z
+        rows[PREV_MASKED] = masked
+        i = self.hist_i
+        self.hist[i] = masked
+        self.raw[i] = z
+        self.hist_i = (i + 1) % 5
+        rows[FLAG_RUN] = np.where(failed, rows[FLAG_RUN] + 1, 0)
+        # the fixed-gain Kalman update on healthy values; a flagged sensor holds its level
+        y = np.where(failed, 0.0, z - xp)
+        rows[X] = xp + k0 * y
+        rows[V] = np.where(failed, 0.0, rows[V] + k1 * y)
+        level = rows[LEVEL]
+        rows[LEVEL] = level + np.where(failed | (z > level + 30), 0.0, 0.05 * (z - level))

@@ -1,0 +1,116 @@
+"""The IR ring against the map: each reading tested against the reading the map predicts from a
+pose estimate (:meth:`predictor.service.ir.IRWatcher.expect`).
+
+Per sensor, the residual ``r = (z - e) / sqrt(std² + noise² + 1)`` (``noise``: the healthy
+device's, at the predicted reading) is failed beyond the gate (a closer gate while the sensor's
+previous reading was failed); so is a persistent offset (the running mean of the residuals
+beyond its own deviations while the reading stays on the offset's side), and a value repeated
+while off the prediction, or repeated five times wherever it lies (inside the device's limits).
+
+:func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
+history update of the healthy path, on Python floats, for the common case where the map alone
+decides (eight values: several times cheaper than the chain of numpy calls). The two must agree
+to the bit (tests/predictor/test_service.py runs both side by side).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
+from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, RUN
+
+__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapGates", "STUCK_REPEATS", "against_map", "map_decides"]
+
+MAP_ALPHA = 0.3
+"""Weight of the newest reading in the running mean of a sensor's residual from the map."""
+MAP_SIDE = 1.0
+"""Deviations off the map's prediction that a reading must lie, on the offset's side, to be
+failed by the running mean's test, or while it repeats the previous reading exactly."""
+STUCK_REPEATS = 3
+"""Repeats of a reading (five equal values in a row) after which it is held stuck, whatever the
+map expects."""
+MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
+"""The running mean's standard deviation when the residuals are independent unit normals."""
+
+
+class MapGates(NamedTuple):
+    """The map test's settings and the history filter's constants, in the order
+    :func:`map_decides` unpacks them."""
+
+    trust: float
+    """Where the prediction's deviation is at most this many times the sensor's noise, the map
+    alone decides."""
+    gate: float
+    """Residual beyond which a reading is failed."""
+    gate_flagged: float
+    """The same, for a sensor whose previous reading was failed."""
+    dt: float
+    """The ring's period (s)."""
+    k0: float
+    """The fixed-gain Kalman filter's level gain."""
+    k1: float
+    """Its rate gain (1/s)."""
+
+
+def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates):
+    """``(off_map, residual, trusted, new map mean)`` of reading ``z`` against the map's prediction
+    ``e`` (deviation ``std``), given the histories ``rows`` (read only)."""
+    noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * e
+    r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
+    gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
+    # a persistent offset from the map (a cap at a level near the far reading, a value stuck
+    # while the scene changes, a slow bias): the mean residual of the last few readings
+    # (gross ones left out), flagged while the reading stays on the offset's side
+    mean = rows[MAP_MEAN]
+    mean = np.where(gross, mean, mean + MAP_ALPHA * (r - mean))
+    persistent = (np.abs(mean) > g.gate * MAP_MEAN_STD) & (r * np.sign(mean) > MAP_SIDE)
+    # a value repeated exactly while the map expects it elsewhere: three equal readings of a
+    # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
+    # five in a row are stuck wherever they lie (not at the device's limits, where readings
+    # repeat)
+    run = rows[RUN]
+    stuck = ((z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & (np.abs(r) > MAP_SIDE)))
+             & (z > 0) & (z < IR_SATURATED_COUNTS))
+    return gross | persistent | stuck, r, std <= g.trust * noise, mean
+
+
+def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
+    """The verdict on a valid reading when the map predicts every sensor within its noise, on
+    Python floats (``zs``, ``es``, ``stds``: the reading, the prediction and its deviation;
+    ``floats``: the histories as :meth:`~predictor.service.ir_history.IRHistory.floats`).
+
+    Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
+    :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
+    some sensor's prediction is not good enough (the numpy path then decides)."""
+    a, b = IR_NOISE_STD_COUNTS, IR_NOISE_REL
+    trust, gate, gate_flagged, dt, k0, k1 = g
+    alpha, mean_gate, to_score, saturated = MAP_ALPHA, gate * MAP_MEAN_STD, 0.5 / gate, IR_SATURATED_COUNTS
+    means, run, flag_run, xs, vs, levels, prev, _ = floats
+    out = []  # per sensor: its eight histories, then its flag and score
+    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv in zip(zs, es, stds, means, prev, run, flag_run, xs, vs, levels):
+        ni = a + b * ei
+        if si > trust * ni:
+            return None
+        r = (zi - ei) / math.sqrt(si * si + ni * ni + 1.0)
+        ar = abs(r)
+        gross = ar > (gate_flagged if fr else gate)
+        if not gross:
+            mean += alpha * (r - mean)
+        repeated = zi == pv
+        bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
+               or (repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE)) and 0 < zi < saturated))
+        xp = xi + dt * vi
+        if bad:
+            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, True, min(ar * to_score, 1.0)))
+        else:
+            y = zi - xp
+            if zi <= lv + 30:
+                lv += 0.05 * (zi - lv)
+            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, False,
+                        min(ar * to_score, 1.0)))
+    *rows, failed, score = zip(*out)
+    return rows, failed, score

@@ -1,0 +1,99 @@
+"""The service's settings: the one place its defaults are written.
+
+Every watcher takes the :class:`ServiceSettings` of its service and reads what it needs; no
+watcher constructor repeats a default. A setting whose value is a property of a device (the real
+robot's onset rule, the Khepera's feedback gain) takes it from :mod:`common.devices`; what is a
+property of the device and never a choice (the IR ring's noise and saturation, the LP window's
+length) the watchers read from there directly.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from pydantic import Field
+
+from common.config import Strict
+from common.devices import LP_RULE, WHEEL_FEEDBACK_GAIN
+from common.streams import CATALOGUE
+
+__all__ = ["ServiceSettings"]
+
+
+class ServiceSettings(Strict):
+    """The service's settings (a mission's ``predictor.params`` for masker ``service``)."""
+
+    model: Optional[str] = None
+    """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
+    streams: tuple[str, ...] = tuple(CATALOGUE)
+    """Streams to watch (catalogue names)."""
+    watchers: dict[str, str] = Field(default_factory=dict)
+    """Per stream, the watcher to use instead of its catalogue entry's ``watcher`` (a name of
+    :data:`predictor.service.protocol.WATCHERS`); streams not named keep the catalogue's."""
+    false_alarm: float = Field(0.005, gt=0, lt=0.5)
+    """Target false-alarm rate per clean IR value of the learned threshold."""
+    learn_every: int = Field(200, ge=1)
+    """Feedback values of a stream between its learning steps."""
+    ir_buffer: int = Field(16384, ge=1)
+    """Sensor values (rows of features) the IR learner keeps; the oldest are overwritten."""
+    ir_train_steps: int = Field(25, ge=1)
+    """Adam steps of the IR classifier per learning step (the first training takes 8 times as many)."""
+    command_tolerance: float = Field(1e-6, ge=0)
+    """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
+    command_gate: float = Field(6.0, gt=0)
+    """Without a shared desired command: innovation standard deviations that flag a command."""
+    command_q: float = Field(1e7, gt=0)
+    """Without a shared desired command: white-noise acceleration variance of the command's
+    filter (unit²/s³)."""
+    command_r: float = Field(0.25, gt=0)
+    """Measurement variance of the command's filter (unit²)."""
+    command_floor: float = Field(1.0, ge=0)
+    """Absolute margin added to the command's gate (unit)."""
+    wheel_feedback_gain: float = Field(WHEEL_FEEDBACK_GAIN, ge=0)
+    """Without a shared desired command, with ``agv/encoders`` watched too: the wheel
+    controller's gain on the encoder counts (speed units per pulse; the Khepera's position mode,
+    :data:`common.devices.WHEEL_FEEDBACK_GAIN`). The fallback gates the command plus this times
+    the counts, which follows the plan alone; 0, or without the encoders: the command alone, at
+    ``command_gate``."""
+    wheel_gate: float = Field(3.0, gt=0)
+    """Without a shared desired command: innovation standard deviations that flag a wheel command
+    (the gate on the command plus the counts term)."""
+    wheel_q: float = Field(1e6, gt=0)
+    """White-noise acceleration variance of the wheel fallback's filter on the command plus the
+    counts term (speed units²/s³): the plan term's rate changes by up to about 2.5 units per
+    25 ms period at a profile's corners (0.62 at the median, 3.3 at most on ``service_wheel``)."""
+    history_gate: float = Field(8.0, gt=0)
+    """The ``history`` watcher (any stream): innovation standard deviations that flag a value."""
+    history_q: float = Field(1e4, gt=0)
+    """The ``history`` watcher's white-noise acceleration variance (unit²/s³)."""
+    history_r: float = Field(1.0, gt=0)
+    """The ``history`` watcher's measurement variance (unit²)."""
+    history_floor: float = Field(2.0, ge=0)
+    """The ``history`` watcher's absolute margin added to the gate (unit), so a filter settled to
+    a tiny variance does not flag rounding."""
+    counter_gate: float = Field(60.0, gt=0)
+    """Counters (``agv/encoders``): largest healthy change of the rate between two samples (the
+    stream's unit)."""
+    counter_restart_after: int = Field(4, ge=1)
+    """Counters: consecutive flags after which the extrapolation restarts from the value read."""
+    onset_counts: float = Field(LP_RULE.force_counts, gt=0)
+    """Force deviation (norm, F/T counts) that starts a grasp window (the real robot's rule,
+    :data:`common.devices.LP_RULE`: 20 counts, 3.3 N)."""
+    torque_counts: float = Field(LP_RULE.torque_counts, gt=0)
+    """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
+    grasp_settle: int = Field(10, ge=1)
+    """Quiet wrench samples after a window before the grasp monitor arms again."""
+    grasp_still: int = Field(3, ge=0)
+    """Control periods an arm joint command must stay the same before a change of it counts as a
+    motion starting from rest (the grasp monitor then takes a new baseline)."""
+    map_gate: float = Field(3.4, gt=0)
+    """An IR reading this many deviations from the map's prediction is failed (the prediction's
+    own deviation beside the sensor's noise)."""
+    map_gate_flagged: float = Field(2.2, gt=0)
+    """The map gate of a sensor whose previous reading was failed (a fault tends to last: a
+    replacement or a cap that landed once beyond the gate is watched closer until a reading
+    falls back inside this one)."""
+    map_trust: float = Field(3.0, ge=0)
+    """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
+    seed: int = Field(0, ge=0)
+    """Initial weights of the learned detectors."""
