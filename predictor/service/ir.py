@@ -69,7 +69,7 @@ class IRWatcher(Watcher):
         self.n = stream.size
         self.dt = stream.period_ms * 1e-3
         self.k0, self.k1, self.inv_sqrt_s = steady_state(self.dt, KALMAN_Q, KALMAN_R)
-        self.gates = MapGates(settings.map_trust, settings.map_gate, settings.map_gate_flagged, self.dt, self.k0,
+        self.gates = MapGates.of(settings.map_trust, settings.map_gate, settings.map_gate_flagged, self.dt, self.k0,
                               self.k1)
         self.learner = IRLearner(self.n, settings)
         self.fast_path = map_decides
@@ -102,10 +102,9 @@ class IRWatcher(Watcher):
         if m is not None and m[0] == t_ns:
             fast = self.fast_path
             if fast is not None and not any_invalid:
-                decided = fast(z.tolist(), m[1].tolist(), m[2].tolist(), h.floats(), self.gates)
+                decided = h.decide_on_floats(fast, z, m[1], m[2], self.gates)
                 if decided is not None:
-                    rows, failed, score = decided
-                    h.keep_floats(rows, rows[-1], z)
+                    failed, score = decided
                     flags = np.array(failed) if True in failed else self.nothing
                     self.last_x, self.last_failed, self.last_v = None, flags, z
                     return flags, m[1], np.array(score)

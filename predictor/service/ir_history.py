@@ -2,8 +2,8 @@
 
 The per-sensor histories are the rows of one ``(8, n)`` array, named by :data:`ROWS` and read
 by their index constants (``rows[RUN]``). The map's fast path (:func:`predictor.service.ir_map.
-map_decides`) works on Python floats and may keep the histories as floats from one reading to
-the next (:meth:`IRHistory.keep_floats`); :meth:`IRHistory.arrays` turns them back into the
+map_decides`) works on Python floats and keeps the histories as floats from one reading to the
+next (:meth:`IRHistory.decide_on_floats`); :meth:`IRHistory.arrays` turns them back into the
 array when another path needs it, so both paths see the same values.
 """
 
@@ -65,18 +65,22 @@ class IRHistory:
             self._floats = None
         return self._rows
 
-    def floats(self) -> tuple | list:
-        """The histories as eight sequences of Python floats (rows as :data:`ROWS`), to read."""
-        return self._rows.tolist() if self._floats is None else self._floats
-
-    def keep_floats(self, rows: tuple, masked: np.ndarray | tuple, z: np.ndarray) -> None:
-        """After a reading decided on floats: its histories ``rows`` (as :meth:`floats`), and the
-        masked and raw readings for the last five."""
+    def decide_on_floats(self, decide, z: np.ndarray, e: np.ndarray, std: np.ndarray, gates):
+        """``(failed, score)`` per sensor of reading ``z`` decided by ``decide`` (:func:`predictor.
+        service.ir_map.map_decides`) on Python floats, against the prediction ``e`` (deviation
+        ``std``), the histories kept as floats for the next reading; None, with nothing changed,
+        when ``decide`` leaves the reading to the numpy path."""
+        floats = self._floats
+        decided = decide(z.tolist(), e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates)
+        if decided is None:
+            return None
+        rows, failed, score = decided
         self._floats = rows
         i = self.hist_i
-        self.hist[i] = masked
+        self.hist[i] = rows[-1]  # the masked readings
         self.raw[i] = z
         self.hist_i = (i + 1) % 5
+        return failed, score
 
     def named(self) -> dict[str, np.ndarray]:
         """Every history by name (copies: for inspection, off the hot path)."""

@@ -38,9 +38,13 @@ MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 
 
 class MapGates(NamedTuple):
-    """The map test's settings and the history filter's constants, in the order
-    :func:`map_decides` unpacks them."""
+    """The map test's settings and constants, and the history filter's, in the order
+    :func:`map_decides` unpacks them (:meth:`MapGates.of` computes the derived ones)."""
 
+    noise_std: float
+    """Constant part of the healthy reading's noise deviation (counts)."""
+    noise_rel: float
+    """Part of the noise deviation proportional to the reading."""
     trust: float
     """Where the prediction's deviation is at most this many times the sensor's noise, the map
     alone decides."""
@@ -48,6 +52,10 @@ class MapGates(NamedTuple):
     """Residual beyond which a reading is failed."""
     gate_flagged: float
     """The same, for a sensor whose previous reading was failed."""
+    mean_gate: float
+    """The running mean's gate: ``gate`` of its own deviations (:data:`MAP_MEAN_STD`)."""
+    to_score: float
+    """Score per unit of residual (0.5 at the gate)."""
     dt: float
     """The ring's period (s)."""
     k0: float
@@ -55,11 +63,17 @@ class MapGates(NamedTuple):
     k1: float
     """Its rate gain (1/s)."""
 
+    @classmethod
+    def of(cls, trust: float, gate: float, gate_flagged: float, dt: float, k0: float, k1: float) -> MapGates:
+        """The gates of the settings and the filter, the device's noise and the derived constants."""
+        return cls(IR_NOISE_STD_COUNTS, IR_NOISE_REL, trust, gate, gate_flagged, gate * MAP_MEAN_STD, 0.5 / gate, dt,
+                   k0, k1)
+
 
 def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates):
     """``(off_map, residual, trusted, new map mean)`` of reading ``z`` against the map's prediction
     ``e`` (deviation ``std``), given the histories ``rows`` (read only)."""
-    noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * e
+    noise = g.noise_std + g.noise_rel * e
     r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
     gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
     # a persistent offset from the map (a cap at a level near the far reading, a value stuck
@@ -67,7 +81,7 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     # (gross ones left out), flagged while the reading stays on the offset's side
     mean = rows[MAP_MEAN]
     mean = np.where(gross, mean, mean + MAP_ALPHA * (r - mean))
-    persistent = (np.abs(mean) > g.gate * MAP_MEAN_STD) & (r * np.sign(mean) > MAP_SIDE)
+    persistent = (np.abs(mean) > g.mean_gate) & (r * np.sign(mean) > MAP_SIDE)
     # a value repeated exactly while the map expects it elsewhere: three equal readings of a
     # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
     # five in a row are stuck wherever they lie (not at the device's limits, where readings
@@ -86,9 +100,8 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
     Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
     :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
     some sensor's prediction is not good enough (the numpy path then decides)."""
-    a, b = IR_NOISE_STD_COUNTS, IR_NOISE_REL
-    trust, gate, gate_flagged, dt, k0, k1 = g
-    alpha, mean_gate, to_score, saturated = MAP_ALPHA, gate * MAP_MEAN_STD, 0.5 / gate, IR_SATURATED_COUNTS
+    a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1 = g
+    alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
     means, run, flag_run, xs, vs, levels, prev, _ = floats
     out = []  # per sensor: its eight histories, then its flag and score
     for zi, ei, si, mean, pv, rn, fr, xi, vi, lv in zip(zs, es, stds, means, prev, run, flag_run, xs, vs, levels):
