@@ -79,6 +79,10 @@ class Registry(Mapping[str, T]):
             raise ValueError(f"{self.what} {name!r} is registered twice")
         self._items[name] = _Declared(path)
 
+    def remove(self, name: str) -> None:
+        """Forget ``name`` (a test's own temporary entry); KeyError if it is not registered."""
+        del self._items[name]
+
     def __getitem__(self, name: str) -> T:
         item = self._items[name]
         if isinstance(item, _Declared):

@@ -127,9 +127,9 @@ def test_stream_channels_carry_the_catalogue(small_run):
     ir = by_topic[IR.topic("observed")].metadata
     assert ir["unit"] == IR.unit and json.loads(ir["channels"]) == list(IR.channels)
     assert json.loads(ir["shape"]) == [8] and ir["stage"] == "observed" and ir["stream"] == IR.name
-    # every stage of every stream (the expected readings' only when a unit shares them: not here)
+    # every stage of every stream, and the expected IR readings of the AGV, which localises by default
     expected = {s.topic(stage) for s in CATALOGUE.values() for stage in STAGES}
-    assert expected <= set(by_topic) and IR.topic("expected") not in by_topic
+    assert expected <= set(by_topic) and {IR.topic("expected"), IR.topic("expected_std")} <= set(by_topic)
 
 
 def test_metadata_attachment_and_digest(small_run):

@@ -124,7 +124,7 @@ def test_grasp_campaign_one_event_per_approach_with_its_label(tmp_path):
     mission = mission.model_copy(update={"log": LogSection(sink="mcap", path=str(path))})
     rec, kept = Recorder(), {}
     summary = run_mission(mission, sink=rec, before_close=lambda twin, s: kept.update(
-        classes=list(twin.units[0].skill.classes), grasps=list(twin.masker.grasp_outcomes)))
+        classes=list(twin.units[0].skill.classes), grasps=list(twin.masker.outcomes)))
     assert summary.completed and summary.sim_time_s <= 20
     spec = mission.campaign
     events = [e for e in rec.events if e.topic == GRASP_EVENTS]

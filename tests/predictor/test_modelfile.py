@@ -58,7 +58,7 @@ def window_file(tmp_path, classifier):
 def service_file(tmp_path):
     service = PredictorService({"streams": [IR.name, WHEEL_CMD.name, WRENCH.name]})
     windows, y = _grasp_windows()
-    service.watcher(WRENCH.name).classifier = build("features_forest", TreeSettings(n_trees=2)).fit(windows, y, LP_CLASSES)
+    service.set_classifier(build("features_forest", TreeSettings(n_trees=2)).fit(windows, y, LP_CLASSES))
     return save_service(service, tmp_path / "service.model")
 
 

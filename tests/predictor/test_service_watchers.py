@@ -35,10 +35,10 @@ LEVEL = Stream(
 @pytest.fixture
 def registry():
     """WATCHERS as it was after the test (a watcher registered in a test does not outlive it)."""
-    before = dict(WATCHERS)
+    before = set(WATCHERS)
     yield WATCHERS
-    WATCHERS.clear()
-    WATCHERS.update(before)
+    for name in set(WATCHERS) - before:
+        WATCHERS.remove(name)
 
 
 def define_hold_watcher():
