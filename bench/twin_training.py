@@ -296,7 +296,7 @@ def refit(real_model: WindowClassifier, cache: FeatureCache, parts: Sequence[tup
         elif isinstance(m, FeatureForestClassifier):
             x = np.concatenate([cache.features(i, key, wins) for key, wins, _, _ in parts])
             s = m.settings
-            trees = m.trees(n_estimators=s.n_trees, max_depth=s.max_depth, random_state=m.seed, n_jobs=1)
+            trees = m.untrained_forest()
             trees.fit(x, y, sample_weight=w)
             new = type(m)(s, seed=m.seed)
             new.classes, new.nodes = tuple(classes), TreeNodes.from_sklearn(trees, len(classes))

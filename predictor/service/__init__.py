@@ -13,18 +13,19 @@ from typing import Any
 
 from predictor.maskers import register_masker
 from predictor.service.core import PredictorService, ServiceSettings
-from predictor.service.store import ServiceModelError, load_service, save_service
+from predictor.service.store import ServiceModelError, load_service, save_service, with_grasp_classifier
 from predictor.service.verdict import ServiceError, Verdict
 
 __all__ = ["PredictorService", "ServiceError", "ServiceModelError", "ServiceSettings", "Verdict", "load_service",
-           "save_service", "service_masker"]
+           "save_service", "service_masker", "with_grasp_classifier"]
 
 
 @register_masker("service")
 def service_masker(params: dict[str, Any]) -> PredictorService:
     """The masker of a mission's ``predictor: {masker: service, params: {...}}``: a warm start
-    from ``params.model`` when given, else a cold start."""
+    from ``params.model`` when given, else a cold start; grasps classified by the classifier that
+    ``params.grasp_model`` names (the shipped twin-trained forest by default) where the model file
+    holds none."""
     settings = ServiceSettings.model_validate(params or {})
-    if settings.model is not None:
-        return load_service(settings.model, settings)
-    return PredictorService(settings)
+    service = load_service(settings.model, settings) if settings.model is not None else PredictorService(settings)
+    return with_grasp_classifier(service)

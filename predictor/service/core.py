@@ -171,6 +171,11 @@ class PredictorService:
             raise ServiceError(f"no single registered stream classifies windows (streams that do: {which}); name one")
         return found[0]
 
+    @property
+    def window_streams(self) -> tuple[str, ...]:
+        """The registered streams whose watcher classifies windows."""
+        return tuple(name for name, slot in self._slots.items() if slot.watcher.classifies_windows)
+
     def set_classifier(self, classifier: Any, stream: str | None = None) -> None:
         """Classify windows with ``classifier`` (a :class:`predictor.window.WindowClassifier`, or
         None), on ``stream``'s watcher or the one registered watcher that classifies windows."""

@@ -25,6 +25,11 @@ class ServiceSettings(Strict):
 
     model: Optional[str] = None
     """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
+    grasp_model: Optional[str] = "default"
+    """Where the service watches a stream that classifies windows (``arm/wrench``) and its model
+    file holds no classifier, the window classifier to load: ``default``, the twin-trained forest
+    shipped with the package (:data:`predictor.bundled.DEFAULT_GRASP_MODEL`), or a model file
+    written by ``celltwin train``; null: windows are reported without a class."""
     streams: tuple[str, ...] = tuple(CATALOGUE)
     """Streams to watch (catalogue names)."""
     watchers: dict[str, str] = Field(default_factory=dict)

@@ -28,7 +28,8 @@ from predictor import modelfile
 from predictor.modelfile import ModelFileError
 from predictor.service.core import PredictorService, ServiceSettings
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "load_service", "read_service_file", "save_service"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "load_service", "read_service_file", "save_service",
+           "with_grasp_classifier"]
 
 FORMAT = modelfile.FORMAT
 FORMAT_VERSION = modelfile.FORMAT_VERSION
@@ -105,4 +106,23 @@ def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[st
             service.set_classifier(from_state(c_arrays, grasp["meta"]))
         except (StateError, KeyError, TypeError, ValueError) as exc:
             raise ServiceModelError(f"{where}: grasp classifier: {exc}") from None
+    return service
+
+
+def with_grasp_classifier(service: PredictorService) -> PredictorService:
+    """``service`` with the window classifier its ``grasp_model`` setting names, where it watches a
+    stream that classifies windows and has no classifier yet (its model file held none); returns
+    it. ``default`` is the twin-trained forest shipped with the package."""
+    name = service.settings.grasp_model
+    if name is None or service.classifier is not None or len(service.window_streams) != 1:
+        return service
+    # deferred: the window classifiers' file reader, which a service without one does not need
+    from predictor.bundled import DEFAULT_GRASP_MODEL
+    from predictor.modelio import load_model
+
+    path = DEFAULT_GRASP_MODEL if name == "default" else Path(name)
+    try:
+        service.set_classifier(load_model(path))
+    except ModelFileError as exc:
+        raise ServiceModelError(f"predictor.params.grasp_model: {exc}") from None
     return service

@@ -25,35 +25,28 @@ settings model:
 ``celltwin train`` takes, :func:`from_state` rebuilds a trained one from its arrays and metadata.
 """
 
-from predictor.window.base import (
-    WINDOW_MODELS,
-    StateArrays,
-    StateError,
-    WindowClassifier,
-    WindowModel,
-    build,
-    from_state,
-    register_window_model,
-)
-from predictor.window.features import FEATURE_NAMES, check_windows, sequence_inputs, signed_log, window_features
-from predictor.window.nets import (
-    CNNClassifier,
-    FeatureMLPClassifier,
-    GRUClassifier,
-    NetClassifier,
-    NetSettings,
-    SampleMLPClassifier,
-)
-from predictor.window.trees import FeatureExtraTreesClassifier, FeatureForestClassifier, TreeNodes, TreeSettings
-from predictor.window.rockets import (
-    RIDGE_ALPHAS,
-    MiniRocketClassifier,
-    MultiRocketClassifier,
-    RidgeReadout,
-    RocketClassifier,
-    RocketSettings,
-)
-from predictor.window.ensembles import ENSEMBLES, EnsembleClassifier, EnsembleSettings, build_named, model_names
+from __future__ import annotations
+
+import importlib
+
+# Each name is imported from its module on first use (PEP 562): loading a tree model reads only
+# numpy arrays, so a run that classifies grasps with the default forest never imports torch
+# (the nets) or scikit-learn (fitting), which take seconds to load.
+_HOME = {
+    "predictor.window.base": ("WINDOW_MODELS", "StateArrays", "StateError", "WindowClassifier", "WindowModel",
+                              "build", "from_state", "register_window_model"),
+    "predictor.window.features": ("FEATURE_NAMES", "check_windows", "sequence_inputs", "signed_log",
+                                  "window_features"),
+    "predictor.window.nets": ("CNNClassifier", "FeatureMLPClassifier", "GRUClassifier", "NetClassifier",
+                              "NetSettings", "SampleMLPClassifier"),
+    "predictor.window.trees": ("FeatureExtraTreesClassifier", "FeatureForestClassifier", "TreeNodes",
+                               "TreeSettings"),
+    "predictor.window.rockets": ("RIDGE_ALPHAS", "MiniRocketClassifier", "MultiRocketClassifier", "RidgeReadout",
+                                 "RocketClassifier", "RocketSettings"),
+    "predictor.window.ensembles": ("ENSEMBLES", "EnsembleClassifier", "EnsembleSettings", "build_named",
+                                   "model_names"),
+}
+_MODULE_OF = {name: module for module, names in _HOME.items() for name in names}
 
 __all__ = [
     "ENSEMBLES",
@@ -91,3 +84,16 @@ __all__ = [
     "signed_log",
     "window_features",
 ]
+
+
+def __getattr__(name: str):
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'predictor.window' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -77,6 +77,15 @@ class WindowClassifier(ABC):
 WINDOW_MODELS: Registry[type[WindowClassifier]] = Registry("window model")
 """Window classifier kinds by stable name (filled by :func:`register_window_model`)."""
 
+for _kind, _path in (("features_mlp", "nets:FeatureMLPClassifier"), ("cnn", "nets:CNNClassifier"),
+                     ("gru", "nets:GRUClassifier"), ("sample_mlp", "nets:SampleMLPClassifier"),
+                     ("features_forest", "trees:FeatureForestClassifier"),
+                     ("features_extra_trees", "trees:FeatureExtraTreesClassifier"),
+                     ("minirocket", "rockets:MiniRocketClassifier"), ("multirocket", "rockets:MultiRocketClassifier"),
+                     ("ensemble", "ensembles:EnsembleClassifier")):
+    # known by name at once, each module imported when its kind is first built or loaded
+    WINDOW_MODELS.declare(_kind, f"predictor.window.{_path}")
+
 _C = TypeVar("_C", bound=type[WindowClassifier])
 
 

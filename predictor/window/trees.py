@@ -16,7 +16,6 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import PositiveInt
-from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
 
 from common.config import Strict
 from predictor.window.base import StateArrays, StateError, WindowModel, register_window_model
@@ -119,17 +118,25 @@ class FeatureForestClassifier(WindowModel):
 
     settings_type = TreeSettings
     default_settings: ClassVar[TreeSettings] = TreeSettings()
-    trees: ClassVar[type] = RandomForestClassifier
-    """The scikit-learn tree ensemble trained."""
+    trees: ClassVar[str] = "RandomForestClassifier"
+    """The scikit-learn tree ensemble that fits the trees, by name: scikit-learn is imported only
+    to fit, never to load or predict."""
 
     def __init__(self, settings: TreeSettings | None = None, seed: int = 0) -> None:
         super().__init__(settings, seed)
         self.nodes: TreeNodes | None = None
 
+    def untrained_forest(self):
+        """The scikit-learn ensemble of this classifier's settings and seed, not yet fitted."""
+        from sklearn import ensemble  # deferred: fitting only; a loaded model walks its arrays
+
+        s = self.settings
+        return getattr(ensemble, self.trees)(n_estimators=s.n_trees, max_depth=s.max_depth, random_state=self.seed,
+                                             n_jobs=1)
+
     def fit(self, windows: np.ndarray, y: np.ndarray, classes: Sequence[str]) -> FeatureForestClassifier:
         y = self._take_labels(windows, y, classes)
-        s = self.settings
-        forest = self.trees(n_estimators=s.n_trees, max_depth=s.max_depth, random_state=self.seed, n_jobs=1)
+        forest = self.untrained_forest()
         forest.fit(window_features(windows), y)
         self.nodes = TreeNodes.from_sklearn(forest, len(self.classes))
         return self
@@ -163,4 +170,4 @@ class FeatureExtraTreesClassifier(FeatureForestClassifier):
     """Extremely randomised trees (scikit-learn's ``ExtraTreesClassifier``: random split thresholds,
     no bootstrap) on :func:`window_features`, kept and walked as plain arrays like ``features_forest``."""
 
-    trees = ExtraTreesClassifier
+    trees = "ExtraTreesClassifier"
