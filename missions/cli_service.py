@@ -333,16 +333,17 @@ def serve(
     socket_path: Optional[Path] = typer.Option(None, "--socket", help="Unix socket path to serve on."),
     port: Optional[int] = typer.Option(None, "--port", min=0, max=65535, help="TCP port on 127.0.0.1 (never another address)."),
     model: Optional[Path] = typer.Option(None, "--model", help="Service model to serve (default: a cold start)."),
-    queue_size: int = typer.Option(64, "--queue", min=1, help="Requests waiting for the service at most."),
+    sessions: int = typer.Option(128, "--sessions", min=1, help="Sessions alive at once at most (one per connection, and named ones)."),
+    idle_timeout: float = typer.Option(600.0, "--idle-timeout", min=0.001, help="Seconds before a silent connection is closed and an unheld named session dropped."),
 ) -> None:
     """Serve the predictor service to a controller in another process (JSON lines; docs/service.md)."""
     from predictor.service.endpoint import ServiceServer
 
     if (socket_path is None) == (port is None):
         raise typer.BadParameter("give exactly one of --socket and --port", param_hint="--socket/--port")
-    server = ServiceServer(_load_or_new(model), path=socket_path, port=port, queue_size=queue_size)
+    server = ServiceServer(_load_or_new(model), path=socket_path, port=port, max_sessions=sessions, idle_timeout=idle_timeout)
     where = server.address if socket_path is not None else f"127.0.0.1:{server.address[1]}"
-    typer.echo(f"serving {', '.join(server.handler.service.streams)} on {where}", err=True)
+    typer.echo(f"serving {', '.join(server.streams)} on {where}", err=True)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
