@@ -32,7 +32,7 @@ than the stream's last observed time in the session (a stream that starts again 
 ``reset``).
 
 Sessions: each connection gets its own service state, a copy of one template service (the
-model is loaded once), made at its first request that needs one and dropped when the
+model is loaded once; :class:`Sessions`), made at its first request that needs one and dropped when the
 connection closes. A named session outlives its connections: a controller reconnects to it, or
 several processes share it on purpose; it is dropped once no connection has held it for
 ``idle_timeout`` seconds. A connection silent for ``idle_timeout`` seconds is closed. At most
@@ -50,6 +50,7 @@ import json
 import logging
 import math
 import os
+import pickle
 import re
 import signal
 import socket
@@ -191,7 +192,7 @@ class Session:
 
 
 class Sessions:
-    """The sessions of one server, each a deep copy of ``template`` (never itself used).
+    """The sessions of one server, each a copy of ``template`` (never itself used).
 
     Args:
         template: the service every session starts from (a warm start, or a cold one).
@@ -199,8 +200,11 @@ class Sessions:
         idle_timeout: seconds after which a named session no connection holds is dropped.
         clock: seconds, monotonic (tests give their own).
 
-    A deep copy costs a few ms (8 ms for a service with a grasp classifier, 2 ms without; the
-    file's arrays read again into a new service: 26 ms) and holds 2-5 MB.
+    A copy is the template's pickle, taken once here and read back per session (made in this
+    process, never read from outside): 0.5-0.7 ms for a cold start, 13-17 ms with a grasp
+    classifier, where ``copy.deepcopy`` took 0.9-1.4 ms and 13-23 ms, and the model file read
+    again into a new service 26 ms. A template that cannot be pickled is deep-copied instead.
+    A session holds 2 MB (cold) to 5 MB.
     """
 
     def __init__(self, template: PredictorService, max_sessions: int = 128, idle_timeout: float = 600.0,
@@ -211,6 +215,10 @@ class Sessions:
             raise ValueError("idle_timeout must be positive (s)")
         self.template, self.max_sessions, self.idle_timeout, self.clock = template, max_sessions, idle_timeout, clock
         self.streams = template.streams
+        try:
+            self._snapshot: bytes | None = pickle.dumps(template, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            self._snapshot = None
         self.named: dict[str, Session] = {}
         self.private = 0
         """Sessions of one connection each, alive."""
@@ -225,10 +233,13 @@ class Sessions:
             raise ServiceError(f"session: all {self.max_sessions} sessions are in use (the server's limit); "
                                "retry later, or join a named session")
 
+    def _copy(self) -> PredictorService:
+        return copy.deepcopy(self.template) if self._snapshot is None else pickle.loads(self._snapshot)
+
     def new_private(self) -> Session:
         """A session for one connection (ServiceError when the limit is reached)."""
         self._room()
-        session = Session(None, copy.deepcopy(self.template), self.clock())
+        session = Session(None, self._copy(), self.clock())
         session.clients = 1
         self.private += 1
         return session
@@ -239,7 +250,7 @@ class Sessions:
         created = session is None
         if created:
             self._room()
-            session = self.named[name] = Session(name, copy.deepcopy(self.template), self.clock())
+            session = self.named[name] = Session(name, self._copy(), self.clock())
         session.clients += 1
         session.last_used = self.clock()
         return session, created
