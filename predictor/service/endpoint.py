@@ -292,6 +292,11 @@ class Requests:
     def __init__(self, sessions: Sessions) -> None:
         self.sessions = sessions
         self.shapes = {name: catalogue_stream(name).shape for name in sessions.streams}
+        self.ops: dict[str, Callable[[_Link, dict], dict]] = {
+            "observe": self._observe, "plan": self._plan, "expect": self._expect, "learn": self._learn,
+            "reset": self._reset, "session": self._session, "events": self._events, "report": self._report,
+            "streams": self._streams, "ping": self._ping}
+        assert self.ops.keys() == OPS.keys()
 
     def answer(self, link: _Link, line: bytes) -> dict:
         op = None
@@ -313,7 +318,7 @@ class Requests:
                 if key != "op" and key not in required and key not in optional:
                     raise ServiceError(f"message: {op}: unknown field {_describe(key)} "
                                        f"(fields: {', '.join(required + optional) or 'none'})")
-            return getattr(self, "_" + op)(link, msg)
+            return self.ops[op](link, msg)
         except ServiceError as exc:
             return {"ok": False, "error": str(exc)}
         except Exception as exc:  # a bug behind the endpoint: one reply and one logged line, and it goes on
