@@ -13,7 +13,8 @@ obstacle passing, the device's noise; a sequence of its own), at 50 ms of ``t_ns
 Each connection's first request makes its session (a copy of the template service): those are
 sent at once and timed apart (``session start``), and the readings start once every client has
 its session. The baseline is ``PredictorService.observe`` called in this process
-on the same readings (the same kind of service: cold, or the same model), one call per timing.
+on the same readings (the same kind of service: cold, or the same model), one call per timing,
+half of the calls before the runs and half after (the machine's load changes meanwhile).
 
 Prints the protocol (clients, readings each, repeats, the load average), then each headline
 figure on its own line with its ratio to the baseline's same percentile, and the error count
@@ -230,8 +231,7 @@ def main() -> None:
     args = parser.parse_args()
 
     load_before = os.getloadavg()
-    base = baseline(args.model, args.baseline_readings // 4, 4)
-    base_p50, base_p99 = pct(base, 50), pct(base, 99)
+    base_before = baseline(args.model, args.baseline_readings // 4, 2)
     figures: dict = {}
     with tempfile.TemporaryDirectory() as folder:
         sock = Path(folder) / "bench.sock"
@@ -254,6 +254,8 @@ def main() -> None:
             proc.terminate()
             proc.wait(timeout=10)
             server_err = proc.stderr.read().decode()
+    base = np.concatenate([base_before, baseline(args.model, args.baseline_readings // 4, 2)])
+    base_p50, base_p99 = pct(base, 50), pct(base, 99)
     load_after = os.getloadavg()
 
     protocol = {"clients": list(CLIENTS), "readings_each_20hz": args.readings, "readings_each_fast": args.fast_readings,
@@ -265,7 +267,8 @@ def main() -> None:
           f"{'model ' + str(args.model) if args.model else 'cold start'}; {os.cpu_count()} CPUs, "
           f"load average {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} before, "
           f"{load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} after")
-    print(f"baseline observe in process ({len(base)} calls): p50 {base_p50 / 1e3:.3f} ms, p99 {base_p99 / 1e3:.3f} ms")
+    print(f"baseline observe in process ({len(base)} calls, half before the runs, half after): p50 {base_p50 / 1e3:.3f} ms, "
+          f"p99 {base_p99 / 1e3:.3f} ms")
     total_errors = 0
     headline = {}
     for mode, label in (("20hz", "at 20 Hz"), ("fast", "as fast as they can")):
