@@ -16,6 +16,9 @@ its session. The baseline is ``PredictorService.observe`` called in this process
 on the same readings (the same kind of service: cold, or the same model), one call per timing,
 half of the calls before the runs and half after (the machine's load changes meanwhile).
 
+Beside it, the transport's floor: the same clients at 20 Hz against a Python process that answers
+every line at once without a service (what the machine's scheduler and the sockets cost alone).
+
 Prints the protocol (clients, readings each, repeats, the load average), then each headline
 figure on its own line with its ratio to the baseline's same percentile, and the error count
 (replies not ok, refused or dropped connections, requests unanswered at the time limit).
@@ -219,6 +222,48 @@ def start_server(sock: Path, model: Path | None) -> subprocess.Popen:
             time.sleep(0.05)
 
 
+ECHO = """
+import selectors, socket, sys
+listener = socket.socket(socket.AF_UNIX)
+listener.bind(sys.argv[1])
+listener.listen(1024)
+listener.setblocking(False)
+sel = selectors.DefaultSelector()
+sel.register(listener, selectors.EVENT_READ)
+buffers = {}
+while True:
+    for key, _ in sel.select():
+        if key.fileobj is listener:
+            conn, _ = listener.accept()
+            conn.setblocking(False)
+            sel.register(conn, selectors.EVENT_READ)
+            buffers[conn] = b""
+            continue
+        conn = key.fileobj
+        data = conn.recv(1 << 16)
+        if not data:
+            sel.unregister(conn)
+            conn.close()
+            continue
+        buffers[conn] += data
+        n = buffers[conn].count(b"\\n")
+        if n:
+            buffers[conn] = buffers[conn].rsplit(b"\\n", 1)[1]
+            conn.sendall(b'{"ok": true}\\n' * n)
+"""
+"""The transport's floor: a Python process that answers every line at once, without a service."""
+
+
+def start_echo(sock: Path) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", ECHO, str(sock)])
+    deadline = time.monotonic() + 10
+    while not sock.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise SystemExit("the echo server did not start")
+        time.sleep(0.02)
+    return proc
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", type=Path, default=None, help="Service model to serve (default: a cold start).")
@@ -254,6 +299,17 @@ def main() -> None:
             proc.terminate()
             proc.wait(timeout=10)
             server_err = proc.stderr.read().decode()
+        echo = start_echo(Path(folder) / "echo.sock")
+        try:
+            for n in CLIENTS:
+                runs = [run(Path(folder) / "echo.sock", n, args.readings, RATE_HZ, seed=r, limit_s=args.limit)
+                        for r in range(args.repeats)]
+                rtt = [x for r in runs for x in r["rtt_us"]]
+                figures.setdefault("floor_20hz", {})[str(n)] = {"requests": len(rtt), "p50_ms": pct(rtt, 50) / 1e3,
+                                                               "p99_ms": pct(rtt, 99) / 1e3}
+        finally:
+            echo.terminate()
+            echo.wait(timeout=10)
     base = np.concatenate([base_before, baseline(args.model, args.baseline_readings // 4, 2)])
     base_p50, base_p99 = pct(base, 50), pct(base, 99)
     load_after = os.getloadavg()
@@ -283,6 +339,9 @@ def main() -> None:
                   f"session start p50 {f['session_start_p50_ms']:.3f} ms max {f['session_start_max_ms']:.3f} ms, "
                   f"errors {f['errors']}")
             total_errors += sum(f["errors"].values())
+    for n in CLIENTS:
+        f = figures["floor_20hz"][str(n)]
+        print(f"floor (a Python echo server, no service) {n} clients at 20 Hz: p50 {f['p50_ms']:.3f} ms, p99 {f['p99_ms']:.3f} ms")
     p99_16 = figures["20hz"]["16"]["p99_ms"]
     print(f"target: p99 16 clients at 20 Hz {p99_16:.3f} ms <= {TARGET_P99_16_MS} ms: "
           f"{'met' if p99_16 <= TARGET_P99_16_MS else 'NOT met'}")
