@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
-from logs.reader import LogError, describe_faults, describe_messages, describe_records, open_log
+from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
@@ -197,26 +197,9 @@ def interrupted_message(log_path: Optional[str]) -> str:
 
 
 def summary_lines(spec: Mission, summary) -> list[str]:
-    """The run summary as ``celltwin run`` prints it: the runner's lines, with the counts in the
-    words ``logs info`` and ``logs report`` use (fault *occurrences* of fault *specs*; *records*,
-    the values and events the digest covers; the log's *messages*) and the campaign's figures
-    said in full."""
-    out = []
-    for line in summary.lines():
-        key = line[:12].strip()
-        if key == "faults":
-            line = f"faults       {describe_faults(sum(summary.faults.values()), len(spec.faults), summary.faults)}"
-        elif key == "records":
-            line = f"records      {describe_records(summary.records)}"
-        elif key == "campaign" and "campaign" in summary.units:
-            c = summary.units["campaign"]
-            labels = ", ".join(f"{label} {n}" for label, n in sorted(c["labels"].items()))
-            line = (f"campaign     {c['approaches']} of {c['planned']} approaches ({labels}); the robot's detection "
-                    f"rule agreed with the staged outcome on {c['as_staged']} of {c['approaches']} (a failure "
-                    f"detected where one was staged, none on a normal approach); {c['windows']} gave an F/T window")
-        out.append(line)
-    if summary.faults == {} and spec.faults:
-        out.insert(-2, f"faults       {describe_faults(0, len(spec.faults))}")
+    """The run summary as ``celltwin run`` prints it: the runner's lines and where the log is, with
+    its messages in the words ``logs info`` uses."""
+    out = summary.lines()
     if spec.log.path:
         where = spec.log.path
         try:

@@ -19,6 +19,7 @@ from cell.robot_units import AgvUnit, ArmUnit
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
+from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
@@ -130,7 +131,9 @@ class RunSummary:
     """How the run ended: ``completed`` (every unit done) or ``stopped`` at max_duration_s."""
     units: dict[str, dict] = field(default_factory=dict)
     faults: dict[str, int] = field(default_factory=dict)
-    """Faults that started, by kind."""
+    """Fault occurrences that started, by kind."""
+    fault_specs: int = 0
+    """The mission's fault specs (``faults:`` entries); a recurring one has several occurrences."""
     records: int = 0
     """Values and events the sink received."""
     digest: str = ""
@@ -159,8 +162,10 @@ class RunSummary:
         campaign = self.units.get("campaign")
         if campaign:
             labels = ", ".join(f"{label} {n}" for label, n in sorted(campaign["labels"].items()))
-            out.append(f"campaign     {campaign['approaches']} of {campaign['planned']} approaches ({labels}); "
-                       f"{campaign['as_staged']} as staged, {campaign['windows']} windows")
+            out.append(f"campaign     {campaign['approaches']} of {campaign['planned']} approaches ({labels}); the "
+                       f"robot's detection rule agreed with the staged outcome on {campaign['as_staged']} of "
+                       f"{campaign['approaches']} (a failure detected where one was staged, none on a normal "
+                       f"approach); {campaign['windows']} gave an F/T window")
         agv = self.units.get("agv")
         if agv:
             x, y, yaw = agv["end_pose"]
@@ -177,9 +182,9 @@ class RunSummary:
                 out.append(f"localised    median {loc['median'] * 1e3:.2f} mm, p90 {loc['p90'] * 1e3:.2f} mm, "
                            f"max {loc['max'] * 1e3:.2f} mm from the true pose (dead reckoning: median "
                            f"{dead['median'] * 1e3:.2f} mm, max {dead['max'] * 1e3:.2f} mm)")
-        if self.faults:
-            out.append("faults       " + ", ".join(f"{kind} {n}" for kind, n in sorted(self.faults.items())))
-        out.append(f"records      {self.records}")
+        if self.faults or self.fault_specs:
+            out.append(f"faults       {describe_faults(sum(self.faults.values()), self.fault_specs, self.faults)}")
+        out.append(f"records      {describe_records(self.records)}")
         out.append(f"digest       {self.digest[:16]}")
         return out
 
@@ -218,6 +223,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             status=twin.status,
             units={unit.name: unit.summary() for unit in twin.units},
             faults=twin.faults.counts(),
+            fault_specs=len(mission.faults),
             records=digest.records,
             digest=digest.hexdigest(),
         )

@@ -144,7 +144,7 @@ def test_grasp_campaign_one_event_per_approach_with_its_label(tmp_path):
     assert times == sorted(times) and len(set(times)) == len(times)
     assert summary.units["campaign"]["as_staged"] == as_staged
     line = next(line for line in summary.lines() if line.startswith("campaign     8 of 8 approaches"))
-    assert f"; {as_staged} as staged, 8 windows" in line, line
+    assert f"agreed with the staged outcome on {as_staged} of 8" in line and "; 8 gave an F/T window" in line, line
     # the service got each staged class as feedback; the log's windows export as an LP file
     assert [staged for _, staged in kept["grasps"]] == drawn
     n, counts = export_lp(open_log(path), tmp_path / "campaign.data")
