@@ -18,9 +18,10 @@ obstacle; NaN with none), ``t_ns``, ``episode``.
 **Wheel** (:func:`wheel_episode`): the M-shaped or labyrinth increment sequence, or a random
 waypoint path, with faulted wheel commands (replaced, outliers, stuck, dead, sign flips, gain,
 noise, delay) on one or both wheels at random control periods (on a waypoint path, until its
-reference ends), reaching the motors through the pass-through masker. Per control period: ``desired`` and ``observed`` (2,) speed units,
-``failed``, ``fault``, ``path`` (index into ``path_names``), ``pose`` (3,) the true pose
-(x m, y m, yaw rad) when the command went out, ``t_ns``, ``episode``.
+reference ends), reaching the motors through the episode's masker (the pass-through by
+default). Per control period: ``desired`` and ``observed`` (2,) speed units, ``failed``,
+``fault``, ``path`` (index into ``path_names``), ``pose`` (3,) the true pose (x m, y m, yaw rad)
+when the command went out, ``t_ns``, ``episode``.
 
 Both files also hold the run's ``seed``, ``episodes``, ``episode_seeds`` and the generator's
 ``params`` (JSON), and per episode what was drawn (``episode_params``, JSON). A value is failed
@@ -45,14 +46,15 @@ import numpy as np
 import pybullet
 
 from cell.probes import Probe
-from cell.twin import Twin
+from cell.twin import Masker, Twin
 from cell.robot_units import AgvSpec, AgvUnit
 from cell.world import World
 from common.errors import UserError
 from common.streams import IR, WHEEL_CMD, stream as catalogue_stream
 from faults import FAULTS, FaultLayer, FaultSpec, fault_kinds
-from logs.sink import NullSink
+from logs.sink import NullSink, RunInfo, Sink, TeeSink
 from missions.parallel import run_tasks
+from predictor.maskers import PassThrough
 from robots.trajectories import SEQUENCES
 
 __all__ = [
@@ -185,8 +187,17 @@ def _obstacle(world: World, shape: str, centre: tuple[float, float], yaw: float,
                              baseOrientation=orn)
 
 
-def ir_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
-    """One obstacle-detection episode (see the module docstring): its arrays and what it drew."""
+def _twin(world: World, unit: AgvUnit, faults: FaultLayer, collect: _Collect, probe: Probe, masker: Masker | None,
+          sink: Sink | None) -> Twin:
+    """The Twin of one episode: its records to ``collect`` (and ``sink``), through ``masker``."""
+    return Twin(world, (unit,), faults=faults, masker=PassThrough() if masker is None else masker,
+                sink=collect if sink is None else TeeSink(collect, sink), hooks=(probe,))
+
+
+def ir_episode(task: EpisodeTask, masker: Masker | None = None, sink: Sink | None = None) -> dict[str, np.ndarray]:
+    """One obstacle-detection episode (see the module docstring): its arrays and what it drew.
+    ``masker``: the Twin's masker (default the pass-through); ``sink``: a sink given every record
+    and event beside the episode's own, opened and closed around it (default none)."""
     rng = np.random.default_rng(episode_seed(task.seed, task.index, "ir"))
     side = int(rng.integers(len(SIDES)))
     shape = SHAPES[int(rng.integers(len(SHAPES)))]
@@ -220,7 +231,7 @@ def ir_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
             unit.ir.set_reflectivity(obstacle, reflectivity)
         faults = FaultLayer([_fault_spec(fault_name, IR_FAULTS, IR.name, FRONT, [1, 3], IR_SCHEDULE)],
                             world.generator, world.dt_ns)
-        sink = _Collect(IR.name, faults)
+        collect = _Collect(IR.name, faults)
         ir_steps = unit.sensors[1].steps
         client, body = world.client, unit.robot.body
 
@@ -231,10 +242,11 @@ def ir_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
             return min((p[8] for p in points), default=math.nan)
 
         probe = Probe(gap_now, every=ir_steps)
-        twin = Twin(world, (unit,), faults=faults, sink=sink, hooks=(probe,))
-        twin.run(round(IR_EPISODE_S / world.dt_s))
+        twin = _twin(world, unit, faults, collect, probe, masker, sink)
+        twin.run_episode(RunInfo("dataset/ir", task.seed, world.dt_ns, extra={"episode": task.index}),
+                         round(IR_EPISODE_S / world.dt_s))
         dt_ns = world.dt_ns
-    out = sink.arrays()
+    out = collect.arrays()
     n = len(out["t_ns"])
     distance = dict(zip(probe.ticks, probe.values))
     out["distance"] = np.array([distance[t // dt_ns] for t in out["t_ns"].tolist()], dtype=float)
@@ -243,8 +255,9 @@ def ir_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
     return out
 
 
-def wheel_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
-    """One trajectory-tracking episode with faulted wheel commands (see the module docstring)."""
+def wheel_episode(task: EpisodeTask, masker: Masker | None = None, sink: Sink | None = None) -> dict[str, np.ndarray]:
+    """One trajectory-tracking episode with faulted wheel commands (see the module docstring),
+    with ``masker`` and ``sink`` as in :func:`ir_episode`."""
     rng = np.random.default_rng(episode_seed(task.seed, task.index, "wheel"))
     path = int(rng.integers(len(PATHS)))
     fault_name = list(WHEEL_FAULTS)[int(rng.integers(len(WHEEL_FAULTS)))]
@@ -267,15 +280,16 @@ def wheel_episode(task: EpisodeTask) -> dict[str, np.ndarray]:
         end_s = unit.tracker.reference.duration if unit.tracker is not None else None
         faults = FaultLayer([_fault_spec(fault_name, WHEEL_FAULTS, WHEEL_CMD.name, (0, 1), [1, 2], WHEEL_SCHEDULE,
                                          end_s)], world.generator, world.dt_ns)
-        sink = _Collect(WHEEL_CMD.name, faults)
+        collect = _Collect(WHEEL_CMD.name, faults)
         robot = unit.robot
         probe = Probe(lambda twin: robot.pose(), every=unit.control_steps, when="before")
-        twin = Twin(world, (unit,), faults=faults, sink=sink, hooks=(probe,))
+        twin = _twin(world, unit, faults, collect, probe, masker, sink)
         limit_s = WHEEL_EPISODE_S if end_s is None else min(WHEEL_EPISODE_S, end_s + WAYPOINT_SETTLE_S)
-        twin.run(round(limit_s / world.dt_s))
+        twin.run_episode(RunInfo("dataset/wheel", task.seed, world.dt_ns, extra={"episode": task.index}),
+                         round(limit_s / world.dt_s))
         params["completed"] = twin.done
         dt_ns = world.dt_ns
-    out = sink.arrays()
+    out = collect.arrays()
     out["desired"] = out.pop("true")
     poses = dict(zip(probe.ticks, probe.values))
     out["pose"] = np.array([poses[t // dt_ns] for t in out["t_ns"].tolist()], dtype=float).reshape(-1, 3)

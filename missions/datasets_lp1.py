@@ -31,19 +31,23 @@ import numpy as np
 
 from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach, plan_classes
 from cell.config import PhysicsConfig, WorldConfig
-from cell.twin import Twin
+from cell.twin import Masker, Twin
 from cell.robot_units import ArmUnit
 from cell.world import World
 from common.errors import UserError
 from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, Scene, scenario
+from logs.sink import NullSink, RunInfo, Sink
 from missions.parallel import run_tasks
 from predictor.datasets import LP1_CLASSES, WINDOW, write_lp
+from predictor.maskers import PassThrough
 from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = [
     "DEFAULT_MIX",
+    "Episode",
     "Instance",
     "Task",
+    "build_episode",
     "generate",
     "instance_seed",
     "parse_mix",
@@ -142,19 +146,24 @@ ATTEMPTS = 8
 too weak, a box that glances off), or a normal approach that trips it, is drawn again."""
 
 
-def run_instance(task: Task) -> Instance:
+def run_instance(task: Task, masker: Callable[[], Masker] | None = None,
+                 sink: Callable[[], Sink] | None = None) -> Instance:
     """Generate one instance (see the module docstring). A module-level function of one task,
     as :func:`missions.parallel.run_tasks` needs.
 
     The instance's generator draws the parameters and the world's seed; if the outcome does not
     match the scenario (a failure not detected, a normal approach detected), it draws again, up
-    to :data:`ATTEMPTS` times; ``params["attempt"]`` says which draw was kept."""
+    to :data:`ATTEMPTS` times; ``params["attempt"]`` says which draw was kept. ``masker`` and
+    ``sink``, when given, make the masker and the sink of each draw's episode (a fresh one per
+    draw: a draw that is tried again leaves nothing behind); the last ones made are the kept
+    draw's."""
     rng = np.random.default_rng(instance_seed(task.seed, task.index))
     kind = scenario(task.scenario)
     for attempt in range(ATTEMPTS):
         params = kind.draw(rng)
         world_seed = int(rng.integers(2**31))
-        instance = run_episode(task.scenario, params, world_seed)
+        instance = run_episode(task.scenario, params, world_seed, None if masker is None else masker(),
+                               None if sink is None else sink())
         if instance.detected == (task.scenario != "normal"):
             instance.params["attempt"] = float(attempt)
             return instance
@@ -190,9 +199,12 @@ class Episode:
         return self.holder["skill"]
 
 
-def build_episode(world: World, staged, params: Mapping[str, float]) -> Episode:
+def build_episode(world: World, staged, params: Mapping[str, float], masker: Masker | None = None,
+                  sink: Sink | None = None) -> Episode:
     """The arm, the staged scene and the Twin of one episode in ``world`` (an
-    :func:`episode_world`), built through ``world.client``."""
+    :func:`episode_world`), built through ``world.client``. ``masker``: the Twin's masker (default
+    the pass-through, the robot's own monitor alone deciding the window); ``sink``: the Twin's
+    sink (default one that records nothing)."""
     part, size, top = part_top(world)
     opening = opening_for(size)
     speed = params["speed"]
@@ -205,17 +217,21 @@ def build_episode(world: World, staged, params: Mapping[str, float]) -> Episode:
 
     unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
     staged.build(Scene(world.client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
-    twin = Twin(world, (unit,), hooks=(staged,))  # after the unit's own interpolator
+    twin = Twin(world, (unit,), masker=PassThrough() if masker is None else masker,
+                sink=NullSink() if sink is None else sink, hooks=(staged,))  # after the unit's own interpolator
     return Episode(twin, unit, part, holder)
 
 
-def run_episode(name: str, params: dict[str, float], world_seed: int) -> Instance:
+def run_episode(name: str, params: dict[str, float], world_seed: int, masker: Masker | None = None,
+                sink: Sink | None = None) -> Instance:
     """One episode of scenario ``name`` with ``params`` in a world seeded ``world_seed`` (the
-    whole of an instance but the draws; ``detected`` says whether the rule fired)."""
+    whole of an instance but the draws; ``detected`` says whether the rule fired), with
+    ``masker`` and ``sink`` as in :func:`build_episode`; the sink is opened and closed around it."""
     staged = scenario(name)(params)
     with episode_world(world_seed) as world:
-        episode = build_episode(world, staged, params)
-        ticks = episode.twin.run(round(MAX_EPISODE_S / world.dt_s))
+        episode = build_episode(world, staged, params, masker, sink)
+        run = RunInfo(f"lp1/{name}", world_seed, world.dt_ns, extra={"params": dict(params)})
+        ticks = episode.twin.run_episode(run, round(MAX_EPISODE_S / world.dt_s))
         approach = episode.approach
         window = approach.window()
     if window is None:

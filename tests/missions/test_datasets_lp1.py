@@ -115,7 +115,8 @@ def test_command_line(tmp_path, celltwin):
 
 
 def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
-    from missions.cli_lp1 import class_stats, compare_lines, sim_to_real
+    from missions.cli_lp1 import compare_lines
+    from missions.evaluation.lp1 import class_stats, sim_to_real
 
     ramp = np.zeros((2, 15, 6)) + [-1, -1, 62, -3, -1, 0]
     ramp[:, :, 2] -= np.arange(15) * 10  # Fz falls 10 counts a sample: peak at the last, 140 counts
@@ -133,7 +134,7 @@ def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
 
 
 def test_telling_real_from_twin_apart():
-    from missions.cli_lp1 import telling_apart
+    from missions.evaluation.lp1 import telling_apart
     from predictor.datasets import LPDataset
 
     rng = np.random.default_rng(5)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.streams import IR, WHEEL_CMD, WRENCH
-from missions.cli_service import evaluate, report_lines
+from common.streams import IR, WHEEL_CMD
+from missions.cli_service import report_lines
+from missions.evaluation import evaluate, set_grasp_classifier
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 
@@ -74,7 +75,7 @@ def test_a_campaign_reports_grasp_accuracy_and_confusion_from_the_services_pairi
 
     mission = load_mission(bundled("grasp_campaign"))
     service = PredictorService()
-    service.watcher(WRENCH.name).classifier = Obstruction()
+    set_grasp_classifier(service, Obstruction())
     g = evaluate(mission, mode="mask", service=service)["grasp"]
     m = np.array(g["confusion"])
     assert g["classes"] == list(Obstruction.classes) and g["judged"] == g["staged"] == 8
