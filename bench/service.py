@@ -29,8 +29,9 @@ docs/service.md quotes):
   as the Twin's masker (:func:`~missions.evaluation.grasps.grasp_loop`); and the bundled
   ``grasp_campaign`` at seeds 71..73, 30 approaches each in the real file's class mix
   (:func:`~missions.evaluation.grasps.grasp_campaign`).
-* **Observe time**: every call of the localised IR runs and the masked wheel runs, against a
-  filterpy predict + update; and the same calls back to back (:mod:`missions.evaluation.timing`).
+* **Observe time**: every ``observe`` of the localised IR runs and the masked wheel runs
+  (``evaluate``'s ``times``), against a filterpy predict + update; and the same calls back to
+  back (:mod:`missions.evaluation.timing`).
 
 The real LP1 comes from ``--data`` (the folder or the file; default ``$CELLTWIN_UCI_DATA``);
 without it that figure is not measured. ``--json FILE`` writes the headline figures under the

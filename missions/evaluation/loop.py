@@ -90,21 +90,23 @@ class StageRecorder:
 
 
 class TimedMasker:
-    """A masker timing each ``mask`` call of its inner masker on ``streams`` (ns, per stream,
-    appended to ``times``); every other call is passed on. ``masker``: the inner one."""
+    """The service as a masker, timing each ``observe`` of its streams (ns, per stream, appended
+    to ``times``): for a registered stream the service's ``mask`` is its ``observe``'s masked
+    value and flags, and the time is that of the ``observe`` alone (the service's cost, not
+    this wrapper's); every other call goes to the service. ``masker``: the service."""
 
-    def __init__(self, masker, times: dict[str, list[int]], streams: Sequence[str]) -> None:
-        self.masker, self.times, self.streams = masker, times, frozenset(streams)
-        self._mask = masker.mask
+    def __init__(self, service: PredictorService, times: dict[str, list[int]]) -> None:
+        self.masker, self.times, self.streams = service, times, frozenset(service.streams)
+        self._observe = service.observe
 
     def mask(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if stream not in self.streams:
-            return self._mask(stream, t_ns, value)
+            return self.masker.mask(stream, t_ns, value)
         clock = time.perf_counter_ns
         t0 = clock()
-        out = self._mask(stream, t_ns, value)
+        v = self._observe(stream, t_ns, value)
         self.times.setdefault(stream, []).append(clock() - t0)
-        return out
+        return v.masked, v.failed
 
     def take_events(self):
         return self.masker.take_events()
@@ -217,18 +219,17 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
     ``world``, its noise-free reading), a dataset of the run.
 
     ``service``: the masker in modes flag and mask (default: the mission's own); ``sink``: a
-    further sink given every record and event; ``times``: where to append, per stream, the time
-    (ns) of each of the service's ``mask`` calls (:class:`TimedMasker`)."""
+    further sink given every record and event; ``times``: with ``service``, where to append, per
+    stream, the time (ns) of each of its ``observe`` calls in the loop (:class:`TimedMasker`)."""
     if mode is not None:
         mission = Mission.model_validate({**mission.model_dump(), "predictor": {**mission.predictor.model_dump(), "mode": mode}})
     streams = tuple(SCORED)
     recorder = StageRecorder(streams)
     twin = build_twin(mission, sink=recorder if sink is None else TeeSink(recorder, sink), source=source)
     if service is not None and mission.predictor.mode != "off":
-        twin.masker = FlagOnly(service) if mission.predictor.mode == "flag" else service
+        masker = service if times is None else TimedMasker(service, times)
+        twin.masker = FlagOnly(masker) if mission.predictor.mode == "flag" else masker
     svc = service_of(twin.masker)
-    if times is not None and svc is not None:
-        twin.masker = TimedMasker(twin.masker, times, svc.streams)
     tap = TruthTap(twin.faults, streams)
     twin.faults = tap
     world = twin.world

@@ -69,17 +69,18 @@ def test_a_mission_is_changed_by_dotted_keys_and_validated_again():
         with_changes(base, **{"predictor.mode": "sometimes"})
 
 
-def test_the_timed_masker_times_the_services_streams_only_and_changes_nothing():
-    service = PredictorService({"streams": [WHEEL_CMD.name]})
+def test_the_timed_masker_masks_as_the_service_does_and_times_its_streams_only():
+    timed_service, plain = PredictorService({"streams": [WHEEL_CMD.name]}), PredictorService({"streams": [WHEEL_CMD.name]})
     times: dict[str, list[int]] = {}
-    timed = TimedMasker(FlagOnly(service), times, service.streams)
-    assert service_of(timed) is service and service_of(PassThrough()) is None
-    value = np.array([10.0, 12.0])
-    for k in range(3):
-        masked, flags = timed.mask(WHEEL_CMD.name, k * 50_000_000, value)
-        assert np.array_equal(masked, value) and flags.shape == (2,)
-    timed.mask(ENCODERS.name, 0, np.array([1.0, 2.0]))  # not the service's: passed, not timed
-    assert list(times) == [WHEEL_CMD.name] and len(times[WHEEL_CMD.name]) == 3
+    timed = TimedMasker(timed_service, times)
+    assert service_of(FlagOnly(timed)) is timed_service and service_of(PassThrough()) is None
+    for k, value in enumerate(([10.0, 12.0], [10.0, 12.0], [10.0, 90.0], [np.nan, 12.0], [11.0, 12.0])):
+        value = np.array(value)
+        (masked, flags), (want, want_flags) = timed.mask(WHEEL_CMD.name, k * 50_000_000, value), \
+            plain.mask(WHEEL_CMD.name, k * 50_000_000, value)
+        assert np.array_equal(masked, want) and np.array_equal(flags, want_flags), k
+    assert np.array_equal(*(m.mask(ENCODERS.name, 0, np.array([1.0, 2.0]))[0] for m in (timed, plain)))
+    assert list(times) == [WHEEL_CMD.name] and len(times[WHEEL_CMD.name]) == 5  # not the service's: not timed
 
 
 class Recording(PassThrough):
