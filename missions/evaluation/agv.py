@@ -88,10 +88,10 @@ def wheel_runs(mission: Mission, times: dict[str, list[int]] | None = None) -> d
 
 
 SLOW_FAULTS = [
-    {"fault": "bias", "stream": "agv/ir", "indices": [1], "start_s": 2.0, "end_s": 6.0, "params": {"offset": 40}},
-    {"fault": "bias", "stream": "agv/ir", "indices": [4], "start_s": 7.0, "end_s": 11.0, "params": {"offset": 100}},
-    {"fault": "drift", "stream": "agv/ir", "indices": [2], "start_s": 3.0, "end_s": 9.0, "params": {"rate_per_s": 40}},
-    {"fault": "drift", "stream": "agv/ir", "indices": [3], "start_s": 8.0, "end_s": 13.0, "params": {"rate_per_s": 15}},
+    {"fault": "bias", "stream": IR.name, "indices": [1], "start_s": 2.0, "end_s": 6.0, "params": {"offset": 40}},
+    {"fault": "bias", "stream": IR.name, "indices": [4], "start_s": 7.0, "end_s": 11.0, "params": {"offset": 100}},
+    {"fault": "drift", "stream": IR.name, "indices": [2], "start_s": 3.0, "end_s": 9.0, "params": {"rate_per_s": 40}},
+    {"fault": "drift", "stream": IR.name, "indices": [3], "start_s": 8.0, "end_s": 13.0, "params": {"rate_per_s": 15}},
 ]
 """Bias (+40, +100 counts) and drift ramps (40, 15 counts/s) on single front IR sensors."""
 
