@@ -329,10 +329,10 @@ def timing_section(model: Path, out: dict, details: dict, loop_times: dict, othe
     p50, p99 = percentiles_us(t for ts in loop_times.values() for t in ts)
     out["observe_p50_us"], out["observe_p99_us"] = p50, p99
     per_stream = {s: percentiles_us(t) for s, t in loop_times.items()}
-    per_stream["agv/ir (dataset replay, no map)"] = percentiles_us(ir_times)
+    per_stream[f"{IR.name} (dataset replay, no map)"] = percentiles_us(ir_times)
     for key, times in other_times.items():
         if IR.name in times:
-            per_stream[f"agv/ir ({key})"] = percentiles_us(times[IR.name])
+            per_stream[f"{IR.name} ({key})"] = percentiles_us(times[IR.name])
     details["observe_us"] = per_stream
     load = details["observe_load_average"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     baseline = filterpy_step_us()
