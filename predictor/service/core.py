@@ -195,8 +195,6 @@ class PredictorService:
         found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
         return found[0].outcomes if len(found) == 1 else []
 
-    grasp_outcomes = outcomes
-    """The former name of :attr:`outcomes`, kept while callers move to it."""
 
     def trigger_window(self, t_ns: int, stream: str | None = None) -> None:
         """Start a window with the next value (an onset chosen outside), on ``stream`` or the one

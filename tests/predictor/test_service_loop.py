@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from common.streams import IR, WHEEL_CMD
-from missions.cli_service import evaluate, report_lines
+from missions.cli_service import report_lines
+from missions.evaluation import evaluate
 from missions.files import bundled
 from missions.runner import load_mission, run_mission
 
