@@ -34,7 +34,7 @@ import numpy as np
 
 from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
 from common.streams import Stream
-from predictor.service.ir_features import FEATURES, F, features
+from predictor.service.ir_features import FEATURES, F, certain, features
 from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
 from predictor.service.ir_map import MapGates, against_map, map_decides
@@ -116,7 +116,7 @@ class IRWatcher(Watcher):
                          self.inv_sqrt_s)
         net = learner.net
         score = net.proba(f) if net.trained else f[:, F.rules]
-        failed = invalid | (score >= learner.threshold)
+        failed = invalid | (score >= learner.threshold) | certain(f)
         expected = np.minimum(np.maximum(xp, 0.0), IR_FULL_SCALE)
         if on_map is not None:
             # where the pose is known well enough that the map predicts the reading within the

@@ -15,7 +15,7 @@ import numpy as np
 from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
 from predictor.service.ir_history import FLAG_RUN, LEVEL, PREV, PREV_MASKED, RUN, V, X
 
-__all__ = ["CLIP", "F", "FEATURES", "FeatureIndex", "features", "rules"]
+__all__ = ["CLIP", "F", "FEATURES", "FeatureIndex", "certain", "features", "rules"]
 
 
 class FeatureIndex(NamedTuple):
@@ -119,6 +119,15 @@ def rules(f: np.ndarray) -> np.ndarray:
     what decides before the classifier is trained."""
     history = np.minimum(np.abs(f[F.kalman_residual]), np.abs(f[F.median_residual])) * 1.25  # both views must disagree
     stuck = f[F.repeat_run] >= 0.4
-    dead = f[F.above_floor] < -0.15
-    cover = (f[F.saturated] > 0) & (f[F.previous_masked] < 800 / _FULL)
-    return np.minimum(np.maximum(history, stuck | dead | cover), 1.0)
+    return np.minimum(np.maximum(history, stuck | certain(f.T).T), 1.0)
+
+
+def certain(x: np.ndarray) -> np.ndarray:
+    """Per sensor, the readings no healthy sensor gives, from the features ((n, 15), as
+    :func:`features` returns them): more than 15 counts below the sensor's lowest healthy reading
+    (a dead sensor reads 0, a healthy one never below its ambient floor's noise), or saturated
+    straight after a masked reading below 800 counts (a white cover: an approach climbs through
+    the curve). They fail whatever the classifier scores, which a classifier trained on a
+    buffer of mostly far readings does not always learn (about 180 of 2,700 missed values of
+    the no-map runs were dead sensors before)."""
+    return (x[..., F.above_floor] < -0.15) | ((x[..., F.saturated] > 0) & (x[..., F.previous_masked] < 800 / _FULL))

@@ -86,9 +86,11 @@ class ServiceSettings(Strict):
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
-    map_gate: float = Field(3.4, gt=0)
+    map_gate: float = Field(3.2, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
-    own deviation beside the sensor's noise)."""
+    own deviation beside the sensor's noise). Chosen on the tuning seeds of ``bench/ir_detect.py``
+    (every bundled IR mission at seeds 101-106): 3.2 took the misses from 111 to 93 of 10,866 for
+    0.34% -> 0.43% false alarms per clean value (3.0: 74 misses at 0.59%)."""
     map_gate_flagged: float = Field(2.2, gt=0)
     """The map gate of a sensor whose previous reading was failed (a fault tends to last: a
     replacement or a cap that landed once beyond the gate is watched closer until a reading
