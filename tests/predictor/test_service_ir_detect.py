@@ -1,0 +1,70 @@
+"""IR detection at the bench's level: a localised mission run within the targets, the map's
+part in it, and the readings that fail whatever the classifier scores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.streams import IR
+from missions.cli_service import evaluate
+from missions.files import bundled
+from missions.runner import load_mission
+from missions.schema import Mission
+from predictor.service import PredictorService
+from predictor.service.ir_features import F, certain
+
+IR_NS = round(IR.period_ms * 1_000_000)
+
+
+def localised(seed: int, localise: bool = True) -> Mission:
+    data = load_mission(bundled("obstacle_detection")).model_dump()
+    data["seed"] = seed
+    data["agv"]["localise"] = localise
+    return Mission.model_validate(data)
+
+
+@pytest.fixture(scope="module")
+def with_map():
+    # obstacle_detection at a seed neither the bench nor the tuning uses: 20 s, about 2 s of wall
+    return evaluate(localised(41), mode="mask")["ir"]
+
+
+def test_a_localised_run_finds_the_failed_ir_values_within_the_false_alarm_budget(with_map):
+    assert with_map["detectable"] > 100
+    assert with_map["recall"] >= 0.98, with_map
+    assert with_map["false_alarm"] <= 0.005, with_map
+
+
+def test_the_map_is_what_finds_them(with_map):
+    # the same run without the AGV's localisation: the stream's history and the ring alone
+    without = evaluate(localised(41, localise=False), mode="mask")["ir"]
+    assert without["recall"] < with_map["recall"] - 0.05, (without, with_map)
+
+
+def test_dead_and_white_cover_readings_fail_whatever_the_classifier_scores():
+    service = PredictorService({"streams": [IR.name]})
+    watcher = service.watcher(IR.name)
+    net = watcher.learner.net
+    net.trained = True
+    net.proba = lambda x: np.zeros(len(x))  # a classifier that flags nothing
+    rng = np.random.default_rng(3)
+    for k in range(30):
+        service.observe(IR.name, k * IR_NS, np.round(60 + 4 * rng.standard_normal(8)))
+    reading = np.round(60 + 4 * rng.standard_normal(8))
+    reading[1], reading[3] = 0.0, 1021.0  # sensor 1 dead, sensor 3 under a white cover
+    v = service.observe(IR.name, 30 * IR_NS, reading)
+    assert v.failed[1] and v.failed[3]
+    assert not v.failed[[0, 2, 4, 5, 6, 7]].any()
+    x = watcher.last_x
+    assert certain(x)[[1, 3]].all() and x[1, F.above_floor] < 0
+
+
+def test_a_healthy_far_ring_is_not_certain_to_have_failed():
+    service = PredictorService({"streams": [IR.name]})
+    rng = np.random.default_rng(4)
+    flagged = 0
+    for k in range(400):
+        v = service.observe(IR.name, k * IR_NS, np.round(55 + 4 * rng.standard_normal(8)))
+        flagged += int(certain(service.watcher(IR.name).last_x).sum())
+    assert flagged == 0
