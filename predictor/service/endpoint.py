@@ -45,398 +45,31 @@ is framed, so the service sees one call at a time, and a session's calls keep th
 from __future__ import annotations
 
 import asyncio
-import copy
 import json
 import logging
-import math
 import os
-import pickle
-import re
 import signal
 import socket
 import stat
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from common.events import Event
-from common.streams import stream as catalogue_stream
 from predictor.service.core import PredictorService
+from predictor.service.endpoint_requests import MAX_LINE, OPS, Link, Requests, one_line, reply_line
+from predictor.service.endpoint_sessions import Session, Sessions
 from predictor.service.verdict import ServiceError, Verdict
 
 __all__ = ["MAX_LINE", "OPS", "Requests", "ServiceClient", "ServiceServer", "Session", "Sessions"]
-
-MAX_LINE = 1 << 16
-"""Longest request line (bytes, with its newline)."""
-
-T_MAX = 2**63 - 1
-"""Largest ``t_ns`` (int64)."""
-
-OPS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "observe": (("stream", "t_ns", "values"), ()),
-    "plan": (("stream", "t_ns", "values"), ()),
-    "expect": (("stream", "t_ns", "values"), ("std",)),
-    "learn": (("stream", "t_ns", "failed"), ()),
-    "reset": ((), ("stream",)),
-    "session": (("name",), ()),
-    "events": ((), ()),
-    "report": ((), ()),
-    "streams": ((), ()),
-    "ping": ((), ()),
-}
-"""Each op's required and optional fields (besides ``op``)."""
-
-SESSION_NAME = re.compile(r"[A-Za-z0-9._:/-]{1,64}")
-"""A session's name: 1 to 64 letters, digits and ``._:/-``."""
 
 BURST = 32
 """Lines of one connection answered in a row before the others get a turn."""
 
 log = logging.getLogger(__name__)
-
-
-# messages --------------------------------------------------------------------------------------
-def _describe(value: Any) -> str:
-    """A short account of a JSON value for an error message (never its whole text)."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value) if value.bit_length() <= 128 else f"an integer of about {int(value.bit_length() * 0.30103)} digits"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        return repr(value) if len(value) <= 40 else repr(value[:40]) + f"... ({len(value)} characters)"
-    if isinstance(value, list):
-        return f"a list of {len(value)}"
-    if isinstance(value, dict):
-        return f"an object of {len(value)} fields"
-    return type(value).__name__
-
-
-def _one_line(text: str, limit: int = 300) -> str:
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit] + "..."
-
-
-def _decode(line: bytes) -> Any:
-    """The JSON value of one line; ServiceError for anything that is not one."""
-    try:
-        text = line.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ServiceError(f"message: not UTF-8 (byte {exc.start})") from None
-    if not text.strip():
-        raise ServiceError("message: an empty line; expected a JSON object")
-    try:
-        return json.loads(text)
-    except RecursionError:
-        raise ServiceError("message: nested too deeply") from None
-    except ValueError as exc:  # JSONDecodeError, and an integer of too many digits
-        raise ServiceError(f"message: not a JSON line ({_one_line(str(exc), 120)})") from None
-
-
-def _time(msg: dict) -> int:
-    t = msg["t_ns"]
-    if type(t) is not int:
-        raise ServiceError(f"message: field 't_ns' must be an integer (ns), got {_describe(t)}")
-    if not 0 <= t <= T_MAX:
-        raise ServiceError(f"message: field 't_ns' must lie in 0 .. {T_MAX} (int64 ns), got {_describe(t)}")
-    return t
-
-
-def _numbers(values: Any, stream: str, shape: tuple[int, ...], field: str, null: bool = True) -> np.ndarray:
-    """A value of ``shape`` from a flat JSON list of numbers (``null``: NaN, when allowed); an
-    integer too large for a float is an infinity of its sign."""
-    size = math.prod(shape)
-    if type(values) is not list:
-        raise ServiceError(f"{stream}: field {field!r} must be a list of {size} numbers, got {_describe(values)}")
-    if len(values) != size:
-        raise ServiceError(f"{stream}: field {field!r}: expected shape {shape}, got ({len(values)},)")
-    out = values.copy()
-    for i, v in enumerate(values):
-        kind = type(v)
-        if kind is float:
-            continue
-        if kind is int:
-            try:
-                out[i] = float(v)
-            except OverflowError:
-                out[i] = math.inf if v > 0 else -math.inf
-        elif v is None and null:
-            out[i] = math.nan
-        else:
-            raise ServiceError(f"{stream}: field {field!r}: element {i} must be a number{' or null' if null else ''}, "
-                               f"got {_describe(v)}")
-    return np.array(out, dtype=float).reshape(shape)
-
-
-# sessions --------------------------------------------------------------------------------------
-class Session:
-    """One client's service state: its service, and each stream's last observed time."""
-
-    __slots__ = ("name", "service", "clock", "clients", "last_used")
-
-    def __init__(self, name: str | None, service: PredictorService, now: float) -> None:
-        self.name = name
-        """None for a connection's own session."""
-        self.service = service
-        self.clock: dict[str, int] = {}
-        """Per stream, the ``t_ns`` of its last observed value."""
-        self.clients = 0
-        """Connections holding it."""
-        self.last_used = now
-
-
-class Sessions:
-    """The sessions of one server, each a copy of ``template`` (never itself used).
-
-    Args:
-        template: the service every session starts from (a warm start, or a cold one).
-        max_sessions: sessions alive at once at most (private and named).
-        idle_timeout: seconds after which a named session no connection holds is dropped.
-        clock: seconds, monotonic (tests give their own).
-
-    A copy is the template's pickle, taken once here and read back per session (made in this
-    process, never read from outside): 0.5-0.7 ms for a cold start, 13-17 ms with a grasp
-    classifier, where ``copy.deepcopy`` took 0.9-1.4 ms and 13-23 ms, and the model file read
-    again into a new service 26 ms. A template that cannot be pickled is deep-copied instead.
-    A session holds 2 MB (cold) to 5 MB.
-    """
-
-    def __init__(self, template: PredictorService, max_sessions: int = 128, idle_timeout: float = 600.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        if max_sessions < 1:
-            raise ValueError("max_sessions must be at least 1")
-        if not idle_timeout > 0:
-            raise ValueError("idle_timeout must be positive (s)")
-        self.template, self.max_sessions, self.idle_timeout, self.clock = template, max_sessions, idle_timeout, clock
-        self.streams = template.streams
-        try:
-            self._snapshot: bytes | None = pickle.dumps(template, protocol=pickle.HIGHEST_PROTOCOL)
-        except (pickle.PicklingError, TypeError, AttributeError):
-            self._snapshot = None
-        self.named: dict[str, Session] = {}
-        self.private = 0
-        """Sessions of one connection each, alive."""
-
-    def __len__(self) -> int:
-        return self.private + len(self.named)
-
-    def _room(self) -> None:
-        if len(self) >= self.max_sessions:
-            self.expire()
-        if len(self) >= self.max_sessions:
-            raise ServiceError(f"session: all {self.max_sessions} sessions are in use (the server's limit); "
-                               "retry later, or join a named session")
-
-    def _copy(self) -> PredictorService:
-        return copy.deepcopy(self.template) if self._snapshot is None else pickle.loads(self._snapshot)
-
-    def new_private(self) -> Session:
-        """A session for one connection (ServiceError when the limit is reached)."""
-        self._room()
-        session = Session(None, self._copy(), self.clock())
-        session.clients = 1
-        self.private += 1
-        return session
-
-    def join(self, name: str) -> tuple[Session, bool]:
-        """The named session (created if there is none): ``(session, created)``."""
-        session = self.named.get(name)
-        created = session is None
-        if created:
-            self._room()
-            session = self.named[name] = Session(name, self._copy(), self.clock())
-        session.clients += 1
-        session.last_used = self.clock()
-        return session, created
-
-    def leave(self, session: Session) -> None:
-        """A connection lets go of ``session`` (a private one ends with it)."""
-        session.clients -= 1
-        session.last_used = self.clock()
-        if session.name is None:
-            self.private -= 1
-
-    def expire(self) -> list[str]:
-        """Drop the named sessions no connection holds that were last used ``idle_timeout`` ago."""
-        now = self.clock()
-        gone = [name for name, s in self.named.items() if s.clients <= 0 and now - s.last_used > self.idle_timeout]
-        for name in gone:
-            del self.named[name]
-        return gone
-
-
-# requests --------------------------------------------------------------------------------------
-class _Link:
-    """What a connection holds: its session (None until a request needs one)."""
-
-    __slots__ = ("session",)
-
-    def __init__(self) -> None:
-        self.session: Session | None = None
-
-
-class Requests:
-    """Turns one request line into one reply object, for a connection's :class:`_Link`.
-
-    Every check on a request is made before the service is called, so a line that cannot be used
-    changes nothing; an exception the service was not expected to raise becomes an
-    ``internal error`` reply and one logged line.
-    """
-
-    def __init__(self, sessions: Sessions) -> None:
-        self.sessions = sessions
-        self.shapes = {name: catalogue_stream(name).shape for name in sessions.streams}
-        self.ops: dict[str, Callable[[_Link, dict], dict]] = {
-            "observe": self._observe, "plan": self._plan, "expect": self._expect, "learn": self._learn,
-            "reset": self._reset, "session": self._session, "events": self._events, "report": self._report,
-            "streams": self._streams, "ping": self._ping}
-        assert self.ops.keys() == OPS.keys()
-
-    def answer(self, link: _Link, line: bytes) -> dict:
-        op = None
-        try:
-            msg = _decode(line)
-            if type(msg) is not dict:
-                raise ServiceError(f"message: expected a JSON object, got {_describe(msg)}")
-            op = msg.get("op")
-            fields = OPS.get(op) if type(op) is str else None
-            if fields is None:
-                if "op" not in msg:
-                    raise ServiceError(f"message: missing field 'op' (ops: {', '.join(OPS)})")
-                raise ServiceError(f"message: unknown op {_describe(op)} (ops: {', '.join(OPS)})")
-            required, optional = fields
-            for key in required:
-                if key not in msg:
-                    raise ServiceError(f"message: {op}: missing field {key!r}")
-            for key in msg:
-                if key != "op" and key not in required and key not in optional:
-                    raise ServiceError(f"message: {op}: unknown field {_describe(key)} "
-                                       f"(fields: {', '.join(required + optional) or 'none'})")
-            return self.ops[op](link, msg)
-        except ServiceError as exc:
-            return {"ok": False, "error": str(exc)}
-        except Exception as exc:  # a bug behind the endpoint: one reply and one logged line, and it goes on
-            log.error("celltwin serve: internal error in %s: %s", _describe(op), _one_line(f"{type(exc).__name__}: {exc}"))
-            return {"ok": False, "error": _one_line(f"internal error: {type(exc).__name__}: {exc}")}
-
-    # helpers -----------------------------------------------------------------------------------
-    def _state(self, link: _Link) -> Session:
-        """The connection's session, made at its first request that needs one."""
-        session = link.session
-        if session is None:
-            session = link.session = self.sessions.new_private()
-        session.last_used = self.sessions.clock()
-        return session
-
-    def _stream(self, msg: dict) -> tuple[str, tuple[int, ...]]:
-        name = msg["stream"]
-        shape = self.shapes.get(name) if type(name) is str else None
-        if shape is None:
-            if type(name) is not str:
-                raise ServiceError(f"message: field 'stream' must be a stream name, got {_describe(name)}")
-            raise ServiceError(f"unknown stream {_describe(name)}; streams: {', '.join(self.shapes)}")
-        return name, shape
-
-    def _timed(self, link: _Link, msg: dict) -> tuple[Session, str, tuple[int, ...], int]:
-        """The session, stream, shape and time of a request on one stream's value, checked."""
-        stream, shape = self._stream(msg)
-        t_ns = _time(msg)
-        session = self._state(link)
-        last = session.clock.get(stream)
-        if last is not None and t_ns < last:
-            raise ServiceError(f"{stream}: t_ns {t_ns} is earlier than the stream's last observed time {last}; "
-                               f'to start the stream again, send {{"op": "reset", "stream": "{stream}"}} first')
-        return session, stream, shape, t_ns
-
-    # ops ---------------------------------------------------------------------------------------
-    def _observe(self, link: _Link, msg: dict) -> dict:
-        session, stream, shape, t_ns = self._timed(link, msg)
-        values = _numbers(msg["values"], stream, shape, "values")
-        verdict = session.service.observe(stream, t_ns, values)
-        session.clock[stream] = t_ns
-        return {"ok": True, "verdict": verdict.as_dict()}
-
-    def _plan(self, link: _Link, msg: dict) -> dict:
-        session, stream, shape, t_ns = self._timed(link, msg)
-        session.service.plan(stream, t_ns, _numbers(msg["values"], stream, shape, "values"))
-        return {"ok": True}
-
-    def _expect(self, link: _Link, msg: dict) -> dict:
-        session, stream, shape, t_ns = self._timed(link, msg)
-        values = _numbers(msg["values"], stream, shape, "values", null=False)
-        std = msg.get("std", 0.0)
-        if type(std) is list:
-            std = _numbers(std, stream, shape, "std", null=False).reshape(-1)
-        elif type(std) is int or type(std) is float:
-            std = _numbers([std], stream, (1,), "std", null=False)[0]
-        else:
-            raise ServiceError(f"{stream}: field 'std' must be a number or a list of {math.prod(shape)}, "
-                               f"got {_describe(std)}")
-        if not (np.isfinite(values).all() and np.isfinite(std).all() and (np.asarray(std) >= 0).all()):
-            raise ServiceError(f"{stream}: expectation: values must be finite and std finite and non-negative")
-        session.service.expect(stream, t_ns, values, std)
-        return {"ok": True}
-
-    def _learn(self, link: _Link, msg: dict) -> dict:
-        session, stream, shape, t_ns = self._timed(link, msg)
-        failed = msg["failed"]
-        size = math.prod(shape)
-        if type(failed) is not list or len(failed) != size or not all(type(f) is bool for f in failed):
-            raise ServiceError(f"{stream}: field 'failed' must be a list of {size} booleans, got {_describe(failed)}")
-        session.service.learn(stream, t_ns, np.array(failed, dtype=bool).reshape(shape))
-        return {"ok": True}
-
-    def _reset(self, link: _Link, msg: dict) -> dict:
-        if "stream" in msg:
-            stream, _ = self._stream(msg)
-            self._state(link).clock.pop(stream, None)
-            return {"ok": True, "reset": [stream]}
-        session = self._state(link)
-        session.service.reset_history()
-        session.clock.clear()
-        return {"ok": True, "reset": list(self.shapes)}
-
-    def _session(self, link: _Link, msg: dict) -> dict:
-        name = msg["name"]
-        if type(name) is not str or SESSION_NAME.fullmatch(name) is None:
-            raise ServiceError(f"message: session: field 'name' must be 1 to 64 letters, digits or ._:/-, got {_describe(name)}")
-        old = link.session
-        if old is not None and old.name == name:
-            return {"ok": True, "session": name, "created": False, "clients": old.clients}
-        session, created = self.sessions.join(name)
-        if old is not None:
-            self.sessions.leave(old)
-        link.session = session
-        return {"ok": True, "session": name, "created": created, "clients": session.clients}
-
-    def _events(self, link: _Link, msg: dict) -> dict:
-        events = self._state(link).service.take_events()
-        return {"ok": True, "events": [{"topic": e.topic, **e.as_dict()} for e in events]}
-
-    def _report(self, link: _Link, msg: dict) -> dict:
-        return {"ok": True, "report": self._state(link).service.report()}
-
-    def _streams(self, link: _Link, msg: dict) -> dict:
-        return {"ok": True, "streams": list(self.sessions.streams)}
-
-    def _ping(self, link: _Link, msg: dict) -> dict:
-        return {"ok": True}
-
-    def release(self, link: _Link) -> None:
-        """The connection closed: let go of its session."""
-        if link.session is not None:
-            self.sessions.leave(link.session)
-            link.session = None
-
-
-def _reply_line(reply: dict) -> bytes:
-    return json.dumps(reply, allow_nan=True).encode() + b"\n"
 
 
 # the server ------------------------------------------------------------------------------------
@@ -469,7 +102,7 @@ class _Connection(asyncio.Protocol):
 
     def __init__(self, server: "ServiceServer") -> None:
         self.server = server
-        self.link = _Link()
+        self.link = Link()
         self.buffer = bytearray()
         self.scanned = 0
         """Bytes of the buffer known to hold no newline."""
@@ -515,7 +148,7 @@ class _Connection(asyncio.Protocol):
             self.transport.pause_reading()
 
     def _send(self, reply: dict) -> None:
-        self.transport.write(_reply_line(reply))
+        self.transport.write(reply_line(reply))
 
     def _close(self) -> None:
         self.closing = True
@@ -567,7 +200,7 @@ class _Connection(asyncio.Protocol):
 def _loop_error(loop, context: dict) -> None:
     exc = context.get("exception")
     what = context.get("message", "error")
-    log.error("celltwin serve: %s", _one_line(what + (f": {type(exc).__name__}: {exc}" if exc is not None else "")))
+    log.error("celltwin serve: %s", one_line(what + (f": {type(exc).__name__}: {exc}" if exc is not None else "")))
 
 
 class ServiceServer:
