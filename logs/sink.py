@@ -22,10 +22,10 @@ import numpy as np
 
 from common.events import Event
 from common.registry import Registry
-from common.streams import MISSION_EVENTS
+from common.streams import FAULT_EVENTS, GRASP_EVENTS, MISSION_EVENTS, PREDICTOR_EVENTS
 from logs.topics import POSES, SCENE_KIND
 
-__all__ = ["END_STATES", "SINKS", "DigestSink", "NullSink", "RunInfo", "Sink", "TeeSink", "register_sink"]
+__all__ = ["END_STATES", "SINKS", "DigestSink", "NullSink", "RunInfo", "Sink", "StageSink", "TeeSink", "register_sink"]
 
 END_STATES = ("completed", "stopped", "error", "interrupted")
 """How a run can end: every unit done; stopped at its time limit; an exception; Ctrl-C."""
@@ -181,3 +181,57 @@ class TeeSink:
                 errors.append(exc)
         if errors:
             raise errors[0]
+
+
+class StageSink:
+    """Keeps what a run's detection figures are computed from (:mod:`logs.detection`): the
+    ``true``, ``observed`` and ``flags`` stages of some streams with their times, the fault events,
+    the grasp outcomes and the predictor's events, as the log records them. It keeps copies and
+    changes nothing (the run digest is the same with it or without it).
+
+    Args:
+        streams: the stream names whose stages to keep.
+    """
+
+    STAGES = ("true", "observed", "flags")
+
+    def __init__(self, streams) -> None:
+        self.streams = tuple(streams)
+        self._rows: dict[str, tuple[str, list]] = {
+            f"{s}/{stage}": (s, []) for s in self.streams for stage in self.STAGES}
+        self._times: dict[str, list[int]] = {s: [] for s in self.streams}
+        self._clock = {f"{s}/true": s for s in self.streams}
+        self.events: dict[str, list[dict]] = {FAULT_EVENTS: [], GRASP_EVENTS: [], PREDICTOR_EVENTS: []}
+
+    def open(self, run: RunInfo) -> None:
+        pass
+
+    def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        slot = self._rows.get(topic)
+        if slot is None:
+            return
+        slot[1].append(np.array(value))  # a copy: the caller may reuse its array
+        stream = self._clock.get(topic)
+        if stream is not None:
+            self._times[stream].append(int(t_ns))
+
+    def event(self, event: Event) -> None:
+        kept = self.events.get(event.topic)
+        if kept is not None:
+            kept.append(event.as_dict())
+
+    def close(self, status: str) -> None:
+        pass
+
+    def stages(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per stream with values: ``{"t_ns": (k,), "true", "observed": (k, n) float, "flags": (k, n) bool}``."""
+        out = {}
+        for s in self.streams:
+            t = self._times[s]
+            if not t:
+                continue
+            out[s] = {"t_ns": np.array(t, dtype=np.int64),
+                      "true": np.array(self._rows[f"{s}/true"][1], dtype=float),
+                      "observed": np.array(self._rows[f"{s}/observed"][1], dtype=float),
+                      "flags": np.array(self._rows[f"{s}/flags"][1], dtype=bool)}
+        return out

@@ -19,13 +19,15 @@ from cell.robot_units import AgvUnit, ArmUnit
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
+from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS
+from logs.detection import NOT_WATCHED, detection, grasp_figures, watched_streams
 from logs.reader import describe_faults, describe_records
-from logs.sink import SINKS, DigestSink, RunInfo, Sink, TeeSink
+from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission"]
+__all__ = ["RunSummary", "build_twin", "describe_detection", "load_mission", "mission_yaml", "run_info", "run_mission"]
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -138,6 +140,17 @@ class RunSummary:
     """Values and events the sink received."""
     digest: str = ""
     """SHA-256 over every record of the run (see ``logs.sink.DigestSink``)."""
+    detection: dict[str, dict] = field(default_factory=dict)
+    """Per watched stream, how the masker did against the fault events (:func:`logs.detection.stream_detection`):
+    ``{"detectable", "flagged", "recall", "clean", "false_alarms", "false_alarm", "median_ms_to_detect",
+    "occurrences", "missed_occurrences", "per_kind": {kind: {"detectable", "flagged", "recall"}}}``; empty
+    without faults or a masker (:attr:`watch` says why)."""
+    grasps: dict = field(default_factory=dict)
+    """The service's grasp verdicts against the staged outcomes (:func:`logs.detection.grasp_figures`):
+    ``{"verdicts", "per_class", "staged", "judged", "accuracy", "confusion"}``; empty in mode off or
+    when the run had neither."""
+    watch: str = ""
+    """Why :attr:`detection` is empty: ``not watched`` (mode off), ``no faults``; "" when it has figures."""
 
     @property
     def completed(self) -> bool:
@@ -184,9 +197,42 @@ class RunSummary:
                            f"{dead['median'] * 1e3:.2f} mm, max {dead['max'] * 1e3:.2f} mm)")
         if self.faults or self.fault_specs:
             out.append(f"faults       {describe_faults(sum(self.faults.values()), self.fault_specs, self.faults)}")
+        out += self.detection_lines()
         out.append(f"records      {describe_records(self.records)}")
         out.append(f"digest       {self.digest[:16]}")
         return out
+
+
+    def detection_lines(self) -> list[str]:
+        """One line per watched stream (recall, false alarms, time to detect), then the grasp verdicts."""
+        if self.watch == NOT_WATCHED:
+            return [f"detection    {NOT_WATCHED} (predictor mode off)"]
+        out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
+        g = self.grasps
+        if g:
+            said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "none"
+            if g["judged"]:
+                out.append(f"verdicts     {g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with "
+                           f"the {g['judged']} staged outcomes (no verdict: normal)")
+            else:
+                out.append(f"verdicts     {g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by")
+        return out
+
+
+def _pct(v: float | None, digits: int) -> str:
+    return "n/a" if v is None else f"{100 * v:.{digits}f}%"
+
+
+def describe_detection(d: dict) -> str:
+    """One stream's detection figures in the words the run summary and the report share."""
+    recall = (f"recall {_pct(d['recall'], 1)} of {d['detectable']:,} detectable" if d["detectable"]
+              else "no detectable failed values")
+    text = f"{recall}, false alarms {_pct(d['false_alarm'], 2)} of {d['clean']:,} clean"
+    if d["median_ms_to_detect"] is not None:
+        text += f", median time to detect {d['median_ms_to_detect']:.0f} ms"
+    if d["missed_occurrences"]:
+        text += f"; {d['missed_occurrences']} of {d['occurrences']} occurrences never flagged"
+    return text
 
 
 def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
@@ -204,6 +250,12 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     sinks: list[Sink] = [digest, SINKS[mission.log.sink](mission.log.path)]
     if sink is not None:
         sinks.append(sink)
+    plain = mission.model_dump(mode="json")
+    watched = watched_streams(plain, CATALOGUE)
+    stages = None
+    if mission.predictor.mode != "off":  # what the detection figures are computed from
+        stages = StageSink(watched if mission.faults else ())
+        sinks.append(stages)
     twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)
     world = twin.world
     if mission.log.sink != "none":  # the log's 3D view: the cell's bodies and their poses
@@ -227,6 +279,16 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             records=digest.records,
             digest=digest.hexdigest(),
         )
+        if stages is None:
+            summary.watch = NOT_WATCHED
+        else:
+            if mission.faults:
+                summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)
+            else:
+                summary.watch = "no faults"
+            verdicts = [e for e in stages.events[PREDICTOR_EVENTS] if e["kind"] == "grasp_verdict"]
+            if verdicts or stages.events[GRASP_EVENTS]:
+                summary.grasps = grasp_figures(verdicts, stages.events[GRASP_EVENTS])
         if before_close is not None:
             before_close(twin, summary)
         return summary

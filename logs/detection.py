@@ -1,0 +1,217 @@
+"""How the masker did on each stream of a run, from the run's own records: one function for the
+run summary (``celltwin run``) and the post-mortem report (``celltwin logs report``).
+
+Inputs are what a log holds: per stream, the ``true``, ``observed`` and ``flags`` stages (one row
+per value) with their times, and the fault events (each occurrence's ``fault_start``, with its
+kind and target elements, and its ``fault_end``). From them, value by value and element by element:
+
+- **failed**: an occurrence on the stream targets the element at the value's time (from its
+  start up to, not including, the value at which its end was recorded; to the end of the run for
+  one still open). The whole span counts, whether or not the fault changed this very value (a
+  spike or a dropout fails some values of its span), so this differs from the fault layer's
+  per-value truth (``FaultLayer.last_truth``) that ``celltwin service eval`` scores with;
+- **detectable**: failed, and its error ``|observed - true|`` exceeds ``min(3 noise, 2% of the
+  span)`` or is not finite (:func:`predictor.service.scoring.detectable`; the noise of a healthy
+  value: :func:`noise_and_span`);
+- **clean**: no occurrence targets it.
+
+Figures: recall on the detectable values, false alarms per clean value, recall per fault kind
+(a value two occurrences target counts under the one that started last), and the time from each
+occurrence's start to the first flag on one of its targets during its span, median over the
+occurrences that have a detectable value (those never flagged counted apart).
+
+Pure: arrays and event dicts in (``{"t_ns", "kind", "source", "data"}``, as
+:meth:`common.events.Event.as_dict` gives them), plain dicts out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Iterable, Optional
+
+import numpy as np
+
+from common.devices import WRIST_FT, ir_noise_std
+from common.events import Event
+from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
+from logs.reader import pair_faults
+from predictor.service.scoring import detectable
+
+__all__ = ["NOT_WATCHED", "detection", "grasp_figures", "noise_and_span", "stream_detection", "watched_streams"]
+
+NOT_WATCHED = "not watched"
+"""What the summary and the report say of a run whose masker is off (``predictor.mode: off``)."""
+
+_OPEN_END = 2**63 - 1
+"""The end of an occurrence still open when the run ended: it fails every value after its start."""
+
+
+def noise_and_span(stream: str, true: np.ndarray) -> tuple[np.ndarray | float, np.ndarray]:
+    """The noise deviation of a healthy value of ``stream`` at ``true`` and the span of its valid
+    range, per element: the IR ring's noise at the true counts (:func:`common.devices.ir_noise_std`),
+    the wrist sensor's per-channel white noise (:data:`common.devices.WRIST_FT`), 0 for commands and
+    encoder counts (a healthy command is the planner's, a count the wheel's)."""
+    s = CATALOGUE[stream]
+    low, high = s.bounds
+    span = high - low
+    if stream == IR.name:
+        return ir_noise_std(true), span
+    if stream == WRENCH.name:
+        return np.asarray(WRIST_FT.noise_std_counts, dtype=float), span
+    return 0.0, span
+
+
+def watched_streams(mission: Mapping[str, Any], streams: Iterable[str]) -> list[str]:
+    """Of ``streams``, those the mission's masker watches, in catalogue order; ``mission``: the
+    mission as a plain dict (``Mission.model_dump(mode="json")``, or a log's ``mission.yaml``).
+    None in mode off; the service's ``params.streams`` (every catalogue stream by default); every
+    stream for another masker."""
+    predictor = mission.get("predictor") or {}
+    if predictor.get("mode", "off") == "off":
+        return []
+    present = set(streams)
+    chosen = present
+    if predictor.get("masker") == "service":
+        chosen = present & set((predictor.get("params") or {}).get("streams") or CATALOGUE)
+    return [s for s in CATALOGUE if s in chosen] + sorted(chosen - set(CATALOGUE))
+
+
+def _events(events: Iterable[Mapping[str, Any] | Event]) -> list[Event]:
+    out = []
+    for e in events:
+        if isinstance(e, Event):
+            out.append(e)
+        else:
+            out.append(Event(FAULT_EVENTS, int(e["t_ns"]), str(e["kind"]), str(e["source"]), e.get("data") or {}))
+    return out
+
+
+def _ratio(n: int, d: int) -> Optional[float]:
+    return float(n / d) if d else None
+
+
+def stream_detection(stream: str, t_ns: np.ndarray, true: np.ndarray, observed: np.ndarray, flags: np.ndarray,
+                     events: Iterable[Mapping[str, Any] | Event]) -> dict[str, Any]:
+    """The detection figures of one stream: ``t_ns`` (k,) ns, ``true``, ``observed`` (k, n) in the
+    stream's unit, ``flags`` (k, n) bool, ``events`` the run's fault events (those of other
+    streams are left out). Returns ``{"detectable", "flagged", "recall", "clean", "false_alarms",
+    "false_alarm", "median_ms_to_detect", "occurrences", "missed_occurrences", "per_kind": {kind:
+    {"detectable", "flagged", "recall"}}}`` (a ratio is None where its denominator is 0)."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    k = len(t_ns)
+    n = CATALOGUE[stream].size if stream in CATALOGUE else (np.shape(true)[1] if np.ndim(true) > 1 else 1)
+    true = np.asarray(true, dtype=float).reshape(k, n)
+    observed = np.asarray(observed, dtype=float).reshape(k, n)
+    flags = np.asarray(flags, dtype=bool).reshape(k, n)
+    occurrences = sorted((o for o in pair_faults(_events(events), _OPEN_END) if o.stream == stream),
+                         key=lambda o: (o.start_ns, o.name, o.occurrence))
+    failed = np.zeros((k, n), dtype=bool)
+    owner = np.full((k, n), -1, dtype=np.int64)
+    """Per value, the occurrence (index into ``occurrences``) that started last among those failing it."""
+    spans = []
+    for i, o in enumerate(occurrences):
+        lo, hi = np.searchsorted(t_ns, o.start_ns, "left"), np.searchsorted(t_ns, o.end_ns, "left")
+        if o.open:
+            hi = k
+        cols = np.array([c for c in o.indices if 0 <= c < n] if o.indices else range(n), dtype=np.int64)
+        spans.append((lo, hi, cols))
+        if hi > lo and len(cols):
+            failed[lo:hi, cols] = True
+            owner[lo:hi, cols] = i
+    noise, span = noise_and_span(stream, true) if stream in CATALOGUE else (0.0, np.inf)
+    found = detectable(true, observed, failed, noise, span)
+    clean = ~failed
+    hit = flags & found
+    false = flags & clean
+    n_found = int(found.sum())
+    per_kind: dict[str, dict[str, Any]] = {}
+    kinds = np.array([o.kind for o in occurrences] + [""], dtype=object)[owner]  # owner -1: the "" at the end
+    for kind in sorted({o.kind for o in occurrences}):
+        sel = kinds == kind
+        if not (failed & sel).any():
+            continue
+        d = int((found & sel).sum())
+        f = int((hit & sel).sum())
+        per_kind[kind] = {"detectable": d, "flagged": f, "recall": _ratio(f, d)}
+    delays, missed = [], 0
+    for o, (lo, hi, cols) in zip(occurrences, spans):
+        if hi <= lo or not len(cols) or not found[lo:hi, cols].any():
+            continue  # nothing of it could be seen: not an occurrence to detect
+        rows = np.flatnonzero(flags[lo:hi, cols].any(axis=1))
+        if len(rows):
+            delays.append((int(t_ns[lo + rows[0]]) - o.start_ns) * 1e-6)
+        else:
+            missed += 1
+    return {
+        "detectable": n_found,
+        "flagged": int(hit.sum()),
+        "recall": _ratio(int(hit.sum()), n_found),
+        "clean": int(clean.sum()),
+        "false_alarms": int(false.sum()),
+        "false_alarm": _ratio(int(false.sum()), int(clean.sum())),
+        "median_ms_to_detect": float(np.median(delays)) if delays else None,
+        "occurrences": len(delays) + missed,
+        "missed_occurrences": missed,
+        "per_kind": per_kind,
+    }
+
+
+def detection(stages: Mapping[str, Mapping[str, np.ndarray]], events: Iterable[Mapping[str, Any] | Event],
+              streams: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """:func:`stream_detection` of each of ``streams`` that has values in ``stages`` (stream ->
+    ``{"t_ns", "true", "observed", "flags"}``), in the order given."""
+    events = _events(events)
+    out = {}
+    for s in streams:
+        st = stages.get(s)
+        if st is None or not len(st["t_ns"]):
+            continue
+        out[s] = stream_detection(s, st["t_ns"], st["true"], st["observed"], st["flags"], events)
+    return out
+
+
+NO_VERDICT = "normal"
+"""The verdict read for a staged outcome the service gave none of (it saw no onset: normal)."""
+
+
+def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Iterable[Mapping[str, Any] | Event]
+                  ) -> dict[str, Any]:
+    """The service's grasp verdicts (``grasp_verdict`` events on ``predictor/events``) against the
+    staged outcomes (``arm/grasp`` events with a ``label``), paired as the service pairs them
+    (:class:`predictor.service.grasp_pairing.GraspPairing`): each outcome, oldest first, takes the
+    first verdict whose window started between its approach's start (``start_ns``) and the outcome;
+    none is :data:`NO_VERDICT`. A verdict without a class reads ``unclassified``.
+
+    Returns ``{"verdicts": n, "per_class": {verdict class: n}, "staged": n, "judged": n,
+    "accuracy": float | None, "confusion": {staged class: {verdict class: n}}}``."""
+    def start_of(v: Event) -> int:
+        return int(v.data.get("window_start_ns", v.t_ns))
+
+    def label(v: Event) -> str:
+        c = v.data.get("class")
+        return "unclassified" if c is None else str(c)
+
+    vs = sorted((v for v in _events(verdicts) if v.kind == "grasp_verdict"), key=lambda v: (start_of(v), v.t_ns))
+    staged = sorted((e for e in _events(outcomes) if e.data.get("label", e.data.get("class")) is not None),
+                    key=lambda e: e.t_ns)
+    per_class: dict[str, int] = {}
+    for v in vs:
+        per_class[label(v)] = per_class.get(label(v), 0) + 1
+    confusion: dict[str, dict[str, int]] = {}
+    right, i = 0, 0
+    for e in staged:
+        truth = str(e.data.get("label", e.data.get("class")))
+        start = int(e.data.get("start_ns", -1) if e.data.get("start_ns") is not None else -1)
+        while i < len(vs) and start_of(vs[i]) < start:
+            i += 1
+        if i < len(vs) and start_of(vs[i]) <= e.t_ns:
+            said = label(vs[i])
+            i += 1
+        else:
+            said = NO_VERDICT
+        row = confusion.setdefault(truth, {})
+        row[said] = row.get(said, 0) + 1
+        right += said == truth
+    return {"verdicts": len(vs), "per_class": dict(sorted(per_class.items())), "staged": len(staged),
+            "judged": len(staged), "accuracy": _ratio(right, len(staged)),
+            "confusion": {k: dict(sorted(v.items())) for k, v in sorted(confusion.items())}}
