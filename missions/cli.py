@@ -6,6 +6,7 @@ one-paragraph message naming where it is, and exit status 2; never a bare traceb
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -142,6 +143,7 @@ def run(
     hold: bool = typer.Option(True, "--hold/--no-hold", help="With --gui: keep the window open after the run until closed."),
     log: Optional[Path] = typer.Option(None, "--log", help="MCAP log to write (default runs/<mission>-<seed>.mcap)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no log."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the run summary, every figure, to this JSON file."),
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
@@ -180,6 +182,16 @@ def run(
         raise typer.Exit(130) from None
     if view is None:
         typer.echo(lines(summary))
+    if json_out is not None:
+        write_summary_json(summary, json_out)
+
+
+def write_summary_json(summary, path: Path) -> None:
+    """The run summary (:meth:`missions.runner.RunSummary.as_dict`) as JSON in ``path``."""
+    try:
+        path.write_text(json.dumps(summary.as_dict(), indent=2) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"--json: cannot write {path}: {exc.strerror or exc}") from None
 
 
 def interrupted_message(log_path: Optional[str]) -> str:

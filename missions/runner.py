@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Callable
@@ -159,6 +159,14 @@ class RunSummary:
     @property
     def real_time_factor(self) -> float:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def as_dict(self) -> dict:
+        """Every figure of the summary as plain JSON values (what ``celltwin run --json`` writes),
+        the real-time factor included (None for a run of no wall time)."""
+        out = asdict(self)
+        rtf = self.real_time_factor
+        out["real_time_factor"] = rtf if math.isfinite(rtf) else None
+        return out
 
     def lines(self) -> list[str]:
         """The summary as text lines for a terminal."""
