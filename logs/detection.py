@@ -37,7 +37,7 @@ from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
 from logs.reader import pair_faults
 from predictor.service.scoring import detectable
 
-__all__ = ["NOT_WATCHED", "detection", "grasp_figures", "noise_and_span", "stream_detection", "watched_streams"]
+__all__ = ["NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "noise_and_span", "stream_detection", "watched_streams"]
 
 NOT_WATCHED = "not watched"
 """What the summary and the report say of a run whose masker is off (``predictor.mode: off``)."""
@@ -59,6 +59,32 @@ def noise_and_span(stream: str, true: np.ndarray) -> tuple[np.ndarray | float, n
     if stream == WRENCH.name:
         return np.asarray(WRIST_FT.noise_std_counts, dtype=float), span
     return 0.0, span
+
+
+def _pct(v: float | None, digits: int) -> str:
+    return "n/a" if v is None else f"{100 * v:.{digits}f}%"
+
+
+def describe_detection(d: dict) -> str:
+    """One stream's detection figures (:func:`stream_detection`) in the words the run summary and
+    the report share."""
+    recall = (f"recall {_pct(d['recall'], 1)} of {d['detectable']:,} detectable" if d["detectable"]
+              else "no detectable failed values")
+    text = f"{recall}, false alarms {_pct(d['false_alarm'], 2)} of {d['clean']:,} clean"
+    if d["median_ms_to_detect"] is not None:
+        text += f", median time to detect {d['median_ms_to_detect']:.0f} ms"
+    if d["missed_occurrences"]:
+        text += f"; {d['missed_occurrences']} of {d['occurrences']} occurrences never flagged"
+    return text
+
+
+def describe_grasps(g: dict) -> str:
+    """The grasp verdicts' figures (:func:`grasp_figures`) in the words the summary and the report share."""
+    said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "none"
+    if not g["judged"]:
+        return f"{g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by"
+    return (f"{g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with the {g['judged']} "
+            f"staged outcomes (no verdict: normal)")
 
 
 def watched_streams(mission: Mapping[str, Any], streams: Iterable[str]) -> list[str]:

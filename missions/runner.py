@@ -20,14 +20,14 @@ from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS
-from logs.detection import NOT_WATCHED, detection, grasp_figures, watched_streams
+from logs.detection import NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, watched_streams
 from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "describe_detection", "load_mission", "mission_yaml", "run_info", "run_mission"]
+__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission"]
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -216,31 +216,9 @@ class RunSummary:
         if self.watch == NOT_WATCHED:
             return [f"detection    {NOT_WATCHED} (predictor mode off)"]
         out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
-        g = self.grasps
-        if g:
-            said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "none"
-            if g["judged"]:
-                out.append(f"verdicts     {g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with "
-                           f"the {g['judged']} staged outcomes (no verdict: normal)")
-            else:
-                out.append(f"verdicts     {g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by")
+        if self.grasps:
+            out.append(f"verdicts     {describe_grasps(self.grasps)}")
         return out
-
-
-def _pct(v: float | None, digits: int) -> str:
-    return "n/a" if v is None else f"{100 * v:.{digits}f}%"
-
-
-def describe_detection(d: dict) -> str:
-    """One stream's detection figures in the words the run summary and the report share."""
-    recall = (f"recall {_pct(d['recall'], 1)} of {d['detectable']:,} detectable" if d["detectable"]
-              else "no detectable failed values")
-    text = f"{recall}, false alarms {_pct(d['false_alarm'], 2)} of {d['clean']:,} clean"
-    if d["median_ms_to_detect"] is not None:
-        text += f", median time to detect {d['median_ms_to_detect']:.0f} ms"
-    if d["missed_occurrences"]:
-        text += f"; {d['missed_occurrences']} of {d['occurrences']} occurrences never flagged"
-    return text
 
 
 def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
