@@ -11,7 +11,7 @@ from typing import Any, Optional
 import typer
 
 from common.streams import IR, WHEEL_CMD
-from missions.evaluation import evaluate
+from missions.evaluation import SCORED, evaluate
 from missions.schema import Mission
 from predictor.service import PredictorService
 
@@ -86,15 +86,19 @@ def report_lines(r: dict[str, Any]) -> list[str]:
         return "n/a" if v is None else f"{100 * v:.2f}%"
 
     out = [f"mission {r['mission']} seed {r['seed']} mode {r['mode']}: {r['status']} after {r['ticks']} ticks"]
-    for key in ("ir", "wheel"):
+    for name, key in SCORED.items():
         d = r.get(key)
         if d:
-            out.append(f"  {key:<5} recall {pct(d['recall'])} of {d['detectable']} detectable, precision "
+            out.append(f"  {key:<8} {name}: recall {pct(d['recall'])} of {d['detectable']} detectable, precision "
                        f"{pct(d['precision'])}, false alarms {pct(d['false_alarm'])} per clean value / "
                        f"{pct(d['false_alarm_per_reading'])} per reading; undetectable {d['undetectable']} "
                        f"({d['undetectable_flagged']} flagged)")
             for kind, f in sorted(d.get("per_fault", {}).items()):
-                out.append(f"        {kind:<10} recall {pct(f['recall'])} of {f['detectable']}")
+                out.append(f"           {kind:<10} recall {pct(f['recall'])} of {f['detectable']}")
+    if any(r.get(key) for key in SCORED.values()):
+        out.append("  (failed values: those a fault changed, the fault layer's per-value truth; `celltwin run` and "
+                   "`logs report` count every value of an occurrence's span on its targets, so their clean values "
+                   "and per-kind counts differ)")
     for key in ("side_masked", "side_observed"):
         d = r.get(key)
         if d:

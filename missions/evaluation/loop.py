@@ -1,7 +1,7 @@
 """The predictor service in the loop of a mission, scored per stream from the Twin's own records.
 
 :func:`evaluate` runs a mission with the service as its masker and computes what the service
-did: a sink (:class:`StageRecorder`) keeps every stage of the IR ring and the wheel commands, a
+did: a sink (:class:`StageRecorder`) keeps every stage of each scored stream (:data:`SCORED`: all five), a
 tap on the fault layer (:class:`TruthTap`) keeps the per-value ground truth of each value
 (``FaultLayer.last_truth``, which never reaches the service unless the mission's ``learn`` is
 on), and a probe keeps the robot's true position for the RMS distance from the model path.
@@ -20,23 +20,28 @@ import numpy as np
 from cell.probes import Probe
 from cell.twin import Twin
 from common.events import Event
-from common.streams import GRASP_EVENTS, IR, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, WRENCH, stream as catalogue_stream
+from common.streams import (CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, WRENCH,
+                            stream as catalogue_stream)
 from faults.registry import fault_kinds
+from logs.detection import noise_and_span
 from logs.sink import RunInfo, Sink, TeeSink
 from missions.runner import build_twin, run_info
 from missions.schema import Mission
 from predictor.datasets import LP1_CLASSES
 from predictor.maskers import FlagOnly
 from predictor.service import PredictorService
-from predictor.service.scoring import against_world, confusion, detectable, detection, ir_noise, path_rms, side_accuracy
+from predictor.service.scoring import against_world, confusion, detectable, detection, path_rms, side_accuracy
 from robots.trajectories import SEQUENCES, unicycle_poses
 
 __all__ = ["SCORED", "MapExpectation", "NoiseFree", "StageRecorder", "TimedMasker", "TruthTap", "detectable_values", "evaluate",
            "model_path", "pool", "score_stream", "service_of", "with_changes"]
 
-SCORED: dict[str, tuple[str, float | None, float]] = {IR.name: ("ir", None, 1023.0), WHEEL_CMD.name: ("wheel", 0.0, 254.0)}
-"""The streams :func:`evaluate` scores: name -> (key of its figures, noise of a healthy value
-(None: :func:`predictor.service.scoring.ir_noise` of the true value), span of its range)."""
+SCORED: dict[str, str] = {IR.name: "ir", WHEEL_CMD.name: "wheel", WRENCH.name: "wrench", ENCODERS.name: "encoders",
+                          JOINT_CMD.name: "joint"}
+"""The streams :func:`evaluate` scores: name -> key of its figures. The noise of a healthy value
+and the span of the valid range come from :func:`logs.detection.noise_and_span`, as the run
+summary's do; what differs is the truth: here the fault layer's per-value ``last_truth`` (a value
+is failed where a fault changed it), there every value of an occurrence's span on its targets."""
 
 
 class TruthTap:
@@ -203,16 +208,16 @@ def score_stream(stream: str, true: np.ndarray, observed: np.ndarray, flags: np.
 def detectable_values(stream: str, true: np.ndarray, observed: np.ndarray, failed: np.ndarray) -> np.ndarray:
     """The failed values of a scored stream (:data:`SCORED`) whose error exceeds ``min(3 noise,
     2% of the span)``: those a detector can be asked to find."""
-    _, noise, span = SCORED[stream]
-    return detectable(true, observed, failed, ir_noise(true) if noise is None else noise, span)
+    noise, span = noise_and_span(stream, true)
+    return detectable(true, observed, failed, noise, span)
 
 
 def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool = False,
              service: PredictorService | None = None, source: str | None = None, arrays: bool = False,
              sink: Sink | None = None, times: dict[str, list[int]] | None = None) -> dict[str, Any]:
-    """Run ``mission`` (``mode`` overrides its ``predictor.mode``) and return its figures: IR and
-    wheel detection, obstacle side, RMS distance from the model path, grasp verdicts. With
-    ``arrays``, also the stages and ground truth of the IR ring and the wheel commands under
+    """Run ``mission`` (``mode`` overrides its ``predictor.mode``) and return its figures: detection
+    on each scored stream (:data:`SCORED`), obstacle side, RMS distance from the model path, grasp verdicts. With
+    ``arrays``, also the stages and ground truth of each scored stream under
     ``arrays[stream]`` (``true``, ``observed``, ``masked``, ``flags``, ``failed``, ``fault``: one
     row per value; in mode off the flags are the pass-through's; for the IR ring of an AGV also
     ``world``, its noise-free reading), a dataset of the run.
@@ -249,7 +254,7 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
         wall = time.perf_counter() - start
         out: dict[str, Any] = {"mission": mission.name, "seed": mission.seed, "mode": mission.predictor.mode,
                                "ticks": ticks, "wall_s": wall, "status": twin.status}
-        for name, (key, _, _) in SCORED.items():
+        for name, key in SCORED.items():
             true = recorder.stage(name, "true")
             if not len(true):
                 continue
@@ -300,10 +305,10 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
 
 
 def pool(results: Sequence[Mapping[str, Any]], key: str) -> dict[str, Any]:
-    """The detection figures of several :func:`evaluate` results pooled under ``key`` (``ir`` or
-    ``wheel``): recall and false alarms from the summed counts, per fault kind, the noise-free
+    """The detection figures of several :func:`evaluate` results pooled under ``key`` (``ir``,
+    ``wheel``, ...: :data:`SCORED`): recall and false alarms from the summed counts, per fault kind, the noise-free
     recall, and the summed :func:`predictor.service.scoring.against_world` counts."""
-    size = IR.size if key == "ir" else WHEEL_CMD.size
+    size = next(CATALOGUE[name].size for name, k in SCORED.items() if k == key)
     tot = {"detectable": 0, "hit": 0, "clean": 0, "false": 0, "readings": 0, "false_readings": 0}
     per: dict[str, list[int]] = {}
     for r in results:
