@@ -30,6 +30,7 @@ def _wheel(k=10):
 
 def test_a_nan_counts_as_detectable():
     t, true, observed, flags = _wheel()
+    true[3, 0] = 0.0  # a stopped wheel: a missing value read as 0 would look healthy
     observed[3, 0] = np.nan  # a dropout's missing value on the wheel the fault targets
     events = [_start(75, "dropout:w", "dropout", WHEEL_CMD.name, [0]), _end(100, "dropout:w", "dropout", WHEEL_CMD.name)]
     d = stream_detection(WHEEL_CMD.name, t, true, observed, flags, events)
