@@ -31,7 +31,8 @@ BELOW = {
 }
 """DESIGN.md's arrows: ``missions -> cell -> {robots, faults, predictor, logs}``; every package
 may import ``common``, which imports none of them. Beside them, ``logs -> predictor``: a log's LP
-export (``logs.export``) writes the UCI LP format that ``predictor.datasets`` reads and writes."""
+export (``logs.export``) writes the UCI LP format that ``predictor.datasets`` reads and writes, and
+a run's detection figures (``logs.detection``) use the pure scoring of ``predictor.service.scoring``."""
 
 NEVER = {"predictor": {"pybullet", "pybullet_data", "pybullet_utils", "cell"}}
 """Top-level names a package never imports, at any depth: ``predictor`` sees arrays and stream
