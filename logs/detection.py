@@ -35,7 +35,6 @@ from common.devices import WRIST_FT, ir_noise_std
 from common.events import Event
 from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
 from logs.reader import pair_faults
-from predictor.service.scoring import detectable
 
 __all__ = ["NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "noise_and_span", "stream_detection", "watched_streams"]
 
@@ -144,6 +143,11 @@ def stream_detection(stream: str, t_ns: np.ndarray, true: np.ndarray, observed: 
         if hi > lo and len(cols):
             failed[lo:hi, cols] = True
             owner[lo:hi, cols] = i
+    # deferred: importing predictor.service.scoring imports the predictor.service package, which
+    # registers the service masker and loads every watcher; the runner imports this module, and a
+    # mission that names no service should not load it (tests/cell/test_twin.py)
+    from predictor.service.scoring import detectable
+
     noise, span = noise_and_span(stream, true) if stream in CATALOGUE else (0.0, np.inf)
     found = detectable(true, observed, failed, noise, span)
     clean = ~failed
