@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Callable
@@ -19,8 +19,10 @@ from cell.robot_units import AgvUnit, ArmUnit
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
+from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS
+from logs.detection import NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, watched_streams
 from logs.reader import describe_faults, describe_records
-from logs.sink import SINKS, DigestSink, RunInfo, Sink, TeeSink
+from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
@@ -138,6 +140,17 @@ class RunSummary:
     """Values and events the sink received."""
     digest: str = ""
     """SHA-256 over every record of the run (see ``logs.sink.DigestSink``)."""
+    detection: dict[str, dict] = field(default_factory=dict)
+    """Per watched stream, how the masker did against the fault events (:func:`logs.detection.stream_detection`):
+    ``{"detectable", "flagged", "recall", "clean", "false_alarms", "false_alarm", "median_ms_to_detect",
+    "occurrences", "missed_occurrences", "per_kind": {kind: {"detectable", "flagged", "recall"}}}``; empty
+    without faults or a masker (:attr:`watch` says why)."""
+    grasps: dict = field(default_factory=dict)
+    """The service's grasp verdicts against the staged outcomes (:func:`logs.detection.grasp_figures`):
+    ``{"verdicts", "per_class", "staged", "judged", "accuracy", "confusion"}``; empty in mode off or
+    when the run had neither."""
+    watch: str = ""
+    """Why :attr:`detection` is empty: ``not watched`` (mode off), ``no faults``; "" when it has figures."""
 
     @property
     def completed(self) -> bool:
@@ -146,6 +159,14 @@ class RunSummary:
     @property
     def real_time_factor(self) -> float:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def as_dict(self) -> dict:
+        """Every figure of the summary as plain JSON values (what ``celltwin run --json`` writes),
+        the real-time factor included (None for a run of no wall time)."""
+        out = asdict(self)
+        rtf = self.real_time_factor
+        out["real_time_factor"] = rtf if math.isfinite(rtf) else None
+        return out
 
     def lines(self) -> list[str]:
         """The summary as text lines for a terminal."""
@@ -184,8 +205,19 @@ class RunSummary:
                            f"{dead['median'] * 1e3:.2f} mm, max {dead['max'] * 1e3:.2f} mm)")
         if self.faults or self.fault_specs:
             out.append(f"faults       {describe_faults(sum(self.faults.values()), self.fault_specs, self.faults)}")
+        out += self.detection_lines()
         out.append(f"records      {describe_records(self.records)}")
         out.append(f"digest       {self.digest[:16]}")
+        return out
+
+
+    def detection_lines(self) -> list[str]:
+        """One line per watched stream (recall, false alarms, time to detect), then the grasp verdicts."""
+        if self.watch == NOT_WATCHED:
+            return [f"detection    {NOT_WATCHED} (predictor mode off)"]
+        out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
+        if self.grasps:
+            out.append(f"verdicts     {describe_grasps(self.grasps)}")
         return out
 
 
@@ -204,6 +236,12 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     sinks: list[Sink] = [digest, SINKS[mission.log.sink](mission.log.path)]
     if sink is not None:
         sinks.append(sink)
+    plain = mission.model_dump(mode="json")
+    watched = watched_streams(plain, CATALOGUE)
+    stages = None
+    if mission.predictor.mode != "off":  # what the detection figures are computed from
+        stages = StageSink(watched if mission.faults else ())
+        sinks.append(stages)
     twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)
     world = twin.world
     if mission.log.sink != "none":  # the log's 3D view: the cell's bodies and their poses
@@ -227,6 +265,16 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             records=digest.records,
             digest=digest.hexdigest(),
         )
+        if stages is None:
+            summary.watch = NOT_WATCHED
+        else:
+            if mission.faults:
+                summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)
+            else:
+                summary.watch = "no faults"
+            verdicts = [e for e in stages.events[PREDICTOR_EVENTS] if e["kind"] == "grasp_verdict"]
+            if verdicts or stages.events[GRASP_EVENTS]:
+                summary.grasps = grasp_figures(verdicts, stages.events[GRASP_EVENTS])
         if before_close is not None:
             before_close(twin, summary)
         return summary
