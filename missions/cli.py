@@ -20,6 +20,7 @@ from tqdm import tqdm
 from common.errors import ConfigError, UserError, format_validation_error
 from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
+from missions.cli_grasp import grasp_model
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
 from missions.cli_logs import gui_view, logs_app, require_display, with_log
@@ -52,6 +53,7 @@ app.add_typer(dataset_app, name="dataset")
 app.add_typer(logs_app, name="logs")
 app.add_typer(missions_app, name="missions")
 register_service(app)  # celltwin service ..., celltwin serve
+app.command("grasp-model")(grasp_model)
 
 
 def main() -> None:
@@ -268,9 +270,10 @@ def train(
     model: str = typer.Option(
         "features_mlp", "--model",
         help="Model kind; an unknown name lists every kind. Default features_mlp: its fused numpy path meets the "
-             "per-window latency target of a model beside a robot. rocket_extra_trees is the most accurate on LP1 "
-             "(97.84 %, the service's grasp classifier); `dataset compare` scores with features_extra_trees, the best "
-             "single model when its figures were first taken."),
+             "per-window latency target of a model beside a robot. rocket_extra_trees is the most accurate on real "
+             "LP1 (97.84 %, the default of `service fit --lp1`); `dataset compare` scores with features_extra_trees, "
+             "the best single model when its figures were first taken; the grasp classifier a mission loads when it "
+             "names none is a features_forest fitted on twin data alone (`celltwin grasp-model`)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the initial weights."),
 ) -> None:
     """Train the grasp classifier on every instance of an LP file and save it."""

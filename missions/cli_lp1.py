@@ -5,7 +5,6 @@ statistics and the scores are :mod:`missions.evaluation.lp1`'s.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -88,25 +87,47 @@ def lp1(
         typer.echo(f"erroneous values: {written.corrupted} of {np.prod(np.shape(results[0].window)) * len(results)}")
 
 
+COMPARE_MODEL_HELP = (
+    "Window model trained on the twin file alone for the sim-to-real score. Default features_extra_trees: the "
+    "model of the sim-to-real figures in docs/grasp_failures.md, chosen before the twin's data was tuned and kept so "
+    "they reproduce. The grasp classifier a mission loads when it names none is a features_forest trained on twin "
+    "data (`celltwin grasp-model`), the kind that later scored best this way; --model features_forest scores it.")
+
+
 @dataset_app.command("compare")
 def compare(
     real: Optional[Path] = typer.Option(None, "--real", help="Real LP1 file; default lp1.data in $CELLTWIN_UCI_DATA."),
     sim: Path = typer.Option(..., "--sim", help="Twin-generated LP1 file."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write the per-class plot of real and twin windows here (PNG)."),
-    model: str = typer.Option(DEFAULT_MODEL, "--model", help="Window model trained on the twin data for the sim-to-real score."),
+    model: str = typer.Option(DEFAULT_MODEL, "--model", help=COMPARE_MODEL_HELP),
     seed: int = typer.Option(0, "--seed", help="Seed of the model."),
 ) -> None:
     """Real vs twin LP1 statistics per class, a plot, and the sim-to-real accuracy."""
-    real_path = resolve_data_path(real)
+    real_path = resolve_data_path(real, option="--real")
     real_data, sim_data = read_lp(real_path), read_lp(sim)
-    typer.echo(f"real: {real_path} ({len(real_data)} instances); twin: {sim} ({len(sim_data)} instances)")
-    typer.echo("\n".join(compare_lines(real_data, sim_data)))
-    if plot is not None:
-        typer.echo(f"plot: {plot_windows(real_data, sim_data, plot)}")
-    apart = telling_apart(real_data, sim_data, seed)
-    typer.echo("real vs twin, told apart (cross-validated AUC of extra trees on the window features; 0.5: "
-               "indistinguishable): " + ", ".join(f"{c} {'n/a' if a is None else f'{a:.3f}'}" for c, a in apart.items()))
-    accuracy, recall = sim_to_real(real_path, sim, model, seed)
-    typer.echo(f"sim-to-real accuracy: {100 * accuracy:.2f}% ({model} trained on the twin file only, tested on the real file)")
-    typer.echo("per-class recall: " + ", ".join(f"{c} {100 * r:.2f}%" for c, r in recall.items()))
-    sys.stdout.flush()
+    lines = [f"real: {real_path} ({len(real_data)} instances); twin: {sim} ({len(sim_data)} instances)"]
+    steps = ["statistics", *(["plot"] if plot is not None else []), "told apart", "sim-to-real"]
+    with tqdm(total=len(steps), unit="step", desc="dataset compare", leave=False, disable=None,
+              bar_format="{desc}: {n_fmt}/{total_fmt} steps, {elapsed}") as bar:
+        def step(name: str) -> None:
+            bar.set_description_str(f"dataset compare: {name}")
+
+        step("statistics")
+        lines += compare_lines(real_data, sim_data)
+        bar.update()
+        if plot is not None:
+            step("plot")
+            lines.append(f"plot: {plot_windows(real_data, sim_data, plot)}")
+            bar.update()
+        step("told apart")
+        apart = telling_apart(real_data, sim_data, seed)
+        bar.update()
+        step(f"sim-to-real ({model})")
+        accuracy, recall = sim_to_real(real_path, sim, model, seed)
+        bar.update()
+    lines.append("real vs twin, told apart (cross-validated AUC of extra trees on the window features; 0.5: "
+                 "indistinguishable): " + ", ".join(f"{c} {'n/a' if a is None else f'{a:.3f}'}" for c, a in apart.items()))
+    lines.append(f"sim-to-real accuracy: {100 * accuracy:.2f}% ({model} trained on the twin file only, tested on the "
+                 "real file)")
+    lines.append("per-class recall: " + ", ".join(f"{c} {100 * r:.2f}%" for c, r in recall.items()))
+    typer.echo("\n".join(lines))

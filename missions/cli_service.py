@@ -9,21 +9,29 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from tqdm import tqdm
 
 from common.streams import IR, WHEEL_CMD
 from missions.evaluation import evaluate
 from missions.schema import Mission
 from predictor.service import PredictorService
 
-__all__ = ["register", "report_lines", "serve", "service_app"]
+__all__ = ["fit_summary", "register", "report_lines", "serve", "service_app", "stopped_message"]
 
-service_app = typer.Typer(no_args_is_help=True, help="Warm-start, evaluate and inspect the predictor service.")
-
+service_app = typer.Typer(no_args_is_help=True, help="Warm-start the predictor service from datasets (fit) and "
+                          "score it in a mission's loop (eval); `celltwin serve` serves it to another process.")
 
 def _load_or_new(model: Optional[Path]) -> PredictorService:
     from predictor.service import load_service
 
     return load_service(model) if model is not None else PredictorService()
+
+
+GRASP_MODEL_HELP = (
+    "Window classifier kind for grasps. Default rocket_extra_trees: the most accurate on real LP1 (97.84 % in "
+    "5-fold CV, docs/window_models.md), for a file of real windows. The grasp classifier a mission loads when it "
+    "names none is a features_forest fitted on twin data alone (`celltwin grasp-model`), the kind that scored best "
+    "on the real file when trained on the twin's; pass --grasp-model features_forest for a twin file.")
 
 
 @service_app.command("fit")
@@ -32,30 +40,77 @@ def fit(
     ir: Optional[Path] = typer.Option(None, "--ir", help="IR dataset (.npz: observed, failed, episode)."),
     wheel: Optional[Path] = typer.Option(None, "--wheel", help="Wheel-command dataset (.npz: observed, failed, episode)."),
     lp1: Optional[Path] = typer.Option(None, "--lp1", help="LP file of grasp windows (UCI format, real or twin)."),
-    grasp_model: str = typer.Option("rocket_extra_trees", "--grasp-model", help="Window classifier kind for grasps."),
+    grasp_model: str = typer.Option("rocket_extra_trees", "--grasp-model", help=GRASP_MODEL_HELP),
     start: Optional[Path] = typer.Option(None, "--from", help="A service model to continue from (default: cold)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the learned detectors' initial weights."),
 ) -> None:
-    """Warm-start the predictor service from datasets and save it."""
+    """Warm-start the predictor service from datasets and save it, with one summary line per part.
+
+    An input it cannot use (a wheel dataset for a service that also watches the encoders, an IR
+    dataset too small to train on) is said in a ``warning: OPTION: ...`` line."""
     from predictor.service import save_service
     from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
     service = _load_or_new(start) if start is not None else PredictorService({"seed": seed})
-    lines = []
+    parts = []  # every input read and checked before the first (slow) fit
     if ir is not None:
         d = read_dataset(ir, ("observed", "failed"), IR.size)
-        lines.append(f"ir: {fit_ir(service, d['observed'], d['failed'], d.get('episode'))}")
+        parts.append(("ir", lambda d=d: fit_ir(service, d["observed"], d["failed"], d.get("episode"))))
     if wheel is not None:
         d = read_dataset(wheel, ("observed", "failed"), WHEEL_CMD.size)
-        lines.append(f"wheel: {fit_wheel(service, d['observed'], d['failed'], d.get('episode'))}")
+        parts.append(("wheel", lambda d=d: fit_wheel(service, d["observed"], d["failed"], d.get("episode"))))
     if lp1 is not None:
-        from predictor.datasets import read_lp  # deferred with the classifier below (torch)
+        from predictor.datasets import read_lp  # deferred with the classifier (torch)
 
         data = read_lp(lp1)
-        lines.append(f"grasp: {fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model, seed=seed)}")
+        parts.append(("grasp", lambda: fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model,
+                                                 seed=seed)))
+    lines, warnings = [], []
+    with tqdm(total=len(parts), unit="part", desc="service fit", leave=False, disable=None,
+              bar_format="{desc}: {n_fmt}/{total_fmt} parts, {elapsed}") as bar:
+        for name, run in parts:
+            bar.set_description_str(f"service fit {name}")
+            line, warning = fit_summary(name, run())
+            lines.append(line)
+            if warning:
+                warnings.append(warning)
+            bar.update()
     path = save_service(service, out, extra={"ir": str(ir) if ir else None, "wheel": str(wheel) if wheel else None,
                                              "lp1": str(lp1) if lp1 else None})
+    for warning in warnings:
+        typer.echo(warning, err=True)
     typer.echo("\n".join(lines + [f"model: {path}"]))
+
+
+_OPTION = {"ir": "--ir", "wheel": "--wheel", "grasp": "--lp1"}
+
+
+def fit_summary(part: str, r: dict[str, Any]) -> tuple[str, str | None]:
+    """One part's result of :mod:`predictor.service.fit` as ``service fit`` prints it: one line
+    (what was fitted, on how many values or windows, the figure it reached), and a ``warning:
+    OPTION: ...`` line when the part's input was not used (None otherwise)."""
+    def pct(v: float) -> str:
+        return f"{100 * v:.2f} %"
+
+    if r.get("fitted", "").startswith("no"):
+        why = r["fitted"].removeprefix("no:").strip()
+        if part == "ir":
+            line = f"ir: not fitted ({r['readings']} readings; the IR rules decide, threshold {r['threshold']:.3f})"
+        elif part == "wheel":
+            line = f"wheel: not fitted ({r['commands']} commands; the gate stays {r['gate']:.2f} deviations)"
+        else:
+            line = f"{part}: not fitted"
+        return line, f"warning: {_OPTION[part]}: not used: {why}"
+    if part == "ir":
+        return (f"ir: detector trained on {r['values']} sensor values ({r['failed']} failed) of {r['readings']} "
+                f"readings in {r['episodes']} episode{'s' if r['episodes'] != 1 else ''}, {r['passes']} passes; "
+                f"threshold {r['threshold']:.3f}: recall {pct(r['recall'])}, false alarms {pct(r['false_alarm'])} "
+                f"per clean value (on those values)"), None
+    if part == "wheel":
+        return (f"wheel: gate {r['gate']:.2f} deviations, set for {pct(r['false_alarm'])} false alarms on "
+                f"{r['values']} clean values of {r['commands']} commands"), None
+    return (f"grasp: {r['kind']} on {r['windows']} windows ({', '.join(r['classes'])}); training-set accuracy "
+            f"{pct(r['train_accuracy'])}"), None
 
 
 @service_app.command("eval")
@@ -73,11 +128,19 @@ def eval_command(
     spec = load_mission(mission_path(mission, "service_ir"))
     if seed is not None:
         spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
-    for m in mode or ["off", "flag", "mask"]:
+    modes = mode or ["off", "flag", "mask"]
+    for m in modes:
         if m not in ("off", "flag", "mask"):
             raise typer.BadParameter(f"{m!r} is not one of off, flag, mask", param_hint="--mode")
-        service = _load_or_new(model) if model is not None else None
-        typer.echo("\n".join(report_lines(evaluate(spec, mode=m, map_expectation=use_map, service=service))))
+    lines = []
+    with tqdm(total=len(modes), unit="run", desc="service eval", leave=False, disable=None,
+              bar_format="{desc}: {n_fmt}/{total_fmt} runs, {elapsed}") as bar:
+        for m in modes:
+            bar.set_description_str(f"service eval {spec.name} {m}")
+            service = _load_or_new(model) if model is not None else None
+            lines += report_lines(evaluate(spec, mode=m, map_expectation=use_map, service=service))
+            bar.update()
+    typer.echo("\n".join(lines))
 
 
 def report_lines(r: dict[str, Any]) -> list[str]:
@@ -139,7 +202,19 @@ def serve(
     try:
         server.serve_forever()
     except KeyboardInterrupt:
-        pass
+        typer.echo(stopped_message(server, where), err=True)
+        raise typer.Exit(130) from None
+
+
+def stopped_message(server: Any, where: str) -> str:
+    """What ``celltwin serve`` says when Ctrl-C stops it: where it served, that every connection
+    was closed (and a Unix socket's file removed), and the named sessions dropped with it. (The
+    endpoint keeps no count of the sessions served over its life: only those alive.)"""
+    named = sorted(server.sessions.named)
+    kept = (f"{len(named)} named session{'s' if len(named) != 1 else ''} dropped ({', '.join(named)})" if named
+            else "no named session held")
+    socket_file = "; its socket file is removed" if isinstance(server.address, str) else ""
+    return f"interrupted (Ctrl-C): stopped serving on {where}{socket_file}; connections closed, {kept}"
 
 
 def register(app: typer.Typer) -> None:

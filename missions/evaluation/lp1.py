@@ -23,7 +23,7 @@ from common.errors import UserError
 from predictor.datasets import CHANNELS, LP1_CLASSES, LPDataset
 
 __all__ = ["DEFAULT_MODEL", "FIGURES", "REST", "ClassComparison", "ClassStats", "class_stats", "compare_classes",
-           "plot_windows", "sim_to_real", "telling_apart"]
+           "SAMPLE_MS", "plot_windows", "sim_to_real", "telling_apart", "windows_figure"]
 
 REST = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
 """The real LP1 rest reading (counts), from which deviations are measured in both files."""
@@ -107,15 +107,21 @@ def compare_classes(real: LPDataset, sim: LPDataset) -> list[ClassComparison]:
     return out
 
 
-def plot_windows(real: LPDataset, sim: LPDataset, out: Path) -> Path:
-    """Per class (rows) and channel (columns): mean and ±1 std of the real and twin windows."""
+SAMPLE_MS = 21.0
+"""Time between two samples of an LP window (ms; :mod:`predictor.datasets`): the plot's time axis."""
+
+
+def windows_figure(real: LPDataset, sim: LPDataset):
+    """The matplotlib figure of :func:`plot_windows`: per class (rows) and channel (columns),
+    mean and ±1 std of the real and twin windows against the time after the window's first
+    sample (ms), every axis labelled with its quantity and unit."""
     import matplotlib  # deferred: only this command plots
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(LP1_CLASSES), 6, figsize=(18, 10), sharex=True)
-    x = np.arange(real.windows.shape[1])
+    fig, axes = plt.subplots(len(LP1_CLASSES), 6, figsize=(18, 11), sharex=True)
+    x = np.arange(real.windows.shape[1]) * SAMPLE_MS
     for i, c in enumerate(LP1_CLASSES):
         for data, colour, name in ((real, "tab:blue", "real"), (sim, "tab:orange", "twin")):
             w = data.of_class(c).astype(float)
@@ -127,11 +133,23 @@ def plot_windows(real: LPDataset, sim: LPDataset, out: Path) -> Path:
                 ax.plot(x, mean[:, j], color=colour, label=f"{name} ({len(w)})")
                 ax.fill_between(x, mean[:, j] - std[:, j], mean[:, j] + std[:, j], color=colour, alpha=0.2)
         for j in range(6):
-            axes[i, j].set_title(f"{c} {CHANNELS[j]}", fontsize=8)
-            axes[i, j].tick_params(labelsize=7)
+            ax = axes[i, j]
+            ax.set_title(f"{c} {CHANNELS[j]}", fontsize=8)
+            ax.set_ylabel(f"{'force' if j < 3 else 'torque'} {CHANNELS[j]} (counts)", fontsize=7)
+            ax.set_xlabel("time after detection (ms)", fontsize=7)
+            ax.xaxis.label.set_visible(i == len(LP1_CLASSES) - 1)  # one shared time axis per column
+            ax.tick_params(labelsize=7)
         axes[i, 0].legend(fontsize=7)
-    fig.suptitle("LP1 windows: real vs twin (mean ± std per sample, counts)")
+    fig.suptitle("LP1 windows: real vs twin (mean ± std per sample; raw F/T sensor counts against time after the "
+                 "failure detection)")
     fig.tight_layout()
+    return fig
+
+
+def plot_windows(real: LPDataset, sim: LPDataset, out: Path) -> Path:
+    """Write :func:`windows_figure` to ``out`` (PNG)."""
+    fig = windows_figure(real, sim)  # (selects the Agg backend before pyplot is imported here)
+    import matplotlib.pyplot as plt
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=80)
     plt.close(fig)

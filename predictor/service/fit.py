@@ -61,7 +61,12 @@ def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, 
     """Replay IR readings with their ground truth through ``service`` (observe, then learn), then
     train the classifier on every sensor value of the last pass (not only the learning buffer's
     most recent ones): ``final_steps`` Adam steps in rounds of 25, each on a new random batch of
-    ``batch`` rows."""
+    ``batch`` rows.
+
+    Returns what was fitted: ``readings``, ``episodes``, ``passes``, ``values`` (sensor values of
+    the last pass with features, the training rows) and ``failed`` among them, ``threshold``; and
+    the classifier's ``recall`` and ``false_alarm`` (per clean value) on those rows at that
+    threshold, or ``fitted`` (``"no: ..."``, why) when there were too few to train on."""
     watcher = service.watcher(IR.name)
     observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
     period = round(IR.period_ms * 1e6)
@@ -79,10 +84,21 @@ def fit_ir(service: PredictorService, observed: np.ndarray, failed: np.ndarray, 
             watcher.step(steps=max(final_steps // 2, 1))
     learner = watcher.learner
     learner.fit_ring()
+    x = np.concatenate(rows_x) if rows_x else np.zeros((0, 0))
+    y = np.concatenate(rows_y).astype(float) if rows_y else np.zeros(0)
     if rows_x:
-        x, y = np.concatenate(rows_x), np.concatenate(rows_y).astype(float)
         learner.train_on(x, y, steps=25, rounds=max(final_steps // 25, 1), batch=batch)
-    return {"readings": len(observed), "passes": passes, "threshold": learner.threshold}
+    out = {"readings": len(observed), "episodes": len(_episodes(len(observed), episode)), "passes": passes,
+           "values": len(y), "failed": int(y.sum()), "threshold": learner.threshold}
+    if not learner.net.trained:
+        out["fitted"] = (f"no: {len(y)} sensor values with features, {int(y.sum())} of them failed; the classifier "
+                         "needs at least 400, with at least 20 failed and one clean")
+        return out
+    flagged = learner.net.proba(x) >= learner.threshold
+    failed = y > 0.5
+    out["recall"] = float(flagged[failed].mean())
+    out["false_alarm"] = float(flagged[~failed].mean())
+    return out
 
 
 def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarray, episode: np.ndarray | None = None,
@@ -91,11 +107,15 @@ def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarra
 
     Only for a fallback on the command alone: when the service watches the encoders too, the
     fallback gates the command plus the controller's counts term, which a dataset of commands
-    alone cannot show; its gate stays the settings' ``wheel_gate``."""
+    alone cannot show; its gate stays the settings' ``wheel_gate``.
+
+    Returns ``commands`` and ``gate``; with ``values`` (the clean values the gate was set on) and
+    ``false_alarm`` when fitted, else ``fitted`` (``"no: ..."``, why)."""
     watcher = service.watcher(WHEEL_CMD.name)
     if watcher.feedback_gain > 0:
         return {"commands": len(observed), "gate": watcher.gate,
-                "fitted": "no: the fallback gates the command plus the counts term, which this dataset does not hold"}
+                "fitted": "no: the service watches the encoders too, so the fallback gates the command plus the "
+                          "counts term, which this dataset does not hold"}
     observed, failed = np.asarray(observed, dtype=float), np.asarray(failed, dtype=bool)
     ratios = []
     for rows in _episodes(len(observed), episode):
@@ -106,19 +126,24 @@ def fit_wheel(service: PredictorService, observed: np.ndarray, failed: np.ndarra
             ok = ~failed[i] & watcher.kf.started
             ratios.extend((dev[ok] / np.sqrt(s[ok])).tolist())
             watcher.kf.update(observed[i], ~failed[i])
-    if ratios:
-        watcher.gate = watcher.fitted_gate = float(max(np.quantile(ratios, 1 - false_alarm), 1.0))
     watcher.kf.reset()
-    return {"commands": len(observed), "gate": watcher.gate}
+    if not ratios:
+        return {"commands": len(observed), "gate": watcher.gate,
+                "fitted": "no: the dataset holds no clean value the filter could predict"}
+    watcher.gate = watcher.fitted_gate = float(max(np.quantile(ratios, 1 - false_alarm), 1.0))
+    return {"commands": len(observed), "values": len(ratios), "false_alarm": false_alarm, "gate": watcher.gate}
 
 
 def fit_grasp(service: PredictorService, windows: np.ndarray, y: np.ndarray, classes, kind: str = "rocket_extra_trees",
               seed: int = 0) -> dict:
-    """Train the grasp classifier ((n, 15, 6) raw-count windows, labels indexing ``classes``)."""
+    """Train the grasp classifier ((n, 15, 6) raw-count windows, labels indexing ``classes``).
+
+    Returns ``windows``, ``kind``, ``classes`` and ``train_accuracy`` (on those windows)."""
     # deferred: the window classifiers import torch, which the rest of the service does not need
     from predictor.window import build_named
 
     model = build_named(kind, seed=seed)
     model.fit(np.asarray(windows, dtype=float), np.asarray(y), list(classes))
     service.set_classifier(model)
-    return {"windows": len(windows), "kind": kind, "classes": list(model.classes)}
+    accuracy = float(np.mean(np.asarray(model.predict(np.asarray(windows, dtype=float))) == np.asarray(y)))
+    return {"windows": len(windows), "kind": kind, "classes": list(model.classes), "train_accuracy": accuracy}
