@@ -73,8 +73,8 @@ def test_fit_prints_one_line_per_part_and_warns_about_an_input_it_did_not_use(tm
     from predictor.datasets import write_lp
 
     rng = np.random.default_rng(24)
-    true, observed, failed = synthetic_ir(600, rng)
-    np.savez(tmp_path / "ir.npz", observed=observed, failed=failed, episode=np.repeat([0, 1], 300))
+    true, observed, failed = synthetic_ir(300, rng)
+    np.savez(tmp_path / "ir.npz", observed=observed, failed=failed, episode=np.repeat([0, 1], 150))
     np.savez(tmp_path / "few.npz", observed=observed[:30], failed=failed[:30])
     cmd = smooth_command(800, rng)
     np.savez(tmp_path / "wheel.npz", observed=cmd, desired=cmd, failed=np.zeros(cmd.shape, dtype=bool))
@@ -88,7 +88,7 @@ def test_fit_prints_one_line_per_part_and_warns_about_an_input_it_did_not_use(tm
     assert done.returncode == 0, done.stderr
     ir_line, wheel_line, grasp_line, model_line = done.stdout.splitlines()
     assert "{" not in done.stdout  # no raw dicts
-    assert re.fullmatch(r"ir: detector trained on \d+ sensor values \(\d+ failed\) of 600 readings in 2 episodes, "
+    assert re.fullmatch(r"ir: detector trained on \d+ sensor values \(\d+ failed\) of 300 readings in 2 episodes, "
                         r"2 passes; threshold 0\.\d{3}: recall \d+\.\d\d %, false alarms \d+\.\d\d % per clean value "
                         r"\(on those values\)", ir_line), ir_line
     gate = PredictorService().settings.wheel_gate  # the default service watches the encoders too
