@@ -5,7 +5,7 @@ fits nothing. The recipe (:data:`RECIPE`) regenerates LP1 in the twin (staged gr
 :mod:`missions.datasets_lp1`) at fixed seeds and fits one window classifier on every instance;
 its arrays are the same for any number of workers (the dataset is the same bytes, the fit is
 seeded), which the file's digest shows. The file shipped with the package,
-:data:`predictor.defaults.DEFAULT_GRASP_MODEL`, is what ``celltwin grasp-model`` writes.
+:data:`predictor.bundled.DEFAULT_GRASP_MODEL`, is what ``celltwin grasp-model`` writes.
 
 It lives in ``missions`` because it drives the twin; the predictor only reads the file.
 """
