@@ -55,13 +55,40 @@ class ServiceSettings(Strict):
     :data:`common.devices.WHEEL_FEEDBACK_GAIN`). The fallback gates the command plus this times
     the counts, which follows the plan alone; 0, or without the encoders: the command alone, at
     ``command_gate``."""
-    wheel_gate: float = Field(3.0, gt=0)
-    """Without a shared desired command: innovation standard deviations that flag a wheel command
-    (the gate on the command plus the counts term)."""
+    wheel_gate: float = Field(4.0, gt=0)
+    """Without a shared desired command, with the encoders watched: the largest distance (speed
+    units) of a wheel's plan term (the command plus the counts term) from the line through its
+    last two healthy values that is still healthy (the plan term never jumps; at a profile's
+    corners the line is off by up to 3.3 units, 2.5 at the 99.5% quantile, on ``service_wheel``
+    seeds 131-140); beyond it a fault starts (:class:`predictor.service.wheel.PlanTrack`)."""
+    wheel_evidence_gate: float = Field(1.5, gt=0)
+    """The same distance for a command that shows a fault's signature: exactly 0 while the other
+    wheel's is not, exactly a command of the last four periods, or the sign reversed."""
+    wheel_hold: int = Field(12, ge=1)
+    """Flags in a row after which a wheel's track follows the value read (the plan moved on)."""
+    wheel_line_gap: int = Field(0, ge=0)
+    """Without a shared desired command: periods after its last point within which a wheel's own
+    line may flag a value alone, where the other wheel cannot tell; 0: only with the other
+    wheel's word (with the line alone too, 1.46% of clean values were flagged at 2, 0.78% at 1,
+    against 0.33% at 0, on ``service_wheel`` seeds 131-140, M-shaped and labyrinth)."""
+    wheel_blind_mask: bool = False
+    """Without a shared desired command: replace a flagged wheel command whose expectation is sure
+    (the other wheel's word, or a line the other wheel confirmed) and more than
+    ``wheel_mask_gate`` away; off: every flagged command is passed through (flag only), since
+    replacing some faults and not others made the tracking worse in some runs."""
+    wheel_mask_gate: float = Field(4.0, ge=0)
+    """With ``wheel_blind_mask``: the distance of a flagged command's plan term from the
+    expected one beyond which it is replaced (a gross fault)."""
+    wheel_anchor: float = Field(1.5, gt=0)
+    """A healthy wheel command's plan term becomes a point of the line when it lies this close to
+    the line, or continues the last two values read this smoothly (second difference)."""
+    wheel_pair_tolerance: float = Field(0.05, gt=0)
+    """Largest difference (speed units) between a wheel's plan term and what the other wheel's
+    says (the two change in one ratio within a move of the position mode) that is still
+    consistent: the two agree to rounding while both wheels are healthy."""
     wheel_q: float = Field(1e6, gt=0)
-    """White-noise acceleration variance of the wheel fallback's filter on the command plus the
-    counts term (speed units²/s³): the plan term's rate changes by up to about 2.5 units per
-    25 ms period at a profile's corners (0.62 at the median, 3.3 at most on ``service_wheel``)."""
+    """White-noise acceleration variance of the wheel commands' Kalman filter on the command plus
+    the counts term (speed units²/s³); kept for a watcher that gates the sum with the filter."""
     history_gate: float = Field(8.0, gt=0)
     """The ``history`` watcher (any stream): innovation standard deviations that flag a value."""
     history_q: float = Field(1e4, gt=0)

@@ -195,11 +195,14 @@ def p_controlled_wheels(service, n: int, seed: int) -> dict[str, np.ndarray]:
 
 
 def test_wheel_commands_without_the_desired_one_follow_the_plan_through_the_encoder_counts():
-    """With the counts watched too, the fallback gates the command plus the controller's gain
+    """With the counts watched too, the fallback judges the command plus the controller's gain
     times the counts, which follows the plan: a replaced command is caught and masked with what
-    the controller commands, catch-up included; the catch-ups themselves are not flagged. After a
-    flag the filter follows the value read, so the value after a replaced one may be flagged."""
-    r = p_controlled_wheels(PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name]}), 4000, seed=8)
+    the controller commands, catch-up included; the catch-ups themselves are not flagged. These
+    two wheels follow plans of their own (not one profile, as the position mode drives them), so
+    only each wheel's own line can tell: the line is let flag alone (``wheel_line_gap``, off by
+    default) and replace what it flags (``wheel_blind_mask``, off by default)."""
+    settings = {"streams": [ENCODERS.name, WHEEL_CMD.name], "wheel_line_gap": 2, "wheel_blind_mask": True}
+    r = p_controlled_wheels(PredictorService(settings), 4000, seed=8)
     flags, failed = r["flags"], r["failed"]
     assert (flags & failed).sum() / failed.sum() > 0.95
     after = np.zeros_like(failed)
