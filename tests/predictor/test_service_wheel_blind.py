@@ -1,0 +1,120 @@
+"""The wheel commands without the desired command, on a pair of wheels driven by the position
+mode (no physics): gross faults are found, healthy commands (catch-ups included) are not
+flagged, and masking never takes a command further from the controller's own."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.streams import ENCODERS, WHEEL_CMD
+from predictor.service import PredictorService
+from robots.khepera import KheperaConfig, PositionController
+from robots.tracking import SequenceRunner
+
+NS = round(WHEEL_CMD.period_ms * 1e6)
+PULSES_PER_UNIT = WHEEL_CMD.period_ms / 10.0
+"""Wheel travel of one speed unit over one period (pulses): 1 unit is 1 pulse per 10 ms."""
+SPIN_UP = 10.0
+"""Largest change of a wheel's speed in one period (units): the motor's torque limit."""
+ROWS = np.array([(-150, 150), (200, 200), (150, -150), (200, 200)] * 30)
+
+
+def drive(service: PredictorService, seed: int, faults: bool = True) -> dict[str, np.ndarray]:
+    """The position mode on ROWS, both wheels on one profile, closed through ``service``: each
+    period the encoder counts are observed, the controller commands from the masked counts, the
+    command is observed and its masked value drives the wheels (their speed follows it by at most
+    SPIN_UP units a period; travel 2.5 pulses per unit).
+    Every 45 periods a wheel slips back 25 pulses a period for 3 periods (the controller then
+    catches up). Faults: from the fourth period of a move, on one wheel for 1-3 periods, about
+    four moves in five: a replaced value (uniform in -40..40, at least 10 units off), a spike of
+    ±15, the sign reversed or a dead wheel (both where the command is at least 5 units)."""
+    rng = np.random.default_rng(seed)
+    runner = SequenceRunner(PositionController(KheperaConfig(), np.zeros(2)), ROWS)
+    travel, counts, speed = np.zeros(2), np.zeros(2), np.zeros(2)
+    seen = counts
+    rows = {k: [] for k in ("true", "observed", "masked", "flags", "failed")}
+    row, into, fault = -1, 0, None
+    k = 0
+    while not runner.finished and k < 5000:
+        if k > 0:
+            seen = service.observe(ENCODERS.name, k * NS, counts).masked
+        true = runner.update(seen)
+        if runner.row != row:
+            row, into = runner.row, 0
+        into += 1
+        observed, failed = true.copy(), np.zeros(2, dtype=bool)
+        if faults and fault is None and into == 4 and rng.random() < 0.8:
+            fault = [int(rng.integers(2)), str(rng.choice(["replace", "spike", "sign_flip", "dead"])), int(rng.integers(1, 4))]
+        if fault is not None:
+            wheel, kind, left = fault
+            u = true[wheel]
+            if kind == "replace":
+                x = rng.uniform(-40, 40)
+                while abs(x - u) < 10:
+                    x = rng.uniform(-40, 40)
+                observed[wheel] = x
+            elif kind == "spike":
+                observed[wheel] = u + rng.choice([-15.0, 15.0])
+            elif abs(u) >= 5:
+                observed[wheel] = -u if kind == "sign_flip" else 0.0
+            failed[wheel] = observed[wheel] != u
+            fault = None if left <= 1 else [wheel, kind, left - 1]
+        v = service.observe(WHEEL_CMD.name, k * NS, observed)
+        slip = np.array([25.0, 0.0] if k % 90 < 45 else [0.0, 25.0]) * (k % 45 < 3)
+        speed = speed + np.clip(v.masked - speed, -SPIN_UP, SPIN_UP)
+        travel = travel + PULSES_PER_UNIT * speed - slip
+        counts = np.floor(travel)
+        for key, value in (("true", true), ("observed", observed), ("masked", v.masked), ("flags", v.failed),
+                           ("failed", failed)):
+            rows[key].append(np.array(value))
+        k += 1
+    return {key: np.array(value) for key, value in rows.items()}
+
+
+def blind(**settings) -> PredictorService:
+    return PredictorService({"streams": [ENCODERS.name, WHEEL_CMD.name], **settings})
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {"flag": drive(blind(), seed=3), "mask": drive(blind(wheel_blind_mask=True), seed=3),
+            "clean": drive(blind(), seed=3, faults=False)}
+
+
+def test_gross_faults_are_found_and_healthy_commands_are_not_flagged(runs):
+    """Masked, every fault is replaced by the controller's own command and the wheels keep to the
+    plan; flagged only, the faults reach the wheels and a few later ones fall where the other
+    wheel cannot tell (both wheels caught up at once): 95% there."""
+    for name, recall in (("mask", 0.99), ("flag", 0.95)):
+        r = runs[name]
+        failed, flags = r["failed"], r["flags"]
+        gross = failed & (np.abs(r["observed"] - r["true"]) >= 5.0)
+        assert gross.sum() > 150, "the drive does fail commands"
+        assert (flags & gross).sum() / gross.sum() >= recall, name
+        assert (flags & ~failed).sum() / (~failed).sum() <= 0.005, name
+    clean = runs["clean"]
+    assert not clean["flags"].any(), "a fault-free drive, catch-ups and move ends included, is not flagged"
+    assert np.abs(np.diff(clean["true"], axis=0)).max() > 5, "the slips make the controller catch up"
+
+
+def test_blind_flags_pass_the_command_through_by_default(runs):
+    r = runs["flag"]
+    assert np.array_equal(r["masked"], r["observed"])
+
+
+def test_masking_never_takes_a_command_further_from_the_controllers(runs):
+    r = runs["mask"]
+    masked_off, observed_off = np.abs(r["masked"] - r["true"]), np.abs(r["observed"] - r["true"])
+    assert (masked_off <= observed_off + 1e-9).all()
+    replaced = r["masked"] != r["observed"]
+    assert replaced.sum() >= 0.9 * (r["flags"] & r["failed"]).sum()
+    assert masked_off[replaced].max() < 0.5, "a replaced command is the controller's own, from the other wheel"
+
+
+def test_the_other_wheels_word_is_what_finds_them():
+    """Break the pair test (every difference between the wheels consistent) and the gross faults
+    go unseen: the wheels' own lines do not flag alone by default."""
+    r = drive(blind(wheel_pair_tolerance=1e6), seed=3)
+    gross = r["failed"] & (np.abs(r["observed"] - r["true"]) >= 5.0)
+    assert (r["flags"] & gross).sum() / gross.sum() < 0.5
