@@ -9,10 +9,15 @@ watcher is the command watcher's exact test. Without it, where the service watch
 catch-up the controller commands, on two pieces of evidence:
 
 - the line through the wheel's last healthy sums (:class:`PlanTrack`): the plan term never
-  jumps, and its rate changes by at most about 2.5 units a period at a profile's corners;
+  jumps, and its rate changes by at most about 2.5 units a period at a profile's corners (but
+  over a fault of a few periods the line is off by as much as the faults are: alone, it flags
+  only if ``wheel_line_gap`` lets it);
 - the other wheel (:class:`WheelPair`): the position mode drives both wheels on one profile,
   so within a move the two sums change in a fixed ratio, exactly; while one wheel is healthy it
   tells the other's plan term to rounding, however long the other's fault lasts.
+
+Flagged commands are passed through unless ``wheel_blind_mask`` is set (docs/service.md,
+"Without the desired command": replacing some faults and not others made the tracking worse).
 
 With a gain of 0, or without the encoders, it gates the command alone, as any command (the
 Kalman gate of :class:`~predictor.service.history.HistoryWatcher`). Everything on the blind path
@@ -213,26 +218,29 @@ class WheelPair:
 
 @register_watcher("wheel_command")
 class WheelCommandWatcher(CommandWatcher):
-    MASK_GAP = 2
-    """Periods after its last point within which a wheel's own line is sure enough to replace a value."""
-
     """Wheel commands, their fallback on the plan term through the encoder counts when those are
     watched (:class:`PlanTrack` per wheel, :class:`WheelPair` across the two).
 
-    A value is failed on the wheels' own evidence: the line alone, or, where the other wheel
-    tells the plan (:class:`WheelPair`), the two together: both wheels consistent with each
-    other clears a wheel whose line alone failed it (unless both lines fail: a fault on both
-    wheels at once can keep them consistent); inconsistent, the wheel whose line fails, or
-    else the one farther from its line when that is beyond ``wheel_evidence_gate``, is failed
-    and the other wheel's word is its expected plan term. A failed value whose plan term is
-    more than ``wheel_mask_gate`` from what is expected (a gross fault) is replaced by the
-    expected plan term less the counts term; a closer one is flagged and passed through (its
-    expected value is then the value read): a replacement from a line extrapolated over a gap can
-    harm the tracking more than a small fault does.
+    Where the other wheel tells the plan (:class:`WheelPair`), the two wheels consistent with
+    each other clear a wheel whose line alone failed it (unless both lines fail: a fault on both
+    wheels at once can keep them consistent); inconsistent, the wheel whose line fails, or else
+    the one whose fault began right after the wheels last agreed, is failed, and the other
+    wheel's word is its expected plan term. Where the other wheel cannot tell, a wheel's line
+    flags alone only within ``wheel_line_gap`` periods of its last point (0 by default: not at
+    all). Flagged commands are passed through (their expected value is then the value read)
+    unless ``wheel_blind_mask`` is set; then one whose plan term is more than ``wheel_mask_gate``
+    from a sure expectation (the other wheel's word, when the wheels agreed right before the
+    fault and its own line does not say otherwise, or a line the other wheel confirmed, at most
+    :attr:`MASK_GAP` periods old) is replaced by it, less the counts term. NaN and out-of-range
+    values are always failed and replaced.
 
     Reads the settings ``wheel_feedback_gain``, ``wheel_gate``, ``wheel_evidence_gate``,
-    ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance`` and ``wheel_mask_gate``.
+    ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance``, ``wheel_line_gap``,
+    ``wheel_blind_mask`` and ``wheel_mask_gate``.
     """
+
+    MASK_GAP = 2
+    """Periods after its last point within which a wheel's own line is sure enough to replace a value."""
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
@@ -280,7 +288,8 @@ class WheelCommandWatcher(CommandWatcher):
         n = len(values)
         sums = [x + gain * c for x, c in zip(values, counts)]
         bad = invalid.tolist() if invalid is not self.nothing else None
-        judged = [track.assess(x, s, values[n - 1 - i]) if bad is None or not bad[i] else (track.line(), float("inf"), True)
+        judged = [track.assess(x, s, values[n - 1 - i]) if bad is None or not bad[i]
+                  else (track.line(), float("inf"), True)
                   for i, (track, x, s) in enumerate(zip(tracks, values, sums))]
         failed = [j[2] for j in judged]
         wanted = [j[0] for j in judged]  # the expected plan term of each wheel
@@ -331,7 +340,8 @@ class WheelCommandWatcher(CommandWatcher):
         if n == 2:
             v0, v1 = values
             pair.judged(sums[0], sums[1], failed[0] or failed[1],
-                        (failed[0] and failed[1]) or (v0 == 0.0 and (v1 == 0.0 or failed[1])) or (v1 == 0.0 and failed[0]),
+                        (failed[0] and failed[1]) or (v0 == 0.0 and (v1 == 0.0 or failed[1]))
+                        or (v1 == 0.0 and failed[0]),
                         agree, tracks[0].hold)
         if not any(failed):
             return self.nothing, v, self._zeros
