@@ -82,7 +82,10 @@ def test_a_run_that_did_not_share_its_desired_commands_is_replayed_without_them(
     code, out, err = celltwin("logs", "replay", log, "--model", "service")
     assert code == 0, err
     assert "desired commands not shared" in out and "flag agreement: 100.00%" in out
-    assert replay(open_log(log), PredictorService(), share_desired=True).streams[WHEEL_CMD.name].differing_values > 0
+    # handed the desired commands, the replay plans every one (on this run the blind wheel watcher
+    # flags what the desired command does, so the flags need not differ)
+    wheel = replay(open_log(log), PredictorService(), share_desired=True).streams[WHEEL_CMD.name]
+    assert wheel.planned == wheel.values > 0
 
 
 def test_a_pass_through_misses_every_recorded_flag(service_log):
