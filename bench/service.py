@@ -1,4 +1,4 @@
-"""The predictor service's figures, each beside its target (issue 9), on missions, seeds and
+"""The predictor service's figures, each beside its target, on missions, seeds and
 datasets the tests do not use; every figure is computed by :mod:`missions.evaluation`.
 
 What it runs (``--quick`` shrinks every count for a smoke run; figures then are not the ones
@@ -35,7 +35,7 @@ docs/service.md quotes):
 
 The real LP1 comes from ``--data`` (the folder or the file; default ``$CELLTWIN_UCI_DATA``);
 without it that figure is not measured. ``--json FILE`` writes the headline figures under the
-keys of issue 9, plus ``details``.
+keys docs/service.md lists, plus ``details``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The wheel commands without the desired command (issue 19, item 4): what the blind wheel
+"""The wheel commands without the desired command: what the blind wheel
 watcher flags and what masking does to the tracking.
 
 What it runs: the bundled ``service_wheel`` mission (M-shaped) and the same with
