@@ -23,6 +23,8 @@ __all__ = [
     "LP_RULE",
     "LPRule",
     "WHEEL_FEEDBACK_GAIN",
+    "WRIST_FT",
+    "WristFT",
     "ir_noise_std",
 ]
 
@@ -48,6 +50,41 @@ class LPRule:
 
 LP_RULE = LPRule()
 """The rule as the real robot ran it."""
+
+
+@dataclass(frozen=True)
+class WristFT:
+    """The wrist F/T sensor of the cell's arm and the load it carries at rest: the sensor's
+    counts, white noise and limits, and the tool on it (the Panda's hand and fingers), whose
+    weight is what the sensor reads at rest. Frame: the sensor's (``panda_hand``: z along the
+    tool axis, towards the fingertips); counts Fx Fy Fz Tx Ty Tz."""
+
+    force_resolution: float = 0.165
+    """N per count on Fx, Fy, Fz."""
+    torque_resolution: float = 0.0165
+    """N·m per count on Tx, Ty, Tz (the force resolution over a 0.1 m lever)."""
+    noise_std_counts: tuple[float, float, float, float, float, float] = (0.3, 0.3, 1.0, 0.4, 0.5, 0.2)
+    """Standard deviation of the white noise of a healthy reading, per channel (counts)."""
+    saturation_counts: int = 4095
+    """Readings are clipped to ± this (counts)."""
+    tool_mass_kg: float = 1.01
+    """The hand (0.81 kg) and its two fingers (0.1 kg each): 9.91 N, about +60 counts of Fz with
+    the tool pointing down."""
+    tool_com_m: tuple[float, float, float] = (0.0, 0.0, 0.0476)
+    """The tool's centre of mass in the sensor frame (m): on the axis, 48 mm out of the flange."""
+    tool_point_m: tuple[float, float, float] = (0.0, 0.0, 0.105)
+    """The tool point, midway between the finger pads, in the sensor frame (m): where a contact
+    on the fingers acts."""
+
+    @property
+    def resolution(self) -> np.ndarray:
+        """(6,) N or N·m per count, channel by channel."""
+        return np.array([self.force_resolution] * 3 + [self.torque_resolution] * 3)
+
+
+WRIST_FT = WristFT()
+"""The arm's wrist sensor and tool as the cell has them (:mod:`robots.ft_sensor` models the
+device with these defaults; the service's wrench watcher expects it to behave by them)."""
 
 
 # --- the Khepera II's IR proximity ring ----------------------------------------------------------

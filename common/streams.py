@@ -70,7 +70,7 @@ class Stream:
         dtype: element type of every stage but ``flags`` (which is ``bool``).
         stages: the stages this stream is written in (see :data:`STAGES`).
         watcher: the predictor service's watcher of this stream, by its registry name
-            (``predictor.service.watchers``: ``ir``, ``grasp``, ``command``, ``wheel_command``,
+            (``predictor.service.watchers``: ``ir``, ``wrench``, ``grasp``, ``command``, ``wheel_command``,
             ``counter``, ``history``); a mission may choose another.
     """
 
@@ -143,7 +143,7 @@ WRENCH = Stream(
     high=(4095.0,) * 6,
     channels=("Fx", "Fy", "Fz", "Tx", "Ty", "Tz"),
     description="wrist force/torque, raw integer counts as in the UCI LP files",
-    watcher="grasp",
+    watcher="wrench",
 )
 JOINT_CMD = Stream(
     name="arm/joint_cmd",

@@ -58,6 +58,7 @@ import numpy as np
 from pydantic import Field
 
 from common.config import Strict
+from common.devices import WRIST_FT
 from common.streams import WRENCH
 
 __all__ = ["CHANNELS", "FTSensorConfig", "FTSensorError", "LP1_SENSOR", "WristFTSensor"]
@@ -80,15 +81,15 @@ class FTSensorConfig(Strict):
 
     period_ms: float = Field(WRENCH.period_ms, gt=0)
     """Sampling period (ms): 21 ms gives the LP window of 15 samples over 315 ms."""
-    force_resolution: float = Field(0.165, gt=0)
+    force_resolution: float = Field(WRIST_FT.force_resolution, gt=0)
     """N per count on Fx, Fy, Fz."""
-    torque_resolution: float = Field(0.0165, gt=0)
+    torque_resolution: float = Field(WRIST_FT.torque_resolution, gt=0)
     """N·m per count on Tx, Ty, Tz."""
     bias_counts: Six = (-1.0, -1.0, 0.0, -3.0, -1.0, 0.0)
     """Offset added to every channel (counts)."""
-    noise_std_counts: Six = (0.3, 0.3, 1.0, 0.4, 0.5, 0.2)
+    noise_std_counts: Six = WRIST_FT.noise_std_counts
     """Standard deviation of the white noise on each channel (counts)."""
-    saturation_counts: int = Field(4095, gt=0)
+    saturation_counts: int = Field(WRIST_FT.saturation_counts, gt=0)
     """Readings are clipped to ± this (counts)."""
     bias_spread_counts: Six = (0.0,) * 6
     """Standard deviation of the per-episode offset around ``bias_counts`` (counts)."""

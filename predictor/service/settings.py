@@ -97,3 +97,33 @@ class ServiceSettings(Strict):
     """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""
+    # the wrench watcher
+    wrench_gate: float = Field(4.5, gt=0)
+    """``arm/wrench``: deviations (per channel, in its expected error's deviations) from the
+    wrench predicted from the joint commands that flag a channel."""
+    wrench_gate_flagged: float = Field(2.5, gt=0)
+    """The gate of a channel whose previous value was failed, or whose reading has channels failed
+    in no common pattern (a fault tends to last and to strike several channels)."""
+    wrench_floor: float = Field(0.45, ge=0)
+    """Counts added in quadrature to each channel's noise: the rounding to whole counts and the
+    model's error at rest."""
+    wrench_model_error: float = Field(0.15, ge=0)
+    """Relative error of the predicted inertial load (the servo model's error in motion)."""
+    wrench_servo_hz: float = Field(240.0, gt=0)
+    """The arm's joint servo rate (Hz; the twin's physics rate)."""
+    wrench_servo_frequency_hz: float = Field(4.0, gt=0)
+    """The arm's joint servo natural frequency (Hz; :class:`robots.arm.ArmConfig`'s)."""
+    wrench_servo_damping: float = Field(1.0, gt=0)
+    """The arm's joint servo damping ratio."""
+    wrench_interpolated: bool = False
+    """The controller interpolates the joint targets between commands (``arm.interpolate``)."""
+    wrench_contact_stiffness: float = Field(20000.0, gt=0)
+    """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
+    times the distance the tool moved into it (both pads, with margin)."""
+    wrench_contact_margin: float = Field(1.0, ge=0)
+    """Force change per sample (N) a contact may show beyond its stiffness bound."""
+    wrench_repeat: int = Field(3, ge=2)
+    """Readings in a row equal in all six channels to one of the last eight that mark a held or
+    replayed stream (stuck, delay)."""
+    wrench_learn_rate: float = Field(0.03, gt=0, le=1)
+    """Weight of each accepted reading in the learned sensor offsets and model error."""

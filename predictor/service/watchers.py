@@ -5,7 +5,9 @@
 name               watches                                      module
 =================  ===========================================  ======================
 ``ir``             the IR ring (``agv/ir``)                     :mod:`~predictor.service.ir`
-``grasp``          the wrist wrench (``arm/wrench``): grasps    :mod:`~predictor.service.grasp_monitor`
+``wrench``         the wrist wrench (``arm/wrench``): sensor    :mod:`~predictor.service.wrench`
+                   faults, and grasps through the monitor
+``grasp``          the wrist wrench: grasps only                :mod:`~predictor.service.grasp_monitor`
 ``command``        a command (``arm/joint_cmd``)                :mod:`~predictor.service.command`
 ``wheel_command``  the wheel commands (``agv/wheel_cmd``)       :mod:`~predictor.service.wheel`
 ``counter``        a counter (``agv/encoders``)                 :mod:`~predictor.service.counter`
@@ -25,6 +27,7 @@ from predictor.service.history import HistoryWatcher
 from predictor.service.ir import IRWatcher
 from predictor.service.protocol import WATCHERS, Watcher, none_failed, register_watcher
 from predictor.service.wheel import WheelCommandWatcher
+from predictor.service.wrench import WrenchWatcher
 
 __all__ = ["CommandWatcher", "GraspMonitor", "HistoryWatcher", "IRWatcher", "StepWatcher", "WATCHERS", "Watcher",
-           "WheelCommandWatcher", "none_failed", "register_watcher"]
+           "WheelCommandWatcher", "WrenchWatcher", "none_failed", "register_watcher"]

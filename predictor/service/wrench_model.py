@@ -1,0 +1,198 @@
+"""The healthy wrist wrench predicted from the arm's joint commands: a numpy model of the Panda's
+kinematics, of its joint servo and of the tool's load, for the wrench watcher
+(:mod:`predictor.service.wrench`).
+
+What a real cell has, and nothing of the simulator: the commands the controller sent
+(``arm/joint_cmd``), the arm's published kinematics (Franka's modified Denavit-Hartenberg
+parameters, the flange and the hand's mounting), the servo law the controller runs and the tool
+on the sensor (:data:`common.devices.WRIST_FT`: mass, centre of mass).
+
+- **Servo.** Each joint follows its position target with the arm's critically damped servo, as
+  :mod:`robots.arm` sets it: per servo step ``v <- v + kd (v_target - v) + kp (q_target - q) / dt``
+  and ``q <- q + v dt``, with ``kp = (w dt)^2``, ``kd = 2 z w dt``; the target velocity is the
+  change of target over the control period. A target held for the whole period (the default)
+  makes the tool jerk once per period; an interpolated one moves it smoothly. The gravity sag is
+  compensated by the controller, so the model leaves it out.
+- **Load.** The sensor reads the tool's weight and inertia: ``F = m R^T (g - a)`` in the sensor
+  frame, ``T = c x F`` about its origin (``a``: the acceleration of the tool's centre of mass,
+  second differences of its position over servo steps; ``R``: the hand's orientation), in
+  counts. Angular accelerations are left out (their torque is below a count here).
+
+:class:`ServoWrench` runs the servo over each control period when its command arrives (the
+command listener, off the wrench's hot path) and keeps the predicted wrench at every servo step
+of the period, so a wrench sample only looks its step up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.devices import WRIST_FT
+
+__all__ = ["PANDA_DH", "ServoWrench", "panda_fk"]
+
+PANDA_DH = np.array([
+    # a (m), d (m), alpha (rad): Craig's modified convention, joint 1 .. 7 (Franka's datasheet)
+    [0.0, 0.333, 0.0],
+    [0.0, 0.0, -math.pi / 2],
+    [0.0, 0.316, math.pi / 2],
+    [0.0825, 0.0, math.pi / 2],
+    [-0.0825, 0.384, -math.pi / 2],
+    [0.0, 0.0, math.pi / 2],
+    [0.088, 0.0, math.pi / 2],
+])
+"""The Panda's kinematics: per joint ``a``, ``d``, ``alpha`` (the joint angle is ``theta``)."""
+FLANGE_D = 0.107
+"""The flange's distance along joint 7's axis (m)."""
+HAND_YAW = -math.pi / 4
+"""The hand's rotation about the flange's axis (rad): the sensor frame."""
+GRAVITY = np.array([0.0, 0.0, -9.81])
+"""Gravity in the arm's base frame (m/s²): the base stands upright."""
+
+
+def panda_fk(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hand (sensor) frame of joint configurations ``q`` ((n, 7) rad), base frame:
+    rotations (n, 3, 3) and origins (n, 3) m."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = len(q)
+    T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    A = np.zeros((n, 4, 4))
+    A[:, 3, 3] = 1.0
+    for (a, d, alpha), theta in zip(PANDA_DH, q.T):
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        ct, st = np.cos(theta), np.sin(theta)
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st, 0.0, a
+        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st * ca, ct * ca, -sa, -d * sa
+        A[:, 2, 0], A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = st * sa, ct * sa, ca, d * ca
+        T = T @ A
+    c, s = math.cos(HAND_YAW), math.sin(HAND_YAW)
+    hand = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, FLANGE_D], [0.0, 0.0, 0.0, 1.0]])
+    T = T @ hand
+    return T[:, :3, :3], T[:, :3, 3]
+
+
+class ServoWrench:
+    """The wrench the sensor reads without contact, predicted from the joint commands.
+
+    Args:
+        servo_hz: the servo's rate (Hz; the twin's physics rate).
+        frequency_hz, damping: the servo's natural frequency (Hz) and damping ratio.
+        interpolated: the controller moves the targets along the line between two commands at
+            every servo step (the twin's ``arm.interpolate``), instead of holding each for the
+            whole period.
+        mass_kg, com_m: the tool's mass and centre of mass (sensor frame, m).
+    """
+
+    def __init__(self, servo_hz: float, frequency_hz: float, damping: float, interpolated: bool = False,
+                 mass_kg: float = WRIST_FT.tool_mass_kg, com_m=WRIST_FT.tool_com_m) -> None:
+        self.dt_ns = 1e9 / servo_hz
+        self.dt = 1.0 / servo_hz
+        w = 2 * math.pi * frequency_hz
+        self.kp, self.kd = (w * self.dt) ** 2, 2 * damping * w * self.dt
+        self.interpolated = interpolated
+        self.mass, self.com = mass_kg, np.asarray(com_m, dtype=float)
+        self.per_count = 1.0 / WRIST_FT.resolution
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the commands and the servo's state (a new episode)."""
+        self.q: np.ndarray | None = None
+        """Joint positions (7,) at servo step :attr:`step` (rad); None before the first command."""
+        self.v = np.zeros(7)
+        self.step = 0
+        self.tail = np.zeros((2, 3))
+        """The tool's centre of mass at servo steps ``step - 1`` and ``step`` (m, base frame)."""
+        self.start = self.target = np.zeros(7)
+        self.period_steps = 1
+        self.first = 0
+        """The servo step of the first row of :attr:`table` (the step after the last command's)."""
+        self.table = np.zeros((0, 6))
+        """Predicted wrench (counts, no sensor offset) after each servo step of the period."""
+        self.velocity = np.zeros((0, 3))
+        """The tool's velocity, sensor frame (m/s), after each servo step of the period."""
+        self.dynamic = np.zeros(0)
+        self.finger_speed = 0.0
+        """How fast the gripper opening changes over the present period (m/s)."""
+        self._states = np.zeros((0, 7))
+        self._points = np.zeros((0, 3))
+        self._opening = 0.0
+
+    def command(self, t_ns: int, command: np.ndarray) -> None:
+        """A joint command (8,: 7 joints rad, opening m) that takes effect at ``t_ns``: the servo
+        state is brought to its step, then run over the period it will hold for (the gap between
+        the last two commands) and a little beyond, and the wrench predicted at every step."""
+        q_cmd = np.asarray(command[:7], dtype=float)
+        step = round(t_ns / self.dt_ns)
+        if self.q is None:  # the first command: the arm rests on it
+            self.q, self.v, self.step = q_cmd.copy(), np.zeros(7), step
+            _, c = self._com(q_cmd[None])
+            self.tail = np.vstack([c, c])
+            self.start = self.target = q_cmd
+            self._opening = float(command[7])
+        else:
+            gap = step - (self.first - 1)
+            if gap > 0:
+                self.period_steps = gap
+                self._advance(gap)
+        period_s = self.period_steps * self.dt
+        self.finger_speed = abs(float(command[7]) - self._opening) / period_s
+        self._opening = float(command[7])
+        self.start, self.target = self.target, q_cmd
+        self.first = step + 1
+        qs = self._run(self.period_steps + 2)
+        rot, com = self._com(qs)
+        points = np.vstack([self.tail, com])
+        acc = (points[2:] - 2 * points[1:-1] + points[:-2]) / self.dt**2
+        vel = (points[2:] - points[1:-1]) / self.dt
+        force = self.mass * np.einsum("nji,nj->ni", rot, GRAVITY - acc)  # R^T (g - a)
+        self.table = np.hstack([force, np.cross(self.com, force)]) * self.per_count
+        self.dynamic = self.mass * np.linalg.norm(acc, axis=1) * self.per_count[0]
+        """The inertial part of the predicted force at each step (counts): how far the
+        prediction leans on the servo model."""
+        self.velocity = np.einsum("nji,nj->ni", rot, vel)
+        self._states, self._points = qs, points
+
+    def _com(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rot, origin = panda_fk(qs)
+        return rot, origin + rot @ self.com
+
+    def _run(self, n: int) -> np.ndarray:
+        """Positions (n, 7) after each of ``n`` servo steps of the present command, from the
+        present state (which it leaves as it is)."""
+        q, v = self.q, self.v
+        vt = (self.target - self.start) / (self.period_steps * self.dt)
+        kp_dt, kd, dt = self.kp / self.dt, self.kd, self.dt
+        start, span, steps = self.start, self.target - self.start, self.period_steps
+        out = np.empty((n, 7))
+        for k in range(n):
+            goal = start + span * min(1.0, (k + 1) / steps) if self.interpolated else self.target
+            v = v + kd * (vt - v) + kp_dt * (goal - q)
+            q = q + v * dt
+            out[k] = q
+        return out
+
+    def _advance(self, m: int) -> None:
+        """Bring the state ``m`` steps on, along the present command (its table's states)."""
+        if m > len(self._states):  # a late command: run the rest
+            extra = m - len(self._states)
+            self.q, self.v = self._states[-1], (self._states[-1] - self._states[-2]) / self.dt
+            more = self._run(extra)
+            states = np.vstack([self._states, more])
+            _, com = self._com(more)
+            points = np.vstack([self._points, com])
+        else:
+            states, points = self._states, self._points
+        prev = states[m - 2] if m >= 2 else self.q
+        self.q, self.v = states[m - 1], (states[m - 1] - prev) / self.dt
+        self.step += m
+        self.tail = points[m:m + 2].copy()
+
+    def row(self, t_ns: int) -> int | None:
+        """The row of :attr:`table` for a reading at ``t_ns`` (the state after the step that
+        ended then), or None where the model has none (no command yet, or past the table)."""
+        if self.q is None:
+            return None
+        k = round(t_ns / self.dt_ns) - self.first
+        return k if 0 <= k < len(self.table) else None
