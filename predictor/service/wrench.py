@@ -241,7 +241,7 @@ class WrenchWatcher(Watcher):
             if dead:
                 failed = r > 1.0
             if replay:
-                failed = failed | (r > 1.5)
+                failed = failed | (r > 1.5) if self.replay_lag > 1 else np.ones(6, dtype=bool)
             accepted = False
         expected = np.where(failed, self.level if self.contact else e, v)
         masked = np.where(failed, expected, v)
@@ -319,17 +319,18 @@ class WrenchWatcher(Watcher):
         if not others.any():
             return self.nothing
         g = gross & np.isfinite(v)
-        if g.sum() >= 2:
+        if g.any():
             vg, eg, dg = v[g], e[g], d[g]
             candidates = []
             if (vg == 0).all():
                 candidates.append(np.zeros(6))
-            big = np.abs(eg) > 3.0
-            if big.sum() >= 2:
+            big = np.abs(eg) > (2.0 if g.sum() >= 2 else 20.0)
+            if big.any():
                 f = vg[big] / eg[big]
-                if np.ptp(f) <= 0.1 * max(abs(float(np.median(f))), 1e-9) + 0.05:
-                    candidates.append(float(np.median(f)) * e)
-            if np.ptp(dg) <= 0.1 * float(np.abs(dg).max()):
+                med = float(np.median(f))
+                if np.ptp(f) <= 0.2 * abs(med) + 0.1:
+                    candidates.append(med * e)
+            if g.sum() >= 2 and np.ptp(dg) <= 0.1 * float(np.abs(dg).max()):
                 candidates.append(e + float(np.median(dg)))
             if candidates:
                 out = np.zeros(6, dtype=bool)

@@ -1,0 +1,234 @@
+"""The wrench watcher's figures (issue 19, item 2), on missions and seeds the tests do not use.
+
+* **In the loop**: the bundled ``shift`` at seeds 17, 18, 19 and ``service_wrench`` at seeds 5, 6
+  (``--quick``: one seed each), the service as the masker in ``mode: mask``, learning on. Per value
+  the fault layer's ground truth (a tap on it, never the service's input). Detectable: the error
+  against the healthy reading beyond 3 noise deviations of the channel, or not finite
+  (:func:`predictor.service.scoring.detectable`). Contact: the values of the grasp windows a
+  monitor opens on the healthy wrench (the true stream, with the same joint commands); the
+  targets are out of contact. False onsets: windows the service opened that no window of the
+  healthy wrench started within two samples of.
+* **Grasps under F/T faults**: the 88 real LP1 windows, each replayed through a fresh service
+  (onset from the file) with the default classifier (``predictor/bundled/grasp_twin_forest.npz``),
+  fault-free and, ``--repeats`` times each, with one fault of the shift's kinds and parameters
+  (cycled) injected by the fault layer from a random sample (1..10) for 2 to 6 samples, on every
+  channel or on one to three of them.
+* **Observe time**: the watcher's observe in the loop (p50, p99 µs) beside a filterpy
+  ``KalmanFilter`` predict + update in the same process.
+
+``--json FILE`` writes the headline figures under the issue's keys.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.devices import WRIST_FT  # noqa: E402
+from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
+from faults import FaultLayer  # noqa: E402
+from faults.layer import FaultSpec  # noqa: E402
+from faults.registry import fault_kinds  # noqa: E402
+from missions.cli_service import StageRecorder, TruthTap  # noqa: E402
+from missions.files import bundled  # noqa: E402
+from missions.runner import build_twin, load_mission, run_info  # noqa: E402
+from missions.schema import Mission  # noqa: E402
+from predictor.datasets import read_lp  # noqa: E402
+from predictor.modelio import load_model  # noqa: E402
+from predictor.service import PredictorService  # noqa: E402
+from predictor.service.grasp_monitor import GraspMonitor  # noqa: E402
+from predictor.service.scoring import detectable, detection  # noqa: E402
+from predictor.service.settings import ServiceSettings  # noqa: E402
+
+RUNS = (("shift", (17, 18, 19)), ("service_wrench", (5, 6)))
+NOISE = np.array(WRIST_FT.noise_std_counts)
+KINDS = ("bias", "spike", "noise", "drift", "gain", "stuck", "dead", "replace", "sign_flip", "delay", "dropout")
+PARAMS = {"bias": {"offset": 200}, "spike": {"magnitude": 600}, "noise": {"std": 50},
+          "drift": {"mode": "ramp", "rate_per_s": 500}, "gain": {"factor": 3.0}, "delay": {"samples": 5}}
+MODEL = ROOT / "predictor" / "bundled" / "grasp_twin_forest.npz"
+
+
+def pct(v) -> str:
+    return "n/a" if v is None else f"{100 * v:.2f}%"
+
+
+def run(name: str, seed: int) -> dict:
+    """One mission run with its stages, ground truth, the service's windows and observe times."""
+    mission = load_mission(bundled(name))
+    data = mission.model_dump()
+    data["seed"] = seed
+    mission = Mission.model_validate(data)
+    streams = (WRENCH.name, JOINT_CMD.name)
+    recorder = StageRecorder(streams)
+    twin = build_twin(mission, sink=recorder)
+    tap = TruthTap(twin.faults, streams)
+    twin.faults = tap
+    service = twin.masker
+    times: list[int] = []
+    inner, clock = service.observe, time.perf_counter_ns
+
+    def observe(stream, t_ns, values):
+        t0 = clock()
+        v = inner(stream, t_ns, values)
+        if stream == WRENCH.name:
+            times.append(clock() - t0)
+        return v
+
+    service.observe = observe
+    twin.run_episode(run_info(mission, twin.world.dt_ns), math.ceil(mission.max_duration_s / twin.world.dt_s))
+    out = {k: recorder.stage(WRENCH.name, k) for k in ("true", "observed", "flags")}
+    out["t"] = np.array(recorder.times[WRENCH.topic("true")])
+    out["failed"] = np.array([f for _, f, _ in tap.truth[WRENCH.name]])
+    out["kind"] = np.array([k for _, _, k in tap.truth[WRENCH.name]])
+    out["cmd"] = recorder.stage(JOINT_CMD.name, "true")
+    out["cmd_t"] = np.array(recorder.times[JOINT_CMD.topic("true")])
+    out["onsets"] = [e.data["window_start_ns"] for e in recorder.events
+                     if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
+    out["times"] = times
+    return out
+
+
+def healthy_windows(r: dict) -> list[int]:
+    """Window starts of a grasp monitor on the healthy wrench, with the same joint commands."""
+    monitor = GraspMonitor(WRENCH, ServiceSettings())
+    events = sorted([(t, 0, c) for t, c in zip(r["cmd_t"], r["cmd"])] + [(t, 1, v) for t, v in zip(r["t"], r["true"])],
+                    key=lambda e: (e[0], -e[1]))
+    nothing = np.zeros(6, dtype=bool)
+    for t, k, value in events:
+        if k == 0:
+            monitor.command(int(t), value)
+        else:
+            monitor.observe(int(t), value, nothing)
+    return [e.data["window_start_ns"] for e in monitor.events]
+
+
+def loop_figures(quick: bool) -> tuple[dict, list[str]]:
+    runs, protocol = [], []
+    for name, seeds in RUNS:
+        for seed in seeds[:1] if quick else seeds:
+            runs.append(run(name, seed))
+            protocol.append(f"{name} seed {seed}")
+    flags, failed, found, kind, contact, times = [], [], [], [], [], []
+    false_onsets = onsets = 0
+    period = round(WRENCH.period_ms * 1e6)
+    for r in runs:
+        fd = detectable(r["true"], r["observed"], r["failed"], NOISE, 8190.0)
+        starts = healthy_windows(r)
+        inside = np.zeros(len(r["t"]), dtype=bool)
+        for s in starts:
+            inside |= (r["t"] >= s) & (r["t"] < s + 15 * period)
+        contact.append(np.repeat(inside[:, None], 6, axis=1))
+        flags.append(r["flags"]), failed.append(r["failed"]), found.append(fd), kind.append(r["kind"])
+        onsets += len(r["onsets"])
+        false_onsets += sum(1 for o in r["onsets"] if not any(abs(o - s) <= 2 * period for s in starts))
+        times += r["times"]
+    flags, failed, found, kind, contact = (np.vstack(a) for a in (flags, failed, found, kind, contact))
+    free = detection(flags[~contact], failed[~contact], found[~contact], kind[~contact], fault_kinds())
+    touch = detection(flags[contact], failed[contact], found[contact])
+    return {"protocol": protocol, "free": free, "contact": touch, "false_onsets": false_onsets, "onsets": onsets,
+            "observe_us": [float(np.percentile(times, q)) / 1e3 for q in (50, 99)]}, protocol
+
+
+def lp1_figures(data: Path, repeats: int) -> dict:
+    ds = read_lp(data)
+    classifier = load_model(MODEL)
+    period = round(WRENCH.period_ms * 1e6)
+    rng = np.random.default_rng(19)
+
+    def classify(window: np.ndarray) -> str:
+        service = PredictorService({"streams": [WRENCH.name]})
+        service.set_classifier(classifier)
+        service.trigger_window(0)
+        for j, sample in enumerate(window):
+            service.observe(WRENCH.name, j * period, sample)
+        (event,) = service.take_events()
+        return event.data["class"]
+
+    labels = list(ds.labels)
+    clean = [classify(w) == y for w, y in zip(ds.windows, labels)]
+    hits, n, unmasked_hits, i = 0, 0, 0, 0
+    for _ in range(repeats):
+        for w, y in zip(ds.windows, labels):
+            kind = KINDS[i % len(KINDS)]
+            i += 1
+            first, length = int(rng.integers(1, 11)), int(rng.integers(2, 7))
+            k = int(rng.integers(1, 7))
+            indices = None if k == 6 else sorted(rng.choice(6, size=k, replace=False).tolist())
+            spec = FaultSpec(fault=kind, stream=WRENCH.name, indices=indices, start_s=first * period * 1e-9,
+                             end_s=(first + length) * period * 1e-9, params=PARAMS.get(kind, {}))
+            layer = FaultLayer([spec], lambda name, s=int(rng.integers(2**31)): np.random.default_rng(s), period)
+            faulted = np.array([layer.apply(WRENCH.name, j * period, np.asarray(x, dtype=float))[0]
+                                for j, x in enumerate(w)])
+            hits += classify(faulted) == y
+            n += 1
+    return {"fault_free": float(np.mean(clean)), "ft_faults": hits / n, "windows": len(labels), "faulted_windows": n}
+
+
+def filterpy_us(n: int = 3000) -> float:
+    from predictor.service.kalman import filterpy_twin
+
+    kf = filterpy_twin(WRENCH.period_ms * 1e-3, 1e4, 1.0)
+    z = np.array([[60.0]])
+    clock, times = time.perf_counter_ns, []
+    for _ in range(n):
+        t0 = clock()
+        kf.predict()
+        kf.update(z)
+        times.append(clock() - t0)
+    return float(np.median(times)) / 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--data", default=os.environ.get("CELLTWIN_UCI_DATA"))
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    loop, protocol = loop_figures(args.quick)
+    free, touch = loop["free"], loop["contact"]
+    print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on); {free['detectable']} detectable failed "
+          f"values out of contact, {free['values'] - free['failed']} clean; {touch['detectable']} and "
+          f"{touch['values'] - touch['failed']} in the healthy wrench's grasp windows; {loop['onsets']} windows opened")
+    print(f"wrench recall: {pct(free['recall'])}   (target >= 99%)")
+    print(f"wrench false alarm: {pct(free['false_alarm'])}   (target <= 0.5% per clean value)")
+    print(f"wrench false onsets: {loop['false_onsets']}   (target 0)")
+    for k, v in free.get("per_fault", {}).items():
+        print(f"  recall {k}: {pct(v['recall'])} of {v['detectable']}")
+    print(f"wrench contact recall: {pct(touch['recall'])}; contact false alarm: {pct(touch['false_alarm'])}")
+    base = filterpy_us()
+    p50, p99 = loop["observe_us"]
+    print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us (target 20 / 100 us); filterpy predict+update "
+          f"{base:.1f} us: ratio p50 {p50 / base:.2f}, p99 {p99 / base:.2f}")
+    out = {"wrench_recall": free["recall"], "wrench_false_alarm": free["false_alarm"],
+           "wrench_false_onsets": loop["false_onsets"], "wrench_onsets": loop["onsets"],
+           "wrench_recall_per_kind": {k: v["recall"] for k, v in free.get("per_fault", {}).items()},
+           "wrench_contact_recall": touch["recall"], "wrench_contact_false_alarm": touch["false_alarm"],
+           "wrench_observe_us": loop["observe_us"], "filterpy_us": base, "protocol": protocol}
+    data = Path(args.data) if args.data else None
+    if data is not None and data.is_dir():
+        data = data / "lp1.data"
+    if data is not None and data.exists():
+        g = lp1_figures(data, args.repeats)
+        print(f"grasp accuracy real LP1 F/T faults: {pct(g['ft_faults'])} ({g['faulted_windows']} faulted windows); "
+              f"fault-free: {pct(g['fault_free'])} ({g['windows']} windows)   (target: at most 1 point lost)")
+        out["grasp_accuracy_real_lp1_ft_faults"] = g["ft_faults"]
+        out["grasp_accuracy_real_lp1_fault_free"] = g["fault_free"]
+    else:
+        print("grasp accuracy real LP1: not measured (no --data / CELLTWIN_UCI_DATA)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

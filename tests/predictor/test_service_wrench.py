@@ -1,0 +1,139 @@
+"""The wrench watcher: faults at rest flagged and masked near the healthy value, a real contact
+passed through to the grasp monitor, no window opened by a sensor fault."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.devices import WRIST_FT
+from common.streams import JOINT_CMD, WRENCH
+from predictor.service import PredictorService
+from predictor.service.wrench import WrenchWatcher, point_contact
+from predictor.service.wrench_model import panda_fk
+
+READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.08])
+REST = np.array([-1.0, -1.0, 60.0, -3.0, -1.0, 0.0])
+CMD_NS, FT_NS = 50_000_004, 20_833_335  # 12 and 5 physics steps at 240 Hz
+
+
+def service() -> PredictorService:
+    return PredictorService({"streams": [JOINT_CMD.name, WRENCH.name]})
+
+
+def drive(svc, n, wrench, command=lambda t: READY):
+    """Commands every control period and wrench samples between them, in time order; returns
+    the verdicts of the wrench samples."""
+    verdicts, k_cmd = [], 0
+    for i in range(1, n + 1):
+        t = i * FT_NS
+        while k_cmd * CMD_NS <= t - FT_NS:  # the commands planned before this sample
+            svc.observe(JOINT_CMD.name, k_cmd * CMD_NS, command(k_cmd * CMD_NS))
+            k_cmd += 1
+        verdicts.append(svc.observe(WRENCH.name, t, wrench(i, t)))
+    return verdicts
+
+
+def healthy(rng):
+    noise = np.array(WRIST_FT.noise_std_counts)
+    return lambda i, t: np.round(REST + noise * rng.standard_normal(6))
+
+
+def test_it_is_the_catalogues_watcher_of_the_wrench():
+    assert isinstance(PredictorService().watcher(WRENCH.name), WrenchWatcher)
+
+
+def test_the_model_has_the_tool_pointing_down_at_the_ready_pose():
+    rot, origin = panda_fk(READY[:7])
+    assert rot[0][:, 2] @ np.array([0, 0, -1.0]) > 0.999  # the tool axis points down
+    assert 0.2 < origin[0][2] < 0.7
+
+
+@pytest.mark.parametrize("fault", ["bias", "spike", "stuck", "gain", "dead"])
+def test_a_fault_at_rest_is_flagged_and_masked_near_the_healthy_value(fault):
+    rng = np.random.default_rng(3)
+    clean = healthy(rng)
+    truth = {}
+
+    def wrench(i, t):
+        v = clean(i, t)
+        truth[i] = v
+        if not 60 <= i < 70:
+            return v
+        if fault == "bias":
+            return v + 200
+        if fault == "spike":
+            return v + np.array([0, 0, 600.0, 0, 0, -600.0])
+        if fault == "stuck":
+            return truth[59].copy()
+        if fault == "gain":
+            return 3.0 * v
+        return np.zeros(6)
+
+    svc = service()
+    verdicts = drive(svc, 100, wrench)
+    faulty = range(59, 69)  # verdicts are 0-based
+    for i in faulty:
+        v = verdicts[i]
+        err = np.abs(truth[i + 1] - np.asarray(wrench.__call__(i + 1, 0) if False else v.masked))
+        if fault != "stuck" or i >= 61:  # a held reading is known once it has repeated
+            big = np.abs(truth[i + 1] - v.masked) > 3 * np.array(WRIST_FT.noise_std_counts)
+            assert not big.any() or v.failed[big].all(), (fault, i, v.failed, v.masked, truth[i + 1])
+            assert (err <= 4).all(), (fault, i, v.masked, truth[i + 1])
+    if fault != "stuck":
+        assert all(verdicts[i].failed.any() for i in faulty)
+    clean_flags = sum(int(verdicts[i].failed.sum()) for i in range(10, 59))
+    assert clean_flags <= 2
+    assert not svc.take_events()  # no grasp window opened by the fault
+
+
+def test_a_sensor_fault_at_rest_opens_no_window_only_with_masking():
+    rng = np.random.default_rng(4)
+    clean = healthy(rng)
+    step = lambda i, t: clean(i, t) + (np.array([0, 0, 150.0, 0, 0, 0]) if i >= 50 else 0.0)
+    svc = service()
+    drive(svc, 90, step)
+    assert not svc.take_events()
+    plain = PredictorService({"streams": [JOINT_CMD.name, WRENCH.name], "watchers": {WRENCH.name: "grasp"}})
+    drive(plain, 90, step)
+    assert plain.take_events()  # the monitor alone opens a window on it
+
+
+def test_a_real_contact_passes_unmasked_and_opens_a_window():
+    rng = np.random.default_rng(5)
+    clean = healthy(rng)
+    svc = service()
+    model = svc.watcher(WRENCH.name).model
+    tool = np.array(WRIST_FT.tool_point_m)
+    moving = lambda t: READY + np.r_[0, 0, 0, -0.08, 0, 0.08, 0, 0] * (t * 1e-9 - 2.0) * (t > 2e9)
+    force = {"f": np.zeros(3)}
+    rest = {}
+
+    def wrench(i, t):
+        row = model.row(t)
+        pred = model.table[row if row is not None else -1]
+        rest.setdefault("load", pred.copy())
+        v = clean(i, t) + pred - rest["load"]  # the motion's own load on the healthy reading
+        if i >= 120:  # the tool runs into something: a force against its motion, growing and staying
+            vel = model.velocity[row if row is not None else -1]
+            direction = -vel / max(np.linalg.norm(vel), 1e-9)
+            if i < 135:
+                force["f"] = force["f"] + 1.5 * direction
+            f = force["f"]
+            v = v + np.r_[f / WRIST_FT.force_resolution, np.cross(tool, f) / WRIST_FT.torque_resolution]
+        return np.round(v)
+
+    verdicts = drive(svc, 160, wrench, command=moving)
+    flagged = sum(int(v.failed.any()) for v in verdicts[119:])
+    assert flagged <= 2, [v.failed.astype(int).tolist() for v in verdicts[119:]]
+    events = svc.take_events()
+    assert any(e.data["window_start_ns"] >= 119 * FT_NS for e in events)
+
+
+def test_point_contact_tells_a_load_on_the_tool_from_a_common_offset():
+    f = np.array([2.0, -1.0, -8.0])
+    p = np.array([0.01, 0.0, 0.11])
+    d = np.r_[f / WRIST_FT.force_resolution, np.cross(p, f) / WRIST_FT.torque_resolution]
+    assert point_contact(d, 0.03)
+    assert not point_contact(np.full(6, 200.0), 0.03)
+    assert not point_contact(np.array([0, 0, 0, 30.0, 0, 0]), 0.03)
