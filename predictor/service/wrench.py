@@ -10,7 +10,9 @@ Evidence, per reading (six channels, counts):
   the real monitor took F0, T0; then a running mean). Each channel's expected error is its noise
   (:data:`common.devices.WRIST_FT`), ``wrench_floor``, ``wrench_model_error`` times the
   predicted inertial load, and the learned spread of the residual. Without joint commands (a
-  replay of LP windows) the expectation is the last accepted reading.
+  replay of LP windows) there is no model of the arm, and the watcher only fails what no healthy
+  sensor gives (non-finite or out of range, all six channels zero, a held or replayed reading):
+  a contact then reaches the monitor unchanged.
 - **A channel beyond ``wrench_gate``** deviations is failed, unless the reading is a plausible
   **contact**: a point load at the fingers (its torque about the sensor is ``p x F`` for a point
   ``p`` on the tool, nothing along the force), pushing rather than pulling the tool along its
@@ -111,6 +113,7 @@ class WrenchWatcher(Watcher):
         self.repeat, self.rate = s.wrench_repeat, s.wrench_learn_rate
         self.period_s = stream.period_ms * 1e-3
         self.torque_tol = 4.0 * math.sqrt(float(self.base_var[3:].max())) * _RT
+        self._zero = np.zeros(6)
         self.offset = np.zeros(6)
         """The sensor's offsets against the model (counts), learned from accepted readings."""
         self.spread = np.zeros(6)
@@ -196,6 +199,8 @@ class WrenchWatcher(Watcher):
 
     def observe(self, t_ns, v, invalid):
         finite = invalid is self.nothing
+        if self.model.q is None:
+            return self._unmodelled(t_ns, v, invalid, finite)
         if self.level is None:
             if not finite:
                 return self._pass(t_ns, v, invalid)
@@ -250,6 +255,26 @@ class WrenchWatcher(Watcher):
         self.prev_flags = failed if failed.any() else self.nothing
         self.monitor.observe(t_ns, masked, self.nothing)
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
+
+    def _unmodelled(self, t_ns, v, invalid, finite):
+        """A reading without joint commands (a replay of LP windows, a robot that shares none):
+        with no model of the arm a contact cannot be told from a fault, so only what no healthy
+        sensor gives is failed: a non-finite or out-of-range channel, all six channels at zero (a
+        loaded tool never reads that), and a reading held or replayed (``wrench_repeat`` times
+        at the same lag, where the noise must move it). The rest, contacts included, reaches the
+        monitor unchanged. A failed channel is replaced by the last accepted reading."""
+        replay = self._replay(v, finite)
+        dead = finite and not v.any()
+        if not (replay or dead or not finite):
+            self.level = v.copy()
+            self.monitor.observe(t_ns, v, self.nothing)
+            return self.nothing, v, self._zero
+        failed = np.ones(6, dtype=bool) if (replay or dead) else invalid.copy()
+        level = self.level if self.level is not None else np.zeros(6)
+        masked = np.where(failed, level, v)
+        self.prev_flags = failed
+        self.monitor.observe(t_ns, masked, self.nothing)
+        return failed, masked, failed.astype(float)
 
     def _pass(self, t_ns, v, invalid):
         """A reading before any valid one: its invalid channels replaced by the stream's middle."""
