@@ -56,17 +56,23 @@ KINDS = ("bias", "spike", "noise", "drift", "gain", "stuck", "dead", "replace", 
 PARAMS = {"bias": {"offset": 200}, "spike": {"magnitude": 600}, "noise": {"std": 50},
           "drift": {"mode": "ramp", "rate_per_s": 500}, "gain": {"factor": 3.0}, "delay": {"samples": 5}}
 MODEL = ROOT / "predictor" / "bundled" / "grasp_twin_forest.npz"
+CAMPAIGN_SEEDS = (5, 6, 7)
 
 
 def pct(v) -> str:
     return "n/a" if v is None else f"{100 * v:.2f}%"
 
 
-def run(name: str, seed: int) -> dict:
-    """One mission run with its stages, ground truth, the service's windows and observe times."""
+def run(name: str, seed: int, watcher: str | None = None) -> dict:
+    """One mission run with its stages, ground truth, the service's windows and observe times;
+    ``watcher`` chooses the wrench's watcher (the mission's, or the catalogue's, by default)."""
     mission = load_mission(bundled(name))
     data = mission.model_dump()
     data["seed"] = seed
+    if watcher is not None:
+        params = dict(data["predictor"].get("params") or {})
+        params["watchers"] = {**params.get("watchers", {}), WRENCH.name: watcher}
+        data["predictor"]["params"] = params
     mission = Mission.model_validate(data)
     streams = (WRENCH.name, JOINT_CMD.name)
     recorder = StageRecorder(streams)
@@ -112,11 +118,11 @@ def healthy_windows(r: dict) -> list[int]:
     return [e.data["window_start_ns"] for e in monitor.events]
 
 
-def loop_figures(quick: bool) -> tuple[dict, list[str]]:
+def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
     runs, protocol = [], []
     for name, seeds in RUNS:
         for seed in seeds[:1] if quick else seeds:
-            runs.append(run(name, seed))
+            runs.append(run(name, seed, watcher))
             protocol.append(f"{name} seed {seed}")
     flags, failed, found, kind, contact, times = [], [], [], [], [], []
     false_onsets = onsets = 0
@@ -139,14 +145,16 @@ def loop_figures(quick: bool) -> tuple[dict, list[str]]:
             "observe_us": [float(np.percentile(times, q)) / 1e3 for q in (50, 99)]}, protocol
 
 
-def lp1_figures(data: Path, repeats: int) -> dict:
+def lp1_figures(data: Path, repeats: int, watchers: tuple[str, ...]) -> dict:
+    """Per watcher: accuracy on the fault-free and on the faulted windows (the same windows for
+    every watcher), and the classifier's own accuracy on the file."""
     ds = read_lp(data)
     classifier = load_model(MODEL)
     period = round(WRENCH.period_ms * 1e6)
     rng = np.random.default_rng(19)
 
-    def classify(window: np.ndarray) -> str:
-        service = PredictorService({"streams": [WRENCH.name]})
+    def classify(window: np.ndarray, watcher: str) -> str:
+        service = PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: watcher}})
         service.set_classifier(classifier)
         service.trigger_window(0)
         for j, sample in enumerate(window):
@@ -155,8 +163,8 @@ def lp1_figures(data: Path, repeats: int) -> dict:
         return event.data["class"]
 
     labels = list(ds.labels)
-    clean = [classify(w) == y for w, y in zip(ds.windows, labels)]
-    hits, n, unmasked_hits, i = 0, 0, 0, 0
+    direct = np.array(classifier.classes)[classifier.predict_proba(np.asarray(ds.windows)).argmax(axis=1)]
+    faulted_windows, i = [], 0
     for _ in range(repeats):
         for w, y in zip(ds.windows, labels):
             kind = KINDS[i % len(KINDS)]
@@ -169,9 +177,45 @@ def lp1_figures(data: Path, repeats: int) -> dict:
             layer = FaultLayer([spec], lambda name, s=int(rng.integers(2**31)): np.random.default_rng(s), period)
             faulted = np.array([layer.apply(WRENCH.name, j * period, np.asarray(x, dtype=float))[0]
                                 for j, x in enumerate(w)])
-            hits += classify(faulted) == y
-            n += 1
-    return {"fault_free": float(np.mean(clean)), "ft_faults": hits / n, "windows": len(labels), "faulted_windows": n}
+            faulted_windows.append((faulted, y))
+    out = {"classifier": float(np.mean(direct == np.array(labels))), "windows": len(labels),
+           "faulted_windows": len(faulted_windows)}
+    for watcher in watchers:
+        out[watcher] = {"fault_free": float(np.mean([classify(w, watcher) == y for w, y in zip(ds.windows, labels)])),
+                        "ft_faults": float(np.mean([classify(w, watcher) == y for w, y in faulted_windows]))}
+    return out
+
+
+def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
+    """Per watcher: the bundled ``grasp_campaign`` in ``mode: mask`` with the default classifier,
+    per seed: the service's grasp accuracy (paired verdicts over staged approaches) and how many
+    approaches the robot's own detector (reading the masked wrench) reported as staged."""
+    from missions.cli_service import evaluate
+    from missions.runner import run_mission
+
+    classifier = load_model(MODEL)
+    out: dict = {}
+    for watcher in watchers:
+        rows = []
+        for seed in seeds:
+            mission = load_mission(bundled("grasp_campaign"))
+            data = mission.model_dump()
+            data["seed"] = seed
+            mission = Mission.model_validate(data)
+            service = PredictorService({"watchers": {WRENCH.name: watcher}})
+            service.set_classifier(classifier)
+            g = evaluate(mission, mode="mask", service=service)["grasp"]
+            # the robot's own detector in the same mission (it reads the masked wrench)
+            params = dict(data["predictor"].get("params") or {})
+            params["watchers"] = {WRENCH.name: watcher}
+            data["predictor"]["params"] = params
+            summary = run_mission(Mission.model_validate(data))
+            rows.append({"seed": seed, "accuracy": g["accuracy"], "judged": g["judged"], "staged": g["staged"],
+                         "as_staged": summary.units["campaign"]["as_staged"]})
+        out[watcher] = {"runs": rows, "accuracy": float(np.mean([r["accuracy"] for r in rows])),
+                        "as_staged": int(sum(r["as_staged"] for r in rows)),
+                        "approaches": int(sum(r["staged"] for r in rows))}
+    return out
 
 
 def filterpy_us(n: int = 3000) -> float:
@@ -195,35 +239,60 @@ def main() -> None:
     ap.add_argument("--data", default=os.environ.get("CELLTWIN_UCI_DATA"))
     ap.add_argument("--json")
     args = ap.parse_args()
-    loop, protocol = loop_figures(args.quick)
-    free, touch = loop["free"], loop["contact"]
-    print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on); {free['detectable']} detectable failed "
-          f"values out of contact, {free['values'] - free['failed']} clean; {touch['detectable']} and "
-          f"{touch['values'] - touch['failed']} in the healthy wrench's grasp windows; {loop['onsets']} windows opened")
-    print(f"wrench recall: {pct(free['recall'])}   (target >= 99%)")
-    print(f"wrench false alarm: {pct(free['false_alarm'])}   (target <= 0.5% per clean value)")
-    print(f"wrench false onsets: {loop['false_onsets']}   (target 0)")
+    loop, protocol = loop_figures(args.quick, "wrench")
+    alone, _ = loop_figures(args.quick, "grasp")
+    free, touch, afree = loop["free"], loop["contact"], alone["free"]
+    print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on, no classifier); {free['detectable']} "
+          f"detectable failed values out of contact, {free['values'] - free['failed']} clean; {touch['detectable']} "
+          f"and {touch['values'] - touch['failed']} in the healthy wrench's grasp windows; {loop['onsets']} windows "
+          f"opened ({alone['onsets']} with the monitor alone)")
+    print("figure: the wrench watcher | the grasp monitor alone (watchers: {arm/wrench: grasp}), same runs")
+    print(f"wrench recall: {pct(free['recall'])} | {pct(afree['recall'])}   (target >= 99%)")
+    print(f"wrench false alarm: {pct(free['false_alarm'])} | {pct(afree['false_alarm'])}   (target <= 0.5% per clean value)")
+    print(f"wrench false onsets: {loop['false_onsets']} of {loop['onsets']} | {alone['false_onsets']} of "
+          f"{alone['onsets']}   (target 0)")
     for k, v in free.get("per_fault", {}).items():
-        print(f"  recall {k}: {pct(v['recall'])} of {v['detectable']}")
-    print(f"wrench contact recall: {pct(touch['recall'])}; contact false alarm: {pct(touch['false_alarm'])}")
+        print(f"  recall {k}: {pct(v['recall'])} | {pct(afree['per_fault'][k]['recall'])} of {v['detectable']}")
+    print(f"wrench contact recall: {pct(touch['recall'])} | {pct(alone['contact']['recall'])}; contact false alarm: "
+          f"{pct(touch['false_alarm'])} | {pct(alone['contact']['false_alarm'])}")
     base = filterpy_us()
     p50, p99 = loop["observe_us"]
-    print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us (target 20 / 100 us); filterpy predict+update "
-          f"{base:.1f} us: ratio p50 {p50 / base:.2f}, p99 {p99 / base:.2f}")
+    a50, a99 = alone["observe_us"]
+    print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us | {a50:.1f}, {a99:.1f} us (target 20 / 100 us; no "
+          f"classifier in these runs); filterpy predict+update {base:.1f} us: ratio p50 {p50 / base:.2f}, "
+          f"p99 {p99 / base:.2f}")
     out = {"wrench_recall": free["recall"], "wrench_false_alarm": free["false_alarm"],
            "wrench_false_onsets": loop["false_onsets"], "wrench_onsets": loop["onsets"],
            "wrench_recall_per_kind": {k: v["recall"] for k, v in free.get("per_fault", {}).items()},
            "wrench_contact_recall": touch["recall"], "wrench_contact_false_alarm": touch["false_alarm"],
-           "wrench_observe_us": loop["observe_us"], "filterpy_us": base, "protocol": protocol}
+           "wrench_observe_us": loop["observe_us"], "filterpy_us": base, "protocol": protocol,
+           "monitor_alone_recall": afree["recall"], "monitor_alone_false_alarm": afree["false_alarm"],
+           "monitor_alone_false_onsets": alone["false_onsets"], "monitor_alone_onsets": alone["onsets"],
+           "monitor_alone_observe_us": alone["observe_us"]}
+    seeds = (5,) if args.quick else CAMPAIGN_SEEDS
+    c = campaign_figures(seeds, ("wrench", "grasp"))
+    w, a = c["wrench"], c["grasp"]
+    print(f"grasp_campaign seeds {', '.join(map(str, seeds))} (mode mask, default classifier): grasp accuracy "
+          f"{pct(w['accuracy'])} | {pct(a['accuracy'])}; the robot's own rule as staged {w['as_staged']} | "
+          f"{a['as_staged']} of {w['approaches']} approaches")
+    out["grasp_accuracy_campaign"] = w["accuracy"]
+    out["grasp_accuracy_campaign_monitor_alone"] = a["accuracy"]
+    out["campaign_as_staged"] = [w["as_staged"], w["approaches"]]
+    out["campaign_as_staged_monitor_alone"] = [a["as_staged"], a["approaches"]]
     data = Path(args.data) if args.data else None
     if data is not None and data.is_dir():
         data = data / "lp1.data"
     if data is not None and data.exists():
-        g = lp1_figures(data, args.repeats)
-        print(f"grasp accuracy real LP1 F/T faults: {pct(g['ft_faults'])} ({g['faulted_windows']} faulted windows); "
-              f"fault-free: {pct(g['fault_free'])} ({g['windows']} windows)   (target: at most 1 point lost)")
-        out["grasp_accuracy_real_lp1_ft_faults"] = g["ft_faults"]
-        out["grasp_accuracy_real_lp1_fault_free"] = g["fault_free"]
+        g = lp1_figures(data, args.repeats, ("wrench", "grasp"))
+        w, a = g["wrench"], g["grasp"]
+        print(f"grasp accuracy real LP1 F/T faults: {pct(w['ft_faults'])} | {pct(a['ft_faults'])} "
+              f"({g['faulted_windows']} faulted windows); fault-free: {pct(w['fault_free'])} | {pct(a['fault_free'])} "
+              f"({g['windows']} windows; the classifier on the file: {pct(g['classifier'])})")
+        out["grasp_accuracy_real_lp1_ft_faults"] = w["ft_faults"]
+        out["grasp_accuracy_real_lp1_fault_free"] = w["fault_free"]
+        out["grasp_accuracy_real_lp1_ft_faults_monitor_alone"] = a["ft_faults"]
+        out["grasp_accuracy_real_lp1_fault_free_monitor_alone"] = a["fault_free"]
+        out["grasp_accuracy_real_lp1_classifier"] = g["classifier"]
     else:
         print("grasp accuracy real LP1: not measured (no --data / CELLTWIN_UCI_DATA)")
     if args.json:
