@@ -283,7 +283,8 @@ class FakeClassifier:
 
 
 def test_grasp_onset_window_and_verdict_event():
-    service = PredictorService({"streams": [WRENCH.name], "onset_counts": 30})
+    # the monitor's own behaviour: the grasp monitor alone watches the wrench
+    service = PredictorService({"streams": [WRENCH.name], "onset_counts": 30, "watchers": {WRENCH.name: "grasp"}})
     service.set_classifier(FakeClassifier())
     period = round(WRENCH.period_ms * MS)
     rng = np.random.default_rng(9)
@@ -312,8 +313,9 @@ def test_grasp_onset_window_and_verdict_event():
 
 def _motion_onset(streams) -> int:
     """Where a slow ramp's window starts (in samples) when the wrench's rest level moved by 15
-    counts while the arm rested (under the 20-count rule: no onset), then the arm moved."""
-    service = PredictorService({"streams": streams})
+    counts while the arm rested (under the 20-count rule: no onset), then the arm moved (the
+    grasp monitor alone: the synthetic wrench is no arm's)."""
+    service = PredictorService({"streams": streams, "watchers": {WRENCH.name: "grasp"}})
     period = round(WRENCH.period_ms * MS)
     start = 40  # the command moves from here; the wrench ramps from start + 3
     rest = np.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2, 0.0, 0.0])
@@ -556,7 +558,7 @@ def test_an_outcome_waits_for_the_verdict_of_a_window_its_approach_started():
 
     period = round(WRENCH.period_ms * MS)
     rest = np.array([-1.0, -1.0, 62.0, -3.0, -1.0, 0.0])
-    service = PredictorService({"streams": [WRENCH.name]})
+    service = PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: "grasp"}})  # the monitor's pairing
     service.set_classifier(Always())
     for j in range(10):  # arms on the quiet samples
         service.observe(WRENCH.name, j * period, rest)

@@ -142,7 +142,7 @@ def test_every_watcher_takes_only_the_stream_and_the_settings():
     s = ServiceSettings()
     assert (s.onset_counts, s.torque_counts) == (LP_RULE.force_counts, LP_RULE.torque_counts)
     assert s.wheel_feedback_gain == WHEEL_FEEDBACK_GAIN
-    grasp = PredictorService({"streams": [WRENCH.name]}).watcher(WRENCH.name)
+    grasp = PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: "grasp"}}).watcher(WRENCH.name)
     assert (grasp.window_len, grasp.baseline_samples) == (LP_RULE.window, LP_RULE.baseline_samples)
 
 
