@@ -178,6 +178,10 @@ class WrenchWatcher(Watcher):
         return {prefix + "offset": self.offset.copy(), prefix + "spread": self.spread.copy()}
 
     def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
+        """The offsets and spread of a file written by this watcher; a file written while the
+        grasp monitor watched the wrench holds none, and the first readings set them."""
+        if prefix + "offset" not in arrays and prefix + "spread" not in arrays:
+            return
         offset, spread = (np.asarray(arrays[prefix + k], dtype=float) for k in ("offset", "spread"))
         if offset.shape != (6,) or spread.shape != (6,):
             raise ValueError(f"{prefix}offset, {prefix}spread: expected 6 values each")

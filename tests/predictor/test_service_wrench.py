@@ -8,17 +8,20 @@ import pytest
 
 from common.devices import WRIST_FT
 from common.streams import JOINT_CMD, WRENCH
+from predictor.datasets import default_data_dir, read_lp
 from predictor.service import PredictorService
+from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.wrench import WrenchWatcher, point_contact
 from predictor.service.wrench_model import panda_fk
 
 READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.08])
 REST = np.array([-1.0, -1.0, 60.0, -3.0, -1.0, 0.0])
 CMD_NS, FT_NS = 50_000_004, 20_833_335  # 12 and 5 physics steps at 240 Hz
+WRIST_FT_PERIOD_NS = WRENCH.period_ms * 1e6
 
 
-def service() -> PredictorService:
-    return PredictorService({"streams": [JOINT_CMD.name, WRENCH.name]})
+def service(**settings) -> PredictorService:
+    return PredictorService({"streams": [JOINT_CMD.name, WRENCH.name], "watchers": {WRENCH.name: "wrench"}, **settings})
 
 
 def drive(svc, n, wrench, command=lambda t: READY):
@@ -39,8 +42,54 @@ def healthy(rng):
     return lambda i, t: np.round(REST + noise * rng.standard_normal(6))
 
 
-def test_it_is_the_catalogues_watcher_of_the_wrench():
-    assert isinstance(PredictorService().watcher(WRENCH.name), WrenchWatcher)
+def test_it_is_registered_and_the_catalogue_keeps_the_grasp_monitor():
+    # the default stays the monitor alone until the watcher does grasps no harm (docs/service.md)
+    assert isinstance(PredictorService().watcher(WRENCH.name), GraspMonitor)
+    assert isinstance(service().watcher(WRENCH.name), WrenchWatcher)
+
+
+def _replay(svc, window, period=round(WRIST_FT_PERIOD_NS)):
+    """An LP window replayed as the bench replays it: the onset from outside, no joint commands."""
+    svc.trigger_window(0)
+    return [svc.observe(WRENCH.name, j * period, x) for j, x in enumerate(window)]
+
+
+def test_without_joint_commands_a_contact_reaches_the_monitor_unchanged():
+    rng = np.random.default_rng(8)
+    rest = np.round(REST + np.array(WRIST_FT.noise_std_counts) * rng.standard_normal((15, 6)))
+    window = rest.copy()
+    window[4:, 2] -= 40.0 * np.arange(1, 12)  # a collision's ramp on Fz, no torque along it
+    window[6:, 3] += 25.0 * np.arange(1, 10)  # and a torque that is no point load's
+    verdicts = _replay(PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: "wrench"}}), window)
+    assert not any(v.failed.any() for v in verdicts)
+    np.testing.assert_array_equal(np.array([v.masked for v in verdicts]), window)
+
+
+@pytest.mark.parametrize("fault", ["dead", "nan", "held"])
+def test_without_joint_commands_what_no_healthy_sensor_gives_is_still_failed(fault):
+    rng = np.random.default_rng(9)
+    window = np.round(REST + 3.0 * rng.standard_normal((15, 6)))
+    if fault == "dead":
+        window[8:11] = 0.0
+    elif fault == "nan":
+        window[8:11, 2] = np.nan
+    else:
+        window[8:13] = window[7]
+    verdicts = _replay(PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: "wrench"}}), window)
+    flagged = [j for j, v in enumerate(verdicts) if v.failed.any()]
+    expect = {"dead": [8, 9, 10], "nan": [8, 9, 10], "held": [10, 11, 12]}[fault]
+    assert flagged == expect, flagged
+    for j in expect:
+        assert np.isfinite(verdicts[j].masked).all() and verdicts[j].masked.any()
+
+
+@pytest.mark.skipif(default_data_dir() is None, reason="CELLTWIN_UCI_DATA not set")
+def test_fault_free_real_lp1_windows_reach_the_classifier_as_read():
+    ds = read_lp(default_data_dir() / "lp1.data")
+    for window in ds.windows:
+        svc = PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: "wrench"}})
+        masked = np.array([v.masked for v in _replay(svc, np.asarray(window, dtype=float))])
+        np.testing.assert_array_equal(masked, window)
 
 
 def test_the_model_has_the_tool_pointing_down_at_the_ready_pose():
@@ -94,7 +143,7 @@ def test_a_sensor_fault_at_rest_opens_no_window_only_with_masking():
     svc = service()
     drive(svc, 90, step)
     assert not svc.take_events()
-    plain = PredictorService({"streams": [JOINT_CMD.name, WRENCH.name], "watchers": {WRENCH.name: "grasp"}})
+    plain = service(watchers={WRENCH.name: "grasp"})
     drive(plain, 90, step)
     assert plain.take_events()  # the monitor alone opens a window on it
 
