@@ -73,6 +73,8 @@ class GraspMonitor(Watcher):
         """Verdicts decided and not yet collected by the pairing."""
         self.verdicts = 0
         self.pairing = GraspPairing()
+        self._zero = np.zeros(stream.size)
+        self._baseline: list[float] = []
         self.reset_history()
 
     # windows ---------------------------------------------------------------------------------
@@ -156,8 +158,12 @@ class GraspMonitor(Watcher):
         self.collecting, self.start_ns = [], t_ns
 
     def observe(self, t_ns, v, invalid):
-        failed = invalid.copy()
-        masked = np.where(invalid, self.last_good, v)
+        if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
+            failed = self.nothing
+            masked = v.copy()
+        else:
+            failed = invalid.copy()
+            masked = np.where(invalid, self.last_good, v)
         self.last_good = masked
         if self.collecting is not None:
             self._collect(t_ns, masked)
@@ -165,9 +171,12 @@ class GraspMonitor(Watcher):
             self.quiet.append(masked.copy())
             if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)
+                self._baseline = self.baseline.tolist()
         else:
-            dev = masked - self.baseline
-            if float(dev[:3] @ dev[:3]) > self.onset_counts**2 or float(dev[3:] @ dev[3:]) > self.torque_counts**2:
+            # the deviations on Python floats (six values: cheaper than numpy calls)
+            x, b = masked.tolist(), self._baseline
+            f0, f1, f2, t0, t1, t2 = (x[i] - b[i] for i in range(6))
+            if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
                 if self.armed:
                     self.collecting, self.start_ns = [], t_ns
                     self._collect(t_ns, masked)
@@ -176,7 +185,7 @@ class GraspMonitor(Watcher):
                 self.calm += 1
                 if self.calm >= self.settle:  # settled after a window: take a new baseline
                     self.armed, self.baseline, self.quiet = True, None, []
-        return failed, masked, failed.astype(float)
+        return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

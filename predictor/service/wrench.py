@@ -114,6 +114,11 @@ class WrenchWatcher(Watcher):
         self.period_s = stream.period_ms * 1e-3
         self.torque_tol = 4.0 * math.sqrt(float(self.base_var[3:].max())) * _RT
         self._zero = np.zeros(6)
+        self._base_var = self.base_var.tolist()
+        self.fast = True
+        """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
+        the numpy path (the tests compare the two)."""
+        self._replay_seen: bool | None = None
         self.offset = np.zeros(6)
         """The sensor's offsets against the model (counts), learned from accepted readings."""
         self.spread = np.zeros(6)
@@ -205,6 +210,53 @@ class WrenchWatcher(Watcher):
         finite = invalid is self.nothing
         if self.model.q is None:
             return self._unmodelled(t_ns, v, invalid, finite)
+        if finite and self.fast and self.seen >= 3 and not self.contact and self.prev_flags is self.nothing:
+            verdict = self._fast(t_ns, v)
+            if verdict is not None:
+                return verdict
+            return self._observe(t_ns, v, invalid, finite, replay=self._replay_seen)
+        return self._observe(t_ns, v, invalid, finite)
+
+    def _fast(self, t_ns: int, v: np.ndarray):
+        """The common case on Python floats (six values: cheaper than a chain of numpy calls):
+        out of contact, nothing failed before, every channel within its gate and no held
+        reading. The same arithmetic, in the same order, as :meth:`_observe` (a test keeps the
+        two equal). None when the reading needs the numpy path; ``_replay_seen`` is then set
+        when the replay test has already run on it, else None."""
+        self._replay_seen = None
+        m = self.model
+        k = round(t_ns / m.dt_ns) - m.first
+        rows = m.rows
+        if not 0 <= k < len(rows):
+            k = len(rows) - 1
+        row, dyn = rows[k], self.model_error * m.dynamic_list[k]
+        dyn2 = dyn * dyn
+        x = v.tolist()
+        off, spr, base = self.offset.tolist(), self.spread.tolist(), self._base_var
+        gate = self.gate
+        e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
+        for i in range(6):
+            ei = row[i] + off[i]
+            di = x[i] - ei
+            ri = abs(di) / math.sqrt(base[i] + spr[i] + dyn2)
+            if not ri <= gate:
+                return None
+            e[i], d[i], r[i] = ei, di, ri
+        if self._replay(v, True):
+            self._replay_seen = True
+            return None
+        # accepted: the offsets and the spread learn from it (as _accept)
+        self.level = v.copy()
+        self._undo = (self.offset, self.spread)
+        a = self.rate
+        self.offset = np.array([o + a * di for o, di in zip(off, d)])
+        self.spread = np.array([s + a * (max(di * di - b, 0.0) - s) for s, di, b in zip(spr, d, base)])
+        self.prev_dev = np.array(d)
+        self.monitor.observe(t_ns, v, self.nothing)
+        return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
+
+    def _observe(self, t_ns, v, invalid, finite, replay=None):
+        """The numpy path: every case (``replay``: the replay test's result when it has run)."""
         if self.level is None:
             if not finite:
                 return self._pass(t_ns, v, invalid)
@@ -224,7 +276,8 @@ class WrenchWatcher(Watcher):
         with np.errstate(invalid="ignore"):
             r = np.abs(d) / sd
         r = np.where(np.isfinite(r), r, np.inf)
-        replay = self._replay(v, finite)
+        if replay is None:
+            replay = self._replay(v, finite)
         if self.contact and (replay or not v.any()):
             self.contact = False  # a held, replayed or dead stream is no contact
         if self.contact:

@@ -113,6 +113,8 @@ class ServoWrench:
         self.velocity = np.zeros((0, 3))
         """The tool's velocity, sensor frame (m/s), after each servo step of the period."""
         self.dynamic = np.zeros(0)
+        self.rows: list[list[float]] = []
+        self.dynamic_list: list[float] = []
         self.finger_speed = 0.0
         """How fast the gripper opening changes over the present period (m/s)."""
         self._states = np.zeros((0, 7))
@@ -152,6 +154,8 @@ class ServoWrench:
         """The inertial part of the predicted force at each step (counts): how far the
         prediction leans on the servo model."""
         self.velocity = np.einsum("nji,nj->ni", rot, vel)
+        self.rows, self.dynamic_list = self.table.tolist(), self.dynamic.tolist()
+        """:attr:`table` and :attr:`dynamic` as Python floats, for the watcher's fast path."""
         self._states, self._points = qs, points
 
     def _com(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

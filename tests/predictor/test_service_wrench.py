@@ -186,3 +186,46 @@ def test_point_contact_tells_a_load_on_the_tool_from_a_common_offset():
     assert point_contact(d, 0.03)
     assert not point_contact(np.full(6, 200.0), 0.03)
     assert not point_contact(np.array([0, 0, 0, 30.0, 0, 0]), 0.03)
+
+
+def _faulted_drive(fast: bool):
+    """A moving arm, healthy readings with the motion's load, faults of several kinds and a
+    contact: every verdict and the learned state, on the fast path or on numpy alone."""
+    rng = np.random.default_rng(12)
+    noise = np.array(WRIST_FT.noise_std_counts)
+    svc = service()
+    watcher = svc.watcher(WRENCH.name)
+    watcher.fast = fast
+    model = watcher.model
+    moving = lambda t: READY + np.r_[0.05, 0, 0, -0.08, 0, 0.08, 0, 0.01] * np.sin(t * 1e-9)
+    held = {}
+
+    def wrench(i, t):
+        row = model.row(t)
+        v = np.round(REST - model.table[0] + model.table[row if row is not None else -1] + noise * rng.standard_normal(6))
+        if 40 <= i < 45:
+            v = v + 150.0
+        if 60 <= i < 66:
+            v = held.setdefault("v", v)
+        if 80 <= i < 84:
+            v = 3.0 * v
+        if 100 <= i < 112:
+            v = v + np.r_[0, 0, -8.0 * (i - 99), 0, 0, 0]  # a push along the tool axis
+        return v
+
+    verdicts = drive(svc, 140, wrench, command=moving)
+    return verdicts, watcher
+
+
+def test_the_fast_path_gives_what_the_numpy_path_gives():
+    fast, w_fast = _faulted_drive(True)
+    slow, w_slow = _faulted_drive(False)
+    assert sum(int(v.failed.any()) for v in fast) > 10  # the faults took the numpy path
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(a.failed, b.failed)
+        np.testing.assert_array_equal(a.masked, b.masked)
+        np.testing.assert_array_equal(a.expected, b.expected)
+        np.testing.assert_array_equal(a.score, b.score)
+    np.testing.assert_array_equal(w_fast.offset, w_slow.offset)
+    np.testing.assert_array_equal(w_fast.spread, w_slow.spread)
+    assert [e.data for e in w_fast.take_events()] == [e.data for e in w_slow.take_events()]
