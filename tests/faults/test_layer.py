@@ -144,7 +144,7 @@ def test_malformed_fault_sections_give_located_errors(tmp_path, faults, message)
 
 def test_a_dropout_reaching_a_controller_is_a_located_error_and_on_the_ir_ring_is_recorded():
     drop = {"fault": "dropout", "stream": "agv/encoders", "indices": [0], "start_s": 0.2, "end_s": 0.3}
-    with pytest.raises(MissingValueError, match=r"agv/wheel_cmd at t = 0\.200 s: a missing value \(NaN\)"):
+    with pytest.raises(MissingValueError, match=r"agv/encoders at t = 0\.200 s: a missing value \(NaN\) reached the agv.s controllers"):
         run_mission(Mission.model_validate({**SMALL, "faults": [drop]}))
     summary = run_mission(Mission.model_validate({**SMALL, "faults": [{**drop, "stream": "agv/ir"}]}))
     assert summary.faults == {"dropout": 1}
