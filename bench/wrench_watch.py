@@ -1,20 +1,29 @@
 """The wrench watcher's figures (issue 19, item 2), on missions and seeds the tests do not use.
 
 * **In the loop**: the bundled ``shift`` at seeds 17, 18, 19 and ``service_wrench`` at seeds 5, 6
-  (``--quick``: one seed each), the service as the masker in ``mode: mask``, learning on. Per value
-  the fault layer's ground truth (a tap on it, never the service's input). Detectable: the error
-  against the healthy reading beyond 3 noise deviations of the channel, or not finite
+  (``--quick``: one seed each), the service as the masker in ``mode: mask``, learning on, the
+  default classifier set. Each figure twice, on the same missions and seeds: with the wrench
+  watcher (``watchers: {arm/wrench: wrench}``) and with the grasp monitor alone (``grasp``). Per
+  value the fault layer's ground truth (a tap on it, never the service's input). Detectable: the
+  error against the healthy reading beyond 3 noise deviations of the channel, or not finite
   (:func:`predictor.service.scoring.detectable`). Contact: the values of the grasp windows a
   monitor opens on the healthy wrench (the true stream, with the same joint commands); the
   targets are out of contact. False onsets: windows the service opened that no window of the
   healthy wrench started within two samples of.
+* **The grasp campaign**: the bundled ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) in
+  ``mode: mask`` with the default classifier, per watcher: the service's grasp accuracy (its
+  paired verdicts) and the approaches the robot's own rule, which reads the masked wrench,
+  reported as staged.
 * **Grasps under F/T faults**: the 88 real LP1 windows, each replayed through a fresh service
-  (onset from the file) with the default classifier (``predictor/bundled/grasp_twin_forest.npz``),
-  fault-free and, ``--repeats`` times each, with one fault of the shift's kinds and parameters
-  (cycled) injected by the fault layer from a random sample (1..10) for 2 to 6 samples, on every
-  channel or on one to three of them.
-* **Observe time**: the watcher's observe in the loop (p50, p99 µs) beside a filterpy
-  ``KalmanFilter`` predict + update in the same process.
+  (onset from the file, no joint commands) with the default classifier
+  (``predictor/bundled/grasp_twin_forest.npz``), per watcher: fault-free and, ``--repeats``
+  times each, with one fault of the shift's kinds and parameters (cycled) injected by the fault
+  layer from a random sample (1..10) for 2 to 6 samples, on every channel or on one to three of
+  them (the same faulted windows for both); beside them the classifier's own score on the file.
+* **Observe time**: the wrench's observe in the loop (p50, p99 µs of wall time, the classifier's
+  call at a window's end left out), the CPU time of the same calls (``time.thread_time_ns``: on a
+  shared machine the wall time's tail is the time the process waited for a core), beside a
+  filterpy ``KalmanFilter`` predict + update in the same process.
 
 ``--json FILE`` writes the headline figures under the issue's keys.
 """
@@ -80,14 +89,20 @@ def run(name: str, seed: int, watcher: str | None = None) -> dict:
     tap = TruthTap(twin.faults, streams)
     twin.faults = tap
     service = twin.masker
+    # the default classifier, timed apart: its call at a window's end is not the watcher's
+    classifier = Timed(load_model(MODEL))
+    service.set_classifier(classifier)
     times: list[int] = []
-    inner, clock = service.observe, time.perf_counter_ns
+    cpu_times: list[int] = []
+    inner, clock, cpu = service.observe, time.perf_counter_ns, time.thread_time_ns
 
     def observe(stream, t_ns, values):
-        t0 = clock()
+        classifier.spent = classifier.spent_cpu = 0
+        t0, c0 = clock(), cpu()
         v = inner(stream, t_ns, values)
         if stream == WRENCH.name:
-            times.append(clock() - t0)
+            times.append(clock() - t0 - classifier.spent)
+            cpu_times.append(cpu() - c0 - classifier.spent_cpu)
         return v
 
     service.observe = observe
@@ -100,8 +115,25 @@ def run(name: str, seed: int, watcher: str | None = None) -> dict:
     out["cmd_t"] = np.array(recorder.times[JOINT_CMD.topic("true")])
     out["onsets"] = [e.data["window_start_ns"] for e in recorder.events
                      if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
-    out["times"] = times
+    out["times"], out["cpu_times"], out["classify_times"] = times, cpu_times, classifier.calls
     return out
+
+
+class Timed:
+    """A window classifier whose calls are timed (wall and CPU ns), so an observe's time can
+    leave its classifier's call out."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.classes = inner, inner.classes
+        self.spent = self.spent_cpu = 0
+        self.calls: list[int] = []
+
+    def predict_proba(self, windows):
+        t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+        out = self.inner.predict_proba(windows)
+        self.spent, self.spent_cpu = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
+        self.calls.append(self.spent)
+        return out
 
 
 def healthy_windows(r: dict) -> list[int]:
@@ -124,7 +156,7 @@ def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
         for seed in seeds[:1] if quick else seeds:
             runs.append(run(name, seed, watcher))
             protocol.append(f"{name} seed {seed}")
-    flags, failed, found, kind, contact, times = [], [], [], [], [], []
+    flags, failed, found, kind, contact, times, cpu_times, classify = [], [], [], [], [], [], [], []
     false_onsets = onsets = 0
     period = round(WRENCH.period_ms * 1e6)
     for r in runs:
@@ -138,11 +170,16 @@ def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
         onsets += len(r["onsets"])
         false_onsets += sum(1 for o in r["onsets"] if not any(abs(o - s) <= 2 * period for s in starts))
         times += r["times"]
+        cpu_times += r["cpu_times"]
+        classify += r["classify_times"]
     flags, failed, found, kind, contact = (np.vstack(a) for a in (flags, failed, found, kind, contact))
     free = detection(flags[~contact], failed[~contact], found[~contact], kind[~contact], fault_kinds())
     touch = detection(flags[contact], failed[contact], found[contact])
     return {"protocol": protocol, "free": free, "contact": touch, "false_onsets": false_onsets, "onsets": onsets,
-            "observe_us": [float(np.percentile(times, q)) / 1e3 for q in (50, 99)]}, protocol
+            "observe_us": [float(np.percentile(times, q)) / 1e3 for q in (50, 99)],
+            "observe_cpu_us": [float(np.percentile(cpu_times, q)) / 1e3 for q in (50, 99)],
+            "over_1ms": float(np.mean(np.array(times) > 1e6)),
+            "classify_us": float(np.median(classify)) / 1e3 if classify else None}, protocol
 
 
 def lp1_figures(data: Path, repeats: int, watchers: tuple[str, ...]) -> dict:
@@ -242,7 +279,7 @@ def main() -> None:
     loop, protocol = loop_figures(args.quick, "wrench")
     alone, _ = loop_figures(args.quick, "grasp")
     free, touch, afree = loop["free"], loop["contact"], alone["free"]
-    print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on, no classifier); {free['detectable']} "
+    print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on, the default classifier); {free['detectable']} "
           f"detectable failed values out of contact, {free['values'] - free['failed']} clean; {touch['detectable']} "
           f"and {touch['values'] - touch['failed']} in the healthy wrench's grasp windows; {loop['onsets']} windows "
           f"opened ({alone['onsets']} with the monitor alone)")
@@ -258,14 +295,20 @@ def main() -> None:
     base = filterpy_us()
     p50, p99 = loop["observe_us"]
     a50, a99 = alone["observe_us"]
-    print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us | {a50:.1f}, {a99:.1f} us (target 20 / 100 us; no "
-          f"classifier in these runs); filterpy predict+update {base:.1f} us: ratio p50 {p50 / base:.2f}, "
-          f"p99 {p99 / base:.2f}")
+    (c50, c99), (ac50, ac99) = loop["observe_cpu_us"], alone["observe_cpu_us"]
+    print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us | {a50:.1f}, {a99:.1f} us (target 20 / 100 us; the "
+          f"classifier's call left out, {loop['classify_us']:.0f} us at the median); filterpy predict+update "
+          f"{base:.1f} us: ratio p50 {p50 / base:.2f}, p99 {p99 / base:.2f}")
+    print(f"  CPU time of the same calls (without the time the machine gave other processes): p50 {c50:.1f}, p99 "
+          f"{c99:.1f} us | {ac50:.1f}, {ac99:.1f} us; calls over 1 ms of wall time: {pct(loop['over_1ms'])} | "
+          f"{pct(alone['over_1ms'])}")
     out = {"wrench_recall": free["recall"], "wrench_false_alarm": free["false_alarm"],
            "wrench_false_onsets": loop["false_onsets"], "wrench_onsets": loop["onsets"],
            "wrench_recall_per_kind": {k: v["recall"] for k, v in free.get("per_fault", {}).items()},
            "wrench_contact_recall": touch["recall"], "wrench_contact_false_alarm": touch["false_alarm"],
-           "wrench_observe_us": loop["observe_us"], "filterpy_us": base, "protocol": protocol,
+           "wrench_observe_us": loop["observe_us"], "wrench_observe_cpu_us": loop["observe_cpu_us"],
+           "monitor_alone_observe_cpu_us": alone["observe_cpu_us"], "classify_us": loop["classify_us"],
+           "filterpy_us": base, "protocol": protocol,
            "monitor_alone_recall": afree["recall"], "monitor_alone_false_alarm": afree["false_alarm"],
            "monitor_alone_false_onsets": alone["false_onsets"], "monitor_alone_onsets": alone["onsets"],
            "monitor_alone_observe_us": alone["observe_us"]}
