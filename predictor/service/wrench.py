@@ -119,11 +119,26 @@ class WrenchWatcher(Watcher):
         """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
-        self.offset = np.zeros(6)
-        """The sensor's offsets against the model (counts), learned from accepted readings."""
-        self.spread = np.zeros(6)
-        """The learned variance of accepted readings' residuals beyond the noise (counts²)."""
+        self._offset, self._spread = [0.0] * 6, [0.0] * 6  # Python floats: the fast path's
         self.reset_history()
+
+    @property
+    def offset(self) -> np.ndarray:
+        """The sensor's offsets against the model (6,) counts, learned from accepted readings."""
+        return np.array(self._offset)
+
+    @offset.setter
+    def offset(self, value) -> None:
+        self._offset = np.asarray(value, dtype=float).tolist()
+
+    @property
+    def spread(self) -> np.ndarray:
+        """The learned variance of accepted readings' residuals beyond the noise (6,) counts²."""
+        return np.array(self._spread)
+
+    @spread.setter
+    def spread(self, value) -> None:
+        self._spread = np.asarray(value, dtype=float).tolist()
 
     # the grasp monitor's side ----------------------------------------------------------------
     @property
@@ -232,7 +247,7 @@ class WrenchWatcher(Watcher):
         row, dyn = rows[k], self.model_error * m.dynamic_list[k]
         dyn2 = dyn * dyn
         x = v.tolist()
-        off, spr, base = self.offset.tolist(), self.spread.tolist(), self._base_var
+        off, spr, base = self._offset, self._spread, self._base_var
         gate = self.gate
         e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
         for i in range(6):
@@ -247,11 +262,11 @@ class WrenchWatcher(Watcher):
             return None
         # accepted: the offsets and the spread learn from it (as _accept)
         self.level = v.copy()
-        self._undo = (self.offset, self.spread)
+        self._undo = (off, spr)
         a = self.rate
-        self.offset = np.array([o + a * di for o, di in zip(off, d)])
-        self.spread = np.array([s + a * (max(di * di - b, 0.0) - s) for s, di, b in zip(spr, d, base)])
-        self.prev_dev = np.array(d)
+        self._offset = [o + a * di for o, di in zip(off, d)]
+        self._spread = [s + a * (max(di * di - b, 0.0) - s) for s, di, b in zip(spr, d, base)]
+        self.prev_dev = d  # a list: the numpy path reads it as an array
         self.monitor.observe(t_ns, v, self.nothing)
         return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
 
