@@ -8,6 +8,8 @@ import pytest
 
 from common.devices import WRIST_FT
 from common.streams import JOINT_CMD, WRENCH
+from missions.files import bundled
+from missions.runner import load_mission
 from predictor.datasets import default_data_dir, read_lp
 from predictor.service import PredictorService
 from predictor.service.grasp_monitor import GraspMonitor
@@ -229,3 +231,8 @@ def test_the_fast_path_gives_what_the_numpy_path_gives():
     np.testing.assert_array_equal(w_fast.offset, w_slow.offset)
     np.testing.assert_array_equal(w_fast.spread, w_slow.spread)
     assert [e.data for e in w_fast.take_events()] == [e.data for e in w_slow.take_events()]
+
+
+def test_the_service_wrench_mission_chooses_the_wrench_watcher():
+    params = load_mission(bundled("service_wrench")).predictor.params
+    assert isinstance(PredictorService(params).watcher(WRENCH.name), WrenchWatcher)
