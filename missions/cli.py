@@ -25,6 +25,7 @@ import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset whee
 from missions.cli_logs import gui_view, logs_app, require_display, with_log
 from missions.cli_missions import missions_app
 from missions.cli_service import register as register_service
+from missions.cli_sweep import register as register_sweep
 from missions.files import mission_path
 from predictor.datasets import resolve_data_path
 from missions.runner import load_mission, run_mission
@@ -52,6 +53,7 @@ app.add_typer(dataset_app, name="dataset")
 app.add_typer(logs_app, name="logs")
 app.add_typer(missions_app, name="missions")
 register_service(app)  # celltwin service ..., celltwin serve
+register_sweep(app)  # celltwin sweep
 
 
 def main() -> None:

@@ -50,6 +50,7 @@ def run_tasks(
     progress: Callable[[int], None] | None = None,
     chunk: int | None = None,
     address: str | None = None,
+    done: Callable[[int, R], None] | None = None,
 ) -> list[R]:
     """``[fn(task) for task in tasks]``, spread over ``workers`` processes or a Ray cluster.
 
@@ -61,6 +62,8 @@ def run_tasks(
         progress: called with the number of tasks finished since its last call.
         chunk: tasks per job handed to a worker (default: about 4 jobs per worker).
         address: the Ray cluster to join (``ray.init(address=...)``); None starts a local one.
+        done: called with (task index, result) as each result comes back (in the order they
+            finish, before ``progress``), for a caller that keeps what finished if it is stopped.
     """
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
@@ -71,26 +74,39 @@ def run_tasks(
     groups = _chunks(n, size)
     results: list[list[R] | None] = [None] * len(groups)
     if backend == "ray":
-        return _run_ray(fn, tasks, groups, workers, progress, address)
+        return _run_ray(fn, tasks, groups, workers, progress, address, done)
     if workers == 1:
         out = []
-        for task in tasks:
+        for i, task in enumerate(tasks):
             out.append(fn(task))
+            if done is not None:
+                done(i, out[-1])
             if progress is not None:
                 progress(1)
         return out
     context = multiprocessing.get_context(START_METHOD)
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = {pool.submit(_run_chunk, fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
-        for future in as_completed(futures):
-            k = futures[future]
-            results[k] = future.result()
-            if progress is not None:
-                progress(len(groups[k]))
+        try:
+            for future in as_completed(futures):
+                k = futures[future]
+                results[k] = future.result()
+                _finished(groups[k], results[k], done, progress)
+        except BaseException:  # Ctrl-C or a task's error: start no further chunk
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return [r for group in results for r in group]
 
 
-def _run_ray(fn, tasks, groups, workers, progress, address):
+def _finished(group: range, results: list, done, progress) -> None:
+    if done is not None:
+        for i, r in zip(group, results):
+            done(i, r)
+    if progress is not None:
+        progress(len(group))
+
+
+def _run_ray(fn, tasks, groups, workers, progress, address, done):
     try:
         import ray  # deferred: an optional extra (celltwin[ray]), 79 MB, only for this backend
     except ImportError:
@@ -104,12 +120,11 @@ def _run_ray(fn, tasks, groups, workers, progress, address):
         pending = {remote.remote(fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
         results: list = [None] * len(groups)
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
                 k = pending.pop(ref)
                 results[k] = ray.get(ref)
-                if progress is not None:
-                    progress(len(groups[k]))
+                _finished(groups[k], results[k], done, progress)
         return [r for group in results for r in group]
     finally:
         if started:
