@@ -225,7 +225,25 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         "path_rms_mm": 1e3 * agv["path_rms_m"] if agv.get("path_rms_m") is not None else None,
         "wall_time_s": summary.wall_time_s,
     })
-    return row
+    return _plain(row)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as Python numbers and lists, tuples as lists (what
+    JSON and CSV write the same way everywhere)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return _plain(value.tolist())
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value)
+    return value
 
 
 def _located(exc: Exception, task: SweepTask) -> str:
@@ -401,7 +419,7 @@ def _cell(value: Any) -> Any:
     if value is None:
         return ""
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))
     if isinstance(value, (dict, list)):
         return json.dumps(value, sort_keys=True)
     return value

@@ -148,6 +148,15 @@ def test_a_failed_run_is_a_row_with_its_error_and_the_others_complete(tmp_path, 
     assert f"failed: {bad[1]['error']}" in done.stdout
 
 
+def test_a_row_holds_plain_numbers_whatever_the_summary_holds():
+    row = sw._plain({"detection": {"agv/ir": {"flagged": np.int64(3), "recall": np.float64(0.5),
+                                               "per_kind": {"stuck": {"detectable": np.int32(2)}}}},
+                     "pose": np.array([1.0, 2.0]), "pair": (1, 2)})
+    assert json.dumps(row) == ('{"detection": {"agv/ir": {"flagged": 3, "recall": 0.5, "per_kind": {"stuck": '
+                               '{"detectable": 2}}}}, "pose": [1.0, 2.0], "pair": [1, 2]}')
+    assert type(row["detection"]["agv/ir"]["recall"]) is float and sw._cell(np.float64(0.25)) == "0.25"
+
+
 def test_an_error_in_the_code_is_told_with_its_place_and_no_traceback(monkeypatch, tmp_path):
     def broken(spec, source=None):
         raise RuntimeError("boom")
