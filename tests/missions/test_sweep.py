@@ -5,6 +5,7 @@ workers and on a local Ray instance; the AGV datasets' Ray backend, the same byt
 import importlib.util
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -165,8 +166,8 @@ def test_an_error_in_the_code_is_told_with_its_place_and_no_traceback(monkeypatc
     [task] = sw.plan([(load_mission(bundled("shift")), "shift.yaml")], [5], [], tmp_path, no_log=True)
     row = sw.run_task(task)
     assert row["status"] == "error"
-    assert row["error"].startswith("shift seed 5: RuntimeError: boom (at tests/missions/test_sweep.py:")
-    assert row["error"].endswith(" in broken)")
+    assert row["error"].startswith("shift seed 5: RuntimeError: boom (at ")
+    assert re.search(r"test_sweep\.py:\d+ in broken\)$", row["error"]) and "Traceback" not in row["error"]
 
 
 def _table(tmp_path, celltwin, name, *args):
