@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +33,8 @@ sys.path.insert(0, str(ROOT))
 
 from common.streams import WHEEL_CMD  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
-from missions.cli_service import evaluate  # noqa: E402
+from missions.evaluation import evaluate  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
 from missions.runner import load_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
@@ -70,37 +70,6 @@ def mission(sequence: str, seed: int, subtle: bool = False) -> Mission:
     if subtle:
         data["faults"] = [f for f in data["faults"] if f["fault"] not in ("gain", "noise", "delay")] + SUBTLE
     return Mission.model_validate(data)
-
-
-def timed(service: PredictorService, times: list[int]) -> PredictorService:
-    """Record the time of every ``observe`` on the wheel commands (ns)."""
-    inner, clock = service.observe, time.perf_counter_ns
-
-    def observe(stream, t_ns, values):
-        t0 = clock()
-        v = inner(stream, t_ns, values)
-        if stream == WHEEL_CMD.name:
-            times.append(clock() - t0)
-        return v
-
-    service.observe = observe
-    return service
-
-
-def filterpy_step_us(n: int = 3000) -> float:
-    """Median time of one filterpy predict + update (constant velocity, one element) here."""
-    from predictor.service.kalman import filterpy_twin
-
-    kf = filterpy_twin(WHEEL_CMD.period_ms * 1e-3, 1e6, 0.25)
-    z = np.array([[10.0]])
-    clock = time.perf_counter_ns
-    out = []
-    for _ in range(n):
-        t0 = clock()
-        kf.predict()
-        kf.update(z)
-        out.append(clock() - t0)
-    return float(np.median(out)) / 1e3
 
 
 class Pool:
@@ -151,10 +120,10 @@ def run(seeds, gross: float, params: dict, subtle: bool, times: list[int] | None
             m = mission(sequence, seed, subtle)
             off = evaluate(m, mode="off")
             flag = evaluate(m, mode="flag", service=PredictorService(params), arrays=True)
-            svc = PredictorService(params)
+            per_stream: dict[str, list[int]] = {}
+            masked = evaluate(m, mode="mask", service=PredictorService(params), arrays=True, times=per_stream)
             if times is not None:
-                timed(svc, times)
-            masked = evaluate(m, mode="mask", service=svc, arrays=True)
+                times.extend(per_stream.get(WHEEL_CMD.name, []))
             pools["flag"].add(flag["arrays"][WHEEL_CMD.name])
             pools["mask"].add(masked["arrays"][WHEEL_CMD.name])
             rms.append({"sequence": sequence, "seed": seed, "unmasked_mm": 1e3 * off["rms_m"],

@@ -48,7 +48,8 @@ from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
 from faults import FaultLayer  # noqa: E402
 from faults.layer import FaultSpec  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
-from missions.cli_service import StageRecorder, TruthTap  # noqa: E402
+from missions.evaluation import StageRecorder, TruthTap  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
 from missions.runner import build_twin, load_mission, run_info  # noqa: E402
 from missions.schema import Mission  # noqa: E402
@@ -227,7 +228,7 @@ def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
     """Per watcher: the bundled ``grasp_campaign`` in ``mode: mask`` with the default classifier,
     per seed: the service's grasp accuracy (paired verdicts over staged approaches) and how many
     approaches the robot's own detector (reading the masked wrench) reported as staged."""
-    from missions.cli_service import evaluate
+    from missions.evaluation import evaluate
     from missions.runner import run_mission
 
     classifier = load_model(MODEL)
@@ -255,20 +256,6 @@ def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
     return out
 
 
-def filterpy_us(n: int = 3000) -> float:
-    from predictor.service.kalman import filterpy_twin
-
-    kf = filterpy_twin(WRENCH.period_ms * 1e-3, 1e4, 1.0)
-    z = np.array([[60.0]])
-    clock, times = time.perf_counter_ns, []
-    for _ in range(n):
-        t0 = clock()
-        kf.predict()
-        kf.update(z)
-        times.append(clock() - t0)
-    return float(np.median(times)) / 1e3
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -292,7 +279,7 @@ def main() -> None:
         print(f"  recall {k}: {pct(v['recall'])} | {pct(afree['per_fault'][k]['recall'])} of {v['detectable']}")
     print(f"wrench contact recall: {pct(touch['recall'])} | {pct(alone['contact']['recall'])}; contact false alarm: "
           f"{pct(touch['false_alarm'])} | {pct(alone['contact']['false_alarm'])}")
-    base = filterpy_us()
+    base = filterpy_step_us()
     p50, p99 = loop["observe_us"]
     a50, a99 = alone["observe_us"]
     (c50, c99), (ac50, ac99) = loop["observe_cpu_us"], alone["observe_cpu_us"]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from common.streams import IR
-from missions.cli_service import evaluate
+from missions.evaluation import evaluate
 from missions.files import bundled
 from missions.runner import load_mission
 from missions.schema import Mission
