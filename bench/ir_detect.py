@@ -5,8 +5,10 @@ Protocol (printed with the figures):
 
 * **Missions**: every bundled mission whose ``predictor.masker`` is ``service`` and whose faults
   touch ``agv/ir`` (today ``shift``, ``service_ir``, ``obstacle_detection``, ``service_drift``), run
-  as a user gets them: ``mode: mask``, the mission's own predictor settings (a cold start, learning
-  as the mission says), the service's seed from the mission's.
+  as a user gets them: ``mode: mask``, the mission's own predictor settings (the shipped warm start,
+  :data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, learning as the mission says), the service's
+  seed from the mission's. ``--model none`` runs them from a cold start instead (the figures
+  before the warm start was shipped), ``--model FILE`` from another model.
 * **With the map**: ``agv.localise: true`` (the default): the service expects each IR reading from
   the AGV's own pose estimate (encoders and the IR ring against the map). **Without**:
   ``agv.localise: false``: the stream's own history, the ring and the classifier only.
@@ -66,11 +68,12 @@ def ir_missions() -> list[str]:
     return out
 
 
-def variant(mission: Mission, seed: int | None, localise: bool) -> Mission:
+def variant(mission: Mission, seed: int | None, localise: bool, model: str | None = "default") -> Mission:
     data = mission.model_dump()
     if seed is not None:
         data["seed"] = seed
     data["agv"]["localise"] = localise
+    data["predictor"]["params"] = {**data["predictor"]["params"], "model": model}
     return Mission.model_validate(data)
 
 
@@ -112,9 +115,10 @@ def filterpy_step_us(n: int = 3000) -> float:
     return float(np.median(times)) / 1e3
 
 
-def run_one(name: str, seed: int | None, localise: bool, times: list[int] | None = None) -> dict:
+def run_one(name: str, seed: int | None, localise: bool, times: list[int] | None = None,
+            model: str | None = "default") -> dict:
     base = load_mission(bundled(name))
-    m = variant(base, seed, localise)
+    m = variant(base, seed, localise, model)
     if times is not None:
         with timed_ir_observe(times):
             r = evaluate(m, mode="mask")
@@ -151,7 +155,10 @@ def main() -> None:
                         help="held-out seeds of the headline (comma-separated)")
     parser.add_argument("--tuning", action="store_true", help="also the tuning seeds, reported apart")
     parser.add_argument("--missions", type=str, default=None, help="comma-separated (default: every IR mission)")
+    parser.add_argument("--model", type=str, default="default",
+                        help="the service model: default (the shipped warm start, as a user gets it), none (cold start) or a file")
     args = parser.parse_args()
+    model = None if args.model.lower() in ("none", "null") else args.model
     seeds = tuple(int(s) for s in args.seeds.split(","))
     missions = args.missions.split(",") if args.missions else ir_missions()
     started = time.perf_counter()
@@ -162,10 +169,10 @@ def main() -> None:
         for name in missions:
             for seed in set_seeds:
                 for localise in (True, False):
-                    r = run_one(name, seed, localise, times if localise and set_name == "held_out" else None)
+                    r = run_one(name, seed, localise, times if localise and set_name == "held_out" else None, model)
                     r["set"] = set_name
                     per_run.append(r)
-    default = {loc: run_one(DEFAULT_MISSION, None, loc) for loc in (True, False)}
+    default = {loc: run_one(DEFAULT_MISSION, None, loc, model=model) for loc in (True, False)}
     for r in default.values():
         r["set"] = "default"
     per_run += list(default.values())
@@ -173,7 +180,7 @@ def main() -> None:
     p50, p99 = (float(np.percentile(times, q)) / 1e3 for q in (50, 99)) if times else (float("nan"),) * 2
 
     lines = [f"IR detection in the bundled missions with IR faults and the service: {', '.join(missions)}; mode mask, "
-             f"each mission's own settings (cold start), the service's seed from the mission's; with the map "
+             f"each mission's own settings ({'cold start' if model is None else 'warm start: ' + model}), the service's seed from the mission's; with the map "
              f"(agv.localise: true, the AGV's own pose estimate) and without (agv.localise: false); held-out seeds "
              f"{list(seeds)}" + (f", tuning seeds {list(TUNING)} apart" if args.tuning else "")
              + f"; {DEFAULT_MISSION} at its bundled seed {default[True]['seed']} as the default mission; counts pooled"]
@@ -221,7 +228,8 @@ def main() -> None:
                     "per_run": per_run,
                     "protocol": {"missions": missions, "held_out_seeds": list(seeds),
                                  "tuning_seeds": list(TUNING) if args.tuning else [],
-                                 "default_mission": DEFAULT_MISSION, "mode": "mask", "targets": TARGETS}})
+                                 "default_mission": DEFAULT_MISSION, "mode": "mask", "model": model,
+                                 "targets": TARGETS}})
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 

@@ -29,6 +29,7 @@ from missions.files import mission_path
 from predictor.datasets import resolve_data_path
 from missions.runner import load_mission, run_mission
 from missions.schema import Mission
+from missions.service_model import register as register_service_model
 
 __all__ = ["app", "main"]
 
@@ -52,6 +53,7 @@ app.add_typer(dataset_app, name="dataset")
 app.add_typer(logs_app, name="logs")
 app.add_typer(missions_app, name="missions")
 register_service(app)  # celltwin service ..., celltwin serve
+register_service_model(app)  # celltwin service-model
 
 
 def main() -> None:

@@ -23,7 +23,8 @@ __all__ = ["PredictorService", "ServiceError", "ServiceModelError", "ServiceSett
 @register_masker("service")
 def service_masker(params: dict[str, Any]) -> PredictorService:
     """The masker of a mission's ``predictor: {masker: service, params: {...}}``: a warm start
-    from ``params.model`` when given, else a cold start; grasps classified by the classifier that
+    from ``params.model`` (the shipped default model unless the mission names another), a cold
+    start with ``model: null``; grasps classified by the classifier that
     ``params.grasp_model`` names (the shipped twin-trained forest by default) where the model file
     holds none."""
     settings = ServiceSettings.model_validate(params or {})

@@ -23,8 +23,12 @@ __all__ = ["ServiceSettings"]
 class ServiceSettings(Strict):
     """The service's settings (a mission's ``predictor.params`` for masker ``service``)."""
 
-    model: Optional[str] = None
-    """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
+    model: Optional[str] = "default"
+    """The service model to warm-start from: ``default``, the IR warm start fitted from twin data
+    and shipped with the package (:data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, whose learned
+    arrays only are read: the streams and every setting stay these), or a file written by
+    ``celltwin service fit``; null: cold start (the IR rules decide until enough feedback has
+    arrived)."""
     grasp_model: Optional[str] = "default"
     """Where the service watches a stream that classifies windows (``arm/wrench``) and its model
     file holds no classifier, the window classifier to load: ``default``, the twin-trained forest

@@ -25,11 +25,13 @@ from typing import Any
 import numpy as np
 
 from predictor import modelfile
+from predictor.bundled import DEFAULT_SERVICE_MODEL
 from predictor.modelfile import ModelFileError
+from common.streams import stream as catalogue_stream
 from predictor.service.core import PredictorService, ServiceSettings
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "load_service", "read_service_file", "save_service",
-           "with_grasp_classifier"]
+__all__ = ["DEFAULT", "FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "is_default", "load_service", "model_path",
+           "read_service_file", "save_service", "with_grasp_classifier"]
 
 FORMAT = modelfile.FORMAT
 FORMAT_VERSION = modelfile.FORMAT_VERSION
@@ -75,21 +77,55 @@ def read_service_file(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], d
     return file.arrays, file.content
 
 
+DEFAULT = "default"
+"""The name of the shipped default service model (:data:`predictor.bundled.DEFAULT_SERVICE_MODEL`)."""
+
+
+def model_path(name: str | os.PathLike) -> Path:
+    """The file a ``model`` setting names: ``default`` is the shipped default model."""
+    return DEFAULT_SERVICE_MODEL if str(name) == DEFAULT else Path(name)
+
+
+def is_default(name: str | os.PathLike) -> bool:
+    """Whether ``name`` is the shipped default model (by its name or its file)."""
+    return str(name) == DEFAULT or Path(name).resolve() == DEFAULT_SERVICE_MODEL.resolve()
+
+
+def _watcher_kind(settings: ServiceSettings, stream: str) -> str:
+    return settings.watchers.get(stream, catalogue_stream(stream).watcher)
+
+
 def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[str, Any] | None = None) -> PredictorService:
-    """A service with the state of the file at ``path``. ``settings`` (a mission's params) win
-    over the file's, except the streams, which come from the file."""
-    arrays, meta = read_service_file(path)
-    where = str(path)
+    """A service with the state of the model ``path`` names (a file, or ``default``).
+
+    A file fitted for a cell (``celltwin service fit``): ``settings`` (a mission's params) win over
+    the file's, except the streams, which come from the file. The shipped default model
+    (``default``, :func:`is_default`): the file gives learned arrays only; the streams and every
+    setting are ``settings``' (the code's defaults where not given), and each watched stream the
+    file holds, with the same watcher, starts from the file's arrays (the others start cold)."""
+    default = is_default(path)
+    file = model_path(path)
+    arrays, meta = read_service_file(file)
+    where = str(file)
     try:
-        base = ServiceSettings.model_validate(meta.get("settings", {}))
+        stored = ServiceSettings.model_validate(meta.get("settings", {}))
+        given = None
         if settings is not None:
             given = settings if isinstance(settings, ServiceSettings) else ServiceSettings.model_validate(dict(settings))
-            base = base.model_copy(update={k: getattr(given, k) for k in given.model_fields_set if k != "streams"})
-        base = base.model_copy(update={"streams": tuple(meta["streams"]), "model": str(path)})
+        if default:
+            base = (given or ServiceSettings()).model_copy(update={"model": DEFAULT})
+        else:
+            base = stored
+            if given is not None:
+                base = base.model_copy(update={k: getattr(given, k) for k in given.model_fields_set if k != "streams"})
+            base = base.model_copy(update={"streams": tuple(meta["streams"]), "model": str(path)})
+        held = set(meta["streams"])
     except (ValueError, KeyError, TypeError) as exc:
         raise ServiceModelError(f"{where}: __meta__.settings: {exc}") from None
     service = PredictorService(base)
     for name in service.streams:
+        if default and (name not in held or _watcher_kind(base, name) != _watcher_kind(stored, name)):
+            continue
         try:
             service.watcher(name).load(arrays, f"{name}.")
         except KeyError as exc:

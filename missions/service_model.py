@@ -1,0 +1,126 @@
+"""The default service model: the IR detector's warm start, fitted from twin data only, the same
+model for every run.
+
+Every mission with the predictor service starts from it unless it names another model (or
+``model: null``, a cold start), so a user fits nothing and the service does not spend the first
+part of a run flagging healthy readings while its classifier has not yet trained. The recipe
+(:data:`RECIPE`) generates the IR dataset (``celltwin dataset ir``) at a fixed seed and runs the
+bundled missions with IR faults at seeds of their own (the raw readings, before the masker, and
+their ground truth), then fits the IR watcher on both (:func:`predictor.service.fit.fit_ir`). The
+dataset is the same bytes for any number of workers, each mission run is a function of its seed,
+and the fit is seeded, so the arrays are the same too, which the file's digest shows. The file
+shipped with the package, :data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, is what ``celltwin
+service-model`` writes. It holds the IR watcher's learned arrays only: a mission that loads it
+keeps its own streams and every setting of its own and of the code
+(:func:`predictor.service.store.load_service`).
+
+None of its seeds is one that a bench or a test reports (``bench/ir_detect.py``: 1-6 held out,
+101-106 tuning, 17 the default mission; ``bench/service.py``: dataset seeds 1-3, mission seeds
+21-73 and 101-108).
+
+It lives in ``missions`` because it drives the twin; the predictor only reads the file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from common.streams import IR
+from missions.datasets_agv import generate_ir
+from missions.parallel import run_tasks
+
+__all__ = ["RECIPE", "ServiceRecipe", "build_service_model", "register"]
+
+
+@dataclass(frozen=True)
+class ServiceRecipe:
+    """How the default service model is made."""
+
+    episodes: int = 240
+    """Episodes of the IR dataset (``celltwin dataset ir``)."""
+    dataset_seed: int = 11
+    """Its seed."""
+    missions: tuple[str, ...] = ("obstacle_detection", "service_drift", "service_ir", "shift")
+    """Bundled missions whose raw IR readings are added (every one with IR faults and the service)."""
+    mission_seeds: tuple[int, ...] = (201, 202, 203)
+    """Each mission's seeds."""
+    fit_seed: int = 0
+    """The service's seed for the fit (the classifier's initial weights and batches)."""
+    passes: int = 2
+    """Replays of the readings (:func:`~predictor.service.fit.fit_ir`)."""
+    final_steps: int = 1500
+    """Adam steps of the final training (:func:`~predictor.service.fit.fit_ir`)."""
+
+    def as_json(self) -> dict:
+        d = asdict(self)
+        return {**d, "missions": list(self.missions), "mission_seeds": list(self.mission_seeds)}
+
+
+RECIPE = ServiceRecipe()
+"""The recipe of the shipped default model."""
+
+
+def mission_readings(task: tuple[str, int]) -> dict[str, np.ndarray]:
+    """The IR ring's observed readings (before any masking) and ground truth of bundled mission
+    ``task[0]`` at seed ``task[1]``, run as the mission says but from a cold start (the model being
+    built is not there yet; a mission's dropouts on the wheel commands need a masker)."""
+    from missions.evaluation import evaluate, with_changes  # deferred: the evaluation imports the runner
+    from missions.files import bundled
+    from missions.runner import load_mission
+
+    name, seed = task
+    m = load_mission(bundled(name))
+    m = with_changes(m, seed, **{"predictor.params": {**m.predictor.params, "model": None}})
+    a = evaluate(m, mode="mask", arrays=True)["arrays"][IR.name]
+    return {"observed": a["observed"], "failed": a["failed"]}
+
+
+def training_data(recipe: ServiceRecipe = RECIPE, workers: int = 1,
+                  progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """The recipe's readings: ``observed`` (n, 8) counts, ``failed`` (n, 8), ``episode`` (n,)."""
+    data = generate_ir(recipe.episodes, recipe.dataset_seed, workers=workers, progress=progress)
+    tasks = [(name, seed) for name in recipe.missions for seed in recipe.mission_seeds]
+    runs = run_tasks(mission_readings, tasks, workers=workers)
+    observed, failed, episode = [data["observed"]], [data["failed"]], [data["episode"].astype(np.int64)]
+    first = int(data["episode"].max()) + 1
+    for i, r in enumerate(runs):
+        observed.append(r["observed"])
+        failed.append(r["failed"])
+        episode.append(np.full(len(r["observed"]), first + i, dtype=np.int64))
+    return {"observed": np.concatenate(observed).astype(float), "failed": np.concatenate(failed).astype(bool),
+            "episode": np.concatenate(episode)}
+
+
+def build_service_model(out: str | os.PathLike, recipe: ServiceRecipe = RECIPE, workers: int = 1,
+                        progress: Callable[[int], None] | None = None) -> Path:
+    """Make the recipe's readings, fit the IR watcher on them, save the model to ``out``."""
+    from predictor.service import PredictorService, save_service
+    from predictor.service.fit import fit_ir
+
+    data = training_data(recipe, workers, progress)
+    service = PredictorService({"streams": [IR.name], "seed": recipe.fit_seed})
+    fit = fit_ir(service, data["observed"], data["failed"], data["episode"], passes=recipe.passes,
+                 final_steps=recipe.final_steps)
+    extra = {"training_data": "twin IR only", "recipe": recipe.as_json(), "readings": int(len(data["observed"])),
+             "failed_values": int(data["failed"].sum()), "threshold": fit["threshold"]}
+    return save_service(service, out, extra=extra)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``celltwin service-model`` to ``app``."""
+
+    @app.command("service-model")
+    def service_model(
+        out: Path = typer.Option(..., "--out", help="Service model file to write (the shipped one: "
+                                 "predictor/bundled/service_ir_twin.npz)."),
+        workers: int = typer.Option(1, "--workers", min=1, help="Processes for the twin runs (same file for any number)."),
+    ) -> None:
+        """Rebuild the default service model (the IR warm start) from twin data at the recipe's seeds."""
+        path = build_service_model(out, workers=workers)
+        typer.echo(f"wrote {path}")
