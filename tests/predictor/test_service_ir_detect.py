@@ -1,5 +1,6 @@
-"""IR detection at the bench's level: a localised mission run within the targets, the map's
-part in it, and the readings that fail whatever the classifier scores."""
+"""IR detection at the bench's level: a localised mission run within the targets (from the shipped
+warm start, as a user gets it), the map's part in it, what the warm start does without the map,
+and the readings that fail whatever the classifier scores."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ from predictor.service.ir_features import F, certain
 IR_NS = round(IR.period_ms * 1_000_000)
 
 
-def localised(seed: int, localise: bool = True) -> Mission:
+def localised(seed: int, localise: bool = True, model: str | None = "default") -> Mission:
     data = load_mission(bundled("obstacle_detection")).model_dump()
     data["seed"] = seed
     data["agv"]["localise"] = localise
+    data["predictor"]["params"] = {**data["predictor"]["params"], "model": model}
     return Mission.model_validate(data)
 
 
@@ -40,6 +42,15 @@ def test_the_map_is_what_finds_them(with_map):
     # the same run without the AGV's localisation: the stream's history and the ring alone
     without = evaluate(localised(41, localise=False), mode="mask")["ir"]
     assert without["recall"] < with_map["recall"] - 0.05, (without, with_map)
+
+
+def test_the_warm_start_halves_the_no_map_false_alarms_of_a_cold_start():
+    # the same run without the map, from the shipped model and from nothing: before its
+    # classifier has trained, a cold start flags healthy far readings by its rules alone
+    warm = evaluate(localised(41, localise=False), mode="mask")["ir"]
+    cold = evaluate(localised(41, localise=False, model=None), mode="mask")["ir"]
+    assert warm["false_alarm"] <= 0.5 * cold["false_alarm"], (warm, cold)
+    assert warm["recall"] >= cold["recall"] - 0.02, (warm, cold)
 
 
 def test_dead_and_white_cover_readings_fail_whatever_the_classifier_scores():
