@@ -6,7 +6,8 @@ Every mission with the predictor service starts from it unless it names another 
 part of a run flagging healthy readings while its classifier has not yet trained. The recipe
 (:data:`RECIPE`) generates the IR dataset (``celltwin dataset ir``) at a fixed seed and runs the
 bundled missions with IR faults at seeds of their own (the raw readings, before the masker, and
-their ground truth), then fits the IR watcher on both (:func:`predictor.service.fit.fit_ir`). The
+their ground truth), then fits the IR watcher on both (:func:`predictor.service.fit.fit_ir`) and
+calibrates its threshold on further runs at other seeds (:func:`calibrate`). The
 dataset is the same bytes for any number of workers, each mission run is a function of its seed,
 and the fit is seeded, so the arrays are the same too, which the file's digest shows. The file
 shipped with the package, :data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, is what ``celltwin
@@ -34,6 +35,7 @@ import typer
 from common.streams import IR
 from missions.datasets_agv import generate_ir
 from missions.parallel import run_tasks
+from predictor.service.ir_features import certain
 
 __all__ = ["RECIPE", "ServiceRecipe", "build_service_model", "register"]
 
@@ -48,8 +50,17 @@ class ServiceRecipe:
     """Its seed."""
     missions: tuple[str, ...] = ("obstacle_detection", "service_drift", "service_ir", "shift")
     """Bundled missions whose raw IR readings are added (every one with IR faults and the service)."""
-    mission_seeds: tuple[int, ...] = (201, 202, 203)
-    """Each mission's seeds."""
+    mission_seeds: tuple[int, ...] = (201, 202, 203, 204, 205, 206, 207, 208)
+    """Each mission's seeds for the fit. On the tuning seeds of ``bench/ir_detect.py`` without the
+    map, 8 seeds each against 3: 87.9% recall at 0.94% false alarms against 81.1% at 1.10% (the
+    fitted classifier kept, before the threshold's calibration)."""
+    calibration_seeds: tuple[int, ...] = (211, 212, 213, 214)
+    """Each mission's seeds whose runs set the threshold (:func:`calibrate`)."""
+    false_alarm: float = 0.004
+    """False alarms per clean value the threshold is calibrated for on the calibration runs: below
+    the service's budget (0.5%), chosen on the tuning seeds of ``bench/ir_detect.py`` without the
+    map, where a threshold calibrated at 0.5% let 0.67% of the clean values through (86.8%
+    recall) and one at 0.79 about 0.5% (85.9%)."""
     fit_seed: int = 0
     """The service's seed for the fit (the classifier's initial weights and batches)."""
     passes: int = 2
@@ -59,7 +70,8 @@ class ServiceRecipe:
 
     def as_json(self) -> dict:
         d = asdict(self)
-        return {**d, "missions": list(self.missions), "mission_seeds": list(self.mission_seeds)}
+        return {**d, "missions": list(self.missions), "mission_seeds": list(self.mission_seeds),
+                "calibration_seeds": list(self.calibration_seeds)}
 
 
 RECIPE = ServiceRecipe()
@@ -81,12 +93,16 @@ def mission_readings(task: tuple[str, int]) -> dict[str, np.ndarray]:
     return {"observed": a["observed"], "failed": a["failed"]}
 
 
+def runs_of(recipe: ServiceRecipe, seeds: tuple[int, ...], workers: int = 1) -> list[dict[str, np.ndarray]]:
+    """Every recipe mission's readings at each of ``seeds`` (:func:`mission_readings`), in order."""
+    return run_tasks(mission_readings, [(name, seed) for name in recipe.missions for seed in seeds], workers=workers)
+
+
 def training_data(recipe: ServiceRecipe = RECIPE, workers: int = 1,
                   progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
     """The recipe's readings: ``observed`` (n, 8) counts, ``failed`` (n, 8), ``episode`` (n,)."""
     data = generate_ir(recipe.episodes, recipe.dataset_seed, workers=workers, progress=progress)
-    tasks = [(name, seed) for name in recipe.missions for seed in recipe.mission_seeds]
-    runs = run_tasks(mission_readings, tasks, workers=workers)
+    runs = runs_of(recipe, recipe.mission_seeds, workers)
     observed, failed, episode = [data["observed"]], [data["failed"]], [data["episode"].astype(np.int64)]
     first = int(data["episode"].max()) + 1
     for i, r in enumerate(runs):
@@ -95,6 +111,34 @@ def training_data(recipe: ServiceRecipe = RECIPE, workers: int = 1,
         episode.append(np.full(len(r["observed"]), first + i, dtype=np.int64))
     return {"observed": np.concatenate(observed).astype(float), "failed": np.concatenate(failed).astype(bool),
             "episode": np.concatenate(episode)}
+
+
+def calibrate(service, runs: list[dict[str, np.ndarray]], false_alarm: float, passes: int = 3) -> float:
+    """Set the IR classifier's threshold for ``false_alarm`` per clean value on ``runs`` replayed
+    through ``service`` as a mission with the model runs them (observe, then learn; learning steps
+    leave a loaded classifier alone): the quantile of the clean values' scores, where the classifier
+    decides (not the readings :func:`~predictor.service.ir_features.certain` fails). The flags feed
+    the next readings' features, so the replay runs ``passes`` times, each at the last threshold.
+    The threshold set on the classifier's own training rows let 0.94% of the tuning runs' clean
+    values through; returns the new one."""
+    watcher = service.watcher(IR.name)
+    learner = watcher.learner
+    learner.loaded = True
+    period = round(IR.period_ms * 1e6)
+    for _ in range(passes):
+        scores = []
+        for r in runs:
+            watcher.reset_history()
+            for k, (z, failed) in enumerate(zip(r["observed"], r["failed"])):
+                service.observe(IR.name, k * period, z)
+                x = watcher.last_x
+                if x is not None:
+                    scores.append(learner.net.proba(x)[~failed & ~certain(x) & np.isfinite(z)])
+                service.learn(IR.name, k * period, failed)
+        learner.false_alarm = false_alarm
+        learner.set_threshold(np.concatenate(scores))
+    watcher.reset_history()
+    return learner.threshold
 
 
 def build_service_model(out: str | os.PathLike, recipe: ServiceRecipe = RECIPE, workers: int = 1,
@@ -107,8 +151,9 @@ def build_service_model(out: str | os.PathLike, recipe: ServiceRecipe = RECIPE, 
     service = PredictorService({"streams": [IR.name], "seed": recipe.fit_seed})
     fit = fit_ir(service, data["observed"], data["failed"], data["episode"], passes=recipe.passes,
                  final_steps=recipe.final_steps)
+    threshold = calibrate(service, runs_of(recipe, recipe.calibration_seeds, workers), recipe.false_alarm)
     extra = {"training_data": "twin IR only", "recipe": recipe.as_json(), "readings": int(len(data["observed"])),
-             "failed_values": int(data["failed"].sum()), "threshold": fit["threshold"]}
+             "failed_values": int(data["failed"].sum()), "fitted_threshold": fit["threshold"], "threshold": threshold}
     return save_service(service, out, extra=extra)
 
 

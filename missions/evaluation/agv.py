@@ -145,7 +145,8 @@ def drift_curves(mission: Mission, train: Mapping[str, np.ndarray], model: Path,
     curves = {}
     for learn in (True, False):
         m = with_changes(mission, mission.seed, **{"predictor.learn": learn})
-        a = evaluate(m, mode="mask", service=load_service(model, {"learn_every": 40}), arrays=True)["arrays"][IR.name]
+        a = evaluate(m, mode="mask", service=load_service(model, {"learn_every": 40, "ir_retrain_loaded": True}),
+                     arrays=True)["arrays"][IR.name]
         found = detectable(a["true"], a["observed"], a["failed"], ir_noise(a["true"]), 1023.0)
         hit = (a["flags"] & found).sum(axis=1)
         n = found.sum(axis=1)

@@ -19,12 +19,19 @@ __all__ = ["IRLearner"]
 
 class IRLearner:
     """The learned state of a ring of ``n`` sensors, from the settings ``false_alarm``,
-    ``learn_every``, ``ir_buffer``, ``ir_train_steps`` and ``seed``."""
+    ``learn_every``, ``ir_buffer``, ``ir_train_steps``, ``ir_retrain_loaded`` and ``seed``.
+
+    Attributes:
+        loaded: whether a trained classifier came from a model file (:meth:`load`); its learning
+            steps then leave it and its threshold alone unless ``ir_retrain_loaded``.
+    """
 
     def __init__(self, n: int, settings: ServiceSettings) -> None:
         self.n = n
         self.false_alarm, self.learn_every = settings.false_alarm, settings.learn_every
         self.train_steps = settings.ir_train_steps
+        self.retrain_loaded = settings.ir_retrain_loaded
+        self.loaded = False
         self.net = TinyNet(len(FEATURES), seed=settings.seed)
         self.threshold = 0.5
         self.others = ~np.eye(n, dtype=bool)
@@ -85,8 +92,11 @@ class IRLearner:
         self.ring_fitted = True
 
     def step(self, steps: int | None = None) -> None:
-        """One learning step: refit the ring, train the classifier on the buffer, reset the threshold."""
+        """One learning step: refit the ring, train the classifier on the buffer, reset the
+        threshold (the last two not for a loaded classifier, unless ``ir_retrain_loaded``)."""
         self.fit_ring()
+        if self.loaded and not self.retrain_loaded:
+            return
         n = min(self.buffer_n, len(self.buffer_y))
         self.train_on(self.buffer_x[:n], self.buffer_y[:n], steps)
 
@@ -140,3 +150,4 @@ class IRLearner:
                 raise ValueError(f"{prefix}{name}: expected shape {getattr(self, name).shape}, got {a.shape}")
             setattr(self, name, a.copy())
         self.ring_fitted = bool(self.ring_sums[0, 0] > 0)
+        self.loaded = self.net.trained

@@ -47,6 +47,13 @@ class ServiceSettings(Strict):
     """Sensor values (rows of features) the IR learner keeps; the oldest are overwritten."""
     ir_train_steps: int = Field(25, ge=1)
     """Adam steps of the IR classifier per learning step (the first training takes 8 times as many)."""
+    ir_retrain_loaded: bool = False
+    """Whether the IR learner's learning steps retrain a classifier loaded from a model file and
+    reset its threshold on the learning buffer. False: the loaded classifier and its threshold
+    stay as fitted (the ring reconstruction and the floors still learn). Chosen on the tuning
+    seeds of ``bench/ir_detect.py`` without the map: from the shipped model, retraining on the
+    buffer (mostly the current run) gave 85.7% recall at 1.57% false alarms per clean value,
+    keeping the fitted classifier 87.9% at 0.94% (before its threshold was calibrated)."""
     command_tolerance: float = Field(1e-6, ge=0)
     """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
     command_gate: float = Field(6.0, gt=0)

@@ -15,7 +15,8 @@ from predictor.maskers import MASKERS
 from predictor.service import ServiceSettings, load_service, store
 from predictor.service.store import read_service_file
 
-TINY = ServiceRecipe(episodes=6, missions=("obstacle_detection",), mission_seeds=(201,), final_steps=50)
+TINY = ServiceRecipe(episodes=6, missions=("obstacle_detection",), mission_seeds=(201,), calibration_seeds=(211,),
+                     final_steps=50)
 
 
 def test_the_recipe_gives_the_same_model_on_one_and_two_workers(tmp_path):
@@ -34,7 +35,7 @@ def test_the_shipped_model_is_the_recipes_twin_only_ir_warm_start():
     assert content["streams"] == [IR.name] and content["grasp"] is None
     assert all(k.startswith(f"{IR.name}.") for k in arrays)
     # no seed of the recipe is one a bench or test reports (bench/ir_detect.py: 1-6, 101-106, 17)
-    assert not set(RECIPE.mission_seeds) & {*range(1, 7), *range(101, 107), 17}
+    assert not {*RECIPE.mission_seeds, *RECIPE.calibration_seeds} & {*range(1, 7), *range(101, 107), 17}
 
 
 def test_every_mission_with_the_service_starts_from_the_shipped_model():
@@ -97,3 +98,23 @@ def test_a_missing_default_model_is_a_located_error(tmp_path, monkeypatch):
     monkeypatch.setattr(store, "DEFAULT_SERVICE_MODEL", tmp_path / "gone.npz")
     with pytest.raises(store.ServiceModelError, match="gone.npz"):
         MASKERS["service"]({})
+
+
+def test_learning_steps_leave_a_loaded_classifier_alone_unless_told():
+    rng = np.random.default_rng(5)
+    readings = np.round(60 + 4 * rng.standard_normal((300, 8)))
+    failed = np.zeros((300, 8), dtype=bool)
+    failed[::7, 2] = True
+    readings[failed] = 0.0  # a dead sensor now and then: positives for the buffer
+    weights = {}
+    for retrain in (False, True):
+        service = MASKERS["service"]({"streams": [IR.name], "learn_every": 100, "ir_retrain_loaded": retrain})
+        learner = service.watcher(IR.name).learner
+        before, threshold = learner.net.state("")["w1"].copy(), learner.threshold
+        for k in range(300):
+            service.observe(IR.name, k * 50_000_000, readings[k])
+            service.learn(IR.name, k * 50_000_000, failed[k])
+        weights[retrain] = (np.array_equal(learner.net.state("")["w1"], before), learner.threshold == threshold)
+        assert learner.ring_fitted
+    assert weights[False] == (True, True)
+    assert weights[True][0] is False
