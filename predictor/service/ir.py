@@ -91,7 +91,7 @@ class IRWatcher(Watcher):
 
     # the hot path ----------------------------------------------------------------------------
     def observe(self, t_ns, v, invalid):
-        any_invalid = invalid.any()
+        any_invalid = invalid is not self.nothing and invalid.any()  # the shared mask of a valid value: no numpy call
         h = self.history
         z = np.where(invalid, h.arrays()[PREV_MASKED], v) if any_invalid else v.copy()
         if not h.started:
