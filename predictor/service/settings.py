@@ -23,8 +23,12 @@ __all__ = ["ServiceSettings"]
 class ServiceSettings(Strict):
     """The service's settings (a mission's ``predictor.params`` for masker ``service``)."""
 
-    model: Optional[str] = None
-    """A service model file to warm-start from (``celltwin service fit``); null: cold start."""
+    model: Optional[str] = "default"
+    """The service model to warm-start from: ``default``, the IR warm start fitted from twin data
+    and shipped with the package (:data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, whose learned
+    arrays only are read: the streams and every setting stay these), or a file written by
+    ``celltwin service fit``; null: cold start (the IR rules decide until enough feedback has
+    arrived)."""
     grasp_model: Optional[str] = "default"
     """Where the service watches a stream that classifies windows (``arm/wrench``) and its model
     file holds no classifier, the window classifier to load: ``default``, the twin-trained forest
@@ -43,6 +47,13 @@ class ServiceSettings(Strict):
     """Sensor values (rows of features) the IR learner keeps; the oldest are overwritten."""
     ir_train_steps: int = Field(25, ge=1)
     """Adam steps of the IR classifier per learning step (the first training takes 8 times as many)."""
+    ir_retrain_loaded: bool = False
+    """Whether the IR learner's learning steps retrain a classifier loaded from a model file and
+    reset its threshold on the learning buffer. False: the loaded classifier and its threshold
+    stay as fitted (the ring reconstruction and the floors still learn). Chosen on the tuning
+    seeds of ``bench/ir_detect.py`` without the map: from the shipped model, retraining on the
+    buffer (mostly the current run) gave 85.7% recall at 1.57% false alarms per clean value,
+    keeping the fitted classifier 87.9% at 0.94% (before its threshold was calibrated)."""
     command_tolerance: float = Field(1e-6, ge=0)
     """Largest |observed - desired| of a command that is still healthy (the command's unit)."""
     command_gate: float = Field(6.0, gt=0)
