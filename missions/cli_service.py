@@ -190,17 +190,18 @@ def report_lines(r: dict[str, Any]) -> list[str]:
 def serve(
     socket_path: Optional[Path] = typer.Option(None, "--socket", help="Unix socket path to serve on."),
     port: Optional[int] = typer.Option(None, "--port", min=0, max=65535, help="TCP port on 127.0.0.1 (never another address)."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Service model to serve (default: a cold start)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Service model to serve (default: the shipped warm start every mission gets)."),
     sessions: int = typer.Option(128, "--sessions", min=1, help="Sessions alive at once at most (one per connection, and named ones)."),
     idle_timeout: float = typer.Option(600.0, "--idle-timeout", min=0.001, help="Seconds before a silent connection is closed and an unheld named session dropped."),
 ) -> None:
     """Serve the predictor service to a controller in another process (JSON lines; docs/service.md)."""
-    from predictor.service import with_grasp_classifier
+    from predictor.service import service_masker
     from predictor.service.endpoint import ServiceServer
 
     if (socket_path is None) == (port is None):
         raise typer.BadParameter("give exactly one of --socket and --port", param_hint="--socket/--port")
-    server = ServiceServer(with_grasp_classifier(_load_or_new(model)), path=socket_path, port=port, max_sessions=sessions, idle_timeout=idle_timeout)
+    # the service a mission gets: the shipped warm start (or --model) and the default grasp classifier
+    server = ServiceServer(service_masker({} if model is None else {"model": str(model)}), path=socket_path, port=port, max_sessions=sessions, idle_timeout=idle_timeout)
     where = server.address if socket_path is not None else f"127.0.0.1:{server.address[1]}"
     typer.echo(f"serving {', '.join(server.streams)} on {where}", err=True)
     try:

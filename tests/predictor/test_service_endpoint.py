@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from common.streams import IR, WHEEL_CMD
-from predictor.service import PredictorService, ServiceError
+from predictor.service import PredictorService, ServiceError, service_masker
 from predictor.service.endpoint import MAX_LINE, ServiceClient, ServiceServer, Sessions
 
 MS = 1_000_000
@@ -60,7 +60,7 @@ def served(tmp_path_factory):
 @contextlib.contextmanager
 def serving(tmp_path, service: PredictorService | None = None, **settings):
     """A ServiceServer in a thread of this process (for its settings, or a service of the test's own)."""
-    server = ServiceServer(PredictorService() if service is None else service, path=tmp_path / "s.sock", **settings)
+    server = ServiceServer(service_masker({}) if service is None else service, path=tmp_path / "s.sock", **settings)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
@@ -93,8 +93,9 @@ def verdict_of(reply: dict) -> dict:
 
 
 def in_process(z: np.ndarray, learn_every: int = 0) -> list[dict]:
-    """The verdicts of a fresh service of this process on ``z`` (as the endpoint sends them)."""
-    service = PredictorService()
+    """The verdicts on ``z`` of a fresh service of this process, the one `celltwin serve` serves by
+    default (the shipped warm start and grasp classifier), as the endpoint sends them."""
+    service = service_masker({})
     out = []
     for i, row in enumerate(z):
         out.append(json.loads(json.dumps(service.observe(IR.name, i * IR_NS, row).as_dict())))
