@@ -33,7 +33,6 @@ import json
 import os
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -42,11 +41,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.streams import IR  # noqa: E402
-from missions.cli_service import evaluate  # noqa: E402
+from missions.evaluation import evaluate  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us  # noqa: E402
 from missions.files import BUNDLED, RUN_DEFAULT, bundled  # noqa: E402
 from missions.runner import load_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
-from predictor.service import PredictorService  # noqa: E402
 
 HELD_OUT = (1, 2, 3, 4, 5, 6)
 """Seeds of the headline figures (not used to choose any threshold)."""
@@ -77,53 +76,14 @@ def variant(mission: Mission, seed: int | None, localise: bool, model: str | Non
     return Mission.model_validate(data)
 
 
-@contextmanager
-def timed_ir_observe(times: list[int]):
-    """Record the time of every ``agv/ir`` observe of any service while inside (ns)."""
-    inner = PredictorService.observe
-    clock = time.perf_counter_ns
-    name = IR.name
-
-    def observe(self, stream, t_ns, values):
-        if stream != name:
-            return inner(self, stream, t_ns, values)
-        t0 = clock()
-        v = inner(self, stream, t_ns, values)
-        times.append(clock() - t0)
-        return v
-
-    PredictorService.observe = observe
-    try:
-        yield
-    finally:
-        PredictorService.observe = inner
-
-
-def filterpy_step_us(n: int = 3000) -> float:
-    """Median time of one filterpy ``KalmanFilter`` predict + update (one element), this process."""
-    from predictor.service.kalman import filterpy_twin
-
-    kf = filterpy_twin(IR.period_ms * 1e-3, 4e6, 25.0)
-    z = np.array([[60.0]])
-    clock = time.perf_counter_ns
-    times = []
-    for _ in range(n):
-        t0 = clock()
-        kf.predict()
-        kf.update(z)
-        times.append(clock() - t0)
-    return float(np.median(times)) / 1e3
-
-
 def run_one(name: str, seed: int | None, localise: bool, times: list[int] | None = None,
             model: str | None = "default") -> dict:
     base = load_mission(bundled(name))
     m = variant(base, seed, localise, model)
+    per_stream: dict[str, list[int]] = {}
+    r = evaluate(m, mode="mask", times=per_stream)
     if times is not None:
-        with timed_ir_observe(times):
-            r = evaluate(m, mode="mask")
-    else:
-        r = evaluate(m, mode="mask")
+        times.extend(per_stream.get(IR.name, []))
     d = r["ir"]
     clean = d["values"] - d["failed"]
     return {"mission": name, "seed": m.seed, "map": localise, "detectable": d["detectable"],

@@ -223,16 +223,19 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
     ``world``, its noise-free reading), a dataset of the run.
 
     ``service``: the masker in modes flag and mask (default: the mission's own); ``sink``: a
-    further sink given every record and event; ``times``: with ``service``, where to append, per
-    stream, the time (ns) of each of its ``observe`` calls in the loop (:class:`TimedMasker`)."""
+    further sink given every record and event; ``times``: where to append, per
+    stream, the time (ns) of each ``observe`` of the service in the loop (``service`` or the
+    mission's own; :class:`TimedMasker`)."""
     if mode is not None:
         mission = Mission.model_validate({**mission.model_dump(), "predictor": {**mission.predictor.model_dump(), "mode": mode}})
     streams = tuple(SCORED)
     recorder = StageRecorder(streams)
     twin = build_twin(mission, sink=recorder if sink is None else TeeSink(recorder, sink), source=source)
-    if service is not None and mission.predictor.mode != "off":
-        masker = service if times is None else TimedMasker(service, times)
-        twin.masker = FlagOnly(masker) if mission.predictor.mode == "flag" else masker
+    if mission.predictor.mode != "off" and (service is not None or times is not None):
+        own = service if service is not None else service_of(twin.masker)  # the mission's own service
+        if own is not None:
+            masker = own if times is None else TimedMasker(own, times)
+            twin.masker = FlagOnly(masker) if mission.predictor.mode == "flag" else masker
     svc = service_of(twin.masker)
     tap = TruthTap(twin.faults, streams)
     twin.faults = tap
