@@ -91,7 +91,11 @@ def main() -> None:
           f"load average {load:.2f} on {os.cpu_count()} cores")
     print(f"bare stepping, idle scene        {idle_rate:10.0f} steps/s")
     print(f"bare stepping, same motion       {bare_rate:10.0f} steps/s   (state hash equal to the twin's: {same})")
-    print(f"full twin tick                   {twin_rate:10.0f} ticks/s   (no faults, pass-through masker, no sink)")
+    slots = (f"{len(mission.faults)} fault specs" if mission.faults else "no faults",
+             "pass-through masker" if mission.predictor.mode == "off" else
+             f"masker {mission.predictor.masker} ({mission.predictor.mode})",
+             "the AGV localising" if mission.agv is not None and mission.agv.localise else "no localisation")
+    print(f"full twin tick                   {twin_rate:10.0f} ticks/s   ({', '.join(slots)}, no sink)")
     print(f"full twin tick with run digest   {digest_rate:10.0f} ticks/s   (what `celltwin run --no-log` records)")
     figures = {
         "tick_ratio": twin_rate / bare_rate,
