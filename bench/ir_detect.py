@@ -35,14 +35,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.streams import IR  # noqa: E402
 from missions.evaluation import evaluate  # noqa: E402
-from missions.evaluation.timing import filterpy_step_us  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us, percentiles_us  # noqa: E402
 from missions.files import BUNDLED, RUN_DEFAULT, bundled  # noqa: E402
 from missions.runner import load_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
@@ -137,7 +135,7 @@ def main() -> None:
         r["set"] = "default"
     per_run += list(default.values())
     baseline = filterpy_step_us()
-    p50, p99 = (float(np.percentile(times, q)) / 1e3 for q in (50, 99)) if times else (float("nan"),) * 2
+    p50, p99 = percentiles_us(times) if times else (float("nan"),) * 2
 
     lines = [f"IR detection in the bundled missions with IR faults and the service: {', '.join(missions)}; mode mask, "
              f"each mission's own settings ({'cold start' if model is None else 'warm start: ' + model}), the service's seed from the mission's; with the map "

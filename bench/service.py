@@ -54,12 +54,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.streams import IR, WRENCH  # noqa: E402
+from missions.datasets_agv import generate_ir, write_npz  # noqa: E402
 from missions.evaluation import evaluate, pool, with_changes  # noqa: E402
 from missions.evaluation.agv import drift_curves, ir_loop, plot_drift, replay_ir, slow_faults, wheel_runs  # noqa: E402
 from missions.evaluation.grasps import grasp_campaign, grasp_cv, grasp_loop, grasp_replay  # noqa: E402
 from missions.evaluation.timing import filterpy_step_us, isolated_observe_us, percentiles_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
 from missions.runner import load_mission  # noqa: E402
+from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
 from predictor.service import PredictorService, load_service, save_service  # noqa: E402
 from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
 from predictor.service.scoring import confusion  # noqa: E402
@@ -89,8 +91,6 @@ def line(name: str, value: str, target: str, met: bool | None) -> str:
 
 def ir_dataset(cache: Path, episodes: int, seed: int) -> dict:
     """``celltwin dataset ir``'s arrays, kept in ``cache``."""
-    from missions.datasets_agv import generate_ir, write_npz
-
     path = cache / f"ir-{episodes}-s{seed}.npz"
     if not path.exists():
         write_npz(path, generate_ir(episodes, seed))
@@ -100,8 +100,6 @@ def ir_dataset(cache: Path, episodes: int, seed: int) -> dict:
 
 def twin_file(cache: Path, seed: int, instances: int):
     """``celltwin dataset lp1``'s file, kept in ``cache``."""
-    from predictor.datasets import read_lp
-
     path = cache / f"twin-lp1-s{seed}-{instances}.data"
     if not path.exists():
         subprocess.run([sys.executable, "-c", "from missions.cli import main; main()", "dataset", "lp1",
@@ -247,8 +245,6 @@ def accuracy(true, pred) -> float:
 
 
 def grasp_section(args, out: dict, details: dict) -> list[str]:
-    from predictor.datasets import DatasetError, read_lp, resolve_data_path
-
     try:
         lp1 = resolve_data_path(args.data)
     except DatasetError as exc:

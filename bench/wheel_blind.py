@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 from common.streams import WHEEL_CMD  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
 from missions.evaluation import evaluate  # noqa: E402
-from missions.evaluation.timing import filterpy_step_us  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us, percentiles_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
 from missions.runner import load_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
@@ -151,8 +151,7 @@ def main() -> None:
     main_run = run(args.seeds, args.gross, args.params, subtle=False, times=times)
     subtle = run(args.seeds, args.gross, args.params, subtle=True)
     base_us = filterpy_step_us()
-    t = np.array(times) / 1e3
-    p50, p99 = float(np.percentile(t, 50)), float(np.percentile(t, 99))
+    p50, p99 = percentiles_us(times)
     m, ratios = main_run["mask"], [r["ratio"] for r in main_run["rms"]]
     held = "held out" if set(args.seeds) <= set(HELD_OUT) else "tuning" if set(args.seeds) <= set(TUNING) else "other"
 

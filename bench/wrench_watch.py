@@ -1,4 +1,4 @@
-"""The wrench watcher's figures (issue 19, item 2), on missions and seeds the tests do not use.
+"""The wrench watcher's figures, on missions and seeds the tests do not use.
 
 * **In the loop**: the bundled ``shift`` at seeds 17, 18, 19 and ``service_wrench`` at seeds 5, 6
   (``--quick``: one seed each), the service as the masker in ``mode: mask``, learning on, the
@@ -25,7 +25,8 @@
   shared machine the wall time's tail is the time the process waited for a core), beside a
   filterpy ``KalmanFilter`` predict + update in the same process.
 
-``--json FILE`` writes the headline figures under the issue's keys.
+``--json FILE`` writes the headline figures (``wrench_recall``, ``wrench_false_alarm``, ...; each
+also ``..._monitor_alone``).
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -48,12 +48,12 @@ from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
 from faults import FaultLayer  # noqa: E402
 from faults.layer import FaultSpec  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
-from missions.evaluation import StageRecorder, TruthTap  # noqa: E402
-from missions.evaluation.timing import filterpy_step_us  # noqa: E402
+from missions.evaluation import StageRecorder, TruthTap, evaluate  # noqa: E402
+from missions.evaluation.timing import filterpy_step_us, percentiles_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
-from missions.runner import build_twin, load_mission, run_info  # noqa: E402
+from missions.runner import build_twin, load_mission, run_info, run_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
-from predictor.datasets import read_lp  # noqa: E402
+from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
 from predictor.modelio import load_model  # noqa: E402
 from predictor.service import PredictorService  # noqa: E402
 from predictor.service.grasp_monitor import GraspMonitor  # noqa: E402
@@ -73,17 +73,22 @@ def pct(v) -> str:
     return "n/a" if v is None else f"{100 * v:.2f}%"
 
 
-def run(name: str, seed: int, watcher: str | None = None) -> dict:
-    """One mission run with its stages, ground truth, the service's windows and observe times;
-    ``watcher`` chooses the wrench's watcher (the mission's, or the catalogue's, by default)."""
-    mission = load_mission(bundled(name))
-    data = mission.model_dump()
+def mission_at(name: str, seed: int, watcher: str | None = None) -> Mission:
+    """The bundled mission ``name`` at ``seed``; ``watcher`` chooses the wrench's watcher (the
+    mission's, or the catalogue's, by default)."""
+    data = load_mission(bundled(name)).model_dump()
     data["seed"] = seed
     if watcher is not None:
         params = dict(data["predictor"].get("params") or {})
         params["watchers"] = {**params.get("watchers", {}), WRENCH.name: watcher}
         data["predictor"]["params"] = params
-    mission = Mission.model_validate(data)
+    return Mission.model_validate(data)
+
+
+def run(name: str, seed: int, watcher: str | None = None) -> dict:
+    """One mission run with its stages, ground truth, the service's windows and observe times;
+    ``watcher`` as in :func:`mission_at`."""
+    mission = mission_at(name, seed, watcher)
     streams = (WRENCH.name, JOINT_CMD.name)
     recorder = StageRecorder(streams)
     twin = build_twin(mission, sink=recorder)
@@ -177,8 +182,7 @@ def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
     free = detection(flags[~contact], failed[~contact], found[~contact], kind[~contact], fault_kinds())
     touch = detection(flags[contact], failed[contact], found[contact])
     return {"protocol": protocol, "free": free, "contact": touch, "false_onsets": false_onsets, "onsets": onsets,
-            "observe_us": [float(np.percentile(times, q)) / 1e3 for q in (50, 99)],
-            "observe_cpu_us": [float(np.percentile(cpu_times, q)) / 1e3 for q in (50, 99)],
+            "observe_us": percentiles_us(times), "observe_cpu_us": percentiles_us(cpu_times),
             "over_1ms": float(np.mean(np.array(times) > 1e6)),
             "classify_us": float(np.median(classify)) / 1e3 if classify else None}, protocol
 
@@ -228,26 +232,16 @@ def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
     """Per watcher: the bundled ``grasp_campaign`` in ``mode: mask`` with the default classifier,
     per seed: the service's grasp accuracy (paired verdicts over staged approaches) and how many
     approaches the robot's own detector (reading the masked wrench) reported as staged."""
-    from missions.evaluation import evaluate
-    from missions.runner import run_mission
-
     classifier = load_model(MODEL)
     out: dict = {}
     for watcher in watchers:
         rows = []
         for seed in seeds:
-            mission = load_mission(bundled("grasp_campaign"))
-            data = mission.model_dump()
-            data["seed"] = seed
-            mission = Mission.model_validate(data)
             service = PredictorService({"watchers": {WRENCH.name: watcher}})
             service.set_classifier(classifier)
-            g = evaluate(mission, mode="mask", service=service)["grasp"]
+            g = evaluate(mission_at("grasp_campaign", seed), mode="mask", service=service)["grasp"]
             # the robot's own detector in the same mission (it reads the masked wrench)
-            params = dict(data["predictor"].get("params") or {})
-            params["watchers"] = {WRENCH.name: watcher}
-            data["predictor"]["params"] = params
-            summary = run_mission(Mission.model_validate(data))
+            summary = run_mission(mission_at("grasp_campaign", seed, watcher))
             rows.append({"seed": seed, "accuracy": g["accuracy"], "judged": g["judged"], "staged": g["staged"],
                          "as_staged": summary.units["campaign"]["as_staged"]})
         out[watcher] = {"runs": rows, "accuracy": float(np.mean([r["accuracy"] for r in rows])),
@@ -260,7 +254,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--data", default=os.environ.get("CELLTWIN_UCI_DATA"))
+    ap.add_argument("--data", help="the LP1 file, or its folder (default: lp1.data in $CELLTWIN_UCI_DATA)")
     ap.add_argument("--json")
     args = ap.parse_args()
     loop, protocol = loop_figures(args.quick, "wrench")
@@ -305,23 +299,20 @@ def main() -> None:
     print(f"grasp_campaign seeds {', '.join(map(str, seeds))} (mode mask, default classifier): grasp accuracy "
           f"{pct(w['accuracy'])} | {pct(a['accuracy'])}; the robot's own rule as staged {w['as_staged']} | "
           f"{a['as_staged']} of {w['approaches']} approaches")
-    out["grasp_accuracy_campaign"] = w["accuracy"]
-    out["grasp_accuracy_campaign_monitor_alone"] = a["accuracy"]
-    out["campaign_as_staged"] = [w["as_staged"], w["approaches"]]
-    out["campaign_as_staged_monitor_alone"] = [a["as_staged"], a["approaches"]]
-    data = Path(args.data) if args.data else None
-    if data is not None and data.is_dir():
-        data = data / "lp1.data"
-    if data is not None and data.exists():
+    out["grasp_accuracy_campaign"], out["grasp_accuracy_campaign_monitor_alone"] = w["accuracy"], a["accuracy"]
+    out["campaign_as_staged"], out["campaign_as_staged_monitor_alone"] = ([x["as_staged"], x["approaches"]] for x in (w, a))
+    try:
+        data = resolve_data_path(args.data)
+    except DatasetError:
+        data = None
+    if data is not None:
         g = lp1_figures(data, args.repeats, ("wrench", "grasp"))
         w, a = g["wrench"], g["grasp"]
         print(f"grasp accuracy real LP1 F/T faults: {pct(w['ft_faults'])} | {pct(a['ft_faults'])} "
               f"({g['faulted_windows']} faulted windows); fault-free: {pct(w['fault_free'])} | {pct(a['fault_free'])} "
               f"({g['windows']} windows; the classifier on the file: {pct(g['classifier'])})")
-        out["grasp_accuracy_real_lp1_ft_faults"] = w["ft_faults"]
-        out["grasp_accuracy_real_lp1_fault_free"] = w["fault_free"]
-        out["grasp_accuracy_real_lp1_ft_faults_monitor_alone"] = a["ft_faults"]
-        out["grasp_accuracy_real_lp1_fault_free_monitor_alone"] = a["fault_free"]
+        for field in ("ft_faults", "fault_free"):
+            out[f"grasp_accuracy_real_lp1_{field}"], out[f"grasp_accuracy_real_lp1_{field}_monitor_alone"] = w[field], a[field]
         out["grasp_accuracy_real_lp1_classifier"] = g["classifier"]
     else:
         print("grasp accuracy real LP1: not measured (no --data / CELLTWIN_UCI_DATA)")

@@ -81,26 +81,26 @@ class PoseProbe:
             twin.sink.write(POSES, twin.world.t_ns, poses)
 
     def _describe(self, twin: Twin) -> dict:
-        """The scene: frames (with a reader for each body's), bodies and the AGV's desired path."""
+        """The scene: frames (with a reader for each body's), bodies, the AGV's desired path and its IR ring."""
         c = twin.world.client
         layout = twin.world.layout
-        bodies: list[tuple[str, int, tuple | None]] = [("table", layout.table, None)]
-        bodies += [(f"parts/{name}", body, None) for name, body in layout.parts.items()]
-        bodies += [(f"walls/{i}", body, None) for i, body in enumerate(layout.walls)]
-        bodies += [(f"obstacles/{name}", body, None) for name, body in layout.obstacles.items()]
+        bodies: list[tuple[str, int]] = [("table", layout.table)]
+        bodies += [(f"parts/{name}", body) for name, body in layout.parts.items()]
+        bodies += [(f"walls/{i}", body) for i, body in enumerate(layout.walls)]
+        bodies += [(f"obstacles/{name}", body) for name, body in layout.obstacles.items()]
         paths, rings = [], []
         for unit in twin.units:
             robot = getattr(unit, "arm", None) or getattr(unit, "robot", None)
             body = getattr(robot, "body", None)
             if body is not None:
-                bodies.append((unit.name, body, None))
+                bodies.append((unit.name, body))
             if hasattr(unit, "runner") or hasattr(unit, "tracker"):
                 paths.append(desired_path(unit))
             if getattr(unit, "ir", None) is not None:
                 rings.append(ir_ring(unit.name, unit.ir))
         entities = []
-        for name, body, color in bodies:
-            entities += self._body(c, name, body, color)
+        for name, body in bodies:
+            entities += self._body(c, name, body)
         return {
             "frames": list(self.frames),
             "parent": WORLD_FRAME,
@@ -109,7 +109,7 @@ class PoseProbe:
             "ir_ring": rings[0] if rings else None,
         }
 
-    def _body(self, c, name: str, body: int, color: tuple | None) -> list[dict]:
+    def _body(self, c, name: str, body: int) -> list[dict]:
         """Entities of one body; registers a frame (and its reader) for each part that can move."""
         fixed_base = c.getDynamicsInfo(body, -1)[0] == 0.0  # pybullet gives a fixed base zero mass
         mobile = not fixed_base
@@ -119,7 +119,7 @@ class PoseProbe:
             if geom == 5 and not shape_file(shape_data):
                 geom = -1  # a mesh made from vertices in memory has no file to draw it from
             kind = _SHAPES.get(geom, "cube")
-            shape = {"type": kind, "pose": [*pos, *orn], "color": list(color or rgba)}
+            shape = {"type": kind, "pose": [*pos, *orn], "color": list(rgba)}
             if geom == 3:
                 shape["size"] = list(dims)
             elif geom in (4, 7):

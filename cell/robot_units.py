@@ -71,9 +71,9 @@ class AgvSpec(Strict):
     """Estimate the pose from the encoders and the IR ring against the map (the arena as laid
     out, :class:`robots.localise.IRLocaliser`), and expect each IR reading from it: the masker is
     shown the expectation before the ring is read (``predictor.share_expected``). On by default:
-    without it the service judges each reading on its history and the ring alone (``shift``:
-    72.2 % of detectable failed IR values at 8.4 % false alarms, against 98.9 % at 0.43 % with it);
-    false for an AGV whose map is not known."""
+    without it the service judges each reading on its history and the ring alone, and finds fewer
+    failed IR values at more false alarms (docs/service.md gives the figures); false for an AGV
+    whose map is not known."""
     localiser: LocaliserConfig = LocaliserConfig()
 
     @model_validator(mode="after")

@@ -131,8 +131,7 @@ def stream_detection(stream: str, t_ns: np.ndarray, true: np.ndarray, observed: 
     occurrences = sorted((o for o in pair_faults(_events(events), _OPEN_END) if o.stream == stream),
                          key=lambda o: (o.start_ns, o.name, o.occurrence))
     failed = np.zeros((k, n), dtype=bool)
-    owner = np.full((k, n), -1, dtype=np.int64)
-    """Per value, the occurrence (index into ``occurrences``) that started last among those failing it."""
+    owner = np.full((k, n), -1, dtype=np.int64)  # per value, the occurrence failing it that started last
     spans = []
     for i, o in enumerate(occurrences):
         lo, hi = np.searchsorted(t_ns, o.start_ns, "left"), np.searchsorted(t_ns, o.end_ns, "left")
@@ -153,7 +152,7 @@ def stream_detection(stream: str, t_ns: np.ndarray, true: np.ndarray, observed: 
     clean = ~failed
     hit = flags & found
     false = flags & clean
-    n_found = int(found.sum())
+    n_found, n_hit, n_clean, n_false = int(found.sum()), int(hit.sum()), int(clean.sum()), int(false.sum())
     per_kind: dict[str, dict[str, Any]] = {}
     kinds = np.array([o.kind for o in occurrences] + [""], dtype=object)[owner]  # owner -1: the "" at the end
     for kind in sorted({o.kind for o in occurrences}):
@@ -174,11 +173,11 @@ def stream_detection(stream: str, t_ns: np.ndarray, true: np.ndarray, observed: 
             missed += 1
     return {
         "detectable": n_found,
-        "flagged": int(hit.sum()),
-        "recall": _ratio(int(hit.sum()), n_found),
-        "clean": int(clean.sum()),
-        "false_alarms": int(false.sum()),
-        "false_alarm": _ratio(int(false.sum()), int(clean.sum())),
+        "flagged": n_hit,
+        "recall": _ratio(n_hit, n_found),
+        "clean": n_clean,
+        "false_alarms": n_false,
+        "false_alarm": _ratio(n_false, n_clean),
         "median_ms_to_detect": float(np.median(delays)) if delays else None,
         "occurrences": len(delays) + missed,
         "missed_occurrences": missed,
@@ -231,7 +230,8 @@ def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Itera
     right, i = 0, 0
     for e in staged:
         truth = str(e.data.get("label", e.data.get("class")))
-        start = int(e.data.get("start_ns", -1) if e.data.get("start_ns") is not None else -1)
+        start_ns = e.data.get("start_ns")
+        start = -1 if start_ns is None else int(start_ns)
         while i < len(vs) and start_of(vs[i]) < start:
             i += 1
         if i < len(vs) and start_of(vs[i]) <= e.t_ns:

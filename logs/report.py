@@ -303,9 +303,9 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
 def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
     """One table row and one bar per fault occurrence (a start paired with its own end), sorted
     by stream then time; the bars of one fault spec share a lane."""
-    n_events = len(log.events(FAULT_EVENTS))
+    info = log.info()  # its fault counts: events, occurrences, open at the end, specs
     occurrences = log.fault_occurrences()
-    end_s = log.info().end_ns * 1e-9
+    end_s = info.end_ns * 1e-9
     lanes: dict[str, int] = {}
     for o in occurrences:  # sorted by stream then time: a spec's lane where its first occurrence comes
         lanes.setdefault(o.name, len(lanes))
@@ -330,10 +330,9 @@ def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
     ax.set_xlabel("simulated time (s)")
     ax.set_title("fault occurrences, one bar each (hatched: still open at the end of the run)", fontsize=9)
     fig.tight_layout()
-    n_open = sum(o.open for o in occurrences)
-    counted = describe_faults(len(occurrences), log.fault_specs(), open_at_end=n_open)
-    report.metrics.append(f"faults       {counted} ({n_events} fault events)")
-    return [f"{counted}, from {n_events} fault events (a start and an end per occurrence). One row per "
+    counted = describe_faults(info.fault_occurrences, info.fault_specs, open_at_end=info.faults_open)
+    report.metrics.append(f"faults       {counted} ({info.fault_events} fault events)")
+    return [f"{counted}, from {info.fault_events} fault events (a start and an end per occurrence). One row per "
             f"occurrence, sorted by stream then time.", "", *table, "", _save(fig, out, "faults.png", report)]
 
 

@@ -197,23 +197,23 @@ class StageSink:
 
     def __init__(self, streams) -> None:
         self.streams = tuple(streams)
-        self._rows: dict[str, tuple[str, list]] = {
-            f"{s}/{stage}": (s, []) for s in self.streams for stage in self.STAGES}
+        self._rows: dict[str, list[np.ndarray]] = {f"{s}/{stage}": [] for s in self.streams for stage in self.STAGES}
         self._times: dict[str, list[int]] = {s: [] for s in self.streams}
-        self._clock = {f"{s}/true": s for s in self.streams}
+        self._clock = {f"{s}/true": self._times[s] for s in self.streams}
+        """Topic -> the times of its stream: a stream's times are those of its ``true`` stage."""
         self.events: dict[str, list[dict]] = {FAULT_EVENTS: [], GRASP_EVENTS: [], PREDICTOR_EVENTS: []}
 
     def open(self, run: RunInfo) -> None:
         pass
 
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
-        slot = self._rows.get(topic)
-        if slot is None:
+        rows = self._rows.get(topic)
+        if rows is None:
             return
-        slot[1].append(np.array(value))  # a copy: the caller may reuse its array
-        stream = self._clock.get(topic)
-        if stream is not None:
-            self._times[stream].append(int(t_ns))
+        rows.append(np.array(value))  # a copy: the caller may reuse its array
+        times = self._clock.get(topic)
+        if times is not None:
+            times.append(int(t_ns))
 
     def event(self, event: Event) -> None:
         kept = self.events.get(event.topic)
@@ -231,7 +231,7 @@ class StageSink:
             if not t:
                 continue
             out[s] = {"t_ns": np.array(t, dtype=np.int64),
-                      "true": np.array(self._rows[f"{s}/true"][1], dtype=float),
-                      "observed": np.array(self._rows[f"{s}/observed"][1], dtype=float),
-                      "flags": np.array(self._rows[f"{s}/flags"][1], dtype=bool)}
+                      "true": np.array(self._rows[f"{s}/true"], dtype=float),
+                      "observed": np.array(self._rows[f"{s}/observed"], dtype=float),
+                      "flags": np.array(self._rows[f"{s}/flags"], dtype=bool)}
         return out

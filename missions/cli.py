@@ -30,7 +30,7 @@ from missions.cli_service import register as register_service
 from missions.cli_sweep import register as register_sweep
 from missions.files import mission_path
 from predictor.datasets import resolve_data_path
-from missions.runner import load_mission, run_mission
+from missions.runner import load_mission, run_mission, with_changes
 from missions.schema import Mission
 from missions.service_model import register as register_service_model
 
@@ -159,7 +159,7 @@ def run(
     spec = load_mission(path)
     if seed is not None:
         try:  # validated like the file's own seed
-            spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
+            spec = with_changes(spec, seed)
         except ValidationError as exc:
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)

@@ -126,9 +126,7 @@ def report(
 ) -> None:
     """The run's metrics and plots: IR traces with flags and masked values, F/T per grasp,
     desired against actual AGV path, fault timeline (each where the log has its topics)."""
-    from logs.report import write_report  # deferred: matplotlib, which the other commands do not need
-
-    from logs.report import SECTIONS
+    from logs.report import SECTIONS, write_report  # deferred: matplotlib, which the other commands do not need
 
     log = open_log(file)
     with tqdm(total=len(SECTIONS), unit="section", desc="logs report", leave=False, disable=None) as bar:

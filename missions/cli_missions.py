@@ -27,7 +27,7 @@ def list_() -> None:
             about = f"(invalid: {str(exc).splitlines()[0]})"
         mark = "*" if path.stem == RUN_DEFAULT else " "
         typer.echo(f"{mark} {path.stem:<{width}}  {about}")
-    typer.echo(f"* the default: what `celltwin run` runs when given no mission")
+    typer.echo("* the default: what `celltwin run` runs when given no mission")
 
 
 @missions_app.command()

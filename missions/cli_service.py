@@ -13,17 +13,19 @@ from tqdm import tqdm
 
 from common.streams import IR, WHEEL_CMD
 from missions.evaluation import SCORED, evaluate
-from missions.schema import Mission
-from predictor.service import PredictorService
+from missions.files import mission_path
+from missions.runner import load_mission, with_changes
+from predictor.datasets import read_lp
+from predictor.service import PredictorService, load_service, save_service, service_masker
+from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
 __all__ = ["fit_summary", "register", "report_lines", "serve", "service_app", "stopped_message"]
 
 service_app = typer.Typer(no_args_is_help=True, help="Warm-start the predictor service from datasets (fit) and "
                           "score it in a mission's loop (eval); `celltwin serve` serves it to another process.")
 
-def _load_or_new(model: Optional[Path]) -> PredictorService:
-    from predictor.service import load_service
 
+def _load_or_new(model: Optional[Path]) -> PredictorService:
     return load_service(model) if model is not None else PredictorService()
 
 
@@ -48,9 +50,6 @@ def fit(
 
     An input it cannot use (a wheel dataset for a service that also watches the encoders, an IR
     dataset too small to train on) is said in a ``warning: OPTION: ...`` line."""
-    from predictor.service import save_service
-    from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
-
     service = _load_or_new(start) if start is not None else PredictorService({"seed": seed})
     parts = []  # every input read and checked before the first (slow) fit
     if ir is not None:
@@ -60,8 +59,6 @@ def fit(
         d = read_dataset(wheel, ("observed", "failed"), WHEEL_CMD.size)
         parts.append(("wheel", lambda d=d: fit_wheel(service, d["observed"], d["failed"], d.get("episode"))))
     if lp1 is not None:
-        from predictor.datasets import read_lp  # deferred with the classifier (torch)
-
         data = read_lp(lp1)
         parts.append(("grasp", lambda: fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model,
                                                  seed=seed)))
@@ -122,12 +119,9 @@ def eval_command(
     use_map: bool = typer.Option(False, "--map", help="Give the service the twin's predicted IR reading (pose and map)."),
 ) -> None:
     """Run a mission with the predictor service in each mode and print its figures."""
-    from missions.files import mission_path
-    from missions.runner import load_mission
-
     spec = load_mission(mission_path(mission, "service_ir"))
     if seed is not None:
-        spec = Mission.model_validate({**spec.model_dump(), "seed": seed})
+        spec = with_changes(spec, seed)
     modes = mode or ["off", "flag", "mask"]
     for m in modes:
         if m not in ("off", "flag", "mask"):
@@ -195,7 +189,6 @@ def serve(
     idle_timeout: float = typer.Option(600.0, "--idle-timeout", min=0.001, help="Seconds before a silent connection is closed and an unheld named session dropped."),
 ) -> None:
     """Serve the predictor service to a controller in another process (JSON lines; docs/service.md)."""
-    from predictor.service import service_masker
     from predictor.service.endpoint import ServiceServer
 
     if (socket_path is None) == (port is None):

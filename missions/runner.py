@@ -7,7 +7,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import yaml
 
@@ -27,7 +27,7 @@ from missions.files import load_model
 from missions.schema import Mission
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission"]
+__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission", "with_changes"]
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -36,6 +36,21 @@ VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 def load_mission(path: str | Path) -> Mission:
     """A validated mission from a YAML file (ConfigError naming file and key otherwise)."""
     return load_model(path, Mission)
+
+
+def with_changes(mission: Mission, seed: int | None = None, **changes: Any) -> Mission:
+    """``mission`` with another ``seed`` (when given) and each dotted key of ``changes`` set
+    (``**{"predictor.learn": False}``), validated again."""
+    data = mission.model_dump()
+    if seed is not None:
+        data["seed"] = seed
+    for key, value in changes.items():
+        node = data
+        *path, last = key.split(".")
+        for p in path:
+            node = node[p]
+        node[last] = value
+    return Mission.model_validate(data)
 
 
 def mission_yaml(mission: Mission) -> str:
@@ -210,7 +225,6 @@ class RunSummary:
         out.append(f"digest       {self.digest[:16]}")
         return out
 
-
     def detection_lines(self) -> list[str]:
         """One line per watched stream (recall, false alarms, time to detect), then the grasp verdicts."""
         if self.watch == NOT_WATCHED:
@@ -236,10 +250,9 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     sinks: list[Sink] = [digest, SINKS[mission.log.sink](mission.log.path)]
     if sink is not None:
         sinks.append(sink)
-    plain = mission.model_dump(mode="json")
-    watched = watched_streams(plain, CATALOGUE)
     stages = None
     if mission.predictor.mode != "off":  # what the detection figures are computed from
+        watched = watched_streams(mission.model_dump(mode="json"), CATALOGUE)
         stages = StageSink(watched if mission.faults else ())
         sinks.append(stages)
     twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)

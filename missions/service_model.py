@@ -34,7 +34,12 @@ import typer
 
 from common.streams import IR
 from missions.datasets_agv import generate_ir
+from missions.evaluation import evaluate, with_changes
+from missions.files import bundled
 from missions.parallel import run_tasks
+from missions.runner import load_mission
+from predictor.service import PredictorService, save_service
+from predictor.service.fit import fit_ir
 from predictor.service.ir_features import certain
 
 __all__ = ["RECIPE", "ServiceRecipe", "build_service_model", "register"]
@@ -82,10 +87,6 @@ def mission_readings(task: tuple[str, int]) -> dict[str, np.ndarray]:
     """The IR ring's observed readings (before any masking) and ground truth of bundled mission
     ``task[0]`` at seed ``task[1]``, run as the mission says but from a cold start (the model being
     built is not there yet; a mission's dropouts on the wheel commands need a masker)."""
-    from missions.evaluation import evaluate, with_changes  # deferred: the evaluation imports the runner
-    from missions.files import bundled
-    from missions.runner import load_mission
-
     name, seed = task
     m = load_mission(bundled(name))
     m = with_changes(m, seed, **{"predictor.params": {**m.predictor.params, "model": None}})
@@ -144,9 +145,6 @@ def calibrate(service, runs: list[dict[str, np.ndarray]], false_alarm: float, pa
 def build_service_model(out: str | os.PathLike, recipe: ServiceRecipe = RECIPE, workers: int = 1,
                         progress: Callable[[int], None] | None = None) -> Path:
     """Make the recipe's readings, fit the IR watcher on them, save the model to ``out``."""
-    from predictor.service import PredictorService, save_service
-    from predictor.service.fit import fit_ir
-
     data = training_data(recipe, workers, progress)
     service = PredictorService({"streams": [IR.name], "seed": recipe.fit_seed})
     fit = fit_ir(service, data["observed"], data["failed"], data["episode"], passes=recipe.passes,

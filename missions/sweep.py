@@ -211,7 +211,6 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         row["wall_time_s"] = None
         return row
     agv = summary.units.get("agv") or {}
-    grasps = dict(getattr(summary, "grasps", None) or {})
     row.update({
         "status": summary.status,
         "ticks": summary.ticks,
@@ -219,8 +218,8 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         "records": summary.records,
         "digest": summary.digest,
         "faults": dict(summary.faults),
-        "detection": {s: dict(d) for s, d in (getattr(summary, "detection", None) or {}).items()},
-        "grasps": grasps,
+        "detection": {s: dict(d) for s, d in summary.detection.items()},
+        "grasps": dict(summary.grasps),
         "end_error_mm": 1e3 * agv["position_error_m"] if "position_error_m" in agv else None,
         "path_rms_mm": 1e3 * agv["path_rms_m"] if agv.get("path_rms_m") is not None else None,
         "wall_time_s": summary.wall_time_s,
@@ -293,11 +292,8 @@ def _ratio(num: int, den: int) -> float | None:
 
 
 def _streams(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    names: list[str] = []
-    for r in rows:
-        names += [s for s in r.get("detection", {}) if s not in names]
     out = {}
-    for name in names:
+    for name in _row_streams(rows):
         got = [(r["seed"], r["detection"][name]) for r in rows if name in r.get("detection", {})]
         tot = {k: sum(int(d.get(k) or 0) for _, d in got)
                for k in ("detectable", "flagged", "clean", "false_alarms", "occurrences", "missed_occurrences")}
@@ -595,7 +591,7 @@ def plot_spread(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path | None:
     ok = sorted((r for r in rows if r["error"] is None), key=lambda r: r["index"])
     groups: list[str] = []
     for r in ok:
-        name = r["mission"] + (f" [{r['point']}]" if r["point"] else "")
+        name = group_name(r)
         if name not in groups:
             groups.append(name)
     panels: list[tuple[str, str, list[list[float]]]] = []
@@ -603,7 +599,7 @@ def plot_spread(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path | None:
     def values(get) -> list[list[float]]:
         out = []
         for name in groups:
-            vs = [get(r) for r in ok if r["mission"] + (f" [{r['point']}]" if r["point"] else "") == name]
+            vs = [get(r) for r in ok if group_name(r) == name]
             out.append([float(v) for v in vs if v is not None])
         return out
 

@@ -80,7 +80,7 @@ def wheel_runs(mission: Mission, times: dict[str, list[int]] | None = None) -> d
     """A wheel-command mission four ways: ``fault_free`` (its faults removed) and ``unmasked``
     (mode off), ``masked`` (mode mask, a cold service; ``times`` as in :func:`evaluate`) and
     ``no_desired`` (mode mask without the desired command shared)."""
-    return {"fault_free": evaluate(Mission.model_validate({**mission.model_dump(), "faults": []}), mode="off"),
+    return {"fault_free": evaluate(with_changes(mission, faults=[]), mode="off"),
             "unmasked": evaluate(mission, mode="off"),
             "masked": evaluate(mission, mode="mask", service=PredictorService(), times=times),
             "no_desired": evaluate(with_changes(mission, **{"predictor.share_desired": False}), mode="mask")}
@@ -105,9 +105,7 @@ def slow_faults(mission: Mission, model: Path, seeds: Sequence[int], faults: Seq
     period_s = IR.period_ms * 1e-3
     rows = []
     for seed, use_map in ((seed, use_map) for use_map in (False, True) for seed in seeds):
-        m = Mission.model_validate({**with_changes(mission, seed, **{"predictor.learn": False,
-                                                                     "agv.localise": use_map}).model_dump(),
-                                    "faults": list(faults)})
+        m = with_changes(mission, seed, **{"predictor.learn": False, "agv.localise": use_map}, faults=list(faults))
         a = evaluate(m, mode="mask", service=load_service(model), arrays=True)["arrays"][IR.name]
         err = np.abs(a["observed"] - a["true"])
         for spec in faults:

@@ -25,7 +25,7 @@ from common.streams import (CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, PR
 from faults.registry import fault_kinds
 from logs.detection import noise_and_span
 from logs.sink import RunInfo, Sink, TeeSink
-from missions.runner import build_twin, run_info
+from missions.runner import build_twin, run_info, with_changes
 from missions.schema import Mission
 from predictor.datasets import LP1_CLASSES
 from predictor.maskers import FlagOnly
@@ -181,21 +181,6 @@ def model_path(agv, rows_per_row: int = 40) -> np.ndarray:
     return unicycle_poses(dense, spec.robot.axle_width, spec.start)[:, :2]
 
 
-def with_changes(mission: Mission, seed: int | None = None, **changes: Any) -> Mission:
-    """``mission`` with another ``seed`` (when given) and each dotted key of ``changes`` set
-    (``**{"predictor.learn": False}``), validated again."""
-    data = mission.model_dump()
-    if seed is not None:
-        data["seed"] = seed
-    for key, value in changes.items():
-        node = data
-        *path, last = key.split(".")
-        for p in path:
-            node = node[p]
-        node[last] = value
-    return Mission.model_validate(data)
-
-
 def score_stream(stream: str, true: np.ndarray, observed: np.ndarray, flags: np.ndarray, failed: np.ndarray,
                  kind: np.ndarray) -> dict[str, Any]:
     """The detection figures of one scored stream (:data:`SCORED`), one row per value: recall on
@@ -227,7 +212,7 @@ def evaluate(mission: Mission, mode: Optional[str] = None, map_expectation: bool
     stream, the time (ns) of each ``observe`` of the service in the loop (``service`` or the
     mission's own; :class:`TimedMasker`)."""
     if mode is not None:
-        mission = Mission.model_validate({**mission.model_dump(), "predictor": {**mission.predictor.model_dump(), "mode": mode}})
+        mission = with_changes(mission, **{"predictor.mode": mode})
     streams = tuple(SCORED)
     recorder = StageRecorder(streams)
     twin = build_twin(mission, sink=recorder if sink is None else TeeSink(recorder, sink), source=source)

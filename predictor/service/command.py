@@ -3,9 +3,8 @@
 With the desired command shared for the same tick, a value away from it by more than
 ``command_tolerance`` is failed and the desired one is expected; without it, a constant-velocity
 Kalman prediction from the stream's own masked history (:class:`~predictor.service.history.
-HistoryWatcher`), gated at ``command_gate`` standard deviations, optionally on the command plus a
-gain times the feedback its controller closes its loop on (:meth:`CommandWatcher.close_loop`,
-used by the wheel commands' watcher, :mod:`predictor.service.wheel`).
+HistoryWatcher`), gated at ``command_gate`` standard deviations. The wheel commands' watcher
+(:mod:`predictor.service.wheel`) builds on it.
 """
 
 from __future__ import annotations
@@ -14,7 +13,6 @@ import numpy as np
 
 from common.streams import Stream
 from predictor.service.history import HistoryWatcher
-from predictor.service.kalman import ConstantVelocity
 from predictor.service.protocol import register_watcher
 from predictor.service.settings import ServiceSettings
 
@@ -25,12 +23,6 @@ __all__ = ["CommandWatcher"]
 class CommandWatcher(HistoryWatcher):
     """A command: the shared desired command when there is one for this tick, else the Kalman gate.
 
-    Once :meth:`close_loop` is called, the gate without the desired command runs on the command
-    plus a gain times the feedback the controller closes its loop on (:meth:`feedback`, the
-    latest masked value of that stream). For a proportional controller, ``command = plan_term -
-    gain * feedback``, so the sum follows the plan alone: it stays smooth when a disturbance
-    makes the controller command a hard catch-up, where the command itself jumps.
-
     Reads the settings ``command_tolerance`` (largest |observed - desired| still healthy, the
     stream's unit) and ``command_gate``, ``command_q``, ``command_r``, ``command_floor`` (the
     fallback's Kalman gate, see :class:`HistoryWatcher`).
@@ -40,11 +32,12 @@ class CommandWatcher(HistoryWatcher):
         super().__init__(stream, settings)
         self.tolerance = settings.command_tolerance
         self.feedback_gain = 0.0
-        self._feedback: np.ndarray | float = 0.0
+        """The controller's gain on the feedback it closes its loop on (command units per feedback
+        unit), where a subclass judges the command through that feedback; 0: the command alone."""
         self.fitted_gate: float | None = None
         """The gate fitted on a dataset of commands (``celltwin service fit --wheel``), kept in the
         model file; None: the settings' gate."""
-        self.restart_after = 1  # in closed loop, holding a prediction against a moving command runs away
+        self.restart_after = 1  # holding a prediction against a moving command runs away
         self._all = np.ones(self.low.shape, dtype=bool)
         self._stale = False
         self._last = np.zeros(self.low.shape)
@@ -67,26 +60,6 @@ class CommandWatcher(HistoryWatcher):
         self._desired, self._desired_t, self._desired_list = d, t_ns, d.tolist()
         self._expected = np.minimum(np.maximum(d, self.low), self.high)
 
-    def close_loop(self, gain: float, gate: float, q: float) -> None:
-        """Gate the command plus ``gain`` times the feedback (command units per feedback unit),
-        at ``gate`` deviations of a filter with white-noise acceleration ``q``, instead of the
-        command alone. After a flag the filter then follows the value read at the rate it had
-        (the plan's rate is still good evidence), where on the command alone it restarts from the
-        next value (the command may have jumped for good)."""
-        self.feedback_gain, self.gate, self.reanchor = gain, gate, True
-        kf = self.kf
-        self.kf = ConstantVelocity(kf.n, kf.dt, q, kf.r)
-
-    def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
-        """The feedback the controller's next command is computed from (its masked value; kept
-        as it is, the product taken only when the fallback needs it)."""
-        self._feedback = value
-
-    def reset_history(self) -> None:
-        """A new episode: the filter and the feedback start again."""
-        super().reset_history()
-        self._feedback = 0.0
-
     def state(self, prefix: str) -> dict[str, np.ndarray]:
         return {} if self.fitted_gate is None else {prefix + "fitted_gate": np.array([self.fitted_gate])}
 
@@ -103,12 +76,11 @@ class CommandWatcher(HistoryWatcher):
     def observe(self, t_ns, v, invalid):
         d = self._desired
         if d is None or self._desired_t != t_ns:
-            offset = self.feedback_gain * self._feedback
             if self._stale:  # the filter restarts from the last healthy command it was shown
                 self.kf.reset()
-                self.kf.update(self._last + offset, self._all)
+                self.kf.update(self._last, self._all)
                 self._stale = False
-            return self._gate(v, invalid, offset)
+            return self._gate(v, invalid)
         self._desired = None
         # The desired command itself may lie outside the valid range (the robot clips it): a
         # command equal to it is healthy; the masked value is the desired one, clipped.

@@ -181,20 +181,24 @@ class PredictorService:
         None), on ``stream``'s watcher or the one registered watcher that classifies windows."""
         self._windows(stream).set_classifier(classifier)
 
+    def _window_watcher(self) -> Watcher | None:
+        """The one registered watcher that classifies windows; None without one (or with several)."""
+        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
+        return found[0] if len(found) == 1 else None
+
     @property
     def classifier(self) -> Any:
         """The window classifier of the one watcher that classifies windows; None if it has none
         or no registered watcher classifies windows."""
-        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
-        return found[0].classifier if len(found) == 1 else None
+        watcher = self._window_watcher()
+        return None if watcher is None else watcher.classifier
 
     @property
     def outcomes(self) -> list[tuple[Optional[str], str]]:
         """(predicted, staged) class of every window with feedback, in order (of the one watcher
         that classifies windows; empty without one)."""
-        found = [slot.watcher for slot in self._slots.values() if slot.watcher.classifies_windows]
-        return found[0].outcomes if len(found) == 1 else []
-
+        watcher = self._window_watcher()
+        return [] if watcher is None else watcher.outcomes
 
     def trigger_window(self, t_ns: int, stream: str | None = None) -> None:
         """Start a window with the next value (an onset chosen outside), on ``stream`` or the one

@@ -32,9 +32,6 @@ class HistoryWatcher(Watcher):
         """Consecutive flags after which an element's filter restarts from the value it reads
         (a filter that lost the signal would otherwise flag every value after)."""
         self.run = np.zeros(stream.size)
-        self.reanchor = False
-        """At a restart, follow the value read at the filter's rate (True) instead of starting the
-        filter afresh from the next value (False)."""
 
     @staticmethod
     def filter_settings(settings: ServiceSettings) -> tuple[float, float, float, float]:
@@ -46,28 +43,23 @@ class HistoryWatcher(Watcher):
         self.kf.reset()
 
     def observe(self, t_ns, v, invalid):
-        return self._gate(v, invalid, 0.0)
+        return self._gate(v, invalid)
 
-    def _gate(self, v: np.ndarray, invalid: np.ndarray, offset: np.ndarray | float):
-        """The Kalman gate on ``v + offset`` (the filter runs on the sum); the expected value is
-        the prediction less the offset, within the stream's range."""
+    def _gate(self, v: np.ndarray, invalid: np.ndarray):
+        """The Kalman gate on ``v``; the expected value is the prediction, within the stream's range."""
         kf = self.kf
         x, s = kf.predict()
         started = kf.started
-        z = v + offset
-        dev = np.abs(z - x)
+        dev = np.abs(v - x)
         with np.errstate(invalid="ignore"):
             failed = invalid | (started & (dev > self.gate * np.sqrt(s) + self.floor))
-        expected = np.where(started, x - offset, np.where(invalid, 0.5 * (self.low + self.high), v))
+        expected = np.where(started, x, np.where(invalid, 0.5 * (self.low + self.high), v))
         expected = np.clip(expected, self.low, self.high)
-        kf.update(np.where(failed, expected + offset, z), ~failed)
+        kf.update(np.where(failed, expected, v), ~failed)
         self.run = np.where(failed, self.run + 1, 0)
         lost = (self.run >= self.restart_after) & ~invalid
-        if lost.any():
-            if self.reanchor:  # follow the value read from here, at the rate the filter had
-                kf.x = np.where(lost, z, kf.x)
-            else:
-                kf.started = kf.started & ~lost
+        if lost.any():  # the filter lost the signal: it restarts from the next value
+            kf.started = kf.started & ~lost
             self.run[lost] = 0
         with np.errstate(invalid="ignore"):
             score = np.where(invalid, 1.0, np.minimum(1.0, dev / (self.gate * np.sqrt(s) + self.floor) * 0.5))

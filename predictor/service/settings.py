@@ -103,8 +103,8 @@ class ServiceSettings(Strict):
     says (the two change in one ratio within a move of the position mode) that is still
     consistent: the two agree to rounding while both wheels are healthy."""
     wheel_q: float = Field(1e6, gt=0)
-    """White-noise acceleration variance of the wheel commands' Kalman filter on the command plus
-    the counts term (speed units²/s³); kept for a watcher that gates the sum with the filter."""
+    """Read by no watcher; accepted because model files store every setting, and the shipped
+    default service model's settings hold it."""
     history_gate: float = Field(8.0, gt=0)
     """The ``history`` watcher (any stream): innovation standard deviations that flag a value."""
     history_q: float = Field(1e4, gt=0)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from predictor import modelfile
-from predictor.bundled import DEFAULT_SERVICE_MODEL
+from predictor.bundled import DEFAULT_GRASP_MODEL, DEFAULT_SERVICE_MODEL
 from predictor.modelfile import ModelFileError
 from common.streams import stream as catalogue_stream
 from predictor.service.core import PredictorService, ServiceSettings
@@ -153,10 +153,9 @@ def with_grasp_classifier(service: PredictorService) -> PredictorService:
     if name is None or service.classifier is not None or len(service.window_streams) != 1:
         return service
     # deferred: the window classifiers' file reader, which a service without one does not need
-    from predictor.bundled import DEFAULT_GRASP_MODEL
     from predictor.modelio import load_model
 
-    path = DEFAULT_GRASP_MODEL if name == "default" else Path(name)
+    path = DEFAULT_GRASP_MODEL if name == DEFAULT else Path(name)
     try:
         service.set_classifier(load_model(path))
     except ModelFileError as exc:

@@ -244,7 +244,7 @@ class WheelCommandWatcher(CommandWatcher):
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
-        self._loop = (settings.wheel_feedback_gain, settings.wheel_gate, settings.wheel_q)
+        self._loop = (settings.wheel_feedback_gain, settings.wheel_gate)
         self.listens = (ENCODERS.name,) if settings.wheel_feedback_gain > 0 else ()
         self._track_args = (settings.wheel_gate, settings.wheel_evidence_gate, settings.wheel_hold,
                             settings.wheel_anchor)
@@ -258,12 +258,12 @@ class WheelCommandWatcher(CommandWatcher):
 
     def connect(self, stream: str) -> Listener | None:
         """The encoder counts are registered: judge the plan term through them."""
-        self.close_loop(*self._loop)
+        self.feedback_gain, self.gate = self._loop
         self.tracks = tuple(PlanTrack(*self._track_args) for _ in range(self.stream.size))
         return self.feedback_value
 
     def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
-        super().feedback_value(t_ns, value)
+        """The masked encoder counts the controller's next command is computed from."""
         self._counts = value.tolist()
 
     def reset_history(self) -> None:

@@ -49,7 +49,7 @@ from common.devices import WRIST_FT
 from common.events import Event
 from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
 from predictor.service.grasp_monitor import GraspMonitor
-from predictor.service.protocol import Listener, Watcher, none_failed, register_watcher
+from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
 from predictor.service.wrench_model import ServoWrench
 
@@ -87,6 +87,12 @@ def point_contact(d: np.ndarray, torque_tol: float) -> bool:
     return math.hypot(p[0], p[1]) <= _TOOL_R
 
 
+def _floats(attr: str, doc: str) -> property:
+    """An array property kept as the list of Python floats ``attr`` (what the fast path reads)."""
+    return property(lambda self: np.array(getattr(self, attr)),
+                    lambda self, value: setattr(self, attr, np.asarray(value, dtype=float).tolist()), doc=doc)
+
+
 @register_watcher("wrench")
 class WrenchWatcher(Watcher):
     """The ``arm/wrench`` watcher: sensor faults flagged against the wrench expected from the
@@ -122,23 +128,8 @@ class WrenchWatcher(Watcher):
         self._offset, self._spread = [0.0] * 6, [0.0] * 6  # Python floats: the fast path's
         self.reset_history()
 
-    @property
-    def offset(self) -> np.ndarray:
-        """The sensor's offsets against the model (6,) counts, learned from accepted readings."""
-        return np.array(self._offset)
-
-    @offset.setter
-    def offset(self, value) -> None:
-        self._offset = np.asarray(value, dtype=float).tolist()
-
-    @property
-    def spread(self) -> np.ndarray:
-        """The learned variance of accepted readings' residuals beyond the noise (6,) counts²."""
-        return np.array(self._spread)
-
-    @spread.setter
-    def spread(self, value) -> None:
-        self._spread = np.asarray(value, dtype=float).tolist()
+    offset = _floats("_offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
+    spread = _floats("_spread", "The learned variance of accepted readings' residuals beyond the noise (6,) counts².")
 
     # the grasp monitor's side ----------------------------------------------------------------
     @property
@@ -174,8 +165,7 @@ class WrenchWatcher(Watcher):
 
     def reset_history(self) -> None:
         self.model.reset()
-        if hasattr(self, "monitor"):
-            self.monitor.reset_history()
+        self.monitor.reset_history()
         self.seen = 0
         self.level: np.ndarray | None = None
         """The last accepted reading (counts)."""
@@ -208,13 +198,10 @@ class WrenchWatcher(Watcher):
         self.offset, self.spread = offset, spread
 
     # the hot path ----------------------------------------------------------------------------
-    def _expected(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
-        """(expected counts, their error's variance, the tool's velocity in the sensor frame or
-        None without commands, the fingers' speed m/s)."""
+    def _expected(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(expected counts, their error's variance, the tool's velocity in the sensor frame, the
+        fingers' speed m/s), from the joint commands."""
         m = self.model
-        if m.q is None:  # no commands: the last accepted reading, and what it may drift by
-            level = self.level
-            return level, self.base_var + self.spread + 4.0, None, 0.0
         row = m.row(t_ns)
         if row is None:
             row = len(m.table) - 1  # past the period: the arm holds its last command
@@ -271,7 +258,8 @@ class WrenchWatcher(Watcher):
         return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
 
     def _observe(self, t_ns, v, invalid, finite, replay=None):
-        """The numpy path: every case (``replay``: the replay test's result when it has run)."""
+        """The numpy path: every case with joint commands (``replay``: the replay test's result
+        when it has run)."""
         if self.level is None:
             if not finite:
                 return self._pass(t_ns, v, invalid)
@@ -280,8 +268,7 @@ class WrenchWatcher(Watcher):
         if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
             if not finite:
                 return self._pass(t_ns, v, invalid)
-            if self.model.q is not None:
-                self.offset = self.offset + (v - e) / (self.seen + 1)
+            self.offset = self.offset + (v - e) / (self.seen + 1)
             self.seen += 1
             self.level = v.copy()
             self.monitor.observe(t_ns, v, self.nothing)
@@ -359,22 +346,19 @@ class WrenchWatcher(Watcher):
         self.level = v.copy()
         self._undo = (self.offset, self.spread)
         a = self.rate
-        if self.model.q is not None:
-            self.offset = self.offset + a * d
-            excess = np.maximum(d * d - self.base_var, 0.0)
-            self.spread = self.spread + a * (excess - self.spread)
+        self.offset = self.offset + a * d
+        excess = np.maximum(d * d - self.base_var, 0.0)
+        self.spread = self.spread + a * (excess - self.spread)
         self.prev_dev = d
 
-    def _bound(self, dev_force: np.ndarray, vel: np.ndarray | None, fingers: float) -> float:
+    def _bound(self, dev_force: np.ndarray, vel: np.ndarray, fingers: float) -> float:
         """How much a contact force may grow in one sample (N), pushed along ``dev_force``."""
-        if vel is None:
-            return math.inf  # without commands the motion is unknown
         f = float(np.sqrt(dev_force @ dev_force))
         into = 0.0 if f == 0 else max(0.0, -float(vel @ dev_force) / f)
         across = 0.0 if f == 0 else fingers * abs(float(dev_force[1])) / f  # the fingers close along y
         return self.stiffness * (into + across) * self.period_s + self.margin
 
-    def _contact_starts(self, d: np.ndarray, vel: np.ndarray | None, fingers: float) -> bool:
+    def _contact_starts(self, d: np.ndarray, vel: np.ndarray, fingers: float) -> bool:
         """A deviation that a contact on the tool explains (see the module docstring)."""
         if not point_contact(d, self.torque_tol):
             return False
@@ -398,8 +382,6 @@ class WrenchWatcher(Watcher):
             failed = invalid | ~(np.abs(jump) <= bound)
         if not failed.any() and not point_contact(d, self.torque_tol) and (r > self.gate).any():
             failed = r > self.gate  # no longer a load at one point: the channels off the model
-            if vel is None:
-                failed = np.zeros(6, dtype=bool)
         if (r <= self.gate).all():
             self.calm += 1
             if self.calm >= 3:

@@ -99,9 +99,8 @@ class ServoWrench:
     def reset(self) -> None:
         """Forget the commands and the servo's state (a new episode)."""
         self.q: np.ndarray | None = None
-        """Joint positions (7,) at servo step :attr:`step` (rad); None before the first command."""
+        """Joint positions (7,) at the present servo step (rad); None before the first command."""
         self.v = np.zeros(7)
-        self.step = 0
         self.tail = np.zeros((2, 3))
         """The tool's centre of mass at servo steps ``step - 1`` and ``step`` (m, base frame)."""
         self.start = self.target = np.zeros(7)
@@ -128,7 +127,7 @@ class ServoWrench:
         q_cmd = np.asarray(command[:7], dtype=float)
         step = round(t_ns / self.dt_ns)
         if self.q is None:  # the first command: the arm rests on it
-            self.q, self.v, self.step = q_cmd.copy(), np.zeros(7), step
+            self.q, self.v = q_cmd.copy(), np.zeros(7)
             _, c = self._com(q_cmd[None])
             self.tail = np.vstack([c, c])
             self.start = self.target = q_cmd
@@ -190,7 +189,6 @@ class ServoWrench:
             states, points = self._states, self._points
         prev = states[m - 2] if m >= 2 else self.q
         self.q, self.v = states[m - 1], (states[m - 1] - prev) / self.dt
-        self.step += m
         self.tail = points[m:m + 2].copy()
 
     def row(self, t_ns: int) -> int | None:
