@@ -270,9 +270,9 @@ def report(results, models, args, wall: float, command: str) -> str:
         "multirocket 72.6 / 73.6, features_forest + multirocket 70.0 / 79.6, extra trees + multirocket "
         "71.5 / 79.1) added features_extra_trees and rocket_extra_trees, with scikit-learn's default settings. "
         "So LP1 played a part in deciding to look further, not in choosing among the candidates.",
-        f"- The issue quotes 97.85 ± 0.65% on LP1 for its random forest on per-channel summary statistics; the "
+        f"- A random forest on per-channel summary statistics is quoted elsewhere at 97.85 ± 0.65% on LP1; the "
         f"forest here (the features and seeds above) gets {_pm(lp1.accuracy(FOREST, n1))}%; the features and "
-        "forest settings behind the quoted figure are not known.",
+        "forest settings behind that figure are not known.",
         f"- Wall time of this run: {wall:.0f} s on one thread (torch.set_num_threads(1)); per model "
         "(training + prediction over all folds, seconds): "
         + "; ".join(f"{name.upper()}: " + ", ".join(f"{m} {s:.0f}" for m, s in res.seconds.items() if s > 0)
