@@ -32,6 +32,14 @@ docs/service.md quotes):
 * **Observe time**: every ``observe`` of the localised IR runs and the masked wheel runs
   (``evaluate``'s ``times``), against a filterpy predict + update; and the same calls back to
   back (:mod:`missions.evaluation.timing`).
+* **The default mission**: ``shift`` as ``celltwin run`` runs it with no argument (its own seed,
+  every default), its run summary's detection figures per watched stream.
+* **The other watchers' benches**, each run in its own process with its own protocol (see its
+  docstring), their headline figures taken into this JSON: ``bench/wrench_watch.py`` (the wrist
+  sensor's watcher, its false onsets, real LP1 with F/T faults), ``bench/ir_detect.py`` (every
+  bundled IR mission with the map and without), ``bench/wheel_blind.py`` (wheel commands without
+  the desired command) and ``bench/tick.py --mission shift`` (the full job's tick against bare
+  stepping). ``--no-components`` leaves them out.
 
 The real LP1 comes from ``--data`` (the folder or the file; default ``$CELLTWIN_UCI_DATA``);
 without it that figure is not measured. ``--json FILE`` writes the headline figures under the
@@ -60,7 +68,8 @@ from missions.evaluation.agv import drift_curves, ir_loop, plot_drift, replay_ir
 from missions.evaluation.grasps import grasp_campaign, grasp_cv, grasp_loop, grasp_replay  # noqa: E402
 from missions.evaluation.timing import filterpy_step_us, isolated_observe_us, percentiles_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
-from missions.runner import load_mission  # noqa: E402
+from logs.detection import describe_detection  # noqa: E402
+from missions.runner import load_mission, run_mission  # noqa: E402
 from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
 from predictor.service import PredictorService, load_service, save_service  # noqa: E402
 from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
@@ -106,6 +115,58 @@ def twin_file(cache: Path, seed: int, instances: int):
                         "--instances", str(instances), "--seed", str(seed), "--out", str(path), "--workers", "2"],
                        check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
     return read_lp(path)
+
+
+COMPONENTS: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...] = (
+    ("wrench_watch", ("--repeats", "3"),
+     ("wrench_recall", "wrench_false_alarm", "wrench_false_onsets", "wrench_contact_recall",
+      "wrench_contact_false_alarm", "grasp_accuracy_real_lp1_ft_faults", "grasp_accuracy_real_lp1_fault_free",
+      "grasp_accuracy_campaign", "grasp_accuracy_campaign_monitor_alone")),
+    ("ir_detect", (), ("ir_recall", "ir_false_alarm", "ir_recall_no_map", "ir_false_alarm_no_map",
+                       "ir_observe_p50_us", "ir_observe_p99_us", "filterpy_step_us")),
+    ("wheel_blind", (), ("wheel_blind_false_alarm", "wheel_blind_gross_recall", "wheel_blind_rms_ratio_worst")),
+    ("tick", ("--mission", "shift"), ("tick_ratio", "tick_ratio_job", "real_time_factor")),
+)
+"""(script in bench/, its arguments, the keys taken from its JSON). Keys it shares with this
+bench's own sections (``ir_recall``) are kept under ``<script>/<key>``."""
+
+
+def components_section(args, out: dict, details: dict) -> list[str]:
+    """Run each of :data:`COMPONENTS` in its own process; its headline lines printed, its keys taken."""
+    lines = ["", "the other watchers' benches (each in its own process, its own protocol)"]
+    for script, extra, keys in COMPONENTS:
+        path = args.cache / f"{script}.json"
+        cmd = [sys.executable, str(ROOT / "bench" / f"{script}.py"), *extra, "--json", str(path)]
+        if script == "wrench_watch" and args.data is not None:
+            cmd += ["--data", str(args.data)]
+        if args.quick and script == "wrench_watch":
+            cmd.append("--quick")
+        started = time.perf_counter()
+        run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        if run.returncode != 0:
+            lines.append(f"  {script}: failed (exit {run.returncode}): {run.stderr.strip().splitlines()[-1:]}")
+            continue
+        figures = json.loads(path.read_text())
+        details[script] = figures
+        lines.append(f"  bench/{script}.py ({time.perf_counter() - started:.0f} s):")
+        lines += [f"    {text}" for text in run.stdout.splitlines() if text.strip()]
+        for key in keys:
+            if key in figures:
+                out[f"{script}/{key}" if key in out else key] = figures[key]
+    return lines
+
+
+def default_mission_section(out: dict, details: dict) -> list[str]:
+    """The run summary's detection figures of ``shift`` as ``celltwin run`` runs it."""
+    mission = with_changes(load_mission(bundled("shift")), **{"log.sink": "none"})
+    summary = run_mission(mission)
+    details["default_mission"] = {"seed": mission.seed, "detection": summary.detection, "grasps": summary.grasps}
+    lines = ["", f"the default mission (`celltwin run`: shift, seed {mission.seed}, every default)"]
+    for stream, d in summary.detection.items():
+        name = stream.split("/")[-1]
+        out[f"default_mission_{name}_recall"], out[f"default_mission_{name}_false_alarm"] = d["recall"], d["false_alarm"]
+        lines.append(f"  detection {stream:<14}{describe_detection(d)}")
+    return lines
 
 
 def per_fault_lines(per_fault: dict, target: bool = False) -> list[str]:
@@ -393,6 +454,8 @@ def main() -> None:
     parser.add_argument("--ir-test-episodes", type=int, default=100)
     parser.add_argument("--lp1-repeats", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="small counts for a smoke run")
+    parser.add_argument("--no-components", action="store_true",
+                        help="leave out the default mission and the other watchers' benches (COMPONENTS)")
     args = parser.parse_args()
     if args.quick:
         args.ir_train_episodes, args.ir_test_episodes, args.lp1_repeats = 30, 10, 1
@@ -429,6 +492,9 @@ def main() -> None:
     details["drift"], readings = drift_curves(drift_mission, dataset_train, args.cache / "service-no-covers.npz",
                                               window=DRIFT_WINDOW)
     lines += drift_lines(drift_mission, details["drift"], readings)
+    if not args.no_components:
+        lines += default_mission_section(out, details)
+        lines += components_section(args, out, details)
     lines.append(f"wall time {time.perf_counter() - started:.0f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("\n".join(lines))
     if args.json is not None:
