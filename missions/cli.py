@@ -23,6 +23,7 @@ from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
 from missions.cli_grasp import grasp_model
 import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
+import missions.cli_lp  # noqa: F401  (registers `dataset lp`)
 import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
 from missions.cli_logs import gui_view, logs_app, require_display, with_log
 from missions.cli_missions import missions_app

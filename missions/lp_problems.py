@@ -22,7 +22,7 @@ import numpy as np
 from common.registry import Registry
 from predictor.datasets import LP_CLASSES
 
-__all__ = ["FAMILIES", "PROBLEMS", "Family", "Problem", "Staged"]
+__all__ = ["FAMILIES", "FAMILY_PROBLEMS", "PROBLEMS", "Family", "Problem", "Staged"]
 
 
 @dataclass(frozen=True)
@@ -96,3 +96,6 @@ FAMILIES: Registry[Family] = Registry("episode family")
 """Families by name, each imported on first use."""
 FAMILIES.declare("transfer", "missions.family_transfer:FAMILY")
 FAMILIES.declare("place", "missions.family_place:FAMILY")
+FAMILY_PROBLEMS: dict[str, tuple[int, ...]] = {"transfer": (2, 3, 5), "place": (4, 5)}
+"""The problems each declared family serves, known without importing it (a generator of problem
+N can then say which family it misses)."""
