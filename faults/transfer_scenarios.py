@@ -18,9 +18,10 @@ forward (+x), a ``left`` one towards +y (Fy > 0, Tx < 0: the real left collision
 sample), a ``right`` one towards -y (Fy < 0, Tx > 0).
 
 Where the part ends up (:func:`outcome`, the LP3 label) is judged at the end of the window from
-the part's pose in the tool frame against its pose when the move started: ``lost`` when no
-finger touches it any more; otherwise the largest displacement of its eight corners, ``ok``
-under :data:`SLIGHT_MM`, ``slightly_moved`` up to :data:`MOVED_MM`, ``moved`` beyond.
+the part's pose in the tool frame against its pose just before the blow (the launch): by the
+largest displacement of its eight corners, ``ok`` under :data:`SLIGHT_MM`, ``slightly_moved``
+up to :data:`MOVED_MM`, ``moved`` up to :data:`LOST_MM`, ``lost`` beyond or when no finger
+touches it any more.
 
 Scenarios import neither ``cell`` nor a robot: they get the twin in their hooks and the
 :class:`TransferScene` when they are built.
@@ -42,6 +43,7 @@ __all__ = [
     "DIRECTIONS",
     "LP2_LABELS",
     "LP5_LABELS",
+    "LOST_MM",
     "MOVED_MM",
     "SLIGHT_MM",
     "TARGETS",
@@ -68,9 +70,13 @@ LP5_LABELS: dict[str, str] = {"part": "collision_in_part", "tool": "collision_in
 """Target -> LP5 class."""
 
 SLIGHT_MM = 1.0
-"""A part whose corners moved less than this in the grip (mm) is where it was (``ok``)."""
+"""A part whose corners moved less than this in the grip (mm) is where it was (``ok``; a
+normal move's part moves 0.1-0.2 mm)."""
 MOVED_MM = 6.0
-"""...up to this, ``slightly_moved``; beyond, ``moved`` (mm)."""
+"""...up to this, ``slightly_moved``; beyond, ``moved`` (mm)..."""
+LOST_MM = 40.0
+"""...and beyond this, or touching no finger, ``lost`` (mm): the 20 cm part has slid or turned
+out of the grip, the pads holding its end if anything."""
 
 TRANSFER_SCENARIOS: Registry[type["TransferScenario"]] = Registry("transfer scenario")
 """Registered transfer scenarios by name."""
@@ -105,7 +111,7 @@ def corner_shift_mm(size: tuple[float, float, float], before: tuple[np.ndarray, 
 
 def outcome(shift_mm: float, held: bool) -> str:
     """The LP3 class of where the part ended: ``lost`` unless ``held``, else by ``shift_mm``."""
-    if not held:
+    if not held or shift_mm >= LOST_MM:
         return "lost"
     if shift_mm < SLIGHT_MM:
         return "ok"
@@ -121,6 +127,7 @@ class TransferScene:
         tool: the arm's tool (:class:`faults.grasp_scenarios.Tool`).
         part: body id of the held part.
         part_size: (3,) its extent (m).
+        grip_height: how far below the part's top face the tool point is (m).
         speed: the move's cruise speed (m/s), along world +x.
         start_tick: the world tick at which the move starts.
         dt_s: the physics step (s).
@@ -130,6 +137,7 @@ class TransferScene:
     tool: Tool
     part: int
     part_size: tuple[float, float, float]
+    grip_height: float
     speed: float
     start_tick: int
     dt_s: float
@@ -143,6 +151,18 @@ class TransferScenario(GraspScenario):
     target: ClassVar[str] = ""
     direction: ClassVar[str] = ""
 
+    @classmethod
+    def draw(cls, rng: np.random.Generator, ranges: dict[str, tuple[float, float]] | None = None) -> dict[str, float]:
+        """Parameters drawn from this scenario's distributions (:meth:`GraspScenario.draw`), with
+        ``ranges`` replacing the uniform ranges of the parameters it names."""
+        out = super().draw(rng)
+        if ranges:
+            for key in sorted(ranges):  # drawn after the others: the same order for every draw
+                if key not in cls.ranges:
+                    raise ValueError(f"transfer scenario {cls.name!r} has no parameter {key!r}")
+                out[key] = float(rng.uniform(*ranges[key]))
+        return out
+
     @property
     def label(self) -> str:
         """The LP2 class of this scenario."""
@@ -154,26 +174,31 @@ class TransferScenario(GraspScenario):
         return LP5_LABELS.get(self.target, "normal")
 
     def build(self, scene: TransferScene) -> None:  # type: ignore[override]
-        """Place the scenario's bodies (before the first step)."""
+        """Give the part its drawn friction and place the scenario's bodies (before the first step)."""
         self.scene = scene
+        scene.client.changeDynamics(scene.part, -1, lateralFriction=self.params["part_friction"])
 
 
 SPEED = (0.06, 0.15)
 """Cruise speeds of a transfer (m/s)."""
+PART_FRICTION = (0.4, 0.6)
+"""Friction coefficient of the held part's faces (with the fingers' 1.0, the grip's): the two
+25 N fingers hold 20-30 N against the part's 3.5 N weight."""
 
 
 @TRANSFER_SCENARIOS.register("normal")
 class Normal(TransferScenario):
-    """Nothing in the way: the move runs to its end; ``travel_s`` is its cruise time."""
+    """Nothing in the way: the move runs to its end; ``travel_s`` is its cruise time,
+    ``part_friction`` the held part's friction."""
 
     name = "normal"
-    ranges = {"speed": SPEED, "travel_s": (0.35, 0.45)}
+    ranges = {"speed": SPEED, "travel_s": (0.35, 0.45), "part_friction": PART_FRICTION}
 
 
 class Strike(TransferScenario):
     """A floating rubbery box launched at the part or the tool during the move.
 
-    Parameters: ``t_strike_s`` (launch, s after the move starts), ``mass`` (kg), ``size`` (edge,
+    Parameters: ``part_friction`` (the held part's), ``t_strike_s`` (launch, s after the move starts), ``mass`` (kg), ``size`` (edge,
     m), ``hit_speed`` (m/s, relative to the moving part), ``heading`` (rad about world z from
     the direction it comes from), ``height`` (aim point: on the part, this far below the tool
     point; on the tool, this far above it, m), ``gap`` (start distance from the bounding box of
@@ -183,11 +208,11 @@ class Strike(TransferScenario):
     """
 
     ranges = {
-        "speed": SPEED, "t_strike_s": (0.12, 0.25), "mass": (0.2, 0.8), "size": (0.02, 0.04),
-        "hit_speed": (0.3, 0.9), "heading": (-0.3, 0.3), "gap": (0.002, 0.01),
+        "speed": SPEED, "part_friction": PART_FRICTION, "t_strike_s": (0.08, 0.2), "mass": (0.2, 1.0), "size": (0.02, 0.04),
+        "hit_speed": (0.3, 1.2), "heading": (-0.3, 0.3), "gap": (0.002, 0.01),
         "stiffness": (2000.0, 8000.0), "damping": (2.0, 10.0), "friction": (0.1, 0.5), "restitution": (0.0, 0.4),
     }
-    heights: ClassVar[dict[str, tuple[float, float]]] = {"part": (0.04, 0.11), "tool": (0.03, 0.055)}
+    heights: ClassVar[dict[str, tuple[float, float]]] = {"part": (0.11, 0.155), "tool": (0.005, 0.03)}
 
     def __init__(self, params: dict[str, float]) -> None:
         super().__init__(params)
@@ -195,8 +220,8 @@ class Strike(TransferScenario):
         self._launched = False
 
     @classmethod
-    def draw(cls, rng: np.random.Generator) -> dict[str, float]:
-        out = super().draw(rng)
+    def draw(cls, rng: np.random.Generator, ranges: dict[str, tuple[float, float]] | None = None) -> dict[str, float]:
+        out = super().draw(rng, ranges)
         low, high = cls.heights[cls.target]
         out["height"] = float(rng.uniform(low, high))
         return out
@@ -220,7 +245,7 @@ class Strike(TransferScenario):
         plo, phi = (np.array(v) for v in c.getAABB(s.part))
         lo, hi = np.minimum(lo, plo), np.maximum(hi, phi)
         centre = np.array(c.getBasePositionAndOrientation(s.part)[0])
-        tool_z = centre[2] + s.part_size[2] / 2 - 0.02  # the pads close 2 cm below the part's top
+        tool_z = centre[2] + s.part_size[2] / 2 - s.grip_height
         aim = centre.copy()
         aim[2] = tool_z - p["height"] if self.target == "part" else tool_z + p["height"]
         # back from the aim point against d, out of the bounding box, plus the gap and half the body

@@ -22,12 +22,16 @@ direction (``front_col``...: the target drawn), one per LP3 outcome (``slightly_
 collision (``params["target"]``, ``params["direction"]``: indices into
 :data:`faults.transfer_scenarios.TARGETS` and ``DIRECTIONS``) in the proportions of the real
 files (LP2's windows relabelled in LP3 and LP5), and kept when the episode gives the planned
-class: a collision must be detected and move the part, a normal move must not trip the rule.
+class: a collision must be detected (and, for an LP3 outcome, leave the part where the outcome
+says, its blow as strong as that outcome needs), a normal move must not trip the rule. A blow
+on the tool (the fingers and the hand) does not move the part in the twin's grip (0.1 mm), so
+the LP2 and LP5 collisions on the tool are ``ok`` in LP3, and the LP3 outcomes are staged on
+the part.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
@@ -41,16 +45,18 @@ from faults.transfer_scenarios import (DIRECTIONS, TARGETS, TransferScenario, Tr
 from logs.sink import NullSink, RunInfo
 from missions.lp_problems import Family, Staged
 from predictor.maskers import PassThrough
-from robots.transfer_skill import TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
+from robots.transfer_skill import GRIP_HEIGHT, TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
 
 __all__ = ["FAMILY", "PLANNED", "Planned", "run", "run_episode"]
 
 RATE_HZ = 1000
-SOLVER_ITERATIONS = 10
+SOLVER_ITERATIONS = 15
+"""Constraint solver iterations: at 10 a held part creeps in the grip (0.5 mm in 0.6 s, a
+third of the slight moves' threshold), at 15 it stays within 0.1 mm, as at the cell's 20."""
 MAX_EPISODE_S = 2.0
 SETTLE_S = 0.1
 """The fingers squeeze the part this long before the move (s): two control periods."""
-PART_SIZE = (0.03, 0.03, 0.14)
+PART_SIZE = (0.03, 0.03, 0.2)
 """The held part (m): 3 cm across the fingers, 14 cm tall, gripped 2 cm below its top (a blow
 low on it acts up to 0.225 m below the sensor)."""
 PART_MASS = 0.36
@@ -68,13 +74,15 @@ class Planned:
 
     Attributes:
         weights: staged collision (``target_direction``, or ``normal``) -> relative weight.
-        problem: the problem whose class the scenario is (0: none), and ``label`` that class:
-            the episode is kept when its label for that problem is ``label``.
+        problem: the problem whose class the scenario is, and ``label`` that class: the
+            episode is kept when its label for that problem is ``label``.
+        ranges: parameter ranges that replace the staged collision's own (the blow's strength).
     """
 
     weights: Mapping[str, float]
     problem: int
     label: str
+    ranges: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def _by(target: str | None = None, direction: str | None = None, **counts: float) -> dict[str, float]:
@@ -94,11 +102,13 @@ PLANNED: dict[str, Planned] = {
     "back_col": Planned(_by(direction="back", part=3, tool=3), 2, "back_col"),
     "left_col": Planned(_by(direction="left", part=2, tool=7), 2, "left_col"),
     "right_col": Planned(_by(direction="right", part=2, tool=3), 2, "right_col"),
-    # LP3: per outcome, the real windows' directions and targets
-    "slightly_moved": Planned(_by(tool_back=2, tool_left=5, tool_right=2), 3, "slightly_moved"),
-    "moved": Planned(_by(part_back=2, tool_back=2, part_front=3, tool_front=1, part_left=2, tool_left=2,
-                         part_right=2, tool_right=1), 3, "moved"),
-    "lost": Planned(_by(part_back=1, part_front=2), 3, "lost"),
+    # LP3: per outcome, the real windows' directions, on the part (a blow on the tool does not
+    # move the part in the twin's grip), as hard as the outcome needs (STRENGTH)
+    "slightly_moved": Planned(_by(target="part", back=2, left=5, right=2), 3, "slightly_moved",
+                              {"mass": (0.2, 0.6), "hit_speed": (0.4, 0.8)}),
+    "moved": Planned(_by(target="part", back=4, front=4, left=4, right=3), 3, "moved",
+                     {"mass": (0.5, 1.0), "hit_speed": (0.7, 1.1)}),
+    "lost": Planned(_by(target="part", back=1, front=2), 3, "lost", {"mass": (1.0, 1.5), "hit_speed": (1.1, 1.5)}),
     # LP5: per target, the real windows' directions
     "collision_in_part": Planned(_by(target="part", front=5, back=3, left=2, right=2), 5, "collision_in_part"),
     "collision_in_tool": Planned(_by(target="tool", front=1, back=3, left=7, right=3), 5, "collision_in_tool"),
@@ -115,7 +125,8 @@ def episode_world(world_seed: int) -> World:
 
 
 class _Judge:
-    """A hook that keeps the part's pose in the tool frame when the move starts."""
+    """A hook that keeps the part's pose in the tool frame at ``start_tick`` (a blow's launch,
+    or the move's start)."""
 
     def __init__(self, unit: ArmUnit, part: int, start_tick: int) -> None:
         self.unit, self.part, self.start_tick = unit, part, start_tick
@@ -163,8 +174,9 @@ def run_episode(name: str, params: dict[str, float], world_seed: int) -> tuple[S
 
         unit = ArmUnit(world, TRANSFER_ARM, skill, interpolate=True)
         start_tick = start_ns // world.dt_ns
-        staged.build(TransferScene(world.client, unit.arm, part, PART_SIZE, params["speed"], start_tick, world.dt_s))
-        judge = _Judge(unit, part, start_tick)
+        staged.build(TransferScene(world.client, unit.arm, part, PART_SIZE, GRIP_HEIGHT, params["speed"], start_tick,
+                                   world.dt_s))
+        judge = _Judge(unit, part, start_tick + round(params.get("t_strike_s", 0.0) / world.dt_s))
         twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink(), hooks=(staged, judge))
         ticks = twin.run_episode(RunInfo(f"transfer/{name}", world_seed, world.dt_ns, extra={"params": dict(params)}),
                                  round(MAX_EPISODE_S / world.dt_s))
@@ -184,11 +196,12 @@ def _staged_name(planned: Planned, rng: np.random.Generator) -> str:
     return names[int(rng.choice(len(names), p=p / p.sum()))]
 
 
-def accepted(staged: Staged) -> bool:
-    """An episode as staged: a normal move not detected, a collision detected and the part moved."""
+def accepted(staged: Staged, planned: Planned) -> bool:
+    """An episode as planned: a normal move not detected, a collision detected, with the planned
+    class (where the part ended, for an LP3 outcome)."""
     if staged.scenario == "normal":
         return not staged.detected
-    return staged.detected and staged.labels[3] != "ok"
+    return staged.detected and staged.labels[planned.problem] == planned.label
 
 
 def run(scenario: str, rng: np.random.Generator) -> Staged:
@@ -201,10 +214,10 @@ def run(scenario: str, rng: np.random.Generator) -> Staged:
     for attempt in range(ATTEMPTS):
         name = _staged_name(planned, rng)
         kind = transfer_scenario(name)
-        params = kind.draw(rng)
+        params = kind.draw(rng, dict(planned.ranges))
         world_seed = int(rng.integers(2**31))
         staged, _, _ = run_episode(name, params, world_seed)
-        if accepted(staged) and staged.labels[planned.problem] == planned.label:
+        if accepted(staged, planned):
             out = dict(staged.params, attempt=float(attempt))
             if kind.target:
                 out.update(target=float(TARGETS.index(kind.target)), direction=float(DIRECTIONS.index(kind.direction)))

@@ -36,10 +36,10 @@ TRANSFER_SENSOR = FTSensorConfig(
     period_ms=21.0,
     bias_counts=(-2.2, -2.4, 0.0, -7.5, -18.0, -6.5),
     bias_spread_counts=(1.0, 0.8, 0.6, 7.5, 6.5, 3.6),
-    noise_std_counts=(0.4, 0.4, 1.0, 6.0, 4.0, 3.6),
+    noise_std_counts=(0.4, 0.4, 1.0, 4.0, 4.0, 3.6),
     vibration_counts=(2.2, 4.6, 4.0),
     vibration_levers_m=(0.16, 0.18),
-    vibration_scale=(0.7, 1.3),
+    vibration_scale=(0.6, 1.2),
 )
 """The wrist sensor calibrated to the 20 real normal LP2 windows (a transfer): per channel the
 window means' median (-2.6, -2.7, 79, -6, -18, -6.5 counts) and spread (1.0, 0.9, 0.7, 7.6, 6.8,
@@ -48,7 +48,7 @@ lateral forces read as torque (within a window Tx follows -1.8 Fy, Ty follows +1
 of 0.18 and 0.16 m). Fz's level is the tool's and the held part's weight, so it has no offset of
 its own. 21 ms sampling (1 kHz physics)."""
 
-TRANSFER_ARM = ArmConfig(visuals=False, ft=TRANSFER_SENSOR, max_accel=0.3, ik_every=1)
+TRANSFER_ARM = ArmConfig(visuals=False, ft=TRANSFER_SENSOR, max_accel=0.3, ik_every=1, grip_force=25.0)
 """The arm of staged transfers: no visual meshes, the transfer-calibrated wrist sensor, an IK
 step every control period, and a 0.3 m/s² ramp at the start of a move. The start of a ramp
 loads the wrist by about 24 counts of Fx per m/s² (the servo taking up the step of
@@ -56,7 +56,7 @@ acceleration), so at the approach's 0.5 m/s² a normal move's start, with the tr
 vibration on top, would often trip the 20-count rule, which the real normal transfers never
 did."""
 
-GRIP_HEIGHT = 0.02
+GRIP_HEIGHT = 0.0375
 """How far below the part's top face the pads close on it (m), as at the end of an LP1 approach."""
 
 
