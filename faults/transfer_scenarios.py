@@ -213,6 +213,13 @@ class Strike(TransferScenario):
         "stiffness": (2000.0, 8000.0), "damping": (2.0, 10.0), "friction": (0.1, 0.5), "restitution": (0.0, 0.4),
     }
     heights: ClassVar[dict[str, tuple[float, float]]] = {"part": (0.11, 0.155), "tool": (0.005, 0.03)}
+    """Aim heights by target (m): low on the part (its lower half, 0.21-0.26 m below the sensor),
+    or on the fingers' outer faces."""
+    headings: ClassVar[dict[str, tuple[float, float]]] = {"right": (-0.75, 0.0)}
+    """Heading ranges by direction where the real windows' first samples lean (rad; otherwise
+    ``ranges["heading"]``): the real right collisions push the tool back as well as sideways
+    (first sample Fx +62 beside Fy -130 counts, a median 25 degrees), so theirs come from behind
+    the right side."""
 
     def __init__(self, params: dict[str, float]) -> None:
         super().__init__(params)
@@ -224,6 +231,8 @@ class Strike(TransferScenario):
         out = super().draw(rng, ranges)
         low, high = cls.heights[cls.target]
         out["height"] = float(rng.uniform(low, high))
+        if cls.direction in cls.headings:
+            out["heading"] = float(rng.uniform(*cls.headings[cls.direction]))
         return out
 
     def before_step(self, twin) -> None:

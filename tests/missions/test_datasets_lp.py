@@ -4,10 +4,13 @@ the npz, and the errors of a problem no family serves or a family not there."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from common.errors import UserError
+from faults.transfer_scenarios import DIRECTIONS, LP5_LABELS, TARGETS
 from missions.datasets_lp import episode_id, generate, instance_seed, plan_tasks, run_instance, write_dataset
 from missions.family_transfer import FAMILY
 from missions.lp_problems import FAMILIES
@@ -60,10 +63,16 @@ def test_the_arrays_carry_every_problem_label_of_each_episode(tmp_path, lp2_one_
     assert list(z["ids"]) == [episode_id(t.family, t.seed, t.scenario, t.ordinal) for t in tasks]
     assert set(z["families"]) == {"transfer"} and list(z["scenarios"]) == [t.scenario for t in tasks]
     assert list(z["labels_lp1"]) == list(z["labels_lp4"]) == [""] * 5
-    for lp2, lp3, lp5, scenario in zip(z["labels_lp2"], z["labels_lp3"], z["labels_lp5"], z["scenarios"]):
+    for lp2, lp3, lp5, scenario, text in zip(z["labels_lp2"], z["labels_lp3"], z["labels_lp5"], z["scenarios"],
+                                             z["params"]):
+        params = json.loads(text)
         assert lp2 == scenario
-        assert (lp3 == "ok") == (lp5 == "normal") == (lp2 == "normal") or lp5 == "collision_in_tool"
-        assert lp5 in ("normal", "collision_in_part", "collision_in_tool")
+        if lp2 == "normal":
+            assert (lp3, lp5) == ("ok", "normal") and "target" not in params
+        else:  # what was staged: the direction gives the LP2 class, the target the LP5 class
+            assert lp2 == f"{DIRECTIONS[int(params['direction'])]}_col"
+            assert lp5 == LP5_LABELS[TARGETS[int(params["target"])]]
+            assert lp3 in ("ok", "slightly_moved", "moved", "lost")
     assert list(z["instance_seeds"]) == [instance_seed(t.family, t.seed, t.scenario, t.ordinal) for t in tasks]
 
 
