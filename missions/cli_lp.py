@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from common.errors import UserError
 from missions.cli_dataset import dataset_app
-from missions.datasets_lp import check_problem, generate, plan_tasks, write_dataset
+from missions.datasets_lp import REAL_COUNTS, check_problem, generate, plan_tasks, write_dataset
 from missions.parallel import BACKENDS
 
 __all__ = ["lp"]
@@ -21,8 +21,10 @@ __all__ = ["lp"]
 @dataset_app.command("lp")
 def lp(
     problem: int = typer.Option(..., "--problem", help="The UCI problem, 1..5 (LP1 is `dataset lp1`'s generator)."),
-    instances: Optional[int] = typer.Option(None, "--instances", help="Instances to generate (default: the real file's count)."),
-    seed: int = typer.Option(0, "--seed", help="Run seed; each instance's seed comes from (family, seed, scenario, its number)."),
+    instances: Optional[int] = typer.Option(None, "--instances",
+                                            help="Instances to generate (default: the real file's count)."),
+    seed: int = typer.Option(0, "--seed",
+                             help="Run seed; each instance's seed comes from (family, seed, scenario, its number)."),
     out: Path = typer.Option(..., "--out", help="LP file to write; FILE.npz is written beside it."),
     workers: int = typer.Option(1, "--workers", help="Worker processes (one pybullet client each)."),
     backend: str = typer.Option("local", "--backend", help=f"One of {', '.join(BACKENDS)}."),
@@ -38,8 +40,10 @@ def lp(
         raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     if not out.parent.is_dir():
         raise UserError(f"--out: {out}: the folder {out.parent} does not exist")
-    total = instances if problem == 1 and instances is not None else 88 if problem == 1 else len(
-        plan_tasks(problem, instances, seed))  # checks the plan before any worker starts
+    if problem == 1:
+        total = REAL_COUNTS[1] if instances is None else instances
+    else:
+        total = len(plan_tasks(problem, instances, seed))  # checks the plan before any worker starts
     start = time.perf_counter()
     with tqdm(total=total, unit="instance", desc=f"lp{problem}", leave=False, disable=None) as bar:
         results = generate(problem, instances, seed, workers=workers, backend=backend, progress=bar.update,

@@ -34,8 +34,8 @@ from missions.lp_problems import FAMILIES, FAMILY_PROBLEMS, PROBLEMS, Family, St
 from missions.parallel import run_tasks
 from predictor.datasets import WINDOW, write_lp
 
-__all__ = ["Task", "Written", "episode_id", "families_for", "generate", "instance_seed", "plan_tasks", "run_instance",
-           "write_dataset"]
+__all__ = ["REAL_COUNTS", "Task", "Written", "check_problem", "class_counts", "episode_id", "families_for", "generate",
+           "instance_seed", "plan_tasks", "run_instance", "write_dataset"]
 
 REAL_COUNTS = {1: 88, 2: 47, 3: 47, 4: 117, 5: 164}
 """Instances in the real lp1.data .. lp5.data."""

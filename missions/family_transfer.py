@@ -17,16 +17,16 @@ One episode (:func:`run_episode`):
 
 The family's scenarios (:data:`PLANNED`) are what a file's plan names: ``normal``, one per LP2
 direction (``front_col``...: the target drawn), one per LP3 outcome (``slightly_moved``,
-``moved``, ``lost``: the target and direction drawn) and one per LP5 collision class
+``moved``, ``lost``: the direction drawn, the blow on the part) and one per LP5 collision class
 (``collision_in_part``, ``collision_in_tool``: the direction drawn), each drawing the staged
 collision (``params["target"]``, ``params["direction"]``: indices into
 :data:`faults.transfer_scenarios.TARGETS` and ``DIRECTIONS``) in the proportions of the real
 files (LP2's windows relabelled in LP3 and LP5), and kept when the episode gives the planned
 class: a collision must be detected (and, for an LP3 outcome, leave the part where the outcome
 says, its blow as strong as that outcome needs), a normal move must not trip the rule. A blow
-on the tool (the fingers and the hand) does not move the part in the twin's grip (0.1 mm), so
-the LP2 and LP5 collisions on the tool are ``ok`` in LP3, and the LP3 outcomes are staged on
-the part.
+on the fingers from the left or right does not move the part in the twin's grip (0.1 mm; from
+the front or back the box meets the part too), so most LP2 and LP5 collisions on the tool are
+``ok`` in LP3, and the LP3 outcomes are staged on the part.
 """
 
 from __future__ import annotations
@@ -102,8 +102,8 @@ PLANNED: dict[str, Planned] = {
     "back_col": Planned(_by(direction="back", part=3, tool=3), 2, "back_col"),
     "left_col": Planned(_by(direction="left", part=2, tool=7), 2, "left_col"),
     "right_col": Planned(_by(direction="right", part=2, tool=3), 2, "right_col"),
-    # LP3: per outcome, the real windows' directions, on the part (a blow on the tool does not
-    # move the part in the twin's grip), as hard as the outcome needs (STRENGTH)
+    # LP3: per outcome, the real windows' directions, on the part (a blow on the fingers seldom
+    # moves the part in the twin's grip), as hard as the outcome needs
     "slightly_moved": Planned(_by(target="part", back=2, left=5, right=2), 3, "slightly_moved",
                               {"mass": (0.2, 0.6), "hit_speed": (0.4, 0.8)}),
     "moved": Planned(_by(target="part", back=4, front=4, left=4, right=3), 3, "moved",

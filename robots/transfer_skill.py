@@ -13,11 +13,11 @@ window of 15 readings 21 ms apart opened by the first reading 20 force or 30 tor
 away from it); without a detection the window is the last 15 readings before the move ends.
 
 The real normal transfer windows hold no trend a motion would leave (the tool and the part,
-1.37 kg, decelerating at 1 m/s² load the wrist by 8 counts at most): a reading level of 79
+1.37 kg, at the move's 0.3 m/s² load the wrist by a few counts): a reading level of 79
 counts of Fz (the hand and the held part), offsets that differ from one episode to the next, and
 a vibration several times stronger than the approach's, whose peak falls anywhere in the window
-(sample 6 [1..10] in the real file). :data:`TRANSFER_SENSOR` is the wrist sensor calibrated to
-them.
+(sample 6 [1..10] in the real file); the window of a normal move is the last readings of its
+cruise. :data:`TRANSFER_SENSOR` is the wrist sensor calibrated to them.
 """
 
 from __future__ import annotations
@@ -45,19 +45,20 @@ TRANSFER_SENSOR = FTSensorConfig(
 window means' median (-2.6, -2.7, 79, -6, -18, -6.5 counts) and spread (1.0, 0.9, 0.7, 7.6, 6.8,
 3.7) and the median spread within a window (2.5, 5.0, 4.5, 11.1, 5.5, 3.7), with the vibration's
 lateral forces read as torque (within a window Tx follows -1.8 Fy, Ty follows +1.6 Fx: levers
-of 0.18 and 0.16 m). Fz's level is the tool's and the held part's weight, so it has no offset of
-its own. 21 ms sampling (1 kHz physics)."""
+of 0.18 and 0.16 m). Fz's level is the tool's and the held part's weight (no offset of its
+own, a small spread). 21 ms sampling (1 kHz physics)."""
 
 TRANSFER_ARM = ArmConfig(visuals=False, ft=TRANSFER_SENSOR, max_accel=0.3, ik_every=1, grip_force=25.0)
 """The arm of staged transfers: no visual meshes, the transfer-calibrated wrist sensor, an IK
-step every control period, and a 0.3 m/s² ramp at the start of a move. The start of a ramp
-loads the wrist by about 24 counts of Fx per m/s² (the servo taking up the step of
-acceleration), so at the approach's 0.5 m/s² a normal move's start, with the transfer's
-vibration on top, would often trip the 20-count rule, which the real normal transfers never
-did."""
+step every control period, a 0.3 m/s² ramp at the start of a move, and a 25 N grip. The start
+of a ramp loads the wrist with a transient of Fx (the servo taking up the step of
+acceleration): noise-free, about 7 counts at 0.3 m/s², 11-13 at 0.5 and 20-25 at 1 m/s², past
+the 20-count rule, which the real normal transfers never tripped."""
 
 GRIP_HEIGHT = 0.0375
-"""How far below the part's top face the pads close on it (m), as at the end of an LP1 approach."""
+"""How far below the part's top face the tool point is (m) when the part is held: the top
+seated against the palm (3.8 cm above the tool point), so that the palm as well as the pads
+holds it against turning."""
 
 
 def hold_part(arm: Arm, part: int, size: Sequence[float], tool_xyz: Sequence[float], yaw: float = 0.0) -> np.ndarray:

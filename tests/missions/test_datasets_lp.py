@@ -106,3 +106,12 @@ def test_the_command_writes_the_file_and_prints_counts_and_rate(tmp_path, celltw
     lines = done.stdout.strip().splitlines()
     assert lines[0].startswith("wrote 2 instances of lp3 (ok ") and any(line.startswith("rate: ") for line in lines)
     assert len(read_lp(tmp_path / "lp3.data")) == 2
+
+
+def test_problem_one_is_the_lp1_generators_file(tmp_path):
+    from missions import datasets_lp1
+
+    staged = generate(1, 2, 9)
+    ours = write_dataset(tmp_path / "lp1.data", 1, staged, 9)
+    theirs = datasets_lp1.write_dataset(tmp_path / "lp1_direct.data", datasets_lp1.generate(2, 9), 9)
+    assert ours.data.read_bytes() == theirs.data.read_bytes() and ours.counts == theirs.counts
