@@ -11,11 +11,11 @@ in both problems (:attr:`PlaceScenario.labels`):
 - ``normal`` (LP4 ``normal``, LP5 ``normal``): nothing in the way.
 - ``part_collision`` (``collision``, ``collision_in_part``): a free box strikes the held part
   from the side during the descent, and bounces off.
-- ``tool_collision`` (``collision``, ``collision_in_tool``): the same box strikes the hand or
-  the fingers above the part.
-- ``bottom_collision`` (``collision``, ``bottom_collision``): the part's bottom meets a brittle
-  object on the place surface (a chip, a thin shell), which breaks at a drawn force: a knock,
-  axial, and the force falls back.
+- ``tool_collision`` (``collision``, ``collision_in_tool``): the same box strikes a finger's
+  outer face, across the fingers.
+- ``bottom_collision`` (``collision``, ``bottom_collision``): the part's bottom meets a small
+  object on the place surface: a brittle one that breaks at a drawn force (a knock, axial, and
+  the force falls back), or a hard low one met at the end of the motion (a step, held).
 - ``obstruction`` (``obstruction``, ``bottom_obstruction``): a rigid object stands at the place
   position; the part's bottom lands on it and the arm keeps driving. The part slips up in the
   force-limited grip until its top seats against the palm, then the arm presses through it:
@@ -100,6 +100,12 @@ class PlaceScenario(GraspScenario):
     labels: ClassVar[dict[int, str]] = {}
     """Problem number -> class name as the UCI file spells it."""
 
+    def __init__(self, params: dict[str, float]) -> None:
+        missing = (set(self.ranges) | set(self.log_ranges) | set(self.choices)) - set(params)
+        if missing:
+            raise ValueError(f"place scenario {self.name!r}: missing parameters {sorted(missing)}")
+        super().__init__(params)
+
     @property
     def label(self) -> str:
         """The LP4 class name of this outcome."""
@@ -123,6 +129,8 @@ CLEARANCE = 0.002
 """The part's bottom above the place surface at the ungrasp pose (m)."""
 SAMPLE_S = 0.021
 """Time between two wrist readings of an LP window (s)."""
+PALM_TO_TIPS = 0.047
+"""Height of the hand's palm (its collision shape's lowest point) above the fingertips (m)."""
 COMMON = {"speed": (0.04, 0.08), "grip": (15.0, 40.0), "seat_gap": (0.0, 0.006)}
 """Ranges every scenario draws: approach speed (m/s), grip force per finger (N), part-to-palm gap (m)."""
 REST = {"rest_s": (0.05, 0.2)}
@@ -153,22 +161,25 @@ class Strike(PlaceScenario):
 
     Parameters (beside the common ones): ``t_strike_s`` (launch, s after the motion starts),
     ``mass`` (kg), ``size`` (edge, m), ``hit_speed`` (m/s), ``side`` (+1: it comes from +x, -1:
-    from -x), ``heading`` (rad about world z from that side), ``height`` (aim point above the
-    part's bottom, or above the part's top on the fingers, m), ``gap`` (start distance from the
+    from -x, across the fingers' closing direction), ``heading`` (rad about world z from that side), ``height`` (aim point
+    above the part's bottom, or above the fingertips, m), ``gap`` (start distance from the
     target, m), ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``,
     ``restitution``. Its weight is cancelled so that it flies straight.
     """
 
     ranges = {
         **COMMON, **REST, "lead_s": (0.25, 0.35), "t_strike_s": (0.05, 0.15), "mass": (0.1, 0.8),
-        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "stiffness": (1000.0, 6000.0), "damping": (0.5, 5.0),
-        "heading": (-0.6, 0.6), "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
+        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "damping": (0.5, 5.0), "heading": (-0.6, 0.6), "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
     }
+    log_ranges = {"stiffness": (250.0, 4000.0)}
+    """Contact stiffness (N/m), log-uniform: a soft body stays on the target for several samples
+    (the real collisions last 1-7 samples of 21 ms)."""
     choices = {"side": ((1.0, -1.0), (0.5, 0.5))}
 
     def aim(self, d: np.ndarray) -> tuple[np.ndarray, float]:
         """The aim point (3,) and how far along ``d`` (m) the target's box reaches past it."""
         raise NotImplementedError
+
 
     def build(self, scene: PlaceScene) -> None:  # type: ignore[override]
         super().build(scene)
@@ -206,65 +217,83 @@ def _reach(aim: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> fl
 
 @register_scenario("part_collision")
 class PartCollision(Strike):
-    """A box strikes the held part's side, ``height`` above its bottom (3-40 mm of a 50 mm part)."""
+    """A box strikes the held part's face between the fingers, ``height`` above its bottom (3-40
+    mm of a 50 mm part) and ``offset`` m beside its centre along the fingers' closing direction:
+    an off-centre blow twists the part, and the tool with it, about the tool's axis."""
 
     labels = {4: "collision", 5: "collision_in_part"}
-    ranges = {**Strike.ranges, "height": (0.003, 0.04)}
+    ranges = {**Strike.ranges, "height": (0.003, 0.04), "offset": (-0.02, 0.02)}
 
     def aim(self, d: np.ndarray) -> tuple[np.ndarray, float]:
         s, c = self.scene, self.scene.client
         lo, hi = (np.array(v) for v in c.getAABB(s.part))
         centre = (lo + hi) / 2
-        aim = np.array([centre[0], centre[1], lo[2] + self.params["height"]])
+        aim = np.array([centre[0], centre[1] + self.params["offset"], lo[2] + self.params["height"]])
         return aim, _reach(aim, d, lo, hi)
 
 
 @register_scenario("tool_collision")
 class ToolCollision(Strike):
-    """A box strikes a finger or the hand, ``height`` above the part's top (the fingers' upper
-    half and the hand's edge)."""
+    """A box strikes a finger's edge below the part's top, ``height`` above the fingertips,
+    coming across the fingers' closing direction: a blow on the tool, low on its longest lever."""
 
     labels = {4: "collision", 5: "collision_in_tool"}
-    ranges = {**Strike.ranges, "height": (0.005, 0.04)}
+    ranges = {**Strike.ranges, "height": (0.002, 0.02)}
 
     def aim(self, d: np.ndarray) -> tuple[np.ndarray, float]:
-        s, c = self.scene, self.scene.client
+        s = self.scene
         lo, hi = s.tool.hand_bounds()
-        top = c.getAABB(s.part)[1][2]
         aim = max(s.tool.finger_positions(), key=lambda f: float(f @ d)).copy()
-        aim[2] = top + self.params["height"]
+        aim[2] = s.tool.fingertip_height() + self.params["height"]
         return aim, _reach(aim, d, lo, hi)
 
 
 @register_scenario("bottom_collision")
 class BottomCollision(PlaceScenario):
-    """A brittle object on the place surface under the part's footprint (a chip, a thin shell):
-    the part's bottom lands on it and it breaks (is removed) once pressed with more than
-    ``break_force`` N. Parameters: ``tall`` (its height, m), ``width`` (its square footprint, m),
-    ``dx``, ``dy`` (its offset from the place position, m), ``stiffness`` (N/m) and ``damping``
-    (N·s/m) of its contact, ``break_force`` (N, log-uniform: from a crumb to a hard shell)."""
+    """The part's bottom meets a small object on the place surface, under its footprint, one of
+    two ways (``form``, drawn):
+
+    - 0, brittle (a chip, a thin shell), ``tall`` m high: the part lands on it and it breaks (is
+      removed) once pressed with more than ``break_force`` N (log-uniform: from a crumb to a
+      hard shell): a knock, and the force falls back;
+    - 1, hard and low: its top ``overshoot`` m above the ungrasp pose's part bottom, so the part
+      lands on it at the end of the motion and the arm presses it by that much: a step, held.
+
+    Parameters: ``width`` (its square footprint, m), ``dx``, ``dy`` (its offset from the place
+    position, m), ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact.
+    """
 
     labels = {4: "collision", 5: "bottom_collision"}
     ranges = {
-        **COMMON, **REST, "lead_s": (0.08, 0.2), "tall": (0.003, 0.015), "width": (0.01, 0.03),
-        "dx": (-0.018, 0.018), "dy": (-0.018, 0.018), "stiffness": (5e3, 5e4), "damping": (20.0, 200.0),
+        **COMMON, **REST, "lead_s": (0.08, 0.2), "tall": (0.003, 0.015), "overshoot": (0.0005, 0.003),
+        "width": (0.01, 0.03), "dx": (-0.018, 0.018), "dy": (-0.018, 0.018), "stiffness": (5e3, 5e4),
+        "damping": (20.0, 200.0),
     }
     log_ranges = {"break_force": (6.0, 120.0)}
+    choices = {"form": ((0.0, 1.0), (0.5, 0.5))}
+
+    @property
+    def height(self) -> float:
+        """The object's height above the place surface (m)."""
+        p = self.params
+        return p["tall"] if p["form"] == 0.0 else CLEARANCE + p["overshoot"]
 
     def contact_z(self, place: tuple[float, float, float]) -> float:
-        return place[2] + self.params["tall"]
+        return place[2] + self.height
 
     def build(self, scene: PlaceScene) -> None:  # type: ignore[override]
         super().build(scene)
         p, c = self.params, scene.client
         x, y, z = scene.place
-        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(p["width"] / 2, p["width"] / 2, p["tall"] / 2))
+        h = self.height
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(p["width"] / 2, p["width"] / 2, h / 2))
         self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                                  basePosition=(x + p["dx"], y + p["dy"], z + p["tall"] / 2))
+                                                  basePosition=(x + p["dx"], y + p["dy"], z + h / 2))
         c.changeDynamics(self.body, -1, contactStiffness=p["stiffness"], contactDamping=p["damping"])
+        self.brittle = p["form"] == 0.0
 
     def after_step(self, twin) -> None:
-        if self.body is None:
+        if self.body is None or not self.brittle:
             return
         c = self.scene.client
         push = sum(cp[9] for cp in c.getContactPoints(self.scene.part, self.body))
@@ -281,8 +310,8 @@ class Obstruction(PlaceScenario):
 
     labels = {4: "obstruction", 5: "bottom_obstruction"}
     ranges = {
-        **COMMON, **REST, "speed": (0.06, 0.12), "lead_s": (0.06, 0.15), "tall": (0.015, 0.04),
-        "tilt_x": (-0.1, 0.1), "tilt_y": (-0.1, 0.1), "friction": (0.2, 0.8),
+        **COMMON, **REST, "speed": (0.09, 0.15), "lead_s": (0.06, 0.15), "tall": (0.02, 0.045),
+        "tilt_x": (-0.02, 0.02), "tilt_y": (-0.02, 0.02), "friction": (0.2, 0.8),
     }
 
     def contact_z(self, place: tuple[float, float, float]) -> float:

@@ -33,7 +33,7 @@ import numpy as np
 from cell.robot_units import ArmUnit
 from cell.twin import SensorSlot, Twin
 from cell.world import World
-from faults.place_scenarios import CLEARANCE, SCENARIOS, PlaceScenario, PlaceScene, scenario
+from faults.place_scenarios import CLEARANCE, PALM_TO_TIPS, SCENARIOS, PlaceScenario, PlaceScene, scenario
 from logs.sink import NullSink, RunInfo
 from missions.datasets_lp1 import episode_world
 from missions.lp_problems import Family, Staged
@@ -52,8 +52,6 @@ STATION = "s2"
 """The place position's station on the table."""
 SETTLE_S = 0.1
 """The arm holds the part this long before the recording starts (s): the grip's first transient."""
-PALM_TO_TIPS = 0.047
-"""Height of the hand's palm (its collision shape's lowest point) above the fingertips (m)."""
 MAX_EPISODE_S = 2.0
 ATTEMPTS = 8
 """Draws tried per instance before giving up."""
@@ -133,9 +131,15 @@ def run_episode(name: str, params: dict[str, float], world_seed: int) -> Staged:
     with episode_world(world_seed) as world:
         episode = Episode(world, staged, params)
         run = RunInfo(f"place/{name}", world_seed, world.dt_ns, extra={"params": dict(params)})
-        ticks = episode.twin.run_episode(run, round(MAX_EPISODE_S / world.dt_s))
         skill = episode.skill
-        window = skill.window()
+        until = None
+        if name == "normal":  # its window is the first readings: stop once they are in
+            def until(twin) -> bool:
+                return len(skill.readings) >= skill.detector.window
+        ticks = episode.twin.run_episode(run, round(MAX_EPISODE_S / world.dt_s), until=until)
+        w = skill.detector.window
+        # a normal draw that tripped the rule early still has its first readings (and is redrawn)
+        window = np.array(skill.readings[:w]) if name == "normal" and len(skill.readings) >= w else skill.window()
     if window is None:
         raise RuntimeError(f"place scenario {name}: the episode gave no window in {MAX_EPISODE_S} s")
     return Staged(window.astype(np.int64), dict(staged.labels), name, dict(params), skill.detected_at is not None,

@@ -33,11 +33,11 @@ __all__ = ["MonitoredPlace", "MovingVibration", "PLACE_SENSOR"]
 
 PLACE_SENSOR = FTSensorConfig(
     period_ms=21.0,
-    bias_counts=(-2.0, 1.0, -45.0, 4.0, -6.0, 0.0),
+    bias_counts=(-2.0, 1.0, -57.0, 4.0, -6.0, 0.0),
     bias_spread_counts=(1.0, 0.6, 5.0, 1.5, 1.5, 0.8),
     noise_std_counts=(0.3, 0.3, 0.6, 0.4, 0.4, 0.3),
     vibration_counts=(1.0, 1.0, 5.0),
-    vibration_levers_m=(0.2, 0.15),
+    vibration_levers_m=(0.1, 0.08),
     vibration_scale=(0.4, 1.4),
 )
 """The wrist sensor of the place windows, calibrated to the 24 real normal windows of LP4 (rest
@@ -95,22 +95,26 @@ class MonitoredPlace:
         detector: the detection rule (default the real robot's).
         yaw: the tool's rotation about world z (rad).
         release_time_s: time for the fingers to open at the ungrasp pose (s).
+        watch_s: the rule watches this long after the planned motion has ended, the fingers
+            still closed (s): the servo lags the plan, and the tool reaches the ungrasp pose (or
+            something near it) later.
 
     Attributes:
         readings: every recorded reading, in order ((6,) counts each).
         detected_at: index into :attr:`readings` of the detection (None: none).
-        motion_end: index into :attr:`readings` of the first reading after the motion ended.
+        motion_end: index into :attr:`readings` of the first reading after the rule stopped
+            watching (``watch_s`` after the planned motion's end).
     """
 
     def __init__(self, arm: Arm, goal: Sequence[float], speed: float, move_ns: int, rest_s: float,
                  hold: np.ndarray, opening: float, detector: DetectorConfig | None = None, yaw: float = 0.0,
-                 release_time_s: float = 0.3) -> None:
+                 release_time_s: float = 0.3, watch_s: float = 0.3) -> None:
         self.arm = arm
         self.detector = d = detector or DetectorConfig()
         quat = tuple(down_orientation(arm.client, yaw))
         goal = tuple(float(v) for v in goal)
         self.path = CartesianPath(arm, [
-            Segment("approach", goal, quat, speed, 0.0),
+            Segment("approach", goal, quat, speed, 0.0, watch_s),
             Segment("release", goal, quat, speed, opening, release_time_s),
         ], tolerance=0.5, timeout_s=0.0)
         self.hold = np.asarray(hold, dtype=float)
@@ -118,6 +122,7 @@ class MonitoredPlace:
             raise ValueError(f"hold: expected an ({COMMAND_SIZE},) arm command, got shape {self.hold.shape}")
         self.move_ns = int(move_ns)
         self.record_ns = self.move_ns - round(rest_s * 1e9)
+        self.watch_ns = round(watch_s * 1e9)
         self.readings: list[np.ndarray] = []
         self.detected_at: int | None = None
         self.motion_end: int | None = None
@@ -137,13 +142,15 @@ class MonitoredPlace:
 
     @property
     def done(self) -> bool:
-        """The window is complete: a detection and the readings after it, or the motion's end."""
+        """The window is complete: a detection and the readings after it, or the end of the watch
+        with a window's readings."""
         if self.detected_at is not None:
             return len(self.readings) >= self.detected_at + self.detector.window
-        return self.motion_end is not None or self.path.done
+        return self.motion_end is not None and len(self.readings) >= self.detector.window
 
     def plan(self, t_ns: int) -> np.ndarray:
-        """The hold command until ``move_ns``, then the path's (8,) command."""
+        """The hold command until ``move_ns``, then the path's (8,) command (the approach holds at
+        the ungrasp pose while the rule watches, then the release opens the fingers)."""
         if t_ns < self.move_ns:
             return self.hold
         return self.path.plan(t_ns)
@@ -154,7 +161,7 @@ class MonitoredPlace:
             return
         path = self.path
         if self.detected_at is None and self.motion_end is None and path._t0 is not None:
-            if path.index > 0 or t_ns - path._t0 >= path._motion_ns:
+            if t_ns - path._t0 >= path._motion_ns + self.watch_ns:
                 self.motion_end = len(self.readings)
         self.readings.append(np.asarray(value, dtype=float))
         n, d = len(self.readings), self.detector
