@@ -12,11 +12,15 @@ its bodies, the arm is put at rest where the fingertips are ``lead_s`` of approa
 contact height (kinematically) and rests there ``settle_s``, then a
 :class:`robots.grasp_skill.MonitoredApproach` drives down to the grasp depth, its own detection rule
 choosing the window (the scenario acts from the start of the motion). Once it has its window, the outcome
-becomes an event on :data:`common.streams.GRASP_EVENTS` (kind ``window``) with the LP1 ``label``,
+becomes an event on :data:`common.streams.GRASP_EVENTS` (kind ``window``) with the LP1 ``label``
+(and the same as ``labels``, ``{"1": label}``, and ``family`` ``approach``, as every staged
+window of a campaign carries them),
 the ``window`` itself ((15, 6) counts), the ``scenario``, the approach's index, whether the rule
 ``detected`` a failure, the episode's start and the drawn parameters: what the predictor
 service takes as learning feedback and ``celltwin logs export --lp1`` writes out. The bodies the
-scenario placed are removed, and the next approach starts at the next control period.
+scenario placed are removed, and the next approach starts at the next control period. The
+arm's skill phase (:attr:`Campaign.phase`) is ``approach`` while an approach is staged, ``idle``
+in between and at the end.
 
 Unlike the generator, a campaign does not draw again when a staged failure goes unnoticed by
 the rule (or a normal approach trips it): the event says so (``detected``), and the summary
@@ -26,7 +30,7 @@ counts the approaches whose outcome matched their class.
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Iterable, Optional
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -43,7 +47,7 @@ from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import LP1_SENSOR
 from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
-__all__ = ["LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
+__all__ = ["APPROACH_PHASE", "IDLE_PHASE", "LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
            "plan_classes"]
 
 GRASP_DEPTH = 0.02
@@ -54,6 +58,10 @@ MAX_APPROACH_S = 3.0
 """An approach that has no window after this long ends without one (s)."""
 EVENT_KIND = "window"
 """Kind of the grasp event each approach ends with."""
+APPROACH_PHASE = ("approach", (1,))
+"""The skill phase of an approach to a grasp, and the problem its windows serve (LP1)."""
+IDLE_PHASE = ("idle", ())
+"""The skill phase between staged episodes."""
 LP1_ARM = ArmConfig(visuals=False, ft=LP1_SENSOR)
 """The arm of staged approaches: no visual meshes, the LP1-calibrated wrist sensor (21 ms)."""
 
@@ -110,9 +118,11 @@ class CampaignSpec(Strict):
         return v
 
 
-def plan_classes(approaches: int, mix: dict[str, int], rng: np.random.Generator) -> list[str]:
-    """``approaches`` scenario names in ``mix``'s proportions (largest remainders), in random order."""
-    names = [n for n in SCENARIOS if mix.get(n, 0) > 0]
+def plan_classes(approaches: int, mix: dict[str, int], rng: np.random.Generator,
+                 known: Iterable[str] = SCENARIOS) -> list[str]:
+    """``approaches`` scenario names in ``mix``'s proportions (largest remainders), in random
+    order; ``known`` gives the names' order (by default the grasp scenarios')."""
+    names = [n for n in known if mix.get(n, 0) > 0]
     total = sum(mix[n] for n in names)
     exact = [approaches * mix[n] / total for n in names]
     counts = [int(e) for e in exact]
@@ -168,6 +178,11 @@ class Campaign:
     @property
     def done(self) -> bool:
         return self.approach is None and self.index >= len(self.classes) - 1
+
+    @property
+    def phase(self) -> tuple[str, tuple[int, ...]]:
+        """The skill phase: :data:`APPROACH_PHASE` while an approach is staged, else :data:`IDLE_PHASE`."""
+        return IDLE_PHASE if self.approach is None else APPROACH_PHASE
 
     @property
     def moving(self) -> bool:
@@ -238,6 +253,8 @@ class Campaign:
         detected = approach.detected_at is not None
         data = {
             "label": staged.label,
+            "labels": {"1": staged.label},
+            "family": APPROACH_PHASE[0],
             "scenario": staged.name,
             "approach": self.index,
             "detected": detected,
@@ -265,3 +282,8 @@ class CampaignUnit(ArmUnit):
         steps = period_steps(spec.robot.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
         super().__init__(world, spec.robot, lambda arm: Campaign(world, arm, spec, steps, key), key, interpolate=True)
         self.hooks = (*self.hooks, self.skill)
+
+    @property
+    def phase(self) -> tuple[str, tuple[int, ...]]:
+        """The campaign's skill phase (see :attr:`cell.twin.Unit`)."""
+        return self.skill.phase

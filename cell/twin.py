@@ -28,7 +28,7 @@ import numpy as np
 from cell.world import World
 from common.errors import UserError
 from common.events import Event
-from common.streams import EXPECTED_STAGES, GRASP_EVENTS, MISSION_EVENTS, STAGES, stream as catalogue_stream
+from common.streams import EXPECTED_STAGES, GRASP_EVENTS, MISSION_EVENTS, PHASE_EVENTS, STAGES, stream as catalogue_stream
 from logs.sink import NullSink, RunInfo, Sink
 from predictor.maskers import PassThrough
 
@@ -84,7 +84,10 @@ class Masker(Protocol):
 
     def plan(self, stream: str, t_ns: int, desired: np.ndarray) -> None:
         """The planner's desired command, shared before it goes through the fault layer (when
-        the mission shares it: ``predictor.share_desired``)."""
+        the mission shares it: ``predictor.share_desired``). On :data:`common.streams.PHASE_EVENTS`
+        ``desired`` is the arm's new skill phase instead, ``{"phase": name, "problems": [n, ...]}``,
+        shared at each change before the phase's first command; a masker that has no use for it
+        ignores it."""
         ...
 
     def expect(self, stream: str, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None:
@@ -140,6 +143,10 @@ class Unit(Protocol):
         sensors: its sensors with their periods.
         hooks: hooks the unit's own devices need around every physics step (the arm's
             per-step target interpolator); the Twin runs them before its other hooks.
+
+    A unit whose controller runs skill phases also has ``phase``: ``(name, problems)``, the phase
+    under way and the UCI problems its windows serve (``("transfer", (2, 3, 5))``); the Twin
+    emits each change on :data:`common.streams.PHASE_EVENTS` (see :meth:`Twin.tick`).
     """
 
     name: str
@@ -208,6 +215,8 @@ class Twin:
         self._expects = {id(unit): getattr(unit, "expect", None) for unit in self.units}
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
         self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
+        self._phases: dict[str, tuple | None] = {unit.name: None for unit in self.units if hasattr(unit, "phase")}
+        """The last phase emitted, per unit that has phases."""
         self.status: str | None = None
         """How the last :meth:`run_episode` ended (one of ``logs.sink.END_STATES``)."""
 
@@ -224,9 +233,12 @@ class Twin:
             self.masker.feedback(GRASP_EVENTS, event.t_ns, event.data)
 
     def tick(self) -> None:
-        """One physics step with its command and sensing phases."""
+        """One physics step with its command and sensing phases. A unit's change of skill phase
+        (``unit.phase``) is shared before the commands are planned and after the hooks ran."""
         world = self.world
         tick, t_ns = world.tick, world.t_ns
+        if self._phases:
+            self._share_phases(t_ns)
         for unit, stages in self._commands:
             if tick % unit.control_steps == 0 and not unit.done:
                 desired = unit.plan(t_ns)
@@ -254,8 +266,25 @@ class Twin:
                     raise MissingValueError(f"{_missing(unit, stages.stream, t_ns, 'controllers')} ({exc})") from None
         for hook in self.hooks:
             hook.after_step(self)
+        if self._phases:
+            self._share_phases(t_ns)
         for event in self.masker.take_events():
             self.sink.event(event)
+
+    def _share_phases(self, t_ns: int) -> None:
+        """Each unit's skill phase, when it changed: an event to the sink, and, with
+        :attr:`share_desired`, to the masker through :meth:`Masker.plan`."""
+        for unit in self.units:
+            if unit.name not in self._phases:
+                continue
+            name, problems = phase = unit.phase
+            if phase == self._phases[unit.name]:
+                continue
+            self._phases[unit.name] = phase
+            data = {"phase": name, "problems": [int(n) for n in problems]}
+            self.sink.event(Event(PHASE_EVENTS, t_ns, "phase", unit.name, data))
+            if self.share_desired:
+                self.masker.plan(PHASE_EVENTS, t_ns, data)
 
     def _share_expected(self, unit: Unit, stages: _Stages, t_ns: int) -> None:
         """The unit's expected reading, to the masker and (on the stream's expected stages) to the

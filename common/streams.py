@@ -27,6 +27,7 @@ __all__ = [
     "IR",
     "JOINT_CMD",
     "MISSION_EVENTS",
+    "PHASE_EVENTS",
     "PREDICTOR_EVENTS",
     "EXPECTED_STAGES",
     "STAGES",
@@ -212,7 +213,10 @@ PREDICTOR_EVENTS = "predictor/events"
 """What the predictor service decided: grasp verdicts, detector state changes."""
 MISSION_EVENTS = "mission/events"
 """The run's own events: start, scripted timeline entries, end."""
-EVENT_TOPICS = (FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS, MISSION_EVENTS)
+PHASE_EVENTS = "arm/phase"
+"""The arm's skill phase, at each change: ``{"phase": "approach" | "transfer" | "place" | "idle",
+"problems": [1] | [2, 3, 5] | [4, 5] | []}``, the UCI problems whose windows the phase yields."""
+EVENT_TOPICS = (FAULT_EVENTS, GRASP_EVENTS, PHASE_EVENTS, PREDICTOR_EVENTS, MISSION_EVENTS)
 
 
 def stream(name: str) -> Stream:

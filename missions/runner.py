@@ -25,6 +25,7 @@ from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
 from missions.files import load_model
 from missions.schema import Mission
+from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
 __all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission", "with_changes"]
@@ -86,10 +87,12 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
             units.append(ArmUnit.from_spec(world, mission.arm, key="arm"))
         if mission.campaign is not None:
             units.append(CampaignUnit(world, mission.campaign, key="campaign"))
+        if mission.transfer_campaign is not None:
+            units.append(TransferCampaignUnit(world, mission.transfer_campaign, key="transfer_campaign"))
         if mission.agv is not None:
             units.append(AgvUnit(world, mission.agv, key="agv"))
         if not units:
-            raise ConfigError("give at least one of arm, campaign and agv")
+            raise ConfigError("give at least one of arm, campaign, transfer_campaign and agv")
         faults = FaultLayer(mission.faults, world.generator, world.dt_ns)
         masker = _masker(mission, world)
     except ConfigError as exc:
@@ -202,6 +205,9 @@ class RunSummary:
                        f"robot's detection rule agreed with the staged outcome on {campaign['as_staged']} of "
                        f"{campaign['approaches']} (a failure detected where one was staged, none on a normal "
                        f"approach); {campaign['windows']} gave an F/T window")
+        cycle = self.units.get("transfer_campaign")
+        if cycle:
+            out += transfer_campaign_lines(cycle)
         agv = self.units.get("agv")
         if agv:
             x, y, yaw = agv["end_pose"]
@@ -233,6 +239,19 @@ class RunSummary:
         if self.grasps:
             out.append(f"verdicts     {describe_grasps(self.grasps)}")
         return out
+
+
+def transfer_campaign_lines(figures: dict) -> list[str]:
+    """The summary's lines of a transfer campaign: its episodes, the outcomes per problem and
+    class, and per family how often the robot's rule agreed with the staged outcome."""
+    out = [f"campaign     {figures['episodes']} of {figures['planned']} episodes, {figures['windows']} gave an F/T "
+           f"window; the robot's detection rule agreed with the staged outcome on {figures['as_staged']} of "
+           f"{figures['episodes']} (a failure detected where one was staged, none on a normal episode)"]
+    for family, f in figures["families"].items():
+        out.append(f"  {family:<11}{f['episodes']} episodes, {f['as_staged']} as staged, {f['windows']} windows")
+    for problem, classes in figures["problems"].items():
+        out.append(f"  LP{problem:<9}" + ", ".join(f"{label} {n}" for label, n in classes.items()))
+    return out
 
 
 def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,

@@ -28,6 +28,7 @@ from cell.robot_units import AgvSpec, ArmSpec
 from common.config import Strict
 from faults import FaultSpec
 from logs.sink import SINKS
+from missions.transfer_campaign import TransferCampaignSpec
 from predictor.maskers import MASKERS
 
 __all__ = ["LogSection", "Mission", "PredictorSection"]
@@ -89,6 +90,10 @@ class Mission(Strict):
     campaign: Optional[CampaignSpec] = None
     """Staged grasp approaches one after another (see :mod:`cell.campaign`); it drives the arm,
     so it excludes ``arm``; null for none."""
+    transfer_campaign: Optional[TransferCampaignSpec] = None
+    """Staged pick, carry and place episodes of every UCI problem one after another (see
+    :mod:`missions.transfer_campaign`); it drives the arm, so it excludes ``arm`` and
+    ``campaign``; null for none."""
     max_duration_s: float = Field(300.0, gt=0, le=86_400)
     """Simulated time after which the run stops even if a unit is not done (s)."""
     faults: tuple[FaultSpec, ...] = ()
@@ -100,8 +105,10 @@ class Mission(Strict):
 
     @model_validator(mode="after")
     def _one_arm_user(self) -> "Mission":
-        if self.arm is not None and self.campaign is not None:
-            raise ValueError("give arm or campaign, not both: the campaign drives the arm")
+        users = [key for key in ("arm", "campaign", "transfer_campaign") if getattr(self, key) is not None]
+        if len(users) > 1:
+            raise ValueError(f"give one of arm, campaign and transfer_campaign, not {' and '.join(users)}: "
+                             f"a campaign drives the arm")
         return self
 
     @model_validator(mode="after")

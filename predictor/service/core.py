@@ -24,7 +24,7 @@ from typing import Any, Optional
 import numpy as np
 
 from common.events import Event
-from common.streams import CATALOGUE, StreamError
+from common.streams import CATALOGUE, PHASE_EVENTS, StreamError
 from common.streams import stream as catalogue_stream
 from predictor.service import watchers as _builtin  # noqa: F401  (registers the built-in watchers)
 from predictor.service.protocol import WATCHERS, Listener, Watcher, none_failed
@@ -239,7 +239,10 @@ class PredictorService:
         return Verdict(stream, t_ns, failed, masked, expected, score)
 
     def plan(self, stream: str, t_ns: int, desired) -> None:
-        """The planner's desired command for ``t_ns``, shared before the fault layer."""
+        """The planner's desired command for ``t_ns``, shared before the fault layer (the arm's
+        skill phase, on ``arm/phase``, is ignored: every window is judged as an LP1 approach)."""
+        if stream == PHASE_EVENTS:
+            return
         self._slot(stream).watcher.plan(t_ns, desired)
 
     def expect(self, stream: str, t_ns: int, expected, std=0.0) -> None:
