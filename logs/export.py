@@ -4,6 +4,11 @@ A grasp window is an event on :data:`common.streams.GRASP_EVENTS` whose data has
 ``label`` and either the window itself, ``window`` ((T, 6) F/T counts, Fx Fy Fz Tx Ty Tz), or
 its time span ``start_ns`` .. ``end_ns`` (half-open), which is then cut from the log's
 observed wrench (``arm/wrench/observed``).
+
+A staged window of a campaign also carries ``labels``, its class in every UCI problem it serves
+(problem number as a string -> class: ``{"2": "left_col", "3": "moved", "5":
+"collision_in_part"}``); :func:`problem_windows` picks those of one problem, and
+:func:`export_lp` writes the windows of problem 1 (the grasp windows) or of any other.
 """
 
 from __future__ import annotations
@@ -19,7 +24,10 @@ from common.streams import GRASP_EVENTS, WRENCH
 from logs.reader import LogError, LogFile
 from predictor.datasets import write_lp
 
-__all__ = ["GraspWindow", "export_lp", "grasp_windows"]
+__all__ = ["GraspWindow", "export_lp", "grasp_windows", "problem_windows", "problems_in"]
+
+PROBLEMS = range(1, 6)
+"""The UCI problems, LP1 .. LP5."""
 
 
 @dataclass(frozen=True)
@@ -67,13 +75,48 @@ def grasp_windows(log: LogFile) -> list[GraspWindow]:
     return out
 
 
-def export_lp(log: LogFile, out: str | Path) -> tuple[int, dict[str, int]]:
-    """Write the log's grasp windows to ``out`` in the UCI LP format; (windows, count per label)."""
-    windows = grasp_windows(log)
+def problem_windows(log: LogFile, problem: int) -> list[GraspWindow]:
+    """The log's windows labelled for UCI problem ``problem`` (events whose ``labels`` has it and
+    whose ``window`` came out), in time order; for problem 1, the grasp windows
+    (:func:`grasp_windows`), which the LP1 campaigns' events are, with or without ``labels``."""
+    if problem == 1:
+        return grasp_windows(log)
+    if GRASP_EVENTS not in log.topics:
+        return []
+    out = []
+    for e in log.events(GRASP_EVENTS):
+        label = (e.data.get("labels") or {}).get(str(problem))
+        window = e.data.get("window")
+        if label is None or window is None:
+            continue
+        values = np.asarray(window, dtype=float)
+        if values.ndim != 2 or values.shape[1] != WRENCH.size or len(values) == 0:
+            raise LogError(f"{log.path}: window at {e.t_ns * 1e-9:.3f} s has shape {values.shape}, "
+                           f"expected (T, {WRENCH.size})")
+        out.append(GraspWindow(e.t_ns, str(label), values, (int(e.data.get("start_ns", e.t_ns)), e.t_ns)))
+    return out
+
+
+def problems_in(log: LogFile) -> list[int]:
+    """The UCI problems the log has windows of."""
+    return [n for n in PROBLEMS if problem_windows(log, n)]
+
+
+def export_lp(log: LogFile, out: str | Path, problem: int = 1) -> tuple[int, dict[str, int]]:
+    """Write the log's windows of UCI problem ``problem`` (1: the grasp windows) to ``out`` in the
+    UCI LP format; (windows, count per label)."""
+    if problem not in PROBLEMS:
+        raise LogError(f"problem {problem}: the UCI problems are 1 to 5")
+    windows = problem_windows(log, problem)
     if not windows:
         n = len(log.events(GRASP_EVENTS)) if GRASP_EVENTS in log.topics else 0
-        raise LogError(f"{log.path}: no grasp windows to export (the log has {n} {GRASP_EVENTS} events, "
-                       f"none with a label and a window)")
+        others = problems_in(log)
+        has = f"; it has windows of problem{'s' if len(others) > 1 else ''} {', '.join(map(str, others))}"
+        if problem == 1:
+            raise LogError(f"{log.path}: no grasp windows to export (the log has {n} {GRASP_EVENTS} events, "
+                           f"none with a label and a window){has if others else ''}")
+        raise LogError(f"{log.path}: no windows of problem {problem} to export"
+                       + (has if others else f"; it has no labelled windows ({n} {GRASP_EVENTS} events)"))
     lengths = Counter(len(w.values) for w in windows)
     if len(lengths) > 1:
         raise LogError(f"{log.path}: grasp windows of different lengths ({dict(lengths)} samples); "

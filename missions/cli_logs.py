@@ -137,11 +137,29 @@ def report(
 @logs_app.command()
 def export(
     file: Path = typer.Argument(..., help="A log written by `celltwin run`."),
-    lp1: Path = typer.Option(..., "--lp1", help="LP text file to write (UCI Robot Execution Failures format)."),
+    lp1: Optional[Path] = typer.Option(None, "--lp1", help="LP text file to write the grasp windows (problem 1) "
+                                       "to (UCI Robot Execution Failures format)."),
+    lp: Optional[int] = typer.Option(None, "--lp", help="The UCI problem (1 to 5) whose windows to write, "
+                                     "with --out."),
+    out: Optional[Path] = typer.Option(None, "--out", help="LP text file to write the windows of --lp N to."),
 ) -> None:
-    """Write the grasp windows of a log in the UCI LP format."""
-    n, labels = export_lp(open_log(file), lp1)
-    typer.echo(f"exported {n} grasp windows ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {lp1}")
+    """Write a log's windows of one UCI problem in the UCI LP format: the grasp windows with
+    ``--lp1 FILE``, those of problem N (events labelled for it) with ``--lp N --out FILE``."""
+    if lp1 is not None:
+        if lp is not None or out is not None:
+            raise typer.BadParameter("give --lp1 FILE, or --lp N with --out FILE, not both", param_hint="--lp1")
+        problem, target = 1, lp1
+    elif lp is None:
+        raise typer.BadParameter("give --lp1 FILE, or --lp N with --out FILE", param_hint="--lp")
+    elif out is None:
+        raise typer.BadParameter(f"--lp {lp}: give the file to write with --out FILE", param_hint="--out")
+    elif not 1 <= lp <= 5:
+        raise typer.BadParameter(f"the UCI problems are 1 to 5, got {lp}", param_hint="--lp")
+    else:
+        problem, target = lp, out
+    n, labels = export_lp(open_log(file), target, problem)
+    what = "grasp windows" if problem == 1 else f"windows of problem {problem}"
+    typer.echo(f"exported {n} {what} ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {target}")
 
 
 COLD_START = "service"

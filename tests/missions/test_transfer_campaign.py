@@ -1,0 +1,194 @@
+"""The transfer campaign: staged episodes of the three families in one world, their labels in
+every problem, the arm's skill phase shared with the masker, determinism, and bad input."""
+
+import numpy as np
+import pytest
+import yaml
+
+from cell.twin import Twin
+from common.errors import ConfigError
+from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS
+from faults.place_scenarios import scenario as place_scenario
+from faults.transfer_scenarios import LP2_LABELS, LP5_LABELS
+from missions.lp_problems import FAMILY_PROBLEMS, PROBLEMS
+from missions.runner import build_twin, load_mission, run_info, run_mission
+from missions.schema import Mission
+from missions.transfer_campaign import PHASES
+
+LAYOUT = {
+    "stations": [{"name": "s1", "xy": [0.55, -0.15]}, {"name": "s2", "xy": [0.55, 0.15]},
+                 {"name": "s3", "xy": [0.85, 0.3]}],
+    "parts": [{"name": "block1", "station": "s1"},
+              {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.14], "mass": 0.36}],
+}
+SMALL = {
+    "name": "small_transfer_campaign",
+    "seed": 4,
+    "max_duration_s": 20,
+    "world": {"physics": {"rate_hz": 1000, "solver_iterations": 10}, "layout": LAYOUT},
+    "transfer_campaign": {
+        "approach": {"episodes": 1, "mix": {"obstruction": 1}},
+        "transfer": {"episodes": 2, "mix": {"normal": 1, "part_left": 1}},
+        "place": {"episodes": 2, "mix": {"obstruction": 1, "tool_collision": 1}},
+    },
+    "predictor": {"masker": "service", "mode": "mask", "learn": True},
+}
+
+
+def _small(**changes) -> Mission:
+    return Mission.model_validate({**SMALL, **changes})
+
+
+class PhaseRecorder:
+    """A pass-through masker that keeps, in order, what it is shown: ``(stream, t_ns, data)`` of
+    every ``plan`` call (the phase's data on ``arm/phase``, None for a command)."""
+
+    def __init__(self) -> None:
+        self.plans: list[tuple[str, int, dict | None]] = []
+
+    def mask(self, stream, t_ns, value):
+        return value, np.zeros(np.shape(value), dtype=bool)
+
+    def take_events(self):
+        return ()
+
+    def plan(self, stream, t_ns, desired):
+        self.plans.append((stream, t_ns, dict(desired) if stream == PHASE_EVENTS else None))
+
+    def expect(self, stream, t_ns, expected, std):
+        pass
+
+    def feedback(self, topic, t_ns, truth):
+        pass
+
+
+def _run_recorded(mission: Mission, recording_sink, share: bool) -> tuple[PhaseRecorder, object, Twin]:
+    sink = recording_sink()
+    twin = build_twin(mission, sink=sink)
+    twin.masker = PhaseRecorder()
+    twin.share_desired = share
+    try:
+        twin.run_episode(run_info(mission, twin.world.dt_ns), round(mission.max_duration_s / twin.world.dt_s))
+    finally:
+        twin.world.close()
+    return twin.masker, sink, twin
+
+
+@pytest.fixture(scope="module")
+def small(recording_sink):
+    sink = recording_sink()
+    summary = run_mission(_small(), sink=sink)
+    return summary, sink
+
+
+def _windows(sink) -> list:
+    return [e for e in sink.events if e.topic == GRASP_EVENTS and e.kind == "window"]
+
+
+def test_every_episode_is_an_event_with_its_family_problems_and_window(small):
+    summary, sink = small
+    assert summary.completed
+    events = _windows(sink)
+    assert [e.data["family"] for e in events] == ["approach", "transfer", "place", "transfer", "place"]
+    for e in events:
+        problems = PHASES[e.data["family"]][1]
+        assert sorted(map(int, e.data["labels"])) == list(problems)
+        for n, label in e.data["labels"].items():
+            assert label in PROBLEMS[int(n)].classes
+        assert np.asarray(e.data["window"]).shape == (15, 6)
+        assert e.data["start_ns"] < e.t_ns
+    approach = events[0].data
+    assert approach["label"] == approach["labels"]["1"] == "obstruction" and approach["approach"] == 0
+    assert all("label" not in e.data for e in events[1:]), "only LP1 outcomes carry the grasp tools' label"
+    figures = summary.units["transfer_campaign"]
+    assert figures["episodes"] == figures["planned"] == 5 and figures["windows"] == 5
+
+
+def test_labels_agree_across_problems(small):
+    _, sink = small
+    for e in _windows(sink):
+        labels, scenario = e.data["labels"], e.data["scenario"]
+        if e.data["family"] == "place":
+            assert {int(k): v for k, v in labels.items()} == place_scenario(scenario).labels
+            assert (labels["4"] == "obstruction") == (labels["5"] == "bottom_obstruction")
+        elif e.data["family"] == "transfer":
+            if scenario == "normal":
+                assert labels == {"2": "normal", "3": "ok", "5": "normal"}
+            else:
+                target, direction = scenario.split("_")
+                assert labels["2"] == LP2_LABELS[direction] and labels["5"] == LP5_LABELS[target]
+    place = [e.data["labels"] for e in _windows(sink) if e.data["scenario"] == "obstruction" and e.data["family"] == "place"]
+    assert place == [{"4": "obstruction", "5": "bottom_obstruction"}]
+
+
+def test_phase_events_mark_each_episode_and_reach_the_masker_in_order(recording_sink):
+    masker, sink, _ = _run_recorded(_small(), recording_sink, share=True)
+    phases = [e for e in sink.events if e.topic == PHASE_EVENTS]
+    names = [e.data["phase"] for e in phases]
+    assert names[0] == "approach" and names[-1] == "idle"
+    assert [n for n in names if n != "idle"] == ["approach", "transfer", "place", "transfer", "place"]
+    for e in phases:
+        expected = [] if e.data["phase"] == "idle" else list(FAMILY_PROBLEMS.get(e.data["phase"], (1,)))
+        assert e.data["problems"] == expected and e.source == "transfer_campaign"
+    shared = [(t, data) for stream, t, data in masker.plans if stream == PHASE_EVENTS]
+    assert shared == [(e.t_ns, e.data) for e in phases]
+    # each window comes out while its family's phase is the last one shared
+    current = None
+    for e in sink.events:
+        if e.topic == PHASE_EVENTS:
+            current = e.data["phase"]
+        elif e.topic == GRASP_EVENTS and e.kind == "window":
+            assert current == e.data["family"]
+    # a phase is heard before the first command planned in it
+    commands = [t for stream, t, _ in masker.plans if stream == JOINT_CMD.name]
+    order = [stream for stream, _, _ in masker.plans]
+    assert commands and order[0] == PHASE_EVENTS
+
+
+def test_no_phase_reaches_the_masker_when_sharing_is_off(recording_sink):
+    masker, sink, _ = _run_recorded(_small(transfer_campaign={"approach": {"episodes": 1, "mix": {"normal": 1}},
+                                                             "transfer": {"episodes": 0}, "place": {"episodes": 0}}),
+                                    recording_sink, share=False)
+    assert masker.plans == []
+    assert [e.data["phase"] for e in sink.events if e.topic == PHASE_EVENTS] == ["approach", "idle"]
+
+
+def test_same_mission_and_seed_give_the_same_digest(small):
+    summary, _ = small
+    again = run_mission(_small())
+    assert again.digest == summary.digest
+    other = run_mission(_small(seed=5))
+    assert other.digest != summary.digest
+
+
+def test_the_grasp_campaign_shares_approach_phases(recording_sink):
+    mission = load_mission("missions/bundled/grasp_campaign.yaml")
+    mission = mission.model_copy(update={"campaign": mission.campaign.model_copy(update={"approaches": 1})})
+    masker, sink, _ = _run_recorded(mission, recording_sink, share=True)
+    assert [d["phase"] for s, _, d in masker.plans if s == PHASE_EVENTS] == ["approach", "idle"]
+    assert [e.data["labels"] for e in _windows(sink)] == [{"1": _windows(sink)[0].data["label"]}]
+
+
+@pytest.mark.parametrize("section, where", [
+    ({"place": {"episodes": 1, "mix": {"obstructoin": 1}}}, "transfer_campaign: place.mix: 'obstructoin'"),
+    ({"transfer": {"episodes": -1}}, "transfer_campaign.transfer.episodes"),
+    ({"approach": {"episodes": 0}, "transfer": {"episodes": 0}, "place": {"episodes": 0}}, "no episodes"),
+    ({"cycles": 3}, "transfer_campaign.cycles"),
+])
+def test_a_malformed_section_names_the_key(tmp_path, section, where):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump({**SMALL, "transfer_campaign": section}))
+    with pytest.raises(ConfigError) as err:
+        load_mission(path)
+    assert str(path) in str(err.value) and where in str(err.value)
+
+
+def test_a_part_the_layout_lacks_names_the_key():
+    mission = _small(transfer_campaign={**SMALL["transfer_campaign"], "carried": "bar"})
+    with pytest.raises(ConfigError, match=r"transfer_campaign\.carried: no part 'bar' in the layout"):
+        build_twin(mission)
+
+
+def test_a_campaign_excludes_the_arm():
+    with pytest.raises(ValueError, match="give one of arm, campaign and transfer_campaign, not arm and transfer_campaign"):
+        _small(arm={"parts": ["block1"]})
