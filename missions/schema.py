@@ -107,8 +107,8 @@ class Mission(Strict):
     def _one_arm_user(self) -> "Mission":
         users = [key for key in ("arm", "campaign", "transfer_campaign") if getattr(self, key) is not None]
         if len(users) > 1:
-            raise ValueError(f"give one of arm, campaign and transfer_campaign, not {' and '.join(users)}: "
-                             f"a campaign drives the arm")
+            raise ValueError(f"give {' or '.join(users)}, not {'both' if len(users) == 2 else 'all three'}: "
+                             f"the campaign drives the arm")
         return self
 
     @model_validator(mode="after")

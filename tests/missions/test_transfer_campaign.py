@@ -190,5 +190,5 @@ def test_a_part_the_layout_lacks_names_the_key():
 
 
 def test_a_campaign_excludes_the_arm():
-    with pytest.raises(ValueError, match="give one of arm, campaign and transfer_campaign, not arm and transfer_campaign"):
+    with pytest.raises(ValueError, match="give arm or transfer_campaign, not both"):
         _small(arm={"parts": ["block1"]})
