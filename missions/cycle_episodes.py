@@ -163,8 +163,8 @@ def transfer_episode(world: World, arm: Arm, parts: Parts, name: str, params: di
                      settle_s: float, detector: DetectorConfig, rng: np.random.Generator) -> tuple[Episode, Any]:
     """The carried part held at :data:`missions.family_transfer.START` and moved along +x (a
     :mod:`faults.transfer_scenarios` scenario), the fingers squeezing it
-    :data:`missions.family_transfer.SETTLE_S` first. ``settle_s`` and ``detector`` are the
-    family's own (the argument is ignored, for one signature with the other builders)."""
+    :data:`missions.family_transfer.SETTLE_S` first (``settle_s`` is the family's own: the
+    argument is ignored, for one signature with the other builders)."""
     configure_arm(arm, TRANSFER_ARM)
     sensor = fresh_sensor(world, arm, TRANSFER_ARM.ft, rng)
     staged = transfer_scenario(name)(params)
@@ -173,7 +173,7 @@ def transfer_episode(world: World, arm: Arm, parts: Parts, name: str, params: di
     start_ns = _after_settle(t0_ns, family_transfer.SETTLE_S, period_ns)
     hold = hold_part(arm, parts.carried, size, family_transfer.START)
     goal = np.array(family_transfer.START) + (family_transfer.move_length(params, arm.config.max_accel), 0.0, 0.0)
-    skill = MonitoredTransfer(arm, goal, params["speed"], hold, start_ns)
+    skill = MonitoredTransfer(arm, goal, params["speed"], hold, start_ns, detector)
     start_tick = start_ns // world.dt_ns
     staged.build(TransferScene(world.client, arm, parts.carried, size, params["speed"], start_tick, world.dt_s))
     judge = _Judge(arm, parts.carried, size, start_tick)

@@ -21,8 +21,10 @@ index, whether the rule ``detected`` a failure, the episode's start (``start_ns`
 ``params``; an approach's event also has today's LP1 fields (``label``, ``approach``), so that
 the LP1 tools (the service's learning feedback, ``celltwin logs export --lp1``) read it as a
 :mod:`cell.campaign` event. The bodies the scenario placed are removed, and the next episode
-starts at the next control period. Like :mod:`cell.campaign`, and unlike the families'
-generators, nothing is drawn again when an outcome is not the one staged: the event says so.
+starts at the next control period. The labels are the staged scenario's classes, except
+LP3's, which is judged from where the carried part ended in the grip (``ok`` for a collision
+that did not move it). Like :mod:`cell.campaign`, and unlike the families' generators, nothing
+is drawn again when an outcome is not the one staged: the event says so (``detected``).
 
 The arm's skill phase (:attr:`TransferCampaign.phase`) is the family of the episode under way
 with the problems it serves, ``idle`` in between and at the end; the Twin shares its changes
