@@ -36,7 +36,7 @@ from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import WristFTSensor
 from robots.grasp_skill import DetectorConfig
 from robots.place_skill import MonitoredPlace, MovingVibration
-from robots.transfer_skill import TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
+from robots.transfer_skill import GRIP_HEIGHT, TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
 
 __all__ = ["BUILDERS", "SCENARIO", "SCENARIO_NAMES", "Episode", "Parts", "approach_episode", "configure_arm", "fresh_sensor", "place_episode", "transfer_episode"]
 
@@ -175,7 +175,8 @@ def transfer_episode(world: World, arm: Arm, parts: Parts, name: str, params: di
     goal = np.array(family_transfer.START) + (family_transfer.move_length(params, arm.config.max_accel), 0.0, 0.0)
     skill = MonitoredTransfer(arm, goal, params["speed"], hold, start_ns, detector)
     start_tick = start_ns // world.dt_ns
-    staged.build(TransferScene(world.client, arm, parts.carried, size, params["speed"], start_tick, world.dt_s))
+    staged.build(TransferScene(world.client, arm, parts.carried, size, GRIP_HEIGHT, params["speed"], start_tick,
+                               world.dt_s))
     judge = _Judge(arm, parts.carried, size, start_tick)
 
     def labels() -> dict[int, str]:

@@ -22,7 +22,7 @@ world:
       - {name: s3, xy: [0.85, 0.3]}
     parts:
       - {name: block1, station: s1}                                # approached at s1, placed at s2
-      - {name: rod, station: s3, size: [0.03, 0.03, 0.14], mass: 0.36}  # carried along +x
+      - {name: rod, station: s3, size: [0.03, 0.03, 0.2], mass: 0.36}   # carried along +x
 
 transfer_campaign:
   approach:
