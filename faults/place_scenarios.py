@@ -11,8 +11,8 @@ in both problems (:attr:`PlaceScenario.labels`):
 - ``normal`` (LP4 ``normal``, LP5 ``normal``): nothing in the way.
 - ``part_collision`` (``collision``, ``collision_in_part``): a free box strikes the held part
   from the side during the descent, and bounces off.
-- ``tool_collision`` (``collision``, ``collision_in_tool``): the same box strikes a finger's
-  outer face, across the fingers.
+- ``tool_collision`` (``collision``, ``collision_in_tool``): the same box strikes the hand
+  above the part.
 - ``bottom_collision`` (``collision``, ``bottom_collision``): the part's bottom meets a small
   object on the place surface: a brittle one that breaks at a drawn force (a knock, axial, and
   the force falls back), or a hard low one met at the end of the motion (a step, held).
@@ -234,17 +234,21 @@ class PartCollision(Strike):
 
 @register_scenario("tool_collision")
 class ToolCollision(Strike):
-    """A box strikes a finger's edge below the part's top, ``height`` above the fingertips,
-    coming across the fingers' closing direction: a blow on the tool, low on its longest lever."""
+    """A box strikes the hand, on its centreline (between the fingers' roots, over the part),
+    ``height`` above the palm, coming across the fingers' closing direction: a blow into the
+    tool itself. (Lower down the part fills the space between the fingers and sticks out past
+    them along x, so a blow there meets the part; a blow on a finger's outer face, along the
+    closing direction, slides both fingers and the part against the force-limited finger motor.)"""
 
     labels = {4: "collision", 5: "collision_in_tool"}
-    ranges = {**Strike.ranges, "height": (0.002, 0.02)}
+    ranges = {**Strike.ranges, "height": (0.0, 0.03)}
 
     def aim(self, d: np.ndarray) -> tuple[np.ndarray, float]:
         s = self.scene
         lo, hi = s.tool.hand_bounds()
-        aim = max(s.tool.finger_positions(), key=lambda f: float(f @ d)).copy()
-        aim[2] = s.tool.fingertip_height() + self.params["height"]
+        fingers = s.tool.finger_positions()
+        aim = (fingers[0] + fingers[1]) / 2
+        aim[2] = s.tool.fingertip_height() + PALM_TO_TIPS + self.params["height"]
         return aim, _reach(aim, d, lo, hi)
 
 
@@ -306,12 +310,17 @@ class BottomCollision(PlaceScenario):
 class Obstruction(PlaceScenario):
     """A rigid object at the place position, wider than the part, ``tall`` m above the surface
     and tilted (``tilt_x``, ``tilt_y`` rad), with ``friction``: the part lands on it and the arm
-    drives on to the ungrasp pose, ``tall`` below where the part met it."""
+    drives on towards the ungrasp pose, ``tall`` below where the part met it. The part first
+    slips up in the grip (the force held at what the fingers' friction gives, for ``seat_gap``
+    of travel), then seats against the palm, and the arm presses through it until its joints'
+    torque limits hold it (about 1,300-1,800 counts on the Panda). The approach is faster than
+    the others' (0.1-0.18 m/s): the real windows' force rises by hundreds of counts a sample,
+    which the arm's 4 Hz servo gives only at such speeds."""
 
     labels = {4: "obstruction", 5: "bottom_obstruction"}
     ranges = {
-        **COMMON, **REST, "speed": (0.09, 0.15), "lead_s": (0.06, 0.15), "tall": (0.02, 0.045),
-        "tilt_x": (-0.02, 0.02), "tilt_y": (-0.02, 0.02), "friction": (0.2, 0.8),
+        **COMMON, **REST, "speed": (0.1, 0.18), "lead_s": (0.06, 0.15), "tall": (0.025, 0.05),
+        "tilt_x": (-0.02, 0.02), "tilt_y": (-0.02, 0.02), "friction": (0.1, 0.5),
     }
 
     def contact_z(self, place: tuple[float, float, float]) -> float:

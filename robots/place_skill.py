@@ -37,7 +37,7 @@ PLACE_SENSOR = FTSensorConfig(
     bias_spread_counts=(1.0, 0.6, 5.0, 1.5, 1.5, 0.8),
     noise_std_counts=(0.3, 0.3, 0.6, 0.4, 0.4, 0.3),
     vibration_counts=(1.0, 1.0, 5.0),
-    vibration_levers_m=(0.1, 0.08),
+    vibration_levers_m=(0.15, 0.12),
     vibration_scale=(0.4, 1.4),
 )
 """The wrist sensor of the place windows, calibrated to the 24 real normal windows of LP4 (rest
