@@ -19,7 +19,7 @@ in both problems (:attr:`PlaceScenario.labels`):
 - ``obstruction`` (``obstruction``, ``bottom_obstruction``): a rigid object stands at the place
   position; the part's bottom lands on it and the arm keeps driving. The part slips up in the
   force-limited grip until its top seats against the palm, then the arm presses through it:
-  Fz falls by hundreds of counts, and held.
+  Fz falls by a thousand counts and more, held, or until the object gives way.
 
 Scenarios import neither ``cell`` nor a robot: they get the twin in their hooks and a
 :class:`PlaceScene` when they are built.
@@ -315,13 +315,19 @@ class Obstruction(PlaceScenario):
     of travel), then seats against the palm, and the arm presses through it until its joints'
     torque limits hold it (about 1,300-1,800 counts on the Panda). The approach is faster than
     the others' (0.1-0.18 m/s): the real windows' force rises by hundreds of counts a sample,
-    which the arm's 4 Hz servo gives only at such speeds."""
+    which the arm's 4 Hz servo gives only at such speeds.
+
+    ``form`` (drawn) 0: the object holds, and so does the press; 1: it gives way (a stack that
+    collapses, a fixture that breaks; removed) once pressed with more than ``break_force`` N
+    (sustained: over :attr:`LOAD_TIME_S`), and
+    the wrist is back near rest: 12 of the 21 real obstructions end below 0.3 of their peak."""
 
     labels = {4: "obstruction", 5: "bottom_obstruction"}
     ranges = {
         **COMMON, **REST, "speed": (0.1, 0.18), "lead_s": (0.06, 0.15), "tall": (0.025, 0.05),
-        "tilt_x": (-0.02, 0.02), "tilt_y": (-0.02, 0.02), "friction": (0.1, 0.5),
+        "tilt_x": (-0.02, 0.02), "tilt_y": (-0.02, 0.02), "friction": (0.1, 0.5), "break_force": (150.0, 280.0),
     }
+    choices = {"form": ((0.0, 1.0), (0.43, 0.57))}
 
     def contact_z(self, place: tuple[float, float, float]) -> float:
         return place[2] + self.params["tall"]
@@ -332,6 +338,22 @@ class Obstruction(PlaceScenario):
         x, y, z = scene.place
         tilt = c.getQuaternionFromEuler((p["tilt_x"], p["tilt_y"], 0.0))
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=(0.05, 0.05, p["tall"] / 2))
-        self.body = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                      basePosition=(x, y, z + p["tall"] / 2), baseOrientation=tilt)
+        self.body: int | None = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                                  basePosition=(x, y, z + p["tall"] / 2), baseOrientation=tilt)
         c.changeDynamics(self.body, -1, lateralFriction=p["friction"])
+        self._load = 0.0
+        """The press on the object, low-passed over LOAD_TIME_S (N)."""
+
+    LOAD_TIME_S = 0.01
+    """Time constant (s) of the load that breaks a giving object: a sustained press, not the
+    one-step spike of the part seating against the palm."""
+
+    def after_step(self, twin) -> None:
+        if self.params["form"] == 0.0 or self.body is None:
+            return
+        c = self.scene.client
+        push = sum(cp[9] for cp in c.getContactPoints(self.scene.part, self.body))
+        self._load += (push - self._load) * self.scene.dt_s / self.LOAD_TIME_S
+        if self._load > self.params["break_force"]:
+            c.removeBody(self.body)  # it gives way: nothing is left in the way
+            self.body = None

@@ -63,12 +63,17 @@ def test_normal_window_is_quiet_rest_then_the_motion():
     assert moving.std(axis=0)[2] > 2 * rest.std(axis=0)[2]  # the arm's vibration once it moves
 
 
-def test_obstruction_presses_deep_and_holds():
-    staged = FAMILY.run("obstruction", np.random.default_rng(3))
-    assert staged.detected and staged.labels == {4: "obstruction", 5: "bottom_obstruction"}
-    w = staged.window.astype(float)
-    assert w[-1, 2] < w[0, 2] - 300  # Fz falls by hundreds of counts (1 count = 0.165 N)...
-    assert w[-3:, 2].max() < w[0, 2] - 300  # ...and stays there: held, not a knock
+def test_obstruction_presses_deep_and_holds_or_gives_way():
+    params = scenario("obstruction").draw(np.random.default_rng(3))
+    held = run_episode("obstruction", {**params, "form": 0.0}, 5)
+    assert held.detected and held.labels == {4: "obstruction", 5: "bottom_obstruction"}
+    w = held.window.astype(float)
+    assert w[:, 2].min() < w[0, 2] - 600  # Fz falls by hundreds of counts (1 count = 0.165 N)...
+    assert w[-3:, 2].max() < w[0, 2] - 600  # ...and stays there: held, not a knock
+    gave = run_episode("obstruction", {**params, "form": 1.0}, 5).window.astype(float)
+    f, _ = deviation(gave, gave[0])
+    assert f.max() > 300  # pressed hard (50 N past the window's start)...
+    assert f[-1] < 0.3 * f.max()  # ...then it gave way, and the wrist is back near the window's start
 
 
 def test_strikes_are_short_and_lateral_bottom_collisions_axial():
