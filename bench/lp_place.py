@@ -148,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     names = plan(args.instances, dict(MIX[4]), instance_rng(args.seed, -1))
     tasks = [(i, args.seed, n) for i, n in enumerate(names)]
     t0 = time.perf_counter()
-    results = run_tasks(run_one, tasks, workers=args.workers)
+    try:
+        results = run_tasks(run_one, tasks, workers=args.workers)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     windows = np.stack([r[0] for r in results])
     cpu = np.array([r[2] for r in results])

@@ -4,15 +4,16 @@
 One episode (:func:`run_episode`):
 
 1. builds a world at 1 kHz (21 ms = 21 steps) with the default cell and an arm without visual
-   meshes, its wrist sensor the place-calibrated model (:data:`robots.place_skill.PLACE_SENSOR`,
-   vibrating while the tool moves: :class:`robots.place_skill.MovingVibration`);
+   meshes, its wrist sensor the place-calibrated model (:data:`robots.place_skill.PLACE_SENSOR`),
+   vibrating while the tool moves (:class:`robots.place_skill.MovingVibration`: the unit samples
+   it in place of the bare sensor);
 2. stages the scenario (:mod:`faults.grasp_scenarios`' sibling :mod:`faults.place_scenarios`)
    at the place position, station ``s2`` on the table;
 3. puts the arm at rest (kinematically, no pick, no transfer) where the part's bottom is
    ``lead_s`` of approach above the scenario's contact height, with the part (``block1``)
    between the fingers, its top ``seat_gap`` below the palm, and the fingers closing on it with
-   the drawn grip force; the arm holds there ``SETTLE_S`` and the recording's ``rest_s``, then a
-   :class:`robots.place_skill.MonitoredPlace` drives it down to the ungrasp pose through
+   the drawn grip force; the arm holds there ``SETTLE_S`` (its sag under the part settles) and
+   the recording's ``rest_s``, then a :class:`robots.place_skill.MonitoredPlace` drives it down to the ungrasp pose through
    ``Twin.tick`` (the ArmUnit, the arm's per-step target interpolator and coupled fingers, the
    scenario as a hook from the start of the motion) until the skill has its window;
 4. returns a :class:`missions.lp_problems.Staged`: the window, its LP4 and LP5 labels, the
@@ -33,6 +34,7 @@ import numpy as np
 from cell.robot_units import ArmUnit
 from cell.twin import SensorSlot, Twin
 from cell.world import World
+from faults.grasp_scenarios import tip_travel
 from faults.place_scenarios import CLEARANCE, PALM_TO_TIPS, SCENARIOS, PlaceScenario, PlaceScene, scenario
 from logs.sink import NullSink, RunInfo
 from missions.datasets_lp1 import episode_world
@@ -40,7 +42,7 @@ from missions.lp_problems import Family, Staged
 from predictor.maskers import PassThrough
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.grasp_skill import DetectorConfig
-from robots.place_skill import PLACE_SENSOR, MonitoredPlace, MovingVibration
+from robots.place_skill import PLACE_SENSOR, PLACE_VIBRATION, MonitoredPlace, MovingVibration
 
 __all__ = ["ATTEMPTS", "FAMILY", "MIX", "PLACE_ARM", "Episode", "run", "run_episode"]
 
@@ -50,8 +52,10 @@ PART = "block1"
 """The held part (a 50 mm cube of 0.2 kg in the default cell)."""
 STATION = "s2"
 """The place position's station on the table."""
-SETTLE_S = 0.1
-"""The arm holds the part this long before the recording starts (s): the grip's first transient."""
+SETTLE_S = 0.22
+"""The arm holds the part this long before the recording starts (s): the arm's servo (4 Hz)
+sags about 3 mm under the part's weight, which its gravity offset does not carry, and has come
+to rest (under 2 mm/s) by then."""
 MAX_EPISODE_S = 2.0
 ATTEMPTS = 8
 """Draws tried per instance before giving up."""
@@ -92,8 +96,7 @@ class Episode:
         self.place = (xy[0], xy[1], world.config.layout.table.top_z)
         config = PLACE_ARM.model_copy(update={"grip_force": params["grip"]})
         self.unit = unit = ArmUnit(world, config, self._skill, interpolate=True)
-        unit.wrench = MovingVibration(c, unit.arm.body, unit.arm.sensor_joint, config.ft, unit.wrench.rng)
-        unit.sensors = (SensorSlot(unit.wrench, unit.sensors[0].steps),)
+        unit.sensors = (SensorSlot(MovingVibration(unit.wrench, PLACE_VIBRATION), unit.sensors[0].steps),)
         staged.build(PlaceScene(c, unit.arm, self.part, self.size, self.place, world.dt_s))
         self.twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink(),
                          hooks=(_FromMotion(staged, self.skill),))  # after the unit's own interpolator
@@ -104,7 +107,7 @@ class Episode:
         size = self.size
         below = arm.fingertip_depth() - PALM_TO_TIPS + p["seat_gap"] + size[2]
         """Tool point above the part's bottom (m)."""
-        travel = _travel(p["lead_s"], p["speed"], arm.config.max_accel)
+        travel = tip_travel(p["lead_s"], p["speed"], arm.config.max_accel)
         start = np.array([self.place[0], self.place[1], staged.contact_z(self.place) + travel + below])
         q = arm.reset_pose(start, down_orientation(c, 0.0), size[1])
         tool = c.getLinkState(arm.body, arm.tool_link)[4]
@@ -116,12 +119,6 @@ class Episode:
         self.skill = MonitoredPlace(arm, goal, p["speed"], move_ns, staged.rest_s, np.concatenate([q, [0.0]]),
                                     arm.config.max_opening, DetectorConfig())
         return self.skill
-
-
-def _travel(t: float, speed: float, accel: float) -> float:
-    """Distance (m) the tool covers in ``t`` s from rest, accelerating at ``accel`` up to ``speed``."""
-    ramp = speed / accel
-    return 0.5 * accel * t * t if t <= ramp else 0.5 * speed * ramp + speed * (t - ramp)
 
 
 def run_episode(name: str, params: dict[str, float], world_seed: int) -> Staged:

@@ -11,14 +11,15 @@ Without a detection, the window is the first ``window`` readings: the rest, then
 motion, where the real normal windows of LP4 are (quiet for about 8 samples, then the motion's
 vibration).
 
-:class:`MovingVibration` is the wrist sensor of :mod:`robots.ft_sensor` whose structure-borne
-vibration acts only while the tool moves: the real LP4 windows are quiet to a count at rest and
+:class:`MovingVibration` adds to the wrist sensor of :mod:`robots.ft_sensor` a structure-borne
+vibration that acts only while the tool moves: the real LP4 windows are quiet to a count at rest and
 vibrate by several counts once the arm moves, where the LP1 sensor model vibrates throughout (its
 windows are all taken in motion).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -28,7 +29,7 @@ from robots.arm import COMMAND_SIZE, Arm, down_orientation
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
 from robots.grasp_skill import CartesianPath, DetectorConfig, Segment
 
-__all__ = ["MonitoredPlace", "MovingVibration", "PLACE_SENSOR"]
+__all__ = ["MonitoredPlace", "MovingVibration", "PLACE_SENSOR", "PLACE_VIBRATION", "Vibration"]
 
 
 PLACE_SENSOR = FTSensorConfig(
@@ -36,46 +37,71 @@ PLACE_SENSOR = FTSensorConfig(
     bias_counts=(-2.0, 1.0, -57.0, 4.0, -6.0, 0.0),
     bias_spread_counts=(1.0, 0.6, 5.0, 1.5, 1.5, 0.8),
     noise_std_counts=(0.3, 0.3, 0.6, 0.4, 0.4, 0.3),
-    vibration_counts=(1.0, 1.0, 5.0),
-    vibration_levers_m=(0.15, 0.12),
-    vibration_scale=(0.4, 1.4),
 )
 """The wrist sensor of the place windows, calibrated to the 24 real normal windows of LP4 (rest
 Fx Fy Fz Tx Ty Tz = -2 1 19 4 -6 0 counts with the part held, two sessions 11 counts apart in
-Fz; spread within the rest samples under one count; median deviation of 4-8 counts in Fz once
-the arm moves). The Fz offset takes the held part's weight (+72 counts for the hand, fingers and
-a 0.2 kg part) down to the real rest: the sensor was zeroed with a load on it."""
+Fz; spread within the rest samples under one count). The Fz offset takes the held part's weight
+(+72 counts for the hand, fingers and a 0.2 kg part) down to the real rest: the sensor was
+zeroed with a load on it. Its vibration is :data:`PLACE_VIBRATION`, while the tool moves."""
 
 
-class MovingVibration(WristFTSensor):
-    """A :class:`robots.ft_sensor.WristFTSensor` whose vibration scales with the tool's speed:
-    ``min(1, v / full_speed)`` times the configured vibration, ``v`` the speed of the link after
-    the sensor joint (m/s). The white noise and offsets are the base sensor's."""
+@dataclass(frozen=True)
+class Vibration:
+    """Structure-borne vibration of the moving arm on the wrist sensor (as
+    :class:`robots.ft_sensor.FTSensorConfig`'s ``vibration_*``, at full speed).
 
-    def __init__(self, client, body: int, joint: int, config: FTSensorConfig, rng: np.random.Generator,
-                 full_speed: float = 0.02) -> None:
-        quiet = config.model_copy(update={"vibration_counts": (0.0, 0.0, 0.0)})
-        super().__init__(client, body, joint, quiet, rng)
-        lever_x, lever_y = (config.lever_counts(v) for v in config.vibration_levers_m)
-        vx, vy, vz = (self.vibration_level * v for v in config.vibration_counts)
+    Attributes:
+        counts: standard deviation of the white vibration force, Fx Fy Fz (counts), at level 1.
+        levers_m: how far below the sensor the lateral forces act (m): Fx's (read as Ty), Fy's (as Tx).
+        scale: range of the per-episode level (uniform).
+        full_speed: tool speed (m/s) from which the vibration is whole; below it, in proportion.
+    """
+
+    counts: tuple[float, float, float]
+    levers_m: tuple[float, float]
+    scale: tuple[float, float]
+    full_speed: float
+
+
+PLACE_VIBRATION = Vibration(counts=(1.0, 1.0, 5.0), levers_m=(0.15, 0.12), scale=(0.4, 1.4), full_speed=0.02)
+"""The vibration of the real LP4 normal windows once the arm moves: a median deviation of 4-8
+counts in Fz, 2-3 in the torques."""
+
+
+class MovingVibration:
+    """A wrist sensor (:class:`robots.ft_sensor.WristFTSensor`) with the vibration of the moving
+    tool added: ``min(1, v / full_speed)`` times :class:`Vibration` at this episode's level, ``v``
+    the speed of the link after the sensor joint (m/s). The level and the vibration are drawn from
+    the sensor's own generator. ``sample(t_ns)`` -> ``arm/wrench`` (6,) counts."""
+
+    def __init__(self, sensor: WristFTSensor, vibration: Vibration) -> None:
+        self.sensor, self.vibration = sensor, vibration
+        self.stream = sensor.stream
+        c = sensor.config
+        self.level = float(sensor.rng.uniform(*vibration.scale))
+        """This episode's vibration level."""
+        lever_x, lever_y = (c.lever_counts(v) for v in vibration.levers_m)
+        vx, vy, vz = (self.level * v for v in vibration.counts)
         self._moving = np.array([
             [vx, 0.0, 0.0, 0.0, lever_x * vx, 0.0],
             [0.0, vy, 0.0, -lever_y * vy, 0.0, 0.0],
             [0.0, 0.0, vz, 0.0, 0.0, 0.0],
         ])
         """(3, 6): unit white vibration forces (Fx Fy Fz) -> counts, at full speed."""
-        self.full_speed = full_speed
-        self._link_state = client.getLinkState
+        self._link_state = sensor.client.getLinkState
+        self._saturation = c.saturation_counts
 
-    def counts(self) -> np.ndarray:
-        """A healthy reading now (see :meth:`WristFTSensor.counts`), plus the vibration of the
-        moving tool, rounded to whole counts and saturated."""
-        base = super().counts()
-        speed = float(np.linalg.norm(self._link_state(self.body, self.joint, computeLinkVelocity=1)[6]))
-        level = min(1.0, speed / self.full_speed)
+    def speed(self) -> float:
+        """The tool's speed now (m/s): the link after the sensor joint."""
+        return float(np.linalg.norm(self._link_state(self.sensor.body, self.sensor.joint, computeLinkVelocity=1)[6]))
+
+    def sample(self, t_ns: int) -> np.ndarray:
+        """A healthy reading (6,) whole counts: the sensor's, plus the vibration of the moving tool."""
+        base = self.sensor.sample(t_ns)
+        level = min(1.0, self.speed() / self.vibration.full_speed)
         if level <= 0.0:
             return base
-        shake = self.rng.standard_normal(3) @ self._moving * level
+        shake = self.sensor.rng.standard_normal(3) @ self._moving * level
         s = self._saturation
         return np.clip(np.rint(base + shake), -s, s)
 

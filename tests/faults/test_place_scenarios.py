@@ -77,15 +77,18 @@ def test_obstruction_presses_deep_and_holds_or_gives_way():
 
 
 def test_strikes_are_short_and_lateral_bottom_collisions_axial():
+    ratio = {}
     for name in ("part_collision", "tool_collision"):
         staged = FAMILY.run(name, np.random.default_rng(21))
         w = staged.window.astype(float)
         rest = np.median(w[-5:], axis=0)  # the box has bounced off
         d = np.abs(w - rest).max(axis=0)
         assert max(d[0], d[1]) > d[2], name  # the blow comes from the side
-        assert d[3:5].max() > 20, name  # and the lever below the sensor turns it into torque
+        ratio[name] = d[3:5].max() / max(d[0], d[1])  # torque per force: the lever below the sensor
         f, _ = deviation(w, rest)
         assert f[-5:].max() < 20, name  # it is over within the window
+    # the part hangs below the hand: a blow on it has the longer lever (10 counts per count per metre)
+    assert ratio["part_collision"] > 0.6 and ratio["part_collision"] > 1.5 * ratio["tool_collision"] > 0.15
     staged = FAMILY.run("bottom_collision", np.random.default_rng(21))
     w = staged.window.astype(float)
     d = np.abs(w - w[0]).max(axis=0)
