@@ -63,7 +63,7 @@ class Vibration:
     full_speed: float
 
 
-PLACE_VIBRATION = Vibration(counts=(1.0, 1.0, 5.0), levers_m=(0.15, 0.12), scale=(0.4, 1.4), full_speed=0.02)
+PLACE_VIBRATION = Vibration(counts=(1.0, 1.0, 5.0), levers_m=(0.25, 0.2), scale=(0.4, 1.4), full_speed=0.02)
 """The vibration of the real LP4 normal windows once the arm moves: a median deviation of 4-8
 counts in Fz, 2-3 in the torques."""
 
