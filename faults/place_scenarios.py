@@ -133,8 +133,9 @@ PALM_TO_TIPS = 0.047
 """Height of the hand's palm (its collision shape's lowest point) above the fingertips (m)."""
 COMMON = {"speed": (0.04, 0.08), "grip": (15.0, 40.0), "seat_gap": (0.0, 0.006)}
 """Ranges every scenario draws: approach speed (m/s), grip force per finger (N), part-to-palm gap (m)."""
-REST = {"rest_s": (0.05, 0.2)}
-"""Recording at rest before the motion (s), for a window the detection rule opens."""
+REST = {"rest_s": (0.04, 0.1)}
+"""Recording at rest before the motion (s), for a window the detection rule opens: it feeds the
+rule's baseline (3 readings, 63 ms; a shorter rest takes the motion's first readings into it)."""
 
 
 @register_scenario("normal")
