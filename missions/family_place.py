@@ -7,14 +7,14 @@ One episode (:func:`run_episode`):
    meshes, its wrist sensor the place-calibrated model (:data:`robots.place_skill.PLACE_SENSOR`),
    vibrating while the tool moves (:class:`robots.place_skill.MovingVibration`: the unit samples
    it in place of the bare sensor);
-2. stages the scenario (:mod:`faults.grasp_scenarios`' sibling :mod:`faults.place_scenarios`)
-   at the place position, station ``s2`` on the table;
+2. stages the scenario (:mod:`faults.place_scenarios`) at the place position, station ``s2`` on
+   the table;
 3. puts the arm at rest (kinematically, no pick, no transfer) where the part's bottom is
    ``lead_s`` of approach above the scenario's contact height, with the part (``block1``)
    between the fingers, its top ``seat_gap`` below the palm, and the fingers closing on it with
    the drawn grip force; the arm holds there ``SETTLE_S`` (its sag under the part settles) and
-   the recording's ``rest_s``, then a :class:`robots.place_skill.MonitoredPlace` drives it down to the ungrasp pose through
-   ``Twin.tick`` (the ArmUnit, the arm's per-step target interpolator and coupled fingers, the
+   the recording's ``rest_s``, then a :class:`robots.place_skill.MonitoredPlace` drives it down
+   to the ungrasp pose through ``Twin.tick`` (the ArmUnit, the arm's per-step target interpolator and coupled fingers, the
    scenario as a hook from the start of the motion) until the skill has its window;
 4. returns a :class:`missions.lp_problems.Staged`: the window, its LP4 and LP5 labels, the
    parameters and a few figures.
@@ -65,7 +65,8 @@ MIX: dict[int, dict[str, int]] = {
     5: {"normal": 24, "part_collision": 33, "tool_collision": 13, "bottom_collision": 26, "obstruction": 21},
 }
 """Scenario counts per problem: LP4's 117 windows (its 72 collisions split as LP5 labels them),
-and the same windows in LP5."""
+and LP5's share, the 117 LP5 windows that equal an LP4 window sample for sample (116 distinct:
+LP4 holds one window twice), with the same counts."""
 
 
 class _FromMotion:
@@ -105,8 +106,7 @@ class Episode:
         """Hold the part at the start pose and make the monitored place approach."""
         staged, p, c = self.staged, self.staged.params, self.world.client
         size = self.size
-        below = arm.fingertip_depth() - PALM_TO_TIPS + p["seat_gap"] + size[2]
-        """Tool point above the part's bottom (m)."""
+        below = arm.fingertip_depth() - PALM_TO_TIPS + p["seat_gap"] + size[2]  # tool point above the part's bottom (m)
         travel = tip_travel(p["lead_s"], p["speed"], arm.config.max_accel)
         start = np.array([self.place[0], self.place[1], staged.contact_z(self.place) + travel + below])
         q = arm.reset_pose(start, down_orientation(c, 0.0), size[1])
@@ -146,7 +146,9 @@ def run_episode(name: str, params: dict[str, float], world_seed: int) -> Staged:
 def run(name: str, rng: np.random.Generator) -> Staged:
     """Draw scenario ``name``'s parameters and a world seed from ``rng`` and stage it, drawing
     again (up to :data:`ATTEMPTS`) until the outcome matches: a failure the rule detects, a
-    normal approach it does not; ``params["attempt"]`` says which draw was kept."""
+    normal approach it does not; ``params["attempt"]`` says which draw was kept and
+    ``params["world_seed"]`` its world's seed (with the other parameters, what :func:`run_episode`
+    rebuilds it from)."""
     kind = scenario(name)
     for attempt in range(ATTEMPTS):
         params = kind.draw(rng)
