@@ -162,15 +162,16 @@ class Strike(PlaceScenario):
 
     Parameters (beside the common ones): ``t_strike_s`` (launch, s after the motion starts),
     ``mass`` (kg), ``size`` (edge, m), ``hit_speed`` (m/s), ``side`` (+1: it comes from +x, -1:
-    from -x, across the fingers' closing direction), ``heading`` (rad about world z from that side), ``height`` (aim point
-    above the part's bottom, or above the fingertips, m), ``gap`` (start distance from the
-    target, m), ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``,
+    from -x, across the fingers' closing direction), ``heading`` (rad about world z from that
+    side), ``height`` (aim point above the part's bottom, or above the palm, m), ``gap`` (start
+    distance from the target, m), ``stiffness`` (N/m) and ``damping`` (N·s/m) of its contact, ``friction``,
     ``restitution``. Its weight is cancelled so that it flies straight.
     """
 
     ranges = {
         **COMMON, **REST, "lead_s": (0.25, 0.35), "t_strike_s": (0.05, 0.15), "mass": (0.1, 0.8),
-        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "damping": (0.5, 5.0), "heading": (-0.6, 0.6), "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
+        "size": (0.015, 0.04), "hit_speed": (0.2, 0.7), "damping": (0.5, 5.0), "heading": (-0.6, 0.6),
+        "gap": (0.003, 0.015), "friction": (0.05, 0.3), "restitution": (0.0, 0.5),
     }
     log_ranges = {"stiffness": (250.0, 4000.0)}
     """Contact stiffness (N/m), log-uniform: a soft body stays on the target for several samples

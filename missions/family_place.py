@@ -14,8 +14,9 @@ One episode (:func:`run_episode`):
    between the fingers, its top ``seat_gap`` below the palm, and the fingers closing on it with
    the drawn grip force; the arm holds there ``SETTLE_S`` (its sag under the part settles) and
    the recording's ``rest_s``, then a :class:`robots.place_skill.MonitoredPlace` drives it down
-   to the ungrasp pose through ``Twin.tick`` (the ArmUnit, the arm's per-step target interpolator and coupled fingers, the
-   scenario as a hook from the start of the motion) until the skill has its window;
+   to the ungrasp pose through ``Twin.tick`` (the ArmUnit, the arm's per-step target
+   interpolator and coupled fingers, the scenario as a hook from the start of the motion) until
+   the skill has its window;
 4. returns a :class:`missions.lp_problems.Staged`: the window, its LP4 and LP5 labels, the
    parameters and a few figures.
 

@@ -39,7 +39,7 @@ PLACE_SENSOR = FTSensorConfig(
     noise_std_counts=(0.3, 0.3, 0.6, 0.4, 0.4, 0.3),
 )
 """The wrist sensor of the place windows, calibrated to the 24 real normal windows of LP4 (rest
-Fx Fy Fz Tx Ty Tz = -2 1 19 4 -6 0 counts with the part held, two sessions 11 counts apart in
+Fx Fy Fz Tx Ty Tz = -2 1 19 4 -6 0 counts with the part held, two recording runs 11 counts apart in
 Fz; spread within the rest samples under one count). The Fz offset takes the held part's weight
 (+72 counts for the hand, fingers and a 0.2 kg part) down to the real rest: the sensor was
 zeroed with a load on it. Its vibration is :data:`PLACE_VIBRATION`, while the tool moves."""
