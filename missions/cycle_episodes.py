@@ -35,7 +35,7 @@ from missions import family_place, family_transfer
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import WristFTSensor
 from robots.grasp_skill import DetectorConfig
-from robots.place_skill import MonitoredPlace, MovingVibration
+from robots.place_skill import PLACE_VIBRATION, MonitoredPlace, MovingVibration
 from robots.transfer_skill import GRIP_HEIGHT, TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
 
 __all__ = ["BUILDERS", "SCENARIO", "SCENARIO_NAMES", "Episode", "Parts", "approach_episode", "configure_arm", "fresh_sensor", "place_episode", "transfer_episode"]
@@ -96,12 +96,11 @@ def configure_arm(arm: Arm, config: ArmConfig) -> None:
     arm._mimic_force = 4 * config.grip_force  # the second finger follows the first (robots.arm)
 
 
-def fresh_sensor(world: World, arm: Arm, config, rng: np.random.Generator, kind=WristFTSensor) -> WristFTSensor:
-    """A wrist sensor of ``kind`` with the F/T model ``config`` on ``arm``, its offsets and
-    vibration level drawn from ``rng`` now (the joint's force/torque sensing switched off first:
-    the new sensor switches it on again)."""
+def fresh_sensor(world: World, arm: Arm, config, rng: np.random.Generator) -> WristFTSensor:
+    """A wrist sensor with the F/T model ``config`` on ``arm``, its offsets drawn from ``rng`` now
+    (the joint's force/torque sensing switched off first: the new sensor switches it on again)."""
     world.client.enableJointForceTorqueSensor(arm.body, arm.sensor_joint, False)
-    return kind(world.client, arm.body, arm.sensor_joint, config, rng)
+    return WristFTSensor(world.client, arm.body, arm.sensor_joint, config, rng)
 
 
 def _ticks(world: World, seconds: float) -> int:
@@ -195,7 +194,7 @@ def place_episode(world: World, arm: Arm, parts: Parts, name: str, params: dict[
     config = family_place.PLACE_ARM.model_copy(update={"grip_force": params["grip"]})
     configure_arm(arm, config)
     c = world.client
-    sensor = fresh_sensor(world, arm, config.ft, rng, MovingVibration)
+    sensor = MovingVibration(fresh_sensor(world, arm, config.ft, rng), PLACE_VIBRATION)
     staged = place_scenario(name)(params)
     size, part = parts.grasped_size, parts.grasped
     xy = next(s.xy for s in world.config.layout.stations if s.name == family_place.STATION)
