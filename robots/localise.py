@@ -55,6 +55,13 @@ class LocaliserConfig(Strict):
     weight in the correction is capped by the counts it would change over that distance."""
     gate: float = Field(3.5, gt=0)
     """Innovations beyond this many standard deviations are not used to correct."""
+    max_step_m: float = Field(0.05, gt=0)
+    """A wheel's travel per encoder reading beyond which its count is a counter's fault that
+    reached the localiser, not motion (m; four times the Khepera's top speed over a 25 ms period):
+    the wheel's last count is kept until one within this much per reading since comes back."""
+    max_held: int = Field(8, ge=1)
+    """Encoder readings a wheel's count may be kept so; after them its counter is taken to have
+    jumped for good, and the odometry goes on from the new count without moving."""
 
 
 class IRLocaliser:
@@ -80,10 +87,16 @@ class IRLocaliser:
         self._expected: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.corrections = 0
         """Readings that corrected the pose (at least one sensor used)."""
+        self.held = np.zeros(2, dtype=int)
+        """Per wheel, the encoder readings in a row whose count was kept out (:attr:`LocaliserConfig.max_step_m`)."""
+        self.jumps = 0
+        """Wheel counts the odometry went on from without moving (a counter that jumped for good)."""
 
     def advance(self, counts: np.ndarray) -> None:
-        """New encoder counts: move the estimate along the odometry's arc since the last ones."""
+        """New encoder counts: move the estimate along the odometry's arc since the last ones
+        (a wheel's count beyond the wheel's reach since its last one is kept out, :meth:`_plausible`)."""
         c = self.config
+        counts = self._plausible(np.asarray(counts, dtype=float))
         before = self._last_odometry
         after = self.odometry.update(counts).copy()
         self._last_odometry = after
@@ -102,6 +115,23 @@ class IRLocaliser:
         q = np.diag([q_pos, q_pos, (c.turn_per_rad * abs(turn) + c.turn_per_metre * dist) ** 2])
         self.cov = f @ self.cov @ f.T + q
         self._expected = None
+
+    def _plausible(self, counts: np.ndarray) -> np.ndarray:
+        """The counts to move by: a wheel's count that moved further since its last one than the
+        wheel can travel in the readings between is replaced by that last one (NaN too); one kept
+        out ``max_held`` times becomes the odometry's new start for that wheel."""
+        c, odometry = self.config, self.odometry
+        last = odometry.counts
+        ok = np.abs(counts - last) * odometry.pulse_m <= c.max_step_m * (self.held + 1)
+        self.held = np.where(ok, 0, self.held + 1)
+        jumped = self.held >= c.max_held
+        if jumped.any():
+            start = np.where(jumped & np.isfinite(counts), counts, last)
+            self.odometry = Odometry(odometry.axle_width, start, odometry.pose, odometry.pulse_m)
+            self.held[jumped] = 0
+            self.jumps += int(jumped.sum())
+            return start
+        return np.where(ok, counts, last)
 
     def expect(self) -> tuple[np.ndarray, np.ndarray]:
         """The IR reading expected at the estimate, and its standard deviation from the pose's

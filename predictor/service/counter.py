@@ -1,8 +1,17 @@
 """The ``counter`` watcher: counters such as the encoder pulses (``agv/encoders``), the next
 value extrapolated from the last two healthy ones (a constant rate), gated at a fixed step; a
-few operations per value."""
+few operations per value.
+
+A flagged counter is followed again from the value read only once the values read move on
+smoothly by themselves (second difference within the gate, ``counter_restart_after`` readings
+in a row): a counter that jumped for good (a wheel that slipped, a crash that stopped it, an
+extrapolation whose rate went stale) is followed at the rate of its own readings, while wrong
+values drawn anew at every sample (a replaced count) never are, however long they last.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -19,28 +28,42 @@ class StepWatcher(Watcher):
     further than ``gate`` (the stream's unit) is failed and replaced by the extrapolation.
 
     Reads the settings ``counter_gate`` (largest healthy change of the rate between two samples,
-    the stream's unit) and ``counter_restart_after`` (consecutive flags after which the
-    extrapolation restarts from the value read).
+    the stream's unit) and ``counter_restart_after`` (smooth readings in a row after which a
+    flagged counter is followed from the value read).
+
+    The first value of an episode is taken as read, unconfirmed: until a value agrees with the
+    extrapolation from it, one value read that agrees with the one before it (within the gate)
+    is enough to follow the counter from there (the start was the wrong one).
     """
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
+        self._low, self._high = self.low.tolist(), self.high.tolist()
         gate = self.gate = settings.counter_gate
         self.restart_after = settings.counter_restart_after
         self._inv2g = 0.5 / gate
         self.reset_history()
 
     def reset_history(self) -> None:
+        n = self.stream.size
         self._last: list[float] | None = None
         """The last healthy value (Python floats: the common case below makes no numpy call)."""
-        self._rate = [0.0] * self.stream.size
-        self.run = np.zeros(self.stream.size)
+        self._rate = [0.0] * n
+        self._raw = [math.nan] * n
+        """The last value read, as read (NaN for a missing one)."""
+        self._raw2 = [math.nan] * n
+        """The one before it."""
+        self._smooth = [0] * n
+        """Per element, flagged readings in a row that continued the values read before them."""
+        self._confirmed = [False] * n
+        """Per element, whether a value has agreed with the extrapolation since the episode began."""
         self._running = False
 
     def observe(self, t_ns, v, invalid):
         if self._last is None:
             start = np.where(invalid, np.minimum(np.maximum(0.0, self.low), self.high), v)
             self._last = start.tolist()
+            self._raw = np.where(invalid, np.nan, v).tolist()
             return invalid.copy(), start, invalid * 1.0
         if not self._running and invalid is self.nothing:
             # the common case, element by element on Python floats (two values: several times
@@ -51,30 +74,48 @@ class StepWatcher(Watcher):
             if all(abs(x - g) <= gate for x, g in zip(values, guess)):  # NaN fails the comparison
                 self._rate = [x - a for x, a in zip(values, lasts)]
                 self._last = values
+                self._raw2, self._raw = self._raw, values
+                self._confirmed = [True] * len(values)
                 k = self._inv2g
                 return self.nothing, np.array(guess), np.array([min(abs(x - g) * k, 1.0) for x, g in zip(values, guess)])
-        last, rate = np.array(self._last), np.array(self._rate)
-        expected = last + rate
-        dev = np.abs(v - expected)
-        failed = ~(dev <= self.gate)  # NaN and out-of-range values are far from any expectation
-        if failed.any() or invalid.any():
-            failed |= invalid
-            self._running = True
-            self.run = np.where(failed, self.run + 1, 0)
-            lost = (self.run >= self.restart_after) & ~invalid
-            if lost.any():  # the counter moved on for good: follow it
-                failed = failed & ~lost
-                self.run[lost] = 0
-            healthy = np.where(failed, expected, v)
-            # a value taken after a restart keeps the rate from before: the step from the
-            # extrapolation to it is the jump the counter made, not its rate
-            rate = np.where(failed | lost, rate, healthy - last)
-            expected = np.minimum(np.maximum(expected, self.low), self.high)
-        else:
-            if self._running:
-                self.run[:] = 0
-                self._running = False
-            healthy = v
-            rate = v - last
-        self._last, self._rate = healthy.tolist(), rate.tolist()
-        return failed, expected, np.fmin(dev * self._inv2g, 1.0)
+        return self._slow(v, invalid)
+
+    def _slow(self, v: np.ndarray, invalid: np.ndarray):
+        """A value with an element failed or invalid, or read while some element is flagged."""
+        gate, values = self.gate, v.tolist()
+        bad = invalid.tolist()
+        failed, expected, score = [], [], []
+        running = False
+        for i, (x, last, rate, r1, r2) in enumerate(zip(values, self._last, self._rate, self._raw, self._raw2)):
+            e = last + rate
+            dev = abs(x - e)
+            fail = bad[i] or not dev <= gate  # NaN is far from any expectation
+            if fail and not bad[i]:
+                if self._confirmed[i]:
+                    smooth = abs(x - 2 * r1 + r2) <= gate  # False while either earlier reading is NaN
+                    need = self.restart_after
+                else:
+                    smooth, need = abs(x - r1) <= gate, 1
+                self._smooth[i] = self._smooth[i] + 1 if smooth else 0
+                if self._smooth[i] >= need:  # the counter moved on for good: follow it at its own rate
+                    fail = False
+                    self._last[i], self._rate[i] = x, x - r1
+                    self._confirmed[i] = True
+                    self._smooth[i] = 0
+                else:
+                    self._last[i] = e  # the extrapolation carries on at the rate from before
+            elif fail:
+                self._smooth[i] = 0
+                self._last[i] = e
+            else:
+                self._last[i], self._rate[i] = x, x - last
+                self._confirmed[i] = True
+                self._smooth[i] = 0
+            running |= fail
+            failed.append(fail)
+            expected.append(min(max(e, self._low[i]), self._high[i]))
+            score.append(1.0 if bad[i] else min(dev * self._inv2g, 1.0))
+        self._raw2 = self._raw
+        self._raw = [math.nan if b else x for x, b in zip(values, bad)]
+        self._running = running
+        return np.array(failed), np.array(expected), np.array(score)

@@ -117,8 +117,12 @@ class ServiceSettings(Strict):
     counter_gate: float = Field(60.0, gt=0)
     """Counters (``agv/encoders``): largest healthy change of the rate between two samples (the
     stream's unit)."""
-    counter_restart_after: int = Field(4, ge=1)
-    """Counters: consecutive flags after which the extrapolation restarts from the value read."""
+    counter_restart_after: int = Field(2, ge=1)
+    """Counters: flagged readings in a row that continue the values read before them smoothly
+    (second difference within ``counter_gate``) after which the counter is followed from the
+    value read, at the rate of its readings. Wrong values drawn anew at every sample are never
+    smooth, so they are never followed, however long they last (a rule that followed any value
+    after four flags let a replaced count through)."""
     onset_counts: float = Field(LP_RULE.force_counts, gt=0)
     """Force deviation (norm, F/T counts) that starts a grasp window (the real robot's rule,
     :data:`common.devices.LP_RULE`: 20 counts, 3.3 N)."""
