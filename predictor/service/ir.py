@@ -37,7 +37,7 @@ from common.streams import Stream
 from predictor.service.ir_features import FEATURES, F, certain, features
 from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
-from predictor.service.ir_map import MapGates, against_map, map_decides
+from predictor.service.ir_map import MapDoubt, MapGates, against_map, map_decides
 from predictor.service.protocol import Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
 
@@ -59,6 +59,7 @@ class IRWatcher(Watcher):
     Attributes:
         learner: what it learned (classifier, threshold, ring reconstruction, floors).
         history: the episode's recent readings.
+        doubt: whether the map is plausible at all (:class:`~predictor.service.ir_map.MapDoubt`).
         fast_path: the map's test on Python floats (:func:`~predictor.service.ir_map.map_decides`),
             tried first on a valid reading with an expectation; None: always the numpy path.
         last_x: the last reading's features ((n, 15); None when the map alone decided it).
@@ -70,7 +71,8 @@ class IRWatcher(Watcher):
         self.dt = stream.period_ms * 1e-3
         self.k0, self.k1, self.inv_sqrt_s = steady_state(self.dt, KALMAN_Q, KALMAN_R)
         self.gates = MapGates.of(settings.map_trust, settings.map_gate, settings.map_gate_flagged, self.dt, self.k0,
-                              self.k1)
+                                 self.k1, settings.map_lost_sensors)
+        self.doubt = MapDoubt(settings.map_lost_sensors, settings.map_lost_readings)
         self.learner = IRLearner(self.n, settings)
         self.fast_path = map_decides
         self.reset_history()
@@ -82,6 +84,7 @@ class IRWatcher(Watcher):
         self.last_failed = np.zeros(self.n, dtype=bool)
         self.last_v: np.ndarray | None = None
         self._map: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.doubt.reset()
 
     def expect(self, t_ns: int, expected: np.ndarray, std: np.ndarray | float) -> None:
         """The predicted reading at ``t_ns`` from a pose estimate and the map (counts), with the
@@ -105,6 +108,7 @@ class IRWatcher(Watcher):
                 decided = h.decide_on_floats(fast, z, m[1], m[2], self.gates)
                 if decided is not None:
                     failed, score = decided
+                    self.doubt.clear_reading()
                     flags = np.array(failed) if True in failed else self.nothing
                     self.last_x, self.last_failed, self.last_v = None, flags, z
                     return flags, m[1], np.array(score)
@@ -118,9 +122,11 @@ class IRWatcher(Watcher):
         score = net.proba(f) if net.trained else f[:, F.rules]
         failed = invalid | (score >= learner.threshold) | certain(f)
         expected = np.minimum(np.maximum(xp, 0.0), IR_FULL_SCALE)
-        if on_map is not None:
+        if on_map is not None and not self.doubt.judge(on_map[0] & ~failed):
             # where the pose is known well enough that the map predicts the reading within the
-            # sensor's own noise, the map decides; elsewhere both views may flag
+            # sensor's own noise, the map decides; elsewhere both views may flag (and where the
+            # map disagrees with many sensors the ring's history finds healthy, reading after
+            # reading, the pose is lost: the no-map path decides alone)
             off_map, _, trusted, _ = on_map
             expected = m[1]
             failed = invalid | off_map | (~trusted & failed)

@@ -23,7 +23,7 @@ import numpy as np
 from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
 from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, RUN
 
-__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapGates", "STUCK_REPEATS", "against_map", "map_decides"]
+__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "STUCK_REPEATS", "against_map", "map_decides"]
 
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
@@ -62,12 +62,54 @@ class MapGates(NamedTuple):
     """The fixed-gain Kalman filter's level gain."""
     k1: float
     """Its rate gain (1/s)."""
+    lost_sensors: int
+    """Sensors failed by the map in one reading from which the reading goes to the numpy path,
+    where the map's plausibility is judged (:class:`MapDoubt`)."""
 
     @classmethod
-    def of(cls, trust: float, gate: float, gate_flagged: float, dt: float, k0: float, k1: float) -> MapGates:
+    def of(cls, trust: float, gate: float, gate_flagged: float, dt: float, k0: float, k1: float,
+           lost_sensors: int) -> MapGates:
         """The gates of the settings and the filter, the device's noise and the derived constants."""
         return cls(IR_NOISE_STD_COUNTS, IR_NOISE_REL, trust, gate, gate_flagged, gate * MAP_MEAN_STD, 0.5 / gate, dt,
-                   k0, k1)
+                   k0, k1, lost_sensors)
+
+
+class MapDoubt:
+    """Whether the map's predictions are plausible at all: a pose estimate that lost the robot
+    makes the map disagree with many sensors at once, reading after reading, where the ring's
+    own history finds nothing wrong with them; single faults, even several at once, do not
+    last so on so many sensors.
+
+    A reading counts against the map when at least ``sensors`` of its sensors are failed by the
+    map and not by the no-map path; the map is set aside (the no-map path decides, its
+    prediction the expected value) while at least ``readings`` of the last :attr:`WINDOW` did.
+
+    Attributes:
+        doubted: readings the map was set aside for (since the watcher was built).
+    """
+
+    WINDOW = 10
+    """Readings over which the disagreements are counted."""
+
+    def __init__(self, sensors: int, readings: int) -> None:
+        self.sensors, self.readings = sensors, readings
+        self.doubted = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: nothing against the map."""
+        self._bits = 0
+
+    def clear_reading(self) -> None:
+        """A reading with too few sensors failed by the map to count (the fast path's)."""
+        self._bits = (self._bits << 1) & ((1 << self.WINDOW) - 1)
+
+    def judge(self, map_only: np.ndarray) -> bool:
+        """Whether the map is set aside for this reading, given the sensors the map alone failed."""
+        self._bits = ((self._bits << 1) | int(int(map_only.sum()) >= self.sensors)) & ((1 << self.WINDOW) - 1)
+        lost = self._bits.bit_count() >= self.readings
+        self.doubted += lost
+        return lost
 
 
 def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates):
@@ -99,8 +141,9 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
 
     Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
     :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
-    some sensor's prediction is not good enough (the numpy path then decides)."""
-    a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1 = g
+    some sensor's prediction is not good enough, or when ``g.lost_sensors`` or more are failed
+    (the numpy path then decides, and judges whether the map is plausible)."""
+    a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
     means, run, flag_run, xs, vs, levels, prev, _ = floats
     out = []  # per sensor: its eight histories, then its flag and score
@@ -126,4 +169,6 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
             out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, False,
                         min(ar * to_score, 1.0)))
     *rows, failed, score = zip(*out)
+    if failed.count(True) >= lost_sensors:
+        return None
     return rows, failed, score
