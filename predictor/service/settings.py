@@ -144,14 +144,15 @@ class ServiceSettings(Strict):
     falls back inside this one)."""
     map_trust: float = Field(3.0, ge=0)
     """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
-    map_lost_sensors: int = Field(3, ge=1)
+    map_lost_sensors: int = Field(4, ge=1)
     """An IR reading with at least this many sensors failed by the map and not by the no-map path
     counts against the map (a pose estimate that lost the robot)."""
-    map_lost_readings: int = Field(4, ge=1, le=10)
+    map_lost_readings: int = Field(3, ge=1, le=10)
     """While at least this many of the last 10 IR readings counted against the map, the map is set
-    aside and the no-map path decides. With a localised pose (``shift`` at seeds 101-106,
-    ``service_ir`` 101-103, ``obstacle_detection`` and ``service_drift`` 101-102), no 10 readings held
-    more than 2 such; in ``shift`` seed 31, whose pose a replaced first encoder count lost, up to 9."""
+    aside and the no-map path decides. With a localised pose (every bundled IR mission at seeds
+    101-106), no 10 readings held more than one reading with 4 such sensors, while 3 such sensors
+    came in up to 6 of 10 (three covers the no-map path missed: 3 and 4 as the gates cost 2.8 and
+    1.5 points of recall in ``service_drift`` seed 103 and ``service_ir`` seed 104)."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""
     # the wrench watcher

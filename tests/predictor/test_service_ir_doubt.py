@@ -33,9 +33,9 @@ def test_a_map_that_expects_a_wall_the_healthy_ring_does_not_see_is_set_aside():
     rng = np.random.default_rng(21)
     level, read = far_ring(200, rng)
     lost = level.copy()
-    lost[:, :4] = 300.0  # the pose estimate puts a wall beside the robot where there is none
+    lost[:, :5] = 300.0  # the pose estimate puts a wall beside the robot where there is none
     flags = flags_of(read, lost)
-    assert flags[:, :4].mean() < 0.05, f"flagged {flags[:, :4].mean():.0%} of the healthy sensors the map doubts"
+    assert flags[:, :5].mean() < 0.05, f"flagged {flags[:, :5].mean():.0%} of the healthy sensors the map doubts"
 
 
 def test_faults_on_a_few_sensors_with_a_good_map_are_still_the_maps_to_find():
