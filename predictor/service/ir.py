@@ -14,7 +14,8 @@ Evidence, per sensor and per reading (the ring's eight values at once):
   while a healthy sensor's noise would move it (stuck);
 * where a pose estimate and the map are known, the predicted reading given with
   :meth:`IRWatcher.expect` (the twin computes it; the service does not know the map), tested by
-  :mod:`~predictor.service.ir_map`.
+  :mod:`~predictor.service.ir_map`, which also tells when the map is not to be believed at all
+  (a pose estimate that lost the robot: the no-map evidence then decides alone).
 
 The fifteen named features per sensor and the fixed rules are pure functions
 (:mod:`~predictor.service.ir_features`); the classifier on them, trained at warm start and every

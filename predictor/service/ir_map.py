@@ -10,7 +10,9 @@ while off the prediction, or repeated five times wherever it lies (inside the de
 :func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
 history update of the healthy path, on Python floats, for the common case where the map alone
 decides (eight values: several times cheaper than the chain of numpy calls). The two must agree
-to the bit (tests/predictor/test_service.py runs both side by side).
+to the bit (tests/predictor/test_service.py runs both side by side). :class:`MapDoubt` judges
+whether the map is plausible at all: a lost pose makes it disagree with many healthy sensors at
+once, reading after reading, and the IR watcher then sets it aside.
 """
 
 from __future__ import annotations
