@@ -151,8 +151,8 @@ class ServiceSettings(Strict):
     """While at least this many of the last 10 IR readings counted against the map, the map is set
     aside and the no-map path decides. With a localised pose (every bundled IR mission at seeds
     101-106), no 10 readings held more than one reading with 4 such sensors, while 3 such sensors
-    came in up to 6 of 10 (three covers the no-map path missed: 3 and 4 as the gates cost 2.8 and
-    1.5 points of recall in ``service_drift`` seed 103 and ``service_ir`` seed 104)."""
+    came in up to 6 of 10 (3 and 4 as the gates cost 2.9 and 1.5 points of recall in
+    ``service_drift`` seed 103 and ``service_ir`` seed 104)."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""
     # the wrench watcher
