@@ -49,3 +49,14 @@ def test_a_wrong_first_count_is_dropped_after_one_reading():
     flags, masked = run(counts)
     assert flags[:, 0].sum() <= 1 and not flags[:, 1].any()
     assert np.abs(masked[2:] - counts[2:]).max() == 0
+
+
+def test_a_turn_that_begins_under_a_replaced_count_is_healthy_again_at_once():
+    """The rate changes by up to the gate per reading while two counts are replaced: the first
+    healthy count after them lies within the gate grown over the gap, and is not flagged."""
+    k = np.arange(120)
+    rate = np.where(k < 60, 30.0, np.maximum(30.0 - 20.0 * (k - 59), -45.0))  # a wheel reversing
+    counts = np.cumsum(rate)[:, None] + np.array([0.0, 9.0])
+    counts[60:62, 0] = [-6.9e8, 1.7e8]
+    flags, _ = run(counts)
+    assert np.flatnonzero(flags[:, 0]).tolist() == [60, 61]
