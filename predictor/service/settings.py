@@ -117,8 +117,12 @@ class ServiceSettings(Strict):
     counter_gate: float = Field(60.0, gt=0)
     """Counters (``agv/encoders``): largest healthy change of the rate between two samples (the
     stream's unit)."""
-    counter_restart_after: int = Field(4, ge=1)
-    """Counters: consecutive flags after which the extrapolation restarts from the value read."""
+    counter_restart_after: int = Field(2, ge=1)
+    """Counters: flagged readings in a row that continue the values read before them smoothly
+    (second difference within ``counter_gate``) after which the counter is followed from the
+    value read, at the rate of its readings. Wrong values drawn anew at every sample are never
+    smooth, so they are never followed, however long they last (a rule that followed any value
+    after four flags let a replaced count through)."""
     onset_counts: float = Field(LP_RULE.force_counts, gt=0)
     """Force deviation (norm, F/T counts) that starts a grasp window (the real robot's rule,
     :data:`common.devices.LP_RULE`: 20 counts, 3.3 N)."""
@@ -140,6 +144,15 @@ class ServiceSettings(Strict):
     falls back inside this one)."""
     map_trust: float = Field(3.0, ge=0)
     """Where the map's prediction is good to this many times the sensor's noise, it alone decides."""
+    map_lost_sensors: int = Field(4, ge=1)
+    """An IR reading with at least this many sensors failed by the map and not by the no-map path
+    counts against the map (a pose estimate that lost the robot)."""
+    map_lost_readings: int = Field(3, ge=1, le=10)
+    """While at least this many of the last 10 IR readings counted against the map, the map is set
+    aside and the no-map path decides. With a localised pose (every bundled IR mission at seeds
+    101-106), no 10 readings held more than one reading with 4 such sensors, while 3 such sensors
+    came in up to 6 of 10 (3 and 4 as the gates cost 2.9 and 1.5 points of recall in
+    ``service_drift`` seed 103 and ``service_ir`` seed 104)."""
     seed: int = Field(0, ge=0)
     """Initial weights of the learned detectors."""
     # the wrench watcher
