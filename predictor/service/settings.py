@@ -162,13 +162,48 @@ class ServiceSettings(Strict):
     """The arm's joint servo damping ratio."""
     wrench_interpolated: bool = False
     """The controller interpolates the joint targets between commands (``arm.interpolate``)."""
-    wrench_contact_stiffness: float = Field(20000.0, gt=0)
+    wrench_contact_stiffness: float = Field(300000.0, gt=0)
     """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
     times the distance the tool moved into it (both pads, with margin)."""
+    wrench_contact_torsion: float = Field(0.6, ge=0)
+    """The share of a contact's torque that may act along its force (a pad's friction twists the
+    tool about the push; a sensor's bias or gain on every channel puts all of it there)."""
     wrench_contact_margin: float = Field(1.0, ge=0)
     """Force change per sample (N) a contact may show beyond its stiffness bound."""
     wrench_repeat: int = Field(3, ge=2)
     """Readings in a row equal in all six channels to one of the last eight that mark a held or
     replayed stream (stuck, delay)."""
     wrench_learn_rate: float = Field(0.03, gt=0, le=1)
-    """Weight of each accepted reading in the learned sensor offsets and model error."""
+    """Weight of each accepted reading in the learned sensor offsets."""
+    wrench_inertia_rate: float = Field(0.05, ge=0)
+    """Step of the learned share of the servo model's inertial load per channel (a normalised
+    least-mean-squares step on accepted readings): a servo that tracks more softly than the model
+    shows a smaller share; 0 keeps the model's."""
+    wrench_payload_max_kg: float = Field(0.5, ge=0)
+    """The heaviest part the fingers take (kg): after the fingers move, a residual that a part of
+    up to this mass at the tool point explains is the payload, not a fault."""
+    wrench_payload_hold: int = Field(100, ge=0)
+    """Readings after the fingers move during which the payload is learned (the part is lifted
+    off its station, or set down, within them)."""
+    wrench_hold_settle: int = Field(5, ge=1)
+    """Readings in a row a contact must stay within 3 deviations of its last value, while the
+    fingers hold, to count as a settled grasp whose load the offsets take."""
+    wrench_spread_quantile: float = Field(0.8, gt=0, lt=1)
+    """The quantile of the residuals' size (per channel) the watcher follows as the healthy
+    spread of its cell; the spread is that size over the same quantile of a normal deviation."""
+    wrench_spread_step: float = Field(0.05, gt=0, le=1)
+    """The running quantile's step (log): per reading it grows by ``exp(step * q)`` when the
+    residual is larger, shrinks by ``exp(-step * (1 - q))`` when smaller."""
+    wrench_spread_fast: float = Field(4.0, ge=1)
+    """How much larger the running quantile's steps are over the first readings, so a cell
+    whose healthy wrench moves more than the noise is learned within its first second."""
+    wrench_spread_fast_readings: int = Field(50, ge=0)
+    """Readings that take the larger steps."""
+    wrench_spread_cap: float = Field(3.0, gt=0)
+    """Gates beyond which a residual teaches the spread nothing (a gross fault)."""
+    wrench_delay_hold: int = Field(20, ge=0)
+    """Readings after a replay at a lag (a late stream: its first readings repeat older ones)
+    that are failed whole: past the lag the late values are new, no test on one reading tells
+    them from healthy ones at rest, and a bus that went late stays late for a while. On the
+    bench's runs 15, 20 and 25 readings found 56%, 73% and 96% of the late values for 0.21%,
+    0.35% and 0.52% false alarms per clean value (late values the fault did not make)."""

@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
+from statistics import NormalDist
 from typing import Any, Optional
 
 import numpy as np
@@ -56,16 +57,19 @@ from predictor.service.wrench_model import ServoWrench
 __all__ = ["WrenchWatcher", "point_contact"]
 
 _RF, _RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
-_TOOL_Z = (0.0, 0.2)
-"""Where along the tool axis a contact on the tool can act (m, sensor frame)."""
+_TOOL_Z = (0.04, 0.3)
+"""Where along the tool axis a contact on the tool can act (m, sensor frame): the fingers and
+a part held in them, not the flange."""
 _TOOL_R = 0.08
 """How far off the tool axis a contact can act (m)."""
 
 
-def point_contact(d: np.ndarray, torque_tol: float) -> bool:
-    """Whether a wrench change ``d`` (6,) counts is a force at one point of the tool: its torque
-    about the sensor has nothing along the force (within ``torque_tol`` N·m), and the point lies
-    on the tool (within ``_TOOL_R`` of its axis, along it in ``_TOOL_Z``)."""
+
+def point_contact(d: np.ndarray, torque_tol: float, torsion: float = 0.1) -> bool:
+    """Whether a wrench change ``d`` (6,) counts is a force at one patch of the tool: its torque
+    about the sensor has little along the force (within ``torque_tol`` N·m plus ``torsion``
+    times the torque's size: a pad's friction twists), and the line of action passes through the
+    tool (within ``_TOOL_R`` of its axis, along it in ``_TOOL_Z``)."""
     F = d[:3] * _RF
     T = d[3:] * _RT
     f2 = float(F @ F)
@@ -73,7 +77,7 @@ def point_contact(d: np.ndarray, torque_tol: float) -> bool:
         return False
     f = math.sqrt(f2)
     along = float(T @ F) / f
-    if abs(along) > torque_tol + 0.1 * float(np.sqrt(T @ T)):
+    if abs(along) > torque_tol + torsion * float(np.sqrt(T @ T)):
         return False
     p0 = np.cross(F, T) / f2  # the point nearest the sensor's origin on the line of action
     u = F / f
@@ -118,18 +122,47 @@ class WrenchWatcher(Watcher):
         self.stiffness, self.margin = s.wrench_contact_stiffness, s.wrench_contact_margin
         self.repeat, self.rate = s.wrench_repeat, s.wrench_learn_rate
         self.period_s = stream.period_ms * 1e-3
-        self.torque_tol = 4.0 * math.sqrt(float(self.base_var[3:].max())) * _RT
+        self.torsion = s.wrench_contact_torsion
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
         """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
+        self.delay_hold = s.wrench_delay_hold
+        self.cap = s.wrench_spread_cap
+        q, step = s.wrench_spread_quantile, s.wrench_spread_step
+        self.z_quantile = NormalDist().inv_cdf(0.5 + q / 2)
+        self._steps = (math.exp(step * q), math.exp(-step * (1 - q)))
+        fast = step * s.wrench_spread_fast
+        self._fast_steps = (math.exp(fast * q), math.exp(-fast * (1 - q)))
+        self.fast_readings = s.wrench_spread_fast_readings
+        self.learned = 0
+        self._floor = [self.z_quantile * math.sqrt(b) for b in self._base_var]
         self._offset, self._spread = [0.0] * 6, [0.0] * 6  # Python floats: the fast path's
+        self._scale = list(self._floor)
+        self.gain_rate = s.wrench_inertia_rate
+        self._gain, self._power = [1.0] * 6, [0.0] * 6
+        self._inert_row = [0.0] * 6
+        self._payload_row = np.zeros(6)
+        self._taken = 0.0
+        self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
+        self.hold_settle = s.wrench_hold_settle
         self.reset_history()
 
     offset = _floats("_offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
-    spread = _floats("_spread", "The learned variance of accepted readings' residuals beyond the noise (6,) counts².")
+    gain = _floats("_gain", "Per channel, the learned share of the servo model's inertial load the sensor reads (6,).")
+
+    @property
+    def spread(self) -> np.ndarray:
+        """The learned variance of healthy residuals beyond the noise (6,) counts²: from the
+        running median of their size (:meth:`_learn`)."""
+        return np.array(self._spread)
+
+    @spread.setter
+    def spread(self, value) -> None:
+        self._spread = np.asarray(value, dtype=float).tolist()
+        self._scale = [self.z_quantile * math.sqrt(b + v) for b, v in zip(self._base_var, self._spread)]
 
     # the grasp monitor's side ----------------------------------------------------------------
     @property
@@ -160,6 +193,15 @@ class WrenchWatcher(Watcher):
         return self.command
 
     def command(self, t_ns: int, command: np.ndarray) -> None:
+        opening = float(command[7])
+        if self._opening is not None and opening != self._opening:
+            self.grip = self.payload_hold  # the fingers move: a part may be taken or let go
+            if opening > self._opening and (self.held.any() or self.payload_kg):
+                # they open: what they held goes, and its load with it
+                self.offset, self.held, self.payload_kg = self.offset - self.held, np.zeros(6), 0.0
+        self._opening = opening
+        self._widest = max(self._widest, opening)
+        self.closed = opening < self._widest - 1e-4
         self.model.command(t_ns, command)
         self.monitor.command(t_ns, command)
 
@@ -173,19 +215,34 @@ class WrenchWatcher(Watcher):
         self.prev_dev = np.zeros(6)
         self.contact = False
         self.calm = 0
+        self.steady = 0
+        self.payload_kg = 0.0
+        """The part held at the tool point (kg), learned after the fingers move."""
+        self.held = np.zeros(6)
+        """The load of a settled grasp the offsets took (counts), given back when the fingers open."""
+        self.grip = 0
+        """Readings left during which a change of the payload is learned."""
+        self._opening: float | None = None
+        self._widest = 0.0
+        self.closed = False
+        """Whether the fingers are commanded closer than their widest opening (a part may be held)."""
         self.history: deque[tuple[float, ...]] = deque(maxlen=8)
+        self.recent: deque[list[float]] = deque(maxlen=16)
+        """The last accepted readings (counts): the range a replacement keeps to."""
         self.replay_lag, self.replay_run = 0, 0
+        self.suspect = 0
+        """Readings left of the closer gate after a late stream was found (``wrench_delay_hold``)."""
         self._undo: tuple[np.ndarray, np.ndarray] | None = None
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
         """A reading the feedback says was failed does not teach the offsets."""
         if self._undo is not None and failed.any():
-            self.offset, self.spread = self._undo
+            self._offset, self._spread, self._scale, self._gain, self._power = self._undo
         self._undo = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
-        return {prefix + "offset": self.offset.copy(), prefix + "spread": self.spread.copy()}
+        return {prefix + "offset": self.offset.copy(), prefix + "spread": self.spread.copy(), prefix + "gain": self.gain.copy()}
 
     def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
         """The offsets and spread of a file written by this watcher; a file written while the
@@ -196,6 +253,11 @@ class WrenchWatcher(Watcher):
         if offset.shape != (6,) or spread.shape != (6,):
             raise ValueError(f"{prefix}offset, {prefix}spread: expected 6 values each")
         self.offset, self.spread = offset, spread
+        if prefix + "gain" in arrays:
+            gain = np.asarray(arrays[prefix + "gain"], dtype=float)
+            if gain.shape != (6,):
+                raise ValueError(f"{prefix}gain: expected 6 values")
+            self.gain = gain
 
     # the hot path ----------------------------------------------------------------------------
     def _expected(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -206,13 +268,20 @@ class WrenchWatcher(Watcher):
         if row is None:
             row = len(m.table) - 1  # past the period: the arm holds its last command
         dyn = self.model_error * float(m.dynamic[row])
-        return m.table[row] + self.offset, self.base_var + self.spread + dyn * dyn, m.velocity[row], m.finger_speed
+        self._inert_row = m.inertia_rows[row]
+        self._payload_row = m.payload[row]
+        e = m.table[row] + (self.gain - 1.0) * m.inertia[row] + self.payload_kg * m.payload[row] + self.offset
+        return e, self.base_var + self.spread + dyn * dyn, m.velocity[row], m.finger_speed
 
     def observe(self, t_ns, v, invalid):
         finite = invalid is self.nothing
         if self.model.q is None:
             return self._unmodelled(t_ns, v, invalid, finite)
-        if finite and self.fast and self.seen >= 3 and not self.contact and self.prev_flags is self.nothing:
+        if self.grip:
+            self.grip -= 1
+        if self.suspect:
+            self.suspect -= 1
+        elif finite and self.fast and self.seen >= 3 and not self.contact and self.prev_flags is self.nothing:
             verdict = self._fast(t_ns, v)
             if verdict is not None:
                 return verdict
@@ -231,14 +300,15 @@ class WrenchWatcher(Watcher):
         rows = m.rows
         if not 0 <= k < len(rows):
             k = len(rows) - 1
-        row, dyn = rows[k], self.model_error * m.dynamic_list[k]
+        row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
+        mp = self.payload_kg
         dyn2 = dyn * dyn
         x = v.tolist()
-        off, spr, base = self._offset, self._spread, self._base_var
+        off, spr, base, g = self._offset, self._spread, self._base_var, self._gain
         gate = self.gate
         e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
         for i in range(6):
-            ei = row[i] + off[i]
+            ei = row[i] + (g[i] - 1.0) * inr[i] + mp * pay[i] + off[i]
             di = x[i] - ei
             ri = abs(di) / math.sqrt(base[i] + spr[i] + dyn2)
             if not ri <= gate:
@@ -249,10 +319,9 @@ class WrenchWatcher(Watcher):
             return None
         # accepted: the offsets and the spread learn from it (as _accept)
         self.level = v.copy()
-        self._undo = (off, spr)
-        a = self.rate
-        self._offset = [o + a * di for o, di in zip(off, d)]
-        self._spread = [s + a * (max(di * di - b, 0.0) - s) for s, di, b in zip(spr, d, base)]
+        self.recent.append(x)
+        self._inert_row = inr
+        self._learn(d)
         self.prev_dev = d  # a list: the numpy path reads it as an array
         self.monitor.observe(t_ns, v, self.nothing)
         return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
@@ -283,37 +352,61 @@ class WrenchWatcher(Watcher):
         if self.contact and (replay or not v.any()):
             self.contact = False  # a held, replayed or dead stream is no contact
         if self.contact:
-            failed, accepted = self._in_contact(v, d, r, vel, fingers, invalid)
+            failed, accepted = self._in_contact(v, d, r, var, vel, fingers, invalid)
         else:
-            gate = np.where(self.prev_flags, self.gate_flagged, self.gate)
+            gate = self.gate_flagged if self.suspect else np.where(self.prev_flags, self.gate_flagged, self.gate)
             gross = (r > gate) | invalid
-            if not gross.any() and not replay:
+            if not gross.any() and not replay and not self.suspect:
                 self._accept(v, d)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
+            if ((self.grip or self.closed) and finite and not replay and not dead and not self.suspect
+                    and self._payload_changes(d, var)):
+                change = self._payload_row * self._taken
+                self._accept(v, d - change)
+                self.prev_flags = self.nothing
+                self.monitor.observe(t_ns, v, self.nothing)
+                return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
             if (not invalid.any() and not replay and not dead and not self.prev_flags.any()
-                    and self._contact_starts(d, vel, fingers)):
+                    and self._contact_starts(d, e, var, vel, fingers)):
                 self.contact, self.calm = True, 0
                 self.level = v.copy()
                 self.prev_dev = d
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
-            failed = gross | self._siblings(v, e, d, r, gross)
+            failed = gross | self._siblings(v, e, d, r, sd, gross)
             if dead:
                 failed = r > 1.0
-            if replay:
-                failed = failed | (r > 1.5) if self.replay_lag > 1 else np.ones(6, dtype=bool)
+            if replay:  # a held or late reading is late on every channel
+                failed = np.ones(6, dtype=bool)
+                if self.replay_lag > 1:
+                    self.suspect = self.delay_hold
+            elif self.suspect:
+                failed = np.ones(6, dtype=bool)
+            elif not dead:
+                known = np.isfinite(d)
+                self._learn(d.tolist(), (known & ~failed).tolist(), (known & (r <= self.cap * self.gate)).tolist())
             accepted = False
-        expected = np.where(failed, self.level if self.contact else e, v)
+        expected = np.where(failed, self.level if self.contact else self._replacement(e), v)
         masked = np.where(failed, expected, v)
         if accepted:
             self.level = masked.copy()
         self.prev_flags = failed if failed.any() else self.nothing
         self.monitor.observe(t_ns, masked, self.nothing)
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
+
+    def _replacement(self, e: np.ndarray) -> np.ndarray:
+        """What a failed channel is replaced by out of contact: the expectation, kept within 3
+        deviations (the noise and the learned spread) of the range the last accepted readings spanned, so a replaced reading shows
+        no load (a servo transient the model over-predicts) that the healthy stream did not."""
+        if not self.recent:
+            return e
+        seen = np.array(self.recent)
+        margin = 3.0 * np.sqrt(self.base_var + self.spread)
+        return np.clip(e, seen.min(axis=0) - margin, seen.max(axis=0) + margin)
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):
@@ -344,12 +437,58 @@ class WrenchWatcher(Watcher):
     def _accept(self, v: np.ndarray, d: np.ndarray) -> None:
         """A reading judged healthy out of contact: it teaches the offsets and the spread."""
         self.level = v.copy()
-        self._undo = (self.offset, self.spread)
-        a = self.rate
-        self.offset = self.offset + a * d
-        excess = np.maximum(d * d - self.base_var, 0.0)
-        self.spread = self.spread + a * (excess - self.spread)
+        self.recent.append(v.tolist())
+        self._learn(d.tolist())
         self.prev_dev = d
+
+    def _learn(self, d: list[float], teach: list[bool] | None = None, near: list[bool] | None = None) -> None:
+        """What a judged reading out of contact teaches, on Python floats (both paths call it).
+        The offsets move by ``wrench_learn_rate`` of the residual ``d`` on the channels judged
+        healthy (``teach``; every channel when None). The residuals' size is followed per channel
+        by a running quantile (``wrench_spread_quantile``), one multiplicative step up or down
+        per reading, on the channels within ``wrench_spread_cap`` gates (``near``; every channel
+        when None), whether flagged or not: a cell whose healthy wrench moves more than the
+        sensor's noise (a stiffer solver, a jerkier servo) widens its own gate, where a spread
+        learned from accepted readings alone never grows past the gate. The first readings take
+        steps ``wrench_spread_fast`` times as large."""
+        off, sc, base, g, pw, inr = self._offset, self._scale, self._base_var, self._gain, self._power, self._inert_row
+        self._undo = (off, self._spread, sc, g, pw)
+        up, down = self._fast_steps if self.learned < self.fast_readings else self._steps
+        self.learned += 1
+        a = self.rate
+        off2, sc2, g2, pw2 = list(off), list(sc), list(g), list(pw)
+        mu = self.gain_rate
+        for i in range(6):
+            di = d[i]
+            if teach is None or teach[i]:
+                off2[i] = off[i] + a * di
+                p = pw[i] + a * (inr[i] * inr[i] - pw[i])
+                gi = g[i] + mu * di * inr[i] / (p + 1.0)
+                g2[i], pw2[i] = (0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi), p
+            if near is None or near[i]:
+                s = sc[i] * (up if abs(di) > sc[i] else down)
+                sc2[i] = s if s > self._floor[i] else self._floor[i]
+        z = self.z_quantile
+        self._offset, self._scale, self._gain, self._power = off2, sc2, g2, pw2
+        self._spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(sc2, base)]
+
+    def _payload_changes(self, d: np.ndarray, var: np.ndarray) -> bool:
+        """After the fingers moved: whether the residual ``d`` is a part taken or let go at the
+        tool point (a change of the held mass, within 0 .. ``wrench_payload_max_kg`` in all, that
+        leaves every channel within the gate); if so the payload takes it (``_taken``: the change, kg)."""
+        u = self._payload_row
+        w = 1.0 / var
+        uu = float(u * w @ u)
+        if uu <= 0.0:
+            return False
+        taken = float(d * w @ u) / uu
+        mass = self.payload_kg + taken
+        if not 0.0 <= mass <= self.payload_max:
+            return False
+        if not (np.abs(d - taken * u) <= self.gate * np.sqrt(var)).all():
+            return False
+        self.payload_kg, self._taken = mass, taken
+        return True
 
     def _bound(self, dev_force: np.ndarray, vel: np.ndarray, fingers: float) -> float:
         """How much a contact force may grow in one sample (N), pushed along ``dev_force``."""
@@ -358,20 +497,40 @@ class WrenchWatcher(Watcher):
         across = 0.0 if f == 0 else fingers * abs(float(dev_force[1])) / f  # the fingers close along y
         return self.stiffness * (into + across) * self.period_s + self.margin
 
-    def _contact_starts(self, d: np.ndarray, vel: np.ndarray, fingers: float) -> bool:
-        """A deviation that a contact on the tool explains (see the module docstring)."""
-        if not point_contact(d, self.torque_tol):
+    def _contact_starts(self, d: np.ndarray, e: np.ndarray, var: np.ndarray, vel: np.ndarray, fingers: float) -> bool:
+        """A deviation that a contact on the tool explains (see the module docstring). A reading
+        that is the expectation with its sign reversed, on every channel within 3 deviations, is
+        a sign flip: no contact pushes back exactly twice the tool's own load."""
+        if not point_contact(d, self._torque_tol(var), self.torsion):
+            return False
+        if (np.abs(d + 2.0 * e) <= 3.0 * np.sqrt(var)).all():
             return False
         force = d[:3] * _RF
-        if force[2] > 0.3 * float(np.sqrt(force @ force)) + self.margin:
-            return False  # a pull along the tool axis: nothing on the fingers pulls
+        if self._pulls(force, var):
+            return False
         grown = (d[:3] - self.prev_dev[:3]) * _RF
         return float(np.sqrt(grown @ grown)) <= self._bound(force, vel, fingers)
 
-    def _in_contact(self, v, d, r, vel, fingers, invalid):
+    @staticmethod
+    def _pulls(force: np.ndarray, var: np.ndarray) -> bool:
+        """Whether a contact force (N, sensor frame) pulls the tool along its axis, beyond 3
+        deviations of Fz: nothing on the fingers pulls (a part's weight is the payload's)."""
+        return float(force[2]) > 0.3 * float(np.sqrt(force @ force)) + 3.0 * math.sqrt(float(var[2])) * _RF
+
+    @staticmethod
+    def _torque_tol(var: np.ndarray) -> float:
+        """The torque along a contact's force that the noise allows (N·m): 4 deviations of the
+        noisiest torque channel."""
+        return 4.0 * math.sqrt(float(var[3:].max())) * _RT
+
+    def _in_contact(self, v, d, r, var, vel, fingers, invalid):
         """A reading while a contact lasts: a channel that jumps beyond the contact's bound from
         the last accepted value is failed; the contact ends once the reading is back within the
-        gate for three readings."""
+        gate for three readings. While the fingers hold (closed, or just moved) the part's weight
+        may pull, and a contact that stays within 3 deviations of its last value for
+        ``wrench_hold_settle`` readings is the grasp settled: its load becomes part of the
+        offsets, and the contact ends."""
+        holding = self.closed or self.grip > 0
         jump = v - self.level
         force = d[:3] * _RF
         bound_n = self._bound(force, vel, fingers)
@@ -380,8 +539,18 @@ class WrenchWatcher(Watcher):
         bound[3:] = bound_n * _TOOL_Z[1] / _RT + 3.0
         with np.errstate(invalid="ignore"):
             failed = invalid | ~(np.abs(jump) <= bound)
-        if not failed.any() and not point_contact(d, self.torque_tol) and (r > self.gate).any():
+        if (not failed.any() and (r > self.gate).any()
+                and ((self._pulls(force, var) and not holding)
+                     or not point_contact(d, self._torque_tol(var), self.torsion))):
             failed = r > self.gate  # no longer a load at one point: the channels off the model
+        if holding and not failed.any():
+            self.steady = self.steady + 1 if (np.abs(jump) <= 3.0 * np.sqrt(var)).all() else 0
+            if self.steady >= self.hold_settle:
+                self.offset = self.offset + d
+                self.held = self.held + d
+                self.contact, self.steady = False, 0
+                self.prev_dev = np.zeros(6)
+                return failed, True
         if (r <= self.gate).all():
             self.calm += 1
             if self.calm >= 3:
@@ -391,9 +560,11 @@ class WrenchWatcher(Watcher):
         self.prev_dev = np.where(failed, self.prev_dev, d)
         return failed, True
 
-    def _siblings(self, v, e, d, r, gross) -> np.ndarray:
+    def _siblings(self, v, e, d, r, sd, gross) -> np.ndarray:
         """Channels within the gate that the gross channels' common change explains better than
-        the expectation does, or, with no common change, those beyond the closer gate."""
+        the expectation does (all of them when two or more gross channels read the expectation
+        scaled by one factor: a gain or a sign flip scales every channel), or, with no common
+        change, those beyond the closer gate."""
         others = ~gross
         if not others.any():
             return self.nothing
@@ -403,21 +574,33 @@ class WrenchWatcher(Watcher):
             candidates = []
             if (vg == 0).all():
                 candidates.append(np.zeros(6))
-            big = np.abs(eg) > (2.0 if g.sum() >= 2 else 20.0)
-            if big.any():
-                f = vg[big] / eg[big]
-                med = float(np.median(f))
-                if np.ptp(f) <= 0.2 * abs(med) + 0.1:
-                    candidates.append(med * e)
+            if g.sum() >= 2 and self._scaled(v[g], eg, sd[g]):
+                return others  # a gain or a sign flip: the amplifier scales every channel
+            big = np.abs(eg) > 20.0
+            if g.sum() == 1 and big.any():
+                candidates.append(float(vg[0] / eg[0]) * e)
             if g.sum() >= 2 and np.ptp(dg) <= 0.1 * float(np.abs(dg).max()):
                 candidates.append(e + float(np.median(dg)))
             if candidates:
                 out = np.zeros(6, dtype=bool)
                 for h in candidates:
-                    out |= others & (np.abs(v - h) < np.abs(d)) & (r > 1.0)
+                    out |= others & (np.abs(v - h) < 0.5 * np.abs(d)) & (r > 1.0)
                 return out
         with np.errstate(invalid="ignore"):
             return others & (r > self.gate_flagged)
+
+    def _scaled(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> bool:
+        """Whether readings ``v`` of two or more channels are their expectations ``e`` times one
+        factor (a least-squares fit in noise units, every channel within the gate, widened by the
+        factor, of it), a factor that moves one of them beyond the gate."""
+        w = 1.0 / (sd * sd)
+        den = float(e * w @ e)
+        if den <= 0.0:
+            return False
+        k = float(v * w @ e) / den
+        if not (np.abs(v - k * e) <= self.gate * max(1.0, abs(k)) * sd).all():  # the noise is scaled too
+            return False
+        return bool((np.abs((k - 1.0) * e) > self.gate * sd).any())
 
     def _replay(self, v: np.ndarray, finite: bool) -> bool:
         """Whether this reading repeats, at the same lag as the ones before it, one of the last

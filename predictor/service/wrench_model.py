@@ -93,6 +93,7 @@ class ServoWrench:
         self.kp, self.kd = (w * self.dt) ** 2, 2 * damping * w * self.dt
         self.interpolated = interpolated
         self.mass, self.com = mass_kg, np.asarray(com_m, dtype=float)
+        self.tool_point = np.asarray(WRIST_FT.tool_point_m, dtype=float)
         self.per_count = 1.0 / WRIST_FT.resolution
         self.reset()
 
@@ -108,6 +109,10 @@ class ServoWrench:
         self.first = 0
         """The servo step of the first row of :attr:`table` (the step after the last command's)."""
         self.table = np.zeros((0, 6))
+        self.inertia = np.zeros((0, 6))
+        self.inertia_rows: list[list[float]] = []
+        self.payload = np.zeros((0, 6))
+        self.payload_rows: list[list[float]] = []
         """Predicted wrench (counts, no sensor offset) after each servo step of the period."""
         self.velocity = np.zeros((0, 3))
         """The tool's velocity, sensor frame (m/s), after each servo step of the period."""
@@ -149,11 +154,19 @@ class ServoWrench:
         vel = (points[2:] - points[1:-1]) / self.dt
         force = self.mass * np.einsum("nji,nj->ni", rot, GRAVITY - acc)  # R^T (g - a)
         self.table = np.hstack([force, np.cross(self.com, force)]) * self.per_count
+        inertial = -self.mass * np.einsum("nji,nj->ni", rot, acc)
+        self.inertia = np.hstack([inertial, np.cross(self.com, inertial)]) * self.per_count
+        """The inertial part of :attr:`table` (counts): what the servo model alone predicts."""
         self.dynamic = self.mass * np.linalg.norm(acc, axis=1) * self.per_count[0]
         """The inertial part of the predicted force at each step (counts): how far the
         prediction leans on the servo model."""
         self.velocity = np.einsum("nji,nj->ni", rot, vel)
         self.rows, self.dynamic_list = self.table.tolist(), self.dynamic.tolist()
+        self.inertia_rows = self.inertia.tolist()
+        weight = np.einsum("nji,j->ni", rot, GRAVITY)  # R^T g: a kilogram's weight, sensor frame
+        self.payload = np.hstack([weight, np.cross(self.tool_point, weight)]) * self.per_count
+        """The wrench of one kilogram held at the tool point (counts), at each step."""
+        self.payload_rows = self.payload.tolist()
         """:attr:`table` and :attr:`dynamic` as Python floats, for the watcher's fast path."""
         self._states, self._points = qs, points
 
