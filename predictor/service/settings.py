@@ -165,7 +165,7 @@ class ServiceSettings(Strict):
     wrench_contact_stiffness: float = Field(300000.0, gt=0)
     """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
     times the distance the tool moved into it (both pads, with margin)."""
-    wrench_contact_torsion: float = Field(0.6, ge=0)
+    wrench_contact_torsion: float = Field(0.8, ge=0)
     """The share of a contact's torque that may act along its force (a pad's friction twists the
     tool about the push; a sensor's bias or gain on every channel puts all of it there)."""
     wrench_contact_margin: float = Field(1.0, ge=0)

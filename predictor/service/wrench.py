@@ -62,6 +62,8 @@ _TOOL_Z = (0.04, 0.3)
 a part held in them, not the flange."""
 _TOOL_R = 0.08
 """How far off the tool axis a contact can act (m)."""
+_GAIN_MAX = 5.0
+"""The largest factor a sensor's gain fault is taken to scale its channels by."""
 
 
 
@@ -148,6 +150,8 @@ class WrenchWatcher(Watcher):
         self._taken = 0.0
         self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
         self.hold_settle = s.wrench_hold_settle
+        self.held_force = (s.wrench_payload_max_kg * 9.81 / _RF) ** 2
+        self.small_force, self.small_torque = (s.onset_counts / 2) ** 2, (s.torque_counts / 2) ** 2
         self.reset_history()
 
     offset = _floats("_offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
@@ -212,6 +216,10 @@ class WrenchWatcher(Watcher):
         self.level: np.ndarray | None = None
         """The last accepted reading (counts)."""
         self.prev_flags = self.nothing
+        self.prev_peak = 0.0
+        """The largest deviation of the last reading's failed channels (0: none failed, or in
+        contact): a contact may start after a mild flag (a slow push crossing the gate on one
+        channel first), not after a gross one (a fault in progress)."""
         self.prev_dev = np.zeros(6)
         self.contact = False
         self.calm = 0
@@ -369,7 +377,7 @@ class WrenchWatcher(Watcher):
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
-            if (not invalid.any() and not replay and not dead and not self.prev_flags.any()
+            if (not invalid.any() and not replay and not dead and not self.suspect and self.prev_peak <= 2 * self.gate
                     and self._contact_starts(d, e, var, vel, fingers)):
                 self.contact, self.calm = True, 0
                 self.level = v.copy()
@@ -395,6 +403,7 @@ class WrenchWatcher(Watcher):
         if accepted:
             self.level = masked.copy()
         self.prev_flags = failed if failed.any() else self.nothing
+        self.prev_peak = float(r[failed].max()) if failed.any() and not self.contact else 0.0
         self.monitor.observe(t_ns, masked, self.nothing)
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 
@@ -526,7 +535,7 @@ class WrenchWatcher(Watcher):
     def _in_contact(self, v, d, r, var, vel, fingers, invalid):
         """A reading while a contact lasts: a channel that jumps beyond the contact's bound from
         the last accepted value is failed; the contact ends once the reading is back within the
-        gate for three readings. While the fingers hold (closed, or just moved) the part's weight
+        gate, or within half the monitor's onset thresholds of the expectation, for three readings. While the fingers hold (closed, or just moved) the part's weight
         may pull, and a contact that stays within 3 deviations of its last value for
         ``wrench_hold_settle`` readings is the grasp settled: its load becomes part of the
         offsets, and the contact ends."""
@@ -538,20 +547,21 @@ class WrenchWatcher(Watcher):
         bound[:3] = bound_n / _RF + 3.0
         bound[3:] = bound_n * _TOOL_Z[1] / _RT + 3.0
         with np.errstate(invalid="ignore"):
-            failed = invalid | ~(np.abs(jump) <= bound)
+            failed = invalid | (~(np.abs(jump) <= bound) & ~(r <= self.gate))  # back at the model: the contact ends
         if (not failed.any() and (r > self.gate).any()
                 and ((self._pulls(force, var) and not holding)
                      or not point_contact(d, self._torque_tol(var), self.torsion))):
             failed = r > self.gate  # no longer a load at one point: the channels off the model
         if holding and not failed.any():
             self.steady = self.steady + 1 if (np.abs(jump) <= 3.0 * np.sqrt(var)).all() else 0
-            if self.steady >= self.hold_settle:
+            if self.steady >= self.hold_settle and float(d[:3] @ d[:3]) <= self.held_force:
                 self.offset = self.offset + d
                 self.held = self.held + d
                 self.contact, self.steady = False, 0
                 self.prev_dev = np.zeros(6)
                 return failed, True
-        if (r <= self.gate).all():
+        small = float(d[:3] @ d[:3]) < self.small_force and float(d[3:] @ d[3:]) < self.small_torque
+        if small or (r <= self.gate).all():
             self.calm += 1
             if self.calm >= 3:
                 self.contact = False
@@ -592,12 +602,15 @@ class WrenchWatcher(Watcher):
     def _scaled(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> bool:
         """Whether readings ``v`` of two or more channels are their expectations ``e`` times one
         factor (a least-squares fit in noise units, every channel within the gate, widened by the
-        factor, of it), a factor that moves one of them beyond the gate."""
+        factor, of it), a factor that moves one of them beyond the gate, fitted where one of them
+        carries more than 20 counts of the tool's load."""
+        if not (np.abs(e) > 20.0).any():
+            return False  # a factor shows on the channels that carry the tool's weight
         w = 1.0 / (sd * sd)
         den = float(e * w @ e)
-        if den <= 0.0:
-            return False
         k = float(v * w @ e) / den
+        if abs(k) > _GAIN_MAX:
+            return False
         if not (np.abs(v - k * e) <= self.gate * max(1.0, abs(k)) * sd).all():  # the noise is scaled too
             return False
         return bool((np.abs((k - 1.0) * e) > self.gate * sd).any())
