@@ -601,7 +601,7 @@ class WrenchWatcher(Watcher):
 
     def _scaled(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> bool:
         """Whether readings ``v`` of two or more channels are their expectations ``e`` times one
-        factor (a least-squares fit in noise units, every channel within the gate, widened by the
+        factor (a least-squares fit in noise units, every channel within ``wrench_gate_flagged``, widened by the
         factor, of it), a factor that moves one of them beyond the gate, fitted where one of them
         carries more than 20 counts of the tool's load."""
         if not (np.abs(e) > 20.0).any():
@@ -611,7 +611,7 @@ class WrenchWatcher(Watcher):
         k = float(v * w @ e) / den
         if abs(k) > _GAIN_MAX:
             return False
-        if not (np.abs(v - k * e) <= self.gate * max(1.0, abs(k)) * sd).all():  # the noise is scaled too
+        if not (np.abs(v - k * e) <= self.gate_flagged * max(1.0, abs(k)) * sd).all():  # the noise is scaled too
             return False
         return bool((np.abs((k - 1.0) * e) > self.gate * sd).any())
 
