@@ -500,19 +500,22 @@ class WrenchWatcher(Watcher):
         return True
 
     def _bound(self, dev_force: np.ndarray, vel: np.ndarray, fingers: float) -> float:
-        """How much a contact force may grow in one sample (N), pushed along ``dev_force``."""
+        """How much a contact force may grow in one sample (N), pushed along ``dev_force``: the
+        tool's speed (a contact's normal need not lie along the motion: fingers brushing an
+        object's side on the way down) and the fingers' speed across it, times the stiffness."""
         f = float(np.sqrt(dev_force @ dev_force))
-        into = 0.0 if f == 0 else max(0.0, -float(vel @ dev_force) / f)
+        speed = math.sqrt(float(vel @ vel))
         across = 0.0 if f == 0 else fingers * abs(float(dev_force[1])) / f  # the fingers close along y
-        return self.stiffness * (into + across) * self.period_s + self.margin
+        return self.stiffness * (speed + across) * self.period_s + self.margin
 
     def _contact_starts(self, d: np.ndarray, e: np.ndarray, var: np.ndarray, vel: np.ndarray, fingers: float) -> bool:
         """A deviation that a contact on the tool explains (see the module docstring). A reading
-        that is the expectation with its sign reversed, on every channel within 3 deviations, is
-        a sign flip: no contact pushes back exactly twice the tool's own load."""
+        that is the expectation times a factor above 1 or below 0 is a gain or a sign flip: a
+        push lessens the tool's load, it does not amplify or reverse it on every channel."""
         if not point_contact(d, self._torque_tol(var), self.torsion):
             return False
-        if (np.abs(d + 2.0 * e) <= 3.0 * np.sqrt(var)).all():
+        k = self._factor(e + d, e, np.sqrt(var))
+        if k is not None and not 0.0 <= k <= 1.0:
             return False
         force = d[:3] * _RF
         if self._pulls(force, var):
@@ -584,7 +587,7 @@ class WrenchWatcher(Watcher):
             candidates = []
             if (vg == 0).all():
                 candidates.append(np.zeros(6))
-            if g.sum() >= 2 and self._scaled(v[g], eg, sd[g]):
+            if g.sum() >= 2 and self._factor(v[g], eg, sd[g]) is not None:
                 return others  # a gain or a sign flip: the amplifier scales every channel
             big = np.abs(eg) > 20.0
             if g.sum() == 1 and big.any():
@@ -599,21 +602,21 @@ class WrenchWatcher(Watcher):
         with np.errstate(invalid="ignore"):
             return others & (r > self.gate_flagged)
 
-    def _scaled(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> bool:
-        """Whether readings ``v`` of two or more channels are their expectations ``e`` times one
-        factor (a least-squares fit in noise units, every channel within ``wrench_gate_flagged``, widened by the
-        factor, of it), a factor that moves one of them beyond the gate, fitted where one of them
-        carries more than 20 counts of the tool's load."""
+    def _factor(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> float | None:
+        """The factor readings ``v`` are their expectations ``e`` times, or None: a least-squares
+        fit in noise units that leaves every channel within ``wrench_gate_flagged`` deviations
+        (widened by the factor: the noise is scaled too) and moves one of them beyond the gate,
+        fitted where a channel carries more than 20 counts of the tool's load and no larger than
+        ``_GAIN_MAX``."""
         if not (np.abs(e) > 20.0).any():
-            return False  # a factor shows on the channels that carry the tool's weight
+            return None  # a factor shows on the channels that carry the tool's weight
         w = 1.0 / (sd * sd)
-        den = float(e * w @ e)
-        k = float(v * w @ e) / den
+        k = float(v * w @ e) / float(e * w @ e)
         if abs(k) > _GAIN_MAX:
-            return False
-        if not (np.abs(v - k * e) <= self.gate_flagged * max(1.0, abs(k)) * sd).all():  # the noise is scaled too
-            return False
-        return bool((np.abs((k - 1.0) * e) > self.gate * sd).any())
+            return None
+        if not (np.abs(v - k * e) <= self.gate_flagged * max(1.0, abs(k)) * sd).all():
+            return None
+        return k if (np.abs((k - 1.0) * e) > self.gate * sd).any() else None
 
     def _replay(self, v: np.ndarray, finite: bool) -> bool:
         """Whether this reading repeats, at the same lag as the ones before it, one of the last
