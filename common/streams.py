@@ -143,9 +143,9 @@ WRENCH = Stream(
     high=(4095.0,) * 6,
     channels=("Fx", "Fy", "Fz", "Tx", "Ty", "Tz"),
     description="wrist force/torque, raw integer counts as in the UCI LP files",
-    # the grasp monitor alone: the wrench watcher (``wrench``) harms grasps where its model of
-    # the arm does not fit (docs/service.md, "The wrench watcher"); a mission may choose it
-    watcher="grasp",
+    # the wrench watcher: sensor faults flagged and masked before the grasp monitor reads the
+    # wrench (docs/service.md, "The wrench watcher"); a mission may choose the monitor alone, grasp
+    watcher="wrench",
 )
 JOINT_CMD = Stream(
     name="arm/joint_cmd",

@@ -48,5 +48,3 @@ predictor:
   masker: service
   mode: mask
   learn: true
-  params:
-    watchers: {arm/wrench: wrench}   # the wrench watcher (the catalogue's is the grasp monitor alone)

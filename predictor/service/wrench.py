@@ -146,6 +146,8 @@ class WrenchWatcher(Watcher):
         self.gain_rate = s.wrench_inertia_rate
         self._gain, self._power = [1.0] * 6, [0.0] * 6
         self._inert_row = [0.0] * 6
+        self.knows = False
+        """Whether it has learned anything (read a wrench, or loaded what an earlier run learned)."""
         self._payload_row = np.zeros(6)
         self._taken = 0.0
         self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
@@ -250,6 +252,10 @@ class WrenchWatcher(Watcher):
         self._undo = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
+        """The offsets, the spread and the inertial share, once it has learned them (a watcher
+        that has read no wrench holds nothing: the first readings of the next run set them)."""
+        if not self.knows:
+            return {}
         return {prefix + "offset": self.offset.copy(), prefix + "spread": self.spread.copy(), prefix + "gain": self.gain.copy()}
 
     def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
@@ -261,6 +267,7 @@ class WrenchWatcher(Watcher):
         if offset.shape != (6,) or spread.shape != (6,):
             raise ValueError(f"{prefix}offset, {prefix}spread: expected 6 values each")
         self.offset, self.spread = offset, spread
+        self.knows = True
         if prefix + "gain" in arrays:
             gain = np.asarray(arrays[prefix + "gain"], dtype=float)
             if gain.shape != (6,):
@@ -347,6 +354,7 @@ class WrenchWatcher(Watcher):
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
             self.seen += 1
+            self.knows = True
             self.level = v.copy()
             self.monitor.observe(t_ns, v, self.nothing)
             return self.nothing, v, np.zeros(6)

@@ -76,7 +76,7 @@ def smooth_command(n: int, rng: np.random.Generator) -> np.ndarray:
 def test_every_stream_gets_a_verdict_and_bad_values_are_flagged_and_masked_finite():
     service = PredictorService()
     for name, s in CATALOGUE.items():
-        mid = (s._low + s._high) / 2
+        mid = s._low + 0.51 * (s._high - s._low)  # off the middle: a wrench of zero on all six channels is a dead sensor's
         first = service.observe(name, 0, mid)
         assert first.failed.shape == first.masked.shape == first.expected.shape == first.score.shape == s.shape
         assert not first.failed.any()

@@ -44,10 +44,10 @@ def healthy(rng):
     return lambda i, t: np.round(REST + noise * rng.standard_normal(6))
 
 
-def test_it_is_registered_and_the_catalogue_keeps_the_grasp_monitor():
-    # the default stays the monitor alone until the watcher does grasps no harm (docs/service.md)
-    assert isinstance(PredictorService().watcher(WRENCH.name), GraspMonitor)
-    assert isinstance(service().watcher(WRENCH.name), WrenchWatcher)
+def test_the_catalogue_watches_the_wrench_with_it_and_a_mission_may_choose_the_monitor_alone():
+    assert isinstance(PredictorService().watcher(WRENCH.name), WrenchWatcher)
+    alone = PredictorService({"watchers": {WRENCH.name: "grasp"}}).watcher(WRENCH.name)
+    assert isinstance(alone, GraspMonitor) and not isinstance(alone, WrenchWatcher)
 
 
 def _replay(svc, window, period=round(WRIST_FT_PERIOD_NS)):
@@ -233,6 +233,6 @@ def test_the_fast_path_gives_what_the_numpy_path_gives():
     assert [e.data for e in w_fast.take_events()] == [e.data for e in w_slow.take_events()]
 
 
-def test_the_service_wrench_mission_chooses_the_wrench_watcher():
+def test_the_service_wrench_mission_gets_the_wrench_watcher():
     params = load_mission(bundled("service_wrench")).predictor.params
     assert isinstance(PredictorService(params).watcher(WRENCH.name), WrenchWatcher)
