@@ -236,3 +236,70 @@ def test_the_fast_path_gives_what_the_numpy_path_gives():
 def test_the_service_wrench_mission_gets_the_wrench_watcher():
     params = load_mission(bundled("service_wrench")).predictor.params
     assert isinstance(PredictorService(params).watcher(WRENCH.name), WrenchWatcher)
+
+
+def test_a_cell_whose_healthy_wrench_moves_more_than_the_noise_is_learned_and_a_fault_there_still_flagged():
+    # a stiffer solver shakes the fingers: a vertical force at the tool point, several counts each sample
+    rng = np.random.default_rng(21)
+    noise = np.array(WRIST_FT.noise_std_counts)
+    lever = np.array(WRIST_FT.tool_point_m)
+
+    def wrench(i, t):
+        push = np.array([1.5, 1.5, 6.0]) * rng.standard_normal(3)  # counts of force
+        torque = np.cross(lever, push * WRIST_FT.force_resolution) / WRIST_FT.torque_resolution
+        v = REST + np.r_[push, torque] + noise * rng.standard_normal(6)
+        return np.round(v + (200.0 if 150 <= i < 155 else 0.0))
+
+    verdicts = drive(service(), 170, wrench)
+    assert sum(int(v.failed.sum()) for v in verdicts[60:149]) <= 2  # learned within its first second
+    assert all(v.failed.all() for v in verdicts[149:154])  # a bias on every channel is still a fault
+
+
+def test_a_late_stream_is_failed_past_the_readings_it_repeats():
+    rng = np.random.default_rng(22)
+    noise = np.array(WRIST_FT.noise_std_counts)
+    swing = lambda i: np.r_[0, 0, 30.0 * np.sin(i / 4.0), 0, 0, 0]  # a load that keeps changing
+    true = {i: np.round(REST + swing(i) + noise * rng.standard_normal(6)) for i in range(0, 121)}
+    late = lambda i, t: true[i - 5] if 80 <= i < 95 else true[i]
+    svc = service(wrench_gate=1e6, wrench_gate_flagged=1e6)  # no expectation tells: only the stream's history
+    verdicts = drive(svc, 120, late)
+    flagged = [i + 1 for i, v in enumerate(verdicts) if v.failed.any()]
+    assert set(range(82, 95)) <= set(flagged)  # from its third repeat to its end
+    assert not [i for i in flagged if i < 80]
+
+
+def test_a_part_taken_by_the_fingers_is_the_payload_and_a_gain_while_holding_it_is_a_fault():
+    rng = np.random.default_rng(23)
+    noise = np.array(WRIST_FT.noise_std_counts)
+    closed = lambda t: READY - np.r_[0, 0, 0, 0, 0, 0, 0, 0.08] * (t >= 1.5e9)  # the fingers close at 1.5 s
+    part = 0.15 / WRIST_FT.force_resolution * 9.81  # a 0.15 kg part at the tool point: Fz counts
+    load = lambda i: np.r_[0, 0, part * min(max(i - 90, 0), 5) / 5, 0, 0, 0]  # lifted over five readings
+
+    def wrench(i, t):
+        v = np.round(REST + load(i) + noise * rng.standard_normal(6))
+        return 3.0 * v if 140 <= i < 145 else v
+
+    verdicts = drive(service(), 160, wrench, command=closed)
+    assert sum(int(v.failed.any()) for v in verdicts[:139]) <= 1
+    assert all(v.failed.any() for v in verdicts[139:144])
+
+
+def test_a_push_across_the_fingers_while_the_arm_moves_along_the_tool_is_a_contact():
+    rng = np.random.default_rng(24)
+    noise = np.array(WRIST_FT.noise_std_counts)
+    svc = service()
+    model = svc.watcher(WRENCH.name).model
+    descending = lambda t: READY + np.r_[0, 0.1, 0, 0.1, 0, 0, 0, 0] * t * 1e-9  # a slow approach
+    tool = np.array(WRIST_FT.tool_point_m)
+
+    def wrench(i, t):
+        row = model.row(t)
+        v = REST - model.table[0] + model.table[row if row is not None else -1] + noise * rng.standard_normal(6)
+        if 100 <= i < 103:  # the fingers brush a part's side: 25 N across the tool, at its point
+            f = np.array([25.0, 0.0, 0.0])
+            v = v + np.r_[f / WRIST_FT.force_resolution, np.cross(tool, f) / WRIST_FT.torque_resolution]
+        return np.round(v)
+
+    verdicts = drive(svc, 130, wrench, command=descending)
+    assert not any(v.failed.any() for v in verdicts[99:102])
+    assert any(abs(e.data["window_start_ns"] - 100 * FT_NS) <= FT_NS for e in svc.take_events())
