@@ -3,7 +3,7 @@
 * **In the loop**: the bundled ``shift`` at seeds 17, 18, 19 and ``service_wrench`` at seeds 5, 6
   (``--quick``: one seed each), the service as the masker in ``mode: mask``, learning on, the
   default classifier set. Each figure twice, on the same missions and seeds: with the wrench
-  watcher (``watchers: {arm/wrench: wrench}``) and with the grasp monitor alone (``grasp``). Per
+  watcher (``wrench``, the catalogue's) and with the grasp monitor alone (``grasp``). Per
   value the fault layer's ground truth (a tap on it, never the service's input). Detectable: the
   error against the healthy reading beyond 3 noise deviations of the channel, or not finite
   (:func:`predictor.service.scoring.detectable`). Contact: the values of the grasp windows a
@@ -26,7 +26,7 @@
   filterpy ``KalmanFilter`` predict + update in the same process.
 
 ``--json FILE`` writes the headline figures (``wrench_recall``, ``wrench_false_alarm``, ...; each
-also ``..._monitor_alone``).
+also ``..._monitor_alone``) and the machine's load (``os.getloadavg()``) before and after.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -257,6 +258,7 @@ def main() -> None:
     ap.add_argument("--data", help="the LP1 file, or its folder (default: lp1.data in $CELLTWIN_UCI_DATA)")
     ap.add_argument("--json")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     loop, protocol = loop_figures(args.quick, "wrench")
     alone, _ = loop_figures(args.quick, "grasp")
     free, touch, afree = loop["free"], loop["contact"], alone["free"]
@@ -316,6 +318,9 @@ def main() -> None:
         out["grasp_accuracy_real_lp1_classifier"] = g["classifier"]
     else:
         print("grasp accuracy real LP1: not measured (no --data / CELLTWIN_UCI_DATA)")
+    out["load_before"], out["load_after"] = load_before, os.getloadavg()
+    print("machine load (1, 5, 15 min) before: " + ", ".join(f"{x:.1f}" for x in load_before) + "; after: "
+          + ", ".join(f"{x:.1f}" for x in out["load_after"]) + f" on {os.cpu_count()} cores")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
 

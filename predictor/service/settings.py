@@ -205,5 +205,5 @@ class ServiceSettings(Strict):
     """Readings after a replay at a lag (a late stream: its first readings repeat older ones)
     that are failed whole: past the lag the late values are new, no test on one reading tells
     them from healthy ones at rest, and a bus that went late stays late for a while. On the
-    bench's runs 15, 20 and 25 readings found 56%, 73% and 96% of the late values for 0.21%,
-    0.35% and 0.52% false alarms per clean value (late values the fault did not make)."""
+    bench's runs (replayed from their recorded streams) 15, 20 and 25 readings found 56%, 73% and
+    96% of the late values for 0.21%, 0.35% and 0.52% false alarms per clean value."""
