@@ -6,34 +6,37 @@ Evidence, per reading (six channels, counts):
 
 - **The expected wrench from the joint commands** (:class:`~predictor.service.wrench_model.
   ServoWrench`): the tool's weight rotated by the pose and its inertia under the servo's motion,
-  plus the sensor's offsets, learned from the readings it accepts (the first three set them, as
-  the real monitor took F0, T0; then a running mean). Each channel's expected error is its noise
-  (:data:`common.devices.WRIST_FT`), ``wrench_floor``, ``wrench_model_error`` times the
-  predicted inertial load, and the learned spread of the residual. Without joint commands (a
-  replay of LP windows) there is no model of the arm, and the watcher only fails what no healthy
-  sensor gives (non-finite or out of range, all six channels zero, a held or replayed reading):
-  a contact then reaches the monitor unchanged.
+  with what the watcher learns of its cell (:class:`~predictor.service.wrench_learner.
+  WrenchLearner`: the sensor's offsets, the share of the inertial load the sensor reads, the
+  healthy spread) and the payload (a part at the tool point, learned while the fingers hold).
+  Each channel's expected error is its noise (:data:`common.devices.WRIST_FT`),
+  ``wrench_floor``, ``wrench_model_error`` times the predicted inertial load, and the learned
+  spread. Without joint commands (a replay of LP windows) there is no model of the arm, and the
+  watcher only fails what no healthy sensor gives (non-finite or out of range, all six channels
+  zero, a held or replayed reading): a contact then reaches the monitor unchanged.
 - **A channel beyond ``wrench_gate``** deviations is failed, unless the reading is a plausible
-  **contact**: a point load at the fingers (its torque about the sensor is ``p x F`` for a point
-  ``p`` on the tool, nothing along the force), pushing rather than pulling the tool along its
-  axis, and grown since the last reading by no more than a contact's stiffness bound allows for
-  the tool's motion into it (``wrench_contact_stiffness`` times the commanded speed against the
-  force, the fingers' speed, plus ``wrench_contact_margin``). A contact passes unmasked so the
-  monitor opens its window; while it lasts, a channel is failed where it jumps beyond that bound.
-  A sensor fault is none of these: a bias or a gain on every channel puts torque along the
-  force, a pull along the axis or a step at rest breaks the other two.
-- **The six channels together**: the channels beyond the gate are fitted by one common change
-  (all read zero, a common scale, a common offset); a channel within the gate that fits that
-  change better than the expectation is failed too; with no common change (noise, wrong values)
+  **contact** (:func:`~predictor.service.wrench_checks.point_contact`): a force through the
+  fingers or a held part, with at most ``wrench_contact_torsion`` of its torque along it, not
+  pulling the tool along its axis unless the fingers hold, not the expectation amplified or
+  reversed on every channel, and grown since the last reading by no more than
+  ``wrench_contact_stiffness`` times the tool's speed (and the fingers') plus
+  ``wrench_contact_margin``. A contact passes unmasked so the monitor opens its window; while it
+  lasts, a channel is failed where it jumps beyond that bound and off the model; it ends when the
+  reading is back at the model or small; a grasp that settles while the fingers hold joins the
+  offsets until they open.
+- **The six channels together** (:func:`~predictor.service.wrench_checks.siblings`): gross
+  channels that read the expectation times one factor fail every channel (a gain, a sign flip);
+  all zero, or one common offset, fail the channels they explain better; with no common change
   the other channels get the closer gate ``wrench_gate_flagged``, as does a channel whose
   previous value was failed.
-- **The stream's own history**: a reading equal in all six channels to one of the last eight,
-  ``wrench_repeat`` times in a row at the same lag, is held or replayed (stuck, delay); its
-  channels off the expectation by more than 1.5 deviations are failed.
+- **The stream's own history** (:class:`~predictor.service.wrench_checks.ReplayTest`): a
+  reading equal in all six channels to one of the last eight, ``wrench_repeat`` times in a row at
+  the same lag, is held or replayed (stuck, delay) and failed whole; at a lag above one the next
+  ``wrench_delay_hold`` readings are failed whole too (a late stream's values are new ones).
 
-Learning feedback (``learn``) undoes the offset update of a reading the feedback says was
-failed. A failed channel is replaced by the expectation (in contact, by the last accepted
-value).
+Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
+channel is replaced by the expectation kept to the range of the last accepted readings (in
+contact, by the last accepted value).
 """
 
 from __future__ import annotations
@@ -41,7 +44,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from statistics import NormalDist
 from typing import Any, Optional
 
 import numpy as np
@@ -52,51 +54,17 @@ from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
 from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
+from predictor.service.wrench_checks import RF, RT, TOOL_Z, ReplayTest, factor, point_contact, pulls, siblings, torque_tol
+from predictor.service.wrench_learner import WrenchLearner
 from predictor.service.wrench_model import ServoWrench
 
 __all__ = ["WrenchWatcher", "point_contact"]
 
-_RF, _RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
-_TOOL_Z = (0.04, 0.3)
-"""Where along the tool axis a contact on the tool can act (m, sensor frame): the fingers and
-a part held in them, not the flange."""
-_TOOL_R = 0.08
-"""How far off the tool axis a contact can act (m)."""
-_GAIN_MAX = 5.0
-"""The largest factor a sensor's gain fault is taken to scale its channels by."""
-
-
-
-def point_contact(d: np.ndarray, torque_tol: float, torsion: float = 0.1) -> bool:
-    """Whether a wrench change ``d`` (6,) counts is a force at one patch of the tool: its torque
-    about the sensor has little along the force (within ``torque_tol`` N·m plus ``torsion``
-    times the torque's size: a pad's friction twists), and the line of action passes through the
-    tool (within ``_TOOL_R`` of its axis, along it in ``_TOOL_Z``)."""
-    F = d[:3] * _RF
-    T = d[3:] * _RT
-    f2 = float(F @ F)
-    if f2 < 1e-6:
-        return False
-    f = math.sqrt(f2)
-    along = float(T @ F) / f
-    if abs(along) > torque_tol + torsion * float(np.sqrt(T @ T)):
-        return False
-    p0 = np.cross(F, T) / f2  # the point nearest the sensor's origin on the line of action
-    u = F / f
-    if abs(u[2]) < 1e-3:
-        return _TOOL_Z[0] <= p0[2] <= _TOOL_Z[1] and math.hypot(p0[0], p0[1]) <= _TOOL_R
-    lo, hi = sorted(((_TOOL_Z[0] - p0[2]) / u[2], (_TOOL_Z[1] - p0[2]) / u[2]))
-    # the point on the line nearest the axis, within the tool's length
-    lam = -(p0[0] * u[0] + p0[1] * u[1]) / max(u[0] ** 2 + u[1] ** 2, 1e-12)
-    lam = min(max(lam, lo), hi)
-    p = p0 + lam * u
-    return math.hypot(p[0], p[1]) <= _TOOL_R
-
 
 def _floats(attr: str, doc: str) -> property:
-    """An array property kept as the list of Python floats ``attr`` (what the fast path reads)."""
-    return property(lambda self: np.array(getattr(self, attr)),
-                    lambda self, value: setattr(self, attr, np.asarray(value, dtype=float).tolist()), doc=doc)
+    """An array property over the learner's list of Python floats ``attr`` (what the fast path reads)."""
+    return property(lambda self: np.array(getattr(self.learner, attr)),
+                    lambda self, value: setattr(self.learner, attr, np.asarray(value, dtype=float).tolist()), doc=doc)
 
 
 @register_watcher("wrench")
@@ -122,7 +90,7 @@ class WrenchWatcher(Watcher):
         self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
         self.model_error = s.wrench_model_error
         self.stiffness, self.margin = s.wrench_contact_stiffness, s.wrench_contact_margin
-        self.repeat, self.rate = s.wrench_repeat, s.wrench_learn_rate
+        self.replays = ReplayTest(s.wrench_repeat)
         self.period_s = stream.period_ms * 1e-3
         self.torsion = s.wrench_contact_torsion
         self._zero = np.zeros(6)
@@ -133,18 +101,7 @@ class WrenchWatcher(Watcher):
         self._replay_seen: bool | None = None
         self.delay_hold = s.wrench_delay_hold
         self.cap = s.wrench_spread_cap
-        q, step = s.wrench_spread_quantile, s.wrench_spread_step
-        self.z_quantile = NormalDist().inv_cdf(0.5 + q / 2)
-        self._steps = (math.exp(step * q), math.exp(-step * (1 - q)))
-        fast = step * s.wrench_spread_fast
-        self._fast_steps = (math.exp(fast * q), math.exp(-fast * (1 - q)))
-        self.fast_readings = s.wrench_spread_fast_readings
-        self.learned = 0
-        self._floor = [self.z_quantile * math.sqrt(b) for b in self._base_var]
-        self._offset, self._spread = [0.0] * 6, [0.0] * 6  # Python floats: the fast path's
-        self._scale = list(self._floor)
-        self.gain_rate = s.wrench_inertia_rate
-        self._gain, self._power = [1.0] * 6, [0.0] * 6
+        self.learner = WrenchLearner(s, self._base_var)
         self._inert_row = [0.0] * 6
         self.knows = False
         """Whether it has learned anything (read a wrench, or loaded what an earlier run learned)."""
@@ -152,23 +109,22 @@ class WrenchWatcher(Watcher):
         self._taken = 0.0
         self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
         self.hold_settle = s.wrench_hold_settle
-        self.held_force = (s.wrench_payload_max_kg * 9.81 / _RF) ** 2
+        self.held_force = (s.wrench_payload_max_kg * 9.81 / RF) ** 2
         self.small_force, self.small_torque = (s.onset_counts / 2) ** 2, (s.torque_counts / 2) ** 2
         self.reset_history()
 
-    offset = _floats("_offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
-    gain = _floats("_gain", "Per channel, the learned share of the servo model's inertial load the sensor reads (6,).")
+    offset = _floats("offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
+    gain = _floats("gain", "Per channel, the learned share of the servo model's inertial load the sensor reads (6,).")
 
     @property
     def spread(self) -> np.ndarray:
-        """The learned variance of healthy residuals beyond the noise (6,) counts²: from the
-        running median of their size (:meth:`_learn`)."""
-        return np.array(self._spread)
+        """The learned variance of healthy residuals beyond the noise (6,) counts²
+        (:class:`~predictor.service.wrench_learner.WrenchLearner`)."""
+        return np.array(self.learner.spread)
 
     @spread.setter
     def spread(self, value) -> None:
-        self._spread = np.asarray(value, dtype=float).tolist()
-        self._scale = [self.z_quantile * math.sqrt(b + v) for b, v in zip(self._base_var, self._spread)]
+        self.learner.set_spread(value)
 
     # the grasp monitor's side ----------------------------------------------------------------
     @property
@@ -236,20 +192,18 @@ class WrenchWatcher(Watcher):
         self._widest = 0.0
         self.closed = False
         """Whether the fingers are commanded closer than their widest opening (a part may be held)."""
-        self.history: deque[tuple[float, ...]] = deque(maxlen=8)
+        self.replays.reset()
         self.recent: deque[list[float]] = deque(maxlen=16)
         """The last accepted readings (counts): the range a replacement keeps to."""
-        self.replay_lag, self.replay_run = 0, 0
         self.suspect = 0
         """Readings left of the closer gate after a late stream was found (``wrench_delay_hold``)."""
-        self._undo: tuple[np.ndarray, np.ndarray] | None = None
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
         """A reading the feedback says was failed does not teach the offsets."""
-        if self._undo is not None and failed.any():
-            self._offset, self._spread, self._scale, self._gain, self._power = self._undo
-        self._undo = None
+        if failed.any():
+            self.learner.undo()
+        self.learner.undo_state = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
         """The offsets, the spread and the inertial share, once it has learned them (a watcher
@@ -319,7 +273,8 @@ class WrenchWatcher(Watcher):
         mp = self.payload_kg
         dyn2 = dyn * dyn
         x = v.tolist()
-        off, spr, base, g = self._offset, self._spread, self._base_var, self._gain
+        L = self.learner
+        off, spr, base, g = L.offset, L.spread, self._base_var, L.gain
         gate = self.gate
         e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
         for i in range(6):
@@ -329,7 +284,7 @@ class WrenchWatcher(Watcher):
             if not ri <= gate:
                 return None
             e[i], d[i], r[i] = ei, di, ri
-        if self._replay(v, True):
+        if self.replays(v, True):
             self._replay_seen = True
             return None
         # accepted: the offsets and the spread learn from it (as _accept)
@@ -364,7 +319,7 @@ class WrenchWatcher(Watcher):
             r = np.abs(d) / sd
         r = np.where(np.isfinite(r), r, np.inf)
         if replay is None:
-            replay = self._replay(v, finite)
+            replay = self.replays(v, finite)
         if self.contact and (replay or not v.any()):
             self.contact = False  # a held, replayed or dead stream is no contact
         if self.contact:
@@ -393,12 +348,12 @@ class WrenchWatcher(Watcher):
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
-            failed = gross | self._siblings(v, e, d, r, sd, gross)
+            failed = gross | siblings(v, e, d, r, sd, gross, self.gate, self.gate_flagged)
             if dead:
                 failed = r > 1.0
             if replay:  # a held or late reading is late on every channel
                 failed = np.ones(6, dtype=bool)
-                if self.replay_lag > 1:
+                if self.replays.lag > 1:
                     self.suspect = self.delay_hold
             elif self.suspect:
                 failed = np.ones(6, dtype=bool)
@@ -432,7 +387,7 @@ class WrenchWatcher(Watcher):
         loaded tool never reads that), and a reading held or replayed (``wrench_repeat`` times
         at the same lag, where the noise must move it). The rest, contacts included, reaches the
         monitor unchanged. A failed channel is replaced by the last accepted reading."""
-        replay = self._replay(v, finite)
+        replay = self.replays(v, finite)
         dead = finite and not v.any()
         if not (replay or dead or not finite):
             self.level = v.copy()
@@ -459,35 +414,8 @@ class WrenchWatcher(Watcher):
         self.prev_dev = d
 
     def _learn(self, d: list[float], teach: list[bool] | None = None, near: list[bool] | None = None) -> None:
-        """What a judged reading out of contact teaches, on Python floats (both paths call it).
-        The offsets move by ``wrench_learn_rate`` of the residual ``d`` on the channels judged
-        healthy (``teach``; every channel when None). The residuals' size is followed per channel
-        by a running quantile (``wrench_spread_quantile``), one multiplicative step up or down
-        per reading, on the channels within ``wrench_spread_cap`` gates (``near``; every channel
-        when None), whether flagged or not: a cell whose healthy wrench moves more than the
-        sensor's noise (a stiffer solver, a jerkier servo) widens its own gate, where a spread
-        learned from accepted readings alone never grows past the gate. The first readings take
-        steps ``wrench_spread_fast`` times as large."""
-        off, sc, base, g, pw, inr = self._offset, self._scale, self._base_var, self._gain, self._power, self._inert_row
-        self._undo = (off, self._spread, sc, g, pw)
-        up, down = self._fast_steps if self.learned < self.fast_readings else self._steps
-        self.learned += 1
-        a = self.rate
-        off2, sc2, g2, pw2 = list(off), list(sc), list(g), list(pw)
-        mu = self.gain_rate
-        for i in range(6):
-            di = d[i]
-            if teach is None or teach[i]:
-                off2[i] = off[i] + a * di
-                p = pw[i] + a * (inr[i] * inr[i] - pw[i])
-                gi = g[i] + mu * di * inr[i] / (p + 1.0)
-                g2[i], pw2[i] = (0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi), p
-            if near is None or near[i]:
-                s = sc[i] * (up if abs(di) > sc[i] else down)
-                sc2[i] = s if s > self._floor[i] else self._floor[i]
-        z = self.z_quantile
-        self._offset, self._scale, self._gain, self._power = off2, sc2, g2, pw2
-        self._spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(sc2, base)]
+        """The learner takes a judged reading's residuals ``d`` (see :mod:`predictor.service.wrench_learner`)."""
+        self.learner.learn(d, self._inert_row, teach, near)
 
     def _payload_changes(self, d: np.ndarray, var: np.ndarray) -> bool:
         """After the fingers moved: whether the residual ``d`` is a part taken or let go at the
@@ -520,28 +448,16 @@ class WrenchWatcher(Watcher):
         """A deviation that a contact on the tool explains (see the module docstring). A reading
         that is the expectation times a factor above 1 or below 0 is a gain or a sign flip: a
         push lessens the tool's load, it does not amplify or reverse it on every channel."""
-        if not point_contact(d, self._torque_tol(var), self.torsion):
+        if not point_contact(d, torque_tol(var), self.torsion):
             return False
-        k = self._factor(e + d, e, np.sqrt(var))
+        k = factor(e + d, e, np.sqrt(var), self.gate, self.gate_flagged)
         if k is not None and not 0.0 <= k <= 1.0:
             return False
-        force = d[:3] * _RF
-        if self._pulls(force, var):
+        force = d[:3] * RF
+        if pulls(force, var):
             return False
-        grown = (d[:3] - self.prev_dev[:3]) * _RF
+        grown = (d[:3] - self.prev_dev[:3]) * RF
         return float(np.sqrt(grown @ grown)) <= self._bound(force, vel, fingers)
-
-    @staticmethod
-    def _pulls(force: np.ndarray, var: np.ndarray) -> bool:
-        """Whether a contact force (N, sensor frame) pulls the tool along its axis, beyond 3
-        deviations of Fz: nothing on the fingers pulls (a part's weight is the payload's)."""
-        return float(force[2]) > 0.3 * float(np.sqrt(force @ force)) + 3.0 * math.sqrt(float(var[2])) * _RF
-
-    @staticmethod
-    def _torque_tol(var: np.ndarray) -> float:
-        """The torque along a contact's force that the noise allows (N·m): 4 deviations of the
-        noisiest torque channel."""
-        return 4.0 * math.sqrt(float(var[3:].max())) * _RT
 
     def _in_contact(self, v, d, r, var, vel, fingers, invalid):
         """A reading while a contact lasts: a channel that jumps beyond the contact's bound from
@@ -552,16 +468,16 @@ class WrenchWatcher(Watcher):
         offsets, and the contact ends."""
         holding = self.closed or self.grip > 0
         jump = v - self.level
-        force = d[:3] * _RF
+        force = d[:3] * RF
         bound_n = self._bound(force, vel, fingers)
         bound = np.empty(6)
-        bound[:3] = bound_n / _RF + 3.0
-        bound[3:] = bound_n * _TOOL_Z[1] / _RT + 3.0
+        bound[:3] = bound_n / RF + 3.0
+        bound[3:] = bound_n * TOOL_Z[1] / RT + 3.0
         with np.errstate(invalid="ignore"):
             failed = invalid | (~(np.abs(jump) <= bound) & ~(r <= self.gate))  # back at the model: the contact ends
         if (not failed.any() and (r > self.gate).any()
-                and ((self._pulls(force, var) and not holding)
-                     or not point_contact(d, self._torque_tol(var), self.torsion))):
+                and ((pulls(force, var) and not holding)
+                     or not point_contact(d, torque_tol(var), self.torsion))):
             failed = r > self.gate  # no longer a load at one point: the channels off the model
         if holding and not failed.any():
             self.steady = self.steady + 1 if (np.abs(jump) <= 3.0 * np.sqrt(var)).all() else 0
@@ -580,68 +496,3 @@ class WrenchWatcher(Watcher):
             self.calm = 0
         self.prev_dev = np.where(failed, self.prev_dev, d)
         return failed, True
-
-    def _siblings(self, v, e, d, r, sd, gross) -> np.ndarray:
-        """Channels within the gate that the gross channels' common change explains better than
-        the expectation does (all of them when two or more gross channels read the expectation
-        scaled by one factor: a gain or a sign flip scales every channel), or, with no common
-        change, those beyond the closer gate."""
-        others = ~gross
-        if not others.any():
-            return self.nothing
-        g = gross & np.isfinite(v)
-        if g.any():
-            vg, eg, dg = v[g], e[g], d[g]
-            candidates = []
-            if (vg == 0).all():
-                candidates.append(np.zeros(6))
-            if g.sum() >= 2 and self._factor(v[g], eg, sd[g]) is not None:
-                return others  # a gain or a sign flip: the amplifier scales every channel
-            big = np.abs(eg) > 20.0
-            if g.sum() == 1 and big.any():
-                candidates.append(float(vg[0] / eg[0]) * e)
-            if g.sum() >= 2 and np.ptp(dg) <= 0.1 * float(np.abs(dg).max()):
-                candidates.append(e + float(np.median(dg)))
-            if candidates:
-                out = np.zeros(6, dtype=bool)
-                for h in candidates:
-                    out |= others & (np.abs(v - h) < 0.5 * np.abs(d)) & (r > 1.0)
-                return out
-        with np.errstate(invalid="ignore"):
-            return others & (r > self.gate_flagged)
-
-    def _factor(self, v: np.ndarray, e: np.ndarray, sd: np.ndarray) -> float | None:
-        """The factor readings ``v`` are their expectations ``e`` times, or None: a least-squares
-        fit in noise units that leaves every channel within ``wrench_gate_flagged`` deviations
-        (widened by the factor: the noise is scaled too) and moves one of them beyond the gate,
-        fitted where a channel carries more than 20 counts of the tool's load and no larger than
-        ``_GAIN_MAX``."""
-        if not (np.abs(e) > 20.0).any():
-            return None  # a factor shows on the channels that carry the tool's weight
-        w = 1.0 / (sd * sd)
-        k = float(v * w @ e) / float(e * w @ e)
-        if abs(k) > _GAIN_MAX:
-            return None
-        if not (np.abs(v - k * e) <= self.gate_flagged * max(1.0, abs(k)) * sd).all():
-            return None
-        return k if (np.abs((k - 1.0) * e) > self.gate * sd).any() else None
-
-    def _replay(self, v: np.ndarray, finite: bool) -> bool:
-        """Whether this reading repeats, at the same lag as the ones before it, one of the last
-        eight readings in all six channels (a held or replayed stream)."""
-        if not finite:
-            self.replay_run = 0
-            self.history.append(tuple(v.tolist()))
-            return False
-        row = tuple(v.tolist())
-        lag = 0
-        for k, past in enumerate(reversed(self.history), start=1):
-            if past == row:
-                lag = k
-                break
-        self.history.append(row)
-        if lag and (lag == self.replay_lag or self.replay_run == 0):
-            self.replay_lag, self.replay_run = lag, self.replay_run + 1
-        else:
-            self.replay_lag, self.replay_run = lag, (1 if lag else 0)
-        return self.replay_run >= self.repeat

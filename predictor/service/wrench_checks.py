@@ -1,0 +1,152 @@
+"""The wrench watcher's tests on one reading, as pure functions of arrays (counts unless named),
+and the held-or-replayed test on the stream's own history (:mod:`predictor.service.wrench`).
+
+- :func:`point_contact`: a wrench change that a force on the fingers or a held part explains;
+- :func:`pulls`: a force that pulls the tool along its axis (nothing on the fingers does);
+- :func:`factor`: the expectation times one factor on every channel (a gain, a sign flip);
+- :func:`siblings`: the channels within the gate that the gross channels' common change explains;
+- :class:`ReplayTest`: a reading that repeats a recent one at the same lag, several times running.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from common.devices import WRIST_FT
+
+__all__ = ["GAIN_MAX", "TOOL_Z", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
+
+RF, RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
+TOOL_Z = (0.04, 0.3)
+"""Where along the tool axis a contact on the tool can act (m, sensor frame): the fingers and
+a part held in them, not the flange."""
+TOOL_R = 0.08
+"""How far off the tool axis a contact can act (m)."""
+GAIN_MAX = 5.0
+"""The largest factor a sensor's gain fault is taken to scale its channels by."""
+LOAD_COUNTS = 20.0
+"""Counts of the tool's load a channel carries for a common factor to show on it."""
+
+
+def point_contact(d: np.ndarray, torque_tol: float, torsion: float = 0.1) -> bool:
+    """Whether a wrench change ``d`` (6,) counts is a force at one patch of the tool: its torque
+    about the sensor has little along the force (within ``torque_tol`` N·m plus ``torsion``
+    times the torque's size: a pad's friction twists), and the line of action passes through the
+    tool (within ``TOOL_R`` of its axis, along it in ``TOOL_Z``)."""
+    F = d[:3] * RF
+    T = d[3:] * RT
+    f2 = float(F @ F)
+    if f2 < 1e-6:
+        return False
+    f = math.sqrt(f2)
+    along = float(T @ F) / f
+    if abs(along) > torque_tol + torsion * float(np.sqrt(T @ T)):
+        return False
+    p0 = np.cross(F, T) / f2  # the point nearest the sensor's origin on the line of action
+    u = F / f
+    if abs(u[2]) < 1e-3:
+        return TOOL_Z[0] <= p0[2] <= TOOL_Z[1] and math.hypot(p0[0], p0[1]) <= TOOL_R
+    lo, hi = sorted(((TOOL_Z[0] - p0[2]) / u[2], (TOOL_Z[1] - p0[2]) / u[2]))
+    # the point on the line nearest the axis, within the tool's length
+    lam = -(p0[0] * u[0] + p0[1] * u[1]) / max(u[0] ** 2 + u[1] ** 2, 1e-12)
+    lam = min(max(lam, lo), hi)
+    p = p0 + lam * u
+    return math.hypot(p[0], p[1]) <= TOOL_R
+
+
+def pulls(force: np.ndarray, var: np.ndarray) -> bool:
+    """Whether a contact force (N, sensor frame) pulls the tool along its axis, beyond 3
+    deviations of Fz (``var``: the channels' expected error variances, counts²)."""
+    return float(force[2]) > 0.3 * float(np.sqrt(force @ force)) + 3.0 * math.sqrt(float(var[2])) * RF
+
+
+def torque_tol(var: np.ndarray) -> float:
+    """The torque along a contact's force that the noise allows (N·m): 4 deviations of the
+    noisiest torque channel."""
+    return 4.0 * math.sqrt(float(var[3:].max())) * RT
+
+
+def factor(v: np.ndarray, e: np.ndarray, sd: np.ndarray, gate: float, gate_flagged: float) -> float | None:
+    """The factor readings ``v`` are their expectations ``e`` times, or None: a least-squares fit
+    in noise units (``sd``) that leaves every channel within ``gate_flagged`` deviations (widened
+    by the factor: the noise is scaled too) and moves one of them beyond ``gate``, fitted where a
+    channel carries more than ``LOAD_COUNTS`` of the tool's load and no larger than ``GAIN_MAX``."""
+    if not (np.abs(e) > LOAD_COUNTS).any():
+        return None  # a factor shows on the channels that carry the tool's weight
+    w = 1.0 / (sd * sd)
+    k = float(v * w @ e) / float(e * w @ e)
+    if abs(k) > GAIN_MAX:
+        return None
+    if not (np.abs(v - k * e) <= gate_flagged * max(1.0, abs(k)) * sd).all():
+        return None
+    return k if (np.abs((k - 1.0) * e) > gate * sd).any() else None
+
+
+def siblings(v, e, d, r, sd, gross, gate: float, gate_flagged: float) -> np.ndarray:
+    """The channels within the gate (``~gross``) that the gross channels' common change explains
+    better than the expectation ``e`` does: all of them when two or more gross channels read the
+    expectation times one factor (a gain or a sign flip scales every channel); those an all-zero
+    reading, a single gross channel's ratio or one common offset explains at least twice as well;
+    with no common change, those beyond ``gate_flagged``. ``d``: residuals, ``r``: in deviations
+    ``sd``."""
+    others = ~gross
+    if not others.any():
+        return np.zeros(len(v), dtype=bool)
+    g = gross & np.isfinite(v)
+    if g.any():
+        vg, eg, dg = v[g], e[g], d[g]
+        if g.sum() >= 2 and factor(vg, eg, sd[g], gate, gate_flagged) is not None:
+            return others  # a gain or a sign flip: the amplifier scales every channel
+        candidates = []
+        if (vg == 0).all():
+            candidates.append(np.zeros(len(v)))
+        if g.sum() == 1 and (np.abs(eg) > LOAD_COUNTS).any():
+            candidates.append(float(vg[0] / eg[0]) * e)
+        if g.sum() >= 2 and np.ptp(dg) <= 0.1 * float(np.abs(dg).max()):
+            candidates.append(e + float(np.median(dg)))
+        if candidates:
+            out = np.zeros(len(v), dtype=bool)
+            for h in candidates:
+                out |= others & (np.abs(v - h) < 0.5 * np.abs(d)) & (r > 1.0)
+            return out
+    with np.errstate(invalid="ignore"):
+        return others & (r > gate_flagged)
+
+
+class ReplayTest:
+    """Whether a reading repeats, at the same lag as the ones before it, one of the last eight
+    readings in all six channels, ``repeat`` times running (a held or replayed stream).
+
+    ``lag`` and ``run``: the lag of the last repeat (1: held; more: late) and how many readings
+    in a row repeated at it.
+    """
+
+    def __init__(self, repeat: int) -> None:
+        self.repeat = repeat
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (a new episode)."""
+        self.history: deque[tuple[float, ...]] = deque(maxlen=8)
+        self.lag, self.run = 0, 0
+
+    def __call__(self, v: np.ndarray, finite: bool) -> bool:
+        row = tuple(v.tolist())
+        if not finite:
+            self.run = 0
+            self.history.append(row)
+            return False
+        lag = 0
+        for k, past in enumerate(reversed(self.history), start=1):
+            if past == row:
+                lag = k
+                break
+        self.history.append(row)
+        if lag and (lag == self.lag or self.run == 0):
+            self.lag, self.run = lag, self.run + 1
+        else:
+            self.lag, self.run = lag, (1 if lag else 0)
+        return self.run >= self.repeat

@@ -1,0 +1,88 @@
+"""What the wrench watcher learns of its cell, on Python floats (six values: cheaper than numpy
+calls, and the same arithmetic on the watcher's fast path and its numpy path):
+
+- the sensor's **offsets** against the model, a running mean (``wrench_learn_rate``) of the
+  residuals of the channels judged healthy;
+- the share of the servo model's **inertial load** the sensor reads, per channel, by a normalised
+  least-mean-squares step (``wrench_inertia_rate``): a servo that tracks more softly than the
+  model shows a smaller share;
+- the cell's healthy **spread** per channel: a running quantile (``wrench_spread_quantile``) of the
+  residuals' size, one multiplicative step up or down per reading, over every residual within
+  ``wrench_spread_cap`` gates, flagged or not. A spread learned from accepted readings alone
+  never grows past the gate; this one widens the gate of a cell whose healthy wrench moves more
+  than the sensor's noise (a stiffer solver, a jerkier servo). The first readings take steps
+  ``wrench_spread_fast`` times as large.
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+from predictor.service.settings import ServiceSettings
+
+__all__ = ["WrenchLearner"]
+
+
+class WrenchLearner:
+    """The offsets (counts), the spread (counts² beyond the noise) and the inertial shares of one
+    wrench watcher; ``base_var`` (6,) is each channel's noise variance (counts²)."""
+
+    def __init__(self, settings: ServiceSettings, base_var: list[float]) -> None:
+        s = settings
+        self.base_var = base_var
+        self.rate, self.gain_rate = s.wrench_learn_rate, s.wrench_inertia_rate
+        q, step = s.wrench_spread_quantile, s.wrench_spread_step
+        self.z = NormalDist().inv_cdf(0.5 + q / 2)
+        """The quantile of a normal deviation's size the spread follows (its size over the deviation)."""
+        self.steps = (math.exp(step * q), math.exp(-step * (1 - q)))
+        fast = step * s.wrench_spread_fast
+        self.fast_steps = (math.exp(fast * q), math.exp(-fast * (1 - q)))
+        self.fast_readings = s.wrench_spread_fast_readings
+        self.learned = 0
+        self.floor = [self.z * math.sqrt(b) for b in base_var]
+        self.offset, self.spread = [0.0] * 6, [0.0] * 6
+        self.scale = list(self.floor)
+        """The followed quantile of the residuals' size per channel (counts)."""
+        self.gain, self.power = [1.0] * 6, [0.0] * 6
+        """The inertial share per channel, and the running mean of the inertial load's square."""
+        self.undo_state: tuple | None = None
+
+    def set_spread(self, spread) -> None:
+        """Take a spread (6,) counts² (a model file's), and the quantile it stands for."""
+        self.spread = np.asarray(spread, dtype=float).tolist()
+        self.scale = [self.z * math.sqrt(b + v) for b, v in zip(self.base_var, self.spread)]
+
+    def learn(self, d: list[float], inertia: list[float], teach: list[bool] | None = None,
+              near: list[bool] | None = None) -> None:
+        """What a judged reading out of contact teaches: its residuals ``d`` and the model's
+        inertial load ``inertia`` (counts); the offsets and shares learn on the channels judged
+        healthy (``teach``), the spread on those within the cap (``near``; every channel when
+        None)."""
+        off, sc, base, g, pw = self.offset, self.scale, self.base_var, self.gain, self.power
+        self.undo_state = (off, self.spread, sc, g, pw)
+        up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
+        self.learned += 1
+        a, mu = self.rate, self.gain_rate
+        off2, sc2, g2, pw2 = list(off), list(sc), list(g), list(pw)
+        for i in range(6):
+            di = d[i]
+            if teach is None or teach[i]:
+                off2[i] = off[i] + a * di
+                p = pw[i] + a * (inertia[i] * inertia[i] - pw[i])
+                gi = g[i] + mu * di * inertia[i] / (p + 1.0)
+                g2[i], pw2[i] = (0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi), p
+            if near is None or near[i]:
+                s = sc[i] * (up if abs(di) > sc[i] else down)
+                sc2[i] = s if s > self.floor[i] else self.floor[i]
+        z = self.z
+        self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
+        self.spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(sc2, base)]
+
+    def undo(self) -> None:
+        """Take back the last :meth:`learn` (the feedback says that reading was failed)."""
+        if self.undo_state is not None:
+            self.offset, self.spread, self.scale, self.gain, self.power = self.undo_state
+        self.undo_state = None
