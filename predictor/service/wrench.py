@@ -54,7 +54,8 @@ from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
 from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
-from predictor.service.wrench_checks import RF, RT, TOOL_Z, ReplayTest, factor, point_contact, pulls, siblings, torque_tol
+from predictor.service.wrench_checks import ReplayTest, point_contact, siblings
+from predictor.service.wrench_contact import ContactTracker
 from predictor.service.wrench_learner import WrenchLearner
 from predictor.service.wrench_model import ServoWrench
 
@@ -89,10 +90,8 @@ class WrenchWatcher(Watcher):
         self.gate, self.gate_flagged = s.wrench_gate, s.wrench_gate_flagged
         self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
         self.model_error = s.wrench_model_error
-        self.stiffness, self.margin = s.wrench_contact_stiffness, s.wrench_contact_margin
         self.replays = ReplayTest(s.wrench_repeat)
-        self.period_s = stream.period_ms * 1e-3
-        self.torsion = s.wrench_contact_torsion
+        self.touch = ContactTracker(s, stream.period_ms * 1e-3)
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
@@ -108,9 +107,6 @@ class WrenchWatcher(Watcher):
         self._payload_row = np.zeros(6)
         self._taken = 0.0
         self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
-        self.hold_settle = s.wrench_hold_settle
-        self.held_force = (s.wrench_payload_max_kg * 9.81 / RF) ** 2
-        self.small_force, self.small_torque = (s.onset_counts / 2) ** 2, (s.torque_counts / 2) ** 2
         self.reset_history()
 
     offset = _floats("offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
@@ -158,9 +154,10 @@ class WrenchWatcher(Watcher):
         opening = float(command[7])
         if self._opening is not None and opening != self._opening:
             self.grip = self.payload_hold  # the fingers move: a part may be taken or let go
-            if opening > self._opening and (self.held.any() or self.payload_kg):
+            if opening > self._opening and (self.touch.held.any() or self.payload_kg):
                 # they open: what they held goes, and its load with it
-                self.offset, self.held, self.payload_kg = self.offset - self.held, np.zeros(6), 0.0
+                self.offset, self.payload_kg = self.offset - self.touch.held, 0.0
+                self.touch.held = np.zeros(6)
         self._opening = opening
         self._widest = max(self._widest, opening)
         self.closed = opening < self._widest - 1e-4
@@ -179,13 +176,9 @@ class WrenchWatcher(Watcher):
         contact): a contact may start after a mild flag (a slow push crossing the gate on one
         channel first), not after a gross one (a fault in progress)."""
         self.prev_dev = np.zeros(6)
-        self.contact = False
-        self.calm = 0
-        self.steady = 0
+        self.touch.reset()
         self.payload_kg = 0.0
         """The part held at the tool point (kg), learned after the fingers move."""
-        self.held = np.zeros(6)
-        """The load of a settled grasp the offsets took (counts), given back when the fingers open."""
         self.grip = 0
         """Readings left during which a change of the payload is learned."""
         self._opening: float | None = None
@@ -250,7 +243,7 @@ class WrenchWatcher(Watcher):
             self.grip -= 1
         if self.suspect:
             self.suspect -= 1
-        elif finite and self.fast and self.seen >= 3 and not self.contact and self.prev_flags is self.nothing:
+        elif finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
             verdict = self._fast(t_ns, v)
             if verdict is not None:
                 return verdict
@@ -320,10 +313,15 @@ class WrenchWatcher(Watcher):
         r = np.where(np.isfinite(r), r, np.inf)
         if replay is None:
             replay = self.replays(v, finite)
-        if self.contact and (replay or not v.any()):
-            self.contact = False  # a held, replayed or dead stream is no contact
-        if self.contact:
-            failed, accepted = self._in_contact(v, d, r, var, vel, fingers, invalid)
+        if self.touch.active and (replay or not v.any()):
+            self.touch.active = False  # a held, replayed or dead stream is no contact
+        if self.touch.active:
+            failed, settled = self.touch.step(v - self.level, d, r, var, vel, fingers, invalid, self.closed or self.grip > 0)
+            if settled is not None:  # the grasp settled: its load joins the offsets
+                self.offset, self.prev_dev = self.offset + settled, np.zeros(6)
+            else:
+                self.prev_dev = np.where(failed, self.prev_dev, d)
+            accepted = True
         else:
             gate = self.gate_flagged if self.suspect else np.where(self.prev_flags, self.gate_flagged, self.gate)
             gross = (r > gate) | invalid
@@ -341,8 +339,7 @@ class WrenchWatcher(Watcher):
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
             if (not invalid.any() and not replay and not dead and not self.suspect and self.prev_peak <= 2 * self.gate
-                    and self._contact_starts(d, e, var, vel, fingers)):
-                self.contact, self.calm = True, 0
+                    and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
                 self.level = v.copy()
                 self.prev_dev = d
                 self.prev_flags = self.nothing
@@ -361,12 +358,12 @@ class WrenchWatcher(Watcher):
                 known = np.isfinite(d)
                 self._learn(d.tolist(), (known & ~failed).tolist(), (known & (r <= self.cap * self.gate)).tolist())
             accepted = False
-        expected = np.where(failed, self.level if self.contact else self._replacement(e), v)
+        expected = np.where(failed, self.level if self.touch.active else self._replacement(e), v)
         masked = np.where(failed, expected, v)
         if accepted:
             self.level = masked.copy()
         self.prev_flags = failed if failed.any() else self.nothing
-        self.prev_peak = float(r[failed].max()) if failed.any() and not self.contact else 0.0
+        self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         self.monitor.observe(t_ns, masked, self.nothing)
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 
@@ -434,65 +431,3 @@ class WrenchWatcher(Watcher):
             return False
         self.payload_kg, self._taken = mass, taken
         return True
-
-    def _bound(self, dev_force: np.ndarray, vel: np.ndarray, fingers: float) -> float:
-        """How much a contact force may grow in one sample (N), pushed along ``dev_force``: the
-        tool's speed (a contact's normal need not lie along the motion: fingers brushing an
-        object's side on the way down) and the fingers' speed across it, times the stiffness."""
-        f = float(np.sqrt(dev_force @ dev_force))
-        speed = math.sqrt(float(vel @ vel))
-        across = 0.0 if f == 0 else fingers * abs(float(dev_force[1])) / f  # the fingers close along y
-        return self.stiffness * (speed + across) * self.period_s + self.margin
-
-    def _contact_starts(self, d: np.ndarray, e: np.ndarray, var: np.ndarray, vel: np.ndarray, fingers: float) -> bool:
-        """A deviation that a contact on the tool explains (see the module docstring). A reading
-        that is the expectation times a factor above 1 or below 0 is a gain or a sign flip: a
-        push lessens the tool's load, it does not amplify or reverse it on every channel."""
-        if not point_contact(d, torque_tol(var), self.torsion):
-            return False
-        k = factor(e + d, e, np.sqrt(var), self.gate, self.gate_flagged)
-        if k is not None and not 0.0 <= k <= 1.0:
-            return False
-        force = d[:3] * RF
-        if pulls(force, var):
-            return False
-        grown = (d[:3] - self.prev_dev[:3]) * RF
-        return float(np.sqrt(grown @ grown)) <= self._bound(force, vel, fingers)
-
-    def _in_contact(self, v, d, r, var, vel, fingers, invalid):
-        """A reading while a contact lasts: a channel that jumps beyond the contact's bound from
-        the last accepted value is failed; the contact ends once the reading is back within the
-        gate, or within half the monitor's onset thresholds of the expectation, for three readings. While the fingers hold (closed, or just moved) the part's weight
-        may pull, and a contact that stays within 3 deviations of its last value for
-        ``wrench_hold_settle`` readings is the grasp settled: its load becomes part of the
-        offsets, and the contact ends."""
-        holding = self.closed or self.grip > 0
-        jump = v - self.level
-        force = d[:3] * RF
-        bound_n = self._bound(force, vel, fingers)
-        bound = np.empty(6)
-        bound[:3] = bound_n / RF + 3.0
-        bound[3:] = bound_n * TOOL_Z[1] / RT + 3.0
-        with np.errstate(invalid="ignore"):
-            failed = invalid | (~(np.abs(jump) <= bound) & ~(r <= self.gate))  # back at the model: the contact ends
-        if (not failed.any() and (r > self.gate).any()
-                and ((pulls(force, var) and not holding)
-                     or not point_contact(d, torque_tol(var), self.torsion))):
-            failed = r > self.gate  # no longer a load at one point: the channels off the model
-        if holding and not failed.any():
-            self.steady = self.steady + 1 if (np.abs(jump) <= 3.0 * np.sqrt(var)).all() else 0
-            if self.steady >= self.hold_settle and float(d[:3] @ d[:3]) <= self.held_force:
-                self.offset = self.offset + d
-                self.held = self.held + d
-                self.contact, self.steady = False, 0
-                self.prev_dev = np.zeros(6)
-                return failed, True
-        small = float(d[:3] @ d[:3]) < self.small_force and float(d[3:] @ d[3:]) < self.small_torque
-        if small or (r <= self.gate).all():
-            self.calm += 1
-            if self.calm >= 3:
-                self.contact = False
-        else:
-            self.calm = 0
-        self.prev_dev = np.where(failed, self.prev_dev, d)
-        return failed, True

@@ -1,0 +1,106 @@
+"""Contacts on the tool for the wrench watcher (:mod:`predictor.service.wrench`): when one starts,
+what fails while it lasts, and when it ends.
+
+A contact starts on a deviation from the expected wrench that a force through the fingers or a
+held part explains (:func:`~predictor.service.wrench_checks.point_contact`, with up to
+``wrench_contact_torsion`` of its torque along the force: a pad's friction twists), that does not
+pull the tool along its axis, is not the expectation amplified or reversed on every channel (a
+gain, a sign flip: a push lessens the tool's load), and has grown since the last reading by no
+more than ``wrench_contact_stiffness`` times the tool's speed in any direction (fingers brushing
+an object's side on the way down) and the fingers' speed across, plus ``wrench_contact_margin``.
+At rest nothing grows: a step there is the sensor's.
+
+While it lasts a channel is failed where it jumps beyond that bound and off the model. It ends
+once the reading is back within the gate, or within half the monitor's onset thresholds of the
+expectation, for three readings. While the fingers hold, the part's weight may pull, and a
+contact steady within 3 deviations for ``wrench_hold_settle`` readings (and no heavier than
+``wrench_payload_max_kg``) is the grasp settled: its load joins the watcher's offsets (kept in
+:attr:`ContactTracker.held`, given back when the fingers open).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from predictor.service.settings import ServiceSettings
+from predictor.service.wrench_checks import RF, RT, TOOL_Z, factor, point_contact, pulls, torque_tol
+
+__all__ = ["ContactTracker"]
+
+
+class ContactTracker:
+    """The contact state of one wrench watcher (``period_s``: the stream's period, s)."""
+
+    def __init__(self, settings: ServiceSettings, period_s: float) -> None:
+        s = settings
+        self.gate, self.gate_flagged = s.wrench_gate, s.wrench_gate_flagged
+        self.stiffness, self.margin = s.wrench_contact_stiffness, s.wrench_contact_margin
+        self.torsion, self.period_s = s.wrench_contact_torsion, period_s
+        self.hold_settle = s.wrench_hold_settle
+        self.held_force = (s.wrench_payload_max_kg * 9.81 / RF) ** 2
+        self.small_force, self.small_torque = (s.onset_counts / 2) ** 2, (s.torque_counts / 2) ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        """No contact (a new episode)."""
+        self.active = False
+        self.calm = self.steady = 0
+        self.held = np.zeros(6)
+        """The load of a settled grasp the offsets took (counts), given back when the fingers open."""
+
+    def bound(self, dev_force: np.ndarray, vel: np.ndarray, fingers: float) -> float:
+        """How much a contact force may grow in one sample (N), pushed along ``dev_force`` (N),
+        with the tool at velocity ``vel`` (m/s) and the fingers at ``fingers`` (m/s)."""
+        f = float(np.sqrt(dev_force @ dev_force))
+        speed = math.sqrt(float(vel @ vel))
+        across = 0.0 if f == 0 else fingers * abs(float(dev_force[1])) / f  # the fingers close along y
+        return self.stiffness * (speed + across) * self.period_s + self.margin
+
+    def starts(self, d, e, var, vel, fingers, prev_dev) -> bool:
+        """Whether the deviation ``d`` from the expectation ``e`` (error variances ``var``) starts
+        a contact, the last accepted deviation being ``prev_dev``; if so the contact is active."""
+        if not point_contact(d, torque_tol(var), self.torsion):
+            return False
+        k = factor(e + d, e, np.sqrt(var), self.gate, self.gate_flagged)
+        if k is not None and not 0.0 <= k <= 1.0:
+            return False
+        force = d[:3] * RF
+        if pulls(force, var):
+            return False
+        grown = (d[:3] - np.asarray(prev_dev)[:3]) * RF
+        if float(np.sqrt(grown @ grown)) > self.bound(force, vel, fingers):
+            return False
+        self.active, self.calm = True, 0
+        return True
+
+    def step(self, jump, d, r, var, vel, fingers, invalid, holding: bool):
+        """A reading while the contact lasts (``jump``: from the last accepted reading; ``d``, ``r``:
+        from the expectation, counts and deviations): ``(failed, settled)``, ``settled`` the load
+        (6,) counts a settled grasp gives the offsets, or None."""
+        force = d[:3] * RF
+        bound_n = self.bound(force, vel, fingers)
+        bound = np.empty(6)
+        bound[:3] = bound_n / RF + 3.0
+        bound[3:] = bound_n * TOOL_Z[1] / RT + 3.0
+        with np.errstate(invalid="ignore"):
+            failed = invalid | (~(np.abs(jump) <= bound) & ~(r <= self.gate))  # back at the model: the contact ends
+        if (not failed.any() and (r > self.gate).any()
+                and ((pulls(force, var) and not holding)
+                     or not point_contact(d, torque_tol(var), self.torsion))):
+            failed = r > self.gate  # no longer a load at one point: the channels off the model
+        if holding and not failed.any():
+            self.steady = self.steady + 1 if (np.abs(jump) <= 3.0 * np.sqrt(var)).all() else 0
+            if self.steady >= self.hold_settle and float(d[:3] @ d[:3]) <= self.held_force:
+                self.held = self.held + d
+                self.active, self.steady = False, 0
+                return failed, d
+        small = float(d[:3] @ d[:3]) < self.small_force and float(d[3:] @ d[3:]) < self.small_torque
+        if small or (r <= self.gate).all():
+            self.calm += 1
+            if self.calm >= 3:
+                self.active = False
+        else:
+            self.calm = 0
+        return failed, None
