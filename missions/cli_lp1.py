@@ -1,6 +1,6 @@
 """``celltwin dataset lp1`` (LP1 regenerated from the twin) and ``celltwin dataset compare`` (real
-vs twin, side by side, and the sim-to-real score): their options and their text. The
-statistics and the scores are :mod:`missions.evaluation.lp1`'s.
+vs twin of one UCI problem, LP1 by default, side by side, and the sim-to-real score): their
+options and their text. The statistics and the scores are :mod:`missions.evaluation.lp`'s.
 """
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ from tqdm import tqdm
 from common.errors import UserError
 from missions.cli_dataset import dataset_app
 from missions.datasets_lp1 import DEFAULT_MIX, generate, parse_mix, plan_tasks, replay, write_dataset
-from missions.evaluation.lp1 import (DEFAULT_MODEL, FIGURES, ClassStats, compare_classes, plot_windows, sim_to_real,
-                                     telling_apart)
+from missions.evaluation.lp import (DEFAULT_MODEL, FIGURES, ClassStats, classes_of, compare_classes, plot_windows,
+                                    read_problem_file, sim_to_real, telling_apart)
+from missions.lp_problems import PROBLEMS
 from missions.parallel import BACKENDS
-from predictor.datasets import LPDataset, read_lp, resolve_data_path
+from predictor.datasets import LPDataset, resolve_data_path
 
 __all__ = ["compare", "compare_lines", "lp1"]
 
@@ -28,12 +29,12 @@ def _fmt(values: np.ndarray, digits: int = 0) -> str:
     return f"{m:.{digits}f} [{lo:.{digits}f}..{hi:.{digits}f}]"
 
 
-def compare_lines(real: LPDataset, sim: LPDataset) -> list[str]:
-    """Per class, real and twin statistics side by side (text lines of
-    :func:`missions.evaluation.lp1.compare_classes`), and whether the twin's median of each
+def compare_lines(real: LPDataset, sim: LPDataset, problem: int = 1) -> list[str]:
+    """Per class of the problem, real and twin statistics side by side (text lines of
+    :func:`missions.evaluation.lp.compare_classes`), and whether the twin's median of each
     figure lies inside the real p10..p90."""
     out = []
-    for c in compare_classes(real, sim):
+    for c in compare_classes(real, sim, problem):
         out.append(f"{c.label}: real {c.n_real}, twin {c.n_twin}")
         if c.real is None or c.twin is None:
             out.append("  (no instances on one side)")
@@ -96,15 +97,19 @@ COMPARE_MODEL_HELP = (
 
 @dataset_app.command("compare")
 def compare(
-    real: Optional[Path] = typer.Option(None, "--real", help="Real LP1 file; default lp1.data in $CELLTWIN_UCI_DATA."),
-    sim: Path = typer.Option(..., "--sim", help="Twin-generated LP1 file."),
+    real: Optional[Path] = typer.Option(None, "--real", help="Real LP file of the problem; default lpN.data in "
+                                        "$CELLTWIN_UCI_DATA."),
+    sim: Path = typer.Option(..., "--sim", help="Twin-generated LP file of the problem."),
+    problem: int = typer.Option(1, "--problem", help="UCI problem, 1..5: "
+                                + "; ".join(f"{n} {p.title}" for n, p in PROBLEMS.items()) + "."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write the per-class plot of real and twin windows here (PNG)."),
     model: str = typer.Option(DEFAULT_MODEL, "--model", help=COMPARE_MODEL_HELP),
     seed: int = typer.Option(0, "--seed", help="Seed of the model."),
 ) -> None:
-    """Real vs twin LP1 statistics per class, a plot, and the sim-to-real accuracy."""
-    real_path = resolve_data_path(real, option="--real")
-    real_data, sim_data = read_lp(real_path), read_lp(sim)
+    """Real vs twin statistics per class of one UCI problem (LP1 by default), a plot, and the sim-to-real accuracy."""
+    classes_of(problem)  # checks --problem before any file is read
+    real_path = resolve_data_path(real, name=PROBLEMS[problem].file, option="--real")
+    real_data, sim_data = read_problem_file(real_path, problem), read_problem_file(sim, problem)
     lines = [f"real: {real_path} ({len(real_data)} instances); twin: {sim} ({len(sim_data)} instances)"]
     steps = ["statistics", *(["plot"] if plot is not None else []), "told apart", "sim-to-real"]
     with tqdm(total=len(steps), unit="step", desc="dataset compare", leave=False, disable=None,
@@ -113,17 +118,17 @@ def compare(
             bar.set_description_str(f"dataset compare: {name}")
 
         step("statistics")
-        lines += compare_lines(real_data, sim_data)
+        lines += compare_lines(real_data, sim_data, problem)
         bar.update()
         if plot is not None:
             step("plot")
-            lines.append(f"plot: {plot_windows(real_data, sim_data, plot)}")
+            lines.append(f"plot: {plot_windows(real_data, sim_data, plot, problem)}")
             bar.update()
         step("told apart")
-        apart = telling_apart(real_data, sim_data, seed)
+        apart = telling_apart(real_data, sim_data, seed, problem=problem)
         bar.update()
         step(f"sim-to-real ({model})")
-        accuracy, recall = sim_to_real(real_path, sim, model, seed)
+        accuracy, recall = sim_to_real(real_path, sim, model, seed, problem)
         bar.update()
     lines.append("real vs twin, told apart (cross-validated AUC of extra trees on the window features; 0.5: "
                  "indistinguishable): " + ", ".join(f"{c} {'n/a' if a is None else f'{a:.3f}'}" for c, a in apart.items()))

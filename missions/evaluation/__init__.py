@@ -9,8 +9,9 @@ the predictor service in a mission, replay datasets through it, and score what i
   the loop over seeds, slow faults, the drift mission's prequential recall;
 - :mod:`missions.evaluation.grasps`: LP windows replayed, cross-validation on an LP file, the
   staged grasp episodes and a campaign's approaches with the service as the masker;
-- :mod:`missions.evaluation.lp1`: the twin's LP1 against the real file (statistics, telling
-  apart, the sim-to-real score);
+- :mod:`missions.evaluation.lp`: a twin LP file against the real file of its problem, LP1 ..
+  LP5 (statistics, telling apart, the sim-to-real score); :mod:`missions.evaluation.lp1`, the
+  same at LP1;
 - :mod:`missions.evaluation.timing`: observe times outside the loop, and the filterpy baseline;
 """
 
