@@ -82,7 +82,7 @@ def test_alignment_moves_each_twin_class_onto_the_real_one():
 
 
 def test_script_prints_real_and_real_plus_twin(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(tt, "fingerprint", lambda root=tt.REPO: "fixture")  # the cache entry written below
+    monkeypatch.setattr(tt, "fingerprint", lambda root=tt.REPO, module=None: "fixture")  # the cache entry written below
     x, y = lp1_like(5, seed=0)
     write_lp(tmp_path / "lp1.data", x, [LP1_CLASSES[i] for i in y])
     twin_x, twin_y = lp1_like(3, seed=3, shift=10.0)
