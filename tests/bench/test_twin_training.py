@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import twin_training as tt
+from missions.lp_problems import PROBLEMS
 from predictor.datasets import LP1_CLASSES, write_lp
 from predictor.window import EnsembleClassifier, RidgeReadout, RocketSettings, TreeSettings, build
 
@@ -115,3 +116,80 @@ def test_unknown_alignment_is_an_error(how):
     x, y = lp1_like(2, seed=0)
     with pytest.raises(ValueError, match="unknown alignment"):
         tt.align(x, y, x, y, how)
+
+
+class Recorder:
+    """A stand-in window model that predicts the first class and keeps every window set it is
+    asked to predict (the scoring calls), so a test sees what the test folds held."""
+
+    seen: list[np.ndarray] = []
+
+    def __init__(self, *args, **kwargs) -> None:
+        pass
+
+    def fit(self, x, y, classes):
+        self.classes = tuple(classes)
+        return self
+
+    def predict(self, x):
+        Recorder.seen.append(np.asarray(x).copy())
+        return np.zeros(len(x), dtype=np.int64)
+
+
+def test_test_folds_hold_the_real_instances_only(monkeypatch):
+    import twin_recipes
+
+    x, y = lp1_like(5, seed=0)
+    twin_x, twin_y = lp1_like(3, seed=3)
+    twin_x[:, 0, 5] = 999_999  # a mark no real window carries
+    Recorder.seen = []
+    for module in (tt, twin_recipes):
+        monkeypatch.setattr(module, "build_named", lambda name, seed=0: Recorder())
+    scores = tt.evaluate(x, y, LP1_CLASSES, twin_x, twin_y, "stand-in", ["plain"], repeats=2, folds=4,
+                         log=lambda s: None)
+    assert len(Recorder.seen) == 2 * 4 * 2  # every fold: the real-alone model and the recipe's
+    assert not any(np.any(w[:, 0, 5] == 999_999) for w in Recorder.seen)
+    for repeat in range(2):  # each repeat's test folds are the real windows, each once
+        tested = np.concatenate(Recorder.seen[repeat * 8:(repeat + 1) * 8:2])
+        assert sorted(map(bytes, tested)) == sorted(map(bytes, x))
+    assert all(s.confusion.sum() == 2 * len(y) for s in scores.values())
+
+
+def lp3_like(seed: int) -> tuple[np.ndarray, list[str]]:
+    """LP3-sized classes (the smallest, ``lost``, of 3) of easy shapes."""
+    x, y = lp1_like(9, seed=seed)
+    classes = PROBLEMS[3].classes
+    keep = np.concatenate([np.flatnonzero(y == c)[:n] for c, n in zip(range(4), (9, 6, 6, 3))])
+    return x[keep], [classes[i] for i in y[keep]]
+
+
+def test_another_problem_from_a_twin_file_on_its_own_folds(tmp_path, capsys):
+    real_x, real_labels = lp3_like(0)
+    write_lp(tmp_path / "lp3.data", real_x, real_labels)
+    twin = write_lp(tmp_path / "twin.data", *lp3_like(5))
+    out_json = tmp_path / "out.json"
+    code = tt.main(["--problem", "3", "--data", str(tmp_path), "--sim", str(twin), "--repeats", "1",
+                    "--model", "features_extra_trees", "--recipes", "weight0.3", "--json", str(out_json)])
+    assert code == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    assert "RepeatedStratifiedKFold(n_splits=3, n_repeats=1, random_state=0)" in text
+    assert "recall real+twin: ok " in text and "lost" in text
+    result = json.loads(out_json.read_text())
+    assert result["problem"] == 3 and result["folds"] == 3 and result["twin_instances"] == 24
+    assert set(result["scores"]["real"]["recall"]) == set(PROBLEMS[3].classes)
+    assert code == 0 and tt.main(["--problem", "3", "--data", str(tmp_path), "--real-only", "--repeats", "1",
+                                  "--model", "features_extra_trees"]) == 0
+    assert "accuracy real: " in capsys.readouterr().out
+    assert tt.main(["--problem", "3", "--data", str(tmp_path), "--folds", "4", "--real-only"]) == 2
+    assert "--folds 4: the smallest class" in capsys.readouterr().err
+
+
+def test_a_missing_generator_or_a_file_of_another_problem_is_told(tmp_path, capsys, monkeypatch):
+    write_lp(tmp_path / "lp2.data", *lp3_like(0))  # LP3's classes in an LP2 file
+    assert tt.main(["--problem", "2", "--data", str(tmp_path), "--real-only"]) == 2
+    assert "class 'ok' is not a class of LP2" in capsys.readouterr().err
+    write_lp(tmp_path / "lp3.data", *lp3_like(0))
+    monkeypatch.setitem(tt.GENERATORS, 3, "missions.no_such_generator")
+    assert tt.main(["--problem", "3", "--data", str(tmp_path)]) == 2
+    assert "missions.no_such_generator (the twin's generator of LP3) is not in this checkout; pass --sim FILE" \
+        in capsys.readouterr().err
