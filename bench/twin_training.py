@@ -278,7 +278,7 @@ def twin_of(args: argparse.Namespace, classes: Sequence[str]) -> tuple[np.ndarra
         return np.zeros((0, 15, 6), dtype=np.int64), np.zeros(0, dtype=np.int64), ""
     if args.sim is not None:
         twin = read_problem_file(args.sim, args.problem)
-        x, names, name = twin.windows, np.array(twin.labels), str(args.sim)
+        x, names, name = twin.windows, np.array(twin.labels), args.sim.name
     else:
         x, names, path = twin_dataset(args.problem, args.twin_instances, args.seed, args.cache, args.workers)
         name = path.name
@@ -348,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         out = {
             "problem": args.problem, "model": args.model, "split": split, "folds": args.folds,
-            "repeats": args.repeats, "cv_seed": args.cv_seed, "real_file": real.source, "real_only": args.real_only,
+            "repeats": args.repeats, "cv_seed": args.cv_seed, "real_file": Path(real.source).name, "real_only": args.real_only,
             "twin_instances": len(twin_y), "twin_seed": None if args.sim or args.real_only else args.seed,
             "twin_file": twin_name, "headline": headline,
             "recipes": {name: asdict(RECIPES[name]) for name in recipes if name in RECIPES},
