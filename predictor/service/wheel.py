@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.devices import KHEPERA_SPEED_UNIT_PULSES_PER_S
 from common.streams import ENCODERS, Stream
 from predictor.service.command import CommandWatcher
 from predictor.service.protocol import Listener, register_watcher
 from predictor.service.settings import ServiceSettings
+from predictor.service.wheel_profile import MoveProfile
 
 __all__ = ["ANCHOR_ALWAYS", "ANCHOR_NEVER", "ANCHOR_SMOOTH", "PlanTrack", "WheelCommandWatcher", "WheelPair"]
 
@@ -254,12 +256,19 @@ class WheelCommandWatcher(CommandWatcher):
         self.tracks: tuple[PlanTrack, ...] = ()
         """Per wheel, once the loop is closed on the counts."""
         self.pair = WheelPair(settings.wheel_pair_tolerance)
+        self._profile_tolerance = settings.wheel_profile_tolerance if settings.wheel_profile else None
+        self.profile: MoveProfile | None = None
+        """The position mode's move profile, once the loop is closed on the counts (``wheel_profile``)."""
+        self._period_ns = round(stream.period_ms * 1e6)
         self._counts: list[float] = [0.0] * stream.size
 
     def connect(self, stream: str) -> Listener | None:
         """The encoder counts are registered: judge the plan term through them."""
         self.feedback_gain, self.gate = self._loop
         self.tracks = tuple(PlanTrack(*self._track_args) for _ in range(self.stream.size))
+        if self._profile_tolerance is not None:
+            self.profile = MoveProfile(self.feedback_gain, 1.0 / KHEPERA_SPEED_UNIT_PULSES_PER_S,
+                                       self._profile_tolerance, self.stream.size)
         return self.feedback_value
 
     def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
@@ -272,6 +281,8 @@ class WheelCommandWatcher(CommandWatcher):
         for track in self.tracks:
             track.reset()
         self.pair.reset()
+        if self.profile is not None:
+            self.profile.reset()
 
     def observe(self, t_ns, v, invalid):
         tracks = self.tracks
@@ -283,6 +294,8 @@ class WheelCommandWatcher(CommandWatcher):
             for track, e, c in zip(tracks, self._last.tolist(), counts):
                 track.seed(e + gain * c)
             self.pair.reset()
+            if self.profile is not None:
+                self.profile.reset()
             self._stale = False
         values = v.tolist()
         n = len(values)
@@ -335,6 +348,14 @@ class WheelCommandWatcher(CommandWatcher):
                 sure[i] = pair.since <= track.run + 1 and (
                     wanted[i] is None or abs(w - wanted[i]) <= track.tolerance(track.k - track.anchors[-1][0]))
                 wanted[i] = w
+        profile = self.profile
+        if profile is not None:  # the move's profile, where known, decides
+            if not profile.started:
+                profile.begin(t_ns, self._period_ns, [gain * c for c in counts])
+            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)])
+            for i, (plan, f, exact) in enumerate(verdicts):
+                if f is not None:
+                    failed[i], wanted[i], sure[i] = f, plan, exact
         for i in range(n):
             tracks[i].commit(values[i], sums[i], failed[i], anchor)
         if n == 2:

@@ -1,0 +1,369 @@
+"""The position mode's move profile, followed from the wheels' plan terms without the desired command.
+
+The Khepera's position mode drives both wheels of a move on one trapezoidal speed profile of
+the move's acceleration (a triangle when the move is too short to reach cruise speed): a wheel
+of increment ``i`` on a move of length ``L`` (the larger increment) has the reference position
+``r = start + i * frac(t)`` and speed ``i * dfrac(t)``, and the command's plan term is
+``s = sigma * speed + gain * r`` (``sigma``: speed units per pulse/s,
+:data:`common.devices.KHEPERA_SPEED_UNIT_PULSES_PER_S`; ``gain``: the feedback gain). Written
+with ``A = a * i / L`` (pulses/s², one number per wheel and move) and the profile's duration
+``T`` (shared by both wheels)::
+
+    s(t) = S + A * (gain t² / 2 + sigma t)                                 t <= T / 2
+    s(t) = S + A * (gain T² / 4 - gain (T - t)² / 2 + sigma (T - t))       T / 2 < t < T
+    s(t) = S + A * gain T² / 4                                             t >= T
+
+with ``t`` the time since the period before the move's first command (the period whose commands
+were both exactly 0: the last move's end), and ``S`` the last move's final plan term.
+:class:`MoveProfile` learns ``S`` and ``A`` of each wheel from its values in the accelerating
+half (three values on one parabola in ``t``, or two beside the last move's final term), then
+``T`` from a value past the apex that a second value confirms; from then on a healthy plan term
+is known to rounding for the rest of the move, however long a fault lasts on one wheel or both.
+A triangle move only: a move that reaches cruise speed (longer than the dissertation's rows)
+confirms no ``T``, and the watcher's other evidence judges it.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["MoveProfile"]
+
+
+class MoveProfile:
+    """Both wheels' plan terms through one move of the position mode (module docstring).
+
+    :meth:`judge` returns, per wheel, ``(plan, failed, exact)``: the plan term the profile expects
+    (None: not known yet), whether the value is off it by more than ``tolerance`` (None: no
+    verdict), and whether that plan term is exact (the value is on the profile's known part).
+
+    A value that repeats one of the wheel's last :attr:`REPEATS` commands, or reads exactly 0
+    (the signatures of stuck, delayed and dead commands, which can fall on a parabola by the
+    round numbers they are made of), is judged but never used to learn a profile.
+    """
+
+    MOVED = 0.1
+    """The least change (speed units) of a wheel's plan term between two values that confirm its
+    parabola (a wheel held still, or a stuck command whose wheel does not move, reads one value)."""
+    MAX_POINTS = 12
+    """Values of a wheel kept for finding its parabola (a move's accelerating half is 3-8 periods)."""
+    REPEATS = 4
+    SHIFTS = 4
+    """Periods by which a move may have begun before the both-zero period it was seen to begin
+    at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
+
+    __slots__ = ("gain", "sigma", "tol", "n", "t0", "base", "start", "accel", "points", "duration", "candidate",
+                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended")
+
+    def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
+        self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
+        self.period_ns = 0
+        self.top: float | None = None
+        """The position mode's acceleration (pulses/s²): the largest \\|A\\| of a confirmed wheel
+        (a move's longer wheel has it), the same for every move: no wheel's \\|A\\| exceeds it."""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the move and its start (the next call to :meth:`begin` starts again)."""
+        self.started = False
+        self.off_run = 0
+        """Periods in a row with a value failed or of a fault's signature: a move's end seen
+        after them may have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
+        self.recent: list[list[float]] = [[] for _ in range(self.n)]
+        self._new_move(None, [None] * self.n)
+
+    def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False) -> None:
+        self.ended = ended
+        """The move began at a move's end seen (not at the first command)."""
+        self.shifts = min(self.off_run, self.SHIFTS) if ended else 0
+        """Periods by which the move may have begun before ``t0``."""
+        self.t0 = t0
+        """Time (ns) of the period before the move's first command."""
+        self.start = start
+        """Per wheel, the last move's final plan term, where known."""
+        self.base: list[float | None] = [None] * self.n
+        """Per wheel, S (the plan term at the move's start) once its profile is confirmed."""
+        self.accel: list[float | None] = [None] * self.n
+        """Per wheel, A (pulses/s²) once its profile is confirmed."""
+        self.points: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
+        """Per wheel, ``(t_ns, s)`` of its values while its profile is not known."""
+        self.duration: float | None = None
+        """T (s), confirmed by two values of two periods."""
+        self.candidate: float | None = None
+        """T from one value past the apex, awaiting a second of another period (a fault on both
+        wheels at once can mirror one wheel's values in the other's)."""
+        self.candidate_t = -1.0
+        self.apex_after = 0.0
+        """The latest time (s) a value lay on its parabola: T / 2 is not before it."""
+        self.moved = False
+        """A command other than 0 was seen in this move (a move that has not begun does not end)."""
+        self.after: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
+        """Per wheel, ``(t_ns, s)`` of its values off the profile once it has ended: the next
+        move's, if its end was not seen (a fault on the period of both zeros)."""
+        self.stray = 0
+        """Periods in a row, once the profile has ended, with every wheel off it."""
+        self.lost = False
+        """The move ended unseen and the next one was not found: no verdict until a move's end."""
+
+    def begin(self, t_ns: int, period_ns: int, start: list[float]) -> None:
+        """The first command seen: follow the move it belongs to as if it started one period
+        before it, from the plan terms ``start`` (the robot at rest at its first target: the
+        feedback gain times the counts); if it did not, its values fit no profile, and the move's
+        end starts the next one."""
+        if not self.started:
+            self.started, self.period_ns = True, period_ns
+            self._new_move(t_ns - period_ns, list(start))
+
+    # -- the profile's shape ------------------------------------------------------------------
+    def rising(self, t: float) -> float:
+        return self.gain * t * t / 2 + self.sigma * t
+
+    def shape(self, t: float, T: float) -> float:
+        if t >= T:
+            return self.gain * T * T / 4
+        if t <= T / 2:
+            return self.rising(t)
+        r = T - t
+        return self.gain * T * T / 4 - self.gain * r * r / 2 + self.sigma * r
+
+    def final(self, i: int) -> float | None:
+        """Wheel ``i``'s plan term at the end of the move, where the profile is known."""
+        if self.duration is None or self.accel[i] is None:
+            return None
+        return self.base[i] + self.accel[i] * self.gain * self.duration ** 2 / 4
+
+    def plans(self, t: float) -> list[float | None]:
+        """Each wheel's plan term at ``t`` where the whole profile is known."""
+        T = self.duration
+        return [None if T is None or A is None else S + A * self.shape(t, T) for S, A in zip(self.base, self.accel)]
+
+    def _durations(self, y: float, t: float) -> list[float]:
+        """The durations T for which a wheel's profile reaches ``y`` (= (s - S) / A, s²·units per
+        pulse) at time ``t``, T / 2 not before :attr:`apex_after` and not after ``t``."""
+        g, lo = self.gain, 2.0 * self.apex_after - 1e-6
+        out = []
+        # past the apex, not ended: -g/4 T² + (g t + sigma) T - (g t² / 2 + sigma t + y) = 0
+        a, b, c = -g / 4, g * t + self.sigma, -(g * t * t / 2 + self.sigma * t + y)
+        d = b * b - 4 * a * c
+        if d >= 0:
+            for root in ((-b + math.sqrt(d)) / (2 * a), (-b - math.sqrt(d)) / (2 * a)):
+                if max(t - 1e-6, lo) <= root <= 2 * t + 1e-6:
+                    out.append(root)
+        if y > 0:  # ended: y = g T² / 4
+            root = math.sqrt(4 * y / g)
+            if lo <= root <= t + 1e-6:
+                out.append(root)
+        return out
+
+    # -- verdicts -----------------------------------------------------------------------------
+    def may_end(self, t: float) -> bool:
+        """Whether the move may have ended at ``t`` (s): its profile has run its course, or is not known."""
+        if self.duration is not None:
+            return t >= self.duration - 1e-9
+        if any(a is not None for a in self.accel):
+            return t >= 2.0 * self.apex_after - 1e-9
+        return self.moved
+
+    def judge(self, t_ns: int, values: list[float], sums: list[float],
+              valid: list[bool]) -> list[tuple[float | None, bool | None, bool]]:
+        """The verdict on one set of commands ``values`` whose plan terms are ``sums`` (``valid``:
+        finite and in range), then the profile updated with it. Where the move may have ended,
+        commands exactly 0 on every wheel (or on some, the others off the profile) are its end
+        (healthy), and the next move's profile starts."""
+        n = self.n
+        if self.t0 is None:
+            return [(None, None, False)] * n
+        if self.lost:
+            if all(v == 0.0 for v in values):
+                self._new_move(t_ns, [None] * n, ended=True)
+            return [(None, None, False)] * n
+        plain = [ok and v != 0.0 and v not in r for v, ok, r in zip(values, valid, self.recent)]
+        for v, r in zip(values, self.recent):
+            r.append(v)
+            del r[:-self.REPEATS]
+        out = self._judge(t_ns, values, sums, valid, plain)
+        bad = any(f or f is None for _, f, _ in out) or not all(plain)
+        self.off_run = self.off_run + 1 if bad else 0
+        return out
+
+    def _judge(self, t_ns, values, sums, valid, plain):
+        n = self.n
+        t = (t_ns - self.t0) * 1e-9
+        plans = self.plans(t)
+        if self.may_end(t) and any(v == 0.0 for v in values) and all(
+                v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
+                for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
+                v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))):
+            # the move's end: every command exactly 0, or some (not where the profile's catch-up
+            # reads 0 too) while the others are off the profile
+            self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
+            return [(None, v != 0.0 or None, False) for v in values]
+        if any(v != 0.0 for v in values):
+            self.moved = True
+        out: list[tuple[float | None, bool | None, bool]] = []
+        pending: list[tuple[int, float]] = []
+        for i in range(n):
+            s, ok = sums[i], valid[i]
+            A = self.accel[i]
+            if A is None:
+                if plain[i] and self._learn(i, t_ns, s):
+                    return self._judge(t_ns, values, sums, valid, plain)  # the move's start moved
+                if self.accel[i] is not None:  # confirmed by this value
+                    out.append((s, False, True))
+                elif values[i] == 0.0 and self.ended and not self.may_end(t):
+                    out.append((None, True, False))  # 0 in a move under way: not its end, a dead wheel
+                else:
+                    out.append((None, self._beyond(i, t, s) or None, False))
+                continue
+            S = self.base[i]
+            T = self.duration
+            if T is not None:
+                plan = S + A * self.shape(t, T)
+                off = not (ok and abs(s - plan) <= self.tol)
+                # off an ended profile: a fault, or the next move, its end not seen
+                out.append((plan, None if off and plain[i] and t >= T else off, True))
+                continue
+            plan = S + A * self.rising(t)
+            if ok and abs(s - plan) <= self.tol:
+                out.append((plan, False, True))
+                self.apex_after = max(self.apex_after, t)
+                continue
+            found = self._durations((s - S) / A, t) if ok and A != 0.0 else []
+            if not found:
+                out.append((plan, True, False))
+                continue
+            if plain[i]:
+                pending.append((i, found[0]))
+            out.append((S + A * self.shape(t, found[0]), None, False))
+        if self.duration is not None and t >= self.duration:
+            strays = [f is None for _, f, _ in out]
+            if any(strays) and self._resync(t_ns, sums, strays):
+                return self._judge(t_ns, values, sums, valid, plain)
+            if not all(strays):  # a wheel on the profile: the move goes on, the others failed
+                out = [(p, True if f is None else f, e) for p, f, e in out]
+                self.stray = 0
+            else:
+                self.stray += 1
+                if self.stray >= 2:
+                    self.lost = True
+        for i, T in pending:  # a value past the apex: its T, confirmed by a second period's
+            if self.duration is not None:
+                break
+            if self.candidate is not None and self.candidate_t != t and abs(T - self.candidate) <= 1e-9:
+                self.duration = T
+            elif self.candidate is None or self.candidate_t != t:
+                self.candidate, self.candidate_t = T, t
+        if pending and self.duration is not None:  # confirmed now: judge this period's other values by it
+            plans = self.plans(t)
+            out = [(q, not (ok and abs(s - q) <= self.tol), True) if f is None and q is not None else (p, f, e)
+                   for (p, f, e), q, s, ok in zip(out, plans, sums, valid)]
+        return out
+
+    def _beyond(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s value ``s`` at ``t`` lies beyond every profile from its known start
+        at the position mode's acceleration (the move begun as early as it may have)."""
+        F, top = self.start[i], self.top
+        if F is None or top is None:
+            return False
+        return abs(s - F) > top * self.rising(t + self.shifts * self.period_ns * 1e-9) * (1 + 1e-6) + self.tol
+
+    def _confirm(self, i: int, A: float, S: float, t: float) -> None:
+        self.accel[i], self.base[i] = A, S
+        if self.duration is None:
+            self.apex_after = max(self.apex_after, t)
+        self.points[i].clear()
+        if abs(A) > (self.top or 0.0):
+            self.top = abs(A)
+
+    def _fits(self, A: float) -> bool:
+        return self.top is None or abs(A) <= self.top * (1 + 1e-6)
+
+    def _h(self, t: float) -> float:
+        return self.rising(t) if self.duration is None else self.shape(t, self.duration)
+
+    def _learn(self, i: int, t_ns: int, s: float) -> bool:
+        """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
+        start, two values on its profile confirm it (the move's start shifted by up to
+        :attr:`SHIFTS` periods earlier while no wheel is confirmed: True when it moved); without
+        a start, three. Returns whether the move's start moved."""
+        pts, F, tol, p = self.points[i], self.start[i], self.tol, self.period_ns
+        alone = all(a is None for a in self.accel)
+        if F is not None and abs(s - F) > self.MOVED:
+            for d in range(self.shifts + 1 if alone and self.duration is None else 1):
+                z = self.t0 - d * p
+                h = self._h((t_ns - z) * 1e-9)
+                if h <= 0:
+                    continue
+                A = (s - F) / h
+                if not self._fits(A):
+                    continue
+                for tj, sj in pts:
+                    if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and \
+                            abs(F + A * self._h((tj - z) * 1e-9) - sj) <= tol:
+                        self.t0 = z
+                        self._confirm(i, A, F, (t_ns - z) * 1e-9)
+                        return d > 0
+        if F is not None and self.duration is None and self.top is not None and abs(s - F) > self.MOVED:
+            # past the apex, no wheel's parabola known: the mode's acceleration, either way, and
+            # the duration this value gives, confirmed by an earlier value
+            t = (t_ns - self.t0) * 1e-9
+            for A in (self.top, -self.top):
+                for T in self._durations((s - F) / A, t):
+                    for tj, sj in pts:
+                        tj_s = (tj - self.t0) * 1e-9
+                        if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and tj_s > T / 2 and \
+                                abs(F + A * self.shape(tj_s, T) - sj) <= tol:
+                            self.duration = T
+                            self._confirm(i, A, F, t)
+                            return False
+        if F is None:
+            t = (t_ns - self.t0) * 1e-9
+            h = self._h(t)
+            for j in range(len(pts)):
+                hj, sj = self._h((pts[j][0] - self.t0) * 1e-9), pts[j][1]
+                for k in range(j + 1, len(pts)):
+                    hk, sk = self._h((pts[k][0] - self.t0) * 1e-9), pts[k][1]
+                    if hk == hj or h == hj or abs(s - sj) <= self.MOVED or abs(sk - sj) <= self.MOVED:
+                        continue
+                    A = (sk - sj) / (hk - hj)
+                    if abs(sj + A * (h - hj) - s) <= tol:
+                        A = (s - sj) / (h - hj)
+                        if self._fits(A):
+                            self._confirm(i, A, sj - A * hj, t)
+                            return False
+        pts.append((t_ns, s))
+        del pts[:-self.MAX_POINTS]
+        return False
+
+    def _resync(self, t_ns: int, sums: list[float], off: list[bool]) -> bool:
+        """Values off an ended profile: do a wheel's last two follow a next move that began at a
+        period from the profile's end on (its end not seen)? Then follow that move."""
+        finals = [self.final(i) for i in range(self.n)]
+        p = self.period_ns
+        found = None
+        for i in range(self.n):
+            pts = self.after[i]
+            if not off[i] or finals[i] is None:
+                continue
+            pts.append((t_ns, sums[i]))
+            del pts[:-4]
+            if len(pts) < 2 or found is not None:
+                continue
+            F = finals[i]
+            (ta, sa), (tb, sb) = pts[-2], pts[-1]
+            z = self.t0 + p * math.ceil((self.duration - 1e-9) / (p * 1e-9)) - p
+            while z <= ta - p and found is None:
+                if abs(sa - F) > self.MOVED and abs(sb - sa) > self.MOVED:
+                    A = (sb - F) / self.rising((tb - z) * 1e-9)
+                    if self._fits(A) and abs(F + A * self.rising((ta - z) * 1e-9) - sa) <= self.tol:
+                        found = z
+                z += p
+        if found is None:
+            return False
+        seen = self.after
+        self._new_move(found, finals)
+        for i in range(self.n):  # learn the new move from its values before this one
+            for tp, sp in seen[i]:
+                if found < tp < t_ns:
+                    self._learn(i, tp, sp)
+        return True
