@@ -67,8 +67,8 @@ class MoveProfile:
         """Forget the move and its start (the next call to :meth:`begin` starts again)."""
         self.started = False
         self.off_run = 0
-        """Periods in a row with a value failed or of a fault's signature: a move's end seen
-        after them may have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
+        """Periods in a row with a value failed or not judged: a move's end seen after them may
+        have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
         self.recent: list[list[float]] = [[] for _ in range(self.n)]
         self._new_move(None, [None] * self.n)
 
@@ -182,8 +182,7 @@ class MoveProfile:
             r.append(v)
             del r[:-self.REPEATS]
         out = self._judge(t_ns, values, sums, valid, plain)
-        bad = any(f or f is None for _, f, _ in out) or not all(plain)
-        self.off_run = self.off_run + 1 if bad else 0
+        self.off_run = self.off_run + 1 if any(f is not False for _, f, _ in out) else 0
         return out
 
     def _judge(self, t_ns, values, sums, valid, plain):
@@ -202,6 +201,10 @@ class MoveProfile:
             self.moved = True
         out: list[tuple[float | None, bool | None, bool]] = []
         pending: list[tuple[int, float]] = []
+        if self.duration is None:  # a wheel still on its parabola puts the apex after now for both
+            for S, A, s, ok in zip(self.base, self.accel, sums, valid):
+                if A is not None and ok and abs(s - S - A * self.rising(t)) <= self.tol:
+                    self.apex_after = max(self.apex_after, t)
         for i in range(n):
             s, ok = sums[i], valid[i]
             A = self.accel[i]
@@ -210,8 +213,8 @@ class MoveProfile:
                     return self._judge(t_ns, values, sums, valid, plain)  # the move's start moved
                 if self.accel[i] is not None:  # confirmed by this value
                     out.append((s, False, True))
-                elif values[i] == 0.0 and self.ended and not self.may_end(t):
-                    out.append((None, True, False))  # 0 in a move under way: not its end, a dead wheel
+                elif not plain[i] and ok and self.ended and not self.may_end(t):
+                    out.append((None, True, False))  # held, late or 0 in a move under way
                 else:
                     out.append((None, self._beyond(i, t, s) or None, False))
                 continue
@@ -234,15 +237,22 @@ class MoveProfile:
                 continue
             if plain[i]:
                 pending.append((i, found[0]))
-            out.append((S + A * self.shape(t, found[0]), None, False))
+            # a repeated command past the apex is a held or late one (a healthy one changes)
+            out.append((S + A * self.shape(t, found[0]), None if plain[i] else True, False))
         if self.duration is not None and t >= self.duration:
             strays = [f is None for _, f, _ in out]
             if any(strays) and self._resync(t_ns, sums, strays):
                 return self._judge(t_ns, values, sums, valid, plain)
-            if not all(strays):  # a wheel on the profile: the move goes on, the others failed
+            if not all(strays):  # a wheel on the profile, or failed whatever move it is: the move goes on
                 out = [(p, True if f is None else f, e) for p, f, e in out]
                 self.stray = 0
             else:
+                # the next move, begun after the profile's end, is still within the mode's
+                # acceleration of its start
+                reach = self.top * self.rising(t - self.duration) * (1 + 1e-6) + self.tol
+                finals = [self.final(i) for i in range(n)]
+                out = [(p, True if f is None and F is not None and abs(s - F) > reach else f, e)
+                       for (p, f, e), s, F in zip(out, sums, finals)]
                 self.stray += 1
                 if self.stray >= 2:
                     self.lost = True
