@@ -349,13 +349,16 @@ class WheelCommandWatcher(CommandWatcher):
                     wanted[i] is None or abs(w - wanted[i]) <= track.tolerance(track.k - track.anchors[-1][0]))
                 wanted[i] = w
         profile = self.profile
+        exact = [False] * n
         if profile is not None:  # the move's profile, where known, decides
             if not profile.started:
                 profile.begin(t_ns, self._period_ns, [gain * c for c in counts])
             verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)])
-            for i, (plan, f, exact) in enumerate(verdicts):
+            for i, (plan, f, e) in enumerate(verdicts):
                 if f is not None:
-                    failed[i], wanted[i], sure[i] = f, plan, exact
+                    failed[i] = f
+                    if e:  # else the other wheel's word or the line, as above
+                        wanted[i], sure[i], exact[i] = plan, True, True
         for i in range(n):
             tracks[i].commit(values[i], sums[i], failed[i], anchor)
         if n == 2:
@@ -375,6 +378,6 @@ class WheelCommandWatcher(CommandWatcher):
                 score[i] = 1.0 if w is None or invalid_i else min(1.0, 0.5 * dev / self.gate)
                 if w is None:  # no expectation at all: an invalid value gets the range's middle
                     expected[i] = 0.5 * (self.low[i] + self.high[i]) if invalid_i else values[i]
-                elif invalid_i or (self.blind_mask and sure[i] and dev > self.mask_gate):
+                elif invalid_i or (self.blind_mask and sure[i] and (exact[i] or dev > self.mask_gate)):
                     expected[i] = w - gain * counts[i]
         return np.array(failed), np.clip(np.array(expected), self.low, self.high), np.array(score)

@@ -42,6 +42,12 @@ class MoveProfile:
     round numbers they are made of), is judged but never used to learn a profile.
     """
 
+    FIT = 1e-7
+    """Largest distance (speed units) of a value from a profile it confirms: the plan terms are
+    exact to rounding, and a looser fit lets a fault confirm a wrong profile, or a slightly wrong
+    one whose error grows over the moves it starts."""
+    WHOLE = 1e-3
+    """Largest distance (pulses) of a move's length from a whole number."""
     MOVED = 0.1
     """The least change (speed units) of a wheel's plan term between two values that confirm its
     parabola (a wheel held still, or a stuck command whose wheel does not move, reads one value)."""
@@ -53,7 +59,7 @@ class MoveProfile:
     at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
 
     __slots__ = ("gain", "sigma", "tol", "n", "t0", "base", "start", "accel", "points", "duration", "candidate",
-                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended")
+                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended", "ends")
 
     def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
         self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
@@ -97,6 +103,9 @@ class MoveProfile:
         """The latest time (s) a value lay on its parabola: T / 2 is not before it."""
         self.moved = False
         """A command other than 0 was seen in this move (a move that has not begun does not end)."""
+        self.ends: list[float | None] = [None] * self.n
+        """Per wheel, the last plan term read on the profile once it has ended: the next move's
+        start, exactly (the profile's own final term carries the rounding of its fit)."""
         self.after: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
         """Per wheel, ``(t_ns, s)`` of its values off the profile once it has ended: the next
         move's, if its end was not seen (a fault on the period of both zeros)."""
@@ -128,6 +137,8 @@ class MoveProfile:
 
     def final(self, i: int) -> float | None:
         """Wheel ``i``'s plan term at the end of the move, where the profile is known."""
+        if self.ends[i] is not None:
+            return self.ends[i]
         if self.duration is None or self.accel[i] is None:
             return None
         return self.base[i] + self.accel[i] * self.gain * self.duration ** 2 / 4
@@ -223,6 +234,8 @@ class MoveProfile:
             if T is not None:
                 plan = S + A * self.shape(t, T)
                 off = not (ok and abs(s - plan) <= self.tol)
+                if not off and t >= T:
+                    self.ends[i] = s
                 # off an ended profile: a fault, or the next move, its end not seen
                 out.append((plan, None if off and plain[i] and t >= T else off, True))
                 continue
@@ -232,6 +245,7 @@ class MoveProfile:
                 self.apex_after = max(self.apex_after, t)
                 continue
             found = self._durations((s - S) / A, t) if ok and A != 0.0 else []
+            found = [T for T in found if self._whole(T)]
             if not found:
                 out.append((plan, True, False))
                 continue
@@ -285,6 +299,14 @@ class MoveProfile:
         if abs(A) > (self.top or 0.0):
             self.top = abs(A)
 
+    def _whole(self, T: float) -> bool:
+        """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
+        long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
+        if self.top is None:
+            return True
+        L = self.top * T * T / 4
+        return abs(L - round(L)) <= self.WHOLE
+
     def _fits(self, A: float) -> bool:
         return self.top is None or abs(A) <= self.top * (1 + 1e-6)
 
@@ -296,7 +318,7 @@ class MoveProfile:
         start, two values on its profile confirm it (the move's start shifted by up to
         :attr:`SHIFTS` periods earlier while no wheel is confirmed: True when it moved); without
         a start, three. Returns whether the move's start moved."""
-        pts, F, tol, p = self.points[i], self.start[i], self.tol, self.period_ns
+        pts, F, tol, p = self.points[i], self.start[i], self.FIT, self.period_ns
         alone = all(a is None for a in self.accel)
         if F is not None and abs(s - F) > self.MOVED:
             for d in range(self.shifts + 1 if alone and self.duration is None else 1):
@@ -322,10 +344,14 @@ class MoveProfile:
                     for tj, sj in pts:
                         tj_s = (tj - self.t0) * 1e-9
                         if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and tj_s > T / 2 and \
-                                abs(F + A * self.shape(tj_s, T) - sj) <= tol:
-                            self.duration = T
-                            self._confirm(i, A, F, t)
-                            return False
+                                abs(F + A * self.shape(tj_s, T) - sj) <= self.tol:
+                            # the acceleration learned carries its fit's rounding: the two values fix A and T
+                            T = self._refine(F, (tj_s, sj), (t, s), T)
+                            A = (s - F) / self.shape(t, T)
+                            if abs(F + A * self.shape(tj_s, T) - sj) <= tol:
+                                self.duration = T
+                                self._confirm(i, A, F, t)
+                                return False
         if F is None:
             t = (t_ns - self.t0) * 1e-9
             h = self._h(t)
@@ -344,6 +370,23 @@ class MoveProfile:
         pts.append((t_ns, s))
         del pts[:-self.MAX_POINTS]
         return False
+
+    def _refine(self, F: float, a: tuple[float, float], b: tuple[float, float], T: float) -> float:
+        """The duration T (near ``T``) for which one profile from ``F`` passes through the values
+        ``a`` and ``b`` (``(t, s)``, both past the apex): a few secant steps."""
+        (ta, sa), (tb, sb) = a, b
+
+        def f(x: float) -> float:
+            return (sa - F) * self.shape(tb, x) - (sb - F) * self.shape(ta, x)
+
+        x0, x1 = T, T * (1 + 1e-6)
+        f0, f1 = f(x0), f(x1)
+        for _ in range(6):
+            if f1 == f0:
+                break
+            x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
+            f1 = f(x1)
+        return x1
 
     def _resync(self, t_ns: int, sums: list[float], off: list[bool]) -> bool:
         """Values off an ended profile: do a wheel's last two follow a next move that began at a
@@ -365,7 +408,7 @@ class MoveProfile:
             while z <= ta - p and found is None:
                 if abs(sa - F) > self.MOVED and abs(sb - sa) > self.MOVED:
                     A = (sb - F) / self.rising((tb - z) * 1e-9)
-                    if self._fits(A) and abs(F + A * self.rising((ta - z) * 1e-9) - sa) <= self.tol:
+                    if self._fits(A) and abs(F + A * self.rising((ta - z) * 1e-9) - sa) <= self.FIT:
                         found = z
                 z += p
         if found is None:

@@ -9,7 +9,7 @@ import pytest
 
 from common.streams import ENCODERS, WHEEL_CMD
 from predictor.service import PredictorService
-from robots.khepera import KheperaConfig, PositionController
+from robots.khepera import PULSE_M, KheperaConfig, PositionController
 from robots.tracking import SequenceRunner
 
 NS = round(WHEEL_CMD.period_ms * 1e6)
@@ -20,7 +20,7 @@ SPIN_UP = 10.0
 ROWS = np.array([(-150, 150), (200, 200), (150, -150), (200, 200)] * 30)
 
 
-def drive(service: PredictorService, seed: int, faults: bool = True) -> dict[str, np.ndarray]:
+def drive(service: PredictorService, seed: int, faults: bool = True, flips: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
     """The position mode on ROWS, both wheels on one profile, closed through ``service``: each
     period the encoder counts are observed, the controller commands from the masked counts, the
     command is observed and its masked value drives the wheels (their speed follows it by at most
@@ -28,7 +28,8 @@ def drive(service: PredictorService, seed: int, faults: bool = True) -> dict[str
     Every 45 periods a wheel slips back 25 pulses a period for 3 periods (the controller then
     catches up). Faults: from the fourth period of a move, on one wheel for 1-3 periods, about
     four moves in five: a replaced value (uniform in -40..40, at least 10 units off), a spike of
-    ±15, the sign reversed or a dead wheel (both where the command is at least 5 units)."""
+    ±15, the sign reversed or a dead wheel (both where the command is at least 5 units).
+    ``flips``: periods whose commands are reversed on both wheels at once."""
     rng = np.random.default_rng(seed)
     runner = SequenceRunner(PositionController(KheperaConfig(), np.zeros(2)), ROWS)
     travel, counts, speed = np.zeros(2), np.zeros(2), np.zeros(2)
@@ -60,6 +61,8 @@ def drive(service: PredictorService, seed: int, faults: bool = True) -> dict[str
                 observed[wheel] = -u if kind == "sign_flip" else 0.0
             failed[wheel] = observed[wheel] != u
             fault = None if left <= 1 else [wheel, kind, left - 1]
+        if k in flips:
+            observed, failed = -true, true != 0
         v = service.observe(WHEEL_CMD.name, k * NS, observed)
         slip = np.array([25.0, 0.0] if k % 90 < 45 else [0.0, 25.0]) * (k % 45 < 3)
         speed = speed + np.clip(v.masked - speed, -SPIN_UP, SPIN_UP)
@@ -112,9 +115,48 @@ def test_masking_never_takes_a_command_further_from_the_controllers(runs):
     assert masked_off[replaced].max() < 0.5, "a replaced command is the controller's own, from the other wheel"
 
 
-def test_the_other_wheels_word_is_what_finds_them():
-    """Break the pair test (every difference between the wheels consistent) and the gross faults
-    go unseen: the wheels' own lines do not flag alone by default."""
-    r = drive(blind(wheel_pair_tolerance=1e6), seed=3)
+def test_without_the_profile_the_other_wheels_word_is_what_finds_them():
+    """Without the move's profile, break the pair test (every difference between the wheels
+    consistent) and the gross faults go unseen: the wheels' own lines do not flag alone by default."""
+    r = drive(blind(wheel_profile=False), seed=3)
     gross = r["failed"] & (np.abs(r["observed"] - r["true"]) >= 5.0)
+    assert (r["flags"] & gross).sum() / gross.sum() >= 0.95
+    r = drive(blind(wheel_profile=False, wheel_pair_tolerance=1e6), seed=3)
     assert (r["flags"] & gross).sum() / gross.sum() < 0.5
+
+
+FLIPS = (89, 90, 97, 98, 99)
+"""Periods of the fifth move (periods 86-102 of the fault-free drive) before and after its
+apex, where the commands of both wheels are reversed at once: no wheel tells the other's plan."""
+
+
+@pytest.mark.parametrize("profile", [True, False])
+def test_a_sign_flip_on_both_wheels_is_found_by_the_moves_profile(profile):
+    r = drive(blind(wheel_profile=profile), seed=3, faults=False, flips=FLIPS)
+    flipped = r["failed"][list(FLIPS)]
+    assert flipped.all(), "the flips do change the commands"
+    found = r["flags"][list(FLIPS)][flipped].mean()
+    if profile:
+        assert found == 1.0
+        assert not r["flags"][~r["failed"]].any(), "and nothing else, catch-ups and move ends included"
+    else:
+        assert found < 0.5, "the other wheel's word and the lines alone do not find them"
+
+
+def test_masked_the_flips_past_the_apex_are_the_controllers_commands():
+    """Masked, each flip after the move's duration is known is replaced by the command the
+    controller gave: every command the motors get is the controller's own. (Before it, past the
+    parabola's last point, the profile's plan term is not exact, and a flip is flagged but passed
+    through.)"""
+    flips = FLIPS[2:]
+    r = drive(blind(wheel_blind_mask=True), seed=3, faults=False, flips=flips)
+    assert r["flags"][list(flips)].all()
+    assert (r["observed"] != r["true"]).sum() == 2 * len(flips)
+    assert np.abs(r["masked"] - r["true"]).max() < 1e-6
+
+
+def test_the_profile_learns_the_modes_acceleration():
+    service = blind()
+    drive(service, seed=3, faults=False)
+    profile = service._slots[WHEEL_CMD.name].watcher.profile
+    assert profile.top == pytest.approx(KheperaConfig().position.accel_mps2 / PULSE_M)
