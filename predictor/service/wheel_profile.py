@@ -48,6 +48,10 @@ class MoveProfile:
     one whose error grows over the moves it starts."""
     WHOLE = 1e-3
     """Largest distance (pulses) of a move's length from a whole number."""
+    END_GAP = 1.0
+    """Largest distance (speed units) of a wheel's plan term from the profile's final one at the
+    move's end: the command is 0 there, and the plan term the feedback gain times the counts,
+    within the position mode's few pulses of tolerance of the target (2 pulses: 0.4 units)."""
     MOVED = 0.1
     """The least change (speed units) of a wheel's plan term between two values that confirm its
     parabola (a wheel held still, or a stuck command whose wheel does not move, reads one value)."""
@@ -203,9 +207,10 @@ class MoveProfile:
         if self.may_end(t) and any(v == 0.0 for v in values) and all(
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
-                v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))):
+                v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
+                v != 0.0 or p is None or abs(s - p) <= self.END_GAP for v, s, p in zip(values, sums, plans)):
             # the move's end: every command exactly 0, or some (not where the profile's catch-up
-            # reads 0 too) while the others are off the profile
+            # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
             return [(None, v != 0.0 or None, False) for v in values]
         if any(v != 0.0 for v in values):
