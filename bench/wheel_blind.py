@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -150,6 +151,7 @@ def main() -> None:
     times: list[int] = []
     main_run = run(args.seeds, args.gross, args.params, subtle=False, times=times)
     subtle = run(args.seeds, args.gross, args.params, subtle=True)
+    load = os.getloadavg()
     base_us = filterpy_step_us()
     p50, p99 = percentiles_us(times)
     m, ratios = main_run["mask"], [r["ratio"] for r in main_run["rms"]]
@@ -160,7 +162,8 @@ def main() -> None:
     print(f"wheel blind masked/unmasked rms worst: {max(ratios):.2f}")
     print(f"protocol: service_wheel on {', '.join(SEQUENCES)}, seeds {list(args.seeds)} ({held}; settings chosen on "
           f"seeds {TUNING[0]}-{TUNING[-1]}), predictor.share_desired false, mode off / flag / mask, service settings "
-          f"{args.params or 'default'}; gross: {', '.join(GROSS)} with |observed - true| >= {args.gross:g} units")
+          f"{args.params or 'default'}; gross: {', '.join(GROSS)} with |observed - true| >= {args.gross:g} units; "
+          f"machine load {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) on {os.cpu_count()} cores")
     print(f"  false alarms per clean value: mask {m['false']} of {m['clean']} ({pct(m['false_alarm'])}), "
           f"flag {pct(main_run['flag']['false_alarm'])}   target <= 0.5%")
     print(f"  gross recall: >= {args.gross:g} units {pct(m['gross_recall'])} of {m['gross']}, >= 5 units "
@@ -184,6 +187,7 @@ def main() -> None:
                "wheel_blind_per_kind": m["per_kind"], "wheel_blind_subtle_per_kind": subtle["mask"]["per_kind"],
                "wheel_blind_observe_us": {"p50": p50, "p99": p99, "filterpy_step": base_us},
                "details": {"seeds": list(args.seeds), "gross_units": args.gross, "params": args.params,
+                           "load": list(load), "cores": os.cpu_count(),
                            "main": main_run, "subtle": subtle}}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1))
