@@ -63,11 +63,11 @@ class MoveProfile:
     at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
 
     __slots__ = ("gain", "sigma", "tol", "n", "t0", "base", "start", "accel", "points", "duration", "candidate",
-                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended", "ends")
+                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended", "ends", "period_s")
 
     def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
         self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
-        self.period_ns = 0
+        self.period_ns, self.period_s = 1, 0.0
         self.top: float | None = None
         """The position mode's acceleration (pulses/s²): the largest \\|A\\| of a confirmed wheel
         (a move's longer wheel has it), the same for every move: no wheel's \\|A\\| exceeds it."""
@@ -124,8 +124,14 @@ class MoveProfile:
         feedback gain times the counts); if it did not, its values fit no profile, and the move's
         end starts the next one."""
         if not self.started:
-            self.started, self.period_ns = True, period_ns
+            self.started, self.period_ns, self.period_s = True, period_ns, period_ns * 1e-9
             self._new_move(t_ns - period_ns, list(start))
+
+    def _secs(self, dt_ns: int) -> float:
+        """A time difference in whole control periods (s): the controller counts its move's time
+        in periods of its nominal length, whatever the clock's rounding of them (at 240 Hz six
+        physics steps last 25.000002 ms)."""
+        return round(dt_ns / self.period_ns) * self.period_s
 
     # -- the profile's shape ------------------------------------------------------------------
     def rising(self, t: float) -> float:
@@ -202,7 +208,7 @@ class MoveProfile:
 
     def _judge(self, t_ns, values, sums, valid, plain):
         n = self.n
-        t = (t_ns - self.t0) * 1e-9
+        t = self._secs(t_ns - self.t0)
         plans = self.plans(t)
         if self.may_end(t) and any(v == 0.0 for v in values) and all(
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
@@ -294,7 +300,7 @@ class MoveProfile:
         F, top = self.start[i], self.top
         if F is None or top is None:
             return False
-        return abs(s - F) > top * self.rising(t + self.shifts * self.period_ns * 1e-9) * (1 + 1e-6) + self.tol
+        return abs(s - F) > top * self.rising(t + self._secs(self.shifts * self.period_ns)) * (1 + 1e-6) + self.tol
 
     def _confirm(self, i: int, A: float, S: float, t: float) -> None:
         self.accel[i], self.base[i] = A, S
@@ -328,7 +334,7 @@ class MoveProfile:
         if F is not None and abs(s - F) > self.MOVED:
             for d in range(self.shifts + 1 if alone and self.duration is None else 1):
                 z = self.t0 - d * p
-                h = self._h((t_ns - z) * 1e-9)
+                h = self._h(self._secs(t_ns - z))
                 if h <= 0:
                     continue
                 A = (s - F) / h
@@ -336,18 +342,18 @@ class MoveProfile:
                     continue
                 for tj, sj in pts:
                     if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and \
-                            abs(F + A * self._h((tj - z) * 1e-9) - sj) <= tol:
+                            abs(F + A * self._h(self._secs(tj - z)) - sj) <= tol:
                         self.t0 = z
-                        self._confirm(i, A, F, (t_ns - z) * 1e-9)
+                        self._confirm(i, A, F, self._secs(t_ns - z))
                         return d > 0
         if F is not None and self.duration is None and self.top is not None and abs(s - F) > self.MOVED:
             # past the apex, no wheel's parabola known: the mode's acceleration, either way, and
             # the duration this value gives, confirmed by an earlier value
-            t = (t_ns - self.t0) * 1e-9
+            t = self._secs(t_ns - self.t0)
             for A in (self.top, -self.top):
                 for T in self._durations((s - F) / A, t):
                     for tj, sj in pts:
-                        tj_s = (tj - self.t0) * 1e-9
+                        tj_s = self._secs(tj - self.t0)
                         if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and tj_s > T / 2 and \
                                 abs(F + A * self.shape(tj_s, T) - sj) <= self.tol:
                             # the acceleration learned carries its fit's rounding: the two values fix A and T
@@ -358,12 +364,12 @@ class MoveProfile:
                                 self._confirm(i, A, F, t)
                                 return False
         if F is None:
-            t = (t_ns - self.t0) * 1e-9
+            t = self._secs(t_ns - self.t0)
             h = self._h(t)
             for j in range(len(pts)):
-                hj, sj = self._h((pts[j][0] - self.t0) * 1e-9), pts[j][1]
+                hj, sj = self._h(self._secs(pts[j][0] - self.t0)), pts[j][1]
                 for k in range(j + 1, len(pts)):
-                    hk, sk = self._h((pts[k][0] - self.t0) * 1e-9), pts[k][1]
+                    hk, sk = self._h(self._secs(pts[k][0] - self.t0)), pts[k][1]
                     if hk == hj or h == hj or abs(s - sj) <= self.MOVED or abs(sk - sj) <= self.MOVED:
                         continue
                     A = (sk - sj) / (hk - hj)
@@ -409,11 +415,11 @@ class MoveProfile:
                 continue
             F = finals[i]
             (ta, sa), (tb, sb) = pts[-2], pts[-1]
-            z = self.t0 + p * math.ceil((self.duration - 1e-9) / (p * 1e-9)) - p
+            z = self.t0 + p * math.ceil((self.duration - 1e-9) / self._secs(p)) - p
             while z <= ta - p and found is None:
                 if abs(sa - F) > self.MOVED and abs(sb - sa) > self.MOVED:
-                    A = (sb - F) / self.rising((tb - z) * 1e-9)
-                    if self._fits(A) and abs(F + A * self.rising((ta - z) * 1e-9) - sa) <= self.FIT:
+                    A = (sb - F) / self.rising(self._secs(tb - z))
+                    if self._fits(A) and abs(F + A * self.rising(self._secs(ta - z)) - sa) <= self.FIT:
                         found = z
                 z += p
         if found is None:
