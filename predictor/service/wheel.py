@@ -6,8 +6,11 @@ The Khepera's position mode computes each wheel command from the encoder counts,
 watcher is the command watcher's exact test. Without it, where the service watches
 ``agv/encoders`` too, it judges each wheel's sum ``s = command + wheel_feedback_gain * counts``
 (the latest masked counts), which for a healthy command is the plan term alone, whatever
-catch-up the controller commands, on two pieces of evidence:
+catch-up the controller commands, on three pieces of evidence:
 
+- the move's speed profile (:class:`~predictor.service.wheel_profile.MoveProfile`, setting
+  ``wheel_profile``): once learned from a move's first values, it gives each wheel's plan term to
+  rounding for the rest of the move, and decides the verdict wherever it is known;
 - the line through the wheel's last healthy sums (:class:`PlanTrack`): the plan term never
   jumps, and its rate changes by at most about 2.5 units a period at a profile's corners (but
   over a fault of a few periods the line is off by as much as the faults are: alone, it flags
@@ -221,7 +224,8 @@ class WheelPair:
 @register_watcher("wheel_command")
 class WheelCommandWatcher(CommandWatcher):
     """Wheel commands, their fallback on the plan term through the encoder counts when those are
-    watched (:class:`PlanTrack` per wheel, :class:`WheelPair` across the two).
+    watched (the move's profile, :class:`~predictor.service.wheel_profile.MoveProfile`, where
+    known; else :class:`PlanTrack` per wheel, :class:`WheelPair` across the two).
 
     Where the other wheel tells the plan (:class:`WheelPair`), the two wheels consistent with
     each other clear a wheel whose line alone failed it (unless both lines fail: a fault on both
@@ -234,11 +238,13 @@ class WheelCommandWatcher(CommandWatcher):
     from a sure expectation (the other wheel's word, when the wheels agreed right before the
     fault and its own line does not say otherwise, or a line the other wheel confirmed, at most
     :attr:`MASK_GAP` periods old) is replaced by it, less the counts term. NaN and out-of-range
-    values are always failed and replaced.
+    values are always failed and replaced. Where the profile knows a wheel's plan term exactly,
+    its verdict stands, and with ``wheel_blind_mask`` a flagged command is replaced by that plan
+    term (less the counts term) whatever its distance.
 
     Reads the settings ``wheel_feedback_gain``, ``wheel_gate``, ``wheel_evidence_gate``,
     ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance``, ``wheel_line_gap``,
-    ``wheel_blind_mask`` and ``wheel_mask_gate``.
+    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile`` and ``wheel_profile_tolerance``.
     """
 
     MASK_GAP = 2

@@ -13,34 +13,32 @@ with ``A = a * i / L`` (pulses/s², one number per wheel and move) and the profi
     s(t) = S + A * (gain T² / 4 - gain (T - t)² / 2 + sigma (T - t))       T / 2 < t < T
     s(t) = S + A * gain T² / 4                                             t >= T
 
-with ``t`` the time since the period before the move's first command (the period whose commands
-were both exactly 0: the last move's end), and ``S`` the last move's final plan term.
-:class:`MoveProfile` learns ``S`` and ``A`` of each wheel from its values in the accelerating
-half (three values on one parabola in ``t``, or two beside the last move's final term), then
-``T`` from a value past the apex that a second value confirms; from then on a healthy plan term
-is known to rounding for the rest of the move, however long a fault lasts on one wheel or both.
-A triangle move only: a move that reaches cruise speed (longer than the dissertation's rows)
-confirms no ``T``, and the watcher's other evidence judges it.
+with ``t`` the time, in whole control periods, since the period before the move's first command
+(the period whose commands were both exactly 0: the last move's end), and ``S`` the last plan
+term read on the last move's ended profile. :class:`MoveProfile` learns ``A`` of each wheel from
+two values on one parabola beside ``S`` (three without it), or from two past the apex at the
+mode's acceleration (the largest ``A`` learned), and ``T`` from values past the apex of two
+periods; from then on a healthy plan term is known to rounding for the rest of the move, however
+long a fault lasts on one wheel or both. Before that, what the device allows decides where it
+can: no wheel accelerates faster than the mode, a move is a whole number of pulses long, a move
+under way has no held, repeated or zero command, a move ends with each wheel near its target
+(docs/service.md, "Without the desired command"). A triangle move only: a move that reaches
+cruise speed (longer than the dissertation's rows) confirms no ``T``, and the watcher's other
+evidence judges it.
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["MoveProfile"]
+from predictor.service.wheel_shape import ProfileShape, fit_free, fit_from_start, fit_past_apex, next_move_start
+
+__all__ = ["MoveProfile", "MoveState"]
 
 
-class MoveProfile:
-    """Both wheels' plan terms through one move of the position mode (module docstring).
-
-    :meth:`judge` returns, per wheel, ``(plan, failed, exact)``: the plan term the profile expects
-    (None: not known yet), whether the value is off it by more than ``tolerance`` (None: no
-    verdict), and whether that plan term is exact (the value is on the profile's known part).
-
-    A value that repeats one of the wheel's last :attr:`REPEATS` commands, or reads exactly 0
-    (the signatures of stuck, delayed and dead commands, which can fall on a parabola by the
-    round numbers they are made of), is judged but never used to learn a profile.
-    """
+class MoveState:
+    """What :class:`MoveProfile` knows of the move under way: its start, each wheel's profile
+    where confirmed, the duration, and the bookkeeping of ends seen and not seen."""
 
     FIT = 1e-7
     """Largest distance (speed units) of a value from a profile it confirms: the plan terms are
@@ -52,9 +50,6 @@ class MoveProfile:
     """Largest distance (speed units) of a wheel's plan term from the profile's final one at the
     move's end: the command is 0 there, and the plan term the feedback gain times the counts,
     within the position mode's few pulses of tolerance of the target (2 pulses: 0.4 units)."""
-    MOVED = 0.1
-    """The least change (speed units) of a wheel's plan term between two values that confirm its
-    parabola (a wheel held still, or a stuck command whose wheel does not move, reads one value)."""
     MAX_POINTS = 12
     """Values of a wheel kept for finding its parabola (a move's accelerating half is 3-8 periods)."""
     REPEATS = 4
@@ -62,15 +57,17 @@ class MoveProfile:
     """Periods by which a move may have begun before the both-zero period it was seen to begin
     at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
 
-    __slots__ = ("gain", "sigma", "tol", "n", "t0", "base", "start", "accel", "points", "duration", "candidate",
-                 "candidate_t", "apex_after", "started", "period_ns", "after", "moved", "top", "recent", "stray", "lost", "shifts", "off_run", "ended", "ends", "period_s")
+    __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
+                 "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
+                 "moved", "after", "stray", "lost", "shifts", "ended", "ends")
 
     def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
         self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
+        self.law = ProfileShape(gain, sigma)
         self.period_ns, self.period_s = 1, 0.0
         self.top: float | None = None
-        """The position mode's acceleration (pulses/s²): the largest \\|A\\| of a confirmed wheel
-        (a move's longer wheel has it), the same for every move: no wheel's \\|A\\| exceeds it."""
+        """The position mode's acceleration (pulses/s²): the largest abs(A) of a confirmed wheel
+        (a move's longer wheel has it), the same for every move: no wheel's abs(A) exceeds it."""
         self.reset()
 
     def reset(self) -> None:
@@ -133,18 +130,6 @@ class MoveProfile:
         physics steps last 25.000002 ms)."""
         return round(dt_ns / self.period_ns) * self.period_s
 
-    # -- the profile's shape ------------------------------------------------------------------
-    def rising(self, t: float) -> float:
-        return self.gain * t * t / 2 + self.sigma * t
-
-    def shape(self, t: float, T: float) -> float:
-        if t >= T:
-            return self.gain * T * T / 4
-        if t <= T / 2:
-            return self.rising(t)
-        r = T - t
-        return self.gain * T * T / 4 - self.gain * r * r / 2 + self.sigma * r
-
     def final(self, i: int) -> float | None:
         """Wheel ``i``'s plan term at the end of the move, where the profile is known."""
         if self.ends[i] is not None:
@@ -156,25 +141,7 @@ class MoveProfile:
     def plans(self, t: float) -> list[float | None]:
         """Each wheel's plan term at ``t`` where the whole profile is known."""
         T = self.duration
-        return [None if T is None or A is None else S + A * self.shape(t, T) for S, A in zip(self.base, self.accel)]
-
-    def _durations(self, y: float, t: float) -> list[float]:
-        """The durations T for which a wheel's profile reaches ``y`` (= (s - S) / A, s²·units per
-        pulse) at time ``t``, T / 2 not before :attr:`apex_after` and not after ``t``."""
-        g, lo = self.gain, 2.0 * self.apex_after - 1e-6
-        out = []
-        # past the apex, not ended: -g/4 T² + (g t + sigma) T - (g t² / 2 + sigma t + y) = 0
-        a, b, c = -g / 4, g * t + self.sigma, -(g * t * t / 2 + self.sigma * t + y)
-        d = b * b - 4 * a * c
-        if d >= 0:
-            for root in ((-b + math.sqrt(d)) / (2 * a), (-b - math.sqrt(d)) / (2 * a)):
-                if max(t - 1e-6, lo) <= root <= 2 * t + 1e-6:
-                    out.append(root)
-        if y > 0:  # ended: y = g T² / 4
-            root = math.sqrt(4 * y / g)
-            if lo <= root <= t + 1e-6:
-                out.append(root)
-        return out
+        return [None if T is None or A is None else S + A * self.law.shape(t, T) for S, A in zip(self.base, self.accel)]
 
     # -- verdicts -----------------------------------------------------------------------------
     def may_end(self, t: float) -> bool:
@@ -184,6 +151,40 @@ class MoveProfile:
         if any(a is not None for a in self.accel):
             return t >= 2.0 * self.apex_after - 1e-9
         return self.moved
+
+    def _confirm(self, i: int, A: float, S: float, t: float) -> None:
+        self.accel[i], self.base[i] = A, S
+        if self.duration is None:
+            self.apex_after = max(self.apex_after, t)
+        self.points[i].clear()
+        if abs(A) > (self.top or 0.0):
+            self.top = abs(A)
+
+    def _whole(self, T: float) -> bool:
+        """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
+        long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
+        if self.top is None:
+            return True
+        L = self.top * T * T / 4
+        return abs(L - round(L)) <= self.WHOLE
+
+    def _fits(self, A: float) -> bool:
+        return self.top is None or abs(A) <= self.top * (1 + 1e-6)
+
+
+class MoveProfile(MoveState):
+    """Both wheels' plan terms through one move of the position mode (module docstring).
+
+    :meth:`judge` returns, per wheel, ``(plan, failed, exact)``: the plan term the profile expects
+    (None: not known yet), whether the value is off it by more than ``tolerance`` (None: no
+    verdict), and whether that plan term is exact (the value is on the profile's known part).
+
+    A value that repeats one of the wheel's last :attr:`REPEATS` commands, or reads exactly 0
+    (the signatures of stuck, delayed and dead commands, which can fall on a parabola by the
+    round numbers they are made of), is judged but never used to learn a profile.
+    """
+
+    __slots__ = ()
 
     def judge(self, t_ns: int, values: list[float], sums: list[float],
               valid: list[bool]) -> list[tuple[float | None, bool | None, bool]]:
@@ -225,7 +226,7 @@ class MoveProfile:
         pending: list[tuple[int, float]] = []
         if self.duration is None:  # a wheel still on its parabola puts the apex after now for both
             for S, A, s, ok in zip(self.base, self.accel, sums, valid):
-                if A is not None and ok and abs(s - S - A * self.rising(t)) <= self.tol:
+                if A is not None and ok and abs(s - S - A * self.law.rising(t)) <= self.tol:
                     self.apex_after = max(self.apex_after, t)
         for i in range(n):
             s, ok = sums[i], valid[i]
@@ -243,19 +244,19 @@ class MoveProfile:
             S = self.base[i]
             T = self.duration
             if T is not None:
-                plan = S + A * self.shape(t, T)
+                plan = S + A * self.law.shape(t, T)
                 off = not (ok and abs(s - plan) <= self.tol)
                 if not off and t >= T:
                     self.ends[i] = s
                 # off an ended profile: a fault, or the next move, its end not seen
                 out.append((plan, None if off and plain[i] and t >= T else off, True))
                 continue
-            plan = S + A * self.rising(t)
+            plan = S + A * self.law.rising(t)
             if ok and abs(s - plan) <= self.tol:
                 out.append((plan, False, True))
                 self.apex_after = max(self.apex_after, t)
                 continue
-            found = self._durations((s - S) / A, t) if ok and A != 0.0 else []
+            found = self._durations_at((s - S) / A, t) if ok and A != 0.0 else []
             found = [T for T in found if self._whole(T)]
             if not found:
                 out.append((plan, True, False))
@@ -263,7 +264,7 @@ class MoveProfile:
             if plain[i]:
                 pending.append((i, found[0]))
             # a repeated command past the apex is a held or late one (a healthy one changes)
-            out.append((S + A * self.shape(t, found[0]), None if plain[i] else True, False))
+            out.append((S + A * self.law.shape(t, found[0]), None if plain[i] else True, False))
         if self.duration is not None and t >= self.duration:
             strays = [f is None for _, f, _ in out]
             if any(strays) and self._resync(t_ns, sums, strays):
@@ -274,7 +275,7 @@ class MoveProfile:
             else:
                 # the next move, begun after the profile's end, is still within the mode's
                 # acceleration of its start
-                reach = self.top * self.rising(t - self.duration) * (1 + 1e-6) + self.tol
+                reach = self.top * self.law.rising(t - self.duration) * (1 + 1e-6) + self.tol
                 finals = [self.final(i) for i in range(n)]
                 out = [(p, True if f is None and F is not None and abs(s - F) > reach else f, e)
                        for (p, f, e), s, F in zip(out, sums, finals)]
@@ -300,110 +301,48 @@ class MoveProfile:
         F, top = self.start[i], self.top
         if F is None or top is None:
             return False
-        return abs(s - F) > top * self.rising(t + self._secs(self.shifts * self.period_ns)) * (1 + 1e-6) + self.tol
+        return abs(s - F) > top * self.law.rising(t + self._secs(self.shifts * self.period_ns)) * (1 + 1e-6) + self.tol
 
-    def _confirm(self, i: int, A: float, S: float, t: float) -> None:
-        self.accel[i], self.base[i] = A, S
-        if self.duration is None:
-            self.apex_after = max(self.apex_after, t)
-        self.points[i].clear()
-        if abs(A) > (self.top or 0.0):
-            self.top = abs(A)
-
-    def _whole(self, T: float) -> bool:
-        """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
-        long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
-        if self.top is None:
-            return True
-        L = self.top * T * T / 4
-        return abs(L - round(L)) <= self.WHOLE
-
-    def _fits(self, A: float) -> bool:
-        return self.top is None or abs(A) <= self.top * (1 + 1e-6)
-
-    def _h(self, t: float) -> float:
-        return self.rising(t) if self.duration is None else self.shape(t, self.duration)
+    def _durations_at(self, y: float, t: float) -> list[float]:
+        return self.law.durations(y, t, self.apex_after)
 
     def _learn(self, i: int, t_ns: int, s: float) -> bool:
         """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
         start, two values on its profile confirm it (the move's start shifted by up to
-        :attr:`SHIFTS` periods earlier while no wheel is confirmed: True when it moved); without
-        a start, three. Returns whether the move's start moved."""
-        pts, F, tol, p = self.points[i], self.start[i], self.FIT, self.period_ns
-        alone = all(a is None for a in self.accel)
-        if F is not None and abs(s - F) > self.MOVED:
-            for d in range(self.shifts + 1 if alone and self.duration is None else 1):
-                z = self.t0 - d * p
-                h = self._h(self._secs(t_ns - z))
-                if h <= 0:
-                    continue
-                A = (s - F) / h
-                if not self._fits(A):
-                    continue
-                for tj, sj in pts:
-                    if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and \
-                            abs(F + A * self._h(self._secs(tj - z)) - sj) <= tol:
-                        self.t0 = z
-                        self._confirm(i, A, F, self._secs(t_ns - z))
-                        return d > 0
-        if F is not None and self.duration is None and self.top is not None and abs(s - F) > self.MOVED:
-            # past the apex, no wheel's parabola known: the mode's acceleration, either way, and
-            # the duration this value gives, confirmed by an earlier value
-            t = self._secs(t_ns - self.t0)
-            for A in (self.top, -self.top):
-                for T in self._durations((s - F) / A, t):
-                    for tj, sj in pts:
-                        tj_s = self._secs(tj - self.t0)
-                        if abs(sj - F) > self.MOVED and abs(s - sj) > self.MOVED and tj_s > T / 2 and \
-                                abs(F + A * self.shape(tj_s, T) - sj) <= self.tol:
-                            # the acceleration learned carries its fit's rounding: the two values fix A and T
-                            T = self._refine(F, (tj_s, sj), (t, s), T)
-                            A = (s - F) / self.shape(t, T)
-                            if abs(F + A * self.shape(tj_s, T) - sj) <= tol:
-                                self.duration = T
-                                self._confirm(i, A, F, t)
-                                return False
-        if F is None:
-            t = self._secs(t_ns - self.t0)
-            h = self._h(t)
-            for j in range(len(pts)):
-                hj, sj = self._h(self._secs(pts[j][0] - self.t0)), pts[j][1]
-                for k in range(j + 1, len(pts)):
-                    hk, sk = self._h(self._secs(pts[k][0] - self.t0)), pts[k][1]
-                    if hk == hj or h == hj or abs(s - sj) <= self.MOVED or abs(sk - sj) <= self.MOVED:
-                        continue
-                    A = (sk - sj) / (hk - hj)
-                    if abs(sj + A * (h - hj) - s) <= tol:
-                        A = (s - sj) / (h - hj)
-                        if self._fits(A):
-                            self._confirm(i, A, sj - A * hj, t)
-                            return False
+        :attr:`shifts` periods earlier while no wheel is confirmed), or two past the apex at the
+        mode's acceleration; without a start, three. Returns whether the move's start moved."""
+        pts, F, law, secs = self.points[i], self.start[i], self.law, self._secs
+        if F is not None:
+            alone = all(a is None for a in self.accel) and self.duration is None
+            found = fit_from_start(law, secs, F, pts, t_ns, s, self.t0, self.shifts if alone else 0,
+                                   self.period_ns, self.duration, self.top, self.FIT)
+            if found is not None:
+                z, A = found
+                moved, self.t0 = z != self.t0, z
+                self._confirm(i, A, F, secs(t_ns - z))
+                return moved
+            if self.duration is None and self.top is not None:
+                found = fit_past_apex(law, secs, F, pts, t_ns, s, self.t0, self.apex_after, self.top, self.tol,
+                                      self.FIT)
+                if found is not None:
+                    self.duration = found[1]
+                    self._confirm(i, found[0], F, secs(t_ns - self.t0))
+                    return False
+        else:
+            found = fit_free(law, secs, pts, t_ns, s, self.t0, self.duration, self.top, self.FIT)
+            if found is not None:
+                self._confirm(i, found[0], found[1], secs(t_ns - self.t0))
+                return False
         pts.append((t_ns, s))
         del pts[:-self.MAX_POINTS]
         return False
-
-    def _refine(self, F: float, a: tuple[float, float], b: tuple[float, float], T: float) -> float:
-        """The duration T (near ``T``) for which one profile from ``F`` passes through the values
-        ``a`` and ``b`` (``(t, s)``, both past the apex): a few secant steps."""
-        (ta, sa), (tb, sb) = a, b
-
-        def f(x: float) -> float:
-            return (sa - F) * self.shape(tb, x) - (sb - F) * self.shape(ta, x)
-
-        x0, x1 = T, T * (1 + 1e-6)
-        f0, f1 = f(x0), f(x1)
-        for _ in range(6):
-            if f1 == f0:
-                break
-            x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
-            f1 = f(x1)
-        return x1
 
     def _resync(self, t_ns: int, sums: list[float], off: list[bool]) -> bool:
         """Values off an ended profile: do a wheel's last two follow a next move that began at a
         period from the profile's end on (its end not seen)? Then follow that move."""
         finals = [self.final(i) for i in range(self.n)]
         p = self.period_ns
+        first = self.t0 + p * math.ceil((self.duration - 1e-9) / self._secs(p)) - p
         found = None
         for i in range(self.n):
             pts = self.after[i]
@@ -411,17 +350,8 @@ class MoveProfile:
                 continue
             pts.append((t_ns, sums[i]))
             del pts[:-4]
-            if len(pts) < 2 or found is not None:
-                continue
-            F = finals[i]
-            (ta, sa), (tb, sb) = pts[-2], pts[-1]
-            z = self.t0 + p * math.ceil((self.duration - 1e-9) / self._secs(p)) - p
-            while z <= ta - p and found is None:
-                if abs(sa - F) > self.MOVED and abs(sb - sa) > self.MOVED:
-                    A = (sb - F) / self.rising(self._secs(tb - z))
-                    if self._fits(A) and abs(F + A * self.rising(self._secs(ta - z)) - sa) <= self.FIT:
-                        found = z
-                z += p
+            if len(pts) >= 2 and found is None:
+                found = next_move_start(self.law, self._secs, finals[i], pts, first, p, self.top, self.FIT)
         if found is None:
             return False
         seen = self.after

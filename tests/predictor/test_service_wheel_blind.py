@@ -20,7 +20,8 @@ SPIN_UP = 10.0
 ROWS = np.array([(-150, 150), (200, 200), (150, -150), (200, 200)] * 30)
 
 
-def drive(service: PredictorService, seed: int, faults: bool = True, flips: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
+def drive(service: PredictorService, seed: int, faults: bool = True,
+          flips: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
     """The position mode on ROWS, both wheels on one profile, closed through ``service``: each
     period the encoder counts are observed, the controller commands from the masked counts, the
     command is observed and its masked value drives the wheels (their speed follows it by at most
