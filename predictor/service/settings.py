@@ -107,14 +107,13 @@ class ServiceSettings(Strict):
     position mode through its speed profile (:class:`predictor.service.wheel_profile.MoveProfile`),
     which, once learned, decides a wheel's verdict and gives its exact plan term; elsewhere the
     other wheel and the lines decide. Off: those alone (on ``service_wheel`` seeds 131-140,
-    ``bench/wheel_blind.py``, gross recall 20.9% at 0.33% false alarms per clean value; on: 74.2%
-    at 0.49%)."""
+    ``bench/wheel_blind.py``, gross recall 20.9% at 0.33% false alarms per clean value; on: 79.6%
+    at 0.30%)."""
     wheel_profile_tolerance: float = Field(1e-4, gt=0)
     """Largest distance (speed units) of a wheel's plan term from the move's profile that is still
     on it: the profile is exact to rounding (99% of the healthy values a confirmed profile judged
-    on seeds 131-140 lay within 2e-8 of it), and a looser one lets faults confirm a wrong profile
-    by chance (on seeds 131-140: 1e-3, 1.02% false alarms;
-    1e-4, 0.49%; 1e-5, 0.62%, rounding then failing healthy values)."""
+    on seeds 131-140 lay within 2e-8 of it; 1e-5 and 1e-3 give the same figures there). The fits
+    that confirm a profile are held closer (:attr:`predictor.service.wheel_profile.MoveState.FIT`)."""
     wheel_q: float = Field(1e6, gt=0)
     """Read by no watcher; accepted because model files store every setting, and the shipped
     default service model's settings hold it."""
