@@ -350,7 +350,7 @@ class MoveProfile(MoveState):
                 continue
             pts.append((t_ns, sums[i]))
             del pts[:-4]
-            if len(pts) >= 2 and found is None:
+            if found is None:
                 found = next_move_start(self.law, self._secs, finals[i], pts, first, p, self.top, self.FIT)
         if found is None:
             return False

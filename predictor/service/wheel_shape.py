@@ -104,6 +104,8 @@ def fit_from_start(law: ProfileShape, secs: Secs, F: float, pts: Points, t_ns: i
         A = (s - F) / h
         if not _fits(A, top):
             continue
+        if d == 0 and top is not None and abs(abs(s - F) - top * h) <= fit:
+            return z, A
         for tj, sj in pts:
             if abs(sj - F) > MOVED and abs(s - sj) > MOVED and abs(F + A * law.h(secs(tj - z), T) - sj) <= fit:
                 return z, A
@@ -152,14 +154,20 @@ def fit_free(law: ProfileShape, secs: Secs, pts: Points, t_ns: int, s: float, t0
 
 def next_move_start(law: ProfileShape, secs: Secs, F: float, pts: Points, z: int, period_ns: int,
                     top: float | None, fit: float) -> int | None:
-    """The period ``z`` or later (before the last two values of ``pts``) at which a move from
-    ``F`` whose parabola passes through those two values began, if any."""
-    (ta, sa), (tb, sb) = pts[-2], pts[-1]
-    if abs(sa - F) <= MOVED or abs(sb - sa) <= MOVED:
+    """The period ``z`` or later at which a move from ``F`` began whose parabola passes through
+    the last value of ``pts`` at the mode's acceleration ``top``, or through its last two values
+    (both after it), if any."""
+    tb, sb = pts[-1]
+    if abs(sb - F) <= MOVED:
         return None
-    while z <= ta - period_ns:
-        A = (sb - F) / law.rising(secs(tb - z))
-        if _fits(A, top) and abs(F + A * law.rising(secs(ta - z)) - sa) <= fit:
+    ta, sa = pts[-2] if len(pts) > 1 else (tb, sb)
+    two = len(pts) > 1 and abs(sa - F) > MOVED and abs(sb - sa) > MOVED
+    while z <= tb - period_ns:
+        h = law.rising(secs(tb - z))
+        A = (sb - F) / h
+        if top is not None and abs(abs(sb - F) - top * h) <= fit:
+            return z  # the longer wheel's: the mode's own acceleration
+        if two and z <= ta - period_ns and _fits(A, top) and abs(F + A * law.rising(secs(ta - z)) - sa) <= fit:
             return z
         z += period_ns
     return None
