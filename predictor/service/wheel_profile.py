@@ -215,7 +215,7 @@ class MoveProfile(MoveState):
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
                 v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
-                v != 0.0 or p is None or abs(s - p) <= self.END_GAP for v, s, p in zip(values, sums, plans)):
+                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))):
             # the move's end: every command exactly 0, or some (not where the profile's catch-up
             # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
@@ -294,6 +294,20 @@ class MoveProfile(MoveState):
             out = [(q, not (ok and abs(s - q) <= self.tol), True) if f is None and q is not None else (p, f, e)
                    for (p, f, e), q, s, ok in zip(out, plans, sums, valid)]
         return out
+
+    def _near_end(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
+        profile may have ended by then (the duration known, or any duration from twice the
+        parabola's last point to ``t``); True where ``A`` is not known."""
+        S, A = self.base[i], self.accel[i]
+        if A is None:
+            return True
+        g = self.gain * A / 4
+        T = self.duration
+        if T is not None:
+            return abs(s - S - g * T * T) <= self.END_GAP
+        lo, hi = sorted((S + g * (2 * self.apex_after) ** 2, S + g * t * t))
+        return lo - self.END_GAP <= s <= hi + self.END_GAP
 
     def _beyond(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s value ``s`` at ``t`` lies beyond every profile from its known start
