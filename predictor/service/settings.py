@@ -107,7 +107,7 @@ class ServiceSettings(Strict):
     position mode through its speed profile (:class:`predictor.service.wheel_profile.MoveProfile`),
     which, once learned, decides a wheel's verdict and gives its exact plan term; elsewhere the
     other wheel and the lines decide. Off: those alone (on ``service_wheel`` seeds 131-140,
-    ``bench/wheel_blind.py``, gross recall 20.9% at 0.33% false alarms per clean value; on: 80.8%
+    ``bench/wheel_blind.py``, gross recall 20.9% at 0.33% false alarms per clean value; on: 81.4%
     at 0.24%)."""
     wheel_profile_tolerance: float = Field(1e-4, gt=0)
     """Largest distance (speed units) of a wheel's plan term from the move's profile that is still
