@@ -6,8 +6,11 @@ The Khepera's position mode computes each wheel command from the encoder counts,
 watcher is the command watcher's exact test. Without it, where the service watches
 ``agv/encoders`` too, it judges each wheel's sum ``s = command + wheel_feedback_gain * counts``
 (the latest masked counts), which for a healthy command is the plan term alone, whatever
-catch-up the controller commands, on two pieces of evidence:
+catch-up the controller commands, on three pieces of evidence:
 
+- the move's speed profile (:class:`~predictor.service.wheel_profile.MoveProfile`, setting
+  ``wheel_profile``): once learned from a move's first values, it gives each wheel's plan term to
+  rounding for the rest of the move, and decides the verdict wherever it is known;
 - the line through the wheel's last healthy sums (:class:`PlanTrack`): the plan term never
   jumps, and its rate changes by at most about 2.5 units a period at a profile's corners (but
   over a fault of a few periods the line is off by as much as the faults are: alone, it flags
@@ -28,10 +31,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.devices import KHEPERA_SPEED_UNIT_PULSES_PER_S
 from common.streams import ENCODERS, Stream
 from predictor.service.command import CommandWatcher
 from predictor.service.protocol import Listener, register_watcher
 from predictor.service.settings import ServiceSettings
+from predictor.service.wheel_profile import MoveProfile
 
 __all__ = ["ANCHOR_ALWAYS", "ANCHOR_NEVER", "ANCHOR_SMOOTH", "PlanTrack", "WheelCommandWatcher", "WheelPair"]
 
@@ -219,7 +224,8 @@ class WheelPair:
 @register_watcher("wheel_command")
 class WheelCommandWatcher(CommandWatcher):
     """Wheel commands, their fallback on the plan term through the encoder counts when those are
-    watched (:class:`PlanTrack` per wheel, :class:`WheelPair` across the two).
+    watched (the move's profile, :class:`~predictor.service.wheel_profile.MoveProfile`, where
+    known; else :class:`PlanTrack` per wheel, :class:`WheelPair` across the two).
 
     Where the other wheel tells the plan (:class:`WheelPair`), the two wheels consistent with
     each other clear a wheel whose line alone failed it (unless both lines fail: a fault on both
@@ -232,11 +238,13 @@ class WheelCommandWatcher(CommandWatcher):
     from a sure expectation (the other wheel's word, when the wheels agreed right before the
     fault and its own line does not say otherwise, or a line the other wheel confirmed, at most
     :attr:`MASK_GAP` periods old) is replaced by it, less the counts term. NaN and out-of-range
-    values are always failed and replaced.
+    values are always failed and replaced. Where the profile knows a wheel's plan term exactly,
+    its verdict stands, and with ``wheel_blind_mask`` a flagged command is replaced by that plan
+    term (less the counts term) whatever its distance.
 
     Reads the settings ``wheel_feedback_gain``, ``wheel_gate``, ``wheel_evidence_gate``,
     ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance``, ``wheel_line_gap``,
-    ``wheel_blind_mask`` and ``wheel_mask_gate``.
+    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile`` and ``wheel_profile_tolerance``.
     """
 
     MASK_GAP = 2
@@ -254,12 +262,19 @@ class WheelCommandWatcher(CommandWatcher):
         self.tracks: tuple[PlanTrack, ...] = ()
         """Per wheel, once the loop is closed on the counts."""
         self.pair = WheelPair(settings.wheel_pair_tolerance)
+        self._profile_tolerance = settings.wheel_profile_tolerance if settings.wheel_profile else None
+        self.profile: MoveProfile | None = None
+        """The position mode's move profile, once the loop is closed on the counts (``wheel_profile``)."""
+        self._period_ns = round(stream.period_ms * 1e6)
         self._counts: list[float] = [0.0] * stream.size
 
     def connect(self, stream: str) -> Listener | None:
         """The encoder counts are registered: judge the plan term through them."""
         self.feedback_gain, self.gate = self._loop
         self.tracks = tuple(PlanTrack(*self._track_args) for _ in range(self.stream.size))
+        if self._profile_tolerance is not None:
+            self.profile = MoveProfile(self.feedback_gain, 1.0 / KHEPERA_SPEED_UNIT_PULSES_PER_S,
+                                       self._profile_tolerance, self.stream.size)
         return self.feedback_value
 
     def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
@@ -272,6 +287,8 @@ class WheelCommandWatcher(CommandWatcher):
         for track in self.tracks:
             track.reset()
         self.pair.reset()
+        if self.profile is not None:
+            self.profile.reset()
 
     def observe(self, t_ns, v, invalid):
         tracks = self.tracks
@@ -283,6 +300,8 @@ class WheelCommandWatcher(CommandWatcher):
             for track, e, c in zip(tracks, self._last.tolist(), counts):
                 track.seed(e + gain * c)
             self.pair.reset()
+            if self.profile is not None:
+                self.profile.reset()
             self._stale = False
         values = v.tolist()
         n = len(values)
@@ -335,6 +354,17 @@ class WheelCommandWatcher(CommandWatcher):
                 sure[i] = pair.since <= track.run + 1 and (
                     wanted[i] is None or abs(w - wanted[i]) <= track.tolerance(track.k - track.anchors[-1][0]))
                 wanted[i] = w
+        profile = self.profile
+        exact = [False] * n
+        if profile is not None:  # the move's profile, where known, decides
+            if not profile.started:
+                profile.begin(t_ns, self._period_ns, [gain * c for c in counts])
+            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)])
+            for i, (plan, f, e) in enumerate(verdicts):
+                if f is not None:
+                    failed[i] = f
+                    if e:  # else the other wheel's word or the line, as above
+                        wanted[i], sure[i], exact[i] = plan, True, True
         for i in range(n):
             tracks[i].commit(values[i], sums[i], failed[i], anchor)
         if n == 2:
@@ -354,6 +384,6 @@ class WheelCommandWatcher(CommandWatcher):
                 score[i] = 1.0 if w is None or invalid_i else min(1.0, 0.5 * dev / self.gate)
                 if w is None:  # no expectation at all: an invalid value gets the range's middle
                     expected[i] = 0.5 * (self.low[i] + self.high[i]) if invalid_i else values[i]
-                elif invalid_i or (self.blind_mask and sure[i] and dev > self.mask_gate):
+                elif invalid_i or (self.blind_mask and sure[i] and (exact[i] or dev > self.mask_gate)):
                     expected[i] = w - gain * counts[i]
         return np.array(failed), np.clip(np.array(expected), self.low, self.high), np.array(score)

@@ -1,0 +1,377 @@
+"""The position mode's move profile, followed from the wheels' plan terms without the desired command.
+
+The Khepera's position mode drives both wheels of a move on one trapezoidal speed profile of
+the move's acceleration (a triangle when the move is too short to reach cruise speed): a wheel
+of increment ``i`` on a move of length ``L`` (the larger increment) has the reference position
+``r = start + i * frac(t)`` and speed ``i * dfrac(t)``, and the command's plan term is
+``s = sigma * speed + gain * r`` (``sigma``: speed units per pulse/s,
+:data:`common.devices.KHEPERA_SPEED_UNIT_PULSES_PER_S`; ``gain``: the feedback gain). Written
+with ``A = a * i / L`` (pulses/s², one number per wheel and move) and the profile's duration
+``T`` (shared by both wheels)::
+
+    s(t) = S + A * (gain t² / 2 + sigma t)                                 t <= T / 2
+    s(t) = S + A * (gain T² / 4 - gain (T - t)² / 2 + sigma (T - t))       T / 2 < t < T
+    s(t) = S + A * gain T² / 4                                             t >= T
+
+with ``t`` the time, in whole control periods, since the period before the move's first command
+(the period whose commands were both exactly 0: the last move's end), and ``S`` the last plan
+term read on the last move's ended profile. :class:`MoveProfile` learns ``A`` of each wheel from
+two values on one parabola beside ``S`` (three without it), or from two past the apex at the
+mode's acceleration (the largest ``A`` learned), and ``T`` from values past the apex of two
+periods; from then on a healthy plan term is known to rounding for the rest of the move, however
+long a fault lasts on one wheel or both. Before that, what the device allows decides where it
+can: no wheel accelerates faster than the mode, a move is a whole number of pulses long, a move
+under way has no held, repeated or zero command, a move ends with each wheel near its target
+(docs/service.md, "Without the desired command"). A triangle move only: a move that reaches
+cruise speed (longer than the dissertation's rows) confirms no ``T``, and the watcher's other
+evidence judges it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from predictor.service.wheel_shape import ProfileShape, fit_free, fit_from_start, fit_past_apex, next_move_start
+
+__all__ = ["MoveProfile", "MoveState"]
+
+
+class MoveState:
+    """What :class:`MoveProfile` knows of the move under way: its start, each wheel's profile
+    where confirmed, the duration, and the bookkeeping of ends seen and not seen."""
+
+    FIT = 1e-7
+    """Largest distance (speed units) of a value from a profile it confirms: the plan terms are
+    exact to rounding, and a looser fit lets a fault confirm a wrong profile, or a slightly wrong
+    one whose error grows over the moves it starts."""
+    WHOLE = 1e-3
+    """Largest distance (pulses) of a move's length from a whole number."""
+    END_GAP = 1.0
+    """Largest distance (speed units) of a wheel's plan term from the profile's final one at the
+    move's end: the command is 0 there, and the plan term the feedback gain times the counts,
+    within the position mode's few pulses of tolerance of the target (2 pulses: 0.4 units)."""
+    MAX_POINTS = 12
+    """Values of a wheel kept for finding its parabola (a move's accelerating half is 3-8 periods)."""
+    REPEATS = 4
+    SHIFTS = 4
+    """Periods by which a move may have begun before the both-zero period it was seen to begin
+    at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
+
+    __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
+                 "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
+                 "moved", "after", "stray", "lost", "shifts", "ended", "ends")
+
+    def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
+        self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
+        self.law = ProfileShape(gain, sigma)
+        self.period_ns, self.period_s = 1, 0.0
+        self.top: float | None = None
+        """The position mode's acceleration (pulses/s²): the largest abs(A) of a confirmed wheel
+        (a move's longer wheel has it), the same for every move: no wheel's abs(A) exceeds it."""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the move and its start (the next call to :meth:`begin` starts again)."""
+        self.started = False
+        self.off_run = 0
+        """Periods in a row with a value failed or not judged: a move's end seen after them may
+        have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
+        self.recent: list[list[float]] = [[] for _ in range(self.n)]
+        self._new_move(None, [None] * self.n)
+
+    def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False) -> None:
+        self.ended = ended
+        """The move began at a move's end seen (not at the first command)."""
+        self.shifts = min(self.off_run, self.SHIFTS) if ended else 0
+        """Periods by which the move may have begun before ``t0``."""
+        self.t0 = t0
+        """Time (ns) of the period before the move's first command."""
+        self.start = start
+        """Per wheel, the last move's final plan term, where known."""
+        self.base: list[float | None] = [None] * self.n
+        """Per wheel, S (the plan term at the move's start) once its profile is confirmed."""
+        self.accel: list[float | None] = [None] * self.n
+        """Per wheel, A (pulses/s²) once its profile is confirmed."""
+        self.points: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
+        """Per wheel, ``(t_ns, s)`` of its values while its profile is not known."""
+        self.duration: float | None = None
+        """T (s), confirmed by two values of two periods."""
+        self.candidate: float | None = None
+        """T from one value past the apex, awaiting a second of another period (a fault on both
+        wheels at once can mirror one wheel's values in the other's)."""
+        self.candidate_t = -1.0
+        self.apex_after = 0.0
+        """The latest time (s) a value lay on its parabola: T / 2 is not before it."""
+        self.moved = False
+        """A command other than 0 was seen in this move (a move that has not begun does not end)."""
+        self.ends: list[float | None] = [None] * self.n
+        """Per wheel, the last plan term read on the profile once it has ended: the next move's
+        start, exactly (the profile's own final term carries the rounding of its fit)."""
+        self.after: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
+        """Per wheel, ``(t_ns, s)`` of its values off the profile once it has ended: the next
+        move's, if its end was not seen (a fault on the period of both zeros)."""
+        self.stray = 0
+        """Periods in a row, once the profile has ended, with every wheel off it."""
+        self.lost = False
+        """The move ended unseen and the next one was not found: no verdict until a move's end."""
+
+    def begin(self, t_ns: int, period_ns: int, start: list[float]) -> None:
+        """The first command seen: follow the move it belongs to as if it started one period
+        before it, from the plan terms ``start`` (the robot at rest at its first target: the
+        feedback gain times the counts); if it did not, its values fit no profile, and the move's
+        end starts the next one."""
+        if not self.started:
+            self.started, self.period_ns, self.period_s = True, period_ns, period_ns * 1e-9
+            self._new_move(t_ns - period_ns, list(start))
+
+    def _secs(self, dt_ns: int) -> float:
+        """A time difference in whole control periods (s): the controller counts its move's time
+        in periods of its nominal length, whatever the clock's rounding of them (at 240 Hz six
+        physics steps last 25.000002 ms)."""
+        return round(dt_ns / self.period_ns) * self.period_s
+
+    def final(self, i: int) -> float | None:
+        """Wheel ``i``'s plan term at the end of the move, where the profile is known."""
+        if self.ends[i] is not None:
+            return self.ends[i]
+        if self.duration is None or self.accel[i] is None:
+            return None
+        return self.base[i] + self.accel[i] * self.gain * self.duration ** 2 / 4
+
+    def plans(self, t: float) -> list[float | None]:
+        """Each wheel's plan term at ``t`` where the whole profile is known."""
+        T = self.duration
+        return [None if T is None or A is None else S + A * self.law.shape(t, T) for S, A in zip(self.base, self.accel)]
+
+    # -- verdicts -----------------------------------------------------------------------------
+    def may_end(self, t: float) -> bool:
+        """Whether the move may have ended at ``t`` (s): its profile has run its course, or is not known."""
+        if self.duration is not None:
+            return t >= self.duration - 1e-9
+        if any(a is not None for a in self.accel):
+            return t >= 2.0 * self.apex_after - 1e-9
+        return self.moved
+
+    def _confirm(self, i: int, A: float, S: float, t: float) -> None:
+        self.accel[i], self.base[i] = A, S
+        if self.duration is None:
+            self.apex_after = max(self.apex_after, t)
+        self.points[i].clear()
+        if abs(A) > (self.top or 0.0):
+            self.top = abs(A)
+
+    def _whole(self, T: float) -> bool:
+        """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
+        long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
+        if self.top is None:
+            return True
+        L = self.top * T * T / 4
+        return abs(L - round(L)) <= self.WHOLE
+
+    def _fits(self, A: float) -> bool:
+        return self.top is None or abs(A) <= self.top * (1 + 1e-6)
+
+
+class MoveProfile(MoveState):
+    """Both wheels' plan terms through one move of the position mode (module docstring).
+
+    :meth:`judge` returns, per wheel, ``(plan, failed, exact)``: the plan term the profile expects
+    (None: not known yet), whether the value is off it by more than ``tolerance`` (None: no
+    verdict), and whether that plan term is exact (the value is on the profile's known part).
+
+    A value that repeats one of the wheel's last :attr:`REPEATS` commands, or reads exactly 0
+    (the signatures of stuck, delayed and dead commands, which can fall on a parabola by the
+    round numbers they are made of), is judged but never used to learn a profile.
+    """
+
+    __slots__ = ()
+
+    def judge(self, t_ns: int, values: list[float], sums: list[float],
+              valid: list[bool]) -> list[tuple[float | None, bool | None, bool]]:
+        """The verdict on one set of commands ``values`` whose plan terms are ``sums`` (``valid``:
+        finite and in range), then the profile updated with it. Where the move may have ended,
+        commands exactly 0 on every wheel (or on some, the others off the profile) are its end
+        (healthy), and the next move's profile starts."""
+        n = self.n
+        if self.t0 is None:
+            return [(None, None, False)] * n
+        if self.lost:
+            if all(v == 0.0 for v in values):
+                self._new_move(t_ns, [None] * n, ended=True)
+            return [(None, None, False)] * n
+        plain = [ok and v != 0.0 and v not in r for v, ok, r in zip(values, valid, self.recent)]
+        for v, r in zip(values, self.recent):
+            r.append(v)
+            del r[:-self.REPEATS]
+        out = self._judge(t_ns, values, sums, valid, plain)
+        self.off_run = self.off_run + 1 if any(f is not False for _, f, _ in out) else 0
+        return out
+
+    def _judge(self, t_ns, values, sums, valid, plain):
+        n = self.n
+        t = self._secs(t_ns - self.t0)
+        plans = self.plans(t)
+        if self.may_end(t) and any(v == 0.0 for v in values) and all(
+                v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
+                for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
+                v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
+                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))):
+            # the move's end: every command exactly 0, or some (not where the profile's catch-up
+            # reads 0 too) while the others are off the profile; each wheel near its target
+            self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
+            return [(None, v != 0.0 or None, False) for v in values]
+        if any(v != 0.0 for v in values):
+            self.moved = True
+        out: list[tuple[float | None, bool | None, bool]] = []
+        pending: list[tuple[int, float]] = []
+        if self.duration is None:  # a wheel still on its parabola puts the apex after now for both
+            for S, A, s, ok in zip(self.base, self.accel, sums, valid):
+                if A is not None and ok and abs(s - S - A * self.law.rising(t)) <= self.tol:
+                    self.apex_after = max(self.apex_after, t)
+        for i in range(n):
+            s, ok = sums[i], valid[i]
+            A = self.accel[i]
+            if A is None:
+                if plain[i] and self._learn(i, t_ns, s):
+                    return self._judge(t_ns, values, sums, valid, plain)  # the move's start moved
+                if self.accel[i] is not None:  # confirmed by this value
+                    out.append((s, False, True))
+                elif not plain[i] and ok and self.ended and not self.may_end(t):
+                    out.append((None, True, False))  # held, late or 0 in a move under way
+                else:
+                    out.append((None, self._beyond(i, t, s) or None, False))
+                continue
+            S = self.base[i]
+            T = self.duration
+            if T is not None:
+                plan = S + A * self.law.shape(t, T)
+                off = not (ok and abs(s - plan) <= self.tol)
+                if not off and t >= T:
+                    self.ends[i] = s
+                # off an ended profile: a fault, or the next move, its end not seen
+                out.append((plan, None if off and plain[i] and t >= T else off, True))
+                continue
+            plan = S + A * self.law.rising(t)
+            if ok and abs(s - plan) <= self.tol:
+                out.append((plan, False, True))
+                self.apex_after = max(self.apex_after, t)
+                continue
+            found = self._durations_at((s - S) / A, t) if ok and A != 0.0 else []
+            found = [T for T in found if self._whole(T)]
+            if not found:
+                out.append((plan, True, False))
+                continue
+            if plain[i]:
+                pending.append((i, found[0]))
+            # a repeated command past the apex is a held or late one (a healthy one changes)
+            out.append((S + A * self.law.shape(t, found[0]), None if plain[i] else True, False))
+        if self.duration is not None and t >= self.duration:
+            strays = [f is None for _, f, _ in out]
+            if any(strays) and self._resync(t_ns, sums, strays):
+                return self._judge(t_ns, values, sums, valid, plain)
+            if not all(strays):  # a wheel on the profile, or failed whatever move it is: the move goes on
+                out = [(p, True if f is None else f, e) for p, f, e in out]
+                self.stray = 0
+            else:
+                # the next move, begun after the profile's end, is still within the mode's
+                # acceleration of its start
+                reach = self.top * self.law.rising(t - self.duration) * (1 + 1e-6) + self.tol
+                finals = [self.final(i) for i in range(n)]
+                out = [(p, True if f is None and F is not None and abs(s - F) > reach else f, e)
+                       for (p, f, e), s, F in zip(out, sums, finals)]
+                self.stray += 1
+                if self.stray >= 2:
+                    self.lost = True
+        for i, T in pending:  # a value past the apex: its T, confirmed by a second period's
+            if self.duration is not None:
+                break
+            if self.candidate is not None and self.candidate_t != t and abs(T - self.candidate) <= 1e-9:
+                self.duration = T
+            elif self.candidate is None or self.candidate_t != t:
+                self.candidate, self.candidate_t = T, t
+        if pending and self.duration is not None:  # confirmed now: judge this period's other values by it
+            plans = self.plans(t)
+            out = [(q, not (ok and abs(s - q) <= self.tol), True) if f is None and q is not None else (p, f, e)
+                   for (p, f, e), q, s, ok in zip(out, plans, sums, valid)]
+        return out
+
+    def _near_end(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
+        profile may have ended by then (the duration known, or any duration from twice the
+        parabola's last point to ``t``); True where ``A`` is not known."""
+        S, A = self.base[i], self.accel[i]
+        if A is None:
+            return True
+        g = self.gain * A / 4
+        T = self.duration
+        if T is not None:
+            return abs(s - S - g * T * T) <= self.END_GAP
+        lo, hi = sorted((S + g * (2 * self.apex_after) ** 2, S + g * t * t))
+        return lo - self.END_GAP <= s <= hi + self.END_GAP
+
+    def _beyond(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s value ``s`` at ``t`` lies beyond every profile from its known start
+        at the position mode's acceleration (the move begun as early as it may have)."""
+        F, top = self.start[i], self.top
+        if F is None or top is None:
+            return False
+        return abs(s - F) > top * self.law.rising(t + self._secs(self.shifts * self.period_ns)) * (1 + 1e-6) + self.tol
+
+    def _durations_at(self, y: float, t: float) -> list[float]:
+        return self.law.durations(y, t, self.apex_after)
+
+    def _learn(self, i: int, t_ns: int, s: float) -> bool:
+        """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
+        start, two values on its profile confirm it (the move's start shifted by up to
+        :attr:`shifts` periods earlier while no wheel is confirmed), or two past the apex at the
+        mode's acceleration; without a start, three. Returns whether the move's start moved."""
+        pts, F, law, secs = self.points[i], self.start[i], self.law, self._secs
+        if F is not None:
+            alone = all(a is None for a in self.accel) and self.duration is None
+            found = fit_from_start(law, secs, F, pts, t_ns, s, self.t0, self.shifts if alone else 0,
+                                   self.period_ns, self.duration, self.top, self.FIT)
+            if found is not None:
+                z, A = found
+                moved, self.t0 = z != self.t0, z
+                self._confirm(i, A, F, secs(t_ns - z))
+                return moved
+            if self.duration is None and self.top is not None:
+                found = fit_past_apex(law, secs, F, pts, t_ns, s, self.t0, self.apex_after, self.top, self.tol,
+                                      self.FIT)
+                if found is not None:
+                    self.duration = found[1]
+                    self._confirm(i, found[0], F, secs(t_ns - self.t0))
+                    return False
+        else:
+            found = fit_free(law, secs, pts, t_ns, s, self.t0, self.duration, self.top, self.FIT)
+            if found is not None:
+                self._confirm(i, found[0], found[1], secs(t_ns - self.t0))
+                return False
+        pts.append((t_ns, s))
+        del pts[:-self.MAX_POINTS]
+        return False
+
+    def _resync(self, t_ns: int, sums: list[float], off: list[bool]) -> bool:
+        """Values off an ended profile: do a wheel's last two follow a next move that began at a
+        period from the profile's end on (its end not seen)? Then follow that move."""
+        finals = [self.final(i) for i in range(self.n)]
+        p = self.period_ns
+        first = self.t0 + p * math.ceil((self.duration - 1e-9) / self._secs(p)) - p
+        found = None
+        for i in range(self.n):
+            pts = self.after[i]
+            if not off[i] or finals[i] is None:
+                continue
+            pts.append((t_ns, sums[i]))
+            del pts[:-4]
+            if found is None:
+                found = next_move_start(self.law, self._secs, finals[i], pts, first, p, self.top, self.FIT)
+        if found is None:
+            return False
+        seen = self.after
+        self._new_move(found, finals)
+        for i in range(self.n):  # learn the new move from its values before this one
+            for tp, sp in seen[i]:
+                if found < tp < t_ns:
+                    self._learn(i, tp, sp)
+        return True
