@@ -37,6 +37,7 @@ from pydantic import Field, field_validator
 
 from cell.config import period_steps
 from cell.robot_units import ArmUnit
+from cell.staging import FromTick, StagedEpisode, after_settle
 from cell.world import World
 from common.config import Strict
 from common.errors import ConfigError
@@ -48,7 +49,7 @@ from robots.ft_sensor import LP1_SENSOR
 from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = ["APPROACH_PHASE", "IDLE_PHASE", "LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
-           "plan_classes"]
+           "plan_classes", "stage_approach"]
 
 GRASP_DEPTH = 0.02
 """Tool point below the part's top at the end of an approach (m), as in the LP1 generator."""
@@ -84,6 +85,24 @@ def approach_from(arm: Arm, top: tuple[float, float, float], speed: float, openi
                   detector: DetectorConfig) -> MonitoredApproach:
     """The monitored approach from where the arm is down to GRASP_DEPTH below the part's ``top``."""
     return MonitoredApproach(arm, (top[0], top[1], top[2] - GRASP_DEPTH), speed, opening, detector)
+
+
+def stage_approach(world: World, arm: Arm, part: int, size: tuple[float, float, float],
+                   top: tuple[float, float, float], staged: GraspScenario, t0_ns: int, settle_s: float,
+                   detector: DetectorConfig, sensor=None) -> StagedEpisode:
+    """The approach family's episode from ``t0_ns`` (a control period's start): ``arm`` put at rest,
+    open for the part (of extent ``size``, its top face's centre at ``top``), ``lead_s`` of
+    approach above the scenario's contact height (:func:`place_for_approach`), the scenario's
+    bodies placed, and the monitored approach down to the grasp depth, which leaves the rest
+    ``settle_s`` after ``t0_ns`` (the first control period's start then); the scenario acts from
+    then on. ``sensor`` is the episode's wrist sensor (None: the arm's own, read as it is)."""
+    opening = opening_for(size)
+    speed = staged.params["speed"]
+    q = place_for_approach(arm, staged, top, opening, speed, staged.params["lead_s"])
+    staged.build(Scene(world.client, arm, part, top, size, opening, speed, arm.config.max_accel, world.dt_s))
+    move_tick = after_settle(t0_ns, settle_s, round(arm.config.control_period_ms * 1e6)) // world.dt_ns
+    return StagedEpisode(approach_from(arm, top, speed, opening, detector), (FromTick(staged, move_tick),), sensor,
+                         lambda: {1: staged.label}, move_tick, np.concatenate([q, [opening]]))
 
 
 class CampaignSpec(Strict):
@@ -166,12 +185,9 @@ class Campaign:
         self.index = -1
         self.approach: Optional[MonitoredApproach] = None
         self.staged: Optional[GraspScenario] = None
+        self.episode: Optional[StagedEpisode] = None
         self._bodies: set[int] = set()
         self._start_ns = 0
-        self._move_tick = 0
-        """The tick at which the approach under way leaves its rest (a control tick)."""
-        self.settle_periods = math.ceil(round(spec.settle_s * 1e9) / (control_steps * world.dt_ns))
-        self._hold = np.zeros(0)
         self._begin()
 
     # the skill ---------------------------------------------------------------------------------
@@ -187,11 +203,11 @@ class Campaign:
     @property
     def moving(self) -> bool:
         """The approach under way has left its rest (its scenario acts from then on)."""
-        return self.approach is not None and self.world.tick >= self._move_tick
+        return self.approach is not None and self.world.tick >= self.episode.move_tick
 
     def plan(self, t_ns: int) -> np.ndarray:
         if not self.moving:
-            return self._hold
+            return self.episode.hold
         return self.approach.plan(t_ns)
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
@@ -212,14 +228,17 @@ class Campaign:
 
     # the hook ----------------------------------------------------------------------------------
     def before_step(self, twin) -> None:
-        if self.moving:
-            self.staged.before_step(twin)
+        if self.episode is not None:
+            for hook in self.episode.hooks:
+                hook.before_step(twin)
 
     def after_step(self, twin) -> None:
         world = self.world
+        if self.episode is not None:
+            for hook in self.episode.hooks:
+                hook.after_step(twin)
         if self.moving:
-            self.staged.after_step(twin)
-            if self.approach.done or world.tick - self._move_tick >= self.max_ticks:
+            if self.approach.done or world.tick - self.episode.move_tick >= self.max_ticks:
                 self._finish(twin)
         if self.approach is None and not self.done and world.tick % self.control_steps == 0:
             self._begin()
@@ -234,17 +253,12 @@ class Campaign:
         c.resetBasePositionAndOrientation(self.part, pos, orn)
         c.resetBaseVelocity(self.part, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         top = (pos[0], pos[1], pos[2] + self.size[2] / 2)
-        params = scenario(name).draw(self.rng)
-        staged = scenario(name)(params)
-        arm, speed = self.arm, params["speed"]
-        q = place_for_approach(arm, staged, top, self.opening, speed, params["lead_s"])
-        self._hold = np.concatenate([q, [self.opening]])
+        staged = scenario(name)(scenario(name).draw(self.rng))
         self._bodies = {c.getBodyUniqueId(i) for i in range(c.getNumBodies())}
-        staged.build(Scene(c, arm, self.part, top, self.size, self.opening, speed, arm.config.max_accel, world.dt_s))
-        self.approach = approach_from(arm, top, speed, self.opening, self.spec.detector)
-        self.staged = staged
+        self.episode = stage_approach(world, self.arm, self.part, self.size, top, staged, world.t_ns,
+                                      self.spec.settle_s, self.spec.detector)
+        self.approach, self.staged = self.episode.skill, staged
         self._start_ns = world.t_ns
-        self._move_tick = world.tick + self.settle_periods * self.control_steps
 
     def _finish(self, twin) -> None:
         """The approach's outcome as a grasp event; the scenario's bodies removed."""
@@ -269,7 +283,7 @@ class Campaign:
         placed = {c.getBodyUniqueId(i) for i in range(c.getNumBodies())} - self._bodies
         for body in sorted(placed):
             c.removeBody(body)
-        self.approach, self.staged = None, None
+        self.approach, self.staged, self.episode = None, None, None
 
 
 class CampaignUnit(ArmUnit):

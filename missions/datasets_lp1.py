@@ -29,13 +29,13 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from cell.campaign import LP1_ARM, approach_from, opening_for, place_for_approach, plan_classes
+from cell.campaign import LP1_ARM, plan_classes, stage_approach
 from cell.config import PhysicsConfig, WorldConfig
+from cell.staging import EpisodeUnit
 from cell.twin import Masker, Twin
-from cell.robot_units import ArmUnit
 from cell.world import World
 from common.errors import UserError
-from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, Scene, scenario
+from faults.grasp_scenarios import LP1_LABELS, SCENARIOS, scenario
 from logs.sink import NullSink, RunInfo, Sink
 from missions.parallel import run_tasks
 from predictor.datasets import LP1_CLASSES, WINDOW, write_lp
@@ -186,40 +186,35 @@ def part_top(world: World, name: str = "block1") -> tuple[int, tuple[float, floa
 @dataclass
 class Episode:
     """One instance's episode built in its world: the arm unit running the staged approach, the
-    part, and the Twin (with the scenario's hook) that runs it."""
+    part, and the Twin that runs it."""
 
     twin: Twin
-    unit: ArmUnit
+    unit: EpisodeUnit
     part: int
-    holder: dict[str, MonitoredApproach]
 
     @property
     def approach(self) -> MonitoredApproach:
-        """The monitored approach (there once the arm has built its skill, at the unit's build)."""
-        return self.holder["skill"]
+        """The monitored approach."""
+        return self.unit.episode.skill
 
 
 def build_episode(world: World, staged, params: Mapping[str, float], masker: Masker | None = None,
                   sink: Sink | None = None) -> Episode:
     """The arm, the staged scene and the Twin of one episode in ``world`` (an
-    :func:`episode_world`), built through ``world.client``. ``masker``: the Twin's masker (default
-    the pass-through, the robot's own monitor alone deciding the window); ``sink``: the Twin's
-    sink (default one that records nothing)."""
+    :func:`episode_world`), built through ``world.client``: the approach family's episode
+    (:func:`cell.campaign.stage_approach`) from the world's start, without a rest before the
+    motion, and ``params`` the scenario's (``staged.params``). ``masker``: the Twin's masker
+    (default the pass-through, the robot's own monitor alone deciding the window); ``sink``: the
+    Twin's sink (default one that records nothing)."""
     part, size, top = part_top(world)
-    opening = opening_for(size)
-    speed = params["speed"]
-    holder: dict[str, MonitoredApproach] = {}
 
-    def skill(arm):
-        place_for_approach(arm, staged, top, opening, speed, params["lead_s"])
-        holder["skill"] = approach_from(arm, top, speed, opening, DetectorConfig())
-        return holder["skill"]
+    def stage(arm, sensor):
+        return stage_approach(world, arm, part, size, top, staged, world.t_ns, 0.0, DetectorConfig(), sensor)
 
-    unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
-    staged.build(Scene(world.client, unit.arm, part, top, size, opening, speed, unit.arm.config.max_accel, world.dt_s))
+    unit = EpisodeUnit(world, LP1_ARM, stage)
     twin = Twin(world, (unit,), masker=PassThrough() if masker is None else masker,
-                sink=NullSink() if sink is None else sink, hooks=(staged,))  # after the unit's own interpolator
-    return Episode(twin, unit, part, holder)
+                sink=NullSink() if sink is None else sink)
+    return Episode(twin, unit, part)
 
 
 def run_episode(name: str, params: dict[str, float], world_seed: int, masker: Masker | None = None,

@@ -27,13 +27,12 @@ approach that trips it), up to :data:`ATTEMPTS` times. :data:`FAMILY` is the fam
 
 from __future__ import annotations
 
-import math
 from typing import Mapping
 
 import numpy as np
 
-from cell.robot_units import ArmUnit
-from cell.twin import SensorSlot, Twin
+from cell.staging import EpisodeUnit, FromTick, StagedEpisode, after_settle
+from cell.twin import Twin
 from cell.world import World
 from faults.grasp_scenarios import tip_travel
 from faults.place_scenarios import CLEARANCE, PALM_TO_TIPS, SCENARIOS, PlaceScenario, PlaceScene, scenario
@@ -42,10 +41,11 @@ from missions.datasets_lp1 import episode_world
 from missions.lp_problems import Family, Staged
 from predictor.maskers import PassThrough
 from robots.arm import Arm, ArmConfig, down_orientation
+from robots.ft_sensor import WristFTSensor
 from robots.grasp_skill import DetectorConfig
 from robots.place_skill import PLACE_SENSOR, PLACE_VIBRATION, MonitoredPlace, MovingVibration
 
-__all__ = ["ATTEMPTS", "FAMILY", "MIX", "PLACE_ARM", "Episode", "run", "run_episode"]
+__all__ = ["ATTEMPTS", "FAMILY", "MIX", "PLACE_ARM", "arm_config", "place_position", "run", "run_episode", "stage"]
 
 PLACE_ARM = ArmConfig(visuals=False, ft=PLACE_SENSOR)
 """The arm of the place episodes: no visual meshes, the place-calibrated wrist sensor (21 ms)."""
@@ -70,71 +70,66 @@ and LP5's share, the 117 LP5 windows that equal an LP4 window sample for sample 
 LP4 holds one window twice), with the same counts."""
 
 
-class _FromMotion:
-    """The scenario's hooks, from the step the motion starts on."""
-
-    def __init__(self, staged: PlaceScenario, skill: MonitoredPlace) -> None:
-        self.staged, self.skill = staged, skill
-
-    def before_step(self, twin) -> None:
-        if self.skill.moving:
-            self.staged.before_step(twin)
-
-    def after_step(self, twin) -> None:
-        if self.skill.moving:
-            self.staged.after_step(twin)
+def arm_config(params: Mapping[str, float]) -> ArmConfig:
+    """The arm of an episode drawn with ``params``: :data:`PLACE_ARM` gripping with ``params["grip"]`` N."""
+    return PLACE_ARM.model_copy(update={"grip_force": params["grip"]})
 
 
-class Episode:
-    """One episode built in its world: the arm unit running the place approach with the held part,
-    the scene, and the Twin that runs it."""
+def place_position(world: World) -> tuple[float, float, float]:
+    """Where the part is placed: station :data:`STATION` on the table's top (world, m)."""
+    xy = next(s.xy for s in world.config.layout.stations if s.name == STATION)
+    return (xy[0], xy[1], world.config.layout.table.top_z)
 
-    def __init__(self, world: World, staged: PlaceScenario, params: Mapping[str, float]) -> None:
-        c = world.client
-        self.world, self.staged = world, staged
-        self.part = world.layout.parts[PART]
-        self.size = next(p.size for p in world.config.layout.parts if p.name == PART)
-        xy = next(s.xy for s in world.config.layout.stations if s.name == STATION)
-        self.place = (xy[0], xy[1], world.config.layout.table.top_z)
-        config = PLACE_ARM.model_copy(update={"grip_force": params["grip"]})
-        self.unit = unit = ArmUnit(world, config, self._skill, interpolate=True)
-        unit.sensors = (SensorSlot(MovingVibration(unit.wrench, PLACE_VIBRATION), unit.sensors[0].steps),)
-        staged.build(PlaceScene(c, unit.arm, self.part, self.size, self.place, world.dt_s))
-        self.twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink(),
-                         hooks=(_FromMotion(staged, self.skill),))  # after the unit's own interpolator
 
-    def _skill(self, arm: Arm) -> MonitoredPlace:
-        """Hold the part at the start pose and make the monitored place approach."""
-        staged, p, c = self.staged, self.staged.params, self.world.client
-        size = self.size
-        below = arm.fingertip_depth() - PALM_TO_TIPS + p["seat_gap"] + size[2]  # tool point above the part's bottom (m)
-        travel = tip_travel(p["lead_s"], p["speed"], arm.config.max_accel)
-        start = np.array([self.place[0], self.place[1], staged.contact_z(self.place) + travel + below])
-        q = arm.reset_pose(start, down_orientation(c, 0.0), size[1])
-        tool = c.getLinkState(arm.body, arm.tool_link)[4]
-        c.resetBasePositionAndOrientation(self.part, (tool[0], tool[1], tool[2] - below + size[2] / 2), (0, 0, 0, 1))
-        c.resetBaseVelocity(self.part, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        period_ns = round(arm.config.control_period_ms * 1e6)
-        move_ns = math.ceil(round((SETTLE_S + staged.rest_s) * 1e9) / period_ns) * period_ns
-        goal = (self.place[0], self.place[1], self.place[2] + CLEARANCE + below)
-        self.skill = MonitoredPlace(arm, goal, p["speed"], move_ns, staged.rest_s, np.concatenate([q, [0.0]]),
-                                    arm.config.max_opening, DetectorConfig())
-        return self.skill
+def stage(world: World, arm: Arm, part: int, size: tuple[float, float, float], staged: PlaceScenario,
+          t0_ns: int, detector: DetectorConfig, sensor: WristFTSensor) -> StagedEpisode:
+    """The family's episode from ``t0_ns`` (a control period's start): ``arm`` (set up as
+    :func:`arm_config`) at rest holding ``part`` (a box of extent ``size``) above
+    :func:`place_position`, ``lead_s`` of approach above the scenario's contact height, the
+    part's top ``seat_gap`` below the palm; the arm holds there :data:`SETTLE_S` and the
+    recording's ``rest_s``, then a :class:`robots.place_skill.MonitoredPlace` drives it down to
+    the ungrasp pose; the scenario's bodies placed, its hooks acting from the start of the
+    motion. The episode reads ``sensor`` with the moving tool's vibration
+    (:class:`robots.place_skill.MovingVibration`, its level drawn now from the sensor's generator)."""
+    c, p = world.client, staged.params
+    reading = MovingVibration(sensor, PLACE_VIBRATION)
+    place = place_position(world)
+    below = arm.fingertip_depth() - PALM_TO_TIPS + p["seat_gap"] + size[2]  # tool point above the part's bottom (m)
+    travel = tip_travel(p["lead_s"], p["speed"], arm.config.max_accel)
+    start = np.array([place[0], place[1], staged.contact_z(place) + travel + below])
+    q = arm.reset_pose(start, down_orientation(c, 0.0), size[1])
+    tool = c.getLinkState(arm.body, arm.tool_link)[4]
+    c.resetBasePositionAndOrientation(part, (tool[0], tool[1], tool[2] - below + size[2] / 2), (0, 0, 0, 1))
+    c.resetBaseVelocity(part, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    move_ns = after_settle(t0_ns, SETTLE_S + staged.rest_s, round(arm.config.control_period_ms * 1e6))
+    goal = (place[0], place[1], place[2] + CLEARANCE + below)
+    skill = MonitoredPlace(arm, goal, p["speed"], move_ns, staged.rest_s, np.concatenate([q, [0.0]]),
+                           arm.config.max_opening, detector)
+    staged.build(PlaceScene(c, arm, part, size, place, world.dt_s))
+    move_tick = move_ns // world.dt_ns
+    return StagedEpisode(skill, (FromTick(staged, move_tick),), reading, lambda: dict(staged.labels), move_tick)
 
 
 def run_episode(name: str, params: dict[str, float], world_seed: int) -> Staged:
     """One episode of scenario ``name`` with ``params`` in a world seeded ``world_seed``
-    (``detected`` says whether the rule fired)."""
+    (:func:`stage` from the world's start; ``detected`` says whether the rule fired)."""
     staged = scenario(name)(params)
     with episode_world(world_seed) as world:
-        episode = Episode(world, staged, params)
+        part = world.layout.parts[PART]
+        size = next(p.size for p in world.config.layout.parts if p.name == PART)
+
+        def staging(arm, sensor):
+            return stage(world, arm, part, size, staged, world.t_ns, DetectorConfig(), sensor)
+
+        unit = EpisodeUnit(world, arm_config(params), staging)
+        twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink())
         run = RunInfo(f"place/{name}", world_seed, world.dt_ns, extra={"params": dict(params)})
-        skill = episode.skill
+        skill = unit.episode.skill
         until = None
         if name == "normal":  # its window is the first readings: stop once they are in
             def until(twin) -> bool:
                 return len(skill.readings) >= skill.detector.window
-        ticks = episode.twin.run_episode(run, round(MAX_EPISODE_S / world.dt_s), until=until)
+        ticks = twin.run_episode(run, round(MAX_EPISODE_S / world.dt_s), until=until)
         w = skill.detector.window
         # a normal draw that tripped the rule early still has its first readings (and is redrawn)
         window = np.array(skill.readings[:w]) if name == "normal" and len(skill.readings) >= w else skill.window()

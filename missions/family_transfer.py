@@ -37,7 +37,7 @@ from typing import Mapping
 import numpy as np
 
 from cell.config import LayoutConfig, PartConfig, PhysicsConfig, WorldConfig
-from cell.robot_units import ArmUnit
+from cell.staging import EpisodeUnit, StagedEpisode, after_settle
 from cell.twin import Twin
 from cell.world import World
 from faults.transfer_scenarios import (DIRECTIONS, TARGETS, TransferScenario, TransferScene, corner_shift_mm, outcome,
@@ -45,9 +45,11 @@ from faults.transfer_scenarios import (DIRECTIONS, TARGETS, TransferScenario, Tr
 from logs.sink import NullSink, RunInfo
 from missions.lp_problems import Family, Staged
 from predictor.maskers import PassThrough
+from robots.arm import Arm
+from robots.grasp_skill import DetectorConfig
 from robots.transfer_skill import GRIP_HEIGHT, TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
 
-__all__ = ["FAMILY", "PLANNED", "Planned", "run", "run_episode"]
+__all__ = ["FAMILY", "PLANNED", "Judge", "Planned", "move_length", "run", "run_episode", "stage"]
 
 RATE_HZ = 1000
 SOLVER_ITERATIONS = 15
@@ -124,27 +126,30 @@ def episode_world(world_seed: int) -> World:
     return World(config, seed=world_seed)
 
 
-class _Judge:
-    """A hook that keeps the part's pose in the tool frame at ``start_tick`` (a blow's launch,
-    or the move's start)."""
+class Judge:
+    """A hook that keeps the held part's pose in the tool frame at ``start_tick`` (a blow's
+    launch, or the move's start), and judges where the part ended from it (the LP3 class)."""
 
-    def __init__(self, unit: ArmUnit, part: int, start_tick: int) -> None:
-        self.unit, self.part, self.start_tick = unit, part, start_tick
+    def __init__(self, arm: Arm, part: int, size: tuple[float, float, float], start_tick: int) -> None:
+        self.arm, self.part, self.size, self.start_tick = arm, part, size, start_tick
         self.start: tuple[np.ndarray, np.ndarray] | None = None
 
     def before_step(self, twin) -> None:
         if self.start is None and twin.world.tick >= self.start_tick:
-            self.start = part_in_tool(self.unit.arm, self.part)
+            self.start = part_in_tool(self.arm, self.part)
 
     def after_step(self, twin) -> None:
         pass
 
     def verdict(self) -> tuple[float, bool]:
-        """(largest corner shift in the grip, mm; the part still touches a finger)."""
-        arm = self.unit.arm
+        """(largest corner shift in the grip since ``start_tick``, mm, 0 before it; the part
+        still touches a finger)."""
+        arm = self.arm
         fingers = set(arm.finger_links)
         held = any(cp[3] in fingers for cp in arm.client.getContactPoints(arm.body, self.part))
-        return corner_shift_mm(PART_SIZE, self.start, part_in_tool(arm, self.part)), held
+        if self.start is None:
+            return 0.0, held
+        return corner_shift_mm(self.size, self.start, part_in_tool(arm, self.part)), held
 
 
 def move_length(params: Mapping[str, float], accel: float) -> float:
@@ -155,39 +160,55 @@ def move_length(params: Mapping[str, float], accel: float) -> float:
     return v * cruise + v * v / accel
 
 
+def stage(world: World, arm: Arm, part: int, size: tuple[float, float, float], staged: TransferScenario,
+          t0_ns: int, detector: DetectorConfig, sensor=None) -> StagedEpisode:
+    """The family's episode from ``t0_ns`` (a control period's start): ``arm`` (set up as
+    :data:`robots.transfer_skill.TRANSFER_ARM`) holding ``part`` (a box of extent ``size``) at
+    :data:`START` (:func:`robots.transfer_skill.hold_part`, kinematically), the fingers squeezing
+    it for :data:`SETTLE_S`, then a :class:`robots.transfer_skill.MonitoredTransfer` along +x;
+    the scenario's bodies placed, its hooks and the :class:`Judge` of where the part ends (from
+    the blow's launch). ``sensor``: the episode's wrist sensor, read as it is. The labels are LP2,
+    LP3 (``ok`` for a normal move, else the judge's) and LP5."""
+    params = staged.params
+    start_ns = after_settle(t0_ns, SETTLE_S, round(arm.config.control_period_ms * 1e6))
+    hold = hold_part(arm, part, size, START)
+    goal = np.array(START) + (move_length(params, arm.config.max_accel), 0.0, 0.0)
+    skill = MonitoredTransfer(arm, goal, params["speed"], hold, start_ns, detector)
+    start_tick = start_ns // world.dt_ns
+    staged.build(TransferScene(world.client, arm, part, size, GRIP_HEIGHT, params["speed"], start_tick, world.dt_s))
+    judge = Judge(arm, part, size, start_tick + round(params.get("t_strike_s", 0.0) / world.dt_s))
+
+    def labels() -> dict[int, str]:
+        return {2: staged.label, 3: "ok" if staged.name == "normal" else outcome(*judge.verdict()),
+                5: staged.lp5_label}
+
+    return StagedEpisode(skill, (staged, judge), sensor, labels, start_tick)
+
+
 def run_episode(name: str, params: dict[str, float], world_seed: int) -> tuple[Staged, float, bool]:
     """One episode of the staged scenario ``name`` (a registered transfer scenario) with
-    ``params`` in a world seeded ``world_seed``: its Staged outcome (labelled, ``scenario`` the
-    staged name), the part's shift in the grip (mm) and whether it is still held."""
+    ``params`` in a world seeded ``world_seed`` (:func:`stage` from the world's start): its
+    Staged outcome (labelled, ``scenario`` the staged name), the part's shift in the grip (mm)
+    and whether it is still held."""
     staged: TransferScenario = transfer_scenario(name)(params)
     with episode_world(world_seed) as world:
         part = world.layout.parts["part"]
-        control_ns = round(TRANSFER_ARM.control_period_ms * 1e6)
-        start_ns = -(-round(SETTLE_S * 1e9) // control_ns) * control_ns
-        holder: dict[str, MonitoredTransfer] = {}
 
-        def skill(arm):
-            hold = hold_part(arm, part, PART_SIZE, START)
-            goal = np.array(START) + (move_length(params, arm.config.max_accel), 0.0, 0.0)
-            holder["skill"] = MonitoredTransfer(arm, goal, params["speed"], hold, start_ns)
-            return holder["skill"]
+        def staging(arm, sensor):
+            return stage(world, arm, part, PART_SIZE, staged, world.t_ns, DetectorConfig(), sensor)
 
-        unit = ArmUnit(world, TRANSFER_ARM, skill, interpolate=True)
-        start_tick = start_ns // world.dt_ns
-        staged.build(TransferScene(world.client, unit.arm, part, PART_SIZE, GRIP_HEIGHT, params["speed"], start_tick,
-                                   world.dt_s))
-        judge = _Judge(unit, part, start_tick + round(params.get("t_strike_s", 0.0) / world.dt_s))
-        twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink(), hooks=(staged, judge))
+        unit = EpisodeUnit(world, TRANSFER_ARM, staging)
+        twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink())
         ticks = twin.run_episode(RunInfo(f"transfer/{name}", world_seed, world.dt_ns, extra={"params": dict(params)}),
                                  round(MAX_EPISODE_S / world.dt_s))
-        transfer = holder["skill"]
-        window = transfer.window()
-        shift, held = judge.verdict()
+        episode = unit.episode
+        window = episode.skill.window()
+        shift, held = next(hook for hook in episode.hooks if isinstance(hook, Judge)).verdict()
+        labels = episode.labels()
     if window is None:
         raise RuntimeError(f"transfer scenario {name}: the episode gave no window in {MAX_EPISODE_S} s")
-    lp3 = "ok" if name == "normal" else outcome(shift, held)
-    labels = {2: staged.label, 3: lp3, 5: staged.lp5_label}
-    return Staged(window.astype(np.int64), labels, name, dict(params), transfer.detected_at is not None, ticks), shift, held
+    detected = episode.skill.detected_at is not None
+    return Staged(window.astype(np.int64), labels, name, dict(params), detected, ticks), shift, held
 
 
 def _staged_name(planned: Planned, rng: np.random.Generator) -> str:

@@ -11,9 +11,10 @@ episode draws its scenario's parameters, all from the world's ``transfer_campaig
 the same mission and seed give the same campaign. Episodes run in cycles, approach, transfer,
 place, until every family has had its count.
 
-Each episode is its family's, built in the mission's world (:mod:`missions.cycle_episodes`):
-the parts back at rest where they stood at the start, the arm given the family's settings and
-wrist sensor, the scenario's bodies, the monitored motion under the robot's own detection rule.
+Each episode is its family's, staged in the mission's world by the family's own staging, the
+one its dataset generator runs (:mod:`missions.cycle_episodes`): the parts back at rest where
+they stood at the start, the arm given the family's settings and wrist sensor, the scenario's
+bodies and hooks, the monitored motion under the robot's own detection rule.
 Once it has its window (or after the family's longest episode), the outcome becomes an event on
 :data:`common.streams.GRASP_EVENTS` (kind ``window``): ``labels`` (problem number as a string ->
 class), the ``window`` ((15, 6) counts, or None), the ``family``, the ``scenario``, the episode's
@@ -22,8 +23,8 @@ index, whether the rule ``detected`` a failure, the episode's start (``start_ns`
 the LP1 tools (the service's learning feedback, ``celltwin logs export --lp1``) read it as a
 :mod:`cell.campaign` event. The bodies the scenario placed are removed, and the next episode
 starts at the next control period. The labels are the staged scenario's classes, except
-LP3's, which is judged from where the carried part ended in the grip (``ok`` for a collision
-that did not move it). Like :mod:`cell.campaign`, and unlike the families' generators, nothing
+LP3's, which is judged, as the transfer family judges it, from where the carried part ended in
+the grip since the blow's launch (``ok`` for a collision that did not move it). Like :mod:`cell.campaign`, and unlike the families' generators, nothing
 is drawn again when an outcome is not the one staged: the event says so (``detected``).
 
 The arm's skill phase (:attr:`TransferCampaign.phase`) is the family of the episode under way
@@ -182,16 +183,8 @@ class TransferCampaign:
         """The family of the episode under way and its problems (:data:`PHASES`), or ``idle``."""
         return IDLE_PHASE if self.episode is None else PHASES[self.episode.family]
 
-    @property
-    def moving(self) -> bool:
-        """The episode under way has started its motion (its scenario acts from then on)."""
-        return self.episode is not None and self.world.tick >= self.episode.move_tick
-
     def plan(self, t_ns: int) -> np.ndarray:
-        episode = self.episode
-        if episode.hold is not None and not self.moving:
-            return episode.hold
-        return episode.skill.plan(t_ns)
+        return self.episode.plan(t_ns)
 
     def observe(self, stream: str, t_ns: int, value: np.ndarray) -> None:
         if self.episode is not None:
@@ -221,17 +214,15 @@ class TransferCampaign:
 
     # the hook ----------------------------------------------------------------------------------
     def before_step(self, twin) -> None:
-        if self.moving:
-            for hook in (self.episode.scenario_hook, *self.episode.extra_hooks):
-                hook.before_step(twin)
+        if self.episode is not None:
+            self.episode.before_step(twin)
 
     def after_step(self, twin) -> None:
         world, episode = self.world, self.episode
-        if self.moving:
-            for hook in (episode.scenario_hook, *episode.extra_hooks):
-                hook.after_step(twin)
-        if episode is not None and (episode.skill.done or world.tick >= episode.end_tick):
-            self._finish(twin)
+        if episode is not None:
+            episode.after_step(twin)
+            if episode.over(world.tick):
+                self._finish(twin)
         if self.episode is None and not self.done and world.tick % self.control_steps == 0:
             self._begin()
 
@@ -248,8 +239,9 @@ class TransferCampaign:
         params = SCENARIO[family](name).draw(self.rng)
         self._bodies = {c.getBodyUniqueId(i) for i in range(c.getNumBodies())}
         self._start_ns = world.t_ns
-        self.episode, self.sensor.device = BUILDERS[family](world, self.arm, self.parts, name, params, world.t_ns,
-                                                            self.spec.settle_s, self.spec.detector, self._sensor_rng)
+        self.episode = BUILDERS[family](world, self.arm, self.parts, name, params, world.t_ns, self.spec.settle_s,
+                                        self.spec.detector, self._sensor_rng)
+        self.sensor.device = self.episode.sensor
 
     def _finish(self, twin) -> None:
         """The episode's outcome as a grasp event; the scenario's bodies removed."""
