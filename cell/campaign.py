@@ -6,9 +6,9 @@ one part with a class mix of staged outcomes (:mod:`faults.grasp_scenarios`: ``n
 remainders) in a seeded random order, and each approach draws its scenario's parameters, all
 from the world's ``campaign`` generator, so the same mission and seed give the same campaign.
 
-Each approach is the LP1 generator's episode (``missions.datasets_lp1``) run inside the
-mission's world: the part is put back at rest where it stood at the start, the scenario places
-its bodies, the arm is put at rest where the fingertips are ``lead_s`` of approach above the
+Each approach is the LP1 generator's episode (``missions.datasets_lp1``), staged by the same
+:func:`stage_approach`, run inside the mission's world: the part is put back at rest where it
+stood at the start, the scenario places its bodies, the arm is put at rest where the fingertips are ``lead_s`` of approach above the
 contact height (kinematically) and rests there ``settle_s``, then a
 :class:`robots.grasp_skill.MonitoredApproach` drives down to the grasp depth, its own detection rule
 choosing the window (the scenario acts from the start of the motion). Once it has its window, the outcome
@@ -173,7 +173,6 @@ class Campaign:
         self.part = layout.parts[spec.part]
         self.size = next(p.size for p in world.config.layout.parts if p.name == spec.part)
         self._part_pose = c.getBasePositionAndOrientation(self.part)
-        self.opening = opening_for(self.size)
         if self.size[1] >= spec.robot.max_opening:
             raise ConfigError(f"{key}.part: part {spec.part!r} is {self.size[1]} m wide, wider than the gripper "
                               f"opens ({spec.robot.max_opening} m)")

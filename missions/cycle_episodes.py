@@ -99,9 +99,14 @@ class Episode:
         for hook in self.staged.hooks:
             hook.after_step(twin)
 
+    @property
+    def done(self) -> bool:
+        """The skill has its window."""
+        return self.staged.skill.done
+
     def over(self, tick: int) -> bool:
         """The episode is over at world tick ``tick``: the skill has its window, or ``end_tick`` is reached."""
-        return self.staged.skill.done or tick >= self.end_tick
+        return self.done or tick >= self.end_tick
 
     def labels(self) -> dict[int, str]:
         """Problem number -> class of the outcome."""

@@ -1,7 +1,8 @@
 """The ``place`` family: approaches to an ungrasp position with a held part, staged in the twin
 (UCI LP4, and LP5's share of it).
 
-One episode (:func:`run_episode`):
+One episode (:func:`run_episode`, staged by :func:`stage`, which stages the transfer
+campaign's place episodes too):
 
 1. builds a world at 1 kHz (21 ms = 21 steps) with the default cell and an arm without visual
    meshes, its wrist sensor the place-calibrated model (:data:`robots.place_skill.PLACE_SENSOR`),

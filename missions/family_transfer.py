@@ -1,7 +1,8 @@
 """The ``transfer`` family: a held part moved along a straight path, collisions on the part or
 the tool, and where the part ends up (UCI LP2, LP3 and the transfer share of LP5).
 
-One episode (:func:`run_episode`):
+One episode (:func:`run_episode`, staged by :func:`stage`, which stages the transfer
+campaign's transfers too):
 
 1. builds a world at 1 kHz (21 ms = 21 steps), its one part a box of :data:`PART_SIZE` and
    :data:`PART_MASS` (with the hand, 79 counts of Fz: the real transfers' level), and the arm of

@@ -1,19 +1,28 @@
 """The transfer campaign: staged episodes of the three families in one world, their labels in
-every problem, the arm's skill phase shared with the masker, determinism, and bad input."""
+every problem, each episode staged as its family's generator stages it, the arm's skill phase
+shared with the masker, determinism, and bad input."""
 
 import numpy as np
 import pytest
 import yaml
 
-from cell.twin import Twin
+from cell.campaign import LP1_ARM
+from cell.robot_units import ArmUnit
+from cell.seeds import Seeds
+from cell.twin import SensorSlot, Twin
 from common.errors import ConfigError
-from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS
+from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, WRENCH
 from faults.place_scenarios import scenario as place_scenario
 from faults.transfer_scenarios import LP2_LABELS, LP5_LABELS
+from logs.sink import NullSink
+from missions import datasets_lp1, family_place, family_transfer
+from missions.cycle_episodes import BUILDERS, SCENARIO, Parts
 from missions.lp_problems import FAMILY_PROBLEMS, PROBLEMS
 from missions.runner import build_twin, load_mission, run_info, run_mission
 from missions.schema import Mission
 from missions.transfer_campaign import PHASES
+from predictor.maskers import PassThrough
+from robots.grasp_skill import DetectorConfig
 
 LAYOUT = {
     "stations": [{"name": "s1", "xy": [0.55, -0.15]}, {"name": "s2", "xy": [0.55, 0.15]},
@@ -192,3 +201,54 @@ def test_a_part_the_layout_lacks_names_the_key():
 def test_a_campaign_excludes_the_arm():
     with pytest.raises(ValueError, match="give arm or transfer_campaign, not both"):
         _small(arm={"parts": ["block1"]})
+
+
+def _family_episode(family: str, name: str, params: dict, seed: int) -> tuple[np.ndarray, dict]:
+    """The family generator's window and labels for ``params`` in a world seeded ``seed``."""
+    if family == "approach":
+        instance = datasets_lp1.run_episode(name, params, seed)
+        return instance.window, {1: instance.label}
+    if family == "transfer":
+        staged = family_transfer.run_episode(name, params, seed)[0]
+    else:
+        staged = family_place.run_episode(name, params, seed)
+    return staged.window, dict(staged.labels)
+
+
+def _campaign_episode(family: str, name: str, params: dict, seed: int) -> tuple[np.ndarray, dict, bool]:
+    """The campaign's episode of ``family`` staged from tick 0 in the family generator's world
+    seeded ``seed``, by the campaign's builder, on an arm built as the campaign's unit builds it,
+    its sensor drawn from the generator the family's unit draws its own from; run to its end.
+    Returns its window, its labels and whether the rule detected a failure."""
+    world = family_transfer.episode_world(seed) if family == "transfer" else datasets_lp1.episode_world(seed)
+    with world:
+        bodies = world.layout.parts
+        part = next(iter(bodies.values()))
+        size = world.config.layout.parts[0].size
+        holder = {}
+
+        def skill(arm):
+            holder["episode"] = BUILDERS[family](world, arm, Parts(part, size, part, size), name, params, 0, 0.0,
+                                                 DetectorConfig(), Seeds(seed).generator(WRENCH.name))
+            return holder["episode"]
+
+        unit = ArmUnit(world, LP1_ARM, skill, interpolate=True)
+        episode = holder["episode"]
+        unit.sensors = (SensorSlot(episode.sensor, unit.sensors[0].steps),)
+        twin = Twin(world, (unit,), masker=PassThrough(), sink=NullSink(), hooks=(episode,))
+        twin.run(episode.end_tick, until=lambda twin: episode.over(twin.world.tick))
+        return episode.skill.window(), episode.labels(), episode.skill.detected_at is not None
+
+
+@pytest.mark.parametrize("family, name, seed", [("approach", "collision", 4), ("transfer", "part_left", 5),
+                                                ("place", "part_collision", 2)])
+def test_a_campaign_episode_in_its_familys_world_is_the_familys_generators(family, name, seed):
+    """Where the world allows it (the family's own, at its start), the campaign stages an episode
+    as the family's generator does: the same window, sample for sample, and the same labels (of a
+    staged failure that the rule detects)."""
+    params = SCENARIO[family](name).draw(np.random.default_rng(seed))
+    expected_window, expected_labels = _family_episode(family, name, params, seed)
+    window, labels, detected = _campaign_episode(family, name, params, seed)
+    assert detected and window is not None
+    np.testing.assert_array_equal(window, expected_window)
+    assert labels == expected_labels
