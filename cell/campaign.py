@@ -45,7 +45,7 @@ from common.events import Event
 from common.streams import GRASP_EVENTS
 from faults.grasp_scenarios import SCENARIOS, GraspScenario, Scene, scenario, tip_travel
 from robots.arm import Arm, ArmConfig, down_orientation
-from robots.ft_sensor import LP1_SENSOR
+from robots.ft_sensor import LP1_SENSOR, WristFTSensor
 from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = ["APPROACH_PHASE", "IDLE_PHASE", "LP1_ARM", "Campaign", "CampaignSpec", "CampaignUnit", "approach_from", "opening_for", "place_for_approach",
@@ -89,7 +89,7 @@ def approach_from(arm: Arm, top: tuple[float, float, float], speed: float, openi
 
 def stage_approach(world: World, arm: Arm, part: int, size: tuple[float, float, float],
                    top: tuple[float, float, float], staged: GraspScenario, t0_ns: int, settle_s: float,
-                   detector: DetectorConfig, sensor=None) -> StagedEpisode:
+                   detector: DetectorConfig, sensor: WristFTSensor | None = None) -> StagedEpisode:
     """The approach family's episode from ``t0_ns`` (a control period's start): ``arm`` put at rest,
     open for the part (of extent ``size``, its top face's centre at ``top``), ``lead_s`` of
     approach above the scenario's contact height (:func:`place_for_approach`), the scenario's

@@ -47,6 +47,7 @@ from logs.sink import NullSink, RunInfo
 from missions.lp_problems import Family, Staged
 from predictor.maskers import PassThrough
 from robots.arm import Arm
+from robots.ft_sensor import WristFTSensor
 from robots.grasp_skill import DetectorConfig
 from robots.transfer_skill import GRIP_HEIGHT, TRANSFER_ARM, MonitoredTransfer, hold_part, part_in_tool
 
@@ -162,7 +163,7 @@ def move_length(params: Mapping[str, float], accel: float) -> float:
 
 
 def stage(world: World, arm: Arm, part: int, size: tuple[float, float, float], staged: TransferScenario,
-          t0_ns: int, detector: DetectorConfig, sensor=None) -> StagedEpisode:
+          t0_ns: int, detector: DetectorConfig, sensor: WristFTSensor | None = None) -> StagedEpisode:
     """The family's episode from ``t0_ns`` (a control period's start): ``arm`` (set up as
     :data:`robots.transfer_skill.TRANSFER_ARM`) holding ``part`` (a box of extent ``size``) at
     :data:`START` (:func:`robots.transfer_skill.hold_part`, kinematically), the fingers squeezing
