@@ -27,6 +27,7 @@ __all__ = [
     "IR",
     "JOINT_CMD",
     "MISSION_EVENTS",
+    "PHASE_EVENTS",
     "PREDICTOR_EVENTS",
     "EXPECTED_STAGES",
     "STAGES",
@@ -208,6 +209,10 @@ FAULT_EVENTS = "faults/events"
 """Ground truth of the fault layer: a fault's start and end, with the values it failed."""
 GRASP_EVENTS = "arm/grasp"
 """Grasp outcomes: the staged class of an approach and its window (ground truth)."""
+PHASE_EVENTS = "arm/phase"
+"""The arm controller's skill phase, at each change: ``{"phase": "approach" | "transfer" |
+"place" | "idle", "problems": [...]}``, the UCI problems the phase serves (shared with the
+predictor service through its ``plan``)."""
 PREDICTOR_EVENTS = "predictor/events"
 """What the predictor service decided: grasp verdicts, detector state changes."""
 MISSION_EVENTS = "mission/events"

@@ -27,7 +27,7 @@ from common.events import Event
 from common.streams import CATALOGUE, StreamError
 from common.streams import stream as catalogue_stream
 from predictor.service import watchers as _builtin  # noqa: F401  (registers the built-in watchers)
-from predictor.service.protocol import WATCHERS, Listener, Watcher, none_failed
+from predictor.service.protocol import PLAN_TOPICS, WATCHERS, Listener, Watcher, none_failed
 from predictor.service.settings import ServiceSettings
 from predictor.service.verdict import ServiceError, Verdict
 
@@ -107,6 +107,8 @@ class PredictorService:
         self._slots: dict[str, _Slot] = {}
         self._topics: dict[str, list[Watcher]] = {}
         """Per event topic, the watchers that take its learning feedback."""
+        self._plan_topics: dict[str, list[Watcher]] = {topic: [] for topic in PLAN_TOPICS}
+        """Per topic a planner shares (the arm's phase), the watchers that take it."""
         for name in settings.streams:
             self.register(name)
 
@@ -128,6 +130,8 @@ class PredictorService:
         self._slots[name] = _Slot(name, watcher)
         for topic in watcher.feedback_topics:
             self._topics.setdefault(topic, []).append(watcher)
+        for topic in watcher.plan_topics:
+            self._plan_topics.setdefault(topic, []).append(watcher)
         # the declared links: this watcher to the streams it listens to, others' to this one
         for source in watcher.listens:
             if source in self._slots and source != name:
@@ -176,10 +180,18 @@ class PredictorService:
         """The registered streams whose watcher classifies windows."""
         return tuple(name for name, slot in self._slots.items() if slot.watcher.classifies_windows)
 
-    def set_classifier(self, classifier: Any, stream: str | None = None) -> None:
+    def set_classifier(self, classifier: Any, stream: str | None = None, problem: int = 1) -> None:
         """Classify windows with ``classifier`` (a :class:`predictor.window.WindowClassifier`, or
-        None), on ``stream``'s watcher or the one registered watcher that classifies windows."""
-        self._windows(stream).set_classifier(classifier)
+        None), on ``stream``'s watcher or the one registered watcher that classifies windows:
+        the windows of UCI problem ``problem`` (1, the approach to a grasp: every window opened
+        without a phase shared; others where the watcher classifies per problem)."""
+        watcher = self._windows(stream)
+        if problem == 1:
+            watcher.set_classifier(classifier)
+        elif problem in watcher.problems:
+            watcher.set_classifier(classifier, problem)
+        else:
+            raise ServiceError(f"{watcher.stream.name}: its watcher classifies no windows of problem {problem!r}")
 
     def _window_watcher(self) -> Watcher | None:
         """The one registered watcher that classifies windows; None without one (or with several)."""
@@ -239,7 +251,14 @@ class PredictorService:
         return Verdict(stream, t_ns, failed, masked, expected, score)
 
     def plan(self, stream: str, t_ns: int, desired) -> None:
-        """The planner's desired command for ``t_ns``, shared before the fault layer."""
+        """The planner's desired command for ``t_ns``, shared before the fault layer; or, on a
+        topic of :data:`~predictor.service.protocol.PLAN_TOPICS` (the arm's skill phase), its
+        data, handed to the watchers that take it (none: ignored)."""
+        takers = self._plan_topics.get(stream)
+        if takers is not None:
+            for watcher in takers:
+                watcher.share(stream, t_ns, desired)
+            return
         self._slot(stream).watcher.plan(t_ns, desired)
 
     def expect(self, stream: str, t_ns: int, expected, std=0.0) -> None:

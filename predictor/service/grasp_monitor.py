@@ -20,10 +20,20 @@ and a baseline taken while the arm rested between two approaches can lie a few c
 An onset can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset
 the real robot's monitor already chose (replaying the LP files).
 
+Where the controller shares its skill phase (``arm/phase``, :mod:`predictor.service.grasp_problems`),
+a window is classified for every UCI problem the phase current at its onset serves (approach:
+LP1; transfer: LP2, LP3 and LP5; place: LP4 and LP5), each with that problem's classifier; a
+phase change starts a motion, so the monitor arms with a new baseline, as at a motion from rest.
+Without a phase a window is LP1's, as always. The verdict is one ``grasp_verdict`` event per
+window: ``verdicts``, one ``{"problem", "class", "probabilities"}`` per problem served, and at
+the top level ``phase`` (None without one) and its first problem's ``problem``, ``class`` and
+``probabilities`` (LP1's without a phase, so every reader of LP1 verdicts reads them as before).
+
 The staged outcomes a supervisor confirms (the event topic ``arm/grasp``) are this watcher's
 learning feedback: each is paired with the verdict of its approach
 (:class:`~predictor.service.grasp_pairing.GraspPairing`), and the service's report gets a
-``grasp`` entry with the accuracy of the paired verdicts.
+``grasp`` entry with the accuracy of the paired LP1 verdicts and, for an outcome labelled for
+other problems (its ``labels``), a ``grasp_lp<N>`` entry per problem.
 
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
@@ -39,8 +49,9 @@ import numpy as np
 
 from common.devices import LP_RULE
 from common.events import Event
-from common.streams import GRASP_EVENTS, JOINT_CMD, PREDICTOR_EVENTS, Stream
+from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, Stream
 from predictor.service.grasp_pairing import GraspPairing
+from predictor.service.grasp_problems import NO_PHASE, PROBLEM_CLASSES, ProblemClassifiers, read_labels, read_phase
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
 
@@ -61,14 +72,21 @@ class GraspMonitor(Watcher):
 
     listens = (JOINT_CMD.name,)
     feedback_topics = (GRASP_EVENTS,)
+    plan_topics = (PHASE_EVENTS,)
     classifies_windows = True
+    problems = tuple(PROBLEM_CLASSES)
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
-        self._classifier = None
+        self.classifiers = ProblemClassifiers()
+        """The window classifier of each problem (LP1's is :attr:`classifier`)."""
+        self.phase: str | None = None
+        """The skill phase last shared (None: none was)."""
+        self.phase_problems: tuple[int, ...] = NO_PHASE
+        """The problems it serves: those a window opened now is classified for."""
         self.events: list[Event] = []
         """Verdicts decided and not yet collected by the pairing."""
         self.verdicts = 0
@@ -80,12 +98,25 @@ class GraspMonitor(Watcher):
     # windows ---------------------------------------------------------------------------------
     @property
     def classifier(self):
-        """A :class:`predictor.window.WindowClassifier`, or None (windows are reported without a
-        class); set with :meth:`set_classifier`."""
-        return self._classifier
+        """Problem 1's :class:`predictor.window.WindowClassifier`, or None (its windows are reported
+        without a class); set with :meth:`set_classifier`."""
+        return self.classifiers.get(1)
 
-    def set_classifier(self, classifier: Any) -> None:
-        self._classifier = classifier
+    def set_classifier(self, classifier: Any, problem: int = 1) -> None:
+        """Classify ``problem``'s windows with ``classifier`` (or a
+        :class:`~predictor.service.grasp_problems.Deferred` read when a phase first names it)."""
+        self.classifiers.set(problem, classifier)
+
+    def share(self, topic: str, t_ns: int, data: Any) -> None:
+        """The arm's skill phase (``arm/phase``): the windows opened from now are classified for
+        its problems (each one's classifier read now if it was deferred), and the monitor arms
+        with a new baseline unless it is collecting a window (a phase starts a motion)."""
+        phase, problems = read_phase(data)
+        for p in problems:
+            self.classifiers.get(p)
+        self.phase, self.phase_problems = phase, problems
+        if self.collecting is None:
+            self.armed, self.baseline, self.quiet = True, None, []
 
     @property
     def outcomes(self) -> list[tuple[Optional[str], str]]:
@@ -98,13 +129,14 @@ class GraspMonitor(Watcher):
         return self.command
 
     def feedback(self, topic: str, t_ns: int, data: Mapping[str, Any]) -> None:
-        """A staged outcome (its ``label`` or ``class``, and ``start_ns``, when its approach
-        started): paired with the verdict of a window that started since (:class:`GraspPairing`)."""
-        staged = data.get("class", data.get("label"))
-        if staged is None:
+        """A staged outcome (its ``labels`` per problem, or its ``label`` or ``class``, problem
+        1's; and ``start_ns``, when its approach started): paired with the verdict of a window
+        that started since (:class:`GraspPairing`)."""
+        labels = read_labels(data)
+        if not labels:
             return
         start = data.get("start_ns")
-        self.pairing.staged(-1 if start is None else int(start), int(t_ns), str(staged))
+        self.pairing.staged(-1 if start is None else int(start), int(t_ns), labels)
         # a verdict decided on this very sample counts too: the Twin takes events after the
         # unit's feedback
         self._collect_verdicts()
@@ -120,10 +152,10 @@ class GraspMonitor(Watcher):
         self.pairing.pair(self.collecting_since())
 
     def report(self) -> dict[str, Any]:
-        outcomes = self.pairing.outcomes
-        if not outcomes:
-            return {}
-        return {"grasp": {"windows": len(outcomes), "accuracy": float(np.mean([p == t for p, t in outcomes]))}}
+        """``grasp``: LP1's paired outcomes and their accuracy (an outcome without a verdict
+        counts as missed), as the monitor always reported it; ``grasp_lp<N>`` for every other
+        problem with outcomes (:meth:`GraspPairing.figures`)."""
+        return self.pairing.report()
 
     def reset_history(self) -> None:
         self.last_good = np.zeros(self.stream.size)
@@ -131,6 +163,7 @@ class GraspMonitor(Watcher):
         self.quiet: list[np.ndarray] = []
         self.collecting: list[np.ndarray] | None = None
         self.start_ns = 0
+        self.window_phase, self.window_problems = self.phase, self.phase_problems
         self.calm = self.settle
         self.armed = True
         self._command: list[float] | None = None
@@ -155,7 +188,11 @@ class GraspMonitor(Watcher):
 
     def trigger(self, t_ns: int) -> None:
         """Start a window with the next sample (an onset chosen outside the service)."""
+        self._open(t_ns)
+
+    def _open(self, t_ns: int) -> None:
         self.collecting, self.start_ns = [], t_ns
+        self.window_phase, self.window_problems = self.phase, self.phase_problems
 
     def observe(self, t_ns, v, invalid):
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
@@ -178,7 +215,7 @@ class GraspMonitor(Watcher):
             f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
             if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
                 if self.armed:
-                    self.collecting, self.start_ns = [], t_ns
+                    self._open(t_ns)
                     self._collect(t_ns, masked)
                 self.calm = 0
             elif not self.armed:
@@ -197,15 +234,11 @@ class GraspMonitor(Watcher):
         self.events.append(self.verdict(self.start_ns, t_ns, window))
 
     def verdict(self, start_ns: int, t_ns: int, window: np.ndarray) -> Event:
-        """The event for one collected window ((window, 6) counts)."""
+        """The event for one collected window ((window, 6) counts): its verdict for every problem
+        its phase serves, the first one's at the top level."""
         self.verdicts += 1
         data: dict = {"window_start_ns": int(start_ns), "samples": len(window), "index": self.verdicts}
-        classifier = self._classifier
-        if classifier is not None:
-            proba = classifier.predict_proba(window[None])[0]
-            classes = list(classifier.classes)
-            data.update({"class": classes[int(np.argmax(proba))],
-                         "probabilities": {c: float(p) for c, p in zip(classes, proba)}})
-        else:
-            data.update({"class": None, "probabilities": {}})
+        entries = self.classifiers.verdicts(window, self.window_problems)
+        data.update(ProblemClassifiers.first(entries))
+        data.update({"phase": self.window_phase, "verdicts": entries})
         return Event(PREDICTOR_EVENTS, t_ns, "grasp_verdict", "predictor/service", data)

@@ -23,7 +23,9 @@ Two declarations let the service wire watchers together without knowing any stre
   one of them is registered, the service calls :meth:`Watcher.connect` with its name, and calls
   what that returns with every masked value of that stream, right after its verdict;
 * :attr:`Watcher.feedback_topics`: the event topics whose learning feedback this watcher takes
-  (:meth:`Watcher.feedback`), such as the staged grasp outcomes.
+  (:meth:`Watcher.feedback`), such as the staged grasp outcomes;
+* :attr:`Watcher.plan_topics`: the topics of :data:`PLAN_TOPICS` whose word from the planner
+  this watcher takes (:meth:`Watcher.share`), such as the arm's skill phase.
 
 A watcher that classifies windows declares :attr:`Watcher.classifies_windows` and implements
 ``set_classifier``, ``classifier``, ``trigger`` and ``outcomes``; the service routes
@@ -44,13 +46,18 @@ import numpy as np
 
 from common.events import Event
 from common.registry import Registry
-from common.streams import Stream
+from common.streams import PHASE_EVENTS, Stream
 from predictor.service.verdict import ServiceError
 
 if TYPE_CHECKING:  # the settings module imports nothing of this one; the name is for annotations
     from predictor.service.settings import ServiceSettings
 
-__all__ = ["Listener", "WATCHERS", "Watcher", "none_failed", "register_watcher"]
+__all__ = ["Listener", "PLAN_TOPICS", "WATCHERS", "Watcher", "none_failed", "register_watcher"]
+
+PLAN_TOPICS: tuple[str, ...] = (PHASE_EVENTS,)
+"""Topics a planner shares through the service's ``plan`` beside the desired commands (event
+data, not stream values): the arm's skill phase. A service with no watcher that takes one
+ignores it."""
 
 Listener = Callable[[int, np.ndarray], None]
 """What a watcher hears another stream with: ``(t_ns, masked value)``."""
@@ -85,8 +92,13 @@ class Watcher:
     """Streams whose masked values this watcher hears (see :meth:`connect`)."""
     feedback_topics: tuple[str, ...] = ()
     """Event topics whose learning feedback this watcher takes (see :meth:`feedback`)."""
+    plan_topics: tuple[str, ...] = ()
+    """Topics of :data:`PLAN_TOPICS` this watcher takes from the planner (see :meth:`share`)."""
     classifies_windows: bool = False
     """Whether this watcher classifies windows of its stream with a settable classifier."""
+    problems: tuple[int, ...] = (1,)
+    """The UCI problems whose windows it classifies, if it does (``set_classifier(c, problem)``
+    for those other than 1)."""
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         self.stream = stream
@@ -102,6 +114,9 @@ class Watcher:
 
     def plan(self, t_ns: int, desired: np.ndarray) -> None:
         """The planner's desired value for ``t_ns`` (a command's); ignored by default."""
+
+    def share(self, topic: str, t_ns: int, data: Any) -> None:
+        """The planner's word on a topic of :attr:`plan_topics` at ``t_ns`` (the event's data)."""
 
     def expect(self, t_ns: int, expected: np.ndarray, std: np.ndarray) -> None:
         """An expected value for the next observe at ``t_ns`` with its error's deviation (flat,

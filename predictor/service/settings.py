@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from common.config import Strict
 from common.devices import LP_RULE, WHEEL_FEEDBACK_GAIN
@@ -34,6 +34,13 @@ class ServiceSettings(Strict):
     file holds no classifier, the window classifier to load: ``default``, the twin-trained forest
     shipped with the package (:data:`predictor.bundled.DEFAULT_GRASP_MODEL`), or a model file
     written by ``celltwin train``; null: windows are reported without a class."""
+    problem_models: dict[int, Optional[str]] = Field(default_factory=dict)
+    """Per UCI problem 2 to 5, the window classifier of the windows opened in a skill phase that
+    serves it (the arm's phase, shared on ``arm/phase``: a transfer serves 2, 3 and 5, a place 4
+    and 5), read when a phase first names the problem: ``default``, the twin-trained forest
+    shipped for that problem (:data:`predictor.bundled.DEFAULT_PROBLEM_MODELS`), or a model file
+    of that problem; null: its verdicts carry no class. A problem not named takes ``default``.
+    Problem 1's is ``grasp_model``."""
     streams: tuple[str, ...] = tuple(CATALOGUE)
     """Streams to watch (catalogue names)."""
     watchers: dict[str, str] = Field(default_factory=dict)
@@ -172,3 +179,11 @@ class ServiceSettings(Strict):
     replayed stream (stuck, delay)."""
     wrench_learn_rate: float = Field(0.03, gt=0, le=1)
     """Weight of each accepted reading in the learned sensor offsets and model error."""
+
+    @field_validator("problem_models")
+    @classmethod
+    def _problems_2_to_5(cls, value: dict[int, Optional[str]]) -> dict[int, Optional[str]]:
+        wrong = sorted(set(value) - {2, 3, 4, 5})
+        if wrong:
+            raise ValueError(f"problems {wrong} are not 2, 3, 4 or 5 (problem 1's classifier is grasp_model)")
+        return value

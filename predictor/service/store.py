@@ -17,6 +17,7 @@ under its former name here) naming the file and the problem.
 from __future__ import annotations
 
 import os
+import re
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -25,13 +26,14 @@ from typing import Any
 import numpy as np
 
 from predictor import modelfile
-from predictor.bundled import DEFAULT_GRASP_MODEL, DEFAULT_SERVICE_MODEL
+from predictor.bundled import DEFAULT_PROBLEM_MODELS, DEFAULT_SERVICE_MODEL
 from predictor.modelfile import ModelFileError
 from common.streams import stream as catalogue_stream
 from predictor.service.core import PredictorService, ServiceSettings
+from predictor.service.grasp_problems import PROBLEM_CLASSES, Deferred
 
-__all__ = ["DEFAULT", "FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "is_default", "load_service", "model_path",
-           "read_service_file", "save_service", "with_grasp_classifier"]
+__all__ = ["DEFAULT", "FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "is_default", "load_problem_model",
+           "load_service", "model_path", "problem_of", "read_service_file", "save_service", "with_grasp_classifier"]
 
 FORMAT = modelfile.FORMAT
 FORMAT_VERSION = modelfile.FORMAT_VERSION
@@ -145,19 +147,61 @@ def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[st
     return service
 
 
-def with_grasp_classifier(service: PredictorService) -> PredictorService:
-    """``service`` with the window classifier its ``grasp_model`` setting names, where it watches a
-    stream that classifies windows and has no classifier yet (its model file held none); returns
-    it. ``default`` is the twin-trained forest shipped with the package."""
-    name = service.settings.grasp_model
-    if name is None or service.classifier is not None or len(service.window_streams) != 1:
-        return service
-    # deferred: the window classifiers' file reader, which a service without one does not need
-    from predictor.modelio import load_model
+def problem_of(meta: Mapping[str, Any]) -> int | None:
+    """The UCI problem a window classifier's file was fitted for, from its metadata: its
+    ``extra.problem`` (the files of ``celltwin grasp-model --problem N``), else the training
+    data it names (``lp4.data``, ``twin LP1 only``); None when it says neither."""
+    extra = meta.get("extra") or {}
+    if isinstance(extra.get("problem"), int):
+        return extra["problem"]
+    found = re.fullmatch(r"(?:twin )?lp([1-5])(?:\.data| only)", str(extra.get("training_data", "")), re.IGNORECASE)
+    return int(found.group(1)) if found else None
 
-    path = DEFAULT_GRASP_MODEL if name == DEFAULT else Path(name)
+
+def load_problem_model(path: str | os.PathLike, problem: int, setting: str):
+    """The window classifier of the file at ``path`` for problem ``problem``; a
+    :class:`ServiceModelError` starting with ``setting`` and naming the file when it cannot be
+    read or is another problem's: its metadata names another problem, or it knows a class the
+    problem has not."""
+    # deferred: the window classifiers' file reader, which a service without one does not need
+    from predictor.modelio import load_model, read_metadata
+
     try:
-        service.set_classifier(load_model(path))
+        meta = read_metadata(path)
+        fitted = problem_of(meta)
+        classes = list(meta.get("content", {}).get("classes", meta.get("classes", [])))
+        foreign = [c for c in classes if c not in PROBLEM_CLASSES[problem]]
+        if (fitted is not None and fitted != problem) or foreign:
+            which = f"problem {fitted}'s" if fitted is not None else "another problem's"
+            raise ServiceModelError(f"{path}: {which} window classifier (classes {', '.join(classes)}), not problem "
+                                    f"{problem}'s (classes {', '.join(PROBLEM_CLASSES[problem])})")
+        return load_model(path)
     except ModelFileError as exc:
-        raise ServiceModelError(f"predictor.params.grasp_model: {exc}") from None
+        raise ServiceModelError(f"{setting}: {exc}") from None
+
+
+def with_grasp_classifier(service: PredictorService) -> PredictorService:
+    """``service`` with the window classifiers its settings name, where it watches one stream
+    that classifies windows; returns it. Problem 1's (``grasp_model``), unless its model file
+    held one, is read now; each other problem the watcher classifies (``problem_models``,
+    ``default`` where not named) is read when a phase first names it, and a file the mission
+    names is checked now (:func:`load_problem_model`). ``default`` is the twin-trained forest
+    shipped for the problem (:data:`predictor.bundled.DEFAULT_PROBLEM_MODELS`)."""
+    if len(service.window_streams) != 1:
+        return service
+    settings = service.settings
+    name = settings.grasp_model
+    if name is not None and service.classifier is None:
+        path = DEFAULT_PROBLEM_MODELS[1] if name == DEFAULT else Path(name)
+        service.set_classifier(load_problem_model(path, 1, "predictor.params.grasp_model"))
+    for problem in service.watcher(service.window_streams[0]).problems:
+        name = settings.problem_models.get(problem, DEFAULT)
+        if problem == 1 or name is None:
+            continue
+        path = DEFAULT_PROBLEM_MODELS[problem] if name == DEFAULT else Path(name)
+        setting = f"predictor.params.problem_models.{problem}"
+        if name != DEFAULT:
+            load_problem_model(path, problem, setting)  # refused now rather than mid-run
+        service.set_classifier(Deferred(lambda p=path, n=problem, s=setting: load_problem_model(p, n, s), str(path)),
+                               problem=problem)
     return service
