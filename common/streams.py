@@ -209,15 +209,14 @@ FAULT_EVENTS = "faults/events"
 """Ground truth of the fault layer: a fault's start and end, with the values it failed."""
 GRASP_EVENTS = "arm/grasp"
 """Grasp outcomes: the staged class of an approach and its window (ground truth)."""
-PHASE_EVENTS = "arm/phase"
-"""The arm controller's skill phase, at each change: ``{"phase": "approach" | "transfer" |
-"place" | "idle", "problems": [...]}``, the UCI problems the phase serves (shared with the
-predictor service through its ``plan``)."""
 PREDICTOR_EVENTS = "predictor/events"
 """What the predictor service decided: grasp verdicts, detector state changes."""
 MISSION_EVENTS = "mission/events"
 """The run's own events: start, scripted timeline entries, end."""
-EVENT_TOPICS = (FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS, MISSION_EVENTS)
+PHASE_EVENTS = "arm/phase"
+"""The arm's skill phase, at each change: ``{"phase": "approach" | "transfer" | "place" | "idle",
+"problems": [1] | [2, 3, 5] | [4, 5] | []}``, the UCI problems whose windows the phase yields."""
+EVENT_TOPICS = (FAULT_EVENTS, GRASP_EVENTS, PHASE_EVENTS, PREDICTOR_EVENTS, MISSION_EVENTS)
 
 
 def stream(name: str) -> Stream:
