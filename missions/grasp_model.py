@@ -46,14 +46,17 @@ class GraspRecipe:
     """Generation seeds of the twin's runs."""
     instances: int | None = 88
     """Instances per run, in the problem's mix (problem 1: :data:`missions.datasets_lp1.DEFAULT_MIX`;
-    others: the serving families' ``mix``); None: the real file's count
-    (:data:`missions.datasets_lp.REAL_COUNTS`)."""
+    others: the serving families' ``mix``); None: the serving families' mixes summed, the real
+    file's count as far as they stage it."""
     fit_seed: int = 0
     """Seed of the classifier's fit."""
 
     def per_run(self, problem: int) -> int:
-        """Instances of one run of ``problem``."""
-        return datasets_lp.REAL_COUNTS[problem] if self.instances is None else self.instances
+        """Instances of one run of ``problem`` (None: problem 1's real count, or the serving
+        families' mixes summed)."""
+        if self.instances is not None:
+            return self.instances
+        return datasets_lp.REAL_COUNTS[1] if problem == 1 else len(datasets_lp.plan_tasks(problem, None, 0))
 
     def total_for(self, problem: int) -> int:
         """Instances of every run of ``problem``."""
@@ -75,9 +78,10 @@ RECIPES: dict[int, GraspRecipe] = {
     4: GraspRecipe(seeds=(1, 2, 3, 4), instances=None),
     5: GraspRecipe(seeds=(1, 2, 3), instances=None),
 }
-"""The recipe of each problem's shipped model. Problems 2 to 5 take the real file's count per
-run (47, 47, 117 and 164, in the serving families' mixes); the seeds keep each build to a few
-minutes on one core (a transfer episode costs about 1 s, a place episode 0.4 s)."""
+"""The recipe of each problem's shipped model. Problems 2 to 5 take the serving families' mixes
+per run (47, 47, 117 and 162 instances, the real files' counts as far as the families stage
+them); the seeds keep each build to a few minutes on one core (a transfer episode costs about
+1 s, a place episode 0.4 s)."""
 
 
 def training_set(problem: int, recipe: GraspRecipe, workers: int = 1,

@@ -1,6 +1,6 @@
-"""The service's grasp verdicts: LP windows replayed sample by sample through ``observe``, the
-twin's staged grasp episodes run again with the service as the Twin's masker, and a campaign
-mission's own approaches."""
+"""The service's grasp verdicts: LP windows replayed sample by sample through ``observe`` (of any
+UCI problem, under the phase that serves it), the twin's staged grasp episodes run again with the
+service as the Twin's masker, and a campaign mission's own approaches."""
 
 from __future__ import annotations
 
@@ -8,15 +8,22 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from common.streams import GRASP_EVENTS, JOINT_CMD, PREDICTOR_EVENTS, WRENCH
+from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, WRENCH
 from missions.datasets_lp1 import plan_tasks, run_instance
 from missions.evaluation.loop import StageRecorder, evaluate, with_changes
 from missions.schema import Mission
 from predictor.datasets import LPDataset
+from predictor.maskers import MASKERS
 from predictor.service import PredictorService
 from predictor.service.fit import fit_grasp
+from predictor.service.grasp_problems import no_failure
 
-__all__ = ["KeepingClassifier", "grasp_campaign", "grasp_cv", "grasp_loop", "grasp_replay"]
+__all__ = ["REPLAY_PHASES", "KeepingClassifier", "grasp_campaign", "grasp_cv", "grasp_loop", "grasp_replay", "lp_campaign",
+           "lp_replay"]
+
+REPLAY_PHASES = {1: "approach", 2: "transfer", 3: "transfer", 4: "place", 5: "place"}
+"""The phase :func:`lp_replay` shares for each problem's file (LP5's windows are of both the
+transfer and the place; the phase shared names problem 5 alone either way)."""
 
 
 def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | None]:
@@ -31,6 +38,24 @@ def grasp_replay(service: PredictorService, windows: np.ndarray) -> list[str | N
             service.observe(WRENCH.name, t0 + j * period, sample)
         (event,) = service.take_events()
         out.append(event.data["class"])
+    return out
+
+
+def lp_replay(service: PredictorService, windows: np.ndarray, problem: int) -> list[str | None]:
+    """The service's problem-``problem`` verdict on each (15, 6) window of counts of that
+    problem's file: the phase that serves it shared (naming that problem alone), then each window
+    replayed as :func:`grasp_replay` does."""
+    service.plan(PHASE_EVENTS, 0, {"phase": REPLAY_PHASES[problem], "problems": [problem]})
+    period = round(WRENCH.period_ms * 1e6)
+    out = []
+    for k, w in enumerate(windows):
+        t0 = (k + 1) * 100 * period
+        service.trigger_window(t0)
+        for j, sample in enumerate(w):
+            service.observe(WRENCH.name, t0 + j * period, sample)
+        (event,) = service.take_events()
+        (verdict,) = [v for v in event.data["verdicts"] if v["problem"] == problem]
+        out.append(verdict["class"])
     return out
 
 
@@ -122,3 +147,28 @@ def grasp_campaign(mission: Mission, classifier, seeds: Sequence[int], approache
         matched += [bool(e.data["detected"]) == (e.data["label"] != "normal")
                     for e in staged.events if e.topic == GRASP_EVENTS]
     return {"true": true, "pred": pred, "matched": matched, "verdicts": verdicts, "seeds": list(seeds)}
+
+
+def lp_campaign(mission: Mission, seeds: Sequence[int]) -> dict[str, Any]:
+    """A campaign ``mission`` whose outcomes are labelled per problem (``transfer_campaign``) at
+    each seed, with the service the mission names (its default classifiers unless its params name
+    others) as the Twin's masker, the arm's phase shared: per problem, the service's verdicts as it
+    pairs them with the staged outcomes, an outcome whose phase opened no window read as the
+    problem's no-failure class. ``true``/``pred`` per problem, ``windows`` (whether a verdict was
+    paired), and each seed's report entries."""
+    true: dict[int, list[str]] = {}
+    pred: dict[int, list[str]] = {}
+    windows: dict[int, list[bool]] = {}
+    reports = {}
+    for seed in seeds:
+        m = with_changes(mission, seed)
+        service = MASKERS["service"](dict(m.predictor.params))
+        evaluate(m, mode="mask", service=service)
+        pairing = service.watcher(WRENCH.name).pairing
+        for problem, pairs in sorted(pairing.by_problem.items()):
+            for (p, t), matched in zip(pairs, pairing.matched[problem]):
+                true.setdefault(problem, []).append(t)
+                pred.setdefault(problem, []).append(p if matched else no_failure(problem))
+                windows.setdefault(problem, []).append(matched)
+        reports[seed] = service.report()
+    return {"true": true, "pred": pred, "windows": windows, "seeds": list(seeds), "reports": reports}

@@ -188,3 +188,39 @@ def test_the_default_problem_models_are_read_when_a_phase_first_names_them(tmp_p
     service.plan(PHASE_EVENTS, 10**9, {"phase": "place", "problems": [4, 5]})
     with pytest.raises(ServiceModelError, match=r"problem_models\.2: .*lp2_missing\.npz: no such model file"):
         service.plan(PHASE_EVENTS, 2 * 10**9, {"phase": "transfer", "problems": [2, 3, 5]})
+
+
+def test_in_the_loop_each_window_is_classified_for_its_phases_problems():
+    """A small transfer campaign (the arm's phase shared by the Twin): every window's verdict is
+    for the problems of the phase its episode ran in, and each outcome is paired per problem."""
+    from missions.evaluation.loop import StageRecorder, evaluate
+    from missions.schema import Mission
+
+    mission = Mission.model_validate({
+        "name": "small_lp_campaign", "seed": 4, "max_duration_s": 12,
+        "world": {"physics": {"rate_hz": 1000, "solver_iterations": 10}, "layout": {
+            "stations": [{"name": "s1", "xy": [0.55, -0.15]}, {"name": "s2", "xy": [0.55, 0.15]},
+                         {"name": "s3", "xy": [0.85, 0.3]}],
+            "parts": [{"name": "block1", "station": "s1"},
+                      {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.14], "mass": 0.36}]}},
+        "transfer_campaign": {"approach": {"episodes": 1, "mix": {"obstruction": 1}},
+                              "transfer": {"episodes": 1, "mix": {"part_left": 1}},
+                              "place": {"episodes": 1, "mix": {"obstruction": 1}}},
+        "predictor": {"masker": "service", "mode": "mask", "learn": True}})
+    service = PredictorService()
+    says = {1: "obstruction", 2: "left_col", 3: "moved", 4: "obstruction", 5: "bottom_obstruction"}
+    for p, c in says.items():
+        service.set_classifier(Recording(p, c), problem=p)
+    recorder = StageRecorder(())
+    evaluate(mission, mode="mask", service=service, sink=recorder)
+    phases = {"approach": [1], "transfer": [2, 3, 5], "place": [4, 5]}
+    verdicts = [e.data for e in recorder.events if e.kind == "grasp_verdict"]
+    assert {v["phase"] for v in verdicts} == set(phases)
+    for v in verdicts:
+        assert [x["problem"] for x in v["verdicts"]] == phases[v["phase"]]
+    outcomes = [e.data for e in recorder.events if e.topic == GRASP_EVENTS]
+    assert len(outcomes) == 3
+    pairing = service.watcher(WRENCH.name).pairing
+    assert sorted(pairing.by_problem) == [1, 2, 3, 4, 5]
+    assert pairing.outcomes == [("obstruction", "obstruction")]
+    assert pairing.by_problem[2] == [("left_col", "left_col")]
