@@ -192,18 +192,20 @@ def test_the_default_problem_models_are_read_when_a_phase_first_names_them(tmp_p
 
 def test_in_the_loop_each_window_is_classified_for_its_phases_problems():
     """A small transfer campaign (the arm's phase shared by the Twin): every window's verdict is
-    for the problems of the phase its episode ran in, and each outcome is paired per problem."""
+    for the problems of the phase its episode ran in, and each outcome is paired per problem (a
+    second approach after the place: the service's own onset can come after the robot's, and
+    the run would end before the place's window is full)."""
     from missions.evaluation.loop import StageRecorder, evaluate
     from missions.schema import Mission
 
     mission = Mission.model_validate({
-        "name": "small_lp_campaign", "seed": 4, "max_duration_s": 12,
+        "name": "small_lp_campaign", "seed": 4, "max_duration_s": 20,
         "world": {"physics": {"rate_hz": 1000, "solver_iterations": 10}, "layout": {
             "stations": [{"name": "s1", "xy": [0.55, -0.15]}, {"name": "s2", "xy": [0.55, 0.15]},
                          {"name": "s3", "xy": [0.85, 0.3]}],
             "parts": [{"name": "block1", "station": "s1"},
-                      {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.14], "mass": 0.36}]}},
-        "transfer_campaign": {"approach": {"episodes": 1, "mix": {"obstruction": 1}},
+                      {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.2], "mass": 0.36}]}},
+        "transfer_campaign": {"approach": {"episodes": 2, "mix": {"obstruction": 1, "normal": 1}},
                               "transfer": {"episodes": 1, "mix": {"part_left": 1}},
                               "place": {"episodes": 1, "mix": {"obstruction": 1}}},
         "predictor": {"masker": "service", "mode": "mask", "learn": True}})
@@ -218,9 +220,8 @@ def test_in_the_loop_each_window_is_classified_for_its_phases_problems():
     assert {v["phase"] for v in verdicts} == set(phases)
     for v in verdicts:
         assert [x["problem"] for x in v["verdicts"]] == phases[v["phase"]]
-    outcomes = [e.data for e in recorder.events if e.topic == GRASP_EVENTS]
-    assert len(outcomes) == 3
     pairing = service.watcher(WRENCH.name).pairing
     assert sorted(pairing.by_problem) == [1, 2, 3, 4, 5]
-    assert pairing.outcomes == [("obstruction", "obstruction")]
     assert pairing.by_problem[2] == [("left_col", "left_col")]
+    assert pairing.by_problem[4] == [("obstruction", "obstruction")]
+    assert [p for p, _ in pairing.by_problem[5]] == ["bottom_obstruction"] * 2  # the transfer's and the place's
