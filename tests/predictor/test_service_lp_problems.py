@@ -164,6 +164,9 @@ def test_a_model_file_of_another_problem_is_refused_naming_the_file(tmp_path):
     lp4 = _model(tmp_path / "place.npz", LP_CLASSES["lp4.data"], {"problem": 4})
     with pytest.raises(ServiceModelError, match=r"problem_models\.2: .*place\.npz: problem 4's window classifier"):
         MASKERS["service"]({"model": None, "problem_models": {2: str(lp4)}})
+    # LP4's classes are all LP1's too: its metadata's problem is what refuses it as LP1's
+    with pytest.raises(ServiceModelError, match=r"^predictor\.params\.grasp_model: .*place\.npz: problem 4's"):
+        MASKERS["service"]({"model": None, "grasp_model": str(lp4)})
     # its classes alone tell an LP1 classifier (no problem in its metadata) from an LP3 one
     lp1 = _model(tmp_path / "grasp.npz", LP_CLASSES["lp1.data"], {"training_data": "mine"})
     with pytest.raises(ServiceModelError, match=r"problem_models\.3: .*grasp\.npz: another problem's"):
