@@ -80,8 +80,9 @@ RECIPES: dict[int, GraspRecipe] = {
 }
 """The recipe of each problem's shipped model. Problems 2 to 5 take the serving families' mixes
 per run (47, 47, 117 and 162 instances, the real files' counts as far as the families stage
-them); the seeds keep each build to a few minutes on one core (a transfer episode costs about
-1 s, a place episode 0.4 s)."""
+them). On one worker at a load average of 5-11 on two cores, a build took 2.7 minutes (LP2),
+7.7 (LP3, whose moved and lost parts are drawn again most often), 4.1 (LP4) and 9.1 (LP5);
+two workers halve that on an idle machine."""
 
 
 def training_set(problem: int, recipe: GraspRecipe, workers: int = 1,
