@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from common.config import Strict
 from common.devices import LP_RULE, WHEEL_FEEDBACK_GAIN
@@ -34,6 +34,13 @@ class ServiceSettings(Strict):
     file holds no classifier, the window classifier to load: ``default``, the twin-trained forest
     shipped with the package (:data:`predictor.bundled.DEFAULT_GRASP_MODEL`), or a model file
     written by ``celltwin train``; null: windows are reported without a class."""
+    problem_models: dict[int, Optional[str]] = Field(default_factory=dict)
+    """Per UCI problem 2 to 5, the window classifier of the windows opened in a skill phase that
+    serves it (the arm's phase, shared on ``arm/phase``: a transfer serves 2, 3 and 5, a place 4
+    and 5), read when a phase first names the problem: ``default``, the twin-trained forest
+    shipped for that problem (:data:`predictor.bundled.DEFAULT_PROBLEM_MODELS`), or a model file
+    of that problem; null: its verdicts carry no class. A problem not named takes ``default``.
+    Problem 1's is ``grasp_model``."""
     streams: tuple[str, ...] = tuple(CATALOGUE)
     """Streams to watch (catalogue names)."""
     watchers: dict[str, str] = Field(default_factory=dict)
@@ -232,3 +239,11 @@ class ServiceSettings(Strict):
     them from healthy ones at rest, and a bus that went late stays late for a while. On the
     bench's runs (replayed from their recorded streams) 15, 20 and 25 readings found 56%, 73% and
     96% of the late values for 0.21%, 0.35% and 0.52% false alarms per clean value."""
+
+    @field_validator("problem_models")
+    @classmethod
+    def _problems_2_to_5(cls, value: dict[int, Optional[str]]) -> dict[int, Optional[str]]:
+        wrong = sorted(set(value) - {2, 3, 4, 5})
+        if wrong:
+            raise ValueError(f"problems {wrong} are not 2, 3, 4 or 5 (problem 1's classifier is grasp_model)")
+        return value
