@@ -233,6 +233,8 @@ class AgvUnit:
         """Encoder counts feed the controllers, the odometry and the localiser; the IR ring
         feeds the localiser."""
         if stream == ENCODERS.name:
+            if not np.isfinite(value).all():  # the localiser would hold a missing count; the controllers cannot
+                raise ValueError(f"{stream}: a count is not finite ({value.tolist()})")
             self.counts = value
             if self.odometry is not None:
                 self.odometry.update(value)

@@ -80,6 +80,8 @@ class WrenchWatcher(Watcher):
     listens = (JOINT_CMD.name,)
     feedback_topics = (GRASP_EVENTS,)
     classifies_windows = True
+    plan_topics = GraspMonitor.plan_topics
+    problems = GraspMonitor.problems
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
@@ -127,12 +129,21 @@ class WrenchWatcher(Watcher):
     def classifier(self):
         return self.monitor.classifier
 
-    def set_classifier(self, classifier: Any) -> None:
-        self.monitor.set_classifier(classifier)
+    def set_classifier(self, classifier: Any, problem: int = 1) -> None:
+        self.monitor.set_classifier(classifier, problem)
+
+    def share(self, topic: str, t_ns: int, data: Any) -> None:
+        """The arm's skill phase, for the monitor (the problems its windows are classified for)."""
+        self.monitor.share(topic, t_ns, data)
 
     @property
     def outcomes(self) -> list[tuple[Optional[str], str]]:
         return self.monitor.outcomes
+
+    @property
+    def pairing(self):
+        """The monitor's pairing of verdicts with staged outcomes, per problem."""
+        return self.monitor.pairing
 
     def trigger(self, t_ns: int) -> None:
         self.monitor.trigger(t_ns)
