@@ -36,7 +36,7 @@ from common.events import Event
 from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
 from logs.reader import pair_faults
 
-__all__ = ["NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "noise_and_span", "stream_detection", "watched_streams"]
+__all__ = ["NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "grasp_problems", "noise_and_span", "stream_detection", "watched_streams"]
 
 NOT_WATCHED = "not watched"
 """What the summary and the report say of a run whose masker is off (``predictor.mode: off``)."""
@@ -83,7 +83,7 @@ def describe_grasps(g: dict) -> str:
     if not g["judged"]:
         return f"{g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by"
     return (f"{g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with the {g['judged']} "
-            f"staged outcomes (no verdict: normal)")
+            f"staged outcomes (no verdict: {g.get('no_verdict', NO_VERDICT)})")
 
 
 def watched_streams(mission: Mapping[str, Any], streams: Iterable[str]) -> list[str]:
@@ -200,48 +200,82 @@ def detection(stages: Mapping[str, Mapping[str, np.ndarray]], events: Iterable[M
 
 
 NO_VERDICT = "normal"
-"""The verdict read for a staged outcome the service gave none of (it saw no onset: normal)."""
+"""The verdict read for a staged outcome the service gave none of (it saw no onset: normal;
+``ok`` in LP3, :data:`NO_VERDICT_OF`)."""
+NO_VERDICT_OF: dict[int, str] = {3: "ok"}
+"""The no-failure class of a problem whose file does not call it ``normal``."""
 
 
-def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Iterable[Mapping[str, Any] | Event]
-                  ) -> dict[str, Any]:
-    """The service's grasp verdicts (``grasp_verdict`` events on ``predictor/events``) against the
-    staged outcomes (``arm/grasp`` events with a ``label``), paired as the service pairs them
+def _says(v: Event, problem: int) -> tuple[bool, str]:
+    """Whether verdict ``v`` classified its window for ``problem``, and the class it said (a
+    verdict of a log before problems were named is problem 1's)."""
+    listed = v.data.get("verdicts")
+    if not listed:
+        listed = [{"problem": v.data.get("problem", 1), "class": v.data.get("class")}]
+    for x in listed:
+        if x.get("problem") == problem:
+            c = x.get("class")
+            return True, "unclassified" if c is None else str(c)
+    return False, ""
+
+
+def _truth(e: Event, problem: int) -> str | None:
+    """Staged outcome ``e``'s class in ``problem`` (LP1: its ``label``; others: ``labels``, keyed
+    by the problem's number as a string or an integer), or None if it serves no such problem."""
+    if problem == 1:
+        c = e.data.get("label", e.data.get("class"))
+        return None if c is None else str(c)
+    labels = e.data.get("labels") or {}
+    c = labels.get(str(problem), labels.get(problem))
+    return None if c is None else str(c)
+
+
+def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Iterable[Mapping[str, Any] | Event],
+                  problem: int = 1) -> dict[str, Any]:
+    """The service's grasp verdicts (``grasp_verdict`` events on ``predictor/events``) for UCI
+    ``problem`` against the staged outcomes of that problem (``arm/grasp`` events: LP1's with a
+    ``label``, the others' ``labels``), paired as the service pairs them
     (:class:`predictor.service.grasp_pairing.GraspPairing`): each outcome, oldest first, takes the
-    first verdict whose window started between its approach's start (``start_ns``) and the outcome;
-    none is :data:`NO_VERDICT`. A verdict without a class reads ``unclassified``.
+    first verdict for the problem whose window started between its episode's start
+    (``start_ns``) and the outcome; none is the problem's no-failure class (:data:`NO_VERDICT`).
+    A verdict without a class reads ``unclassified``.
 
     Returns ``{"verdicts": n, "per_class": {verdict class: n}, "staged": n, "judged": n,
-    "accuracy": float | None, "confusion": {staged class: {verdict class: n}}}``."""
+    "accuracy": float | None, "no_verdict": the class an outcome without a verdict reads,
+    "confusion": {staged class: {verdict class: n}}}``."""
     def start_of(v: Event) -> int:
         return int(v.data.get("window_start_ns", v.t_ns))
 
-    def label(v: Event) -> str:
-        c = v.data.get("class")
-        return "unclassified" if c is None else str(c)
-
-    vs = sorted((v for v in _events(verdicts) if v.kind == "grasp_verdict"), key=lambda v: (start_of(v), v.t_ns))
-    staged = sorted((e for e in _events(outcomes) if e.data.get("label", e.data.get("class")) is not None),
-                    key=lambda e: e.t_ns)
+    said_by = [(v, _says(v, problem)) for v in _events(verdicts) if v.kind == "grasp_verdict"]
+    vs = sorted(((v, c) for v, (serves, c) in said_by if serves), key=lambda vc: (start_of(vc[0]), vc[0].t_ns))
+    staged = sorted(((e, t) for e in _events(outcomes) if (t := _truth(e, problem)) is not None), key=lambda et: et[0].t_ns)
     per_class: dict[str, int] = {}
-    for v in vs:
-        per_class[label(v)] = per_class.get(label(v), 0) + 1
+    for _, c in vs:
+        per_class[c] = per_class.get(c, 0) + 1
     confusion: dict[str, dict[str, int]] = {}
     right, i = 0, 0
-    for e in staged:
-        truth = str(e.data.get("label", e.data.get("class")))
+    for e, truth in staged:
         start_ns = e.data.get("start_ns")
         start = -1 if start_ns is None else int(start_ns)
-        while i < len(vs) and start_of(vs[i]) < start:
+        while i < len(vs) and start_of(vs[i][0]) < start:
             i += 1
-        if i < len(vs) and start_of(vs[i]) <= e.t_ns:
-            said = label(vs[i])
+        if i < len(vs) and start_of(vs[i][0]) <= e.t_ns:
+            said = vs[i][1]
             i += 1
         else:
-            said = NO_VERDICT
+            said = NO_VERDICT_OF.get(problem, NO_VERDICT)
         row = confusion.setdefault(truth, {})
         row[said] = row.get(said, 0) + 1
         right += said == truth
     return {"verdicts": len(vs), "per_class": dict(sorted(per_class.items())), "staged": len(staged),
-            "judged": len(staged), "accuracy": _ratio(right, len(staged)),
+            "judged": len(staged), "accuracy": _ratio(right, len(staged)), "no_verdict": NO_VERDICT_OF.get(problem, NO_VERDICT),
             "confusion": {k: dict(sorted(v.items())) for k, v in sorted(confusion.items())}}
+
+
+def grasp_problems(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Iterable[Mapping[str, Any] | Event]
+                   ) -> dict[int, dict[str, Any]]:
+    """:func:`grasp_figures` of each problem but LP1 that the staged outcomes name (their
+    ``labels``), by problem number."""
+    vs, es = _events(verdicts), _events(outcomes)
+    named = sorted({int(k) for e in es for k in (e.data.get("labels") or {}) if str(k) != "1"})
+    return {n: grasp_figures(vs, es, n) for n in named}

@@ -20,7 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, IR, PREDICTOR_EVENTS, WRENCH  # noqa: E402
-from logs.detection import NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, watched_streams  # noqa: E402
+from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures,  # noqa: E402
+                            grasp_problems, watched_streams)
 from logs.export import GraspWindow, grasp_windows  # noqa: E402
 from logs.reader import LogError, LogFile, describe_faults, describe_messages  # noqa: E402
 from logs.topics import SCENE, TF  # noqa: E402
@@ -191,6 +192,20 @@ def _verdicts(log: LogFile, windows: list[GraspWindow]) -> list[str] | None:
     return out
 
 
+def _problem_verdicts(log: LogFile, report: Report) -> list[str]:
+    """The service's verdicts for each UCI problem but LP1 that the staged outcomes name (a
+    transfer campaign's), in the run summary's words (:func:`logs.detection.grasp_problems`)."""
+    if GRASP_EVENTS not in log.topics:
+        return []
+    verdicts = [e.as_dict() for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"] \
+        if PREDICTOR_EVENTS in log.topics else []
+    lines = []
+    for n, g in grasp_problems(verdicts, [e.as_dict() for e in log.events(GRASP_EVENTS)]).items():
+        report.metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
+        lines += [f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}.", ""]
+    return lines
+
+
 @section("Wrist force/torque", (WRENCH.topic("observed"),))
 def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
     windows = grasp_windows(log)
@@ -232,6 +247,7 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
                       *(f"| {k + 1} | {w.t_ns * 1e-9:.3f} | {w.label} | {v} |"
                         for k, (w, v) in enumerate(zip(windows, verdicts))), ""]
         lines += [_save(fig, out, "grasp_windows.png", report), ""]
+    lines += _problem_verdicts(log, report)
     t, v = log.stream(WRENCH.topic("observed"))
     s = t * 1e-9
     fig, (axf, axt) = plt.subplots(2, 1, figsize=(12, 5), sharex=True)
@@ -364,6 +380,7 @@ def log_detection(log: LogFile) -> dict:
     staged = [e.as_dict() for e in log.events(GRASP_EVENTS)] if GRASP_EVENTS in log.topics else []
     if verdicts or staged:
         out["grasps"] = grasp_figures(verdicts, staged)
+        out["grasps_by_problem"] = grasp_problems(verdicts, staged)
     return out
 
 
@@ -404,6 +421,7 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str]:
         report.metrics.append(f"verdicts     {describe_grasps(g)}")
         confusion = f"; confusion, staged: verdicts {g['confusion']}" if g["judged"] else ""
         lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}."]
+
     shown = [(s, d) for s, d in det.items() if d["per_kind"]]
     if not shown:
         return [*lines, "", "No fault occurrence on a watched stream."]

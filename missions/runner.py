@@ -20,7 +20,8 @@ from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS
-from logs.detection import NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, watched_streams
+from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, grasp_problems,
+                            watched_streams)
 from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
 from missions.files import load_model
@@ -167,6 +168,9 @@ class RunSummary:
     """The service's grasp verdicts against the staged outcomes (:func:`logs.detection.grasp_figures`):
     ``{"verdicts", "per_class", "staged", "judged", "accuracy", "confusion"}``; empty in mode off or
     when the run had neither."""
+    grasps_by_problem: dict[int, dict] = field(default_factory=dict)
+    """The same for each other UCI problem the staged outcomes name (LP2..LP5 of a transfer
+    campaign), by problem number (:func:`logs.detection.grasp_problems`)."""
     watch: str = ""
     """Why :attr:`detection` is empty: ``not watched`` (mode off), ``no faults``; "" when it has figures."""
 
@@ -238,6 +242,7 @@ class RunSummary:
         out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
         if self.grasps:
             out.append(f"verdicts     {describe_grasps(self.grasps)}")
+        out += [f"verdicts LP{n}  {describe_grasps(g)}" for n, g in self.grasps_by_problem.items()]
         return out
 
 
@@ -307,6 +312,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             verdicts = [e for e in stages.events[PREDICTOR_EVENTS] if e["kind"] == "grasp_verdict"]
             if verdicts or stages.events[GRASP_EVENTS]:
                 summary.grasps = grasp_figures(verdicts, stages.events[GRASP_EVENTS])
+                summary.grasps_by_problem = grasp_problems(verdicts, stages.events[GRASP_EVENTS])
         if before_close is not None:
             before_close(twin, summary)
         return summary

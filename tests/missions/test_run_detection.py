@@ -45,7 +45,8 @@ def test_summary_and_report_agree(logged, tmp_path):
         d = summary.detection[stream]
         assert d["detectable"] > 0 and d["flagged"] > 0 and d["occurrences"] > 0, stream
     figures = log_detection(open_log(path))
-    assert figures == {"watch": summary.watch, "detection": summary.detection, "grasps": summary.grasps}
+    assert figures == {"watch": summary.watch, "detection": summary.detection, "grasps": summary.grasps,
+                       "grasps_by_problem": summary.grasps_by_problem}
     report = write_report(open_log(path), tmp_path)
     assert json.loads((tmp_path / "detection.json").read_text()) == json.loads(json.dumps(figures))
     assert "Detection: flags against the fault events" in report.sections

@@ -28,7 +28,7 @@ LAYOUT = {
     "stations": [{"name": "s1", "xy": [0.55, -0.15]}, {"name": "s2", "xy": [0.55, 0.15]},
                  {"name": "s3", "xy": [0.85, 0.3]}],
     "parts": [{"name": "block1", "station": "s1"},
-              {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.14], "mass": 0.36}],
+              {"name": "rod", "station": "s3", "size": [0.03, 0.03, 0.2], "mass": 0.36}],
 }
 SMALL = {
     "name": "small_transfer_campaign",
@@ -252,3 +252,20 @@ def test_a_campaign_episode_in_its_familys_world_is_the_familys_generators(famil
     assert detected and window is not None
     np.testing.assert_array_equal(window, expected_window)
     assert labels == expected_labels
+
+
+def test_the_summary_and_the_logs_report_give_each_problems_verdicts_alike(tmp_path):
+    """Per problem, the verdicts against the staged outcomes: the run summary's lines and the
+    report's, from the log alone, are the same; a transfer's verdicts are LP2's, not LP1's."""
+    from logs.reader import open_log
+    from logs.report import write_report
+
+    path = tmp_path / "small.mcap"
+    summary = run_mission(_small(log={"sink": "mcap", "path": str(path)}))
+    assert sorted(summary.grasps_by_problem) == [2, 3, 4, 5]
+    assert summary.grasps["staged"] == 1 and summary.grasps_by_problem[5]["staged"] == 4
+    assert set(summary.grasps["per_class"]) <= set(PROBLEMS[1].classes) | {"unclassified"}
+    assert set(summary.grasps_by_problem[2]["per_class"]) <= set(PROBLEMS[2].classes)
+    lines = [line for line in summary.lines() if line.startswith("verdicts LP")]
+    report = write_report(open_log(path), tmp_path / "report")
+    assert len(lines) == 4 and [m for m in report.metrics if m.startswith("verdicts LP")] == lines
