@@ -63,12 +63,19 @@ def test_same_bytes_for_one_and_two_workers(tmp_path, one_worker):
 def test_same_bytes_on_a_local_ray_instance(tmp_path, one_worker):
     import ray
 
+    from missions import datasets_lp
+
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
         on_ray = generate(8, 11, MIX, workers=2, backend="ray")
+        lp5_ray = datasets_lp.generate(5, 4, 3, workers=2, backend="ray")  # both families of problem 5
     finally:
         ray.shutdown()
     assert _bytes(tmp_path, "ray.data", on_ray)[0] == _bytes(tmp_path, "local.data", one_worker)[0]
+    lp5_local = datasets_lp.generate(5, 4, 3, workers=1)
+    files = [datasets_lp.write_dataset(tmp_path / f"lp5-{name}.data", 5, r, 3).data.read_bytes()
+             for name, r in (("ray", lp5_ray), ("local", lp5_local))]
+    assert files[0] == files[1] and files[0]
 
 
 def test_uci_round_trip_and_the_arrays_beside_it(tmp_path, one_worker):
