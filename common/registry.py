@@ -18,7 +18,7 @@ import importlib
 from collections.abc import Iterator, Mapping
 from typing import Callable, TypeVar
 
-__all__ = ["Registry"]
+__all__ = ["Registry", "UnknownName"]
 
 T = TypeVar("T")
 
@@ -41,6 +41,10 @@ class _Declared:
         """Whether ``item`` is the attribute this entry names (by its defining module and name)."""
         return (getattr(item, "__module__", None) == self.module
                 and getattr(item, "__qualname__", None) == self.attribute)
+
+
+class UnknownName(KeyError):
+    """A name that is not registered (:meth:`Registry.lookup`)."""
 
 
 class Registry(Mapping[str, T]):
@@ -103,6 +107,13 @@ class Registry(Mapping[str, T]):
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def lookup(self, name: str) -> T:
+        """The item registered as ``name``; UnknownName listing the registered names otherwise."""
+        try:
+            return self[name]
+        except KeyError:
+            raise UnknownName(f"unknown {self.what} {name!r}; known: {', '.join(self)}") from None
 
     def require(self, name: str) -> str:
         """``name`` if registered, else ValueError listing the registered names."""

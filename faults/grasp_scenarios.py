@@ -35,7 +35,7 @@ from typing import Any, Callable, ClassVar, Protocol
 import numpy as np
 import pybullet
 
-from common.registry import Registry
+from common.registry import Registry, UnknownName
 
 __all__ = [
     "GraspScenario",
@@ -45,6 +45,7 @@ __all__ = [
     "Tool",
     "UnknownScenario",
     "register_scenario",
+    "registrar",
     "scenario",
     "tip_travel",
 ]
@@ -61,26 +62,28 @@ SCENARIOS: Registry[type["GraspScenario"]] = Registry("grasp scenario")
 """Registered scenarios by name."""
 
 
-class UnknownScenario(KeyError):
-    """A scenario name that is not registered."""
+UnknownScenario = UnknownName
+"""A scenario name that is not registered."""
 
 
-def register_scenario(name: str) -> Callable[[type["GraspScenario"]], type["GraspScenario"]]:
-    """Class decorator: register a :class:`GraspScenario` subclass under ``name``."""
+def registrar(registry: Registry) -> Callable[[str], Callable[[type], type]]:
+    """The class decorator of a family's scenarios: ``@registrar(REGISTRY)(name)`` gives the
+    class its ``name`` and registers it under it."""
 
-    def add(cls: type[GraspScenario]) -> type[GraspScenario]:
-        cls.name = name
-        return SCENARIOS.add(name, cls)
+    def register(name: str) -> Callable[[type], type]:
+        def add(cls: type) -> type:
+            cls.name = name
+            return registry.add(name, cls)
 
-    return add
+        return add
+
+    return register
 
 
-def scenario(name: str) -> type["GraspScenario"]:
-    """The scenario registered as ``name``; UnknownScenario listing the known ones otherwise."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise UnknownScenario(f"unknown grasp scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+register_scenario = registrar(SCENARIOS)
+"""Class decorator: register a :class:`GraspScenario` subclass under ``name``."""
+scenario = SCENARIOS.lookup
+"""The scenario registered as ``name``; UnknownScenario listing the known ones otherwise."""
 
 
 def tip_travel(t: float, speed: float, accel: float) -> float:

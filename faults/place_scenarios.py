@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pybullet
 
 from common.registry import Registry
-from faults.grasp_scenarios import GraspScenario, Tool
+from faults.grasp_scenarios import GraspScenario, Tool, UnknownScenario, registrar
 
 __all__ = ["CLEARANCE", "PlaceScenario", "PlaceScene", "SCENARIOS", "UnknownScenario", "register_scenario", "scenario"]
 
@@ -43,26 +43,10 @@ SCENARIOS: Registry[type["PlaceScenario"]] = Registry("place scenario")
 """Registered place scenarios by name."""
 
 
-class UnknownScenario(KeyError):
-    """A place scenario name that is not registered."""
-
-
-def register_scenario(name: str) -> Callable[[type["PlaceScenario"]], type["PlaceScenario"]]:
-    """Class decorator: register a :class:`PlaceScenario` subclass under ``name``."""
-
-    def add(cls: type[PlaceScenario]) -> type[PlaceScenario]:
-        cls.name = name
-        return SCENARIOS.add(name, cls)
-
-    return add
-
-
-def scenario(name: str) -> type["PlaceScenario"]:
-    """The place scenario registered as ``name``; UnknownScenario listing the known ones otherwise."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise UnknownScenario(f"unknown place scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+register_scenario = registrar(SCENARIOS)
+"""Class decorator: register a :class:`PlaceScenario` subclass under ``name``."""
+scenario = SCENARIOS.lookup
+"""The place scenario registered as ``name``; UnknownScenario listing the known ones otherwise."""
 
 
 @dataclass(frozen=True)

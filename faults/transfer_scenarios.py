@@ -82,12 +82,8 @@ TRANSFER_SCENARIOS: Registry[type["TransferScenario"]] = Registry("transfer scen
 """Registered transfer scenarios by name."""
 
 
-def transfer_scenario(name: str) -> type["TransferScenario"]:
-    """The scenario registered as ``name``; KeyError listing the known ones otherwise."""
-    try:
-        return TRANSFER_SCENARIOS[name]
-    except KeyError:
-        raise KeyError(f"unknown transfer scenario {name!r}; known: {', '.join(TRANSFER_SCENARIOS)}") from None
+transfer_scenario = TRANSFER_SCENARIOS.lookup
+"""The scenario registered as ``name``; KeyError (:class:`common.registry.UnknownName`) listing the known ones otherwise."""
 
 
 def strike_name(target: str, direction: str) -> str:
