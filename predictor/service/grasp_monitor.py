@@ -194,7 +194,9 @@ class GraspMonitor(Watcher):
         self.collecting, self.start_ns = [], t_ns
         self.window_phase, self.window_problems = self.phase, self.phase_problems
 
-    def observe(self, t_ns, v, invalid):
+    def observe(self, t_ns, v, invalid, replaced: bool = False):
+        """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
+        not a reading), which then takes no part in an arming baseline."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
             masked = v.copy()
@@ -205,6 +207,8 @@ class GraspMonitor(Watcher):
         if self.collecting is not None:
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
+            if replaced:
+                return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
             self.quiet.append(masked.copy())
             if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)

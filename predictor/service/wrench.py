@@ -375,7 +375,7 @@ class WrenchWatcher(Watcher):
             self.level = masked.copy()
         self.prev_flags = failed if failed.any() else self.nothing
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
-        self.monitor.observe(t_ns, masked, self.nothing)
+        self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 
     def _replacement(self, e: np.ndarray) -> np.ndarray:

@@ -228,3 +228,28 @@ def test_in_the_loop_each_window_is_classified_for_its_phases_problems():
     assert pairing.by_problem[2] == [("left_col", "left_col")]
     assert pairing.by_problem[4] == [("obstruction", "obstruction")]
     assert [p for p, _ in pairing.by_problem[5]] == ["bottom_obstruction"] * 2  # the transfer's and the place's
+
+
+def test_a_reading_the_watcher_replaced_takes_no_part_in_the_monitors_baseline():
+    """The arm put at a new start makes the load jump; a watcher that replaces the first reading
+    after it with the old level must not pull the new baseline towards it, or a healthy reading
+    later opens a window (a grasp read early, before its contact)."""
+    from predictor.service.grasp_monitor import GraspMonitor
+    from predictor.service.settings import ServiceSettings
+
+    def windows(replaced: bool) -> int:
+        monitor = GraspMonitor(WRENCH, ServiceSettings())
+        monitor.share(PHASE_EVENTS, 0, {"phase": "approach", "problems": [1]})
+        new = REST + [0.0, 0.0, 30.0, 0.0, 0.0, 0.0]
+        guess = REST  # the level before the jump, as the watcher's replacement
+        t = 0
+        for k, value in enumerate([new, new, guess, new, new, new]):
+            monitor.observe(t, value, monitor.nothing, replaced=replaced and k == 2)
+            t += PERIOD
+        for _ in range(20):
+            monitor.observe(t, new + [0.0, 0.0, 14.0, 0.0, 0.0, 0.0], monitor.nothing)  # healthy: within 20 counts
+            t += PERIOD
+        return monitor.verdicts + (monitor.collecting is not None)
+
+    assert windows(replaced=True) == 0
+    assert windows(replaced=False) == 1  # the same readings, the guess taken as one: a false onset
