@@ -42,6 +42,7 @@ __all__ = [
     "LP1_LABELS",
     "SCENARIOS",
     "Scene",
+    "LaunchedBody",
     "Tool",
     "UnknownScenario",
     "register_scenario",
@@ -216,7 +217,33 @@ class Normal(GraspScenario):
 
 
 @register_scenario("collision")
-class Collision(GraspScenario):
+class LaunchedBody:
+    """A scenario that launches a free body (``_launch``) ``t_strike_s`` after its first step
+    and lets it fly straight, its weight cancelled (parameters ``t_strike_s`` and ``mass``)."""
+
+    params: dict[str, float]
+    scene: Any
+
+    def arm_launch(self, dt_s: float) -> None:
+        """Count the steps to the launch from now (at the scenario's build)."""
+        self.body: int | None = None
+        self._launch_tick = round(self.params["t_strike_s"] / dt_s)
+        self._ticks = 0
+
+    def _launch(self) -> None:
+        raise NotImplementedError
+
+    def before_step(self, twin) -> None:
+        self._ticks += 1
+        if self.body is None and self._ticks >= self._launch_tick:
+            self._launch()
+        if self.body is not None:  # float: cancel the weight
+            p, c = self.params, self.scene.client
+            pos = c.getBasePositionAndOrientation(self.body)[0]
+            c.applyExternalForce(self.body, -1, (0.0, 0.0, 9.81 * p["mass"]), pos, pybullet.WORLD_FRAME)
+
+
+class Collision(LaunchedBody, GraspScenario):
     """A box launched at the hand or the fingers from the side during the descent.
 
     Parameters: ``t_strike_s`` (launch, s after the motion starts), ``mass`` (kg), ``size`` (edge, m),
@@ -241,18 +268,7 @@ class Collision(GraspScenario):
 
     def build(self, scene: Scene) -> None:
         super().build(scene)
-        self.body: int | None = None
-        self._launch_tick = round(self.params["t_strike_s"] / scene.dt_s)
-        self._ticks = 0
-
-    def before_step(self, twin) -> None:
-        self._ticks += 1
-        if self.body is None and self._ticks >= self._launch_tick:
-            self._launch()
-        if self.body is not None:  # float: cancel the weight
-            p, c = self.params, self.scene.client
-            pos = c.getBasePositionAndOrientation(self.body)[0]
-            c.applyExternalForce(self.body, -1, (0.0, 0.0, 9.81 * p["mass"]), pos, pybullet.WORLD_FRAME)
+        self.arm_launch(scene.dt_s)
 
     def _launch(self) -> None:
         p, s = self.params, self.scene

@@ -35,7 +35,7 @@ import numpy as np
 import pybullet
 
 from common.registry import Registry
-from faults.grasp_scenarios import GraspScenario, Tool, UnknownScenario, registrar
+from faults.grasp_scenarios import GraspScenario, LaunchedBody, Tool, UnknownScenario, registrar
 
 __all__ = ["CLEARANCE", "PlaceScenario", "PlaceScene", "SCENARIOS", "UnknownScenario", "register_scenario", "scenario"]
 
@@ -141,7 +141,7 @@ class Normal(PlaceScenario):
         return place[2] + CLEARANCE
 
 
-class Strike(PlaceScenario):
+class Strike(LaunchedBody, PlaceScenario):
     """A floating rubbery box launched across the descent at the held part or the tool.
 
     Parameters (beside the common ones): ``t_strike_s`` (launch, s after the motion starts),
@@ -166,21 +166,9 @@ class Strike(PlaceScenario):
         """The aim point (3,) and how far along ``d`` (m) the target's box reaches past it."""
         raise NotImplementedError
 
-
     def build(self, scene: PlaceScene) -> None:  # type: ignore[override]
         super().build(scene)
-        self.body: int | None = None
-        self._launch_tick = round(self.params["t_strike_s"] / scene.dt_s)
-        self._ticks = 0
-
-    def before_step(self, twin) -> None:
-        self._ticks += 1
-        if self.body is None and self._ticks >= self._launch_tick:
-            self._launch()
-        if self.body is not None:  # float: cancel the weight
-            p, c = self.params, self.scene.client
-            pos = c.getBasePositionAndOrientation(self.body)[0]
-            c.applyExternalForce(self.body, -1, (0.0, 0.0, 9.81 * p["mass"]), pos, pybullet.WORLD_FRAME)
+        self.arm_launch(scene.dt_s)
 
     def _launch(self) -> None:
         p, c = self.params, self.scene.client

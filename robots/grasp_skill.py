@@ -485,6 +485,19 @@ class DetectorConfig(Strict):
     window: int = Field(LP_RULE.window, ge=1)
     """Readings in a window (the UCI LP files: 15, 21 ms apart)."""
 
+    def watch(self, readings: list[np.ndarray], baseline: np.ndarray | None) -> tuple[np.ndarray | None, bool]:
+        """The rule after the last of ``readings`` (a motion's, in order, (6,) counts each):
+        ``(baseline, fired)``. The baseline F0, T0 is the mean of the first ``baseline_samples``
+        readings (``baseline`` until there are that many, then kept); the rule fires on a later
+        reading whose force or torque deviates from it by more than the thresholds."""
+        n = len(readings)
+        if n == self.baseline_samples:
+            return np.mean(readings, axis=0), False
+        if n < self.baseline_samples:
+            return baseline, False
+        dev = readings[-1] - baseline
+        return baseline, float(dev[:3] @ dev[:3]) > self.force_counts**2 or float(dev[3:] @ dev[3:]) > self.torque_counts**2
+
 
 class MonitoredApproach:
     """One straight approach down to a grasp pose, watched by the failure-detection rule, that
@@ -509,7 +522,7 @@ class MonitoredApproach:
     def __init__(self, arm: Arm, goal: Sequence[float], speed: float, opening: float,
                  detector: DetectorConfig | None = None, yaw: float = 0.0, grasp_time_s: float = 0.3) -> None:
         self.arm = arm
-        self.detector = d = detector or DetectorConfig()
+        self.detector = detector or DetectorConfig()
         quat = tuple(down_orientation(arm.client, yaw))
         goal = tuple(float(v) for v in goal)
         self.path = CartesianPath(arm, [
@@ -520,8 +533,6 @@ class MonitoredApproach:
         self.detected_at: int | None = None
         self.motion_end: int | None = None
         self._baseline: np.ndarray | None = None
-        self._force_limit2 = d.force_counts**2
-        self._torque_limit2 = d.torque_counts**2
 
     @property
     def phase(self) -> str:
@@ -548,13 +559,10 @@ class MonitoredApproach:
                 self.motion_end = len(self.readings)
                 return
         self.readings.append(np.asarray(value, dtype=float))
-        n, d = len(self.readings), self.detector
-        if n == d.baseline_samples:
-            self._baseline = np.mean(self.readings, axis=0)
-        elif n > d.baseline_samples and self.detected_at is None:
-            dev = self.readings[-1] - self._baseline
-            if float(dev[:3] @ dev[:3]) > self._force_limit2 or float(dev[3:] @ dev[3:]) > self._torque_limit2:
-                self.detected_at = n - 1
+        if self.detected_at is None:
+            self._baseline, fired = self.detector.watch(self.readings, self._baseline)
+            if fired:
+                self.detected_at = len(self.readings) - 1
 
     def window(self) -> np.ndarray | None:
         """(window, 6) counts: from the detection on, or the last readings of a normal approach's

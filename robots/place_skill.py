@@ -136,7 +136,7 @@ class MonitoredPlace:
                  hold: np.ndarray, opening: float, detector: DetectorConfig | None = None, yaw: float = 0.0,
                  release_time_s: float = 0.3, watch_s: float = 0.3) -> None:
         self.arm = arm
-        self.detector = d = detector or DetectorConfig()
+        self.detector = detector or DetectorConfig()
         quat = tuple(down_orientation(arm.client, yaw))
         goal = tuple(float(v) for v in goal)
         self.path = CartesianPath(arm, [
@@ -153,8 +153,6 @@ class MonitoredPlace:
         self.detected_at: int | None = None
         self.motion_end: int | None = None
         self._baseline: np.ndarray | None = None
-        self._force_limit2 = d.force_counts**2
-        self._torque_limit2 = d.torque_counts**2
 
     @property
     def phase(self) -> str:
@@ -190,13 +188,10 @@ class MonitoredPlace:
             if t_ns - path._t0 >= path._motion_ns + self.watch_ns:
                 self.motion_end = len(self.readings)
         self.readings.append(np.asarray(value, dtype=float))
-        n, d = len(self.readings), self.detector
-        if n == d.baseline_samples:
-            self._baseline = np.mean(self.readings, axis=0)
-        elif n > d.baseline_samples and self.detected_at is None and self.motion_end is None:
-            dev = self.readings[-1] - self._baseline
-            if float(dev[:3] @ dev[:3]) > self._force_limit2 or float(dev[3:] @ dev[3:]) > self._torque_limit2:
-                self.detected_at = n - 1
+        if self.detected_at is None:
+            self._baseline, fired = self.detector.watch(self.readings, self._baseline)
+            if fired and self.motion_end is None:
+                self.detected_at = len(self.readings) - 1
 
     def window(self) -> np.ndarray | None:
         """(window, 6) counts: from the detection on, or the first readings without one; None if
