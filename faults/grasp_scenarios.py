@@ -216,7 +216,6 @@ class Normal(GraspScenario):
         return part_top[2] - 0.03
 
 
-@register_scenario("collision")
 class LaunchedBody:
     """A scenario that launches a free body (``_launch``) ``t_strike_s`` after its first step
     and lets it fly straight, its weight cancelled (parameters ``t_strike_s`` and ``mass``)."""
@@ -243,6 +242,7 @@ class LaunchedBody:
             c.applyExternalForce(self.body, -1, (0.0, 0.0, 9.81 * p["mass"]), pos, pybullet.WORLD_FRAME)
 
 
+@register_scenario("collision")
 class Collision(LaunchedBody, GraspScenario):
     """A box launched at the hand or the fingers from the side during the descent.
 
