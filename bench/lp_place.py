@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from sklearn.ensemble import RandomForestClassifier  # noqa: E402
 
+from cell.campaign import plan_classes  # noqa: E402
 from common.errors import UserError  # noqa: E402
 from missions.family_place import FAMILY, MIX  # noqa: E402
 from missions.parallel import run_tasks  # noqa: E402
@@ -58,14 +59,7 @@ def instance_rng(seed: int, index: int) -> np.random.Generator:
 
 def plan(instances: int, mix: dict[str, int], rng: np.random.Generator) -> list[str]:
     """``instances`` scenario names in ``mix``'s proportions (largest remainders), in random order."""
-    names = [n for n, k in mix.items() if k > 0]
-    total = sum(mix[n] for n in names)
-    exact = [instances * mix[n] / total for n in names]
-    counts = [int(e) for e in exact]
-    for k in sorted(range(len(names)), key=lambda k: (counts[k] - exact[k], k))[: instances - sum(counts)]:
-        counts[k] += 1
-    order = [n for n, c in zip(names, counts) for _ in range(c)]
-    return [order[j] for j in rng.permutation(len(order))]
+    return plan_classes(instances, mix, rng, known=mix)
 
 
 def run_one(task: tuple[int, int, str]) -> tuple[np.ndarray, dict[int, str], float, int]:

@@ -117,8 +117,7 @@ def configure_arm(arm: Arm, config: ArmConfig) -> None:
     """Give ``arm`` the settings of ``config`` that it reads while it runs (acceleration ramp, IK
     rate, grip force, the F/T model its wrist sensor is drawn from). The families' arms differ in
     these alone; the settings read when an arm is built (model, servo, pads) are the same."""
-    arm.config = config
-    arm._mimic_force = 4 * config.grip_force  # the second finger follows the first (robots.arm)
+    arm.reconfigure(config)
 
 
 def fresh_sensor(world: World, arm: Arm, config, rng: np.random.Generator) -> WristFTSensor:

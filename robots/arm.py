@@ -447,6 +447,13 @@ class Arm:
             forces=self.max_force, positionGains=[self.position_gain] * 7, velocityGains=[self.velocity_gain] * 7,
         )
 
+    def reconfigure(self, config: ArmConfig) -> None:
+        """Take the settings of ``config`` that the arm reads while it runs (acceleration ramp, IK
+        rate, grip force and the mimicking finger's force limit, the F/T model a new wrist sensor
+        is drawn from); those read when the arm is built (model, servo, pads) stay as they are."""
+        self.config = config
+        self._mimic_force = 4 * config.grip_force
+
     def interpolator(self) -> "TargetInterpolator":
         """A hook for the Twin (``before_step``) that sets the joint targets at every physics step
         on the line from the previous command to the present one (see the module docstring).

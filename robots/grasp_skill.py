@@ -144,6 +144,21 @@ class CartesianPath:
         """Index of the segment under way (``len(segments)`` when done)."""
         return self._index
 
+    @property
+    def started_ns(self) -> int | None:
+        """When the segment under way started (ns; None before the first)."""
+        return self._t0
+
+    @property
+    def motion_ns(self) -> int:
+        """How long the segment under way moves (ns), its dwell left out."""
+        return self._motion_ns
+
+    @property
+    def start(self) -> np.ndarray | None:
+        """Where the segment under way started: the tool point (3,) m."""
+        return self._start
+
     def desired_pose(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, float]:
         """Tool point (3,) m, orientation (4,) and fraction of the line covered, at ``t_ns``
         in the segment under way (which must have started)."""

@@ -157,12 +157,12 @@ class MonitoredPlace:
     @property
     def phase(self) -> str:
         """``rest`` until the motion starts, then the path's phase (``approach``, ``release``, ``done``)."""
-        return "rest" if self.path._t0 is None else self.path.phase
+        return "rest" if self.path.started_ns is None else self.path.phase
 
     @property
     def moving(self) -> bool:
         """The motion has started."""
-        return self.path._t0 is not None
+        return self.path.started_ns is not None
 
     @property
     def done(self) -> bool:
@@ -184,8 +184,8 @@ class MonitoredPlace:
         if stream != WRENCH.name or t_ns < self.record_ns:
             return
         path = self.path
-        if self.detected_at is None and self.motion_end is None and path._t0 is not None:
-            if t_ns - path._t0 >= path._motion_ns + self.watch_ns:
+        if self.detected_at is None and self.motion_end is None and path.started_ns is not None:
+            if t_ns - path.started_ns >= path.motion_ns + self.watch_ns:
                 self.motion_end = len(self.readings)
         self.readings.append(np.asarray(value, dtype=float))
         if self.detected_at is None:

@@ -131,9 +131,9 @@ class MonitoredTransfer(MonitoredApproach):
             return
         super().observe(stream, t_ns, value)
         path = self.path
-        if self.detected_at is None and self.motion_end is None and path._t0 is not None and path.index == 0:
+        if self.detected_at is None and self.motion_end is None and path.started_ns is not None and path.index == 0:
             seg = path.segments[0]
-            length = float(np.linalg.norm(np.asarray(seg.goal) - path._start))
+            length = float(np.linalg.norm(np.asarray(seg.goal) - path.start))
             ramp_ns = round(min(seg.speed, float(np.sqrt(length * path.accel))) / path.accel * 1e9)
-            if t_ns - path._t0 >= path._motion_ns - ramp_ns:
+            if t_ns - path.started_ns >= path.motion_ns - ramp_ns:
                 self.motion_end = len(self.readings)

@@ -207,9 +207,8 @@ class GraspMonitor(Watcher):
         if self.collecting is not None:
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
-            if replaced:
-                return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
-            self.quiet.append(masked.copy())
+            if not replaced:
+                self.quiet.append(masked.copy())
             if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)
                 self._baseline = self.baseline.tolist()

@@ -145,6 +145,11 @@ class WrenchWatcher(Watcher):
         """The monitor's pairing of verdicts with staged outcomes, per problem."""
         return self.monitor.pairing
 
+    @property
+    def classifiers(self):
+        """The monitor's classifier of each problem."""
+        return self.monitor.classifiers
+
     def trigger(self, t_ns: int) -> None:
         self.monitor.trigger(t_ns)
 
