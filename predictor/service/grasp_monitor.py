@@ -54,6 +54,7 @@ from predictor.service.grasp_pairing import GraspPairing
 from predictor.service.grasp_problems import NO_PHASE, PROBLEM_CLASSES, ProblemClassifiers, read_labels, read_phase
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
+from predictor.service.window_repair import RepairSettings, repair_window
 
 __all__ = ["GraspMonitor"]
 
@@ -91,6 +92,9 @@ class GraspMonitor(Watcher):
         """Verdicts decided and not yet collected by the pairing."""
         self.verdicts = 0
         self.pairing = GraspPairing()
+        self.repair: RepairSettings | None = RepairSettings()
+        """How a full window is judged whole and repaired before it is classified
+        (:mod:`predictor.service.window_repair`); None: it is classified as collected."""
         self._zero = np.zeros(stream.size)
         self._baseline: list[float] = []
         self.reset_history()
@@ -232,6 +236,8 @@ class GraspMonitor(Watcher):
         if len(self.collecting) < self.window_len:
             return
         window = np.array(self.collecting)
+        if self.repair is not None:
+            window = repair_window(window, self.repair)[0]
         self.collecting = None
         self.armed, self.calm = False, 0
         self.events.append(self.verdict(self.start_ns, t_ns, window))
