@@ -19,7 +19,8 @@
   (``predictor/bundled/grasp_twin_forest.npz``), per watcher: fault-free and, ``--repeats``
   times each, with one fault of the shift's kinds and parameters (cycled) injected by the fault
   layer from a random sample (1..10) for 2 to 6 samples, on every channel or on one to three of
-  them (the same faulted windows for both); beside them the classifier's own score on the file.
+  them (the same faulted windows for both), per fault kind too; beside them the classifier's own
+  score on the file (``bench/grasp_ft_faults.py``, which runs this part alone).
 * **Observe time**: the wrench's observe in the loop (p50, p99 µs of wall time, the classifier's
   call at a window's end left out), the CPU time of the same calls (``time.thread_time_ns``: on a
   shared machine the wall time's tail is the time the process waited for a core), beside a
@@ -43,18 +44,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 from common.devices import WRIST_FT  # noqa: E402
 from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
-from faults import FaultLayer  # noqa: E402
-from faults.layer import FaultSpec  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
+from grasp_ft_faults import lp1_figures  # noqa: E402  (the part "Grasps under F/T faults")
 from missions.evaluation import StageRecorder, TruthTap, evaluate  # noqa: E402
 from missions.evaluation.timing import filterpy_step_us, percentiles_us  # noqa: E402
 from missions.files import bundled  # noqa: E402
 from missions.runner import build_twin, load_mission, run_info, run_mission  # noqa: E402
 from missions.schema import Mission  # noqa: E402
-from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
+from predictor.datasets import DatasetError, resolve_data_path  # noqa: E402
 from predictor.modelio import load_model  # noqa: E402
 from predictor.service import PredictorService  # noqa: E402
 from predictor.service.grasp_monitor import GraspMonitor  # noqa: E402
@@ -63,9 +64,6 @@ from predictor.service.settings import ServiceSettings  # noqa: E402
 
 RUNS = (("shift", (17, 18, 19)), ("service_wrench", (5, 6)))
 NOISE = np.array(WRIST_FT.noise_std_counts)
-KINDS = ("bias", "spike", "noise", "drift", "gain", "stuck", "dead", "replace", "sign_flip", "delay", "dropout")
-PARAMS = {"bias": {"offset": 200}, "spike": {"magnitude": 600}, "noise": {"std": 50},
-          "drift": {"mode": "ramp", "rate_per_s": 500}, "gain": {"factor": 3.0}, "delay": {"samples": 5}}
 MODEL = ROOT / "predictor" / "bundled" / "grasp_twin_forest.npz"
 CAMPAIGN_SEEDS = (5, 6, 7)
 
@@ -188,47 +186,6 @@ def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
             "classify_us": float(np.median(classify)) / 1e3 if classify else None}, protocol
 
 
-def lp1_figures(data: Path, repeats: int, watchers: tuple[str, ...]) -> dict:
-    """Per watcher: accuracy on the fault-free and on the faulted windows (the same windows for
-    every watcher), and the classifier's own accuracy on the file."""
-    ds = read_lp(data)
-    classifier = load_model(MODEL)
-    period = round(WRENCH.period_ms * 1e6)
-    rng = np.random.default_rng(19)
-
-    def classify(window: np.ndarray, watcher: str) -> str:
-        service = PredictorService({"streams": [WRENCH.name], "watchers": {WRENCH.name: watcher}})
-        service.set_classifier(classifier)
-        service.trigger_window(0)
-        for j, sample in enumerate(window):
-            service.observe(WRENCH.name, j * period, sample)
-        (event,) = service.take_events()
-        return event.data["class"]
-
-    labels = list(ds.labels)
-    direct = np.array(classifier.classes)[classifier.predict_proba(np.asarray(ds.windows)).argmax(axis=1)]
-    faulted_windows, i = [], 0
-    for _ in range(repeats):
-        for w, y in zip(ds.windows, labels):
-            kind = KINDS[i % len(KINDS)]
-            i += 1
-            first, length = int(rng.integers(1, 11)), int(rng.integers(2, 7))
-            k = int(rng.integers(1, 7))
-            indices = None if k == 6 else sorted(rng.choice(6, size=k, replace=False).tolist())
-            spec = FaultSpec(fault=kind, stream=WRENCH.name, indices=indices, start_s=first * period * 1e-9,
-                             end_s=(first + length) * period * 1e-9, params=PARAMS.get(kind, {}))
-            layer = FaultLayer([spec], lambda name, s=int(rng.integers(2**31)): np.random.default_rng(s), period)
-            faulted = np.array([layer.apply(WRENCH.name, j * period, np.asarray(x, dtype=float))[0]
-                                for j, x in enumerate(w)])
-            faulted_windows.append((faulted, y))
-    out = {"classifier": float(np.mean(direct == np.array(labels))), "windows": len(labels),
-           "faulted_windows": len(faulted_windows)}
-    for watcher in watchers:
-        out[watcher] = {"fault_free": float(np.mean([classify(w, watcher) == y for w, y in zip(ds.windows, labels)])),
-                        "ft_faults": float(np.mean([classify(w, watcher) == y for w, y in faulted_windows]))}
-    return out
-
-
 def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
     """Per watcher: the bundled ``grasp_campaign`` in ``mode: mask`` with the default classifier,
     per seed: the service's grasp accuracy (paired verdicts over staged approaches) and how many
@@ -313,6 +270,9 @@ def main() -> None:
         print(f"grasp accuracy real LP1 F/T faults: {pct(w['ft_faults'])} | {pct(a['ft_faults'])} "
               f"({g['faulted_windows']} faulted windows); fault-free: {pct(w['fault_free'])} | {pct(a['fault_free'])} "
               f"({g['windows']} windows; the classifier on the file: {pct(g['classifier'])})")
+        for k, v in w["per_kind"].items():
+            print(f"  F/T faults {k}: {pct(v)} | {pct(a['per_kind'][k])}")
+        out["grasp_accuracy_real_lp1_ft_faults_per_kind"] = w["per_kind"]
         for field in ("ft_faults", "fault_free"):
             out[f"grasp_accuracy_real_lp1_{field}"], out[f"grasp_accuracy_real_lp1_{field}_monitor_alone"] = w[field], a[field]
         out["grasp_accuracy_real_lp1_classifier"] = g["classifier"]

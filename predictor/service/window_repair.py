@@ -3,29 +3,33 @@ classified.
 
 The grasp monitor classifies a window when it holds all its samples (15 × 6 counts), so the
 window can be judged non-causally: a sample is checked against the samples before and after it
-on the same channel, and against the other channels at the same time. What it finds is repaired
-by linear interpolation from the sound samples of the same channel around it. The values the
-service emitted while the window filled stay what they were (the masked stream is causal); only
-the classifier's input is the repaired window.
+on the same channel, and against the other channels at the same samples. What is found unsound
+is repaired by linear interpolation from the sound samples of the same channel around it. The
+values the service emitted while the window filled stay what they were (the masked stream is
+causal); only the classifier's input is the repaired window.
 
-A **run** is one to ``max_run`` consecutive samples of one channel, with a sound sample on each
-side (the onset sample, the window's first, is the reference: it is never part of a run, nor is
-the last). Its **roughness gain** is how much the sum of the channel's squared second
-differences drops when the run is replaced by the line between its neighbours, in units of the
-channel's own scale (a low quantile of its absolute second differences, at least ``floor``
-counts): a bias or a gain that steps in and out, a spike, a burst of noise, a replaced, dead,
-held or sign-flipped stretch all gain much; a smooth load, a ramp, or a step that stays, gain
-nothing.
+A **run** is one to ``max_run`` consecutive samples, with a sound sample on each side: the
+onset sample (the window's first, the one that crossed the robot's threshold) and the last
+sample are never part of one. Over a run each channel has a **line**, from the sample before
+the run to the sample after it, and a deviation from it. A channel **moves** with the run where
+it leaves its line by more than ``deviate`` times its own scale (the 30th percentile of its
+absolute second differences, at least ``floor`` counts), and is **outlying** where it leaves
+its line by more than ``outlier`` times the largest second difference the channel keeps once
+the run is on the line: a bias or a gain that steps in and out, a spike, a burst of noise, a
+replaced, dead, held or sign-flipped stretch on a quiet channel; not a smooth load, a ramp, a
+step that stays, nor a swing among the swings of a collision's ringing.
 
-A run that gains more than ``gain`` is repaired unless the contact explains it: a real contact
-moves several channels at once (a force at a distance gives torques), so a run is kept when
-``shared`` or more channels deviate from their own line over the same samples by more than
-``deviate`` scales. On every channel at once, a run is repaired where the six channels'
-deviations are one fault's, which no contact gives: the same size on every channel (a bias, a
-drift, a spike on all six), or every channel the line times one factor far from 1 (a gain, a
-sign flip).
+Fewer than ``shared`` channels moving: the outlying ones are repaired. ``shared`` or more
+channels moving is what a contact gives (a force at a distance gives torques), and the run is
+kept as read unless the moving channels' deviations are one fault's, which no contact gives:
+the same size on every one of them at each sample (a bias, a drift, a spike), every one the line
+times one factor far from 1 (a gain, a sign flip), or an outlying torque about the tool axis
+(Tz) of more than ``twist`` times the largest other deviation (a contact at the fingers or the
+part twists the tool little about its axis: a replaced or noisy stretch).
 
-Runs are found greedily, the largest gain first, up to ``max_runs`` per window.
+Runs are found greedily, the one whose repaired channels leave their lines the most first (the
+shortest of those that come close), up to ``max_runs`` per window. A missing value (NaN) is interpolated from its channel's finite ones
+first.
 """
 
 from __future__ import annotations
@@ -46,15 +50,12 @@ class RepairSettings:
 
     max_run: int = 6
     """Longest run of samples of one channel that is repaired."""
-    outlier: float = 4.0
+    outlier: float = 6.0
     """How many times the largest second difference left on the channel a run must leave its
     line by to be unsound."""
-    left_quantile: float = 1.0
-    """Quantile of the absolute second differences left on a channel with a run repaired that
-    the run's deviation is compared with."""
     floor: float = 2.0
     """Smallest scale of a channel's second differences (counts): the sensor's noise and rounding."""
-    deviate: float = 6.0
+    deviate: float = 10.0
     """Scales (a low quantile of the channel's absolute second differences) by which a channel
     leaves its line over a run to count as moving with it."""
     shared: int = 3
@@ -104,9 +105,11 @@ def _runs(T: int, max_run: int):
 
 
 def _best_run(x: np.ndarray, s: RepairSettings):
-    """The unsound run that leaves its line the most ((score, a, b, channels)), or None."""
+    """The unsound run to repair ((a, b, channels)), or None: of the runs whose repaired channels
+    leave their lines the most (the sum over them of deviation / what is left, at least half the
+    largest sum), the shortest, so that sound samples beside a fault stay as read."""
     scale = _scale(x, s.floor)
-    best = None
+    found = []
     for a, b in _runs(len(x), s.max_run):
         line = _lines(x, a, b)
         seg = x[a:b]
@@ -117,7 +120,7 @@ def _best_run(x: np.ndarray, s: RepairSettings):
             continue
         trial = x.copy()
         trial[a:b] = line
-        left = np.maximum(np.quantile(np.abs(np.diff(trial, n=2, axis=0)), s.left_quantile, axis=0), s.floor)
+        left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
         outlying = moving & (size > s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
@@ -127,12 +130,13 @@ def _best_run(x: np.ndarray, s: RepairSettings):
             channels = moving
         else:
             channels = outlying
-        if not channels.any():
-            continue
-        score = float((size[channels] / left[channels]).sum())
-        if best is None or score > best[0]:
-            best = (score, a, b, channels)
-    return best
+        if channels.any():
+            found.append((float((size[channels] / left[channels]).sum()), a, b, channels))
+    if not found:
+        return None
+    top = max(f[0] for f in found)
+    _, a, b, channels = min((f for f in found if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
+    return a, b, channels
 
 
 def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings()) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +152,7 @@ def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings(
         best = _best_run(x, settings)
         if best is None:
             break
-        _, a, b, channels = best
+        a, b, channels = best
         x[a:b, channels] = _lines(x, a, b)[:, channels]
         unsound[a:b, channels] = True
     return x, unsound

@@ -1,0 +1,105 @@
+"""The grasp window judged whole: faulted runs repaired from the sound samples, contacts and clean
+windows left as read, and the monitor classifying the repaired window."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.streams import WRENCH
+from predictor.bundled import DEFAULT_GRASP_MODEL
+from predictor.datasets import default_data_dir, read_lp
+from predictor.modelio import load_model
+from predictor.service import PredictorService
+from predictor.service.window_repair import repair_window
+
+PERIOD = round(WRENCH.period_ms * 1e6)
+REST = np.array([-1.0, -1.0, 63.0, -3.0, -1.0, 0.0])
+
+
+def quiet(seed: int = 3) -> np.ndarray:
+    """A window at rest: the tool's weight and the sensor's noise, in whole counts."""
+    return REST + np.random.default_rng(seed).integers(-2, 3, (15, 6))
+
+
+def classified(window: np.ndarray, repair: bool = True) -> str:
+    """The class a fresh service with the shipped classifier gives ``window`` replayed from its onset."""
+    service = PredictorService({"streams": [WRENCH.name]})
+    service.set_classifier(load_model(DEFAULT_GRASP_MODEL))
+    if not repair:
+        service.watcher(WRENCH.name).monitor.repair = None
+    service.trigger_window(0)
+    for j, sample in enumerate(window):
+        service.observe(WRENCH.name, j * PERIOD, sample)
+    (event,) = service.take_events()
+    return event.data["class"]
+
+
+def test_a_clean_window_and_a_smooth_load_are_left_as_read():
+    ramp = quiet() + np.arange(15)[:, None] * np.array([0.0, 2.0, -15.0, -6.0, 1.0, 0.0])
+    for window in (quiet(), ramp):
+        repaired, unsound = repair_window(window)
+        assert not unsound.any()
+        assert np.array_equal(repaired, window)
+
+
+def test_a_spike_on_two_samples_of_two_channels_is_repaired_from_the_sound_samples():
+    clean = quiet()
+    faulted = clean.copy()
+    faulted[5:7, [0, 2]] += 600
+    repaired, unsound = repair_window(faulted)
+    assert np.argwhere(unsound).tolist() == [[5, 0], [5, 2], [6, 0], [6, 2]]
+    assert np.abs(repaired - clean).max() <= 4  # the line between sound samples, within the noise
+    assert np.array_equal(repaired[~unsound], faulted[~unsound])
+
+
+def test_the_spiked_window_classifies_as_its_clean_twin():
+    clean = quiet()
+    faulted = clean.copy()
+    faulted[5:7, [0, 2]] += 600
+    assert classified(faulted, repair=False) != classified(clean)  # the spike alone changes the class
+    assert classified(faulted) == classified(clean)
+
+
+def test_a_pulse_shared_by_a_contact_is_kept():
+    """An obstruction's impact: two samples moving the force and the torques together, by
+    different amounts (not one fault's), and the torque about the tool axis small."""
+    window = quiet()
+    window[5:7] += np.array([[-30, 120, -800, 190, 310, 20], [-25, 135, -1200, 470, 600, 35]])
+    repaired, unsound = repair_window(window)
+    assert not unsound.any() and np.array_equal(repaired, window)
+
+
+@pytest.mark.parametrize("fault", ["bias", "gain", "twist"])
+def test_one_fault_on_every_channel_is_repaired(fault):
+    """Every channel moving over the same samples, as a contact moves them, but by one fault."""
+    clean = quiet() + np.array([30.0, -40.0, 90.0, 80.0, -60.0, 15.0])  # a load on every channel
+    faulted = clean.copy()
+    if fault == "bias":  # one size on the forces and the torques across the tool axis
+        faulted[4:7, :5] += 200
+    elif fault == "gain":  # the line times one factor
+        faulted[4:7] *= 3.0
+    else:  # a replaced stretch: the torque about the tool axis as large as the force
+        faulted[4:7] = [[900, -2400, 1800, -700, 3100, -2000], [-1500, 300, -2600, 2200, -900, 1700],
+                        [400, 1900, 2500, -3000, 600, -2500]]
+    repaired, unsound = repair_window(faulted)
+    assert np.array_equal(unsound, faulted != clean)
+    assert np.abs(repaired - clean).max() <= 4
+
+
+def test_a_missing_value_is_interpolated_from_its_channel():
+    window = quiet()
+    faulted = window.copy()
+    faulted[8, 3] = np.nan
+    repaired, unsound = repair_window(faulted)
+    assert np.argwhere(unsound).tolist() == [[8, 3]]
+    assert repaired[8, 3] == pytest.approx((window[7, 3] + window[9, 3]) / 2)
+
+
+@pytest.mark.skipif(default_data_dir() is None, reason="CELLTWIN_UCI_DATA not set")
+def test_the_repair_leaves_every_real_lp1_windows_class_as_it_was():
+    real = read_lp(default_data_dir() / "lp1.data")
+    model = load_model(DEFAULT_GRASP_MODEL)
+    windows = np.asarray(real.windows, dtype=float)
+    repaired = np.array([repair_window(w)[0] for w in windows])
+    assert np.array_equal(model.predict(repaired), model.predict(windows))
