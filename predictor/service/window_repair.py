@@ -14,22 +14,25 @@ sample are never part of one. Over a run each channel has a **line**, from the s
 the run to the sample after it, and a deviation from it. A channel **moves** with the run where
 it leaves its line by more than ``deviate`` times its own scale (the 30th percentile of its
 absolute second differences, at least ``floor`` counts), and is **outlying** where it leaves
-its line by more than ``outlier`` times the largest second difference the channel keeps once
-the run is on the line: a bias or a gain that steps in and out, a spike, a burst of noise, a
-replaced, dead, held or sign-flipped stretch on a quiet channel; not a smooth load, a ramp, a
-step that stays, nor a swing among the swings of a collision's ringing.
+its line by more than ``outlier`` times the largest second difference the channel keeps within
+``reach`` samples of the run once the run is on its line: a bias or a gain that steps in and out,
+a spike, a burst of noise, a replaced, dead, held or sign-flipped stretch on a channel otherwise
+quiet there; not a smooth load, a ramp, a step that stays, nor a swing among the swings of a
+collision's ringing.
 
 Fewer than ``shared`` channels moving: the outlying ones are repaired. ``shared`` or more
 channels moving is what a contact gives (a force at a distance gives torques), and the run is
 kept as read unless the moving channels' deviations are one fault's, which no contact gives:
 the same size on every one of them at each sample (a bias, a drift, a spike), every one the line
-times one factor far from 1 (a gain, a sign flip), or an outlying torque about the tool axis
-(Tz) of more than ``twist`` times the largest other deviation (a contact at the fingers or the
-part twists the tool little about its axis: a replaced or noisy stretch).
+times one factor far from 1 (a gain, a sign flip), every one repeating exactly samples read
+before the run (a held or a late reading: the noise never repeats a moving load), or an
+outlying torque about the tool axis (Tz) of more than ``twist`` times the largest other
+deviation (a contact at the fingers or the part twists the tool little about its axis: a
+replaced or noisy stretch).
 
 Runs are found greedily, the one whose repaired channels leave their lines the most first (the
-shortest of those that come close), up to ``max_runs`` per window. A missing value (NaN) is interpolated from its channel's finite ones
-first.
+shortest of those that come close), up to ``max_runs`` per window. A missing value (NaN) is
+interpolated from its channel's finite ones first.
 """
 
 from __future__ import annotations
@@ -53,6 +56,9 @@ class RepairSettings:
     outlier: float = 6.0
     """How many times the largest second difference left on the channel a run must leave its
     line by to be unsound."""
+    reach: int = 3
+    """Samples on each side of a run whose second differences it is compared with (a
+    collision's ringing at the onset does not hide a fault later in the window)."""
     floor: float = 2.0
     """Smallest scale of a channel's second differences (counts): the sensor's noise and rounding."""
     deviate: float = 10.0
@@ -61,7 +67,7 @@ class RepairSettings:
     shared: int = 3
     """Channels moving together over a run that make it a contact, kept as read unless their
     deviations are one fault's."""
-    twist: float = 0.5
+    twist: float = 0.35
     """Share of the largest other channel's deviation beyond which the torque about the tool
     axis (Tz) makes a run a fault: a contact at the fingers or the part gives little of it."""
     common_tolerance: float = 0.15
@@ -96,6 +102,14 @@ def _one_fault(dev: np.ndarray, seg: np.ndarray, line: np.ndarray, scale: np.nda
     return bool(abs(k - 1.0) >= 0.5 and np.all(np.abs(rest) <= tol * np.abs(seg) + 3 * scale))
 
 
+def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
+    """Whether the run a..b-1 of ``x`` ((T, k), the channels it moves) repeats, exactly on every
+    channel, samples of the window read before it: one held sample (stuck) or a stretch of them
+    at one lag (a late stream). A sensor's noise never repeats a moving load on several channels."""
+    return any(np.array_equal(x[a:b], x[a - k:b - k]) if k > 1 else bool((x[a:b] == x[a - 1]).all())
+               for k in range(1, min(lags, a) + 1))
+
+
 def _runs(T: int, max_run: int):
     """Every run (a, b) of samples a..b-1 with a sound sample on each side, the first and the
     last sample excluded."""
@@ -118,14 +132,15 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         moving = size > s.deviate * scale
         if not moving.any():
             continue
-        trial = x.copy()
-        trial[a:b] = line
+        lo = max(a - 1 - s.reach, 0)
+        trial = x[lo:b + 1 + s.reach].copy()  # the run on its line, with the samples around it
+        trial[a - lo:b - lo] = line
         left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
         outlying = moving & (size > s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
-            if not (twisted or _one_fault(dev[:, moving], seg[:, moving], line[:, moving], scale[moving],
-                                          s.common_tolerance)):
+            if not (twisted or _replayed(x[:, moving], a, b) or _one_fault(
+                    dev[:, moving], seg[:, moving], line[:, moving], scale[moving], s.common_tolerance)):
                 continue
             channels = moving
         else:

@@ -103,3 +103,25 @@ def test_the_repair_leaves_every_real_lp1_windows_class_as_it_was():
     windows = np.asarray(real.windows, dtype=float)
     repaired = np.array([repair_window(w)[0] for w in windows])
     assert np.array_equal(model.predict(repaired), model.predict(windows))
+
+
+def test_a_reading_held_while_the_load_moves_is_repaired():
+    clean = quiet() + np.arange(15)[:, None] * np.array([0.0, 0.0, -10.0, -6.0, 6.0, 0.0])
+    faulted = clean.copy()
+    faulted[6:10, 2:5] = faulted[5, 2:5]  # stuck at the reading before, on three moving channels
+    repaired, unsound = repair_window(faulted)
+    assert np.array_equal(unsound, faulted != clean)
+    assert np.abs(repaired - clean).max() <= 4
+
+
+def test_a_fault_after_a_collisions_ringing_is_repaired():
+    """The onset rings on every channel; a bias on one channel later is judged against the
+    samples around it, not against the ringing."""
+    clean = quiet()
+    clean[:4] += np.array([[150, -120, 90, -200, 260, 40], [-90, 80, -60, 120, -150, -25],
+                           [40, -30, 30, -60, 70, 10], [-15, 10, -10, 20, -25, -4]])
+    faulted = clean.copy()
+    faulted[8:11, 2] += 150
+    repaired, unsound = repair_window(faulted)
+    assert np.argwhere(unsound).tolist() == [[8, 2], [9, 2], [10, 2]]
+    assert np.abs(repaired - clean).max() <= 4
