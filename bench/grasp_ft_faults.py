@@ -9,7 +9,11 @@ and parameters (cycled through :data:`KINDS`) injected by the fault layer from a
 windows for every watcher and model; generator seed 19). Beside them the classifier's own score
 on the file. Printed: each figure on its own line, and the accuracy per fault kind.
 
-``python bench/grasp_ft_faults.py --data DIR [--repeats 3] [--model FILE] [--json FILE]``;
+``--twin-seeds 31,32`` measures the same on twin LP1 windows of those generation seeds (88 each,
+none of the default classifier's training seeds), faulted the same way from generator seed 5:
+the set the window repair's thresholds (:mod:`predictor.service.window_repair`) were chosen on.
+
+``python bench/grasp_ft_faults.py --data DIR [--repeats 3] [--model FILE] [--twin-seeds S,..] [--json FILE]``;
 ``bench/wrench_watch.py`` prints the same figures as its part "Grasps under F/T faults".
 """
 
@@ -83,30 +87,44 @@ def lp1_figures(data: Path, repeats: int, watchers: tuple[str, ...], model: Path
     """Per watcher: accuracy on the fault-free and on the faulted windows (the same windows for
     every watcher), per fault kind too; and the classifier's own accuracy on the file."""
     ds = read_lp(data)
+    return window_figures(np.asarray(ds.windows), list(ds.labels), repeats, watchers, model, SEED)
+
+
+def window_figures(windows: np.ndarray, labels: list[str], repeats: int, watchers: tuple[str, ...],
+                   model: Path = DEFAULT_GRASP_MODEL, seed: int = SEED) -> dict:
+    """:func:`lp1_figures` on any windows ((n, 15, 6) counts) and labels, faulted from ``seed``."""
     classifier = load_model(model)
-    labels = list(ds.labels)
-    direct = np.array(classifier.classes)[classifier.predict_proba(np.asarray(ds.windows)).argmax(axis=1)]
-    faulted = faulted_windows(ds.windows, labels, repeats)
+    direct = np.array(classifier.classes)[classifier.predict_proba(np.asarray(windows)).argmax(axis=1)]
+    faulted = faulted_windows(windows, labels, repeats, seed)
     out = {"classifier": float(np.mean(direct == np.array(labels))), "windows": len(labels),
            "faulted_windows": len(faulted), "model": model.name}
     for watcher in watchers:
-        free = [replayed_class(w, watcher, classifier) == y for w, y in zip(ds.windows, labels)]
+        free = [replayed_class(w, watcher, classifier) == y for w, y in zip(windows, labels)]
         hits = [replayed_class(w, watcher, classifier) == y for w, y, _ in faulted]
         per_kind = {k: float(np.mean([h for h, (_, _, kind) in zip(hits, faulted) if kind == k])) for k in KINDS}
         out[watcher] = {"fault_free": float(np.mean(free)), "ft_faults": float(np.mean(hits)), "per_kind": per_kind}
     return out
 
 
-def print_figures(g: dict, watchers: tuple[str, ...]) -> None:
+def print_figures(g: dict, watchers: tuple[str, ...], name: str = "real LP1") -> None:
     """The headline lines (each figure, the watchers side by side) and the per-kind lines."""
     side = " | ".join
-    print(f"grasp accuracy real LP1 F/T faults: {side(pct(g[w]['ft_faults']) for w in watchers)} "
+    print(f"grasp accuracy {name} F/T faults: {side(pct(g[w]['ft_faults']) for w in watchers)} "
           f"({g['faulted_windows']} faulted windows; watchers {side(watchers)})")
-    print(f"grasp accuracy real LP1 fault-free: {side(pct(g[w]['fault_free']) for w in watchers)} "
+    print(f"grasp accuracy {name} fault-free: {side(pct(g[w]['fault_free']) for w in watchers)} "
           f"({g['windows']} windows)")
-    print(f"grasp accuracy real LP1 classifier on the file: {pct(g['classifier'])} ({g['model']})")
+    print(f"grasp accuracy {name} classifier on the windows: {pct(g['classifier'])} ({g['model']})")
     for k in KINDS:
-        print(f"  F/T faults {k}: {side(pct(g[w]['per_kind'][k]) for w in watchers)}")
+        print(f"  {name} F/T faults {k}: {side(pct(g[w]['per_kind'][k]) for w in watchers)}")
+
+
+def twin_windows(seeds: tuple[int, ...]) -> tuple[np.ndarray, list[str]]:
+    """Twin LP1 windows (88 per generation seed, the real file's mix) and their staged labels."""
+    # deferred: generating drives the twin (pybullet), which the real file's figures do not need
+    from missions.datasets_lp1 import generate
+
+    instances = [inst for seed in seeds for inst in generate(88, seed)]
+    return np.stack([inst.window for inst in instances]), [inst.label for inst in instances]
 
 
 def main() -> None:
@@ -115,11 +133,18 @@ def main() -> None:
     ap.add_argument("--data", help="the LP1 file, or its folder (default: lp1.data in $CELLTWIN_UCI_DATA)")
     ap.add_argument("--model", type=Path, default=DEFAULT_GRASP_MODEL, help="window classifier file")
     ap.add_argument("--watchers", default="wrench,grasp", help="watchers of arm/wrench, comma-separated")
+    ap.add_argument("--twin-seeds", default="",
+                    help="also twin LP1 windows of these generation seeds (comma-separated), faulted from seed 5: "
+                         "the repair's tuning set, 31,32 (none of the default classifier's training seeds)")
     ap.add_argument("--json")
     args = ap.parse_args()
     try:
         if args.repeats < 1:
             raise UserError(f"--repeats: must be at least 1, got {args.repeats}")
+        try:
+            twin_seeds = tuple(int(x) for x in args.twin_seeds.split(",") if x)
+        except ValueError:
+            raise UserError(f"--twin-seeds: expected seeds separated by commas, got {args.twin_seeds!r}") from None
         data = resolve_data_path(args.data)
     except (UserError, DatasetError) as e:
         sys.exit(f"error: {e}")
@@ -127,12 +152,21 @@ def main() -> None:
     load_before = os.getloadavg()
     g = lp1_figures(data, args.repeats, watchers, args.model)
     print_figures(g, watchers)
-    g["protocol"] = {"repeats": args.repeats, "seed": SEED, "kinds": list(KINDS), "params": PARAMS,
-                     "watchers": list(watchers), "load_before": load_before, "load_after": os.getloadavg()}
+    out = {"grasp_accuracy_real_lp1_ft_faults": g[watchers[0]]["ft_faults"],
+           "grasp_accuracy_real_lp1_fault_free": g[watchers[0]]["fault_free"],
+           "grasp_accuracy_real_lp1_classifier": g["classifier"],
+           "grasp_accuracy_real_lp1_ft_faults_per_kind": g[watchers[0]]["per_kind"], "real_lp1": g}
+    if twin_seeds:
+        windows, labels = twin_windows(twin_seeds)
+        out["twin"] = t = window_figures(windows, labels, args.repeats, watchers, args.model, seed=5)
+        print_figures(t, watchers, f"twin LP1 (seeds {', '.join(map(str, twin_seeds))})")
+    out["protocol"] = {"repeats": args.repeats, "seed": SEED, "twin_seeds": list(twin_seeds), "twin_fault_seed": 5,
+                       "kinds": list(KINDS), "params": PARAMS, "watchers": list(watchers), "model": str(args.model.name),
+                       "load_before": load_before, "load_after": os.getloadavg()}
     print("machine load (1, 5, 15 min) before: " + ", ".join(f"{x:.1f}" for x in load_before) + "; after: "
-          + ", ".join(f"{x:.1f}" for x in g["protocol"]["load_after"]) + f" on {os.cpu_count()} cores")
+          + ", ".join(f"{x:.1f}" for x in out["protocol"]["load_after"]) + f" on {os.cpu_count()} cores")
     if args.json:
-        Path(args.json).write_text(json.dumps(g, indent=2))
+        Path(args.json).write_text(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

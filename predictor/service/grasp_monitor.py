@@ -35,6 +35,11 @@ learning feedback: each is paired with the verdict of its approach
 ``grasp`` entry with the accuracy of the paired LP1 verdicts and, for an outcome labelled for
 other problems (its ``labels``), a ``grasp_lp<N>`` entry per problem.
 
+A window of an approach is judged whole before it is classified
+(:mod:`predictor.service.window_repair`): runs of samples that break a channel's shape, and that
+no contact explains, are repaired from the sound samples around them; the values the monitor
+passed on while the window filled stay as they were, only the classifier's input is repaired.
+
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
 the last good one.
@@ -51,7 +56,8 @@ from common.devices import LP_RULE
 from common.events import Event
 from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, Stream
 from predictor.service.grasp_pairing import GraspPairing
-from predictor.service.grasp_problems import NO_PHASE, PROBLEM_CLASSES, ProblemClassifiers, read_labels, read_phase
+from predictor.service.grasp_problems import (NO_PHASE, PHASES, PROBLEM_CLASSES, ProblemClassifiers, read_labels,
+                                              read_phase)
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
 from predictor.service.window_repair import RepairSettings, repair_window
@@ -93,8 +99,10 @@ class GraspMonitor(Watcher):
         self.verdicts = 0
         self.pairing = GraspPairing()
         self.repair: RepairSettings | None = RepairSettings()
-        """How a full window is judged whole and repaired before it is classified
-        (:mod:`predictor.service.window_repair`); None: it is classified as collected."""
+        """How a full window of an approach (LP1's: no phase shared, or the approach phase) is
+        judged whole and repaired before it is classified (:mod:`predictor.service.window_repair`);
+        None: it is classified as collected. The windows of the other phases are classified as
+        collected (the repair's thresholds are set on approach windows)."""
         self._zero = np.zeros(stream.size)
         self._baseline: list[float] = []
         self.reset_history()
@@ -236,7 +244,7 @@ class GraspMonitor(Watcher):
         if len(self.collecting) < self.window_len:
             return
         window = np.array(self.collecting)
-        if self.repair is not None:
+        if self.repair is not None and self.window_problems == PHASES["approach"]:  # LP1 alone, no phase too
             window = repair_window(window, self.repair)[0]
         self.collecting = None
         self.armed, self.calm = False, 0
