@@ -22,17 +22,21 @@ def quiet(seed: int = 3) -> np.ndarray:
     return REST + np.random.default_rng(seed).integers(-2, 3, (15, 6))
 
 
-def classified(window: np.ndarray, repair: bool = True) -> str:
-    """The class a fresh service with the shipped classifier gives ``window`` replayed from its onset."""
+def replayed(window: np.ndarray, repair: bool = True) -> tuple[str, np.ndarray]:
+    """The class a fresh service with the shipped classifier gives ``window`` replayed from its
+    onset, and the masked values it emitted ((15, 6))."""
     service = PredictorService({"streams": [WRENCH.name]})
     service.set_classifier(load_model(DEFAULT_GRASP_MODEL))
     if not repair:
         service.watcher(WRENCH.name).monitor.repair = None
     service.trigger_window(0)
-    for j, sample in enumerate(window):
-        service.observe(WRENCH.name, j * PERIOD, sample)
+    masked = [service.observe(WRENCH.name, j * PERIOD, sample).masked for j, sample in enumerate(window)]
     (event,) = service.take_events()
-    return event.data["class"]
+    return event.data["class"], np.array(masked)
+
+
+def classified(window: np.ndarray, repair: bool = True) -> str:
+    return replayed(window, repair)[0]
 
 
 def test_a_clean_window_and_a_smooth_load_are_left_as_read():
@@ -58,7 +62,9 @@ def test_the_spiked_window_classifies_as_its_clean_twin():
     faulted = clean.copy()
     faulted[5:7, [0, 2]] += 600
     assert classified(faulted, repair=False) != classified(clean)  # the spike alone changes the class
-    assert classified(faulted) == classified(clean)
+    verdict, masked = replayed(faulted)
+    assert verdict == classified(clean)
+    assert np.array_equal(masked, faulted)  # the stream as emitted: only the classifier's input is repaired
 
 
 def test_a_pulse_shared_by_a_contact_is_kept():
