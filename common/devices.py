@@ -18,7 +18,10 @@ __all__ = [
     "IR_NOISE_REL",
     "IR_NOISE_STD_COUNTS",
     "IR_SATURATED_COUNTS",
+    "KHEPERA_POSITION_ACCEL_MPS2",
     "KHEPERA_POSITION_GAIN_PER_S",
+    "KHEPERA_POSITION_SPEED_MPS",
+    "KHEPERA_POSITION_TOLERANCE_PULSES",
     "KHEPERA_SPEED_UNIT_PULSES_PER_S",
     "LP_RULE",
     "LPRule",
@@ -111,6 +114,13 @@ KHEPERA_SPEED_UNIT_PULSES_PER_S = 100.0
 """One Khepera speed unit: 1 pulse per 10 ms (pulses/s)."""
 KHEPERA_POSITION_GAIN_PER_S = 20.0
 """The position mode's gain from position error (pulses) to corrective speed (pulses/s) (1/s)."""
+KHEPERA_POSITION_ACCEL_MPS2 = 0.4
+"""The position mode's wheel acceleration and deceleration of a move (m/s²)."""
+KHEPERA_POSITION_SPEED_MPS = 0.16
+"""The position mode's cruise wheel speed (m/s; 20 speed units, the firmware's default)."""
+KHEPERA_POSITION_TOLERANCE_PULSES = 2
+"""A position move is done when its profile has ended and both wheels are this close to their
+targets (pulses): the controller then commands exactly 0 for one period."""
 WHEEL_FEEDBACK_GAIN = KHEPERA_POSITION_GAIN_PER_S / KHEPERA_SPEED_UNIT_PULSES_PER_S
 """The wheel command's gain on the encoder counts in position mode (speed units per pulse):
 ``command = plan term - WHEEL_FEEDBACK_GAIN * counts``, so the command plus this times the

@@ -31,7 +31,8 @@ import pybullet
 from pydantic import Field, field_validator, model_validator
 
 from common.config import Strict
-from common.devices import ENCODER_PULSE_M, KHEPERA_POSITION_GAIN_PER_S, KHEPERA_SPEED_UNIT_PULSES_PER_S
+from common.devices import (ENCODER_PULSE_M, KHEPERA_POSITION_ACCEL_MPS2, KHEPERA_POSITION_GAIN_PER_S,
+                            KHEPERA_POSITION_SPEED_MPS, KHEPERA_POSITION_TOLERANCE_PULSES, KHEPERA_SPEED_UNIT_PULSES_PER_S)
 from common.streams import ENCODERS, WHEEL_CMD
 
 __all__ = [
@@ -76,14 +77,14 @@ def mps_to_units(speed: np.ndarray | float) -> np.ndarray | float:
 class PositionControllerConfig(Strict):
     """The position mode's speed profile (the Khepera's ``J`` command)."""
 
-    max_speed_mps: float = Field(0.16, gt=0)
+    max_speed_mps: float = Field(KHEPERA_POSITION_SPEED_MPS, gt=0)
     """Cruise wheel speed of a position move (m/s); the firmware default is 20 units."""
-    accel_mps2: float = Field(0.4, gt=0)
+    accel_mps2: float = Field(KHEPERA_POSITION_ACCEL_MPS2, gt=0)
     """Wheel acceleration and deceleration of a move (m/s²)."""
     kp_per_s: float = Field(KHEPERA_POSITION_GAIN_PER_S, ge=0)
     """Gain from position error (pulses) to corrective speed (pulses/s) on top of the profile (1/s);
     the device's own, :data:`common.devices.KHEPERA_POSITION_GAIN_PER_S`, by default."""
-    tolerance_pulses: int = Field(2, ge=0)
+    tolerance_pulses: int = Field(KHEPERA_POSITION_TOLERANCE_PULSES, ge=0)
     """A move is done when the profile has ended and both wheels are this close to target (pulses)."""
 
 

@@ -14,7 +14,8 @@ from typing import Optional
 from pydantic import Field, field_validator
 
 from common.config import Strict
-from common.devices import LP_RULE, WHEEL_FEEDBACK_GAIN
+from common.devices import (ENCODER_PULSE_M, KHEPERA_POSITION_ACCEL_MPS2, KHEPERA_POSITION_SPEED_MPS,
+                            KHEPERA_POSITION_TOLERANCE_PULSES, LP_RULE, WHEEL_FEEDBACK_GAIN)
 from common.streams import CATALOGUE
 
 __all__ = ["ServiceSettings"]
@@ -121,6 +122,16 @@ class ServiceSettings(Strict):
     on it: the profile is exact to rounding (99% of the healthy values a confirmed profile judged
     on seeds 131-140 lay within 2e-8 of it; 1e-5 and 1e-3 give the same figures there). The fits
     that confirm a profile are held closer (:attr:`predictor.service.wheel_profile.MoveState.FIT`)."""
+    wheel_accel: float = Field(KHEPERA_POSITION_ACCEL_MPS2 / ENCODER_PULSE_M, gt=0)
+    """The position mode's acceleration (pulses/s²; :data:`common.devices.KHEPERA_POSITION_ACCEL_MPS2`):
+    the move profile's prior until a move confirms its own (the longer wheel of every move has it)."""
+    wheel_cruise_speed: float = Field(KHEPERA_POSITION_SPEED_MPS / ENCODER_PULSE_M, gt=0)
+    """The position mode's cruise speed (pulses/s; :data:`common.devices.KHEPERA_POSITION_SPEED_MPS`):
+    a move accelerates for at most this over the acceleration (0.4 s), and is a triangle until then."""
+    wheel_end_tolerance: float = Field(KHEPERA_POSITION_TOLERANCE_PULSES, ge=0)
+    """How close to its target (pulses) each wheel is when the position mode ends a move
+    (:data:`common.devices.KHEPERA_POSITION_TOLERANCE_PULSES`): with the move's profile known, the
+    period of the end, and so the next move's start, follows from the encoder counts."""
     wheel_q: float = Field(1e6, gt=0)
     """Read by no watcher; accepted because model files store every setting, and the shipped
     default service model's settings hold it."""

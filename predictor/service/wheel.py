@@ -263,6 +263,7 @@ class WheelCommandWatcher(CommandWatcher):
         """Per wheel, once the loop is closed on the counts."""
         self.pair = WheelPair(settings.wheel_pair_tolerance)
         self._profile_tolerance = settings.wheel_profile_tolerance if settings.wheel_profile else None
+        self._device = (settings.wheel_accel, settings.wheel_cruise_speed, settings.wheel_end_tolerance)
         self.profile: MoveProfile | None = None
         """The position mode's move profile, once the loop is closed on the counts (``wheel_profile``)."""
         self._period_ns = round(stream.period_ms * 1e6)
@@ -274,7 +275,7 @@ class WheelCommandWatcher(CommandWatcher):
         self.tracks = tuple(PlanTrack(*self._track_args) for _ in range(self.stream.size))
         if self._profile_tolerance is not None:
             self.profile = MoveProfile(self.feedback_gain, 1.0 / KHEPERA_SPEED_UNIT_PULSES_PER_S,
-                                       self._profile_tolerance, self.stream.size)
+                                       self._profile_tolerance, self.stream.size, *self._device)
         return self.feedback_value
 
     def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
@@ -359,7 +360,7 @@ class WheelCommandWatcher(CommandWatcher):
         if profile is not None:  # the move's profile, where known, decides
             if not profile.started:
                 profile.begin(t_ns, self._period_ns, [gain * c for c in counts])
-            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)])
+            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)], counts)
             for i, (plan, f, e) in enumerate(verdicts):
                 if f is not None:
                     failed[i] = f

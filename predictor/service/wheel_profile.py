@@ -59,15 +59,24 @@ class MoveState:
 
     __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
                  "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
-                 "moved", "after", "stray", "lost", "shifts", "ended", "ends")
+                 "moved", "after", "stray", "lost", "shifts", "ended", "ends", "prior", "rise", "end_tol", "exact")
 
-    def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
+    def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2, accel: float | None = None,
+                 speed: float | None = None, end_tolerance: float | None = None) -> None:
         self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
         self.law = ProfileShape(gain, sigma)
         self.period_ns, self.period_s = 1, 0.0
         self.top: float | None = None
         """The position mode's acceleration (pulses/s²): the largest abs(A) of a confirmed wheel
         (a move's longer wheel has it), the same for every move: no wheel's abs(A) exceeds it."""
+        self.prior = accel
+        """The mode's acceleration as the device gives it (pulses/s²), until a move confirms one."""
+        self.rise = 0.0 if accel is None or speed is None else speed / accel
+        """The longest time (s) a move accelerates (cruise speed over acceleration): until then
+        every move's longer wheel is on a triangle profile at the mode's acceleration."""
+        self.end_tol = end_tolerance
+        """How close to its target (pulses) each wheel is when the mode ends a move (None: ends
+        are only seen, not predicted)."""
         self.reset()
 
     def reset(self) -> None:
@@ -79,10 +88,14 @@ class MoveState:
         self.recent: list[list[float]] = [[] for _ in range(self.n)]
         self._new_move(None, [None] * self.n)
 
-    def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False) -> None:
+    def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False, exact: bool = False) -> None:
         self.ended = ended
         """The move began at a move's end seen (not at the first command)."""
-        self.shifts = min(self.off_run, self.SHIFTS) if ended else 0
+        self.exact = exact and self.rise > 0 and None not in start
+        """The move's start and its time are known exactly (the first move, or an end the counts
+        told): each healthy value of its longer wheel then lies on a triangle at the mode's
+        acceleration from the start, until the longest acceleration is over."""
+        self.shifts = min(self.off_run, self.SHIFTS) if ended and not exact else 0
         """Periods by which the move may have begun before ``t0``."""
         self.t0 = t0
         """Time (ns) of the period before the move's first command."""
@@ -122,7 +135,7 @@ class MoveState:
         end starts the next one."""
         if not self.started:
             self.started, self.period_ns, self.period_s = True, period_ns, period_ns * 1e-9
-            self._new_move(t_ns - period_ns, list(start))
+            self._new_move(t_ns - period_ns, list(start), exact=True)
 
     def _secs(self, dt_ns: int) -> float:
         """A time difference in whole control periods (s): the controller counts its move's time
@@ -163,9 +176,10 @@ class MoveState:
     def _whole(self, T: float) -> bool:
         """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
         long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
-        if self.top is None:
+        top = self.top or self.prior
+        if top is None:
             return True
-        L = self.top * T * T / 4
+        L = top * T * T / 4
         return abs(L - round(L)) <= self.WHOLE
 
     def _fits(self, A: float) -> bool:
@@ -186,12 +200,15 @@ class MoveProfile(MoveState):
 
     __slots__ = ()
 
-    def judge(self, t_ns: int, values: list[float], sums: list[float],
-              valid: list[bool]) -> list[tuple[float | None, bool | None, bool]]:
+    def judge(self, t_ns: int, values: list[float], sums: list[float], valid: list[bool],
+              counts: list[float] | None = None) -> list[tuple[float | None, bool | None, bool]]:
         """The verdict on one set of commands ``values`` whose plan terms are ``sums`` (``valid``:
-        finite and in range), then the profile updated with it. Where the move may have ended,
-        commands exactly 0 on every wheel (or on some, the others off the profile) are its end
-        (healthy), and the next move's profile starts."""
+        finite and in range; ``counts``: the encoder counts the controller computed them from),
+        then the profile updated with it. Where the whole profile is known and the counts are
+        within the mode's tolerance of the targets, the move ends now: the commands are exactly
+        0 (:meth:`_end_told`). Elsewhere, where the move may have ended, commands exactly 0 on
+        every wheel (or on some, the others off the profile) are its end (healthy), and the next
+        move's profile starts."""
         n = self.n
         if self.t0 is None:
             return [(None, None, False)] * n
@@ -203,15 +220,22 @@ class MoveProfile(MoveState):
         for v, r in zip(values, self.recent):
             r.append(v)
             del r[:-self.REPEATS]
-        out = self._judge(t_ns, values, sums, valid, plain)
+        out = self._judge(t_ns, values, sums, valid, plain, counts)
         self.off_run = self.off_run + 1 if any(f is not False for _, f, _ in out) else 0
         return out
 
-    def _judge(self, t_ns, values, sums, valid, plain):
+    def _judge(self, t_ns, values, sums, valid, plain, counts):
         n = self.n
         t = self._secs(t_ns - self.t0)
         plans = self.plans(t)
-        if self.may_end(t) and any(v == 0.0 for v in values) and all(
+        told = self._end_told(t, counts)
+        if told and (all(v == 0.0 for v in values)
+                     or not all(ok and abs(s - p) <= self.tol for s, ok, p in zip(sums, valid, plans))):
+            # the counts say the controller ends the move now: commands of exactly 0 (values on
+            # the ended profile that are not: its clock read a hair before the profile's end)
+            self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True, exact=True)
+            return [(s - v if ok else None, not (ok and v == 0.0), ok) for v, s, ok in zip(values, sums, valid)]
+        if told is None and self.may_end(t) and any(v == 0.0 for v in values) and all(
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
                 v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
@@ -232,8 +256,8 @@ class MoveProfile(MoveState):
             s, ok = sums[i], valid[i]
             A = self.accel[i]
             if A is None:
-                if plain[i] and self._learn(i, t_ns, s):
-                    return self._judge(t_ns, values, sums, valid, plain)  # the move's start moved
+                if plain[i] and self._learn(i, t_ns, s, s - 2.0 * values[i]):
+                    return self._judge(t_ns, values, sums, valid, plain, counts)  # the move's start moved
                 if self.accel[i] is not None:  # confirmed by this value
                     out.append((s, False, True))
                 elif not plain[i] and ok and self.ended and not self.may_end(t):
@@ -265,10 +289,12 @@ class MoveProfile(MoveState):
                 pending.append((i, found[0]))
             # a repeated command past the apex is a held or late one (a healthy one changes)
             out.append((S + A * self.law.shape(t, found[0]), None if plain[i] else True, False))
-        if self.duration is not None and t >= self.duration:
+        if told is False:  # the counts say the move goes on: off its ended profile is failed
+            out = [(p, True if f is None else f, e) for p, f, e in out]
+        elif self.duration is not None and t >= self.duration:
             strays = [f is None for _, f, _ in out]
             if any(strays) and self._resync(t_ns, sums, strays):
-                return self._judge(t_ns, values, sums, valid, plain)
+                return self._judge(t_ns, values, sums, valid, plain, counts)
             if not all(strays):  # a wheel on the profile, or failed whatever move it is: the move goes on
                 out = [(p, True if f is None else f, e) for p, f, e in out]
                 self.stray = 0
@@ -282,6 +308,11 @@ class MoveProfile(MoveState):
                 self.stray += 1
                 if self.stray >= 2:
                     self.lost = True
+        if self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel) and not any(
+                ok and self._plausible(i, t, s) for i, (s, ok) in enumerate(zip(sums, valid))):
+            # no wheel on a profile at the mode's acceleration from the known start: the longer
+            # wheel is failed, and which one that is the commands do not tell
+            out = [(p, True, e) for p, f, e in out]
         for i, T in pending:  # a value past the apex: its T, confirmed by a second period's
             if self.duration is not None:
                 break
@@ -294,6 +325,25 @@ class MoveProfile(MoveState):
             out = [(q, not (ok and abs(s - q) <= self.tol), True) if f is None and q is not None else (p, f, e)
                    for (p, f, e), q, s, ok in zip(out, plans, sums, valid)]
         return out
+
+    def _end_told(self, t: float, counts: list[float] | None) -> bool | None:
+        """Whether the controller ends the move at ``t`` by the ``counts``: the profile has run and
+        each wheel is within the mode's tolerance of its target. None: not known (the profile
+        not known, or no counts)."""
+        T = self.duration
+        if counts is None or self.end_tol is None or T is None or None in self.accel:
+            return None
+        return t >= T - 1e-9 and all(abs(self.final(i) / self.gain - c) <= self.end_tol + 1e-6
+                                     for i, c in enumerate(counts))
+
+    def _plausible(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` may be the longer wheel's, healthy, in a
+        move whose start is known exactly: at rest on its start, or on a triangle profile of a
+        whole number of pulses at the mode's acceleration."""
+        y, top = s - self.start[i], self.top or self.prior
+        if abs(y) <= self.tol or abs(abs(y) - top * self.law.rising(t)) <= self.tol:
+            return True
+        return any(self._whole(T) for A in (top, -top) for T in self.law.durations(y / A, t, 0.0))
 
     def _near_end(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
@@ -320,7 +370,7 @@ class MoveProfile(MoveState):
     def _durations_at(self, y: float, t: float) -> list[float]:
         return self.law.durations(y, t, self.apex_after)
 
-    def _learn(self, i: int, t_ns: int, s: float) -> bool:
+    def _learn(self, i: int, t_ns: int, s: float, flipped: float | None = None) -> bool:
         """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
         start, two values on its profile confirm it (the move's start shifted by up to
         :attr:`shifts` periods earlier while no wheel is confirmed), or two past the apex at the
@@ -329,7 +379,7 @@ class MoveProfile(MoveState):
         if F is not None:
             alone = all(a is None for a in self.accel) and self.duration is None
             found = fit_from_start(law, secs, F, pts, t_ns, s, self.t0, self.shifts if alone else 0,
-                                   self.period_ns, self.duration, self.top, self.FIT)
+                                   self.period_ns, self.duration, self.top, self.FIT, flipped)
             if found is not None:
                 z, A = found
                 moved, self.t0 = z != self.t0, z
