@@ -229,6 +229,10 @@ class MoveProfile(MoveState):
         t = self._secs(t_ns - self.t0)
         plans = self.plans(t)
         told = self._end_told(t, counts)
+        # a move begun exactly, no wheel confirmed: does any value lie on a triangle at the
+        # mode's acceleration (or both at rest)?
+        blind = self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel)
+        plausible = blind and self._plausible(t, sums, valid)
         if told and (all(v == 0.0 for v in values)
                      or not all(ok and abs(s - p) <= self.tol for s, ok, p in zip(sums, valid, plans))):
             # the counts say the controller ends the move now: commands of exactly 0 (values on
@@ -244,8 +248,8 @@ class MoveProfile(MoveState):
             # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
             return [(None, v != 0.0 or None, False) for v in values]
-        if any(v != 0.0 for v in values):
-            self.moved = True
+        if any(v != 0.0 for v in values) and (plausible or not blind):
+            self.moved = True  # (a move begun exactly has begun when its values say so)
         out: list[tuple[float | None, bool | None, bool]] = []
         pending: list[tuple[int, float]] = []
         if self.duration is None:  # a wheel still on its parabola puts the apex after now for both
@@ -308,8 +312,7 @@ class MoveProfile(MoveState):
                 self.stray += 1
                 if self.stray >= 2:
                     self.lost = True
-        if self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel) and not any(
-                ok and self._plausible(i, t, s) for i, (s, ok) in enumerate(zip(sums, valid))):
+        if blind and not plausible and all(a is None for a in self.accel):
             # no wheel on a profile at the mode's acceleration from the known start: the longer
             # wheel is failed, and which one that is the commands do not tell
             out = [(p, True, e) for p, f, e in out]
@@ -336,14 +339,21 @@ class MoveProfile(MoveState):
         return t >= T - 1e-9 and all(abs(self.final(i) / self.gain - c) <= self.end_tol + 1e-6
                                      for i, c in enumerate(counts))
 
-    def _plausible(self, i: int, t: float, s: float) -> bool:
-        """Whether wheel ``i``'s plan term ``s`` at ``t`` may be the longer wheel's, healthy, in a
-        move whose start is known exactly: at rest on its start, or on a triangle profile of a
-        whole number of pulses at the mode's acceleration."""
-        y, top = s - self.start[i], self.top or self.prior
-        if abs(y) <= self.tol or abs(abs(y) - top * self.law.rising(t)) <= self.tol:
+    def _plausible(self, t: float, sums: list[float], valid: list[bool]) -> bool:
+        """Whether the plan terms ``sums`` at ``t`` may be healthy in a move whose start is known
+        exactly: every wheel at rest on its start (a move of 0), or one on a triangle profile
+        of a whole number of pulses at the mode's acceleration (the longer wheel's)."""
+        top = self.top or self.prior
+        ys = [s - S for s, S in zip(sums, self.start)]
+        if all(valid) and all(abs(y) <= self.tol for y in ys):
             return True
-        return any(self._whole(T) for A in (top, -top) for T in self.law.durations(y / A, t, 0.0))
+        for y, ok in zip(ys, valid):
+            if not ok or abs(y) <= self.tol:
+                continue
+            if abs(abs(y) - top * self.law.rising(t)) <= self.tol or any(
+                    self._whole(T) for A in (top, -top) for T in self.law.durations(y / A, t, 0.0)):
+                return True
+        return False
 
     def _near_end(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
