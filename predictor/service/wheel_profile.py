@@ -232,7 +232,7 @@ class MoveProfile(MoveState):
         # a move begun exactly, no wheel confirmed: does any value lie on a triangle at the
         # mode's acceleration (or both at rest)?
         blind = self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel)
-        plausible = blind and self._plausible(t, sums, valid, counts)
+        plausible = blind and self._plausible(t, sums, valid, plain, counts)
         if told and (all(v == 0.0 for v in values)
                      or not all(ok and abs(s - p) <= self.tol for s, ok, p in zip(sums, valid, plans))):
             # the counts say the controller ends the move now: commands of exactly 0 (values on
@@ -339,9 +339,11 @@ class MoveProfile(MoveState):
         return t >= T - 1e-9 and all(abs(self.final(i) / self.gain - c) <= self.end_tol + 1e-6
                                      for i, c in enumerate(counts))
 
-    def _plausible(self, t: float, sums: list[float], valid: list[bool], counts: list[float] | None) -> bool:
+    def _plausible(self, t: float, sums: list[float], valid: list[bool], plain: list[bool],
+                   counts: list[float] | None) -> bool:
         """Whether the plan terms ``sums`` at ``t`` may be healthy in a move whose start is known
-        exactly: every wheel at rest on its start (a move of 0), or one on a triangle profile
+        exactly: every wheel at rest on its start (a move of 0), or one whose command is plain
+        (not held, repeated or 0: a moving plan changes every period) on a triangle profile
         of a whole number of pulses at the mode's acceleration (the longer wheel's); on one that
         has ended only while the wheel is farther than the mode's tolerance from that profile's
         target (else the move would have ended: a held or dead command reads as a short move's
@@ -350,7 +352,7 @@ class MoveProfile(MoveState):
         ys = [s - S for s, S in zip(sums, self.start)]
         if all(valid) and all(abs(y) <= self.tol for y in ys):
             return True
-        for i, (y, ok) in enumerate(zip(ys, valid)):
+        for i, (y, ok) in enumerate(zip(ys, plain)):
             if not ok or abs(y) <= self.tol:
                 continue
             if abs(abs(y) - top * self.law.rising(t)) <= self.tol:
