@@ -260,12 +260,15 @@ class MoveProfile(MoveState):
             s, ok = sums[i], valid[i]
             A = self.accel[i]
             if A is None:
-                if plain[i] and self._learn(i, t_ns, s, s - 2.0 * values[i]):
+                if plain[i] and self._learn(i, t_ns, s, self.start[i] is not None and self._on_top(
+                        i, t, s - 2.0 * values[i], counts)):
                     return self._judge(t_ns, values, sums, valid, plain, counts)  # the move's start moved
                 if self.accel[i] is not None:  # confirmed by this value
                     out.append((s, False, True))
                 elif not plain[i] and ok and self.ended and not self.may_end(t):
                     out.append((None, True, False))  # held, late or 0 in a move under way
+                elif ok and not self._share(i, t, s):
+                    out.append((None, True, False))  # no whole increment of the move puts it there
                 else:
                     out.append((None, self._beyond(i, t, s) or None, False))
                 continue
@@ -348,21 +351,35 @@ class MoveProfile(MoveState):
         has ended only while the wheel is farther than the mode's tolerance from that profile's
         target (else the move would have ended: a held or dead command reads as a short move's
         end, its plan term the feedback gain times the counts)."""
-        top, g = self.top or self.prior, self.gain
-        ys = [s - S for s, S in zip(sums, self.start)]
-        if all(valid) and all(abs(y) <= self.tol for y in ys):
+        if all(valid) and all(abs(s - S) <= self.tol for s, S in zip(sums, self.start)):
             return True
-        for i, (y, ok) in enumerate(zip(ys, plain)):
-            if not ok or abs(y) <= self.tol:
-                continue
-            if abs(abs(y) - top * self.law.rising(t)) <= self.tol:
-                return True
-            for A in (top, -top):
-                for T in self.law.durations(y / A, t, 0.0):
-                    if self._whole(T) and (T > t + 1e-9 or counts is None or self.end_tol is None
-                                           or abs(sums[i] / g - counts[i]) > self.end_tol + 1e-6):
-                        return True
-        return False
+        return any(ok and self._on_top(i, t, s, counts) for i, (s, ok) in enumerate(zip(sums, plain)))
+
+    def _on_top(self, i: int, t: float, s: float, counts: list[float] | None) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies on a triangle profile of a whole
+        number of pulses at the mode's acceleration from its start (:meth:`_plausible`)."""
+        y, top = s - self.start[i], self.top or self.prior
+        if top is None or abs(y) <= self.tol:
+            return False
+        if abs(abs(y) - top * self.law.rising(t)) <= self.tol:
+            return True
+        ended_far = counts is None or self.end_tol is None or abs(s / self.gain - counts[i]) > self.end_tol + 1e-6
+        return any(self._whole(T) and (T > t + 1e-9 or ended_far)
+                   for A in (top, -top) for T in self.law.durations(y / A, t, 0.0))
+
+    def _share(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies on a profile of the move's known
+        duration for a whole increment ``k`` of at most the move's length ``L`` (A = a k / L: the
+        position mode moves each wheel by whole pulses); True where the duration or the start is
+        not known exactly."""
+        S, T, top = self.start[i], self.duration, self.top or self.prior
+        if S is None or T is None or top is None or self.shifts:
+            return True
+        L, h = round(top * T * T / 4), self.law.shape(t, T)
+        if L < 1 or h <= 0:
+            return True
+        x, unit = (s - S) / h / top * L, top * h / L
+        return abs(x) <= L + 0.5 and abs(x - round(x)) * unit <= self.tol
 
     def _near_end(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
@@ -389,7 +406,7 @@ class MoveProfile(MoveState):
     def _durations_at(self, y: float, t: float) -> list[float]:
         return self.law.durations(y, t, self.apex_after)
 
-    def _learn(self, i: int, t_ns: int, s: float, flipped: float | None = None) -> bool:
+    def _learn(self, i: int, t_ns: int, s: float, mirrored: bool = False) -> bool:
         """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
         start, two values on its profile confirm it (the move's start shifted by up to
         :attr:`shifts` periods earlier while no wheel is confirmed), or two past the apex at the
@@ -398,7 +415,7 @@ class MoveProfile(MoveState):
         if F is not None:
             alone = all(a is None for a in self.accel) and self.duration is None
             found = fit_from_start(law, secs, F, pts, t_ns, s, self.t0, self.shifts if alone else 0,
-                                   self.period_ns, self.duration, self.top, self.FIT, flipped)
+                                   self.period_ns, self.duration, self.top, self.FIT, mirrored)
             if found is not None:
                 z, A = found
                 moved, self.t0 = z != self.t0, z

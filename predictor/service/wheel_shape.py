@@ -90,11 +90,11 @@ def _fits(A: float, top: float | None) -> bool:
 
 def fit_from_start(law: ProfileShape, secs: Secs, F: float, pts: Points, t_ns: int, s: float, t0: int,
                    shifts: int, period_ns: int, T: float | None, top: float | None,
-                   fit: float, flipped: float | None = None) -> tuple[int, float] | None:
+                   fit: float, mirrored: bool = False) -> tuple[int, float] | None:
     """A profile from the start ``F`` through the value ``(t_ns, s)`` and an earlier one of
     ``pts``, within ``fit``, or through the value alone at the mode's acceleration ``top``
-    unless its command reversed (the plan term ``flipped``) lies on one too (a wheel on its
-    target: a reversed first command mirrors the move): ``(z, A)``, the move begun at ``z``
+    unless it is ``mirrored`` (its command reversed lies on a profile at ``top`` too: a wheel
+    on its target, or a short move's round numbers): ``(z, A)``, the move begun at ``z``
     (``t0`` or up to ``shifts`` periods before it)."""
     if abs(s - F) <= MOVED:
         return None
@@ -106,8 +106,7 @@ def fit_from_start(law: ProfileShape, secs: Secs, F: float, pts: Points, t_ns: i
         A = (s - F) / h
         if not _fits(A, top):
             continue
-        if d == 0 and top is not None and abs(abs(s - F) - top * h) <= fit and (
-                flipped is None or abs(abs(flipped - F) - top * h) > MOVED):
+        if d == 0 and top is not None and abs(abs(s - F) - top * h) <= fit and not mirrored:
             return z, A
         for tj, sj in pts:
             if abs(sj - F) > MOVED and abs(s - sj) > MOVED and abs(F + A * law.h(secs(tj - z), T) - sj) <= fit:
