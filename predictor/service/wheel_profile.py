@@ -59,7 +59,8 @@ class MoveState:
 
     __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
                  "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
-                 "moved", "after", "stray", "lost", "shifts", "ended", "ends", "prior", "rise", "end_tol", "exact")
+                 "moved", "after", "stray", "lost", "shifts", "ended", "ends", "prior", "rise", "end_tol", "exact",
+                 "options")
 
     def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2, accel: float | None = None,
                  speed: float | None = None, end_tolerance: float | None = None) -> None:
@@ -91,6 +92,9 @@ class MoveState:
     def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False, exact: bool = False) -> None:
         self.ended = ended
         """The move began at a move's end seen (not at the first command)."""
+        self.options: list[list[float]] = []
+        """Where the start is not known: the starts the last move may have ended at (its length
+        told by the counts, :meth:`_end_lengths`); the first confirmed wheel tells which."""
         self.exact = exact and self.rise > 0 and None not in start
         """The move's start and its time are known exactly (the first move, or an end the counts
         told): each healthy value of its longer wheel then lies on a triangle at the mode's
@@ -239,6 +243,15 @@ class MoveProfile(MoveState):
             # the ended profile that are not: its clock read a hair before the profile's end)
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True, exact=True)
             return [(s - v if ok else None, not (ok and v == 0.0), ok) for v, s, ok in zip(values, sums, valid)]
+        if told is None and self.duration is None and None not in self.accel and all(plain) and not any(
+                self._on_move(i, t, s) for i, s in enumerate(sums)):
+            lengths = self._end_lengths(t, counts)
+            if lengths:  # off the move, where its counts say it may have ended: it ended now
+                top = max(abs(a) for a in self.accel)
+                options = [[S + A * self.gain * L / top for S, A in zip(self.base, self.accel)] for L in lengths]
+                self._new_move(t_ns, [None] * n, ended=True)
+                self.options = options
+                return [(None, True, False)] * n
         if told is None and self.may_end(t) and any(v == 0.0 for v in values) and all(
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
@@ -367,6 +380,31 @@ class MoveProfile(MoveState):
         return any(self._whole(T) and (T > t + 1e-9 or ended_far)
                    for A in (top, -top) for T in self.law.durations(y / A, t, 0.0))
 
+    def _on_move(self, i: int, t: float, s: float) -> bool:
+        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies on its confirmed parabola, or past
+        its apex on a profile of a whole number of pulses (the duration not known)."""
+        S, A = self.base[i], self.accel[i]
+        if abs(s - S - A * self.law.rising(t)) <= self.tol:
+            return True
+        return A != 0.0 and any(self._whole(T) for T in self._durations_at((s - S) / A, t))
+
+    def _end_lengths(self, t: float, counts: list[float] | None) -> list[int]:
+        """The move lengths (pulses) for which the controller may end the move at ``t`` by the
+        ``counts``: the profile run by ``t``, its apex not before the parabola's last value, each
+        wheel within the mode's tolerance of its target; [] where the counts are not known."""
+        if counts is None or self.end_tol is None:
+            return []
+        top, g, tol = max(abs(a) for a in self.accel), self.gain, self.end_tol + 1e-6
+        j = max(range(self.n), key=lambda i: abs(self.accel[i]))
+        travel = abs(counts[j] - self.base[j] / g)
+        out = []
+        for L in range(max(1, math.floor(travel - tol)), math.ceil(travel + tol) + 1):
+            T = 2.0 * math.sqrt(L / top)
+            if T <= t + 1e-9 and T / 2 >= self.apex_after - 1e-9 and all(
+                    abs((S + A * g * L / top) / g - c) <= tol for S, A, c in zip(self.base, self.accel, counts)):
+                out.append(L)
+        return out
+
     def _share(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s plan term ``s`` at ``t`` lies on a profile of the move's known
         duration for a whole increment ``k`` of at most the move's length ``L`` (A = a k / L: the
@@ -428,6 +466,16 @@ class MoveProfile(MoveState):
                     self.duration = found[1]
                     self._confirm(i, found[0], F, secs(t_ns - self.t0))
                     return False
+        elif self.options:  # the last move's length not known: its first wheel confirmed tells
+            for option in self.options:
+                found = fit_from_start(law, secs, option[i], pts, t_ns, s, self.t0, self.shifts, self.period_ns,
+                                       self.duration, self.top, self.FIT, mirrored)
+                if found is not None:
+                    z, A = found
+                    moved, self.t0 = z != self.t0, z
+                    self.start, self.options = option, []
+                    self._confirm(i, A, option[i], secs(t_ns - z))
+                    return moved
         else:
             found = fit_free(law, secs, pts, t_ns, s, self.t0, self.duration, self.top, self.FIT)
             if found is not None:
