@@ -256,7 +256,7 @@ class MoveProfile(MoveState):
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
                 v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
-                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))):
+                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))) and self._may_stop(t, counts):
             # the move's end: every command exactly 0, or some (not where the profile's catch-up
             # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
@@ -316,7 +316,7 @@ class MoveProfile(MoveState):
             if any(strays) and self._resync(t_ns, sums, strays):
                 return self._judge(t_ns, values, sums, valid, plain, counts)
             if not all(strays):  # a wheel on the profile, or failed whatever move it is: the move goes on
-                out = [(p, True if f is None else f, e) for p, f, e in out]
+                out = [(p, True if f is None and e else f, e) for p, f, e in out]
                 self.stray = 0
             else:
                 # the next move, begun after the profile's end, is still within the mode's
@@ -379,6 +379,18 @@ class MoveProfile(MoveState):
         ended_far = counts is None or self.end_tol is None or abs(s / self.gain - counts[i]) > self.end_tol + 1e-6
         return any(self._whole(T) and (T > t + 1e-9 or ended_far)
                    for A in (top, -top) for T in self.law.durations(y / A, t, 0.0))
+
+    def _may_stop(self, t: float, counts: list[float] | None) -> bool:
+        """Whether the counts let the controller end a move begun at its known start by ``t`` (the
+        start up to :attr:`shifts` periods earlier): the longer wheel is within the mode's
+        tolerance of its target, no other wheel farther from its start, and a move that long
+        lasts no longer than ``t``. True where the start or the counts are not known."""
+        top = self.top or self.prior
+        if counts is None or self.end_tol is None or top is None or None in self.start:
+            return True
+        travel = max(abs(c - S / self.gain) for c, S in zip(counts, self.start))
+        L = max(travel - self.end_tol - 1e-6, 0.0)
+        return 2.0 * math.sqrt(L / top) <= t + self._secs(self.shifts * self.period_ns) + 1e-9
 
     def _on_move(self, i: int, t: float, s: float) -> bool:
         """Whether wheel ``i``'s plan term ``s`` at ``t`` lies on its confirmed parabola, or past
