@@ -278,8 +278,11 @@ class MoveProfile(MoveState):
                     return self._judge(t_ns, values, sums, valid, plain, counts)  # the move's start moved
                 if self.accel[i] is not None:  # confirmed by this value
                     out.append((s, False, True))
-                elif not plain[i] and ok and self.ended and not self.may_end(t):
-                    out.append((None, True, False))  # held, late or 0 in a move under way
+                elif not plain[i] and ok and self.ended and not self.may_end(t) and not (
+                        self.start[i] is not None and abs(s - self.start[i]) <= self.tol
+                        and any(a is not None for a in self.accel)):
+                    # held, late or 0 in a move under way (not a wheel at rest beside one that moves)
+                    out.append((None, True, False))
                 elif ok and not self._share(i, t, s):
                     out.append((None, True, False))  # no whole increment of the move puts it there
                 else:
@@ -358,14 +361,17 @@ class MoveProfile(MoveState):
     def _plausible(self, t: float, sums: list[float], valid: list[bool], plain: list[bool],
                    counts: list[float] | None) -> bool:
         """Whether the plan terms ``sums`` at ``t`` may be healthy in a move whose start is known
-        exactly: every wheel at rest on its start (a move of 0), or one whose command is plain
+        exactly: every wheel at rest on its start, away from its target (a move of 0 that has not
+        ended), or one whose command is plain
         (not held, repeated or 0: a moving plan changes every period) on a triangle profile
         of a whole number of pulses at the mode's acceleration (the longer wheel's); on one that
         has ended only while the wheel is farther than the mode's tolerance from that profile's
         target (else the move would have ended: a held or dead command reads as a short move's
         end, its plan term the feedback gain times the counts)."""
-        if all(valid) and all(abs(s - S) <= self.tol for s, S in zip(sums, self.start)):
-            return True
+        if all(valid) and all(abs(s - S) <= self.tol for s, S in zip(sums, self.start)) and (
+                counts is None or self.end_tol is None
+                or any(abs(S / self.gain - c) > self.end_tol + 1e-6 for S, c in zip(self.start, counts))):
+            return True  # at rest, held away from the targets (else a move of 0 ends at once)
         return any(ok and self._on_top(i, t, s, counts) for i, (s, ok) in enumerate(zip(sums, plain)))
 
     def _on_top(self, i: int, t: float, s: float, counts: list[float] | None) -> bool:

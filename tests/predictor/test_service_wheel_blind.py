@@ -20,8 +20,9 @@ SPIN_UP = 10.0
 ROWS = np.array([(-150, 150), (200, 200), (150, -150), (200, 200)] * 30)
 
 
-def drive(service: PredictorService, seed: int, faults: bool = True,
-          flips: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
+def drive(service: PredictorService, seed: int, faults: bool = True, flips: tuple[int, ...] = (),
+          opening: tuple[str, int] | None = None, rows: np.ndarray = ROWS,
+          replaced: tuple[int, ...] = ()) -> dict[str, np.ndarray]:
     """The position mode on ROWS, both wheels on one profile, closed through ``service``: each
     period the encoder counts are observed, the controller commands from the masked counts, the
     command is observed and its masked value drives the wheels (their speed follows it by at most
@@ -30,9 +31,12 @@ def drive(service: PredictorService, seed: int, faults: bool = True,
     catches up). Faults: from the fourth period of a move, on one wheel for 1-3 periods, about
     four moves in five: a replaced value (uniform in -40..40, at least 10 units off), a spike of
     ±15, the sign reversed or a dead wheel (both where the command is at least 5 units).
-    ``flips``: periods whose commands are reversed on both wheels at once."""
+    ``flips``: periods whose commands are reversed on both wheels at once. ``opening``: a fault
+    kind and a number of periods: every other move, both wheels fail from the move's first
+    command on for that many periods (before any of its values is healthy); ``rows``: the moves;
+    ``replaced``: periods whose commands are replaced on both wheels at once."""
     rng = np.random.default_rng(seed)
-    runner = SequenceRunner(PositionController(KheperaConfig(), np.zeros(2)), ROWS)
+    runner = SequenceRunner(PositionController(KheperaConfig(), np.zeros(2)), rows)
     travel, counts, speed = np.zeros(2), np.zeros(2), np.zeros(2)
     seen = counts
     rows = {k: [] for k in ("true", "observed", "masked", "flags", "failed")}
@@ -46,21 +50,26 @@ def drive(service: PredictorService, seed: int, faults: bool = True,
             row, into = runner.row, 0
         into += 1
         observed, failed = true.copy(), np.zeros(2, dtype=bool)
+        if opening is not None and into == 1 and row % 2 == 0:
+            fault = [-1, opening[0], opening[1]]
+        if k in replaced:
+            fault = [-1, "replace", 1]
         if faults and fault is None and into == 4 and rng.random() < 0.8:
             fault = [int(rng.integers(2)), str(rng.choice(["replace", "spike", "sign_flip", "dead"])), int(rng.integers(1, 4))]
         if fault is not None:
             wheel, kind, left = fault
-            u = true[wheel]
-            if kind == "replace":
-                x = rng.uniform(-40, 40)
-                while abs(x - u) < 10:
+            for w in (0, 1) if wheel < 0 else (wheel,):  # -1: both wheels
+                u = true[w]
+                if kind == "replace":
                     x = rng.uniform(-40, 40)
-                observed[wheel] = x
-            elif kind == "spike":
-                observed[wheel] = u + rng.choice([-15.0, 15.0])
-            elif abs(u) >= 5:
-                observed[wheel] = -u if kind == "sign_flip" else 0.0
-            failed[wheel] = observed[wheel] != u
+                    while abs(x - u) < 10:
+                        x = rng.uniform(-40, 40)
+                    observed[w] = x
+                elif kind == "spike":
+                    observed[w] = u + rng.choice([-15.0, 15.0])
+                elif abs(u) >= 5:
+                    observed[w] = -u if kind == "sign_flip" else 0.0
+                failed[w] = observed[w] != u
             fault = None if left <= 1 else [wheel, kind, left - 1]
         if k in flips:
             observed, failed = -true, true != 0
@@ -161,3 +170,44 @@ def test_the_profile_learns_the_modes_acceleration():
     drive(service, seed=3, faults=False)
     profile = service._slots[WHEEL_CMD.name].watcher.profile
     assert profile.top == pytest.approx(KheperaConfig().position.accel_mps2 / PULSE_M)
+
+
+@pytest.mark.parametrize("kind", ["replace", "spike"])
+def test_both_wheels_failed_from_a_moves_start_are_flagged(kind):
+    """Every other move, both wheels fail from its first command for 6 periods, before the move
+    shows one healthy value (the first move's included, before any acceleration is learned):
+    its start is known exactly (the last move's end, told by the counts) and its longer wheel
+    keeps to a triangle at the mode's acceleration, so values off every such triangle are failed."""
+    r = drive(blind(), seed=5, faults=False, opening=(kind, 6))
+    failed, flags = r["failed"], r["flags"]
+    assert failed[:6].all(), "the first move's opening is failed too"
+    gross = failed & (np.abs(r["observed"] - r["true"]) >= 10.0)
+    assert gross.sum() > 300
+    assert (flags & gross).sum() / gross.sum() >= 0.99
+    assert flags[:6][gross[:6]].all(), "before the mode's acceleration is learned from a move"
+    assert (flags & ~failed).sum() / (~failed).sum() <= 0.005
+
+
+def test_a_moves_end_hidden_by_faults_on_both_wheels_is_told_by_the_counts():
+    """The period of zeros between two moves is replaced on both wheels, with the next move's
+    first periods: the counts say the controller ended the move there, so the next move's start
+    is known and its failed values are found."""
+    ends = drive(blind(), seed=5, faults=False)
+    zeros = np.flatnonzero((ends["true"] == 0).all(axis=1))
+    assert len(zeros) > 50
+    hidden = tuple(int(k + d) for k in zeros[1::4] for d in (0, 1, 2))
+    r = drive(blind(), seed=5, faults=False, replaced=hidden)
+    failed = r["failed"]
+    assert failed[list(hidden)].all()
+    assert failed.sum() > 60
+    assert r["flags"][failed].mean() >= 0.99
+    assert not r["flags"][~failed].any()
+
+
+def test_a_clean_drive_on_arcs_raises_no_alarm():
+    """Moves whose wheels have different increments (the shorter wheel's acceleration a whole
+    fraction of the mode's), slips and catch-ups included: nothing is flagged."""
+    rows = np.array([(200, 100), (-60, 150), (120, 120), (0, 80), (-150, 150)] * 20)
+    r = drive(blind(), seed=3, faults=False, rows=rows)
+    assert len(r["true"]) > 1000
+    assert not r["flags"].any()
