@@ -121,7 +121,7 @@ class ServiceSettings(Strict):
     """Largest distance (speed units) of a wheel's plan term from the move's profile that is still
     on it: the profile is exact to rounding (99% of the healthy values a confirmed profile judged
     on seeds 131-140 lay within 2e-8 of it; 1e-5 and 1e-3 give the same figures there). The fits
-    that confirm a profile are held closer (:attr:`predictor.service.wheel_profile.MoveState.FIT`)."""
+    that confirm a profile are held closer (:attr:`predictor.service.wheel_move.MoveState.FIT`)."""
     wheel_accel: float = Field(KHEPERA_POSITION_ACCEL_MPS2 / ENCODER_PULSE_M, gt=0)
     """The position mode's acceleration (pulses/s²; :data:`common.devices.KHEPERA_POSITION_ACCEL_MPS2`):
     the move profile's prior until a move confirms its own (the longer wheel of every move has it)."""
