@@ -3,8 +3,8 @@ watcher flags and what masking does to the tracking.
 
 What it runs: the bundled ``service_wheel`` mission (M-shaped) and the same with
 ``agv.sequence: labyrinth``, as ``bench/service.py`` builds them, at the held-out seeds 41, 42, 43
-(``--seeds``; the watcher's settings were chosen on seeds 131-140, ``--seeds 131-140`` shows
-them), each with ``predictor.share_desired: false``, in ``mode: off`` (unmasked: the faults reach
+(``--seeds``; the watcher's settings and rules were chosen on seeds 131-140 and 201-240,
+``--seeds 131-140`` shows them), each with ``predictor.share_desired: false``, in ``mode: off`` (unmasked: the faults reach
 the motors), ``flag`` and ``mask``; and the same missions with subtle faults in place of
 service_wheel's gain, noise and delay (:data:`SUBTLE`: gain 0.75 and 1.3, a drift ramp, noise of
 std 1, 4-sample delays), for the per-kind figures.
@@ -43,7 +43,7 @@ from predictor.service import PredictorService  # noqa: E402
 
 SEQUENCES = ("m_shaped", "labyrinth")
 HELD_OUT = (41, 42, 43)
-TUNING = tuple(range(131, 141))
+TUNING = tuple(range(131, 141)) + tuple(range(201, 241))
 GROSS = ("replace", "spike", "dead", "sign_flip", "stuck")
 """The gross fault kinds: a value of one of them counts as gross when its error is at least the
 ``--gross`` threshold (a stuck command while the command changes, a dead wheel while it moves)."""
@@ -161,7 +161,7 @@ def main() -> None:
     print(f"wheel blind gross recall: {pct(m['gross_recall'])}")
     print(f"wheel blind masked/unmasked rms worst: {max(ratios):.2f}")
     print(f"protocol: service_wheel on {', '.join(SEQUENCES)}, seeds {list(args.seeds)} ({held}; settings chosen on "
-          f"seeds {TUNING[0]}-{TUNING[-1]}), predictor.share_desired false, mode off / flag / mask, service settings "
+          f"seeds 131-140 and 201-240), predictor.share_desired false, mode off / flag / mask, service settings "
           f"{args.params or 'default'}; gross: {', '.join(GROSS)} with |observed - true| >= {args.gross:g} units; "
           f"machine load {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) on {os.cpu_count()} cores")
     print(f"  false alarms per clean value: mask {m['false']} of {m['clean']} ({pct(m['false_alarm'])}), "
