@@ -10,7 +10,9 @@ catch-up the controller commands, on three pieces of evidence:
 
 - the move's speed profile (:class:`~predictor.service.wheel_profile.MoveProfile`, setting
   ``wheel_profile``): once learned from a move's first values, it gives each wheel's plan term to
-  rounding for the rest of the move, and decides the verdict wherever it is known;
+  rounding for the rest of the move, and, with the counts, the period the move ends and so the
+  next move's start; it decides the verdict wherever it is known, and before that what the
+  position mode allows from a known start does (:mod:`predictor.service.wheel_move`);
 - the line through the wheel's last healthy sums (:class:`PlanTrack`): the plan term never
   jumps, and its rate changes by at most about 2.5 units a period at a profile's corners (but
   over a fault of a few periods the line is off by as much as the faults are: alone, it flags
@@ -244,7 +246,8 @@ class WheelCommandWatcher(CommandWatcher):
 
     Reads the settings ``wheel_feedback_gain``, ``wheel_gate``, ``wheel_evidence_gate``,
     ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance``, ``wheel_line_gap``,
-    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile`` and ``wheel_profile_tolerance``.
+    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile``, ``wheel_profile_tolerance``,
+    ``wheel_accel``, ``wheel_cruise_speed`` and ``wheel_end_tolerance``.
     """
 
     MASK_GAP = 2

@@ -40,7 +40,7 @@ class MoveState:
     __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
                  "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
                  "moved", "after", "stray", "lost", "shifts", "ended", "ends", "prior", "rise", "end_tol", "exact",
-                 "options")
+                 "options", "tentative")
 
     def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2, accel: float | None = None,
                  speed: float | None = None, end_tolerance: float | None = None) -> None:
@@ -63,6 +63,9 @@ class MoveState:
     def reset(self) -> None:
         """Forget the move and its start (the next call to :meth:`begin` starts again)."""
         self.started = False
+        self.tentative = False
+        """The first move is taken as begun at the first command seen only if that command may be
+        a move's first (else the service started in a move under way)."""
         self.off_run = 0
         """Periods in a row with a value failed or not judged: a move's end seen after them may
         have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
@@ -120,6 +123,7 @@ class MoveState:
         if not self.started:
             self.started, self.period_ns, self.period_s = True, period_ns, period_ns * 1e-9
             self._new_move(t_ns - period_ns, list(start), exact=True)
+            self.tentative = self.exact
 
     def _secs(self, dt_ns: int) -> float:
         """A time difference in whole control periods (s): the controller counts its move's time

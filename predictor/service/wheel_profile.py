@@ -90,6 +90,10 @@ class MoveProfile(MoveLimits):
         # mode's acceleration (or both at rest)?
         blind = self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel)
         plausible = blind and self._plausible(t, sums, valid, plain, counts)
+        if self.tentative:  # the first command seen: a move's first, or one of a move under way?
+            self.tentative = False
+            if blind and not plausible:
+                self.exact = blind = False
         if told and (all(v == 0.0 for v in values)
                      or not all(ok and abs(s - p) <= self.tol for s, ok, p in zip(sums, valid, plans))):
             # the counts say the controller ends the move now: commands of exactly 0 (values on

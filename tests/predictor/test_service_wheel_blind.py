@@ -33,13 +33,15 @@ def drive(service: PredictorService, seed: int, faults: bool = True, flips: tupl
     ±15, the sign reversed or a dead wheel (both where the command is at least 5 units).
     ``flips``: periods whose commands are reversed on both wheels at once. ``opening``: a fault
     kind and a number of periods: every other move, both wheels fail from the move's first
-    command on for that many periods (before any of its values is healthy); ``rows``: the moves;
+    command on for that many periods (before any of its values is healthy; in the first move from
+    its second command: the first command seen is what tells the service it saw the move begin);
+    ``rows``: the moves;
     ``replaced``: periods whose commands are replaced on both wheels at once."""
     rng = np.random.default_rng(seed)
     runner = SequenceRunner(PositionController(KheperaConfig(), np.zeros(2)), rows)
     travel, counts, speed = np.zeros(2), np.zeros(2), np.zeros(2)
     seen = counts
-    rows = {k: [] for k in ("true", "observed", "masked", "flags", "failed")}
+    rows = {k: [] for k in ("true", "observed", "masked", "flags", "failed", "counts")}
     row, into, fault = -1, 0, None
     k = 0
     while not runner.finished and k < 5000:
@@ -50,7 +52,7 @@ def drive(service: PredictorService, seed: int, faults: bool = True, flips: tupl
             row, into = runner.row, 0
         into += 1
         observed, failed = true.copy(), np.zeros(2, dtype=bool)
-        if opening is not None and into == 1 and row % 2 == 0:
+        if opening is not None and row % 2 == 0 and into == (2 if row == 0 else 1):
             fault = [-1, opening[0], opening[1]]
         if k in replaced:
             fault = [-1, "replace", 1]
@@ -79,7 +81,7 @@ def drive(service: PredictorService, seed: int, faults: bool = True, flips: tupl
         travel = travel + PULSES_PER_UNIT * speed - slip
         counts = np.floor(travel)
         for key, value in (("true", true), ("observed", observed), ("masked", v.masked), ("flags", v.failed),
-                           ("failed", failed)):
+                           ("failed", failed), ("counts", seen)):
             rows[key].append(np.array(value))
         k += 1
     return {key: np.array(value) for key, value in rows.items()}
@@ -175,16 +177,16 @@ def test_the_profile_learns_the_modes_acceleration():
 @pytest.mark.parametrize("kind", ["replace", "spike"])
 def test_both_wheels_failed_from_a_moves_start_are_flagged(kind):
     """Every other move, both wheels fail from its first command for 6 periods, before the move
-    shows one healthy value (the first move's included, before any acceleration is learned):
+    shows one healthy value (the first move from its second, before any acceleration is learned):
     its start is known exactly (the last move's end, told by the counts) and its longer wheel
     keeps to a triangle at the mode's acceleration, so values off every such triangle are failed."""
     r = drive(blind(), seed=5, faults=False, opening=(kind, 6))
     failed, flags = r["failed"], r["flags"]
-    assert failed[:6].all(), "the first move's opening is failed too"
+    assert failed[1:7].all() and not failed[0].any(), "the first move's opening is failed too"
     gross = failed & (np.abs(r["observed"] - r["true"]) >= 10.0)
     assert gross.sum() > 300
     assert (flags & gross).sum() / gross.sum() >= 0.99
-    assert flags[:6][gross[:6]].all(), "before the mode's acceleration is learned from a move"
+    assert flags[1:7][gross[1:7]].all(), "before the mode's acceleration is learned from a move"
     assert (flags & ~failed).sum() / (~failed).sum() <= 0.005
 
 
@@ -211,3 +213,13 @@ def test_a_clean_drive_on_arcs_raises_no_alarm():
     r = drive(blind(), seed=3, faults=False, rows=rows)
     assert len(r["true"]) > 1000
     assert not r["flags"].any()
+
+
+def test_a_first_command_that_no_move_begins_with_is_taken_as_read():
+    """The service may start in a move under way: a first command off every move's first period
+    is not flagged, nor are the healthy ones after it."""
+    r = drive(blind(), seed=3, faults=False)
+    service = blind()
+    for k in range(40, 80):  # the drive's commands and counts from a period inside its third move
+        service.observe(ENCODERS.name, k * NS, r["counts"][k])
+        assert not service.observe(WHEEL_CMD.name, k * NS, r["true"][k]).failed.any(), k
