@@ -4,10 +4,10 @@ watcher flags and what masking does to the tracking.
 What it runs: the bundled ``service_wheel`` mission (M-shaped) and the same with
 ``agv.sequence: labyrinth``, as ``bench/service.py`` builds them, at the held-out seeds 41, 42, 43
 (``--seeds``; the watcher's settings and rules were chosen on seeds 131-140 and 201-240,
-``--seeds 131-140`` shows them), each with ``predictor.share_desired: false``, in ``mode: off`` (unmasked: the faults reach
-the motors), ``flag`` and ``mask``; and the same missions with subtle faults in place of
-service_wheel's gain, noise and delay (:data:`SUBTLE`: gain 0.75 and 1.3, a drift ramp, noise of
-std 1, 4-sample delays), for the per-kind figures.
+``--seeds 131-140`` shows them), each with ``predictor.share_desired: false``, in ``mode: off``
+(unmasked: the faults reach the motors), ``flag`` and ``mask``; and the same missions with
+subtle faults in place of service_wheel's gain, noise and delay (:data:`SUBTLE`: gain 0.75 and
+1.3, a drift ramp, noise of std 1, 4-sample delays), for the per-kind figures.
 
 Figures (mask mode, pooled over the runs): false alarms per clean value; recall on gross failed
 values (:data:`GROSS` kinds whose error is at least ``--gross`` units, 10 by default; beside it

@@ -32,7 +32,8 @@ from pydantic import Field, field_validator, model_validator
 
 from common.config import Strict
 from common.devices import (ENCODER_PULSE_M, KHEPERA_POSITION_ACCEL_MPS2, KHEPERA_POSITION_GAIN_PER_S,
-                            KHEPERA_POSITION_SPEED_MPS, KHEPERA_POSITION_TOLERANCE_PULSES, KHEPERA_SPEED_UNIT_PULSES_PER_S)
+                            KHEPERA_POSITION_SPEED_MPS, KHEPERA_POSITION_TOLERANCE_PULSES,
+                            KHEPERA_SPEED_UNIT_PULSES_PER_S)
 from common.streams import ENCODERS, WHEEL_CMD
 
 __all__ = [

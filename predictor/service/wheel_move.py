@@ -17,8 +17,9 @@ __all__ = ["MoveLimits", "MoveState"]
 
 
 class MoveState:
-    """What :class:`~predictor.service.wheel_profile.MoveProfile` knows of the move under way: its start, each wheel's profile
-    where confirmed, the duration, and the bookkeeping of ends seen and not seen."""
+    """What :class:`~predictor.service.wheel_profile.MoveProfile` knows of the move under way: its
+    start, each wheel's profile where confirmed, the duration, and the bookkeeping of ends seen
+    and not seen."""
 
     FIT = 1e-7
     """Largest distance (speed units) of a value from a profile it confirms: the plan terms are

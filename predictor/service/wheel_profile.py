@@ -113,7 +113,8 @@ class MoveProfile(MoveLimits):
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
                 v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
-                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))) and self._may_stop(t, counts):
+                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))) and self._may_stop(
+                t, counts):
             # the move's end: every command exactly 0, or some (not where the profile's catch-up
             # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
