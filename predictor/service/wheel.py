@@ -10,7 +10,9 @@ catch-up the controller commands, on three pieces of evidence:
 
 - the move's speed profile (:class:`~predictor.service.wheel_profile.MoveProfile`, setting
   ``wheel_profile``): once learned from a move's first values, it gives each wheel's plan term to
-  rounding for the rest of the move, and decides the verdict wherever it is known;
+  rounding for the rest of the move, and, with the counts, the period the move ends and so the
+  next move's start; it decides the verdict wherever it is known, and before that what the
+  position mode allows from a known start does (:mod:`predictor.service.wheel_move`);
 - the line through the wheel's last healthy sums (:class:`PlanTrack`): the plan term never
   jumps, and its rate changes by at most about 2.5 units a period at a profile's corners (but
   over a fault of a few periods the line is off by as much as the faults are: alone, it flags
@@ -244,7 +246,8 @@ class WheelCommandWatcher(CommandWatcher):
 
     Reads the settings ``wheel_feedback_gain``, ``wheel_gate``, ``wheel_evidence_gate``,
     ``wheel_anchor``, ``wheel_hold``, ``wheel_pair_tolerance``, ``wheel_line_gap``,
-    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile`` and ``wheel_profile_tolerance``.
+    ``wheel_blind_mask``, ``wheel_mask_gate``, ``wheel_profile``, ``wheel_profile_tolerance``,
+    ``wheel_accel``, ``wheel_cruise_speed`` and ``wheel_end_tolerance``.
     """
 
     MASK_GAP = 2
@@ -263,6 +266,7 @@ class WheelCommandWatcher(CommandWatcher):
         """Per wheel, once the loop is closed on the counts."""
         self.pair = WheelPair(settings.wheel_pair_tolerance)
         self._profile_tolerance = settings.wheel_profile_tolerance if settings.wheel_profile else None
+        self._device = (settings.wheel_accel, settings.wheel_cruise_speed, settings.wheel_end_tolerance)
         self.profile: MoveProfile | None = None
         """The position mode's move profile, once the loop is closed on the counts (``wheel_profile``)."""
         self._period_ns = round(stream.period_ms * 1e6)
@@ -274,7 +278,7 @@ class WheelCommandWatcher(CommandWatcher):
         self.tracks = tuple(PlanTrack(*self._track_args) for _ in range(self.stream.size))
         if self._profile_tolerance is not None:
             self.profile = MoveProfile(self.feedback_gain, 1.0 / KHEPERA_SPEED_UNIT_PULSES_PER_S,
-                                       self._profile_tolerance, self.stream.size)
+                                       self._profile_tolerance, self.stream.size, *self._device)
         return self.feedback_value
 
     def feedback_value(self, t_ns: int, value: np.ndarray) -> None:
@@ -359,7 +363,7 @@ class WheelCommandWatcher(CommandWatcher):
         if profile is not None:  # the move's profile, where known, decides
             if not profile.started:
                 profile.begin(t_ns, self._period_ns, [gain * c for c in counts])
-            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)])
+            verdicts = profile.judge(t_ns, values, sums, [bad is None or not bad[i] for i in range(n)], counts)
             for i, (plan, f, e) in enumerate(verdicts):
                 if f is not None:
                     failed[i] = f

@@ -19,160 +19,31 @@ term read on the last move's ended profile. :class:`MoveProfile` learns ``A`` of
 two values on one parabola beside ``S`` (three without it), or from two past the apex at the
 mode's acceleration (the largest ``A`` learned), and ``T`` from values past the apex of two
 periods; from then on a healthy plan term is known to rounding for the rest of the move, however
-long a fault lasts on one wheel or both. Before that, what the device allows decides where it
-can: no wheel accelerates faster than the mode, a move is a whole number of pulses long, a move
-under way has no held, repeated or zero command, a move ends with each wheel near its target
-(docs/service.md, "Without the desired command"). A triangle move only: a move that reaches
-cruise speed (longer than the dissertation's rows) confirms no ``T``, and the watcher's other
-evidence judges it.
+long a fault lasts on one wheel or both, and the encoder counts tell the period the controller
+ends the move (each wheel within the mode's tolerance of its target, the profile run), so the
+next move's start and its time are known exactly whatever its commands read. Before that, what
+the device allows decides where it can (:class:`~predictor.service.wheel_move.MoveLimits`): in a
+move begun exactly, the longer wheel's healthy values lie on a triangle of a whole number of
+pulses at the mode's acceleration (the device's, until a move confirms its own) until the
+longest acceleration is over, so values of no wheel on one are failed; no wheel accelerates
+faster than the mode; on a move of known duration each wheel moves by a whole number of
+pulses; a move under way has no held, repeated or zero command (unless the wheel rests beside
+one that moves: a pivot); a move ends only where the counts let it (docs/service.md, "Without
+the desired command"). A triangle move only: a move that reaches cruise speed (longer than the
+dissertation's rows) confirms no ``T``, and the watcher's other evidence judges it.
 """
 
 from __future__ import annotations
 
 import math
 
-from predictor.service.wheel_shape import ProfileShape, fit_free, fit_from_start, fit_past_apex, next_move_start
+from predictor.service.wheel_move import MoveLimits, MoveState
+from predictor.service.wheel_shape import fit_free, fit_from_start, fit_past_apex, next_move_start
 
 __all__ = ["MoveProfile", "MoveState"]
 
 
-class MoveState:
-    """What :class:`MoveProfile` knows of the move under way: its start, each wheel's profile
-    where confirmed, the duration, and the bookkeeping of ends seen and not seen."""
-
-    FIT = 1e-7
-    """Largest distance (speed units) of a value from a profile it confirms: the plan terms are
-    exact to rounding, and a looser fit lets a fault confirm a wrong profile, or a slightly wrong
-    one whose error grows over the moves it starts."""
-    WHOLE = 1e-3
-    """Largest distance (pulses) of a move's length from a whole number."""
-    END_GAP = 1.0
-    """Largest distance (speed units) of a wheel's plan term from the profile's final one at the
-    move's end: the command is 0 there, and the plan term the feedback gain times the counts,
-    within the position mode's few pulses of tolerance of the target (2 pulses: 0.4 units)."""
-    MAX_POINTS = 12
-    """Values of a wheel kept for finding its parabola (a move's accelerating half is 3-8 periods)."""
-    REPEATS = 4
-    SHIFTS = 4
-    """Periods by which a move may have begun before the both-zero period it was seen to begin
-    at (a delayed or stuck pair of zeros): its first confirmed wheel tells."""
-
-    __slots__ = ("law", "gain", "sigma", "tol", "n", "period_ns", "period_s", "started", "top", "recent", "off_run",
-                 "t0", "start", "base", "accel", "points", "duration", "candidate", "candidate_t", "apex_after",
-                 "moved", "after", "stray", "lost", "shifts", "ended", "ends")
-
-    def __init__(self, gain: float, sigma: float, tolerance: float, n: int = 2) -> None:
-        self.gain, self.sigma, self.tol, self.n = gain, sigma, tolerance, n
-        self.law = ProfileShape(gain, sigma)
-        self.period_ns, self.period_s = 1, 0.0
-        self.top: float | None = None
-        """The position mode's acceleration (pulses/s²): the largest abs(A) of a confirmed wheel
-        (a move's longer wheel has it), the same for every move: no wheel's abs(A) exceeds it."""
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the move and its start (the next call to :meth:`begin` starts again)."""
-        self.started = False
-        self.off_run = 0
-        """Periods in a row with a value failed or not judged: a move's end seen after them may
-        have come up to that many periods earlier (at most :attr:`SHIFTS`)."""
-        self.recent: list[list[float]] = [[] for _ in range(self.n)]
-        self._new_move(None, [None] * self.n)
-
-    def _new_move(self, t0: int | None, start: list[float | None], ended: bool = False) -> None:
-        self.ended = ended
-        """The move began at a move's end seen (not at the first command)."""
-        self.shifts = min(self.off_run, self.SHIFTS) if ended else 0
-        """Periods by which the move may have begun before ``t0``."""
-        self.t0 = t0
-        """Time (ns) of the period before the move's first command."""
-        self.start = start
-        """Per wheel, the last move's final plan term, where known."""
-        self.base: list[float | None] = [None] * self.n
-        """Per wheel, S (the plan term at the move's start) once its profile is confirmed."""
-        self.accel: list[float | None] = [None] * self.n
-        """Per wheel, A (pulses/s²) once its profile is confirmed."""
-        self.points: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
-        """Per wheel, ``(t_ns, s)`` of its values while its profile is not known."""
-        self.duration: float | None = None
-        """T (s), confirmed by two values of two periods."""
-        self.candidate: float | None = None
-        """T from one value past the apex, awaiting a second of another period (a fault on both
-        wheels at once can mirror one wheel's values in the other's)."""
-        self.candidate_t = -1.0
-        self.apex_after = 0.0
-        """The latest time (s) a value lay on its parabola: T / 2 is not before it."""
-        self.moved = False
-        """A command other than 0 was seen in this move (a move that has not begun does not end)."""
-        self.ends: list[float | None] = [None] * self.n
-        """Per wheel, the last plan term read on the profile once it has ended: the next move's
-        start, exactly (the profile's own final term carries the rounding of its fit)."""
-        self.after: list[list[tuple[int, float]]] = [[] for _ in range(self.n)]
-        """Per wheel, ``(t_ns, s)`` of its values off the profile once it has ended: the next
-        move's, if its end was not seen (a fault on the period of both zeros)."""
-        self.stray = 0
-        """Periods in a row, once the profile has ended, with every wheel off it."""
-        self.lost = False
-        """The move ended unseen and the next one was not found: no verdict until a move's end."""
-
-    def begin(self, t_ns: int, period_ns: int, start: list[float]) -> None:
-        """The first command seen: follow the move it belongs to as if it started one period
-        before it, from the plan terms ``start`` (the robot at rest at its first target: the
-        feedback gain times the counts); if it did not, its values fit no profile, and the move's
-        end starts the next one."""
-        if not self.started:
-            self.started, self.period_ns, self.period_s = True, period_ns, period_ns * 1e-9
-            self._new_move(t_ns - period_ns, list(start))
-
-    def _secs(self, dt_ns: int) -> float:
-        """A time difference in whole control periods (s): the controller counts its move's time
-        in periods of its nominal length, whatever the clock's rounding of them (at 240 Hz six
-        physics steps last 25.000002 ms)."""
-        return round(dt_ns / self.period_ns) * self.period_s
-
-    def final(self, i: int) -> float | None:
-        """Wheel ``i``'s plan term at the end of the move, where the profile is known."""
-        if self.ends[i] is not None:
-            return self.ends[i]
-        if self.duration is None or self.accel[i] is None:
-            return None
-        return self.base[i] + self.accel[i] * self.gain * self.duration ** 2 / 4
-
-    def plans(self, t: float) -> list[float | None]:
-        """Each wheel's plan term at ``t`` where the whole profile is known."""
-        T = self.duration
-        return [None if T is None or A is None else S + A * self.law.shape(t, T) for S, A in zip(self.base, self.accel)]
-
-    # -- verdicts -----------------------------------------------------------------------------
-    def may_end(self, t: float) -> bool:
-        """Whether the move may have ended at ``t`` (s): its profile has run its course, or is not known."""
-        if self.duration is not None:
-            return t >= self.duration - 1e-9
-        if any(a is not None for a in self.accel):
-            return t >= 2.0 * self.apex_after - 1e-9
-        return self.moved
-
-    def _confirm(self, i: int, A: float, S: float, t: float) -> None:
-        self.accel[i], self.base[i] = A, S
-        if self.duration is None:
-            self.apex_after = max(self.apex_after, t)
-        self.points[i].clear()
-        if abs(A) > (self.top or 0.0):
-            self.top = abs(A)
-
-    def _whole(self, T: float) -> bool:
-        """Whether a move of duration ``T`` at the mode's acceleration is a whole number of pulses
-        long (the position mode moves by whole encoder pulses: L = a T² / 4)."""
-        if self.top is None:
-            return True
-        L = self.top * T * T / 4
-        return abs(L - round(L)) <= self.WHOLE
-
-    def _fits(self, A: float) -> bool:
-        return self.top is None or abs(A) <= self.top * (1 + 1e-6)
-
-
-class MoveProfile(MoveState):
+class MoveProfile(MoveLimits):
     """Both wheels' plan terms through one move of the position mode (module docstring).
 
     :meth:`judge` returns, per wheel, ``(plan, failed, exact)``: the plan term the profile expects
@@ -186,12 +57,15 @@ class MoveProfile(MoveState):
 
     __slots__ = ()
 
-    def judge(self, t_ns: int, values: list[float], sums: list[float],
-              valid: list[bool]) -> list[tuple[float | None, bool | None, bool]]:
+    def judge(self, t_ns: int, values: list[float], sums: list[float], valid: list[bool],
+              counts: list[float] | None = None) -> list[tuple[float | None, bool | None, bool]]:
         """The verdict on one set of commands ``values`` whose plan terms are ``sums`` (``valid``:
-        finite and in range), then the profile updated with it. Where the move may have ended,
-        commands exactly 0 on every wheel (or on some, the others off the profile) are its end
-        (healthy), and the next move's profile starts."""
+        finite and in range; ``counts``: the encoder counts the controller computed them from),
+        then the profile updated with it. Where the whole profile is known and the counts are
+        within the mode's tolerance of the targets, the move ends now: the commands are exactly
+        0 (:meth:`_end_told`). Elsewhere, where the move may have ended, commands exactly 0 on
+        every wheel (or on some, the others off the profile) are its end (healthy), and the next
+        move's profile starts."""
         n = self.n
         if self.t0 is None:
             return [(None, None, False)] * n
@@ -203,25 +77,50 @@ class MoveProfile(MoveState):
         for v, r in zip(values, self.recent):
             r.append(v)
             del r[:-self.REPEATS]
-        out = self._judge(t_ns, values, sums, valid, plain)
+        out = self._judge(t_ns, values, sums, valid, plain, counts)
         self.off_run = self.off_run + 1 if any(f is not False for _, f, _ in out) else 0
         return out
 
-    def _judge(self, t_ns, values, sums, valid, plain):
+    def _judge(self, t_ns, values, sums, valid, plain, counts):
         n = self.n
         t = self._secs(t_ns - self.t0)
         plans = self.plans(t)
-        if self.may_end(t) and any(v == 0.0 for v in values) and all(
+        told = self._end_told(t, counts)
+        # a move begun exactly, no wheel confirmed: does any value lie on a triangle at the
+        # mode's acceleration (or both at rest)?
+        blind = self.exact and t <= self.rise + 1e-9 and all(a is None for a in self.accel)
+        plausible = blind and self._plausible(t, sums, valid, plain, counts)
+        if self.tentative:  # the first command seen: a move's first, or one of a move under way?
+            self.tentative = False
+            if blind and not plausible:
+                self.exact = blind = False
+        if told and (all(v == 0.0 for v in values)
+                     or not all(ok and abs(s - p) <= self.tol for s, ok, p in zip(sums, valid, plans))):
+            # the counts say the controller ends the move now: commands of exactly 0 (values on
+            # the ended profile that are not: its clock read a hair before the profile's end)
+            self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True, exact=True)
+            return [(s - v if ok else None, not (ok and v == 0.0), ok) for v, s, ok in zip(values, sums, valid)]
+        if told is None and self.duration is None and None not in self.accel and all(plain) and not any(
+                self._on_move(i, t, s) for i, s in enumerate(sums)):
+            lengths = self._end_lengths(t, counts)
+            if lengths:  # off the move, where its counts say it may have ended: it ended now
+                top = max(abs(a) for a in self.accel)
+                options = [[S + A * self.gain * L / top for S, A in zip(self.base, self.accel)] for L in lengths]
+                self._new_move(t_ns, [None] * n, ended=True)
+                self.options = options
+                return [(None, True, False)] * n
+        if told is None and self.may_end(t) and any(v == 0.0 for v in values) and all(
                 v == 0.0 or not ok or (p is not None and abs(s - p) > self.tol)
                 for v, s, ok, p in zip(values, sums, valid, plans)) and (all(v == 0.0 for v in values) or any(
                 v == 0.0 and (p is None or abs(s - p) > self.tol) for v, s, p in zip(values, sums, plans))) and all(
-                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))):
+                v != 0.0 or self._near_end(i, t, s) for i, (v, s) in enumerate(zip(values, sums))) and self._may_stop(
+                t, counts):
             # the move's end: every command exactly 0, or some (not where the profile's catch-up
             # reads 0 too) while the others are off the profile; each wheel near its target
             self._new_move(t_ns, [self.final(i) for i in range(n)], ended=True)
             return [(None, v != 0.0 or None, False) for v in values]
-        if any(v != 0.0 for v in values):
-            self.moved = True
+        if any(v != 0.0 for v in values) and (plausible or not blind):
+            self.moved = True  # (a move begun exactly has begun when its values say so)
         out: list[tuple[float | None, bool | None, bool]] = []
         pending: list[tuple[int, float]] = []
         if self.duration is None:  # a wheel still on its parabola puts the apex after now for both
@@ -232,12 +131,18 @@ class MoveProfile(MoveState):
             s, ok = sums[i], valid[i]
             A = self.accel[i]
             if A is None:
-                if plain[i] and self._learn(i, t_ns, s):
-                    return self._judge(t_ns, values, sums, valid, plain)  # the move's start moved
+                if plain[i] and self._learn(i, t_ns, s, self.start[i] is not None and self._on_top(
+                        i, t, s - 2.0 * values[i], counts)):
+                    return self._judge(t_ns, values, sums, valid, plain, counts)  # the move's start moved
                 if self.accel[i] is not None:  # confirmed by this value
                     out.append((s, False, True))
-                elif not plain[i] and ok and self.ended and not self.may_end(t):
-                    out.append((None, True, False))  # held, late or 0 in a move under way
+                elif not plain[i] and ok and self.ended and not self.may_end(t) and not (
+                        self.start[i] is not None and abs(s - self.start[i]) <= self.tol
+                        and any(a is not None for a in self.accel)):
+                    # held, late or 0 in a move under way (not a wheel at rest beside one that moves)
+                    out.append((None, True, False))
+                elif ok and not self._share(i, t, s):
+                    out.append((None, True, False))  # no whole increment of the move puts it there
                 else:
                     out.append((None, self._beyond(i, t, s) or None, False))
                 continue
@@ -265,12 +170,14 @@ class MoveProfile(MoveState):
                 pending.append((i, found[0]))
             # a repeated command past the apex is a held or late one (a healthy one changes)
             out.append((S + A * self.law.shape(t, found[0]), None if plain[i] else True, False))
-        if self.duration is not None and t >= self.duration:
+        if told is False:  # the counts say the move goes on: off its ended profile is failed
+            out = [(p, True if f is None else f, e) for p, f, e in out]
+        elif self.duration is not None and t >= self.duration:
             strays = [f is None for _, f, _ in out]
             if any(strays) and self._resync(t_ns, sums, strays):
-                return self._judge(t_ns, values, sums, valid, plain)
+                return self._judge(t_ns, values, sums, valid, plain, counts)
             if not all(strays):  # a wheel on the profile, or failed whatever move it is: the move goes on
-                out = [(p, True if f is None else f, e) for p, f, e in out]
+                out = [(p, True if f is None and e else f, e) for p, f, e in out]
                 self.stray = 0
             else:
                 # the next move, begun after the profile's end, is still within the mode's
@@ -282,6 +189,10 @@ class MoveProfile(MoveState):
                 self.stray += 1
                 if self.stray >= 2:
                     self.lost = True
+        if blind and not plausible and all(a is None for a in self.accel):
+            # no wheel on a profile at the mode's acceleration from the known start: the longer
+            # wheel is failed, and which one that is the commands do not tell
+            out = [(p, True, e) for p, f, e in out]
         for i, T in pending:  # a value past the apex: its T, confirmed by a second period's
             if self.duration is not None:
                 break
@@ -295,32 +206,10 @@ class MoveProfile(MoveState):
                    for (p, f, e), q, s, ok in zip(out, plans, sums, valid)]
         return out
 
-    def _near_end(self, i: int, t: float, s: float) -> bool:
-        """Whether wheel ``i``'s plan term ``s`` at ``t`` lies within :attr:`END_GAP` of where its
-        profile may have ended by then (the duration known, or any duration from twice the
-        parabola's last point to ``t``); True where ``A`` is not known."""
-        S, A = self.base[i], self.accel[i]
-        if A is None:
-            return True
-        g = self.gain * A / 4
-        T = self.duration
-        if T is not None:
-            return abs(s - S - g * T * T) <= self.END_GAP
-        lo, hi = sorted((S + g * (2 * self.apex_after) ** 2, S + g * t * t))
-        return lo - self.END_GAP <= s <= hi + self.END_GAP
-
-    def _beyond(self, i: int, t: float, s: float) -> bool:
-        """Whether wheel ``i``'s value ``s`` at ``t`` lies beyond every profile from its known start
-        at the position mode's acceleration (the move begun as early as it may have)."""
-        F, top = self.start[i], self.top
-        if F is None or top is None:
-            return False
-        return abs(s - F) > top * self.law.rising(t + self._secs(self.shifts * self.period_ns)) * (1 + 1e-6) + self.tol
-
     def _durations_at(self, y: float, t: float) -> list[float]:
         return self.law.durations(y, t, self.apex_after)
 
-    def _learn(self, i: int, t_ns: int, s: float) -> bool:
+    def _learn(self, i: int, t_ns: int, s: float, mirrored: bool = False) -> bool:
         """Wheel ``i``'s value ``s`` at ``t_ns`` while its profile is not known. From the known
         start, two values on its profile confirm it (the move's start shifted by up to
         :attr:`shifts` periods earlier while no wheel is confirmed), or two past the apex at the
@@ -329,7 +218,7 @@ class MoveProfile(MoveState):
         if F is not None:
             alone = all(a is None for a in self.accel) and self.duration is None
             found = fit_from_start(law, secs, F, pts, t_ns, s, self.t0, self.shifts if alone else 0,
-                                   self.period_ns, self.duration, self.top, self.FIT)
+                                   self.period_ns, self.duration, self.top, self.FIT, mirrored)
             if found is not None:
                 z, A = found
                 moved, self.t0 = z != self.t0, z
@@ -342,6 +231,16 @@ class MoveProfile(MoveState):
                     self.duration = found[1]
                     self._confirm(i, found[0], F, secs(t_ns - self.t0))
                     return False
+        elif self.options:  # the last move's length not known: its first wheel confirmed tells
+            for option in self.options:
+                found = fit_from_start(law, secs, option[i], pts, t_ns, s, self.t0, self.shifts, self.period_ns,
+                                       self.duration, self.top, self.FIT, mirrored)
+                if found is not None:
+                    z, A = found
+                    moved, self.t0 = z != self.t0, z
+                    self.start, self.options = option, []
+                    self._confirm(i, A, option[i], secs(t_ns - z))
+                    return moved
         else:
             found = fit_free(law, secs, pts, t_ns, s, self.t0, self.duration, self.top, self.FIT)
             if found is not None:
