@@ -233,6 +233,18 @@ class ServiceSettings(Strict):
     """Readings that take the larger steps."""
     wrench_spread_cap: float = Field(3.0, gt=0)
     """Gates beyond which a residual teaches the spread nothing (a gross fault)."""
+    wrench_replace_inertia: float = Field(0.4, ge=0)
+    """The share of the servo model's predicted inertial load (per channel) by which a replaced
+    channel may leave the range of the last accepted readings: a servo transient the model
+    predicts shows in the masked wrench, so a window the healthy wrench opens on it opens on
+    time, while a transient the model over-predicts (a lateral jerk read at 40% of the model's)
+    opens none."""
+    wrench_delay_on_time: float = Field(40.0, gt=0)
+    """Evidence (summed differences of squared residuals, variance units) that a late stream's
+    readings fit their own expectations, not those of ``lag`` readings before, that ends it."""
+    wrench_delay_margin: float = Field(9.0, gt=0)
+    """How much better (squared residuals, variance units) a late stream's reading must fit the
+    expectation of ``lag`` readings before to count as late again (the hold starts over)."""
     wrench_delay_hold: int = Field(20, ge=0)
     """Readings after a replay at a lag (a late stream: its first readings repeat older ones)
     that are failed whole: past the lag the late values are new, no test on one reading tells

@@ -25,14 +25,20 @@ Evidence, per reading (six channels, counts):
   reading is back at the model or small; a grasp that settles while the fingers hold joins the
   offsets until they open.
 - **The six channels together** (:func:`~predictor.service.wrench_checks.siblings`): gross
-  channels that read the expectation times one factor fail every channel (a gain, a sign flip);
-  all zero, or one common offset, fail the channels they explain better; with no common change
-  the other channels get the closer gate ``wrench_gate_flagged``, as does a channel whose
-  previous value was failed.
+  channels that read the expectation times one factor fail every channel (a gain, a sign flip),
+  as do all six read that way with a factor outside 0..1, and four or more gross channels with no
+  common offset (noise on the amplifier); all zero, or one common offset, fail the channels they
+  explain better; with no common change the other channels get the closer gate
+  ``wrench_gate_flagged``, as does a channel whose previous value was failed.
 - **The stream's own history** (:class:`~predictor.service.wrench_checks.ReplayTest`): a
   reading equal in all six channels to one of the last eight, ``wrench_repeat`` times in a row at
-  the same lag, is held or replayed (stuck, delay) and failed whole; at a lag above one the next
-  ``wrench_delay_hold`` readings are failed whole too (a late stream's values are new ones).
+  the same lag, is held or replayed (stuck, delay) and failed whole; so is a single such reading
+  off the model beyond the gate where the expectation moved by more than the gate since the
+  reading it repeats (the model moved, the reading did not). At a lag above one the stream is
+  late (:class:`~predictor.service.wrench_checks.LateStream`): its readings are failed whole for
+  ``wrench_delay_hold`` readings, for as long as they fit the expectation of ``lag`` readings
+  before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
+  their own passes ``wrench_delay_on_time``.
 
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in
@@ -54,7 +60,7 @@ from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
 from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
-from predictor.service.wrench_checks import ReplayTest, point_contact, siblings
+from predictor.service.wrench_checks import LateStream, ReplayTest, point_contact, siblings
 from predictor.service.wrench_contact import ContactTracker
 from predictor.service.wrench_learner import WrenchLearner
 from predictor.service.wrench_model import ServoWrench
@@ -100,7 +106,8 @@ class WrenchWatcher(Watcher):
         """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
-        self.delay_hold = s.wrench_delay_hold
+        self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin)
+        self.replace_inertia = s.wrench_replace_inertia
         self.cap = s.wrench_spread_cap
         self.learner = WrenchLearner(s, self._base_var)
         self._inert_row = [0.0] * 6
@@ -204,8 +211,7 @@ class WrenchWatcher(Watcher):
         self.replays.reset()
         self.recent: deque[list[float]] = deque(maxlen=16)
         """The last accepted readings (counts): the range a replacement keeps to."""
-        self.suspect = 0
-        """Readings left of the closer gate after a late stream was found (``wrench_delay_hold``)."""
+        self.late.reset()
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
@@ -257,9 +263,7 @@ class WrenchWatcher(Watcher):
             return self._unmodelled(t_ns, v, invalid, finite)
         if self.grip:
             self.grip -= 1
-        if self.suspect:
-            self.suspect -= 1
-        elif finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
+        if not self.late.left and finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
             verdict = self._fast(t_ns, v)
             if verdict is not None:
                 return verdict
@@ -299,6 +303,7 @@ class WrenchWatcher(Watcher):
         # accepted: the offsets and the spread learn from it (as _accept)
         self.level = v.copy()
         self.recent.append(x)
+        self.late.expected.append(e)
         self._inert_row = inr
         self._learn(d)
         self.prev_dev = d  # a list: the numpy path reads it as an array
@@ -313,6 +318,7 @@ class WrenchWatcher(Watcher):
                 return self._pass(t_ns, v, invalid)
             self.level = v.copy()
         e, var, vel, fingers = self._expected(t_ns)
+        self.late.expected.append(e)
         if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
             if not finite:
                 return self._pass(t_ns, v, invalid)
@@ -329,6 +335,7 @@ class WrenchWatcher(Watcher):
         r = np.where(np.isfinite(r), r, np.inf)
         if replay is None:
             replay = self.replays(v, finite)
+        late = self.late.step(v, e, var)
         if self.touch.active and (replay or not v.any()):
             self.touch.active = False  # a held, replayed or dead stream is no contact
         if self.touch.active:
@@ -339,22 +346,24 @@ class WrenchWatcher(Watcher):
                 self.prev_dev = np.where(failed, self.prev_dev, d)
             accepted = True
         else:
-            gate = self.gate_flagged if self.suspect else np.where(self.prev_flags, self.gate_flagged, self.gate)
+            gate = self.gate_flagged if late else np.where(self.prev_flags, self.gate_flagged, self.gate)
             gross = (r > gate) | invalid
-            if not gross.any() and not replay and not self.suspect:
+            if self.replays.run and (r > self.gate).any() and self.late.moved(e, sd, self.replays.lag, self.gate):
+                replay = True  # the model moved, the reading did not: held or late
+            if not gross.any() and not replay and not late:
                 self._accept(v, d)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
-            if ((self.grip or self.closed) and finite and not replay and not dead and not self.suspect
+            if ((self.grip or self.closed) and finite and not replay and not dead and not late
                     and self._payload_changes(d, var)):
                 change = self._payload_row * self._taken
                 self._accept(v, d - change)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
-            if (not invalid.any() and not replay and not dead and not self.suspect and self.prev_peak <= 2 * self.gate
+            if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
                     and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
                 self.level = v.copy()
                 self.prev_dev = d
@@ -367,8 +376,8 @@ class WrenchWatcher(Watcher):
             if replay:  # a held or late reading is late on every channel
                 failed = np.ones(6, dtype=bool)
                 if self.replays.lag > 1:
-                    self.suspect = self.delay_hold
-            elif self.suspect:
+                    self.late.found(self.replays.lag)
+            elif late:
                 failed = np.ones(6, dtype=bool)
             elif not dead:
                 known = np.isfinite(d)
@@ -385,12 +394,14 @@ class WrenchWatcher(Watcher):
 
     def _replacement(self, e: np.ndarray) -> np.ndarray:
         """What a failed channel is replaced by out of contact: the expectation, kept within 3
-        deviations (the noise and the learned spread) of the range the last accepted readings spanned, so a replaced reading shows
-        no load (a servo transient the model over-predicts) that the healthy stream did not."""
+        deviations (the noise and the learned spread) plus ``wrench_replace_inertia`` of the
+        model's inertial load of the range the last accepted readings spanned: a servo transient
+        the model predicts shows (the grasp monitor opens its window on it as on the healthy
+        wrench), one it over-predicts shows no more load than the healthy stream did."""
         if not self.recent:
             return e
         seen = np.array(self.recent)
-        margin = 3.0 * np.sqrt(self.base_var + self.spread)
+        margin = 3.0 * np.sqrt(self.base_var + self.spread) + self.replace_inertia * np.abs(self._inert_row)
         return np.clip(e, seen.min(axis=0) - margin, seen.max(axis=0) + margin)
 
     def _unmodelled(self, t_ns, v, invalid, finite):

@@ -5,7 +5,8 @@ and the held-or-replayed test on the stream's own history (:mod:`predictor.servi
 - :func:`pulls`: a force that pulls the tool along its axis (nothing on the fingers does);
 - :func:`factor`: the expectation times one factor on every channel (a gain, a sign flip);
 - :func:`siblings`: the channels within the gate that the gross channels' common change explains;
-- :class:`ReplayTest`: a reading that repeats a recent one at the same lag, several times running.
+- :class:`ReplayTest`: a reading that repeats a recent one at the same lag, several times running;
+- :class:`LateStream`: a stream found late, followed until it is on time again.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from common.devices import WRIST_FT
 
-__all__ = ["GAIN_MAX", "TOOL_Z", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
+__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
 
 RF, RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
 TOOL_Z = (0.04, 0.3)
@@ -27,6 +28,10 @@ TOOL_R = 0.08
 """How far off the tool axis a contact can act (m)."""
 GAIN_MAX = 5.0
 """The largest factor a sensor's gain fault is taken to scale its channels by."""
+WHOLE = 4
+"""Gross channels, off the model by no common offset, that fail the whole reading: a fault that
+strikes most of the amplifier's channels at once (noise, a gain, a sign flip, a dead sensor)
+leaves the others near the model by chance only."""
 LOAD_COUNTS = 20.0
 """Counts of the tool's load a channel carries for a common factor to show on it."""
 
@@ -85,13 +90,23 @@ def factor(v: np.ndarray, e: np.ndarray, sd: np.ndarray, gate: float, gate_flagg
     return k if (np.abs((k - 1.0) * e) > gate * sd).any() else None
 
 
+def _explains(v, h, d, sd, channels, gate_flagged: float) -> bool:
+    """Whether ``h`` explains the readings ``v`` on ``channels`` better than the expectation
+    does (residuals ``d``): their squared residuals, in deviations ``sd``, smaller by more than
+    ``gate_flagged`` squared in all."""
+    better = (d / sd) ** 2 - ((v - h) / sd) ** 2
+    return float(better[channels].sum()) > gate_flagged**2
+
+
 def siblings(v, e, d, r, sd, gross, gate: float, gate_flagged: float) -> np.ndarray:
     """The channels within the gate (``~gross``) that the gross channels' common change explains
     better than the expectation ``e`` does: all of them when two or more gross channels read the
-    expectation times one factor (a gain or a sign flip scales every channel); those an all-zero
-    reading, a single gross channel's ratio or one common offset explains at least twice as well;
-    with no common change, those beyond ``gate_flagged``. ``d``: residuals, ``r``: in deviations
-    ``sd``."""
+    expectation times one factor, or when the six channels do with a factor outside 0..1 that
+    explains the channels within the gate better than ``e`` (a gain or a sign flip scales every
+    channel, and no push on the tool amplifies or reverses its load), or when ``WHOLE`` or more
+    channels are gross by no common offset; those an all-zero reading, a single gross channel's
+    ratio or one common offset explains at least twice as well; with no common change, those
+    beyond ``gate_flagged``. ``d``: residuals, ``r``: in deviations ``sd``."""
     others = ~gross
     if not others.any():
         return np.zeros(len(v), dtype=bool)
@@ -100,6 +115,12 @@ def siblings(v, e, d, r, sd, gross, gate: float, gate_flagged: float) -> np.ndar
         vg, eg, dg = v[g], e[g], d[g]
         if g.sum() >= 2 and factor(vg, eg, sd[g], gate, gate_flagged) is not None:
             return others  # a gain or a sign flip: the amplifier scales every channel
+        if np.isfinite(v).all():
+            k = factor(v, e, sd, gate, gate_flagged)
+            if k is not None and not 0.0 <= k <= 1.0 and _explains(v, k * e, d, sd, others, gate_flagged):
+                return others  # every channel the expectation amplified or reversed (no push does that)
+        if g.sum() >= WHOLE and np.ptp(dg) > 0.1 * float(np.abs(dg).max()):
+            return others  # most channels off the model in no common offset: the whole reading is
         candidates = []
         if (vg == 0).all():
             candidates.append(np.zeros(len(v)))
@@ -150,3 +171,59 @@ class ReplayTest:
         else:
             self.lag, self.run = lag, (1 if lag else 0)
         return self.run >= self.repeat
+
+
+class LateStream:
+    """A stream found late (its readings replay older ones at a lag above one), followed by the
+    expectations of the last readings: past the lag its values are new, and each reading is
+    judged late by which expectation it fits, the one of ``lag`` readings before or its own.
+
+    ``hold`` readings are failed after the lag is found; a reading that fits the lagged
+    expectation better by more than ``late_margin`` (the difference of the squared residuals in
+    variance units, summed over the channels) fails the next ``hold`` readings too (a late bus
+    in motion stays found for as long as it lasts); evidence that the readings fit their own
+    expectations, summed (a CUSUM) past ``on_time``, ends it at once. At rest the two
+    expectations agree and the hold runs out.
+    """
+
+    def __init__(self, hold: int, on_time: float, late_margin: float) -> None:
+        self.hold, self.on_time, self.late_margin = hold, on_time, late_margin
+        self.expected: deque = deque(maxlen=9)
+        """The expectations (6,) counts of the last readings, newest last (the present one's
+        included once it is judged)."""
+        self.reset()
+
+    def reset(self) -> None:
+        """Not late (a new episode)."""
+        self.expected.clear()
+        self.lag = self.left = 0
+        self.evidence = 0.0
+
+    def found(self, lag: int) -> None:
+        """A replay at ``lag`` readings: the stream is late from now."""
+        self.lag, self.left, self.evidence = lag, self.hold, 0.0
+
+    def moved(self, e: np.ndarray, sd: np.ndarray, lag: int, gate: float) -> bool:
+        """Whether the expectation ``e`` (the present one) moved since ``lag`` readings before by
+        more than ``gate`` deviations ``sd`` on some channel."""
+        if lag >= len(self.expected):
+            return False
+        return bool((np.abs(e - np.asarray(self.expected[-1 - lag])) > gate * sd).any())
+
+    def step(self, v: np.ndarray, e: np.ndarray, var: np.ndarray) -> bool:
+        """Whether the reading ``v`` (expectation ``e``, error variances ``var``; ``e`` already
+        appended to :attr:`expected`) is still late."""
+        if not self.left:
+            return False
+        self.left -= 1
+        if self.lag < len(self.expected):
+            lagged = np.asarray(self.expected[-1 - self.lag])
+            with np.errstate(invalid="ignore"):
+                llr = float(np.nansum(((v - e) ** 2 - (v - lagged) ** 2) / var))
+            if llr > self.late_margin:
+                self.left = max(self.left, self.hold)
+            self.evidence = max(0.0, self.evidence - llr)
+            if self.evidence > self.on_time:
+                self.left = 0
+                return False
+        return True
