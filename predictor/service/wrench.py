@@ -287,16 +287,18 @@ class WrenchWatcher(Watcher):
         dyn2 = dyn * dyn
         x = v.tolist()
         L = self.learner
-        off, spr, base, g = L.offset, L.spread, self._base_var, L.gain
         gate = self.gate
-        e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
-        for i in range(6):
-            ei = row[i] + (g[i] - 1.0) * inr[i] + mp * pay[i] + off[i]
-            di = x[i] - ei
-            ri = abs(di) / math.sqrt(base[i] + spr[i] + dyn2)
+        e, d, score = [], [], []
+        sqrt = math.sqrt
+        for xi, ri_, ii, pi, oi, gi, vi in zip(x, row, inr, pay, L.offset, L.gain, L.total):
+            ei = ri_ + (gi - 1.0) * ii + mp * pi + oi
+            di = xi - ei
+            ri = abs(di) / sqrt(vi + dyn2)
             if not ri <= gate:
                 return None
-            e[i], d[i], r[i] = ei, di, ri
+            e.append(ei)
+            d.append(di)
+            score.append(min(ri / gate, 1.0))
         if self.replays(v, True):
             self._replay_seen = True
             return None
@@ -305,10 +307,10 @@ class WrenchWatcher(Watcher):
         self.recent.append(x)
         self.late.expected.append(e)
         self._inert_row = inr
-        self._learn(d)
+        self.learner.learn_all(d, inr)
         self.prev_dev = d  # a list: the numpy path reads it as an array
         self.monitor.observe(t_ns, v, self.nothing)
-        return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
+        return self.nothing, np.array(e), np.array(score)
 
     def _observe(self, t_ns, v, invalid, finite, replay=None):
         """The numpy path: every case with joint commands (``replay``: the replay test's result
@@ -371,8 +373,8 @@ class WrenchWatcher(Watcher):
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             failed = gross | siblings(v, e, d, r, sd, gross, self.gate, self.gate_flagged)
-            if dead:
-                failed = r > 1.0
+            if dead:  # a dead amplifier: every channel
+                failed = np.ones(6, dtype=bool)
             if replay:  # a held or late reading is late on every channel
                 failed = np.ones(6, dtype=bool)
                 if self.replays.lag > 1:

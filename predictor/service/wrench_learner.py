@@ -44,6 +44,8 @@ class WrenchLearner:
         self.learned = 0
         self.floor = [self.z * math.sqrt(b) for b in base_var]
         self.offset, self.spread = [0.0] * 6, [0.0] * 6
+        self.total = list(base_var)
+        """The noise variance plus the spread per channel (counts²): a healthy residual's variance at rest."""
         self.scale = list(self.floor)
         """The followed quantile of the residuals' size per channel (counts)."""
         self.gain, self.power = [1.0] * 6, [0.0] * 6
@@ -53,6 +55,7 @@ class WrenchLearner:
     def set_spread(self, spread) -> None:
         """Take a spread (6,) counts² (a model file's), and the quantile it stands for."""
         self.spread = np.asarray(spread, dtype=float).tolist()
+        self.total = [b + v for b, v in zip(self.base_var, self.spread)]
         self.scale = [self.z * math.sqrt(b + v) for b, v in zip(self.base_var, self.spread)]
 
     def learn(self, d: list[float], inertia: list[float], teach: list[bool] | None = None,
@@ -61,8 +64,10 @@ class WrenchLearner:
         inertial load ``inertia`` (counts); the offsets and shares learn on the channels judged
         healthy (``teach``), the spread on those within the cap (``near``; every channel when
         None)."""
+        if teach is None and near is None:
+            return self.learn_all(d, inertia)
         off, sc, base, g, pw = self.offset, self.scale, self.base_var, self.gain, self.power
-        self.undo_state = (off, self.spread, sc, g, pw)
+        self.undo_state = (off, self.spread, sc, g, pw, self.total)
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
         self.learned += 1
         a, mu = self.rate, self.gain_rate
@@ -77,12 +82,41 @@ class WrenchLearner:
             if near is None or near[i]:
                 s = sc[i] * (up if abs(di) > sc[i] else down)
                 sc2[i] = s if s > self.floor[i] else self.floor[i]
-        z = self.z
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
-        self.spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(sc2, base)]
+        self._spread_from(sc2)
+
+    def learn_all(self, d: list[float], inertia: list[float]) -> None:
+        """:meth:`learn` of a reading judged healthy on every channel: the same arithmetic in
+        one pass (the watcher's fast path)."""
+        self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
+        up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
+        self.learned += 1
+        a, mu = self.rate, self.gain_rate
+        z = self.z
+        off2, sc2, g2, pw2, spread, total = [], [], [], [], [], []
+        for di, ii, oi, si, gi, pi, fi, bi in zip(d, inertia, self.offset, self.scale, self.gain, self.power,
+                                                  self.floor, self.base_var):
+            off2.append(oi + a * di)
+            p = pi + a * (ii * ii - pi)
+            gi = gi + mu * di * ii / (p + 1.0)
+            g2.append(0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi)
+            pw2.append(p)
+            s = si * (up if abs(di) > si else down)
+            s = s if s > fi else fi
+            sc2.append(s)
+            v = max((s / z) ** 2 - bi, 0.0)
+            spread.append(v)
+            total.append(bi + v)
+        self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
+        self.spread, self.total = spread, total
+
+    def _spread_from(self, scale: list[float]) -> None:
+        z = self.z
+        self.spread = spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(scale, self.base_var)]
+        self.total = [b + v for b, v in zip(self.base_var, spread)]
 
     def undo(self) -> None:
         """Take back the last :meth:`learn` (the feedback says that reading was failed)."""
         if self.undo_state is not None:
-            self.offset, self.spread, self.scale, self.gain, self.power = self.undo_state
+            self.offset, self.spread, self.scale, self.gain, self.power, self.total = self.undo_state
         self.undo_state = None
