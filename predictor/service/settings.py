@@ -233,12 +233,15 @@ class ServiceSettings(Strict):
     """Readings that take the larger steps."""
     wrench_spread_cap: float = Field(3.0, gt=0)
     """Gates beyond which a residual teaches the spread nothing (a gross fault)."""
-    wrench_replace_inertia: float = Field(0.4, ge=0)
-    """The share of the servo model's predicted inertial load (per channel) by which a replaced
-    channel may leave the range of the last accepted readings: a servo transient the model
-    predicts shows in the masked wrench, so a window the healthy wrench opens on it opens on
-    time, while a transient the model over-predicts (a lateral jerk read at 40% of the model's)
-    opens none."""
+    wrench_replace_axial: float = Field(1.0, ge=0)
+    """The share of the servo model's predicted inertial load along the tool axis (Fz, Tz) by
+    which a replaced channel may leave the range of the last accepted readings: a servo transient
+    the model predicts shows in the masked wrench, so a window the healthy wrench opens on it
+    opens on time (on the bench's runs the model predicts the axial jerk within 10%)."""
+    wrench_replace_lateral: float = Field(0.4, ge=0)
+    """The same share across the tool axis (Fx, Fy, Tx, Ty): the lateral jerk the twin's sensor
+    reads is 35-45% of the model's, and a replacement of the whole of it opened windows the
+    healthy wrench did not (0.5 and more: 4 false onsets of 25 on the bench's runs replayed)."""
     wrench_delay_on_time: float = Field(40.0, gt=0)
     """Evidence (summed differences of squared residuals, variance units) that a late stream's
     readings fit their own expectations, not those of ``lag`` readings before, that ends it."""

@@ -107,7 +107,8 @@ class WrenchWatcher(Watcher):
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
         self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin)
-        self.replace_inertia = s.wrench_replace_inertia
+        lateral, axial = s.wrench_replace_lateral, s.wrench_replace_axial
+        self.replace_inertia = np.array([lateral, lateral, axial, lateral, lateral, axial])
         self.cap = s.wrench_spread_cap
         self.learner = WrenchLearner(s, self._base_var)
         self._inert_row = [0.0] * 6
@@ -396,10 +397,11 @@ class WrenchWatcher(Watcher):
 
     def _replacement(self, e: np.ndarray) -> np.ndarray:
         """What a failed channel is replaced by out of contact: the expectation, kept within 3
-        deviations (the noise and the learned spread) plus ``wrench_replace_inertia`` of the
-        model's inertial load of the range the last accepted readings spanned: a servo transient
-        the model predicts shows (the grasp monitor opens its window on it as on the healthy
-        wrench), one it over-predicts shows no more load than the healthy stream did."""
+        deviations (the noise and the learned spread) plus a share of the model's inertial load
+        (``wrench_replace_axial`` along the tool axis, ``wrench_replace_lateral`` across it) of the
+        range the last accepted readings spanned: a servo transient the model predicts shows (the
+        grasp monitor opens its window on it as on the healthy wrench), one it over-predicts
+        shows no more load than the healthy stream did."""
         if not self.recent:
             return e
         seen = np.array(self.recent)
