@@ -1,6 +1,7 @@
 """The ``wrench`` watcher of the wrist force/torque stream: flags and masks sensor faults, and
-hands the masked wrench to the grasp monitor (:mod:`predictor.service.grasp_monitor`), which
-opens, collects and classifies the grasp windows on it.
+hands the masked wrench to the grasp monitor (:mod:`predictor.service.grasp_monitor`, through
+:class:`~predictor.service.wrench_front.MonitorFront`), which opens, collects and classifies the
+grasp windows on it.
 
 Evidence, per reading (six channels, counts):
 
@@ -50,18 +51,16 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from typing import Any, Optional
 
 import numpy as np
 
 from common.devices import WRIST_FT
-from common.events import Event
-from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
-from predictor.service.grasp_monitor import GraspMonitor
-from predictor.service.protocol import Listener, Watcher, register_watcher
+from common.streams import JOINT_CMD, Stream
+from predictor.service.protocol import Listener, register_watcher
 from predictor.service.settings import ServiceSettings
 from predictor.service.wrench_checks import LateStream, ReplayTest, point_contact, siblings
 from predictor.service.wrench_contact import ContactTracker
+from predictor.service.wrench_front import MonitorFront
 from predictor.service.wrench_learner import WrenchLearner
 from predictor.service.wrench_model import ServoWrench
 
@@ -75,7 +74,7 @@ def _floats(attr: str, doc: str) -> property:
 
 
 @register_watcher("wrench")
-class WrenchWatcher(Watcher):
+class WrenchWatcher(MonitorFront):
     """The ``arm/wrench`` watcher: sensor faults flagged against the wrench expected from the
     joint commands, contacts told from faults, and the grasp monitor on the masked wrench.
 
@@ -84,14 +83,9 @@ class WrenchWatcher(Watcher):
     """
 
     listens = (JOINT_CMD.name,)
-    feedback_topics = (GRASP_EVENTS,)
-    classifies_windows = True
-    plan_topics = GraspMonitor.plan_topics
-    problems = GraspMonitor.problems
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
-        self.monitor = GraspMonitor(stream, settings)
         self.model = ServoWrench(settings.wrench_servo_hz, settings.wrench_servo_frequency_hz,
                                  settings.wrench_servo_damping, settings.wrench_interpolated)
         s = settings
@@ -131,44 +125,6 @@ class WrenchWatcher(Watcher):
     @spread.setter
     def spread(self, value) -> None:
         self.learner.set_spread(value)
-
-    # the grasp monitor's side ----------------------------------------------------------------
-    @property
-    def classifier(self):
-        return self.monitor.classifier
-
-    def set_classifier(self, classifier: Any, problem: int = 1) -> None:
-        self.monitor.set_classifier(classifier, problem)
-
-    def share(self, topic: str, t_ns: int, data: Any) -> None:
-        """The arm's skill phase, for the monitor (the problems its windows are classified for)."""
-        self.monitor.share(topic, t_ns, data)
-
-    @property
-    def outcomes(self) -> list[tuple[Optional[str], str]]:
-        return self.monitor.outcomes
-
-    @property
-    def pairing(self):
-        """The monitor's pairing of verdicts with staged outcomes, per problem."""
-        return self.monitor.pairing
-
-    @property
-    def classifiers(self):
-        """The monitor's classifier of each problem."""
-        return self.monitor.classifiers
-
-    def trigger(self, t_ns: int) -> None:
-        self.monitor.trigger(t_ns)
-
-    def feedback(self, topic: str, t_ns: int, data: Mapping[str, Any]) -> None:
-        self.monitor.feedback(topic, t_ns, data)
-
-    def take_events(self) -> list[Event]:
-        return self.monitor.take_events()
-
-    def report(self) -> dict[str, Any]:
-        return self.monitor.report()
 
     def connect(self, stream: str) -> Listener | None:
         """The arm's joint commands: the servo model runs on them, and the monitor hears them."""

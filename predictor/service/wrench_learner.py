@@ -66,7 +66,7 @@ class WrenchLearner:
         None)."""
         if teach is None and near is None:
             return self.learn_all(d, inertia)
-        off, sc, base, g, pw = self.offset, self.scale, self.base_var, self.gain, self.power
+        off, sc, g, pw = self.offset, self.scale, self.gain, self.power
         self.undo_state = (off, self.spread, sc, g, pw, self.total)
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
         self.learned += 1
