@@ -48,7 +48,6 @@ contact, by the last accepted value).
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Mapping
 
@@ -231,8 +230,9 @@ class WrenchWatcher(MonitorFront):
         """The common case on Python floats (six values: cheaper than a chain of numpy calls):
         out of contact, nothing failed before, every channel within its gate and no held
         reading. The same arithmetic, in the same order, as :meth:`_observe` (a test keeps the
-        two equal). None when the reading needs the numpy path; ``_replay_seen`` is then set
-        when the replay test has already run on it, else None."""
+        two equal; the judgment and the learning in one pass,
+        :meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`). None when the
+        reading needs the numpy path, ``_replay_seen`` then the replay test's result on it."""
         self._replay_seen = None
         m = self.model
         k = round(t_ns / m.dt_ns) - m.first
@@ -240,31 +240,20 @@ class WrenchWatcher(MonitorFront):
         if not 0 <= k < len(rows):
             k = len(rows) - 1
         row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
-        mp = self.payload_kg
-        dyn2 = dyn * dyn
         x = v.tolist()
-        L = self.learner
-        gate = self.gate
-        e, d, score = [], [], []
-        sqrt = math.sqrt
-        for xi, ri_, ii, pi, oi, gi, vi in zip(x, row, inr, pay, L.offset, L.gain, L.total):
-            ei = ri_ + (gi - 1.0) * ii + mp * pi + oi
-            di = xi - ei
-            ri = abs(di) / sqrt(vi + dyn2)
-            if not ri <= gate:
-                return None
-            e.append(ei)
-            d.append(di)
-            score.append(min(ri / gate, 1.0))
         if self.replays(v, True):
             self._replay_seen = True
             return None
-        # accepted: the offsets and the spread learn from it (as _accept)
+        self._replay_seen = False
+        judged = self.learner.judge_and_learn(x, row, inr, pay, self.payload_kg, dyn * dyn, self.gate)
+        if judged is None:
+            return None
+        # accepted: the offsets and the spread learnt from it (as _accept)
+        e, d, score = judged
         self.level = v.copy()
         self.recent.append(x)
         self.late.expected.append(e)
         self._inert_row = inr
-        self.learner.learn_all(d, inr)
         self.prev_dev = d  # a list: the numpy path reads it as an array
         self.monitor.observe(t_ns, v, self.nothing)
         return self.nothing, np.array(e), np.array(score)

@@ -64,8 +64,6 @@ class WrenchLearner:
         inertial load ``inertia`` (counts); the offsets and shares learn on the channels judged
         healthy (``teach``), the spread on those within the cap (``near``; every channel when
         None)."""
-        if teach is None and near is None:
-            return self.learn_all(d, inertia)
         off, sc, g, pw = self.offset, self.scale, self.gain, self.power
         self.undo_state = (off, self.spread, sc, g, pw, self.total)
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
@@ -85,17 +83,28 @@ class WrenchLearner:
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
         self._spread_from(sc2)
 
-    def learn_all(self, d: list[float], inertia: list[float]) -> None:
-        """:meth:`learn` of a reading judged healthy on every channel: the same arithmetic in
-        one pass (the watcher's fast path)."""
-        self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
+    def judge_and_learn(self, x: list[float], row: list[float], inertia: list[float], payload: list[float],
+                        mass: float, dyn2: float, gate: float) -> tuple[list[float], list[float], list[float]] | None:
+        """The watcher's fast path in one pass: the reading ``x`` (counts) against the
+        expectation ``row + (gain - 1) inertia + mass payload + offset`` with variance ``total +
+        dyn2``; None if a channel is beyond ``gate`` deviations (nothing learned), else what
+        :meth:`learn` learns of it on every channel, and ``(expected, residuals, scores)``."""
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
-        self.learned += 1
-        a, mu = self.rate, self.gain_rate
-        z = self.z
+        a, mu, z = self.rate, self.gain_rate, self.z
+        e, dd, score = [], [], []
         off2, sc2, g2, pw2, spread, total = [], [], [], [], [], []
-        for di, ii, oi, si, gi, pi, fi, bi in zip(d, inertia, self.offset, self.scale, self.gain, self.power,
-                                                  self.floor, self.base_var):
+        sqrt = math.sqrt
+        for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi in zip(x, row, inertia, payload, self.offset, self.gain,
+                                                               self.total, self.scale, self.power, self.floor,
+                                                               self.base_var):
+            ei = ri_ + (gi - 1.0) * ii + mass * pa + oi
+            di = xi - ei
+            r = abs(di) / sqrt(vi + dyn2)
+            if not r <= gate:
+                return None
+            e.append(ei)
+            dd.append(di)
+            score.append(min(r / gate, 1.0))
             off2.append(oi + a * di)
             p = pi + a * (ii * ii - pi)
             gi = gi + mu * di * ii / (p + 1.0)
@@ -107,8 +116,11 @@ class WrenchLearner:
             v = max((s / z) ** 2 - bi, 0.0)
             spread.append(v)
             total.append(bi + v)
+        self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
+        self.learned += 1
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
         self.spread, self.total = spread, total
+        return e, dd, score
 
     def _spread_from(self, scale: list[float]) -> None:
         z = self.z
