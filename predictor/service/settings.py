@@ -250,10 +250,12 @@ class ServiceSettings(Strict):
     expectation of ``lag`` readings before to count as late again (the hold starts over)."""
     wrench_delay_hold: int = Field(20, ge=0)
     """Readings after a replay at a lag (a late stream: its first readings repeat older ones)
-    that are failed whole: past the lag the late values are new, no test on one reading tells
-    them from healthy ones at rest, and a bus that went late stays late for a while. On the
-    bench's runs (replayed from their recorded streams) 15, 20 and 25 readings found 56%, 73% and
-    96% of the late values for 0.21%, 0.35% and 0.52% false alarms per clean value."""
+    that are failed whole, started over by every reading that fits the expectation of ``lag``
+    readings before better than its own (``wrench_delay_margin``) and ended by evidence that the
+    readings are on time (``wrench_delay_on_time``): past the lag the late values are new, and at
+    rest no test tells them from healthy ones. On the bench's runs replayed from their recorded
+    streams, the evidence that ends it at 20, 30, 40 and 60 gave the late values a recall of 74%,
+    89%, 96% and 96% for 0.32%, 0.34%, 0.44% and 0.51% false alarms per clean value in all."""
 
     @field_validator("problem_models")
     @classmethod
