@@ -25,6 +25,9 @@
   shared machine the wall time's tail is the time the process waited for a core), beside a
   filterpy ``KalmanFilter`` predict + update in the same process.
 
+``--runs NAME:SEED,...`` replaces the loop's missions and seeds (seeds the figures were not tuned
+on: ``--runs shift:20,shift:21,shift:22,service_wrench:7,service_wrench:8,service_wrench:9``).
+
 ``--json FILE`` writes the headline figures (``wrench_recall``, ``wrench_false_alarm``, ...; each
 also ``..._monitor_alone``) and the machine's load (``os.getloadavg()``) before and after.
 """
@@ -45,6 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.devices import WRIST_FT  # noqa: E402
+from common.errors import UserError  # noqa: E402
 from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
 from faults import FaultLayer  # noqa: E402
 from faults.layer import FaultSpec  # noqa: E402
@@ -157,9 +161,9 @@ def healthy_windows(r: dict) -> list[int]:
     return [e.data["window_start_ns"] for e in monitor.events]
 
 
-def loop_figures(quick: bool, watcher: str) -> tuple[dict, list[str]]:
+def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[str]]:
     runs, protocol = [], []
-    for name, seeds in RUNS:
+    for name, seeds in missions:
         for seed in seeds[:1] if quick else seeds:
             runs.append(run(name, seed, watcher))
             protocol.append(f"{name} seed {seed}")
@@ -251,16 +255,35 @@ def campaign_figures(seeds: tuple[int, ...], watchers: tuple[str, ...]) -> dict:
     return out
 
 
+def parse_runs(text: str) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """``NAME:SEED,...`` as (mission, seeds) pairs in the order first named."""
+    out: dict[str, list[int]] = {}
+    for item in text.split(","):
+        name, sep, seed = item.strip().partition(":")
+        if not sep or not seed.strip().isdigit():
+            raise UserError(f"--runs: expected NAME:SEED, got {item!r}")
+        bundled(name)  # an unknown mission is a UserError naming it
+        out.setdefault(name, []).append(int(seed))
+    return tuple((name, tuple(seeds)) for name, seeds in out.items())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--runs", help="the loop's missions and seeds instead of the bench's, as NAME:SEED,... "
+                                   "(e.g. seeds the figures were not tuned on: shift:20,shift:21,service_wrench:7)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--data", help="the LP1 file, or its folder (default: lp1.data in $CELLTWIN_UCI_DATA)")
     ap.add_argument("--json")
     args = ap.parse_args()
     load_before = os.getloadavg()
-    loop, protocol = loop_figures(args.quick, "wrench")
-    alone, _ = loop_figures(args.quick, "grasp")
+    try:
+        missions = RUNS if args.runs is None else parse_runs(args.runs)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    loop, protocol = loop_figures(args.quick, "wrench", missions)
+    alone, _ = loop_figures(args.quick, "grasp", missions)
     free, touch, afree = loop["free"], loop["contact"], alone["free"]
     print("protocol: " + "; ".join(protocol) + f" (mode mask, learning on, the default classifier); {free['detectable']} "
           f"detectable failed values out of contact, {free['values'] - free['failed']} clean; {touch['detectable']} "
