@@ -99,7 +99,7 @@ class WrenchWatcher(MonitorFront):
         """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
-        self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin)
+        self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin, s.wrench_gate)
         lateral, axial = s.wrench_replace_lateral, s.wrench_replace_axial
         self.replace_inertia = np.array([lateral, lateral, axial, lateral, lateral, axial])
         self.cap = s.wrench_spread_cap

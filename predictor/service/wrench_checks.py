@@ -183,11 +183,13 @@ class LateStream:
     variance units, summed over the channels) fails the next ``hold`` readings too (a late bus
     in motion stays found for as long as it lasts); evidence that the readings fit their own
     expectations, summed (a CUSUM) past ``on_time``, ends it at once. At rest the two
-    expectations agree and the hold runs out.
+    expectations agree and the hold runs out. A channel beyond ``gate`` deviations of both
+    expectations (another fault on top of the late stream) takes no part.
     """
 
-    def __init__(self, hold: int, on_time: float, late_margin: float) -> None:
+    def __init__(self, hold: int, on_time: float, late_margin: float, gate: float) -> None:
         self.hold, self.on_time, self.late_margin = hold, on_time, late_margin
+        self.gate2 = gate * gate
         self.expected: deque = deque(maxlen=9)
         """The expectations (6,) counts of the last readings, newest last (the present one's
         included once it is judged)."""
@@ -218,8 +220,11 @@ class LateStream:
         self.left -= 1
         if self.lag < len(self.expected):
             lagged = np.asarray(self.expected[-1 - self.lag])
+            now, then = (v - e) ** 2 / var, (v - lagged) ** 2 / var
             with np.errstate(invalid="ignore"):
-                llr = float(np.nansum(((v - e) ** 2 - (v - lagged) ** 2) / var))
+                # a channel neither expectation explains carries another fault: it tells nothing
+                told = np.minimum(now, then) <= self.gate2
+            llr = float((now - then)[told].sum())
             if llr > self.late_margin:
                 self.left = max(self.left, self.hold)
             self.evidence = max(0.0, self.evidence - llr)
