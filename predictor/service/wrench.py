@@ -147,6 +147,8 @@ class WrenchWatcher(MonitorFront):
         self.model.reset()
         self.monitor.reset_history()
         self.seen = 0
+        self.setting_ns: int | None = None
+        """When the last reading that set the offsets came (ns)."""
         self.level: np.ndarray | None = None
         """The last accepted reading (counts)."""
         self.prev_flags = self.nothing
@@ -171,9 +173,13 @@ class WrenchWatcher(MonitorFront):
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
-        """A reading the feedback says was failed does not teach the offsets."""
+        """A reading the feedback says was failed does not teach the offsets; one of the first
+        readings, which set them, starts the setting over (a fault from the first reading on
+        would otherwise stand as the sensor's offset)."""
         if failed.any():
             self.learner.undo()
+            if t_ns == self.setting_ns:
+                self.seen = 0
         self.learner.undo_state = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
@@ -272,6 +278,7 @@ class WrenchWatcher(MonitorFront):
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
             self.seen += 1
+            self.setting_ns = t_ns
             self.knows = True
             self.level = v.copy()
             self.monitor.observe(t_ns, v, self.nothing)

@@ -1,14 +1,14 @@
 """The wrench watcher on a moving arm whose healthy wrench follows the joint commands: a held
 sensor found at its first held reading, a late stream failed for as long as it lags the model,
-faults on most channels failed whole, and a window the healthy wrench opens during a masked
-fault opened on time."""
+faults on most channels failed whole, a window the healthy wrench opens during a masked fault
+opened on time, and a fault from the first reading on not kept as the sensor's offset."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from common.devices import WRIST_FT
-from common.streams import WRENCH
+from common.streams import JOINT_CMD, WRENCH
 from predictor.service.grasp_monitor import GraspMonitor
 from predictor.service.settings import ServiceSettings
 from test_service_wrench import CMD_NS, FT_NS, READY, REST, drive, service
@@ -104,3 +104,19 @@ def test_a_window_the_healthy_wrench_opens_while_a_fault_is_masked_opens_on_time
     starts = [round(e.data["window_start_ns"] / FT_NS) for e in svc.take_events()]
     assert starts and starts[0] == first
 
+
+
+def test_a_fault_from_the_first_reading_on_does_not_stand_as_the_sensors_offset_with_feedback():
+    rng = np.random.default_rng(39)
+    svc = service()
+    flags = []
+    for i in range(1, 101):
+        t = i * FT_NS
+        svc.observe(JOINT_CMD.name, t - FT_NS, READY)
+        v = np.round(REST + 0.37 + NOISE * rng.standard_normal(6))
+        biased = i <= 5
+        if biased:
+            v[1] += 100.0  # a bias on Fy from the first reading
+        flags.append(svc.observe(WRENCH.name, t, v).failed.any())
+        svc.learn(WRENCH.name, t, np.r_[False, biased, False, False, False, False])
+    assert sum(flags[10:]) <= 1
