@@ -244,12 +244,29 @@ class ServiceSettings(Strict):
     """Readings that take the larger steps."""
     wrench_spread_cap: float = Field(3.0, gt=0)
     """Gates beyond which a residual teaches the spread nothing (a gross fault)."""
+    wrench_replace_axial: float = Field(1.0, ge=0)
+    """The share of the servo model's predicted inertial load along the tool axis (Fz, Tz) by
+    which a replaced channel may leave the range of the last accepted readings: a servo transient
+    the model predicts shows in the masked wrench, so a window the healthy wrench opens on it
+    opens on time (on the bench's runs the model predicts the axial jerk within 10%)."""
+    wrench_replace_lateral: float = Field(0.4, ge=0)
+    """The same share across the tool axis (Fx, Fy, Tx, Ty): the lateral jerk the twin's sensor
+    reads is 35-45% of the model's, and a replacement of the whole of it opened windows the
+    healthy wrench did not (0.5 and more: 4 false onsets of 25 on the bench's runs replayed)."""
+    wrench_delay_on_time: float = Field(40.0, gt=0)
+    """Evidence (summed differences of squared residuals, variance units) that a late stream's
+    readings fit their own expectations, not those of ``lag`` readings before, that ends it."""
+    wrench_delay_margin: float = Field(9.0, gt=0)
+    """How much better (squared residuals, variance units) a late stream's reading must fit the
+    expectation of ``lag`` readings before to count as late again (the hold starts over)."""
     wrench_delay_hold: int = Field(20, ge=0)
     """Readings after a replay at a lag (a late stream: its first readings repeat older ones)
-    that are failed whole: past the lag the late values are new, no test on one reading tells
-    them from healthy ones at rest, and a bus that went late stays late for a while. On the
-    bench's runs (replayed from their recorded streams) 15, 20 and 25 readings found 56%, 73% and
-    96% of the late values for 0.21%, 0.35% and 0.52% false alarms per clean value."""
+    that are failed whole, started over by every reading that fits the expectation of ``lag``
+    readings before better than its own (``wrench_delay_margin``) and ended by evidence that the
+    readings are on time (``wrench_delay_on_time``): past the lag the late values are new, and at
+    rest no test tells them from healthy ones. On the bench's runs replayed from their recorded
+    streams, the evidence that ends it at 20, 30, 40 and 60 gave the late values a recall of 74%,
+    89%, 96% and 96% for 0.32%, 0.34%, 0.44% and 0.51% false alarms per clean value in all."""
 
     @field_validator("problem_models")
     @classmethod

@@ -1,6 +1,7 @@
 """The ``wrench`` watcher of the wrist force/torque stream: flags and masks sensor faults, and
-hands the masked wrench to the grasp monitor (:mod:`predictor.service.grasp_monitor`), which
-opens, collects and classifies the grasp windows on it.
+hands the masked wrench to the grasp monitor (:mod:`predictor.service.grasp_monitor`, through
+:class:`~predictor.service.wrench_front.MonitorFront`), which opens, collects and classifies the
+grasp windows on it.
 
 Evidence, per reading (six channels, counts):
 
@@ -25,14 +26,20 @@ Evidence, per reading (six channels, counts):
   reading is back at the model or small; a grasp that settles while the fingers hold joins the
   offsets until they open.
 - **The six channels together** (:func:`~predictor.service.wrench_checks.siblings`): gross
-  channels that read the expectation times one factor fail every channel (a gain, a sign flip);
-  all zero, or one common offset, fail the channels they explain better; with no common change
-  the other channels get the closer gate ``wrench_gate_flagged``, as does a channel whose
-  previous value was failed.
+  channels that read the expectation times one factor fail every channel (a gain, a sign flip),
+  as do all six read that way with a factor outside 0..1, and four or more gross channels with no
+  common offset (noise on the amplifier); all zero, or one common offset, fail the channels they
+  explain better; with no common change the other channels get the closer gate
+  ``wrench_gate_flagged``, as does a channel whose previous value was failed.
 - **The stream's own history** (:class:`~predictor.service.wrench_checks.ReplayTest`): a
   reading equal in all six channels to one of the last eight, ``wrench_repeat`` times in a row at
-  the same lag, is held or replayed (stuck, delay) and failed whole; at a lag above one the next
-  ``wrench_delay_hold`` readings are failed whole too (a late stream's values are new ones).
+  the same lag, is held or replayed (stuck, delay) and failed whole; so is a single such reading
+  off the model beyond the gate where the expectation moved by more than the gate since the
+  reading it repeats (the model moved, the reading did not). At a lag above one the stream is
+  late (:class:`~predictor.service.wrench_checks.LateStream`): its readings are failed whole for
+  ``wrench_delay_hold`` readings, for as long as they fit the expectation of ``lag`` readings
+  before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
+  their own passes ``wrench_delay_on_time``.
 
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in
@@ -41,21 +48,18 @@ contact, by the last accepted value).
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Mapping
-from typing import Any, Optional
 
 import numpy as np
 
 from common.devices import WRIST_FT
-from common.events import Event
-from common.streams import GRASP_EVENTS, JOINT_CMD, Stream
-from predictor.service.grasp_monitor import GraspMonitor
-from predictor.service.protocol import Listener, Watcher, register_watcher
+from common.streams import JOINT_CMD, Stream
+from predictor.service.protocol import Listener, register_watcher
 from predictor.service.settings import ServiceSettings
-from predictor.service.wrench_checks import ReplayTest, point_contact, siblings
+from predictor.service.wrench_checks import LateStream, ReplayTest, point_contact, siblings
 from predictor.service.wrench_contact import ContactTracker
+from predictor.service.wrench_front import MonitorFront
 from predictor.service.wrench_learner import WrenchLearner
 from predictor.service.wrench_model import ServoWrench
 
@@ -69,7 +73,7 @@ def _floats(attr: str, doc: str) -> property:
 
 
 @register_watcher("wrench")
-class WrenchWatcher(Watcher):
+class WrenchWatcher(MonitorFront):
     """The ``arm/wrench`` watcher: sensor faults flagged against the wrench expected from the
     joint commands, contacts told from faults, and the grasp monitor on the masked wrench.
 
@@ -78,14 +82,9 @@ class WrenchWatcher(Watcher):
     """
 
     listens = (JOINT_CMD.name,)
-    feedback_topics = (GRASP_EVENTS,)
-    classifies_windows = True
-    plan_topics = GraspMonitor.plan_topics
-    problems = GraspMonitor.problems
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
-        self.monitor = GraspMonitor(stream, settings)
         self.model = ServoWrench(settings.wrench_servo_hz, settings.wrench_servo_frequency_hz,
                                  settings.wrench_servo_damping, settings.wrench_interpolated)
         s = settings
@@ -100,7 +99,9 @@ class WrenchWatcher(Watcher):
         """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
         the numpy path (the tests compare the two)."""
         self._replay_seen: bool | None = None
-        self.delay_hold = s.wrench_delay_hold
+        self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin, s.wrench_gate)
+        lateral, axial = s.wrench_replace_lateral, s.wrench_replace_axial
+        self.replace_inertia = np.array([lateral, lateral, axial, lateral, lateral, axial])
         self.cap = s.wrench_spread_cap
         self.learner = WrenchLearner(s, self._base_var)
         self._inert_row = [0.0] * 6
@@ -124,44 +125,6 @@ class WrenchWatcher(Watcher):
     def spread(self, value) -> None:
         self.learner.set_spread(value)
 
-    # the grasp monitor's side ----------------------------------------------------------------
-    @property
-    def classifier(self):
-        return self.monitor.classifier
-
-    def set_classifier(self, classifier: Any, problem: int = 1) -> None:
-        self.monitor.set_classifier(classifier, problem)
-
-    def share(self, topic: str, t_ns: int, data: Any) -> None:
-        """The arm's skill phase, for the monitor (the problems its windows are classified for)."""
-        self.monitor.share(topic, t_ns, data)
-
-    @property
-    def outcomes(self) -> list[tuple[Optional[str], str]]:
-        return self.monitor.outcomes
-
-    @property
-    def pairing(self):
-        """The monitor's pairing of verdicts with staged outcomes, per problem."""
-        return self.monitor.pairing
-
-    @property
-    def classifiers(self):
-        """The monitor's classifier of each problem."""
-        return self.monitor.classifiers
-
-    def trigger(self, t_ns: int) -> None:
-        self.monitor.trigger(t_ns)
-
-    def feedback(self, topic: str, t_ns: int, data: Mapping[str, Any]) -> None:
-        self.monitor.feedback(topic, t_ns, data)
-
-    def take_events(self) -> list[Event]:
-        return self.monitor.take_events()
-
-    def report(self) -> dict[str, Any]:
-        return self.monitor.report()
-
     def connect(self, stream: str) -> Listener | None:
         """The arm's joint commands: the servo model runs on them, and the monitor hears them."""
         return self.command
@@ -184,6 +147,8 @@ class WrenchWatcher(Watcher):
         self.model.reset()
         self.monitor.reset_history()
         self.seen = 0
+        self.setting_ns: int | None = None
+        """When the last reading that set the offsets came (ns)."""
         self.level: np.ndarray | None = None
         """The last accepted reading (counts)."""
         self.prev_flags = self.nothing
@@ -204,14 +169,17 @@ class WrenchWatcher(Watcher):
         self.replays.reset()
         self.recent: deque[list[float]] = deque(maxlen=16)
         """The last accepted readings (counts): the range a replacement keeps to."""
-        self.suspect = 0
-        """Readings left of the closer gate after a late stream was found (``wrench_delay_hold``)."""
+        self.late.reset()
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
-        """A reading the feedback says was failed does not teach the offsets."""
+        """A reading the feedback says was failed does not teach the offsets; one of the first
+        readings, which set them, starts the setting over (a fault from the first reading on
+        would otherwise stand as the sensor's offset)."""
         if failed.any():
             self.learner.undo()
+            if t_ns == self.setting_ns:
+                self.seen = 0
         self.learner.undo_state = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:
@@ -257,9 +225,7 @@ class WrenchWatcher(Watcher):
             return self._unmodelled(t_ns, v, invalid, finite)
         if self.grip:
             self.grip -= 1
-        if self.suspect:
-            self.suspect -= 1
-        elif finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
+        if not self.late.left and finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
             verdict = self._fast(t_ns, v)
             if verdict is not None:
                 return verdict
@@ -270,8 +236,9 @@ class WrenchWatcher(Watcher):
         """The common case on Python floats (six values: cheaper than a chain of numpy calls):
         out of contact, nothing failed before, every channel within its gate and no held
         reading. The same arithmetic, in the same order, as :meth:`_observe` (a test keeps the
-        two equal). None when the reading needs the numpy path; ``_replay_seen`` is then set
-        when the replay test has already run on it, else None."""
+        two equal; the judgment and the learning in one pass,
+        :meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`). None when the
+        reading needs the numpy path, ``_replay_seen`` then the replay test's result on it."""
         self._replay_seen = None
         m = self.model
         k = round(t_ns / m.dt_ns) - m.first
@@ -279,31 +246,23 @@ class WrenchWatcher(Watcher):
         if not 0 <= k < len(rows):
             k = len(rows) - 1
         row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
-        mp = self.payload_kg
-        dyn2 = dyn * dyn
         x = v.tolist()
-        L = self.learner
-        off, spr, base, g = L.offset, L.spread, self._base_var, L.gain
-        gate = self.gate
-        e, d, r = [0.0] * 6, [0.0] * 6, [0.0] * 6
-        for i in range(6):
-            ei = row[i] + (g[i] - 1.0) * inr[i] + mp * pay[i] + off[i]
-            di = x[i] - ei
-            ri = abs(di) / math.sqrt(base[i] + spr[i] + dyn2)
-            if not ri <= gate:
-                return None
-            e[i], d[i], r[i] = ei, di, ri
         if self.replays(v, True):
             self._replay_seen = True
             return None
-        # accepted: the offsets and the spread learn from it (as _accept)
+        self._replay_seen = False
+        judged = self.learner.judge_and_learn(x, row, inr, pay, self.payload_kg, dyn * dyn, self.gate)
+        if judged is None:
+            return None
+        # accepted: the offsets and the spread learnt from it (as _accept)
+        e, d, score = judged
         self.level = v.copy()
         self.recent.append(x)
+        self.late.expected.append(e)
         self._inert_row = inr
-        self._learn(d)
         self.prev_dev = d  # a list: the numpy path reads it as an array
         self.monitor.observe(t_ns, v, self.nothing)
-        return self.nothing, np.array(e), np.array([min(ri / gate, 1.0) for ri in r])
+        return self.nothing, np.array(e), np.array(score)
 
     def _observe(self, t_ns, v, invalid, finite, replay=None):
         """The numpy path: every case with joint commands (``replay``: the replay test's result
@@ -313,11 +272,13 @@ class WrenchWatcher(Watcher):
                 return self._pass(t_ns, v, invalid)
             self.level = v.copy()
         e, var, vel, fingers = self._expected(t_ns)
+        self.late.expected.append(e)
         if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
             if not finite:
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
             self.seen += 1
+            self.setting_ns = t_ns
             self.knows = True
             self.level = v.copy()
             self.monitor.observe(t_ns, v, self.nothing)
@@ -329,6 +290,7 @@ class WrenchWatcher(Watcher):
         r = np.where(np.isfinite(r), r, np.inf)
         if replay is None:
             replay = self.replays(v, finite)
+        late = self.late.step(v, e, var)
         if self.touch.active and (replay or not v.any()):
             self.touch.active = False  # a held, replayed or dead stream is no contact
         if self.touch.active:
@@ -339,22 +301,24 @@ class WrenchWatcher(Watcher):
                 self.prev_dev = np.where(failed, self.prev_dev, d)
             accepted = True
         else:
-            gate = self.gate_flagged if self.suspect else np.where(self.prev_flags, self.gate_flagged, self.gate)
+            gate = self.gate_flagged if late else np.where(self.prev_flags, self.gate_flagged, self.gate)
             gross = (r > gate) | invalid
-            if not gross.any() and not replay and not self.suspect:
+            if self.replays.run and (r > self.gate).any() and self.late.moved(e, sd, self.replays.lag, self.gate):
+                replay = True  # the model moved, the reading did not: held or late
+            if not gross.any() and not replay and not late:
                 self._accept(v, d)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
-            if ((self.grip or self.closed) and finite and not replay and not dead and not self.suspect
+            if ((self.grip or self.closed) and finite and not replay and not dead and not late
                     and self._payload_changes(d, var)):
                 change = self._payload_row * self._taken
                 self._accept(v, d - change)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
-            if (not invalid.any() and not replay and not dead and not self.suspect and self.prev_peak <= 2 * self.gate
+            if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
                     and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
                 self.level = v.copy()
                 self.prev_dev = d
@@ -362,13 +326,13 @@ class WrenchWatcher(Watcher):
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             failed = gross | siblings(v, e, d, r, sd, gross, self.gate, self.gate_flagged)
-            if dead:
-                failed = r > 1.0
+            if dead:  # a dead amplifier: every channel
+                failed = np.ones(6, dtype=bool)
             if replay:  # a held or late reading is late on every channel
                 failed = np.ones(6, dtype=bool)
                 if self.replays.lag > 1:
-                    self.suspect = self.delay_hold
-            elif self.suspect:
+                    self.late.found(self.replays.lag)
+            elif late:
                 failed = np.ones(6, dtype=bool)
             elif not dead:
                 known = np.isfinite(d)
@@ -385,12 +349,15 @@ class WrenchWatcher(Watcher):
 
     def _replacement(self, e: np.ndarray) -> np.ndarray:
         """What a failed channel is replaced by out of contact: the expectation, kept within 3
-        deviations (the noise and the learned spread) of the range the last accepted readings spanned, so a replaced reading shows
-        no load (a servo transient the model over-predicts) that the healthy stream did not."""
+        deviations (the noise and the learned spread) plus a share of the model's inertial load
+        (``wrench_replace_axial`` along the tool axis, ``wrench_replace_lateral`` across it) of the
+        range the last accepted readings spanned: a servo transient the model predicts shows (the
+        grasp monitor opens its window on it as on the healthy wrench), one it over-predicts
+        shows no more load than the healthy stream did."""
         if not self.recent:
             return e
         seen = np.array(self.recent)
-        margin = 3.0 * np.sqrt(self.base_var + self.spread)
+        margin = 3.0 * np.sqrt(self.base_var + self.spread) + self.replace_inertia * np.abs(self._inert_row)
         return np.clip(e, seen.min(axis=0) - margin, seen.max(axis=0) + margin)
 
     def _unmodelled(self, t_ns, v, invalid, finite):

@@ -44,6 +44,8 @@ class WrenchLearner:
         self.learned = 0
         self.floor = [self.z * math.sqrt(b) for b in base_var]
         self.offset, self.spread = [0.0] * 6, [0.0] * 6
+        self.total = list(base_var)
+        """The noise variance plus the spread per channel (counts²): a healthy residual's variance at rest."""
         self.scale = list(self.floor)
         """The followed quantile of the residuals' size per channel (counts)."""
         self.gain, self.power = [1.0] * 6, [0.0] * 6
@@ -53,6 +55,7 @@ class WrenchLearner:
     def set_spread(self, spread) -> None:
         """Take a spread (6,) counts² (a model file's), and the quantile it stands for."""
         self.spread = np.asarray(spread, dtype=float).tolist()
+        self.total = [b + v for b, v in zip(self.base_var, self.spread)]
         self.scale = [self.z * math.sqrt(b + v) for b, v in zip(self.base_var, self.spread)]
 
     def learn(self, d: list[float], inertia: list[float], teach: list[bool] | None = None,
@@ -61,8 +64,8 @@ class WrenchLearner:
         inertial load ``inertia`` (counts); the offsets and shares learn on the channels judged
         healthy (``teach``), the spread on those within the cap (``near``; every channel when
         None)."""
-        off, sc, base, g, pw = self.offset, self.scale, self.base_var, self.gain, self.power
-        self.undo_state = (off, self.spread, sc, g, pw)
+        off, sc, g, pw = self.offset, self.scale, self.gain, self.power
+        self.undo_state = (off, self.spread, sc, g, pw, self.total)
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
         self.learned += 1
         a, mu = self.rate, self.gain_rate
@@ -77,12 +80,55 @@ class WrenchLearner:
             if near is None or near[i]:
                 s = sc[i] * (up if abs(di) > sc[i] else down)
                 sc2[i] = s if s > self.floor[i] else self.floor[i]
-        z = self.z
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
-        self.spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(sc2, base)]
+        self._spread_from(sc2)
+
+    def judge_and_learn(self, x: list[float], row: list[float], inertia: list[float], payload: list[float],
+                        mass: float, dyn2: float, gate: float) -> tuple[list[float], list[float], list[float]] | None:
+        """The watcher's fast path in one pass: the reading ``x`` (counts) against the
+        expectation ``row + (gain - 1) inertia + mass payload + offset`` with variance ``total +
+        dyn2``; None if a channel is beyond ``gate`` deviations (nothing learned), else what
+        :meth:`learn` learns of it on every channel, and ``(expected, residuals, scores)``."""
+        up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
+        a, mu, z = self.rate, self.gain_rate, self.z
+        e, dd, score = [], [], []
+        off2, sc2, g2, pw2, spread, total = [], [], [], [], [], []
+        sqrt = math.sqrt
+        for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi in zip(x, row, inertia, payload, self.offset, self.gain,
+                                                               self.total, self.scale, self.power, self.floor,
+                                                               self.base_var):
+            ei = ri_ + (gi - 1.0) * ii + mass * pa + oi
+            di = xi - ei
+            r = abs(di) / sqrt(vi + dyn2)
+            if not r <= gate:
+                return None
+            e.append(ei)
+            dd.append(di)
+            score.append(min(r / gate, 1.0))
+            off2.append(oi + a * di)
+            p = pi + a * (ii * ii - pi)
+            gi = gi + mu * di * ii / (p + 1.0)
+            g2.append(0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi)
+            pw2.append(p)
+            s = si * (up if abs(di) > si else down)
+            s = s if s > fi else fi
+            sc2.append(s)
+            v = max((s / z) ** 2 - bi, 0.0)
+            spread.append(v)
+            total.append(bi + v)
+        self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
+        self.learned += 1
+        self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
+        self.spread, self.total = spread, total
+        return e, dd, score
+
+    def _spread_from(self, scale: list[float]) -> None:
+        z = self.z
+        self.spread = spread = [max((s / z) ** 2 - b, 0.0) for s, b in zip(scale, self.base_var)]
+        self.total = [b + v for b, v in zip(self.base_var, spread)]
 
     def undo(self) -> None:
         """Take back the last :meth:`learn` (the feedback says that reading was failed)."""
         if self.undo_state is not None:
-            self.offset, self.spread, self.scale, self.gain, self.power = self.undo_state
+            self.offset, self.spread, self.scale, self.gain, self.power, self.total = self.undo_state
         self.undo_state = None
