@@ -88,12 +88,10 @@ class McapSink:
         self._specs: dict[str, TopicSpec] = {**stream_topics(), **event_topics()}
         self._schemas: dict[tuple[str, str], int] = {}
         self._channels: dict[str, int] = {}
-        # topic -> (channel id or None until first use, encoder, what else the value draws or None)
-        self._values: dict[str, list] = {}
-        for s in CATALOGUE.values():
-            for stage in s.stages:
-                self._values[s.topic(stage)] = [None, FlatEncoder(s.size, "bool" if stage == "flags" else "double").encode,
-                                                None]
+        self._stages: dict[str, _Stage] = {
+            s.topic(stage): _Stage(FlatEncoder(s.size, "bool" if stage == "flags" else "double"))
+            for s in CATALOGUE.values() for stage in s.stages
+        }
         self._transforms: TransformsEncoder | None = None
         self._rays: IrRays | None = None
         self._flush_at = self.chunk_ns
@@ -154,15 +152,32 @@ class McapSink:
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
         if self._own_digest:
             self.digest.write(topic, t_ns, value)
-        slot = self._values.get(topic)
-        if slot is not None:
-            cid = slot[0]
-            if cid is None:
-                cid = slot[0] = self._channel(topic)
-            self._add(cid, t_ns, slot[1](value))
-            if slot[2] is not None:
-                slot[2](t_ns, value)
-        elif topic == POSES:
+        stage = self._stages.get(topic)
+        if stage is None:
+            self._write_other(topic, t_ns, value)
+            return
+        if stage.cid is None:
+            stage.cid = self._channel(topic)
+            if self._fast is not None:
+                stage.lay_out()
+        record = stage.record
+        if record is not None:  # the lean path: the record laid out once, its numbers filled in
+            if t_ns >= self._flush_at:
+                self._cut(t_ns)
+            stage.numbers[:] = value.reshape(-1)
+            _TIMES.pack_into(record, _TIMES_AT, t_ns, t_ns)
+            if self._fast.add_record(stage.cid, t_ns, record) > self.chunk_bytes:
+                self._flush()
+            self.messages += 1
+        else:
+            self._add(stage.cid, t_ns, stage.encoder.encode(value))
+        if stage.then is not None:
+            stage.then(t_ns, value)
+
+    def _write_other(self, topic: str, t_ns: int, value: np.ndarray) -> None:
+        """A value on a topic that is not a catalogue stream's stage: the frames' poses, or a
+        topic the catalogue does not declare."""
+        if topic == POSES:
             if self._transforms is None:
                 raise ValueError(f"{POSES}: poses written before the scene event that names their frames")
             self._add(self._channel(TF), t_ns, self._transforms.encode(t_ns, value))
@@ -186,13 +201,18 @@ class McapSink:
                 self._specs[topic] = TopicSpec(topic, EVENT_SCHEMA["title"], "jsonschema",
                                                json.dumps(EVENT_SCHEMA, sort_keys=True).encode(), "json",
                                                {"content": "events on a topic the catalogue does not declare"})
-            data = event.to_json()
+            data = self.digest.event_json(event)
         self._add(self._channel(topic), event.t_ns, data)
+
+    def _cut(self, t_ns: int) -> None:
+        """The chunk of the last simulated second, out to the OS, before the first record at or
+        after its end (``t_ns``)."""
+        self._flush()
+        self._flush_at = (t_ns // self.chunk_ns + 1) * self.chunk_ns
 
     def _add(self, cid: int, t_ns: int, data: bytes) -> None:
         if t_ns >= self._flush_at:
-            self._flush()  # the chunk of the last simulated second, out to the OS
-            self._flush_at = (t_ns // self.chunk_ns + 1) * self.chunk_ns
+            self._cut(t_ns)
         fast = self._fast
         if fast is not None:
             if fast.add(cid, t_ns, data) > self.chunk_bytes:
@@ -226,11 +246,47 @@ class McapSink:
         self._add(self._channel(SCENE), event.t_ns, scene_update(event.t_ns, data).SerializeToString())
         if data.get("ir_ring"):
             self._rays = rays = IrRays(data["ir_ring"])
-            self._values[IR.topic("observed")][2] = rays.observed
-            self._values[IR.topic("flags")][2] = self._write_rays
+            self._stages[IR.topic("observed")].then = rays.observed
+            self._stages[IR.topic("flags")].then = self._write_rays
 
     def _write_rays(self, t_ns: int, flags: np.ndarray) -> None:
         self._add(self._channel(IR_RAYS), t_ns, self._rays.encode(t_ns, flags))
+
+
+_MESSAGE = int(Opcode.MESSAGE)
+_RECORD_HEAD = struct.Struct("<BQHIQQ").size
+"""Bytes of a message record before its data: opcode, record length, channel, sequence, log and publish time."""
+_TIMES = struct.Struct("<QQ")
+_TIMES_AT = 15
+"""Offset of the log and publish times in a message record."""
+
+
+class _Stage:
+    """A stream stage's topic in the log: its encoder, its channel (registered at its first
+    value), and, on the lean path, its message record laid out once (:meth:`lay_out`), of which
+    each value fills in only the times and the numbers."""
+
+    __slots__ = ("encoder", "cid", "record", "numbers", "then")
+
+    def __init__(self, encoder: FlatEncoder) -> None:
+        self.encoder = encoder
+        self.cid: int | None = None
+        self.record: bytearray | None = None
+        self.numbers: np.ndarray | None = None
+        self.then = None
+        """What else the stage's values draw (``then(t_ns, value)``: the IR rays), or None."""
+
+    def lay_out(self) -> None:
+        """The message record of the stage's channel: the header with sequence 0 and the times
+        to fill, then the message's fixed bytes and its numbers to fill (none beyond 15 fields:
+        such a stage is encoded message by message)."""
+        size = self.encoder.size
+        if size is None:
+            return
+        record = bytearray(_RECORD_HEAD + size)
+        struct.pack_into("<BQHI", record, 0, _MESSAGE, _RECORD_HEAD - 9 + size, self.cid, 0)
+        self.numbers = self.encoder.lay_out(record, _RECORD_HEAD)
+        self.record = record
 
 
 class _PackedIndex(MessageIndex):
@@ -270,13 +326,19 @@ class _FastMessages:
 
     def add(self, cid: int, t_ns: int, data: bytes) -> int:
         """Add one message to the open chunk; returns the chunk's size before it (bytes)."""
+        return self.add_record(cid, t_ns, self._head(_MESSAGE, _RECORD_HEAD - 9 + len(data), cid, 0, t_ns, t_ns)
+                               + data)
+
+    def add_record(self, cid: int, t_ns: int, record: bytes | bytearray) -> int:
+        """Add one message record, whole (header and data), of channel ``cid`` at ``t_ns`` to the
+        open chunk; returns the chunk's size before it (bytes)."""
         buf = self._chunk.record_writer._buffer
         offset = buf.tell()
         index = self._indices.get(cid)
         if index is None:
             index = self._indices[cid] = _PackedIndex(channel_id=cid, records=[])
         index.records.append((t_ns, offset))
-        buf.write(self._head(0x05, 22 + len(data), cid, 0, t_ns, t_ns) + data)
+        buf.write(record)
         return offset
 
     def sync(self) -> None:

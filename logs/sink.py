@@ -100,12 +100,15 @@ class DigestSink:
     """SHA-256 over every record of a run, in order: the run's fingerprint.
 
     A value record is its topic, time (8 bytes, little-endian), dtype, shape and bytes; an event
-    record is its topic, time and canonical JSON. ``records`` counts both.
+    record is its topic, time and canonical JSON. ``records`` counts both. Each record is one
+    update of the hash (the same digest as one update per field: SHA-256 reads a stream).
     """
 
     def __init__(self) -> None:
         self._hash = hashlib.sha256()
-        self._topics: dict[str, bytes] = {}
+        self._heads: dict[str, tuple] = {}
+        """Topic -> (shape, dtype, the record's bytes before its time, after it): made once per topic."""
+        self._last: tuple[Event | None, bytes] = (None, b"")
         self.records = 0
         self.events = 0
         self.status: str | None = None
@@ -114,27 +117,30 @@ class DigestSink:
         pass
 
     def write(self, topic: str, t_ns: int, value: np.ndarray) -> None:
-        key = self._topics.get(topic)
-        if key is None:
+        head = self._heads.get(topic)
+        if head is None or head[0] != value.shape or head[1] is not value.dtype:
             if topic == POSES:  # a view of the world drawn only when a log is written
                 return
-            key = self._topics[topic] = topic.encode() + b"\0"
-        h = self._hash
-        h.update(key)
-        h.update(t_ns.to_bytes(8, "little", signed=True))
-        h.update(value.dtype.str.encode() + bytes(value.shape))
-        h.update(value.tobytes())
+            head = self._heads[topic] = (value.shape, value.dtype, topic.encode() + b"\0",
+                                         value.dtype.str.encode() + bytes(value.shape))
+        self._hash.update(b"".join((head[2], t_ns.to_bytes(8, "little", signed=True), head[3], value.tobytes())))
         self.records += 1
 
     def event(self, event: Event) -> None:
         if event.kind == SCENE_KIND and event.topic == MISSION_EVENTS:  # the log's view, see POSES
             return
-        h = self._hash
-        h.update(event.topic.encode() + b"\1")
-        h.update(int(event.t_ns).to_bytes(8, "little", signed=True))
-        h.update(event.to_json())
+        data = event.to_json()
+        self._last = (event, data)
+        self._hash.update(b"".join((event.topic.encode(), b"\1", int(event.t_ns).to_bytes(8, "little", signed=True), data)))
         self.records += 1
         self.events += 1
+
+    def event_json(self, event: Event) -> bytes:
+        """The canonical JSON of ``event`` (:meth:`common.events.Event.to_json`): the bytes just
+        digested when it is the last event this sink took, so a sink beside it in a tee need
+        not encode it again."""
+        last, data = self._last
+        return data if last is event else event.to_json()
 
     def close(self, status: str) -> None:
         self.status = status

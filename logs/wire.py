@@ -63,16 +63,27 @@ class FlatEncoder:
         else:
             raise ValueError(f"kind must be double or bool, got {kind!r}")
         self.n = n
+        self._wire, self._width, self._dtype = wire, width, dtype
         if n > 15:
+            self.size = None
             self._tags = [_tag(i + 1, wire) for i in range(n)]
-            self._dtype = dtype
             self.encode = self._encode_long
             return
-        stride = 1 + width
-        self._buf = bytearray(n * stride)
-        for i in range(n):
-            self._buf[i * stride] = (i + 1) << 3 | wire
-        self._view = np.ndarray((n,), dtype=dtype, buffer=self._buf, offset=1, strides=(stride,))
+        self.size = n * (1 + width)
+        """Bytes of every message (None beyond 15 fields, where the layout is not one stride)."""
+        self._buf = bytearray(self.size)
+        self._view = self.lay_out(self._buf, 0)
+
+    def lay_out(self, buffer: bytearray, offset: int) -> np.ndarray | None:
+        """Write the message's fixed bytes (the field tags) into ``buffer`` at ``offset`` and
+        return the view of its numbers there, to fill in place (``view[:] = value``); None beyond
+        15 fields."""
+        if self.size is None:
+            return None
+        stride = 1 + self._width
+        for i in range(self.n):
+            buffer[offset + i * stride] = (i + 1) << 3 | self._wire
+        return np.ndarray((self.n,), dtype=self._dtype, buffer=buffer, offset=offset + 1, strides=(stride,))
 
     def encode(self, value: np.ndarray) -> bytes:
         self._view[:] = value.reshape(-1)
@@ -80,7 +91,7 @@ class FlatEncoder:
 
     def _encode_long(self, value: np.ndarray) -> bytes:
         raw = np.ascontiguousarray(value.reshape(-1), dtype=self._dtype).tobytes()
-        w = np.dtype(self._dtype).itemsize
+        w = self._width
         return b"".join(tag + raw[i * w:(i + 1) * w] for i, tag in enumerate(self._tags))
 
 
