@@ -21,7 +21,10 @@ The bare baselines step ``World.step`` by hand on purpose: they measure pybullet
 
 Each is repeated ``--repeats`` times, interleaved, and the median is reported. The ratio is
 twin ticks/s over bare same-motion steps/s; the real-time factor is simulated time over wall
-time of the twin run.
+time of the twin run. Each run is timed in wall time and in the process's CPU time over the same
+span (for the job, the span its wall time covers: the run's metadata and :meth:`cell.twin.Twin.run_episode`): on
+a shared machine, wall time moves with what else runs, CPU time much less, so the CPU-time ratios
+(``*_cpu``) are the ones to compare runs made at different loads.
 
     python bench/tick.py [--mission default] [--ticks 3000] [--repeats 3] [--json FILE]
 
@@ -37,48 +40,82 @@ import os
 import statistics
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
+from cell.twin import Twin
 from cell.world import World
 from experiments import RecordingClient, Replay
 from logs.sink import DigestSink
+from missions import runner
 from missions.files import bundled
 from missions.runner import build_twin, load_mission, run_mission, with_changes
 
 
-def twin_run(mission, ticks: int, sink=None) -> tuple[float, dict, str, float]:
-    """(seconds, recorded motor calls, final state hash, simulated seconds) of ``ticks`` twin ticks."""
+def twin_run(mission, ticks: int, sink=None) -> tuple[tuple[float, float], dict, str, float]:
+    """((wall, CPU seconds), recorded motor calls, final state hash, simulated seconds) of ``ticks`` twin ticks."""
     world = World(mission.world, seed=mission.seed)
     recorder = world.client = RecordingClient(world.client, world)
     twin = build_twin(mission, world=world, sink=sink)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(ticks):
         twin.tick()
-    seconds = time.perf_counter() - start
+    seconds = (time.perf_counter() - start, time.process_time() - cpu)
     result = (seconds, dict(recorder.calls), world.state_hash(), world.t_ns * 1e-9)
     world.close()
     return result
 
 
+@contextmanager
+def _episode_cpu(spans: list[float]):
+    """Appends to ``spans`` the CPU seconds of each run inside the block over the span its wall
+    time covers: from the run's metadata (``missions.runner.run_info``, the first thing the timed
+    span does) to the end of :meth:`Twin.run_episode`."""
+    original_info, original_episode = runner.run_info, Twin.run_episode
+    starts: list[float] = []
+
+    def info(*args, **kwargs):
+        starts.append(time.process_time())
+        return original_info(*args, **kwargs)
+
+    def episode(self, *args, **kwargs):
+        try:
+            return original_episode(self, *args, **kwargs)
+        finally:
+            spans.append(time.process_time() - starts.pop())
+
+    runner.run_info, Twin.run_episode = info, episode
+    try:
+        yield spans
+    finally:
+        runner.run_info, Twin.run_episode = original_info, original_episode
+
+
 def job_run(mission, ticks: int, folder: str) -> float:
     """Seconds of ``ticks`` ticks of the whole ``celltwin run`` job, its MCAP log in ``folder``."""
+    return job_times(mission, ticks, folder)[0]
+
+
+def job_times(mission, ticks: int, folder: str) -> tuple[float, float]:
+    """(wall, CPU seconds) of ``ticks`` ticks of the whole ``celltwin run`` job, its MCAP log in ``folder``."""
     dt_s = 1.0 / mission.world.physics.rate_hz
     job = with_changes(mission, **{"max_duration_s": ticks * dt_s, "log.sink": "mcap",
                                    "log.path": str(Path(folder) / "job.mcap")})
-    summary = run_mission(job)
+    with _episode_cpu([]) as cpu:
+        summary = run_mission(job)
     if summary.ticks != ticks:
         raise RuntimeError(f"the job ran {summary.ticks} ticks, not {ticks}: the mission ended first (use fewer --ticks)")
-    return summary.wall_time_s
+    return summary.wall_time_s, cpu[0]
 
 
-def bare_run(mission, ticks: int, calls: dict | None) -> tuple[float, str]:
-    """(seconds, final state hash) of ``ticks`` bare steps, replaying ``calls`` if given."""
+def bare_run(mission, ticks: int, calls: dict | None) -> tuple[tuple[float, float], str]:
+    """((wall, CPU seconds), final state hash) of ``ticks`` bare steps, replaying ``calls`` if given."""
     twin = build_twin(mission)
     world = twin.world
     replay = Replay(world, calls or {})
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     replay.run(ticks)
-    seconds = time.perf_counter() - start
+    seconds = (time.perf_counter() - start, time.process_time() - cpu)
     digest = world.state_hash()
     world.close()
     return seconds, digest
@@ -93,39 +130,45 @@ def main() -> None:
     args = parser.parse_args()
     path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
     mission = load_mission(path)
-    twin_s, digest_s, job_s, bare_s, idle_s = [], [], [], [], []
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("twin", "digest", "job", "bare", "idle")}
     same = True
     folder = tempfile.mkdtemp(prefix="celltwin-tick-")
     for _ in range(args.repeats):
         seconds, calls, twin_hash, sim_s = twin_run(mission, args.ticks)
-        twin_s.append(seconds)
-        digest_s.append(twin_run(mission, args.ticks, sink=DigestSink())[0])
-        job_s.append(job_run(mission, args.ticks, folder))
+        runs["twin"].append(seconds)
+        runs["digest"].append(twin_run(mission, args.ticks, sink=DigestSink())[0])
+        runs["job"].append(job_times(mission, args.ticks, folder))
         seconds, bare_hash = bare_run(mission, args.ticks, calls)
-        bare_s.append(seconds)
+        runs["bare"].append(seconds)
         same &= bare_hash == twin_hash
-        idle_s.append(bare_run(mission, args.ticks, None)[0])
+        runs["idle"].append(bare_run(mission, args.ticks, None)[0])
     n = args.ticks
-    twin_rate, digest_rate, job_rate, bare_rate, idle_rate = (n / statistics.median(s)
-                                                              for s in (twin_s, digest_s, job_s, bare_s, idle_s))
+    wall = {k: n / statistics.median(s for s, _ in v) for k, v in runs.items()}
+    cpu = {k: n / statistics.median(c for _, c in v) for k, v in runs.items()}
+    twin_rate, digest_rate, job_rate, bare_rate, idle_rate = (wall[k] for k in ("twin", "digest", "job", "bare", "idle"))
     load = os.getloadavg()[0]
     print(f"mission {mission.name}, {n} ticks at {mission.world.physics.rate_hz} Hz, median of {args.repeats}, "
-          f"load average {load:.2f} on {os.cpu_count()} cores")
-    print(f"bare stepping, idle scene        {idle_rate:10.0f} steps/s")
-    print(f"bare stepping, same motion       {bare_rate:10.0f} steps/s   (state hash equal to the twin's: {same})")
+          f"load average {load:.2f} on {os.cpu_count()} cores; per wall second (per CPU second)")
+    print(f"bare stepping, idle scene        {idle_rate:10.0f} steps/s ({cpu['idle']:.0f})")
+    print(f"bare stepping, same motion       {bare_rate:10.0f} steps/s ({cpu['bare']:.0f})   "
+          f"(state hash equal to the twin's: {same})")
     slots = (f"{len(mission.faults)} fault specs" if mission.faults else "no faults",
              "pass-through masker" if mission.predictor.mode == "off" else
              f"masker {mission.predictor.masker} ({mission.predictor.mode})",
              "the AGV localising" if mission.agv is not None and mission.agv.localise else "no localisation")
-    print(f"full twin tick                   {twin_rate:10.0f} ticks/s   ({', '.join(slots)}, no sink)")
-    print(f"full twin tick with run digest   {digest_rate:10.0f} ticks/s   (what `celltwin run --no-log` records)")
-    print(f"the full job with its MCAP log   {job_rate:10.0f} ticks/s   (what `celltwin run` does)")
+    print(f"full twin tick                   {twin_rate:10.0f} ticks/s ({cpu['twin']:.0f})   ({', '.join(slots)}, no sink)")
+    print(f"full twin tick with run digest   {digest_rate:10.0f} ticks/s ({cpu['digest']:.0f})   "
+          f"(what `celltwin run --no-log` records)")
+    print(f"the full job with its MCAP log   {job_rate:10.0f} ticks/s ({cpu['job']:.0f})   (what `celltwin run` does)")
     figures = {
         "tick_ratio": twin_rate / bare_rate,
         "tick_ratio_with_digest": digest_rate / bare_rate,
         "tick_ratio_job": job_rate / bare_rate,
         "tick_ratio_idle": twin_rate / idle_rate,
-        "real_time_factor": sim_s / statistics.median(twin_s),
+        "tick_ratio_cpu": cpu["twin"] / cpu["bare"],
+        "tick_ratio_with_digest_cpu": cpu["digest"] / cpu["bare"],
+        "tick_ratio_job_cpu": cpu["job"] / cpu["bare"],
+        "real_time_factor": sim_s / statistics.median(s for s, _ in runs["twin"]),
         "ticks_per_s": twin_rate,
         "bare_steps_per_s": bare_rate,
         "same_motion": same,
@@ -135,6 +178,9 @@ def main() -> None:
     print(f"tick ratio with digest: {figures['tick_ratio_with_digest']:.3f}")
     print(f"tick ratio of the full job: {figures['tick_ratio_job']:.3f}   (faults, service, log: the aim is 0.6)")
     print(f"tick ratio idle: {figures['tick_ratio_idle']:.3f}")
+    print(f"tick ratio in CPU time: {figures['tick_ratio_cpu']:.3f}")
+    print(f"tick ratio with digest in CPU time: {figures['tick_ratio_with_digest_cpu']:.3f}")
+    print(f"tick ratio of the full job in CPU time: {figures['tick_ratio_job_cpu']:.3f}")
     print(f"real-time factor: {figures['real_time_factor']:.1f}   (target >= 30)")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2) + "\n")

@@ -13,10 +13,10 @@ from google.protobuf.unknown_fields import UnknownFieldSet
 from mcap.reader import make_reader
 
 from common.events import Event
-from common.streams import CATALOGUE, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS, STAGES
+from common.streams import CATALOGUE, ENCODERS, EVENT_TOPICS, FAULT_EVENTS, IR, MISSION_EVENTS, STAGES
 from logs.mcap_sink import McapSink
 from logs.reader import open_log
-from logs.sink import SINKS, RunInfo
+from logs.sink import SINKS, DigestSink, RunInfo, TeeSink
 from logs.topics import IR_RAYS, POSES, SCENE, TF
 from missions.runner import mission_yaml
 
@@ -163,12 +163,34 @@ def test_the_fast_message_path_writes_what_mcaps_writer_writes(tmp_path):
         for i in range(3000):
             t = i * 7_000_000
             sink.write(IR.topic(("true", "observed", "masked")[i % 3]), t, rng.normal(size=8))
+            sink.write(IR.topic("flags"), t, rng.random(8) < 0.3)
+            sink.write(ENCODERS.topic("observed"), t, rng.normal(size=2))
             if i % 500 == 0:
                 sink.event(Event(FAULT_EVENTS, t, "fault_start", "f", {"i": i}))
         sink.close("completed")
         paths.append(sink.path)
     assert sink._fast is None
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_an_event_is_encoded_once_for_the_digest_and_the_log_and_each_keeps_its_own(tmp_path):
+    """The log takes an event's JSON from the digest beside it in the tee; an event the digest
+    did not take last (the digest after the log in the tee) is encoded afresh."""
+    one = Event(FAULT_EVENTS, 5, "fault_start", "f", {"indices": np.array([1, 2]), "x": 0.5})
+    two = Event(FAULT_EVENTS, 6, "fault_end", "f", {"failed_values": 3})
+    digest = DigestSink()
+    digest.event(one)
+    assert digest.event_json(one) == one.to_json() and digest.event_json(two) == two.to_json()
+    for order in ("digest first", "log first"):
+        log, digest = McapSink(tmp_path / f"{order}.mcap"), DigestSink()
+        tee = TeeSink(digest, log) if order == "digest first" else TeeSink(log, digest)
+        tee.open(RunInfo("m", 1, 1000))
+        for event in (one, two, one):
+            tee.event(event)
+        tee.close("completed")
+        events = [(e.kind, e.data) for e in open_log(log.path).events(FAULT_EVENTS)]
+        start = ("fault_start", {"indices": [1, 2], "x": 0.5})
+        assert events == [start, start, ("fault_end", {"failed_values": 3})], order  # in log time order
 
 
 def test_a_closed_log_reads_back_through_the_reader(small_run):
