@@ -24,7 +24,6 @@ same object), and so does a targeted stream while no fault on it is active.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any, Callable, Literal, Optional, Sequence, Union
 
@@ -273,11 +272,6 @@ class FaultLayer:
             self._healthy[name] = (failed, kind)
         self._hits: dict[str, list[tuple[np.ndarray, int]]] = {}
         """Per stream, the elements each fault failed in the last value, and its kind index."""
-        self._active: dict[str, list[_Active]] = {s: [] for s in self._by_stream}
-        """Per stream, the faults under way on it, in the specs' order."""
-        self._wake: dict[str, float] = {s: -math.inf for s in self._by_stream}
-        """Per stream, the first time a fault on it may start or end: before it, only the faults
-        under way act."""
 
     def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
         """The observed ``value`` of ``stream`` at ``t_ns`` and the events this call caused."""
@@ -288,20 +282,17 @@ class FaultLayer:
         out: np.ndarray | None = None
         hits: list[tuple[np.ndarray, int]] = []
         events: list[Event] = []
-        changes = t_ns >= self._wake[stream]
-        for f in (targeting if changes else self._active[stream]):
-            if changes:
-                if f.active and f.end_ns is not None and t_ns >= f.end_ns:
-                    events.append(self._event(f, t_ns, "fault_end", {"occurrence": f.occurrences,
-                                                                      "failed_values": f.failed}))
-                    f.finish()
-                if not f.active:
-                    if f.next_ns is None or t_ns < f.next_ns:
-                        continue
-                    f.begin(t_ns, () if history is None else list(history))
-                    events.append(self._event(f, t_ns, "fault_start", {
-                        "occurrence": f.occurrences, "indices": f.index.tolist(), "params": f.params,
-                    }))
+        for f in targeting:
+            if f.active and f.end_ns is not None and t_ns >= f.end_ns:
+                events.append(self._event(f, t_ns, "fault_end", {"occurrence": f.occurrences, "failed_values": f.failed}))
+                f.finish()
+            if not f.active:
+                if f.next_ns is None or t_ns < f.next_ns:
+                    continue
+                f.begin(t_ns, () if history is None else list(history))
+                events.append(self._event(f, t_ns, "fault_start", {
+                    "occurrence": f.occurrences, "indices": f.index.tolist(), "params": f.params,
+                }))
             if out is None:
                 out = value.astype(float)  # a copy
             index = f.index
@@ -322,16 +313,7 @@ class FaultLayer:
         if history is not None:
             history.append(value.astype(float))
         self._hits[stream] = hits
-        if changes:
-            self._schedule(stream, targeting)
         return (value if out is None else out), events
-
-    def _schedule(self, stream: str, targeting: list[_Active]) -> None:
-        """The stream's faults under way and the first time one may start or end, after a value
-        at which some did."""
-        self._active[stream] = [f for f in targeting if f.active]
-        times = [f.end_ns if f.active else f.next_ns for f in targeting]
-        self._wake[stream] = min((t for t in times if t is not None), default=math.inf)
 
     def last_truth(self, stream: str) -> tuple[np.ndarray, np.ndarray]:
         """Ground truth of the last value of ``stream`` through :meth:`apply`: ``(failed, kind)``,

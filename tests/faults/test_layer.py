@@ -60,32 +60,6 @@ def test_a_fixed_window_starts_and_ends_once_with_the_count():
     assert events[0].data["params"] == {"offset": 5.0} and events[1].data["failed_values"] == 8
 
 
-def test_between_fault_changes_the_layer_gives_what_visiting_every_fault_gives():
-    """The layer visits only the faults under way until one may start or end; a twin layer made
-    to visit every fault at every value gives the same values, truth and events."""
-    specs = [
-        {"fault": "stuck", "stream": IR.name, "targets": {"k_of": SIX, "k": [1, 2]},
-         "schedule": {"rate_per_s": 3, "duration_s": [0.05, 0.3]}},
-        {"fault": "delay", "stream": IR.name, "indices": [1, 4], "schedule": {"rate_per_s": 2, "duration_s": 0.2},
-         "params": {"samples": 3}},
-        {"fault": "spike", "stream": IR.name, "indices": [2], "schedule": {"rate_per_s": 4}, "params": {"magnitude": 90}},
-        {"fault": "bias", "stream": IR.name, "indices": [0, 3], "start_s": 2.0, "end_s": 3.5, "params": {"offset": 7}},
-        {"fault": "noise", "stream": IR.name, "start_s": 6.0, "params": {"std": 4}},
-    ]
-    lean, full = layer(*specs), layer(*specs)
-    rows = np.random.default_rng(3).uniform(0, 1000, size=(200, 8))
-    events: dict[str, list[bytes]] = {"lean": [], "full": []}
-    for i, row in enumerate(rows):
-        full._wake[IR.name] = -np.inf  # visit every fault, as at every possible change
-        last = {}
-        for name, lay in (("lean", lean), ("full", full)):
-            observed, new = lay.apply(IR.name, i * DT, row)
-            events[name] += [e.to_json() for e in new]
-            last[name] = (observed.copy(), *lay.last_truth(IR.name))
-        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(last["lean"], last["full"])), f"value {i}"
-    assert len(events["lean"]) > 20 and events["lean"] == events["full"]
-
-
 SMALL = {"name": "small", "seed": 5, "max_duration_s": 0.5, "agv": {"sequence": "m_shaped"}}
 
 
