@@ -156,8 +156,11 @@ class IrRays:
     def distances(self, counts: np.ndarray) -> np.ndarray:
         """The distance (m) each reading stands for: the calibration read backwards, clipped to
         its range; a value that is not a number reads as nothing seen."""
-        return np.interp(np.nan_to_num(counts, nan=0.0, posinf=self._counts[-1], neginf=0.0),
-                         self._counts, self._metres)
+        counts = np.asarray(counts, dtype=float)
+        if not np.isfinite(counts).all():  # checked first: the common case needs no copy
+            counts = np.where(np.isnan(counts) | (counts == -np.inf), 0.0,
+                              np.where(counts == np.inf, self._counts[-1], counts))
+        return np.interp(counts, self._counts, self._metres)
 
     def states(self, flags: np.ndarray) -> np.ndarray:
         """Index in :data:`IR_STATES` of each sensor for a reading's flags."""

@@ -79,6 +79,7 @@ def test_ir_rays_are_as_long_as_the_reading_says_and_coloured_by_flags_and_fault
     rays = IrRays(RING)
     counts = np.array([1023, 1000, 450, 80, 0, np.nan, 2000, 725.0])
     assert np.allclose(rays.distances(counts), [0.008, 0.010, 0.020, 0.100, 0.100, 0.100, 0.008, 0.015])
+    assert np.allclose(rays.distances([np.inf, -np.inf, 80]), [0.008, 0.100, 0.100]), "infinities: nearest, nothing"
     rays.fault(Event(FAULT_EVENTS, 0, "fault_start", "f1", {"stream": IR.name, "indices": [2, 3]}))
     rays.fault(Event(FAULT_EVENTS, 0, "fault_start", "w", {"stream": "agv/wheel_cmd", "indices": [0, 1]}))
     rays.observed(1, counts)
