@@ -162,10 +162,10 @@ class McapSink:
                 stage.lay_out()
         record = stage.record
         if record is not None:  # the lean path: the record laid out once, its numbers filled in
-            if t_ns >= self._flush_at:
-                self._cut(t_ns)
             stage.numbers[:] = value.reshape(-1)
             _TIMES.pack_into(record, _TIMES_AT, t_ns, t_ns)
+            if t_ns >= self._flush_at:
+                self._cut(t_ns)
             if self._fast.add_record(stage.cid, t_ns, record) > self.chunk_bytes:
                 self._flush()
             self.messages += 1
