@@ -1,9 +1,10 @@
 """Where the full job's tick goes: the time of each part of ``celltwin run``, per tick.
 
 Protocol (one process): the mission's job (``tick.job_run``: what ``celltwin run`` does for N
-ticks, its MCAP log in a temporary folder) runs once untimed, so that every cache a process
-fills once (the log's meshes, lazy imports) is full, then ``--repeats`` times with every part's
-methods timed and ``--repeats`` times without, interleaved. A part's time is its own (exclusive):
+ticks, its MCAP log in a temporary folder) runs once first, without the timers (the cold job, as
+``celltwin run`` always is: every cache a process fills once, the log's meshes among them, is
+filled there), then ``--repeats`` times with every part's methods timed and ``--repeats`` times
+without, interleaved. A part's time is its own (exclusive):
 a timed call inside another (the pose probe writing to the sink) is counted to the inner part.
 The parts:
 
@@ -19,8 +20,8 @@ The parts:
   less the timers' own cost (the timed calls times the cost of one, measured on a no-op method
   after each timed job; printed apart).
 
-Each part is printed in µs per tick (median over the repeats), largest first, then the first
-job of the process (cold) against the warm ones.
+Printed: the job's wall time per tick, warm (the median of the untimed repeats) and cold, then
+each part in µs per tick (the median over the timed repeats), largest first.
 
     python bench/tick_parts.py [--mission shift] [--ticks 3000] [--repeats 3] [--json FILE]
 """
