@@ -113,12 +113,19 @@ def main() -> None:
                         help="held-out seeds of the headline (comma-separated)")
     parser.add_argument("--tuning", action="store_true", help="also the tuning seeds, reported apart")
     parser.add_argument("--missions", type=str, default=None, help="comma-separated (default: every IR mission)")
+    parser.add_argument("--paths", type=str, default="map,no_map",
+                        help="comma-separated: map (agv.localise: true), no_map (false); default both")
     parser.add_argument("--model", type=str, default="default",
                         help="the service model: default (the shipped warm start, as a user gets it), none (cold start) or a file")
     args = parser.parse_args()
     model = None if args.model.lower() in ("none", "null") else args.model
     seeds = tuple(int(s) for s in args.seeds.split(","))
     missions = args.missions.split(",") if args.missions else ir_missions()
+    paths = {"map": True, "no_map": False}
+    try:
+        chosen = [paths[p] for p in args.paths.split(",")]
+    except KeyError as e:
+        parser.error(f"--paths: {e.args[0]!r} is not one of map, no_map")
     started = time.perf_counter()
     times: list[int] = []
     sets = {"held_out": seeds, **({"tuning": TUNING} if args.tuning else {})}
@@ -126,11 +133,11 @@ def main() -> None:
     for set_name, set_seeds in sets.items():
         for name in missions:
             for seed in set_seeds:
-                for localise in (True, False):
+                for localise in chosen:
                     r = run_one(name, seed, localise, times if localise and set_name == "held_out" else None, model)
                     r["set"] = set_name
                     per_run.append(r)
-    default = {loc: run_one(DEFAULT_MISSION, None, loc, model=model) for loc in (True, False)}
+    default = {loc: run_one(DEFAULT_MISSION, None, loc, model=model) for loc in chosen}
     for r in default.values():
         r["set"] = "default"
     per_run += list(default.values())
@@ -141,10 +148,12 @@ def main() -> None:
              f"each mission's own settings ({'cold start' if model is None else 'warm start: ' + model}), the service's seed from the mission's; with the map "
              f"(agv.localise: true, the AGV's own pose estimate) and without (agv.localise: false); held-out seeds "
              f"{list(seeds)}" + (f", tuning seeds {list(TUNING)} apart" if args.tuning else "")
-             + f"; {DEFAULT_MISSION} at its bundled seed {default[True]['seed']} as the default mission; counts pooled"]
+             + f"; {DEFAULT_MISSION} at its bundled seed {next(iter(default.values()))['seed']} as the default mission; counts pooled"]
     out: dict = {}
     for set_name in sets:
         for key, loc in (("map", True), ("no_map", False)):
+            if loc not in chosen:
+                continue
             runs = [r for r in per_run if r["set"] == set_name and r["map"] == loc]
             p = pooled(runs)
             suffix = "" if key == "map" else " no map"
@@ -167,13 +176,15 @@ def main() -> None:
                 out.setdefault("per_mission", {})[key] = {name: pooled([r for r in runs if r["mission"] == name])
                                                           for name in missions}
     for key, loc in (("", True), (" no map", False)):
+        if loc not in chosen:
+            continue
         d = default[loc]
         lines.append(f"default mission ir recall{key}: {pct(d['recall'])}")
         lines.append(f"default mission ir false alarm{key}: {pct(d['false_alarm'])}")
-    out["default_mission_ir_recall"] = default[True]["recall"]
-    out["default_mission_ir_false_alarm"] = default[True]["false_alarm"]
-    out["default_mission_ir_recall_no_map"] = default[False]["recall"]
-    out["default_mission_ir_false_alarm_no_map"] = default[False]["false_alarm"]
+    for loc, suffix in ((True, ""), (False, "_no_map")):
+        if loc in chosen:
+            out[f"default_mission_ir_recall{suffix}"] = default[loc]["recall"]
+            out[f"default_mission_ir_false_alarm{suffix}"] = default[loc]["false_alarm"]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines.append(f"ir observe p50: {p50:.1f} us")
     lines.append(f"ir observe p99: {p99:.1f} us")

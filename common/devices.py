@@ -18,6 +18,8 @@ __all__ = [
     "IR_NOISE_REL",
     "IR_NOISE_STD_COUNTS",
     "IR_SATURATED_COUNTS",
+    "KheperaRing",
+    "KHEPERA",
     "KHEPERA_POSITION_GAIN_PER_S",
     "KHEPERA_SPEED_UNIT_PULSES_PER_S",
     "LP_RULE",
@@ -102,6 +104,41 @@ IR_NOISE_REL = 0.02
 def ir_noise_std(counts: np.ndarray | float) -> np.ndarray:
     """The healthy noise deviation of an IR reading of ``counts`` (counts, any shape)."""
     return IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.asarray(counts, dtype=float)
+
+
+@dataclass(frozen=True)
+class KheperaRing:
+    """The Khepera II's body and IR ring as both sides see them (robot frame: x forward, y left;
+    angles counter-clockwise from x): where each sensor sits and looks, its fan of rays, the
+    K-Team calibration against white paper and the track of the wheels."""
+
+    headings_deg: tuple[float, ...] = (90.0, 45.0, 10.0, -10.0, -45.0, -90.0, -170.0, 170.0)
+    """Direction each sensor looks in (deg)."""
+    positions_deg: tuple[float, ...] = (68.0, 43.0, 13.0, -13.0, -43.0, -68.0, -158.0, 158.0)
+    """Where each sensor sits on the rim of the body (deg)."""
+    rim_m: float = 0.035
+    """Radius of the body at the sensors (m)."""
+    rays_per_sensor: int = 5
+    """Rays in each sensor's opening, evenly spread over the half-angle."""
+    cone_half_angle_deg: float = 20.0
+    """Half-angle of the opening (deg)."""
+    weight_power: float = 1.0
+    """Each ray's counts weigh ``cos(angle from the axis) ** weight_power`` in the reading."""
+    max_range_m: float = 0.25
+    """Length of each ray (m); beyond it the sensor reads its ambient floor."""
+    calibration: tuple[tuple[float, int], ...] = (
+        (8.0, 1023), (10.0, 1000), (20.0, 450), (30.0, 275), (40.0, 190), (50.0, 150),
+        (60.0, 125), (70.0, 110), (80.0, 100), (90.0, 90), (100.0, 80))
+    """K-Team calibration against white paper: (distance from the sensor in mm, counts)."""
+    ambient_decay_mm: float = 20.0
+    """Length over which the curve decays from its last point to the sensor's ambient floor (mm)."""
+    axle_width_m: float = 0.0526
+    """Track of the two wheels (m)."""
+
+
+KHEPERA = KheperaRing()
+"""The cell's Khepera (:mod:`robots.ir` and :mod:`robots.khepera` model the device with these
+defaults; the IR watcher's learned surroundings expect it to behave by them)."""
 
 
 # --- the Khepera II's wheels, encoders and position controller -----------------------------------

@@ -56,25 +56,13 @@ from pydantic import Field, field_validator, model_validator
 from scipy.interpolate import PchipInterpolator
 
 from common.config import Strict
-from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
+from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS, KHEPERA
 from common.streams import IR
 from robots.khepera import Khepera
 
 __all__ = ["CALIBRATION", "IRConfig", "IRRing", "calibration_curve"]
 
-CALIBRATION: tuple[tuple[float, int], ...] = (
-    (8.0, 1023),
-    (10.0, 1000),
-    (20.0, 450),
-    (30.0, 275),
-    (40.0, 190),
-    (50.0, 150),
-    (60.0, 125),
-    (70.0, 110),
-    (80.0, 100),
-    (90.0, 90),
-    (100.0, 80),
-)
+CALIBRATION: tuple[tuple[float, int], ...] = KHEPERA.calibration
 """K-Team calibration against white paper: (distance from the sensor in mm, counts)."""
 
 MAX_COUNTS = int(IR_FULL_SCALE)
@@ -91,26 +79,26 @@ class IRConfig(Strict):
     period_ms: float = Field(IR.period_ms, gt=0)
     """Sampling period (ms); a whole number of physics steps (12 at 240 Hz). The device refreshes
     its ring every 20 ms; the host reads it at its own rate, 20 Hz by default."""
-    headings_deg: tuple[float, ...] = (90.0, 45.0, 10.0, -10.0, -45.0, -90.0, -170.0, 170.0)
+    headings_deg: tuple[float, ...] = KHEPERA.headings_deg
     """Direction each sensor looks in, robot frame (deg, counter-clockwise from forward)."""
-    positions_deg: tuple[float, ...] = (68.0, 43.0, 13.0, -13.0, -43.0, -68.0, -158.0, 158.0)
+    positions_deg: tuple[float, ...] = KHEPERA.positions_deg
     """Where each sensor sits on the rim of the body, robot frame (deg)."""
-    rays_per_sensor: int = Field(5, ge=1, le=15)
+    rays_per_sensor: int = Field(KHEPERA.rays_per_sensor, ge=1, le=15)
     """Rays in each sensor's opening (1 = the axis only), evenly spread over the half-angle. A
     ray that starts next to the robot's own cylinder costs a few microseconds (Bullet's convex
     ray test against the cylinder, which a collision filter mask does not skip)."""
-    cone_half_angle_deg: float = Field(20.0, ge=0, lt=60)
+    cone_half_angle_deg: float = Field(KHEPERA.cone_half_angle_deg, ge=0, lt=60)
     """Half-angle of the opening the rays spread over (deg)."""
-    weight_power: float = Field(1.0, ge=0, le=10)
+    weight_power: float = Field(KHEPERA.weight_power, ge=0, le=10)
     """Each ray's counts weigh ``cos(angle from the axis) ** weight_power`` in the reading
     (0: a plain mean; larger: a narrower effective opening)."""
-    max_range_m: float = Field(0.25, gt=0.1, le=2.0)
+    max_range_m: float = Field(KHEPERA.max_range_m, gt=0.1, le=2.0)
     """Length of each ray from the sensor (m); beyond it the sensor reads its ambient floor."""
     calibration: tuple[tuple[float, int], ...] = CALIBRATION
     """(distance mm, counts) points, distances increasing and counts decreasing."""
     ambient_counts: tuple[float, float] = (50.0, 80.0)
     """Range each sensor's ambient floor is drawn from, once (counts); at most the last calibration count."""
-    ambient_decay_mm: float = Field(20.0, gt=0)
+    ambient_decay_mm: float = Field(KHEPERA.ambient_decay_mm, gt=0)
     """Length over which the curve decays from the last calibration point to the floor (mm)."""
     noise_std_counts: float = Field(IR_NOISE_STD_COUNTS, ge=0)
     """Constant part of the noise standard deviation (counts; the device's,

@@ -34,11 +34,13 @@ from collections.abc import Mapping
 import numpy as np
 
 from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
-from common.streams import Stream
+from common.streams import ENCODERS, Stream
+from predictor.service.ir_ambient import AmbientFloor
 from predictor.service.ir_features import FEATURES, F, certain, features
 from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
 from predictor.service.ir_map import MapDoubt, MapGates, against_map, map_decides
+from predictor.service.ir_surroundings import Surroundings
 from predictor.service.protocol import Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
 
@@ -52,6 +54,7 @@ KALMAN_R = (IR_NOISE_STD_COUNTS + IR_NOISE_REL * 100) ** 2
 
 @register_watcher("ir")
 class IRWatcher(Watcher):
+    listens = (ENCODERS.name,)
     """The watcher of ``agv/ir`` (any ring of ``stream.size`` sensors in counts 0..1023).
 
     From the settings: ``map_gate``, ``map_gate_flagged`` and ``map_trust`` (the map's test,
@@ -75,6 +78,9 @@ class IRWatcher(Watcher):
                                  self.k1, settings.map_lost_sensors)
         self.doubt = MapDoubt(settings.map_lost_sensors, settings.map_lost_readings)
         self.learner = IRLearner(self.n, settings)
+        self.ambient = AmbientFloor(self.n, settings.ir_ambient_gate, settings.ir_ambient_mean_gate)
+        self.clear_gate = settings.ir_clear_gate
+        self.floor_veto = settings.ir_floor_veto
         self.fast_path = map_decides
         self.reset_history()
 
@@ -86,6 +92,18 @@ class IRWatcher(Watcher):
         self.last_v: np.ndarray | None = None
         self._map: tuple[int, np.ndarray, np.ndarray] | None = None
         self.doubt.reset()
+        self.ambient.reset()
+        self.surroundings = Surroundings(gate=self.clear_gate) if self.clear_gate is not None else None
+        self._heard = False
+
+    def connect(self, stream: str):
+        """The encoder counts are registered: dead reckoning places the learned surroundings."""
+        return self._odometry
+
+    def _odometry(self, t_ns: int, counts: np.ndarray) -> None:
+        if self.surroundings is not None:
+            self.surroundings.odometry(counts)
+            self._heard = True
 
     def expect(self, t_ns: int, expected: np.ndarray, std: np.ndarray | float) -> None:
         """The predicted reading at ``t_ns`` from a pose estimate and the map (counts), with the
@@ -123,7 +141,9 @@ class IRWatcher(Watcher):
         score = net.proba(f) if net.trained else f[:, F.rules]
         failed = invalid | (score >= learner.threshold) | certain(f)
         expected = np.minimum(np.maximum(xp, 0.0), IR_FULL_SCALE)
-        if on_map is not None and not self.doubt.judge(on_map[0] & ~failed):
+        if on_map is None or self.doubt.judge(on_map[0] & ~failed):
+            failed = self._without_map(z, f, score >= learner.threshold, invalid)
+        else:
             # where the pose is known well enough that the map predicts the reading within the
             # sensor's own noise, the map decides; elsewhere both views may flag (and where the
             # map disagrees with many sensors the ring's history finds healthy, reading after
@@ -136,6 +156,28 @@ class IRWatcher(Watcher):
         h.remember(z, failed, np.where(failed, expected, z), xp, self.k0, self.k1)
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
+
+    def _without_map(self, z: np.ndarray, f: np.ndarray, classified: np.ndarray, invalid: np.ndarray) -> np.ndarray:
+        """The verdict of the no-map path on reading ``z`` (features ``f``, the classifier's flags
+        ``classified``): the classifier, except on a reading at the sensor's learned ambient floor
+        (where a healthy sensor reads with nothing in view), the certain rules, a reading below
+        the floor (:mod:`~predictor.service.ir_ambient`) and, where the encoder counts place the
+        robot, a reading above what the learned surroundings allow (:mod:`~predictor.service.
+        ir_surroundings`). The floors and the surroundings then learn from the accepted values."""
+        ambient = self.ambient
+        floor = ambient.trusted()
+        if self.floor_veto is not None:
+            with np.errstate(invalid="ignore"):
+                classified = classified & ~(np.abs(z - floor) < self.floor_veto * (IR_NOISE_STD_COUNTS
+                                                                                    + IR_NOISE_REL * floor))
+        failed = invalid | classified | certain(f) | ambient.below(z)
+        if self._heard:
+            around = self.surroundings
+            bound, cells = around.bound(np.nan_to_num(floor, nan=IR_FULL_SCALE))
+            failed |= around.above(z, bound)
+            around.see(z, ~failed, floor, cells)
+        ambient.learn(z, ~failed, np.sort(self.history.hist, axis=0)[2])
+        return failed
 
     # learning (off the hot path) -------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:

@@ -152,6 +152,19 @@ class ServiceSettings(Strict):
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
+    ir_ambient_gate: float = Field(4.0, gt=0)
+    """Without the map: noise deviations below a sensor's learned ambient floor that fail one IR
+    reading (:mod:`predictor.service.ir_ambient`; a healthy sensor reads below it only by its noise)."""
+    ir_ambient_mean_gate: float = Field(1.6, gt=0)
+    """Without the map: deviations below the floor of the running mean of a sensor's deviations
+    that fail its reading (a steady level below the floor: a black cap)."""
+    ir_clear_gate: Optional[float] = Field(6.0, gt=0)
+    """Without the map: noise deviations above the most a sensor can read where its rays were seen
+    clear (:mod:`predictor.service.ir_surroundings`, placed by the masked encoder counts) that fail
+    an IR reading; null: no learned surroundings."""
+    ir_floor_veto: Optional[float] = Field(1.0, gt=0)
+    """Without the map: an IR reading within this many noise deviations of its sensor's learned
+    ambient floor is not failed by the classifier (the fixed rules still apply); null: no veto."""
     map_gate: float = Field(3.2, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
     own deviation beside the sensor's noise). Chosen on the tuning seeds of ``bench/ir_detect.py``

@@ -1,0 +1,89 @@
+"""Each IR sensor's ambient floor, learned over the whole episode from the readings accepted as
+healthy, and the test of a reading that stays below it.
+
+A healthy sensor never reads below its ambient floor but for its noise: the light it receives
+only adds to the floor (``robots.ir``: the calibration curve decays to the floor beyond about
+100 mm). The floor differs per sensor (48-100 counts on the dissertation's robot) and is not known
+in advance, so it is learned: the mean of the readings within :data:`BAND` noise deviations of
+the current estimate, each sensor's estimate restarted lower while it has little support and a
+median of five readings lies below it. A black cap, a sensor blinded at a level drawn near
+the ambient, reads a steady level that may lie a few deviations below the sensor's own floor:
+one reading there is noise, several in a row are not. Once a sensor's floor has
+:data:`SUPPORT` readings behind it, a reading is failed when it lies more than ``gate``
+deviations below the floor, or when the running mean of its deviations from the floor (weight
+:data:`ALPHA`) lies beyond ``mean_gate`` below while the reading is more than :data:`SIDE`
+below too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS
+
+__all__ = ["ALPHA", "AmbientFloor", "BAND", "SIDE", "SUPPORT"]
+
+BAND = 2.5
+"""Noise deviations around the estimated floor within which an accepted reading refines it."""
+SUPPORT = 40
+"""Readings within the band after which a sensor's floor is trusted (and no longer restarted)."""
+MEMORY = 400
+"""Readings after which the floor's mean weighs each new reading the same (1 / MEMORY)."""
+ALPHA = 0.3
+"""Weight of the newest reading in the running mean of its deviations from the floor."""
+SIDE = 2.0
+"""Deviations below the floor a reading must lie to be failed by the running mean's test."""
+
+
+class AmbientFloor:
+    """The ambient floors of a ring of ``n`` sensors and the test of readings below them.
+
+    Args:
+        n: sensors.
+        gate: deviations below the floor that fail a single reading.
+        mean_gate: deviations below the floor of the running mean that fail a reading.
+
+    Attributes:
+        level: each sensor's floor (counts); NaN before its first reading.
+        support: readings within the band behind each estimate.
+        mean: running mean of each sensor's deviations from its floor.
+    """
+
+    def __init__(self, n: int, gate: float, mean_gate: float) -> None:
+        self.gate, self.mean_gate = gate, mean_gate
+        self.level = np.full(n, np.nan)
+        self.support = np.zeros(n)
+        self.mean = np.zeros(n)
+
+    def reset(self) -> None:
+        """A new episode, which may be another robot's (a dataset's episodes): learn the floors anew."""
+        self.level[:] = np.nan
+        self.support[:] = 0.0
+        self.mean[:] = 0.0
+
+    def trusted(self) -> np.ndarray:
+        """Each sensor's floor where it has :data:`SUPPORT` readings behind it, else NaN ((n,) counts)."""
+        return np.where(self.support >= SUPPORT, self.level, np.nan)
+
+    def below(self, z: np.ndarray) -> np.ndarray:
+        """Per sensor, whether reading ``z`` ((n,) counts) is failed for lying below its floor;
+        updates the running mean."""
+        level = self.level
+        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * level
+        d = np.nan_to_num((z - level) / noise)
+        self.mean += ALPHA * (np.clip(d, -6.0, 3.0) - self.mean)
+        trusted = self.support >= SUPPORT
+        return trusted & ((d < -self.gate) | ((self.mean < -self.mean_gate) & (d < -SIDE)))
+
+    def learn(self, z: np.ndarray, accepted: np.ndarray, median: np.ndarray) -> None:
+        """Refine the floors with reading ``z`` ((n,) counts) where ``accepted`` ((n,) bool, the
+        watcher's verdict: not failed); ``median`` ((n,)): the median of the sensor's last five
+        raw readings, which restarts an estimate it lies below while it has little support."""
+        level, support = self.level, self.support
+        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.nan_to_num(level, nan=median)
+        restart = accepted & (support < SUPPORT) & ~(median >= level - noise)  # NaN level: the first reading
+        level[restart] = median[restart]
+        support[restart] = 0.0
+        inside = accepted & ~restart & (np.abs(z - level) <= BAND * noise)
+        support += inside
+        level += np.where(inside, (z - level) / np.clip(support, 1.0, MEMORY), 0.0)
