@@ -6,7 +6,7 @@ only adds to the floor (``robots.ir``: the calibration curve decays to the floor
 100 mm). The floor differs per sensor (48-100 counts on the dissertation's robot) and is not known
 in advance, so it is learned: the mean of the readings within :data:`BAND` noise deviations of
 the current estimate, each sensor's estimate restarted lower while it has little support and a
-median of five readings lies below it. A black cap, a sensor blinded at a level drawn near
+median of five readings lies :data:`RESTART` deviations below it. A black cap, a sensor blinded at a level drawn near
 the ambient, reads a steady level that may lie a few deviations below the sensor's own floor:
 one reading there is noise, several in a row are not. Once a sensor's floor has
 :data:`SUPPORT` readings behind it, a reading is failed when it lies more than ``gate``
@@ -27,6 +27,8 @@ BAND = 2.5
 """Noise deviations around the estimated floor within which an accepted reading refines it."""
 SUPPORT = 40
 """Readings within the band after which a sensor's floor is trusted (and no longer restarted)."""
+RESTART = 2.0
+"""Noise deviations below the estimate a median of five readings must lie to restart it."""
 MEMORY = 400
 """Readings after which the floor's mean weighs each new reading the same (1 / MEMORY)."""
 ALPHA = 0.3
@@ -81,7 +83,7 @@ class AmbientFloor:
         raw readings, which restarts an estimate it lies below while it has little support."""
         level, support = self.level, self.support
         noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.nan_to_num(level, nan=median)
-        restart = accepted & (support < SUPPORT) & ~(median >= level - noise)  # NaN level: the first reading
+        restart = accepted & (support < SUPPORT) & ~(median >= level - RESTART * noise)  # NaN level: the first reading
         level[restart] = median[restart]
         support[restart] = 0.0
         inside = accepted & ~restart & (np.abs(z - level) <= BAND * noise)

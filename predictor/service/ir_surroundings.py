@@ -7,9 +7,11 @@ sensor's reading is the weighted mean of its rays' counts (:class:`common.device
 so a ray meeting a white surface at distance ``d`` adds at least ``w (c(d) - floor)`` to it
 (``c``: the calibration curve, ``w``: the ray's weight), and a reading ``z`` leaves each ray clear
 to the distance where ``c(d) = floor + (z - floor + 2 noise) / w``. The clear cells go into a grid
-(:data:`CELL_M` cells in the odometry frame) as a bit per sensor that saw them clear; a cell is
-known clear once two sensors saw it so, so one failed sensor that went unnoticed (a cap read as
-ambient) cannot clear a cell alone.
+(:data:`CELL_M` cells in the odometry frame) as a bit per sensor that saw them clear, with the
+distance driven when they were last cleared; a cell counts for a sensor's test only when another
+sensor cleared it (but within :data:`NEAR_M` of the sensor, which only it sees), and only for
+:data:`HORIZON_M` of travel after, so one failed sensor that went unnoticed (a cap read as
+ambient) cannot clear its own view, and dead reckoning's drift stays small.
 
 Before a reading is judged, each ray of each sensor looks along the grid to the first cell not
 known clear (less :data:`MARGIN_M` for the odometry's error and the cells); a white surface there, on every ray, reads
@@ -37,12 +39,13 @@ GRID_CELLS = 256
 MARGIN_M = 0.01
 """Distance taken off each ray's clear reach before it bounds the reading (m): the odometry's
 error and the grid's cells."""
+NEAR_M = 0.015
+"""Length of each ray's start that only its own sensor sees, where the sensor's own clearing counts (m)."""
 HORIZON_M = 0.3
 """Travel after which a cell's clearing is forgotten (m): dead reckoning drifts with the distance
 driven, and a post seen again a lap later lies a few millimetres off where it was cleared."""
 STEP_M = 0.005
 """Spacing of the points sampled along each ray (m)."""
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
 
 class Surroundings:
@@ -75,6 +78,8 @@ class Surroundings:
         self.py = oy[:, None] + np.sin(ray)[:, None] * s[None, :]
         self.bits = np.repeat((1 << np.arange(n)).astype(np.uint8), k)[:, None]
         self.others = ~self.bits
+        # a ray's first NEAR_M only its own sensor sees: its own clearing counts there
+        self.mask = np.where(s[None, :] <= NEAR_M, np.uint8(255), self.others)
         self.n, self.k = n, k
         d_mm, c = (np.array(v, dtype=float) for v in zip(*ring.calibration))
         self._d_mm, self._c = d_mm, c
@@ -144,7 +149,7 @@ class Surroundings:
         """``(bound (n,) counts, cells)``: the most each sensor reads where the grid is right, and
         the sample points' cells at the current pose (for :meth:`see`)."""
         idx, on = cells = self._cells()
-        known = (on & ((self.clear.ravel()[idx] & self.others) != 0)
+        known = (on & ((self.clear.ravel()[idx] & self.mask) != 0)
                  & (self.when.ravel()[idx] >= self.odometer - HORIZON_M))
         # the first point of each ray not known clear, less one cell
         first = np.where(known.all(axis=1), known.shape[1], np.argmin(known, axis=1))
