@@ -42,7 +42,7 @@ class AmbientFloor:
 
     Args:
         n: sensors.
-        gate: deviations below the floor that fail a single reading.
+        gate: deviations below the floor that fail a single reading; None: no reading is failed.
         mean_gate: deviations below the floor of the running mean that fail a reading.
 
     Attributes:
@@ -51,7 +51,7 @@ class AmbientFloor:
         mean: running mean of each sensor's deviations from its floor.
     """
 
-    def __init__(self, n: int, gate: float, mean_gate: float) -> None:
+    def __init__(self, n: int, gate: float | None, mean_gate: float) -> None:
         self.gate, self.mean_gate = gate, mean_gate
         self.level = np.full(n, np.nan)
         self.support = np.zeros(n)
@@ -75,6 +75,8 @@ class AmbientFloor:
         d = np.nan_to_num((z - level) / noise)
         self.mean += ALPHA * (np.clip(d, -6.0, 3.0) - self.mean)
         trusted = self.support >= SUPPORT
+        if self.gate is None:
+            return np.zeros(len(z), dtype=bool)
         return trusted & ((d < -self.gate) | ((self.mean < -self.mean_gate) & (d < -SIDE)))
 
     def learn(self, z: np.ndarray, accepted: np.ndarray, median: np.ndarray) -> None:

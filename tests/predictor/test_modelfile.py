@@ -89,7 +89,9 @@ def test_a_service_model_of_the_earlier_layout_loads_and_flags_and_classifies_as
     assert (file.format, file.format_version, file.kind) == ("celltwin-service-model", 1, "service")
     extra = file.extra
     observed = np.array(extra["ir_observed"], dtype=float)
-    service = load_service(path)
+    # the flags as written: without the no-map tests the IR watcher has gained since (the learned
+    # floor and surroundings, the classifier set aside at the floor)
+    service = load_service(path, {"ir_ambient_gate": None, "ir_clear_gate": None, "ir_floor_veto": None})
     assert service.streams == (IR.name, WHEEL_CMD.name, WRENCH.name)
     assert service.watcher(WHEEL_CMD.name).gate == extra["wheel_gate"]
     expected_flags = np.array(extra["expected_ir_flags"], dtype=bool)
