@@ -44,7 +44,7 @@ NEAR_M = 0.015
 HORIZON_M = 0.3
 """Travel after which a cell's clearing is forgotten (m): dead reckoning drifts with the distance
 driven, and a post seen again a lap later lies a few millimetres off where it was cleared."""
-STEP_M = 0.005
+STEP_M = 0.01
 """Spacing of the points sampled along each ray (m)."""
 
 
