@@ -31,7 +31,7 @@ import pybullet
 from pydantic import Field, field_validator, model_validator
 
 from common.config import Strict
-from common.devices import (ENCODER_PULSE_M, KHEPERA_POSITION_ACCEL_MPS2, KHEPERA_POSITION_GAIN_PER_S,
+from common.devices import (ENCODER_PULSE_M, KHEPERA, KHEPERA_POSITION_ACCEL_MPS2, KHEPERA_POSITION_GAIN_PER_S,
                             KHEPERA_POSITION_SPEED_MPS, KHEPERA_POSITION_TOLERANCE_PULSES,
                             KHEPERA_SPEED_UNIT_PULSES_PER_S)
 from common.streams import ENCODERS, WHEEL_CMD
@@ -92,7 +92,7 @@ class PositionControllerConfig(Strict):
 class KheperaConfig(Strict):
     """Dimensions, masses, contact and drive limits of the Khepera II (SI units unless named)."""
 
-    body_diameter: float = Field(0.070, gt=0)
+    body_diameter: float = Field(2 * KHEPERA.rim_m, gt=0)
     """Body diameter (m)."""
     body_height: float = Field(0.030, gt=0)
     """Body height (m)."""
@@ -108,7 +108,7 @@ class KheperaConfig(Strict):
     """Mass of the body without wheels (kg); with the wheels the robot weighs ~80 g."""
     wheel_diameter: float = Field(0.015, gt=0)
     """Wheel diameter (m): the rolling radius is half of it."""
-    axle_width: float = Field(0.0526, gt=0)
+    axle_width: float = Field(KHEPERA.axle_width_m, gt=0)
     """Distance between the wheel contact points (m), the track width of the kinematic model."""
     wheel_mass: float = Field(0.005, gt=0)
     """Mass of each wheel (kg)."""
