@@ -64,7 +64,7 @@ class RepairSettings:
     deviate: float = 10.0
     """Scales (a low quantile of the channel's absolute second differences) by which a channel
     leaves its line over a run to count as moving with it."""
-    shared: int = 3
+    shared: int = 4
     """Channels moving together over a run that make it a contact, kept as read unless their
     deviations are one fault's."""
     twist: float = 0.35
@@ -74,10 +74,26 @@ class RepairSettings:
     """Relative spread within which deviations are one size, or channels one factor."""
     max_runs: int = 2
     """Runs repaired per window at most."""
+    held: int = 2
+    """Moving channels that, all repeating samples read before the run, make it a held or late
+    reading whatever their swings."""
+    tails: bool = True
+    """Whether a run may reach the window's last sample, judged against the line of the sound
+    samples before it carried on, when no run inside the window is unsound."""
+    tail_strict: float = 2.0
+    """How many times ``deviate`` and ``outlier`` a run to the last sample must exceed (its line
+    is a guess, not a line between two readings)."""
+    slope: int = 3
+    """Sound samples before a run to the last sample whose mean step carries its line on."""
 
 
-def _lines(x: np.ndarray, a: int, b: int) -> np.ndarray:
-    """The samples a..b-1 of every channel of ``x`` ((T, C)) on the line from sample a-1 to b."""
+def _lines(x: np.ndarray, a: int, b: int, slope: int = 3) -> np.ndarray:
+    """The samples a..b-1 of every channel of ``x`` ((T, C)) on the line from sample a-1 to b; a
+    run that reaches the last sample (b = T), on the line through the two samples before it
+    carried on."""
+    if b == len(x):
+        k = min(slope, a - 1)
+        return x[a - 1] + np.arange(1, b - a + 1)[:, None] * (x[a - 1] - x[a - 1 - k]) / k
     w = (np.arange(a, b) - (a - 1)) / (b - (a - 1))
     return x[a - 1] + w[:, None] * (x[b] - x[a - 1])
 
@@ -110,12 +126,16 @@ def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
                for k in range(1, min(lags, a) + 1))
 
 
-def _runs(T: int, max_run: int):
+def _runs(T: int, max_run: int, tails: bool):
     """Every run (a, b) of samples a..b-1 with a sound sample on each side, the first and the
-    last sample excluded."""
+    last sample excluded; with ``tails``, also every run to the last sample with two sound
+    samples before it."""
     for a in range(1, T - 1):
         for b in range(a + 1, min(a + max_run, T - 1) + 1):
             yield a, b
+    if tails:
+        for a in range(max(T - max_run, 2), T):
+            yield a, T
 
 
 def _best_run(x: np.ndarray, s: RepairSettings):
@@ -124,29 +144,34 @@ def _best_run(x: np.ndarray, s: RepairSettings):
     largest sum), the shortest, so that sound samples beside a fault stay as read."""
     scale = _scale(x, s.floor)
     found = []
-    for a, b in _runs(len(x), s.max_run):
-        line = _lines(x, a, b)
+    for a, b in _runs(len(x), s.max_run, s.tails):
+        strict = s.tail_strict if b == len(x) else 1.0
+        line = _lines(x, a, b, s.slope)
         seg = x[a:b]
         dev = seg - line
         size = np.abs(dev).max(axis=0)
-        moving = size > s.deviate * scale
+        moving = size > strict * s.deviate * scale
         if not moving.any():
             continue
         lo = max(a - 1 - s.reach, 0)
         trial = x[lo:b + 1 + s.reach].copy()  # the run on its line, with the samples around it
         trial[a - lo:b - lo] = line
         left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
-        outlying = moving & (size > s.outlier * left)
+        outlying = moving & (size > strict * s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
             if not (twisted or _replayed(x[:, moving], a, b) or _one_fault(
                     dev[:, moving], seg[:, moving], line[:, moving], scale[moving], s.common_tolerance)):
                 continue
             channels = moving
+        elif moving.sum() >= s.held and _replayed(x[:, moving], a, b):
+            channels = moving
         else:
             channels = outlying
         if channels.any():
             found.append((float((size[channels] / left[channels]).sum()), a, b, channels))
+    inside = [f for f in found if f[2] < len(x)]
+    found = inside or found
     if not found:
         return None
     top = max(f[0] for f in found)
@@ -168,6 +193,6 @@ def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings(
         if best is None:
             break
         a, b, channels = best
-        x[a:b, channels] = _lines(x, a, b)[:, channels]
+        x[a:b, channels] = _lines(x, a, b, settings.slope)[:, channels]
         unsound[a:b, channels] = True
     return x, unsound
