@@ -77,6 +77,9 @@ class RepairSettings:
     held: int = 2
     """Moving channels that, all repeating samples read before the run, make it a held or late
     reading whatever their swings."""
+    jagged: float = 0.5
+    """Share of a run's steps, over its moving channels, whose deviation changes sign, beyond
+    which three or more samples moving four or more channels are noise, not a contact."""
     tails: bool = True
     """Whether a run may reach the window's last sample, judged against the line of the sound
     samples before it carried on, when no run inside the window is unsound."""
@@ -116,6 +119,14 @@ def _one_fault(dev: np.ndarray, seg: np.ndarray, line: np.ndarray, scale: np.nda
     k = float(np.sum(seg * line)) / ll
     rest = seg - k * line
     return bool(abs(k - 1.0) >= 0.5 and np.all(np.abs(rest) <= tol * np.abs(seg) + 3 * scale))
+
+
+def _jagged(dev: np.ndarray, share: float) -> bool:
+    """Whether a run's deviations ((n, k), n >= 3) change sign from one sample to the next on
+    more than ``share`` of its steps over the channels it moves (a burst of noise or of
+    replaced values; a contact's load swings slower than the sensor's period)."""
+    flips = np.signbit(dev[1:]) != np.signbit(dev[:-1])
+    return bool(flips.mean() > share)
 
 
 def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
@@ -160,7 +171,8 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         outlying = moving & (size > strict * s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
-            if not (twisted or _replayed(x[:, moving], a, b) or _one_fault(
+            jagged = b - a >= 3 and _jagged(dev[:, moving], s.jagged)
+            if not (twisted or jagged or _replayed(x[:, moving], a, b) or _one_fault(
                     dev[:, moving], seg[:, moving], line[:, moving], scale[moving], s.common_tolerance)):
                 continue
             channels = moving
