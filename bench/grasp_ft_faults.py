@@ -9,9 +9,11 @@ and parameters (cycled through :data:`KINDS`) injected by the fault layer from a
 windows for every watcher and model; generator seed 19). Beside them the classifier's own score
 on the file. Printed: each figure on its own line, and the accuracy per fault kind.
 
-``--twin-seeds 31,32`` measures the same on twin LP1 windows of those generation seeds (88 each,
-none of the default classifier's training seeds), faulted the same way from generator seed 5:
-the set the window repair's thresholds (:mod:`predictor.service.window_repair`) were chosen on.
+``--twin-seeds 31,32,33,34,35,36`` measures the same on twin LP1 windows of those generation
+seeds (88 each, none of the default classifier's training seeds), faulted the same way from
+generator seed 5: the tuning set, the one the window repair's thresholds
+(:mod:`predictor.service.window_repair`) are chosen on. The real windows are held out: they only
+check that the repair changes no fault-free window's class.
 
 ``python bench/grasp_ft_faults.py --data DIR [--repeats 3] [--model FILE] [--twin-seeds S,..] [--json FILE]``;
 ``bench/wrench_watch.py`` prints the same figures as its part "Grasps under F/T faults".
@@ -99,10 +101,11 @@ def window_figures(windows: np.ndarray, labels: list[str], repeats: int, watcher
     out = {"classifier": float(np.mean(direct == np.array(labels))), "windows": len(labels),
            "faulted_windows": len(faulted), "model": model.name}
     for watcher in watchers:
-        free = [replayed_class(w, watcher, classifier) == y for w, y in zip(windows, labels)]
+        free = np.array([replayed_class(w, watcher, classifier) for w in windows])
         hits = [replayed_class(w, watcher, classifier) == y for w, y, _ in faulted]
         per_kind = {k: float(np.mean([h for h, (_, _, kind) in zip(hits, faulted) if kind == k])) for k in KINDS}
-        out[watcher] = {"fault_free": float(np.mean(free)), "ft_faults": float(np.mean(hits)), "per_kind": per_kind}
+        out[watcher] = {"fault_free": float(np.mean(free == np.array(labels))), "ft_faults": float(np.mean(hits)),
+                        "fault_free_classes_changed": int(np.sum(free != direct)), "per_kind": per_kind}
     return out
 
 
@@ -112,7 +115,8 @@ def print_figures(g: dict, watchers: tuple[str, ...], name: str = "real LP1") ->
     print(f"grasp accuracy {name} F/T faults: {side(pct(g[w]['ft_faults']) for w in watchers)} "
           f"({g['faulted_windows']} faulted windows; watchers {side(watchers)})")
     print(f"grasp accuracy {name} fault-free: {side(pct(g[w]['fault_free']) for w in watchers)} "
-          f"({g['windows']} windows)")
+          f"({g['windows']} windows; classes other than the classifier's on the file: "
+          f"{side(str(g[w]['fault_free_classes_changed']) for w in watchers)})")
     print(f"grasp accuracy {name} classifier on the windows: {pct(g['classifier'])} ({g['model']})")
     for k in KINDS:
         print(f"  {name} F/T faults {k}: {side(pct(g[w]['per_kind'][k]) for w in watchers)}")
@@ -135,7 +139,7 @@ def main() -> None:
     ap.add_argument("--watchers", default="wrench,grasp", help="watchers of arm/wrench, comma-separated")
     ap.add_argument("--twin-seeds", default="",
                     help="also twin LP1 windows of these generation seeds (comma-separated), faulted from seed 5: "
-                         "the repair's tuning set, 31,32 (none of the default classifier's training seeds)")
+                         "the repair's tuning set, 31..36 (none of the default classifier's training seeds)")
     ap.add_argument("--json")
     args = ap.parse_args()
     try:
@@ -160,7 +164,7 @@ def main() -> None:
         windows, labels = twin_windows(twin_seeds)
         out["twin"] = t = window_figures(windows, labels, args.repeats, watchers, args.model, seed=5)
         print_figures(t, watchers, f"twin LP1 (seeds {', '.join(map(str, twin_seeds))})")
-    out["protocol"] = {"repeats": args.repeats, "seed": SEED, "twin_seeds": list(twin_seeds), "twin_fault_seed": 5,
+    out["protocol"] = {"tuning_set": "twin LP1 of the twin seeds", "held_out": "real LP1", "repeats": args.repeats, "seed": SEED, "twin_seeds": list(twin_seeds), "twin_fault_seed": 5,
                        "kinds": list(KINDS), "params": PARAMS, "watchers": list(watchers), "model": str(args.model.name),
                        "load_before": load_before, "load_after": os.getloadavg()}
     print("machine load (1, 5, 15 min) before: " + ", ".join(f"{x:.1f}" for x in load_before) + "; after: "

@@ -64,7 +64,7 @@ class RepairSettings:
     deviate: float = 10.0
     """Scales (a low quantile of the channel's absolute second differences) by which a channel
     leaves its line over a run to count as moving with it."""
-    shared: int = 4
+    shared: int = 3
     """Channels moving together over a run that make it a contact, kept as read unless their
     deviations are one fault's."""
     twist: float = 0.35
@@ -77,7 +77,7 @@ class RepairSettings:
     held: int = 2
     """Moving channels that, all repeating samples read before the run, make it a held or late
     reading whatever their swings."""
-    jagged: float = 0.5
+    jagged: float = 0.45
     """Share of a run's steps, over its moving channels, whose deviation changes sign, beyond
     which three or more samples moving four or more channels are noise, not a contact."""
     tails: bool = True
