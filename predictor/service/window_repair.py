@@ -8,10 +8,12 @@ is repaired by linear interpolation from the sound samples of the same channel a
 values the service emitted while the window filled stay what they were (the masked stream is
 causal); only the classifier's input is the repaired window.
 
-A **run** is one to ``max_run`` consecutive samples, with a sound sample on each side: the
-onset sample (the window's first, the one that crossed the robot's threshold) and the last
-sample are never part of one. Over a run each channel has a **line**, from the sample before
-the run to the sample after it, and a deviation from it. A channel **moves** with the run where
+A **run** is one to ``max_run`` consecutive samples, with a sound sample on each side, or a
+**tail run** reaching the window's last sample, with two sound samples before it: the onset
+sample (the window's first, the one that crossed the robot's threshold) is never part of one.
+Over a run each channel has a **line**, from the sample before the run to the sample after it
+(over a tail run: from the sample before it, carried on by the mean step of the ``slope``
+samples before that), and a deviation from it. A channel **moves** with the run where
 it leaves its line by more than ``deviate`` times its own scale (the 30th percentile of its
 absolute second differences, at least ``floor`` counts), and is **outlying** where it leaves
 its line by more than ``outlier`` times the largest second difference the channel keeps within
@@ -20,18 +22,23 @@ a spike, a burst of noise, a replaced, dead, held or sign-flipped stretch on a c
 quiet there; not a smooth load, a ramp, a step that stays, nor a swing among the swings of a
 collision's ringing.
 
-Fewer than ``shared`` channels moving: the outlying ones are repaired. ``shared`` or more
+Fewer than ``shared`` channels moving: the outlying ones are repaired, or every moving one
+where ``held`` or more of them repeat exactly samples read before the run. ``shared`` or more
 channels moving is what a contact gives (a force at a distance gives torques), and the run is
 kept as read unless the moving channels' deviations are one fault's, which no contact gives:
 the same size on every one of them at each sample (a bias, a drift, a spike), every one the line
 times one factor far from 1 (a gain, a sign flip), every one repeating exactly samples read
-before the run (a held or a late reading: the noise never repeats a moving load), or an
+before the run (a held or a late reading: the noise never repeats a moving load), an
 outlying torque about the tool axis (Tz) of more than ``twist`` times the largest other
 deviation (a contact at the fingers or the part twists the tool little about its axis: a
-replaced or noisy stretch).
+replaced or noisy stretch), or, over three samples or more, deviations that change sign from
+one sample to the next on more than ``jagged`` of the steps (noise or replaced values: a
+contact's load swings slower than the sensor's period).
 
 Runs are found greedily, the one whose repaired channels leave their lines the most first (the
-shortest of those that come close), up to ``max_runs`` per window. A missing value (NaN) is
+shortest of those that come close), up to ``max_runs`` per window. A tail run is judged with
+``deviate`` and ``outlier`` times ``tail_strict`` (its line is a guess, not one between two
+readings) and only when no other run is unsound. A missing value (NaN) is
 interpolated from its channel's finite ones first.
 """
 
@@ -77,9 +84,10 @@ class RepairSettings:
     held: int = 2
     """Moving channels that, all repeating samples read before the run, make it a held or late
     reading whatever their swings."""
-    jagged: float = 0.45
+    jagged: float = 0.5
     """Share of a run's steps, over its moving channels, whose deviation changes sign, beyond
-    which three or more samples moving four or more channels are noise, not a contact."""
+    which a run of three or more samples moving ``shared`` or more channels is noise (a burst of
+    noise or of replaced values), not a contact."""
     tails: bool = True
     """Whether a run may reach the window's last sample, judged against the line of the sound
     samples before it carried on, when no run inside the window is unsound."""
@@ -92,8 +100,8 @@ class RepairSettings:
 
 def _lines(x: np.ndarray, a: int, b: int, slope: int = 3) -> np.ndarray:
     """The samples a..b-1 of every channel of ``x`` ((T, C)) on the line from sample a-1 to b; a
-    run that reaches the last sample (b = T), on the line through the two samples before it
-    carried on."""
+    run that reaches the last sample (b = T), on the line from sample a-1 carried on by the mean
+    step of the ``slope`` samples before it."""
     if b == len(x):
         k = min(slope, a - 1)
         return x[a - 1] + np.arange(1, b - a + 1)[:, None] * (x[a - 1] - x[a - 1 - k]) / k
@@ -121,12 +129,15 @@ def _one_fault(dev: np.ndarray, seg: np.ndarray, line: np.ndarray, scale: np.nda
     return bool(abs(k - 1.0) >= 0.5 and np.all(np.abs(rest) <= tol * np.abs(seg) + 3 * scale))
 
 
-def _jagged(dev: np.ndarray, share: float) -> bool:
-    """Whether a run's deviations ((n, k), n >= 3) change sign from one sample to the next on
-    more than ``share`` of its steps over the channels it moves (a burst of noise or of
+def _jagged(dev: np.ndarray, scale: np.ndarray, deviate: float, share: float) -> bool:
+    """Whether a run's deviations ((n, k), on the channels it moves, whose scales are ``scale``)
+    change sign from one sample to the next on more than ``share`` of the steps between two
+    samples that both leave the line by more than ``deviate`` scales (a burst of noise or of
     replaced values; a contact's load swings slower than the sensor's period)."""
-    flips = np.signbit(dev[1:]) != np.signbit(dev[:-1])
-    return bool(flips.mean() > share)
+    big = np.abs(dev) > deviate * scale
+    steps = big[1:] & big[:-1]
+    flips = steps & (np.signbit(dev[1:]) != np.signbit(dev[:-1]))
+    return bool(steps.sum() >= 2 and flips.sum() > share * steps.sum())
 
 
 def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
@@ -171,7 +182,7 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         outlying = moving & (size > strict * s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
-            jagged = b - a >= 3 and _jagged(dev[:, moving], s.jagged)
+            jagged = b - a >= 3 and _jagged(dev[:, moving], scale[moving], s.deviate, s.jagged)
             if not (twisted or jagged or _replayed(x[:, moving], a, b) or _one_fault(
                     dev[:, moving], seg[:, moving], line[:, moving], scale[moving], s.common_tolerance)):
                 continue
@@ -183,11 +194,12 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         if channels.any():
             found.append((float((size[channels] / left[channels]).sum()), a, b, channels))
     inside = [f for f in found if f[2] < len(x)]
-    found = inside or found
     if not found:
         return None
-    top = max(f[0] for f in found)
-    _, a, b, channels = min((f for f in found if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
+    if not inside:  # tail runs: the one whose trend explains the most (a shorter one's trend may start in the fault)
+        return max(found, key=lambda f: f[0])[1:]
+    top = max(f[0] for f in inside)
+    _, a, b, channels = min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
     return a, b, channels
 
 

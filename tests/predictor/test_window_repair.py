@@ -131,3 +131,24 @@ def test_a_fault_after_a_collisions_ringing_is_repaired():
     repaired, unsound = repair_window(faulted)
     assert np.argwhere(unsound).tolist() == [[8, 2], [9, 2], [10, 2]]
     assert np.abs(repaired - clean).max() <= 4
+
+
+def test_a_spike_reaching_the_last_sample_is_repaired_from_the_trend_before_it():
+    clean = quiet() + np.arange(15)[:, None] * np.array([0.0, 0.0, -10.0, -6.0, 6.0, 0.0])
+    faulted = clean.copy()
+    faulted[12:, 1] += 600
+    repaired, unsound = repair_window(faulted)
+    assert unsound[12:, 1].all() and unsound.sum() <= 4  # the run, and at most the sound sample before it
+    assert np.abs(repaired - clean).max() <= 8  # the trend of three noisy samples carried on
+
+
+def test_a_burst_of_noise_on_four_channels_is_repaired():
+    """Four channels moving together over four samples, as a contact moves them, but each one's
+    deviation changing sign from sample to sample."""
+    clean = quiet()
+    faulted = clean.copy()
+    faulted[5:9, :4] += np.array([[60, -45, 30, 80], [-70, 50, -40, -35], [40, -80, 65, 55], [-55, 35, -50, -90]])
+    repaired, unsound = repair_window(faulted)
+    assert np.array_equal(unsound, faulted != clean)
+    assert np.abs(repaired - clean).max() <= 4
+
