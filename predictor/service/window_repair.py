@@ -79,7 +79,7 @@ class RepairSettings:
     axis (Tz) makes a run a fault: a contact at the fingers or the part gives little of it."""
     common_tolerance: float = 0.15
     """Relative spread within which deviations are one size, or channels one factor."""
-    max_runs: int = 2
+    max_runs: int = 3
     """Runs repaired per window at most."""
     held: int = 2
     """Moving channels that, all repeating samples read before the run, make it a held or late
