@@ -63,12 +63,12 @@ class RepairSettings:
     outlier: float = 6.0
     """How many times the largest second difference left on the channel a run must leave its
     line by to be unsound."""
-    reach: int = 3
+    reach: int = 4
     """Samples on each side of a run whose second differences it is compared with (a
     collision's ringing at the onset does not hide a fault later in the window)."""
     floor: float = 2.0
     """Smallest scale of a channel's second differences (counts): the sensor's noise and rounding."""
-    deviate: float = 10.0
+    deviate: float = 8.0
     """Scales (a low quantile of the channel's absolute second differences) by which a channel
     leaves its line over a run to count as moving with it."""
     shared: int = 3
