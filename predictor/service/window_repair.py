@@ -8,10 +8,12 @@ is repaired by linear interpolation from the sound samples of the same channel a
 values the service emitted while the window filled stay what they were (the masked stream is
 causal); only the classifier's input is the repaired window.
 
-A **run** is one to ``max_run`` consecutive samples, with a sound sample on each side: the
-onset sample (the window's first, the one that crossed the robot's threshold) and the last
-sample are never part of one. Over a run each channel has a **line**, from the sample before
-the run to the sample after it, and a deviation from it. A channel **moves** with the run where
+A **run** is one to ``max_run`` consecutive samples, with a sound sample on each side, or a
+**tail run** reaching the window's last sample, with two sound samples before it: the onset
+sample (the window's first, the one that crossed the robot's threshold) is never part of one.
+Over a run each channel has a **line**, from the sample before the run to the sample after it
+(over a tail run: from the sample before it, carried on by the mean step of the ``slope``
+samples before that), and a deviation from it. A channel **moves** with the run where
 it leaves its line by more than ``deviate`` times its own scale (the 30th percentile of its
 absolute second differences, at least ``floor`` counts), and is **outlying** where it leaves
 its line by more than ``outlier`` times the largest second difference the channel keeps within
@@ -20,18 +22,23 @@ a spike, a burst of noise, a replaced, dead, held or sign-flipped stretch on a c
 quiet there; not a smooth load, a ramp, a step that stays, nor a swing among the swings of a
 collision's ringing.
 
-Fewer than ``shared`` channels moving: the outlying ones are repaired. ``shared`` or more
+Fewer than ``shared`` channels moving: the outlying ones are repaired, or every moving one
+where ``held`` or more of them repeat exactly samples read before the run. ``shared`` or more
 channels moving is what a contact gives (a force at a distance gives torques), and the run is
 kept as read unless the moving channels' deviations are one fault's, which no contact gives:
 the same size on every one of them at each sample (a bias, a drift, a spike), every one the line
 times one factor far from 1 (a gain, a sign flip), every one repeating exactly samples read
-before the run (a held or a late reading: the noise never repeats a moving load), or an
+before the run (a held or a late reading: the noise never repeats a moving load), an
 outlying torque about the tool axis (Tz) of more than ``twist`` times the largest other
 deviation (a contact at the fingers or the part twists the tool little about its axis: a
-replaced or noisy stretch).
+replaced or noisy stretch), or, over three samples or more, deviations that change sign from
+one sample to the next on more than ``jagged`` of the steps (noise or replaced values: a
+contact's load swings slower than the sensor's period).
 
 Runs are found greedily, the one whose repaired channels leave their lines the most first (the
-shortest of those that come close), up to ``max_runs`` per window. A missing value (NaN) is
+shortest of those that come close), up to ``max_runs`` per window. A tail run is judged with
+``deviate`` and ``outlier`` times ``tail_strict`` (its line is a guess, not one between two
+readings) and only when no other run is unsound. A missing value (NaN) is
 interpolated from its channel's finite ones first.
 """
 
@@ -56,12 +63,12 @@ class RepairSettings:
     outlier: float = 6.0
     """How many times the largest second difference left on the channel a run must leave its
     line by to be unsound."""
-    reach: int = 3
+    reach: int = 4
     """Samples on each side of a run whose second differences it is compared with (a
     collision's ringing at the onset does not hide a fault later in the window)."""
     floor: float = 2.0
     """Smallest scale of a channel's second differences (counts): the sensor's noise and rounding."""
-    deviate: float = 10.0
+    deviate: float = 8.0
     """Scales (a low quantile of the channel's absolute second differences) by which a channel
     leaves its line over a run to count as moving with it."""
     shared: int = 3
@@ -72,12 +79,32 @@ class RepairSettings:
     axis (Tz) makes a run a fault: a contact at the fingers or the part gives little of it."""
     common_tolerance: float = 0.15
     """Relative spread within which deviations are one size, or channels one factor."""
-    max_runs: int = 2
+    max_runs: int = 3
     """Runs repaired per window at most."""
+    held: int = 2
+    """Moving channels that, all repeating samples read before the run, make it a held or late
+    reading whatever their swings."""
+    jagged: float = 0.5
+    """Share of a run's steps, over its moving channels, whose deviation changes sign, beyond
+    which a run of three or more samples moving ``shared`` or more channels is noise (a burst of
+    noise or of replaced values), not a contact."""
+    tails: bool = True
+    """Whether a run may reach the window's last sample, judged against the line of the sound
+    samples before it carried on, when no run inside the window is unsound."""
+    tail_strict: float = 2.0
+    """How many times ``deviate`` and ``outlier`` a run to the last sample must exceed (its line
+    is a guess, not a line between two readings)."""
+    slope: int = 3
+    """Sound samples before a run to the last sample whose mean step carries its line on."""
 
 
-def _lines(x: np.ndarray, a: int, b: int) -> np.ndarray:
-    """The samples a..b-1 of every channel of ``x`` ((T, C)) on the line from sample a-1 to b."""
+def _lines(x: np.ndarray, a: int, b: int, slope: int = 3) -> np.ndarray:
+    """The samples a..b-1 of every channel of ``x`` ((T, C)) on the line from sample a-1 to b; a
+    run that reaches the last sample (b = T), on the line from sample a-1 carried on by the mean
+    step of the ``slope`` samples before it."""
+    if b == len(x):
+        k = min(slope, a - 1)
+        return x[a - 1] + np.arange(1, b - a + 1)[:, None] * (x[a - 1] - x[a - 1 - k]) / k
     w = (np.arange(a, b) - (a - 1)) / (b - (a - 1))
     return x[a - 1] + w[:, None] * (x[b] - x[a - 1])
 
@@ -102,6 +129,17 @@ def _one_fault(dev: np.ndarray, seg: np.ndarray, line: np.ndarray, scale: np.nda
     return bool(abs(k - 1.0) >= 0.5 and np.all(np.abs(rest) <= tol * np.abs(seg) + 3 * scale))
 
 
+def _jagged(dev: np.ndarray, scale: np.ndarray, deviate: float, share: float) -> bool:
+    """Whether a run's deviations ((n, k), on the channels it moves, whose scales are ``scale``)
+    change sign from one sample to the next on more than ``share`` of the steps between two
+    samples that both leave the line by more than ``deviate`` scales (a burst of noise or of
+    replaced values; a contact's load swings slower than the sensor's period)."""
+    big = np.abs(dev) > deviate * scale
+    steps = big[1:] & big[:-1]
+    flips = steps & (np.signbit(dev[1:]) != np.signbit(dev[:-1]))
+    return bool(steps.sum() >= 2 and flips.sum() > share * steps.sum())
+
+
 def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
     """Whether the run a..b-1 of ``x`` ((T, k), the channels it moves) repeats, exactly on every
     channel, samples of the window read before it: one held sample (stuck) or a stretch of them
@@ -110,12 +148,16 @@ def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
                for k in range(1, min(lags, a) + 1))
 
 
-def _runs(T: int, max_run: int):
+def _runs(T: int, max_run: int, tails: bool):
     """Every run (a, b) of samples a..b-1 with a sound sample on each side, the first and the
-    last sample excluded."""
+    last sample excluded; with ``tails``, also every run to the last sample with two sound
+    samples before it."""
     for a in range(1, T - 1):
         for b in range(a + 1, min(a + max_run, T - 1) + 1):
             yield a, b
+    if tails:
+        for a in range(max(T - max_run, 2), T):
+            yield a, T
 
 
 def _best_run(x: np.ndarray, s: RepairSettings):
@@ -124,33 +166,40 @@ def _best_run(x: np.ndarray, s: RepairSettings):
     largest sum), the shortest, so that sound samples beside a fault stay as read."""
     scale = _scale(x, s.floor)
     found = []
-    for a, b in _runs(len(x), s.max_run):
-        line = _lines(x, a, b)
+    for a, b in _runs(len(x), s.max_run, s.tails):
+        strict = s.tail_strict if b == len(x) else 1.0
+        line = _lines(x, a, b, s.slope)
         seg = x[a:b]
         dev = seg - line
         size = np.abs(dev).max(axis=0)
-        moving = size > s.deviate * scale
+        moving = size > strict * s.deviate * scale
         if not moving.any():
             continue
         lo = max(a - 1 - s.reach, 0)
         trial = x[lo:b + 1 + s.reach].copy()  # the run on its line, with the samples around it
         trial[a - lo:b - lo] = line
         left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
-        outlying = moving & (size > s.outlier * left)
+        outlying = moving & (size > strict * s.outlier * left)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
-            if not (twisted or _replayed(x[:, moving], a, b) or _one_fault(
+            jagged = b - a >= 3 and _jagged(dev[:, moving], scale[moving], s.deviate, s.jagged)
+            if not (twisted or jagged or _replayed(x[:, moving], a, b) or _one_fault(
                     dev[:, moving], seg[:, moving], line[:, moving], scale[moving], s.common_tolerance)):
                 continue
+            channels = moving
+        elif moving.sum() >= s.held and _replayed(x[:, moving], a, b):
             channels = moving
         else:
             channels = outlying
         if channels.any():
             found.append((float((size[channels] / left[channels]).sum()), a, b, channels))
+    inside = [f for f in found if f[2] < len(x)]
     if not found:
         return None
-    top = max(f[0] for f in found)
-    _, a, b, channels = min((f for f in found if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
+    if not inside:  # tail runs: the one whose trend explains the most (a shorter one's trend may start in the fault)
+        return max(found, key=lambda f: f[0])[1:]
+    top = max(f[0] for f in inside)
+    _, a, b, channels = min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
     return a, b, channels
 
 
@@ -168,6 +217,6 @@ def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings(
         if best is None:
             break
         a, b, channels = best
-        x[a:b, channels] = _lines(x, a, b)[:, channels]
+        x[a:b, channels] = _lines(x, a, b, settings.slope)[:, channels]
         unsound[a:b, channels] = True
     return x, unsound
