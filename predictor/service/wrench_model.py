@@ -52,24 +52,30 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 """Gravity in the arm's base frame (m/s²): the base stands upright."""
 
 
+_A, _D, _ALPHA = PANDA_DH.T
+_CA = np.array([math.cos(alpha) for alpha in _ALPHA])
+_SA = np.array([math.sin(alpha) for alpha in _ALPHA])
+_HAND = np.array([[math.cos(HAND_YAW), -math.sin(HAND_YAW), 0.0, 0.0], [math.sin(HAND_YAW), math.cos(HAND_YAW), 0.0, 0.0],
+                  [0.0, 0.0, 1.0, FLANGE_D], [0.0, 0.0, 0.0, 1.0]])
+"""The hand's frame in the flange's (joint 7's) frame."""
+
+
 def panda_fk(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The hand (sensor) frame of joint configurations ``q`` ((n, 7) rad), base frame:
-    rotations (n, 3, 3) and origins (n, 3) m."""
+    rotations (n, 3, 3) and origins (n, 3) m. The seven joints' transforms are built at once
+    (n, 7, 4, 4) and chained joint by joint (the chain's order sets the rounding)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = len(q)
+    ct, st = np.cos(q), np.sin(q)
+    A = np.zeros((n, 7, 4, 4))
+    A[..., 0, 0], A[..., 0, 1], A[..., 0, 3] = ct, -st, _A
+    A[..., 1, 0], A[..., 1, 1], A[..., 1, 2], A[..., 1, 3] = st * _CA, ct * _CA, -_SA, -_D * _SA
+    A[..., 2, 0], A[..., 2, 1], A[..., 2, 2], A[..., 2, 3] = st * _SA, ct * _SA, _CA, _D * _CA
+    A[..., 3, 3] = 1.0
     T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-    A = np.zeros((n, 4, 4))
-    A[:, 3, 3] = 1.0
-    for (a, d, alpha), theta in zip(PANDA_DH, q.T):
-        ca, sa = math.cos(alpha), math.sin(alpha)
-        ct, st = np.cos(theta), np.sin(theta)
-        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st, 0.0, a
-        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st * ca, ct * ca, -sa, -d * sa
-        A[:, 2, 0], A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = st * sa, ct * sa, ca, d * ca
-        T = T @ A
-    c, s = math.cos(HAND_YAW), math.sin(HAND_YAW)
-    hand = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, FLANGE_D], [0.0, 0.0, 0.0, 1.0]])
-    T = T @ hand
+    for j in range(7):
+        T = T @ A[:, j]
+    T = T @ _HAND
     return T[:, :3, :3], T[:, :3, 3]
 
 
@@ -95,6 +101,8 @@ class ServoWrench:
         self.mass, self.com = mass_kg, np.asarray(com_m, dtype=float)
         self.tool_point = np.asarray(WRIST_FT.tool_point_m, dtype=float)
         self.per_count = 1.0 / WRIST_FT.resolution
+        self._levers = np.stack([self.com, self.com, self.tool_point])
+        """Where the three forces of :meth:`command` act (the tool's centre of mass twice, the tool point)."""
         self.reset()
 
     def reset(self) -> None:
@@ -152,22 +160,29 @@ class ServoWrench:
         points = np.vstack([self.tail, com])
         acc = (points[2:] - 2 * points[1:-1] + points[:-2]) / self.dt**2
         vel = (points[2:] - points[1:-1]) / self.dt
-        force = self.mass * np.einsum("nji,nj->ni", rot, GRAVITY - acc)  # R^T (g - a)
-        self.table = np.hstack([force, np.cross(self.com, force)]) * self.per_count
-        inertial = -self.mass * np.einsum("nji,nj->ni", rot, acc)
-        self.inertia = np.hstack([inertial, np.cross(self.com, inertial)]) * self.per_count
-        """The inertial part of :attr:`table` (counts): what the servo model alone predicts."""
+        # R^T of four vectors at once: g - a (the load), a (its inertial part), the velocity, g
+        # (a kilogram's weight), each (n, 3) in the sensor frame
+        frame = np.einsum("nji,nkj->nki", rot, np.stack([GRAVITY - acc, acc, vel, np.broadcast_to(GRAVITY, acc.shape)], axis=1))
+        n = len(qs)
+        wrench = np.empty((3, n, 6))  # the load, its inertial part and a kilogram's weight (N, N·m)
+        f = wrench[:, :, :3]
+        f[0], f[1], f[2] = self.mass * frame[:, 0], -self.mass * frame[:, 1], frame[:, 3]
+        c = self._levers  # c x F, c x F, tool point x W (np.cross's arithmetic)
+        wrench[:, :, 3] = c[:, 1:2] * f[..., 2] - c[:, 2:3] * f[..., 1]
+        wrench[:, :, 4] = c[:, 2:3] * f[..., 0] - c[:, 0:1] * f[..., 2]
+        wrench[:, :, 5] = c[:, 0:1] * f[..., 1] - c[:, 1:2] * f[..., 0]
+        self.table, self.inertia, self.payload = wrench * self.per_count
+        """:attr:`table` (the predicted wrench, counts), :attr:`inertia` (its inertial part: what
+        the servo model alone predicts) and :attr:`payload` (the wrench of one kilogram held at
+        the tool point, counts), at each step."""
         self.dynamic = self.mass * np.linalg.norm(acc, axis=1) * self.per_count[0]
         """The inertial part of the predicted force at each step (counts): how far the
         prediction leans on the servo model."""
-        self.velocity = np.einsum("nji,nj->ni", rot, vel)
+        self.velocity = np.ascontiguousarray(frame[:, 2])
         self.rows, self.dynamic_list = self.table.tolist(), self.dynamic.tolist()
-        self.inertia_rows = self.inertia.tolist()
-        weight = np.einsum("nji,j->ni", rot, GRAVITY)  # R^T g: a kilogram's weight, sensor frame
-        self.payload = np.hstack([weight, np.cross(self.tool_point, weight)]) * self.per_count
-        """The wrench of one kilogram held at the tool point (counts), at each step."""
-        self.payload_rows = self.payload.tolist()
-        """:attr:`table` and :attr:`dynamic` as Python floats, for the watcher's fast path."""
+        self.inertia_rows, self.payload_rows = self.inertia.tolist(), self.payload.tolist()
+        """:attr:`table`, :attr:`dynamic`, :attr:`inertia` and :attr:`payload` as Python floats,
+        for the watcher's fast path."""
         self._states, self._points = qs, points
 
     def _com(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,18 +191,25 @@ class ServoWrench:
 
     def _run(self, n: int) -> np.ndarray:
         """Positions (n, 7) after each of ``n`` servo steps of the present command, from the
-        present state (which it leaves as it is)."""
-        q, v = self.q, self.v
-        vt = (self.target - self.start) / (self.period_steps * self.dt)
-        kp_dt, kd, dt = self.kp / self.dt, self.kd, self.dt
-        start, span, steps = self.start, self.target - self.start, self.period_steps
-        out = np.empty((n, 7))
+        present state (which it leaves as it is); on Python floats (seven values: cheaper than
+        numpy calls, the same arithmetic)."""
+        q, v = self.q.tolist(), self.v.tolist()
+        steps, dt, kd = self.period_steps, self.dt, self.kd
+        kp_dt = self.kp / dt
+        start, target = self.start.tolist(), self.target.tolist()
+        span = (self.target - self.start).tolist()
+        vt = ((self.target - self.start) / (steps * dt)).tolist()
+        out = []
         for k in range(n):
-            goal = start + span * min(1.0, (k + 1) / steps) if self.interpolated else self.target
-            v = v + kd * (vt - v) + kp_dt * (goal - q)
-            q = q + v * dt
-            out[k] = q
-        return out
+            if self.interpolated:
+                f = min(1.0, (k + 1) / steps)
+                goal = [s + d * f for s, d in zip(start, span)]
+            else:
+                goal = target
+            v = [vi + kd * (ti - vi) + kp_dt * (gi - qi) for vi, ti, gi, qi in zip(v, vt, goal, q)]
+            q = [qi + vi * dt for qi, vi in zip(q, v)]
+            out.append(q)
+        return np.array(out)
 
     def _advance(self, m: int) -> None:
         """Bring the state ``m`` steps on, along the present command (its table's states)."""
