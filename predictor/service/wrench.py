@@ -247,7 +247,7 @@ class WrenchWatcher(MonitorFront):
             k = len(rows) - 1
         row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
         x = v.tolist()
-        if self.replays(v, True):
+        if self.replays.step(tuple(x), True):
             self._replay_seen = True
             return None
         self._replay_seen = False

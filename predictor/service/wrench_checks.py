@@ -155,17 +155,22 @@ class ReplayTest:
         self.lag, self.run = 0, 0
 
     def __call__(self, v: np.ndarray, finite: bool) -> bool:
-        row = tuple(v.tolist())
+        return self.step(tuple(v.tolist()), finite)
+
+    def step(self, row: tuple[float, ...], finite: bool) -> bool:
+        """The test on a reading given as its six values (what :meth:`__call__` takes as an array)."""
+        history = self.history
         if not finite:
             self.run = 0
-            self.history.append(row)
+            history.append(row)
             return False
         lag = 0
-        for k, past in enumerate(reversed(self.history), start=1):
-            if past == row:
-                lag = k
-                break
-        self.history.append(row)
+        if row in history:  # one scan in C; most readings repeat none
+            for k, past in enumerate(reversed(history), start=1):
+                if past == row:
+                    lag = k
+                    break
+        history.append(row)
         if lag and (lag == self.lag or self.run == 0):
             self.lag, self.run = lag, self.run + 1
         else:

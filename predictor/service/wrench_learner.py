@@ -94,28 +94,35 @@ class WrenchLearner:
         e, dd, score = [], [], []
         off2, sc2, g2, pw2, spread, total = [], [], [], [], [], []
         sqrt = math.sqrt
+        # min and max written out as the builtins pick (the first of equals), and the appends
+        # bound once: the same numbers with fewer calls
+        e_, d_, score_, off_, sc_, g_, pw_, spread_, total_ = (
+            e.append, dd.append, score.append, off2.append, sc2.append, g2.append, pw2.append, spread.append, total.append)
         for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi in zip(x, row, inertia, payload, self.offset, self.gain,
                                                                self.total, self.scale, self.power, self.floor,
                                                                self.base_var):
             ei = ri_ + (gi - 1.0) * ii + mass * pa + oi
             di = xi - ei
-            r = abs(di) / sqrt(vi + dyn2)
+            ad = abs(di)
+            r = ad / sqrt(vi + dyn2)
             if not r <= gate:
                 return None
-            e.append(ei)
-            dd.append(di)
-            score.append(min(r / gate, 1.0))
-            off2.append(oi + a * di)
+            e_(ei)
+            d_(di)
+            r = r / gate
+            score_(1.0 if 1.0 < r else r)
+            off_(oi + a * di)
             p = pi + a * (ii * ii - pi)
             gi = gi + mu * di * ii / (p + 1.0)
-            g2.append(0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi)
-            pw2.append(p)
-            s = si * (up if abs(di) > si else down)
+            g_(0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi)
+            pw_(p)
+            s = si * (up if ad > si else down)
             s = s if s > fi else fi
-            sc2.append(s)
-            v = max((s / z) ** 2 - bi, 0.0)
-            spread.append(v)
-            total.append(bi + v)
+            sc_(s)
+            v = (s / z) ** 2 - bi
+            v = 0.0 if 0.0 > v else v
+            spread_(v)
+            total_(bi + v)
         self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
         self.learned += 1
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
