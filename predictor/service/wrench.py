@@ -48,162 +48,21 @@ contact, by the last accepted value).
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Mapping
-
 import numpy as np
 
-from common.devices import WRIST_FT
-from common.streams import JOINT_CMD, Stream
-from predictor.service.protocol import Listener, register_watcher
-from predictor.service.settings import ServiceSettings
-from predictor.service.wrench_checks import LateStream, ReplayTest, point_contact, siblings
-from predictor.service.wrench_contact import ContactTracker
-from predictor.service.wrench_front import MonitorFront
-from predictor.service.wrench_learner import WrenchLearner
-from predictor.service.wrench_model import ServoWrench
+from predictor.service.protocol import register_watcher
+from predictor.service.wrench_checks import point_contact, siblings
+from predictor.service.wrench_state import WrenchState
 
 __all__ = ["WrenchWatcher", "point_contact"]
 
 
-def _floats(attr: str, doc: str) -> property:
-    """An array property over the learner's list of Python floats ``attr`` (what the fast path reads)."""
-    return property(lambda self: np.array(getattr(self.learner, attr)),
-                    lambda self, value: setattr(self.learner, attr, np.asarray(value, dtype=float).tolist()), doc=doc)
-
-
 @register_watcher("wrench")
-class WrenchWatcher(MonitorFront):
+class WrenchWatcher(WrenchState):
     """The ``arm/wrench`` watcher: sensor faults flagged against the wrench expected from the
-    joint commands, contacts told from faults, and the grasp monitor on the masked wrench.
-
-    From the settings: ``wrench_*`` (gates, floor, model error, the servo, the contact bounds,
-    repeats, learning rate) and everything the grasp monitor reads.
+    joint commands, contacts told from faults, and the grasp monitor on the masked wrench (its
+    state, the commands and the learning: :class:`~predictor.service.wrench_state.WrenchState`).
     """
-
-    listens = (JOINT_CMD.name,)
-
-    def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
-        super().__init__(stream, settings)
-        self.model = ServoWrench(settings.wrench_servo_hz, settings.wrench_servo_frequency_hz,
-                                 settings.wrench_servo_damping, settings.wrench_interpolated)
-        s = settings
-        self.gate, self.gate_flagged = s.wrench_gate, s.wrench_gate_flagged
-        self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
-        self.model_error = s.wrench_model_error
-        self.replays = ReplayTest(s.wrench_repeat)
-        self.touch = ContactTracker(s, stream.period_ms * 1e-3)
-        self._zero = np.zeros(6)
-        self._base_var = self.base_var.tolist()
-        self.fast = True
-        """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
-        the numpy path (the tests compare the two)."""
-        self._replay_seen: bool | None = None
-        self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin, s.wrench_gate)
-        lateral, axial = s.wrench_replace_lateral, s.wrench_replace_axial
-        self.replace_inertia = np.array([lateral, lateral, axial, lateral, lateral, axial])
-        self.cap = s.wrench_spread_cap
-        self.learner = WrenchLearner(s, self._base_var)
-        self._inert_row = [0.0] * 6
-        self.knows = False
-        """Whether it has learned anything (read a wrench, or loaded what an earlier run learned)."""
-        self._payload_row = np.zeros(6)
-        self._taken = 0.0
-        self.payload_max, self.payload_hold = s.wrench_payload_max_kg, s.wrench_payload_hold
-        self.reset_history()
-
-    offset = _floats("offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
-    gain = _floats("gain", "Per channel, the learned share of the servo model's inertial load the sensor reads (6,).")
-
-    @property
-    def spread(self) -> np.ndarray:
-        """The learned variance of healthy residuals beyond the noise (6,) counts²
-        (:class:`~predictor.service.wrench_learner.WrenchLearner`)."""
-        return np.array(self.learner.spread)
-
-    @spread.setter
-    def spread(self, value) -> None:
-        self.learner.set_spread(value)
-
-    def connect(self, stream: str) -> Listener | None:
-        """The arm's joint commands: the servo model runs on them, and the monitor hears them."""
-        return self.command
-
-    def command(self, t_ns: int, command: np.ndarray) -> None:
-        opening = float(command[7])
-        if self._opening is not None and opening != self._opening:
-            self.grip = self.payload_hold  # the fingers move: a part may be taken or let go
-            if opening > self._opening and (self.touch.held.any() or self.payload_kg):
-                # they open: what they held goes, and its load with it
-                self.offset, self.payload_kg = self.offset - self.touch.held, 0.0
-                self.touch.held = np.zeros(6)
-        self._opening = opening
-        self._widest = max(self._widest, opening)
-        self.closed = opening < self._widest - 1e-4
-        self.model.command(t_ns, command)
-        self.monitor.command(t_ns, command)
-
-    def reset_history(self) -> None:
-        self.model.reset()
-        self.monitor.reset_history()
-        self.seen = 0
-        self.setting_ns: int | None = None
-        """When the last reading that set the offsets came (ns)."""
-        self.level: np.ndarray | None = None
-        """The last accepted reading (counts)."""
-        self.prev_flags = self.nothing
-        self.prev_peak = 0.0
-        """The largest deviation of the last reading's failed channels (0: none failed, or in
-        contact): a contact may start after a mild flag (a slow push crossing the gate on one
-        channel first), not after a gross one (a fault in progress)."""
-        self.prev_dev = np.zeros(6)
-        self.touch.reset()
-        self.payload_kg = 0.0
-        """The part held at the tool point (kg), learned after the fingers move."""
-        self.grip = 0
-        """Readings left during which a change of the payload is learned."""
-        self._opening: float | None = None
-        self._widest = 0.0
-        self.closed = False
-        """Whether the fingers are commanded closer than their widest opening (a part may be held)."""
-        self.replays.reset()
-        self.recent: deque[list[float]] = deque(maxlen=16)
-        """The last accepted readings (counts): the range a replacement keeps to."""
-        self.late.reset()
-
-    # learning --------------------------------------------------------------------------------
-    def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
-        """A reading the feedback says was failed does not teach the offsets; one of the first
-        readings, which set them, starts the setting over (a fault from the first reading on
-        would otherwise stand as the sensor's offset)."""
-        if failed.any():
-            self.learner.undo()
-            if t_ns == self.setting_ns:
-                self.seen = 0
-        self.learner.undo_state = None
-
-    def state(self, prefix: str) -> dict[str, np.ndarray]:
-        """The offsets, the spread and the inertial share, once it has learned them (a watcher
-        that has read no wrench holds nothing: the first readings of the next run set them)."""
-        if not self.knows:
-            return {}
-        return {prefix + "offset": self.offset.copy(), prefix + "spread": self.spread.copy(), prefix + "gain": self.gain.copy()}
-
-    def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
-        """The offsets and spread of a file written by this watcher; a file written while the
-        grasp monitor watched the wrench holds none, and the first readings set them."""
-        if prefix + "offset" not in arrays and prefix + "spread" not in arrays:
-            return
-        offset, spread = (np.asarray(arrays[prefix + k], dtype=float) for k in ("offset", "spread"))
-        if offset.shape != (6,) or spread.shape != (6,):
-            raise ValueError(f"{prefix}offset, {prefix}spread: expected 6 values each")
-        self.offset, self.spread = offset, spread
-        self.knows = True
-        if prefix + "gain" in arrays:
-            gain = np.asarray(arrays[prefix + "gain"], dtype=float)
-            if gain.shape != (6,):
-                raise ValueError(f"{prefix}gain: expected 6 values")
-            self.gain = gain
 
     # the hot path ----------------------------------------------------------------------------
     def _expected(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -216,15 +75,15 @@ class WrenchWatcher(MonitorFront):
         dyn = self.model_error * float(m.dynamic[row])
         self._inert_row = m.inertia_rows[row]
         self._payload_row = m.payload[row]
-        e = m.table[row] + (self.gain - 1.0) * m.inertia[row] + self.payload_kg * m.payload[row] + self.offset
+        e = m.table[row] + (self.gain - 1.0) * m.inertia[row] + self.fingers.payload_kg * m.payload[row] + self.offset
         return e, self.base_var + self.spread + dyn * dyn, m.velocity[row], m.finger_speed
 
     def observe(self, t_ns, v, invalid):
         finite = invalid is self.nothing
         if self.model.q is None:
             return self._unmodelled(t_ns, v, invalid, finite)
-        if self.grip:
-            self.grip -= 1
+        if self.fingers.grip:
+            self.fingers.grip -= 1
         if not self.late.left and finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
             verdict = self._fast(t_ns, v)
             if verdict is not None:
@@ -251,7 +110,7 @@ class WrenchWatcher(MonitorFront):
             self._replay_seen = True
             return None
         self._replay_seen = False
-        judged = self.learner.judge_and_learn(x, row, inr, pay, self.payload_kg, dyn * dyn, self.gate)
+        judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, self.gate)
         if judged is None:
             return None
         # accepted: the offsets and the spread learnt from it (as _accept)
@@ -294,7 +153,7 @@ class WrenchWatcher(MonitorFront):
         if self.touch.active and (replay or not v.any()):
             self.touch.active = False  # a held, replayed or dead stream is no contact
         if self.touch.active:
-            failed, settled = self.touch.step(v - self.level, d, r, var, vel, fingers, invalid, self.closed or self.grip > 0)
+            failed, settled = self.touch.step(v - self.level, d, r, var, vel, fingers, invalid, self.fingers.holding)
             if settled is not None:  # the grasp settled: its load joins the offsets
                 self.offset, self.prev_dev = self.offset + settled, np.zeros(6)
             else:
@@ -311,9 +170,9 @@ class WrenchWatcher(MonitorFront):
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
-            if ((self.grip or self.closed) and finite and not replay and not dead and not late
-                    and self._payload_changes(d, var)):
-                change = self._payload_row * self._taken
+            if (self.fingers.holding and finite and not replay and not dead and not late
+                    and self.fingers.changes(d, var, self._payload_row, self.gate)):
+                change = self._payload_row * self.fingers.taken
                 self._accept(v, d - change)
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
@@ -338,7 +197,7 @@ class WrenchWatcher(MonitorFront):
                 known = np.isfinite(d)
                 self._learn(d.tolist(), (known & ~failed).tolist(), (known & (r <= self.cap * self.gate)).tolist())
             accepted = False
-        expected = np.where(failed, self.level if self.touch.active else self._replacement(e), v)
+        expected = np.where(failed, self.level if self.touch.active else self.recent.clip(e, self.base_var + self.spread, self._inert_row), v)
         masked = np.where(failed, expected, v)
         if accepted:
             self.level = masked.copy()
@@ -346,19 +205,6 @@ class WrenchWatcher(MonitorFront):
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
-
-    def _replacement(self, e: np.ndarray) -> np.ndarray:
-        """What a failed channel is replaced by out of contact: the expectation, kept within 3
-        deviations (the noise and the learned spread) plus a share of the model's inertial load
-        (``wrench_replace_axial`` along the tool axis, ``wrench_replace_lateral`` across it) of the
-        range the last accepted readings spanned: a servo transient the model predicts shows (the
-        grasp monitor opens its window on it as on the healthy wrench), one it over-predicts
-        shows no more load than the healthy stream did."""
-        if not self.recent:
-            return e
-        seen = np.array(self.recent)
-        margin = 3.0 * np.sqrt(self.base_var + self.spread) + self.replace_inertia * np.abs(self._inert_row)
-        return np.clip(e, seen.min(axis=0) - margin, seen.max(axis=0) + margin)
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):
@@ -396,21 +242,3 @@ class WrenchWatcher(MonitorFront):
     def _learn(self, d: list[float], teach: list[bool] | None = None, near: list[bool] | None = None) -> None:
         """The learner takes a judged reading's residuals ``d`` (see :mod:`predictor.service.wrench_learner`)."""
         self.learner.learn(d, self._inert_row, teach, near)
-
-    def _payload_changes(self, d: np.ndarray, var: np.ndarray) -> bool:
-        """After the fingers moved: whether the residual ``d`` is a part taken or let go at the
-        tool point (a change of the held mass, within 0 .. ``wrench_payload_max_kg`` in all, that
-        leaves every channel within the gate); if so the payload takes it (``_taken``: the change, kg)."""
-        u = self._payload_row
-        w = 1.0 / var
-        uu = float(u * w @ u)
-        if uu <= 0.0:
-            return False
-        taken = float(d * w @ u) / uu
-        mass = self.payload_kg + taken
-        if not 0.0 <= mass <= self.payload_max:
-            return False
-        if not (np.abs(d - taken * u) <= self.gate * np.sqrt(var)).all():
-            return False
-        self.payload_kg, self._taken = mass, taken
-        return True

@@ -6,7 +6,8 @@ and the held-or-replayed test on the stream's own history (:mod:`predictor.servi
 - :func:`factor`: the expectation times one factor on every channel (a gain, a sign flip);
 - :func:`siblings`: the channels within the gate that the gross channels' common change explains;
 - :class:`ReplayTest`: a reading that repeats a recent one at the same lag, several times running;
-- :class:`LateStream`: a stream found late, followed until it is on time again.
+- :class:`LateStream`: a stream found late, followed until it is on time again;
+- :class:`RecentRange`: the range of the last accepted readings, which a replacement keeps to.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from common.devices import WRIST_FT
 
-__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
+__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "RecentRange", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
 
 RF, RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
 TOOL_Z = (0.04, 0.3)
@@ -237,3 +238,34 @@ class LateStream:
                 self.left = 0
                 return False
         return True
+
+
+class RecentRange:
+    """What a failed channel is replaced by out of contact: the expectation, kept within 3
+    deviations (the noise and the learned spread) plus a share of the model's inertial load
+    (``axial`` along the tool axis, ``lateral`` across it) of the range the last 16 accepted
+    readings spanned: a servo transient the model predicts shows (the grasp monitor opens its
+    window on it as on the healthy wrench), one it over-predicts shows no more load than the
+    healthy stream did."""
+
+    def __init__(self, lateral: float, axial: float) -> None:
+        self.share = np.array([lateral, lateral, axial, lateral, lateral, axial])
+        self.readings: deque[list[float]] = deque(maxlen=16)
+        """The last accepted readings (counts)."""
+
+    def reset(self) -> None:
+        """No reading yet (a new episode)."""
+        self.readings.clear()
+
+    def append(self, reading: list[float]) -> None:
+        """An accepted reading (six counts)."""
+        self.readings.append(reading)
+
+    def clip(self, e: np.ndarray, var: np.ndarray, inertia) -> np.ndarray:
+        """The expectation ``e`` (counts; error variances ``var`` without the model's, the
+        model's inertial load ``inertia``) kept to the range."""
+        if not self.readings:
+            return e
+        seen = np.array(self.readings)
+        margin = 3.0 * np.sqrt(var) + self.share * np.abs(inertia)
+        return np.clip(e, seen.min(axis=0) - margin, seen.max(axis=0) + margin)

@@ -17,6 +17,7 @@ calls, and the same arithmetic on the watcher's fast path and its numpy path):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from statistics import NormalDist
 
 import numpy as np
@@ -128,6 +129,28 @@ class WrenchLearner:
         self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
         self.spread, self.total = spread, total
         return e, dd, score
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The offsets, the spread and the inertial shares (6,) each, under ``prefix`` (a model file's)."""
+        return {prefix + "offset": np.array(self.offset), prefix + "spread": np.array(self.spread),
+                prefix + "gain": np.array(self.gain)}
+
+    def load(self, arrays: Mapping[str, np.ndarray], prefix: str) -> bool:
+        """The offsets and spread (and the inertial shares, where the file has them) of
+        :meth:`arrays`; whether the file had them (False: it leaves everything as it is)."""
+        if prefix + "offset" not in arrays and prefix + "spread" not in arrays:
+            return False
+        offset, spread = (np.asarray(arrays[prefix + k], dtype=float) for k in ("offset", "spread"))
+        if offset.shape != (6,) or spread.shape != (6,):
+            raise ValueError(f"{prefix}offset, {prefix}spread: expected 6 values each")
+        self.offset = offset.tolist()
+        self.set_spread(spread)
+        if prefix + "gain" in arrays:
+            gain = np.asarray(arrays[prefix + "gain"], dtype=float)
+            if gain.shape != (6,):
+                raise ValueError(f"{prefix}gain: expected 6 values")
+            self.gain = gain.tolist()
+        return True
 
     def _spread_from(self, scale: list[float]) -> None:
         z = self.z
