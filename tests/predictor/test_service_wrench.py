@@ -303,3 +303,21 @@ def test_a_push_across_the_fingers_while_the_arm_moves_along_the_tool_is_a_conta
     verdicts = drive(svc, 130, wrench, command=descending)
     assert not any(v.failed.any() for v in verdicts[99:102])
     assert any(abs(e.data["window_start_ns"] - 100 * FT_NS) <= FT_NS for e in svc.take_events())
+
+
+def test_what_the_watcher_learned_goes_to_a_file_and_back():
+    svc = service()
+    drive(svc, 60, healthy(np.random.default_rng(3)))
+    learned = svc.watcher(WRENCH.name)
+    arrays = learned.state("w/")
+    assert set(arrays) == {"w/offset", "w/spread", "w/gain"}
+    fresh = service().watcher(WRENCH.name)
+    assert fresh.state("w/") == {}  # it has read nothing
+    fresh.load({}, "w/")  # a file of the monitor alone: nothing to take
+    assert fresh.state("w/") == {}
+    fresh.load(arrays, "w/")
+    for name in ("offset", "spread", "gain"):
+        np.testing.assert_array_equal(getattr(fresh, name), getattr(learned, name))
+    assert set(fresh.state("w/")) == set(arrays)  # what it loaded, it keeps for the next file
+    with pytest.raises(ValueError, match="w/gain"):
+        fresh.load({**arrays, "w/gain": np.zeros(5)}, "w/")
