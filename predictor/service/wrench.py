@@ -116,7 +116,7 @@ class WrenchWatcher(WrenchState):
         # accepted: the offsets and the spread learnt from it (as _accept)
         e, d, score = judged
         self.level = v.copy()
-        self.recent.append(x)
+        self.recent.readings.append(x)
         self.late.expected.append(e)
         self._inert_row = inr
         self.prev_dev = d  # a list: the numpy path reads it as an array
