@@ -191,25 +191,23 @@ class ServoWrench:
 
     def _run(self, n: int) -> np.ndarray:
         """Positions (n, 7) after each of ``n`` servo steps of the present command, from the
-        present state (which it leaves as it is); on Python floats (seven values: cheaper than
-        numpy calls, the same arithmetic)."""
-        q, v = self.q.tolist(), self.v.tolist()
+        present state (which it leaves as it is); joint by joint on Python floats (the joints
+        are independent: cheaper than numpy calls on seven values, the same arithmetic)."""
         steps, dt, kd = self.period_steps, self.dt, self.kd
         kp_dt = self.kp / dt
-        start, target = self.start.tolist(), self.target.tolist()
-        span = (self.target - self.start).tolist()
-        vt = ((self.target - self.start) / (steps * dt)).tolist()
-        out = []
-        for k in range(n):
-            if self.interpolated:
-                f = min(1.0, (k + 1) / steps)
-                goal = [s + d * f for s, d in zip(start, span)]
-            else:
-                goal = target
-            v = [vi + kd * (ti - vi) + kp_dt * (gi - qi) for vi, ti, gi, qi in zip(v, vt, goal, q)]
-            q = [qi + vi * dt for qi, vi in zip(q, v)]
-            out.append(q)
-        return np.array(out)
+        span = self.target - self.start
+        shares = [min(1.0, (k + 1) / steps) for k in range(n)] if self.interpolated else None
+        columns = []
+        for q, v, vt, start, d, target in zip(self.q.tolist(), self.v.tolist(), (span / (steps * dt)).tolist(),
+                                              self.start.tolist(), span.tolist(), self.target.tolist()):
+            column = []
+            for k in range(n):
+                goal = start + d * shares[k] if shares is not None else target
+                v = v + kd * (vt - v) + kp_dt * (goal - q)
+                q = q + v * dt
+                column.append(q)
+            columns.append(column)
+        return np.array(columns).T.copy()
 
     def _advance(self, m: int) -> None:
         """Bring the state ``m`` steps on, along the present command (its table's states)."""
