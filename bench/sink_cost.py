@@ -33,7 +33,7 @@ import numpy as np
 
 from logs.mcap_sink import McapSink
 from logs.sink import DigestSink, TeeSink
-from missions.files import bundled
+from missions.files import mission_path
 from missions.runner import load_mission, run_mission, with_changes
 
 
@@ -81,8 +81,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error("--repeats: at least 1")
-    path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
-    mission = load_mission(path)
+    mission = load_mission(mission_path(args.mission))
     folder = Path(tempfile.mkdtemp(prefix="celltwin-sink-cost-"))
     n = args.ticks
     job = with_changes(mission, **{"max_duration_s": n / mission.world.physics.rate_hz, "log.sink": "mcap",

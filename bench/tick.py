@@ -48,7 +48,7 @@ from cell.world import World
 from experiments import RecordingClient, Replay
 from logs.sink import DigestSink
 from missions import runner
-from missions.files import bundled
+from missions.files import mission_path
 from missions.runner import build_twin, load_mission, run_mission, with_changes
 
 
@@ -128,8 +128,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
-    path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
-    mission = load_mission(path)
+    mission = load_mission(mission_path(args.mission))
     runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("twin", "digest", "job", "bare", "idle")}
     same = True
     folder = tempfile.mkdtemp(prefix="celltwin-tick-")

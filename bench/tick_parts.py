@@ -41,7 +41,7 @@ from cell.poses import PoseProbe
 from cell.world import World
 from logs.mcap_sink import McapSink
 from logs.sink import DigestSink, StageSink
-from missions.files import bundled
+from missions.files import mission_path
 from missions.runner import build_twin, load_mission
 from tick import job_run
 
@@ -152,8 +152,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
-    path = Path(args.mission) if args.mission.endswith((".yaml", ".yml")) else bundled(args.mission)
-    mission = load_mission(path)
+    mission = load_mission(mission_path(args.mission))
     folder = tempfile.mkdtemp(prefix="celltwin-tick-parts-")
     n = args.ticks
     cold_s = job_run(mission, n, folder)
