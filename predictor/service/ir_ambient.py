@@ -71,12 +71,12 @@ class AmbientFloor:
         """Per sensor, whether reading ``z`` ((n,) counts) is failed for lying below its floor;
         updates the running mean."""
         level = self.level
-        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * level
-        d = np.nan_to_num((z - level) / noise)
-        self.mean += ALPHA * (np.clip(d, -6.0, 3.0) - self.mean)
-        trusted = self.support >= SUPPORT
+        d = (z - level) / (IR_NOISE_STD_COUNTS + IR_NOISE_REL * level)
+        d[d != d] = 0.0  # a sensor without a floor yet (NaN): no deviation
+        self.mean += ALPHA * (np.minimum(np.maximum(d, -6.0), 3.0) - self.mean)
         if self.gate is None:
             return np.zeros(len(z), dtype=bool)
+        trusted = self.support >= SUPPORT
         return trusted & ((d < -self.gate) | ((self.mean < -self.mean_gate) & (d < -SIDE)))
 
     def learn(self, z: np.ndarray, accepted: np.ndarray, median: np.ndarray) -> None:
@@ -84,10 +84,10 @@ class AmbientFloor:
         watcher's verdict: not failed); ``median`` ((n,)): the median of the sensor's last five
         raw readings, which restarts an estimate it lies below while it has little support."""
         level, support = self.level, self.support
-        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.nan_to_num(level, nan=median)
+        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.where(level == level, level, median)  # NaN: the median
         restart = accepted & (support < SUPPORT) & ~(median >= level - RESTART * noise)  # NaN level: the first reading
         level[restart] = median[restart]
         support[restart] = 0.0
         inside = accepted & ~restart & (np.abs(z - level) <= BAND * noise)
         support += inside
-        level += np.where(inside, (z - level) / np.clip(support, 1.0, MEMORY), 0.0)
+        level += np.where(inside, (z - level) / np.minimum(np.maximum(support, 1.0), MEMORY), 0.0)

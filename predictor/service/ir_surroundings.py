@@ -51,6 +51,12 @@ STEP_M = 0.01
 class Surroundings:
     """The odometry pose and the grid of clear cells of one robot's IR ring.
 
+    The per-reading work is a few numpy calls on every sample point at once: the points' cells
+    from one rotation of a precomputed ``(2, n k p)`` array, the grid read with one gather per
+    array, each ray's first cell not known clear found by one ``argmin`` (a column of False
+    closes every ray), and the bound read from tables of the calibration curve at each point's
+    distance (a ray's clear reach is one of ``p + 1`` distances).
+
     Args:
         ring: the ring's geometry and calibration (:data:`common.devices.KHEPERA`).
         gate: noise deviations above the bound that fail a reading.
@@ -76,16 +82,30 @@ class Surroundings:
         # every sample point in the robot frame: (n k, p)
         self.px = ox[:, None] + np.cos(ray)[:, None] * s[None, :]
         self.py = oy[:, None] + np.sin(ray)[:, None] * s[None, :]
+        # the same twice over, for both world coordinates at once: x + c px - s py, y + s px + c py
+        self._pxx = np.stack((self.px, self.px))
+        self._pyy = np.stack((self.py, self.py))
         self.bits = np.repeat((1 << np.arange(n)).astype(np.uint8), k)[:, None]
         self.others = ~self.bits
         # a ray's first NEAR_M only its own sensor sees: its own clearing counts there
         self.mask = np.where(s[None, :] <= NEAR_M, np.uint8(255), self.others)
+        self._point_bits = np.ascontiguousarray(np.broadcast_to(self.bits, self.mask.shape))
         self.n, self.k = n, k
         d_mm, c = (np.array(v, dtype=float) for v in zip(*ring.calibration))
         self._d_mm, self._c = d_mm, c
+        self._d_rev, self._c_rev = d_mm[::-1].copy(), c[::-1].copy()
+        # a ray clear to its i-th point (p: to its end) bounds the reading with white paper at
+        # reach[i]; the calibration curve there, its decay to the floor, and which of the two holds
+        reach = np.append(np.maximum(s - MARGIN_M, 0.0), ring.max_range_m)
+        reach_mm = reach * 1e3
+        self._near = np.interp(reach_mm, d_mm, c)
+        self._decay = np.exp(-(reach_mm - d_mm[-1]) / ring.ambient_decay_mm)
+        self._beyond = reach_mm > d_mm[-1]
+        self._known = np.zeros((n * k, len(s) + 1), dtype=bool)  # the last column stays False
         self.clear = np.zeros((GRID_CELLS, GRID_CELLS), dtype=np.uint8)
         self.when = np.full((GRID_CELLS, GRID_CELLS), -np.inf)
         """Per cell, the odometer's reading when it was last cleared (m)."""
+        self._clear_flat, self._when_flat = self.clear.reshape(-1), self.when.reshape(-1)
         self.odometer = 0.0
         """Distance driven, the two wheels' mean (m)."""
         self.pose = np.zeros(3)
@@ -126,7 +146,7 @@ class Surroundings:
         per_ray = floor[:, None] + excess[:, None] / self.weights[None, :]  # counts a ray may add to
         c = self._c
         # the calibration curve inverted (decreasing counts: interpolate on the reversed table)
-        d_mm = np.interp(per_ray, c[::-1], self._d_mm[::-1])
+        d_mm = np.interp(per_ray, self._c_rev, self._d_rev)
         top = per_ray <= c[-1]  # within the tail: invert the decay to the floor
         f = floor[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -140,22 +160,30 @@ class Surroundings:
         lies on the grid."""
         x, y, th = self.pose
         c, s = math.cos(th), math.sin(th)
-        gx = np.floor((x + c * self.px - s * self.py) / CELL_M).astype(np.int64) + GRID_CELLS // 2
-        gy = np.floor((y + s * self.px + c * self.py) / CELL_M).astype(np.int64) + GRID_CELLS // 2
-        on = (gx >= 0) & (gx < GRID_CELLS) & (gy >= 0) & (gy < GRID_CELLS)
-        return np.where(on, gx * GRID_CELLS + gy, 0), on
+        g = np.array([[[x]], [[y]]]) + np.array([[[c]], [[s]]]) * self._pxx
+        g += np.array([[[-s]], [[c]]]) * self._pyy  # x - s py as x + (-s) py: the same rounding
+        g /= CELL_M
+        cell = np.floor(g, out=g).astype(np.int64)
+        cell += GRID_CELLS // 2
+        inside = cell.view(np.uint64) < GRID_CELLS  # a negative index wraps to a large one
+        on = inside[0] & inside[1]
+        return np.where(on, cell[0] * GRID_CELLS + cell[1], 0), on
 
     def bound(self, floor: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """``(bound (n,) counts, cells)``: the most each sensor reads where the grid is right, and
         the sample points' cells at the current pose (for :meth:`see`)."""
         idx, on = cells = self._cells()
-        known = (on & ((self.clear.ravel()[idx] & self.mask) != 0)
-                 & (self.when.ravel()[idx] >= self.odometer - HORIZON_M))
-        # the first point of each ray not known clear, less one cell
-        first = np.where(known.all(axis=1), known.shape[1], np.argmin(known, axis=1))
-        d = np.maximum(self.s[np.minimum(first, len(self.s) - 1)] - MARGIN_M, 0.0)
-        d = np.where(first >= known.shape[1], self.ring.max_range_m, d).reshape(self.n, self.k)
-        return (self.counts_at(d, floor) * self.weights[None, :]).sum(axis=1), cells
+        closed = self._known
+        known = closed[:, :-1]
+        np.not_equal(self._clear_flat.take(idx) & self.mask, 0, out=known)
+        known &= on
+        known &= self._when_flat.take(idx) >= self.odometer - HORIZON_M
+        # the first point of each ray not known clear (the closing column: clear to its end)
+        first = closed.argmin(axis=1).reshape(self.n, self.k)
+        f = floor[:, None]
+        tail = f + (self._c[-1] - f) * self._decay[first]
+        counts = np.maximum(np.where(self._beyond[first], tail, self._near[first]), f)
+        return (counts * self.weights[None, :]).sum(axis=1), cells
 
     def above(self, z: np.ndarray, bound: np.ndarray) -> np.ndarray:
         """Per sensor, whether reading ``z`` lies above ``bound`` by more than ``gate`` noise deviations."""
@@ -163,14 +191,16 @@ class Surroundings:
 
     def see(self, z: np.ndarray, accepted: np.ndarray, floor: np.ndarray, cells) -> None:
         """Clear the cells that reading ``z`` ((n,) counts) shows clear, for the sensors
-        ``accepted`` ((n,) bool) whose ambient ``floor`` is known (finite)."""
-        use = accepted & np.isfinite(floor)
+        ``accepted`` ((n,) bool) whose ambient ``floor`` is known (finite; NaN: not yet)."""
+        known = floor == floor
+        use = accepted & known
         if not use.any():
             return
         idx, on = cells
-        reach = self.clear_to(z, np.nan_to_num(floor)).reshape(-1)  # (n k,)
-        mark = on & (self.s[None, :] <= reach[:, None]) & np.repeat(use, self.k)[:, None]
-        flat = self.clear.ravel()
+        reach = self.clear_to(z, np.where(known, floor, 0.0)).reshape(-1, 1)  # (n k, 1)
+        mark = self.s <= reach
+        mark &= on
+        mark &= np.repeat(use, self.k)[:, None]
         cleared = idx[mark]
-        np.bitwise_or.at(flat, cleared, np.broadcast_to(self.bits, mark.shape)[mark])
-        self.when.ravel()[cleared] = self.odometer
+        np.bitwise_or.at(self._clear_flat, cleared, self._point_bits[mark])
+        self._when_flat[cleared] = self.odometer
