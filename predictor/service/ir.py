@@ -173,7 +173,7 @@ class IRWatcher(Watcher):
         failed = invalid | classified | certain(f) | ambient.below(z)
         if self._heard:
             around = self.surroundings
-            bound, cells = around.bound(np.nan_to_num(floor, nan=IR_FULL_SCALE))
+            bound, cells = around.bound(np.where(floor == floor, floor, IR_FULL_SCALE))  # NaN: no floor yet
             failed |= around.above(z, bound)
             around.see(z, ~failed, floor, cells)
         ambient.learn(z, ~failed, np.sort(self.history.hist, axis=0)[2])

@@ -148,10 +148,11 @@ class Surroundings:
         # the calibration curve inverted (decreasing counts: interpolate on the reversed table)
         d_mm = np.interp(per_ray, self._c_rev, self._d_rev)
         top = per_ray <= c[-1]  # within the tail: invert the decay to the floor
-        f = floor[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tail = self._d_mm[-1] - self.ring.ambient_decay_mm * np.log(np.maximum(per_ray - f, 1e-9) / (c[-1] - f))
-        d_mm = np.where(top, np.minimum(tail, self.ring.max_range_m * 1e3), d_mm)
+        if top.any():  # rare: a sensor reading within a few counts of a floor below the curve's end
+            f = floor[:, None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tail = self._d_mm[-1] - self.ring.ambient_decay_mm * np.log(np.maximum(per_ray - f, 1e-9) / (c[-1] - f))
+            d_mm = np.where(top, np.minimum(tail, self.ring.max_range_m * 1e3), d_mm)
         return np.maximum(d_mm * 1e-3, 0.0)
 
     # the grid ---------------------------------------------------------------------------------
