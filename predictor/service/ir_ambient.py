@@ -86,8 +86,10 @@ class AmbientFloor:
         level, support = self.level, self.support
         noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.where(level == level, level, median)  # NaN: the median
         restart = accepted & (support < SUPPORT) & ~(median >= level - RESTART * noise)  # NaN level: the first reading
-        level[restart] = median[restart]
-        support[restart] = 0.0
-        inside = accepted & ~restart & (np.abs(z - level) <= BAND * noise)
+        if restart.any():
+            level[restart] = median[restart]
+            support[restart] = 0.0
+            accepted = accepted & ~restart
+        inside = accepted & (np.abs(z - level) <= BAND * noise)
         support += inside
         level += np.where(inside, (z - level) / np.minimum(np.maximum(support, 1.0), MEMORY), 0.0)

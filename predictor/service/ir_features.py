@@ -70,6 +70,7 @@ CLIP: dict[str, tuple[float, float, float]] = {
 multiplied by scale (to about -3..3). The rules' score is neither clipped nor scaled."""
 
 _CLIPPED = len(CLIP)
+assert F.previous_masked == F.previous + 1 and PREV_MASKED == PREV + 1  # copied as one block
 assert tuple(CLIP) == FEATURES[:_CLIPPED] and FEATURES[_CLIPPED:] == ("rules",)
 _LO = np.array([CLIP[n][0] for n in FEATURES[:_CLIPPED]], dtype=float)[:, None]
 _HI = np.array([CLIP[n][1] for n in FEATURES[:_CLIPPED]], dtype=float)[:, None]
@@ -90,12 +91,12 @@ def features(z: np.ndarray, rows: np.ndarray, hist: np.ndarray, raw: np.ndarray,
     med = np.sort(hist, axis=0)[2]
     noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * med
     # a flagged sensor's prediction ages: its deviation grows as the filter's covariance
-    # would without updates, so a detector that lost the signal lets it back in
-    aged = 1.0 / np.sqrt(1.0 + 0.5 * flag_run * flag_run)
+    # would without updates, so a detector that lost the signal lets it back in (none flagged:
+    # a factor of 1, which changes nothing)
+    aged = 1.0 / np.sqrt(1.0 + 0.5 * flag_run * flag_run) if flag_run.any() else 1.0
     f = np.empty((len(FEATURES), n))
     f[F.counts] = z
-    f[F.previous] = prev
-    f[F.previous_masked] = rows[PREV_MASKED]
+    f[F.previous:F.previous_masked + 1] = rows[PREV:PREV_MASKED + 1]
     f[F.kalman_residual] = (z - xp) * inv_sqrt_s * aged
     f[F.ring_residual] = (z - ring_coef[:, 0] - ring_coef[:, 1:] @ z) / ring_std
     f[F.repeat_run] = rows[RUN] + (z == prev)

@@ -85,6 +85,7 @@ class Surroundings:
         # the same twice over, for both world coordinates at once: x + c px - s py, y + s px + c py
         self._pxx = np.stack((self.px, self.px))
         self._pyy = np.stack((self.py, self.py))
+        self._rotation = tuple(np.zeros((2, 1, 1)) for _ in range(3))  # offset, px's and py's factors
         self.bits = np.repeat((1 << np.arange(n)).astype(np.uint8), k)[:, None]
         self.others = ~self.bits
         # a ray's first NEAR_M only its own sensor sees: its own clearing counts there
@@ -161,14 +162,18 @@ class Surroundings:
         lies on the grid."""
         x, y, th = self.pose
         c, s = math.cos(th), math.sin(th)
-        g = np.array([[[x]], [[y]]]) + np.array([[[c]], [[s]]]) * self._pxx
-        g += np.array([[[-s]], [[c]]]) * self._pyy  # x - s py as x + (-s) py: the same rounding
+        off, rx, ry = self._rotation
+        off[0, 0, 0], off[1, 0, 0], rx[0, 0, 0], rx[1, 0, 0], ry[0, 0, 0], ry[1, 0, 0] = x, y, c, s, -s, c
+        g = off + rx * self._pxx
+        g += ry * self._pyy  # x - s py as x + (-s) py: the same rounding
         g /= CELL_M
         cell = np.floor(g, out=g).astype(np.int64)
         cell += GRID_CELLS // 2
         inside = cell.view(np.uint64) < GRID_CELLS  # a negative index wraps to a large one
         on = inside[0] & inside[1]
-        return np.where(on, cell[0] * GRID_CELLS + cell[1], 0), on
+        idx = cell[0] * GRID_CELLS
+        idx += cell[1]
+        return (idx if on.all() else np.where(on, idx, 0)), on
 
     def bound(self, floor: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """``(bound (n,) counts, cells)``: the most each sensor reads where the grid is right, and

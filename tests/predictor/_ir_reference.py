@@ -1,6 +1,6 @@
-"""The IR watcher's learned surroundings and ambient floor as they were first written (one numpy
-expression per step, every sample point's cell computed apart, ``nan_to_num``, ``np.clip``): the
-reference the faster code is compared with, value for value (tests/predictor/test_service_ir_speed.py)."""
+"""The IR watcher's learned surroundings, ambient floor and features as they were first written (one
+numpy expression per step, every sample point's cell computed apart, ``nan_to_num``, ``np.clip``):
+the reference the faster code is compared with, value for value (tests/predictor/test_service_ir_speed.py)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,14 @@ import math
 
 import numpy as np
 
-from common.devices import ENCODER_PULSE_M, IR_NOISE_REL, IR_NOISE_STD_COUNTS, KHEPERA, KheperaRing
+from common.devices import (ENCODER_PULSE_M, IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS, KHEPERA,
+                            KheperaRing)
 from predictor.service.ir_ambient import ALPHA, BAND, MEMORY, RESTART, SIDE, SUPPORT
+from predictor.service.ir_features import _CLIPPED, _HI, _LO, _SCALE, FEATURES, F, rules
+from predictor.service.ir_history import FLAG_RUN, LEVEL, PREV, PREV_MASKED, RUN, V, X
 from predictor.service.ir_surroundings import CELL_M, GRID_CELLS, HORIZON_M, MARGIN_M, NEAR_M, STEP_M
 
-__all__ = ["ReferenceAmbientFloor", "ReferenceSurroundings"]
+__all__ = ["ReferenceAmbientFloor", "ReferenceSurroundings", "reference_features"]
 
 
 class ReferenceSurroundings:
@@ -197,3 +200,41 @@ class ReferenceAmbientFloor:
         inside = accepted & ~restart & (np.abs(z - level) <= BAND * noise)
         support += inside
         level += np.where(inside, (z - level) / np.clip(support, 1.0, MEMORY), 0.0)
+
+
+def reference_features(z: np.ndarray, rows: np.ndarray, hist: np.ndarray, raw: np.ndarray, floor: np.ndarray,
+             ring_coef: np.ndarray, ring_std: np.ndarray, dt: float, inv_sqrt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(features (n, 15), kalman prediction (n,))`` of reading ``z`` ((n,) counts, invalid values
+    already replaced), from the ring's per-sensor histories ``rows`` (:mod:`~predictor.service.
+    ir_history`), the last five masked and raw readings ``hist``, ``raw`` ((5, n)), each sensor's
+    lowest healthy reading ``floor``, the ring reconstruction (``ring_coef`` (n, n + 1),
+    ``ring_std``) and the fixed-gain Kalman filter's period ``dt`` (s) and inverse innovation
+    deviation. Changes nothing."""
+    n = z.size
+    flag_run, prev = rows[FLAG_RUN], rows[PREV]
+    xp = rows[X] + dt * rows[V]
+    med = np.sort(hist, axis=0)[2]
+    noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * med
+    # a flagged sensor's prediction ages: its deviation grows as the filter's covariance
+    # would without updates, so a detector that lost the signal lets it back in
+    aged = 1.0 / np.sqrt(1.0 + 0.5 * flag_run * flag_run)
+    f = np.empty((len(FEATURES), n))
+    f[F.counts] = z
+    f[F.previous] = prev
+    f[F.previous_masked] = rows[PREV_MASKED]
+    f[F.kalman_residual] = (z - xp) * inv_sqrt_s * aged
+    f[F.ring_residual] = (z - ring_coef[:, 0] - ring_coef[:, 1:] @ z) / ring_std
+    f[F.repeat_run] = rows[RUN] + (z == prev)
+    f[F.saturated] = z >= IR_SATURATED_COUNTS
+    f[F.above_floor] = z - floor
+    f[F.ring_mean] = (z.sum() - z) / (n - 1)
+    f[F.median_residual] = (z - med) / noise * aged
+    f[F.step] = np.abs(z - prev) / noise
+    f[F.flagged_run] = flag_run
+    f[F.spread] = (raw.max(axis=0) - raw.min(axis=0)) / noise
+    f[F.above_level] = (z - rows[LEVEL]) / noise
+    g = f[:_CLIPPED]
+    np.minimum(np.maximum(g, _LO, out=g), _HI, out=g)
+    g *= _SCALE
+    f[F.rules] = rules(f)
+    return f.T, xp

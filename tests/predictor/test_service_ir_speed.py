@@ -1,7 +1,8 @@
 """The IR watcher's no-map path gives the same values as the code it replaced (``_ir_reference``):
 the learned surroundings' bound and grid and the ambient floor's flags and estimates, reading by
-reading on a robot driving off its grid and back over cells it cleared, and every verdict of a
-mission run without the map."""
+reading on a robot driving off its grid and back over cells it cleared, and every IR verdict of a
+mission run without the map and with it (where the features serve the readings the map does not
+decide alone)."""
 
 from __future__ import annotations
 
@@ -111,16 +112,16 @@ def test_the_ambient_floor_flags_and_estimates_are_the_reference_ones():
     assert (fast.support >= 40).any()  # the floors got trusted, so the flags were asked
 
 
-def no_map_mission() -> Mission:
+def short_mission(localise: bool) -> Mission:
     data = load_mission(bundled("service_ir")).model_dump()
     data["seed"] = 3
-    data["agv"]["localise"] = False
+    data["agv"]["localise"] = localise
     data["max_duration_s"] = 10.0
     return Mission.model_validate(data)
 
 
-def verdicts(monkeypatch) -> list[tuple[np.ndarray, ...]]:
-    """Every IR verdict (failed, expected, score) of the no-map mission run, in order."""
+def verdicts(monkeypatch, localise: bool) -> list[tuple[np.ndarray, ...]]:
+    """Every IR verdict (failed, expected, score) of the mission run, in order."""
     out = []
     observe = ir_module.IRWatcher.observe
 
@@ -131,15 +132,17 @@ def verdicts(monkeypatch) -> list[tuple[np.ndarray, ...]]:
 
     with monkeypatch.context() as m:
         m.setattr(ir_module.IRWatcher, "observe", recording)
-        evaluate(no_map_mission(), mode="mask")
+        evaluate(short_mission(localise), mode="mask")
     return out
 
 
-def test_every_verdict_of_a_mission_without_the_map_is_the_reference_codes(monkeypatch):
-    fast = verdicts(monkeypatch)
+@pytest.mark.parametrize("localise", [False, True], ids=["no_map", "map"])
+def test_every_ir_verdict_of_a_mission_is_the_reference_codes(monkeypatch, localise):
+    fast = verdicts(monkeypatch, localise)
     monkeypatch.setattr(ir_module, "Surroundings", _ir_reference.ReferenceSurroundings)
     monkeypatch.setattr(ir_module, "AmbientFloor", _ir_reference.ReferenceAmbientFloor)
-    ref = verdicts(monkeypatch)
+    monkeypatch.setattr(ir_module, "features", _ir_reference.reference_features)
+    ref = verdicts(monkeypatch, localise)
     assert len(fast) == len(ref) > 100
     for k, (a, b) in enumerate(zip(fast, ref)):
         assert all(same(x, y) for x, y in zip(a, b)), k
