@@ -69,27 +69,37 @@ class AmbientFloor:
 
     def below(self, z: np.ndarray) -> np.ndarray:
         """Per sensor, whether reading ``z`` ((n,) counts) is failed for lying below its floor;
-        updates the running mean."""
-        level = self.level
-        d = (z - level) / (IR_NOISE_STD_COUNTS + IR_NOISE_REL * level)
-        d[d != d] = 0.0  # a sensor without a floor yet (NaN): no deviation
-        self.mean += ALPHA * (np.minimum(np.maximum(d, -6.0), 3.0) - self.mean)
-        if self.gate is None:
-            return np.zeros(len(z), dtype=bool)
-        trusted = self.support >= SUPPORT
-        return trusted & ((d < -self.gate) | ((self.mean < -self.mean_gate) & (d < -SIDE)))
+        updates the running mean. (On Python floats, sensor by sensor: eight values cost less so
+        than a chain of numpy calls, and the arithmetic is the same.)"""
+        a, b, gate, mean_gate = IR_NOISE_STD_COUNTS, IR_NOISE_REL, self.gate, self.mean_gate
+        means, flags = [], []
+        for zi, lv, m, sp in zip(z.tolist(), self.level.tolist(), self.mean.tolist(), self.support.tolist()):
+            d = (zi - lv) / (a + b * lv)
+            if d != d:  # a sensor without a floor yet (NaN): no deviation
+                d = 0.0
+            m += ALPHA * ((-6.0 if d < -6.0 else 3.0 if d > 3.0 else d) - m)
+            means.append(m)
+            flags.append(gate is not None and sp >= SUPPORT and (d < -gate or (m < -mean_gate and d < -SIDE)))
+        self.mean[:] = means
+        return np.array(flags)
 
     def learn(self, z: np.ndarray, accepted: np.ndarray, median: np.ndarray) -> None:
         """Refine the floors with reading ``z`` ((n,) counts) where ``accepted`` ((n,) bool, the
         watcher's verdict: not failed); ``median`` ((n,)): the median of the sensor's last five
         raw readings, which restarts an estimate it lies below while it has little support."""
-        level, support = self.level, self.support
-        noise = IR_NOISE_STD_COUNTS + IR_NOISE_REL * np.where(level == level, level, median)  # NaN: the median
-        restart = accepted & (support < SUPPORT) & ~(median >= level - RESTART * noise)  # NaN level: the first reading
-        if restart.any():
-            level[restart] = median[restart]
-            support[restart] = 0.0
-            accepted = accepted & ~restart
-        inside = accepted & (np.abs(z - level) <= BAND * noise)
-        support += inside
-        level += np.where(inside, (z - level) / np.minimum(np.maximum(support, 1.0), MEMORY), 0.0)
+        a, b = IR_NOISE_STD_COUNTS, IR_NOISE_REL
+        levels, supports = [], []
+        for zi, ok, md, lv, sp in zip(z.tolist(), accepted.tolist(), median.tolist(), self.level.tolist(),
+                                      self.support.tolist()):
+            step = 0.0
+            if ok:
+                noise = a + b * (lv if lv == lv else md)  # NaN: the median
+                if sp < SUPPORT and not md >= lv - RESTART * noise:  # NaN level: the first reading
+                    lv, sp = md, 0.0
+                elif abs(zi - lv) <= BAND * noise:
+                    sp += 1.0
+                    step = (zi - lv) / min(max(sp, 1.0), MEMORY)
+            levels.append(lv + step)
+            supports.append(sp)
+        self.level[:] = levels
+        self.support[:] = supports
