@@ -205,8 +205,10 @@ class Surroundings:
         idx, on = cells
         reach = self.clear_to(z, np.where(known, floor, 0.0)).reshape(-1, 1)  # (n k, 1)
         mark = self.s <= reach
-        mark &= on
-        mark &= np.repeat(use, self.k)[:, None]
+        if not on.all():
+            mark &= on
+        if not use.all():
+            mark &= np.repeat(use, self.k)[:, None]
         cleared = idx[mark]
         np.bitwise_or.at(self._clear_flat, cleared, self._point_bits[mark])
         self._when_flat[cleared] = self.odometer
