@@ -198,7 +198,7 @@ class Surroundings:
     def see(self, z: np.ndarray, accepted: np.ndarray, floor: np.ndarray, cells) -> None:
         """Clear the cells that reading ``z`` ((n,) counts) shows clear, for the sensors
         ``accepted`` ((n,) bool) whose ambient ``floor`` is known (finite; NaN: not yet)."""
-        known = floor == floor
+        known = np.isfinite(floor)
         use = accepted & known
         if not use.any():
             return
