@@ -62,7 +62,7 @@ class Surroundings:
         gate: noise deviations above the bound that fail a reading.
 
     Attributes:
-        pose: the odometry pose (x, y, yaw) in its own frame (the first counts heard: the origin).
+        pose: the odometry pose (x, y, yaw) in its own frame (m, m, rad; the first counts heard: the origin).
         clear: per cell, a bit per sensor that saw it clear (``(GRID_CELLS, GRID_CELLS)`` uint8).
     """
 
@@ -109,7 +109,7 @@ class Surroundings:
         self._clear_flat, self._when_flat = self.clear.reshape(-1), self.when.reshape(-1)
         self.odometer = 0.0
         """Distance driven, the two wheels' mean (m)."""
-        self.pose = np.zeros(3)
+        self.pose = (0.0, 0.0, 0.0)
         self._counts: tuple[float, float] | None = None
 
     # odometry ---------------------------------------------------------------------------------
@@ -125,7 +125,7 @@ class Surroundings:
             d, dth = 0.5 * (dl + dr), (dr - dl) / self.ring.axle_width_m
             self.odometer += 0.5 * (abs(dl) + abs(dr))
             mid = th + 0.5 * dth
-            self.pose = np.array([x + d * math.cos(mid), y + d * math.sin(mid), th + dth])
+            self.pose = (x + d * math.cos(mid), y + d * math.sin(mid), th + dth)
         self._counts = (left, right)
 
     # the ring's counts --------------------------------------------------------------------------
