@@ -38,7 +38,10 @@ other problems (its ``labels``), a ``grasp_lp<N>`` entry per problem.
 A window of an approach is judged whole before it is classified
 (:mod:`predictor.service.window_repair`): runs of samples that break a channel's shape, and that
 no contact explains, are repaired from the sound samples around them; the values the monitor
-passed on while the window filled stay as they were, only the classifier's input is repaired.
+passed on while the window filled stay as they were, only the classifier's input is repaired. The
+classifier reads the repaired window only where it is surer of its class there than on the window
+as collected: a classifier fitted on healthy windows reads a healthy window's odd sample as it
+came, and the repair would take that away.
 
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
@@ -245,10 +248,22 @@ class GraspMonitor(Watcher):
             return
         window = np.array(self.collecting)
         if self.repair is not None and self.window_problems == PHASES["approach"]:  # LP1 alone, no phase too
-            window = repair_window(window, self.repair)[0]
+            window = self._repaired(window)
         self.collecting = None
         self.armed, self.calm = False, 0
         self.events.append(self.verdict(self.start_ns, t_ns, window))
+
+    def _repaired(self, window: np.ndarray) -> np.ndarray:
+        """The approach window the classifier reads: the repaired one where the repair changed a
+        sample and the classifier is surer of its class on it than on the window as collected (a
+        repair of a healthy window's odd sample, which a classifier fitted on healthy windows
+        reads as they come, gives way to the window as collected)."""
+        repaired = repair_window(window, self.repair)[0]
+        classifier = self.classifier
+        if classifier is None or np.array_equal(repaired, window):
+            return repaired
+        sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
+        return repaired if sure[0] > sure[1] else window
 
     def verdict(self, start_ns: int, t_ns: int, window: np.ndarray) -> Event:
         """The event for one collected window ((window, 6) counts): its verdict for every problem

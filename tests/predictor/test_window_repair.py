@@ -67,6 +67,32 @@ def test_the_spiked_window_classifies_as_its_clean_twin():
     assert np.array_equal(masked, faulted)  # the stream as emitted: only the classifier's input is repaired
 
 
+class SureOfTheWindow:
+    """A classifier that is sure of one window (``known``, as collected) and unsure of any other."""
+
+    classes = ["normal", "collision", "fr_collision", "obstruction"]
+
+    def __init__(self, known: np.ndarray) -> None:
+        self.known = known
+
+    def predict_proba(self, windows: np.ndarray) -> np.ndarray:
+        return np.array([[0.1, 0.1, 0.1, 0.7] if np.array_equal(w, self.known) else [0.4, 0.2, 0.2, 0.2]
+                         for w in windows])
+
+
+def test_the_window_as_collected_is_read_where_the_classifier_is_surer_of_it():
+    window = quiet()
+    window[5:7, [0, 2]] += 600
+    assert not np.array_equal(repair_window(window)[0], window)  # the repair would change it
+    service = PredictorService({"streams": [WRENCH.name]})
+    service.set_classifier(SureOfTheWindow(window))
+    service.trigger_window(0)
+    for j, sample in enumerate(window):
+        service.observe(WRENCH.name, j * PERIOD, sample)
+    (event,) = service.take_events()
+    assert event.data["class"] == "obstruction"  # the repaired window would read "normal"
+
+
 def test_a_pulse_shared_by_a_contact_is_kept():
     """An obstruction's impact: two samples moving the force and the torques together, by
     different amounts (not one fault's), and the torque about the tool axis small."""
