@@ -18,7 +18,7 @@ from predictor.service import PredictorService
 from predictor.service.fit import fit_grasp
 from predictor.service.grasp_problems import no_failure
 
-__all__ = ["REPLAY_PHASES", "KeepingClassifier", "grasp_campaign", "grasp_cv", "grasp_loop", "grasp_replay", "lp_campaign",
+__all__ = ["REPLAY_PHASES", "grasp_campaign", "grasp_cv", "grasp_loop", "grasp_replay", "lp_campaign",
            "lp_replay"]
 
 REPLAY_PHASES = {1: "approach", 2: "transfer", 3: "transfer", 4: "place", 5: "place"}
@@ -75,15 +75,13 @@ def grasp_cv(data: LPDataset, repeats: int) -> tuple[list[str], list[str]]:
     return true, pred
 
 
-class KeepingClassifier:
-    """A window classifier, keeping each window it is given (in ``windows``)."""
-
-    def __init__(self, classifier) -> None:
-        self.classifier, self.classes, self.windows = classifier, classifier.classes, []
-
-    def predict_proba(self, windows):
-        self.windows.extend(windows)
-        return self.classifier.predict_proba(windows)
+def opened_window(recorder: StageRecorder, event, samples: int) -> np.ndarray:
+    """The masked wrench samples of the window a verdict ``event`` closed ((samples, 6)): those
+    from its ``window_start_ns`` on, as the service passed them on (not the classifier's input,
+    which the grasp monitor may have repaired)."""
+    topic = WRENCH.topic("masked")
+    start = recorder.times[topic].index(event.data["window_start_ns"])
+    return np.array(recorder.values[topic][start:start + samples])
 
 
 def grasp_loop(classifier, instances: int, seed: int) -> dict[str, Any]:
@@ -91,28 +89,30 @@ def grasp_loop(classifier, instances: int, seed: int) -> dict[str, Any]:
     with the service, holding ``classifier``, as the Twin's masker: its own onset detection,
     window and verdict per episode ("normal" when no onset fired), against the staged class.
     ``agree``: per episode, whether the service's onset matched the robot's monitor: no window
-    where the robot saw no failure, else the very window the robot recorded (the same samples:
-    the same onset)."""
-    kept: list[KeepingClassifier] = []
+    where the robot saw no failure, else the very window the robot recorded (the same samples
+    passed on from the same onset)."""
     recorders: list[StageRecorder] = []
 
     def masker() -> PredictorService:
-        kept.append(KeepingClassifier(classifier))
         service = PredictorService({"streams": [WRENCH.name, JOINT_CMD.name]})
-        service.set_classifier(kept[-1])
+        service.set_classifier(classifier)
         return service
 
     def sink() -> StageRecorder:
-        recorders.append(StageRecorder(()))
+        recorders.append(StageRecorder((WRENCH.name,)))
         return recorders[-1]
 
     true, pred, agree = [], [], []
     for task in plan_tasks(instances, seed):
-        instance = run_instance(task, masker=masker, sink=sink)  # the last ones made are the kept draw's
-        windows, recorder = kept[-1].windows, recorders[-1]
+        instance = run_instance(task, masker=masker, sink=sink)  # the last one made is the kept draw's
+        recorder = recorders[-1]
         events = [e for e in recorder.events if e.topic == PREDICTOR_EVENTS]
         fired = bool(events)
-        agree.append(np.array_equal(windows[0], instance.window) if instance.detected else not fired)
+        if instance.detected:
+            agree.append(fired and np.array_equal(opened_window(recorder, events[0], len(instance.window)),
+                                                  instance.window))
+        else:
+            agree.append(not fired)
         true.append(instance.label)
         pred.append(events[0].data["class"] if fired else "normal")
     return {"true": true, "pred": pred, "agree": agree, "onset_agreement": float(np.mean(agree))}
