@@ -10,7 +10,9 @@ extended Kalman filter on the pose (x, y, yaw):
 * **expects** the next IR reading from the predicted pose and the map: the ring's own model
   (:meth:`robots.ir.IRRing.predict_at`, the rays cast from that pose against the world's
   bodies), with the derivative of every sensor's counts with respect to the pose, so the
-  expectation comes with its standard deviation ``sqrt(J P J')`` beside the sensor's noise;
+  expectation comes with its standard deviation ``sqrt(J P J')`` beside the sensor's noise, or
+  the spread of the readings at the pose's sigma points where that is larger (a ray that may
+  leave a post's edge within the pose's uncertainty, which the derivative does not see);
 * **corrects** with the reading: every sensor whose innovation stays within ``gate`` of its
   standard deviation, so a covered, dead, stuck or spiking sensor does not pull the pose. A value
   equal to the expectation is one a masker put back in a failed sensor's place; it carries no
@@ -135,11 +137,29 @@ class IRLocaliser:
 
     def expect(self) -> tuple[np.ndarray, np.ndarray]:
         """The IR reading expected at the estimate, and its standard deviation from the pose's
-        uncertainty alone ((8,), (8,) counts)."""
+        uncertainty alone ((8,), (8,) counts): the larger of the linearised ``sqrt(J P J')`` and
+        the spread over the pose's sigma points (:meth:`_sigma_variance`). The correction gates
+        its innovations with the linearised one, the derivative it corrects along."""
         counts, jac = self.ring.predict_at(self.pose)
-        spread = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, self.cov, jac), 0.0))
-        self._expected = (counts, jac, spread)
+        linear = np.maximum(np.einsum("ij,jk,ik->i", jac, self.cov, jac), 0.0)
+        spread = np.sqrt(np.maximum(linear, self._sigma_variance(counts)))
+        self._expected = (counts, jac, np.sqrt(linear))
         return counts, spread
+
+    def _sigma_variance(self, counts: np.ndarray) -> np.ndarray:
+        """The variance of each sensor's reading over the pose's sigma points ((8,) counts²):
+        the readings at the estimate plus and minus each column of ``sqrt(3 P)`` (the unscented
+        transform's points for three dimensions), weighted 1/6 each, about the estimate's
+        reading. Where the reading is linear in the pose it equals ``J P J'``; where a ray may
+        leave a post's edge within the pose's uncertainty, which the derivative does not see, it
+        is that of the readings on both sides."""
+        try:
+            root = np.linalg.cholesky(3.0 * self.cov)
+        except np.linalg.LinAlgError:
+            return np.zeros_like(counts)
+        poses = self.pose + np.concatenate([root.T, -root.T])
+        around = self.ring.mean_counts_at(poses)
+        return ((around - counts) ** 2).mean(axis=0)
 
     def correct(self, reading: np.ndarray) -> int:
         """Correct the estimate with an IR reading ((8,) counts, a masker's output); returns the

@@ -93,3 +93,36 @@ def test_a_covered_sensor_does_not_pull_the_estimate(world):
 
     drive(world, robot, localiser, encoders, ring, 1.0, covered)
     assert abs(localiser.pose[0] - robot.pose()[0]) < 0.0005
+
+
+def test_the_expected_readings_deviation_covers_a_post_edge_the_derivative_does_not_see(world):
+    c = world.client
+    robot = Khepera(c)
+    robot.reset_pose((0.0, Y, 0.0))
+    box = c.createCollisionShape(c.GEOM_BOX, halfExtents=[0.01, 0.01, 0.03])
+    c.createMultiBody(0, box, basePosition=[0.07, Y + 0.012, 0.03])  # a post whose edge one ray grazes
+    world.step()
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    pose = robot.pose()
+    counts, jac = ring.predict_at(pose)
+    beside = ring.mean_counts_at(pose + np.array([[0.0, -0.001, 0.0], [0.0, 0.001, 0.0]]))
+    jump = np.abs(beside - counts).max(axis=0)
+    edge = int(np.argmax(jump))
+    assert jump[edge] > 20, "a ray must leave the post within a millimetre across"
+    localiser = IRLocaliser(ring, robot.config.axle_width, Encoders(robot).counts(), pose)
+    localiser.cov = np.diag([0.001**2, 0.001**2, 0.001**2])
+    _, spread = localiser.expect()
+    linear = math.sqrt(jac[edge] @ localiser.cov @ jac[edge])
+    assert spread[edge] > max(2 * linear, jump[edge] / 2)
+
+
+def test_the_expected_readings_deviation_on_a_wall_is_the_linearised_one(world):
+    robot, ring = along_the_wall(world, 0.02)
+    localiser = IRLocaliser(ring, robot.config.axle_width, Encoders(robot).counts(), robot.pose())
+    localiser.cov = np.diag([0.0005**2, 0.0005**2, 0.002**2])
+    counts, jac = ring.predict_at(robot.pose())
+    facing = int(np.argmax(counts))
+    _, spread = localiser.expect()
+    linear = math.sqrt(jac[facing] @ localiser.cov @ jac[facing])
+    assert linear > 5
+    assert spread[facing] == pytest.approx(linear, rel=0.2)
