@@ -37,7 +37,7 @@ from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
 from common.streams import ENCODERS, Stream
 from predictor.service.ir_ambient import AmbientFloor
 from predictor.service.ir_features import FEATURES, F, certain, features
-from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, IRHistory, steady_state
+from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, REPLAY, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
 from predictor.service.ir_map import MapDoubt, MapGates, against_map, map_decides
 from predictor.service.ir_surroundings import Surroundings
@@ -132,8 +132,9 @@ class IRWatcher(Watcher):
                     self.last_x, self.last_failed, self.last_v = None, flags, z
                     return flags, m[1], np.array(score)
             rows = h.arrays()
-            on_map = against_map(z, m[1], m[2], rows, self.gates)
+            on_map = against_map(z, m[1], m[2], rows, self.gates, h.lagged())
             rows[MAP_MEAN] = on_map[3]
+            rows[REPLAY] = on_map[4]
         learner = self.learner
         f, xp = features(z, h.arrays(), h.hist, h.raw, learner.floor, learner.ring_coef, learner.ring_std, self.dt,
                          self.inv_sqrt_s)
@@ -148,7 +149,7 @@ class IRWatcher(Watcher):
             # sensor's own noise, the map decides; elsewhere both views may flag (and where the
             # map disagrees with many sensors the ring's history finds healthy, reading after
             # reading, the pose is lost: the no-map path decides alone)
-            off_map, _, trusted, _ = on_map
+            off_map, _, trusted, _, _ = on_map
             expected = m[1]
             failed = invalid | off_map | (~trusted & failed)
         if any_invalid:

@@ -13,14 +13,21 @@ import numpy as np
 
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["FLAG_RUN", "IRHistory", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "ROWS", "RUN", "V", "X",
-           "steady_state"]
+__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "REPLAY", "ROWS", "RUN", "V",
+           "X", "steady_state"]
 
-ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked")
+LAGS = (2, 3, 4, 5)
+"""Lags (readings) at which a raw reading is compared with an earlier one (lag 1 is a repeat,
+the ``run`` row's; the raw history holds five readings)."""
+ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked", *(f"replay_{lag}" for lag in LAGS))
 """Per sensor: the running mean of the residuals from the map, the run of equal readings, the
 run of flagged readings, the Kalman level and rate, the usual far level, the previous raw and
-masked readings."""
-MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(len(ROWS))
+masked readings, and per lag of :data:`LAGS` the run of raw readings equal to the raw reading
+that lag before (updated where the map judges a reading, :func:`predictor.service.ir_map.
+against_map`)."""
+MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(8)
+REPLAY = list(range(8, len(ROWS)))
+"""The rows of the replay runs, one per lag of :data:`LAGS`."""
 
 
 def steady_state(dt: float, q: float, r: float) -> tuple[float, float, float]:
@@ -71,16 +78,22 @@ class IRHistory:
         ``std``), the histories kept as floats for the next reading; None, with nothing changed,
         when ``decide`` leaves the reading to the numpy path."""
         floats = self._floats
-        decided = decide(z.tolist(), e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates)
+        decided = decide(z.tolist(), e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates,
+                         self.lagged().T.tolist())
         if decided is None:
             return None
         rows, failed, score = decided
         self._floats = rows
         i = self.hist_i
-        self.hist[i] = rows[-1]  # the masked readings
+        self.hist[i] = rows[PREV_MASKED]  # the masked readings
         self.raw[i] = z
         self.hist_i = (i + 1) % 5
         return failed, score
+
+    def lagged(self) -> np.ndarray:
+        """The raw readings :data:`LAGS` readings before the next one ((len(LAGS), n) counts)."""
+        i = self.hist_i
+        return self.raw[[(i - lag) % 5 for lag in LAGS]]
 
     def named(self) -> dict[str, np.ndarray]:
         """Every history by name (copies: for inspection, off the hot path)."""

@@ -4,8 +4,10 @@ pose estimate (:meth:`predictor.service.ir.IRWatcher.expect`).
 Per sensor, the residual ``r = (z - e) / sqrt(std² + noise² + 1)`` (``noise``: the healthy
 device's, at the predicted reading) is failed beyond the gate (a closer gate while the sensor's
 previous reading was failed); so is a persistent offset (the running mean of the residuals
-beyond its own deviations while the reading stays on the offset's side), and a value repeated
-while off the prediction, or repeated five times wherever it lies (inside the device's limits).
+beyond its own deviations while the reading stays on the offset's side), a value repeated
+while off the prediction, or repeated five times wherever it lies (inside the device's limits),
+and readings that replay earlier ones exactly, three in a row at one lag of two to five
+readings, while off the prediction (a late stream).
 
 :func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
 history update of the healthy path, on Python floats, for the common case where the map alone
@@ -23,9 +25,10 @@ from typing import NamedTuple
 import numpy as np
 
 from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
-from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, RUN
+from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, REPLAY, RUN
 
-__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "STUCK_REPEATS", "against_map", "map_decides"]
+__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "REPLAYS", "STUCK_REPEATS", "against_map",
+           "map_decides"]
 
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
@@ -35,6 +38,10 @@ failed by the running mean's test, or while it repeats the previous reading exac
 STUCK_REPEATS = 3
 """Repeats of a reading (five equal values in a row) after which it is held stuck, whatever the
 map expects."""
+REPLAYS = 3
+"""Readings in a row equal to those one lag before (one of :data:`~predictor.service.ir_history.LAGS`)
+after which a reading off the prediction is failed as a replay: a healthy sensor's noise makes
+two equal readings common at the far level (about one in fifteen), three in a row at one lag rare."""
 MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
 
@@ -114,9 +121,11 @@ class MapDoubt:
         return lost
 
 
-def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates):
-    """``(off_map, residual, trusted, new map mean)`` of reading ``z`` against the map's prediction
-    ``e`` (deviation ``std``), given the histories ``rows`` (read only)."""
+def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates, lagged: np.ndarray):
+    """``(off_map, residual, trusted, new map mean, new replay rows)`` of reading ``z`` against the
+    map's prediction ``e`` (deviation ``std``), given the histories ``rows`` (read only) and the
+    raw readings :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n));
+    the replay rows are the runs per lag ((len(LAGS), n))."""
     noise = g.noise_std + g.noise_rel * e
     r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
     gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
@@ -133,13 +142,17 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     run = rows[RUN]
     stuck = ((z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & (np.abs(r) > MAP_SIDE)))
              & (z > 0) & (z < IR_SATURATED_COUNTS))
-    return gross | persistent | stuck, r, std <= g.trust * noise, mean
+    # readings replaying earlier ones exactly at one lag, three in a row (a late stream)
+    runs = np.where(z == lagged, rows[REPLAY] + 1, 0.0)
+    replayed = (runs.max(axis=0) >= REPLAYS) & (np.abs(r) > MAP_SIDE) & (z > 0) & (z < IR_SATURATED_COUNTS)
+    return gross | persistent | stuck | replayed, r, std <= g.trust * noise, mean, runs
 
 
-def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
+def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: list):
     """The verdict on a valid reading when the map predicts every sensor within its noise, on
     Python floats (``zs``, ``es``, ``stds``: the reading, the prediction and its deviation;
-    ``floats``: the histories as :meth:`~predictor.service.ir_history.IRHistory.floats`).
+    ``floats``: the histories as :meth:`~predictor.service.ir_history.IRHistory.floats`;
+    ``lagged``: per sensor, its raw readings :data:`~predictor.service.ir_history.LAGS` before).
 
     Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
     :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
@@ -147,9 +160,10 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
     (the numpy path then decides, and judges whether the map is plausible)."""
     a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
-    means, run, flag_run, xs, vs, levels, prev, _ = floats
-    out = []  # per sensor: its eight histories, then its flag and score
-    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv in zip(zs, es, stds, means, prev, run, flag_run, xs, vs, levels):
+    means, run, flag_run, xs, vs, levels, prev, _, *replays = floats
+    out = []  # per sensor: its histories, then its flag and score
+    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, rp, back in zip(zs, es, stds, means, prev, run, flag_run, xs, vs,
+                                                                   levels, zip(*replays), lagged):
         ni = a + b * ei
         if si > trust * ni:
             return None
@@ -159,16 +173,19 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates):
         if not gross:
             mean += alpha * (r - mean)
         repeated = zi == pv
+        rp = [c + 1.0 if zi == earlier else 0.0 for c, earlier in zip(rp, back)]
         bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
-               or (repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE)) and 0 < zi < saturated))
+               or ((repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE))
+                    or (max(rp) >= REPLAYS and ar > MAP_SIDE)) and 0 < zi < saturated))
         xp = xi + dt * vi
         if bad:
-            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, True, min(ar * to_score, 1.0)))
+            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, *rp, True,
+                        min(ar * to_score, 1.0)))
         else:
             y = zi - xp
             if zi <= lv + 30:
                 lv += 0.05 * (zi - lv)
-            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, False,
+            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, *rp, False,
                         min(ar * to_score, 1.0)))
     *rows, failed, score = zip(*out)
     if failed.count(True) >= lost_sensors:

@@ -499,7 +499,8 @@ def test_the_ir_fast_path_on_python_floats_decides_and_remembers_as_the_numpy_pa
         a, b = fast.observe(k * IR_NS, z, none), slow.observe(k * IR_NS, z, none)
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]), k
         a_h, b_h = fast.history.named(), slow.history.named()
-        for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
+        for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "replay_2", "replay_5",
+                     "hist", "raw"):
             assert np.allclose(a_h[name], b_h[name], rtol=0, atol=1e-9), (k, name)
     assert fast.last_x is None and slow.last_x is not None  # the fast path computed no features
     assert 0 < np.array(failed).sum()
@@ -524,7 +525,8 @@ def test_the_ir_fast_path_hands_its_history_to_the_numpy_path_between_readings()
         assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1], rtol=0, atol=1e-9), k
         flagged += int(a[0].sum())
     a_h, b_h = fast.history.named(), slow.history.named()
-    for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "hist", "raw"):
+    for name in ("x", "v", "run", "flag_run", "level", "map_mean", "prev", "prev_masked", "replay_2", "replay_5", "hist",
+                 "raw"):
         assert np.allclose(a_h[name], b_h[name], rtol=0, atol=1e-9), name
     assert flagged > 0
 
