@@ -53,7 +53,7 @@ class IRHistory:
         started: whether the episode's first reading was seen (:meth:`start`).
     """
 
-    __slots__ = ("_rows", "_floats", "hist", "raw", "hist_i", "started")
+    __slots__ = ("_rows", "_floats", "_raw_lists", "hist", "raw", "hist_i", "started")
 
     def __init__(self, n: int, level: np.ndarray) -> None:
         self._rows = np.zeros((len(ROWS), n))
@@ -63,6 +63,7 @@ class IRHistory:
         self.started = False
         self.hist = np.zeros((5, n))
         self.raw = np.zeros((5, n))
+        self._raw_lists = [[0.0] * n for _ in range(5)]  # the rows of ``raw`` as Python floats, for the float path
         self.hist_i = 0
 
     def arrays(self) -> np.ndarray:
@@ -78,8 +79,9 @@ class IRHistory:
         ``std``), the histories kept as floats for the next reading; None, with nothing changed,
         when ``decide`` leaves the reading to the numpy path."""
         floats = self._floats
-        decided = decide(z.tolist(), e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates,
-                         self.lagged().T.tolist())
+        zs, raw_lists, i = z.tolist(), self._raw_lists, self.hist_i
+        lagged = zip(*(raw_lists[(i - lag) % 5] for lag in LAGS))
+        decided = decide(zs, e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates, lagged)
         if decided is None:
             return None
         rows, failed, score = decided
@@ -87,6 +89,7 @@ class IRHistory:
         i = self.hist_i
         self.hist[i] = rows[PREV_MASKED]  # the masked readings
         self.raw[i] = z
+        raw_lists[i] = zs
         self.hist_i = (i + 1) % 5
         return failed, score
 
@@ -110,6 +113,7 @@ class IRHistory:
         rows[RUN] = -1  # the first reading is its own previous one: no repeat yet
         self.hist[:] = z
         self.raw[:] = z
+        self._raw_lists = [z.tolist() for _ in range(5)]
         self.started = True
 
     def remember(self, z: np.ndarray, failed: np.ndarray, masked: np.ndarray, xp: np.ndarray, k0: float,
@@ -123,6 +127,7 @@ class IRHistory:
         i = self.hist_i
         self.hist[i] = masked
         self.raw[i] = z
+        self._raw_lists[i] = z.tolist()
         self.hist_i = (i + 1) % 5
         rows[FLAG_RUN] = np.where(failed, rows[FLAG_RUN] + 1, 0)
         # the fixed-gain Kalman update on healthy values; a flagged sensor holds its level

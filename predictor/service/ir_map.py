@@ -160,10 +160,10 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
     (the numpy path then decides, and judges whether the map is plausible)."""
     a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
-    means, run, flag_run, xs, vs, levels, prev, _, *replays = floats
+    means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s = floats  # the replay runs: LAGS 2..5
     out = []  # per sensor: its histories, then its flag and score
-    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, rp, back in zip(zs, es, stds, means, prev, run, flag_run, xs, vs,
-                                                                   levels, zip(*replays), lagged):
+    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, c2, c3, c4, c5, (b2, b3, b4, b5) in zip(
+            zs, es, stds, means, prev, run, flag_run, xs, vs, levels, r2s, r3s, r4s, r5s, lagged):
         ni = a + b * ei
         if si > trust * ni:
             return None
@@ -173,19 +173,23 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
         if not gross:
             mean += alpha * (r - mean)
         repeated = zi == pv
-        rp = [c + 1.0 if zi == earlier else 0.0 for c, earlier in zip(rp, back)]
+        c2 = c2 + 1.0 if zi == b2 else 0.0
+        c3 = c3 + 1.0 if zi == b3 else 0.0
+        c4 = c4 + 1.0 if zi == b4 else 0.0
+        c5 = c5 + 1.0 if zi == b5 else 0.0
         bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
                or ((repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE))
-                    or (max(rp) >= REPLAYS and ar > MAP_SIDE)) and 0 < zi < saturated))
+                    or (ar > MAP_SIDE and (c2 >= REPLAYS or c3 >= REPLAYS or c4 >= REPLAYS or c5 >= REPLAYS)))
+                   and 0 < zi < saturated))
         xp = xi + dt * vi
         if bad:
-            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, *rp, True,
+            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, True,
                         min(ar * to_score, 1.0)))
         else:
             y = zi - xp
             if zi <= lv + 30:
                 lv += 0.05 * (zi - lv)
-            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, *rp, False,
+            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, c2, c3, c4, c5, False,
                         min(ar * to_score, 1.0)))
     *rows, failed, score = zip(*out)
     if failed.count(True) >= lost_sensors:
