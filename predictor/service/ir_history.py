@@ -13,14 +13,21 @@ import numpy as np
 
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["FLAG_RUN", "IRHistory", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "ROWS", "RUN", "V", "X",
-           "steady_state"]
+__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "REPLAY", "ROWS", "RUN", "V",
+           "X", "steady_state"]
 
-ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked")
+LAGS = (2, 3, 4, 5)
+"""Lags (readings) at which a raw reading is compared with an earlier one (lag 1 is a repeat,
+the ``run`` row's; the raw history holds five readings)."""
+ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked", *(f"replay_{lag}" for lag in LAGS))
 """Per sensor: the running mean of the residuals from the map, the run of equal readings, the
 run of flagged readings, the Kalman level and rate, the usual far level, the previous raw and
-masked readings."""
-MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(len(ROWS))
+masked readings, and per lag of :data:`LAGS` the run of raw readings equal to the raw reading
+that lag before (updated where the map judges a reading, :func:`predictor.service.ir_map.
+against_map`)."""
+MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(8)
+REPLAY = list(range(8, len(ROWS)))
+"""The rows of the replay runs, one per lag of :data:`LAGS`."""
 
 
 def steady_state(dt: float, q: float, r: float) -> tuple[float, float, float]:
@@ -46,7 +53,7 @@ class IRHistory:
         started: whether the episode's first reading was seen (:meth:`start`).
     """
 
-    __slots__ = ("_rows", "_floats", "hist", "raw", "hist_i", "started")
+    __slots__ = ("_rows", "_floats", "_raw_lists", "hist", "raw", "hist_i", "started")
 
     def __init__(self, n: int, level: np.ndarray) -> None:
         self._rows = np.zeros((len(ROWS), n))
@@ -56,6 +63,7 @@ class IRHistory:
         self.started = False
         self.hist = np.zeros((5, n))
         self.raw = np.zeros((5, n))
+        self._raw_lists = [[0.0] * n for _ in range(5)]  # the rows of ``raw`` as Python floats, for the float path
         self.hist_i = 0
 
     def arrays(self) -> np.ndarray:
@@ -71,16 +79,24 @@ class IRHistory:
         ``std``), the histories kept as floats for the next reading; None, with nothing changed,
         when ``decide`` leaves the reading to the numpy path."""
         floats = self._floats
-        decided = decide(z.tolist(), e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates)
+        zs, raw_lists, i = z.tolist(), self._raw_lists, self.hist_i
+        lagged = zip(*(raw_lists[(i - lag) % 5] for lag in LAGS))
+        decided = decide(zs, e.tolist(), std.tolist(), self._rows.tolist() if floats is None else floats, gates, lagged)
         if decided is None:
             return None
         rows, failed, score = decided
         self._floats = rows
         i = self.hist_i
-        self.hist[i] = rows[-1]  # the masked readings
+        self.hist[i] = rows[PREV_MASKED]  # the masked readings
         self.raw[i] = z
+        raw_lists[i] = zs
         self.hist_i = (i + 1) % 5
         return failed, score
+
+    def lagged(self) -> np.ndarray:
+        """The raw readings :data:`LAGS` readings before the next one ((len(LAGS), n) counts)."""
+        i = self.hist_i
+        return self.raw[[(i - lag) % 5 for lag in LAGS]]
 
     def named(self) -> dict[str, np.ndarray]:
         """Every history by name (copies: for inspection, off the hot path)."""
@@ -97,6 +113,7 @@ class IRHistory:
         rows[RUN] = -1  # the first reading is its own previous one: no repeat yet
         self.hist[:] = z
         self.raw[:] = z
+        self._raw_lists = [z.tolist() for _ in range(5)]
         self.started = True
 
     def remember(self, z: np.ndarray, failed: np.ndarray, masked: np.ndarray, xp: np.ndarray, k0: float,
@@ -110,6 +127,7 @@ class IRHistory:
         i = self.hist_i
         self.hist[i] = masked
         self.raw[i] = z
+        self._raw_lists[i] = z.tolist()
         self.hist_i = (i + 1) % 5
         rows[FLAG_RUN] = np.where(failed, rows[FLAG_RUN] + 1, 0)
         # the fixed-gain Kalman update on healthy values; a flagged sensor holds its level
