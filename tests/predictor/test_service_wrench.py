@@ -150,7 +150,11 @@ def test_a_sensor_fault_at_rest_opens_no_window_only_with_masking():
     assert plain.take_events()  # the monitor alone opens a window on it
 
 
-def test_a_real_contact_passes_unmasked_and_opens_a_window():
+@pytest.mark.parametrize("spike", [False, True])
+def test_a_real_contact_passes_unmasked_and_opens_a_window(spike):
+    """``spike``: a gross one-reading fault on one channel a few readings before a stiffer
+    contact (gross from its first reading), the readings between them back at the model: the
+    flag's peak is then no fault in progress, and the contact opens its window at its onset."""
     rng = np.random.default_rng(5)
     clean = healthy(rng)
     svc = service()
@@ -165,20 +169,27 @@ def test_a_real_contact_passes_unmasked_and_opens_a_window():
         pred = model.table[row if row is not None else -1]
         rest.setdefault("load", pred.copy())
         v = clean(i, t) + pred - rest["load"]  # the motion's own load on the healthy reading
+        if spike and i == 116:
+            v = v + np.array([0, 40.0, 0, 0, 0, 0])
         if i >= 120:  # the tool runs into something: a force against its motion, growing and staying
             vel = model.velocity[row if row is not None else -1]
             direction = -vel / max(np.linalg.norm(vel), 1e-9)
             if i < 135:
-                force["f"] = force["f"] + 1.5 * direction
+                force["f"] = force["f"] + (6.0 if spike else 1.5) * direction
             f = force["f"]
             v = v + np.r_[f / WRIST_FT.force_resolution, np.cross(tool, f) / WRIST_FT.torque_resolution]
         return np.round(v)
 
     verdicts = drive(svc, 160, wrench, command=moving)
+    if spike:
+        assert verdicts[115].failed.any()  # the spike is flagged
     flagged = sum(int(v.failed.any()) for v in verdicts[119:])
     assert flagged <= 2, [v.failed.astype(int).tolist() for v in verdicts[119:]]
     events = svc.take_events()
     assert any(e.data["window_start_ns"] >= 119 * FT_NS for e in events)
+    if spike:
+        assert not any(v.failed.any() for v in verdicts[116:]), [v.failed.astype(int).tolist() for v in verdicts[116:]]
+        assert events[-1].data["window_start_ns"] == 120 * FT_NS
 
 
 def test_point_contact_tells_a_load_on_the_tool_from_a_common_offset():
