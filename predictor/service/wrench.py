@@ -51,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 from predictor.service.protocol import register_watcher
-from predictor.service.wrench_checks import point_contact, siblings
+from predictor.service.wrench_checks import lagging, point_contact, siblings
 from predictor.service.wrench_state import WrenchState
 
 __all__ = ["WrenchWatcher", "point_contact"]
@@ -177,6 +177,12 @@ class WrenchWatcher(WrenchState):
                 self.prev_flags, self.prev_peak = self.nothing, 0.0
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
+            if (finite and not replay and not dead and not late
+                    and lagging(d, var, self.gain * np.asarray(self._inert_row), self.gate)):
+                self._accept(v, d)  # the servo moved the arm more softly than the model: no fault
+                self.prev_flags, self.prev_peak = self.nothing, 0.0
+                self.monitor.observe(t_ns, v, self.nothing)
+                return self.nothing, e, np.minimum(r / self.gate, 1.0)
             if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
                     and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
                 self.level = v.copy()

@@ -4,6 +4,7 @@ and the held-or-replayed test on the stream's own history (:mod:`predictor.servi
 - :func:`point_contact`: a wrench change that a force on the fingers or a held part explains;
 - :func:`pulls`: a force that pulls the tool along its axis (nothing on the fingers does);
 - :func:`factor`: the expectation times one factor on every channel (a gain, a sign flip);
+- :func:`lagging`: the servo's inertial load read in part (the arm's motion softer than the model's);
 - :func:`siblings`: the channels within the gate that the gross channels' common change explains;
 - :class:`ReplayTest`: a reading that repeats a recent one at the same lag, several times running;
 - :class:`LateStream`: a stream found late, followed until it is on time again;
@@ -19,7 +20,8 @@ import numpy as np
 
 from common.devices import WRIST_FT
 
-__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "RecentRange", "ReplayTest", "factor", "point_contact", "pulls", "siblings", "torque_tol"]
+__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "RecentRange", "ReplayTest", "factor", "lagging", "point_contact", "pulls",
+           "siblings", "torque_tol"]
 
 RF, RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
 TOOL_Z = (0.04, 0.3)
@@ -89,6 +91,23 @@ def factor(v: np.ndarray, e: np.ndarray, sd: np.ndarray, gate: float, gate_flagg
     if not (np.abs(v - k * e) <= gate_flagged * max(1.0, abs(k)) * sd).all():
         return None
     return k if (np.abs((k - 1.0) * e) > gate * sd).any() else None
+
+
+def lagging(d: np.ndarray, var: np.ndarray, inertia: np.ndarray, gate: float) -> bool:
+    """Whether the residual ``d`` (counts, error variances ``var``) is the model's inertial load
+    ``inertia`` (counts, as the expectation holds it) read in part: ``d`` is ``-k`` times it, with
+    ``k`` in 0..1, every channel then within ``gate`` deviations, and the part missing beyond the
+    gate on some channel (a servo that starts or stops the arm more softly than the model: the
+    sensor reads less of the load, never more nor another)."""
+    w = 1.0 / var
+    ii = float(inertia * w @ inertia)
+    if ii <= 0.0:
+        return False
+    k = -float(d * w @ inertia) / ii
+    if not 0.0 < k <= 1.0:
+        return False
+    sd = np.sqrt(var)
+    return bool((np.abs(d + k * inertia) <= gate * sd).all() and (np.abs(k * inertia) > gate * sd).any())
 
 
 def _explains(v, h, d, sd, channels, gate_flagged: float) -> bool:

@@ -332,3 +332,35 @@ def test_what_the_watcher_learned_goes_to_a_file_and_back():
     assert set(fresh.state("w/")) == set(arrays)  # what it loaded, it keeps for the next file
     with pytest.raises(ValueError, match="w/gain"):
         fresh.load({**arrays, "w/gain": np.zeros(5)}, "w/")
+
+
+def test_a_servo_transient_the_sensor_reads_in_part_is_no_fault_and_reaches_the_monitor_as_read():
+    """A motion from rest that the servo starts more softly than the model: the healthy wrench
+    carries a fifth of the predicted inertial load. The watcher flags none of it, and its monitor
+    opens the windows the monitor alone opens on the same wrench."""
+
+    def run(watcher):
+        rng = np.random.default_rng(6)
+        clean = healthy(rng)
+        svc = service(watchers={WRENCH.name: watcher})
+        model = WrenchWatcher(WRENCH, svc.settings).model  # the same servo model, fed the same commands
+        moving = lambda t: READY + np.r_[0, 0.05, 0, -0.1, 0, 0.05, 0, 0] * (t > 2e9)
+        rest = {}
+
+        def wrench(i, t):
+            row = model.row(t)
+            row = row if row is not None else -1
+            pred = model.table[row]
+            rest.setdefault("load", pred.copy())
+            return np.round(clean(i, t) + pred - rest["load"] - 0.8 * model.inertia[row])
+
+        def command(t):
+            model.command(t, moving(t))
+            return moving(t)
+
+        verdicts = drive(svc, 160, wrench, command=command)
+        return verdicts, [e.data["window_start_ns"] for e in svc.take_events()]
+
+    verdicts, windows = run("wrench")
+    assert not any(v.failed.any() for v in verdicts), [i for i, v in enumerate(verdicts) if v.failed.any()]
+    assert windows == run("grasp")[1]
