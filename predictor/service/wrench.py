@@ -25,6 +25,10 @@ Evidence, per reading (six channels, counts):
   lasts, a channel is failed where it jumps beyond that bound and off the model; it ends when the
   reading is back at the model or small; a grasp that settles while the fingers hold joins the
   offsets until they open.
+- **A servo softer than the model** (:func:`~predictor.service.wrench_checks.lagging`): a
+  reading beyond the gate whose residual is a share (0..1) of the model's inertial load taken
+  away, every channel then within the gate, is the arm starting or stopping more gently than
+  the model has it, and is accepted as read (it teaches the inertial share).
 - **The six channels together** (:func:`~predictor.service.wrench_checks.siblings`): gross
   channels that read the expectation times one factor fail every channel (a gain, a sign flip),
   as do all six read that way with a factor outside 0..1, and four or more gross channels with no

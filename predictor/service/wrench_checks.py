@@ -20,8 +20,8 @@ import numpy as np
 
 from common.devices import WRIST_FT
 
-__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "RecentRange", "ReplayTest", "factor", "lagging", "point_contact", "pulls",
-           "siblings", "torque_tol"]
+__all__ = ["GAIN_MAX", "TOOL_Z", "LateStream", "RecentRange", "ReplayTest", "factor", "lagging", "point_contact",
+           "pulls", "siblings", "torque_tol"]
 
 RF, RT = WRIST_FT.force_resolution, WRIST_FT.torque_resolution
 TOOL_Z = (0.04, 0.3)
