@@ -170,7 +170,7 @@ class WrenchWatcher(WrenchState):
                 replay = True  # the model moved, the reading did not: held or late
             if not gross.any() and not replay and not late:
                 self._accept(v, d)
-                self.prev_flags, self.prev_peak = self.nothing, 0.0
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
@@ -178,13 +178,13 @@ class WrenchWatcher(WrenchState):
                     and self.fingers.changes(d, var, self._payload_row, self.gate)):
                 change = self._payload_row * self.fingers.taken
                 self._accept(v, d - change)
-                self.prev_flags, self.prev_peak = self.nothing, 0.0
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
             if (finite and not replay and not dead and not late
                     and lagging(d, var, self.gain * np.asarray(self._inert_row), self.gate)):
                 self._accept(v, d)  # the servo moved the arm more softly than the model: no fault
-                self.prev_flags, self.prev_peak = self.nothing, 0.0
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate

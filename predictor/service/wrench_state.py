@@ -105,9 +105,11 @@ class WrenchState(MonitorFront):
         """The last accepted reading (counts)."""
         self.prev_flags = self.nothing
         self.prev_peak = 0.0
-        """The largest deviation of the last reading's failed channels (0: none failed, or in
-        contact): a contact may start after a mild flag (a slow push crossing the gate on one
-        channel first), not after a gross one (a fault in progress)."""
+        """The largest deviation of the last failed reading's failed channels, less the gate for
+        each reading accepted since (0: none failed, or in contact): a contact may start after a
+        mild flag (a slow push crossing the gate on one channel first, a servo's jolt at a
+        motion's start followed by a reading back at the model), not after a gross one (a fault
+        in progress)."""
         self.prev_dev = np.zeros(6)
         self.touch.reset()
         self.fingers.reset()

@@ -152,9 +152,10 @@ def test_a_sensor_fault_at_rest_opens_no_window_only_with_masking():
 
 @pytest.mark.parametrize("spike", [False, True])
 def test_a_real_contact_passes_unmasked_and_opens_a_window(spike):
-    """``spike``: a gross one-reading fault on one channel a few readings before a stiffer
-    contact (gross from its first reading), the readings between them back at the model: the
-    flag's peak is then no fault in progress, and the contact opens its window at its onset."""
+    """``spike``: a one-reading flag on one channel (some 12 deviations: beyond twice the gate, not
+    beyond three gates) a few readings before a stiffer contact (gross from its first
+    reading), the readings between them back at the model: the flag is then no fault in
+    progress, and the contact opens its window at its onset."""
     rng = np.random.default_rng(5)
     clean = healthy(rng)
     svc = service()
@@ -170,7 +171,7 @@ def test_a_real_contact_passes_unmasked_and_opens_a_window(spike):
         rest.setdefault("load", pred.copy())
         v = clean(i, t) + pred - rest["load"]  # the motion's own load on the healthy reading
         if spike and i == 116:
-            v = v + np.array([0, 40.0, 0, 0, 0, 0])
+            v = v + np.array([0, 8.0, 0, 0, 0, 0])
         if i >= 120:  # the tool runs into something: a force against its motion, growing and staying
             vel = model.velocity[row if row is not None else -1]
             direction = -vel / max(np.linalg.norm(vel), 1e-9)
