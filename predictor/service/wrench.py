@@ -25,6 +25,10 @@ Evidence, per reading (six channels, counts):
   lasts, a channel is failed where it jumps beyond that bound and off the model; it ends when the
   reading is back at the model or small; a grasp that settles while the fingers hold joins the
   offsets until they open.
+- **A servo softer than the model** (:func:`~predictor.service.wrench_checks.lagging`): a
+  reading beyond the gate whose residual is a share (0..1) of the model's inertial load taken
+  away, every channel then within the gate, is the arm starting or stopping more gently than
+  the model has it, and is accepted as read (it teaches the inertial share).
 - **The six channels together** (:func:`~predictor.service.wrench_checks.siblings`): gross
   channels that read the expectation times one factor fail every channel (a gain, a sign flip),
   as do all six read that way with a factor outside 0..1, and four or more gross channels with no
@@ -51,7 +55,7 @@ from __future__ import annotations
 import numpy as np
 
 from predictor.service.protocol import register_watcher
-from predictor.service.wrench_checks import point_contact, siblings
+from predictor.service.wrench_checks import lagging, point_contact, siblings
 from predictor.service.wrench_state import WrenchState
 
 __all__ = ["WrenchWatcher", "point_contact"]
@@ -166,7 +170,7 @@ class WrenchWatcher(WrenchState):
                 replay = True  # the model moved, the reading did not: held or late
             if not gross.any() and not replay and not late:
                 self._accept(v, d)
-                self.prev_flags = self.nothing
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             dead = finite and not v.any()  # a loaded tool never reads zero on all six channels
@@ -174,9 +178,15 @@ class WrenchWatcher(WrenchState):
                     and self.fingers.changes(d, var, self._payload_row, self.gate)):
                 change = self._payload_row * self.fingers.taken
                 self._accept(v, d - change)
-                self.prev_flags = self.nothing
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e + change, np.minimum(r / self.gate, 1.0)
+            if (finite and not replay and not dead and not late
+                    and lagging(d, var, self.gain * np.asarray(self._inert_row), self.gate)):
+                self._accept(v, d)  # the servo moved the arm more softly than the model: no fault
+                self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
+                self.monitor.observe(t_ns, v, self.nothing)
+                return self.nothing, e, np.minimum(r / self.gate, 1.0)
             if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
                     and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
                 self.level = v.copy()

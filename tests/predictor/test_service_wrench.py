@@ -150,7 +150,12 @@ def test_a_sensor_fault_at_rest_opens_no_window_only_with_masking():
     assert plain.take_events()  # the monitor alone opens a window on it
 
 
-def test_a_real_contact_passes_unmasked_and_opens_a_window():
+@pytest.mark.parametrize("spike", [False, True])
+def test_a_real_contact_passes_unmasked_and_opens_a_window(spike):
+    """``spike``: a one-reading flag on one channel (some 12 deviations: beyond twice the gate, not
+    beyond three gates) a few readings before a stiffer contact (gross from its first
+    reading), the readings between them back at the model: the flag is then no fault in
+    progress, and the contact opens its window at its onset."""
     rng = np.random.default_rng(5)
     clean = healthy(rng)
     svc = service()
@@ -165,20 +170,27 @@ def test_a_real_contact_passes_unmasked_and_opens_a_window():
         pred = model.table[row if row is not None else -1]
         rest.setdefault("load", pred.copy())
         v = clean(i, t) + pred - rest["load"]  # the motion's own load on the healthy reading
+        if spike and i == 116:
+            v = v + np.array([0, 8.0, 0, 0, 0, 0])
         if i >= 120:  # the tool runs into something: a force against its motion, growing and staying
             vel = model.velocity[row if row is not None else -1]
             direction = -vel / max(np.linalg.norm(vel), 1e-9)
             if i < 135:
-                force["f"] = force["f"] + 1.5 * direction
+                force["f"] = force["f"] + (6.0 if spike else 1.5) * direction
             f = force["f"]
             v = v + np.r_[f / WRIST_FT.force_resolution, np.cross(tool, f) / WRIST_FT.torque_resolution]
         return np.round(v)
 
     verdicts = drive(svc, 160, wrench, command=moving)
+    if spike:
+        assert verdicts[115].failed.any()  # the spike is flagged
     flagged = sum(int(v.failed.any()) for v in verdicts[119:])
     assert flagged <= 2, [v.failed.astype(int).tolist() for v in verdicts[119:]]
     events = svc.take_events()
     assert any(e.data["window_start_ns"] >= 119 * FT_NS for e in events)
+    if spike:
+        assert not any(v.failed.any() for v in verdicts[116:]), [v.failed.astype(int).tolist() for v in verdicts[116:]]
+        assert events[-1].data["window_start_ns"] == 120 * FT_NS
 
 
 def test_point_contact_tells_a_load_on_the_tool_from_a_common_offset():
@@ -321,3 +333,35 @@ def test_what_the_watcher_learned_goes_to_a_file_and_back():
     assert set(fresh.state("w/")) == set(arrays)  # what it loaded, it keeps for the next file
     with pytest.raises(ValueError, match="w/gain"):
         fresh.load({**arrays, "w/gain": np.zeros(5)}, "w/")
+
+
+def test_a_servo_transient_the_sensor_reads_in_part_is_no_fault_and_reaches_the_monitor_as_read():
+    """A motion from rest that the servo starts more softly than the model: the healthy wrench
+    carries a fifth of the predicted inertial load. The watcher flags none of it, and its monitor
+    opens the windows the monitor alone opens on the same wrench."""
+
+    def run(watcher):
+        rng = np.random.default_rng(6)
+        clean = healthy(rng)
+        svc = service(watchers={WRENCH.name: watcher})
+        model = WrenchWatcher(WRENCH, svc.settings).model  # the same servo model, fed the same commands
+        moving = lambda t: READY + np.r_[0, 0.05, 0, -0.1, 0, 0.05, 0, 0] * (t > 2e9)
+        rest = {}
+
+        def wrench(i, t):
+            row = model.row(t)
+            row = row if row is not None else -1
+            pred = model.table[row]
+            rest.setdefault("load", pred.copy())
+            return np.round(clean(i, t) + pred - rest["load"] - 0.8 * model.inertia[row])
+
+        def command(t):
+            model.command(t, moving(t))
+            return moving(t)
+
+        verdicts = drive(svc, 160, wrench, command=command)
+        return verdicts, [e.data["window_start_ns"] for e in svc.take_events()]
+
+    verdicts, windows = run("wrench")
+    assert not any(v.failed.any() for v in verdicts), [i for i, v in enumerate(verdicts) if v.failed.any()]
+    assert windows == run("grasp")[1]
