@@ -140,10 +140,11 @@ class IRWatcher(Watcher):
                          self.inv_sqrt_s)
         net = learner.net
         score = net.proba(f) if net.trained else f[:, F.rules]
-        failed = invalid | (score >= learner.threshold) | certain(f)
+        classified, sure = score >= learner.threshold, certain(f)
+        failed = invalid | classified | sure
         expected = np.minimum(np.maximum(xp, 0.0), IR_FULL_SCALE)
         if on_map is None or self.doubt.judge(on_map[0] & ~failed):
-            failed = self._without_map(z, f, score >= learner.threshold, invalid)
+            failed = self._without_map(z, classified, sure | invalid)
         else:
             # where the pose is known well enough that the map predicts the reading within the
             # sensor's own noise, the map decides; elsewhere both views may flag (and where the
@@ -158,10 +159,11 @@ class IRWatcher(Watcher):
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
 
-    def _without_map(self, z: np.ndarray, f: np.ndarray, classified: np.ndarray, invalid: np.ndarray) -> np.ndarray:
-        """The verdict of the no-map path on reading ``z`` (features ``f``, the classifier's flags
-        ``classified``): the classifier, except on a reading at the sensor's learned ambient floor
-        (where a healthy sensor reads with nothing in view), the certain rules, a reading below
+    def _without_map(self, z: np.ndarray, classified: np.ndarray, sure: np.ndarray) -> np.ndarray:
+        """The verdict of the no-map path on reading ``z`` (the classifier's flags ``classified``;
+        ``sure``: the values invalid or failed by the certain rules): the classifier, except on a
+        reading at the sensor's learned ambient floor (where a healthy sensor reads with nothing in
+        view), the sure values, a reading below
         the floor (:mod:`~predictor.service.ir_ambient`) and, where the encoder counts place the
         robot, a reading above what the learned surroundings allow (:mod:`~predictor.service.
         ir_surroundings`). The floors and the surroundings then learn from the accepted values."""
@@ -171,7 +173,7 @@ class IRWatcher(Watcher):
             with np.errstate(invalid="ignore"):
                 classified = classified & ~(np.abs(z - floor) < self.floor_veto * (IR_NOISE_STD_COUNTS
                                                                                     + IR_NOISE_REL * floor))
-        failed = invalid | classified | certain(f) | ambient.below(z)
+        failed = sure | classified | ambient.below(z)
         if self._heard:
             around = self.surroundings
             bound, cells = around.bound(np.where(floor == floor, floor, IR_FULL_SCALE))  # NaN: no floor yet
