@@ -6,7 +6,9 @@ a masker (any object with the Twin's ``mask``, ``plan``, ``expect`` and ``take_e
 readings (taken after the physics step that ends there) before the commands (sent before the
 next one). With ``share_desired`` (the Twin's ``predictor.share_desired``), each command's
 ``/true`` value, the planner's desired command, goes to ``plan`` just before its observed value
-goes to ``mask``; a sensor reading whose expected value the run recorded (``/expected`` and
+goes to ``mask``, and each change of the arm's skill phase (:data:`~common.streams.PHASE_EVENTS`)
+goes to ``plan`` after the sensor readings and before the commands of its time, as the Twin
+shares it; a sensor reading whose expected value the run recorded (``/expected`` and
 ``/expected_std``, a localised AGV's IR ring) has it handed to ``expect`` first. The replayed flags are compared element by element with the recorded
 ``/flags``, and the events the masker gives with those on :data:`common.streams.PREDICTOR_EVENTS`.
 
@@ -27,7 +29,7 @@ from typing import Any, Mapping, Protocol, Sequence
 import numpy as np
 
 from common.events import Event
-from common.streams import CATALOGUE, PREDICTOR_EVENTS, Stream
+from common.streams import CATALOGUE, PHASE_EVENTS, PREDICTOR_EVENTS, Stream
 from logs.reader import LogError, LogFile
 
 __all__ = ["Difference", "EventDifference", "Replay", "ReplayMasker", "StreamTally", "recorded_predictor", "replay"]
@@ -113,6 +115,8 @@ class Replay:
     events_replayed: int = 0
     event_differences: list[EventDifference] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    phases: int = 0
+    """The arm's skill phase changes handed to the masker's ``plan`` (on :data:`~common.streams.PHASE_EVENTS`)."""
 
     @property
     def values(self) -> int:
@@ -142,6 +146,8 @@ class Replay:
                        f"recorded on {PREDICTOR_EVENTS} replayed alike; {self.events_replayed} replayed)")
         else:
             out.append(f"event agreement: no events on {PREDICTOR_EVENTS}, recorded or replayed")
+        if self.phases:
+            out.append(f"phases       {self.phases} skill phase changes of the arm handed to the masker")
         out += [f"note         {n}" for n in self.notes]
         width = max([len(s) for s in self.streams] + [6])
         out.append(f"{'stream':<{width}}  {'values':>7}  {'flags recorded':>14}  {'flags replayed':>14}  "
@@ -231,9 +237,16 @@ def replay(log: LogFile, masker: ReplayMasker, share_desired: bool = True) -> Re
         queue += [(tt, order, rank[s.name], s, i) for i, tt in enumerate(t)]
     if not share_desired and any(s.kind == "command" for s in present):
         result.notes.append("desired commands are not handed to the masker's plan (share_desired off)")
+    phases = log.events(PHASE_EVENTS) if share_desired and PHASE_EVENTS in topics else []
+    # a phase change at t: after the sensor readings at t, before the commands sent at t (rank -1)
+    queue += [(int(e.t_ns), 1, -1, None, i) for i, e in enumerate(phases)]
+    result.phases = len(phases)
     queue.sort(key=lambda q: q[:3])
     replayed_events: list[Event] = []
     for t_ns, _, _, s, i in queue:
+        if s is None:
+            masker.plan(PHASE_EVENTS, t_ns, dict(phases[i].data))
+            continue
         observed, flags, desired, expected = data[s.name]
         tally = result.streams.get(s.name)
         want = desired.get(t_ns)

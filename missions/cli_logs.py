@@ -24,7 +24,9 @@ from logs.reader import open_log
 from logs.recover import recover as recover_log
 from logs.replay import recorded_predictor
 from logs.replay import replay as replay_log
+from missions.runner import masker_params
 from missions.schema import LogSection, Mission
+from predictor.maskers import MASKERS
 from predictor.service import PredictorService, ServiceModelError, load_service
 
 __all__ = ["display_problem", "gui_view", "logs_app", "require_display", "with_log"]
@@ -164,32 +166,54 @@ def export(
 
 COLD_START = "service"
 """``--model`` word for a cold-start predictor service with default settings."""
+RECORDED = "recorded"
+"""``--model`` word (the default) for the masker the log's run started with."""
 
 
-def replay_service(model: str) -> tuple[PredictorService, str]:
-    """The service ``celltwin logs replay --model`` names, and how to describe it: a cold start
-    with default settings for the word ``service``, else the state of a service model file."""
+def replay_service(model: str, log) -> tuple[object, str]:
+    """The masker ``celltwin logs replay --model`` names, and how to describe it: the run's own
+    for the word ``recorded`` (its mission's ``predictor`` masker and params, the service's seed
+    derived from the mission's seed as the run derived it: the shipped default model unless the
+    params name another), a cold start with default settings for ``service``, else the state of a
+    service model file."""
+    if model == RECORDED:
+        mission = log.mission()
+        section = mission.get("predictor") if isinstance(mission, dict) else None
+        if not isinstance(section, dict) or not isinstance(mission.get("seed"), int):
+            raise ServiceModelError(f"{log.path}: the log holds no mission.yaml with a predictor section and a seed, "
+                                    f"so the run's masker cannot be built again: give --model {COLD_START} or a "
+                                    "service model file")
+        masker = section.get("masker", "service")
+        if masker not in MASKERS:
+            raise ServiceModelError(f"{log.path}: the run's masker {masker!r} is not one of {', '.join(MASKERS)}")
+        params = masker_params(masker, section.get("params") or {}, mission["seed"])
+        try:
+            built = MASKERS[masker](params)
+        except ValueError as exc:
+            raise ServiceModelError(f"{log.path}: the run's predictor.params: {exc}") from None
+        return built, f"the run's own: masker {masker}, params {params}"
     if model == COLD_START:
         return PredictorService(), "service, cold start, default settings"
     if not Path(model).exists():
         raise ServiceModelError(f"{model}: no such file (--model takes a service model file from "
-                                f"`celltwin service fit`, or the word {COLD_START})")
+                                f"`celltwin service fit`, or the words {RECORDED} or {COLD_START})")
     return load_service(model), f"service model {model}"
 
 
 @logs_app.command()
 def replay(
     file: Path = typer.Argument(..., help="A log written by `celltwin run`."),
-    model: str = typer.Option(..., "--model", help="A service model file (`celltwin service fit`), or `service` "
-                              "for a cold-start service with default settings."),
+    model: str = typer.Option(RECORDED, "--model", help="`recorded`: the masker the run started with (its mission's "
+                              "predictor params and service seed); `service`: a cold-start service with default "
+                              "settings; or a service model file (`celltwin service fit`)."),
     out: Optional[Path] = typer.Option(None, "--out",
                                        help="CSV file to write every difference to (flags and predictor events)."),
 ) -> None:
-    """Re-run a predictor service over a log's observed values (and desired commands) and list
-    where its flags and predictor events differ from the recorded ones."""
+    """Re-run a predictor service over a log's observed values (and desired commands and the arm's
+    skill phases) and list where its flags and predictor events differ from the recorded ones."""
     log = open_log(file)
     section = recorded_predictor(log)
-    service, label = replay_service(model)
+    service, label = replay_service(model, log)
     mode = section.get("mode", "mask")
     share = bool(section.get("share_desired", True)) and mode != "off"
     result = replay_log(log, service, share_desired=share)

@@ -7,6 +7,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Callable
 
 import yaml
@@ -16,6 +17,7 @@ from cell.poses import PoseProbe
 from cell.timeline import Timeline
 from cell.twin import Twin
 from cell.robot_units import AgvUnit, ArmUnit
+from cell.seeds import Seeds
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
@@ -29,7 +31,8 @@ from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "mission_yaml", "run_info", "run_mission", "with_changes"]
+__all__ = ["RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
+           "with_changes"]
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -123,15 +126,23 @@ SERVICE_COMPONENT = "predictor/service"
 name, so it follows the mission's seed as every component's randomness does."""
 
 
+def masker_params(masker: str, params: Mapping[str, Any], seed: int) -> dict[str, Any]:
+    """The params a mission's masker is built with: its ``predictor.params``, and for the service
+    (``masker: service``) a ``seed`` derived from the mission's ``seed`` (the generator of
+    :data:`SERVICE_COMPONENT`) unless they set one. ``celltwin logs replay`` builds a log's service
+    with them again."""
+    out = dict(params)
+    if masker == "service" and "seed" not in out:
+        out["seed"] = int(Seeds(seed).generator(SERVICE_COMPONENT).integers(2**63))
+    return out
+
+
 def _masker(mission: Mission, world: World):
-    """The masker of the mission's ``predictor:`` section. The service (``masker: service``) gets
-    a ``seed`` derived from the mission's (:data:`SERVICE_COMPONENT`) unless its params set one."""
+    """The masker of the mission's ``predictor:`` section (:func:`masker_params`)."""
     section = mission.predictor
     if section.mode == "off":
         return PassThrough()
-    params = dict(section.params)
-    if section.masker == "service" and "seed" not in params:
-        params["seed"] = int(world.generator(SERVICE_COMPONENT).integers(2**63))
+    params = masker_params(section.masker, section.params, world.seeds.seed)
     try:
         masker = MASKERS[section.masker](params)
     except ValueError as exc:

@@ -10,6 +10,8 @@ Requests (``op`` and its fields; any other field is an error)::
 
     {"op": "observe", "stream": "agv/ir", "t_ns": 50000000, "values": [60, 61, ...]}
     {"op": "plan",    "stream": "agv/wheel_cmd", "t_ns": 0, "values": [10.0, 10.0]}
+    {"op": "phase",   "t_ns": 0, "phase": "transfer", "problems": [2, 3, 5]}  # the arm's skill phase;
+                                          # problems: the phase's own (predictor.service.grasp_problems.PHASES) if left out
     {"op": "expect",  "stream": "agv/ir", "t_ns": 50000000, "values": [...], "std": 5.0}  # or one std per value
     {"op": "learn",   "stream": "agv/ir", "t_ns": 50000000, "failed": [false, true, ...]}
     {"op": "reset", "stream": "agv/ir"}   # the stream's time may start again; without stream: every
@@ -357,6 +359,15 @@ class ServiceClient:
 
     def plan(self, stream: str, t_ns: int, desired: Sequence[float]) -> None:
         self.request({"op": "plan", "stream": stream, "t_ns": int(t_ns), "values": [float(x) for x in desired]})
+
+    def phase(self, t_ns: int, phase: str, problems: Sequence[int] | None = None) -> tuple[str, list[int]]:
+        """The arm's skill phase from ``t_ns`` on (the Twin's ``plan`` on ``arm/phase``): the phase and
+        the problems its windows are classified for, as the service read them."""
+        msg = {"op": "phase", "t_ns": int(t_ns), "phase": phase}
+        if problems is not None:
+            msg["problems"] = [int(p) for p in problems]
+        reply = self.request(msg)
+        return reply["phase"], reply["problems"]
 
     def expect(self, stream: str, t_ns: int, expected: Sequence[float], std: float | Sequence[float] = 0.0) -> None:
         spread = float(std) if np.ndim(std) == 0 else [float(x) for x in std]

@@ -12,8 +12,10 @@ from typing import Any, Callable
 
 import numpy as np
 
+from common.streams import PHASE_EVENTS
 from common.streams import stream as catalogue_stream
 from predictor.service.endpoint_sessions import Session, Sessions
+from predictor.service.grasp_problems import read_phase
 from predictor.service.verdict import ServiceError
 
 __all__ = ["MAX_LINE", "OPS", "SESSION_NAME", "T_MAX", "Link", "Requests", "one_line", "reply_line"]
@@ -27,6 +29,7 @@ T_MAX = 2**63 - 1
 OPS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "observe": (("stream", "t_ns", "values"), ()),
     "plan": (("stream", "t_ns", "values"), ()),
+    "phase": (("t_ns", "phase"), ("problems",)),
     "expect": (("stream", "t_ns", "values"), ("std",)),
     "learn": (("stream", "t_ns", "failed"), ()),
     "reset": ((), ("stream",)),
@@ -145,7 +148,7 @@ class Requests:
         self.sessions = sessions
         self.shapes = {name: catalogue_stream(name).shape for name in sessions.streams}
         self.ops: dict[str, Callable[[Link, dict], dict]] = {
-            "observe": self._observe, "plan": self._plan, "expect": self._expect, "learn": self._learn,
+            "observe": self._observe, "plan": self._plan, "phase": self._phase, "expect": self._expect, "learn": self._learn,
             "reset": self._reset, "session": self._session, "events": self._events, "report": self._report,
             "streams": self._streams, "ping": self._ping}
         assert self.ops.keys() == OPS.keys()
@@ -218,6 +221,15 @@ class Requests:
         session, stream, shape, t_ns = self._timed(link, msg)
         session.service.plan(stream, t_ns, _numbers(msg["values"], stream, shape, "values"))
         return {"ok": True}
+
+    def _phase(self, link: Link, msg: dict) -> dict:
+        """The arm's skill phase from ``t_ns`` on (``problems``: the UCI problems it serves, its
+        own by default), checked before the service hears of it."""
+        t_ns = _time(msg)
+        data = {"phase": msg["phase"], **({"problems": msg["problems"]} if "problems" in msg else {})}
+        phase, problems = read_phase(data)
+        self._state(link).service.plan(PHASE_EVENTS, t_ns, {"phase": phase, "problems": list(problems)})
+        return {"ok": True, "phase": phase, "problems": list(problems)}
 
     def _expect(self, link: Link, msg: dict) -> dict:
         session, stream, shape, t_ns = self._timed(link, msg)

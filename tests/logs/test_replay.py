@@ -14,7 +14,9 @@ from logs.mcap_sink import McapSink
 from logs.reader import LogError, open_log
 from logs.replay import recorded_predictor, replay
 from logs.sink import RunInfo
-from missions.runner import load_mission, run_mission
+from missions.cli_logs import RECORDED, replay_service
+from missions.runner import build_twin, load_mission, run_mission
+from missions.schema import Mission
 from predictor.maskers import PassThrough
 from predictor.service import PredictorService, ServiceSettings, save_service
 
@@ -56,6 +58,21 @@ def test_the_same_service_agrees_with_every_recorded_flag(service_log, tmp_path,
     assert (ir.replayed, cmd.replayed) == (ir.recorded, cmd.recorded)
     assert cmd.planned == cmd.values > 0
     assert result.differences == [] and _rows(tmp_path / "d.csv") == []
+
+
+def test_by_default_the_run_is_replayed_through_its_own_service(service_log, celltwin):
+    """No ``--model``: the masker the run started with (its mission's params, the shipped default
+    model, the service seed derived from the mission's seed), which agrees with every flag."""
+    code, out, err = celltwin("logs", "replay", service_log)
+    assert code == 0, err
+    assert "replayed     the run's own: masker service, params {" in out and "'seed': " in out
+    assert "flag agreement: 100.00%" in out
+    log = open_log(service_log)
+    twin = build_twin(Mission.model_validate(log.mission()))
+    try:
+        assert replay_service(RECORDED, log)[0].settings.seed == twin.masker.settings.seed
+    finally:
+        twin.world.close()
 
 
 def test_values_come_in_the_twins_order_with_each_desired_command_just_before_its_value(service_log, recording_masker):
@@ -194,10 +211,13 @@ def _bad(tmp_path, service_log):
         "corrupt model": ((service_log, tmp_path / "model.npz"),
                           f"{tmp_path / 'model.npz'}: not a readable service model archive"),
         "missing model": ((service_log, tmp_path / "none.npz"), f"{tmp_path / 'none.npz'}: no such file"),
+        "no mission to rebuild": ((tmp_path / "events.mcap", "recorded"),
+                                  f"{tmp_path / 'events.mcap'}: the log holds no mission.yaml"),
     }
 
 
-@pytest.mark.parametrize("case", ["missing log", "not mcap", "no streams", "corrupt model", "missing model"])
+@pytest.mark.parametrize("case", ["missing log", "not mcap", "no streams", "corrupt model", "missing model",
+                                  "no mission to rebuild"])
 def test_bad_input_is_one_located_line_and_exit_2(case, tmp_path, service_log, celltwin):
     (log, model), message = _bad(tmp_path, service_log)[case]
     code, out, err = celltwin("logs", "replay", log, "--model", model)

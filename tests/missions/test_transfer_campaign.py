@@ -269,3 +269,12 @@ def test_the_summary_and_the_logs_report_give_each_problems_verdicts_alike(tmp_p
     lines = [line for line in summary.lines() if line.startswith("verdicts LP")]
     report = write_report(open_log(path), tmp_path / "report")
     assert len(lines) == 4 and [m for m in report.metrics if m.startswith("verdicts LP")] == lines
+    # the log replayed through the run's own service (`celltwin logs replay`): the recorded phases
+    # reach it, so every window's verdict is its phase's problems' again, event for event
+    from logs.replay import replay
+    from missions.cli_logs import RECORDED, replay_service
+
+    log = open_log(path)
+    result = replay(log, replay_service(RECORDED, log)[0])
+    assert result.phases >= 5 and result.events_recorded >= 3
+    assert result.event_differences == [] and result.events_replayed == result.events_recorded

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from common.streams import IR, WHEEL_CMD
+from common.streams import IR, WHEEL_CMD, WRENCH
 from predictor.service import PredictorService, ServiceError, service_masker
 from predictor.service.endpoint import MAX_LINE, ServiceClient, ServiceServer, Sessions
 
@@ -434,3 +434,29 @@ def test_tcp_on_the_loopback(tmp_path):
     finally:
         server.shutdown()
         thread.join(timeout=10)
+
+
+def test_the_arms_phase_reaches_the_service_and_a_bad_one_changes_nothing(tmp_path):
+    """``{"op": "phase"}`` is the Twin's ``plan`` on ``arm/phase``: the next wrench window is
+    classified for the phase's problems; a phase the service cannot read is an error naming it,
+    and the window that follows is still LP1's."""
+    from tests.predictor.test_service_lp_problems import PERIOD, REST, _service
+
+    def push(client, t):  # rest, a push that stays, rest again: one window
+        for k in [0] * 5 + list(range(1, 16)) + [0] * 12:
+            client.observe(WRENCH.name, t, REST + [0.0, 0.0, -40.0 * k, 0.0, 0.0, 0.0])
+            t += PERIOD
+        return t
+
+    service, _ = _service()
+    with serving(tmp_path, service) as server, ServiceClient(path=server.address) as client:
+        with pytest.raises(ServiceError, match=r"^arm/phase: phase 'lunch' is not one of approach"):
+            client.phase(0, "lunch")
+        with pytest.raises(ServiceError, match=r"^arm/phase: problems: 7 is not one of"):
+            client.phase(0, "transfer", [2, 7])
+        t = push(client, 0)
+        assert client.phase(t, "transfer") == ("transfer", [2, 3, 5])
+        push(client, t)
+        lp1, transfer = (e.data for e in client.take_events())
+    assert (lp1["phase"], [v["problem"] for v in lp1["verdicts"]]) == (None, [1])
+    assert (transfer["phase"], [v["problem"] for v in transfer["verdicts"]]) == ("transfer", [2, 3, 5])
