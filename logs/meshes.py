@@ -21,6 +21,8 @@ absolute path is read as it is (:func:`mesh_file`, :func:`mesh_name`).
 from __future__ import annotations
 
 import json
+import locale
+import os
 import re
 import struct
 from functools import lru_cache
@@ -29,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import pybullet_data
+
+from logs import mesh_cache
 
 __all__ = ["GLB_MEDIA_TYPE", "glb", "mesh_file", "mesh_name"]
 
@@ -42,6 +46,8 @@ _TRIANGLE = re.compile(rb"\nf +(\d+)\S* +(\d+)\S* +(\d+)\S* *(?=\n|$)")
 _FACE = re.compile(rb"\nf +([^\n]*)")
 _USEMTL = re.compile(rb"\nusemtl +([^\n]*)")
 _MTLLIB = re.compile(rb"\nmtllib +([^\n]*)")
+_ANY_MTLLIB = re.compile(rb"mtllib[ \t]+([^\n]*)")
+"""An ``mtllib`` anywhere in the raw text: a superset of the libraries :data:`_MTLLIB` finds."""
 
 
 def mesh_name(path: str | Path) -> str:
@@ -102,14 +108,45 @@ def _pad(data: bytes, fill: bytes) -> bytes:
 
 @lru_cache(maxsize=64)
 def glb(name: str, color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)) -> bytes:
-    """The GLB of the OBJ mesh ``name`` (see :func:`mesh_name`), built once per process.
+    """The GLB of the OBJ mesh ``name`` (see :func:`mesh_name`), built once per process and
+    kept on disk for the next ones (:mod:`logs.mesh_cache`: the same bytes, keyed by the OBJ's
+    and its material libraries' bytes, the arguments and this converter's source).
 
     Raises:
         FileNotFoundError: no such file.
         ValueError: the file has no vertices or no faces, or a face names a vertex it lacks.
     """
     path = mesh_file(name)
-    text = b"\n" + path.read_bytes().replace(b"\r\n", b"\n").replace(b"\t", b" ")
+    raw = path.read_bytes()
+    parts = [_converter_source(), name.encode(), repr(tuple(color)).encode(),
+             locale.getpreferredencoding(False).encode(), raw]
+    for lib in _ANY_MTLLIB.findall(raw):  # every library the conversion may read, and more
+        parts += [lib, _library_bytes(path.parent, lib.replace(b"\t", b" ").strip())]
+    return mesh_cache.fetch(mesh_cache.entry_key(parts), lambda: _convert(path, raw, name, color), _whole_glb, ".glb")
+
+
+def _library_bytes(folder: Path, lib: bytes) -> bytes:
+    """The bytes of material library ``lib`` beside the OBJ, empty when it cannot be read."""
+    try:
+        return (folder / os.fsdecode(lib)).read_bytes()
+    except (OSError, ValueError):
+        return b""
+
+
+@lru_cache(maxsize=1)
+def _converter_source() -> bytes:
+    """This module's source: a change of the converter names other cache entries."""
+    return Path(__file__).read_bytes()
+
+
+def _whole_glb(data: bytes) -> bool:
+    """Whether ``data`` is a whole GLB file: its header's magic and total length."""
+    return len(data) >= 12 and data[:4] == b"glTF" and struct.unpack_from("<I", data, 8)[0] == len(data)
+
+
+def _convert(path: Path, raw: bytes, name: str, color: tuple[float, float, float, float]) -> bytes:
+    """The GLB of the OBJ text ``raw`` read from ``path`` (:func:`glb`)."""
+    text = b"\n" + raw.replace(b"\r\n", b"\n").replace(b"\t", b" ")
     vertices = np.array(list(map(float, chain.from_iterable(_VERTEX.findall(text))))).reshape(-1, 3)
     if not len(vertices):
         raise ValueError(f"{path}: no vertices")
