@@ -277,8 +277,24 @@ class IRRing:
         ``u`` meets a plane of normal ``n`` at ``d = n.(q - o) / n.u``, so moving the pose by
         ``(dx, dy, dyaw)`` moves ``d`` by ``-(n.do + d n.du) / n.u``. A ray that meets nothing
         has no derivative; nor does one switching from one surface to another (a post's edge)."""
+        return self.predict_around(pose, np.empty((0, 3)))[:2]
+
+    def predict_around(self, pose: np.ndarray, others: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`predict_at` at ``pose`` and :meth:`mean_counts_at` at ``others`` ((m, 3)), the
+        rays of every pose in ONE ``rayTestBatch``: ``(counts (8,), jacobian (8, 3), readings
+        (m, 8))``, the same numbers as the two calls give apart."""
         pose = np.asarray(pose, dtype=float).reshape(3)
-        hits, start, direction = self._cast_at(pose[None])
+        others = np.asarray(others, dtype=float).reshape(-1, 3)
+        hits, start, direction = self._cast_at(np.concatenate([pose[None], others]))
+        rays = start.shape[1]
+        counts, jac = self._derivative(pose, hits[:rays], start[:1], direction[:1])
+        around = self._means(hits[rays:]).reshape(len(others), -1) if len(others) else np.empty((0, len(counts)))
+        return counts, jac, around
+
+    def _derivative(self, pose: np.ndarray, hits: list, start: np.ndarray, direction: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """The reading and its derivative of :meth:`predict_at` from the hits of the rays cast
+        from ``pose`` and their starts and unit directions ((1, 8 k, 3))."""
         frac = np.array([h[2] for h in hits])
         along = frac * self._length_m
         d = self._start_offset + along

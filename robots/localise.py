@@ -138,28 +138,28 @@ class IRLocaliser:
     def expect(self) -> tuple[np.ndarray, np.ndarray]:
         """The IR reading expected at the estimate, and its standard deviation from the pose's
         uncertainty alone ((8,), (8,) counts): the larger of the linearised ``sqrt(J P J')`` and
-        the spread over the pose's sigma points (:meth:`_sigma_variance`). The correction gates
-        its innovations with the linearised one, the derivative it corrects along."""
-        counts, jac = self.ring.predict_at(self.pose)
+        the spread over the pose's sigma points (:meth:`_sigma_poses`), the rays of the estimate
+        and of every sigma point cast in one ``rayTestBatch``. The correction gates its
+        innovations with the linearised one, the derivative it corrects along."""
+        counts, jac, around = self.ring.predict_around(self.pose, self._sigma_poses())
         linear = np.maximum(np.einsum("ij,jk,ik->i", jac, self.cov, jac), 0.0)
-        spread = np.sqrt(np.maximum(linear, self._sigma_variance(counts)))
+        sigma = ((around - counts) ** 2).mean(axis=0) if len(around) else np.zeros_like(counts)
+        spread = np.sqrt(np.maximum(linear, sigma))
         self._expected = (counts, jac, np.sqrt(linear))
         return counts, spread
 
-    def _sigma_variance(self, counts: np.ndarray) -> np.ndarray:
-        """The variance of each sensor's reading over the pose's sigma points ((8,) counts²):
-        the readings at the estimate plus and minus each column of ``sqrt(3 P)`` (the unscented
-        transform's points for three dimensions), weighted 1/6 each, about the estimate's
-        reading. Where the reading is linear in the pose it equals ``J P J'``; where a ray may
-        leave a post's edge within the pose's uncertainty, which the derivative does not see, it
-        is that of the readings on both sides."""
+    def _sigma_poses(self) -> np.ndarray:
+        """The pose's sigma points ((6, 3)): the estimate plus and minus each column of
+        ``sqrt(3 P)`` (the unscented transform's points for three dimensions); none ((0, 3)) when
+        the covariance has no such root. The variance of each sensor's reading over them, weighted
+        1/6 each, about the estimate's reading, is where the reading is linear in the pose
+        ``J P J'``; where a ray may leave a post's edge within the pose's uncertainty, which the
+        derivative does not see, it is that of the readings on both sides."""
         try:
             root = np.linalg.cholesky(3.0 * self.cov)
         except np.linalg.LinAlgError:
-            return np.zeros_like(counts)
-        poses = self.pose + np.concatenate([root.T, -root.T])
-        around = self.ring.mean_counts_at(poses)
-        return ((around - counts) ** 2).mean(axis=0)
+            return np.empty((0, 3))
+        return self.pose + np.concatenate([root.T, -root.T])
 
     def correct(self, reading: np.ndarray) -> int:
         """Correct the estimate with an IR reading ((8,) counts, a masker's output); returns the

@@ -126,3 +126,23 @@ def test_the_expected_readings_deviation_on_a_wall_is_the_linearised_one(world):
     linear = math.sqrt(jac[facing] @ localiser.cov @ jac[facing])
     assert linear > 5
     assert spread[facing] == pytest.approx(linear, rel=0.2)
+
+
+def test_one_cast_for_the_estimate_and_its_sigma_points_gives_the_numbers_of_the_casts_apart(world):
+    c = world.client
+    robot = Khepera(c)
+    robot.reset_pose((0.0, Y, 0.0))
+    box = c.createCollisionShape(c.GEOM_BOX, halfExtents=[0.01, 0.01, 0.03])
+    post = c.createMultiBody(0, box, basePosition=[0.07, Y + 0.012, 0.03])  # one ray grazes its edge
+    world.step()
+    ring = IRRing(robot, rng=world.generator("agv/ir"))
+    ring.set_reflectivity(post, 0.3)
+    pose = robot.pose() + np.array([0.0004, -0.0003, 0.002])
+    others = pose + np.random.default_rng(3).normal(0.0, [0.001, 0.001, 0.01], size=(6, 3))
+    counts, jac, around = ring.predict_around(pose, others)
+    alone_counts, alone_jac = ring.predict_at(pose)
+    apart = ring.mean_counts_at(others)
+    assert np.abs(apart - alone_counts).max() > 20, "the sigma points must read differently"
+    assert counts.tobytes() == alone_counts.tobytes() and jac.tobytes() == alone_jac.tobytes()
+    assert around.tobytes() == apart.tobytes()
+    assert ring.predict_around(pose, others[:1])[2].tobytes() == ring.mean_counts_at(others[:1]).tobytes()
