@@ -2,10 +2,10 @@
 
 Protocol (one process): the mission's job (``tick.job_run``: what ``celltwin run`` does for N
 ticks, its MCAP log in a temporary folder) runs once first, without the timers (the cold job, as
-``celltwin run`` always is: every cache a process fills once, the log's meshes among them, is
-filled there; the arm's converted meshes come from the cache on disk as the
-environment has it, ``bench/tick_cold.py`` compares a filled and an empty one), then ``--repeats`` times with every part's methods timed and ``--repeats`` times
-without, interleaved. A part's time is its own (exclusive):
+``celltwin run`` always is: every cache a process fills once is filled there; the arm's meshes
+for the log come converted from the cache on disk as the environment has it, and
+``bench/tick_cold.py`` compares a filled and an empty one), then ``--repeats`` times with every
+part's methods timed and ``--repeats`` times without, interleaved. A part's time is its own (exclusive):
 a timed call inside another (the pose probe writing to the sink) is counted to the inner part.
 The parts:
 
