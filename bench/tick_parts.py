@@ -1,6 +1,6 @@
 """Where the full job's tick goes: the time of each part of ``celltwin run``, per tick.
 
-Protocol (one process): the mission's job (``tick.job_run``: what ``celltwin run`` does for N
+Protocol (one process): the mission's job (``tick.job_times``: what ``celltwin run`` does for N
 ticks, its MCAP log in a temporary folder) runs once first, without the timers (the cold job, as
 ``celltwin run`` always is: every cache a process fills once is filled there; the arm's meshes
 for the log come converted from the cache on disk as the environment has it, and
@@ -24,7 +24,10 @@ The parts:
 Printed: the job's wall time per tick, warm (the median of the untimed repeats) and cold, then
 each part in µs per tick (the median over the timed repeats), largest first.
 
-    python bench/tick_parts.py [--mission shift] [--ticks 3000] [--repeats 3] [--json FILE]
+``--clock cpu`` times the job and every part in the process's CPU time instead of wall time: on
+a shared machine wall time moves with everyone else's work, CPU time much less.
+
+    python bench/tick_parts.py [--mission shift] [--ticks 3000] [--repeats 3] [--clock wall|cpu] [--json FILE]
 """
 
 from __future__ import annotations
@@ -44,14 +47,15 @@ from logs.mcap_sink import McapSink
 from logs.sink import DigestSink, StageSink
 from missions.files import mission_path
 from missions.runner import build_twin, load_mission
-from tick import job_run
+from tick import job_times
 
 
 class Parts:
     """Exclusive wall time per labelled part, by wrapping methods on their classes (undone by
     :meth:`restore`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock=time.perf_counter) -> None:
+        self.clock = clock
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
         self._inner: list[float] = []
@@ -63,8 +67,7 @@ class Parts:
             return
         original = cls.__dict__.get(method)
         fn = getattr(cls, method)
-        seconds, calls, inner = self.seconds, self.calls, self._inner
-        clock = time.perf_counter
+        seconds, calls, inner, clock = self.seconds, self.calls, self._inner, self.clock
 
         def timed(*args, **kwargs):
             start = clock()
@@ -98,7 +101,7 @@ class Parts:
             def noop(self, stream):
                 return None
 
-        probe, clock = Probe(), time.perf_counter
+        probe, clock = Probe(), self.clock
         start = clock()
         for _ in range(calls):
             probe.noop("s")
@@ -151,13 +154,20 @@ def main() -> None:
     parser.add_argument("--mission", default="shift", help="bundled mission name or a mission file")
     parser.add_argument("--ticks", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="time the job and its parts in wall time or in the process's CPU time")
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
     mission = load_mission(mission_path(args.mission))
     folder = tempfile.mkdtemp(prefix="celltwin-tick-parts-")
     n = args.ticks
+    which = 0 if args.clock == "wall" else 1
+
+    def job_run(mission, n, folder) -> float:
+        return job_times(mission, n, folder)[which]
+
     cold_s = job_run(mission, n, folder)
-    parts = Parts()
+    parts = Parts(time.perf_counter if args.clock == "wall" else time.process_time)
     plain_s, timed_s, runs, calls, overhead = [], [], [], [], []
     for _ in range(args.repeats):
         plain_s.append(job_run(mission, n, folder))
@@ -176,7 +186,8 @@ def main() -> None:
     timers = statistics.median(c * o for c, o in zip(calls, overhead)) / n * 1e6
     rest = timed / n * 1e6 - sum(per_tick.values()) - timers
     load = os.getloadavg()[0]
-    print(f"mission {mission.name}, {n} ticks, median of {args.repeats}, load average {load:.2f} on {os.cpu_count()} cores")
+    print(f"mission {mission.name}, {n} ticks, median of {args.repeats}, load average {load:.2f} on {os.cpu_count()} cores, "
+          f"{args.clock} time")
     print(f"the full job: {plain / n * 1e6:.1f} µs per tick warm, {cold_s / n * 1e6:.1f} µs per tick as the first "
           f"job of its process (cold); with the timers {timed / n * 1e6:.1f} µs per tick")
     for k in labels:
@@ -191,7 +202,7 @@ def main() -> None:
         args.json.write_text(json.dumps({"us_per_tick": per_tick, "rest_us_per_tick": rest, "job_us_per_tick": plain / n * 1e6,
                                          "cold_job_us_per_tick": cold_s / n * 1e6, "timers_us_per_tick": timers,
                                          "ticks": n, "repeats": args.repeats, "mission": mission.name,
-                                         "load_average": load}, indent=2) + "\n")
+                                         "load_average": load, "clock": args.clock}, indent=2) + "\n")
 
 
 if __name__ == "__main__":
