@@ -8,7 +8,17 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 import pytest
 
+from logs.mesh_cache import CACHE_ENV
 from predictor.maskers import PassThrough
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _mesh_cache_of_the_session(tmp_path_factory):
+    """Meshes converted for the tests' logs are kept in a folder of the session's own, not in
+    the user's cache (:mod:`logs.mesh_cache`)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(CACHE_ENV, str(tmp_path_factory.mktemp("mesh_cache")))
+        yield
 
 
 class Ran(NamedTuple):
