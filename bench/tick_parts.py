@@ -186,8 +186,8 @@ def main() -> None:
     timers = statistics.median(c * o for c, o in zip(calls, overhead)) / n * 1e6
     rest = timed / n * 1e6 - sum(per_tick.values()) - timers
     load = os.getloadavg()[0]
-    print(f"mission {mission.name}, {n} ticks, median of {args.repeats}, load average {load:.2f} on {os.cpu_count()} cores, "
-          f"{args.clock} time")
+    print(f"mission {mission.name}, {n} ticks, median of {args.repeats}, load average {load:.2f} "
+          f"on {os.cpu_count()} cores, {args.clock} time")
     print(f"the full job: {plain / n * 1e6:.1f} µs per tick warm, {cold_s / n * 1e6:.1f} µs per tick as the first "
           f"job of its process (cold); with the timers {timed / n * 1e6:.1f} µs per tick")
     for k in labels:
