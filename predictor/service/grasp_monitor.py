@@ -39,9 +39,10 @@ A window of an approach is judged whole before it is classified
 (:mod:`predictor.service.window_repair`): runs of samples that break a channel's shape, and that
 no contact explains, are repaired from the sound samples around them; the values the monitor
 passed on while the window filled stay as they were, only the classifier's input is repaired. The
-classifier reads the repaired window only where it is surer of its class there than on the window
-as collected: a classifier fitted on healthy windows reads a healthy window's odd sample as it
-came, and the repair would take that away.
+classifier reads the repaired window where the repair's evidence of a fault is beyond any healthy
+window's, or else where it is surer of its class there than on the window as collected: a
+classifier fitted on healthy windows reads a healthy window's odd sample as it came, and the
+repair would take that away.
 
 The wrench values themselves are only checked for being finite and in range (contact makes the
 force jump by design, so a history gate would flag every grasp); a bad sample is replaced by
@@ -63,7 +64,7 @@ from predictor.service.grasp_problems import (NO_PHASE, PHASES, PROBLEM_CLASSES,
                                               read_phase)
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
-from predictor.service.window_repair import RepairSettings, repair_window
+from predictor.service.window_repair import RepairSettings, judge_window
 
 __all__ = ["GraspMonitor"]
 
@@ -255,12 +256,13 @@ class GraspMonitor(Watcher):
 
     def _repaired(self, window: np.ndarray) -> np.ndarray:
         """The approach window the classifier reads: the repaired one where the repair changed a
-        sample and the classifier is surer of its class on it than on the window as collected (a
-        repair of a healthy window's odd sample, which a classifier fitted on healthy windows
-        reads as they come, gives way to the window as collected)."""
-        repaired = repair_window(window, self.repair)[0]
-        classifier = self.classifier
-        if classifier is None or np.array_equal(repaired, window):
+        sample and either its evidence of a fault is beyond any healthy window's
+        (``certain``) or the classifier is surer of its class on it than on the window as
+        collected (a repair of a healthy window's odd sample, which a classifier fitted on healthy
+        windows reads as they come, gives way to the window as collected)."""
+        judged = judge_window(window, self.repair)
+        repaired, classifier = judged.window, self.classifier
+        if classifier is None or judged.evidence > self.repair.certain or np.array_equal(repaired, window):
             return repaired
         sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
         return repaired if sure[0] > sure[1] else window

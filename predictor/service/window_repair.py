@@ -40,6 +40,12 @@ shortest of those that come close), up to ``max_runs`` per window. A tail run is
 ``deviate`` and ``outlier`` times ``tail_strict`` (its line is a guess, not one between two
 readings) and only when no other run is unsound. A missing value (NaN) is
 interpolated from its channel's finite ones first.
+
+The window's **evidence** of a fault is, over its repaired runs, the largest ratio of a repaired
+channel's deviation from its line to the largest second difference left on that channel within
+``reach`` samples: how far a run stands out of what surrounds it, whatever the classifier makes of
+the window. Beyond ``certain`` (more than any healthy twin window's repair gave) the grasp monitor
+reads the repaired window without asking its classifier.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RepairSettings", "repair_window"]
+__all__ = ["Judged", "RepairSettings", "judge_window", "repair_window"]
 
 TZ = 5
 """The channel of the torque about the tool axis (Fx Fy Fz Tx Ty Tz)."""
@@ -96,6 +102,10 @@ class RepairSettings:
     is a guess, not a line between two readings)."""
     slope: int = 3
     """Sound samples before a run to the last sample whose mean step carries its line on."""
+    certain: float = 300.0
+    """Evidence (:attr:`Judged.evidence`) beyond which the grasp monitor reads the repaired window
+    whatever its classifier makes of either: beyond every repair of a healthy twin window (at most
+    273 on the 1,056 windows of generation seeds 31-42)."""
 
 
 def _lines(x: np.ndarray, a: int, b: int, slope: int = 3) -> np.ndarray:
@@ -161,9 +171,10 @@ def _runs(T: int, max_run: int, tails: bool):
 
 
 def _best_run(x: np.ndarray, s: RepairSettings):
-    """The unsound run to repair ((a, b, channels)), or None: of the runs whose repaired channels
-    leave their lines the most (the sum over them of deviation / what is left, at least half the
-    largest sum), the shortest, so that sound samples beside a fault stay as read."""
+    """The unsound run to repair ((a, b, channels, evidence)), or None: of the runs whose repaired
+    channels leave their lines the most (the sum over them of deviation / what is left, at least
+    half the largest sum), the shortest, so that sound samples beside a fault stay as read. Its
+    evidence: the largest of those ratios on its channels (over ``tail_strict`` for a tail run)."""
     scale = _scale(x, s.floor)
     found = []
     for a, b in _runs(len(x), s.max_run, s.tails):
@@ -192,23 +203,39 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         else:
             channels = outlying
         if channels.any():
-            found.append((float((size[channels] / left[channels]).sum()), a, b, channels))
+            ratio = size[channels] / left[channels]
+            found.append((float(ratio.sum()), a, b, channels, float(ratio.max()) / strict))
     inside = [f for f in found if f[2] < len(x)]
     if not found:
         return None
     if not inside:  # tail runs: the one whose trend explains the most (a shorter one's trend may start in the fault)
         return max(found, key=lambda f: f[0])[1:]
     top = max(f[0] for f in inside)
-    _, a, b, channels = min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
-    return a, b, channels
+    return min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))[1:]
 
 
-def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings()) -> tuple[np.ndarray, np.ndarray]:
-    """The window ((T, 6) counts) with its unsound samples repaired, and which they were ((T, 6)
-    bool). A window with nothing unsound comes back equal to the input (a copy)."""
+@dataclass(frozen=True)
+class Judged:
+    """A window judged whole (:func:`judge_window`)."""
+
+    window: np.ndarray
+    """(T, 6) counts, its unsound samples repaired (a copy of the input where none is)."""
+    unsound: np.ndarray
+    """(T, 6) bool: the samples repaired."""
+    evidence: float
+    """How plainly the window holds a fault: of its repaired runs, the largest ratio of a repaired
+    channel's deviation from its line to the largest second difference left on it within
+    ``reach`` samples (a tail run's over ``tail_strict``); infinite where a value was missing
+    (NaN), 0 where nothing was repaired."""
+
+
+def judge_window(window: np.ndarray, settings: RepairSettings = RepairSettings()) -> Judged:
+    """The window ((T, 6) counts) judged whole: its unsound samples repaired, which they were, and
+    the evidence of a fault (:class:`Judged`)."""
     x = np.array(window, dtype=float)
     T, C = x.shape
     unsound = ~np.isfinite(x)
+    evidence = np.inf if unsound.any() else 0.0
     for c in np.flatnonzero(unsound.any(axis=0)):  # a missing value: from the channel's sound ones
         ok = np.flatnonzero(~unsound[:, c])
         x[:, c] = np.interp(np.arange(T), ok, x[ok, c]) if ok.size else 0.0
@@ -216,7 +243,15 @@ def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings(
         best = _best_run(x, settings)
         if best is None:
             break
-        a, b, channels = best
+        a, b, channels, ratio = best
         x[a:b, channels] = _lines(x, a, b, settings.slope)[:, channels]
         unsound[a:b, channels] = True
-    return x, unsound
+        evidence = max(evidence, ratio)
+    return Judged(x, unsound, evidence)
+
+
+def repair_window(window: np.ndarray, settings: RepairSettings = RepairSettings()) -> tuple[np.ndarray, np.ndarray]:
+    """The window ((T, 6) counts) with its unsound samples repaired, and which they were ((T, 6)
+    bool). A window with nothing unsound comes back equal to the input (a copy)."""
+    judged = judge_window(window, settings)
+    return judged.window, judged.unsound

@@ -11,7 +11,7 @@ from predictor.bundled import DEFAULT_GRASP_MODEL
 from predictor.datasets import default_data_dir, read_lp
 from predictor.modelio import load_model
 from predictor.service import PredictorService
-from predictor.service.window_repair import repair_window
+from predictor.service.window_repair import RepairSettings, judge_window, repair_window
 
 PERIOD = round(WRENCH.period_ms * 1e6)
 REST = np.array([-1.0, -1.0, 63.0, -3.0, -1.0, 0.0])
@@ -80,17 +80,41 @@ class SureOfTheWindow:
                          for w in windows])
 
 
-def test_the_window_as_collected_is_read_where_the_classifier_is_surer_of_it():
-    window = quiet()
-    window[5:7, [0, 2]] += 600
-    assert not np.array_equal(repair_window(window)[0], window)  # the repair would change it
+def classified_by(classifier, window: np.ndarray) -> str:
+    """The class a fresh service holding ``classifier`` gives ``window`` replayed from its onset."""
     service = PredictorService({"streams": [WRENCH.name]})
-    service.set_classifier(SureOfTheWindow(window))
+    service.set_classifier(classifier)
     service.trigger_window(0)
     for j, sample in enumerate(window):
         service.observe(WRENCH.name, j * PERIOD, sample)
     (event,) = service.take_events()
-    assert event.data["class"] == "obstruction"  # the repaired window would read "normal"
+    return event.data["class"]
+
+
+def test_the_window_as_collected_is_read_where_the_classifier_is_surer_of_it():
+    window = quiet()
+    window[5:7, [0, 2]] += 600
+    judged = judge_window(window)
+    assert not np.array_equal(judged.window, window)  # the repair would change it
+    assert 0 < judged.evidence <= RepairSettings().certain  # but not beyond doubt
+    assert classified_by(SureOfTheWindow(window), window) == "obstruction"  # the repaired window would read "normal"
+
+
+def test_the_repaired_window_is_read_where_its_evidence_is_beyond_a_healthy_windows():
+    window = quiet()
+    window[5:7, [0, 2]] += 1500
+    assert judge_window(window).evidence > RepairSettings().certain
+    assert classified_by(SureOfTheWindow(window), window) == "normal"  # the classifier is surer of the collected one
+
+
+def test_the_evidence_is_nil_on_a_clean_window_infinite_on_a_missing_value_and_grows_with_a_spike():
+    missing = quiet()
+    missing[8, 3] = np.nan
+    spikes = [quiet() + np.where(np.arange(15)[:, None] == 6, size, 0.0) * np.eye(6)[1] for size in (100, 300, 900)]
+    assert judge_window(quiet()).evidence == 0.0
+    assert judge_window(missing).evidence == np.inf
+    evidence = [judge_window(w).evidence for w in spikes]
+    assert 0 < evidence[0] < evidence[1] < evidence[2]
 
 
 def test_a_pulse_shared_by_a_contact_is_kept():
