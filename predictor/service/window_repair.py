@@ -22,7 +22,11 @@ a spike, a burst of noise, a replaced, dead, held or sign-flipped stretch on a c
 quiet there; not a smooth load, a ramp, a step that stays, nor a swing among the swings of a
 collision's ringing.
 
-Fewer than ``shared`` channels moving: the outlying ones are repaired, or every moving one
+Fewer than ``shared`` channels moving: the outlying ones are repaired (but not one that stays
+within ``deviate`` scales of the sample before the run or of the one after it, a step that stays,
+unless it holds the reading before the run exactly), and those **flipped**,
+the negation of their line on a line that stays off zero (a sign flip of a loaded channel, which
+a collision's ringing on the channel earlier in the window does not hide), or every moving one
 where ``held`` or more of them repeat exactly samples read before the run. ``shared`` or more
 channels moving is what a contact gives (a force at a distance gives torques), and the run is
 kept as read unless the moving channels' deviations are one fault's, which no contact gives:
@@ -38,7 +42,9 @@ contact's load swings slower than the sensor's period).
 Runs are found greedily, the one whose repaired channels leave their lines the most first (the
 shortest of those that come close), up to ``max_runs`` per window. A tail run is judged with
 ``deviate`` and ``outlier`` times ``tail_strict`` (its line is a guess, not one between two
-readings) and only when no other run is unsound. A missing value (NaN) is
+readings) and only when no other run is unsound, or where the run found ends on the window's last
+sample and that sample leaves the trend before the run as far (the fault reaches the last
+sample: a line to it would follow the fault). A missing value (NaN) is
 interpolated from its channel's finite ones first.
 
 The window's **evidence** of a fault is, over its repaired runs, the largest ratio of a repaired
@@ -102,6 +108,9 @@ class RepairSettings:
     is a guess, not a line between two readings)."""
     slope: int = 3
     """Sound samples before a run to the last sample whose mean step carries its line on."""
+    flip_level: float = 4.0
+    """Scales by which a channel's line must stay off zero over a run for the run to be read as
+    its negation (a sign flip of a loaded channel)."""
     certain: float = 300.0
     """Evidence (:attr:`Judged.evidence`) beyond which the grasp monitor reads the repaired window
     whatever its classifier makes of either: beyond every repair of a healthy twin window (at most
@@ -150,6 +159,23 @@ def _jagged(dev: np.ndarray, scale: np.ndarray, deviate: float, share: float) ->
     return bool(steps.sum() >= 2 and flips.sum() > share * steps.sum())
 
 
+def _flipped(seg: np.ndarray, line: np.ndarray, scale: np.ndarray, s: RepairSettings) -> np.ndarray:
+    """Per channel ((k,) bool), whether a run ``seg`` ((n, k)) is the negation of its ``line``
+    within ``common_tolerance`` of it and three scales, on a line that stays more than
+    ``flip_level`` scales off zero: a sign flip of a loaded channel, however the channels around
+    it swing."""
+    return np.all(np.abs(seg + line) <= s.common_tolerance * np.abs(line) + 3 * scale, axis=0) \
+        & np.all(np.abs(line) > s.flip_level * scale, axis=0)
+
+
+def _stepped(x: np.ndarray, a: int, b: int, near: np.ndarray) -> np.ndarray:
+    """Per channel ((C,) bool), whether the run a..b-1 of ``x`` ((T, C)) stays within ``near``
+    ((C,) counts) of the sample before it or of the sample after it: a step that stays, at one
+    end of the run, which its line would smear over the run."""
+    seg = x[a:b]
+    return np.all(np.abs(seg - x[a - 1]) <= near, axis=0) | np.all(np.abs(seg - x[b]) <= near, axis=0)
+
+
 def _replayed(x: np.ndarray, a: int, b: int, lags: int = 8) -> bool:
     """Whether the run a..b-1 of ``x`` ((T, k), the channels it moves) repeats, exactly on every
     channel, samples of the window read before it: one held sample (stuck) or a stretch of them
@@ -173,7 +199,9 @@ def _runs(T: int, max_run: int, tails: bool):
 def _best_run(x: np.ndarray, s: RepairSettings):
     """The unsound run to repair ((a, b, channels, evidence)), or None: of the runs whose repaired
     channels leave their lines the most (the sum over them of deviation / what is left, at least
-    half the largest sum), the shortest, so that sound samples beside a fault stay as read. Its
+    half the largest sum), the shortest, so that sound samples beside a fault stay as read; but
+    the tail run that explains the most where that run's line ends on the last sample and the
+    last sample leaves the trend before the run as a tail run must (the fault reaches it). Its
     evidence: the largest of those ratios on its channels (over ``tail_strict`` for a tail run)."""
     scale = _scale(x, s.floor)
     found = []
@@ -191,6 +219,7 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         trial[a - lo:b - lo] = line
         left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
         outlying = moving & (size > strict * s.outlier * left)
+        flipped = moving & (b < len(x)) & _flipped(seg, line, scale, s)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
             jagged = b - a >= 3 and _jagged(dev[:, moving], scale[moving], s.deviate, s.jagged)
@@ -201,7 +230,9 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         elif moving.sum() >= s.held and _replayed(x[:, moving], a, b):
             channels = moving
         else:
-            channels = outlying
+            channels = outlying | flipped
+            if b < len(x):  # a step that stays is no run: kept unless it holds the reading before it
+                channels = channels & ~(_stepped(x, a, b, s.deviate * scale) & ~np.all(seg == x[a - 1], axis=0))
         if channels.any():
             ratio = size[channels] / left[channels]
             found.append((float(ratio.sum()), a, b, channels, float(ratio.max()) / strict))
@@ -211,7 +242,14 @@ def _best_run(x: np.ndarray, s: RepairSettings):
     if not inside:  # tail runs: the one whose trend explains the most (a shorter one's trend may start in the fault)
         return max(found, key=lambda f: f[0])[1:]
     top = max(f[0] for f in inside)
-    return min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))[1:]
+    best = min((f for f in inside if f[0] >= 0.5 * top), key=lambda f: (f[2] - f[1], -f[0]))
+    _, a, b, channels, _ = best
+    tails = [f for f in found if f[2] == len(x)]
+    if b == len(x) - 1 and tails:  # its line ends on the last sample: is that sample sound?
+        last = np.abs(x[-1] - _lines(x, a, len(x), s.slope)[-1])
+        if np.any(last[channels] > s.tail_strict * s.deviate * scale[channels]):
+            return max(tails, key=lambda f: f[0])[1:]
+    return best[1:]
 
 
 @dataclass(frozen=True)

@@ -202,3 +202,35 @@ def test_a_burst_of_noise_on_four_channels_is_repaired():
     assert np.array_equal(unsound, faulted != clean)
     assert np.abs(repaired - clean).max() <= 4
 
+
+
+def test_a_sign_flip_of_a_loaded_channel_after_a_collisions_ringing_is_repaired():
+    """The onset rings on every channel, Fz among them; Fz, loaded, read negated later on."""
+    clean = quiet()
+    clean[:4] += np.array([[180, 100, 60, -180, 370, 10], [-10, 5, 10, -35, 35, -2],
+                           [0, -4, -20, 0, -8, 0], [-10, -2, 0, 3, -20, 0]])
+    faulted = clean.copy()
+    faulted[6:10, 2] *= -1
+    repaired, unsound = repair_window(faulted)
+    assert np.argwhere(unsound).tolist() == [[6, 2], [7, 2], [8, 2], [9, 2]]
+    assert np.abs(repaired - clean).max() <= 6
+
+
+def test_a_spike_reaching_the_last_sample_is_not_repaired_towards_it():
+    """A spike on the last five samples: a run ending before the last sample (the best of those
+    inside the window, on this noise) would take the last, spiked, sample as sound and draw its
+    line to it."""
+    clean = quiet(4)
+    faulted = clean.copy()
+    faulted[10:, [0, 2]] += 600 * np.array([[-1, 1], [1, -1], [1, -1], [-1, -1], [1, -1]])
+    repaired, unsound = repair_window(faulted)
+    assert unsound[10:, [0, 2]].all()
+    assert np.abs(repaired - clean).max() <= 12  # the trend of noisy samples carried on
+
+
+def test_a_step_that_stays_on_two_channels_leaves_the_samples_before_it_as_read():
+    """A load stepping on two channels and staying: the samples before the step are no run to
+    set on a line towards it."""
+    window = quiet()
+    window[10:, [0, 2]] += 600
+    assert not repair_window(window)[1][:9].any()
