@@ -12,8 +12,10 @@ on the file. Printed: each figure on its own line, and the accuracy per fault ki
 ``--twin-seeds 31,32,33,34,35,36`` measures the same on twin LP1 windows of those generation
 seeds (88 each, none of the default classifier's training seeds), faulted the same way from
 generator seed 5: the tuning set, the one the window repair's thresholds
-(:mod:`predictor.service.window_repair`) are chosen on. The real windows are held out: they only
-check that the repair changes no fault-free window's class.
+(:mod:`predictor.service.window_repair`), and the evidence beyond which the grasp monitor reads
+the repaired window whatever its classifier makes of it, are chosen on. The real windows are held
+out: they check that the repair changes no fault-free window's class. The JSON's protocol holds
+the machine's load before and after and the repair's settings.
 
 ``python bench/grasp_ft_faults.py --data DIR [--repeats 3] [--model FILE] [--twin-seeds S,..] [--json FILE]``;
 ``bench/wrench_watch.py`` prints the same figures as its part "Grasps under F/T faults".
@@ -22,6 +24,7 @@ check that the repair changes no fault-free window's class.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -40,6 +43,7 @@ from predictor.bundled import DEFAULT_GRASP_MODEL  # noqa: E402
 from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
 from predictor.modelio import load_model  # noqa: E402
 from predictor.service import PredictorService  # noqa: E402
+from predictor.service.window_repair import RepairSettings  # noqa: E402
 
 KINDS = ("bias", "spike", "noise", "drift", "gain", "stuck", "dead", "replace", "sign_flip", "delay", "dropout")
 """The shift's fault kinds on the wrench, in the order the faulted windows cycle through them."""
@@ -166,6 +170,7 @@ def main() -> None:
         print_figures(t, watchers, f"twin LP1 (seeds {', '.join(map(str, twin_seeds))})")
     out["protocol"] = {"tuning_set": "twin LP1 of the twin seeds", "held_out": "real LP1", "repeats": args.repeats, "seed": SEED, "twin_seeds": list(twin_seeds), "twin_fault_seed": 5,
                        "kinds": list(KINDS), "params": PARAMS, "watchers": list(watchers), "model": str(args.model.name),
+                       "repair": dataclasses.asdict(RepairSettings()),
                        "load_before": load_before, "load_after": os.getloadavg()}
     print("machine load (1, 5, 15 min) before: " + ", ".join(f"{x:.1f}" for x in load_before) + "; after: "
           + ", ".join(f"{x:.1f}" for x in out["protocol"]["load_after"]) + f" on {os.cpu_count()} cores")
