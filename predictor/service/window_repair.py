@@ -219,7 +219,8 @@ def _best_run(x: np.ndarray, s: RepairSettings):
         trial[a - lo:b - lo] = line
         left = np.maximum(np.abs(np.diff(trial, n=2, axis=0)).max(axis=0), s.floor)
         outlying = moving & (size > strict * s.outlier * left)
-        flipped = moving & (b < len(x)) & _flipped(seg, line, scale, s)
+        # a tail's line is a guess: no flip is read against it
+        flipped = moving & _flipped(seg, line, scale, s) if b < len(x) else np.zeros_like(moving)
         if moving.sum() >= s.shared:
             twisted = outlying[TZ] and size[TZ] > s.twist * size[:TZ].max()
             jagged = b - a >= 3 and _jagged(dev[:, moving], scale[moving], s.deviate, s.jagged)
