@@ -56,13 +56,13 @@ import numpy as np
 
 from predictor.service.protocol import register_watcher
 from predictor.service.wrench_checks import lagging, point_contact, siblings
-from predictor.service.wrench_state import WrenchState
+from predictor.service.wrench_fast import FloatPath
 
 __all__ = ["WrenchWatcher", "point_contact"]
 
 
 @register_watcher("wrench")
-class WrenchWatcher(WrenchState):
+class WrenchWatcher(FloatPath):
     """The ``arm/wrench`` watcher: sensor faults flagged against the wrench expected from the
     joint commands, contacts told from faults, and the grasp monitor on the masked wrench (its
     state, the commands and the learning: :class:`~predictor.service.wrench_state.WrenchState`).
@@ -88,48 +88,15 @@ class WrenchWatcher(WrenchState):
             return self._unmodelled(t_ns, v, invalid, finite)
         if self.fingers.grip:
             self.fingers.grip -= 1
-        if not self.late.left and finite and self.fast and self.seen >= 3 and not self.touch.active and self.prev_flags is self.nothing:
-            verdict = self._fast(t_ns, v)
-            if verdict is not None:
-                return verdict
-            return self._observe(t_ns, v, invalid, finite, replay=self._replay_seen)
+        if (self.fast and finite and not self.late.left and self.seen >= 3 and not self.touch.active
+                and (self.prev_flags is self.nothing or self.closer)):
+            return self._fast(t_ns, v)
         return self._observe(t_ns, v, invalid, finite)
 
-    def _fast(self, t_ns: int, v: np.ndarray):
-        """The common case on Python floats (six values: cheaper than a chain of numpy calls):
-        out of contact, nothing failed before, every channel within its gate and no held
-        reading. The same arithmetic, in the same order, as :meth:`_observe` (a test keeps the
-        two equal; the judgment and the learning in one pass,
-        :meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`). None when the
-        reading needs the numpy path, ``_replay_seen`` then the replay test's result on it."""
-        self._replay_seen = None
-        m = self.model
-        k = round(t_ns / m.dt_ns) - m.first
-        rows = m.rows
-        if not 0 <= k < len(rows):
-            k = len(rows) - 1
-        row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
-        x = v.tolist()
-        if self.replays.step(tuple(x), True):
-            self._replay_seen = True
-            return None
-        self._replay_seen = False
-        judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, self.gate)
-        if judged is None:
-            return None
-        # accepted: the offsets and the spread learnt from it (as _accept)
-        e, d, score = judged
-        self.level = v.copy()
-        self.recent.readings.append(x)
-        self.late.expected.append(e)
-        self._inert_row = inr
-        self.prev_dev = d  # a list: the numpy path reads it as an array
-        self.monitor.observe(t_ns, v, self.nothing)
-        return self.nothing, np.array(e), np.array(score)
-
-    def _observe(self, t_ns, v, invalid, finite, replay=None):
-        """The numpy path: every case with joint commands (``replay``: the replay test's result
-        when it has run)."""
+    def _observe(self, t_ns, v, invalid, finite):
+        """The numpy path: every reading with joint commands that :meth:`_fast` does not take (in
+        contact, a late stream, a non-finite value, the first readings), and every one with
+        ``fast`` off."""
         if self.level is None:
             if not finite:
                 return self._pass(t_ns, v, invalid)
@@ -151,8 +118,7 @@ class WrenchWatcher(WrenchState):
         with np.errstate(invalid="ignore"):
             r = np.abs(d) / sd
         r = np.where(np.isfinite(r), r, np.inf)
-        if replay is None:
-            replay = self.replays(v, finite)
+        replay = self.replays(v, finite)
         late = self.late.step(v, e, var)
         if self.touch.active and (replay or not v.any()):
             self.touch.active = False  # a held, replayed or dead stream is no contact

@@ -85,11 +85,13 @@ class WrenchLearner:
         self._spread_from(sc2)
 
     def judge_and_learn(self, x: list[float], row: list[float], inertia: list[float], payload: list[float],
-                        mass: float, dyn2: float, gate: float) -> tuple[list[float], list[float], list[float]] | None:
+                        mass: float, dyn2: float, gates: list[float], gate: float
+                        ) -> tuple[list[float], list[float], list[float]] | None:
         """The watcher's fast path in one pass: the reading ``x`` (counts) against the
         expectation ``row + (gain - 1) inertia + mass payload + offset`` with variance ``total +
-        dyn2``; None if a channel is beyond ``gate`` deviations (nothing learned), else what
-        :meth:`learn` learns of it on every channel, and ``(expected, residuals, scores)``."""
+        dyn2``; None if a channel is beyond its gate ``gates`` (deviations; nothing learned),
+        else what :meth:`learn` learns of it on every channel, and ``(expected, residuals,
+        scores)``, the scores in units of ``gate`` (at most 1)."""
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
         a, mu, z = self.rate, self.gain_rate, self.z
         e, dd, score = [], [], []
@@ -99,14 +101,14 @@ class WrenchLearner:
         # bound once: the same numbers with fewer calls
         e_, d_, score_, off_, sc_, g_, pw_, spread_, total_ = (
             e.append, dd.append, score.append, off2.append, sc2.append, g2.append, pw2.append, spread.append, total.append)
-        for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi in zip(x, row, inertia, payload, self.offset, self.gain,
-                                                               self.total, self.scale, self.power, self.floor,
-                                                               self.base_var):
+        for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi, ci in zip(x, row, inertia, payload, self.offset, self.gain,
+                                                                   self.total, self.scale, self.power, self.floor,
+                                                                   self.base_var, gates):
             ei = ri_ + (gi - 1.0) * ii + mass * pa + oi
             di = xi - ei
             ad = abs(di)
             r = ad / sqrt(vi + dyn2)
-            if not r <= gate:
+            if not r <= ci:
                 return None
             e_(ei)
             d_(di)

@@ -55,11 +55,14 @@ class WrenchState(MonitorFront):
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
-        """Whether the common case runs on Python floats (:meth:`_fast`); off, every reading takes
-        the numpy path (the tests compare the two)."""
-        self._replay_seen: bool | None = None
+        """Whether readings out of contact run on Python floats (:meth:`_fast`); off, every
+        reading takes the numpy path (the tests compare the two)."""
+        self.closer = s.wrench_gate_flagged <= s.wrench_gate
+        """Whether the gate after a flag is the closer one (the float path takes such readings)."""
+        self._gates = [s.wrench_gate] * 6
         self.late = LateStream(s.wrench_delay_hold, s.wrench_delay_on_time, s.wrench_delay_margin, s.wrench_gate)
         self.recent = RecentRange(s.wrench_replace_lateral, s.wrench_replace_axial)
+        self._share = self.recent.share.tolist()
         self.cap = s.wrench_spread_cap
         self.learner = WrenchLearner(s, self._base_var)
         self._inert_row = [0.0] * 6

@@ -1,0 +1,188 @@
+"""The wrench watcher's readings out of contact on Python floats (six values: cheaper than a
+chain of numpy calls), for :class:`~predictor.service.wrench.WrenchWatcher`.
+
+:class:`FloatPath` judges a finite reading out of contact, with no late stream followed, after
+the first readings: a healthy one (every channel within its gate: the gate, or the closer one
+where the previous reading was failed) in one pass with the learning
+(:meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`), and a reading beyond
+the gate, or held or replayed, with the tests of the numpy path in the same order and the same
+arithmetic. The sums of products in :func:`~predictor.service.wrench_checks.factor` and in the
+tests that a payload, a softer servo or a contact explain the reading stay numpy's own
+(``np.dot``: BLAS, whose fused multiply-adds Python's floats cannot give), so every verdict is
+the numpy path's to the bit (a test keeps the two equal: the watcher's ``fast`` off takes the
+numpy path for every reading).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from predictor.service.wrench_checks import GAIN_MAX, LOAD_COUNTS, WHOLE, lagging
+from predictor.service.wrench_state import WrenchState
+
+__all__ = ["FloatPath", "clip_to_range", "factor_floats", "siblings_floats"]
+
+
+def factor_floats(v: list[float], e: list[float], sd: list[float], gate: float, gate_flagged: float) -> float | None:
+    """:func:`~predictor.service.wrench_checks.factor` on lists of floats (its sums of products
+    by ``np.dot``, as the array version's ``@``)."""
+    if not any(abs(x) > LOAD_COUNTS for x in e):
+        return None
+    w = [1.0 / (s * s) for s in sd]
+    k = float(np.dot([a * b for a, b in zip(v, w)], e)) / float(np.dot([a * b for a, b in zip(e, w)], e))
+    if abs(k) > GAIN_MAX:
+        return None
+    bound = gate_flagged * max(1.0, abs(k))
+    if not all(abs(a - k * b) <= bound * s for a, b, s in zip(v, e, sd)):
+        return None
+    return k if any(abs((k - 1.0) * b) > gate * s for b, s in zip(e, sd)) else None
+
+
+def siblings_floats(v: list[float], e: list[float], d: list[float], r: list[float], sd: list[float],
+                    gross: list[bool], gate: float, gate_flagged: float) -> list[bool]:
+    """:func:`~predictor.service.wrench_checks.siblings` of a finite reading, on lists of floats."""
+    n = len(v)
+    others = [not g for g in gross]
+    if not any(others):
+        return [False] * n
+    g = [i for i in range(n) if gross[i]]
+    if g:
+        vg, eg, dg = [v[i] for i in g], [e[i] for i in g], [d[i] for i in g]
+        if len(g) >= 2 and factor_floats(vg, eg, [sd[i] for i in g], gate, gate_flagged) is not None:
+            return others  # a gain or a sign flip: the amplifier scales every channel
+        k = factor_floats(v, e, sd, gate, gate_flagged)
+        if k is not None and not 0.0 <= k <= 1.0:
+            # the expectation amplified or reversed on every channel, if it explains the others better
+            better = [(a / s) * (a / s) - ((x - k * b) / s) * ((x - k * b) / s) for x, b, a, s in zip(v, e, d, sd)]
+            if sum(b for b, o in zip(better, others) if o) > gate_flagged * gate_flagged:
+                return others
+        spread = max(dg) - min(dg)
+        largest = 0.1 * max(abs(x) for x in dg)
+        if len(g) >= WHOLE and spread > largest:
+            return others  # most channels off the model in no common offset: the whole reading is
+        candidates = []
+        if all(x == 0 for x in vg):
+            candidates.append([0.0] * n)
+        if len(g) == 1 and any(abs(x) > LOAD_COUNTS for x in eg):
+            ratio = vg[0] / eg[0]
+            candidates.append([ratio * b for b in e])
+        if len(g) >= 2 and spread <= largest:
+            offset = float(np.median(dg))
+            candidates.append([b + offset for b in e])
+        if candidates:
+            out = [False] * n
+            for h in candidates:
+                out = [o or (t and abs(x - c) < 0.5 * abs(a) and ri > 1.0)
+                       for o, t, x, c, a, ri in zip(out, others, v, h, d, r)]
+            return out
+    return [t and ri > gate_flagged for t, ri in zip(others, r)]
+
+
+def clip_to_range(e: list[float], var: list[float], inertia: list[float], readings, share: list[float]) -> list[float]:
+    """:meth:`~predictor.service.wrench_checks.RecentRange.clip` on lists of floats (``readings``:
+    the range's last accepted readings, ``share``: its shares of the inertial load)."""
+    if not readings:
+        return e
+    out = []
+    for b, column, v, i, s in zip(e, zip(*readings), var, inertia, share):
+        margin = 3.0 * math.sqrt(v) + s * abs(i)
+        lo, hi = min(column) - margin, max(column) + margin
+        out.append(min(max(b, lo), hi))
+    return out
+
+
+class FloatPath(WrenchState):
+    """The wrench watcher's float path (:meth:`_fast`); its numpy path and the rest of the
+    judgment are :class:`~predictor.service.wrench.WrenchWatcher`'s."""
+
+    def _fast(self, t_ns: int, v: np.ndarray):
+        """A finite reading out of contact, no late stream followed, past the first readings:
+        the verdict, the learning and the monitor's step, as :meth:`_observe` gives them."""
+        m = self.model
+        k = round(t_ns / m.dt_ns) - m.first
+        rows = m.rows
+        if not 0 <= k < len(rows):
+            k = len(rows) - 1
+        row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
+        x = v.tolist()
+        replay = self.replays.step(tuple(x), True)
+        flagged = self.prev_flags is not self.nothing
+        gates = [self.gate_flagged if p else self.gate for p in self.prev_flags.tolist()] if flagged else self._gates
+        if not replay:
+            judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, gates, self.gate)
+            if judged is not None:
+                # accepted: the offsets and the spread learnt from it (as _accept)
+                e, d, score = judged
+                self.level = v.copy()
+                self.recent.readings.append(x)
+                self.late.expected.append(e)
+                self._inert_row = inr
+                self.prev_dev = d  # a list: the numpy path reads it as an array
+                if flagged:  # as the numpy path, which took every reading after a flag
+                    self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
+                self.monitor.observe(t_ns, v, self.nothing)
+                return self.nothing, np.array(e), np.array(score)
+        return self._beyond(t_ns, v, x, k, gates, replay)
+
+    def _beyond(self, t_ns: int, v: np.ndarray, x: list[float], k: int, gates: list[float], replay: bool):
+        """A reading of :meth:`_fast` beyond its gate on some channel, or held or replayed."""
+        m, learner, gate = self.model, self.learner, self.gate
+        mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
+        dyn2 = dyn * dyn
+        inr = m.inertia_rows[k]
+        e = [ri + (gi - 1.0) * ii + mass * pa + oi
+             for ri, ii, pa, oi, gi in zip(m.rows[k], inr, m.payload_rows[k], learner.offset, learner.gain)]
+        var = [t + dyn2 for t in learner.total]
+        d = [a - b for a, b in zip(x, e)]
+        sd = [math.sqrt(s) for s in var]
+        r = [abs(a) / s for a, s in zip(d, sd)]
+        self._inert_row = inr
+        self._payload_row = m.payload[k]
+        self.late.expected.append(e)
+        if self.replays.run and any(ri > gate for ri in r) and self.late.moved(np.array(e), np.array(sd),
+                                                                               self.replays.lag, gate):
+            replay = True  # the model moved, the reading did not: held or late
+        gross = [ri > c for ri, c in zip(r, gates)]
+        scores = [1.0 if 1.0 < ri / gate else ri / gate for ri in r]
+        if not replay and True not in gross:
+            return self._accepted(t_ns, v, np.array(d), np.array(e), scores)
+        dead = not any(x)  # a loaded tool never reads zero on all six channels
+        if not (replay or dead):
+            d_a, var_a = np.array(d), np.array(var)
+            if self.fingers.holding and self.fingers.changes(d_a, var_a, self._payload_row, gate):
+                change = self._payload_row * self.fingers.taken
+                return self._accepted(t_ns, v, d_a - change, np.array(e) + change, scores)
+            if lagging(d_a, var_a, self.gain * np.asarray(inr), gate):
+                return self._accepted(t_ns, v, d_a, np.array(e), scores)  # a softer servo than the model's
+            e_a = np.array(e)
+            if self.prev_peak <= 2 * gate and self.touch.starts(d_a, e_a, var_a, m.velocity[k], m.finger_speed,
+                                                                 self.prev_dev):
+                self.level = v.copy()
+                self.prev_dev = d_a
+                self.prev_flags = self.nothing
+                self.monitor.observe(t_ns, v, self.nothing)
+                return self.nothing, e_a, np.array(scores)
+            failed = [a or b for a, b in zip(gross, siblings_floats(x, e, d, r, sd, gross, gate, self.gate_flagged))]
+            near = self.cap * gate
+            learner.learn(d, inr, [not f for f in failed], [ri <= near for ri in r])
+        else:
+            failed = [True] * 6  # a dead amplifier, a held or late reading: every channel
+            if replay and self.replays.lag > 1:
+                self.late.found(self.replays.lag)
+        guess = clip_to_range(e, learner.total, inr, self.recent.readings, self._share)
+        masked = [g if f else a for f, g, a in zip(failed, guess, x)]
+        flags = np.array(failed)
+        self.prev_flags = flags
+        self.prev_peak = max(ri for ri, f in zip(r, failed) if f)
+        masked_a = np.array(masked)
+        self.monitor.observe(t_ns, masked_a, self.nothing, replaced=True)
+        return flags, masked_a, np.array([1.0 if f else s for f, s in zip(failed, scores)])
+
+    def _accepted(self, t_ns: int, v: np.ndarray, d: np.ndarray, e: np.ndarray, scores: list[float]):
+        """A reading of :meth:`_beyond` that a payload, a softer servo or nothing at all explains."""
+        self._accept(v, d)
+        self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
+        self.monitor.observe(t_ns, v, self.nothing)
+        return self.nothing, e, np.array(scores)
