@@ -1,0 +1,90 @@
+"""The wrench watcher's float path gives the numpy path's verdicts to the bit: its checks on lists
+of floats against the array checks they stand for, on readings built to reach every branch, and a
+whole mission's run (every record and event, its digest) with the float path and with the numpy
+path alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.devices import WRIST_FT
+from missions.files import bundled
+from missions.runner import load_mission, run_mission, with_changes
+from predictor.service.wrench_checks import RecentRange, factor, siblings
+from predictor.service.wrench_fast import FloatPath, clip_to_range, factor_floats, siblings_floats
+
+NOISE = np.array(WRIST_FT.noise_std_counts)
+GATE, GATE_FLAGGED = 4.5, 2.5
+
+
+def readings(seed: int, n: int):
+    """(v, e, sd) triples: an expectation with the tool's load, and a reading that is it with one
+    of the faults the checks tell apart (a gain, a sign flip, a common offset, zeros, one channel
+    off, noise on most channels) on some channels, or healthy."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        e = np.round(rng.normal(0, 60, 6) * rng.choice([0.1, 1.0, 3.0]), 1)
+        sd = NOISE * rng.uniform(1.0, 3.0, 6)
+        v = e + sd * rng.standard_normal(6)
+        channels = rng.random(6) < rng.uniform(0.1, 1.0)
+        kind = i % 6
+        if kind == 0:
+            v = np.where(channels, rng.choice([-1.0, 1.5, 3.0, 0.5]) * e + sd * rng.standard_normal(6), v)
+        elif kind == 1:
+            v = np.where(channels, v + rng.uniform(-200, 200), v)
+        elif kind == 2:
+            v = np.where(channels, 0.0, v)
+        elif kind == 3:
+            v[rng.integers(6)] += rng.uniform(-300, 300)
+        elif kind == 4:
+            v = np.where(channels, v + rng.normal(0, 80, 6), v)
+        yield np.round(v), e, sd
+
+
+def test_the_float_checks_give_the_array_checks_values_to_the_bit():
+    reached = set()
+    for v, e, sd in readings(3, 4000):
+        d = v - e
+        r = np.abs(d) / sd
+        for gate_of in (np.full(6, GATE), np.where(np.arange(6) % 2 == 0, GATE_FLAGGED, GATE)):
+            gross = r > gate_of
+            want = siblings(v, e, d, r, sd, gross, GATE, GATE_FLAGGED)
+            got = siblings_floats(v.tolist(), e.tolist(), d.tolist(), r.tolist(), sd.tolist(), gross.tolist(),
+                                  GATE, GATE_FLAGGED)
+            assert got == want.tolist()
+            reached.add((int(gross.sum()), bool(want.any())))
+        k = factor(v, e, sd, GATE, GATE_FLAGGED)
+        got_k = factor_floats(v.tolist(), e.tolist(), sd.tolist(), GATE, GATE_FLAGGED)
+        assert (k is None and got_k is None) or np.float64(k).tobytes() == np.float64(got_k).tobytes()
+        reached.add(("factor", k is not None))
+    assert {("factor", True), ("factor", False)} <= reached
+    assert {(g, flagged) for g in range(1, 6) for flagged in (True, False)} <= reached  # every count of gross channels
+
+
+def test_the_float_clip_is_the_recent_ranges_clip():
+    rng = np.random.default_rng(4)
+    recent = RecentRange(0.2, 0.5)
+    assert clip_to_range([1.0] * 6, [1.0] * 6, [0.0] * 6, recent.readings, recent.share.tolist()) == [1.0] * 6
+    for i in range(300):
+        recent.append(np.round(rng.normal(0, 30, 6)).tolist())
+        e, var, inertia = rng.normal(0, 60, 6), rng.uniform(1, 30, 6), rng.normal(0, 20, 6)
+        want = recent.clip(e, var, inertia)
+        got = clip_to_range(e.tolist(), var.tolist(), inertia.tolist(), recent.readings, recent.share.tolist())
+        assert np.array(got).tobytes() == want.tobytes()
+
+
+def _numpy_only(self, t_ns, v):
+    """What the watcher gives with ``fast`` off: the numpy path for a reading of the float path."""
+    return self._observe(t_ns, v, self.nothing, True)
+
+
+@pytest.mark.parametrize("name, seed", [("service_wrench", 6), ("shift", 17)])
+def test_a_mission_run_is_the_same_on_the_float_path_and_on_numpy_alone(name, seed, monkeypatch):
+    mission = with_changes(load_mission(bundled(name)), seed, **{"log.sink": "none"})
+    floats = run_mission(mission)
+    monkeypatch.setattr(FloatPath, "_fast", _numpy_only)
+    alone = run_mission(mission)
+    assert floats.records == alone.records and floats.records > 1000
+    assert floats.digest == alone.digest
+    assert floats.detection == alone.detection
