@@ -58,6 +58,18 @@ _SA = np.array([math.sin(alpha) for alpha in _ALPHA])
 _HAND = np.array([[math.cos(HAND_YAW), -math.sin(HAND_YAW), 0.0, 0.0], [math.sin(HAND_YAW), math.cos(HAND_YAW), 0.0, 0.0],
                   [0.0, 0.0, 1.0, FLANGE_D], [0.0, 0.0, 0.0, 1.0]])
 """The hand's frame in the flange's (joint 7's) frame."""
+_FIXED = np.zeros((1, 7, 4, 4))
+_FIXED[..., 0, 3] = _A
+_FIXED[..., 1, 2], _FIXED[..., 1, 3] = -_SA, -_D * _SA
+_FIXED[..., 2, 2], _FIXED[..., 2, 3] = _CA, _D * _CA
+_FIXED[..., 3, 3] = 1.0
+_CS = np.stack([_CA, _SA], axis=-1)
+"""Per joint, the cosine and the sine of its twist (7, 2): the factors of rows 1 and 2 of its transform."""
+_EYE = np.eye(4)[None]
+_FORCES = [0, 1, 3]
+"""Of the four vectors :meth:`ServoWrench.command` turns into the sensor frame, those its three forces scale."""
+_CROSS_A, _CROSS_B = [1, 2, 0], [2, 0, 1]
+"""The components of a cross product's two terms: (c x F)_i = c_A[i] F_B[i] - c_B[i] F_A[i]."""
 
 
 def panda_fk(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -67,12 +79,11 @@ def panda_fk(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = len(q)
     ct, st = np.cos(q), np.sin(q)
-    A = np.zeros((n, 7, 4, 4))
-    A[..., 0, 0], A[..., 0, 1], A[..., 0, 3] = ct, -st, _A
-    A[..., 1, 0], A[..., 1, 1], A[..., 1, 2], A[..., 1, 3] = st * _CA, ct * _CA, -_SA, -_D * _SA
-    A[..., 2, 0], A[..., 2, 1], A[..., 2, 2], A[..., 2, 3] = st * _SA, ct * _SA, _CA, _D * _CA
-    A[..., 3, 3] = 1.0
-    T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    A = np.repeat(_FIXED, n, axis=0)  # the entries that do not depend on the joint angle
+    A[..., 0, 0], A[..., 0, 1] = ct, -st
+    A[..., 1:3, 0] = st[..., None] * _CS
+    A[..., 1:3, 1] = ct[..., None] * _CS
+    T = np.repeat(_EYE, n, axis=0)
     for j in range(7):
         T = T @ A[:, j]
     T = T @ _HAND
@@ -101,8 +112,10 @@ class ServoWrench:
         self.mass, self.com = mass_kg, np.asarray(com_m, dtype=float)
         self.tool_point = np.asarray(WRIST_FT.tool_point_m, dtype=float)
         self.per_count = 1.0 / WRIST_FT.resolution
-        self._levers = np.stack([self.com, self.com, self.tool_point])
+        levers = np.stack([self.com, self.com, self.tool_point])
         """Where the three forces of :meth:`command` act (the tool's centre of mass twice, the tool point)."""
+        self._levers_a, self._levers_b = levers[:, None, _CROSS_A], levers[:, None, _CROSS_B]
+        self._force_factors = np.array([self.mass, -self.mass, 1.0])[:, None, None]
         self.reset()
 
     def reset(self) -> None:
@@ -166,11 +179,9 @@ class ServoWrench:
         n = len(qs)
         wrench = np.empty((3, n, 6))  # the load, its inertial part and a kilogram's weight (N, N·m)
         f = wrench[:, :, :3]
-        f[0], f[1], f[2] = self.mass * frame[:, 0], -self.mass * frame[:, 1], frame[:, 3]
-        c = self._levers  # c x F, c x F, tool point x W (np.cross's arithmetic)
-        wrench[:, :, 3] = c[:, 1:2] * f[..., 2] - c[:, 2:3] * f[..., 1]
-        wrench[:, :, 4] = c[:, 2:3] * f[..., 0] - c[:, 0:1] * f[..., 2]
-        wrench[:, :, 5] = c[:, 0:1] * f[..., 1] - c[:, 1:2] * f[..., 0]
+        f[...] = frame[:, _FORCES].transpose(1, 0, 2) * self._force_factors  # m (g - a), -m a, g
+        # c x F, c x F, tool point x W (np.cross's arithmetic: c_y F_z - c_z F_y, ...)
+        wrench[:, :, 3:] = self._levers_a * f[..., _CROSS_B] - self._levers_b * f[..., _CROSS_A]
         self.table, self.inertia, self.payload = wrench * self.per_count
         """:attr:`table` (the predicted wrench, counts), :attr:`inertia` (its inertial part: what
         the servo model alone predicts) and :attr:`payload` (the wrench of one kilogram held at
