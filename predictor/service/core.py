@@ -235,16 +235,18 @@ class PredictorService:
         if v.shape != slot.shape:
             raise ServiceError(f"{stream}: expected shape {slot.shape}, got {v.shape}")
         # the range check on Python floats (a few values: cheaper than numpy calls); NaN fails it
-        if all(lo <= x <= hi for x, lo, hi in zip(v.ravel().tolist(), slot.low_list, slot.high_list)):
+        for x, lo, hi in zip(v.tolist() if v.ndim == 1 else v.ravel().tolist(), slot.low_list, slot.high_list):
+            if not lo <= x <= hi:
+                invalid = ~((v >= slot.low) & (v <= slot.high))
+                failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
+                # keep the promise: finite and in range, whatever a detector let through
+                masked = np.where(failed, expected, v)
+                masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
+                break
+        else:  # every value valid
             failed, expected, score = slot.watcher.observe(t_ns, v, slot.all_valid)
             # nothing flagged (the watcher returned the shared empty mask): the value is its own mask
             masked = v if failed is slot.all_valid else np.where(failed, expected, v)
-        else:
-            invalid = ~((v >= slot.low) & (v <= slot.high))
-            failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
-            # keep the promise: finite and in range, whatever a detector let through
-            masked = np.where(failed, expected, v)
-            masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
         for listener in slot.listeners:
             listener(t_ns, masked)

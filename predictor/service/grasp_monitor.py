@@ -218,6 +218,12 @@ class GraspMonitor(Watcher):
         else:
             failed = invalid.copy()
             masked = np.where(invalid, self.last_good, v)
+        self.watch(t_ns, masked, None, replaced)
+        return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
+
+    def watch(self, t_ns: int, masked: np.ndarray, x: list[float] | None = None, replaced: bool = False) -> None:
+        """The monitor's step on a masked sample (6,) counts, which it may keep (a copy of its
+        own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
         if self.collecting is not None:
             self._collect(t_ns, masked)
@@ -229,7 +235,7 @@ class GraspMonitor(Watcher):
                 self._baseline = self.baseline.tolist()
         else:
             # the deviations on Python floats (six values: cheaper than numpy calls)
-            x, b = masked.tolist(), self._baseline
+            x, b = masked.tolist() if x is None else x, self._baseline
             f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
             if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
                 if self.armed:
@@ -240,7 +246,6 @@ class GraspMonitor(Watcher):
                 self.calm += 1
                 if self.calm >= self.settle:  # settled after a window: take a new baseline
                     self.armed, self.baseline, self.quiet = True, None, []
-        return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

@@ -115,14 +115,14 @@ class FloatPath(WrenchState):
             if judged is not None:
                 # accepted: the offsets and the spread learnt from it (as _accept)
                 e, d, score = judged
-                self.level = v.copy()
+                self.level = level = v.copy()
                 self.recent.readings.append(x)
                 self.late.expected.append(e)
                 self._inert_row = inr
                 self.prev_dev = d  # a list: the numpy path reads it as an array
                 if flagged:  # as the numpy path, which took every reading after a flag
                     self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
-                self.monitor.observe(t_ns, v, self.nothing)
+                self.monitor.watch(t_ns, level, x)  # the monitor keeps the copy (neither changes it)
                 return self.nothing, np.array(e), np.array(score)
         return self._beyond(t_ns, v, x, k, gates, replay)
 
@@ -177,7 +177,7 @@ class FloatPath(WrenchState):
         self.prev_flags = flags
         self.prev_peak = max(ri for ri, f in zip(r, failed) if f)
         masked_a = np.array(masked)
-        self.monitor.observe(t_ns, masked_a, self.nothing, replaced=True)
+        self.monitor.watch(t_ns, masked_a.copy(), masked, replaced=True)
         return flags, masked_a, np.array([1.0 if f else s for f, s in zip(failed, scores)])
 
     def _accepted(self, t_ns: int, v: np.ndarray, d: np.ndarray, e: np.ndarray, scores: list[float]):
