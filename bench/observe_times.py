@@ -114,14 +114,16 @@ class LoopTimer:
         self.masker.feedback(topic, t_ns, truth)
 
 
-def run_once(name: str, seed: int, digest, rows: list) -> None:
-    """One run of ``name`` at ``seed`` (mode mask), every observe timed into ``rows``."""
+def run_once(name: str, seed: int, digest, rows: list, service: PredictorService | None = None) -> None:
+    """One run of ``name`` at ``seed`` (mode mask), every observe timed into ``rows``; ``service``:
+    the masker (default: a cold one for ``service_wheel``, the mission's own otherwise)."""
     changes = {"log.sink": "none", "predictor.mode": "mask"}
     if name == "service_ir":
         changes["agv.localise"] = True
     mission = with_changes(load_mission(bundled(name)), seed, **changes)
     twin = build_twin(mission)
-    service = PredictorService() if name == "service_wheel" else service_of(twin.masker)
+    if service is None:
+        service = PredictorService() if name == "service_wheel" else service_of(twin.masker)
     twin.masker = LoopTimer(service, digest, f"{name}:{seed}", rows)
     twin.run_episode(run_info(mission, twin.world.dt_ns), math.ceil(mission.max_duration_s / twin.world.dt_s))
 

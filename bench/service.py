@@ -30,8 +30,9 @@ docs/service.md quotes):
   ``grasp_campaign`` at seeds 71..73, 30 approaches each in the real file's class mix
   (:func:`~missions.evaluation.grasps.grasp_campaign`).
 * **Observe time**: every ``observe`` of the localised IR runs and the masked wheel runs
-  (``evaluate``'s ``times``), against a filterpy predict + update; and the same calls back to
-  back (:mod:`missions.evaluation.timing`).
+  (``evaluate``'s ``times``), against a filterpy predict + update; the same calls back to
+  back (:mod:`missions.evaluation.timing`); and one run of each kind again with each observe's
+  CPU time and a filterpy step after it in the same loop (``bench/observe_times.py``'s timer).
 * **The default mission**: ``shift`` as ``celltwin run`` runs it with no argument (its own seed,
   every default), its run summary's detection figures per watched stream.
 * **The other watchers' benches**, each run in its own process with its own protocol (see its
@@ -49,6 +50,7 @@ keys docs/service.md lists, plus ``details``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -60,6 +62,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 from common.streams import IR, WRENCH  # noqa: E402
 from missions.datasets_agv import generate_ir, write_npz  # noqa: E402
@@ -70,6 +73,7 @@ from missions.evaluation.timing import filterpy_step_us, isolated_observe_us, pe
 from missions.files import bundled  # noqa: E402
 from logs.detection import describe_detection  # noqa: E402
 from missions.runner import load_mission, run_mission  # noqa: E402
+from observe_times import run_once, summary  # noqa: E402  (the observe beside a filterpy step in the loop)
 from predictor.datasets import DatasetError, read_lp, resolve_data_path  # noqa: E402
 from predictor.service import PredictorService, load_service, save_service  # noqa: E402
 from predictor.service.fit import fit_grasp, fit_ir  # noqa: E402
@@ -403,7 +407,37 @@ def timing_section(model: Path, out: dict, details: dict, loop_times: dict, othe
     lines += [line("  baseline: one filterpy predict + update (1 element), same process", f"{baseline:.1f} us", "(reported)", None),
               line("  observe p50 / filterpy predict + update", f"{p50 / baseline:.2f}", "(reported)", None),
               "  the same calls back to back, outside the twin's loop (warm caches), p50 / p99:"]
-    return lines + [line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None) for s, (a, b) in isolated.items()]
+    lines += [line(f"    {s}", f"p50 {a:.1f} us, p99 {b:.1f} us", "", None) for s, (a, b) in isolated.items()]
+    return lines + loop_baseline_lines(model, out, details)
+
+
+def loop_baseline_lines(model: Path, out: dict, details: dict) -> list[str]:
+    """The headline configuration's calls again, on one run of each kind (``service_ir`` at
+    ``IR_SEEDS[0]`` localised, warm-started from ``model``; ``service_wheel`` at ``WHEEL_SEEDS[0]``,
+    a cold service), each observe's wall and CPU time beside a filterpy step taken right after it in
+    the same loop (:class:`observe_times.LoopTimer`): the baseline with caches as cold as the
+    observe's, and the observe's time without the time the machine gave other processes."""
+    rows: list = []
+    run_once("service_ir", IR_SEEDS[0], hashlib.sha256(), rows, service=load_service(model))
+    run_once("service_wheel", WHEEL_SEEDS[0], hashlib.sha256(), rows)
+    pooled = summary(rows, lambda r: True)
+    per_stream = {s: summary(rows, lambda r, s=s: r[1] == s) for s in dict.fromkeys(r[1] for r in rows)}
+    details["observe_beside_filterpy"] = {"pooled": pooled, "per_stream": per_stream}
+    (w50, w99), (c50, c99), f50 = pooled["wall_us"], pooled["cpu_us"], pooled["filterpy_wall_us"][0]
+    fc50 = pooled["filterpy_cpu_us"][0]
+    out["observe_cpu_p50_us"], out["observe_cpu_p99_us"], out["filterpy_loop_p50_us"] = c50, c99, f50
+    out["observe_p50_ratio_to_filterpy_loop"], out["observe_p99_ratio_to_filterpy_loop"] = w50 / f50, w99 / f50
+    lines = [f"  in the loop beside a filterpy step after each observe (service_ir seed {IR_SEEDS[0]} localised, "
+             f"service_wheel seed {WHEEL_SEEDS[0]}; {pooled['calls']} calls; the targets as ratios: 20 and 100 us "
+             f"over a 19 us step):",
+             line("    observe wall p50 / p99", f"{w50:.1f} / {w99:.1f} us", "<= 20 / <= 100 us", w50 <= 20 and w99 <= 100),
+             line("    observe CPU p50 / p99 (the thread's own time)", f"{c50:.1f} / {c99:.1f} us", "(reported)", None),
+             line("    filterpy predict + update in the loop, p50 wall / CPU", f"{f50:.1f} / {fc50:.1f} us", "(reported)", None),
+             line("    observe wall p50 and p99 / filterpy's p50", f"{w50 / f50:.2f} and {w99 / f50:.2f}", "<= 1.05 and <= 5.3",
+                  w50 <= 1.05 * f50 and w99 <= 5.3 * f50),
+             line("    the same on CPU times", f"{c50 / fc50:.2f} and {c99 / fc50:.2f}", "(reported)", None)]
+    return lines + [line(f"      {s}", f"wall {f['wall_us'][0]:.1f} / {f['wall_us'][1]:.1f}, CPU {f['cpu_us'][0]:.1f} / "
+                                      f"{f['cpu_us'][1]:.1f} us", "", None) for s, f in per_stream.items()]
 
 
 def slow_lines(rows: list[dict]) -> list[str]:
