@@ -258,6 +258,26 @@ class LateStream:
                 return False
         return True
 
+    def step_floats(self, v: list[float], e: list[float], var: list[float]) -> bool:
+        """:meth:`step` on lists of floats (the same arithmetic, the same state)."""
+        if not self.left:
+            return False
+        self.left -= 1
+        if self.lag < len(self.expected):
+            lagged = self.expected[-1 - self.lag]
+            llr = 0.0
+            for a, b, c, s in zip(v, e, lagged.tolist() if isinstance(lagged, np.ndarray) else lagged, var):
+                now, then = (a - b) * (a - b) / s, (a - c) * (a - c) / s
+                if (now if now < then else then) <= self.gate2:  # a channel neither explains tells nothing
+                    llr += now - then
+            if llr > self.late_margin:
+                self.left = max(self.left, self.hold)
+            self.evidence = max(0.0, self.evidence - llr)
+            if self.evidence > self.on_time:
+                self.left = 0
+                return False
+        return True
+
 
 class RecentRange:
     """What a failed channel is replaced by out of contact: the expectation, kept within 3

@@ -1,16 +1,16 @@
 """The wrench watcher's readings out of contact on Python floats (six values: cheaper than a
 chain of numpy calls), for :class:`~predictor.service.wrench.WrenchWatcher`.
 
-:class:`FloatPath` judges a finite reading out of contact, with no late stream followed, after
-the first readings: a healthy one (every channel within its gate: the gate, or the closer one
-where the previous reading was failed) in one pass with the learning
+:class:`FloatPath` judges a finite reading out of contact after the first readings: a healthy
+one (every channel within its gate: the gate, or the closer one where the previous reading was
+failed) in one pass with the learning
 (:meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`), and a reading beyond
-the gate, or held or replayed, with the tests of the numpy path in the same order and the same
-arithmetic. The sums of products in :func:`~predictor.service.wrench_checks.factor` and in the
-tests that a payload, a softer servo or a contact explain the reading stay numpy's own
-(``np.dot``: BLAS, whose fused multiply-adds Python's floats cannot give), so every verdict is
-the numpy path's to the bit (a test keeps the two equal: the watcher's ``fast`` off takes the
-numpy path for every reading).
+the gate, held or replayed, or of a stream followed as late, with the tests of the numpy path in
+the same order and the same arithmetic. The sums of products in
+:func:`~predictor.service.wrench_checks.factor` and in the tests that a payload, a softer servo
+or a contact explain the reading stay numpy's own (``np.dot``: BLAS, whose fused multiply-adds
+Python's floats cannot give), so every verdict is the numpy path's to the bit (a test keeps the
+two equal: the watcher's ``fast`` off takes the numpy path for every reading).
 """
 
 from __future__ import annotations
@@ -98,8 +98,8 @@ class FloatPath(WrenchState):
     judgment are :class:`~predictor.service.wrench.WrenchWatcher`'s."""
 
     def _fast(self, t_ns: int, v: np.ndarray):
-        """A finite reading out of contact, no late stream followed, past the first readings:
-        the verdict, the learning and the monitor's step, as :meth:`_observe` gives them."""
+        """A finite reading out of contact past the first readings: the verdict, the learning and
+        the monitor's step, as :meth:`_observe` gives them."""
         m = self.model
         k = round(t_ns / m.dt_ns) - m.first
         rows = m.rows
@@ -110,7 +110,7 @@ class FloatPath(WrenchState):
         replay = self.replays.step(tuple(x), True)
         flagged = self.prev_flags is not self.nothing
         gates = [self.gate_flagged if p else self.gate for p in self.prev_flags.tolist()] if flagged else self._gates
-        if not replay:
+        if not replay and not self.late.left:
             judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, gates, self.gate)
             if judged is not None:
                 # accepted: the offsets and the spread learnt from it (as _accept)
@@ -127,7 +127,8 @@ class FloatPath(WrenchState):
         return self._beyond(t_ns, v, x, k, gates, replay)
 
     def _beyond(self, t_ns: int, v: np.ndarray, x: list[float], k: int, gates: list[float], replay: bool):
-        """A reading of :meth:`_fast` beyond its gate on some channel, or held or replayed."""
+        """A reading of :meth:`_fast` beyond its gate on some channel, held or replayed, or of a
+        stream followed as late (:meth:`~predictor.service.wrench_checks.LateStream.step_floats`)."""
         m, learner, gate = self.model, self.learner, self.gate
         mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
         dyn2 = dyn * dyn
@@ -141,15 +142,18 @@ class FloatPath(WrenchState):
         self._inert_row = inr
         self._payload_row = m.payload[k]
         self.late.expected.append(e)
+        late = self.late.step_floats(x, e, var)
+        if late:
+            gates = [self.gate_flagged] * 6
         if self.replays.run and any(ri > gate for ri in r) and self.late.moved(np.array(e), np.array(sd),
                                                                                self.replays.lag, gate):
             replay = True  # the model moved, the reading did not: held or late
         gross = [ri > c for ri, c in zip(r, gates)]
         scores = [1.0 if 1.0 < ri / gate else ri / gate for ri in r]
-        if not replay and True not in gross:
+        if not replay and not late and True not in gross:
             return self._accepted(t_ns, v, np.array(d), np.array(e), scores)
         dead = not any(x)  # a loaded tool never reads zero on all six channels
-        if not (replay or dead):
+        if not (replay or dead or late):
             d_a, var_a = np.array(d), np.array(var)
             if self.fingers.holding and self.fingers.changes(d_a, var_a, self._payload_row, gate):
                 change = self._payload_row * self.fingers.taken
@@ -168,7 +172,7 @@ class FloatPath(WrenchState):
             near = self.cap * gate
             learner.learn(d, inr, [not f for f in failed], [ri <= near for ri in r])
         else:
-            failed = [True] * 6  # a dead amplifier, a held or late reading: every channel
+            failed = [True] * 6  # a dead amplifier, a held, replayed or late reading: every channel
             if replay and self.replays.lag > 1:
                 self.late.found(self.replays.lag)
         guess = clip_to_range(e, learner.total, inr, self.recent.readings, self._share)

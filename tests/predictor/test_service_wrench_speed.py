@@ -11,7 +11,7 @@ import pytest
 from common.devices import WRIST_FT
 from missions.files import bundled
 from missions.runner import load_mission, run_mission, with_changes
-from predictor.service.wrench_checks import RecentRange, factor, siblings
+from predictor.service.wrench_checks import LateStream, RecentRange, factor, siblings
 from predictor.service.wrench_fast import FloatPath, clip_to_range, factor_floats, siblings_floats
 
 NOISE = np.array(WRIST_FT.noise_std_counts)
@@ -72,6 +72,28 @@ def test_the_float_clip_is_the_recent_ranges_clip():
         want = recent.clip(e, var, inertia)
         got = clip_to_range(e.tolist(), var.tolist(), inertia.tolist(), recent.readings, recent.share.tolist())
         assert np.array(got).tobytes() == want.tobytes()
+
+
+def test_the_late_streams_float_step_is_its_array_step():
+    rng = np.random.default_rng(5)
+    arrays, floats = LateStream(4, 30.0, 2.0, GATE), LateStream(4, 30.0, 2.0, GATE)
+    truth = [rng.normal(0, 40, 6) for _ in range(400)]
+    lates = 0
+    for i in range(3, 400):
+        if i % 60 == 3:
+            for s in (arrays, floats):
+                s.found(3)
+        e = truth[i]
+        v = truth[i - 3] if (i // 30) % 2 else e + NOISE * rng.standard_normal(6)
+        v = np.where(rng.random(6) < 0.1, v + 300.0, v)  # another fault on top, now and then
+        var = NOISE**2 * rng.uniform(1, 4, 6)
+        arrays.expected.append(e)
+        floats.expected.append(e.tolist())
+        late = arrays.step(v, e, var)
+        assert floats.step_floats(v.tolist(), e.tolist(), var.tolist()) == late
+        assert (floats.left, floats.evidence) == (arrays.left, arrays.evidence)
+        lates += late
+    assert 0 < lates < 397
 
 
 def _numpy_only(self, t_ns, v):
