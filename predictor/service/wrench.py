@@ -88,14 +88,13 @@ class WrenchWatcher(FloatPath):
             return self._unmodelled(t_ns, v, invalid, finite)
         if self.fingers.grip:
             self.fingers.grip -= 1
-        if (self.fast and finite and self.seen >= 3 and not self.touch.active
-                and (self.prev_flags is self.nothing or self.closer)):
+        if self.fast and finite and self.seen >= 3 and (self.prev_flags is self.nothing or self.closer):
             return self._fast(t_ns, v)
         return self._observe(t_ns, v, invalid, finite)
 
     def _observe(self, t_ns, v, invalid, finite):
-        """The numpy path: every reading with joint commands that :meth:`_fast` does not take (in
-        contact, a non-finite value, the first readings), and every one with ``fast`` off."""
+        """The numpy path: every reading with joint commands that :meth:`_fast` does not take (a
+        non-finite value, the first readings), and every one with ``fast`` off."""
         if self.level is None:
             if not finite:
                 return self._pass(t_ns, v, invalid)

@@ -104,3 +104,36 @@ class ContactTracker:
         else:
             self.calm = 0
         return failed, None
+
+    def step_floats(self, jump: list[float], d: list[float], r: list[float], var: list[float], vel: np.ndarray,
+                    fingers: float, holding: bool) -> tuple[list[bool], list[float] | None]:
+        """:meth:`step` of a finite reading on lists of floats (its sums of products by ``np.dot``,
+        as the array version's ``@``; the rarer tests on arrays, as there)."""
+        gate = self.gate
+        force = [a * RF for a in d[:3]]
+        f = math.sqrt(float(np.dot(force, force)))
+        speed = math.sqrt(float(vel @ vel))
+        across = 0.0 if f == 0 else fingers * abs(force[1]) / f  # as bound(): the fingers close along y
+        bound_n = self.stiffness * (speed + across) * self.period_s + self.margin
+        bounds = [bound_n / RF + 3.0] * 3 + [bound_n * TOOL_Z[1] / RT + 3.0] * 3
+        failed = [not abs(j) <= b and not ri <= gate for j, b, ri in zip(jump, bounds, r)]
+        if True not in failed and any(ri > gate for ri in r):
+            d_a, var_a = np.array(d), np.array(var)
+            if ((pulls(np.array(force), var_a) and not holding)
+                    or not point_contact(d_a, torque_tol(var_a), self.torsion)):
+                failed = [ri > gate for ri in r]  # no longer a load at one point: the channels off the model
+        if holding and True not in failed:
+            steady = all(abs(j) <= 3.0 * math.sqrt(s) for j, s in zip(jump, var))
+            self.steady = self.steady + 1 if steady else 0
+            if self.steady >= self.hold_settle and float(np.dot(d[:3], d[:3])) <= self.held_force:
+                self.held = self.held + np.array(d)
+                self.active, self.steady = False, 0
+                return failed, d
+        small = float(np.dot(d[:3], d[:3])) < self.small_force and float(np.dot(d[3:], d[3:])) < self.small_torque
+        if small or all(ri <= gate for ri in r):
+            self.calm += 1
+            if self.calm >= 3:
+                self.active = False
+        else:
+            self.calm = 0
+        return failed, None

@@ -108,9 +108,14 @@ class FloatPath(WrenchState):
         row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
         x = v.tolist()
         replay = self.replays.step(tuple(x), True)
+        judge = not replay and not self.late.left  # the one pass can take it
+        if self.touch.active:
+            if not (replay or not any(x)):
+                return self._in_contact(t_ns, x, k)
+            self.touch.active, judge = False, False  # a held, replayed or dead stream is no contact
         flagged = self.prev_flags is not self.nothing
         gates = [self.gate_flagged if p else self.gate for p in self.prev_flags.tolist()] if flagged else self._gates
-        if not replay and not self.late.left:
+        if judge:
             judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, gates, self.gate)
             if judged is not None:
                 # accepted: the offsets and the spread learnt from it (as _accept)
@@ -183,6 +188,46 @@ class FloatPath(WrenchState):
         masked_a = np.array(masked)
         self.monitor.watch(t_ns, masked_a.copy(), masked, replaced=True)
         return flags, masked_a, np.array([1.0 if f else s for f, s in zip(failed, scores)])
+
+    def _in_contact(self, t_ns: int, x: list[float], k: int):
+        """A reading of :meth:`_fast` while a contact lasts: the channels that jump beyond the
+        contact's bound and off the model are failed and hold the last accepted value
+        (:meth:`~predictor.service.wrench_contact.ContactTracker.step_floats`)."""
+        m, learner, gate = self.model, self.learner, self.gate
+        mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
+        dyn2 = dyn * dyn
+        inr = m.inertia_rows[k]
+        e = [ri + (gi - 1.0) * ii + mass * pa + oi
+             for ri, ii, pa, oi, gi in zip(m.rows[k], inr, m.payload_rows[k], learner.offset, learner.gain)]
+        var = [t + dyn2 for t in learner.total]
+        d = [a - b for a, b in zip(x, e)]
+        r = [abs(a) / math.sqrt(s) for a, s in zip(d, var)]
+        self._inert_row = inr
+        self._payload_row = m.payload[k]
+        self.late.expected.append(e)
+        self.late.step_floats(x, e, var)  # followed in contact too (its verdict is the contact's)
+        level = self.level.tolist()
+        failed, settled = self.touch.step_floats([a - b for a, b in zip(x, level)], d, r, var, m.velocity[k],
+                                                 m.finger_speed, self.fingers.holding)
+        if settled is not None:  # the grasp settled: its load joins the offsets
+            learner.offset = [o + s for o, s in zip(learner.offset, settled)]
+            self.prev_dev = [0.0] * 6
+        else:
+            prev = self.prev_dev.tolist() if isinstance(self.prev_dev, np.ndarray) else self.prev_dev
+            self.prev_dev = [p if f else a for f, p, a in zip(failed, prev, d)]
+        any_failed = True in failed
+        if any_failed:
+            guess = level if self.touch.active else clip_to_range(e, learner.total, inr, self.recent.readings,
+                                                                  self._share)
+            expected = [g if f else a for f, g, a in zip(failed, guess, x)]
+        else:
+            expected = x
+        self.level = np.array(expected)  # the masked reading
+        self.prev_flags = np.array(failed) if any_failed else self.nothing
+        self.prev_peak = max(ri for ri, f in zip(r, failed) if f) if any_failed and not self.touch.active else 0.0
+        self.monitor.watch(t_ns, self.level, expected, replaced=any_failed)  # neither changes it
+        scores = [1.0 if f else (1.0 if 1.0 < ri / gate else ri / gate) for f, ri in zip(failed, r)]
+        return self.prev_flags, np.array(expected), np.array(scores)
 
     def _accepted(self, t_ns: int, v: np.ndarray, d: np.ndarray, e: np.ndarray, scores: list[float]):
         """A reading of :meth:`_beyond` that a payload, a softer servo or nothing at all explains."""

@@ -12,6 +12,8 @@ from common.devices import WRIST_FT
 from missions.files import bundled
 from missions.runner import load_mission, run_mission, with_changes
 from predictor.service.wrench_checks import LateStream, RecentRange, factor, siblings
+from predictor.service.settings import ServiceSettings
+from predictor.service.wrench_contact import ContactTracker
 from predictor.service.wrench_fast import FloatPath, clip_to_range, factor_floats, siblings_floats
 
 NOISE = np.array(WRIST_FT.noise_std_counts)
@@ -94,6 +96,32 @@ def test_the_late_streams_float_step_is_its_array_step():
         assert (floats.left, floats.evidence) == (arrays.left, arrays.evidence)
         lates += late
     assert 0 < lates < 397
+
+
+def test_the_contacts_float_step_is_its_array_step():
+    rng = np.random.default_rng(6)
+    settings = ServiceSettings()
+    arrays, floats = ContactTracker(settings, 0.02), ContactTracker(settings, 0.02)
+    outcomes = set()
+    for i in range(3000):
+        if not arrays.active:
+            arrays.active = floats.active = True
+        var = NOISE**2 * rng.uniform(1, 4, 6)
+        d = rng.normal(0, 1, 6) * np.sqrt(var) * rng.choice([0.5, 3.0, 30.0])
+        jump = rng.normal(0, 1, 6) * rng.choice([1.0, 4.0, 20.0, 200.0])
+        vel = rng.normal(0, 1, 3) * rng.choice([0.0, 1e-5, 1e-4])  # the contact bound: a few to some 20 counts
+        fingers, holding = float(rng.choice([0.0, 1e-4])), bool(rng.random() < 0.5)
+        if (i // 12) % 4 == 0:  # a held part settling: steady readings while the fingers hold
+            d, jump, holding = np.sqrt(var) * 5.0, 0.1 * rng.standard_normal(6), True
+        r = np.abs(d) / np.sqrt(var)
+        failed, settled = arrays.step(jump, d, r, var, vel, fingers, np.zeros(6, dtype=bool), holding)
+        got, got_settled = floats.step_floats(jump.tolist(), d.tolist(), r.tolist(), var.tolist(), vel, fingers, holding)
+        assert got == failed.tolist()
+        assert (got_settled is None) == (settled is None)
+        assert (floats.active, floats.calm, floats.steady) == (arrays.active, arrays.calm, arrays.steady)
+        assert floats.held.tobytes() == arrays.held.tobytes()
+        outcomes.add((bool(failed.any()), settled is not None, arrays.active))
+    assert {(True, False, True), (False, False, True), (False, True, False), (False, False, False)} <= outcomes
 
 
 def _numpy_only(self, t_ns, v):
