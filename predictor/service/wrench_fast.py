@@ -1,12 +1,11 @@
-"""The wrench watcher's readings out of contact on Python floats (six values: cheaper than a
-chain of numpy calls), for :class:`~predictor.service.wrench.WrenchWatcher`.
+"""The wrench watcher's readings on Python floats (six values: cheaper than a chain of numpy
+calls), for :class:`~predictor.service.wrench.WrenchWatcher`.
 
-:class:`FloatPath` judges a finite reading out of contact after the first readings: a healthy
-one (every channel within its gate: the gate, or the closer one where the previous reading was
-failed) in one pass with the learning
-(:meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`), and a reading beyond
-the gate, held or replayed, or of a stream followed as late, with the tests of the numpy path in
-the same order and the same arithmetic. The sums of products in
+:class:`FloatPath` judges a finite reading after the first readings: a healthy one (every
+channel within its gate: the gate, or the closer one where the previous reading was failed) in
+one pass with the learning (:meth:`~predictor.service.wrench_learner.WrenchLearner.judge_and_learn`),
+and a reading beyond the gate, held or replayed, of a stream followed as late, or in contact, with
+the tests of the numpy path in the same order and the same arithmetic. The sums of products in
 :func:`~predictor.service.wrench_checks.factor` and in the tests that a payload, a softer servo
 or a contact explain the reading stay numpy's own (``np.dot``: BLAS, whose fused multiply-adds
 Python's floats cannot give), so every verdict is the numpy path's to the bit (a test keeps the
@@ -98,8 +97,8 @@ class FloatPath(WrenchState):
     judgment are :class:`~predictor.service.wrench.WrenchWatcher`'s."""
 
     def _fast(self, t_ns: int, v: np.ndarray):
-        """A finite reading out of contact past the first readings: the verdict, the learning and
-        the monitor's step, as :meth:`_observe` gives them."""
+        """A finite reading past the first readings: the verdict, the learning and the monitor's
+        step, as :meth:`_observe` gives them."""
         m = self.model
         k = round(t_ns / m.dt_ns) - m.first
         rows = m.rows

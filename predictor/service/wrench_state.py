@@ -55,7 +55,7 @@ class WrenchState(MonitorFront):
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
-        """Whether readings out of contact run on Python floats (:meth:`_fast`); off, every
+        """Whether finite readings past the first run on Python floats (:meth:`_fast`); off, every
         reading takes the numpy path (the tests compare the two)."""
         self.closer = s.wrench_gate_flagged <= s.wrench_gate
         """Whether the gate after a flag is the closer one (the float path takes such readings)."""
