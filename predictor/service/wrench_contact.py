@@ -26,6 +26,7 @@ import numpy as np
 
 from predictor.service.settings import ServiceSettings
 from predictor.service.wrench_checks import RF, RT, TOOL_Z, factor, point_contact, pulls, torque_tol
+from predictor.service.wrench_floats import factor_floats, point_contact_floats, pulls_floats, torque_tol_floats
 
 __all__ = ["ContactTracker"]
 
@@ -105,22 +106,42 @@ class ContactTracker:
             self.calm = 0
         return failed, None
 
-    def step_floats(self, jump: list[float], d: list[float], r: list[float], var: list[float], vel: np.ndarray,
-                    fingers: float, holding: bool) -> tuple[list[bool], list[float] | None]:
-        """:meth:`step` of a finite reading on lists of floats (its sums of products by ``np.dot``,
-        as the array version's ``@``; the rarer tests on arrays, as there)."""
-        gate = self.gate
-        force = [a * RF for a in d[:3]]
+    def bound_floats(self, force: list[float], vel: np.ndarray, fingers: float) -> float:
+        """:meth:`bound` of a force given as three floats (N)."""
         f = math.sqrt(float(np.dot(force, force)))
         speed = math.sqrt(float(vel @ vel))
-        across = 0.0 if f == 0 else fingers * abs(force[1]) / f  # as bound(): the fingers close along y
-        bound_n = self.stiffness * (speed + across) * self.period_s + self.margin
+        across = 0.0 if f == 0 else fingers * abs(force[1]) / f  # the fingers close along y
+        return self.stiffness * (speed + across) * self.period_s + self.margin
+
+    def starts_floats(self, d: list[float], e: list[float], var: list[float], vel: np.ndarray, fingers: float,
+                      prev_dev) -> bool:
+        """:meth:`starts` on lists of floats (``prev_dev`` a list or an array)."""
+        if not point_contact_floats(d, torque_tol_floats(var), self.torsion):
+            return False
+        k = factor_floats([a + b for a, b in zip(e, d)], e, [math.sqrt(s) for s in var], self.gate, self.gate_flagged)
+        if k is not None and not 0.0 <= k <= 1.0:
+            return False
+        force = [a * RF for a in d[:3]]
+        if pulls_floats(force, var):
+            return False
+        prev = prev_dev.tolist() if isinstance(prev_dev, np.ndarray) else prev_dev
+        grown = [(a - b) * RF for a, b in zip(d[:3], prev[:3])]
+        if math.sqrt(float(np.dot(grown, grown))) > self.bound_floats(force, vel, fingers):
+            return False
+        self.active, self.calm = True, 0
+        return True
+
+    def step_floats(self, jump: list[float], d: list[float], r: list[float], var: list[float], vel: np.ndarray,
+                    fingers: float, holding: bool) -> tuple[list[bool], list[float] | None]:
+        """:meth:`step` of a finite reading on lists of floats (:mod:`~predictor.service.wrench_floats`)."""
+        gate = self.gate
+        force = [a * RF for a in d[:3]]
+        bound_n = self.bound_floats(force, vel, fingers)
         bounds = [bound_n / RF + 3.0] * 3 + [bound_n * TOOL_Z[1] / RT + 3.0] * 3
         failed = [not abs(j) <= b and not ri <= gate for j, b, ri in zip(jump, bounds, r)]
         if True not in failed and any(ri > gate for ri in r):
-            d_a, var_a = np.array(d), np.array(var)
-            if ((pulls(np.array(force), var_a) and not holding)
-                    or not point_contact(d_a, torque_tol(var_a), self.torsion)):
+            if ((pulls_floats(force, var) and not holding)
+                    or not point_contact_floats(d, torque_tol_floats(var), self.torsion)):
                 failed = [ri > gate for ri in r]  # no longer a load at one point: the channels off the model
         if holding and True not in failed:
             steady = all(abs(j) <= 3.0 * math.sqrt(s) for j, s in zip(jump, var))

@@ -18,78 +18,11 @@ import math
 
 import numpy as np
 
-from predictor.service.wrench_checks import GAIN_MAX, LOAD_COUNTS, WHOLE, lagging
+from predictor.service.wrench_checks import lagging
+from predictor.service.wrench_floats import clip_to_range, siblings_floats
 from predictor.service.wrench_state import WrenchState
 
-__all__ = ["FloatPath", "clip_to_range", "factor_floats", "siblings_floats"]
-
-
-def factor_floats(v: list[float], e: list[float], sd: list[float], gate: float, gate_flagged: float) -> float | None:
-    """:func:`~predictor.service.wrench_checks.factor` on lists of floats (its sums of products
-    by ``np.dot``, as the array version's ``@``)."""
-    if not any(abs(x) > LOAD_COUNTS for x in e):
-        return None
-    w = [1.0 / (s * s) for s in sd]
-    k = float(np.dot([a * b for a, b in zip(v, w)], e)) / float(np.dot([a * b for a, b in zip(e, w)], e))
-    if abs(k) > GAIN_MAX:
-        return None
-    bound = gate_flagged * max(1.0, abs(k))
-    if not all(abs(a - k * b) <= bound * s for a, b, s in zip(v, e, sd)):
-        return None
-    return k if any(abs((k - 1.0) * b) > gate * s for b, s in zip(e, sd)) else None
-
-
-def siblings_floats(v: list[float], e: list[float], d: list[float], r: list[float], sd: list[float],
-                    gross: list[bool], gate: float, gate_flagged: float) -> list[bool]:
-    """:func:`~predictor.service.wrench_checks.siblings` of a finite reading, on lists of floats."""
-    n = len(v)
-    others = [not g for g in gross]
-    if not any(others):
-        return [False] * n
-    g = [i for i in range(n) if gross[i]]
-    if g:
-        vg, eg, dg = [v[i] for i in g], [e[i] for i in g], [d[i] for i in g]
-        if len(g) >= 2 and factor_floats(vg, eg, [sd[i] for i in g], gate, gate_flagged) is not None:
-            return others  # a gain or a sign flip: the amplifier scales every channel
-        k = factor_floats(v, e, sd, gate, gate_flagged)
-        if k is not None and not 0.0 <= k <= 1.0:
-            # the expectation amplified or reversed on every channel, if it explains the others better
-            better = [(a / s) * (a / s) - ((x - k * b) / s) * ((x - k * b) / s) for x, b, a, s in zip(v, e, d, sd)]
-            if sum(b for b, o in zip(better, others) if o) > gate_flagged * gate_flagged:
-                return others
-        spread = max(dg) - min(dg)
-        largest = 0.1 * max(abs(x) for x in dg)
-        if len(g) >= WHOLE and spread > largest:
-            return others  # most channels off the model in no common offset: the whole reading is
-        candidates = []
-        if all(x == 0 for x in vg):
-            candidates.append([0.0] * n)
-        if len(g) == 1 and any(abs(x) > LOAD_COUNTS for x in eg):
-            ratio = vg[0] / eg[0]
-            candidates.append([ratio * b for b in e])
-        if len(g) >= 2 and spread <= largest:
-            offset = float(np.median(dg))
-            candidates.append([b + offset for b in e])
-        if candidates:
-            out = [False] * n
-            for h in candidates:
-                out = [o or (t and abs(x - c) < 0.5 * abs(a) and ri > 1.0)
-                       for o, t, x, c, a, ri in zip(out, others, v, h, d, r)]
-            return out
-    return [t and ri > gate_flagged for t, ri in zip(others, r)]
-
-
-def clip_to_range(e: list[float], var: list[float], inertia: list[float], readings, share: list[float]) -> list[float]:
-    """:meth:`~predictor.service.wrench_checks.RecentRange.clip` on lists of floats (``readings``:
-    the range's last accepted readings, ``share``: its shares of the inertial load)."""
-    if not readings:
-        return e
-    out = []
-    for b, column, v, i, s in zip(e, zip(*readings), var, inertia, share):
-        margin = 3.0 * math.sqrt(v) + s * abs(i)
-        lo, hi = min(column) - margin, max(column) + margin
-        out.append(min(max(b, lo), hi))
-    return out
+__all__ = ["FloatPath"]
 
 
 class FloatPath(WrenchState):
@@ -164,14 +97,13 @@ class FloatPath(WrenchState):
                 return self._accepted(t_ns, v, d_a - change, np.array(e) + change, scores)
             if lagging(d_a, var_a, self.gain * np.asarray(inr), gate):
                 return self._accepted(t_ns, v, d_a, np.array(e), scores)  # a softer servo than the model's
-            e_a = np.array(e)
-            if self.prev_peak <= 2 * gate and self.touch.starts(d_a, e_a, var_a, m.velocity[k], m.finger_speed,
-                                                                 self.prev_dev):
+            if self.prev_peak <= 2 * gate and self.touch.starts_floats(d, e, var, m.velocity[k], m.finger_speed,
+                                                                        self.prev_dev):
                 self.level = v.copy()
                 self.prev_dev = d_a
                 self.prev_flags = self.nothing
                 self.monitor.observe(t_ns, v, self.nothing)
-                return self.nothing, e_a, np.array(scores)
+                return self.nothing, np.array(e), np.array(scores)
             failed = [a or b for a, b in zip(gross, siblings_floats(x, e, d, r, sd, gross, gate, self.gate_flagged))]
             near = self.cap * gate
             learner.learn(d, inr, [not f for f in failed], [ri <= near for ri in r])

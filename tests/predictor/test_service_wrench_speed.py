@@ -11,10 +11,13 @@ import pytest
 from common.devices import WRIST_FT
 from missions.files import bundled
 from missions.runner import load_mission, run_mission, with_changes
-from predictor.service.wrench_checks import LateStream, RecentRange, factor, siblings
+from predictor.service.wrench_checks import (RF, LateStream, RecentRange, factor, point_contact, pulls, siblings,
+                                             torque_tol)
 from predictor.service.settings import ServiceSettings
 from predictor.service.wrench_contact import ContactTracker
-from predictor.service.wrench_fast import FloatPath, clip_to_range, factor_floats, siblings_floats
+from predictor.service.wrench_fast import FloatPath
+from predictor.service.wrench_floats import (clip_to_range, factor_floats, point_contact_floats, pulls_floats,
+                                             siblings_floats, torque_tol_floats)
 
 NOISE = np.array(WRIST_FT.noise_std_counts)
 GATE, GATE_FLAGGED = 4.5, 2.5
@@ -62,6 +65,36 @@ def test_the_float_checks_give_the_array_checks_values_to_the_bit():
         reached.add(("factor", k is not None))
     assert {("factor", True), ("factor", False)} <= reached
     assert {(g, flagged) for g in range(1, 6) for flagged in (True, False)} <= reached  # every count of gross channels
+
+
+def test_the_float_contact_tests_are_the_array_tests():
+    rng = np.random.default_rng(7)
+    lever = np.array([0.0, 0.0, 0.1])
+    settings = ServiceSettings()
+    arrays, floats = ContactTracker(settings, 0.02), ContactTracker(settings, 0.02)
+    seen = set()
+    for i in range(4000):
+        var = NOISE**2 * rng.uniform(1, 4, 6)
+        push = rng.normal(0, 20, 3)
+        at = lever + rng.normal(0, 0.05, 3) * rng.choice([0.0, 0.3, 1.0, 3.0])  # on the tool, near it, or off it
+        d = np.r_[push, np.cross(at, push * RF) / WRIST_FT.torque_resolution]
+        d = np.round(d + rng.normal(0, 1, 6) * rng.choice([0.0, 1.0, 10.0]), rng.choice([0, 3]))
+        if i % 7 == 0:
+            d[rng.integers(6)] += rng.uniform(-200, 200)
+        tol = torque_tol(var)
+        assert torque_tol_floats(var.tolist()) == tol
+        want = point_contact(d, tol, 0.1)
+        assert point_contact_floats(d.tolist(), tol, 0.1) == want
+        force = d[:3] * RF
+        assert pulls_floats(force.tolist(), var.tolist()) == pulls(force, var)
+        e, vel = rng.normal(0, 60, 6), rng.normal(0, 1, 3) * rng.choice([0.0, 1e-4, 1e-2])
+        prev = rng.normal(0, 1, 6) * rng.choice([0.0, 5.0, 50.0])
+        arrays.active = floats.active = False
+        started = arrays.starts(d, e, var, vel, 0.0, prev)
+        assert floats.starts_floats(d.tolist(), e.tolist(), var.tolist(), vel, 0.0, prev.tolist()) == started
+        assert floats.active == arrays.active
+        seen.add((bool(want), bool(started)))
+    assert {(True, True), (True, False), (False, False)} <= seen
 
 
 def test_the_float_clip_is_the_recent_ranges_clip():
