@@ -25,17 +25,23 @@ Protocol (printed with the figures):
 
 ``--code DIR`` times the code of another checkout of the project (its packages imported instead
 of this one's): run it for each version in turn, several rounds interleaved (the machine is
-shared, and its speed moves from minute to minute). ``--json FILE`` writes the figures and the
-protocol.
+shared, and its speed moves from minute to minute). ``--record FILE`` keeps every call the Twin
+made to the service (pickled); ``--replay FILE`` makes the same calls again, without the physics,
+to the service each run's mission builds with the code timed, ``--rounds`` times: while the
+verdicts are the same (the digest says so) the inputs are too, and the two versions' observe
+times are compared on the very same calls with the caches as the service alone leaves them.
+``--json FILE`` writes the figures and the protocol.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import math
 import os
+import pickle
 import sys
 import time
 from pathlib import Path
@@ -76,13 +82,18 @@ class LoopTimer:
     """The service as the Twin's masker, each ``observe`` of its streams timed (wall and CPU ns)
     and followed by a filterpy predict + update timed the same way; every verdict hashed."""
 
-    def __init__(self, service: PredictorService, digest, key: str, rows: list) -> None:
-        self.masker, self.digest, self.key, self.rows = service, digest, key, rows
+    def __init__(self, service: PredictorService, digest, key: str, rows: list, calls: list | None = None) -> None:
+        self.masker, self.digest, self.key, self.rows, self.calls = service, digest, key, rows, calls
         self.streams = frozenset(service.streams)
         self.kf = filterpy_twin(IR.period_ms * 1e-3, 4e6, 25.0)
         self.z = np.array([[60.0]])
 
+    def _keep(self, kind: str, stream, t_ns, data) -> None:
+        if self.calls is not None:
+            self.calls.append((kind, stream, t_ns, copy.deepcopy(data)))
+
     def mask(self, stream, t_ns, value):
+        self._keep("mask", stream, t_ns, value)
         if stream not in self.streams:
             return self.masker.mask(stream, t_ns, value)
         wall, cpu = time.perf_counter_ns, time.thread_time_ns
@@ -99,24 +110,28 @@ class LoopTimer:
         return v.masked, v.failed
 
     def take_events(self):
+        self._keep("take_events", None, None, None)
         events = self.masker.take_events()
         for e in events:
             self.digest.update(repr((e.topic, e.t_ns, e.kind, e.data)).encode())
         return events
 
     def plan(self, stream, t_ns, desired) -> None:
+        self._keep("plan", stream, t_ns, desired)
         self.masker.plan(stream, t_ns, desired)
 
     def expect(self, stream, t_ns, expected, std) -> None:
+        self._keep("expect", stream, t_ns, (expected, std))
         self.masker.expect(stream, t_ns, expected, std)
 
     def feedback(self, topic, t_ns, truth) -> None:
+        self._keep("feedback", topic, t_ns, truth)
         self.masker.feedback(topic, t_ns, truth)
 
 
-def run_once(name: str, seed: int, digest, rows: list, service: PredictorService | None = None) -> None:
-    """One run of ``name`` at ``seed`` (mode mask), every observe timed into ``rows``; ``service``:
-    the masker (default: a cold one for ``service_wheel``, the mission's own otherwise)."""
+def _twin(name: str, seed: int, service: PredictorService | None):
+    """The run's mission (mode mask; ``service_ir`` localised), its Twin and the service timed
+    (``service``, or a cold one for ``service_wheel``, the mission's own otherwise)."""
     changes = {"log.sink": "none", "predictor.mode": "mask"}
     if name == "service_ir":
         changes["agv.localise"] = True
@@ -124,8 +139,41 @@ def run_once(name: str, seed: int, digest, rows: list, service: PredictorService
     twin = build_twin(mission)
     if service is None:
         service = PredictorService() if name == "service_wheel" else service_of(twin.masker)
-    twin.masker = LoopTimer(service, digest, f"{name}:{seed}", rows)
+    return mission, twin, service
+
+
+def run_once(name: str, seed: int, digest, rows: list, service: PredictorService | None = None,
+             calls: list | None = None) -> None:
+    """One run of ``name`` at ``seed``, every observe timed into ``rows`` (and every call to the
+    service kept in ``calls``, if given); ``service`` as in :func:`_twin`."""
+    mission, twin, service = _twin(name, seed, service)
+    twin.masker = LoopTimer(service, digest, f"{name}:{seed}", rows, calls)
     twin.run_episode(run_info(mission, twin.world.dt_ns), math.ceil(mission.max_duration_s / twin.world.dt_s))
+
+
+def replay_once(name: str, seed: int, calls: list, digest, rows: list) -> None:
+    """The calls of a recorded run made again to a fresh service of its mission, without the
+    physics; each observe timed into ``rows`` (no filterpy step: its columns are 0)."""
+    _, _, service = _twin(name, seed, None)
+    timer = LoopTimer(service, digest, f"{name}:{seed}", [])
+    streams, wall, cpu = timer.streams, time.perf_counter_ns, time.thread_time_ns
+    for kind, stream, t_ns, data in calls:
+        if kind == "mask" and stream in streams:
+            w0, c0 = wall(), cpu()
+            v = service.observe(stream, t_ns, data)
+            w1, c1 = wall(), cpu()
+            rows.append((timer.key, stream, w1 - w0, c1 - c0, 0, 0))
+            for a in (v.failed, v.masked, v.expected, v.score):
+                a = np.ascontiguousarray(a)
+                digest.update(a.dtype.str.encode() + a.tobytes())
+        elif kind == "mask":
+            service.mask(stream, t_ns, data)
+        elif kind == "take_events":
+            timer.take_events()
+        elif kind == "expect":
+            service.expect(stream, t_ns, *data)
+        else:
+            getattr(service, kind)(stream, t_ns, data)
 
 
 def percentiles(values) -> list[float]:
@@ -156,31 +204,49 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", help="NAME:SEED,... instead of the default runs")
     ap.add_argument("--code", help="another checkout of the project whose code is timed (default: this one)")
+    ap.add_argument("--record", help="keep every call to the service of the runs in this file (pickled)")
+    ap.add_argument("--replay", help="replay the calls --record kept, without the physics, instead of running")
+    ap.add_argument("--rounds", type=int, default=1, help="times --replay makes every run's calls again")
     ap.add_argument("--json")
     args = ap.parse_args()
-    runs = RUNS if args.runs is None else parse_runs(args.runs)
     load_before = os.getloadavg()
     digest, rows = hashlib.sha256(), []
-    for name, seed in runs:
-        run_once(name, seed, digest, rows)
+    if args.replay:
+        recorded = pickle.loads(Path(args.replay).read_bytes())
+        runs = tuple((name, seed) for name, seed, _ in recorded)
+        for _ in range(args.rounds):
+            digest = hashlib.sha256()  # every round's digest is the same: the last one is printed
+            for name, seed, calls in recorded:
+                replay_once(name, seed, calls, digest, rows)
+    else:
+        runs = RUNS if args.runs is None else parse_runs(args.runs)
+        recorded = []
+        for name, seed in runs:
+            calls = [] if args.record else None
+            run_once(name, seed, digest, rows, calls=calls)
+            recorded.append((name, seed, calls))
+        if args.record:
+            Path(args.record).write_bytes(pickle.dumps(recorded))
     warm = filterpy_step_us()
     load_after = os.getloadavg()
     headline = summary(rows, lambda r: r[0].split(":")[0] in HEADLINE)
     streams = {s: summary(rows, lambda r, s=s: r[1] == s) for s in dict.fromkeys(r[1] for r in rows)}
-    protocol = (f"runs {', '.join(f'{n}:{s}' for n, s in runs)} (mode mask, learning on); code {CODE}; "
+    how = f"replayed without the physics from {args.replay}, {args.rounds} rounds" if args.replay else "in the loop"
+    protocol = (f"runs {', '.join(f'{n}:{s}' for n, s in runs)} (mode mask, learning on), {how}; code {CODE}; "
                 f"load {load_before[0]:.2f} before, {load_after[0]:.2f} after on {os.cpu_count()} cores")
     print(f"protocol: {protocol}")
     print(f"digest: {digest.hexdigest()[:16]}")
     h = headline
-    print(f"observe p50: {h['wall_us'][0]:.1f} us (CPU {h['cpu_us'][0]:.1f}; filterpy in the loop {h['filterpy_wall_us'][0]:.1f}, "
-          f"back to back {warm:.1f})")
-    print(f"observe p99: {h['wall_us'][1]:.1f} us (CPU {h['cpu_us'][1]:.1f}; filterpy in the loop {h['filterpy_wall_us'][1]:.1f})")
-    print(f"observe p50 / filterpy in the loop: {h['wall_us'][0] / h['filterpy_wall_us'][0]:.2f}; p99: "
-          f"{h['wall_us'][1] / h['filterpy_wall_us'][1]:.2f}   (the headline pool: {h['calls']} calls of the IR and wheel runs)")
+    base = h["filterpy_wall_us"][0] if not args.replay else warm  # replayed: no step in a loop
+    loop = "" if args.replay else f"filterpy in the loop {h['filterpy_wall_us'][0]:.1f}, "
+    print(f"observe p50: {h['wall_us'][0]:.1f} us (CPU {h['cpu_us'][0]:.1f}; {loop}filterpy back to back {warm:.1f})")
+    print(f"observe p99: {h['wall_us'][1]:.1f} us (CPU {h['cpu_us'][1]:.1f})")
+    print(f"observe p50 and p99 / filterpy's p50: {h['wall_us'][0] / base:.2f} and {h['wall_us'][1] / base:.2f}   (targets "
+          f"1.05 and 5.3; the headline pool: {h['calls']} calls of the IR and wheel runs)")
     for s, f in streams.items():
         print(f"  {s:<14} {f['calls']:6d} calls  wall p50 {f['wall_us'][0]:7.1f} p99 {f['wall_us'][1]:8.1f} us | CPU p50 "
-              f"{f['cpu_us'][0]:7.1f} p99 {f['cpu_us'][1]:7.1f} us | filterpy p50 {f['filterpy_wall_us'][0]:5.1f} p99 "
-              f"{f['filterpy_wall_us'][1]:6.1f} us | p50 ratio {f['wall_us'][0] / f['filterpy_wall_us'][0]:.2f}")
+              f"{f['cpu_us'][0]:7.1f} p99 {f['cpu_us'][1]:7.1f} us" + ("" if args.replay else
+                                                                     f" | filterpy p50 {f['filterpy_wall_us'][0]:5.1f} us"))
     if args.json:
         out = {"observe_p50_us": h["wall_us"][0], "observe_p99_us": h["wall_us"][1], "observe_cpu_us": h["cpu_us"],
                "filterpy_loop_us": h["filterpy_wall_us"], "filterpy_step_us": warm, "per_stream": streams,
