@@ -37,7 +37,8 @@ from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS
 from common.streams import ENCODERS, Stream
 from predictor.service.ir_ambient import AmbientFloor
 from predictor.service.ir_features import FEATURES, F, certain, features
-from predictor.service.ir_history import MAP_MEAN, PREV_MASKED, REPLAY, IRHistory, steady_state
+from predictor.service.ir_hold import NoMapHolds
+from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, PREV_MASKED, REPLAY, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
 from predictor.service.ir_map import MapDoubt, MapGates, against_map, map_decides
 from predictor.service.ir_surroundings import Surroundings
@@ -81,6 +82,8 @@ class IRWatcher(Watcher):
         self.ambient = AmbientFloor(self.n, settings.ir_ambient_gate, settings.ir_ambient_mean_gate)
         self.clear_gate = settings.ir_clear_gate
         self.floor_veto = settings.ir_floor_veto
+        self.holds = NoMapHolds(self.n, settings.ir_settle, settings.ir_hold_gate, settings.ir_hold_readings,
+                                settings.ir_clear_gate_flagged, settings.ir_ambient_gate_flagged)
         self.fast_path = map_decides
         self.reset_history()
 
@@ -95,6 +98,7 @@ class IRWatcher(Watcher):
         self.ambient.reset()
         self.surroundings = Surroundings(gate=self.clear_gate) if self.clear_gate is not None else None
         self._heard = False
+        self.holds.reset()
 
     def connect(self, stream: str):
         """The encoder counts are registered: dead reckoning places the learned surroundings."""
@@ -144,7 +148,7 @@ class IRWatcher(Watcher):
         failed = invalid | classified | sure
         expected = np.minimum(np.maximum(xp, 0.0), IR_FULL_SCALE)
         if on_map is None or self.doubt.judge(on_map[0] & ~failed):
-            failed = self._without_map(z, classified, sure | invalid)
+            failed = self._without_map(z, classified, sure | invalid, xp)
         else:
             # where the pose is known well enough that the map predicts the reading within the
             # sensor's own noise, the map decides; elsewhere both views may flag (and where the
@@ -159,26 +163,34 @@ class IRWatcher(Watcher):
         self.last_x, self.last_failed, self.last_v = f, failed, z
         return failed, expected, score
 
-    def _without_map(self, z: np.ndarray, classified: np.ndarray, sure: np.ndarray) -> np.ndarray:
+    def _without_map(self, z: np.ndarray, classified: np.ndarray, sure: np.ndarray, xp: np.ndarray) -> np.ndarray:
         """The verdict of the no-map path on reading ``z`` (the classifier's flags ``classified``;
-        ``sure``: the values invalid or failed by the certain rules): the classifier, except on a
-        reading at the sensor's learned ambient floor (where a healthy sensor reads with nothing in
-        view), the sure values, a reading below
-        the floor (:mod:`~predictor.service.ir_ambient`) and, where the encoder counts place the
-        robot, a reading above what the learned surroundings allow (:mod:`~predictor.service.
-        ir_surroundings`). The floors and the surroundings then learn from the accepted values."""
-        ambient = self.ambient
+        ``sure``: the values invalid or failed by the certain rules; ``xp``: the Kalman
+        prediction): the classifier, except on the episode's first readings and on a reading at
+        the sensor's learned ambient floor (where a healthy sensor reads with nothing in view),
+        the sure values, a reading below the floor (:mod:`~predictor.service.ir_ambient`), the
+        holds of a sensor failed at the previous reading (:mod:`~predictor.service.ir_hold`) and,
+        where the encoder counts place the robot, a reading above what the learned surroundings
+        allow (:mod:`~predictor.service.ir_surroundings`). The floors and the surroundings then
+        learn from the accepted values."""
+        ambient, holds = self.ambient, self.holds
         floor = ambient.trusted()
-        if self.floor_veto is not None:
+        if holds.settling():
+            classified = self.nothing
+        elif self.floor_veto is not None:
             with np.errstate(invalid="ignore"):
                 classified = classified & ~(np.abs(z - floor) < self.floor_veto * (IR_NOISE_STD_COUNTS
                                                                                     + IR_NOISE_REL * floor))
-        failed = sure | classified | ambient.below(z)
+        below = ambient.below(z)
+        rows = self.history.arrays()
+        failed = sure | classified | below | holds.level_kept(z, xp, rows[PREV], rows[FLAG_RUN])
         if self._heard:
             around = self.surroundings
-            bound, cells = around.bound(np.where(floor == floor, floor, IR_FULL_SCALE))  # NaN: no floor yet
-            failed |= around.above(z, bound)
-            around.see(z, ~failed, floor, cells)
+            early = ambient.estimate()  # the surroundings use the floor from its first readings on
+            bound, cells = around.bound(np.where(early == early, early, IR_FULL_SCALE))  # NaN: no floor yet
+            above = around.above(z, bound)
+            failed |= above | holds.followed(z, bound, early, above, below)
+            around.see(z, ~failed, early, cells)
         ambient.learn(z, ~failed, np.sort(self.history.hist, axis=0)[2])
         return failed
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS
 
-__all__ = ["ALPHA", "AmbientFloor", "BAND", "SIDE", "SUPPORT"]
+__all__ = ["ALPHA", "AmbientFloor", "BAND", "EARLY", "SIDE", "SUPPORT"]
 
 BAND = 2.5
 """Noise deviations around the estimated floor within which an accepted reading refines it."""
@@ -29,6 +29,10 @@ SUPPORT = 40
 """Readings within the band after which a sensor's floor is trusted (and no longer restarted)."""
 RESTART = 2.0
 """Noise deviations below the estimate a median of five readings must lie to restart it."""
+EARLY = 5
+"""Readings within the band after which a sensor's floor is used by the learned surroundings
+(:meth:`AmbientFloor.estimate`): they need a floor from the episode's first readings on, and a
+floor a few counts off moves their bound by as much, where the test below it needs one it can trust."""
 MEMORY = 400
 """Readings after which the floor's mean weighs each new reading the same (1 / MEMORY)."""
 ALPHA = 0.3
@@ -66,6 +70,10 @@ class AmbientFloor:
     def trusted(self) -> np.ndarray:
         """Each sensor's floor where it has :data:`SUPPORT` readings behind it, else NaN ((n,) counts)."""
         return np.where(self.support >= SUPPORT, self.level, np.nan)
+
+    def estimate(self, support: float = EARLY) -> np.ndarray:
+        """Each sensor's floor where it has ``support`` readings behind it, else NaN ((n,) counts)."""
+        return np.where(self.support >= support, self.level, np.nan)
 
     def below(self, z: np.ndarray) -> np.ndarray:
         """Per sensor, whether reading ``z`` ((n,) counts) is failed for lying below its floor;

@@ -177,6 +177,22 @@ class ServiceSettings(Strict):
     ir_floor_veto: Optional[float] = Field(1.0, gt=0)
     """Without the map: an IR reading within this many noise deviations of its sensor's learned
     ambient floor is not failed by the classifier (the fixed rules still apply); null: no veto."""
+    ir_settle: int = Field(6, ge=0)
+    """Without the map: the first IR readings of an episode on which the classifier's flags are
+    set aside (its history features still hold the warm start's levels, not this robot's: 69 of
+    325 false alarms of the tuning seeds were there); the fixed rules and the other tests apply."""
+    ir_hold_gate: Optional[float] = Field(10.0, gt=0)
+    """Without the map: noise deviations from the held Kalman level beyond which a sensor failed
+    at the previous reading stays failed while its reading lies nearer its previous raw reading
+    than that level (:mod:`predictor.service.ir_hold`); null: no such hold."""
+    ir_hold_readings: int = Field(4, ge=1)
+    """Without the map: readings in a row after which that hold no longer applies (it costs the
+    readings after a fault's end it keeps failed)."""
+    ir_clear_gate_flagged: Optional[float] = Field(2.0)
+    """Without the map: the surroundings' gate (``ir_clear_gate``) of a sensor they failed at the
+    previous reading (a drift that crossed it once is followed until it comes back); null: none."""
+    ir_ambient_gate_flagged: float = Field(2.0, gt=0)
+    """Without the map: the floor's gate (``ir_ambient_gate``) of a sensor it failed at the previous reading."""
     map_gate: float = Field(3.2, gt=0)
     """An IR reading this many deviations from the map's prediction is failed (the prediction's
     own deviation beside the sensor's noise). Chosen on the tuning seeds of ``bench/ir_detect.py``
