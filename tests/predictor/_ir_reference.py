@@ -10,7 +10,7 @@ import numpy as np
 
 from common.devices import (ENCODER_PULSE_M, IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS, KHEPERA,
                             KheperaRing)
-from predictor.service.ir_ambient import ALPHA, BAND, MEMORY, RESTART, SIDE, SUPPORT
+from predictor.service.ir_ambient import ALPHA, BAND, EARLY, MEMORY, RESTART, SIDE, SUPPORT
 from predictor.service.ir_features import _CLIPPED, _HI, _LO, _SCALE, FEATURES, F, rules
 from predictor.service.ir_history import FLAG_RUN, LEVEL, PREV, PREV_MASKED, RUN, V, X
 from predictor.service.ir_surroundings import CELL_M, GRID_CELLS, HORIZON_M, MARGIN_M, NEAR_M, STEP_M
@@ -175,6 +175,12 @@ class ReferenceAmbientFloor:
     def trusted(self) -> np.ndarray:
         """Each sensor's floor where it has :data:`SUPPORT` readings behind it, else NaN ((n,) counts)."""
         return np.where(self.support >= SUPPORT, self.level, np.nan)
+
+    def estimate(self, support: float = EARLY) -> np.ndarray:
+        """Each sensor's floor where it has ``support`` readings behind it, else NaN ((n,) counts;
+        added with the surroundings' use of the floor from its first readings on, the one
+        expression the faster class has too)."""
+        return np.where(self.support >= support, self.level, np.nan)
 
     def below(self, z: np.ndarray) -> np.ndarray:
         """Per sensor, whether reading ``z`` ((n,) counts) is failed for lying below its floor;

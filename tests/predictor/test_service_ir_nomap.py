@@ -79,3 +79,18 @@ def test_a_drift_where_the_robot_has_seen_no_obstacle_is_failed_by_the_learned_s
     # without the encoder counts the watcher does not know where the robot is, and learns nothing
     unplaced = drive(service(), readings, odometry=False)[:, 0]
     assert unplaced[high].mean() < learned[high].mean() - 0.3
+
+
+def test_a_drift_in_the_first_readings_of_a_run_is_failed_by_the_surroundings_before_the_floor_is_trusted():
+    # the surroundings place their bound with a sensor's floor from its fifth reading within the
+    # band on; the floor's own test waits for SUPPORT readings, which a drifting sensor never gets
+    caught = []
+    for seed in (1, 2, 3):
+        readings = empty_arena(60, np.random.default_rng(seed))
+        readings[12:, 0] = np.minimum(readings[12:, 0] + 8.0 * np.arange(1, 49), 1000)
+        high = readings[:, 0] > 200
+        assert high[:SUPPORT].any()
+        flags = drive(service(), readings)[:, 0]
+        assert not flags[:12].any()
+        caught.append(flags[high].mean())
+    assert min(caught) >= 0.9, caught
