@@ -163,13 +163,15 @@ class ServiceSettings(Strict):
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
-    ir_ambient_gate: Optional[float] = Field(4.5, gt=0)
+    ir_ambient_gate: Optional[float] = Field(4.0, gt=0)
     """Without the map: noise deviations below a sensor's learned ambient floor that fail one IR
     reading (:mod:`predictor.service.ir_ambient`; a healthy sensor reads below it only by its
     noise); null: no reading is failed for lying below the floor (the floor is still learned)."""
-    ir_ambient_mean_gate: float = Field(1.9, gt=0)
+    ir_ambient_mean_gate: float = Field(1.6, gt=0)
     """Without the map: deviations below the floor of the running mean of a sensor's deviations
-    that fail its reading (a steady level below the floor: a black cap)."""
+    that fail its reading (a steady level below the floor: a black cap). With the holds of
+    :mod:`predictor.service.ir_hold` on the tuning seeds: 4.5 / 1.9 89.69% at 0.45%, 4.0 / 1.9
+    89.76% at 0.45%, 4.0 / 1.6 89.96% at 0.48% (kept), 4.0 / 1.5 90.00% at 0.50%."""
     ir_clear_gate: Optional[float] = Field(6.0, gt=0)
     """Without the map: noise deviations above the most a sensor can read where its rays were seen
     clear (:mod:`predictor.service.ir_surroundings`, placed by the masked encoder counts) that fail
