@@ -90,8 +90,10 @@ def test_a_service_model_of_the_earlier_layout_loads_and_flags_and_classifies_as
     extra = file.extra
     observed = np.array(extra["ir_observed"], dtype=float)
     # the flags as written: without the no-map tests the IR watcher has gained since (the learned
-    # floor and surroundings, the classifier set aside at the floor)
-    service = load_service(path, {"ir_ambient_gate": None, "ir_clear_gate": None, "ir_floor_veto": None})
+    # floor and surroundings, the classifier set aside at the floor and on the first readings,
+    # the holds of a sensor failed at the previous reading)
+    service = load_service(path, {"ir_ambient_gate": None, "ir_clear_gate": None, "ir_floor_veto": None,
+                                  "ir_settle": 0, "ir_hold_gate": None})
     assert service.streams == (IR.name, WHEEL_CMD.name, WRENCH.name)
     assert service.watcher(WHEEL_CMD.name).gate == extra["wheel_gate"]
     expected_flags = np.array(extra["expected_ir_flags"], dtype=bool)
