@@ -249,13 +249,7 @@ class LateStream:
             with np.errstate(invalid="ignore"):
                 # a channel neither expectation explains carries another fault: it tells nothing
                 told = np.minimum(now, then) <= self.gate2
-            llr = float((now - then)[told].sum())
-            if llr > self.late_margin:
-                self.left = max(self.left, self.hold)
-            self.evidence = max(0.0, self.evidence - llr)
-            if self.evidence > self.on_time:
-                self.left = 0
-                return False
+            return self._weigh(float((now - then)[told].sum()))
         return True
 
     def step_floats(self, v: list[float], e: list[float], var: list[float]) -> bool:
@@ -270,12 +264,19 @@ class LateStream:
                 now, then = (a - b) * (a - b) / s, (a - c) * (a - c) / s
                 if (now if now < then else then) <= self.gate2:  # a channel neither explains tells nothing
                     llr += now - then
-            if llr > self.late_margin:
-                self.left = max(self.left, self.hold)
-            self.evidence = max(0.0, self.evidence - llr)
-            if self.evidence > self.on_time:
-                self.left = 0
-                return False
+            return self._weigh(llr)
+        return True
+
+    def _weigh(self, llr: float) -> bool:
+        """Whether the stream is still followed as late after a reading whose log-likelihood ratio
+        of the lagged expectation over the present one is ``llr``: a clear lean to the lag holds
+        it longer; evidence for the present one, summed, ends it."""
+        if llr > self.late_margin:
+            self.left = max(self.left, self.hold)
+        self.evidence = max(0.0, self.evidence - llr)
+        if self.evidence > self.on_time:
+            self.left = 0
+            return False
         return True
 
 

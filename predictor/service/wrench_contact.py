@@ -98,13 +98,18 @@ class ContactTracker:
                 self.active, self.steady = False, 0
                 return failed, d
         small = float(d[:3] @ d[:3]) < self.small_force and float(d[3:] @ d[3:]) < self.small_torque
-        if small or (r <= self.gate).all():
+        self._calm(small or bool((r <= self.gate).all()))
+        return failed, None
+
+    def _calm(self, calm: bool) -> None:
+        """A reading with a small load or every channel inside its gate (``calm``): three in a row
+        end the contact; any other starts the count again."""
+        if calm:
             self.calm += 1
             if self.calm >= 3:
                 self.active = False
         else:
             self.calm = 0
-        return failed, None
 
     def bound_floats(self, force: list[float], vel: np.ndarray, fingers: float) -> float:
         """:meth:`bound` of a force given as three floats (N)."""
@@ -151,10 +156,5 @@ class ContactTracker:
                 self.active, self.steady = False, 0
                 return failed, d
         small = float(np.dot(d[:3], d[:3])) < self.small_force and float(np.dot(d[3:], d[3:])) < self.small_torque
-        if small or all(ri <= gate for ri in r):
-            self.calm += 1
-            if self.calm >= 3:
-                self.active = False
-        else:
-            self.calm = 0
+        self._calm(small or all(ri <= gate for ri in r))
         return failed, None

@@ -67,18 +67,9 @@ class FloatPath(WrenchState):
         """A reading of :meth:`_fast` beyond its gate on some channel, held or replayed, or of a
         stream followed as late (:meth:`~predictor.service.wrench_checks.LateStream.step_floats`)."""
         m, learner, gate = self.model, self.learner, self.gate
-        mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
-        dyn2 = dyn * dyn
-        inr = m.inertia_rows[k]
-        e = [ri + (gi - 1.0) * ii + mass * pa + oi
-             for ri, ii, pa, oi, gi in zip(m.rows[k], inr, m.payload_rows[k], learner.offset, learner.gain)]
-        var = [t + dyn2 for t in learner.total]
-        d = [a - b for a, b in zip(x, e)]
+        e, var, d, inr = self._on_floats(x, k)
         sd = [math.sqrt(s) for s in var]
         r = [abs(a) / s for a, s in zip(d, sd)]
-        self._inert_row = inr
-        self._payload_row = m.payload[k]
-        self.late.expected.append(e)
         late = self.late.step_floats(x, e, var)
         if late:
             gates = [self.gate_flagged] * 6
@@ -125,17 +116,8 @@ class FloatPath(WrenchState):
         contact's bound and off the model are failed and hold the last accepted value
         (:meth:`~predictor.service.wrench_contact.ContactTracker.step_floats`)."""
         m, learner, gate = self.model, self.learner, self.gate
-        mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
-        dyn2 = dyn * dyn
-        inr = m.inertia_rows[k]
-        e = [ri + (gi - 1.0) * ii + mass * pa + oi
-             for ri, ii, pa, oi, gi in zip(m.rows[k], inr, m.payload_rows[k], learner.offset, learner.gain)]
-        var = [t + dyn2 for t in learner.total]
-        d = [a - b for a, b in zip(x, e)]
+        e, var, d, inr = self._on_floats(x, k)
         r = [abs(a) / math.sqrt(s) for a, s in zip(d, var)]
-        self._inert_row = inr
-        self._payload_row = m.payload[k]
-        self.late.expected.append(e)
         self.late.step_floats(x, e, var)  # followed in contact too (its verdict is the contact's)
         level = self.level.tolist()
         failed, settled = self.touch.step_floats([a - b for a, b in zip(x, level)], d, r, var, m.velocity[k],
@@ -159,6 +141,24 @@ class FloatPath(WrenchState):
         self.monitor.watch(t_ns, self.level, expected, replaced=any_failed)  # neither changes it
         scores = [1.0 if f else (1.0 if 1.0 < ri / gate else ri / gate) for f, ri in zip(failed, r)]
         return self.prev_flags, np.array(expected), np.array(scores)
+
+    def _on_floats(self, x: list[float], k: int) -> tuple[list[float], list[float], list[float], list[float]]:
+        """``(expected, variance, deviation, inertial row)`` per channel of reading ``x`` at the
+        model's row ``k`` (the payload held, the learned offsets and gains, the servo model's own
+        error), on floats; the rows are kept for the checks after it, and the expectation for the
+        late-stream test."""
+        m, learner = self.model, self.learner
+        mass, dyn = self.fingers.payload_kg, self.model_error * m.dynamic_list[k]
+        dyn2 = dyn * dyn
+        inr = m.inertia_rows[k]
+        e = [ri + (gi - 1.0) * ii + mass * pa + oi
+             for ri, ii, pa, oi, gi in zip(m.rows[k], inr, m.payload_rows[k], learner.offset, learner.gain)]
+        var = [t + dyn2 for t in learner.total]
+        d = [a - b for a, b in zip(x, e)]
+        self._inert_row = inr
+        self._payload_row = m.payload[k]
+        self.late.expected.append(e)
+        return e, var, d, inr
 
     def _accepted(self, t_ns: int, v: np.ndarray, d: np.ndarray, e: np.ndarray, scores: list[float]):
         """A reading of :meth:`_beyond` that a payload, a softer servo or nothing at all explains."""
