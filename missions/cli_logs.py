@@ -20,7 +20,7 @@ from tqdm import tqdm
 from cell.gui import GuiView
 from logs.export import export_lp
 from logs.mcap_sink import default_path
-from logs.reader import open_log
+from logs.reader import LogFile, open_log
 from logs.recover import recover as recover_log
 from logs.replay import recorded_predictor
 from logs.replay import replay as replay_log
@@ -170,7 +170,7 @@ RECORDED = "recorded"
 """``--model`` word (the default) for the masker the log's run started with."""
 
 
-def replay_service(model: str, log) -> tuple[object, str]:
+def replay_service(model: str, log: LogFile) -> tuple[object, str]:
     """The masker ``celltwin logs replay --model`` names, and how to describe it: the run's own
     for the word ``recorded`` (its mission's ``predictor`` masker and params, the service's seed
     derived from the mission's seed as the run derived it: the shipped default model unless the

@@ -69,7 +69,7 @@ class AmbientFloor:
 
     def trusted(self) -> np.ndarray:
         """Each sensor's floor where it has :data:`SUPPORT` readings behind it, else NaN ((n,) counts)."""
-        return np.where(self.support >= SUPPORT, self.level, np.nan)
+        return self.estimate(SUPPORT)
 
     def estimate(self, support: float = EARLY) -> np.ndarray:
         """Each sensor's floor where it has ``support`` readings behind it, else NaN ((n,) counts)."""

@@ -26,14 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS
+from common.devices import ir_noise_std as noise
 
 __all__ = ["NoMapHolds"]
-
-
-def noise(counts: np.ndarray) -> np.ndarray:
-    """The healthy noise deviation of a reading of ``counts`` (counts)."""
-    return IR_NOISE_STD_COUNTS + IR_NOISE_REL * counts
 
 
 class NoMapHolds:

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from common.devices import ENCODER_PULSE_M, IR_NOISE_REL, IR_NOISE_STD_COUNTS, KHEPERA, KheperaRing
+from common.devices import ENCODER_PULSE_M, KHEPERA, KheperaRing, ir_noise_std
 
 __all__ = ["CELL_M", "GRID_CELLS", "STEP_M", "Surroundings"]
 
@@ -143,7 +143,7 @@ class Surroundings:
         """How far each ray is clear ((n, k) m) given reading ``z`` ((n,) counts) of sensors of
         ambient ``floor``: a ray meeting white paper nearer would have raised the reading by more
         than the reading's excess over the floor plus two noise deviations."""
-        excess = np.maximum(z - floor, 0.0) + 2 * (IR_NOISE_STD_COUNTS + IR_NOISE_REL * z)
+        excess = np.maximum(z - floor, 0.0) + 2 * ir_noise_std(z)
         per_ray = floor[:, None] + excess[:, None] / self.weights[None, :]  # counts a ray may add to
         c = self._c
         # the calibration curve inverted (decreasing counts: interpolate on the reversed table)
@@ -193,7 +193,7 @@ class Surroundings:
 
     def above(self, z: np.ndarray, bound: np.ndarray) -> np.ndarray:
         """Per sensor, whether reading ``z`` lies above ``bound`` by more than ``gate`` noise deviations."""
-        return z > bound + self.gate * (IR_NOISE_STD_COUNTS + IR_NOISE_REL * bound)
+        return z > bound + self.gate * ir_noise_std(bound)
 
     def see(self, z: np.ndarray, accepted: np.ndarray, floor: np.ndarray, cells) -> None:
         """Clear the cells that reading ``z`` ((n,) counts) shows clear, for the sensors
