@@ -7,9 +7,14 @@
   value the fault layer's ground truth (a tap on it, never the service's input). Detectable: the
   error against the healthy reading beyond 3 noise deviations of the channel, or not finite
   (:func:`predictor.service.scoring.detectable`). Contact: the values of the grasp windows a
-  monitor opens on the healthy wrench (the true stream, with the same joint commands); the
-  targets are out of contact. False onsets: windows the service opened that no window of the
-  healthy wrench started within two samples of.
+  monitor opens on the healthy wrench (the true stream, with the same joint commands and the
+  arm's skill phases); the targets are out of contact. False onsets: windows the service opened
+  that no window of the healthy wrench started within two samples of. These missions' approaches
+  are normal (the rule does not fire in them), so they have no contact.
+* **With contacts**: ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) with the wrench faults
+  of ``service_wrench``: the staged collisions, front collisions and obstructions give the
+  contacts; the same figures, in and out of the healthy wrench's windows (a contact that lasts
+  past its window's 15 samples counts out of it), and the false onsets.
 * **The grasp campaign**: the bundled ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) in
   ``mode: mask`` with the default classifier, per watcher: the service's grasp accuracy (its
   paired verdicts) and the approaches the robot's own rule, which reads the masked wrench,
@@ -51,7 +56,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from common.devices import WRIST_FT  # noqa: E402
 from common.errors import UserError  # noqa: E402
-from common.streams import JOINT_CMD, PREDICTOR_EVENTS, WRENCH  # noqa: E402
+from common.streams import JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, WRENCH  # noqa: E402
 from faults.registry import fault_kinds  # noqa: E402
 from grasp_ft_faults import lp1_figures  # noqa: E402  (the part "Grasps under F/T faults")
 from missions.evaluation import StageRecorder, TruthTap, evaluate  # noqa: E402
@@ -67,6 +72,9 @@ from predictor.service.scoring import detectable, detection  # noqa: E402
 from predictor.service.settings import ServiceSettings  # noqa: E402
 
 RUNS = (("shift", (17, 18, 19)), ("service_wrench", (5, 6)))
+CONTACT_RUNS = (("grasp_campaign+service_wrench", (5, 6, 7)),)
+"""Runs with contacts: the bundled ``grasp_campaign`` (staged collisions, front collisions and
+obstructions, one approach after another) with the wrench faults of ``service_wrench``."""
 NOISE = np.array(WRIST_FT.noise_std_counts)
 MODEL = ROOT / "predictor" / "bundled" / "grasp_twin_forest.npz"
 CAMPAIGN_SEEDS = (5, 6, 7)
@@ -77,10 +85,13 @@ def pct(v) -> str:
 
 
 def mission_at(name: str, seed: int, watcher: str | None = None) -> Mission:
-    """The bundled mission ``name`` at ``seed``; ``watcher`` chooses the wrench's watcher (the
-    mission's, or the catalogue's, by default)."""
+    """The bundled mission ``name`` at ``seed`` (``NAME+OTHER``: NAME with the faults of OTHER);
+    ``watcher`` chooses the wrench's watcher (the mission's, or the catalogue's, by default)."""
+    name, _, faults_of = name.partition("+")
     data = load_mission(bundled(name)).model_dump()
     data["seed"] = seed
+    if faults_of:  # NAME+OTHER: NAME with OTHER's faults
+        data["faults"] = load_mission(bundled(faults_of)).model_dump()["faults"]
     if watcher is not None:
         params = dict(data["predictor"].get("params") or {})
         params["watchers"] = {**params.get("watchers", {}), WRENCH.name: watcher}
@@ -122,6 +133,7 @@ def run(name: str, seed: int, watcher: str | None = None) -> dict:
     out["kind"] = np.array([k for _, _, k in tap.truth[WRENCH.name]])
     out["cmd"] = recorder.stage(JOINT_CMD.name, "true")
     out["cmd_t"] = np.array(recorder.times[JOINT_CMD.topic("true")])
+    out["phases"] = [(e.t_ns, e.data) for e in recorder.events if e.topic == PHASE_EVENTS]
     out["onsets"] = [e.data["window_start_ns"] for e in recorder.events
                      if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
     out["times"], out["cpu_times"], out["classify_times"] = times, cpu_times, classifier.calls
@@ -146,14 +158,18 @@ class Timed:
 
 
 def healthy_windows(r: dict) -> list[int]:
-    """Window starts of a grasp monitor on the healthy wrench, with the same joint commands."""
+    """Window starts of a grasp monitor on the healthy wrench, with the same joint commands and
+    the arm's skill phases, in the Twin's order at one time: the reading, the phase, the next
+    command."""
     monitor = GraspMonitor(WRENCH, ServiceSettings())
-    events = sorted([(t, 0, c) for t, c in zip(r["cmd_t"], r["cmd"])] + [(t, 1, v) for t, v in zip(r["t"], r["true"])],
-                    key=lambda e: (e[0], -e[1]))
+    events = sorted([(t, 2, c) for t, c in zip(r["cmd_t"], r["cmd"])] + [(t, 0, v) for t, v in zip(r["t"], r["true"])]
+                    + [(t, 1, d) for t, d in r["phases"]], key=lambda e: (e[0], e[1]))
     nothing = np.zeros(6, dtype=bool)
     for t, k, value in events:
-        if k == 0:
+        if k == 2:
             monitor.command(int(t), value)
+        elif k == 1:
+            monitor.share(PHASE_EVENTS, int(t), value)
         else:
             monitor.observe(int(t), value, nothing)
     return [e.data["window_start_ns"] for e in monitor.events]
@@ -253,14 +269,13 @@ def main() -> None:
           f"{alone['onsets']}   (target 0)")
     for k, v in free.get("per_fault", {}).items():
         print(f"  recall {k}: {pct(v['recall'])} | {pct(afree['per_fault'][k]['recall'])} of {v['detectable']}")
-    print(f"wrench contact recall: {pct(touch['recall'])} | {pct(alone['contact']['recall'])}; contact false alarm: "
-          f"{pct(touch['false_alarm'])} | {pct(alone['contact']['false_alarm'])}")
     base = filterpy_step_us()
     p50, p99 = loop["observe_us"]
     a50, a99 = alone["observe_us"]
     (c50, c99), (ac50, ac99) = loop["observe_cpu_us"], alone["observe_cpu_us"]
+    classify = "no window classified" if loop["classify_us"] is None else f"{loop['classify_us']:.0f} us at the median"
     print(f"wrench observe p50: {p50:.1f} us, p99: {p99:.1f} us | {a50:.1f}, {a99:.1f} us (target 20 / 100 us; the "
-          f"classifier's call left out, {loop['classify_us']:.0f} us at the median); filterpy predict+update "
+          f"classifier's call left out, {classify}); filterpy predict+update "
           f"{base:.1f} us: ratio p50 {p50 / base:.2f}, p99 {p99 / base:.2f}")
     print(f"  CPU time of the same calls (without the time the machine gave other processes): p50 {c50:.1f}, p99 "
           f"{c99:.1f} us | {ac50:.1f}, {ac99:.1f} us; calls over 1 ms of wall time: {pct(loop['over_1ms'])} | "
@@ -268,13 +283,25 @@ def main() -> None:
     out = {"wrench_recall": free["recall"], "wrench_false_alarm": free["false_alarm"],
            "wrench_false_onsets": loop["false_onsets"], "wrench_onsets": loop["onsets"],
            "wrench_recall_per_kind": {k: v["recall"] for k, v in free.get("per_fault", {}).items()},
-           "wrench_contact_recall": touch["recall"], "wrench_contact_false_alarm": touch["false_alarm"],
            "wrench_observe_us": loop["observe_us"], "wrench_observe_cpu_us": loop["observe_cpu_us"],
            "monitor_alone_observe_cpu_us": alone["observe_cpu_us"], "classify_us": loop["classify_us"],
            "filterpy_us": base, "protocol": protocol,
            "monitor_alone_recall": afree["recall"], "monitor_alone_false_alarm": afree["false_alarm"],
            "monitor_alone_false_onsets": alone["false_onsets"], "monitor_alone_onsets": alone["onsets"],
            "monitor_alone_observe_us": alone["observe_us"]}
+    contact, contact_protocol = loop_figures(args.quick, "wrench", CONTACT_RUNS)
+    cf, ct = contact["free"], contact["contact"]
+    print(f"with contacts: {'; '.join(contact_protocol)} (the campaign's approaches, the wrench faults of "
+          f"service_wrench); {ct['detectable']} detectable failed values and {ct['values'] - ct['failed']} clean in "
+          f"the healthy wrench's grasp windows, {cf['detectable']} and {cf['values'] - cf['failed']} out of them")
+    print(f"wrench contact recall: {pct(ct['recall'])}; contact false alarm: {pct(ct['false_alarm'])} (no target)")
+    print(f"wrench recall out of contact, with contacts: {pct(cf['recall'])}; false alarm: {pct(cf['false_alarm'])}; "
+          f"false onsets: {contact['false_onsets']} of {contact['onsets']}")
+    out.update({"wrench_contact_recall": ct["recall"], "wrench_contact_false_alarm": ct["false_alarm"],
+                "wrench_contact_protocol": contact_protocol, "wrench_recall_with_contacts": cf["recall"],
+                "wrench_false_alarm_with_contacts": cf["false_alarm"],
+                "wrench_false_onsets_with_contacts": contact["false_onsets"],
+                "wrench_onsets_with_contacts": contact["onsets"]})
     seeds = (5,) if args.quick else CAMPAIGN_SEEDS
     c = campaign_figures(seeds, ("wrench", "grasp"))
     w, a = c["wrench"], c["grasp"]

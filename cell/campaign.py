@@ -37,6 +37,7 @@ from pydantic import Field, field_validator
 
 from cell.config import period_steps
 from cell.robot_units import ArmUnit
+from cell.robot_units import APPROACH_PHASE, IDLE_PHASE
 from cell.staging import FromTick, StagedEpisode, after_settle
 from cell.world import World
 from common.config import Strict
@@ -59,10 +60,6 @@ MAX_APPROACH_S = 3.0
 """An approach that has no window after this long ends without one (s)."""
 EVENT_KIND = "window"
 """Kind of the grasp event each approach ends with."""
-APPROACH_PHASE = ("approach", (1,))
-"""The skill phase of an approach to a grasp, and the problem its windows serve (LP1)."""
-IDLE_PHASE = ("idle", ())
-"""The skill phase between staged episodes."""
 LP1_ARM = ArmConfig(visuals=False, ft=LP1_SENSOR)
 """The arm of staged approaches: no visual meshes, the LP1-calibrated wrist sensor (21 ms)."""
 

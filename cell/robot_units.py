@@ -27,7 +27,12 @@ from robots.localise import IRLocaliser, LocaliserConfig
 from robots.tracking import Odometry, SequenceRunner, TrackerConfig, WaypointReference, WaypointTracker
 from robots.trajectories import SEQUENCES, unicycle_poses
 
-__all__ = ["AgvSpec", "AgvUnit", "ArmSpec", "ArmUnit"]
+__all__ = ["APPROACH_PHASE", "IDLE_PHASE", "AgvSpec", "AgvUnit", "ArmSpec", "ArmUnit"]
+
+APPROACH_PHASE = ("approach", (1,))
+"""The skill phase of an approach to a grasp, and the problem its windows serve (LP1)."""
+IDLE_PHASE = ("idle", ())
+"""The skill phase of an arm that approaches no grasp (transit, release, retreat, between episodes)."""
 
 
 class ArmSpec(Strict):
@@ -152,6 +157,16 @@ class ArmUnit:
     @property
     def done(self) -> bool:
         return self.skill.done
+
+    @property
+    def phase(self) -> tuple[str, tuple[int, ...]] | None:
+        """The skill phase the Twin shares with the masker: :data:`APPROACH_PHASE` while a grasp
+        approach descends to its grasp pose (the motion the robot's failure-detection rule
+        watches, whose windows LP1 holds), :data:`IDLE_PHASE` in its other segments; None for a
+        skill without grasp approaches (a Cartesian path), which shares no phase."""
+        if not isinstance(self.skill, GraspApproach):
+            return None
+        return APPROACH_PHASE if self.skill.phase == "approach" else IDLE_PHASE
 
     def summary(self) -> dict:
         return self.skill.summary()

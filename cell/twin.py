@@ -215,8 +215,9 @@ class Twin:
         self._expects = {id(unit): getattr(unit, "expect", None) for unit in self.units}
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
         self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
-        self._phases: dict[str, tuple | None] = {unit.name: None for unit in self.units if hasattr(unit, "phase")}
-        """The last phase emitted, per unit that has phases."""
+        self._phases: dict[str, tuple | None] = {
+            unit.name: None for unit in self.units if getattr(unit, "phase", None) is not None}
+        """The last phase emitted, per unit that has phases (a unit whose ``phase`` is None shares none)."""
         self.status: str | None = None
         """How the last :meth:`run_episode` ended (one of ``logs.sink.END_STATES``)."""
 

@@ -79,7 +79,7 @@ def describe_detection(d: dict) -> str:
 
 def describe_grasps(g: dict) -> str:
     """The grasp verdicts' figures (:func:`grasp_figures`) in the words the summary and the report share."""
-    said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "none"
+    said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "no window opened"
     if not g["judged"]:
         return f"{g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by"
     return (f"{g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with the {g['judged']} "

@@ -378,7 +378,7 @@ def log_detection(log: LogFile) -> dict:
     verdicts = [e.as_dict() for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"] \
         if PREDICTOR_EVENTS in log.topics else []
     staged = [e.as_dict() for e in log.events(GRASP_EVENTS)] if GRASP_EVENTS in log.topics else []
-    if verdicts or staged:
+    if verdicts or staged or WRENCH.name in watched:
         out["grasps"] = grasp_figures(verdicts, staged)
         out["grasps_by_problem"] = grasp_problems(verdicts, staged)
     return out

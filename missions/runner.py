@@ -21,7 +21,7 @@ from cell.seeds import Seeds
 from cell.world import World
 from common.errors import ConfigError
 from faults import FaultLayer
-from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS
+from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS, WRENCH
 from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, grasp_problems,
                             watched_streams)
 from logs.reader import describe_faults, describe_records
@@ -321,7 +321,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             else:
                 summary.watch = "no faults"
             verdicts = [e for e in stages.events[PREDICTOR_EVENTS] if e["kind"] == "grasp_verdict"]
-            if verdicts or stages.events[GRASP_EVENTS]:
+            if verdicts or stages.events[GRASP_EVENTS] or (WRENCH.name in watched and "arm" in summary.units):
                 summary.grasps = grasp_figures(verdicts, stages.events[GRASP_EVENTS])
                 summary.grasps_by_problem = grasp_problems(verdicts, stages.events[GRASP_EVENTS])
         if before_close is not None:

@@ -20,8 +20,8 @@ import numpy as np
 from cell.probes import Probe
 from cell.twin import Twin
 from common.events import Event
-from common.streams import (CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, PREDICTOR_EVENTS, STAGES, WHEEL_CMD, WRENCH,
-                            stream as catalogue_stream)
+from common.streams import (CATALOGUE, ENCODERS, GRASP_EVENTS, IR, JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, STAGES,
+                            WHEEL_CMD, WRENCH, stream as catalogue_stream)
 from faults.registry import fault_kinds
 from logs.detection import noise_and_span
 from logs.sink import RunInfo, Sink, TeeSink
@@ -66,7 +66,7 @@ class TruthTap:
 
 
 class StageRecorder:
-    """A sink keeping the stages of some streams and the predictor's and grasp events."""
+    """A sink keeping the stages of some streams and the predictor's, grasp and skill-phase events."""
 
     def __init__(self, streams: Sequence[str]) -> None:
         self.values: dict[str, list[np.ndarray]] = {}
@@ -83,7 +83,7 @@ class StageRecorder:
             self.times.setdefault(topic, []).append(t_ns)
 
     def event(self, event: Event) -> None:
-        if event.topic in (PREDICTOR_EVENTS, GRASP_EVENTS):
+        if event.topic in (PREDICTOR_EVENTS, GRASP_EVENTS, PHASE_EVENTS):
             self.events.append(event)
 
     def close(self, status: str) -> None:

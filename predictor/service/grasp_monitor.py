@@ -239,7 +239,7 @@ class GraspMonitor(Watcher):
             x, b = masked.tolist() if x is None else x, self._baseline
             f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
             if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
-                if self.armed:
+                if self.armed and self.phase_problems:  # an idle phase yields no window
                     self._open(t_ns)
                     self._collect(t_ns, masked)
                 self.calm = 0

@@ -69,12 +69,22 @@ def test_a_phase_routes_the_next_window_to_its_problems_classifiers():
         service.plan(PHASE_EVENTS, t, {"phase": phase, "problems": problems})
         t = _push(service, t)
         assert _called(recorders) == set(problems), phase
-    service.plan(PHASE_EVENTS, t, {"phase": "idle", "problems": []})
-    _push(service, t)
-    assert _called(recorders) == set()
     verdicts = [e.data for e in service.take_events()]
-    assert [v["phase"] for v in verdicts] == [None, "transfer", "place", "approach", "idle"]
-    assert [v["problem"] for v in verdicts] == [1, 2, 4, 1, None]
+    assert [v["phase"] for v in verdicts] == [None, "transfer", "place", "approach"]
+    assert [v["problem"] for v in verdicts] == [1, 2, 4, 1]
+
+
+def test_an_idle_phase_opens_no_window_and_the_next_approach_does():
+    """The robot's rule watches its approaches, not its transit: a push while the arm is idle
+    (its own load in a fast move, a knock between approaches) is no grasp window."""
+    service, recorders = _service()
+    service.plan(PHASE_EVENTS, 0, {"phase": "idle", "problems": []})
+    t = _push(service, 0)
+    assert service.take_events() == [] and _called(recorders) == set()
+    service.plan(PHASE_EVENTS, t, {"phase": "approach", "problems": [1]})
+    _push(service, t)
+    (event,) = service.take_events()
+    assert event.data["phase"] == "approach" and _called(recorders) == {1}
 
 
 def test_each_verdict_names_its_problems_with_class_and_probabilities():
