@@ -19,8 +19,9 @@ on the sensor (:data:`common.devices.WRIST_FT`: mass, centre of mass).
   counts. Angular accelerations are left out (their torque is below a count here).
 
 :class:`ServoWrench` runs the servo over each control period when its command arrives (the
-command listener, off the wrench's hot path) and keeps the predicted wrench at every servo step
-of the period, so a wrench sample only looks its step up.
+command listener) and finds the hand's frame at every servo step of the period (one batch of
+forward kinematics); the wrench of a step is predicted when a wrench sample first asks for it
+(:class:`LazyRows`): a period has a dozen steps, and two or three samples read one each.
 """
 
 from __future__ import annotations
@@ -58,36 +59,84 @@ _SA = np.array([math.sin(alpha) for alpha in _ALPHA])
 _HAND = np.array([[math.cos(HAND_YAW), -math.sin(HAND_YAW), 0.0, 0.0], [math.sin(HAND_YAW), math.cos(HAND_YAW), 0.0, 0.0],
                   [0.0, 0.0, 1.0, FLANGE_D], [0.0, 0.0, 0.0, 1.0]])
 """The hand's frame in the flange's (joint 7's) frame."""
-_FIXED = np.zeros((1, 7, 4, 4))
-_FIXED[..., 0, 3] = _A
-_FIXED[..., 1, 2], _FIXED[..., 1, 3] = -_SA, -_D * _SA
-_FIXED[..., 2, 2], _FIXED[..., 2, 3] = _CA, _D * _CA
+_FIXED = np.zeros((7, 1, 4, 4))
+"""Per joint, the entries of its transform that do not depend on its angle (joint-major: each
+joint's transforms of a batch lie together)."""
+_FIXED[..., 0, 3] = _A[:, None]
+_FIXED[..., 1, 2], _FIXED[..., 1, 3] = -_SA[:, None], (-_D * _SA)[:, None]
+_FIXED[..., 2, 2], _FIXED[..., 2, 3] = _CA[:, None], (_D * _CA)[:, None]
 _FIXED[..., 3, 3] = 1.0
-_CS = np.stack([_CA, _SA], axis=-1)
-"""Per joint, the cosine and the sine of its twist (7, 2): the factors of rows 1 and 2 of its transform."""
+_CS = np.stack([_CA, _SA], axis=-1)[:, None]
+"""Per joint, the cosine and the sine of its twist (7, 1, 2): the factors of rows 1 and 2 of its transform."""
 _EYE = np.eye(4)[None]
-_FORCES = [0, 1, 3]
-"""Of the four vectors :meth:`ServoWrench.command` turns into the sensor frame, those its three forces scale."""
-_CROSS_A, _CROSS_B = [1, 2, 0], [2, 0, 1]
-"""The components of a cross product's two terms: (c x F)_i = c_A[i] F_B[i] - c_B[i] F_A[i]."""
+_GRAVITY = GRAVITY.tolist()
 
 
-def panda_fk(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def panda_fk(q: np.ndarray, work: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The hand (sensor) frame of joint configurations ``q`` ((n, 7) rad), base frame:
     rotations (n, 3, 3) and origins (n, 3) m. The seven joints' transforms are built at once
-    (n, 7, 4, 4) and chained joint by joint (the chain's order sets the rounding)."""
+    (7, n, 4, 4) and chained joint by joint (the chain's order sets the rounding). ``work``: a
+    dict the caller keeps, where the transforms' buffer of each batch size is kept between calls."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = len(q)
-    ct, st = np.cos(q), np.sin(q)
-    A = np.repeat(_FIXED, n, axis=0)  # the entries that do not depend on the joint angle
-    A[..., 0, 0], A[..., 0, 1] = ct, -st
-    A[..., 1:3, 0] = st[..., None] * _CS
-    A[..., 1:3, 1] = ct[..., None] * _CS
-    T = np.repeat(_EYE, n, axis=0)
-    for j in range(7):
-        T = T @ A[:, j]
+    A = None if work is None else work.get(n)
+    if A is None:
+        A = np.repeat(_FIXED, n, axis=1)
+        if work is not None:
+            work[n] = A
+    ct, st = np.cos(q).T, np.sin(q).T  # (7, n): per joint
+    A[..., 0, 0] = ct
+    np.negative(st, out=A[..., 0, 1])
+    np.multiply(st[..., None], _CS, out=A[..., 1:3, 0])
+    np.multiply(ct[..., None], _CS, out=A[..., 1:3, 1])
+    T = A[0] + 0.0  # the identity times joint 1's transform (a signed zero comes out unsigned)
+    for j in range(1, 7):
+        T = T @ A[j]
     T = T @ _HAND
     return T[:, :3, :3], T[:, :3, 3]
+
+
+class LazyRows(dict):
+    """One quantity of the servo model's table, a row per servo step of the period, each
+    computed on its first read: indexed as a list of :func:`len` rows (``-1``: the last) and
+    kept as a dict from the index, so a row read again costs a dict look-up. ``fill(k)`` gives
+    row ``k`` (0 <= k < n) and may store its siblings' rows too; ``shape``: the whole table's,
+    as an array (``np.asarray`` builds it, :meth:`tolist` lists it)."""
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __init__(self, fill, n: int, width: tuple[int, ...]) -> None:
+        super().__init__()
+        self._fill, self._n, self._width = fill, n, width
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __missing__(self, k: int):
+        n = self._n
+        if not -n <= k < n:
+            raise IndexError(f"servo model row {k} out of range 0..{n - 1}")
+        i = k % n
+        value = self.get(i)
+        if value is None:
+            value = self._fill(i)
+        self[k] = self[i] = value
+        return value
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (self._n, *self._width)
+
+    def tolist(self) -> list:
+        """Every row, as Python floats."""
+        return [r.tolist() if isinstance(r, np.ndarray) else r for r in (self[k] for k in range(self._n))]
+
+    def __array__(self, dtype=None, copy=None):
+        rows = [self[k] for k in range(self._n)]
+        return np.array(rows, dtype=dtype).reshape(self.shape) if rows else np.zeros(self.shape, dtype=dtype)
+
+    def __eq__(self, other) -> bool:
+        return self.tolist() == (other.tolist() if hasattr(other, "tolist") else list(other))
 
 
 class ServoWrench:
@@ -106,16 +155,33 @@ class ServoWrench:
                  mass_kg: float = WRIST_FT.tool_mass_kg, com_m=WRIST_FT.tool_com_m) -> None:
         self.dt_ns = 1e9 / servo_hz
         self.dt = 1.0 / servo_hz
+        self._dt2 = self.dt**2
         w = 2 * math.pi * frequency_hz
         self.kp, self.kd = (w * self.dt) ** 2, 2 * damping * w * self.dt
         self.interpolated = interpolated
         self.mass, self.com = mass_kg, np.asarray(com_m, dtype=float)
         self.tool_point = np.asarray(WRIST_FT.tool_point_m, dtype=float)
         self.per_count = 1.0 / WRIST_FT.resolution
-        levers = np.stack([self.com, self.com, self.tool_point])
-        """Where the three forces of :meth:`command` act (the tool's centre of mass twice, the tool point)."""
-        self._levers_a, self._levers_b = levers[:, None, _CROSS_A], levers[:, None, _CROSS_B]
-        self._force_factors = np.array([self.mass, -self.mass, 1.0])[:, None, None]
+        self._com_list, self._tool_list = self.com.tolist(), self.tool_point.tolist()
+        self._per_count = self.per_count.tolist()
+        self._fk_work: dict = {}
+        self._columns = (LazyRows(lambda k: self._read(k)[0], 0, (6,)), LazyRows(lambda k: self._read(k)[1], 0, (6,)),
+                         LazyRows(lambda k: self._read(k)[2], 0, (6,)), LazyRows(lambda k: self._read(k)[3], 0, ()),
+                         LazyRows(lambda k: np.array(self._read(k)[4]), 0, (3,)),
+                         LazyRows(lambda k: np.array(self.rows[k]), 0, (6,)),
+                         LazyRows(lambda k: np.array(self.inertia_rows[k]), 0, (6,)),
+                         LazyRows(lambda k: np.array(self.payload_rows[k]), 0, (6,)))
+        """The table's columns (:meth:`_table`), each a :class:`LazyRows`:
+
+        - :attr:`rows`: the predicted wrench (counts, no sensor offset) after each servo step of
+          the period, as Python floats (:attr:`table`: as arrays);
+        - :attr:`inertia_rows`: its inertial part (counts), what the servo model alone predicts
+          (:attr:`inertia`: as arrays);
+        - :attr:`payload_rows`: the wrench of one kilogram held at the tool point (counts;
+          :attr:`payload`: as arrays);
+        - :attr:`dynamic_list` (also :attr:`dynamic`): the inertial part of the predicted force
+          (counts), how far the prediction leans on the servo model;
+        - :attr:`velocity`: the tool's velocity, sensor frame (m/s), as arrays."""
         self.reset()
 
     def reset(self) -> None:
@@ -129,27 +195,33 @@ class ServoWrench:
         self.period_steps = 1
         self.first = 0
         """The servo step of the first row of :attr:`table` (the step after the last command's)."""
-        self.table = np.zeros((0, 6))
-        self.inertia = np.zeros((0, 6))
-        self.inertia_rows: list[list[float]] = []
-        self.payload = np.zeros((0, 6))
-        self.payload_rows: list[list[float]] = []
-        """Predicted wrench (counts, no sensor offset) after each servo step of the period."""
-        self.velocity = np.zeros((0, 3))
-        """The tool's velocity, sensor frame (m/s), after each servo step of the period."""
-        self.dynamic = np.zeros(0)
-        self.rows: list[list[float]] = []
-        self.dynamic_list: list[float] = []
         self.finger_speed = 0.0
         """How fast the gripper opening changes over the present period (m/s)."""
         self._states = np.zeros((0, 7))
         self._points = np.zeros((0, 3))
+        self._rot = np.zeros((0, 3, 3))
         self._opening = 0.0
+        self._read_step: int | None = None
+        """The servo step of the last row read (or expected to be read: :meth:`_prefetch`)."""
+        self._read_every = 0
+        """The steps between two rows read, as last seen (0: not seen yet)."""
+        self._table(0)
+
+    def _table(self, n: int) -> None:
+        """A new table of ``n`` rows, each computed when it is first read (:meth:`_floats`)."""
+        for column in self._columns:
+            column.clear()
+            column._n = n
+        (self.rows, self.inertia_rows, self.payload_rows, self.dynamic_list, self.velocity, self.table, self.inertia,
+         self.payload) = self._columns
+        self.dynamic = self.dynamic_list
+        self._rows_floats: dict[int, tuple] = {}
 
     def command(self, t_ns: int, command: np.ndarray) -> None:
         """A joint command (8,: 7 joints rad, opening m) that takes effect at ``t_ns``: the servo
         state is brought to its step, then run over the period it will hold for (the gap between
-        the last two commands) and a little beyond, and the wrench predicted at every step."""
+        the last two commands) and a little beyond, and the hand's frame found at every step;
+        the wrench of a step is predicted when a reading first asks for it."""
         q_cmd = np.asarray(command[:7], dtype=float)
         step = round(t_ns / self.dt_ns)
         if self.q is None:  # the first command: the arm rests on it
@@ -169,35 +241,76 @@ class ServoWrench:
         self.start, self.target = self.target, q_cmd
         self.first = step + 1
         qs = self._run(self.period_steps + 2)
-        rot, com = self._com(qs)
-        points = np.vstack([self.tail, com])
-        acc = (points[2:] - 2 * points[1:-1] + points[:-2]) / self.dt**2
-        vel = (points[2:] - points[1:-1]) / self.dt
-        # R^T of four vectors at once: g - a (the load), a (its inertial part), the velocity, g
-        # (a kilogram's weight), each (n, 3) in the sensor frame
-        frame = np.einsum("nji,nkj->nki", rot, np.stack([GRAVITY - acc, acc, vel, np.broadcast_to(GRAVITY, acc.shape)], axis=1))
-        n = len(qs)
-        wrench = np.empty((3, n, 6))  # the load, its inertial part and a kilogram's weight (N, N·m)
-        f = wrench[:, :, :3]
-        f[...] = frame[:, _FORCES].transpose(1, 0, 2) * self._force_factors  # m (g - a), -m a, g
-        # c x F, c x F, tool point x W (np.cross's arithmetic: c_y F_z - c_z F_y, ...)
-        wrench[:, :, 3:] = self._levers_a * f[..., _CROSS_B] - self._levers_b * f[..., _CROSS_A]
-        self.table, self.inertia, self.payload = wrench * self.per_count
-        """:attr:`table` (the predicted wrench, counts), :attr:`inertia` (its inertial part: what
-        the servo model alone predicts) and :attr:`payload` (the wrench of one kilogram held at
-        the tool point, counts), at each step."""
-        self.dynamic = self.mass * np.linalg.norm(acc, axis=1) * self.per_count[0]
-        """The inertial part of the predicted force at each step (counts): how far the
-        prediction leans on the servo model."""
-        self.velocity = np.ascontiguousarray(frame[:, 2])
-        self.rows, self.dynamic_list = self.table.tolist(), self.dynamic.tolist()
-        self.inertia_rows, self.payload_rows = self.inertia.tolist(), self.payload.tolist()
-        """:attr:`table`, :attr:`dynamic`, :attr:`inertia` and :attr:`payload` as Python floats,
-        for the watcher's fast path."""
-        self._states, self._points = qs, points
+        self._rot, com = self._com(qs)
+        self._states, self._points = qs, np.vstack([self.tail, com])
+        self._table(len(qs))
+        self._prefetch()
 
+    def _prefetch(self) -> None:
+        """Compute now the rows the wrench samples will read in this period, where they keep a
+        cadence (a sample every :attr:`_read_every` steps since the last one read): a sample
+        then only looks its row up. A row read off the cadence is computed when it is read."""
+        every, last = self._read_every, self._read_step
+        if not every or last is None:
+            return
+        first, end = self.first, self.first + self.period_steps
+        step = last + every
+        if step < first:
+            step += (first - step + every - 1) // every * every
+        while step < end:
+            self._floats(step - first)
+            last, step = step, step + every
+        self._read_step = last
+
+    def _read(self, k: int) -> tuple:
+        """Row ``k``'s floats (:meth:`_floats`) for a reading that did not find it computed: its
+        step sets the cadence :meth:`_prefetch` follows."""
+        step = self.first + k
+        if self._read_step is not None and step > self._read_step:
+            self._read_every = step - self._read_step
+        self._read_step = step
+        return self._floats(k)
+
+    # the table's rows, each on its first read ------------------------------------------------
+    def _floats(self, k: int) -> tuple:
+        """Row ``k`` of the table on Python floats: the predicted wrench, its inertial part and
+        a kilogram's weight at the tool point (counts, six values each), the inertial force
+        (counts) and the tool's velocity (sensor frame, m/s); stored in :attr:`rows`,
+        :attr:`inertia_rows`, :attr:`payload_rows` and :attr:`dynamic_list` at once. The arithmetic
+        of the table built at once in numpy, to the bit: the second and first differences of the
+        centre of mass over the servo steps, ``R^T u`` summed row 0's term first (as
+        ``np.einsum`` sums), each force times its factor, ``c x F`` as ``np.cross`` (``c_y F_z -
+        c_z F_y``, ...), each channel times its counts per unit, the norm as ``np.linalg.norm``."""
+        out = self._rows_floats.get(k)
+        if out is not None:
+            return out
+        p0, p1, p2 = self._points[k:k + 3].tolist()
+        r0, r1, r2 = self._rot[k].tolist()
+        dt, dt2, mass = self.dt, self._dt2, self.mass
+        acc = [(z - 2 * y + x) / dt2 for x, y, z in zip(p0, p1, p2)]
+        vel = [(z - y) / dt for y, z in zip(p1, p2)]
+        frames = []
+        for u0, u1, u2 in ([g - a for g, a in zip(_GRAVITY, acc)], acc, vel, _GRAVITY):
+            frames.append([a * u0 + b * u1 + c * u2 for a, b, c in zip(r0, r1, r2)])
+        load, inertial, velocity, weight = frames
+        pc = self._per_count
+        wrenches = []
+        for (f0, f1, f2), (c0, c1, c2) in (([x * mass for x in load], self._com_list),
+                                           ([x * -mass for x in inertial], self._com_list), (weight, self._tool_list)):
+            wrenches.append([f0 * pc[0], f1 * pc[1], f2 * pc[2], (c1 * f2 - c2 * f1) * pc[3], (c2 * f0 - c0 * f2) * pc[4],
+                             (c0 * f1 - c1 * f0) * pc[5]])
+        a0, a1, a2 = acc
+        dynamic = mass * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * pc[0]
+        out = self._rows_floats[k] = (*wrenches, dynamic, velocity)
+        dict.__setitem__(self.rows, k, out[0])
+        dict.__setitem__(self.inertia_rows, k, out[1])
+        dict.__setitem__(self.payload_rows, k, out[2])
+        dict.__setitem__(self.dynamic_list, k, dynamic)
+        return out
+
+    # the servo --------------------------------------------------------------------------------
     def _com(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rot, origin = panda_fk(qs)
+        rot, origin = panda_fk(qs, self._fk_work)
         return rot, origin + rot @ self.com
 
     def _run(self, n: int) -> np.ndarray:
@@ -212,11 +325,17 @@ class ServoWrench:
         for q, v, vt, start, d, target in zip(self.q.tolist(), self.v.tolist(), (span / (steps * dt)).tolist(),
                                               self.start.tolist(), span.tolist(), self.target.tolist()):
             column = []
-            for k in range(n):
-                goal = start + d * shares[k] if shares is not None else target
-                v = v + kd * (vt - v) + kp_dt * (goal - q)
-                q = q + v * dt
-                column.append(q)
+            append = column.append
+            if shares is None:
+                for _ in range(n):
+                    v = v + kd * (vt - v) + kp_dt * (target - q)
+                    q = q + v * dt
+                    append(q)
+            else:
+                for share in shares:
+                    v = v + kd * (vt - v) + kp_dt * (start + d * share - q)
+                    q = q + v * dt
+                    append(q)
             columns.append(column)
         return np.array(columns).T.copy()
 
