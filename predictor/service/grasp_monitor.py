@@ -11,6 +11,12 @@ classifier (:mod:`predictor.window`, any kind) and becomes a ``grasp_verdict`` e
 class and the probabilities. After a window the monitor waits for the wrench to stay within the
 thresholds of its baseline for ``settle`` samples, then arms again with a new baseline.
 
+The sample that completes a window only stores it (with its phase, its problems, the classifiers
+and the repair's settings of that moment): the window is repaired and classified when the events
+are taken (:meth:`GraspMonitor.take_events`, which the Twin calls after the tick's sensors, or a
+staged outcome's feedback), off the wrench's ``observe``; the event is the same (its time is
+the completing sample's), in the same order.
+
 Where the service also sees the arm's joint commands, a motion that starts from rest (the command
 moves after staying the same for ``still`` control periods) arms the monitor at once, its
 baseline from the samples that follow: the real robot took F0, T0 at the start of each motion,
@@ -52,7 +58,7 @@ the last good one.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 
@@ -98,9 +104,11 @@ class GraspMonitor(Watcher):
         """The skill phase last shared (None: none was)."""
         self.phase_problems: tuple[int, ...] = NO_PHASE
         """The problems it serves: those a window opened now is classified for."""
-        self.events: list[Event] = []
-        """Verdicts decided and not yet collected by the pairing."""
+        self._windows: list[_Window] = []
+        """Windows collected and not yet classified (:meth:`_decide`)."""
+        self._events: list[Event] = []
         self.verdicts = 0
+        """Windows collected so far (each one's verdict carries its number, ``index``)."""
         self.pairing = GraspPairing()
         self.repair: RepairSettings | None = RepairSettings()
         """How a full window of an approach (LP1's: no phase shared, or the approach phase) is
@@ -162,8 +170,16 @@ class GraspMonitor(Watcher):
         self._collect_verdicts()
         return self.pairing.take()
 
+    @property
+    def events(self) -> list[Event]:
+        """Verdicts decided and not yet collected by the pairing (the windows collected are
+        classified now, :meth:`_decide`)."""
+        self._decide()
+        return self._events
+
     def _collect_verdicts(self) -> None:
-        verdicts, self.events = self.events, []
+        self._decide()
+        verdicts, self._events = self._events, []
         self.pairing.collect(verdicts)
         self.pairing.pair(self.collecting_since())
 
@@ -252,32 +268,60 @@ class GraspMonitor(Watcher):
         self.collecting.append(masked.copy())
         if len(self.collecting) < self.window_len:
             return
-        window = np.array(self.collecting)
-        if self.repair is not None and self.window_problems == PHASES["approach"]:  # LP1 alone, no phase too
-            window = self._repaired(window)
+        self.verdicts += 1
+        problems = self.window_problems
+        classifiers = ProblemClassifiers()  # those of this moment (a deferred one is read now, as a verdict would)
+        for p in problems:
+            classifiers.set(p, self.classifiers.get(p))
+        repair = self.repair if self.repair is not None and problems == PHASES["approach"] else None  # LP1 alone
+        self._windows.append(_Window(self.start_ns, t_ns, np.array(self.collecting), self.window_phase, problems,
+                                     self.verdicts, classifiers, repair))
         self.collecting = None
         self.armed, self.calm = False, 0
-        self.events.append(self.verdict(self.start_ns, t_ns, window))
 
-    def _repaired(self, window: np.ndarray) -> np.ndarray:
+    def _decide(self) -> None:
+        """The verdicts of the windows collected since the last call, in order."""
+        while self._windows:
+            self._events.append(self.verdict(self._windows.pop(0)))
+
+    def _repaired(self, window: np.ndarray, repair: RepairSettings, classifier) -> np.ndarray:
         """The approach window the classifier reads: the repaired one where the repair changed a
         sample and either its evidence of a fault is beyond any healthy window's
         (``certain``) or the classifier is surer of its class on it than on the window as
         collected (a repair of a healthy window's odd sample, which a classifier fitted on healthy
         windows reads as they come, gives way to the window as collected)."""
-        judged = judge_window(window, self.repair)
-        repaired, classifier = judged.window, self.classifier
-        if classifier is None or judged.evidence > self.repair.certain or np.array_equal(repaired, window):
+        judged = judge_window(window, repair)
+        repaired = judged.window
+        if classifier is None or judged.evidence > repair.certain or np.array_equal(repaired, window):
             return repaired
         sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
         return repaired if sure[0] > sure[1] else window
 
-    def verdict(self, start_ns: int, t_ns: int, window: np.ndarray) -> Event:
-        """The event for one collected window ((window, 6) counts): its verdict for every problem
-        its phase serves, the first one's at the top level."""
-        self.verdicts += 1
-        data: dict = {"window_start_ns": int(start_ns), "samples": len(window), "index": self.verdicts}
-        entries = self.classifiers.verdicts(window, self.window_problems)
+    def verdict(self, w: "_Window") -> Event:
+        """The event for one collected window: its verdict for every problem its phase serves,
+        the first one's at the top level; an approach's window repaired first (:meth:`_repaired`)."""
+        window = w.window
+        if w.repair is not None:
+            window = self._repaired(window, w.repair, w.classifiers.get(1))
+        data: dict = {"window_start_ns": int(w.start_ns), "samples": len(window), "index": w.index}
+        entries = w.classifiers.verdicts(window, w.problems)
         data.update(ProblemClassifiers.first(entries))
-        data.update({"phase": self.window_phase, "verdicts": entries})
-        return Event(PREDICTOR_EVENTS, t_ns, "grasp_verdict", "predictor/service", data)
+        data.update({"phase": w.phase, "verdicts": entries})
+        return Event(PREDICTOR_EVENTS, w.t_ns, "grasp_verdict", "predictor/service", data)
+
+
+class _Window(NamedTuple):
+    """A window collected and not yet classified, with what its verdict reads of that moment."""
+
+    start_ns: int
+    t_ns: int
+    """When its first and its last sample came (ns)."""
+    window: np.ndarray
+    """The samples as collected (window, 6) counts."""
+    phase: str | None
+    problems: tuple[int, ...]
+    index: int
+    classifiers: ProblemClassifiers
+    """The classifier of each of its problems when it was completed."""
+    repair: RepairSettings | None
+    """How it is repaired before it is classified (None: classified as collected)."""

@@ -51,6 +51,7 @@ def _push(service, t0: int) -> int:
     for _ in range(12):  # settles: the monitor arms again
         service.observe(WRENCH.name, t, REST)
         t += PERIOD
+    service.watcher(WRENCH.name).monitor.events  # the window is classified when its verdict is read
     return t
 
 
