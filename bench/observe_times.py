@@ -18,8 +18,8 @@ Protocol (printed with the figures):
   the baseline in the same process and the same loop (caches as cold as the observe's). Beside it
   the filterpy step back to back outside the loop (:func:`missions.evaluation.timing.filterpy_step_us`:
   warm caches). p50 and p99 per stream, pooled over the runs; the headline pool is the
-  localised IR and the wheel runs' calls, as ``bench/service.py``'s. The load average
-  (``os.getloadavg``) before and after.
+  localised IR and the wheel runs' calls, as ``bench/service.py``'s (every call where ``--runs``
+  names none of them). The load average (``os.getloadavg``) before and after.
 * **Digest**: the first 16 hex digits of a SHA-256 over every verdict (flags, masked, expected,
   score) and every event of every run, in order: equal digests, equal verdicts.
 
@@ -229,7 +229,10 @@ def main() -> None:
             Path(args.record).write_bytes(pickle.dumps(recorded))
     warm = filterpy_step_us()
     load_after = os.getloadavg()
-    headline = summary(rows, lambda r: r[0].split(":")[0] in HEADLINE)
+    pooled = "the IR and wheel runs"
+    if not any(r[0].split(":")[0] in HEADLINE for r in rows):  # none of the runs is a headline one: pool them all
+        pooled = "every run"
+    headline = summary(rows, lambda r: pooled == "every run" or r[0].split(":")[0] in HEADLINE)
     streams = {s: summary(rows, lambda r, s=s: r[1] == s) for s in dict.fromkeys(r[1] for r in rows)}
     how = f"replayed without the physics from {args.replay}, {args.rounds} rounds" if args.replay else "in the loop"
     protocol = (f"runs {', '.join(f'{n}:{s}' for n, s in runs)} (mode mask, learning on), {how}; code {CODE}; "
@@ -242,11 +245,12 @@ def main() -> None:
     print(f"observe p50: {h['wall_us'][0]:.1f} us (CPU {h['cpu_us'][0]:.1f}; {loop}filterpy back to back {warm:.1f})")
     print(f"observe p99: {h['wall_us'][1]:.1f} us (CPU {h['cpu_us'][1]:.1f})")
     print(f"observe p50 and p99 / filterpy's p50: {h['wall_us'][0] / base:.2f} and {h['wall_us'][1] / base:.2f}   (targets "
-          f"1.05 and 5.3; the headline pool: {h['calls']} calls of the IR and wheel runs)")
+          f"1.05 and 5.3; the headline pool: {h['calls']} calls of {pooled})")
     for s, f in streams.items():
         print(f"  {s:<14} {f['calls']:6d} calls  wall p50 {f['wall_us'][0]:7.1f} p99 {f['wall_us'][1]:8.1f} us | CPU p50 "
               f"{f['cpu_us'][0]:7.1f} p99 {f['cpu_us'][1]:7.1f} us" + ("" if args.replay else
-                                                                     f" | filterpy p50 {f['filterpy_wall_us'][0]:5.1f} us"))
+              f" | filterpy p50 {f['filterpy_wall_us'][0]:5.1f} us (wall p50 {f['wall_us'][0] / f['filterpy_wall_us'][0]:.2f}x,"
+              f" p99 {f['wall_us'][1] / f['filterpy_wall_us'][0]:.2f}x it)"))
     if args.json:
         out = {"observe_p50_us": h["wall_us"][0], "observe_p99_us": h["wall_us"][1], "observe_cpu_us": h["cpu_us"],
                "filterpy_loop_us": h["filterpy_wall_us"], "filterpy_step_us": warm, "per_stream": streams,

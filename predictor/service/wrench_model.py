@@ -77,7 +77,9 @@ def panda_fk(q: np.ndarray, work: dict | None = None) -> tuple[np.ndarray, np.nd
     rotations (n, 3, 3) and origins (n, 3) m. The seven joints' transforms are built at once
     (7, n, 4, 4) and chained joint by joint (the chain's order sets the rounding). ``work``: a
     dict the caller keeps, where the transforms' buffer of each batch size is kept between calls."""
-    q = np.atleast_2d(np.asarray(q, dtype=float))
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[None]
     n = len(q)
     A = None if work is None else work.get(n)
     if A is None:
@@ -242,7 +244,7 @@ class ServoWrench:
         self.first = step + 1
         qs = self._run(self.period_steps + 2)
         self._rot, com = self._com(qs)
-        self._states, self._points = qs, np.vstack([self.tail, com])
+        self._states, self._points = qs, np.concatenate((self.tail, com))
         self._table(len(qs))
         self._prefetch()
 
