@@ -286,23 +286,23 @@ class ServoWrench:
         out = self._rows_floats.get(k)
         if out is not None:
             return out
-        p0, p1, p2 = self._points[k:k + 3].tolist()
-        r0, r1, r2 = self._rot[k].tolist()
-        dt, dt2, mass = self.dt, self._dt2, self.mass
-        acc = [(z - 2 * y + x) / dt2 for x, y, z in zip(p0, p1, p2)]
-        vel = [(z - y) / dt for y, z in zip(p1, p2)]
-        frames = []
-        for u0, u1, u2 in ([g - a for g, a in zip(_GRAVITY, acc)], acc, vel, _GRAVITY):
-            frames.append([a * u0 + b * u1 + c * u2 for a, b, c in zip(r0, r1, r2)])
-        load, inertial, velocity, weight = frames
-        pc = self._per_count
+        (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = self._points[k:k + 3].tolist()
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._rot[k].tolist()  # R's rows: R^T u = u0 a + u1 b + u2 c
+        dt, dt2, mass, g = self.dt, self._dt2, self.mass, _GRAVITY[2]
+        ax, ay, az = (x2 - 2 * x1 + x0) / dt2, (y2 - 2 * y1 + y0) / dt2, (z2 - 2 * z1 + z0) / dt2
+        vx, vy, vz = (x2 - x1) / dt, (y2 - y1) / dt, (z2 - z1) / dt
+        lx, ly, lz = 0.0 - ax, 0.0 - ay, g - az  # g - a
+        load = (a0 * lx + b0 * ly + c0 * lz) * mass, (a1 * lx + b1 * ly + c1 * lz) * mass, (a2 * lx + b2 * ly + c2 * lz) * mass
+        inertial = ((a0 * ax + b0 * ay + c0 * az) * -mass, (a1 * ax + b1 * ay + c1 * az) * -mass,
+                    (a2 * ax + b2 * ay + c2 * az) * -mass)
+        weight = a0 * 0.0 + b0 * 0.0 + c0 * g, a1 * 0.0 + b1 * 0.0 + c1 * g, a2 * 0.0 + b2 * 0.0 + c2 * g
+        velocity = [a0 * vx + b0 * vy + c0 * vz, a1 * vx + b1 * vy + c1 * vz, a2 * vx + b2 * vy + c2 * vz]
+        pc0, pc1, pc2, pc3, pc4, pc5 = self._per_count
         wrenches = []
-        for (f0, f1, f2), (c0, c1, c2) in (([x * mass for x in load], self._com_list),
-                                           ([x * -mass for x in inertial], self._com_list), (weight, self._tool_list)):
-            wrenches.append([f0 * pc[0], f1 * pc[1], f2 * pc[2], (c1 * f2 - c2 * f1) * pc[3], (c2 * f0 - c0 * f2) * pc[4],
-                             (c0 * f1 - c1 * f0) * pc[5]])
-        a0, a1, a2 = acc
-        dynamic = mass * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * pc[0]
+        for (f0, f1, f2), (l0, l1, l2) in ((load, self._com_list), (inertial, self._com_list), (weight, self._tool_list)):
+            wrenches.append([f0 * pc0, f1 * pc1, f2 * pc2, (l1 * f2 - l2 * f1) * pc3, (l2 * f0 - l0 * f2) * pc4,
+                             (l0 * f1 - l1 * f0) * pc5])
+        dynamic = mass * math.sqrt(ax * ax + ay * ay + az * az) * pc0
         out = self._rows_floats[k] = (*wrenches, dynamic, velocity)
         dict.__setitem__(self.rows, k, out[0])
         dict.__setitem__(self.inertia_rows, k, out[1])
