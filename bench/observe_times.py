@@ -17,9 +17,11 @@ Protocol (printed with the figures):
   filterpy ``KalmanFilter`` predict + update (one element, constant velocity) timed the same way:
   the baseline in the same process and the same loop (caches as cold as the observe's). Beside it
   the filterpy step back to back outside the loop (:func:`missions.evaluation.timing.filterpy_step_us`:
-  warm caches). p50 and p99 per stream, pooled over the runs; the headline pool is the
+  warm caches). p50, p99 and the largest per stream, pooled over the runs; the headline pool is the
   localised IR and the wheel runs' calls, as ``bench/service.py``'s (every call where ``--runs``
-  names none of them). The load average (``os.getloadavg``) before and after.
+  names none of them). The Twin's ``take_events`` calls (once per tick, after its sensors: where
+  the grasp monitor classifies a window completed in the tick) are timed too, apart. The load
+  average (``os.getloadavg``) before and after.
 * **Digest**: the first 16 hex digits of a SHA-256 over every verdict (flags, masked, expected,
   score) and every event of every run, in order: equal digests, equal verdicts.
 
@@ -82,8 +84,11 @@ class LoopTimer:
     """The service as the Twin's masker, each ``observe`` of its streams timed (wall and CPU ns)
     and followed by a filterpy predict + update timed the same way; every verdict hashed."""
 
-    def __init__(self, service: PredictorService, digest, key: str, rows: list, calls: list | None = None) -> None:
+    def __init__(self, service: PredictorService, digest, key: str, rows: list, calls: list | None = None,
+                 takes: list | None = None) -> None:
         self.masker, self.digest, self.key, self.rows, self.calls = service, digest, key, rows, calls
+        self.takes = [] if takes is None else takes
+        """Per ``take_events`` call: (run, wall ns, CPU ns, events taken)."""
         self.streams = frozenset(service.streams)
         self.kf = filterpy_twin(IR.period_ms * 1e-3, 4e6, 25.0)
         self.z = np.array([[60.0]])
@@ -111,7 +116,10 @@ class LoopTimer:
 
     def take_events(self):
         self._keep("take_events", None, None, None)
+        wall, cpu = time.perf_counter_ns, time.thread_time_ns
+        w0, c0 = wall(), cpu()
         events = self.masker.take_events()
+        self.takes.append((self.key, wall() - w0, cpu() - c0, len(events)))
         for e in events:
             self.digest.update(repr((e.topic, e.t_ns, e.kind, e.data)).encode())
         return events
@@ -143,19 +151,19 @@ def _twin(name: str, seed: int, service: PredictorService | None):
 
 
 def run_once(name: str, seed: int, digest, rows: list, service: PredictorService | None = None,
-             calls: list | None = None) -> None:
+             calls: list | None = None, takes: list | None = None) -> None:
     """One run of ``name`` at ``seed``, every observe timed into ``rows`` (and every call to the
     service kept in ``calls``, if given); ``service`` as in :func:`_twin`."""
     mission, twin, service = _twin(name, seed, service)
-    twin.masker = LoopTimer(service, digest, f"{name}:{seed}", rows, calls)
+    twin.masker = LoopTimer(service, digest, f"{name}:{seed}", rows, calls, takes)
     twin.run_episode(run_info(mission, twin.world.dt_ns), math.ceil(mission.max_duration_s / twin.world.dt_s))
 
 
-def replay_once(name: str, seed: int, calls: list, digest, rows: list) -> None:
+def replay_once(name: str, seed: int, calls: list, digest, rows: list, takes: list | None = None) -> None:
     """The calls of a recorded run made again to a fresh service of its mission, without the
     physics; each observe timed into ``rows`` (no filterpy step: its columns are 0)."""
     _, _, service = _twin(name, seed, None)
-    timer = LoopTimer(service, digest, f"{name}:{seed}", [])
+    timer = LoopTimer(service, digest, f"{name}:{seed}", [], takes=takes)
     streams, wall, cpu = timer.streams, time.perf_counter_ns, time.thread_time_ns
     for kind, stream, t_ns, data in calls:
         if kind == "mask" and stream in streams:
@@ -186,7 +194,19 @@ def summary(rows: list, keep) -> dict:
     """Per-observe p50/p99 (us) of the rows ``keep`` selects: wall, CPU, and the filterpy step's."""
     picked = [r for r in rows if keep(r)]
     return {"calls": len(picked), "wall_us": percentiles(r[2] for r in picked), "cpu_us": percentiles(r[3] for r in picked),
+            "wall_max_us": max(r[2] for r in picked) / 1e3, "cpu_max_us": max(r[3] for r in picked) / 1e3,
             "filterpy_wall_us": percentiles(r[4] for r in picked), "filterpy_cpu_us": percentiles(r[5] for r in picked)}
+
+
+def taken(takes: list) -> dict:
+    """The ``take_events`` calls' CPU times (us): all of them, and those that returned events
+    (where the grasp monitor classifies the windows completed since the call before)."""
+    if not takes:
+        return {}
+    with_events = [t[2] for t in takes if t[3]]
+    return {"calls": len(takes), "cpu_us": percentiles(t[2] for t in takes), "with_events": len(with_events),
+            "events_cpu_us": float(np.median(with_events)) / 1e3 if with_events else 0.0,
+            "events_cpu_max_us": max(with_events) / 1e3 if with_events else 0.0}
 
 
 def parse_runs(text: str) -> tuple[tuple[str, int], ...]:
@@ -210,20 +230,20 @@ def main() -> None:
     ap.add_argument("--json")
     args = ap.parse_args()
     load_before = os.getloadavg()
-    digest, rows = hashlib.sha256(), []
+    digest, rows, takes = hashlib.sha256(), [], []
     if args.replay:
         recorded = pickle.loads(Path(args.replay).read_bytes())
         runs = tuple((name, seed) for name, seed, _ in recorded)
         for _ in range(args.rounds):
             digest = hashlib.sha256()  # every round's digest is the same: the last one is printed
             for name, seed, calls in recorded:
-                replay_once(name, seed, calls, digest, rows)
+                replay_once(name, seed, calls, digest, rows, takes)
     else:
         runs = RUNS if args.runs is None else parse_runs(args.runs)
         recorded = []
         for name, seed in runs:
             calls = [] if args.record else None
-            run_once(name, seed, digest, rows, calls=calls)
+            run_once(name, seed, digest, rows, calls=calls, takes=takes)
             recorded.append((name, seed, calls))
         if args.record:
             Path(args.record).write_bytes(pickle.dumps(recorded))
@@ -250,10 +270,16 @@ def main() -> None:
         print(f"  {s:<14} {f['calls']:6d} calls  wall p50 {f['wall_us'][0]:7.1f} p99 {f['wall_us'][1]:8.1f} us | CPU p50 "
               f"{f['cpu_us'][0]:7.1f} p99 {f['cpu_us'][1]:7.1f} us" + ("" if args.replay else
               f" | filterpy p50 {f['filterpy_wall_us'][0]:5.1f} us (wall p50 {f['wall_us'][0] / f['filterpy_wall_us'][0]:.2f}x,"
-              f" p99 {f['wall_us'][1] / f['filterpy_wall_us'][0]:.2f}x it)"))
+              f" p99 {f['wall_us'][1] / f['filterpy_wall_us'][0]:.2f}x it)") + f" | CPU max {f['cpu_max_us']:.0f} us")
+    events = taken(takes)
+    if events:
+        print(f"  take_events    {events['calls']:6d} calls  CPU p50 {events['cpu_us'][0]:7.1f} p99 {events['cpu_us'][1]:8.1f} us;"
+              f" the {events['with_events']} that returned events: CPU median {events['events_cpu_us']:.0f} us, max "
+              f"{events['events_cpu_max_us']:.0f} us")
     if args.json:
         out = {"observe_p50_us": h["wall_us"][0], "observe_p99_us": h["wall_us"][1], "observe_cpu_us": h["cpu_us"],
                "filterpy_loop_us": h["filterpy_wall_us"], "filterpy_step_us": warm, "per_stream": streams,
+               "take_events": events,
                "digest": digest.hexdigest()[:16], "protocol": protocol, "load_before": load_before, "load_after": load_after}
         Path(args.json).write_text(json.dumps(out, indent=1))
 
