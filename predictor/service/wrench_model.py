@@ -101,15 +101,20 @@ def panda_fk(q: np.ndarray, work: dict | None = None) -> tuple[np.ndarray, np.nd
 class LazyRows(dict):
     """One quantity of the servo model's table, a row per servo step of the period, each
     computed on its first read: indexed as a list of :func:`len` rows (``-1``: the last) and
-    kept as a dict from the index, so a row read again costs a dict look-up. ``fill(k)`` gives
-    row ``k`` (0 <= k < n) and may store its siblings' rows too; ``shape``: the whole table's,
-    as an array (``np.asarray`` builds it, :meth:`tolist` lists it)."""
+    kept as a dict from the index, so a row read again costs a dict look-up. Row ``k`` (0 <= k
+    < n) is ``fill(k)[field]``, as an array where ``array`` (a bound method, so that a copy of
+    the model fills its own rows; it may store the row in its sibling columns too); ``shape``:
+    the whole table's, as an array (``np.asarray`` builds it, :meth:`tolist` lists it)."""
 
     __hash__ = None  # type: ignore[assignment]
 
-    def __init__(self, fill, n: int, width: tuple[int, ...]) -> None:
+    def __init__(self, fill, field: int, width: tuple[int, ...], array: bool = False) -> None:
         super().__init__()
-        self._fill, self._n, self._width = fill, n, width
+        self._fill, self._field, self._width, self._array = fill, field, width, array
+        self._n = 0
+
+    def __iter__(self):
+        return (self[k] for k in range(self._n))
 
     def __len__(self) -> int:
         return self._n
@@ -121,7 +126,9 @@ class LazyRows(dict):
         i = k % n
         value = self.get(i)
         if value is None:
-            value = self._fill(i)
+            value = self._fill(i)[self._field]
+            if self._array:
+                value = np.array(value)
         self[k] = self[i] = value
         return value
 
@@ -167,12 +174,10 @@ class ServoWrench:
         self._com_list, self._tool_list = self.com.tolist(), self.tool_point.tolist()
         self._per_count = self.per_count.tolist()
         self._fk_work: dict = {}
-        self._columns = (LazyRows(lambda k: self._read(k)[0], 0, (6,)), LazyRows(lambda k: self._read(k)[1], 0, (6,)),
-                         LazyRows(lambda k: self._read(k)[2], 0, (6,)), LazyRows(lambda k: self._read(k)[3], 0, ()),
-                         LazyRows(lambda k: np.array(self._read(k)[4]), 0, (3,)),
-                         LazyRows(lambda k: np.array(self.rows[k]), 0, (6,)),
-                         LazyRows(lambda k: np.array(self.inertia_rows[k]), 0, (6,)),
-                         LazyRows(lambda k: np.array(self.payload_rows[k]), 0, (6,)))
+        read = self._read
+        self._columns = (LazyRows(read, 0, (6,)), LazyRows(read, 1, (6,)), LazyRows(read, 2, (6,)),
+                         LazyRows(read, 3, ()), LazyRows(read, 4, (3,), array=True), LazyRows(read, 0, (6,), array=True),
+                         LazyRows(read, 1, (6,), array=True), LazyRows(read, 2, (6,), array=True))
         """The table's columns (:meth:`_table`), each a :class:`LazyRows`:
 
         - :attr:`rows`: the predicted wrench (counts, no sensor offset) after each servo step of

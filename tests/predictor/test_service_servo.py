@@ -132,3 +132,24 @@ def test_verdicts_taken_later_are_the_events_taken_at_once():
     later.set_classifier(Recording(1, "normal"))  # after the windows: their verdicts keep the classifier of their moment
     assert _events(later.take_events()) == _events(events)
     assert later.take_events() == []
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_a_copy_of_the_model_computes_its_own_rows(how):
+    """The endpoint's sessions are copies of one service (a pickle, or a deep copy)."""
+    import copy
+    import pickle
+
+    commands = list(_commands(13, 12))
+    model, alone = ServoWrench(240.0, 4.0, 1.0), ReferenceServo(240.0, 4.0, 1.0)
+    for t, command in commands[:6]:
+        model.command(t, command)
+        alone.command(t, command)
+    model.rows[0]  # a cadence begun before the copy
+    copied = pickle.loads(pickle.dumps(model)) if how == "pickle" else copy.deepcopy(model)
+    for t, command in commands[6:]:
+        model.command(*commands[0])  # the original goes its own way
+        copied.command(t, command)
+        alone.command(t, command)
+        for k in range(len(copied.rows)):
+            assert _read(copied, k) == _reference_row(alone, k)
