@@ -20,31 +20,21 @@ sensor where         heading   position on body
 Each sensor sits on the rim of the body at mid-height, in the body's sensor groove (see
 :attr:`robots.khepera.KheperaConfig.sensor_groove_depth`). It sees through an opening, a fan of
 ``rays_per_sensor`` rays spread over ±``cone_half_angle_deg`` in the plane of the ring, all cast
-with ONE ``rayTestBatch`` per update for the whole ring, in the robot's frame. Each ray gives
+with ONE ``rayTestBatch`` per update for the whole ring, in the robot's frame (the rays that
+provably meet nothing left out of it, :mod:`robots.ray_cast`). Each ray gives
 counts for the surface it meets; the sensor reads their mean weighted by ``cos(angle from the
 axis) ** weight_power``, so a post or a corner between two sensors is seen by both, more by the
 one that looks nearer to it, and a small object at the edge of the opening reads weaker than a
 wall at the same distance.
-
-Distance -> counts follows the K-Team calibration against white paper (counts 0 far .. 1023
-near): 1023 at 8 mm or less, 1000 @ 10, 450 @ 20, 275 @ 30, 190 @ 40, 150 @ 50, 125 @ 60,
-110 @ 70, 100 @ 80, 90 @ 90, 80 @ 100 mm. Between the points the curve is the monotone cubic
-(PCHIP, Fritsch-Carlson) interpolant, so it passes through every point and is decreasing
-everywhere; beyond the last point it decays exponentially to the sensor's ambient floor, drawn
-once per sensor from ``ambient_counts`` (the dissertation's far sensors read 48-100). A healthy
-reading adds Gaussian noise of standard deviation ``noise_std_counts + noise_rel * counts`` and
-rounds to whole counts in 0..1023.
-
-The per-ray response is the calibration curve corrected once, at construction, so that a white
-wall met square on reads the K-Team table exactly: the fan's off-axis rays meet such a wall
-farther away (``d / cos(angle)``), and the correction (a fixed-point deconvolution on the
-0.05 mm grid) lifts the per-ray curve by what they lose.
 
 Surfaces reflect like the white paper of the calibration (the cell's walls are white) unless a
 body is given a reflectivity (:meth:`IRRing.set_reflectivity`, 1 = white paper): the returned
 light falls with the square of the distance, so a surface of reflectivity ``r`` at distance
 ``d`` reads as white paper at ``d / sqrt(r)`` (a darker object reads as if farther). The sensor
 has no notion of ambient light sources.
+
+The sensor's response to distance (the K-Team calibration, the ambient floor, the noise) is
+:mod:`robots.ir_device`; the ring casts its rays through :class:`robots.ray_cast.RayCaster`.
 """
 
 from __future__ import annotations
@@ -52,101 +42,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
-from scipy.interpolate import PchipInterpolator
 
-from common.config import Strict
-from common.devices import IR_FULL_SCALE, IR_NOISE_REL, IR_NOISE_STD_COUNTS, KHEPERA
 from common.streams import IR
+from robots.ir_device import CALIBRATION, GRID_MM, MAX_COUNTS, IRConfig, calibration_curve, deconvolve
 from robots.khepera import Khepera
+from robots.ray_cast import RayCaster
 
-__all__ = ["CALIBRATION", "IRConfig", "IRRing", "calibration_curve"]
+__all__ = ["CALIBRATION", "MAX_COUNTS", "IRConfig", "IRRing", "calibration_curve"]
 
-CALIBRATION: tuple[tuple[float, int], ...] = KHEPERA.calibration
-"""K-Team calibration against white paper: (distance from the sensor in mm, counts)."""
-
-MAX_COUNTS = int(IR_FULL_SCALE)
-"""The largest reading (counts, :data:`common.devices.IR_FULL_SCALE`)."""
-_GRID_MM = 0.05
-"""Resolution of the precomputed curve (mm); a distance reads the nearest grid point."""
 _NOISE_BLOCK = 256
 """Readings' worth of noise drawn from the generator at a time."""
-
-
-class IRConfig(Strict):
-    """The IR ring: poses, ray cone, calibration and noise (angles in degrees, lengths in m unless named)."""
-
-    period_ms: float = Field(IR.period_ms, gt=0)
-    """Sampling period (ms); a whole number of physics steps (12 at 240 Hz). The device refreshes
-    its ring every 20 ms; the host reads it at its own rate, 20 Hz by default."""
-    headings_deg: tuple[float, ...] = KHEPERA.headings_deg
-    """Direction each sensor looks in, robot frame (deg, counter-clockwise from forward)."""
-    positions_deg: tuple[float, ...] = KHEPERA.positions_deg
-    """Where each sensor sits on the rim of the body, robot frame (deg)."""
-    rays_per_sensor: int = Field(KHEPERA.rays_per_sensor, ge=1, le=15)
-    """Rays in each sensor's opening (1 = the axis only), evenly spread over the half-angle. A
-    ray that starts next to the robot's own cylinder costs a few microseconds (Bullet's convex
-    ray test against the cylinder, which a collision filter mask does not skip)."""
-    cone_half_angle_deg: float = Field(KHEPERA.cone_half_angle_deg, ge=0, lt=60)
-    """Half-angle of the opening the rays spread over (deg)."""
-    weight_power: float = Field(KHEPERA.weight_power, ge=0, le=10)
-    """Each ray's counts weigh ``cos(angle from the axis) ** weight_power`` in the reading
-    (0: a plain mean; larger: a narrower effective opening)."""
-    max_range_m: float = Field(KHEPERA.max_range_m, gt=0.1, le=2.0)
-    """Length of each ray from the sensor (m); beyond it the sensor reads its ambient floor."""
-    calibration: tuple[tuple[float, int], ...] = CALIBRATION
-    """(distance mm, counts) points, distances increasing and counts decreasing."""
-    ambient_counts: tuple[float, float] = (50.0, 80.0)
-    """Range each sensor's ambient floor is drawn from, once (counts); at most the last calibration count."""
-    ambient_decay_mm: float = Field(KHEPERA.ambient_decay_mm, gt=0)
-    """Length over which the curve decays from the last calibration point to the floor (mm)."""
-    noise_std_counts: float = Field(IR_NOISE_STD_COUNTS, ge=0)
-    """Constant part of the noise standard deviation (counts; the device's,
-    :data:`common.devices.IR_NOISE_STD_COUNTS`, by default)."""
-    noise_rel: float = Field(IR_NOISE_REL, ge=0)
-    """Part of the noise standard deviation proportional to the reading (the device's,
-    :data:`common.devices.IR_NOISE_REL`, by default)."""
-
-    @field_validator("calibration")
-    @classmethod
-    def _calibration(cls, v: tuple[tuple[float, int], ...]) -> tuple[tuple[float, int], ...]:
-        dist = [d for d, _ in v]
-        counts = [c for _, c in v]
-        if len(dist) < 2 or any(b <= a for a, b in zip(dist, dist[1:])) or dist[0] <= 0:
-            raise ValueError("distances must be > 0 and strictly increasing")
-        if any(b > a for a, b in zip(counts, counts[1:])) or counts[0] > MAX_COUNTS or counts[-1] < 0:
-            raise ValueError("counts must be non-increasing and within 0..1023")
-        return v
-
-    @model_validator(mode="after")
-    def _consistent(self) -> "IRConfig":
-        if len(self.headings_deg) != len(self.positions_deg) or not self.headings_deg:
-            raise ValueError("headings_deg and positions_deg must give one angle per sensor, the same number")
-        dist = [d for d, _ in self.calibration]
-        counts = [c for _, c in self.calibration]
-        lo, hi = self.ambient_counts
-        if not 0 <= lo <= hi <= counts[-1]:
-            raise ValueError(
-                f"ambient_counts must satisfy 0 <= min <= max <= {counts[-1]} (the last calibration count)"
-            )
-        if self.max_range_m * 1e3 <= dist[-1]:
-            raise ValueError(f"max_range_m must reach beyond the last calibration distance ({dist[-1]} mm)")
-        return self
-
-    @property
-    def n_sensors(self) -> int:
-        return len(self.headings_deg)
-
-
-def calibration_curve(config: IRConfig, floor: float, distance_mm: np.ndarray) -> np.ndarray:
-    """Noise-free counts at ``distance_mm`` (any shape, mm from the sensor) for a sensor whose
-    ambient floor is ``floor`` (counts). Monotone non-increasing in distance."""
-    dist = np.array([d for d, _ in config.calibration])
-    counts = np.array([c for _, c in config.calibration], dtype=float)
-    d = np.asarray(distance_mm, dtype=float)
-    near = PchipInterpolator(dist, counts)(np.clip(d, dist[0], dist[-1]))
-    far = floor + (counts[-1] - floor) * np.exp(-(d - dist[-1]) / config.ambient_decay_mm)
-    return np.where(d <= dist[-1], near, far)
 
 
 class IRRing:
@@ -190,25 +95,23 @@ class IRRing:
         ray_dir = np.stack([np.cos(ray_head), np.sin(ray_head), np.zeros(n * k)], axis=1)
         ray_origin = np.repeat(self.origins, k, axis=0)
         start = ray_origin + self._start_offset * ray_dir
-        self._from = start.tolist()
-        self._to = (start + (c.max_range_m - self._start_offset) * ray_dir).tolist()
+        self._local_from = np.asarray(start.tolist())
+        """Each ray's start in the robot frame ((8 k, 3) m); :attr:`_local_to` its end."""
+        self._local_to = np.asarray((start + (c.max_range_m - self._start_offset) * ray_dir).tolist())
         self._shape = (n, k)
-        self._ray_batch = self.client.rayTestBatch
         self._length_m = c.max_range_m - self._start_offset
-        grid = np.arange(0.0, c.max_range_m * 1e3 + _GRID_MM, _GRID_MM)
+        grid = np.arange(0.0, c.max_range_m * 1e3 + GRID_MM, GRID_MM)
         self._table = np.stack([calibration_curve(c, f, grid) for f in self.floor])
         """Noise-free counts of each sensor against white paper square on, on a 0.05 mm grid ((8, G))."""
-        self._ray_table = _deconvolve(self._table, spread, self.ray_weights)
+        self._ray_table = deconvolve(self._table, spread, self.ray_weights)
         """Counts of one ray meeting white paper on the same grid ((8, G)): the fan of rays on a
         white wall square on reads :attr:`_table`."""
-        self._local_from = np.asarray(self._from)
-        """Each ray's start in the robot frame ((8 k, 3) m); :attr:`_local_dir` its unit direction."""
-        self._local_dir = (np.asarray(self._to) - self._local_from) / self._length_m
+        self._caster = RayCaster(self.client, robot.body, self._local_from, self._local_to, self._length_m)
         # the slope over +-0.5 mm: the per-ray curve's grid steps and the small ripples the
         # deconvolution leaves average out, as they do in a sensor's fan of rays
-        half = round(0.5 / _GRID_MM)
+        half = round(0.5 / GRID_MM)
         padded = np.pad(self._ray_table, ((0, 0), (half, half)), mode="edge")
-        self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * _GRID_MM * 1e-3)
+        self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * GRID_MM * 1e-3)
         """d counts / d distance of one ray ((8, G), counts per m), for :meth:`predict_at`."""
         self._rows = np.arange(n)
         self._top_index = len(grid) - 1
@@ -226,19 +129,16 @@ class IRRing:
         else:
             self._reflectivity[body] = 1.0 / math.sqrt(reflectivity)
 
-    def _cast(self) -> list:
-        """The one ``rayTestBatch`` of an update: every ray, in the robot's base frame."""
-        return self._ray_batch(
-            self._from, self._to, parentObjectUniqueId=self.robot.body, parentLinkIndex=-1, numThreads=1
-        )
+    def _cast(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The one ``rayTestBatch`` of an update, in the robot's base frame: every ray's hit
+        fraction and, where a body's reflectivity is set, body (:meth:`robots.ray_cast.RayCaster.cast_local`)."""
+        return self._caster.cast_local(bodies=bool(self._reflectivity))
 
     def ray_distances(self) -> tuple[np.ndarray, np.ndarray]:
         """Distance along every ray to the surface it meets ((8, k) m; max_range_m if none) and
         that surface's body id ((8, k); -1 if none). One ``rayTestBatch``."""
-        hits = self._cast()
-        frac = np.array([h[2] for h in hits]).reshape(self._shape)
-        bodies = np.array([h[0] for h in hits]).reshape(self._shape)
-        return self._start_offset + frac * self._length_m, bodies
+        frac, bodies = self._caster.cast_local()
+        return self._start_offset + frac.reshape(self._shape) * self._length_m, bodies.reshape(self._shape)
 
     def distances(self) -> np.ndarray:
         """Distance from each sensor to the nearest surface in its opening ((8,) m; max_range_m if none)."""
@@ -251,21 +151,21 @@ class IRRing:
         Read from the precomputed curve at the nearest 0.05 mm (at most ~1.5 counts off the curve
         where it is steepest, well inside the noise; exact at the calibration distances).
         """
-        index = np.minimum(np.rint(np.asarray(distance_m) * (1e3 / _GRID_MM)).astype(np.intp), self._top_index)
+        index = np.minimum(np.rint(np.asarray(distance_m) * (1e3 / GRID_MM)).astype(np.intp), self._top_index)
         return self._table[self._rows, index]
 
     def mean_counts(self) -> np.ndarray:
         """The noise-free reading now: each sensor's weighted mean of its rays' counts ((8,) float)."""
-        return self._means(self._cast())
+        return self._means(*self._cast())
 
-    def _means(self, hits: list) -> np.ndarray:
-        """Each sensor's weighted mean of its rays' counts for the hits of one cast ((8,) float)."""
-        d = self._start_offset + np.array([h[2] for h in hits]) * self._length_m
+    def _means(self, frac: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+        """Each sensor's weighted mean of its rays' counts for the hit fractions and bodies of one
+        cast ((8 k m,) each) -> (8,) float for one pose, (m, 8) for several."""
+        d = self._start_offset + frac * self._length_m
         if self._reflectivity:
-            bodies = np.array([h[0] for h in hits])
             for body, stretch in self._reflectivity.items():
                 d[bodies == body] *= stretch
-        index = np.minimum(np.rint(d * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(-1, *self._shape)
+        index = np.minimum(np.rint(d * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(-1, *self._shape)
         means = self._ray_table[self._rows[:, None], index] @ self.ray_weights
         return means[0] if len(means) == 1 else means
 
@@ -285,61 +185,60 @@ class IRRing:
         (m, 8))``, the same numbers as the two calls give apart."""
         pose = np.asarray(pose, dtype=float).reshape(3)
         others = np.asarray(others, dtype=float).reshape(-1, 3)
-        hits, start, direction = self._cast_at(np.concatenate([pose[None], others]))
+        (frac, bodies, normal), start, direction = self._cast_at(np.concatenate([pose[None], others]))
         rays = start.shape[1]
-        counts, jac = self._derivative(pose, hits[:rays], start[:1], direction[:1])
-        around = self._means(hits[rays:]).reshape(len(others), -1) if len(others) else np.empty((0, len(counts)))
+        counts, jac = self._derivative(pose, frac[:rays], bodies[:rays], normal[:rays], start[:1], direction[:1])
+        around = (self._means(frac[rays:], bodies[rays:]).reshape(len(others), -1) if len(others)
+                  else np.empty((0, len(counts))))
         return counts, jac, around
 
-    def _derivative(self, pose: np.ndarray, hits: list, start: np.ndarray, direction: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        """The reading and its derivative of :meth:`predict_at` from the hits of the rays cast
-        from ``pose`` and their starts and unit directions ((1, 8 k, 3))."""
-        frac = np.array([h[2] for h in hits])
+    def _derivative(self, pose: np.ndarray, frac: np.ndarray, bodies: np.ndarray, normal: np.ndarray,
+                    start: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reading and its derivative of :meth:`predict_at` from the hit fractions, bodies and
+        normals ((8 k,), (8 k,), (8 k, 3)) of the rays cast from ``pose`` and their starts and
+        unit directions ((1, 8 k, 3))."""
         along = frac * self._length_m
         d = self._start_offset + along
         stretch = np.ones_like(d)
         if self._reflectivity:
-            bodies = np.array([h[0] for h in hits])
             for body, s in self._reflectivity.items():
                 stretch[bodies == body] = s
-        index = np.minimum(np.rint(d * stretch * (1e3 / _GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
+        index = np.minimum(np.rint(d * stretch * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
         rows = self._rows[:, None]
         counts = self._ray_table[rows, index] @ self.ray_weights
-        normal = np.array([h[4][:2] if h[0] >= 0 else (0.0, 0.0) for h in hits])
-        u = direction.reshape(-1, 3)[:, :2]
-        arm = start.reshape(-1, 3)[:, :2] - pose[:2]  # from the robot's centre to each ray's start
+        dd = np.zeros((len(d), 3))
+        hit = np.flatnonzero(bodies >= 0)  # a ray that meets nothing has no derivative
+        if len(hit):
+            dd[hit] = self._displacement(pose, normal[hit, :2], start.reshape(-1, 3)[hit, :2],
+                                         direction.reshape(-1, 3)[hit, :2], along[hit])
+        slope = self._ray_slope[rows, index].reshape(-1) * stretch  # counts per m of true distance
+        jac = (slope[:, None] * dd).reshape(*self._shape, 3)
+        return counts, np.einsum("nkj,k->nj", jac, self.ray_weights)
+
+    @staticmethod
+    def _displacement(pose: np.ndarray, normal: np.ndarray, start: np.ndarray, u: np.ndarray, along: np.ndarray
+                      ) -> np.ndarray:
+        """How the distance along each ray that meets a surface moves with the pose ((h, 3), m per m
+        and per rad), from the surfaces' normals, the rays' starts and unit directions in the plane
+        ((h, 2) each) and the distances along them ((h,)); zero for a hit met at a grazing angle."""
+        arm = start - pose[:2]  # from the robot's centre to each ray's start
         nu = np.einsum("ij,ij->i", normal, u)
         facing = nu < -0.05  # a hit met at a grazing angle has no useful derivative
         safe = np.where(facing, nu, -1.0)
         perp_arm = np.stack([-arm[:, 1], arm[:, 0]], axis=1)
         perp_u = np.stack([-u[:, 1], u[:, 0]], axis=1)
-        dd = np.empty((len(d), 3))
+        dd = np.empty((len(nu), 3))
         dd[:, 0] = -normal[:, 0] / safe
         dd[:, 1] = -normal[:, 1] / safe
         dd[:, 2] = -(np.einsum("ij,ij->i", normal, perp_arm) + along * np.einsum("ij,ij->i", normal, perp_u)) / safe
         dd[~facing] = 0.0
-        slope = self._ray_slope[rows, index].reshape(-1) * stretch  # counts per m of true distance
-        jac = (slope[:, None] * dd).reshape(*self._shape, 3)
-        return counts, np.einsum("nkj,k->nj", jac, self.ray_weights)
+        return dd
 
-    def _cast_at(self, poses: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
-        """Cast the ring's rays from ``poses`` ((m, 3)) in the world frame: the hits, and the
-        rays' starts and unit directions ((m, 8 k, 3))."""
-        z = self.client.getBasePositionAndOrientation(self.robot.body)[0][2]
-        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        lx, ly, lz = self._local_from.T
-        dx, dy = self._local_dir[:, 0], self._local_dir[:, 1]
-        start = np.empty((len(poses), len(lx), 3))
-        start[..., 0] = poses[:, :1] + c * lx - s * ly
-        start[..., 1] = poses[:, 1:2] + s * lx + c * ly
-        start[..., 2] = z + lz
-        direction = np.zeros_like(start)
-        direction[..., 0] = c * dx - s * dy
-        direction[..., 1] = s * dx + c * dy
-        end = start + self._length_m * direction
-        hits = self._ray_batch(start.reshape(-1, 3).tolist(), end.reshape(-1, 3).tolist(), numThreads=1)
-        return hits, start, direction
+    def _cast_at(self, poses: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+        """Cast the ring's rays from ``poses`` ((m, 3)) in the world frame: the hit fractions,
+        bodies and normals ((m 8 k,), (m 8 k,), (m 8 k, 3)), and the rays' starts and unit
+        directions ((m, 8 k, 3)) (:meth:`robots.ray_cast.RayCaster.cast_from`)."""
+        return self._caster.cast_from(poses)
 
     def mean_counts_at(self, poses: np.ndarray) -> np.ndarray:
         """The noise-free readings the ring would give at other poses of the robot ((m, 3) x, y,
@@ -348,12 +247,12 @@ class IRRing:
         with the body level. The robot's own body is still where it is: a ray from a pose a few
         millimetres off starts outside it and points away from it, so it never meets it."""
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
-        hits = self._cast_at(poses)[0]
-        return self._means(hits).reshape(len(poses), -1)
+        frac, bodies, _ = self._cast_at(poses)[0]
+        return self._means(frac, bodies).reshape(len(poses), -1)
 
     def counts(self) -> np.ndarray:
         """A healthy reading now: the fan's weighted mean, noise, whole counts in 0..1023 ((8,) float)."""
-        means = self._means(self._cast()).tolist()
+        means = self._means(*self._cast()).tolist()
         noise = self._next_noise()
         a, b = self.config.noise_std_counts, self.config.noise_rel
         # eight values: a plain loop is several times cheaper than a chain of numpy calls
@@ -372,33 +271,3 @@ class IRRing:
     def sample(self, t_ns: int) -> np.ndarray:
         """One healthy reading of ``agv/ir`` at simulated time ``t_ns``: (8,) counts, 0 far .. 1023 near."""
         return self.counts()
-
-
-def _deconvolve(table: np.ndarray, angles_deg: np.ndarray, weights: np.ndarray, max_iterations: int = 20) -> np.ndarray:
-    """Per-ray counts ``g`` on the grid of ``table`` ((n, G)) such that a fan of rays at
-    ``angles_deg`` with ``weights``, meeting a flat wall square on at distance ``d`` (each ray at
-    ``d / cos(angle)``), reads ``sum_j weights[j] * g(d / cos(angle_j)) ~= table(d)``.
-
-    Fixed-point iteration ``g <- g + (table - A g)`` from ``g = table``: ``A`` averages ``g`` at
-    slightly larger distances. The residual falls to below a count in a few steps and then, on the
-    discrete grid, grows again (the curve's kink at saturation), so the iteration keeps the
-    ``g`` of the smallest residual.
-    """
-    top = table.shape[1] - 1
-    stretch = [np.minimum(np.rint(np.arange(top + 1) / math.cos(math.radians(a))).astype(np.intp), top)
-               for a in angles_deg]
-
-    def residual(g: np.ndarray) -> np.ndarray:
-        return table - sum(w * g[:, idx] for w, idx in zip(weights, stretch))
-
-    best, g = table, table
-    r = residual(g)
-    best_err = float(np.abs(r).max())
-    for _ in range(max_iterations):
-        g = g + r
-        r = residual(g)
-        err = float(np.abs(r).max())
-        if err >= best_err:
-            break
-        best, best_err = g, err
-    return best

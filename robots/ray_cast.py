@@ -1,0 +1,228 @@
+"""The IR ring's ray batches, with only the rays that may meet something handed to Bullet.
+
+A ray that meets nothing costs about 1 µs in ``rayTestBatch``, most of it the narrow phase
+against the robot's own body, beside which every ray of the ring starts; about nine rays in ten
+of the localiser's meet nothing. :class:`RayCaster` leaves out of the batch a ray that provably
+meets nothing and gives it Bullet's result for a miss (no body, no link, hit fraction 1, zero
+hit position and normal); the others are cast as they are, in one batch, so each keeps Bullet's
+result to the bit (a ray's result does not depend on the other rays of its batch). A ray is
+left out when both hold:
+
+* **no other body is near it.** Bullet tests a ray only against the bodies whose broadphase
+  box it crosses; those that cross the box round all the rays are asked from Bullet itself
+  (``getOverlappingObjects``), and the ray must pass more than :data:`MARGIN_M` from each one's
+  bounding box (``getAABB``). Bullet's convex ray test reports a hit only where the ray comes
+  within 1 cm of the shape (its sub-simplex cast stops at a squared distance of 1e-4 m²);
+  a triangle mesh's hits lie on its triangles.
+* **it stays clear of the robot's own body**, read from Bullet's collision shapes at
+  construction: the body's cylinders and casters, the wheel spheres, each as a vertical
+  cylinder over a height range in the robot's frame. Within the heights of a shape (widened by
+  :data:`CLEARANCE_M`) the ray must pass more than :data:`CLEARANCE_M` beyond its radius: the
+  ring's rays run in the body's sensor groove (:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`),
+  5 mm clear of the body and 3 mm above the wheels, and never meet it; a ray from a pose a few
+  millimetres off the robot's (the localiser's estimate) does the same unless the estimate is
+  off by more than that, and is then cast.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet
+
+__all__ = ["CLEARANCE_M", "MARGIN_M", "NEAR_M", "RayCaster"]
+
+MARGIN_M = 0.02
+"""Distance beyond another body's bounding box past which a ray is not cast (m): twice the
+distance within which Bullet's convex ray test may report a hit."""
+CLEARANCE_M = 0.001
+"""Distance by which a ray left out clears each of the robot's own shapes (m)."""
+NEAR_M = 0.02
+"""Beyond the robot's reach by this much (m), a point of a ray from another pose is taken as
+far from the robot; nearer, it is bounded by how far the other pose moves it."""
+
+
+class RayCaster:
+    """One ``rayTestBatch`` of a robot's rays, the rays that provably meet nothing left out.
+
+    Args:
+        client: the world's pybullet client.
+        body: the robot's body id (its own shapes are read once, here).
+        start, end: the rays in the robot's base frame ((n, 3) m), cast from the robot
+            (:meth:`cast_local`) or from other poses of it (:meth:`cast_from`).
+        length: every ray's length (m).
+    """
+
+    def __init__(self, client, body: int, start: np.ndarray, end: np.ndarray, length: float) -> None:
+        self.client = client
+        self.body = body
+        self._ray_batch = client.rayTestBatch
+        self.start, self.end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+        self._start_list, self._end_list = self.start.tolist(), self.end.tolist()
+        self.length = length
+        self.direction = (self.end - self.start) / length
+        """Each ray's unit direction in the base frame ((n, 3))."""
+        pieces = _robot_pieces(client, body)
+        self._reach = float(np.max(np.hypot(pieces[:, 0], pieces[:, 1]) + pieces[:, 2]))
+        """Horizontal distance from the base's axis beyond which no shape of the robot reaches (m)."""
+        self._gap = _gaps(pieces, self.start, self.end)
+        """Each ray's distance from the robot's shapes, at least ((n,) m)."""
+        self._near_m = self._reach + NEAR_M
+        self._near_norm = float(np.hypot(self._near_m, np.abs(self.start[:, 2]).max()))
+        self._far_norm = float(np.linalg.norm(np.concatenate([self.start, self.end]), axis=1).max())
+        """The largest distance of a ray's point from the base's origin (m)."""
+        self._z_lo = float(min(self.start[:, 2].min(), self.end[:, 2].min()))
+        self._z_hi = float(max(self.start[:, 2].max(), self.end[:, 2].max()))
+        """The heights the rays span in the base frame (m)."""
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The robot's base position ((3,) m) and rotation matrix ((3, 3)), world frame."""
+        pos, orn = self.client.getBasePositionAndOrientation(self.body)
+        return np.asarray(pos), np.asarray(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+
+    def cast_local(self, bodies: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """The rays from the robot where it is, in its base frame (Bullet's ``parentObjectUniqueId``),
+        every one cast: each one's hit fraction ((n,)) and body ((n,) int, -1 for none; None
+        unless ``bodies``). (Leaving rays out costs here about what it saves: the ring's own
+        forty rays are cheap in its own frame.)"""
+        hits = self._ray_batch(self._start_list, self._end_list, parentObjectUniqueId=self.body,
+                               parentLinkIndex=-1, numThreads=1)
+        return np.array([h[2] for h in hits]), (np.array([h[0] for h in hits]) if bodies else None)
+
+    def cast_from(self, poses: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+        """The rays from other poses of the robot ((m, 3) x, y, yaw, world frame), at the body's
+        current height and with the body level, in the world frame: the hit fractions, bodies and
+        normals ((m n,), (m n,), (m n, 3)), Bullet's for every ray, and the rays' starts and
+        unit directions ((m, n, 3)).
+
+        Whether a ray may come near another body is asked of the rays from the first pose only:
+        each point of a ray from another pose lies within ``|dq| + |dyaw| |l|`` of the same
+        point from the first (``dq``, ``dyaw`` the poses' difference, ``l`` the point in the base
+        frame), so the first pose's ray is tested with the margin widened by the largest such
+        distance."""
+        pos, rot = self.pose()
+        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+        lx, ly, lz = self.start.T
+        dx, dy = self.direction[:, 0], self.direction[:, 1]
+        start = np.empty((len(poses), len(lx), 3))
+        start[..., 0] = poses[:, :1] + c * lx - s * ly
+        start[..., 1] = poses[:, 1:2] + s * lx + c * ly
+        start[..., 2] = pos[2] + lz
+        direction = np.zeros_like(start)
+        direction[..., 0] = c * dx - s * dy
+        direction[..., 1] = s * dx + c * dy
+        end = start + self.length * direction
+        x0, y0, yaw0 = poses[0]
+        spread = float((np.hypot(poses[:, 0] - x0, poses[:, 1] - y0) + np.abs(poses[:, 2] - yaw0) * self._far_norm).max())
+        near = self._near_others(start[0], direction[0], spread, (x0, y0, pos[2]))
+        cast = near[None, :] | (self._gap[None, :] - self._shift(poses, pos, rot)[:, None] <= CLEARANCE_M)
+        return self._cast(start.reshape(-1, 3), end.reshape(-1, 3), cast.reshape(-1)), start, direction
+
+    def _shift(self, poses: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """How far, at most, a point of a ray near the robot moves from where it is in the base
+        frame when the rays are cast from each pose instead of from the robot ((m,) m; inf where a
+        ray's far part could come near the robot). A ray from a pose meets the robot as the local
+        ray meets a copy of it moved by the rigid motion ``rot^T (Rz(yaw) l + q - pos)``: its
+        translation's length plus ``|Rz(yaw) - rot|`` (the Frobenius norm, ``sqrt(6 - 2 tr(Rz'
+        rot))``) times the point's distance from the base's origin."""
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        trace = c * (rot[0, 0] + rot[1, 1]) + s * (rot[1, 0] - rot[0, 1]) + rot[2, 2]
+        spin = np.sqrt(np.maximum(6.0 - 2.0 * trace, 0.0))
+        move = np.hypot(poses[:, 0] - pos[0], poses[:, 1] - pos[1])
+        far_ok = move + spin * self._far_norm < NEAR_M - CLEARANCE_M
+        return np.where(far_ok, move + spin * self._near_norm, np.inf)
+
+    def _near_others(self, start: np.ndarray, direction: np.ndarray, widen: float, centre) -> np.ndarray:
+        """Which rays, in the world frame ((n, 3) starts and unit directions, from the pose at
+        ``centre`` (x, y, and the rays' base height z)), pass within :data:`MARGIN_M` plus
+        ``widen`` of the bounding box of a body other than the robot that Bullet would test them
+        against ((n,) bool). Bullet is asked for the bodies whose broadphase box meets the square
+        round every ray (``getOverlappingObjects``); a box beyond the rays' reach from the
+        centre, or above or below them, is passed over; for the others, the separating-axis test
+        in the plane (the box's two axes and the one across the ray)."""
+        cx, cy, cz = centre
+        reach = self._far_norm + widen
+        lo, hi = (cx - reach, cy - reach, cz + self._z_lo), (cx + reach, cy + reach, cz + self._z_hi)
+        found = self.client.getOverlappingObjects(lo, hi) or ()
+        grow = MARGIN_M + widen
+        reach2 = reach * reach
+        boxes = []
+        for body, link in found:
+            if body == self.body:
+                continue
+            box_lo, box_hi = self.client.getAABB(body, link)
+            if box_lo[2] - grow > hi[2] or box_hi[2] + grow < lo[2]:
+                continue
+            gx = max(box_lo[0] - grow - cx, cx - box_hi[0] - grow, 0.0)
+            gy = max(box_lo[1] - grow - cy, cy - box_hi[1] - grow, 0.0)
+            if gx * gx + gy * gy <= reach2:
+                boxes.append(((box_lo[0] + box_hi[0]) / 2, (box_lo[1] + box_hi[1]) / 2,
+                              (box_hi[0] - box_lo[0]) / 2 + grow, (box_hi[1] - box_lo[1]) / 2 + grow))
+        if not boxes:
+            return np.zeros(len(start), dtype=bool)
+        bx, by, hx, hy = (np.array(v) for v in zip(*boxes))  # (K,) each
+        half = 0.5 * self.length
+        mid = start[:, :2] + half * direction[:, :2]
+        arm = half * direction[:, :2]
+        ax, ay = arm[:, :1], arm[:, 1:]
+        rx, ry = np.abs(ax), np.abs(ay)
+        ox, oy = mid[:, :1] - bx, mid[:, 1:] - by  # (n, K)
+        apart = np.abs(ox) > hx + rx
+        apart |= np.abs(oy) > hy + ry
+        apart |= np.abs(ax * oy - ay * ox) > hx * ry + hy * rx
+        return ~apart.all(axis=1)
+
+    def _cast(self, start: np.ndarray, end: np.ndarray, cast: np.ndarray, **frame
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bullet's results for the rays marked ``cast``, a miss's for the others."""
+        n = len(start)
+        fraction, bodies, normal = np.ones(n), np.full(n, -1), np.zeros((n, 3))
+        index = np.flatnonzero(cast)
+        if len(index):
+            body, _, frac, _, hit_normal = zip(*self._ray_batch(start[index], end[index], numThreads=1, **frame))
+            fraction[index] = frac
+            bodies[index] = body
+            normal[index] = hit_normal
+        return fraction, bodies, normal
+
+
+def _gaps(pieces: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """A lower bound of each segment's distance from the pieces ((n,) m; 0 for one that meets
+    one): per piece, the larger of the horizontal gap beyond its radius and the vertical gap
+    beyond its heights."""
+    d = end - start
+    px, py, pr, pz0, pz1 = (p[None, :] for p in pieces.T)
+    rx, ry = start[:, 0, None] - px, start[:, 1, None] - py
+    a = np.maximum(d[:, 0] ** 2 + d[:, 1] ** 2, 1e-300)[:, None]
+    u = np.clip(-(rx * d[:, 0, None] + ry * d[:, 1, None]) / a, 0.0, 1.0)
+    across = np.hypot(rx + u * d[:, 0, None], ry + u * d[:, 1, None]) - pr
+    z0, z1 = np.minimum(start[:, 2], end[:, 2])[:, None], np.maximum(start[:, 2], end[:, 2])[:, None]
+    up = np.maximum(pz0 - z1, z0 - pz1)
+    return np.maximum(np.maximum(across, up), 0.0).min(axis=1)
+
+
+def _robot_pieces(client, body: int) -> np.ndarray:
+    """Each collision shape of ``body`` as a vertical cylinder in the base frame that holds it
+    ((P, 5): axis x, y, radius, bottom z, top z; m): the base's cylinders and spheres, and each
+    link's spheres about their joint's origin (a wheel turns about it). Other shapes are an error."""
+    pieces = []
+    for link in range(-1, client.getNumJoints(body)):
+        if link == -1:
+            origin = np.zeros(3)
+        else:
+            info = client.getJointInfo(body, link)
+            if info[16] != -1:
+                raise ValueError(f"body {body}: link {link} hangs from link {info[16]}, not from the base")
+            origin = np.asarray(info[14])
+        for shape in client.getCollisionShapeData(body, link):
+            kind, dims, local = shape[2], shape[3], np.asarray(shape[5])
+            if kind == pybullet.GEOM_CYLINDER and link == -1 and np.allclose(np.abs(shape[6][3]), 1.0):
+                (x, y, z), (height, radius) = local, dims[:2]
+                pieces.append((x, y, radius, z - height / 2, z + height / 2))
+            elif kind == pybullet.GEOM_SPHERE:
+                radius = dims[0] + (np.linalg.norm(local) if link != -1 else 0.0)
+                x, y, z = origin + (local if link == -1 else 0.0)
+                pieces.append((x, y, radius, z - radius, z + radius))
+            else:
+                raise ValueError(f"body {body}: link {link} has a collision shape of type {kind}, "
+                                 "which the ray caster does not bound")
+    return np.asarray(pieces, dtype=float)
