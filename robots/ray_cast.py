@@ -31,9 +31,10 @@ import pybullet
 
 __all__ = ["CLEARANCE_M", "MARGIN_M", "NEAR_M", "RayCaster"]
 
-MARGIN_M = 0.02
-"""Distance beyond another body's bounding box past which a ray is not cast (m): twice the
-distance within which Bullet's convex ray test may report a hit."""
+MARGIN_M = 0.015
+"""Distance beyond another body's bounding box past which a ray is not cast (m): one and a half
+times the distance within which Bullet's convex ray test may report a hit, and less than the
+ring's height above the floor (17.9 mm), which every ray would otherwise come near."""
 CLEARANCE_M = 0.001
 """Distance by which a ray left out clears each of the robot's own shapes (m)."""
 NEAR_M = 0.02
@@ -150,7 +151,7 @@ class RayCaster:
             if body == self.body:
                 continue
             box_lo, box_hi = self.client.getAABB(body, link)
-            if box_lo[2] - grow > hi[2] or box_hi[2] + grow < lo[2]:
+            if box_lo[2] - MARGIN_M > hi[2] or box_hi[2] + MARGIN_M < lo[2]:  # the poses differ in the plane only
                 continue
             gx = max(box_lo[0] - grow - cx, cx - box_hi[0] - grow, 0.0)
             gy = max(box_lo[1] - grow - cy, cy - box_hi[1] - grow, 0.0)
