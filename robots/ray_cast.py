@@ -56,7 +56,9 @@ class RayCaster:
     def __init__(self, client, body: int, start: np.ndarray, end: np.ndarray, length: float) -> None:
         self.client = client
         self.body = body
-        self._ray_batch = client.rayTestBatch
+        self._ray_batch = client.rayTestBatch  # the hot path: bound once
+        self._overlapping, self._aabb = client.getOverlappingObjects, client.getAABB
+        self._base, self._matrix = client.getBasePositionAndOrientation, client.getMatrixFromQuaternion
         self.start, self.end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
         self._start_list, self._end_list = self.start.tolist(), self.end.tolist()
         self.length = length
@@ -77,8 +79,8 @@ class RayCaster:
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The robot's base position ((3,) m) and rotation matrix ((3, 3)), world frame."""
-        pos, orn = self.client.getBasePositionAndOrientation(self.body)
-        return np.asarray(pos), np.asarray(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        pos, orn = self._base(self.body)
+        return np.asarray(pos), np.asarray(self._matrix(orn)).reshape(3, 3)
 
     def cast_local(self, bodies: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """The rays from the robot where it is, in its base frame (Bullet's ``parentObjectUniqueId``),
@@ -143,14 +145,14 @@ class RayCaster:
         cx, cy, cz = centre
         reach = self._far_norm + widen
         lo, hi = (cx - reach, cy - reach, cz + self._z_lo), (cx + reach, cy + reach, cz + self._z_hi)
-        found = self.client.getOverlappingObjects(lo, hi) or ()
+        found = self._overlapping(lo, hi) or ()
         grow = MARGIN_M + widen
         reach2 = reach * reach
         boxes = []
         for body, link in found:
             if body == self.body:
                 continue
-            box_lo, box_hi = self.client.getAABB(body, link)
+            box_lo, box_hi = self._aabb(body, link)
             if box_lo[2] - MARGIN_M > hi[2] or box_hi[2] + MARGIN_M < lo[2]:  # the poses differ in the plane only
                 continue
             gx = max(box_lo[0] - grow - cx, cx - box_hi[0] - grow, 0.0)
