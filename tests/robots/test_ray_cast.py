@@ -73,6 +73,29 @@ def test_the_batch_with_rays_left_out_gives_bullets_result_for_every_ray(world, 
     assert normal.tobytes() == all_normal.tobytes()
 
 
+def test_at_poses_all_round_a_post_and_a_corner_every_ray_gets_bullets_result(world):
+    c = world.client
+    robot = Khepera(c)
+    box = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.01, 0.01, 0.03])
+    post = (EAST_WALL_X - 0.12, Y - 0.45)  # near the arena's south-east corner
+    c.createMultiBody(0, box, basePosition=[*post, 0.03])
+    rng = np.random.default_rng(11)
+    ring, cast_some = None, 0
+    for _ in range(40):
+        x, y = post[0] + rng.uniform(-0.09, 0.12), post[1] + rng.uniform(-0.12, 0.09)
+        if abs(x - post[0]) < 0.05 and abs(y - post[1]) < 0.05:
+            continue  # the body would overlap the post
+        robot.reset_pose((x, y, rng.uniform(-math.pi, math.pi)))
+        ring = ring or IRRing(robot, rng=world.generator("agv/ir"))
+        poses = poses_near(robot.pose(), rng.normal(0.0, [0.001, 0.001, 0.005], size=(7, 3)))
+        (frac, bodies, normal), _, _ = ring._caster.cast_from(poses)
+        all_frac, all_bodies, all_normal, cast = every_ray(ring._caster, poses)
+        cast_some += bool(cast.any() and not cast.all())
+        assert frac.tobytes() == all_frac.tobytes() and bodies.tobytes() == all_bodies.tobytes()
+        assert normal.tobytes() == all_normal.tobytes()
+    assert cast_some >= 10
+
+
 def test_rays_from_a_pose_far_off_meet_the_robots_own_body_and_are_cast(world):
     robot = Khepera(world.client)
     robot.reset_pose((0.0, Y, 0.0))
