@@ -20,8 +20,9 @@ sensor where         heading   position on body
 Each sensor sits on the rim of the body at mid-height, in the body's sensor groove (see
 :attr:`robots.khepera.KheperaConfig.sensor_groove_depth`). It sees through an opening, a fan of
 ``rays_per_sensor`` rays spread over ±``cone_half_angle_deg`` in the plane of the ring, all cast
-with ONE ``rayTestBatch`` per update for the whole ring, in the robot's frame (the rays that
-provably meet nothing left out of it, :mod:`robots.ray_cast`). Each ray gives
+with ONE ``rayTestBatch`` per update for the whole ring, in the robot's frame; the readings at
+other poses of the robot (:meth:`IRRing.predict_around`, the localiser's) leave out of their batch
+the rays that provably meet nothing (:mod:`robots.ray_cast`). Each ray gives
 counts for the surface it meets; the sensor reads their mean weighted by ``cos(angle from the
 axis) ** weight_power``, so a post or a corner between two sensors is seen by both, more by the
 one that looks nearer to it, and a small object at the edge of the opening reads weaker than a

@@ -1,27 +1,32 @@
-"""The IR ring's ray batches, with only the rays that may meet something handed to Bullet.
+"""The IR ring's ray batches; from other poses, only the rays that may meet something are cast.
 
-A ray that meets nothing costs about 1 µs in ``rayTestBatch``, most of it the narrow phase
-against the robot's own body, beside which every ray of the ring starts; about nine rays in ten
-of the localiser's meet nothing. :class:`RayCaster` leaves out of the batch a ray that provably
-meets nothing and gives it Bullet's result for a miss (no body, no link, hit fraction 1, zero
-hit position and normal); the others are cast as they are, in one batch, so each keeps Bullet's
-result to the bit (a ray's result does not depend on the other rays of its batch). A ray is
-left out when both hold:
+A ray costs Bullet about 1 µs in ``rayTestBatch`` even when it meets nothing, much of it the
+narrow phase against the robot's own body, beside which every ray of the ring starts. The
+localiser casts the ring's rays from its estimate and six sigma points (:meth:`RayCaster.cast_from`,
+280 rays), of which about one in five passes near a body. Those are cast as they are, in one
+batch, so each keeps Bullet's result to the bit (a ray's result does not depend on the other rays
+of its batch); every other ray gets Bullet's result for a miss (no body, no link, hit fraction 1,
+zero hit position and normal). A ray is left out when both hold:
 
 * **no other body is near it.** Bullet tests a ray only against the bodies whose broadphase
-  box it crosses; those that cross the box round all the rays are asked from Bullet itself
-  (``getOverlappingObjects``), and the ray must pass more than :data:`MARGIN_M` from each one's
-  bounding box (``getAABB``). Bullet's convex ray test reports a hit only where the ray comes
-  within 1 cm of the shape (its sub-simplex cast stops at a squared distance of 1e-4 m²);
-  a triangle mesh's hits lie on its triangles.
+  box it crosses; those whose box meets the square round all the rays are asked of Bullet
+  itself (``getOverlappingObjects``), and the ray must pass more than :data:`MARGIN_M` from each
+  one's bounding box (``getAABB``). Bullet's convex ray test reports a hit only where some
+  point of the ray lies within 1 cm of the shape (its sub-simplex cast stops once its simplex,
+  of points of the ray less points of the shape, comes within a squared distance of 1e-4 m² of
+  the origin); a triangle mesh's hits lie on its triangles.
 * **it stays clear of the robot's own body**, read from Bullet's collision shapes at
-  construction: the body's cylinders and casters, the wheel spheres, each as a vertical
-  cylinder over a height range in the robot's frame. Within the heights of a shape (widened by
-  :data:`CLEARANCE_M`) the ray must pass more than :data:`CLEARANCE_M` beyond its radius: the
-  ring's rays run in the body's sensor groove (:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`),
-  5 mm clear of the body and 3 mm above the wheels, and never meet it; a ray from a pose a few
-  millimetres off the robot's (the localiser's estimate) does the same unless the estimate is
-  off by more than that, and is then cast.
+  construction (the body's cylinders and casters, the wheel spheres), by more than
+  :data:`CLEARANCE_M`: the ring's rays run in the body's sensor groove
+  (:attr:`robots.khepera.KheperaConfig.sensor_groove_depth`), 5 mm clear of the body and 3 mm
+  above the wheels, and a ray from a pose off the robot's is moved by at most the poses'
+  difference (:meth:`RayCaster._shift`); from a pose further off, every ray of it is cast. This
+  one rests on the geometry, not on Bullet's tolerance, which reaches further: Bullet never
+  reports the body for a ray that clears it (the ring's own reading, every ray cast, never meets
+  its body; the tests compare every ray left out with Bullet's result).
+
+The ring's own reading (:meth:`RayCaster.cast_local`) casts all its forty rays: in the robot's
+own frame they are cheap, and leaving some out costs about what it saves.
 """
 
 from __future__ import annotations
@@ -69,8 +74,8 @@ class RayCaster:
         """Horizontal distance from the base's axis beyond which no shape of the robot reaches (m)."""
         self._gap = _gaps(pieces, self.start, self.end)
         """Each ray's distance from the robot's shapes, at least ((n,) m)."""
-        self._near_m = self._reach + NEAR_M
-        self._near_norm = float(np.hypot(self._near_m, np.abs(self.start[:, 2]).max()))
+        self._near_norm = float(np.hypot(self._reach + NEAR_M, np.abs(self.start[:, 2]).max()))
+        """The largest distance from the base's origin of a ray's point within NEAR_M of the robot's reach (m)."""
         self._far_norm = float(np.linalg.norm(np.concatenate([self.start, self.end]), axis=1).max())
         """The largest distance of a ray's point from the base's origin (m)."""
         self._z_lo = float(min(self.start[:, 2].min(), self.end[:, 2].min()))
@@ -85,8 +90,7 @@ class RayCaster:
     def cast_local(self, bodies: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """The rays from the robot where it is, in its base frame (Bullet's ``parentObjectUniqueId``),
         every one cast: each one's hit fraction ((n,)) and body ((n,) int, -1 for none; None
-        unless ``bodies``). (Leaving rays out costs here about what it saves: the ring's own
-        forty rays are cheap in its own frame.)"""
+        unless ``bodies``)."""
         hits = self._ray_batch(self._start_list, self._end_list, parentObjectUniqueId=self.body,
                                parentLinkIndex=-1, numThreads=1)
         return np.array([h[2] for h in hits]), (np.array([h[0] for h in hits]) if bodies else None)
