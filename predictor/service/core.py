@@ -19,6 +19,7 @@ is the work per observe (fixed-size arrays, no growing history).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from operator import le as _le
 from typing import Any, Optional
 
 import numpy as np
@@ -32,6 +33,12 @@ from predictor.service.settings import ServiceSettings
 from predictor.service.verdict import ServiceError, Verdict
 
 __all__ = ["PredictorService", "ServiceSettings"]
+
+_FLOAT = np.dtype(float)
+
+_verdict = tuple.__new__
+"""A :class:`Verdict` made from its six fields in order, without the named tuple's own
+``__new__`` (a Python function: one call less per observe)."""
 
 
 class _Tally:
@@ -228,29 +235,29 @@ class PredictorService:
         slot = self._slots.get(stream)
         if slot is None:
             slot = self._slot(stream)
-        try:
-            v = np.asarray(values, dtype=float)
+        try:  # a float array as it comes (the common case, without a numpy call), else converted
+            v = values if type(values) is np.ndarray and values.dtype is _FLOAT else np.asarray(values, dtype=float)
         except (TypeError, ValueError):
             raise ServiceError(f"{stream}: a value must be {slot.shape} numbers, got {type(values).__name__}") from None
         if v.shape != slot.shape:
             raise ServiceError(f"{stream}: expected shape {slot.shape}, got {v.shape}")
-        # the range check on Python floats (a few values: cheaper than numpy calls); NaN fails it
-        for x, lo, hi in zip(v.tolist() if v.ndim == 1 else v.ravel().tolist(), slot.low_list, slot.high_list):
-            if not lo <= x <= hi:
-                invalid = ~((v >= slot.low) & (v <= slot.high))
-                failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
-                # keep the promise: finite and in range, whatever a detector let through
-                masked = np.where(failed, expected, v)
-                masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
-                break
-        else:  # every value valid
+        # the range check on Python floats, its loops in C (a few values: cheaper than numpy
+        # calls); NaN fails it
+        x = v.tolist() if v.ndim == 1 else v.ravel().tolist()
+        if all(map(_le, slot.low_list, x)) and all(map(_le, x, slot.high_list)):  # every value valid
             failed, expected, score = slot.watcher.observe(t_ns, v, slot.all_valid)
             # nothing flagged (the watcher returned the shared empty mask): the value is its own mask
             masked = v if failed is slot.all_valid else np.where(failed, expected, v)
+        else:
+            invalid = ~((v >= slot.low) & (v <= slot.high))
+            failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
+            # keep the promise: finite and in range, whatever a detector let through
+            masked = np.where(failed, expected, v)
+            masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
         for listener in slot.listeners:
             listener(t_ns, masked)
-        return Verdict(stream, t_ns, failed, masked, expected, score)
+        return _verdict(Verdict, (stream, t_ns, failed, masked, expected, score))
 
     def plan(self, stream: str, t_ns: int, desired) -> None:
         """The planner's desired command for ``t_ns``, shared before the fault layer; or, on a

@@ -37,7 +37,6 @@ class FloatPath(WrenchState):
         rows = m.rows
         if not 0 <= k < len(rows):
             k = len(rows) - 1
-        row, inr, pay, dyn = rows[k], m.inertia_rows[k], m.payload_rows[k], self.model_error * m.dynamic_list[k]
         x = v.tolist()
         replay = self.replays.step(tuple(x), True)
         judge = not replay and not self.late.left  # the one pass can take it
@@ -45,10 +44,14 @@ class FloatPath(WrenchState):
             if not (replay or not any(x)):
                 return self._in_contact(t_ns, x, k)
             self.touch.active, judge = False, False  # a held, replayed or dead stream is no contact
-        flagged = self.prev_flags is not self.nothing
+        nothing = self.nothing
+        flagged = self.prev_flags is not nothing
         gates = [self.gate_flagged if p else self.gate for p in self.prev_flags.tolist()] if flagged else self._gates
         if judge:
-            judged = self.learner.judge_and_learn(x, row, inr, pay, self.fingers.payload_kg, dyn * dyn, gates, self.gate)
+            dyn = self.model_error * m.dynamic_list[k]
+            inr = m.inertia_rows[k]
+            judged = self.learner.judge_and_learn(x, rows[k], inr, m.payload_rows[k], self.fingers.payload_kg,
+                                                  dyn * dyn, gates, self.gate)
             if judged is not None:
                 # accepted: the offsets and the spread learnt from it (as _accept)
                 e, d, score = judged
@@ -56,11 +59,11 @@ class FloatPath(WrenchState):
                 self.recent.readings.append(x)
                 self.late.expected.append(e)
                 self._inert_row = inr
-                self.prev_dev = d  # a list: the numpy path reads it as an array
+                self.prev_dev = d  # a tuple: the numpy path reads it as an array
                 if flagged:  # as the numpy path, which took every reading after a flag
-                    self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
+                    self.prev_flags, self.prev_peak = nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.watch(t_ns, level, x)  # the monitor keeps the copy (neither changes it)
-                return self.nothing, np.array(e), np.array(score)
+                return nothing, np.array(e), np.array(score)
         return self._beyond(t_ns, v, x, k, gates, replay)
 
     def _beyond(self, t_ns: int, v: np.ndarray, x: list[float], k: int, gates: list[float], replay: bool):

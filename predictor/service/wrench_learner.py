@@ -86,51 +86,44 @@ class WrenchLearner:
 
     def judge_and_learn(self, x: list[float], row: list[float], inertia: list[float], payload: list[float],
                         mass: float, dyn2: float, gates: list[float], gate: float
-                        ) -> tuple[list[float], list[float], list[float]] | None:
+                        ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
         """The watcher's fast path in one pass: the reading ``x`` (counts) against the
         expectation ``row + (gain - 1) inertia + mass payload + offset`` with variance ``total +
         dyn2``; None if a channel is beyond its gate ``gates`` (deviations; nothing learned),
         else what :meth:`learn` learns of it on every channel, and ``(expected, residuals,
-        scores)``, the scores in units of ``gate`` (at most 1)."""
+        scores)``, the scores in units of ``gate`` (at most 1). What it learns, and what it
+        gives, are tuples (one per channel's quantity, taken apart from the channels' rows)."""
         up, down = self.fast_steps if self.learned < self.fast_readings else self.steps
         a, mu, z = self.rate, self.gain_rate, self.z
-        e, dd, score = [], [], []
-        off2, sc2, g2, pw2, spread, total = [], [], [], [], [], []
         sqrt = math.sqrt
-        # min and max written out as the builtins pick (the first of equals), and the appends
-        # bound once: the same numbers with fewer calls
-        e_, d_, score_, off_, sc_, g_, pw_, spread_, total_ = (
-            e.append, dd.append, score.append, off2.append, sc2.append, g2.append, pw2.append, spread.append, total.append)
+        channels = []
+        keep = channels.append
+        # min, max and abs written out as the builtins give them (the first of equals; a size of
+        # +0.0 for either zero): the same numbers with fewer calls
         for xi, ri_, ii, pa, oi, gi, vi, si, pi, fi, bi, ci in zip(x, row, inertia, payload, self.offset, self.gain,
                                                                    self.total, self.scale, self.power, self.floor,
                                                                    self.base_var, gates):
             ei = ri_ + (gi - 1.0) * ii + mass * pa + oi
             di = xi - ei
-            ad = abs(di)
+            ad = di if di > 0.0 else 0.0 - di
             r = ad / sqrt(vi + dyn2)
             if not r <= ci:
                 return None
-            e_(ei)
-            d_(di)
             r = r / gate
-            score_(1.0 if 1.0 < r else r)
-            off_(oi + a * di)
             p = pi + a * (ii * ii - pi)
             gi = gi + mu * di * ii / (p + 1.0)
-            g_(0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi)
-            pw_(p)
             s = si * (up if ad > si else down)
             s = s if s > fi else fi
-            sc_(s)
             v = (s / z) ** 2 - bi
             v = 0.0 if 0.0 > v else v
-            spread_(v)
-            total_(bi + v)
+            keep((ei, di, 1.0 if 1.0 < r else r, oi + a * di, 0.0 if gi < 0.0 else 1.5 if gi > 1.5 else gi, p, s, v,
+                  bi + v))
+        e, d, score, offset, gain, power, scale, spread, total = zip(*channels)
         self.undo_state = (self.offset, self.spread, self.scale, self.gain, self.power, self.total)
         self.learned += 1
-        self.offset, self.scale, self.gain, self.power = off2, sc2, g2, pw2
+        self.offset, self.scale, self.gain, self.power = offset, scale, gain, power
         self.spread, self.total = spread, total
-        return e, dd, score
+        return e, d, score
 
     def arrays(self, prefix: str) -> dict[str, np.ndarray]:
         """The offsets, the spread and the inertial shares (6,) each, under ``prefix`` (a model file's)."""
