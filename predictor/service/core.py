@@ -19,7 +19,6 @@ is the work per observe (fixed-size arrays, no growing history).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from operator import le as _le
 from typing import Any, Optional
 
 import numpy as np
@@ -241,19 +240,19 @@ class PredictorService:
             raise ServiceError(f"{stream}: a value must be {slot.shape} numbers, got {type(values).__name__}") from None
         if v.shape != slot.shape:
             raise ServiceError(f"{stream}: expected shape {slot.shape}, got {v.shape}")
-        # the range check on Python floats, its loops in C (a few values: cheaper than numpy
-        # calls); NaN fails it
-        x = v.tolist() if v.ndim == 1 else v.ravel().tolist()
-        if all(map(_le, slot.low_list, x)) and all(map(_le, x, slot.high_list)):  # every value valid
+        # the range check on Python floats (a few values: cheaper than numpy calls); NaN fails it
+        for x, lo, hi in zip(v.tolist() if v.ndim == 1 else v.ravel().tolist(), slot.low_list, slot.high_list):
+            if not lo <= x <= hi:
+                invalid = ~((v >= slot.low) & (v <= slot.high))
+                failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
+                # keep the promise: finite and in range, whatever a detector let through
+                masked = np.where(failed, expected, v)
+                masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
+                break
+        else:  # every value valid
             failed, expected, score = slot.watcher.observe(t_ns, v, slot.all_valid)
             # nothing flagged (the watcher returned the shared empty mask): the value is its own mask
             masked = v if failed is slot.all_valid else np.where(failed, expected, v)
-        else:
-            invalid = ~((v >= slot.low) & (v <= slot.high))
-            failed, expected, score = slot.watcher.observe(t_ns, v, invalid)
-            # keep the promise: finite and in range, whatever a detector let through
-            masked = np.where(failed, expected, v)
-            masked = np.clip(np.where(np.isfinite(masked), masked, slot.mid), slot.low, slot.high)
         slot.last_flags = failed
         for listener in slot.listeners:
             listener(t_ns, masked)
