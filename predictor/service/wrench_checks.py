@@ -171,14 +171,15 @@ class ReplayTest:
 
     def reset(self) -> None:
         """Forget the history (a new episode)."""
-        self.history: deque[tuple[float, ...]] = deque(maxlen=8)
+        self.history: deque[list[float]] = deque(maxlen=8)
         self.lag, self.run = 0, 0
 
     def __call__(self, v: np.ndarray, finite: bool) -> bool:
-        return self.step(tuple(v.tolist()), finite)
+        return self.step(v.tolist(), finite)
 
-    def step(self, row: tuple[float, ...], finite: bool) -> bool:
-        """The test on a reading given as its six values (what :meth:`__call__` takes as an array)."""
+    def step(self, row: list[float], finite: bool) -> bool:
+        """The test on a reading given as the list of its six values (what :meth:`__call__` takes
+        as an array), which it keeps: the caller changes it no more."""
         history = self.history
         if not finite:
             self.run = 0

@@ -38,7 +38,7 @@ class FloatPath(WrenchState):
         if not 0 <= k < len(rows):
             k = len(rows) - 1
         x = v.tolist()
-        replay = self.replays.step(tuple(x), True)
+        replay = self.replays.step(x, True)  # it keeps x, as the recent range and the monitor do
         judge = not replay and not self.late.left  # the one pass can take it
         if self.touch.active:
             if not (replay or not any(x)):
