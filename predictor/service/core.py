@@ -33,6 +33,12 @@ from predictor.service.verdict import ServiceError, Verdict
 
 __all__ = ["PredictorService", "ServiceSettings"]
 
+_FLOAT = np.dtype(float)
+
+_verdict = tuple.__new__
+"""A :class:`Verdict` made from its six fields in order, without the named tuple's own
+``__new__`` (a Python function: one call less per observe)."""
+
 
 class _Tally:
     """Prequential counts of one stream: verdicts judged against the feedback that followed."""
@@ -228,8 +234,8 @@ class PredictorService:
         slot = self._slots.get(stream)
         if slot is None:
             slot = self._slot(stream)
-        try:
-            v = np.asarray(values, dtype=float)
+        try:  # a float array as it comes (the common case, without a numpy call), else converted
+            v = values if type(values) is np.ndarray and values.dtype is _FLOAT else np.asarray(values, dtype=float)
         except (TypeError, ValueError):
             raise ServiceError(f"{stream}: a value must be {slot.shape} numbers, got {type(values).__name__}") from None
         if v.shape != slot.shape:
@@ -250,7 +256,7 @@ class PredictorService:
         slot.last_flags = failed
         for listener in slot.listeners:
             listener(t_ns, masked)
-        return Verdict(stream, t_ns, failed, masked, expected, score)
+        return _verdict(Verdict, (stream, t_ns, failed, masked, expected, score))
 
     def plan(self, stream: str, t_ns: int, desired) -> None:
         """The planner's desired command for ``t_ns``, shared before the fault layer; or, on a
