@@ -245,6 +245,10 @@ class ServiceSettings(Strict):
     tool about the push; a sensor's bias or gain on every channel puts all of it there)."""
     wrench_contact_margin: float = Field(1.0, ge=0)
     """Force change per sample (N) a contact may show beyond its stiffness bound."""
+    wrench_contact_resume: int = Field(3, ge=1)
+    """Failed readings in a row, each explained by a contact and following the one before within
+    the contact's bound, that start a contact whatever failed before them (a contact that began
+    while a fault covered the stream), the tool moving."""
     wrench_repeat: int = Field(3, ge=2)
     """Readings in a row equal in all six channels to one of the last eight that mark a held or
     replayed stream (stuck, delay)."""

@@ -101,7 +101,9 @@ class WrenchWatcher(FloatPath):
             self.level = v.copy()
         e, var, vel, fingers = self._expected(t_ns)
         self.late.expected.append(e)
-        if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
+        if self.seen < 3 and (self.seen == 0 or not finite or self._agrees(v, e, var)):
+            # the first readings set the offsets (the monitor's F0, T0); a later one off the
+            # first ones is judged as any reading is (a fault that starts then)
             if not finite:
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
@@ -151,8 +153,8 @@ class WrenchWatcher(FloatPath):
                 self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
-            if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
-                    and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
+            if (not invalid.any() and not replay and not dead and not late
+                    and self.touch.starts(d, e, var, vel, fingers, self.prev_dev, self.prev_peak <= 2 * self.gate)):
                 self.level = v.copy()
                 self.prev_dev = d
                 self.prev_flags = self.nothing
@@ -179,6 +181,12 @@ class WrenchWatcher(FloatPath):
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
+
+    def _agrees(self, v: np.ndarray, e: np.ndarray, var: np.ndarray) -> bool:
+        """Whether a reading ``v`` is within twice the gate of the expectation ``e`` (error
+        variances ``var``) on every channel: one of the first readings that may join the offsets
+        (the offsets one reading set carry its noise)."""
+        return bool((np.abs(v - e) <= 2.0 * self.gate * np.sqrt(var)).all())
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):

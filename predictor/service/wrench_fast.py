@@ -88,8 +88,8 @@ class FloatPath(WrenchState):
                 return self._accepted(t_ns, v, d_a - change, np.array(e) + change, scores)
             if lagging(d_a, var_a, self.gain * np.asarray(inr), gate):
                 return self._accepted(t_ns, v, d_a, np.array(e), scores)  # a softer servo than the model's
-            if self.prev_peak <= 2 * gate and self.touch.starts_floats(d, e, var, m.velocity[k], m.finger_speed,
-                                                                        self.prev_dev):
+            if self.touch.starts_floats(d, e, var, m.velocity[k], m.finger_speed, self.prev_dev,
+                                        self.prev_peak <= 2 * gate):
                 self.level = v.copy()
                 self.prev_dev = d_a
                 self.prev_flags = self.nothing

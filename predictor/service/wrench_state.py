@@ -51,7 +51,8 @@ class WrenchState(MonitorFront):
         self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
         self.model_error = s.wrench_model_error
         self.replays = ReplayTest(s.wrench_repeat)
-        self.touch = ContactTracker(s, stream.period_ms * 1e-3)
+        self.fingers = Fingers(s)
+        self.touch = ContactTracker(s, stream.period_ms * 1e-3, self.fingers)
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
@@ -69,7 +70,6 @@ class WrenchState(MonitorFront):
         self.knows = False
         """Whether it has learned anything (read a wrench, or loaded what an earlier run learned)."""
         self._payload_row = np.zeros(6)
-        self.fingers = Fingers(s)
         self.reset_history()
 
     offset = _floats("offset", "The sensor's offsets against the model (6,) counts, learned from accepted readings.")
