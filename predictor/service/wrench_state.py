@@ -20,7 +20,7 @@ from predictor.service.wrench_contact import ContactTracker
 from predictor.service.wrench_front import MonitorFront
 from predictor.service.wrench_grip import Fingers
 from predictor.service.wrench_learner import WrenchLearner
-from predictor.service.wrench_model import ServoWrench
+from predictor.service.wrench_model import ServoWrench, panda_fk
 
 __all__ = ["WrenchState"]
 
@@ -47,6 +47,7 @@ class WrenchState(MonitorFront):
         self.model = ServoWrench(settings.wrench_servo_hz, settings.wrench_servo_frequency_hz,
                                  settings.wrench_servo_damping, settings.wrench_interpolated)
         s = settings
+        self.put_speed = s.wrench_put_speed
         self.gate, self.gate_flagged = s.wrench_gate, s.wrench_gate_flagged
         self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
         self.model_error = s.wrench_model_error
@@ -95,11 +96,24 @@ class WrenchState(MonitorFront):
             # they open: what they held goes, and its load with it
             self.offset, fingers.payload_kg = self.offset - self.touch.held, 0.0
             self.touch.held = np.zeros(6)
+        if self._puts(t_ns, command):
+            self.model.reset()  # the arm is put there: the model rests on the command
         self.model.command(t_ns, command)
         self.monitor.command(t_ns, command)
 
+    def _puts(self, t_ns: int, command: np.ndarray) -> bool:
+        """Whether the joint command (8,) at ``t_ns`` puts the arm at its pose: its hand frame is
+        farther from the last command's than ``wrench_put_speed`` covers in the time between."""
+        hand = panda_fk(np.asarray(command[:7], dtype=float))[1][0]
+        last, self._hand = self._hand, (t_ns, hand)
+        if last is None or t_ns <= last[0]:
+            return False
+        return float(np.linalg.norm(hand - last[1])) > self.put_speed * (t_ns - last[0]) * 1e-9
+
     def reset_history(self) -> None:
         self.model.reset()
+        self._hand: tuple[int, np.ndarray] | None = None
+        """The time (ns) and hand position (3,) m of the last joint command."""
         self.monitor.reset_history()
         self.seen = 0
         self.setting_ns: int | None = None
