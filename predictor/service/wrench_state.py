@@ -101,12 +101,20 @@ class WrenchState(MonitorFront):
         self.model.command(t_ns, command)
         self.monitor.command(t_ns, command)
 
+    def share(self, topic: str, t_ns: int, data) -> None:
+        """The arm's skill phase, for the monitor; the next joint command starts the phase."""
+        self._phase_starts = True
+        super().share(topic, t_ns, data)
+
     def _puts(self, t_ns: int, command: np.ndarray) -> bool:
-        """Whether the joint command (8,) at ``t_ns`` puts the arm at its pose: its hand frame is
-        farther from the last command's than ``wrench_put_speed`` covers in the time between."""
+        """Whether the joint command (8,) at ``t_ns`` puts the arm at its pose: it starts a skill
+        phase, and its hand frame is farther from the last command's than ``wrench_put_speed``
+        covers in the time between (a staged episode puts the arm at its start; a step of the
+        targets within a phase is a motion the servo smooths)."""
         hand = panda_fk(np.asarray(command[:7], dtype=float))[1][0]
         last, self._hand = self._hand, (t_ns, hand)
-        if last is None or t_ns <= last[0]:
+        starts, self._phase_starts = self._phase_starts, False
+        if not starts or last is None or t_ns <= last[0]:
             return False
         return float(np.linalg.norm(hand - last[1])) > self.put_speed * (t_ns - last[0]) * 1e-9
 
@@ -114,6 +122,8 @@ class WrenchState(MonitorFront):
         self.model.reset()
         self._hand: tuple[int, np.ndarray] | None = None
         """The time (ns) and hand position (3,) m of the last joint command."""
+        self._phase_starts = False
+        """Whether a skill phase was shared since the last joint command."""
         self.monitor.reset_history()
         self.seen = 0
         self.setting_ns: int | None = None
