@@ -237,12 +237,6 @@ class ServiceSettings(Strict):
     """The arm's joint servo damping ratio."""
     wrench_interpolated: bool = False
     """The controller interpolates the joint targets between commands (``arm.interpolate``)."""
-    wrench_put_speed: float = Field(0.5, gt=0)
-    """A joint command whose hand frame lies farther from the last command's than this speed
-    (m/s) covers in the time between may put the arm there rather than move it (a staged
-    approach puts the arm at its start; the arm's planner moves the tool at 0.25 m/s by default):
-    if the next reading fits the arm resting there better than the servo's jerk towards it, the
-    servo model rests on the command, as on the first one."""
     wrench_contact_stiffness: float = Field(300000.0, gt=0)
     """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
     times the distance the tool moved into it (both pads, with margin)."""

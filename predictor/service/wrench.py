@@ -86,8 +86,6 @@ class WrenchWatcher(FloatPath):
         finite = invalid is self.nothing
         if self.model.q is None:
             return self._unmodelled(t_ns, v, invalid, finite)
-        if self._put is not None:  # the first reading after a jump of the targets: put or moved
-            self._settle_put(t_ns, v)
         if self.fingers.grip:
             self.fingers.grip -= 1
         if self.fast and finite and self.seen >= 3 and (self.prev_flags is self.nothing or self.closer):

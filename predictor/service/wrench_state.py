@@ -20,7 +20,7 @@ from predictor.service.wrench_contact import ContactTracker
 from predictor.service.wrench_front import MonitorFront
 from predictor.service.wrench_grip import Fingers
 from predictor.service.wrench_learner import WrenchLearner
-from predictor.service.wrench_model import ServoWrench, panda_fk
+from predictor.service.wrench_model import ServoWrench
 
 __all__ = ["WrenchState"]
 
@@ -44,11 +44,9 @@ class WrenchState(MonitorFront):
 
     def __init__(self, stream: Stream, settings: ServiceSettings) -> None:
         super().__init__(stream, settings)
-        self._servo = (settings.wrench_servo_hz, settings.wrench_servo_frequency_hz, settings.wrench_servo_damping,
-                       settings.wrench_interpolated)
-        self.model = ServoWrench(*self._servo)
+        self.model = ServoWrench(settings.wrench_servo_hz, settings.wrench_servo_frequency_hz,
+                                 settings.wrench_servo_damping, settings.wrench_interpolated)
         s = settings
-        self.put_speed = s.wrench_put_speed
         self.gate, self.gate_flagged = s.wrench_gate, s.wrench_gate_flagged
         self.base_var = np.square(np.array(WRIST_FT.noise_std_counts)) + s.wrench_floor**2
         self.model_error = s.wrench_model_error
@@ -98,45 +96,10 @@ class WrenchState(MonitorFront):
             self.offset, fingers.payload_kg = self.offset - self.touch.held, 0.0
             self.touch.held = np.zeros(6)
         self.model.command(t_ns, command)
-        self._put = None
-        if self._jumps(t_ns, command):  # the arm put there, or a step: the model resting on it too
-            self._put = ServoWrench(*self._servo)
-            self._put.command(t_ns, command)
         self.monitor.command(t_ns, command)
-
-    def _jumps(self, t_ns: int, command: np.ndarray) -> bool:
-        """Whether the joint command (8,) at ``t_ns`` has its hand frame farther from the last
-        command's than ``wrench_put_speed`` covers in the time between (the arm put there, or a
-        step of the targets the servo smooths: the next reading tells, :meth:`_settle_put`)."""
-        hand = panda_fk(np.asarray(command[:7], dtype=float))[1][0]
-        last, self._hand = self._hand, (t_ns, hand)
-        if last is None or t_ns <= last[0]:
-            return False
-        return float(np.linalg.norm(hand - last[1])) > self.put_speed * (t_ns - last[0]) * 1e-9
-
-    def _settle_put(self, t_ns: int, v: np.ndarray) -> None:
-        """A reading after a jump of the targets: if it is the arm resting where they point (every
-        channel within the gate of the healthy spread: the sensor felt none of the jerk a move
-        gives), the arm was put there, and the resting model takes over; if it is the servo moving
-        there, the jump was a step; if neither (a fault), the next reading tells."""
-        sd = np.sqrt(self.base_var + self.spread)
-        fits = []
-        for model in (self._put, self.model):
-            row = model.row(t_ns)
-            e = model.table[len(model.table) - 1 if row is None else row] + self.offset
-            with np.errstate(invalid="ignore"):
-                fits.append(bool((np.abs(v - e) <= self.gate * sd).all()))
-        if fits[0]:
-            self.model = self._put
-        if fits[0] or fits[1]:
-            self._put = None
 
     def reset_history(self) -> None:
         self.model.reset()
-        self._hand: tuple[int, np.ndarray] | None = None
-        """The time (ns) and hand position (3,) m of the last joint command."""
-        self._put: ServoWrench | None = None
-        """After a jump of the targets, the servo model resting on them (:meth:`_settle_put`)."""
         self.monitor.reset_history()
         self.seen = 0
         self.setting_ns: int | None = None
