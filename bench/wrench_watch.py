@@ -32,7 +32,9 @@
   filterpy ``KalmanFilter`` predict + update in the same process.
 
 ``--runs NAME:SEED,...`` replaces the loop's missions and seeds (seeds the figures were not tuned
-on: ``--runs shift:20,shift:21,shift:22,service_wrench:7,service_wrench:8,service_wrench:9``).
+on: ``--runs shift:20,shift:21,shift:22,service_wrench:7,service_wrench:8,service_wrench:9``);
+``--contact-seeds S,...`` the seeds of the runs with contacts (the contact figures were tuned on
+31..42; 5, 6, 7 are held out).
 
 ``--json FILE`` writes the headline figures (``wrench_recall``, ``wrench_false_alarm``, ...; each
 also ``..._monitor_alone``) and the machine's load (``os.getloadavg()``) before and after.
@@ -240,11 +242,20 @@ def parse_runs(text: str) -> tuple[tuple[str, tuple[int, ...]], ...]:
     return tuple((name, tuple(seeds)) for name, seeds in out.items())
 
 
+def parse_contact_seeds(text: str) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """``S,...`` as the runs with contacts at those seeds."""
+    items = [item.strip() for item in text.split(",")]
+    if not items or not all(item.isdigit() for item in items):
+        raise UserError(f"--contact-seeds: expected comma-separated seeds, got {text!r}")
+    return ((CONTACT_RUNS[0][0], tuple(int(item) for item in items)),)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--runs", help="the loop's missions and seeds instead of the bench's, as NAME:SEED,... "
                                    "(e.g. seeds the figures were not tuned on: shift:20,shift:21,service_wrench:7)")
+    ap.add_argument("--contact-seeds", help="the seeds of the runs with contacts instead of 5,6,7 (e.g. 31,32,...,42)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--data", help="the LP1 file, or its folder (default: lp1.data in $CELLTWIN_UCI_DATA)")
     ap.add_argument("--json")
@@ -252,6 +263,7 @@ def main() -> None:
     load_before = os.getloadavg()
     try:
         missions = RUNS if args.runs is None else parse_runs(args.runs)
+        contact_runs = CONTACT_RUNS if args.contact_seeds is None else parse_contact_seeds(args.contact_seeds)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
@@ -289,7 +301,7 @@ def main() -> None:
            "monitor_alone_recall": afree["recall"], "monitor_alone_false_alarm": afree["false_alarm"],
            "monitor_alone_false_onsets": alone["false_onsets"], "monitor_alone_onsets": alone["onsets"],
            "monitor_alone_observe_us": alone["observe_us"]}
-    contact, contact_protocol = loop_figures(args.quick, "wrench", CONTACT_RUNS)
+    contact, contact_protocol = loop_figures(args.quick, "wrench", contact_runs)
     cf, ct = contact["free"], contact["contact"]
     print(f"with contacts: {'; '.join(contact_protocol)} (the campaign's approaches, the wrench faults of "
           f"service_wrench); {ct['detectable']} detectable failed values and {ct['values'] - ct['failed']} clean in "
@@ -297,11 +309,14 @@ def main() -> None:
     print(f"wrench contact recall: {pct(ct['recall'])}; contact false alarm: {pct(ct['false_alarm'])} (no target)")
     print(f"wrench recall out of contact, with contacts: {pct(cf['recall'])}; false alarm: {pct(cf['false_alarm'])}; "
           f"false onsets: {contact['false_onsets']} of {contact['onsets']}")
+    for k, v in cf.get("per_fault", {}).items():
+        print(f"  with contacts, out of their windows, recall {k}: {pct(v['recall'])} of {v['detectable']}")
     out.update({"wrench_contact_recall": ct["recall"], "wrench_contact_false_alarm": ct["false_alarm"],
                 "wrench_contact_protocol": contact_protocol, "wrench_recall_with_contacts": cf["recall"],
                 "wrench_false_alarm_with_contacts": cf["false_alarm"],
                 "wrench_false_onsets_with_contacts": contact["false_onsets"],
-                "wrench_onsets_with_contacts": contact["onsets"]})
+                "wrench_onsets_with_contacts": contact["onsets"],
+                "wrench_recall_with_contacts_per_kind": {k: v["recall"] for k, v in cf.get("per_fault", {}).items()}})
     seeds = (5,) if args.quick else CAMPAIGN_SEEDS
     c = campaign_figures(seeds, ("wrench", "grasp"))
     w, a = c["wrench"], c["grasp"]
