@@ -21,10 +21,11 @@ Evidence, per reading (six channels, counts):
   pulling the tool along its axis unless the fingers hold, not the expectation amplified or
   reversed on every channel, and grown since the last reading by no more than
   ``wrench_contact_stiffness`` times the tool's speed (and the fingers') plus
-  ``wrench_contact_margin``. A contact passes unmasked so the monitor opens its window; while it
-  lasts, a channel is failed where it jumps beyond that bound and off the model; it ends when the
-  reading is back at the model or small; a grasp that settles while the fingers hold joins the
-  offsets until they open.
+  ``wrench_contact_margin`` (after a gross flag: ``wrench_contact_resume`` failed readings in a
+  row that follow one another so, the tool moving). A contact passes unmasked so the monitor
+  opens its window; while it lasts, a channel is failed where it jumps beyond that bound and off
+  the model; it ends when the reading is back at the model or small; a grasp that settles
+  between closed fingers joins the offsets until they open.
 - **A servo softer than the model** (:func:`~predictor.service.wrench_checks.lagging`): a
   reading beyond the gate whose residual is a share (0..1) of the model's inertial load taken
   away, every channel then within the gate, is the arm starting or stopping more gently than
@@ -44,6 +45,9 @@ Evidence, per reading (six channels, counts):
   ``wrench_delay_hold`` readings, for as long as they fit the expectation of ``lag`` readings
   before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
   their own passes ``wrench_delay_on_time``.
+
+The first three readings set the offsets; the second and third join them only within twice the
+gate of the first, else they are judged as any reading is (a fault that starts there).
 
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in

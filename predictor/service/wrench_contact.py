@@ -8,14 +8,19 @@ pull the tool along its axis, is not the expectation amplified or reversed on ev
 gain, a sign flip: a push lessens the tool's load), and has grown since the last reading by no
 more than ``wrench_contact_stiffness`` times the tool's speed in any direction (fingers brushing
 an object's side on the way down) and the fingers' speed across, plus ``wrench_contact_margin``.
-At rest nothing grows: a step there is the sensor's.
+At rest nothing grows: a step there is the sensor's. After a gross flag (a fault in progress) a
+contact does not start on one reading, however it grew: it starts on ``wrench_contact_resume``
+failed readings in a row that a contact explains, each within that bound of the one before, the
+tool moving (a contact that began while a fault covered the stream; a fault's own steps break
+the run).
 
 While it lasts a channel is failed where it jumps beyond that bound and off the model. It ends
 once the reading is back within the gate, or within half the monitor's onset thresholds of the
-expectation, for three readings. While the fingers hold, the part's weight may pull, and a
-contact steady within 3 deviations for ``wrench_hold_settle`` readings (and no heavier than
-``wrench_payload_max_kg``) is the grasp settled: its load joins the watcher's offsets (kept in
-:attr:`ContactTracker.held`, given back when the fingers open).
+expectation, for three readings. While the fingers hold, the part's weight may pull, and, the
+fingers closed, a contact steady within 3 deviations for ``wrench_hold_settle`` readings (and no
+heavier than ``wrench_payload_max_kg``) is the grasp settled: its load joins the watcher's offsets
+(kept in :attr:`ContactTracker.held`, given back when the fingers open). With the fingers open
+(while a change of the payload is still learned after they opened) a steady load is a contact's.
 """
 
 from __future__ import annotations
