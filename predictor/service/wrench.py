@@ -46,8 +46,8 @@ Evidence, per reading (six channels, counts):
   before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
   their own passes ``wrench_delay_on_time``.
 
-The first three readings set the offsets; the second and third join them only within twice the
-gate of the first, else they are judged as any reading is (a fault that starts there).
+The first three readings set the offsets; the second and third join them only within four gates
+of the first, else they are judged as any reading is (a fault that starts there).
 
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in
@@ -187,10 +187,11 @@ class WrenchWatcher(FloatPath):
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 
     def _agrees(self, v: np.ndarray, e: np.ndarray, var: np.ndarray) -> bool:
-        """Whether a reading ``v`` is within twice the gate of the expectation ``e`` (error
-        variances ``var``) on every channel: one of the first readings that may join the offsets
-        (the offsets one reading set carry its noise)."""
-        return bool((np.abs(v - e) <= 2.0 * self.gate * np.sqrt(var)).all())
+        """Whether a reading ``v`` is within four gates of the expectation ``e`` (error variances
+        ``var``) on every channel: one of the first readings that may join the offsets (the
+        offsets one reading set carry its noise, and an arm that settles as a run starts moves
+        the reading by some gates)."""
+        return bool((np.abs(v - e) <= 4.0 * self.gate * np.sqrt(var)).all())
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):
