@@ -21,10 +21,11 @@ Evidence, per reading (six channels, counts):
   pulling the tool along its axis unless the fingers hold, not the expectation amplified or
   reversed on every channel, and grown since the last reading by no more than
   ``wrench_contact_stiffness`` times the tool's speed (and the fingers') plus
-  ``wrench_contact_margin``. A contact passes unmasked so the monitor opens its window; while it
-  lasts, a channel is failed where it jumps beyond that bound and off the model; it ends when the
-  reading is back at the model or small; a grasp that settles while the fingers hold joins the
-  offsets until they open.
+  ``wrench_contact_margin`` (after a gross flag: ``wrench_contact_resume`` failed readings in a
+  row that follow one another so, the tool moving). A contact passes unmasked so the monitor
+  opens its window; while it lasts, a channel is failed where it jumps beyond that bound and off
+  the model; it ends when the reading is back at the model or small; a grasp that settles
+  between closed fingers joins the offsets until they open.
 - **A servo softer than the model** (:func:`~predictor.service.wrench_checks.lagging`): a
   reading beyond the gate whose residual is a share (0..1) of the model's inertial load taken
   away, every channel then within the gate, is the arm starting or stopping more gently than
@@ -44,6 +45,9 @@ Evidence, per reading (six channels, counts):
   ``wrench_delay_hold`` readings, for as long as they fit the expectation of ``lag`` readings
   before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
   their own passes ``wrench_delay_on_time``.
+
+The first three readings set the offsets; the second and third join them only within four gates
+of the first, else they are judged as any reading is (a fault that starts there).
 
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in
@@ -101,7 +105,9 @@ class WrenchWatcher(FloatPath):
             self.level = v.copy()
         e, var, vel, fingers = self._expected(t_ns)
         self.late.expected.append(e)
-        if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
+        if self.seen < 3 and (self.seen == 0 or not finite or self._agrees(v, e, var)):
+            # the first readings set the offsets (the monitor's F0, T0); a later one off the
+            # first ones is judged as any reading is (a fault that starts then)
             if not finite:
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
@@ -151,8 +157,8 @@ class WrenchWatcher(FloatPath):
                 self.prev_flags, self.prev_peak = self.nothing, max(0.0, self.prev_peak - self.gate)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
-            if (not invalid.any() and not replay and not dead and not late and self.prev_peak <= 2 * self.gate
-                    and self.touch.starts(d, e, var, vel, fingers, self.prev_dev)):
+            if (not invalid.any() and not replay and not dead and not late
+                    and self.touch.starts(d, e, var, vel, fingers, self.prev_dev, self.prev_peak <= 2 * self.gate)):
                 self.level = v.copy()
                 self.prev_dev = d
                 self.prev_flags = self.nothing
@@ -179,6 +185,13 @@ class WrenchWatcher(FloatPath):
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
+
+    def _agrees(self, v: np.ndarray, e: np.ndarray, var: np.ndarray) -> bool:
+        """Whether a reading ``v`` is within four gates of the expectation ``e`` (error variances
+        ``var``) on every channel: one of the first readings that may join the offsets (the
+        offsets one reading set carry its noise, and an arm that settles as a run starts moves
+        the reading by some gates)."""
+        return bool((np.abs(v - e) <= 4.0 * self.gate * np.sqrt(var)).all())
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):
