@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def inner(code: Path, record: Path, run: int) -> None:
     """Inside callgrind: the two passes (see the module's docstring); prints the observes counted."""
     sys.path[:0] = [str(code), str(code / "bench")]
-    from observe_times import _twin  # the checkout's own bench module: its missions and services
+    from observe_times import _twin, replay_call  # the checkout's own bench module: its missions and services
     from predictor.service.wrench_learner import WrenchLearner
 
     name, seed, calls = pickle.loads(record.read_bytes())[run]
@@ -60,14 +60,8 @@ def inner(code: Path, record: Path, run: int) -> None:
                     picked.append(i)
             elif kind == "mask" and stream in service.streams:
                 service.observe(stream, t_ns, data)
-            elif kind == "mask":
-                service.mask(stream, t_ns, data)
-            elif kind == "take_events":
-                service.take_events()
-            elif kind == "expect":
-                service.expect(stream, t_ns, *data)
             else:
-                getattr(service, kind)(stream, t_ns, data)
+                replay_call(service, kind, stream, t_ns, data, service.take_events)
         return picked
 
     WrenchLearner.judge_and_learn = watched

@@ -174,14 +174,21 @@ def replay_once(name: str, seed: int, calls: list, digest, rows: list, takes: li
             for a in (v.failed, v.masked, v.expected, v.score):
                 a = np.ascontiguousarray(a)
                 digest.update(a.dtype.str.encode() + a.tobytes())
-        elif kind == "mask":
-            service.mask(stream, t_ns, data)
-        elif kind == "take_events":
-            timer.take_events()
-        elif kind == "expect":
-            service.expect(stream, t_ns, *data)
         else:
-            getattr(service, kind)(stream, t_ns, data)
+            replay_call(service, kind, stream, t_ns, data, timer.take_events)
+
+
+def replay_call(service: PredictorService, kind: str, stream: str | None, t_ns: int, data, take_events) -> None:
+    """A recorded call other than an observe made again: ``mask`` of a stream the service does
+    not watch, ``take_events`` (through ``take_events()``), ``expect`` or any other masker call."""
+    if kind == "mask":
+        service.mask(stream, t_ns, data)
+    elif kind == "take_events":
+        take_events()
+    elif kind == "expect":
+        service.expect(stream, t_ns, *data)
+    else:
+        getattr(service, kind)(stream, t_ns, data)
 
 
 def percentiles(values) -> list[float]:

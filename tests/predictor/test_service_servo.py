@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_service_lp_problems import PERIOD, REST, Recording
+from test_service_lp_problems import PERIOD, REST, Recording, _service
 from test_service_wrench_model import CMD_NS, READY, ReferenceServo
 
 from common.streams import PHASE_EVENTS, WRENCH
-from predictor.service import PredictorService
 from predictor.service.wrench_model import ServoWrench
 
 SAMPLE_NS = 20_833_333
@@ -71,15 +70,6 @@ def test_a_row_read_off_the_cadence_or_from_the_end_is_computed_when_read():
     with pytest.raises(IndexError, match="out of range"):
         model.rows[len(model.rows)]
     assert np.asarray(model.table).tobytes() == ref.table.tobytes()
-
-
-def _service() -> tuple[PredictorService, dict]:
-    service = PredictorService({"streams": [WRENCH.name]})
-    says = {1: "collision", 2: "left_col", 3: "moved", 4: "obstruction", 5: "collision_in_tool"}
-    recorders = {p: Recording(p, c) for p, c in says.items()}
-    for p, r in recorders.items():
-        service.set_classifier(r, problem=p)
-    return service, recorders
 
 
 def _calls():
