@@ -46,9 +46,6 @@ Evidence, per reading (six channels, counts):
   before better than their own (by ``wrench_delay_margin``), until the evidence that they fit
   their own passes ``wrench_delay_on_time``.
 
-The first three readings set the offsets; the second and third join them only within four gates
-of the first, else they are judged as any reading is (a fault that starts there).
-
 Learning feedback (``learn``) undoes what a reading the feedback says was failed taught. A failed
 channel is replaced by the expectation kept to the range of the last accepted readings (in
 contact, by the last accepted value).
@@ -105,9 +102,7 @@ class WrenchWatcher(FloatPath):
             self.level = v.copy()
         e, var, vel, fingers = self._expected(t_ns)
         self.late.expected.append(e)
-        if self.seen < 3 and (self.seen == 0 or not finite or self._agrees(v, e, var)):
-            # the first readings set the offsets (the monitor's F0, T0); a later one off the
-            # first ones is judged as any reading is (a fault that starts then)
+        if self.seen < 3:  # the first readings set the offsets (the monitor's F0, T0)
             if not finite:
                 return self._pass(t_ns, v, invalid)
             self.offset = self.offset + (v - e) / (self.seen + 1)
@@ -185,13 +180,6 @@ class WrenchWatcher(FloatPath):
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
-
-    def _agrees(self, v: np.ndarray, e: np.ndarray, var: np.ndarray) -> bool:
-        """Whether a reading ``v`` is within four gates of the expectation ``e`` (error variances
-        ``var``) on every channel: one of the first readings that may join the offsets (the
-        offsets one reading set carry its noise, and an arm that settles as a run starts moves
-        the reading by some gates)."""
-        return bool((np.abs(v - e) <= 4.0 * self.gate * np.sqrt(var)).all())
 
     def _unmodelled(self, t_ns, v, invalid, finite):
         """A reading without joint commands (a replay of LP windows, a robot that shares none):

@@ -78,16 +78,3 @@ def test_a_steady_contact_after_the_fingers_opened_does_not_join_the_offsets():
     pushed, plain = run(True), run(False)
     np.testing.assert_allclose(pushed.offset, plain.offset, atol=1.0)
     assert not pushed.touch.active
-
-
-def test_a_fault_from_the_second_reading_is_judged_not_taken_for_the_offsets():
-    """The first reading is healthy and a gain of 2 strikes the next ten: the gained readings are
-    failed, not averaged into the offsets, and the healthy readings after them are no fault."""
-    rng = np.random.default_rng(33)
-    svc = service()
-    clean = _healthy_on_the_model(svc, rng)
-    wrench = lambda i, t: np.round(clean(i, t) * (2.0 if 2 <= i < 12 else 1.0))
-    verdicts = drive(svc, 60, wrench)
-    assert all(v.failed.any() for v in verdicts[1:11]), [v.failed.astype(int).tolist() for v in verdicts[1:11]]
-    after = [i + 1 for i, v in enumerate(verdicts[11:], start=11) if v.failed.any()]
-    assert not after, after
