@@ -178,14 +178,13 @@ class RayCaster:
         apart |= np.abs(ax * oy - ay * ox) > hx * ry + hy * rx
         return ~apart.all(axis=1)
 
-    def _cast(self, start: np.ndarray, end: np.ndarray, cast: np.ndarray, **frame
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cast(self, start: np.ndarray, end: np.ndarray, cast: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bullet's results for the rays marked ``cast``, a miss's for the others."""
         n = len(start)
         fraction, bodies, normal = np.ones(n), np.full(n, -1), np.zeros((n, 3))
         index = np.flatnonzero(cast)
         if len(index):
-            body, _, frac, _, hit_normal = zip(*self._ray_batch(start[index], end[index], numThreads=1, **frame))
+            body, _, frac, _, hit_normal = zip(*self._ray_batch(start[index], end[index], numThreads=1))
             fraction[index] = frac
             bodies[index] = body
             normal[index] = hit_normal
