@@ -54,7 +54,6 @@ Joints and links are looked up by name; nothing here uses the global pybullet cl
 
 from __future__ import annotations
 
-import atexit
 import math
 import os
 import shutil
@@ -205,8 +204,9 @@ class Arm:
         self.config = c = config or ArmConfig()
         self.dt_s = dt_ns * 1e-9
         orn = client.getQuaternionFromEuler((0.0, 0.0, c.base_yaw))
-        path, self._finger_points = _model_file(client, c)
-        self.body: int = client.loadURDF(path, basePosition=c.base_xyz, baseOrientation=orn, useFixedBase=True)
+        self.body: int
+        self.body, self._finger_points = _load_model(client, c, basePosition=c.base_xyz, baseOrientation=orn,
+                                                     useFixedBase=True)
         self.pedestal: int | None = _pedestal(client, c) if c.pedestal else None
         joints, links, self._info = _names(client, self.body)
         self.arm_joints = [_lookup(joints, name, "arm.arm_joints", c.urdf) for name in c.arm_joints]
@@ -544,32 +544,30 @@ def _lookup(table: dict[str, int], name: str, key: str, model: str) -> int:
     return table[name]
 
 
-def _model_file(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:
-    """A model file with the pads (see :func:`_build_model`) and the fingers' points, written once
-    per process for each distinct configuration (a dataset generator builds one arm per episode)
-    into a folder of this process's that is removed when it exits."""
-    global _FOLDER
+def _load_model(client, c: ArmConfig, **where) -> tuple[int, list[np.ndarray]]:
+    """The arm's body loaded into ``client`` (``where``: ``loadURDF``'s placement keywords) from a
+    model file with the pads (see :func:`_build_model`), and the fingers' points. The file's text
+    is built once per process for each distinct configuration (a dataset generator builds one arm
+    per episode); the file lives only for the load, in a folder removed right after it, so no
+    process leaves one behind however it ends."""
     key = c.model_dump_json(include={"urdf", "finger_links", "pads", "pad_radius", "pad_protrusion", "visuals"})
     if key not in _MODELS:
-        text, points = _build_model(client, c)
-        if _FOLDER is None:
-            _FOLDER = tempfile.mkdtemp(prefix="celltwin-arm-")
-            atexit.register(shutil.rmtree, _FOLDER, True)
-        path = os.path.join(_FOLDER, f"arm{len(_MODELS)}.urdf")
+        _MODELS[key] = _build_model(client, c)
+    text, points = _MODELS[key]
+    folder = tempfile.mkdtemp(prefix="celltwin-arm-")
+    try:
+        path = os.path.join(folder, "arm.urdf")
         with open(path, "w", encoding="utf-8") as f:
             f.write(text)
-        _MODELS[key] = (path, points)
-    path, points = _MODELS[key]
-    if not os.path.isfile(path):  # removed from under us: write it again
-        _MODELS.pop(key)
-        return _model_file(client, c)
-    return path, [p.copy() for p in points]
+        body = client.loadURDF(path, **where)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return body, [p.copy() for p in points]
 
 
 _MODELS: dict[str, tuple[str, list[np.ndarray]]] = {}
-"""Model files by the configuration fields they depend on (the mesh files do not change while a
-process runs)."""
-_FOLDER: str | None = None
+"""Model texts and the fingers' points by the configuration fields they depend on (the mesh files
+do not change while a process runs)."""
 
 
 def _build_model(client, c: ArmConfig) -> tuple[str, list[np.ndarray]]:

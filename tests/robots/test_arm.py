@@ -72,6 +72,20 @@ def test_joints_are_found_by_name():
         np.testing.assert_allclose(arm.state().q, arm.config.home, atol=1e-9)
 
 
+def test_building_arms_leaves_no_model_file_behind(tmp_path, monkeypatch):
+    # a worker process of a sweep or a dataset generator exits without running exit handlers, so
+    # the model file must be gone as soon as the arm is loaded, not when the process ends
+    import robots.arm
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(robots.arm, "_MODELS", {})
+    with World(seed=0) as world:
+        first = Arm(world.client, dt_ns=world.dt_ns)
+        second = Arm(world.client, ArmConfig(base_xyz=(0.1, 0.6, 0.4)), dt_ns=world.dt_ns)
+        assert world.client.getNumJoints(first.body) == world.client.getNumJoints(second.body) > 7
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_apply_rejects_malformed_commands():
     with World(seed=0) as world:
         arm = Arm(world.client, dt_ns=world.dt_ns)
