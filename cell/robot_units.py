@@ -118,7 +118,9 @@ class ArmUnit:
     def __init__(self, world: World, config: ArmConfig, skill: Callable[[Arm], GraspApproach | CartesianPath],
                  key: str = "arm", interpolate: bool = False) -> None:
         self.control_steps = period_steps(config.control_period_ms, world.dt_ns, f"{key}.robot.control_period_ms")
-        ft_steps = period_steps(config.ft.period_ms, world.dt_ns, f"{key}.robot.ft.period_ms")
+        ft_steps = (max(1, round(WRENCH.period_ms * 1e6 / world.dt_ns)) if config.ft.period_ms is None
+                    else period_steps(config.ft.period_ms, world.dt_ns, f"{key}.robot.ft.period_ms"))
+        # no period given: the device's 21 ms to the nearest whole number of physics steps
         self.arm = Arm(world.client, config, dt_ns=world.dt_ns)
         self.wrench = self.arm.wrist_sensor(world.generator(self.wrench_stream))
         self.sensors = (SensorSlot(self.wrench, ft_steps),)

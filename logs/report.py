@@ -47,8 +47,9 @@ class Report:
 class Section:
     title: str
     requires: tuple[str, ...]
-    draw: Callable[[LogFile, Path, Report], list[str]]
-    """Writes its plots into the folder, adds them to the report; returns its markdown lines."""
+    draw: Callable[[LogFile, Path, Report], list[str] | None]
+    """Writes its plots into the folder, adds them to the report; returns its markdown lines, or
+    None where the log has its topics but nothing of the section's own (no AGV in its frames)."""
 
 
 SECTIONS: list[Section] = []
@@ -87,9 +88,9 @@ def write_report(log: LogFile, out: str | Path, progress: Callable[[str], None] 
           f"- simulated time: {info.start_ns * 1e-9:.3f} .. {info.end_ns * 1e-9:.3f} s; {messages}", ""]
     topics = log.topics
     for sec in SECTIONS:
-        if all(t in topics for t in sec.requires):
+        if all(t in topics for t in sec.requires) and (lines := sec.draw(log, out, report)) is not None:
             report.sections.append(sec.title)
-            md += [f"## {sec.title}", "", *sec.draw(log, out, report), ""]
+            md += [f"## {sec.title}", "", *lines, ""]
         if progress is not None:
             progress(sec.title)
     if not report.sections:
@@ -275,12 +276,12 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
 
 
 @section("AGV path: desired against actual", (TF, SCENE))
-def _agv_path(log: LogFile, out: Path, report: Report) -> list[str]:
+def _agv_path(log: LogFile, out: Path, report: Report) -> list[str] | None:
     scene = log.scene() or {}
     desired = np.asarray(scene.get("agv_desired_path") or [], dtype=float).reshape(-1, 2)
     t, frames, poses = log.poses()
     if "agv" not in frames:
-        return ["The log has no AGV frame."]
+        return None  # an arm-only cell: its frames and scene, no AGV
     actual = poses[:, frames.index("agv"), :2]
     fig, ax = plt.subplots(figsize=(6, 6))
     if len(desired):

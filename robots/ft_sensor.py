@@ -49,10 +49,13 @@ after the world has stepped at least once.
 
 Sampling: ``sample(t_ns)`` is called by the cell every ``period_ms``; the cell turns the period
 into whole physics steps with ``cell.config.period_steps`` (21 ms is 21 steps at 1 kHz; at 240 Hz
-it is not a whole number of steps, and 20.833 ms = 5 steps is the nearest).
+it is not a whole number of steps, and 20.833 ms = 5 steps is the nearest, which the default
+period, null, takes).
 """
 
 from __future__ import annotations
+
+from typing import Optional
 
 import numpy as np
 from pydantic import Field
@@ -79,8 +82,11 @@ class FTSensorError(RuntimeError):
 class FTSensorConfig(Strict):
     """Device model of the wrist F/T sensor (counts unless named)."""
 
-    period_ms: float = Field(WRENCH.period_ms, gt=0)
-    """Sampling period (ms): 21 ms gives the LP window of 15 samples over 315 ms."""
+    period_ms: Optional[float] = Field(None, gt=0)
+    """Sampling period (ms): 21 ms gives the LP window of 15 samples over 315 ms. A period given
+    must be a whole multiple of the physics step; null (the default) is the device's 21 ms to the
+    nearest whole number of steps (the cell's ``ArmUnit``: 21 steps at 1 kHz, 5 = 20.833 ms at
+    240 Hz), so an arm runs at any physics rate without one."""
     force_resolution: float = Field(WRIST_FT.force_resolution, gt=0)
     """N per count on Fx, Fy, Fz."""
     torque_resolution: float = Field(WRIST_FT.torque_resolution, gt=0)

@@ -10,6 +10,7 @@ import pytest
 from cell.probes import Probe
 from cell.twin import SensorSlot, Twin
 from cell.world import World
+from common.errors import ConfigError
 from common.events import Event
 from common.streams import FAULT_EVENTS, IR, MISSION_EVENTS, WHEEL_CMD
 from logs.sink import DigestSink, RunInfo
@@ -288,3 +289,25 @@ def test_importing_the_twin_loads_no_predictor_service_until_a_mission_names_it(
             "from predictor.service import PredictorService\n"
             "assert isinstance(MASKERS.get('service')({}), PredictorService)\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _sensor_steps(mission: Mission) -> list[int]:
+    twin = build_twin(mission)
+    try:
+        return [slot.steps for slot in next(u for u in twin.units if u.name == "arm").sensors]
+    finally:
+        twin.world.close()
+
+
+@pytest.mark.parametrize(("rate_hz", "steps"), [(240, 5), (1000, 21), (500, 10)])
+def test_an_arm_without_a_sensor_period_reads_at_the_nearest_whole_step(rate_hz, steps):
+    # the device's 21 ms is a whole number of steps at 1 kHz only; a mission that names no period
+    # runs at any rate, while a period given must still be a whole multiple
+    world = {"physics": {"rate_hz": rate_hz}}
+    assert _sensor_steps(Mission.model_validate({"world": world, "arm": {"parts": ["block1"]}})) == [steps]
+    given = Mission.model_validate({"world": world, "arm": {"parts": ["block1"], "robot": {"ft": {"period_ms": 21}}}})
+    if rate_hz == 1000:
+        assert _sensor_steps(given) == [21]
+    else:
+        with pytest.raises(ConfigError, match=r"arm\.robot\.ft\.period_ms: 21.0 ms is not a whole multiple"):
+            _sensor_steps(given)

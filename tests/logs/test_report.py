@@ -153,3 +153,16 @@ def test_run_counts_in_the_words_of_logs_info(tmp_path, celltwin):
     assert f"faults       {n} occurrences of 3 fault specs (by kind: bias " in ran.stdout
     assert f"records      {records} values and events" in ran.stdout
     assert f"{info.messages} messages (the {records} records and {info.messages - records} of frame poses" in ran.stdout
+
+
+def test_an_arm_only_cell_has_no_agv_section(tmp_path):
+    path = tmp_path / "arm.mcap"
+    run_mission(Mission.model_validate({"name": "arm_only", "seed": 2, "max_duration_s": 0.3,
+                                        "arm": {"parts": ["block1"]},
+                                        "log": {"sink": "mcap", "path": str(path)}}))
+    log = open_log(path)
+    assert log.poses()[1] and "agv" not in log.poses()[1], "the log has frames, none of them the AGV's"
+    report = write_report(log, tmp_path / "rep")
+    assert "Wrist force/torque" in report.sections
+    assert not any(s.startswith("AGV") for s in report.sections)
+    assert "AGV" not in (tmp_path / "rep" / "report.md").read_text()
