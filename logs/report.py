@@ -389,13 +389,25 @@ def _pct(v) -> str:
     return "n/a" if v is None else f"{100 * v:.1f}%"
 
 
-@section("Detection: flags against the fault events", (FAULT_EVENTS,))
-def _detection(log: LogFile, out: Path, report: Report) -> list[str]:
+@section("Detection: flags against the fault events", ())
+def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     """Per watched stream, recall of the detectable failed values, false alarms per clean value
-    and the time from each fault occurrence's start to its first flag, overall and per fault kind
-    (the figures ``celltwin run`` prints, from the log alone); ``detection.json`` holds them."""
+    and the time from each fault occurrence's start to its first flag, overall and per fault kind,
+    then the grasp verdicts (the lines ``celltwin run`` prints, from the log alone, where it
+    prints them: a run without faults has its verdicts line only); ``detection.json`` holds them.
+    None for a log with neither."""
+    if not log.mission() and FAULT_EVENTS not in log.topics:  # a log of another origin without faults
+        return None
     figures = log_detection(log)
+    no_faults = figures["watch"] == "no faults"
+    if no_faults and not figures["grasps"]:
+        return None
     (out / "detection.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
+    if no_faults:
+        g = figures["grasps"]
+        report.metrics.append(f"verdicts     {describe_grasps(g)}")
+        return ["The mission stages no faults: no flags to score against them.", "",
+                f"Grasp verdicts: {describe_grasps(g)}."]
     if figures["watch"] == NOT_WATCHED:
         report.metrics.append(f"detection    {NOT_WATCHED} (predictor mode off)")
         return ["The run's masker was off (`predictor.mode: off`): nothing was watched, no flags to score."]

@@ -55,6 +55,21 @@ def test_summary_and_report_agree(logged, tmp_path):
     assert summary_lines and [line for line in report.metrics if line.startswith(("detection", "verdicts"))] == summary_lines
 
 
+@pytest.mark.parametrize("arm", [True, False])
+def test_a_run_without_faults_and_its_report_say_the_same(arm, tmp_path):
+    # the default mission: no faults, the service on, an arm: the summary prints the verdicts
+    # line alone, and the report of its log the same line; with the AGV only, neither prints one
+    mission = with_changes(load_mission(mission_path("default")), **{"max_duration_s": 1.0,
+                                                                      "log.sink": "mcap", "log.path": str(tmp_path / "d.mcap")})
+    if not arm:  # the same run without an arm: nothing to say at all
+        mission = with_changes(mission, arm=None)
+    summary = run_mission(mission)
+    said = [line for line in summary.lines() if line.startswith(("detection", "verdicts"))]
+    report = write_report(open_log(tmp_path / "d.mcap"), tmp_path / "rep")
+    assert [line for line in report.metrics if line.startswith(("detection", "verdicts"))] == said
+    assert said == ([] if not arm else ["verdicts     0 grasp verdicts (no window opened); no staged outcomes to judge them by"])
+
+
 def test_summary_shape(logged):
     summary, _ = logged
     keys = {"detectable", "flagged", "recall", "clean", "false_alarms", "false_alarm", "median_ms_to_detect",
