@@ -19,7 +19,8 @@ Figures (per grid point):
   alarms (false alarms / clean values), the occurrences' recall (1 - missed / occurrences),
   recall per fault kind, grasp accuracy (correct / judged verdicts);
 - **per seed**, as mean, 95 % Student-t interval (mean ± t(0.975, n-1)·s/√n over the seeds that
-  have the figure) and the worst seeds: recall, false alarms, recall per kind, the median time to
+  have the figure, cut to the figure's range: 0..1 for a rate, 0 and up for a time or a distance;
+  over a few seeds the t interval is wide) and the worst seeds: recall, false alarms, recall per kind, the median time to
   detect (a median is not pooled from counts: the mean of the runs' medians), grasp accuracy,
   and the AGV's end-pose error from its model path (``position_error_m`` of the runner's AGV
   summary; ``path_rms_m``, the RMS distance along the path, where a summary has it).
@@ -49,7 +50,7 @@ from missions.schema import MAX_SEED, LogSection, Mission
 __all__ = ["INTERVAL", "SweepTask", "aggregate", "headline", "parse_seeds", "parse_sets", "plan", "plot_spread",
            "run_task", "write_table"]
 
-INTERVAL = "95% Student-t over seeds: mean ± t(0.975, n-1)·s/√n"
+INTERVAL = "95% Student-t over seeds: mean ± t(0.975, n-1)·s/√n, within the figure's range (0..1 for a rate, ≥ 0 for a time or a distance)"
 """How every per-seed interval of the aggregate is computed."""
 WORST = 3
 """Worst seeds named per figure."""
@@ -268,9 +269,11 @@ def _located(exc: Exception, task: SweepTask) -> str:
 # --- the aggregate -------------------------------------------------------------------------
 
 
-def per_seed(values: Sequence[tuple[int, float | None]], worst: str = "low") -> dict[str, Any]:
+def per_seed(values: Sequence[tuple[int, float | None]], worst: str = "low",
+             high: float | None = None) -> dict[str, Any]:
     """Mean, 95 % t interval and the worst seeds of one figure over seeds: ``values`` (seed,
-    figure) pairs, None where a run has no such figure; ``worst``: ``low`` or ``high``."""
+    figure) pairs, None where a run has no such figure; ``worst``: ``low`` or ``high``. The
+    interval is cut to the figure's range, 0 to ``high`` (1 for a rate; None: no upper bound)."""
     have = [(s, float(v)) for s, v in values if v is not None and not math.isnan(v)]
     n = len(have)
     if not n:
@@ -281,7 +284,7 @@ def per_seed(values: Sequence[tuple[int, float | None]], worst: str = "low") -> 
     if n > 1:
         sd = math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / (n - 1))
         half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
-        ci = [mean - half, mean + half]
+        ci = [max(0.0, mean - half), mean + half if high is None else min(high, mean + half)]
     sign = 1.0 if worst == "low" else -1.0
     order = sorted(range(n), key=lambda i: (sign * have[i][1], i))
     return {"n": n, "mean": mean, "ci": ci, "worst": [list(have[i]) for i in order[:WORST]]}
@@ -306,14 +309,14 @@ def _streams(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
             det = sum(int(k["detectable"]) for _, k in each)
             flagged = sum(int(k["flagged"]) for _, k in each)
             per_kind[kind] = {"detectable": det, "flagged": flagged, "recall": _ratio(flagged, det),
-                              "recall_per_seed": per_seed([(s, k.get("recall")) for s, k in each])}
+                              "recall_per_seed": per_seed([(s, k.get("recall")) for s, k in each], high=1.0)}
         out[name] = {
             "runs": len(got), **tot,
             "recall": _ratio(tot["flagged"], tot["detectable"]),
             "false_alarm": _ratio(tot["false_alarms"], tot["clean"]),
             "occurrence_recall": (1 - tot["missed_occurrences"] / tot["occurrences"]) if tot["occurrences"] else None,
-            "recall_per_seed": per_seed([(s, d.get("recall")) for s, d in got]),
-            "false_alarm_per_seed": per_seed([(s, d.get("false_alarm")) for s, d in got], worst="high"),
+            "recall_per_seed": per_seed([(s, d.get("recall")) for s, d in got], high=1.0),
+            "false_alarm_per_seed": per_seed([(s, d.get("false_alarm")) for s, d in got], worst="high", high=1.0),
             "ms_to_detect_per_seed": per_seed([(s, d.get("median_ms_to_detect")) for s, d in got], worst="high"),
             "per_kind": per_kind,
         }
@@ -326,7 +329,7 @@ def _grasps(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     correct = sum(round((g.get("accuracy") or 0.0) * int(g.get("judged") or 0)) for _, g in got)
     return {"runs": len(got), "verdicts": sum(int(g.get("verdicts") or 0) for _, g in got), "judged": judged,
             "correct": correct, "accuracy": _ratio(correct, judged),
-            "accuracy_per_seed": per_seed([(s, g.get("accuracy")) for s, g in got])}
+            "accuracy_per_seed": per_seed([(s, g.get("accuracy")) for s, g in got], high=1.0)}
 
 
 def aggregate(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

@@ -101,12 +101,13 @@ def test_the_aggregate_pools_counts_and_spreads_the_seeds():
     assert ir["recall"] == 54 / 100  # pooled: not the mean of 0.9 and 0.5
     assert ir["recall_per_seed"]["mean"] == pytest.approx(0.7)
     assert ir["recall_per_seed"]["worst"] == [[2, 0.5], [1, 0.9]]
+    assert ir["recall_per_seed"]["ci"] == [0.0, 1.0], "t interval 0.7 ± 2.54, cut to a rate's range"
     assert ir["false_alarm"] == 1 / 1000
     assert ir["false_alarm_per_seed"]["worst"][0] == [1, 0.01]
     assert ir["occurrence_recall"] == 1 - 4 / 10
     ttd = ir["ms_to_detect_per_seed"]
     half = 12.7062047 * math.sqrt(2 * 20.0**2) / math.sqrt(2)  # t(0.975, 1) · s / √n
-    assert ttd["mean"] == 60.0 and ttd["ci"] == pytest.approx([60.0 - half, 60.0 + half])
+    assert ttd["mean"] == 60.0 and ttd["ci"] == pytest.approx([0.0, 60.0 + half]), "no time below 0"
     assert ir["per_kind"]["stuck"]["recall"] == 29 / 50
     assert ir["per_kind"]["dead"] == {"detectable": 50, "flagged": 25, "recall": 0.5,
                                       "recall_per_seed": {"n": 1, "mean": 0.5, "ci": None, "worst": [[2, 0.5]]}}
