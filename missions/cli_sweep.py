@@ -1,5 +1,5 @@
 """``celltwin sweep``: a mission once per seed, over a grid of missions and ``--set`` overrides,
-on local workers or Ray, and its table (see :mod:`missions.sweep`)."""
+on local workers or Ray, and its table (see :mod:`missions.sweep` and :mod:`missions.sweep_table`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from common.errors import UserError
 from missions.files import mission_path
 from missions.parallel import BACKENDS, run_tasks
 from missions.runner import load_mission
-from missions.sweep import TABLE_FILES, headline, parse_seeds, parse_sets, plan, plot_spread, run_task, write_table
+from missions.sweep import parse_seeds, parse_sets, plan, run_task
+from missions.sweep_table import TABLE_FILES, headline, plot_spread, write_table
 
 __all__ = ["register", "sweep"]
 

@@ -12,6 +12,7 @@ import pytest
 
 from common.errors import UserError
 from missions import sweep as sw
+from missions import sweep_table as table
 from missions.files import bundled
 from missions.runner import load_mission
 
@@ -95,7 +96,7 @@ ROWS = [
 
 
 def test_the_aggregate_pools_counts_and_spreads_the_seeds():
-    [g] = sw.aggregate(ROWS)["groups"]
+    [g] = table.aggregate(ROWS)["groups"]
     assert (g["runs"], g["completed"], g["failed"], g["failed_seeds"]) == (3, 2, 1, [3])
     ir = g["streams"]["agv/ir"]
     assert ir["recall"] == 54 / 100  # pooled: not the mean of 0.9 and 0.5
@@ -113,7 +114,7 @@ def test_the_aggregate_pools_counts_and_spreads_the_seeds():
                                       "recall_per_seed": {"n": 1, "mean": 0.5, "ci": None, "worst": [[2, 0.5]]}}
     assert g["grasps"]["accuracy"] == 5 / 6 and g["grasps"]["correct"] == 5
     assert g["end_error_mm"]["worst"] == [[2, 4.0], [1, 2.0]]
-    lines = sw.headline(sw.aggregate(ROWS))
+    lines = table.headline(table.aggregate(ROWS))
     assert "m agv/ir recall: 0.540 pooled (54 of 100 detectable values)" in lines[1]
     assert lines[0] == "m: 3 runs, 2 completed, 0 stopped at max_duration_s, 1 failed (seeds 3)"
 
@@ -122,17 +123,17 @@ def test_the_table_files_hold_every_row_and_no_wall_time(tmp_path):
     info = {"missions": ["m"], "sources": ["m"], "seeds_text": "1..3", "seeds": [1, 2, 3], "set": [], "planned": 3,
             "log": False, "interrupted": False}
     rows = [{**r, "wall_time_s": 1.0 + r["index"]} for r in reversed(ROWS)]
-    sw.write_table(tmp_path, info, rows)
+    table.write_table(tmp_path, info, rows)
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert [r["seed"] for r in doc["runs"]] == [1, 2, 3]
-    for name in sw.TABLE_FILES:
+    for name in table.TABLE_FILES:
         assert "wall_time" not in (tmp_path / name).read_text()
     assert (tmp_path / "wall_times.csv").read_text().splitlines()[1] == "0,m,,1,1.0"
     runs = (tmp_path / "runs.csv").read_text().splitlines()
     assert "agv/ir.recall" in runs[0] and "agv/ir.dead.recall" in runs[0] and len(runs) == 4
     assert "m,,mask,agv/ir,all,recall,0.54,54,100,2," in (tmp_path / "aggregate.csv").read_text()
     assert "| 2 | m |  | 3 | error: m seed 3: RuntimeError: boom |" in (tmp_path / "sweep.md").read_text()
-    assert sw.plot_spread(tmp_path / "spread.png", rows).stat().st_size > 0
+    assert table.plot_spread(tmp_path / "spread.png", rows).stat().st_size > 0
 
 
 def test_a_failed_run_is_a_row_with_its_error_and_the_others_complete(tmp_path, celltwin):
@@ -156,7 +157,7 @@ def test_a_row_holds_plain_numbers_whatever_the_summary_holds():
                      "pose": np.array([1.0, 2.0]), "pair": (1, 2)})
     assert json.dumps(row) == ('{"detection": {"agv/ir": {"flagged": 3, "recall": 0.5, "per_kind": {"stuck": '
                                '{"detectable": 2}}}}, "pose": [1.0, 2.0], "pair": [1, 2]}')
-    assert type(row["detection"]["agv/ir"]["recall"]) is float and sw._cell(np.float64(0.25)) == "0.25"
+    assert type(row["detection"]["agv/ir"]["recall"]) is float and table._cell(np.float64(0.25)) == "0.25"
 
 
 def test_an_error_in_the_code_is_told_with_its_place_and_no_traceback(monkeypatch, tmp_path):
@@ -175,7 +176,7 @@ def _table(tmp_path, celltwin, name, *args):
     out = tmp_path / name
     done = celltwin("sweep", "shift", "--seeds", "1..3", *SHORT, "--no-log", "--out", out, *args)
     assert done.returncode == 0, done.stderr
-    return {f: (out / f).read_bytes() for f in sw.TABLE_FILES}, done
+    return {f: (out / f).read_bytes() for f in table.TABLE_FILES}, done
 
 
 @pytest.fixture(scope="module")
