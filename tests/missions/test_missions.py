@@ -57,10 +57,10 @@ def test_malformed_mission_named(tmp_path, text, message):
 
 
 def test_world_dependent_errors_name_the_key(tmp_path):
-    mission = load_mission(_write(tmp_path, "arm: {parts: [block1]}\n"))  # 21 ms F/T at 240 Hz
+    mission = load_mission(_write(tmp_path, "arm: {parts: [block1], robot: {ft: {period_ms: 21}}}\n"))  # at 240 Hz
     with pytest.raises(ConfigError, match=r"arm\.robot\.ft\.period_ms: 21\.0 ms is not a whole multiple"):
         build_twin(mission)
-    mission = load_mission(_write(tmp_path, "arm: {parts: [nothing], robot: {ft: {period_ms: 20.833333}}}\n"))
+    mission = load_mission(_write(tmp_path, "arm: {parts: [nothing]}\n"))
     with pytest.raises(ConfigError, match=r"arm\.parts\.0: no part 'nothing'"):
         build_twin(mission)
 

@@ -11,7 +11,7 @@ from common.errors import ConfigError
 from experiments import press_curve
 from cell.world import World
 from robots.arm import Arm
-from robots.ft_sensor import FTSensorConfig, FTSensorError, WristFTSensor
+from robots.ft_sensor import LP1_SENSOR, FTSensorConfig, FTSensorError, WristFTSensor
 
 TOOL_MASS = 1.01
 """Panda hand (0.81 kg) and two fingers (0.1 kg each), below the sensor."""
@@ -123,9 +123,9 @@ def test_counts_model():
 def test_sensor_period_must_be_whole_steps():
     with _world(240) as world:
         with pytest.raises(ConfigError, match=r"arm\.ft\.period_ms: 21.0 ms is not a whole multiple"):
-            period_steps(FTSensorConfig().period_ms, world.dt_ns, "arm.ft.period_ms")
+            period_steps(LP1_SENSOR.period_ms, world.dt_ns, "arm.ft.period_ms")
     with _world(1000) as world:
-        assert period_steps(FTSensorConfig().period_ms, world.dt_ns, "arm.ft.period_ms") == 21
+        assert period_steps(LP1_SENSOR.period_ms, world.dt_ns, "arm.ft.period_ms") == 21
 
 
 def test_config_rejects_unknown_keys_and_bad_values():
