@@ -129,7 +129,7 @@ def run(name: str, seed: int, watcher: str | None = None) -> dict:
 
     service.observe = observe
     twin.run_episode(run_info(mission, twin.world.dt_ns), math.ceil(mission.max_duration_s / twin.world.dt_s))
-    out = {k: recorder.stage(WRENCH.name, k) for k in ("true", "observed", "flags")}
+    out = {k: recorder.stage(WRENCH.name, k) for k in ("true", "observed", "masked", "flags")}
     out["t"] = np.array(recorder.times[WRENCH.topic("true")])
     out["failed"] = np.array([f for _, f, _ in tap.truth[WRENCH.name]])
     out["kind"] = np.array([k for _, _, k in tap.truth[WRENCH.name]])

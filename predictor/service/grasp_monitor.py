@@ -98,6 +98,7 @@ class GraspMonitor(Watcher):
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
+        self.retract = settings.grasp_retract
         self.classifiers = ProblemClassifiers()
         """The window classifier of each problem (LP1's is :attr:`classifier`)."""
         self.phase: str | None = None
@@ -228,7 +229,9 @@ class GraspMonitor(Watcher):
 
     def observe(self, t_ns, v, invalid, replaced: bool = False):
         """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
-        not a reading), which then takes no part in an arming baseline."""
+        not a reading) or cannot vouch for it yet; such a sample takes no part in an arming
+        baseline, opens no window, and takes back a window opened within ``grasp_retract``
+        samples before it (:meth:`doubt`)."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
             masked = v.copy()
@@ -243,6 +246,9 @@ class GraspMonitor(Watcher):
         own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
         if self.collecting is not None:
+            if replaced and len(self.collecting) <= self.retract:
+                self.doubt()  # the contact that opened it was a fault's
+                return
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
             if not replaced:
@@ -255,7 +261,7 @@ class GraspMonitor(Watcher):
             x, b = masked.tolist() if x is None else x, self._baseline
             f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
             if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
-                if self.armed and self.phase_problems:  # an idle phase yields no window
+                if self.armed and self.phase_problems and not replaced:  # a guess, or an idle phase, yields no window
                     self._open(t_ns)
                     self._collect(t_ns, masked)
                 self.calm = 0
@@ -263,6 +269,17 @@ class GraspMonitor(Watcher):
                 self.calm += 1
                 if self.calm >= self.settle:  # settled after a window: take a new baseline
                     self.armed, self.baseline, self.quiet = True, None, []
+
+    def doubt(self) -> None:
+        """The watcher in front found the readings it passed on of late to be a fault's: a window
+        opened within ``grasp_retract`` samples is dropped (no verdict) and the monitor arms again
+        once the wrench has settled; with no window open, it takes a new baseline."""
+        if self.collecting is not None:
+            if len(self.collecting) <= self.retract:
+                self.collecting = None
+                self.armed, self.calm = False, 0
+        elif self.armed:
+            self.baseline, self.quiet = None, []
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

@@ -160,6 +160,10 @@ class ServiceSettings(Strict):
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     grasp_settle: int = Field(10, ge=1)
     """Quiet wrench samples after a window before the grasp monitor arms again."""
+    grasp_retract: int = Field(2, ge=0)
+    """Samples of a grasp window (its onset first) within which a sample the wrench watcher
+    failed takes the window back: the contact that opened it was a fault's (noise, a bias or a
+    gain the watcher first took for a push); 0: a window once opened is kept."""
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
@@ -237,7 +241,7 @@ class ServiceSettings(Strict):
     """The arm's joint servo damping ratio."""
     wrench_interpolated: bool = False
     """The controller interpolates the joint targets between commands (``arm.interpolate``)."""
-    wrench_contact_stiffness: float = Field(300000.0, gt=0)
+    wrench_contact_stiffness: float = Field(float(__import__("os").environ.get("STIFF", "300000")), gt=0)
     """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
     times the distance the tool moved into it (both pads, with margin)."""
     wrench_contact_torsion: float = Field(0.8, ge=0)

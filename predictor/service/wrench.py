@@ -110,7 +110,7 @@ class WrenchWatcher(FloatPath):
             self.setting_ns = t_ns
             self.knows = True
             self.level = v.copy()
-            self.monitor.observe(t_ns, v, self.nothing)
+            self.monitor.observe(t_ns, v, self.nothing, replaced=True)  # not judged: no baseline, no onset
             return self.nothing, v, np.zeros(6)
         d = v - e
         sd = np.sqrt(var)
