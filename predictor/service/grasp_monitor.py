@@ -98,7 +98,7 @@ class GraspMonitor(Watcher):
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
-        self.retract = settings.grasp_retract
+        self.retract, self.guesses_max = settings.grasp_retract, settings.grasp_baseline_guesses
         self.classifiers = ProblemClassifiers()
         """The window classifier of each problem (LP1's is :attr:`classifier`)."""
         self.phase: str | None = None
@@ -141,7 +141,7 @@ class GraspMonitor(Watcher):
             self.classifiers.get(p)
         self.phase, self.phase_problems = phase, problems
         if self.collecting is None:
-            self.armed, self.baseline, self.quiet = True, None, []
+            self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
 
     @property
     def outcomes(self) -> list[tuple[Optional[str], str]]:
@@ -194,8 +194,10 @@ class GraspMonitor(Watcher):
         self.last_good = np.zeros(self.stream.size)
         self.baseline = None
         self.quiet: list[np.ndarray] = []
+        self.guesses: list[np.ndarray] = []
         self.collecting: list[np.ndarray] | None = None
         self.start_ns = 0
+        self.read_onset = False
         self.window_phase, self.window_problems = self.phase, self.phase_problems
         self.calm = self.settle
         self.armed = True
@@ -216,15 +218,17 @@ class GraspMonitor(Watcher):
             self._still += 1
             return
         if self._still >= self.still and self.collecting is None:
-            self.armed, self.baseline, self.quiet = True, None, []
+            self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
         self._command, self._still = c, 0
 
     def trigger(self, t_ns: int) -> None:
         """Start a window with the next sample (an onset chosen outside the service)."""
         self._open(t_ns)
 
-    def _open(self, t_ns: int) -> None:
-        self.collecting, self.start_ns = [], t_ns
+    def _open(self, t_ns: int, read: bool = False) -> None:
+        """Start a window at ``t_ns``; ``read``: on a reading the watcher passed (not its guess),
+        which a failed sample right after it takes back (:meth:`doubt`)."""
+        self.collecting, self.start_ns, self.read_onset = [], t_ns, read
         self.window_phase, self.window_problems = self.phase, self.phase_problems
 
     def observe(self, t_ns, v, invalid, replaced: bool = False):
@@ -246,29 +250,51 @@ class GraspMonitor(Watcher):
         own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
         if self.collecting is not None:
-            if replaced and len(self.collecting) <= self.retract:
+            if replaced and self.read_onset and len(self.collecting) <= self.retract:
                 self.doubt()  # the contact that opened it was a fault's
                 return
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
             if not replaced:
                 self.quiet.append(masked.copy())
+            else:
+                self.guesses.append(masked.copy())
+                if len(self.guesses) >= self.guesses_max and len(self.quiet) < self.baseline_samples:
+                    self.quiet = self.guesses[-self.baseline_samples:]
             if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)
                 self._baseline = self.baseline.tolist()
         else:
             # the deviations on Python floats (six values: cheaper than numpy calls)
-            x, b = masked.tolist() if x is None else x, self._baseline
-            f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
-            if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
-                if self.armed and self.phase_problems and not replaced:  # a guess, or an idle phase, yields no window
-                    self._open(t_ns)
+            if self._departs(masked.tolist() if x is None else x):
+                if self.armed and self.phase_problems:  # an idle phase yields no window
+                    self._open(t_ns, not replaced)
                     self._collect(t_ns, masked)
                 self.calm = 0
             elif not self.armed:
                 self.calm += 1
                 if self.calm >= self.settle:  # settled after a window: take a new baseline
-                    self.armed, self.baseline, self.quiet = True, None, []
+                    self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
+
+    def backdate(self, samples: list[tuple[int, list[float]]]) -> None:
+        """Readings the watcher failed and now finds to be a contact's first (ns, counts, in
+        order, the sample before the present one last): a fault covered the contact's start. With
+        the monitor armed and no window open, the first of them that departs from the baseline
+        opens the window, the rest follow in it, as they would have had they passed."""
+        if self.collecting is not None or self.baseline is None or not self.armed or not self.phase_problems:
+            return
+        for t_ns, x in samples:
+            if self.collecting is not None:
+                self._collect(t_ns, np.array(x))
+            elif self._departs(x):
+                self._open(t_ns, True)
+                self._collect(t_ns, np.array(x))
+
+    def _departs(self, x: list[float]) -> bool:
+        """Whether a sample (six floats) departs from the baseline by the onset thresholds."""
+        b = self._baseline
+        f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
+        return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
 
     def doubt(self) -> None:
         """The watcher in front found the readings it passed on of late to be a fault's: a window
@@ -279,7 +305,7 @@ class GraspMonitor(Watcher):
                 self.collecting = None
                 self.armed, self.calm = False, 0
         elif self.armed:
-            self.baseline, self.quiet = None, []
+            self.baseline, self.quiet, self.guesses = None, [], []
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

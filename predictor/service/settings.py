@@ -164,6 +164,11 @@ class ServiceSettings(Strict):
     """Samples of a grasp window (its onset first) within which a sample the wrench watcher
     failed takes the window back: the contact that opened it was a fault's (noise, a bias or a
     gain the watcher first took for a push); 0: a window once opened is kept."""
+    grasp_baseline_guesses: int = Field(8, ge=1)
+    """Samples the wrench watcher replaced (its guesses) after which an arming grasp monitor that
+    has not had its baseline's readings takes the baseline from the last guesses: a fault that
+    covers the stream as a motion starts would otherwise leave the baseline to a contact's first
+    readings, and the window late."""
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
@@ -241,7 +246,7 @@ class ServiceSettings(Strict):
     """The arm's joint servo damping ratio."""
     wrench_interpolated: bool = False
     """The controller interpolates the joint targets between commands (``arm.interpolate``)."""
-    wrench_contact_stiffness: float = Field(float(__import__("os").environ.get("STIFF", "300000")), gt=0)
+    wrench_contact_stiffness: float = Field(300000.0, gt=0)
     """Stiffness bound of a contact on the fingers (N/m): a contact force grows by at most this
     times the distance the tool moved into it (both pads, with margin)."""
     wrench_contact_torsion: float = Field(0.8, ge=0)

@@ -157,6 +157,7 @@ class WrenchWatcher(FloatPath):
                 self.level = v.copy()
                 self.prev_dev = d
                 self.prev_flags = self.nothing
+                self.contact_found(t_ns)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, e, np.minimum(r / self.gate, 1.0)
             failed = gross | siblings(v, e, d, r, sd, gross, self.gate, self.gate_flagged)
@@ -178,6 +179,8 @@ class WrenchWatcher(FloatPath):
             self.level = masked.copy()
         self.prev_flags = failed if failed.any() else self.nothing
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
+        if failed.any() and not self.touch.active:
+            self.failed_readings.append((t_ns, v.tolist()))
         self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 

@@ -59,7 +59,8 @@ class ContactTracker:
 
     def reset(self) -> None:
         """No contact (a new episode)."""
-        self.active = False
+        self.active = self.resumed = False
+        """``resumed``: whether the last contact started on a trail of failed readings (:meth:`_start`)."""
         self.calm = self.steady = self.trail = 0
         """``trail``: failed readings in a row a contact explains, each following the one before
         within the bound (:meth:`_start`)."""
@@ -175,6 +176,7 @@ class ContactTracker:
         self.last = d
         moving = float(vel @ vel) > RESUME_SPEED**2
         if grew or (self.trail >= self.resume and moving):
+            self.resumed = not grew
             self.active, self.calm, self.trail = True, 0, 0
             return True
         return False

@@ -96,6 +96,7 @@ class FloatPath(WrenchState):
                 self.level = v.copy()
                 self.prev_dev = d_a
                 self.prev_flags = self.nothing
+                self.contact_found(t_ns)
                 self.monitor.observe(t_ns, v, self.nothing)
                 return self.nothing, np.array(e), np.array(scores)
             failed = [a or b for a, b in zip(gross, siblings_floats(x, e, d, r, sd, gross, gate, self.gate_flagged))]
@@ -110,6 +111,7 @@ class FloatPath(WrenchState):
         flags = np.array(failed)
         self.prev_flags = flags
         self.prev_peak = max(ri for ri, f in zip(r, failed) if f)
+        self.failed_readings.append((t_ns, x))
         masked_a = np.array(masked)
         self.monitor.watch(t_ns, masked_a.copy(), masked, replaced=True)
         return flags, masked_a, np.array([1.0 if f else s for f, s in zip(failed, scores)])

@@ -7,6 +7,7 @@ reading is the watcher's own (:class:`~predictor.service.wrench.WrenchWatcher`).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 
 import numpy as np
@@ -53,6 +54,7 @@ class WrenchState(MonitorFront):
         self.replays = ReplayTest(s.wrench_repeat)
         self.fingers = Fingers(s)
         self.touch = ContactTracker(s, stream.period_ms * 1e-3, self.fingers)
+        self.period_ns = stream.period_ms * 1e6
         self._zero = np.zeros(6)
         self._base_var = self.base_var.tolist()
         self.fast = True
@@ -115,10 +117,28 @@ class WrenchState(MonitorFront):
         in progress)."""
         self.prev_dev = np.zeros(6)
         self.touch.reset()
+        self.failed_readings: deque[tuple[int, list[float]]] = deque(maxlen=max(self.touch.resume - 1, 1))
+        """The last failed readings as read (ns, counts): those before a contact that starts on a
+        trail of them (:meth:`trail`)."""
         self.fingers.reset()
         self.replays.reset()
         self.recent.reset()
         self.late.reset()
+
+    def contact_found(self, t_ns: int) -> None:
+        """A contact starts on the reading at ``t_ns``: one found on a trail of failed readings (a
+        fault covered its start) hands the monitor those readings, each the sample right after the
+        one before, so that its window opens where the contact began."""
+        if not self.touch.resumed:
+            return
+        period, trail, t = self.period_ns, [], t_ns
+        for t_prev, x in reversed(self.failed_readings):
+            if not 0 < t - t_prev <= 1.5 * period:
+                break
+            trail.append((t_prev, x))
+            t = t_prev
+        if trail:
+            self.monitor.backdate(trail[::-1])
 
     # learning --------------------------------------------------------------------------------
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
