@@ -227,15 +227,16 @@ class GraspMonitor(Watcher):
 
     def _open(self, t_ns: int, read: bool = False) -> None:
         """Start a window at ``t_ns``; ``read``: on a reading the watcher passed (not its guess),
-        which a failed sample right after it takes back (:meth:`doubt`)."""
+        which a failed sample right after it takes back (:meth:`_retract`)."""
         self.collecting, self.start_ns, self.read_onset = [], t_ns, read
         self.window_phase, self.window_problems = self.phase, self.phase_problems
 
     def observe(self, t_ns, v, invalid, replaced: bool = False):
         """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
         not a reading) or cannot vouch for it yet; such a sample takes no part in an arming
-        baseline, opens no window, and takes back a window opened within ``grasp_retract``
-        samples before it (:meth:`doubt`)."""
+        baseline (unless ``grasp_baseline_guesses`` of them came before its readings), and takes
+        back a window that a reading opened at most ``grasp_retract`` samples before it
+        (:meth:`_retract`)."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
             masked = v.copy()
@@ -251,7 +252,7 @@ class GraspMonitor(Watcher):
         self.last_good = masked
         if self.collecting is not None:
             if replaced and self.read_onset and len(self.collecting) <= self.retract:
-                self.doubt()  # the contact that opened it was a fault's
+                self._retract()
                 return
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
@@ -296,16 +297,13 @@ class GraspMonitor(Watcher):
         f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
         return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
 
-    def doubt(self) -> None:
-        """The watcher in front found the readings it passed on of late to be a fault's: a window
-        opened within ``grasp_retract`` samples is dropped (no verdict) and the monitor arms again
-        once the wrench has settled; with no window open, it takes a new baseline."""
-        if self.collecting is not None:
-            if len(self.collecting) <= self.retract:
-                self.collecting = None
-                self.armed, self.calm = False, 0
-        elif self.armed:
-            self.baseline, self.quiet, self.guesses = None, [], []
+    def _retract(self) -> None:
+        """The window being collected opened on a reading the watcher in front passes and then
+        failed a sample at most ``grasp_retract`` after it: the contact that opened it was a
+        fault's. The window is dropped (no verdict), and the monitor arms again once the wrench
+        has settled."""
+        self.collecting = None
+        self.armed, self.calm = False, 0
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

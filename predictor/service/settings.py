@@ -161,9 +161,10 @@ class ServiceSettings(Strict):
     grasp_settle: int = Field(10, ge=1)
     """Quiet wrench samples after a window before the grasp monitor arms again."""
     grasp_retract: int = Field(2, ge=0)
-    """Samples of a grasp window (its onset first) within which a sample the wrench watcher
-    failed takes the window back: the contact that opened it was a fault's (noise, a bias or a
-    gain the watcher first took for a push); 0: a window once opened is kept."""
+    """Samples after a grasp window's onset within which a sample the wrench watcher failed takes
+    the window back, where a reading it passed opened it: the contact that opened it was a
+    fault's (noise, a bias or a gain the watcher first took for a push); 0: a window once opened
+    is kept."""
     grasp_baseline_guesses: int = Field(8, ge=1)
     """Samples the wrench watcher replaced (its guesses) after which an arming grasp monitor that
     has not had its baseline's readings takes the baseline from the last guesses: a fault that
