@@ -98,7 +98,8 @@ class GraspMonitor(Watcher):
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
-        self.retract, self.guesses_max = settings.grasp_retract, settings.grasp_baseline_guesses
+        self.retract, self.retract_channels = settings.grasp_retract, settings.grasp_retract_channels
+        self.guesses_max = settings.grasp_baseline_guesses
         self.classifiers = ProblemClassifiers()
         """The window classifier of each problem (LP1's is :attr:`classifier`)."""
         self.phase: str | None = None
@@ -231,11 +232,12 @@ class GraspMonitor(Watcher):
         self.collecting, self.start_ns, self.read_onset = [], t_ns, read
         self.window_phase, self.window_problems = self.phase, self.phase_problems
 
-    def observe(self, t_ns, v, invalid, replaced: bool = False):
-        """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
-        not a reading) or cannot vouch for it yet; such a sample takes no part in an arming
-        baseline (unless ``grasp_baseline_guesses`` of them came before its readings), and takes
-        back a window that a reading opened at most ``grasp_retract`` samples before it
+    def observe(self, t_ns, v, invalid, replaced: int = 0):
+        """``replaced``: how many channels of ``v`` the watcher in front of the monitor replaced
+        (its guess, not a reading), or True where it cannot vouch for the reading yet; such a
+        sample takes no part in an arming baseline (unless ``grasp_baseline_guesses`` of them came
+        before its readings), and one with ``grasp_retract_channels`` or more replaced takes back
+        a window that a reading opened at most ``grasp_retract`` samples before it
         (:meth:`_retract`)."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
@@ -246,12 +248,12 @@ class GraspMonitor(Watcher):
         self.watch(t_ns, masked, None, replaced)
         return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
 
-    def watch(self, t_ns: int, masked: np.ndarray, x: list[float] | None = None, replaced: bool = False) -> None:
+    def watch(self, t_ns: int, masked: np.ndarray, x: list[float] | None = None, replaced: int = 0) -> None:
         """The monitor's step on a masked sample (6,) counts, which it may keep (a copy of its
         own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
         if self.collecting is not None:
-            if replaced and self.read_onset and len(self.collecting) <= self.retract:
+            if replaced >= self.retract_channels and self.read_onset and len(self.collecting) <= self.retract:
                 self._retract()
                 return
             self._collect(t_ns, masked)
@@ -298,9 +300,9 @@ class GraspMonitor(Watcher):
         return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
 
     def _retract(self) -> None:
-        """The window being collected opened on a reading the watcher in front passes and then
-        failed a sample at most ``grasp_retract`` after it: the contact that opened it was a
-        fault's. The window is dropped (no verdict), and the monitor arms again once the wrench
+        """The window being collected opened on a reading the watcher in front passed, and it
+        failed ``grasp_retract_channels`` or more channels of a sample at most ``grasp_retract``
+        after it: the contact that opened it was a fault's. The window is dropped (no verdict), and the monitor arms again once the wrench
         has settled."""
         self.collecting = None
         self.armed, self.calm = False, 0

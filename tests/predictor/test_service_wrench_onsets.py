@@ -23,7 +23,7 @@ def _monitor(**settings) -> GraspMonitor:
 
 
 def _feed(monitor: GraspMonitor, start: int, samples) -> None:
-    """``samples``: (reading, replaced) from sample ``start`` on, one period apart."""
+    """``samples``: (reading, channels replaced) from sample ``start`` on, one period apart."""
     for k, (v, replaced) in enumerate(samples):
         monitor.observe((start + k) * FT_NS, np.asarray(v, dtype=float), monitor.nothing, replaced=replaced)
 
@@ -35,15 +35,18 @@ def _starts(monitor: GraspMonitor) -> list[int]:
 def test_a_window_opened_on_a_reading_the_watcher_then_fails_is_taken_back():
     quiet = [(REST, False)] * 30
     monitor = _monitor()
-    _feed(monitor, 3, [(REST + PUSH, False), (REST, True)] + quiet)  # a fault first passed as a push
+    _feed(monitor, 3, [(REST + PUSH, False), (REST, 4)] + quiet)  # a fault first passed as a push
     assert _starts(monitor) == []
     _feed(monitor, 35, [(REST + PUSH, False)] * 15)  # a real contact later opens its window at its onset
     assert _starts(monitor) == [35]
     kept = _monitor()
-    _feed(kept, 3, [(REST + PUSH, False)] * 3 + [(REST, True)] + quiet)  # failed three samples after the onset
+    _feed(kept, 3, [(REST + PUSH, False)] * 3 + [(REST, 4)] + quiet)  # failed three samples after the onset
+    assert _starts(kept) == [3]
+    kept = _monitor()
+    _feed(kept, 3, [(REST + PUSH, False), (REST, 2)] + quiet)  # two channels: the return from an impact
     assert _starts(kept) == [3]
     off = _monitor(grasp_retract=0)
-    _feed(off, 3, [(REST + PUSH, False), (REST, True)] + quiet)
+    _feed(off, 3, [(REST + PUSH, False), (REST, 4)] + quiet)
     assert _starts(off) == [3]
 
 
@@ -51,7 +54,7 @@ def test_a_window_opened_on_the_watchers_guess_is_not_taken_back():
     """The guess shows the model's load where the healthy wrench has it (a servo's jerk): the
     window it opens stays, whatever follows."""
     monitor = _monitor()
-    _feed(monitor, 3, [(REST + PUSH, True), (REST, True)] + [(REST, False)] * 13)
+    _feed(monitor, 3, [(REST + PUSH, 1), (REST, 6)] + [(REST, False)] * 13)
     assert _starts(monitor) == [3]
 
 
