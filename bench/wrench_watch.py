@@ -14,7 +14,8 @@
 * **With contacts**: ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) with the wrench faults
   of ``service_wrench``: the staged collisions, front collisions and obstructions give the
   contacts; the same figures, in and out of the healthy wrench's windows (a contact that lasts
-  past its window's 15 samples counts out of it), and the false onsets.
+  past its window's 15 samples counts out of it), the false onsets, and how many of the healthy
+  wrench's windows the service opened on time (within two samples).
 * **The grasp campaign**: the bundled ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) in
   ``mode: mask`` with the default classifier, per watcher: the service's grasp accuracy (its
   paired verdicts) and the approaches the robot's own rule, which reads the masked wrench,
@@ -184,7 +185,7 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
             runs.append(run(name, seed, watcher))
             protocol.append(f"{name} seed {seed}")
     flags, failed, found, kind, contact, times, cpu_times, classify = [], [], [], [], [], [], [], []
-    false_onsets = onsets = 0
+    false_onsets = onsets = on_time = healthy = 0
     period = round(WRENCH.period_ms * 1e6)
     for r in runs:
         fd = detectable(r["true"], r["observed"], r["failed"], NOISE, 8190.0)
@@ -196,6 +197,8 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
         flags.append(r["flags"]), failed.append(r["failed"]), found.append(fd), kind.append(r["kind"])
         onsets += len(r["onsets"])
         false_onsets += sum(1 for o in r["onsets"] if not any(abs(o - s) <= 2 * period for s in starts))
+        healthy += len(starts)
+        on_time += sum(1 for s in starts if any(abs(o - s) <= 2 * period for o in r["onsets"]))
         times += r["times"]
         cpu_times += r["cpu_times"]
         classify += r["classify_times"]
@@ -203,6 +206,7 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
     free = detection(flags[~contact], failed[~contact], found[~contact], kind[~contact], fault_kinds())
     touch = detection(flags[contact], failed[contact], found[contact])
     return {"protocol": protocol, "free": free, "contact": touch, "false_onsets": false_onsets, "onsets": onsets,
+            "healthy_windows": healthy, "on_time": on_time,
             "observe_us": percentiles_us(times), "observe_cpu_us": percentiles_us(cpu_times),
             "over_1ms": float(np.mean(np.array(times) > 1e6)),
             "classify_us": float(np.median(classify)) / 1e3 if classify else None}, protocol
@@ -309,6 +313,8 @@ def main() -> None:
     print(f"wrench contact recall: {pct(ct['recall'])}; contact false alarm: {pct(ct['false_alarm'])} (no target)")
     print(f"wrench recall out of contact, with contacts: {pct(cf['recall'])}; false alarm: {pct(cf['false_alarm'])}; "
           f"false onsets: {contact['false_onsets']} of {contact['onsets']}")
+    print(f"healthy windows opened on time, with contacts: {contact['on_time']} of {contact['healthy_windows']} "
+          f"(a window of the service within two samples of the healthy wrench's)")
     for k, v in cf.get("per_fault", {}).items():
         print(f"  with contacts, out of their windows, recall {k}: {pct(v['recall'])} of {v['detectable']}")
     out.update({"wrench_contact_recall": ct["recall"], "wrench_contact_false_alarm": ct["false_alarm"],
@@ -316,6 +322,7 @@ def main() -> None:
                 "wrench_false_alarm_with_contacts": cf["false_alarm"],
                 "wrench_false_onsets_with_contacts": contact["false_onsets"],
                 "wrench_onsets_with_contacts": contact["onsets"],
+                "wrench_healthy_windows_on_time_with_contacts": [contact["on_time"], contact["healthy_windows"]],
                 "wrench_recall_with_contacts_per_kind": {k: v["recall"] for k, v in cf.get("per_fault", {}).items()}})
     seeds = (5,) if args.quick else CAMPAIGN_SEEDS
     c = campaign_figures(seeds, ("wrench", "grasp"))
