@@ -98,7 +98,6 @@ class GraspMonitor(Watcher):
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
-        self.retract, self.retract_channels = settings.grasp_retract, settings.grasp_retract_channels
         self.guesses_max = settings.grasp_baseline_guesses
         self.classifiers = ProblemClassifiers()
         """The window classifier of each problem (LP1's is :attr:`classifier`)."""
@@ -198,7 +197,6 @@ class GraspMonitor(Watcher):
         self.guesses: list[np.ndarray] = []
         self.collecting: list[np.ndarray] | None = None
         self.start_ns = 0
-        self.read_onset = False
         self.window_phase, self.window_problems = self.phase, self.phase_problems
         self.calm = self.settle
         self.armed = True
@@ -226,19 +224,14 @@ class GraspMonitor(Watcher):
         """Start a window with the next sample (an onset chosen outside the service)."""
         self._open(t_ns)
 
-    def _open(self, t_ns: int, read: bool = False) -> None:
-        """Start a window at ``t_ns``; ``read``: on a reading the watcher passed (not its guess),
-        which a failed sample right after it takes back (:meth:`_retract`)."""
-        self.collecting, self.start_ns, self.read_onset = [], t_ns, read
+    def _open(self, t_ns: int) -> None:
+        self.collecting, self.start_ns = [], t_ns
         self.window_phase, self.window_problems = self.phase, self.phase_problems
 
-    def observe(self, t_ns, v, invalid, replaced: int = 0):
-        """``replaced``: how many channels of ``v`` the watcher in front of the monitor replaced
-        (its guess, not a reading), or True where it cannot vouch for the reading yet; such a
-        sample takes no part in an arming baseline (unless ``grasp_baseline_guesses`` of them came
-        before its readings), and one with ``grasp_retract_channels`` or more replaced takes back
-        a window that a reading opened at most ``grasp_retract`` samples before it
-        (:meth:`_retract`)."""
+    def observe(self, t_ns, v, invalid, replaced: bool = False):
+        """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
+        not a reading), or cannot vouch for it; such a sample takes no part in an arming baseline
+        (unless ``grasp_baseline_guesses`` of them came before its readings)."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
             masked = v.copy()
@@ -248,14 +241,11 @@ class GraspMonitor(Watcher):
         self.watch(t_ns, masked, None, replaced)
         return failed, masked, (self._zero if failed is self.nothing else failed.astype(float))
 
-    def watch(self, t_ns: int, masked: np.ndarray, x: list[float] | None = None, replaced: int = 0) -> None:
+    def watch(self, t_ns: int, masked: np.ndarray, x: list[float] | None = None, replaced: bool = False) -> None:
         """The monitor's step on a masked sample (6,) counts, which it may keep (a copy of its
         own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
         if self.collecting is not None:
-            if replaced >= self.retract_channels and self.read_onset and len(self.collecting) <= self.retract:
-                self._retract()
-                return
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
             if not replaced:
@@ -271,7 +261,7 @@ class GraspMonitor(Watcher):
             # the deviations on Python floats (six values: cheaper than numpy calls)
             if self._departs(masked.tolist() if x is None else x):
                 if self.armed and self.phase_problems:  # an idle phase yields no window
-                    self._open(t_ns, not replaced)
+                    self._open(t_ns)
                     self._collect(t_ns, masked)
                 self.calm = 0
             elif not self.armed:
@@ -290,7 +280,7 @@ class GraspMonitor(Watcher):
             if self.collecting is not None:
                 self._collect(t_ns, np.array(x))
             elif self._departs(x):
-                self._open(t_ns, True)
+                self._open(t_ns)
                 self._collect(t_ns, np.array(x))
 
     def _departs(self, x: list[float]) -> bool:
@@ -299,13 +289,11 @@ class GraspMonitor(Watcher):
         f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
         return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
 
-    def _retract(self) -> None:
-        """The window being collected opened on a reading the watcher in front passed, and it
-        failed ``grasp_retract_channels`` or more channels of a sample at most ``grasp_retract``
-        after it: the contact that opened it was a fault's. The window is dropped (no verdict), and the monitor arms again once the wrench
-        has settled."""
-        self.collecting = None
-        self.armed, self.calm = False, 0
+    def rebase(self) -> None:
+        """The watcher in front found a fault in readings it passed unjudged: an armed monitor
+        with no window open takes its baseline anew."""
+        if self.collecting is None and self.armed:
+            self.baseline, self.quiet, self.guesses = None, [], []
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

@@ -160,16 +160,6 @@ class ServiceSettings(Strict):
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     grasp_settle: int = Field(10, ge=1)
     """Quiet wrench samples after a window before the grasp monitor arms again."""
-    grasp_retract: int = Field(2, ge=0)
-    """Samples after a grasp window's onset within which a sample the wrench watcher failed takes
-    the window back, where a reading it passed opened it: the contact that opened it was a
-    fault's (noise, a bias or a gain the watcher first took for a push); 0: a window once opened
-    is kept."""
-    grasp_retract_channels: int = Field(3, ge=1)
-    """Channels of a sample the wrench watcher must fail to take a window back
-    (``grasp_retract``): after a real one-sample impact the watcher holds the impact's level and
-    fails the channels it moved as the reading returns (two in the twin's staged obstruction
-    episodes, whose windows 1 or 2 took back), where noise fails most channels."""
     grasp_baseline_guesses: int = Field(8, ge=1)
     """Samples the wrench watcher replaced (its guesses) after which an arming grasp monitor that
     has not had its baseline's readings takes the baseline from the last guesses: a fault that

@@ -110,7 +110,7 @@ class WrenchWatcher(FloatPath):
             self.setting_ns = t_ns
             self.knows = True
             self.level = v.copy()
-            self.monitor.observe(t_ns, v, self.nothing, replaced=True)  # not judged: no baseline, no onset
+            self.monitor.observe(t_ns, v, self.nothing)
             return self.nothing, v, np.zeros(6)
         d = v - e
         sd = np.sqrt(var)
@@ -181,7 +181,7 @@ class WrenchWatcher(FloatPath):
         self.prev_peak = float(r[failed].max()) if failed.any() and not self.touch.active else 0.0
         if failed.any() and not self.touch.active:
             self.failed_readings.append((t_ns, v.tolist()))
-        self.monitor.observe(t_ns, masked, self.nothing, replaced=int(failed.sum()))
+        self.monitor.observe(t_ns, masked, self.nothing, replaced=bool(failed.any()))
         return (failed if failed.any() else self.nothing), expected, np.where(failed, 1.0, np.minimum(r / self.gate, 1.0))
 
     def _unmodelled(self, t_ns, v, invalid, finite):

@@ -113,7 +113,7 @@ class FloatPath(WrenchState):
         self.prev_peak = max(ri for ri, f in zip(r, failed) if f)
         self.failed_readings.append((t_ns, x))
         masked_a = np.array(masked)
-        self.monitor.watch(t_ns, masked_a.copy(), masked, replaced=sum(failed))
+        self.monitor.watch(t_ns, masked_a.copy(), masked, replaced=True)
         return flags, masked_a, np.array([1.0 if f else s for f, s in zip(failed, scores)])
 
     def _in_contact(self, t_ns: int, x: list[float], k: int):
@@ -143,7 +143,7 @@ class FloatPath(WrenchState):
         self.level = np.array(expected)  # the masked reading
         self.prev_flags = np.array(failed) if any_failed else self.nothing
         self.prev_peak = max(ri for ri, f in zip(r, failed) if f) if any_failed and not self.touch.active else 0.0
-        self.monitor.watch(t_ns, self.level, expected, replaced=sum(failed))  # neither changes it
+        self.monitor.watch(t_ns, self.level, expected, replaced=any_failed)  # neither changes it
         scores = [1.0 if f else (1.0 if 1.0 < ri / gate else ri / gate) for f, ri in zip(failed, r)]
         return self.prev_flags, np.array(expected), np.array(scores)
 

@@ -119,7 +119,7 @@ class WrenchState(MonitorFront):
         self.touch.reset()
         self.failed_readings: deque[tuple[int, list[float]]] = deque(maxlen=max(self.touch.resume - 1, 1))
         """The last failed readings as read (ns, counts): those before a contact that starts on a
-        trail of them (:meth:`trail`)."""
+        trail of them (:meth:`contact_found`)."""
         self.fingers.reset()
         self.replays.reset()
         self.recent.reset()
@@ -144,11 +144,13 @@ class WrenchState(MonitorFront):
     def learn(self, t_ns: int, failed: np.ndarray, kind: np.ndarray) -> None:
         """A reading the feedback says was failed does not teach the offsets; one of the first
         readings, which set them, starts the setting over (a fault from the first reading on
-        would otherwise stand as the sensor's offset)."""
+        would otherwise stand as the sensor's offset), and the monitor's baseline with it (the
+        faulted reading may be in it)."""
         if failed.any():
             self.learner.undo()
             if t_ns == self.setting_ns:
                 self.seen = 0
+                self.monitor.rebase()
         self.learner.undo_state = None
 
     def state(self, prefix: str) -> dict[str, np.ndarray]:

@@ -1,5 +1,6 @@
-"""Grasp windows on the masked wrench: a fault while masking opens none, and a contact whose start a
-fault covered still opens its window where the healthy wrench opens it."""
+"""Grasp windows on the masked wrench: a fault in the readings that set the offsets opens none, and
+a contact whose start a fault covered opens its window where the healthy wrench opens it (the
+readings the watcher failed before it found the contact, a baseline from its guesses)."""
 
 from __future__ import annotations
 
@@ -23,39 +24,13 @@ def _monitor(**settings) -> GraspMonitor:
 
 
 def _feed(monitor: GraspMonitor, start: int, samples) -> None:
-    """``samples``: (reading, channels replaced) from sample ``start`` on, one period apart."""
+    """``samples``: (reading, replaced) from sample ``start`` on, one period apart."""
     for k, (v, replaced) in enumerate(samples):
         monitor.observe((start + k) * FT_NS, np.asarray(v, dtype=float), monitor.nothing, replaced=replaced)
 
 
 def _starts(monitor: GraspMonitor) -> list[int]:
     return [round(e.data["window_start_ns"] / FT_NS) for e in monitor.events]
-
-
-def test_a_window_opened_on_a_reading_the_watcher_then_fails_is_taken_back():
-    quiet = [(REST, False)] * 30
-    monitor = _monitor()
-    _feed(monitor, 3, [(REST + PUSH, False), (REST, 4)] + quiet)  # a fault first passed as a push
-    assert _starts(monitor) == []
-    _feed(monitor, 35, [(REST + PUSH, False)] * 15)  # a real contact later opens its window at its onset
-    assert _starts(monitor) == [35]
-    kept = _monitor()
-    _feed(kept, 3, [(REST + PUSH, False)] * 3 + [(REST, 4)] + quiet)  # failed three samples after the onset
-    assert _starts(kept) == [3]
-    kept = _monitor()
-    _feed(kept, 3, [(REST + PUSH, False), (REST, 2)] + quiet)  # two channels: the return from an impact
-    assert _starts(kept) == [3]
-    off = _monitor(grasp_retract=0)
-    _feed(off, 3, [(REST + PUSH, False), (REST, 4)] + quiet)
-    assert _starts(off) == [3]
-
-
-def test_a_window_opened_on_the_watchers_guess_is_not_taken_back():
-    """The guess shows the model's load where the healthy wrench has it (a servo's jerk): the
-    window it opens stays, whatever follows."""
-    monitor = _monitor()
-    _feed(monitor, 3, [(REST + PUSH, 1), (REST, 6)] + [(REST, False)] * 13)
-    assert _starts(monitor) == [3]
 
 
 def test_a_contact_found_on_a_trail_of_failed_readings_opens_at_the_first_that_departs():
