@@ -258,8 +258,10 @@ class GraspMonitor(Watcher):
                 self.baseline = np.mean(self.quiet, axis=0)
                 self._baseline = self.baseline.tolist()
         else:
-            # the deviations on Python floats (six values: cheaper than numpy calls)
-            if self._departs(masked.tolist() if x is None else x):
+            # the deviations on Python floats (six values: cheaper than numpy calls), inline (the hot path)
+            x, b = masked.tolist() if x is None else x, self._baseline
+            f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
+            if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
                 if self.armed and self.phase_problems:  # an idle phase yields no window
                     self._open(t_ns)
                     self._collect(t_ns, masked)
@@ -284,7 +286,8 @@ class GraspMonitor(Watcher):
                 self._collect(t_ns, np.array(x))
 
     def _departs(self, x: list[float]) -> bool:
-        """Whether a sample (six floats) departs from the baseline by the onset thresholds."""
+        """Whether a sample (six floats) departs from the baseline by the onset thresholds (as
+        :meth:`watch` tests it inline)."""
         b = self._baseline
         f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
         return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
