@@ -26,6 +26,14 @@ and a baseline taken while the arm rested between two approaches can lie a few c
 An onset can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset
 the real robot's monitor already chose (replaying the LP files).
 
+Behind the wrench watcher (:mod:`predictor.service.wrench`) the monitor reads the masked wrench:
+the watcher's guesses (replaced samples) take no part in an arming baseline unless
+``grasp_baseline_guesses`` of them come before its readings (a fault covering the stream as a
+motion starts: the baseline is then the guesses', not a contact's first readings); a contact the
+watcher finds only after failing its first readings hands them over (:meth:`GraspMonitor.backdate`),
+so that its window opens where it began; and a fault the feedback finds in the readings that set
+the watcher's offsets makes the monitor take its baseline anew (:meth:`GraspMonitor.rebase`).
+
 Where the controller shares its skill phase (``arm/phase``, :mod:`predictor.service.grasp_problems`),
 a window is classified for every UCI problem the phase current at its onset serves (approach:
 LP1; transfer: LP2, LP3 and LP5; place: LP4 and LP5), each with that problem's classifier; a
