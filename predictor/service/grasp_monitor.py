@@ -26,6 +26,14 @@ and a baseline taken while the arm rested between two approaches can lie a few c
 An onset can also be given from outside (:meth:`GraspMonitor.trigger`), for windows whose onset
 the real robot's monitor already chose (replaying the LP files).
 
+Behind the wrench watcher (:mod:`predictor.service.wrench`) the monitor reads the masked wrench:
+the watcher's guesses (replaced samples) take no part in an arming baseline unless
+``grasp_baseline_guesses`` of them come before its readings (a fault covering the stream as a
+motion starts: the baseline is then the guesses', not a contact's first readings); a contact the
+watcher finds only after failing its first readings hands them over (:meth:`GraspMonitor.backdate`),
+so that its window opens where it began; and a fault the feedback finds in the readings that set
+the watcher's offsets makes the monitor take its baseline anew (:meth:`GraspMonitor.rebase`).
+
 Where the controller shares its skill phase (``arm/phase``, :mod:`predictor.service.grasp_problems`),
 a window is classified for every UCI problem the phase current at its onset serves (approach:
 LP1; transfer: LP2, LP3 and LP5; place: LP4 and LP5), each with that problem's classifier; a
@@ -98,6 +106,7 @@ class GraspMonitor(Watcher):
         self.onset_counts, self.torque_counts = settings.onset_counts, settings.torque_counts
         self.window_len, self.baseline_samples = LP_RULE.window, LP_RULE.baseline_samples
         self.settle, self.still = settings.grasp_settle, settings.grasp_still
+        self.guesses_max = settings.grasp_baseline_guesses
         self.classifiers = ProblemClassifiers()
         """The window classifier of each problem (LP1's is :attr:`classifier`)."""
         self.phase: str | None = None
@@ -140,7 +149,7 @@ class GraspMonitor(Watcher):
             self.classifiers.get(p)
         self.phase, self.phase_problems = phase, problems
         if self.collecting is None:
-            self.armed, self.baseline, self.quiet = True, None, []
+            self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
 
     @property
     def outcomes(self) -> list[tuple[Optional[str], str]]:
@@ -193,6 +202,7 @@ class GraspMonitor(Watcher):
         self.last_good = np.zeros(self.stream.size)
         self.baseline = None
         self.quiet: list[np.ndarray] = []
+        self.guesses: list[np.ndarray] = []
         self.collecting: list[np.ndarray] | None = None
         self.start_ns = 0
         self.window_phase, self.window_problems = self.phase, self.phase_problems
@@ -215,7 +225,7 @@ class GraspMonitor(Watcher):
             self._still += 1
             return
         if self._still >= self.still and self.collecting is None:
-            self.armed, self.baseline, self.quiet = True, None, []
+            self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
         self._command, self._still = c, 0
 
     def trigger(self, t_ns: int) -> None:
@@ -228,7 +238,8 @@ class GraspMonitor(Watcher):
 
     def observe(self, t_ns, v, invalid, replaced: bool = False):
         """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
-        not a reading), which then takes no part in an arming baseline."""
+        not a reading), or cannot vouch for it; such a sample takes no part in an arming baseline
+        (unless ``grasp_baseline_guesses`` of them came before its readings)."""
         if invalid is self.nothing:  # nothing to mask: the value is its own (the service's identity test)
             failed = self.nothing
             masked = v.copy()
@@ -247,11 +258,15 @@ class GraspMonitor(Watcher):
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
             if not replaced:
                 self.quiet.append(masked.copy())
+            else:
+                self.guesses.append(masked.copy())
+                if len(self.guesses) >= self.guesses_max and len(self.quiet) < self.baseline_samples:
+                    self.quiet = self.guesses[-self.baseline_samples:]
             if len(self.quiet) >= self.baseline_samples:
                 self.baseline = np.mean(self.quiet, axis=0)
                 self._baseline = self.baseline.tolist()
         else:
-            # the deviations on Python floats (six values: cheaper than numpy calls)
+            # the deviations on Python floats (six values: cheaper than numpy calls), inline (the hot path)
             x, b = masked.tolist() if x is None else x, self._baseline
             f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
             if f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2:
@@ -262,7 +277,34 @@ class GraspMonitor(Watcher):
             elif not self.armed:
                 self.calm += 1
                 if self.calm >= self.settle:  # settled after a window: take a new baseline
-                    self.armed, self.baseline, self.quiet = True, None, []
+                    self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
+
+    def backdate(self, samples: list[tuple[int, list[float]]]) -> None:
+        """Readings the watcher failed and now finds to be a contact's first (ns, counts, in
+        order, the sample before the present one last): a fault covered the contact's start. With
+        the monitor armed and no window open, the first of them that departs from the baseline
+        opens the window, the rest follow in it, as they would have had they passed."""
+        if self.collecting is not None or self.baseline is None or not self.armed or not self.phase_problems:
+            return
+        for t_ns, x in samples:
+            if self.collecting is not None:
+                self._collect(t_ns, np.array(x))
+            elif self._departs(x):
+                self._open(t_ns)
+                self._collect(t_ns, np.array(x))
+
+    def _departs(self, x: list[float]) -> bool:
+        """Whether a sample (six floats) departs from the baseline by the onset thresholds (as
+        :meth:`watch` tests it inline)."""
+        b = self._baseline
+        f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
+        return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
+
+    def rebase(self) -> None:
+        """The watcher in front found a fault in readings it passed unjudged: an armed monitor
+        with no window open takes its baseline anew."""
+        if self.collecting is None and self.armed:
+            self.baseline, self.quiet, self.guesses = None, [], []
 
     def _collect(self, t_ns: int, masked: np.ndarray) -> None:
         self.collecting.append(masked.copy())

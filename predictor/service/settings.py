@@ -160,6 +160,11 @@ class ServiceSettings(Strict):
     """Torque deviation (norm, F/T counts) that starts a grasp window (30 counts: 0.5 N·m)."""
     grasp_settle: int = Field(10, ge=1)
     """Quiet wrench samples after a window before the grasp monitor arms again."""
+    grasp_baseline_guesses: int = Field(8, ge=1)
+    """Samples the wrench watcher replaced (its guesses) after which an arming grasp monitor that
+    has not had its baseline's readings takes the baseline from the last guesses: a fault that
+    covers the stream as a motion starts would otherwise leave the baseline to a contact's first
+    readings, and the window late."""
     grasp_still: int = Field(3, ge=0)
     """Control periods an arm joint command must stay the same before a change of it counts as a
     motion starting from rest (the grasp monitor then takes a new baseline)."""
