@@ -324,32 +324,7 @@ class GraspMonitor(Watcher):
     def _decide(self) -> None:
         """The verdicts of the windows collected since the last call, in order."""
         while self._windows:
-            self._events.append(self.verdict(self._windows.pop(0)))
-
-    def _repaired(self, window: np.ndarray, repair: RepairSettings, classifier) -> np.ndarray:
-        """The approach window the classifier reads: the repaired one where the repair changed a
-        sample and either its evidence of a fault is beyond any healthy window's
-        (``certain``) or the classifier is surer of its class on it than on the window as
-        collected (a repair of a healthy window's odd sample, which a classifier fitted on healthy
-        windows reads as they come, gives way to the window as collected)."""
-        judged = judge_window(window, repair)
-        repaired = judged.window
-        if classifier is None or judged.evidence > repair.certain or np.array_equal(repaired, window):
-            return repaired
-        sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
-        return repaired if sure[0] > sure[1] else window
-
-    def verdict(self, w: "_Window") -> Event:
-        """The event for one collected window: its verdict for every problem its phase serves,
-        the first one's at the top level; an approach's window repaired first (:meth:`_repaired`)."""
-        window = w.window
-        if w.repair is not None:
-            window = self._repaired(window, w.repair, w.classifiers.get(1))
-        data: dict = {"window_start_ns": int(w.start_ns), "samples": len(window), "index": w.index}
-        entries = w.classifiers.verdicts(window, w.problems)
-        data.update(ProblemClassifiers.first(entries))
-        data.update({"phase": w.phase, "verdicts": entries})
-        return Event(PREDICTOR_EVENTS, w.t_ns, "grasp_verdict", "predictor/service", data)
+            self._events.append(verdict(self._windows.pop(0)))
 
 
 class _Window(NamedTuple):
@@ -367,3 +342,30 @@ class _Window(NamedTuple):
     """The classifier of each of its problems when it was completed."""
     repair: RepairSettings | None
     """How it is repaired before it is classified (None: classified as collected)."""
+
+
+def verdict(w: _Window) -> Event:
+    """The event for one collected window: its verdict for every problem its phase serves, the
+    first one's at the top level; an approach's window repaired first (:func:`read_window`)."""
+    window = w.window
+    if w.repair is not None:
+        window = read_window(window, w.repair, w.classifiers.get(1))
+    data: dict = {"window_start_ns": int(w.start_ns), "samples": len(window), "index": w.index}
+    entries = w.classifiers.verdicts(window, w.problems)
+    data.update(ProblemClassifiers.first(entries))
+    data.update({"phase": w.phase, "verdicts": entries})
+    return Event(PREDICTOR_EVENTS, w.t_ns, "grasp_verdict", "predictor/service", data)
+
+
+def read_window(window: np.ndarray, repair: RepairSettings, classifier) -> np.ndarray:
+    """The approach window the classifier reads: the repaired one where the repair changed a
+    sample and either its evidence of a fault is beyond any healthy window's (``certain``) or the
+    classifier is surer of its class on it than on the window as collected (a repair of a
+    healthy window's odd sample, which a classifier fitted on healthy windows reads as they come,
+    gives way to the window as collected)."""
+    judged = judge_window(window, repair)
+    repaired = judged.window
+    if classifier is None or judged.evidence > repair.certain or np.array_equal(repaired, window):
+        return repaired
+    sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
+    return repaired if sure[0] > sure[1] else window
