@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import asdict, dataclass, field
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 from collections.abc import Mapping
@@ -58,20 +60,55 @@ def with_changes(mission: Mission, seed: int | None = None, **changes: Any) -> M
     return Mission.model_validate(data)
 
 
+_FAST_DUMPER = getattr(yaml, "CSafeDumper", None)
+"""libyaml's emitter with PyYAML's safe representer, where PyYAML was built with it."""
+_PRINTABLE = re.compile(r"[\x20-\x7e]*")
+"""Strings the two emitters write alike: printable ASCII, nothing to escape."""
+
+
 def mission_yaml(mission: Mission) -> str:
-    """The mission as YAML, every default filled in (what a log records and ``missions show`` prints)."""
-    return yaml.safe_dump(mission.model_dump(mode="json"), sort_keys=False)
+    """The mission as YAML, every default filled in (what a log records and ``missions show`` prints).
+
+    The text is PyYAML's Python emitter's. Where no string of the mission needs an escape
+    (:func:`_emits_alike`), libyaml's emitter writes it, the same text four times faster; a
+    string with a character to escape keeps the Python emitter, as libyaml folds long escaped
+    (double-quoted) lines elsewhere."""
+    data = mission.model_dump(mode="json")
+    if _FAST_DUMPER is not None and _emits_alike(data):
+        return yaml.dump(data, Dumper=_FAST_DUMPER, sort_keys=False)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def _emits_alike(node: Any) -> bool:
+    """Whether every string in ``node`` is printable ASCII (:data:`_PRINTABLE`) and every key a
+    string shorter than 100 characters (a simple key): then no scalar is double-quoted, and
+    PyYAML's Python emitter and libyaml's write the same text, plain and single-quoted lines
+    folded alike."""
+    if isinstance(node, str):
+        return _PRINTABLE.fullmatch(node) is not None
+    if isinstance(node, Mapping):
+        return all(isinstance(k, str) and len(k) < 100 and _emits_alike(k) and _emits_alike(v) for k, v in node.items())
+    if isinstance(node, (list, tuple)):
+        return all(_emits_alike(v) for v in node)
+    return True
+
+
+@cache
+def _versions() -> tuple[tuple[str, str], ...]:
+    """The installed version of each of :data:`VERSIONED` (read once a process: a package's
+    metadata is looked up on every path entry, about 4 ms for the six)."""
+    versions = []
+    for name in VERSIONED:
+        try:
+            versions.append((name, metadata.version(name)))
+        except metadata.PackageNotFoundError:
+            versions.append((name, "not installed"))
+    return tuple(versions)
 
 
 def run_info(mission: Mission, dt_ns: int) -> RunInfo:
     """The metadata a sink is opened with: mission, seed, step, the mission text, package versions."""
-    versions = {}
-    for name in VERSIONED:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return RunInfo(mission.name, mission.seed, dt_ns, mission_yaml(mission), versions)
+    return RunInfo(mission.name, mission.seed, dt_ns, mission_yaml(mission), dict(_versions()))
 
 
 def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, world: World | None = None,
