@@ -53,6 +53,8 @@ __all__ = ["CALIBRATION", "MAX_COUNTS", "IRConfig", "IRRing", "calibration_curve
 
 _NOISE_BLOCK = 256
 """Readings' worth of noise drawn from the generator at a time."""
+_PERP = np.array([-1.0, 1.0])
+"""Times a plane vector read backwards (y, x): the vector turned a quarter to the left (-y, x)."""
 
 
 class IRRing:
@@ -200,11 +202,13 @@ class IRRing:
         unit directions ((1, 8 k, 3))."""
         along = frac * self._length_m
         d = self._start_offset + along
-        stretch = np.ones_like(d)
+        stretch = None  # every body white paper: a stretch of 1, which changes no number
         if self._reflectivity:
+            stretch = np.ones_like(d)
             for body, s in self._reflectivity.items():
                 stretch[bodies == body] = s
-        index = np.minimum(np.rint(d * stretch * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
+            d = d * stretch
+        index = np.minimum(np.rint(d * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
         rows = self._rows[:, None]
         counts = self._ray_table[rows, index] @ self.ray_weights
         dd = np.zeros((len(d), 3))
@@ -212,7 +216,9 @@ class IRRing:
         if len(hit):
             dd[hit] = self._displacement(pose, normal[hit, :2], start.reshape(-1, 3)[hit, :2],
                                          direction.reshape(-1, 3)[hit, :2], along[hit])
-        slope = self._ray_slope[rows, index].reshape(-1) * stretch  # counts per m of true distance
+        slope = self._ray_slope[rows, index].reshape(-1)
+        if stretch is not None:
+            slope = slope * stretch  # counts per m of true distance
         jac = (slope[:, None] * dd).reshape(*self._shape, 3)
         return counts, np.einsum("nkj,k->nj", jac, self.ray_weights)
 
@@ -226,8 +232,8 @@ class IRRing:
         nu = np.einsum("ij,ij->i", normal, u)
         facing = nu < -0.05  # a hit met at a grazing angle has no useful derivative
         safe = np.where(facing, nu, -1.0)
-        perp_arm = np.stack([-arm[:, 1], arm[:, 0]], axis=1)
-        perp_u = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        perp_arm = arm[:, ::-1] * _PERP  # (-y, x): exact, as a product by -1 and 1 is
+        perp_u = u[:, ::-1] * _PERP
         dd = np.empty((len(nu), 3))
         dd[:, 0] = -normal[:, 0] / safe
         dd[:, 1] = -normal[:, 1] / safe

@@ -69,11 +69,15 @@ class RayCaster:
         self.length = length
         self.direction = (self.end - self.start) / length
         """Each ray's unit direction in the base frame ((n, 3))."""
+        self._lx, self._ly = self.start[None, :, :1], self.start[None, :, 1:2]
+        self._dx, self._dy = self.direction[None, :, :1], self.direction[None, :, 1:2]
+        """The rays' starts' and directions' x and y in the base frame, each (1, n, 1), for :meth:`cast_from`."""
         pieces = _robot_pieces(client, body)
         self._reach = float(np.max(np.hypot(pieces[:, 0], pieces[:, 1]) + pieces[:, 2]))
         """Horizontal distance from the base's axis beyond which no shape of the robot reaches (m)."""
         self._gap = _gaps(pieces, self.start, self.end)
         """Each ray's distance from the robot's shapes, at least ((n,) m)."""
+        self._gap_min = float(self._gap.min())
         self._near_norm = float(np.hypot(self._reach + NEAR_M, np.abs(self.start[:, 2]).max()))
         """The largest distance from the base's origin of a ray's point within NEAR_M of the robot's reach (m)."""
         self._far_norm = float(np.linalg.norm(np.concatenate([self.start, self.end]), axis=1).max())
@@ -106,33 +110,42 @@ class RayCaster:
         point from the first (``dq``, ``dyaw`` the poses' difference, ``l`` the point in the base
         frame), so the first pose's ray is tested with the margin widened by the largest such
         distance."""
-        pos, rot = self.pose()
-        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        lx, ly, lz = self.start.T
-        dx, dy = self.direction[:, 0], self.direction[:, 1]
-        start = np.empty((len(poses), len(lx), 3))
-        start[..., 0] = poses[:, :1] + c * lx - s * ly
-        start[..., 1] = poses[:, 1:2] + s * lx + c * ly
-        start[..., 2] = pos[2] + lz
+        pos, orn = self._base(self.body)
+        rot = self._matrix(orn)  # row-major (9,)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        m = len(poses)
+        # x and y of every ray at once: (q + R l)_x = qx + c lx + (-s) ly, _y = qy + s lx + c ly,
+        # each element the same sums and products, in the same order, as one axis at a time
+        cos_sin, minus_sin_cos = np.empty((m, 1, 2)), np.empty((m, 1, 2))
+        cos_sin[:, 0, 0] = minus_sin_cos[:, 0, 1] = c
+        cos_sin[:, 0, 1] = s
+        minus_sin_cos[:, 0, 0] = -s
+        start = np.empty((m, len(self.start), 3))
+        start[..., :2] = poses[:, None, :2] + cos_sin * self._lx + minus_sin_cos * self._ly
+        start[..., 2] = pos[2] + self.start[:, 2]
         direction = np.zeros_like(start)
-        direction[..., 0] = c * dx - s * dy
-        direction[..., 1] = s * dx + c * dy
+        direction[..., :2] = cos_sin * self._dx + minus_sin_cos * self._dy
         end = start + self.length * direction
-        x0, y0, yaw0 = poses[0]
+        x0, y0, yaw0 = poses[0].tolist()
         spread = float((np.hypot(poses[:, 0] - x0, poses[:, 1] - y0) + np.abs(poses[:, 2] - yaw0) * self._far_norm).max())
         near = self._near_others(start[0], direction[0], spread, (x0, y0, pos[2]))
-        cast = near[None, :] | (self._gap[None, :] - self._shift(poses, pos, rot)[:, None] <= CLEARANCE_M)
-        return self._cast(start.reshape(-1, 3), end.reshape(-1, 3), cast.reshape(-1)), start, direction
+        shift = self._shift(poses, pos, rot, c, s)
+        if self._gap_min - shift.max() > CLEARANCE_M:  # every ray clears the robot from every pose
+            cast = near[None, :].repeat(m, axis=0).reshape(-1)
+        else:
+            cast = (near[None, :] | (self._gap[None, :] - shift[:, None] <= CLEARANCE_M)).reshape(-1)
+        return self._cast(start.reshape(-1, 3), end.reshape(-1, 3), cast), start, direction
 
-    def _shift(self, poses: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    def _shift(self, poses: np.ndarray, pos, rot, c: np.ndarray, s: np.ndarray) -> np.ndarray:
         """How far, at most, a point of a ray near the robot moves from where it is in the base
         frame when the rays are cast from each pose instead of from the robot ((m,) m; inf where a
-        ray's far part could come near the robot). A ray from a pose meets the robot as the local
-        ray meets a copy of it moved by the rigid motion ``rot^T (Rz(yaw) l + q - pos)``: its
-        translation's length plus ``|Rz(yaw) - rot|`` (the Frobenius norm, ``sqrt(6 - 2 tr(Rz'
-        rot))``) times the point's distance from the base's origin."""
-        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        trace = c * (rot[0, 0] + rot[1, 1]) + s * (rot[1, 0] - rot[0, 1]) + rot[2, 2]
+        ray's far part could come near the robot), for the robot at ``pos`` with the rotation
+        matrix ``rot`` (row-major (9,)), and ``c``, ``s`` the cosines and sines of the poses' yaws.
+        A ray from a pose meets the robot as the local ray meets a copy of it moved by the rigid
+        motion ``rot^T (Rz(yaw) l + q - pos)``: its translation's length plus ``|Rz(yaw) - rot|``
+        (the Frobenius norm, ``sqrt(6 - 2 tr(Rz' rot))``) times the point's distance from the
+        base's origin."""
+        trace = c * (rot[0] + rot[4]) + s * (rot[3] - rot[1]) + rot[8]
         spin = np.sqrt(np.maximum(6.0 - 2.0 * trace, 0.0))
         move = np.hypot(poses[:, 0] - pos[0], poses[:, 1] - pos[1])
         far_ok = move + spin * self._far_norm < NEAR_M - CLEARANCE_M
@@ -186,8 +199,10 @@ class RayCaster:
         if len(index):
             body, _, frac, _, hit_normal = zip(*self._ray_batch(start[index], end[index], numThreads=1))
             fraction[index] = frac
-            bodies[index] = body
-            normal[index] = hit_normal
+            met = [i for i, b in enumerate(body) if b >= 0]
+            if met:  # a miss's normal is zero, as Bullet gives it
+                bodies[index] = body
+                normal[index[met]] = [hit_normal[i] for i in met]
         return fraction, bodies, normal
 
 
