@@ -109,9 +109,7 @@ class IRLocaliser:
         yaw = self.pose[2]
         cy, sy = np.cos(yaw), np.sin(yaw)
         self.pose = self.pose + np.array([cy * forward - sy * left, sy * forward + cy * left, turn])
-        f = np.eye(3)
-        f[0, 2] = -sy * forward - cy * left
-        f[1, 2] = cy * forward - sy * left
+        f = np.array([[1.0, 0.0, -sy * forward - cy * left], [0.0, 1.0, cy * forward - sy * left], [0.0, 0.0, 1.0]])
         dist = np.hypot(forward, left)
         q_pos = (c.per_metre * dist) ** 2
         q = np.diag([q_pos, q_pos, (c.turn_per_rad * abs(turn) + c.turn_per_metre * dist) ** 2])
@@ -124,7 +122,12 @@ class IRLocaliser:
         out ``max_held`` times becomes the odometry's new start for that wheel."""
         c, odometry = self.config, self.odometry
         last = odometry.counts
-        ok = np.abs(counts - last) * odometry.pulse_m <= c.max_step_m * (self.held + 1)
+        pulse, step = odometry.pulse_m, c.max_step_m
+        # per wheel, in plain floats (two of them: cheaper than numpy's calls, the same sums)
+        ok = [abs(n - m) * pulse <= step * (h + 1) for n, m, h in zip(counts.tolist(), last.tolist(), self.held.tolist())]
+        if all(ok) and not self.held.any():
+            return counts.copy()
+        ok = np.array(ok)
         self.held = np.where(ok, 0, self.held + 1)
         jumped = self.held >= c.max_held
         if jumped.any():
