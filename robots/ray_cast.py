@@ -31,6 +31,8 @@ own frame they are cheap, and leaving some out costs about what it saves.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pybullet
 
@@ -126,30 +128,36 @@ class RayCaster:
         direction = np.zeros_like(start)
         direction[..., :2] = cos_sin * self._dx + minus_sin_cos * self._dy
         end = start + self.length * direction
-        x0, y0, yaw0 = poses[0].tolist()
-        spread = float((np.hypot(poses[:, 0] - x0, poses[:, 1] - y0) + np.abs(poses[:, 2] - yaw0) * self._far_norm).max())
+        rows = poses.tolist()
+        x0, y0, yaw0 = rows[0]
+        far = self._far_norm
+        spread = max(math.hypot(x - x0, y - y0) + abs(yaw - yaw0) * far for x, y, yaw in rows)
         near = self._near_others(start[0], direction[0], spread, (x0, y0, pos[2]))
-        shift = self._shift(poses, pos, rot, c, s)
-        if self._gap_min - shift.max() > CLEARANCE_M:  # every ray clears the robot from every pose
+        shift = self._shift(rows, pos, rot, c.tolist(), s.tolist())
+        if self._gap_min - max(shift) > CLEARANCE_M:  # every ray clears the robot from every pose
             cast = near[None, :].repeat(m, axis=0).reshape(-1)
         else:
-            cast = (near[None, :] | (self._gap[None, :] - shift[:, None] <= CLEARANCE_M)).reshape(-1)
+            cast = (near[None, :] | (self._gap[None, :] - np.array(shift)[:, None] <= CLEARANCE_M)).reshape(-1)
         return self._cast(start.reshape(-1, 3), end.reshape(-1, 3), cast), start, direction
 
-    def _shift(self, poses: np.ndarray, pos, rot, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    def _shift(self, poses: list, pos, rot, c: list, s: list) -> list[float]:
         """How far, at most, a point of a ray near the robot moves from where it is in the base
-        frame when the rays are cast from each pose instead of from the robot ((m,) m; inf where a
-        ray's far part could come near the robot), for the robot at ``pos`` with the rotation
-        matrix ``rot`` (row-major (9,)), and ``c``, ``s`` the cosines and sines of the poses' yaws.
-        A ray from a pose meets the robot as the local ray meets a copy of it moved by the rigid
-        motion ``rot^T (Rz(yaw) l + q - pos)``: its translation's length plus ``|Rz(yaw) - rot|``
-        (the Frobenius norm, ``sqrt(6 - 2 tr(Rz' rot))``) times the point's distance from the
-        base's origin."""
-        trace = c * (rot[0] + rot[4]) + s * (rot[3] - rot[1]) + rot[8]
-        spin = np.sqrt(np.maximum(6.0 - 2.0 * trace, 0.0))
-        move = np.hypot(poses[:, 0] - pos[0], poses[:, 1] - pos[1])
-        far_ok = move + spin * self._far_norm < NEAR_M - CLEARANCE_M
-        return np.where(far_ok, move + spin * self._near_norm, np.inf)
+        frame when the rays are cast from each pose ((x, y, yaw) each) instead of from the robot
+        (m per pose; inf where a ray's far part could come near the robot), for the robot at
+        ``pos`` with the rotation matrix ``rot`` (row-major (9,)), and ``c``, ``s`` the cosines
+        and sines of the poses' yaws. A ray from a pose meets the robot as the local ray meets a
+        copy of it moved by the rigid motion ``rot^T (Rz(yaw) l + q - pos)``: its translation's
+        length plus ``|Rz(yaw) - rot|`` (the Frobenius norm, ``sqrt(6 - 2 tr(Rz' rot))``) times
+        the point's distance from the base's origin. Seven poses: plain floats, cheaper than numpy."""
+        diagonal, across, vertical = rot[0] + rot[4], rot[3] - rot[1], rot[8]
+        px, py = pos[0], pos[1]
+        far, near, limit = self._far_norm, self._near_norm, NEAR_M - CLEARANCE_M
+        out = []
+        for (x, y, _), cos, sin in zip(poses, c, s):
+            spin = math.sqrt(max(6.0 - 2.0 * (cos * diagonal + sin * across + vertical), 0.0))
+            move = math.hypot(x - px, y - py)
+            out.append(move + spin * near if move + spin * far < limit else math.inf)
+        return out
 
     def _near_others(self, start: np.ndarray, direction: np.ndarray, widen: float, centre) -> np.ndarray:
         """Which rays, in the world frame ((n, 3) starts and unit directions, from the pose at
