@@ -187,16 +187,13 @@ class RayCaster:
                               (box_hi[0] - box_lo[0]) / 2 + grow, (box_hi[1] - box_lo[1]) / 2 + grow))
         if not boxes:
             return np.zeros(len(start), dtype=bool)
-        bx, by, hx, hy = (np.array(v) for v in zip(*boxes))  # (K,) each
-        half = 0.5 * self.length
-        mid = start[:, :2] + half * direction[:, :2]
-        arm = half * direction[:, :2]
+        bx, by, hx, hy = np.array(boxes).T  # (K,) each
+        arm = (0.5 * self.length) * direction[:, :2]  # from each ray's middle to its end
+        mid = start[:, :2] + arm
         ax, ay = arm[:, :1], arm[:, 1:]
-        rx, ry = np.abs(ax), np.abs(ay)
+        rx, ry = np.abs(arm).T[:, :, None]
         ox, oy = mid[:, :1] - bx, mid[:, 1:] - by  # (n, K)
-        apart = np.abs(ox) > hx + rx
-        apart |= np.abs(oy) > hy + ry
-        apart |= np.abs(ax * oy - ay * ox) > hx * ry + hy * rx
+        apart = (np.abs(ox) > hx + rx) | (np.abs(oy) > hy + ry) | (np.abs(ax * oy - ay * ox) > hx * ry + hy * rx)
         return ~apart.all(axis=1)
 
     def _cast(self, start: np.ndarray, end: np.ndarray, cast: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
