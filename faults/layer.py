@@ -24,6 +24,8 @@ same object), and so does a targeted stream while no fault on it is active.
 
 from __future__ import annotations
 
+import math
+
 from collections import deque
 from typing import Any, Callable, Literal, Optional, Sequence, Union
 
@@ -272,6 +274,9 @@ class FaultLayer:
             self._healthy[name] = (failed, kind)
         self._hits: dict[str, list[tuple[np.ndarray, int]]] = {}
         """Per stream, the elements each fault failed in the last value, and its kind index."""
+        self._quiet_until = {stream: _quiet_until(fs) for stream, fs in self._by_stream.items()}
+        """Per stream, the time before which none of its faults is under way or starts (ns; -1
+        while one is under way): a value before it passes with nothing to visit."""
 
     def apply(self, stream: str, t_ns: int, value: np.ndarray) -> tuple[np.ndarray, Sequence[Event]]:
         """The observed ``value`` of ``stream`` at ``t_ns`` and the events this call caused."""
@@ -279,6 +284,11 @@ class FaultLayer:
         if not targeting:
             return value, ()
         history = self._history.get(stream)
+        if t_ns < self._quiet_until[stream]:  # no fault under way on the stream, none due yet
+            if history is not None:
+                history.append(value.astype(float))
+            self._hits[stream] = []
+            return value, ()
         out: np.ndarray | None = None
         hits: list[tuple[np.ndarray, int]] = []
         events: list[Event] = []
@@ -313,6 +323,8 @@ class FaultLayer:
         if history is not None:
             history.append(value.astype(float))
         self._hits[stream] = hits
+        if events:  # a fault started or ended: the stream's quiet time moves
+            self._quiet_until[stream] = _quiet_until(targeting)
         return (value if out is None else out), events
 
     def last_truth(self, stream: str) -> tuple[np.ndarray, np.ndarray]:
@@ -323,7 +335,7 @@ class FaultLayer:
         hits = self._hits.get(stream)
         if not hits:
             return self._healthy[stream]
-        size = CATALOGUE[stream].size
+        size = len(self._healthy[stream][0])  # the stream's size (the catalogue's, kept)
         failed, kind = np.zeros(size, dtype=bool), np.zeros(size, dtype=np.int8)
         for hit, code in hits:
             failed[hit] = True
@@ -341,3 +353,11 @@ class FaultLayer:
     @staticmethod
     def _event(f: _Active, t_ns: int, kind: str, data: dict) -> Event:
         return Event(FAULT_EVENTS, t_ns, kind, f.name, {"fault": f.spec.fault, "stream": f.spec.stream, **data})
+
+
+def _quiet_until(faults: Sequence[_Active]) -> float:
+    """The earliest time one of ``faults`` starts, none being under way (ns; inf if none will);
+    -1 while one is under way."""
+    if any(f.active for f in faults):
+        return -1
+    return min((f.next_ns for f in faults if f.next_ns is not None), default=math.inf)
