@@ -297,8 +297,9 @@ class Twin:
         value, std = expected
         self.masker.expect(stages.stream, t_ns, value, std)
         if stages.expected is not None:
-            self.sink.write(stages.expected, t_ns, np.asarray(value, dtype=float))
-            self.sink.write(stages.expected_std, t_ns, np.broadcast_to(np.asarray(std, dtype=float), np.shape(value)))
+            value, std = np.asarray(value, dtype=float), np.asarray(std, dtype=float)
+            self.sink.write(stages.expected, t_ns, value)
+            self.sink.write(stages.expected_std, t_ns, std if std.shape == value.shape else np.broadcast_to(std, value.shape))
 
     def _through(self, stages: _Stages, t_ns: int, value: np.ndarray) -> np.ndarray:
         """One value through the seam: true -> faults -> observed -> mask -> masked + flags."""

@@ -216,7 +216,7 @@ class StageSink:
         rows = self._rows.get(topic)
         if rows is None:
             return
-        rows.append(np.array(value))  # a copy: the caller may reuse its array
+        rows.append(value.copy() if type(value) is np.ndarray else np.array(value))  # a copy: the caller may reuse its array
         times = self._clock.get(topic)
         if times is not None:
             times.append(int(t_ns))
