@@ -117,6 +117,10 @@ class IRRing:
         self._ray_slope = (padded[:, 2 * half:] - padded[:, :-2 * half]) / (2 * half * GRID_MM * 1e-3)
         """d counts / d distance of one ray ((8, G), counts per m), for :meth:`predict_at`."""
         self._rows = np.arange(n)
+        self._row_start = (self._rows * len(grid))[:, None]
+        """Where each sensor's row of :attr:`_ray_table` and :attr:`_ray_slope` starts in them
+        flattened ((8, 1)): a gather of one index per ray, cheaper than a row and column each."""
+        self._ray_table_flat, self._ray_slope_flat = self._ray_table.ravel(), self._ray_slope.ravel()
         self._top_index = len(grid) - 1
         self._reflectivity: dict[int, float] = {}
         self._noise: list[list[float]] = []
@@ -169,7 +173,7 @@ class IRRing:
             for body, stretch in self._reflectivity.items():
                 d[bodies == body] *= stretch
         index = np.minimum(np.rint(d * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(-1, *self._shape)
-        means = self._ray_table[self._rows[:, None], index] @ self.ray_weights
+        means = self._ray_table_flat.take(index + self._row_start) @ self.ray_weights
         return means[0] if len(means) == 1 else means
 
     def predict_at(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,14 +213,14 @@ class IRRing:
                 stretch[bodies == body] = s
             d = d * stretch
         index = np.minimum(np.rint(d * (1e3 / GRID_MM)).astype(np.intp), self._top_index).reshape(self._shape)
-        rows = self._rows[:, None]
-        counts = self._ray_table[rows, index] @ self.ray_weights
+        index = index + self._row_start
+        counts = self._ray_table_flat.take(index) @ self.ray_weights
         dd = np.zeros((len(d), 3))
         hit = np.flatnonzero(bodies >= 0)  # a ray that meets nothing has no derivative
         if len(hit):
             dd[hit] = self._displacement(pose, normal[hit, :2], start.reshape(-1, 3)[hit, :2],
                                          direction.reshape(-1, 3)[hit, :2], along[hit])
-        slope = self._ray_slope[rows, index].reshape(-1)
+        slope = self._ray_slope_flat.take(index).reshape(-1)
         if stretch is not None:
             slope = slope * stretch  # counts per m of true distance
         jac = (slope[:, None] * dd).reshape(*self._shape, 3)

@@ -174,7 +174,8 @@ class IRLocaliser:
         c, ring = self.config, self.ring.config
         z = np.asarray(reading, dtype=float)
         noise = ring.noise_std_counts + ring.noise_rel * counts
-        lin = np.linalg.norm(jac[:, :2], axis=1) * c.linear_m
+        planar = jac[:, :2]
+        lin = np.sqrt(np.add.reduce(planar * planar, axis=1)) * c.linear_m  # np.linalg.norm's own sums, its wrapper left out
         r = noise**2 + c.model_counts**2 + lin**2
         innovation = z - counts
         use = (np.abs(innovation) <= c.gate * np.sqrt(r + spread**2)) & (z != counts) & (z < IR_SATURATED_COUNTS)
