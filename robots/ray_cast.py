@@ -125,7 +125,7 @@ class RayCaster:
         start = np.empty((m, len(self.start), 3))
         start[..., :2] = poses[:, None, :2] + cos_sin * self._lx + minus_sin_cos * self._ly
         start[..., 2] = pos[2] + self.start[:, 2]
-        direction = np.zeros_like(start)
+        direction = np.zeros((m, len(self.start), 3))
         direction[..., :2] = cos_sin * self._dx + minus_sin_cos * self._dy
         end = start + self.length * direction
         rows = poses.tolist()
