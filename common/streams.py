@@ -90,9 +90,11 @@ class Stream:
     watcher: str = "history"
     _low: np.ndarray = field(init=False, repr=False, compare=False)
     _high: np.ndarray = field(init=False, repr=False, compare=False)
+    _size: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = int(np.prod(self.shape))
+        object.__setattr__(self, "_size", n)
         if not (len(self.low) == len(self.high) == len(self.channels) == n):
             raise ValueError(f"{self.name}: low, high and channels must have {n} elements")
         if self.kind not in ("sensor", "command"):
@@ -109,7 +111,7 @@ class Stream:
     @property
     def size(self) -> int:
         """Number of elements in one value."""
-        return int(np.prod(self.shape))
+        return self._size
 
     def in_range(self, value: np.ndarray) -> np.ndarray:
         """Bool array of ``value``'s shape: finite and inside the valid range."""
