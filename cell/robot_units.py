@@ -250,8 +250,8 @@ class AgvUnit:
         """Encoder counts feed the controllers, the odometry and the localiser; the IR ring
         feeds the localiser."""
         if stream == ENCODERS.name:
-            if not np.isfinite(value).all():  # the localiser would hold a missing count; the controllers cannot
-                raise ValueError(f"{stream}: a count is not finite ({value.tolist()})")
+            if not np.isfinite(value).all():  # a count that did not arrive: the last one stands (counts accumulate,
+                value = np.where(np.isfinite(value), value, self.counts)  # so the next one brings the motion)
             self.counts = value
             if self.odometry is not None:
                 self.odometry.update(value)

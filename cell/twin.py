@@ -214,6 +214,10 @@ class Twin:
         ]
         self._expects = {id(unit): getattr(unit, "expect", None) for unit in self.units}
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
+        self._applied: dict[str, np.ndarray] = {}
+        """The last command each command stream's unit applied: what it holds where a value is missing."""
+        self._applied_held: dict[str, bool] = {}
+        """Command streams whose unit held a command (their mission event is out)."""
         self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
         self._phases: dict[str, tuple | None] = {
             unit.name: None for unit in self.units if getattr(unit, "phase", None) is not None}
@@ -247,9 +251,9 @@ class Twin:
                     self.masker.plan(stages.stream, t_ns, desired)
                 command = self._through(stages, t_ns, desired)
                 if not np.isfinite(command).all():
-                    upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
-                    raise MissingValueError(_missing(unit, stages.stream, t_ns, "actuators" + upstream))
+                    command = self._hold(unit, stages.stream, t_ns, command, desired)
                 unit.apply(command)
+                self._applied[stages.stream] = command
         for hook in self.hooks:
             hook.before_step(self)
         world.step()
@@ -271,6 +275,22 @@ class Twin:
             self._share_phases(t_ns)
         for event in self.masker.take_events():
             self.sink.event(event)
+
+    def _hold(self, unit: Unit, stream: str, t_ns: int, command: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """A command with missing values (NaN: a dropout the masker let through): the unit keeps
+        what it applied last for those elements, as a motor controller keeps its last setpoint
+        when a command does not arrive; the first time per stream a mission event says so. With
+        nothing applied yet on the stream, a located error (:class:`MissingValueError`)."""
+        last = self._applied.get(stream)
+        if last is None:
+            upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
+            raise MissingValueError(_missing(unit, stream, t_ns, "actuators" + upstream))
+        if not self._applied_held.get(stream):
+            self._applied_held[stream] = True
+            self.emit(Event(MISSION_EVENTS, t_ns, "held", unit.name,
+                            {"stream": stream, "text": f"a missing value reached the {unit.name}'s actuators: it "
+                                                       f"holds its last command there (first at this time)"}))
+        return np.where(np.isfinite(command), command, last)
 
     def _share_phases(self, t_ns: int) -> None:
         """Each unit's skill phase, when it changed: an event to the sink, and, with
@@ -343,6 +363,7 @@ class Twin:
         close in a ``finally``. Returns the ticks run; :attr:`status` says how it ended."""
         self.sink.open(run)
         self.status = "error"
+        self._applied, self._applied_held = {}, {}
         try:
             self.emit(Event(MISSION_EVENTS, self.world.t_ns, "start", run.mission, {"seed": run.seed}))
             ticks = self.run(max_ticks, progress=progress, until=until)

@@ -142,9 +142,28 @@ def test_malformed_fault_sections_give_located_errors(tmp_path, faults, message)
     assert f"{path}: {message}" in str(info.value)
 
 
-def test_a_dropout_reaching_a_controller_is_a_located_error_and_on_the_ir_ring_is_recorded():
-    drop = {"fault": "dropout", "stream": "agv/encoders", "indices": [0], "start_s": 0.2, "end_s": 0.3}
-    with pytest.raises(MissingValueError, match=r"agv/encoders at t = 0\.200 s: a missing value \(NaN\) reached the agv.s controllers"):
+def test_a_dropout_on_a_command_or_a_count_is_held_by_the_robot_and_said_once(recording_sink):
+    # no masker: the NaN reaches the AGV, which keeps its last command and its last count as a
+    # motor controller and an odometry do when a sample does not arrive; the run completes near
+    # the fault-free run, and one mission event per command stream says so
+    command = {"fault": "dropout", "stream": "agv/wheel_cmd", "start_s": 0.1, "end_s": 0.2}
+    count = {"fault": "dropout", "stream": "agv/encoders", "indices": [0], "start_s": 0.25, "end_s": 0.35}
+    free = run_mission(Mission.model_validate(SMALL))
+    sink = recording_sink()
+    held = run_mission(Mission.model_validate({**SMALL, "faults": [command, count]}), sink=sink)
+    assert held.faults == {"dropout": 2} and held.status == free.status
+    said = [e for e in sink.events if e.kind == "held"]
+    assert [(e.source, e.data["stream"]) for e in said] == [("agv", "agv/wheel_cmd")]
+    assert 0.1e9 <= said[0].t_ns < 0.2e9
+    missing = [v for topic, t, v in sink.values if topic == "agv/wheel_cmd/masked" and np.isnan(v).any()]
+    assert missing, "the NaN commands are in the record as they came"
+    a, b = (np.array(s.units["agv"]["end_pose"][:2]) for s in (free, held))
+    assert 0 < np.hypot(*(a - b)) < 0.005, "held for 100 ms, the path bends a little and goes on"
+
+
+def test_a_missing_first_command_is_a_located_error_and_on_the_ir_ring_is_recorded():
+    drop = {"fault": "dropout", "stream": "agv/wheel_cmd", "start_s": 0.0, "end_s": 0.1}
+    with pytest.raises(MissingValueError, match=r"agv/wheel_cmd at t = 0\.000 s: a missing value \(NaN\) reached the agv.s actuators"):
         run_mission(Mission.model_validate({**SMALL, "faults": [drop]}))
     summary = run_mission(Mission.model_validate({**SMALL, "faults": [{**drop, "stream": "agv/ir"}]}))
     assert summary.faults == {"dropout": 1}
