@@ -61,6 +61,12 @@ class PredictorSection(Strict):
     def _known(cls, v: str) -> str:
         return MASKERS.require(v)
 
+    @field_validator("mode", mode="before")
+    @classmethod
+    def _off_unquoted(cls, v: Any) -> Any:
+        """YAML reads an unquoted ``off`` as false: ``mode: off`` means the mode off."""
+        return "off" if v is False else v
+
 
 class LogSection(Strict):
     """Where the run's records go (besides the digest that the summary prints)."""

@@ -36,6 +36,11 @@ from missions.schema import MAX_SEED, LogSection, Mission
 __all__ = ["SweepTask", "label", "parse_seeds", "parse_sets", "plan", "run_task"]
 
 
+YAML11_WORDS = frozenset({"on", "off", "yes", "no", "y", "n"})
+"""Words YAML 1.1 reads as booleans, kept as words in ``--set`` values (a boolean setting takes
+them as such: ``predictor.learn=yes``)."""
+
+
 def parse_seeds(text: str) -> list[int]:
     """Seeds from ``A..B`` (both included), ``A,B,C`` or a mix (``1..5,9``), in the order given."""
     if not text.strip():
@@ -85,6 +90,9 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, list[Any]]]:
             raise UserError(f"--set {item}: {key} is set twice; give its values in one --set, V1,V2")
         values = []
         for piece in _split(text):
+            if piece.lower() in YAML11_WORDS:  # a word: predictor.mode=off is the mode off, not false
+                values.append(piece)
+                continue
             try:
                 values.append(yaml.safe_load(piece))
             except yaml.YAMLError:

@@ -115,3 +115,10 @@ def test_cli_runs_a_bundled_mission_by_name_and_names_the_ones_it_has(tmp_path, 
     assert "mission      labyrinth" in done.stdout
     done = celltwin("run", "labyrint", "--no-log")
     assert done.returncode == 2 and "no bundled mission 'labyrint'" in done.stderr and "labyrinth" in done.stderr
+
+
+def test_an_unquoted_off_is_the_mode_off(tmp_path):
+    # YAML 1.1 reads off as false; the mode's own word must still mean the mode
+    assert load_mission(_write(tmp_path, "predictor: {mode: off}\n")).predictor.mode == "off"
+    with pytest.raises(ConfigError, match=r"predictor\.mode: Input should be 'off', 'flag' or 'mask' \(got True\)"):
+        load_mission(_write(tmp_path, "predictor: {mode: on}\n"))

@@ -43,6 +43,8 @@ def test_a_bad_seed_list_says_what_is_wrong(text, message):
 
 
 def test_overrides_make_a_grid_of_typed_values_in_task_order(tmp_path):
+    assert sw.parse_sets(["predictor.mode=off,flag", "predictor.learn=yes,false"]) == [
+        ("predictor.mode", ["off", "flag"]), ("predictor.learn", ["yes", False])], "YAML 1.1's words stay words"
     sets = sw.parse_sets(["predictor.mode=flag,mask", "arm.parts=[block1],[block1, block2]", "max_duration_s=2"])
     assert sets == [("predictor.mode", ["flag", "mask"]), ("arm.parts", [["block1"], ["block1", "block2"]]),
                     ("max_duration_s", [2])]
