@@ -12,7 +12,7 @@ from pydantic import BaseModel, ValidationError
 
 from common.errors import ConfigError, format_validation_error
 
-__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model", "mission_path"]
+__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model", "mission_path", "with_suggestions"]
 
 BUNDLED = Path(__file__).parent / "bundled"
 """The folder of mission files shipped with celltwin."""
@@ -62,10 +62,10 @@ def load_model(path: str | Path, model: type[M]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_with_suggestions(exc, model, str(path))) from exc
+        raise ConfigError(with_suggestions(exc, model, str(path))) from exc
 
 
-def _with_suggestions(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str) -> str:
     """The located error lines, an unknown key followed by the known key it most resembles
     (``agv.sequnce: unknown key; did you mean 'sequence'?``)."""
     lines = format_validation_error(exc, source).split("\n")

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any, Callable
 
 import yaml
+from pydantic import ValidationError
 
 from cell.campaign import CampaignUnit
 from cell.poses import PoseProbe
@@ -21,17 +22,18 @@ from cell.twin import Twin
 from cell.robot_units import AgvUnit, ArmUnit
 from cell.seeds import Seeds
 from cell.world import World
-from common.errors import ConfigError
+from common.errors import ConfigError, format_validation_error
 from faults import FaultLayer
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS, WRENCH
 from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, grasp_problems,
                             watched_streams)
 from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
-from missions.files import load_model
+from missions.files import load_model, with_suggestions
 from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
+from predictor.service.settings import ServiceSettings
 
 __all__ = ["RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
            "with_changes"]
@@ -138,7 +140,7 @@ def build_twin(mission: Mission, gui: bool = False, sink: Sink | None = None, wo
         masker = _masker(mission, world)
     except ConfigError as exc:
         world.close()
-        raise ConfigError(f"{where}: {exc}") from exc
+        raise ConfigError("\n".join(f"{where}: {line}" for line in str(exc).split("\n"))) from exc
     except BaseException:
         world.close()
         raise
@@ -182,6 +184,10 @@ def _masker(mission: Mission, world: World):
     params = masker_params(section.masker, section.params, world.seeds.seed)
     try:
         masker = MASKERS[section.masker](params)
+    except ValidationError as exc:  # the masker's settings: one located line per problem
+        known = ServiceSettings if exc.title == ServiceSettings.__name__ else None
+        text = with_suggestions(exc, known, "predictor.params") if known else format_validation_error(exc, "predictor.params")
+        raise ConfigError(re.sub(r"^predictor\.params: (?=\w[\w.]*: )", "predictor.params.", text, flags=re.M)) from None
     except ValueError as exc:
         raise ConfigError(f"predictor.params: {exc}") from exc
     return FlagOnly(masker) if section.mode == "flag" else masker

@@ -122,3 +122,13 @@ def test_an_unquoted_off_is_the_mode_off(tmp_path):
     assert load_mission(_write(tmp_path, "predictor: {mode: off}\n")).predictor.mode == "off"
     with pytest.raises(ConfigError, match=r"predictor\.mode: Input should be 'off', 'flag' or 'mask' \(got True\)"):
         load_mission(_write(tmp_path, "predictor: {mode: on}\n"))
+
+
+def test_the_service_settings_errors_name_their_keys(tmp_path):
+    path = _write(tmp_path, "agv: {sequence: m_shaped}\npredictor: {masker: service, params: "
+                            "{flase_alarm: 0.01, wheel_gate: -1}}\n")
+    with pytest.raises(ConfigError) as info:
+        build_twin(load_mission(path), source=str(path))
+    assert str(info.value).split("\n") == [
+        f"{path}: predictor.params.wheel_gate: Input should be greater than 0 (got -1)",
+        f"{path}: predictor.params.flase_alarm: unknown key; did you mean 'false_alarm'?"]
