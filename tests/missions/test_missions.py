@@ -132,3 +132,14 @@ def test_the_service_settings_errors_name_their_keys(tmp_path):
     assert str(info.value).split("\n") == [
         f"{path}: predictor.params.wheel_gate: Input should be greater than 0 (got -1)",
         f"{path}: predictor.params.flase_alarm: unknown key; did you mean 'false_alarm'?"]
+
+
+def test_the_model_end_heading_is_printed_within_a_turn():
+    # the model path's heading sums its turns (service_drift's square: 990 deg); the summary
+    # prints it as a heading, beside the robot's own
+    import math
+    from missions.runner import RunSummary
+    agv = {"path": "square", "end_pose": [-0.3, -1.2, math.radians(-90.1)], "model_end_pose": [-0.3, -1.2, math.radians(990.0)],
+           "position_error_m": 0.0, "yaw_error_rad": math.radians(-0.1), "speed_clips": 0}
+    lines = RunSummary("m", 3, 1, 0.1, 0.1, "completed", units={"agv": agv}).lines()
+    assert "model end    x -0.3000 m  y -1.2000 m  yaw -90.00 deg" in lines
