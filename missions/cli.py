@@ -164,6 +164,8 @@ def run(
         except ValidationError as exc:
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)
+    if json_out is not None and not json_out.parent.is_dir():  # said now, not after the run
+        raise UserError(f"--json: cannot write {json_out}: no folder {json_out.parent}")
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
 
     def lines(summary) -> str:
