@@ -307,7 +307,8 @@ def run_study(
     done = _read_journal(journal) if journal is not None and journal.is_file() else {}
     todo = [r for r in planned if _key(r) not in done]
     start = time.perf_counter()
-    bar = tqdm(total=len(todo), desc="reproduce", unit="run", disable=not progress)
+    # on a terminal only (disable=None), and wiped when done, as every command's progress is
+    bar = tqdm(total=len(todo), desc="reproduce", unit="run", leave=False, disable=None if progress else True)
     fresh: list[dict[str, object]] = []
     sink = journal.open("a", encoding="utf-8") if journal is not None else None
     try:
