@@ -87,7 +87,7 @@ def fit_summary(part: str, r: dict[str, Any]) -> tuple[str, str | None]:
     (what was fitted, on how many values or windows, the figure it reached), and a ``warning:
     OPTION: ...`` line when the part's input was not used (None otherwise)."""
     def pct(v: float) -> str:
-        return f"{100 * v:.2f} %"
+        return f"{100 * v:.2f}%"
 
     if r.get("fitted", "").startswith("no"):
         why = r["fitted"].removeprefix("no:").strip()

@@ -89,12 +89,12 @@ def test_fit_prints_one_line_per_part_and_warns_about_an_input_it_did_not_use(tm
     ir_line, wheel_line, grasp_line, model_line = done.stdout.splitlines()
     assert "{" not in done.stdout  # no raw dicts
     assert re.fullmatch(r"ir: detector trained on \d+ sensor values \(\d+ failed\) of 300 readings in 2 episodes, "
-                        r"2 passes; threshold 0\.\d{3}: recall \d+\.\d\d %, false alarms \d+\.\d\d % per clean value "
+                        r"2 passes; threshold 0\.\d{3}: recall \d+\.\d\d%, false alarms \d+\.\d\d% per clean value "
                         r"\(on those values\)", ir_line), ir_line
     gate = PredictorService().settings.wheel_gate  # the default service watches the encoders too
     assert wheel_line == f"wheel: not fitted (800 commands; the gate stays {gate:.2f} deviations)"
     assert grasp_line == ("grasp: features_forest on 24 windows (normal, collision, fr_collision, obstruction); "
-                          "training-set accuracy 100.00 %")
+                          "training-set accuracy 100.00%")
     assert model_line == f"model: {tmp_path / 'all.model'}"
     assert done.stderr.strip().splitlines() == [
         "warning: --wheel: not used: the service watches the encoders too, so the fallback gates the command plus "
@@ -103,7 +103,7 @@ def test_fit_prints_one_line_per_part_and_warns_about_an_input_it_did_not_use(tm
     alone = save_service(PredictorService({"streams": [WHEEL_CMD.name]}), tmp_path / "alone.model")
     done = celltwin("service", "fit", "--from", alone, "--wheel", tmp_path / "wheel.npz", "--out", tmp_path / "w.model")
     assert done.returncode == 0 and "warning" not in done.stderr, done.stderr
-    assert re.fullmatch(r"wheel: gate \d+\.\d\d deviations, set for 0\.10 % false alarms on \d+ clean values of 800 "
+    assert re.fullmatch(r"wheel: gate \d+\.\d\d deviations, set for 0\.10% false alarms on \d+ clean values of 800 "
                         r"commands", done.stdout.splitlines()[0]), done.stdout
 
     done = celltwin("service", "fit", "--ir", tmp_path / "few.npz", "--out", tmp_path / "few.model")
