@@ -59,8 +59,9 @@ def lp1(
     backend: str = typer.Option("local", "--backend", help=f"One of {', '.join(BACKENDS)}."),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (default: start a local one)."),
     mix: Optional[str] = typer.Option(
-        None, "--mix", help="Class mix NAME=COUNT,... (default: the real file's "
-        + ",".join(f"{k}={v}" for k, v in DEFAULT_MIX.items()) + ")."),
+        None, "--mix", help="Class proportions NAME=WEIGHT,..., scaled to --instances; NAME a staged "
+        "scenario or its LP1 label (fr_collision for front_collision). Default: the real file's "
+        + ",".join(f"{k}={v}" for k, v in DEFAULT_MIX.items()) + "."),
     errors: float = typer.Option(0.0, "--errors", help="Fraction of values made erroneous (0..0.03)."),
     only: Optional[int] = typer.Option(None, "--only", help="Regenerate this one instance alone and print it."),
 ) -> None:

@@ -106,8 +106,9 @@ def instance_seed(seed: int, index: int) -> int:
 
 
 def parse_mix(text: str | None) -> dict[str, int]:
-    """``normal=21,collision=17,...`` -> counts per scenario; LP1 spellings (``fr_collision``)
-    are accepted. None or empty: :data:`DEFAULT_MIX`. UserError naming the bad entry."""
+    """``normal=21,collision=17,...`` -> weights per scenario (the instances' proportions,
+    :func:`plan_tasks`); LP1 spellings (``fr_collision``) are accepted. None or empty:
+    :data:`DEFAULT_MIX`. UserError naming the bad entry."""
     if not text:
         return dict(DEFAULT_MIX)
     by_label = {label: name for name, label in LP1_LABELS.items()}
@@ -117,18 +118,19 @@ def parse_mix(text: str | None) -> dict[str, int]:
         key = key.strip()
         name = by_label.get(key, key)
         if not sep or name not in SCENARIOS:
-            raise UserError(f"--mix: {entry!r} is not NAME=COUNT with NAME one of {', '.join(SCENARIOS)}")
+            raise UserError(f"--mix: {entry!r} is not NAME=WEIGHT with NAME one of {', '.join(SCENARIOS)} "
+                            f"(or its LP1 label: {', '.join(sorted(set(by_label) - set(SCENARIOS)))})")
         try:
             count = int(value)
         except ValueError:
-            raise UserError(f"--mix: {entry!r}: the count {value.strip()!r} is not an integer") from None
+            raise UserError(f"--mix: {entry!r}: the weight {value.strip()!r} is not an integer") from None
         if count < 0:
-            raise UserError(f"--mix: {entry!r}: the count must be >= 0")
+            raise UserError(f"--mix: {entry!r}: the weight must be >= 0")
         if name in out:
             raise UserError(f"--mix: {name!r} is given twice")
         out[name] = count
     if sum(out.values()) == 0:
-        raise UserError("--mix: every count is 0")
+        raise UserError("--mix: every weight is 0")
     return out
 
 

@@ -21,8 +21,8 @@ MIX = {"normal": 2, "collision": 2, "front_collision": 2, "obstruction": 2}
 def test_mix_parsing_and_errors():
     assert parse_mix(None) == DEFAULT_MIX
     assert parse_mix("normal=3,fr_collision=1") == {"normal": 3, "front_collision": 1}
-    for text, message in (("normal", "NAME=COUNT"), ("nomal=2", "NAME=COUNT"), ("normal=x", "not an integer"),
-                          ("normal=-1", ">= 0"), ("normal=0", "every count is 0"), ("normal=1,normal=2", "twice")):
+    for text, message in (("normal", "NAME=WEIGHT"), ("nomal=2", "NAME=WEIGHT"), ("normal=x", "not an integer"),
+                          ("normal=-1", ">= 0"), ("normal=0", "every weight is 0"), ("normal=1,normal=2", "twice")):
         with pytest.raises(UserError, match=message):
             parse_mix(text)
 
