@@ -11,7 +11,9 @@ calibrates its threshold on further runs at other seeds (:func:`calibrate`). The
 dataset is the same bytes for any number of workers, each mission run is a function of its seed,
 and the fit is seeded, so the arrays are the same too, which the file's digest shows. The file
 shipped with the package, :data:`predictor.bundled.DEFAULT_SERVICE_MODEL`, is what ``celltwin
-service-model`` writes. It holds the IR watcher's learned arrays only: a mission that loads it
+service-model`` wrote on earlier code: rebuilt on later code the recipe's model found fewer of
+the no-map path's failed values (docs/service.md, "The no-map path's floor"), so the shipped
+file was kept, and the command's file differs from it. It holds the IR watcher's learned arrays only: a mission that loads it
 keeps its own streams and every setting of its own and of the code
 (:func:`predictor.service.store.load_service`).
 
@@ -164,6 +166,9 @@ def register(app: typer.Typer) -> None:
                                  "predictor/bundled/service_ir_twin.npz)."),
         workers: int = typer.Option(1, "--workers", min=1, help="Processes for the twin runs (same file for any number)."),
     ) -> None:
-        """Rebuild the default service model (the IR warm start) from twin data at the recipe's seeds."""
+        """Build the default service model's recipe (the IR warm start) from twin data at its seeds.
+
+        The shipped file was built by this recipe on earlier code and kept (docs/service.md); on
+        this code the file differs from it."""
         path = build_service_model(out, workers=workers)
         typer.echo(f"wrote {path}")
