@@ -154,7 +154,8 @@ class LogInfo:
         attachments: attachment names.
         fault_events: messages on ``faults/events``; fault_occurrences, faults_open: the
             occurrences they make and how many were open at the end; fault_specs: the entries
-            of the mission's ``faults:`` (None without its ``mission.yaml``).
+            of the mission's ``faults:`` (None without its ``mission.yaml``); faults_unread:
+            why the fault events could not be read (a damaged chunk), or None.
     """
 
     path: Path
@@ -169,6 +170,7 @@ class LogInfo:
     fault_occurrences: int = 0
     faults_open: int = 0
     fault_specs: Optional[int] = None
+    faults_unread: Optional[str] = None
 
     def lines(self) -> list[str]:
         run = self.metadata.get("run", {})
@@ -184,7 +186,10 @@ class LogInfo:
         ]
         if "records" in result:
             out.append(f"records      {describe_records(result['records'])}")
-        if self.fault_events:
+        if self.fault_events and self.faults_unread:
+            out.append(f"faults       {self.fault_events} fault events, not read: {self.faults_unread} "
+                       f"(`celltwin logs recover {self.path} GOOD.mcap` keeps the chunks that read)")
+        elif self.fault_events:
             out.append(f"faults       {describe_faults(self.fault_occurrences, self.fault_specs, open_at_end=self.faults_open)}"
                        f" ({self.fault_events} fault events)")
         if "recovered" in self.metadata:
@@ -262,8 +267,11 @@ class LogFile:
         faults: dict[str, int] = {}
         n_events = sum(t.messages for t in topics if t.topic == FAULT_EVENTS)
         if n_events:
-            occurrences = self.fault_occurrences()
-            faults = {"fault_occurrences": len(occurrences), "faults_open": sum(o.open for o in occurrences)}
+            try:
+                occurrences = self.fault_occurrences()
+                faults = {"fault_occurrences": len(occurrences), "faults_open": sum(o.open for o in occurrences)}
+            except LogError as exc:  # a damaged chunk holds fault events: the rest of the summary stands
+                faults = {"faults_unread": str(exc).removeprefix(f"{self.path}: ")}
         return LogInfo(self.path, topics, stats.message_start_time, stats.message_end_time, stats.message_count,
                        stats.chunk_count, self.metadata(), tuple(a.name for a in s.attachment_indexes),
                        fault_events=n_events, fault_specs=self.fault_specs(), **faults)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -70,10 +71,20 @@ def write_report(log: LogFile, out: str | Path, progress: Callable[[str], None] 
     """Write ``report.md`` and the plots of every section the log has topics for into ``out``;
     ``progress(title)``, if given, is called as each section is done."""
     out = Path(out)
+    made = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LogError(f"{out}: cannot create the report folder: {exc.strerror or exc}") from None
+    try:
+        return _write(log, out, progress)
+    except BaseException:
+        if made:  # a report that failed leaves no folder it made behind
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _write(log: LogFile, out: Path, progress: Callable[[str], None] | None) -> Report:
     info = log.info()
     run, result = info.metadata.get("run", {}), info.metadata.get("result", {})
     report = Report(out)

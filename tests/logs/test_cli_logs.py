@@ -6,7 +6,7 @@ import pytest
 from mcap.reader import make_reader
 
 from common.events import Event
-from common.streams import GRASP_EVENTS, WRENCH
+from common.streams import FAULT_EVENTS, GRASP_EVENTS, WRENCH
 from logs.mcap_sink import McapSink
 from logs.sink import RunInfo
 from predictor.datasets import read_lp
@@ -136,6 +136,7 @@ def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, s
     err = done.stderr
     assert done.returncode == 2 and "Traceback" not in err
     assert err.strip().startswith(f"error: {bad}: corrupt data while reading")
+    assert not (tmp_path / "r").exists(), "a report that failed leaves no folder it made"
     from logs.reader import open_log
     from logs.recover import recover
 
@@ -144,6 +145,23 @@ def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, s
     assert not kept.complete and kept.skipped == 1 and "damaged chunks skipped" in kept.damage
     assert kept.chunks == whole.chunks - 1 and 0 < kept.messages < whole.messages
     assert open_log(tmp_path / "good.mcap").info().messages == kept.messages
+
+
+def test_info_reads_a_log_whose_fault_events_lie_in_a_damaged_chunk(tmp_path, small_run, celltwin):
+    data = bytearray(small_run.path.read_bytes())
+    with open(small_run.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    faults = next(cid for cid, c in summary.channels.items() if c.topic == FAULT_EVENTS)
+    chunk = next(c for c in summary.chunk_indexes if faults in c.message_index_offsets)
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    for i in range(middle, middle + 64):
+        data[i] ^= 0x5A
+    (tmp_path / "bad.mcap").write_bytes(bytes(data))
+    done = celltwin("logs", "info", tmp_path / "bad.mcap")
+    assert done.returncode == 0, done.stderr
+    line = next(line for line in done.stdout.splitlines() if line.startswith("faults"))
+    assert "fault events, not read: corrupt data while reading faults/events" in line and "logs recover" in line
+    assert f"digest       {small_run.summary.digest}" in done.stdout, "the rest of the summary stands"
 
 
 def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, celltwin):
