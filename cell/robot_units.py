@@ -300,6 +300,7 @@ class AgvUnit:
     def _path_name(self) -> str:
         if self.runner is not None:
             return self.spec.sequence or f"{len(self.runner.rows)} rows"
-        return f"{len(self.tracker.reference.waypoints)} waypoints"
+        n = len(self.tracker.reference.waypoints)
+        return f"{n} waypoint{'s' * (n != 1)}"
 
 

@@ -182,7 +182,7 @@ class LogInfo:
             f"digest       {result.get('digest', '-')}",
             f"time         {self.start_ns * 1e-9:.3f} .. {self.end_ns * 1e-9:.3f} s simulated"
             f" ({(self.end_ns - self.start_ns) * 1e-9:.3f} s)",
-            f"messages     {describe_messages(self.messages, result.get('records'), noun=False)} in {self.chunks} chunks",
+            f"messages     {describe_messages(self.messages, result.get('records'), noun=False)} in {self.chunks} chunk{'s' * (self.chunks != 1)}",
         ]
         if "records" in result:
             out.append(f"records      {describe_records(result['records'])}")

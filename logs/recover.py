@@ -55,7 +55,7 @@ class Recovered:
             source = (f"source       {self.bytes_read} of {self.bytes_total} bytes readable ({rest} unreadable); "
                       f"damage: {self.damage}")
         return [
-            f"recovered    {self.messages} messages in {self.chunks} chunks, up to {self.last_ns * 1e-9:.3f} s simulated",
+            f"recovered    {self.messages} messages in {self.chunks} chunk{'s' * (self.chunks != 1)}, up to {self.last_ns * 1e-9:.3f} s simulated",
             source,
         ]
 

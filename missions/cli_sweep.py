@@ -73,8 +73,8 @@ def sweep(
         raise typer.Exit(130)
     typer.echo(f"sweep: {len(tasks)} runs ({len(specs)} mission{'s' * (len(specs) > 1)}, {len(seed_list)} seeds"
                f"{_points(len(tasks) // (len(specs) * len(seed_list))) if overrides else ''}) in "
-               f"{wall:.1f} s on {workers} {backend} worker{'s' * (workers > 1)}: {len(tasks) - failed} ran, "
-               f"{failed} failed")
+               f"{wall:.1f} s on {workers} {backend} worker{'s' * (workers > 1)}: {len(tasks) - failed} ran without an "
+               f"error, {failed} failed")
     for r in sorted(rows.values(), key=lambda r: r["index"]):
         if r["error"] is not None:
             typer.echo(f"failed: {r['error']}")

@@ -255,7 +255,8 @@ class RunSummary:
         ]
         arm = self.units.get("arm")
         if arm:
-            out.append(f"grasps       {arm['grasps_made']} made of {arm['approaches']} approaches")
+            n = arm["approaches"]
+            out.append(f"grasps       {arm['grasps_made']} made of {n} approach{'es' * (n != 1)}")
         campaign = self.units.get("campaign")
         if campaign:
             labels = ", ".join(f"{label} {n}" for label, n in sorted(campaign["labels"].items()))

@@ -29,7 +29,8 @@ from typing import Any, Iterable, Sequence
 import yaml
 from pydantic import ValidationError
 
-from common.errors import UserError, format_validation_error
+from common.errors import UserError
+from missions.files import with_suggestions
 from missions.runner import run_mission
 from missions.schema import MAX_SEED, LogSection, Mission
 
@@ -143,7 +144,7 @@ def _changed(mission: Mission, point: Iterable[tuple[str, Any]], where: str) -> 
         return Mission.model_validate(data)
     except ValidationError as exc:
         shown = " ".join(f"{k}={v}" for k, v in point)
-        raise UserError(format_validation_error(exc, f"--set {shown}: {where}")) from None
+        raise UserError(with_suggestions(exc, Mission, f"--set {shown}: {where}")) from None
 
 
 def label(point: Sequence[tuple[str, Any]]) -> str:

@@ -66,7 +66,7 @@ def test_overrides_make_a_grid_of_typed_values_in_task_order(tmp_path):
     ("predictor.mode", "--set predictor.mode: give KEY=VALUE or KEY=V1,V2"),
     ("seed=3", "--set seed=3: seed is the sweep's own"),
     ("predictor.mode=often", "--set predictor.mode=often: shift.yaml: predictor.mode:"),
-    ("predictor.mod=flag", "--set predictor.mod=flag: shift.yaml: predictor.mod: unknown key"),
+    ("predictor.mod=flag", "--set predictor.mod=flag: shift.yaml: predictor.mod: unknown key; did you mean 'mode'?"),
     ("agv.start.x=1", "--set agv.start.x=1: shift.yaml: agv.start is not a section of the mission"),
 ])
 def test_a_bad_override_is_a_located_error_before_anything_runs(item, message, tmp_path):
@@ -149,7 +149,7 @@ def test_a_failed_run_is_a_row_with_its_error_and_the_others_complete(tmp_path, 
     assert [r["status"] for r in bad] == ["error", "error"]
     assert bad[0]["error"].startswith("shift seed 1 [max_duration_s=0.5 arm.parts=[\"nowhere\"]]: ")
     assert "nowhere" in bad[0]["error"] and "Traceback" not in bad[0]["error"]
-    assert "4 runs (1 mission, 2 seeds, 2 grid points)" in done.stdout and "2 ran, 2 failed" in done.stdout
+    assert "4 runs (1 mission, 2 seeds, 2 grid points)" in done.stdout and "2 ran without an error, 2 failed" in done.stdout
     assert f"failed: {bad[1]['error']}" in done.stdout
 
 
