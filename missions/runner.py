@@ -33,7 +33,6 @@ from missions.files import load_model, with_suggestions
 from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
-from predictor.service.settings import ServiceSettings
 
 __all__ = ["RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
            "with_changes"]
@@ -185,6 +184,8 @@ def _masker(mission: Mission, world: World):
     try:
         masker = MASKERS[section.masker](params)
     except ValidationError as exc:  # the masker's settings: one located line per problem
+        # deferred: the service's package loads only when a mission names it (it is loaded by now then)
+        from predictor.service.settings import ServiceSettings
         known = ServiceSettings if exc.title == ServiceSettings.__name__ else None
         text = with_suggestions(exc, known, "predictor.params") if known else format_validation_error(exc, "predictor.params")
         raise ConfigError(re.sub(r"^predictor\.params: (?=\w[\w.]*: )", "predictor.params.", text, flags=re.M)) from None

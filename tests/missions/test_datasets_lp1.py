@@ -118,7 +118,7 @@ def test_command_line(tmp_path, celltwin):
     assert len(read_lp(out)) == 2 and (tmp_path / "cli.data.npz").is_file()
     bad = celltwin("dataset", "lp1", "--instances", "2", "--mix", "normal=two", "--out", out)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0
-    assert "error: --mix: 'normal=two': the count 'two' is not an integer" in bad.stderr
+    assert "error: --mix: 'normal=two': the weight 'two' is not an integer" in bad.stderr
 
 
 def test_compare_statistics_and_sim_to_real(tmp_path, one_worker):
