@@ -284,7 +284,7 @@ class Twin:
         last = self._applied.get(stream)
         if last is None:
             upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
-            raise MissingValueError(_missing(unit, stream, t_ns, "actuators" + upstream))
+            raise MissingValueError(_missing(unit, stream, t_ns, "actuators before any command it could hold" + upstream))
         if not self._applied_held.get(stream):
             self._applied_held[stream] = True
             self.emit(Event(MISSION_EVENTS, t_ns, "held", unit.name,
