@@ -41,8 +41,8 @@ def compare_lines(real: LPDataset, sim: LPDataset, problem: int = 1) -> list[str
             continue
         r, s = c.real, c.twin
         out.append(f"  {'figure':<26} {'real median [p10..p90]':<28} {'twin median [p10..p90]':<28} twin in real range")
-        base = lambda b: " ".join(f"{v:.0f}" for v in b)  # noqa: E731
-        out.append(f"  {'baseline (sample 0)':<26} {base(r.baseline):<28} {base(s.baseline):<28}")
+        base = lambda b: " ".join(str(int(round(v))) for v in b)  # noqa: E731  (counts; never a "-0")
+        out.append(f"  {'baseline: sample 0, counts':<26} {base(r.baseline):<28} {base(s.baseline):<28}")
         for name, attr, d in FIGURES:
             inside = "yes" if c.inside[attr] else "NO"
             out.append(f"  {name:<26} {_fmt(getattr(r, attr), d):<28} {_fmt(getattr(s, attr), d):<28} {inside}")
