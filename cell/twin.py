@@ -216,7 +216,7 @@ class Twin:
         self._commands = [(unit, _Stages(unit.command_stream)) for unit in self.units]
         self._applied: dict[str, np.ndarray] = {}
         """The last command each command stream's unit applied: what it holds where a value is missing."""
-        self._applied_held: dict[str, bool] = {}
+        self._held: set[str] = set()
         """Command streams whose unit held a command (their mission event is out)."""
         self.hooks = tuple(hook for unit in self.units for hook in unit.hooks) + tuple(self.hooks)
         self._phases: dict[str, tuple | None] = {
@@ -285,8 +285,8 @@ class Twin:
         if last is None:
             upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
             raise MissingValueError(_missing(unit, stream, t_ns, "actuators before any command it could hold" + upstream))
-        if not self._applied_held.get(stream):
-            self._applied_held[stream] = True
+        if stream not in self._held:
+            self._held.add(stream)
             self.emit(Event(MISSION_EVENTS, t_ns, "held", unit.name,
                             {"stream": stream, "text": f"a missing value reached the {unit.name}'s actuators: it "
                                                        f"holds its last command there (first at this time)"}))
@@ -363,7 +363,7 @@ class Twin:
         close in a ``finally``. Returns the ticks run; :attr:`status` says how it ended."""
         self.sink.open(run)
         self.status = "error"
-        self._applied, self._applied_held = {}, {}
+        self._applied, self._held = {}, set()
         try:
             self.emit(Event(MISSION_EVENTS, self.world.t_ns, "start", run.mission, {"seed": run.seed}))
             ticks = self.run(max_ticks, progress=progress, until=until)

@@ -19,15 +19,19 @@ class ConfigError(UserError, ValueError):
     """A configuration that is malformed or does not fit the world it is used in."""
 
 
-def format_validation_error(exc: ValidationError, source: str = "config") -> str:
-    """One line per problem, each naming the dotted key path: ``source: arm.ft.period_ms: ...``."""
+def format_validation_error(exc: ValidationError, source: str = "config", prefix: str = "") -> str:
+    """One line per problem, each naming the dotted key path: ``source: arm.ft.period_ms: ...``
+    (no ``source: `` where ``source`` is empty); ``prefix``: the key path of the validated model
+    inside a larger one (``predictor.params``)."""
     lines = []
     for err in exc.errors():
-        key = ".".join(str(part) for part in err["loc"])
+        parts = [str(part) for part in err["loc"]]
+        key = ".".join([prefix, *parts] if prefix else parts)
         message = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             message = "unknown key"
         value = err.get("input")
         shown = "" if err["type"] in ("missing", "extra_forbidden") or isinstance(value, dict) else f" (got {value!r})"
-        lines.append(f"{source}: {key}: {message}{shown}" if key else f"{source}: {message}")
+        line = f"{key}: {message}{shown}" if key else message
+        lines.append(f"{source}: {line}" if source else line)
     return "\n".join(lines)

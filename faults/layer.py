@@ -25,7 +25,6 @@ same object), and so does a targeted stream while no fault on it is active.
 from __future__ import annotations
 
 import math
-
 from collections import deque
 from typing import Any, Callable, Literal, Optional, Sequence, Union
 

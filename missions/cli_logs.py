@@ -38,7 +38,7 @@ logs_app = typer.Typer(no_args_is_help=True, help="Inspect, recover, report on a
 def with_log(spec: Mission, log: Optional[Path], no_log: bool) -> Mission:
     """The mission with the log ``celltwin run`` writes: none with ``--no-log``; an MCAP file at
     ``--log PATH``; otherwise the mission's own ``log:`` section if it names a sink, or an MCAP
-    file at ``runs/<mission>-<seed>.mcap``. Both ``--log`` and ``--no-log`` is a UserError."""
+    file at ``runs/<mission>-<seed>.mcap``. Both ``--log`` and ``--no-log`` are a UserError."""
     if no_log and log is not None:
         raise UserError(f"--log {log} and --no-log: give one of them")
     if no_log:

@@ -65,10 +65,10 @@ def load_model(path: str | Path, model: type[M]) -> M:
         raise ConfigError(with_suggestions(exc, model, str(path))) from exc
 
 
-def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str, prefix: str = "") -> str:
     """The located error lines, an unknown key followed by the known key it most resembles
     (``agv.sequnce: unknown key; did you mean 'sequence'?``)."""
-    lines = format_validation_error(exc, source).split("\n")
+    lines = format_validation_error(exc, source, prefix).split("\n")
     errors = exc.errors()
     if len(lines) != len(errors):
         return "\n".join(lines)

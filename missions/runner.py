@@ -187,8 +187,8 @@ def _masker(mission: Mission, world: World):
         # deferred: the service's package loads only when a mission names it (it is loaded by now then)
         from predictor.service.settings import ServiceSettings
         known = ServiceSettings if exc.title == ServiceSettings.__name__ else None
-        text = with_suggestions(exc, known, "predictor.params") if known else format_validation_error(exc, "predictor.params")
-        raise ConfigError(re.sub(r"^predictor\.params: (?=\w[\w.]*: )", "predictor.params.", text, flags=re.M)) from None
+        where = "predictor.params"
+        raise ConfigError(with_suggestions(exc, known, "", where) if known else format_validation_error(exc, "", where)) from None
     except ValueError as exc:
         raise ConfigError(f"predictor.params: {exc}") from exc
     return FlagOnly(masker) if section.mode == "flag" else masker
