@@ -20,7 +20,8 @@ from cell.config import period_steps
 from cell.world import World
 from common.streams import IR
 from robots.ir import IRConfig, IRRing
-from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
+from robots.khepera import Encoders, Khepera, KheperaConfig
+from robots.khepera_position import PositionController
 from robots.tracking import Odometry, WaypointReference, WaypointTracker
 
 

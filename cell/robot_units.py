@@ -20,9 +20,11 @@ from common.config import Strict
 from common.errors import ConfigError
 from common.streams import ENCODERS, IR, JOINT_CMD, WHEEL_CMD, WRENCH
 from robots.arm import Arm, ArmConfig
-from robots.grasp_skill import CartesianPath, GraspApproach, GraspConfig, GraspTarget
+from robots.cartesian_path import CartesianPath
+from robots.grasp_skill import GraspApproach, GraspConfig, GraspTarget
 from robots.ir import IRConfig, IRRing
-from robots.khepera import Encoders, Khepera, KheperaConfig, PositionController
+from robots.khepera import Encoders, Khepera, KheperaConfig
+from robots.khepera_position import PositionController
 from robots.localise import IRLocaliser, LocaliserConfig
 from robots.tracking import Odometry, SequenceRunner, TrackerConfig, WaypointReference, WaypointTracker
 from robots.trajectories import SEQUENCES, unicycle_poses

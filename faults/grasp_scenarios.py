@@ -89,7 +89,7 @@ scenario = SCENARIOS.lookup
 
 def tip_travel(t: float, speed: float, accel: float) -> float:
     """Distance (m) the tool covers in ``t`` s from rest, accelerating at ``accel`` up to ``speed``
-    (the start of :func:`robots.grasp_skill.trapezoid` on a long line)."""
+    (the start of :func:`robots.cartesian_path.trapezoid` on a long line)."""
     ramp = speed / accel
     if t <= ramp:
         return 0.5 * accel * t * t

@@ -27,7 +27,8 @@ import numpy as np
 from common.streams import WRENCH
 from robots.arm import COMMAND_SIZE, Arm, down_orientation
 from robots.ft_sensor import FTSensorConfig, WristFTSensor
-from robots.grasp_skill import CartesianPath, DetectorConfig, Segment
+from robots.cartesian_path import CartesianPath, Segment
+from robots.grasp_skill import DetectorConfig
 
 __all__ = ["MonitoredPlace", "MovingVibration", "PLACE_SENSOR", "PLACE_VIBRATION", "Vibration"]
 

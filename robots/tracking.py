@@ -25,7 +25,8 @@ import numpy as np
 from pydantic import Field
 
 from common.config import Strict
-from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig, PositionController
+from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig
+from robots.khepera_position import PositionController
 from robots.trajectories import arc_pose
 
 __all__ = [

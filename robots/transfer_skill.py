@@ -28,7 +28,8 @@ import numpy as np
 
 from robots.arm import Arm, ArmConfig, down_orientation
 from robots.ft_sensor import FTSensorConfig
-from robots.grasp_skill import CartesianPath, DetectorConfig, MonitoredApproach, Segment
+from robots.cartesian_path import CartesianPath, Segment
+from robots.grasp_skill import DetectorConfig, MonitoredApproach
 
 __all__ = ["GRIP_HEIGHT", "TRANSFER_ARM", "TRANSFER_SENSOR", "MonitoredTransfer", "hold_part", "part_in_tool"]
 

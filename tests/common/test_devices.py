@@ -14,7 +14,8 @@ from predictor.datasets import WINDOW
 from predictor.service.scoring import ir_noise
 from robots.grasp_skill import DetectorConfig
 from robots.ir import MAX_COUNTS, IRConfig
-from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig, PositionController
+from robots.khepera import PULSE_M, SPEED_UNIT_MPS, KheperaConfig
+from robots.khepera_position import PositionController
 
 
 def test_the_robots_failure_detector_is_the_real_robots_rule():

@@ -9,7 +9,8 @@ import pytest
 
 from common.streams import ENCODERS, WHEEL_CMD
 from predictor.service import PredictorService
-from robots.khepera import PULSE_M, KheperaConfig, PositionController
+from robots.khepera import PULSE_M, KheperaConfig
+from robots.khepera_position import PositionController
 from robots.tracking import SequenceRunner
 
 NS = round(WHEEL_CMD.period_ms * 1e6)

@@ -13,7 +13,8 @@ from common.errors import ConfigError
 from common.streams import WRENCH
 from cell.world import World
 from robots.arm import Arm, ArmConfig, down_orientation
-from robots.grasp_skill import CartesianPath, GraspApproach, GraspConfig, GraspTarget, Segment
+from robots.cartesian_path import CartesianPath, Segment
+from robots.grasp_skill import GraspApproach, GraspConfig, GraspTarget
 
 BLOCK = 0.05
 
@@ -75,10 +76,10 @@ def test_joints_are_found_by_name():
 def test_building_arms_leaves_no_model_file_behind(tmp_path, monkeypatch):
     # a worker process of a sweep or a dataset generator exits without running exit handlers, so
     # the model file must be gone as soon as the arm is loaded, not when the process ends
-    import robots.arm
+    import robots.arm_model
     import tempfile
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(robots.arm, "_MODELS", {})
+    monkeypatch.setattr(robots.arm_model, "_MODELS", {})
     with World(seed=0) as world:
         first = Arm(world.client, dt_ns=world.dt_ns)
         second = Arm(world.client, ArmConfig(base_xyz=(0.1, 0.6, 0.4)), dt_ns=world.dt_ns)

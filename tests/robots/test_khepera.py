@@ -19,9 +19,9 @@ from robots.khepera import (
     Encoders,
     Khepera,
     KheperaConfig,
-    PositionController,
     mps_to_units,
 )
+from robots.khepera_position import PositionController
 
 START = (0.0, -1.2, 0.0)
 """Centre of the default arena, facing +x."""
