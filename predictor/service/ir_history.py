@@ -1,6 +1,6 @@
 """The IR ring's recent history, per sensor, and the fixed-gain Kalman filter it runs.
 
-The per-sensor histories are the rows of one ``(8, n)`` array, named by :data:`ROWS` and read
+The per-sensor histories are the rows of one ``(len(ROWS), n)`` array, named by :data:`ROWS` and read
 by their index constants (``rows[RUN]``). The map's fast path (:func:`predictor.service.ir_map.
 map_decides`) works on Python floats and keeps the histories as floats from one reading to the
 next (:meth:`IRHistory.decide_on_floats`); :meth:`IRHistory.arrays` turns them back into the
@@ -13,21 +13,32 @@ import numpy as np
 
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "PREV", "PREV_MASKED", "REPLAY", "ROWS", "RUN", "V",
-           "X", "steady_state"]
+__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "MAP_ROWS", "ONSET_HI", "ONSET_LO", "PREV", "PREV_MASKED",
+           "REPLAY", "ROWS", "RUN", "SPREAD", "SPREAD_READINGS", "V", "X", "steady_state"]
 
 LAGS = (2, 3, 4, 5)
 """Lags (readings) at which a raw reading is compared with an earlier one (lag 1 is a repeat,
 the ``run`` row's; the raw history holds five readings)."""
-ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked", *(f"replay_{lag}" for lag in LAGS))
+SPREAD_READINGS = 4
+"""Readings over which the squared residuals from the map are summed (the spread test of
+:func:`predictor.service.ir_map.against_map`): the newest and the ones before it."""
+ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked", *(f"replay_{lag}" for lag in LAGS),
+        "onset_hi", "onset_lo", *(f"square_{k}" for k in range(1, SPREAD_READINGS)))
 """Per sensor: the running mean of the residuals from the map, the run of equal readings, the
 run of flagged readings, the Kalman level and rate, the usual far level, the previous raw and
-masked readings, and per lag of :data:`LAGS` the run of raw readings equal to the raw reading
-that lag before (updated where the map judges a reading, :func:`predictor.service.ir_map.
-against_map`)."""
+masked readings, per lag of :data:`LAGS` the run of raw readings equal to the raw reading
+that lag before, the cumulative sums of the residuals from the map above and below it, and the
+squared residuals of the last readings the map judged, newest first (the rows from ``map_mean``
+on, bar the shared ones, are updated where the map judges a reading: :data:`MAP_ROWS`)."""
 MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(8)
-REPLAY = list(range(8, len(ROWS)))
+REPLAY = list(range(8, 8 + len(LAGS)))
 """The rows of the replay runs, one per lag of :data:`LAGS`."""
+ONSET_HI, ONSET_LO = 8 + len(LAGS), 9 + len(LAGS)
+"""The rows of the one-sided cumulative sums of the residuals from the map (an onset's test)."""
+SPREAD = list(range(10 + len(LAGS), len(ROWS)))
+"""The rows of the squared residuals of the last readings the map judged, newest first."""
+MAP_ROWS = [MAP_MEAN, *REPLAY, ONSET_HI, ONSET_LO, *SPREAD]
+"""The rows :func:`predictor.service.ir_map.against_map` returns anew, in this order."""
 
 
 def steady_state(dt: float, q: float, r: float) -> tuple[float, float, float]:
@@ -67,7 +78,7 @@ class IRHistory:
         self.hist_i = 0
 
     def arrays(self) -> np.ndarray:
-        """The histories as the ``(8, n)`` array (rows as :data:`ROWS`), to read and write."""
+        """The histories as the ``(len(ROWS), n)`` array (rows as :data:`ROWS`), to read and write."""
         if self._floats is not None:
             self._rows = np.array(self._floats, dtype=float)
             self._floats = None

@@ -6,8 +6,11 @@ device's, at the predicted reading) is failed beyond the gate (a closer gate whi
 previous reading was failed); so is a persistent offset (the running mean of the residuals
 beyond its own deviations while the reading stays on the offset's side), a value repeated
 while off the prediction, or repeated five times wherever it lies (inside the device's limits),
-and readings that replay earlier ones exactly, three in a row at one lag of two to five
-readings, while off the prediction (a late stream).
+readings that replay earlier ones exactly, three in a row at one lag of two to five
+readings, while off the prediction (a late stream); a residual that keeps to one side of the
+prediction, summed over the readings (a drift's onset, before it crosses the gate); and a
+residual beyond a lower gate while the last readings' residuals spread more widely than a
+healthy sensor's (a noise burst, a fault's first readings).
 
 :func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
 history update of the healthy path, on Python floats, for the common case where the map alone
@@ -25,10 +28,10 @@ from typing import NamedTuple
 import numpy as np
 
 from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
-from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, REPLAY, RUN
+from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, ONSET_HI, ONSET_LO, PREV, REPLAY, RUN, SPREAD
 
-__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "REPLAYS", "STUCK_REPEATS", "against_map",
-           "map_decides"]
+__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "ONSET_GATE", "ONSET_SLACK", "REPLAYS",
+           "SPREAD_GATE", "SPREAD_RESIDUAL", "STUCK_REPEATS", "against_map", "map_decides"]
 
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
@@ -44,6 +47,19 @@ after which a reading off the prediction is failed as a replay: a healthy sensor
 two equal readings common at the far level (about one in fifteen), three in a row at one lag rare."""
 MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
+ONSET_SLACK = 0.75
+"""Residual taken off every reading in the one-sided cumulative sums (a CUSUM) of a sensor's
+residuals from the map: a healthy sensor's sums stay near 0, a growing offset's climb."""
+ONSET_GATE = 4.0
+"""Cumulative sum beyond which a reading on its side of the prediction (by :data:`MAP_SIDE`) is
+failed; the sums restart at 0 after every failed reading. The slack and the gate were chosen on
+the tuning seeds of ``bench/ir_detect.py`` (docs/service.md)."""
+SPREAD_GATE = 23.5
+"""Sum of the squared residuals of the last :data:`~predictor.service.ir_history.SPREAD_READINGS`
+readings beyond which they spread more than a healthy sensor's: the chi-square's 10⁻⁴ tail with
+four degrees of freedom."""
+SPREAD_RESIDUAL = 2.5
+"""Residual beyond which a reading is failed while the spread test holds."""
 
 
 class MapGates(NamedTuple):
@@ -122,10 +138,11 @@ class MapDoubt:
 
 
 def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates, lagged: np.ndarray):
-    """``(off_map, residual, trusted, new map mean, new replay rows)`` of reading ``z`` against the
-    map's prediction ``e`` (deviation ``std``), given the histories ``rows`` (read only) and the
-    raw readings :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n));
-    the replay rows are the runs per lag ((len(LAGS), n))."""
+    """``(off_map, residual, trusted, map rows)`` of reading ``z`` against the map's prediction
+    ``e`` (deviation ``std``), given the histories ``rows`` (read only) and the raw readings
+    :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n)); the map rows
+    are the new values of the rows :data:`~predictor.service.ir_history.MAP_ROWS` names, in its
+    order ((len(MAP_ROWS), n))."""
     noise = g.noise_std + g.noise_rel * e
     r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
     gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
@@ -145,7 +162,17 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     # readings replaying earlier ones exactly at one lag, three in a row (a late stream)
     runs = np.where(z == lagged, rows[REPLAY] + 1, 0.0)
     replayed = (runs.max(axis=0) >= REPLAYS) & (np.abs(r) > MAP_SIDE) & (z > 0) & (z < IR_SATURATED_COUNTS)
-    return gross | persistent | stuck | replayed, r, std <= g.trust * noise, mean, runs
+    # an offset growing on one side (a drift's onset): the one-sided cumulative sums of the residuals
+    hi = np.maximum(rows[ONSET_HI] + (r - ONSET_SLACK), 0.0)
+    lo = np.maximum(rows[ONSET_LO] - (r + ONSET_SLACK), 0.0)
+    onset = ((hi > ONSET_GATE) & (r > MAP_SIDE)) | ((lo > ONSET_GATE) & (r < -MAP_SIDE))
+    # residuals spread beyond a healthy sensor's over the last readings, this one beyond a lower gate
+    square = r * r
+    spread = (rows[SPREAD].sum(axis=0) + square > SPREAD_GATE) & (np.abs(r) > SPREAD_RESIDUAL)
+    off_map = gross | persistent | stuck | replayed | onset | spread
+    hi, lo = np.where(off_map, 0.0, hi), np.where(off_map, 0.0, lo)
+    squares = np.vstack([square, rows[SPREAD][:-1]])
+    return off_map, r, std <= g.trust * noise, np.vstack([mean, runs, hi, lo, squares])
 
 
 def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: list):
@@ -160,10 +187,13 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
     (the numpy path then decides, and judges whether the map is plausible)."""
     a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
-    means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s = floats  # the replay runs: LAGS 2..5
+    # the replay runs at LAGS 2..5, the onset's sums, the last three squared residuals
+    means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s, his, los, q1s, q2s, q3s = floats
+    slack, onset_gate, spread_gate, spread_residual = ONSET_SLACK, ONSET_GATE, SPREAD_GATE, SPREAD_RESIDUAL
     out = []  # per sensor: its histories, then its flag and score
-    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, c2, c3, c4, c5, (b2, b3, b4, b5) in zip(
-            zs, es, stds, means, prev, run, flag_run, xs, vs, levels, r2s, r3s, r4s, r5s, lagged):
+    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, c2, c3, c4, c5, hi, lo, q1, q2, q3, (b2, b3, b4, b5) in zip(
+            zs, es, stds, means, prev, run, flag_run, xs, vs, levels, r2s, r3s, r4s, r5s, his, los, q1s, q2s, q3s,
+            lagged):
         ni = a + b * ei
         if si > trust * ni:
             return None
@@ -177,20 +207,25 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
         c3 = c3 + 1.0 if zi == b3 else 0.0
         c4 = c4 + 1.0 if zi == b4 else 0.0
         c5 = c5 + 1.0 if zi == b5 else 0.0
+        hi = max(hi + (r - slack), 0.0)
+        lo = max(lo - (r + slack), 0.0)
+        square = r * r
         bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
                or ((repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE))
                     or (ar > MAP_SIDE and (c2 >= REPLAYS or c3 >= REPLAYS or c4 >= REPLAYS or c5 >= REPLAYS)))
-                   and 0 < zi < saturated))
+                   and 0 < zi < saturated)
+               or (hi > onset_gate and r > MAP_SIDE) or (lo > onset_gate and r < -MAP_SIDE)
+               or (q1 + q2 + q3 + square > spread_gate and ar > spread_residual))
         xp = xi + dt * vi
         if bad:
-            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, True,
-                        min(ar * to_score, 1.0)))
+            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, 0.0, 0.0,
+                        square, q1, q2, True, min(ar * to_score, 1.0)))
         else:
             y = zi - xp
             if zi <= lv + 30:
                 lv += 0.05 * (zi - lv)
-            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, c2, c3, c4, c5, False,
-                        min(ar * to_score, 1.0)))
+            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, c2, c3, c4, c5, hi,
+                        lo, square, q1, q2, False, min(ar * to_score, 1.0)))
     *rows, failed, score = zip(*out)
     if failed.count(True) >= lost_sensors:
         return None
