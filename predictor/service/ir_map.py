@@ -207,15 +207,19 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
         c3 = c3 + 1.0 if zi == b3 else 0.0
         c4 = c4 + 1.0 if zi == b4 else 0.0
         c5 = c5 + 1.0 if zi == b5 else 0.0
-        hi = max(hi + (r - slack), 0.0)
-        lo = max(lo - (r + slack), 0.0)
+        hi += r - slack
+        if hi < 0.0:
+            hi = 0.0
+        lo -= r + slack
+        if lo < 0.0:
+            lo = 0.0
         square = r * r
         bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
                or ((repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE))
                     or (ar > MAP_SIDE and (c2 >= REPLAYS or c3 >= REPLAYS or c4 >= REPLAYS or c5 >= REPLAYS)))
                    and 0 < zi < saturated)
                or (hi > onset_gate and r > MAP_SIDE) or (lo > onset_gate and r < -MAP_SIDE)
-               or (q1 + q2 + q3 + square > spread_gate and ar > spread_residual))
+               or (ar > spread_residual and q1 + q2 + q3 + square > spread_gate))
         xp = xi + dt * vi
         if bad:
             out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, 0.0, 0.0,
