@@ -38,7 +38,7 @@ from common.streams import ENCODERS, Stream
 from predictor.service.ir_ambient import AmbientFloor
 from predictor.service.ir_features import FEATURES, F, certain, features
 from predictor.service.ir_hold import NoMapHolds
-from predictor.service.ir_history import FLAG_RUN, MAP_ROWS, PREV, PREV_MASKED, IRHistory, steady_state
+from predictor.service.ir_history import FLAG_RUN, PREV, PREV_MASKED, IRHistory, steady_state
 from predictor.service.ir_learner import IRLearner
 from predictor.service.ir_map import MapDoubt, MapGates, against_map, map_decides
 from predictor.service.ir_surroundings import Surroundings
@@ -135,9 +135,7 @@ class IRWatcher(Watcher):
                     flags = np.array(failed) if True in failed else self.nothing
                     self.last_x, self.last_failed, self.last_v = None, flags, z
                     return flags, m[1], np.array(score)
-            rows = h.arrays()
-            on_map = against_map(z, m[1], m[2], rows, self.gates, h.lagged())
-            rows[MAP_ROWS] = on_map[3]
+            on_map = against_map(z, m[1], m[2], h.arrays(), self.gates, h.lagged())
         learner = self.learner
         f, xp = features(z, h.arrays(), h.hist, h.raw, learner.floor, learner.ring_coef, learner.ring_std, self.dt,
                          self.inv_sqrt_s)
@@ -153,7 +151,7 @@ class IRWatcher(Watcher):
             # sensor's own noise, the map decides; elsewhere both views may flag (and where the
             # map disagrees with many sensors the ring's history finds healthy, reading after
             # reading, the pose is lost: the no-map path decides alone)
-            off_map, _, trusted, _ = on_map
+            off_map, _, trusted = on_map
             expected = m[1]
             failed = invalid | off_map | (~trusted & failed)
         if any_invalid:

@@ -13,8 +13,8 @@ import numpy as np
 
 from predictor.service.kalman import ConstantVelocity
 
-__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "MAP_ROWS", "ONSET_HI", "ONSET_LO", "PREV", "PREV_MASKED",
-           "REPLAY", "ROWS", "RUN", "SPREAD", "SPREAD_READINGS", "V", "X", "steady_state"]
+__all__ = ["FLAG_RUN", "IRHistory", "LAGS", "LEVEL", "MAP_MEAN", "ONSET_HI", "ONSET_LO", "PREV",
+           "PREV_MASKED", "REPLAY", "ROWS", "RUN", "SPREAD", "SPREAD_READINGS", "V", "X", "steady_state"]
 
 LAGS = (2, 3, 4, 5)
 """Lags (readings) at which a raw reading is compared with an earlier one (lag 1 is a repeat,
@@ -28,8 +28,9 @@ ROWS = ("map_mean", "run", "flag_run", "x", "v", "level", "prev", "prev_masked",
 run of flagged readings, the Kalman level and rate, the usual far level, the previous raw and
 masked readings, per lag of :data:`LAGS` the run of raw readings equal to the raw reading
 that lag before, the cumulative sums of the residuals from the map above and below it, and the
-squared residuals of the last readings the map judged, newest first (the rows from ``map_mean``
-on, bar the shared ones, are updated where the map judges a reading: :data:`MAP_ROWS`)."""
+squared residuals of the last readings the map judged, newest first (the running mean, the
+replay runs, the sums and the squares are updated where the map judges a reading,
+:func:`predictor.service.ir_map.against_map`)."""
 MAP_MEAN, RUN, FLAG_RUN, X, V, LEVEL, PREV, PREV_MASKED = range(8)
 REPLAY = list(range(8, 8 + len(LAGS)))
 """The rows of the replay runs, one per lag of :data:`LAGS`."""
@@ -37,8 +38,6 @@ ONSET_HI, ONSET_LO = 8 + len(LAGS), 9 + len(LAGS)
 """The rows of the one-sided cumulative sums of the residuals from the map (an onset's test)."""
 SPREAD = list(range(10 + len(LAGS), len(ROWS)))
 """The rows of the squared residuals of the last readings the map judged, newest first."""
-MAP_ROWS = [MAP_MEAN, *REPLAY, ONSET_HI, ONSET_LO, *SPREAD]
-"""The rows :func:`predictor.service.ir_map.against_map` returns anew, in this order."""
 
 
 def steady_state(dt: float, q: float, r: float) -> tuple[float, float, float]:

@@ -138,14 +138,15 @@ class MapDoubt:
 
 
 def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates, lagged: np.ndarray):
-    """``(off_map, residual, trusted, map rows)`` of reading ``z`` against the map's prediction
-    ``e`` (deviation ``std``), given the histories ``rows`` (read only) and the raw readings
-    :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n)); the map rows
-    are the new values of the rows :data:`~predictor.service.ir_history.MAP_ROWS` names, in its
-    order ((len(MAP_ROWS), n))."""
+    """``(off_map, residual, trusted)`` of reading ``z`` against the map's prediction ``e``
+    (deviation ``std``), given the histories ``rows`` and the raw readings
+    :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n)); the rows the
+    map's tests keep (the running mean, the replay runs, the onset's sums, the squared residuals)
+    are updated in ``rows`` for the next reading, the others only read."""
     noise = g.noise_std + g.noise_rel * e
     r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
-    gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
+    ar = np.abs(r)
+    gross = ar > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
     # a persistent offset from the map (a cap at a level near the far reading, a value stuck
     # while the scene changes, a slow bias): the mean residual of the last few readings
     # (gross ones left out), flagged while the reading stays on the offset's side
@@ -156,23 +157,28 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
     # five in a row are stuck wherever they lie (not at the device's limits, where readings
     # repeat)
+    side = ar > MAP_SIDE
+    inside = (z > 0) & (z < IR_SATURATED_COUNTS)
     run = rows[RUN]
-    stuck = ((z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & (np.abs(r) > MAP_SIDE)))
-             & (z > 0) & (z < IR_SATURATED_COUNTS))
+    stuck = (z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & side)) & inside
     # readings replaying earlier ones exactly at one lag, three in a row (a late stream)
     runs = np.where(z == lagged, rows[REPLAY] + 1, 0.0)
-    replayed = (runs.max(axis=0) >= REPLAYS) & (np.abs(r) > MAP_SIDE) & (z > 0) & (z < IR_SATURATED_COUNTS)
-    # an offset growing on one side (a drift's onset): the one-sided cumulative sums of the residuals
+    replayed = (runs.max(axis=0) >= REPLAYS) & side & inside
+    # an offset growing on one side (a drift's onset): the one-sided cumulative sums of the
+    # residuals, each tested while the reading lies on its side
     hi = np.maximum(rows[ONSET_HI] + (r - ONSET_SLACK), 0.0)
     lo = np.maximum(rows[ONSET_LO] - (r + ONSET_SLACK), 0.0)
-    onset = ((hi > ONSET_GATE) & (r > MAP_SIDE)) | ((lo > ONSET_GATE) & (r < -MAP_SIDE))
+    onset = (np.where(r > 0, hi, lo) > ONSET_GATE) & side
     # residuals spread beyond a healthy sensor's over the last readings, this one beyond a lower gate
+    first, second, third = SPREAD
     square = r * r
-    spread = (rows[SPREAD].sum(axis=0) + square > SPREAD_GATE) & (np.abs(r) > SPREAD_RESIDUAL)
+    spread = (rows[first] + rows[second] + rows[third] + square > SPREAD_GATE) & (ar > SPREAD_RESIDUAL)
     off_map = gross | persistent | stuck | replayed | onset | spread
-    hi, lo = np.where(off_map, 0.0, hi), np.where(off_map, 0.0, lo)
-    squares = np.vstack([square, rows[SPREAD][:-1]])
-    return off_map, r, std <= g.trust * noise, np.vstack([mean, runs, hi, lo, squares])
+    hi[off_map] = 0.0  # the sums restart after a failed reading
+    lo[off_map] = 0.0
+    rows[MAP_MEAN], rows[REPLAY], rows[ONSET_HI], rows[ONSET_LO] = mean, runs, hi, lo
+    rows[third], rows[second], rows[first] = rows[second], rows[first], square
+    return off_map, r, std <= g.trust * noise
 
 
 def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: list):
@@ -181,13 +187,13 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
     ``floats``: the histories as :meth:`~predictor.service.ir_history.IRHistory.floats`;
     ``lagged``: per sensor, its raw readings :data:`~predictor.service.ir_history.LAGS` before).
 
-    Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
+    Returns ``(rows, failed, score)``: the histories after this reading (rows as
     :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
     some sensor's prediction is not good enough, or when ``g.lost_sensors`` or more are failed
     (the numpy path then decides, and judges whether the map is plausible)."""
     a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
-    # the replay runs at LAGS 2..5, the onset's sums, the last three squared residuals
+    # the replay runs at LAGS 2..5, the onset's sums, the last three squared residuals (SPREAD_READINGS 4)
     means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s, his, los, q1s, q2s, q3s = floats
     slack, onset_gate, spread_gate, spread_residual = ONSET_SLACK, ONSET_GATE, SPREAD_GATE, SPREAD_RESIDUAL
     out = []  # per sensor: its histories, then its flag and score
