@@ -198,7 +198,7 @@ def main() -> None:
                     "protocol": {"missions": missions, "held_out_seeds": list(seeds),
                                  "tuning_seeds": list(TUNING) if args.tuning else [],
                                  "default_mission": DEFAULT_MISSION, "mode": "mask", "model": model,
-                                 "targets": TARGETS}})
+                                 "targets": TARGETS, "load_average": load}})
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 

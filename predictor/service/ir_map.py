@@ -7,10 +7,10 @@ previous reading was failed); so is a persistent offset (the running mean of the
 beyond its own deviations while the reading stays on the offset's side), a value repeated
 while off the prediction, or repeated five times wherever it lies (inside the device's limits),
 readings that replay earlier ones exactly, three in a row at one lag of two to five
-readings, while off the prediction (a late stream); a residual that keeps to one side of the
-prediction, summed over the readings (a drift's onset, before it crosses the gate); and a
-residual beyond a lower gate while the last readings' residuals spread more widely than a
-healthy sensor's (a noise burst, a fault's first readings).
+readings, while off the prediction (a late stream); a small residual that keeps to one side of
+the prediction, summed over the readings (a black cap a little off the far level, a drift's
+onset); and a residual beyond a lower gate while the last readings' residuals spread more widely
+than a healthy sensor's (a noise burst, a fault's first readings).
 
 :func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
 history update of the healthy path, on Python floats, for the common case where the map alone
@@ -49,7 +49,8 @@ MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
 ONSET_SLACK = 0.75
 """Residual taken off every reading in the one-sided cumulative sums (a CUSUM) of a sensor's
-residuals from the map: a healthy sensor's sums stay near 0, a growing offset's climb."""
+residuals from the map: a healthy sensor's sums stay near 0, those of an offset beyond the slack
+(a cap's level, a drift) climb, also where the offset stays inside the running mean's gate."""
 ONSET_GATE = 4.0
 """Cumulative sum beyond which a reading on its side of the prediction (by :data:`MAP_SIDE`) is
 failed; the sums restart at 0 after every failed reading. The slack and the gate were chosen on
@@ -164,8 +165,8 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     # readings replaying earlier ones exactly at one lag, three in a row (a late stream)
     runs = np.where(z == lagged, rows[REPLAY] + 1, 0.0)
     replayed = (runs.max(axis=0) >= REPLAYS) & side & inside
-    # an offset growing on one side (a drift's onset): the one-sided cumulative sums of the
-    # residuals, each tested while the reading lies on its side
+    # a small offset kept on one side (a cap, a drift's onset): the one-sided cumulative sums of
+    # the residuals, each tested while the reading lies on its side
     hi = np.maximum(rows[ONSET_HI] + (r - ONSET_SLACK), 0.0)
     lo = np.maximum(rows[ONSET_LO] - (r + ONSET_SLACK), 0.0)
     onset = (np.where(r > 0, hi, lo) > ONSET_GATE) & side
