@@ -6,8 +6,11 @@ device's, at the predicted reading) is failed beyond the gate (a closer gate whi
 previous reading was failed); so is a persistent offset (the running mean of the residuals
 beyond its own deviations while the reading stays on the offset's side), a value repeated
 while off the prediction, or repeated five times wherever it lies (inside the device's limits),
-and readings that replay earlier ones exactly, three in a row at one lag of two to five
-readings, while off the prediction (a late stream).
+readings that replay earlier ones exactly, three in a row at one lag of two to five
+readings, while off the prediction (a late stream); a small residual that keeps to one side of
+the prediction, summed over the readings (a black cap a little off the far level, a drift's
+onset); and a residual beyond a lower gate while the last readings' residuals spread more widely
+than a healthy sensor's (a noise burst, a fault's first readings).
 
 :func:`against_map` runs the tests on numpy arrays; :func:`map_decides` runs them, with the
 history update of the healthy path, on Python floats, for the common case where the map alone
@@ -25,10 +28,10 @@ from typing import NamedTuple
 import numpy as np
 
 from common.devices import IR_NOISE_REL, IR_NOISE_STD_COUNTS, IR_SATURATED_COUNTS
-from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, PREV, REPLAY, RUN
+from predictor.service.ir_history import FLAG_RUN, MAP_MEAN, ONSET_HI, ONSET_LO, PREV, REPLAY, RUN, SPREAD
 
-__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "REPLAYS", "STUCK_REPEATS", "against_map",
-           "map_decides"]
+__all__ = ["MAP_ALPHA", "MAP_MEAN_STD", "MAP_SIDE", "MapDoubt", "MapGates", "ONSET_GATE", "ONSET_SLACK", "REPLAYS",
+           "SPREAD_GATE", "SPREAD_RESIDUAL", "STUCK_REPEATS", "against_map", "map_decides"]
 
 MAP_ALPHA = 0.3
 """Weight of the newest reading in the running mean of a sensor's residual from the map."""
@@ -44,6 +47,20 @@ after which a reading off the prediction is failed as a replay: a healthy sensor
 two equal readings common at the far level (about one in fifteen), three in a row at one lag rare."""
 MAP_MEAN_STD = math.sqrt(MAP_ALPHA / (2 - MAP_ALPHA))
 """The running mean's standard deviation when the residuals are independent unit normals."""
+ONSET_SLACK = 0.75
+"""Residual taken off every reading in the one-sided cumulative sums (a CUSUM) of a sensor's
+residuals from the map: a healthy sensor's sums stay near 0, those of an offset beyond the slack
+(a cap's level, a drift) climb, also where the offset stays inside the running mean's gate."""
+ONSET_GATE = 4.0
+"""Cumulative sum beyond which a reading on its side of the prediction (by :data:`MAP_SIDE`) is
+failed; the sums restart at 0 after every failed reading. The slack and the gate were chosen on
+the tuning seeds of ``bench/ir_detect.py`` (docs/service.md)."""
+SPREAD_GATE = 23.5
+"""Sum of the squared residuals of the last :data:`~predictor.service.ir_history.SPREAD_READINGS`
+readings beyond which they spread more than a healthy sensor's: the chi-square's 10⁻⁴ tail with
+four degrees of freedom."""
+SPREAD_RESIDUAL = 2.5
+"""Residual beyond which a reading is failed while the spread test holds."""
 
 
 class MapGates(NamedTuple):
@@ -122,13 +139,15 @@ class MapDoubt:
 
 
 def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray, g: MapGates, lagged: np.ndarray):
-    """``(off_map, residual, trusted, new map mean, new replay rows)`` of reading ``z`` against the
-    map's prediction ``e`` (deviation ``std``), given the histories ``rows`` (read only) and the
-    raw readings :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n));
-    the replay rows are the runs per lag ((len(LAGS), n))."""
+    """``(off_map, residual, trusted)`` of reading ``z`` against the map's prediction ``e``
+    (deviation ``std``), given the histories ``rows`` and the raw readings
+    :data:`~predictor.service.ir_history.LAGS` before ``lagged`` ((len(LAGS), n)); the rows the
+    map's tests keep (the running mean, the replay runs, the onset's sums, the squared residuals)
+    are updated in ``rows`` for the next reading, the others only read."""
     noise = g.noise_std + g.noise_rel * e
     r = (z - e) / np.sqrt(std * std + noise * noise + 1.0)
-    gross = np.abs(r) > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
+    ar = np.abs(r)
+    gross = ar > np.where(rows[FLAG_RUN] > 0, g.gate_flagged, g.gate)
     # a persistent offset from the map (a cap at a level near the far reading, a value stuck
     # while the scene changes, a slow bias): the mean residual of the last few readings
     # (gross ones left out), flagged while the reading stays on the offset's side
@@ -139,13 +158,28 @@ def against_map(z: np.ndarray, e: np.ndarray, std: np.ndarray, rows: np.ndarray,
     # healthy sensor (noise of several counts) are rare, and rarer still off the prediction;
     # five in a row are stuck wherever they lie (not at the device's limits, where readings
     # repeat)
+    side = ar > MAP_SIDE
+    inside = (z > 0) & (z < IR_SATURATED_COUNTS)
     run = rows[RUN]
-    stuck = ((z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & (np.abs(r) > MAP_SIDE)))
-             & (z > 0) & (z < IR_SATURATED_COUNTS))
+    stuck = (z == rows[PREV]) & ((run >= STUCK_REPEATS) | ((run >= 1) & side)) & inside
     # readings replaying earlier ones exactly at one lag, three in a row (a late stream)
     runs = np.where(z == lagged, rows[REPLAY] + 1, 0.0)
-    replayed = (runs.max(axis=0) >= REPLAYS) & (np.abs(r) > MAP_SIDE) & (z > 0) & (z < IR_SATURATED_COUNTS)
-    return gross | persistent | stuck | replayed, r, std <= g.trust * noise, mean, runs
+    replayed = (runs.max(axis=0) >= REPLAYS) & side & inside
+    # a small offset kept on one side (a cap, a drift's onset): the one-sided cumulative sums of
+    # the residuals, each tested while the reading lies on its side
+    hi = np.maximum(rows[ONSET_HI] + (r - ONSET_SLACK), 0.0)
+    lo = np.maximum(rows[ONSET_LO] - (r + ONSET_SLACK), 0.0)
+    onset = (np.where(r > 0, hi, lo) > ONSET_GATE) & side
+    # residuals spread beyond a healthy sensor's over the last readings, this one beyond a lower gate
+    first, second, third = SPREAD
+    square = r * r
+    spread = (rows[first] + rows[second] + rows[third] + square > SPREAD_GATE) & (ar > SPREAD_RESIDUAL)
+    off_map = gross | persistent | stuck | replayed | onset | spread
+    hi[off_map] = 0.0  # the sums restart after a failed reading
+    lo[off_map] = 0.0
+    rows[MAP_MEAN], rows[REPLAY], rows[ONSET_HI], rows[ONSET_LO] = mean, runs, hi, lo
+    rows[third], rows[second], rows[first] = rows[second], rows[first], square
+    return off_map, r, std <= g.trust * noise
 
 
 def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: list):
@@ -154,16 +188,19 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
     ``floats``: the histories as :meth:`~predictor.service.ir_history.IRHistory.floats`;
     ``lagged``: per sensor, its raw readings :data:`~predictor.service.ir_history.LAGS` before).
 
-    Returns ``(rows, failed, score)``: the eight histories after this reading (rows as
+    Returns ``(rows, failed, score)``: the histories after this reading (rows as
     :data:`~predictor.service.ir_history.ROWS`), and per sensor its flag and score; or None when
     some sensor's prediction is not good enough, or when ``g.lost_sensors`` or more are failed
     (the numpy path then decides, and judges whether the map is plausible)."""
     a, b, trust, gate, gate_flagged, mean_gate, to_score, dt, k0, k1, lost_sensors = g
     alpha, saturated = MAP_ALPHA, IR_SATURATED_COUNTS
-    means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s = floats  # the replay runs: LAGS 2..5
+    # the replay runs at LAGS 2..5, the onset's sums, the last three squared residuals (SPREAD_READINGS 4)
+    means, run, flag_run, xs, vs, levels, prev, _, r2s, r3s, r4s, r5s, his, los, q1s, q2s, q3s = floats
+    slack, onset_gate, spread_gate, spread_residual = ONSET_SLACK, ONSET_GATE, SPREAD_GATE, SPREAD_RESIDUAL
     out = []  # per sensor: its histories, then its flag and score
-    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, c2, c3, c4, c5, (b2, b3, b4, b5) in zip(
-            zs, es, stds, means, prev, run, flag_run, xs, vs, levels, r2s, r3s, r4s, r5s, lagged):
+    for zi, ei, si, mean, pv, rn, fr, xi, vi, lv, c2, c3, c4, c5, hi, lo, q1, q2, q3, (b2, b3, b4, b5) in zip(
+            zs, es, stds, means, prev, run, flag_run, xs, vs, levels, r2s, r3s, r4s, r5s, his, los, q1s, q2s, q3s,
+            lagged):
         ni = a + b * ei
         if si > trust * ni:
             return None
@@ -177,20 +214,29 @@ def map_decides(zs: list, es: list, stds: list, floats, g: MapGates, lagged: lis
         c3 = c3 + 1.0 if zi == b3 else 0.0
         c4 = c4 + 1.0 if zi == b4 else 0.0
         c5 = c5 + 1.0 if zi == b5 else 0.0
+        hi += r - slack
+        if hi < 0.0:
+            hi = 0.0
+        lo -= r + slack
+        if lo < 0.0:
+            lo = 0.0
+        square = r * r
         bad = (gross or (mean > mean_gate and r > MAP_SIDE) or (mean < -mean_gate and r < -MAP_SIDE)
                or ((repeated and (rn >= STUCK_REPEATS or (rn >= 1 and ar > MAP_SIDE))
                     or (ar > MAP_SIDE and (c2 >= REPLAYS or c3 >= REPLAYS or c4 >= REPLAYS or c5 >= REPLAYS)))
-                   and 0 < zi < saturated))
+                   and 0 < zi < saturated)
+               or (hi > onset_gate and r > MAP_SIDE) or (lo > onset_gate and r < -MAP_SIDE)
+               or (ar > spread_residual and q1 + q2 + q3 + square > spread_gate))
         xp = xi + dt * vi
         if bad:
-            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, True,
-                        min(ar * to_score, 1.0)))
+            out.append((mean, rn + 1 if repeated else 0, fr + 1, xp, 0.0, lv, zi, ei, c2, c3, c4, c5, 0.0, 0.0,
+                        square, q1, q2, True, min(ar * to_score, 1.0)))
         else:
             y = zi - xp
             if zi <= lv + 30:
                 lv += 0.05 * (zi - lv)
-            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, c2, c3, c4, c5, False,
-                        min(ar * to_score, 1.0)))
+            out.append((mean, rn + 1 if repeated else 0, 0, xp + k0 * y, vi + k1 * y, lv, zi, zi, c2, c3, c4, c5, hi,
+                        lo, square, q1, q2, False, min(ar * to_score, 1.0)))
     *rows, failed, score = zip(*out)
     if failed.count(True) >= lost_sensors:
         return None
