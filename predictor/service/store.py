@@ -32,7 +32,7 @@ from common.streams import stream as catalogue_stream
 from predictor.service.core import PredictorService, ServiceSettings
 from predictor.service.grasp_problems import PROBLEM_CLASSES, Deferred
 
-__all__ = ["DEFAULT", "FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "is_default", "load_problem_model",
+__all__ = ["DEFAULT", "FORMAT", "FORMAT_VERSION", "KIND", "ServiceModelError", "is_default", "is_warm_start", "load_problem_model",
            "load_service", "model_path", "problem_of", "read_service_file", "save_service", "with_grasp_classifier"]
 
 FORMAT = modelfile.FORMAT
@@ -93,6 +93,13 @@ def is_default(name: str | os.PathLike) -> bool:
     return str(name) == DEFAULT or Path(name).resolve() == DEFAULT_SERVICE_MODEL.resolve()
 
 
+def is_warm_start(extra: Mapping[str, Any]) -> bool:
+    """Whether a service file's free metadata says ``celltwin service-model`` built it (it holds
+    the recipe): learned arrays for the default rule, as the shipped default model, wherever the
+    file lies."""
+    return "recipe" in extra
+
+
 def _watcher_kind(settings: ServiceSettings, stream: str) -> str:
     return settings.watchers.get(stream, catalogue_stream(stream).watcher)
 
@@ -102,12 +109,14 @@ def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[st
 
     A file fitted for a cell (``celltwin service fit``): ``settings`` (a mission's params) win over
     the file's, except the streams, which come from the file. The shipped default model
-    (``default``, :func:`is_default`): the file gives learned arrays only; the streams and every
-    setting are ``settings``' (the code's defaults where not given), and each watched stream the
-    file holds, with the same watcher, starts from the file's arrays (the others start cold)."""
-    default = is_default(path)
+    (``default``, :func:`is_default`), or a file built by its recipe (``celltwin service-model``,
+    :func:`is_warm_start`): the file gives learned arrays only; the streams and every setting are
+    ``settings``' (the code's defaults where not given), and each watched stream the file holds,
+    with the same watcher, starts from the file's arrays (the others start cold)."""
     file = model_path(path)
-    arrays, meta = read_service_file(file)
+    read = modelfile.read(file, KIND)
+    arrays, meta = read.arrays, read.content
+    default = is_default(path) or is_warm_start(read.extra)
     where = str(file)
     try:
         stored = ServiceSettings.model_validate(meta.get("settings", {}))
@@ -115,7 +124,7 @@ def load_service(path: str | os.PathLike, settings: ServiceSettings | Mapping[st
         if settings is not None:
             given = settings if isinstance(settings, ServiceSettings) else ServiceSettings.model_validate(dict(settings))
         if default:
-            base = (given or ServiceSettings()).model_copy(update={"model": DEFAULT})
+            base = (given or ServiceSettings()).model_copy(update={"model": DEFAULT if is_default(path) else str(path)})
         else:
             base = stored
             if given is not None:

@@ -118,3 +118,18 @@ def test_learning_steps_leave_a_loaded_classifier_alone_unless_told():
         assert learner.ring_fitted
     assert weights[False] == (True, True)
     assert weights[True][0] is False
+
+
+def test_a_file_the_recipe_built_is_a_warm_start_wherever_it_lies(tmp_path):
+    # a user's own `celltwin service-model --out FILE`, or a copy of the shipped file, named by its
+    # path: learned arrays for the mission's streams and the code's settings, as the default
+    built = tmp_path / "mine.npz"
+    built.write_bytes(DEFAULT_SERVICE_MODEL.read_bytes())
+    service = MASKERS["service"]({"model": str(built)})
+    assert service.streams == tuple(CATALOGUE)
+    assert service.settings.model == str(built)
+    assert service.watcher(IR.name).learner.net.trained
+    # a file fitted for a cell (no recipe in its metadata) keeps its own streams
+    arrays, content = read_service_file(DEFAULT_SERVICE_MODEL)
+    fitted = modelfile.write(tmp_path / "fitted.npz", modelfile.SERVICE, arrays, content, {"training_data": "a cell"})
+    assert MASKERS["service"]({"model": str(fitted)}).streams == (IR.name,)
