@@ -313,9 +313,9 @@ def train(
 @app.command()
 def predict(
     model: Path = typer.Option(..., "--model", help="Model file written by `celltwin train`."),
-    data: Optional[Path] = typer.Option(None, "--data", help="LP file whose instances to classify; " + DATA_HELP),
+    data: Optional[Path] = typer.Option(None, "--data", help="LP file whose instances to classify; default: in $CELLTWIN_UCI_DATA (a folder: in it) the UCI file of "
+                                             "the model's problem (lp1.data for an LP1 model), or a twin-generated LP file."),
 ) -> None:
     """Print the predicted class of every instance of an LP file, and the accuracy."""
     from predictor import classifier_files as grasp  # deferred: torch
-    data = resolve_data_path(data, "lp1.data", option="--data")
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))

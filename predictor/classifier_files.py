@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from predictor.datasets import DatasetError, read_lp
+from predictor.datasets import DatasetError, lp_files_of, read_lp, resolve_data_path
 from predictor.modelio import data_sha256, load_model, save_model
 from predictor.window import build_named, model_names
 
@@ -110,13 +110,24 @@ def train_file(data: str | os.PathLike, out: str | os.PathLike, kind: str = "fea
     return TrainSummary(kind, path, len(dataset), dataset.classes, train_accuracy)
 
 
-def predict_file(model_path: str | os.PathLike, data: str | os.PathLike) -> Prediction:
+def predict_file(model_path: str | os.PathLike, data: str | os.PathLike | None) -> Prediction:
     """Predict every instance of the LP file ``data`` with the saved model at ``model_path``.
 
-    Raises ModelFormatError for an unusable model file, DatasetError for a malformed data file.
+    ``data`` a folder (or None: ``$CELLTWIN_UCI_DATA``): the UCI file of the problem the model's
+    classes belong to (``lp1.data`` where they fit several). Raises ModelFormatError for an
+    unusable model file, DatasetError for a malformed data file or one of another problem than the
+    model's (its classes fit none of the files the model's fit).
     """
     model = load_model(model_path)
+    problems = lp_files_of(model.classes)
+    data = resolve_data_path(data, problems[0] if problems else "lp1.data", option="--data")
     dataset = read_lp(data)
+    theirs = lp_files_of(dataset.classes)
+    if problems and theirs and not set(problems) & set(theirs):
+        raise DatasetError(
+            f"{data}: its classes ({', '.join(dataset.classes)}) are those of {' or '.join(theirs)}, and the model "
+            f"{model_path} knows those of {' or '.join(problems)} ({', '.join(model.classes)}); classify it with a "
+            f"model trained on the same problem (celltwin train --data {theirs[0]})")
     proba = model.predict_proba(dataset.windows)
     index = proba.argmax(axis=1)
     predicted = tuple(model.classes[i] for i in index)

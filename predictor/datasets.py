@@ -29,6 +29,7 @@ __all__ = [
     "LPDataset",
     "LP1_CLASSES",
     "LP_CLASSES",
+    "lp_files_of",
     "MAX_COUNT",
     "UCI_CLASSES",
     "WINDOW",
@@ -60,6 +61,12 @@ LP_CLASSES: dict[str, tuple[str, ...]] = {
 
 UCI_CLASSES: tuple[str, ...] = tuple(dict.fromkeys(c for names in LP_CLASSES.values() for c in names))
 """Every class name of the five UCI files: what :func:`read_lp` accepts by default."""
+
+
+def lp_files_of(classes) -> list[str]:
+    """The UCI files (``lp1.data`` ...) whose classes include every one of ``classes``."""
+    wanted = set(classes)
+    return [name for name, names in LP_CLASSES.items() if wanted <= set(names)]
 
 MAX_COUNT = 10**6
 """Largest magnitude (counts) read as a sensor value. The UCI files peak at 3617; a value beyond

@@ -5,8 +5,13 @@ import numpy as np
 
 
 def test_train_and_predict_follow_the_one_data_rule(tmp_path, monkeypatch, celltwin):
+    from predictor.datasets import write_lp
+
+    x = np.random.default_rng(3).integers(-50, 50, size=(6, 15, 6)).astype(float)
+    lp = write_lp(tmp_path / "fixture.data", x, ["normal", "collision", "obstruction"] * 2)
+    assert celltwin("train", "--data", lp, "--out", tmp_path / "g.model", "--model", "features_forest").returncode == 0
     monkeypatch.delenv("CELLTWIN_UCI_DATA", raising=False)
-    for args in (("train", "--out", tmp_path / "g.model"), ("predict", "--model", tmp_path / "g.model")):
+    for args in (("train", "--out", tmp_path / "h.model"), ("predict", "--model", tmp_path / "g.model")):
         done = celltwin(*args)
         assert done.returncode == 2 and "Traceback" not in done.stderr
         err = done.stderr

@@ -47,6 +47,29 @@ def test_predict_on_a_file_with_unknown_classes(tmp_path, lp_file):
     assert re.search(r"accuracy: [0-9.]+% \([0-3]/3\)", result.output)
 
 
+def test_predict_refuses_another_problems_file_and_takes_its_own_from_a_folder(tmp_path, lp_file):
+    runner = CliRunner()
+    model = tmp_path / "grasp.model"  # LP1's (and LP4's) class names
+    assert runner.invoke(app, ["train", "--data", str(lp_file), "--out", str(model), "--model", "features_forest"]).exit_code == 0
+    x, y = separable_windows(2, seed=33)
+    lp2 = ("normal", "front_col", "back_col")
+    other = write_lp(tmp_path / "lp2.data", x, [lp2[i] for i in y])
+    result = CliRunner().invoke(app, ["predict", "--model", str(model), "--data", str(other)])
+    assert result.exit_code != 0 and "are those of lp2.data" in str(result.exception)
+    # a folder: the file of the model's problem, not lp1.data
+    folder = tmp_path / "uci"
+    folder.mkdir()
+    (folder / "lp1.data").write_bytes(other.read_bytes())
+    (folder / "lp4.data").write_bytes(lp_file.read_bytes())
+    fifth = ("normal", "bottom_collision", "collision_in_tool")
+    lp5 = write_lp(folder / "lp5.data", x, [fifth[i] for i in y])
+    lp5_model = tmp_path / "lp5.model"
+    assert runner.invoke(app, ["train", "--data", str(lp5), "--out", str(lp5_model), "--model", "features_forest"]).exit_code == 0
+    predicted = runner.invoke(app, ["predict", "--model", str(lp5_model), "--data", str(folder)])
+    assert predicted.exit_code == 0, predicted.output
+    assert predicted.output.strip().splitlines()[-1] == "accuracy: 100.00% (6/6)"
+
+
 def test_unknown_model_kind_is_a_usage_error(tmp_path, lp_file):
     result = CliRunner().invoke(app, ["train", "--data", str(lp_file), "--out", str(tmp_path / "m"), "--model", "svm"])
     assert result.exit_code == 2
