@@ -27,6 +27,7 @@ from zstandard import ZstdError
 from common.errors import UserError
 from common.events import Event
 from common.streams import FAULT_EVENTS, MISSION_EVENTS
+from logs.occurrences import FaultOccurrence, describe_faults, pair_faults
 from logs.topics import ARRAY_SCHEMA, SCENE_KIND, TF
 
 __all__ = ["READ_ERRORS", "FaultOccurrence", "LogError", "LogFile", "LogInfo", "TopicInfo", "check_mcap",
@@ -60,78 +61,6 @@ def describe_messages(messages: int, records: int | str | None, noun: bool = Tru
         f"{text} (the {records} records)"
 
 
-def describe_faults(occurrences: int, specs: int | None, by_kind: dict[str, int] | None = None,
-                    open_at_end: int = 0) -> str:
-    """Fault counts in one vocabulary: *occurrences* (a start and its end; a recurring fault
-    has several) of *fault specs* (the mission's ``faults:`` entries), optionally by kind."""
-    text = f"{occurrences} occurrence{'s' * (occurrences != 1)}"
-    if specs is not None:
-        text += f" of {specs} fault spec{'s' * (specs != 1)}"
-    if open_at_end:
-        text += f", {open_at_end} open at the end"
-    if by_kind:
-        text += " (by kind: " + ", ".join(f"{k} {n}" for k, n in sorted(by_kind.items())) + ")"
-    return text
-
-
-@dataclass(frozen=True)
-class FaultOccurrence:
-    """One occurrence of a fault, from its ``fault_start`` event to its own ``fault_end``.
-
-    Attributes:
-        name: the fault spec's name (the events' source, ``<fault>:<stream>:<position>`` by default).
-        kind: the fault model's registry name.
-        stream: the stream it acted on.
-        occurrence: its number among the spec's occurrences (1, 2, ...).
-        start_ns, end_ns: its first sample and its end (simulated ns); ``end_ns`` is the log's
-            last time for an occurrence still open when the run ended.
-        open: True if it had not ended when the log closed.
-        indices: the elements it failed.
-        failed_values: values it failed, from its end event (None while open).
-    """
-
-    name: str
-    kind: str
-    stream: str
-    occurrence: int
-    start_ns: int
-    end_ns: int
-    open: bool
-    indices: tuple[int, ...]
-    failed_values: Optional[int] = None
-
-
-def pair_faults(events: Iterable[Event], end_ns: int) -> list[FaultOccurrence]:
-    """Pair every ``fault_start`` with its own ``fault_end`` (same source and occurrence number;
-    in events without occurrence numbers, the next end of the same source); one still open is
-    open until ``end_ns``. Sorted by stream, then start time, then name."""
-    open_: dict[str, dict[Any, Event]] = {}
-    starts: dict[str, int] = {}
-    out: list[FaultOccurrence] = []
-
-    def occurrence(start: Event, end: Optional[Event]) -> FaultOccurrence:
-        d = start.data
-        stop = end_ns if end is None else end.t_ns
-        return FaultOccurrence(start.source, str(d.get("fault", "?")), str(d.get("stream", "?")),
-                               int(d.get("occurrence", 0) or 0), start.t_ns, max(stop, start.t_ns), end is None,
-                               tuple(int(i) for i in d.get("indices", ())),
-                               None if end is None else end.data.get("failed_values"))
-
-    for e in sorted(events, key=lambda e: e.t_ns):
-        if e.kind == "fault_start":
-            starts[e.source] = starts.get(e.source, 0) + 1
-            open_.setdefault(e.source, {})[e.data.get("occurrence", ("start", starts[e.source]))] = e
-        elif e.kind == "fault_end":
-            pending = open_.get(e.source)
-            if not pending:
-                continue  # an end without its start (a recovered log that lost it)
-            key = e.data.get("occurrence")
-            start = pending.pop(key if key in pending else next(iter(pending)))
-            out.append(occurrence(start, e))
-    out += [occurrence(start, None) for pending in open_.values() for start in pending.values()]
-    return sorted(out, key=lambda o: (o.stream, o.start_ns, o.name))
-
-
 @dataclass(frozen=True)
 class TopicInfo:
     topic: str
@@ -152,8 +81,9 @@ class LogInfo:
         messages, chunks: totals.
         metadata: metadata records by name (``run``, ``result``, ``recovered``).
         attachments: attachment names.
-        fault_events: messages on ``faults/events``; fault_occurrences, faults_open: the
-            occurrences they make and how many were open at the end; fault_specs: the entries
+        fault_events: messages on ``faults/events``; fault_occurrences, faults_open,
+            faults_end_lost: the occurrences they make, how many were open at the end and how
+            many lost their end in a damaged chunk (a recovered copy); fault_specs: the entries
             of the mission's ``faults:`` (None without its ``mission.yaml``); faults_unread:
             why the fault events could not be read (a damaged chunk), or None.
     """
@@ -169,20 +99,32 @@ class LogInfo:
     fault_events: int = 0
     fault_occurrences: int = 0
     faults_open: int = 0
+    faults_end_lost: int = 0
     fault_specs: Optional[int] = None
     faults_unread: Optional[str] = None
 
     def lines(self) -> list[str]:
         run = self.metadata.get("run", {})
         result = self.metadata.get("result", {})
+        rec = self.metadata.get("recovered")
+        status = result.get("status", "unknown (no result record: the run did not close its log)")
+        digest = result.get("digest", "-")
+        chunks = f"in {self.chunks} chunk{'s' * (self.chunks != 1)}"
+        messages = f"{describe_messages(self.messages, result.get('records'), noun=False)} {chunks}"
+        if status == "recovered":  # a copy of a damaged log that lost messages: not the whole run
+            status = (f"recovered: a copy of a damaged log, not the whole run (the run's own status: "
+                      f"{result.get('run_status', '?')})")
+            digest += " (the whole run's; this copy lacks some of its records)"
+            messages = (f"{self.messages} {chunks}, of the run's {result.get('run_messages', '?')} "
+                        f"({(rec or {}).get('messages_lost', '?')} lost)")
         out = [
             f"file         {self.path}",
             f"mission      {run.get('mission', '?')} (seed {run.get('seed', '?')})",
-            f"status       {result.get('status', 'unknown (no result record: the run did not close its log)')}",
-            f"digest       {result.get('digest', '-')}",
+            f"status       {status}",
+            f"digest       {digest}",
             f"time         {self.start_ns * 1e-9:.3f} .. {self.end_ns * 1e-9:.3f} s simulated"
             f" ({(self.end_ns - self.start_ns) * 1e-9:.3f} s)",
-            f"messages     {describe_messages(self.messages, result.get('records'), noun=False)} in {self.chunks} chunk{'s' * (self.chunks != 1)}",
+            f"messages     {messages}",
         ]
         if "records" in result:
             out.append(f"records      {describe_records(result['records'])}")
@@ -190,12 +132,11 @@ class LogInfo:
             out.append(f"faults       {self.fault_events} fault events, not read: {self.faults_unread} "
                        f"(`celltwin logs recover {self.path} GOOD.mcap` keeps the chunks that read)")
         elif self.fault_events:
-            out.append(f"faults       {describe_faults(self.fault_occurrences, self.fault_specs, open_at_end=self.faults_open)}"
-                       f" ({self.fault_events} fault events)")
-        if "recovered" in self.metadata:
-            rec = self.metadata["recovered"]
-            out.append(f"recovered    from {rec.get('source', '?')}: {rec.get('messages', '?')} messages up to "
-                       f"{int(rec.get('last_ns', 0)) * 1e-9:.3f} s")
+            counted = describe_faults(self.fault_occurrences, self.fault_specs, open_at_end=self.faults_open,
+                                      end_lost=self.faults_end_lost)
+            out.append(f"faults       {counted} ({self.fault_events} fault events)")
+        if rec is not None:
+            out.append(f"recovered    {_recovered_text(rec)}")
         versions = run.get("versions")
         if versions:
             out.append("versions     " + ", ".join(f"{k} {v}" for k, v in json.loads(versions).items()))
@@ -206,6 +147,26 @@ class LogInfo:
         for t in self.topics:
             out.append(f"  {t.topic:<{width}}  {t.messages:>7}  {t.schema}")
         return out
+
+
+def _recovered_text(rec: dict[str, str]) -> str:
+    """What a ``recovered`` record says: the source, what was kept, what was lost."""
+    text = f"from {rec.get('source', '?')}: {rec.get('messages', '?')} messages up to {int(rec.get('last_ns', 0)) * 1e-9:.3f} s"
+    if rec.get("complete") == "true":
+        return text + "; nothing lost"
+    lost = rec.get("messages_lost", "unknown")
+    text += f"; lost: {'an unknown number of' if lost == 'unknown' else lost} messages"
+    topics = json.loads(rec.get("lost_topics") or "{}")
+    if topics:
+        most = sorted(topics.items(), key=lambda kv: (-kv[1], kv[0]))
+        more = f", {len(most) - 4} more topics" if len(most) > 4 else ""
+        text += " (" + ", ".join(f"{t} {n}" for t, n in most[:4]) + more + ")"
+    spans = json.loads(rec.get("lost_spans_ns") or "[]")
+    if spans:
+        text += "; in " + ", ".join(f"{a * 1e-9:.3f}..{b * 1e-9:.3f} s" for a, b in spans)
+    if rec.get("bytes_unreadable"):
+        text += f"; {rec['bytes_unreadable']} bytes unreadable"
+    return text
 
 
 def check_mcap(path: str | Path) -> Path:
@@ -269,7 +230,8 @@ class LogFile:
         if n_events:
             try:
                 occurrences = self.fault_occurrences()
-                faults = {"fault_occurrences": len(occurrences), "faults_open": sum(o.open for o in occurrences)}
+                faults = {"fault_occurrences": len(occurrences), "faults_open": sum(o.open for o in occurrences),
+                          "faults_end_lost": sum(o.end_lost for o in occurrences)}
             except LogError as exc:  # a damaged chunk holds fault events: the rest of the summary stands
                 faults = {"faults_unread": str(exc).removeprefix(f"{self.path}: ")}
         return LogInfo(self.path, topics, stats.message_start_time, stats.message_end_time, stats.message_count,
@@ -321,7 +283,8 @@ class LogFile:
         """Every fault occurrence of the log (:func:`pair_faults`), sorted by stream then time."""
         if FAULT_EVENTS not in self.topics:
             return []
-        return pair_faults(self.events(FAULT_EVENTS), self._summary.statistics.message_end_time)
+        lost = json.loads(self.metadata().get("recovered", {}).get("lost_fault_events_ns") or "[]")
+        return pair_faults(self.events(FAULT_EVENTS), self._summary.statistics.message_end_time, lost)
 
     def channel_metadata(self, topic: str) -> dict[str, str]:
         c = self._topics.get(topic)

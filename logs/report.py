@@ -346,10 +346,11 @@ def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
         width = max(stop - start, end_s * 2e-4)  # a one-sample occurrence stays visible
         ax.barh(lane, width, left=start, height=0.6, color="tab:red", alpha=0.4 if o.open else 0.7,
                 hatch="//" if o.open else None, edgecolor="tab:red")
-        if o.open:
-            ax.text(stop, lane, " open", va="center", fontsize=7)
+        if o.open or o.end_lost:
+            ax.text(stop, lane, " open" if o.open else " end lost", va="center", fontsize=7)
         elements = ",".join(map(str, o.indices)) or "all"
-        end_text = f"{stop:.3f} (open at the end of the run)" if o.open else f"{stop:.3f}"
+        end_text = (f"{stop:.3f} (open at the end of the run)" if o.open else
+                    f"after {stop:.3f} (its end lost in a damaged chunk)" if o.end_lost else f"{stop:.3f}")
         table.append(f"| {o.name} | {o.occurrence or '-'} | {o.kind} | {o.stream} | {elements} | {start:.3f} | "
                      f"{end_text} |")
     ax.set_yticks(range(len(lanes)), list(lanes), fontsize=7)
@@ -358,7 +359,8 @@ def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
     ax.set_xlabel("simulated time (s)")
     ax.set_title("fault occurrences, one bar each (hatched: still open at the end of the run)", fontsize=9)
     fig.tight_layout()
-    counted = describe_faults(info.fault_occurrences, info.fault_specs, open_at_end=info.faults_open)
+    counted = describe_faults(info.fault_occurrences, info.fault_specs, open_at_end=info.faults_open,
+                              end_lost=info.faults_end_lost)
     report.metrics.append(f"faults       {counted} ({info.fault_events} fault events)")
     return [f"{counted}, from {info.fault_events} fault events (a start and an end per occurrence). One row per "
             f"occurrence, sorted by stream then time.", "", *table, "", _save(fig, out, "faults.png", report)]

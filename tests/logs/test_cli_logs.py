@@ -142,7 +142,7 @@ def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, s
 
     kept = recover(bad, tmp_path / "good.mcap")
     whole = open_log(small_run.path).info()
-    assert not kept.complete and kept.skipped == 1 and "damaged chunks skipped" in kept.damage
+    assert not kept.complete and kept.skipped == 1 and "damaged chunk skipped" in kept.damage
     assert kept.chunks == whole.chunks - 1 and 0 < kept.messages < whole.messages
     assert open_log(tmp_path / "good.mcap").info().messages == kept.messages
 
