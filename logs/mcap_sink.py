@@ -4,7 +4,8 @@ Log time = publish time = simulated time (ns). Chunks are zstd-compressed and cu
 second of simulated time (or at ``chunk_bytes``, whichever comes first), and each finished
 chunk is flushed to the operating system: a run killed with SIGKILL leaves a file whose every
 chunk but the open one is readable (``celltwin logs recover``). The sink is opened with the
-run's metadata (a ``run`` metadata record and the mission as an attachment ``mission.yaml``) and
+run's metadata (a ``run`` metadata record and the mission as an attachment ``mission.yaml``, its
+log path left out: :func:`placeless_mission`) and
 closed with how the run ended (a ``result`` metadata record with the status and the run digest).
 
 The hot path is cheap by design: channels are registered once per topic, every stream's
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
+import yaml
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
@@ -35,7 +37,7 @@ from logs.topics import (EVENT_SCHEMA, IR_RAYS, POSES, SCENE, SCENE_KIND, TF, To
                          stream_topics)
 from logs.wire import FlatEncoder, TransformsEncoder, encode_array
 
-__all__ = ["DEFAULT_DIR", "LogWriteError", "McapSink", "default_path", "PROFILE"]
+__all__ = ["DEFAULT_DIR", "LogWriteError", "McapSink", "default_path", "placeless_mission", "PROFILE"]
 
 DEFAULT_DIR = Path("runs")
 """Folder of the logs whose path is not given: ``runs/<mission>-<seed>.mcap``."""
@@ -55,6 +57,28 @@ def default_path(mission: str, seed: int) -> Path:
     """``runs/<mission>-<seed>.mcap``, the mission name reduced to safe file-name characters."""
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mission).strip("._") or "mission"
     return DEFAULT_DIR / f"{safe}-{seed}.mcap"
+
+
+def placeless_mission(text: str) -> str:
+    """The mission text a log records: the mission as it ran, its ``log:`` section's ``path``
+    written as null, so that the same mission and seed give the same file wherever it is
+    written (the log's place is no part of the run, and a mission run again from the text logs
+    to its default path instead of over the file it came from). A text without a block-style
+    top-level ``log:`` section that names a path is returned as it is."""
+    lines = text.splitlines(keepends=True)
+    try:
+        at = lines.index("log:\n")
+    except ValueError:
+        return text
+    end = at + 1
+    while end < len(lines) and lines[end].startswith((" ", "-")):  # the section's own lines
+        end += 1
+    block = yaml.safe_load("".join(lines[at:end]))
+    section = block.get("log") if isinstance(block, dict) else None
+    if not isinstance(section, dict) or section.get("path") is None:
+        return text
+    lines[at:end] = [yaml.safe_dump({"log": {**section, "path": None}}, sort_keys=False)]
+    return "".join(lines)
 
 
 class McapSink:
@@ -119,7 +143,8 @@ class McapSink:
             **({"extra": json.dumps(run.extra, sort_keys=True)} if run.extra else {}),
         })
         if run.mission_text:
-            self._writer.add_attachment(0, 0, "mission.yaml", "application/yaml", run.mission_text.encode())
+            self._writer.add_attachment(0, 0, "mission.yaml", "application/yaml",
+                                        placeless_mission(run.mission_text).encode())
         self._writer.flush()
 
     def close(self, status: str) -> None:

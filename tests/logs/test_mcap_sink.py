@@ -141,8 +141,19 @@ def test_metadata_attachment_and_digest(small_run):
     assert result["status"] == small_run.summary.status
     assert int(result["records"]) == small_run.summary.records
     (mission,) = [a for a in attachments if a.name == "mission.yaml"]
-    assert mission.data.decode() == mission_yaml(small_run.mission)
+    placeless = small_run.mission.model_copy(update={"log": small_run.mission.log.model_copy(update={"path": None})})
+    assert small_run.mission.log.path is not None
+    assert mission.data.decode() == mission_yaml(placeless), "the mission as it ran, its log's path left out"
     assert yaml.safe_load(mission.data)["seed"] == 5
+
+
+def test_the_recorded_mission_leaves_out_only_the_log_path():
+    from logs.mcap_sink import placeless_mission
+
+    text = "name: m\nlog:\n  sink: mcap\n  path: /some/where/long name.mcap\ntimeline: []\n"
+    assert placeless_mission(text) == "name: m\nlog:\n  sink: mcap\n  path: null\ntimeline: []\n"
+    assert placeless_mission("name: m\nlog:\n  sink: none\n  path: null\n") == "name: m\nlog:\n  sink: none\n  path: null\n"
+    assert placeless_mission("name: m\n") == "name: m\n"
 
 
 def test_chunks_cover_at_most_one_simulated_second(small_run):
