@@ -3,7 +3,8 @@
 A :class:`PoseProbe` is a hook. Before the first step it describes the scene once, as a
 mission event of kind :data:`logs.topics.SCENE_KIND`: the frames it will report, the bodies
 drawn in them (table, parts, arena walls, obstacles, the AGV, the arm's links), the AGV's
-desired path and its IR ring. Then, every ``every``-th step, it writes the poses of those frames to the sink on
+desired path and its IR ring. Then, every ``every``-th step and at the step where every unit
+has finished, it writes the poses of those frames to the sink on
 :data:`logs.topics.POSES` as one (n, 7) array: x y z (m) and the quaternion qx qy qz qw, world
 frame, in the order the scene event lists them. A fixed base (the table, the walls, static obstacles,
 the arm's base) is drawn in the world frame and has no frame of its own; a mobile body (a part,
@@ -59,6 +60,7 @@ class PoseProbe:
         self.frames: list[str] = []
         self._reads: list = []
         self._started = False
+        self._ended = False
 
     @classmethod
     def at_rate(cls, dt_ns: int, rate_hz: float = DEFAULT_RATE_HZ) -> "PoseProbe":
@@ -72,8 +74,9 @@ class PoseProbe:
             self._write(twin)
 
     def after_step(self, twin: Twin) -> None:
-        if twin.world.tick % self.every == 0:
-            self._write(twin)
+        if twin.world.tick % self.every == 0 or (not self._ended and twin.done):
+            self._write(twin)  # and at the step every unit finished: the poses the run ends with
+        self._ended = self._ended or twin.done
 
     def _write(self, twin: Twin) -> None:
         if self._reads:

@@ -309,10 +309,10 @@ def _agv_path(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if len(desired) >= 2 and len(actual):
         end_err = float(np.hypot(*(actual[-1] - desired[-1])))
         dev = float(_distance_to_polyline(actual, desired).max())
-        report.metrics.append(f"agv path     end {end_err * 1e3:.1f} mm from the desired end, "
+        report.metrics.append(f"agv path     end {end_err * 1e3:.2f} mm from the desired end at {t[-1] * 1e-9:.3f} s, "
                               f"largest deviation {dev * 1e3:.1f} mm")
-        lines = [f"{len(t)} pose samples; the AGV ends {end_err * 1e3:.1f} mm from the desired end; its largest "
-                 f"distance from the desired path is {dev * 1e3:.1f} mm."]
+        lines = [f"{len(t)} pose samples; the AGV ends {end_err * 1e3:.2f} mm from the desired end (its last pose, "
+                 f"at {t[-1] * 1e-9:.3f} s); its largest distance from the desired path is {dev * 1e3:.1f} mm."]
     return [*lines, "", _save(fig, out, "agv_path.png", report)]
 
 
