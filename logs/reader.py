@@ -137,9 +137,9 @@ class LogInfo:
             out.append(f"faults       {counted} ({self.fault_events} fault events)")
         if rec is not None:
             out.append(f"recovered    {_recovered_text(rec)}")
-        versions = run.get("versions")
+        versions = json.loads(run.get("versions") or "{}")
         if versions:
-            out.append("versions     " + ", ".join(f"{k} {v}" for k, v in json.loads(versions).items()))
+            out.append("versions     " + ", ".join(f"{k} {v}" for k, v in versions.items()))
         if self.attachments:
             out.append("attachments  " + ", ".join(self.attachments))
         width = max((len(t.topic) for t in self.topics), default=5)

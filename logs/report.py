@@ -71,6 +71,10 @@ def write_report(log: LogFile, out: str | Path, progress: Callable[[str], None] 
     """Write ``report.md`` and the plots of every section the log has topics for into ``out``;
     ``progress(title)``, if given, is called as each section is done."""
     out = Path(out)
+    info = log.info()
+    if not info.messages:
+        status = info.metadata.get("result", {}).get("status", "not closed")
+        raise LogError(f"{log.path}: nothing to report: the log holds no messages (run status {status})")
     made = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -412,6 +416,8 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if not log.mission() and FAULT_EVENTS not in log.topics:  # a log of another origin without faults
         return None
     figures = log_detection(log)
+    if not figures["watch"] and not figures["detection"] and not figures["grasps"]:
+        return None  # faults, but none of the watched streams' stages in the log: no figure to give
     no_faults = figures["watch"] == "no faults"
     if no_faults and not figures["grasps"]:
         return None

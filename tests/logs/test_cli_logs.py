@@ -6,9 +6,10 @@ import pytest
 from mcap.reader import make_reader
 
 from common.events import Event
-from common.streams import FAULT_EVENTS, GRASP_EVENTS, WRENCH
+from common.streams import FAULT_EVENTS, GRASP_EVENTS, MISSION_EVENTS, WRENCH
 from logs.mcap_sink import McapSink
 from logs.sink import RunInfo
+from missions.runner import mission_yaml
 from predictor.datasets import read_lp
 
 def test_info_names_mission_seed_digest_topics_and_time(small_run, celltwin):
@@ -72,12 +73,22 @@ def _bad_inputs(tmp_path, small_run):
     sink = McapSink(tmp_path / "empty.mcap")
     sink.open(RunInfo("empty", 0, 1000))
     sink.close("completed")
+    text = mission_yaml(small_run.mission)  # a mission with faults, whose run logged nothing
+    sink = McapSink(tmp_path / "nothing.mcap")
+    sink.open(RunInfo("small", 5, 1000, text))
+    sink.close("error")
+    sink = McapSink(tmp_path / "unwatched.mcap")  # ... or only its start
+    sink.open(RunInfo("small", 5, 1000, text))
+    sink.event(Event(MISSION_EVENTS, 0, "start", "small", {"seed": 5}))
+    sink.close("error")
     return {
         "missing": (tmp_path / "nope.mcap", "no such file"),
         "folder": (tmp_path, "is a folder"),
         "not mcap": (tmp_path / "text.mcap", "not an MCAP file"),
         "truncated": (tmp_path / "cut.mcap", "truncated or not closed cleanly"),
         "no topics": (tmp_path / "empty.mcap", "nothing to report"),
+        "no messages": (tmp_path / "nothing.mcap", "nothing to report: the log holds no messages (run status error)"),
+        "no watched stages": (tmp_path / "unwatched.mcap", "nothing to report: none of the streams"),
     }
 
 
@@ -86,7 +97,8 @@ BAD = [(case, command) for case in ("missing", "folder", "not mcap", "truncated"
 """Every command on every kind of bad file (recovering a truncated file is test_crash's)."""
 
 
-@pytest.mark.parametrize(("case", "command"), BAD + [("no topics", "report"), ("no topics", "export")])
+@pytest.mark.parametrize(("case", "command"), BAD + [("no topics", "report"), ("no topics", "export"),
+                                                     ("no messages", "report"), ("no watched stages", "report")])
 def test_bad_logs_give_one_located_line_and_exit_2(case, command, tmp_path, small_run, celltwin):
     path, message = _bad_inputs(tmp_path, small_run)[case]
     if case == "no topics":
@@ -99,6 +111,7 @@ def test_bad_logs_give_one_located_line_and_exit_2(case, command, tmp_path, smal
     assert "Traceback" not in err
     line = err.strip()
     assert "\n" not in line and line.startswith(f"error: {path}: ") and message in line
+    assert not (tmp_path / "r").exists(), "a report that failed leaves no folder it made"
 
 
 def test_a_truncated_log_through_the_command_line_points_at_recover(tmp_path, small_run, celltwin):
