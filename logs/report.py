@@ -208,20 +208,6 @@ def _verdicts(log: LogFile, windows: list[GraspWindow]) -> list[str] | None:
     return out
 
 
-def _problem_verdicts(log: LogFile, report: Report) -> list[str]:
-    """The service's verdicts for each UCI problem but LP1 that the staged outcomes name (a
-    transfer campaign's), in the run summary's words (:func:`logs.detection.grasp_problems`)."""
-    if GRASP_EVENTS not in log.topics:
-        return []
-    verdicts = [e.as_dict() for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"] \
-        if PREDICTOR_EVENTS in log.topics else []
-    lines = []
-    for n, g in grasp_problems(verdicts, [e.as_dict() for e in log.events(GRASP_EVENTS)]).items():
-        report.metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
-        lines += [f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}.", ""]
-    return lines
-
-
 @section("Wrist force/torque", (WRENCH.topic("observed"),))
 def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
     windows = grasp_windows(log)
@@ -263,7 +249,6 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
                       *(f"| {k + 1} | {w.t_ns * 1e-9:.3f} | {w.label} | {v} |"
                         for k, (w, v) in enumerate(zip(windows, verdicts))), ""]
         lines += [_save(fig, out, "grasp_windows.png", report), ""]
-    lines += _problem_verdicts(log, report)
     t, v = log.stream(WRENCH.topic("observed"))
     s = t * 1e-9
     fig, (axf, axt) = plt.subplots(2, 1, figsize=(12, 5), sharex=True)
@@ -406,6 +391,17 @@ def _pct(v) -> str:
     return "n/a" if v is None else f"{100 * v:.1f}%"
 
 
+def _problem_verdicts(figures: dict, report: Report) -> list[str]:
+    """The service's verdicts for each UCI problem but LP1 that the staged outcomes name (a
+    transfer campaign's), in the run summary's words and after its LP1 verdicts line, as the run
+    summary prints them (:func:`logs.detection.grasp_problems`)."""
+    lines = []
+    for n, g in (figures.get("grasps_by_problem") or {}).items():
+        report.metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
+        lines += ["", f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}."]
+    return lines
+
+
 @section("Detection: flags against the fault events", ())
 def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     """Per watched stream, recall of the detectable failed values, false alarms per clean value
@@ -426,7 +422,7 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
         g = figures["grasps"]
         report.metrics.append(f"verdicts     {describe_grasps(g)}")
         return ["The mission stages no faults: no flags to score against them.", "",
-                f"Grasp verdicts: {describe_grasps(g)}."]
+                f"Grasp verdicts: {describe_grasps(g)}.", *_problem_verdicts(figures, report)]
     if figures["watch"] == NOT_WATCHED:
         report.metrics.append(f"detection    {NOT_WATCHED} (predictor mode off)")
         return ["The run's masker was off (`predictor.mode: off`): nothing was watched, no flags to score."]
@@ -452,7 +448,7 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if g:
         report.metrics.append(f"verdicts     {describe_grasps(g)}")
         confusion = f"; confusion, staged: verdicts {g['confusion']}" if g["judged"] else ""
-        lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}."]
+        lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}.", *_problem_verdicts(figures, report)]
 
     shown = [(s, d) for s, d in det.items() if d["per_kind"]]
     if not shown:

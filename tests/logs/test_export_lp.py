@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from common.events import Event
-from common.streams import GRASP_EVENTS
+from common.streams import GRASP_EVENTS, WRENCH
 from logs.export import export_lp, problems_in
 from logs.mcap_sink import McapSink
 from logs.reader import LogError, open_log
@@ -98,3 +98,24 @@ def test_bad_options_are_located_errors(campaign_log, tmp_path, celltwin, args, 
     path, _ = campaign_log
     out = celltwin("logs", "export", path, *args, cwd=tmp_path)
     assert out.returncode == 2 and message in out.stderr, out.stderr
+
+
+def test_the_report_gives_every_problem_s_verdicts_after_the_wrench_in_the_run_summary_s_order(tmp_path):
+    from logs.report import write_report
+    from missions.files import bundled
+    from missions.runner import load_mission, mission_yaml
+
+    path = tmp_path / "c.mcap"
+    sink = McapSink(path)
+    sink.open(RunInfo("transfer_campaign", 11, 1_000_000, mission_yaml(load_mission(bundled("transfer_campaign")))))
+    for k in range(60):
+        sink.write(WRENCH.topic("observed"), k * 10**8, np.zeros(6))
+    for k, (family, labels) in enumerate(STAGED[:3]):
+        data = {"labels": labels, "family": family, "episode": k, "window": np.zeros((15, 6)), "start_ns": k * 10**9}
+        if family == "approach":
+            data["label"] = labels["1"]
+        sink.event(Event(GRASP_EVENTS, k * 10**9 + 5 * 10**8, "window", "transfer_campaign", data))
+    sink.close("completed")
+    metrics = write_report(open_log(path), tmp_path / "rep").metrics
+    heads = [m.split("  ")[0].strip() for m in metrics if m.startswith(("wrench", "verdicts"))]
+    assert heads == ["wrench", "verdicts", "verdicts LP2", "verdicts LP3", "verdicts LP4", "verdicts LP5"]
