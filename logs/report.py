@@ -71,6 +71,10 @@ def write_report(log: LogFile, out: str | Path, progress: Callable[[str], None] 
     """Write ``report.md`` and the plots of every section the log has topics for into ``out``;
     ``progress(title)``, if given, is called as each section is done."""
     out = Path(out)
+    info = log.info()
+    if not info.messages:
+        status = info.metadata.get("result", {}).get("status", "not closed")
+        raise LogError(f"{log.path}: nothing to report: the log holds no messages (run status {status})")
     made = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -204,20 +208,6 @@ def _verdicts(log: LogFile, windows: list[GraspWindow]) -> list[str] | None:
     return out
 
 
-def _problem_verdicts(log: LogFile, report: Report) -> list[str]:
-    """The service's verdicts for each UCI problem but LP1 that the staged outcomes name (a
-    transfer campaign's), in the run summary's words (:func:`logs.detection.grasp_problems`)."""
-    if GRASP_EVENTS not in log.topics:
-        return []
-    verdicts = [e.as_dict() for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"] \
-        if PREDICTOR_EVENTS in log.topics else []
-    lines = []
-    for n, g in grasp_problems(verdicts, [e.as_dict() for e in log.events(GRASP_EVENTS)]).items():
-        report.metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
-        lines += [f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}.", ""]
-    return lines
-
-
 @section("Wrist force/torque", (WRENCH.topic("observed"),))
 def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
     windows = grasp_windows(log)
@@ -259,7 +249,6 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
                       *(f"| {k + 1} | {w.t_ns * 1e-9:.3f} | {w.label} | {v} |"
                         for k, (w, v) in enumerate(zip(windows, verdicts))), ""]
         lines += [_save(fig, out, "grasp_windows.png", report), ""]
-    lines += _problem_verdicts(log, report)
     t, v = log.stream(WRENCH.topic("observed"))
     s = t * 1e-9
     fig, (axf, axt) = plt.subplots(2, 1, figsize=(12, 5), sharex=True)
@@ -309,10 +298,10 @@ def _agv_path(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if len(desired) >= 2 and len(actual):
         end_err = float(np.hypot(*(actual[-1] - desired[-1])))
         dev = float(_distance_to_polyline(actual, desired).max())
-        report.metrics.append(f"agv path     end {end_err * 1e3:.1f} mm from the desired end, "
+        report.metrics.append(f"agv path     end {end_err * 1e3:.2f} mm from the desired end at {t[-1] * 1e-9:.3f} s, "
                               f"largest deviation {dev * 1e3:.1f} mm")
-        lines = [f"{len(t)} pose samples; the AGV ends {end_err * 1e3:.1f} mm from the desired end; its largest "
-                 f"distance from the desired path is {dev * 1e3:.1f} mm."]
+        lines = [f"{len(t)} pose samples; the AGV ends {end_err * 1e3:.2f} mm from the desired end (its last pose, "
+                 f"at {t[-1] * 1e-9:.3f} s); its largest distance from the desired path is {dev * 1e3:.1f} mm."]
     return [*lines, "", _save(fig, out, "agv_path.png", report)]
 
 
@@ -346,10 +335,11 @@ def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
         width = max(stop - start, end_s * 2e-4)  # a one-sample occurrence stays visible
         ax.barh(lane, width, left=start, height=0.6, color="tab:red", alpha=0.4 if o.open else 0.7,
                 hatch="//" if o.open else None, edgecolor="tab:red")
-        if o.open:
-            ax.text(stop, lane, " open", va="center", fontsize=7)
+        if o.open or o.end_lost:
+            ax.text(stop, lane, " open" if o.open else " end lost", va="center", fontsize=7)
         elements = ",".join(map(str, o.indices)) or "all"
-        end_text = f"{stop:.3f} (open at the end of the run)" if o.open else f"{stop:.3f}"
+        end_text = (f"{stop:.3f} (open at the end of the run)" if o.open else
+                    f"after {stop:.3f} (its end lost in a damaged chunk)" if o.end_lost else f"{stop:.3f}")
         table.append(f"| {o.name} | {o.occurrence or '-'} | {o.kind} | {o.stream} | {elements} | {start:.3f} | "
                      f"{end_text} |")
     ax.set_yticks(range(len(lanes)), list(lanes), fontsize=7)
@@ -358,7 +348,8 @@ def _faults(log: LogFile, out: Path, report: Report) -> list[str]:
     ax.set_xlabel("simulated time (s)")
     ax.set_title("fault occurrences, one bar each (hatched: still open at the end of the run)", fontsize=9)
     fig.tight_layout()
-    counted = describe_faults(info.fault_occurrences, info.fault_specs, open_at_end=info.faults_open)
+    counted = describe_faults(info.fault_occurrences, info.fault_specs, open_at_end=info.faults_open,
+                              end_lost=info.faults_end_lost)
     report.metrics.append(f"faults       {counted} ({info.fault_events} fault events)")
     return [f"{counted}, from {info.fault_events} fault events (a start and an end per occurrence). One row per "
             f"occurrence, sorted by stream then time.", "", *table, "", _save(fig, out, "faults.png", report)]
@@ -400,6 +391,17 @@ def _pct(v) -> str:
     return "n/a" if v is None else f"{100 * v:.1f}%"
 
 
+def _problem_verdicts(figures: dict, report: Report) -> list[str]:
+    """The service's verdicts for each UCI problem but LP1 that the staged outcomes name (a
+    transfer campaign's), in the run summary's words and after its LP1 verdicts line, as the run
+    summary prints them (:func:`logs.detection.grasp_problems`)."""
+    lines = []
+    for n, g in (figures.get("grasps_by_problem") or {}).items():
+        report.metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
+        lines += ["", f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}."]
+    return lines
+
+
 @section("Detection: flags against the fault events", ())
 def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     """Per watched stream, recall of the detectable failed values, false alarms per clean value
@@ -410,6 +412,8 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if not log.mission() and FAULT_EVENTS not in log.topics:  # a log of another origin without faults
         return None
     figures = log_detection(log)
+    if not figures["watch"] and not figures["detection"] and not figures["grasps"]:
+        return None  # faults, but none of the watched streams' stages in the log: no figure to give
     no_faults = figures["watch"] == "no faults"
     if no_faults and not figures["grasps"]:
         return None
@@ -418,7 +422,7 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
         g = figures["grasps"]
         report.metrics.append(f"verdicts     {describe_grasps(g)}")
         return ["The mission stages no faults: no flags to score against them.", "",
-                f"Grasp verdicts: {describe_grasps(g)}."]
+                f"Grasp verdicts: {describe_grasps(g)}.", *_problem_verdicts(figures, report)]
     if figures["watch"] == NOT_WATCHED:
         report.metrics.append(f"detection    {NOT_WATCHED} (predictor mode off)")
         return ["The run's masker was off (`predictor.mode: off`): nothing was watched, no flags to score."]
@@ -444,7 +448,7 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if g:
         report.metrics.append(f"verdicts     {describe_grasps(g)}")
         confusion = f"; confusion, staged: verdicts {g['confusion']}" if g["judged"] else ""
-        lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}."]
+        lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}.", *_problem_verdicts(figures, report)]
 
     shown = [(s, d) for s, d in det.items() if d["per_kind"]]
     if not shown:
