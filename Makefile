@@ -4,10 +4,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 RUN_STAMP  := $(VENV)/.installed-run
 TEST_STAMP := $(VENV)/.installed-test
-DATA   ?= ../shared/data/uci-robot-execution-failures
-# the real UCI files for the tests and bench scripts that use them: the folder when it is there
-# (a wrong DATA given on the command line still fails loudly, in those tests)
-UCI    := $(if $(or $(wildcard $(DATA)),$(filter command line,$(origin DATA))),$(abspath $(DATA)),)
+# the folder of the real UCI files for the tests and bench scripts that use them: DATA=FOLDER,
+# else $CELLTWIN_UCI_DATA; without either those tests skip, and a folder named that does not
+# exist makes them fail loudly
+DATA   ?= $(CELLTWIN_UCI_DATA)
+UCI    := $(if $(DATA),$(abspath $(DATA)),)
 
 .PHONY: run test bench setup clean
 
