@@ -350,7 +350,8 @@ def _comparison(result: StudyResult, summary) -> str:
             m, a, c = best
             top_run = max(float(r["rate"]) for r in records if r["split"] == "sample" and r["method"] in cfg.algorithms)
             lines.append(f"- **Best cell**: ours {L[m]} {a} at {c.mean['rate']:.2f}% on average; the best single network of "
-                         f"the six algorithms' {sum(1 for r in records if r['split'] == 'sample' and r['method'] in cfg.algorithms)} on this split "
+                         f"the {sum(1 for r in records if r['split'] == 'sample' and r['method'] in cfg.algorithms)} "
+                         f"{'/'.join(L[m] for m in cfg.algorithms)} networks on this split "
                          f"reached {top_run:.2f}%, against the dissertation's {ref.BEST_RATE[2]}% for BR 10-8-5-4.")
     if "sample" in cfg.splits and "instance" in cfg.splits and algos:
         drop = np.mean([_method_average(records, "sample", m)[0] - _method_average(records, "instance", m)[0] for m in algos])
