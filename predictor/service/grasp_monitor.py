@@ -43,6 +43,13 @@ window: ``verdicts``, one ``{"problem", "class", "probabilities"}`` per problem 
 the top level ``phase`` (None without one) and its first problem's ``problem``, ``class`` and
 ``probabilities`` (LP1's without a phase, so every reader of LP1 verdicts reads them as before).
 
+An approach phase (one serving LP1) in which the monitor opened no window gets a window all the
+same when the phase ends: its last ``window`` masked samples, as the robot records a normal
+approach's LP window (the last readings before the approach's motion ends), repaired and
+classified as any approach window; its verdict, at the phase change, carries ``"onset": False``
+(:mod:`predictor.service.grasp_windows`). So every approach of an arm that shares its phase gets
+a verdict with a class. Without a shared phase no window closes at a phase's end.
+
 The staged outcomes a supervisor confirms (the event topic ``arm/grasp``) are this watcher's
 learning feedback: each is paired with the verdict of its approach
 (:class:`~predictor.service.grasp_pairing.GraspPairing`), and the service's report gets a
@@ -66,19 +73,19 @@ the last good one.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, NamedTuple, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from common.devices import LP_RULE
 from common.events import Event
-from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, PREDICTOR_EVENTS, Stream
+from common.streams import GRASP_EVENTS, JOINT_CMD, PHASE_EVENTS, Stream
 from predictor.service.grasp_pairing import GraspPairing
-from predictor.service.grasp_problems import (NO_PHASE, PHASES, PROBLEM_CLASSES, ProblemClassifiers, read_labels,
-                                              read_phase)
+from predictor.service.grasp_problems import NO_PHASE, PROBLEM_CLASSES, ProblemClassifiers, read_labels, read_phase
 from predictor.service.protocol import Listener, Watcher, register_watcher
 from predictor.service.settings import ServiceSettings
-from predictor.service.window_repair import RepairSettings, judge_window
+from predictor.service.grasp_windows import PhaseTail, Window, completed, verdict
+from predictor.service.window_repair import RepairSettings
 
 __all__ = ["GraspMonitor"]
 
@@ -113,7 +120,7 @@ class GraspMonitor(Watcher):
         """The skill phase last shared (None: none was)."""
         self.phase_problems: tuple[int, ...] = NO_PHASE
         """The problems it serves: those a window opened now is classified for."""
-        self._windows: list[_Window] = []
+        self._windows: list[Window] = []
         """Windows collected and not yet classified (:meth:`_decide`)."""
         self._events: list[Event] = []
         self.verdicts = 0
@@ -124,6 +131,8 @@ class GraspMonitor(Watcher):
         judged whole and repaired before it is classified (:mod:`predictor.service.window_repair`);
         None: it is classified as collected. The windows of the other phases are classified as
         collected (the repair's thresholds are set on approach windows)."""
+        self.tail = PhaseTail(self.window_len)
+        """The approach phase's last samples while it has opened no window (its end closes one)."""
         self._zero = np.zeros(stream.size)
         self._baseline: list[float] = []
         self.reset_history()
@@ -143,11 +152,19 @@ class GraspMonitor(Watcher):
     def share(self, topic: str, t_ns: int, data: Any) -> None:
         """The arm's skill phase (``arm/phase``): the windows opened from now are classified for
         its problems (each one's classifier read now if it was deferred), and the monitor arms
-        with a new baseline unless it is collecting a window (a phase starts a motion)."""
+        with a new baseline unless it is collecting a window (a phase starts a motion). An
+        approach phase (one serving LP1) that ends here without a window of its own closes one
+        now: its last ``window`` samples (:class:`~predictor.service.grasp_windows.PhaseTail`),
+        classified as any window, its verdict at ``t_ns`` marked ``"onset": False``."""
         phase, problems = read_phase(data)
         for p in problems:
             self.classifiers.get(p)
+        closed = self.tail.close()
+        if closed is not None:
+            self.verdicts += 1
+            self._windows.append(self._window(closed[0], t_ns, closed[1], self.phase, self.phase_problems, False))
         self.phase, self.phase_problems = phase, problems
+        self.tail.start(problems)
         if self.collecting is None:
             self.armed, self.baseline, self.quiet, self.guesses = True, None, [], []
 
@@ -190,7 +207,7 @@ class GraspMonitor(Watcher):
         self._decide()
         verdicts, self._events = self._events, []
         self.pairing.collect(verdicts)
-        self.pairing.pair(self.collecting_since())
+        self.pairing.pair(self.collecting_since() if self.collecting is not None else self.tail.since())
 
     def report(self) -> dict[str, Any]:
         """``grasp``: LP1's paired outcomes and their accuracy (an outcome without a verdict
@@ -210,6 +227,7 @@ class GraspMonitor(Watcher):
         self.armed = True
         self._command: list[float] | None = None
         self._still = 0
+        self.tail.clear()
 
     def collecting_since(self) -> int | None:
         """When the window being collected started (ns), or None if none is."""
@@ -235,6 +253,7 @@ class GraspMonitor(Watcher):
     def _open(self, t_ns: int) -> None:
         self.collecting, self.start_ns = [], t_ns
         self.window_phase, self.window_problems = self.phase, self.phase_problems
+        self.tail.opened()
 
     def observe(self, t_ns, v, invalid, replaced: bool = False):
         """``replaced``: the watcher in front of the monitor replaced channels of ``v`` (its guess,
@@ -253,6 +272,9 @@ class GraspMonitor(Watcher):
         """The monitor's step on a masked sample (6,) counts, which it may keep (a copy of its
         own: the watcher in front hands its copy over); ``x``: the same values as a list, or None."""
         self.last_good = masked
+        tail = self.tail.samples
+        if tail is not None:
+            tail.append((t_ns, masked))
         if self.collecting is not None:
             self._collect(t_ns, masked)
         elif self.baseline is None:  # arming: the baseline is the mean of the first quiet samples
@@ -289,16 +311,9 @@ class GraspMonitor(Watcher):
         for t_ns, x in samples:
             if self.collecting is not None:
                 self._collect(t_ns, np.array(x))
-            elif self._departs(x):
+            elif departs(x, self._baseline, self.onset_counts, self.torque_counts):
                 self._open(t_ns)
                 self._collect(t_ns, np.array(x))
-
-    def _departs(self, x: list[float]) -> bool:
-        """Whether a sample (six floats) departs from the baseline by the onset thresholds (as
-        :meth:`watch` tests it inline)."""
-        b = self._baseline
-        f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
-        return f0 * f0 + f1 * f1 + f2 * f2 > self.onset_counts**2 or t0 * t0 + t1 * t1 + t2 * t2 > self.torque_counts**2
 
     def rebase(self) -> None:
         """The watcher in front found a fault in readings it passed unjudged: an armed monitor
@@ -311,15 +326,15 @@ class GraspMonitor(Watcher):
         if len(self.collecting) < self.window_len:
             return
         self.verdicts += 1
-        problems = self.window_problems
-        classifiers = ProblemClassifiers()  # those of this moment (a deferred one is read now, as a verdict would)
-        for p in problems:
-            classifiers.set(p, self.classifiers.get(p))
-        repair = self.repair if self.repair is not None and problems == PHASES["approach"] else None  # LP1 alone
-        self._windows.append(_Window(self.start_ns, t_ns, np.array(self.collecting), self.window_phase, problems,
-                                     self.verdicts, classifiers, repair))
+        self._windows.append(self._window(self.start_ns, t_ns, np.array(self.collecting), self.window_phase,
+                                          self.window_problems))
         self.collecting = None
         self.armed, self.calm = False, 0
+
+    def _window(self, start_ns: int, t_ns: int, samples: np.ndarray, phase: str | None, problems: tuple[int, ...],
+                onset: bool = True) -> Window:
+        """A window just completed, numbered :attr:`verdicts` (:func:`~predictor.service.grasp_windows.completed`)."""
+        return completed(start_ns, t_ns, samples, phase, problems, self.verdicts, self.classifiers, self.repair, onset)
 
     def _decide(self) -> None:
         """The verdicts of the windows collected since the last call, in order."""
@@ -327,45 +342,8 @@ class GraspMonitor(Watcher):
             self._events.append(verdict(self._windows.pop(0)))
 
 
-class _Window(NamedTuple):
-    """A window collected and not yet classified, with what its verdict reads of that moment."""
-
-    start_ns: int
-    t_ns: int
-    """When its first and its last sample came (ns)."""
-    window: np.ndarray
-    """The samples as collected (window, 6) counts."""
-    phase: str | None
-    problems: tuple[int, ...]
-    index: int
-    classifiers: ProblemClassifiers
-    """The classifier of each of its problems when it was completed."""
-    repair: RepairSettings | None
-    """How it is repaired before it is classified (None: classified as collected)."""
-
-
-def verdict(w: _Window) -> Event:
-    """The event for one collected window: its verdict for every problem its phase serves, the
-    first one's at the top level; an approach's window repaired first (:func:`read_window`)."""
-    window = w.window
-    if w.repair is not None:
-        window = read_window(window, w.repair, w.classifiers.get(1))
-    data: dict = {"window_start_ns": int(w.start_ns), "samples": len(window), "index": w.index}
-    entries = w.classifiers.verdicts(window, w.problems)
-    data.update(ProblemClassifiers.first(entries))
-    data.update({"phase": w.phase, "verdicts": entries})
-    return Event(PREDICTOR_EVENTS, w.t_ns, "grasp_verdict", "predictor/service", data)
-
-
-def read_window(window: np.ndarray, repair: RepairSettings, classifier) -> np.ndarray:
-    """The approach window the classifier reads: the repaired one where the repair changed a
-    sample and either its evidence of a fault is beyond any healthy window's (``certain``) or the
-    classifier is surer of its class on it than on the window as collected (a repair of a
-    healthy window's odd sample, which a classifier fitted on healthy windows reads as they come,
-    gives way to the window as collected)."""
-    judged = judge_window(window, repair)
-    repaired = judged.window
-    if classifier is None or judged.evidence > repair.certain or np.array_equal(repaired, window):
-        return repaired
-    sure = classifier.predict_proba(np.stack([repaired, window])).max(axis=1)
-    return repaired if sure[0] > sure[1] else window
+def departs(x: list[float], b: list[float], force: float, torque: float) -> bool:
+    """Whether a sample (six floats) departs from the baseline ``b`` by more than ``force`` or
+    ``torque`` counts (as :meth:`GraspMonitor.watch` tests it inline)."""
+    f0, f1, f2, t0, t1, t2 = x[0] - b[0], x[1] - b[1], x[2] - b[2], x[3] - b[3], x[4] - b[4], x[5] - b[5]
+    return f0 * f0 + f1 * f1 + f2 * f2 > force**2 or t0 * t0 + t1 * t1 + t2 * t2 > torque**2
