@@ -9,8 +9,10 @@
   (:func:`predictor.service.scoring.detectable`). Contact: the values of the grasp windows a
   monitor opens on the healthy wrench (the true stream, with the same joint commands and the
   arm's skill phases); the targets are out of contact. False onsets: windows the service opened
-  that no window of the healthy wrench started within two samples of. These missions' approaches
-  are normal (the rule does not fire in them), so they have no contact.
+  on an onset that no onset window of the healthy wrench started within two samples of; the
+  windows an approach phase closes at its end (no onset opened one in it: its verdict says
+  ``"onset": false``) are counted apart, on both sides. These missions' approaches are normal
+  (the rule does not fire in them), so they have no contact.
 * **With contacts**: ``grasp_campaign`` at seeds 5, 6, 7 (``--quick``: 5) with the wrench faults
   of ``service_wrench``: the staged collisions, front collisions and obstructions give the
   contacts; the same figures, in and out of the healthy wrench's windows (a contact that lasts
@@ -137,8 +139,9 @@ def run(name: str, seed: int, watcher: str | None = None) -> dict:
     out["cmd"] = recorder.stage(JOINT_CMD.name, "true")
     out["cmd_t"] = np.array(recorder.times[JOINT_CMD.topic("true")])
     out["phases"] = [(e.t_ns, e.data) for e in recorder.events if e.topic == PHASE_EVENTS]
-    out["onsets"] = [e.data["window_start_ns"] for e in recorder.events
-                     if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
+    verdicts = [e for e in recorder.events if e.topic == PREDICTOR_EVENTS and e.kind == "grasp_verdict"]
+    out["onsets"] = [e.data["window_start_ns"] for e in verdicts if e.data.get("onset", True)]
+    out["phase_ends"] = len(verdicts) - len(out["onsets"])
     out["times"], out["cpu_times"], out["classify_times"] = times, cpu_times, classifier.calls
     return out
 
@@ -161,9 +164,9 @@ class Timed:
 
 
 def healthy_windows(r: dict) -> list[int]:
-    """Window starts of a grasp monitor on the healthy wrench, with the same joint commands and
-    the arm's skill phases, in the Twin's order at one time: the reading, the phase, the next
-    command."""
+    """Starts of the windows an onset opened for a grasp monitor on the healthy wrench, with the
+    same joint commands and the arm's skill phases, in the Twin's order at one time: the reading,
+    the phase, the next command (the windows closed at an approach phase's end left out)."""
     monitor = GraspMonitor(WRENCH, ServiceSettings())
     events = sorted([(t, 2, c) for t, c in zip(r["cmd_t"], r["cmd"])] + [(t, 0, v) for t, v in zip(r["t"], r["true"])]
                     + [(t, 1, d) for t, d in r["phases"]], key=lambda e: (e[0], e[1]))
@@ -175,7 +178,7 @@ def healthy_windows(r: dict) -> list[int]:
             monitor.share(PHASE_EVENTS, int(t), value)
         else:
             monitor.observe(int(t), value, nothing)
-    return [e.data["window_start_ns"] for e in monitor.events]
+    return [e.data["window_start_ns"] for e in monitor.events if e.data.get("onset", True)]
 
 
 def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[str]]:
@@ -185,7 +188,7 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
             runs.append(run(name, seed, watcher))
             protocol.append(f"{name} seed {seed}")
     flags, failed, found, kind, contact, times, cpu_times, classify = [], [], [], [], [], [], [], []
-    false_onsets = onsets = on_time = healthy = 0
+    false_onsets = onsets = on_time = healthy = phase_ends = 0
     period = round(WRENCH.period_ms * 1e6)
     for r in runs:
         fd = detectable(r["true"], r["observed"], r["failed"], NOISE, 8190.0)
@@ -196,6 +199,7 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
         contact.append(np.repeat(inside[:, None], 6, axis=1))
         flags.append(r["flags"]), failed.append(r["failed"]), found.append(fd), kind.append(r["kind"])
         onsets += len(r["onsets"])
+        phase_ends += r["phase_ends"]
         false_onsets += sum(1 for o in r["onsets"] if not any(abs(o - s) <= 2 * period for s in starts))
         healthy += len(starts)
         on_time += sum(1 for s in starts if any(abs(o - s) <= 2 * period for o in r["onsets"]))
@@ -206,6 +210,7 @@ def loop_figures(quick: bool, watcher: str, missions=RUNS) -> tuple[dict, list[s
     free = detection(flags[~contact], failed[~contact], found[~contact], kind[~contact], fault_kinds())
     touch = detection(flags[contact], failed[contact], found[contact])
     return {"protocol": protocol, "free": free, "contact": touch, "false_onsets": false_onsets, "onsets": onsets,
+            "phase_ends": phase_ends,
             "healthy_windows": healthy, "on_time": on_time,
             "observe_us": percentiles_us(times), "observe_cpu_us": percentiles_us(cpu_times),
             "over_1ms": float(np.mean(np.array(times) > 1e6)),
@@ -282,7 +287,8 @@ def main() -> None:
     print(f"wrench recall: {pct(free['recall'])} | {pct(afree['recall'])}   (target >= 99%)")
     print(f"wrench false alarm: {pct(free['false_alarm'])} | {pct(afree['false_alarm'])}   (target <= 0.5% per clean value)")
     print(f"wrench false onsets: {loop['false_onsets']} of {loop['onsets']} | {alone['false_onsets']} of "
-          f"{alone['onsets']}   (target 0)")
+          f"{alone['onsets']}   (target 0; windows closed at an approach's end, no onset: {loop['phase_ends']} | "
+          f"{alone['phase_ends']})")
     for k, v in free.get("per_fault", {}).items():
         print(f"  recall {k}: {pct(v['recall'])} | {pct(afree['per_fault'][k]['recall'])} of {v['detectable']}")
     base = filterpy_step_us()
@@ -298,6 +304,7 @@ def main() -> None:
           f"{pct(alone['over_1ms'])}")
     out = {"wrench_recall": free["recall"], "wrench_false_alarm": free["false_alarm"],
            "wrench_false_onsets": loop["false_onsets"], "wrench_onsets": loop["onsets"],
+           "wrench_phase_end_windows": loop["phase_ends"], "monitor_alone_phase_end_windows": alone["phase_ends"],
            "wrench_recall_per_kind": {k: v["recall"] for k, v in free.get("per_fault", {}).items()},
            "wrench_observe_us": loop["observe_us"], "wrench_observe_cpu_us": loop["observe_cpu_us"],
            "monitor_alone_observe_cpu_us": alone["observe_cpu_us"], "classify_us": loop["classify_us"],
@@ -312,7 +319,8 @@ def main() -> None:
           f"the healthy wrench's grasp windows, {cf['detectable']} and {cf['values'] - cf['failed']} out of them")
     print(f"wrench contact recall: {pct(ct['recall'])}; contact false alarm: {pct(ct['false_alarm'])} (no target)")
     print(f"wrench recall out of contact, with contacts: {pct(cf['recall'])}; false alarm: {pct(cf['false_alarm'])}; "
-          f"false onsets: {contact['false_onsets']} of {contact['onsets']}")
+          f"false onsets: {contact['false_onsets']} of {contact['onsets']} (windows closed at an approach's end, "
+          f"no onset: {contact['phase_ends']})")
     print(f"healthy windows opened on time, with contacts: {contact['on_time']} of {contact['healthy_windows']} "
           f"(a window of the service within two samples of the healthy wrench's)")
     for k, v in cf.get("per_fault", {}).items():
@@ -322,6 +330,7 @@ def main() -> None:
                 "wrench_false_alarm_with_contacts": cf["false_alarm"],
                 "wrench_false_onsets_with_contacts": contact["false_onsets"],
                 "wrench_onsets_with_contacts": contact["onsets"],
+                "wrench_phase_end_windows_with_contacts": contact["phase_ends"],
                 "wrench_healthy_windows_on_time_with_contacts": [contact["on_time"], contact["healthy_windows"]],
                 "wrench_recall_with_contacts_per_kind": {k: v["recall"] for k, v in cf.get("per_fault", {}).items()}})
     seeds = (5,) if args.quick else CAMPAIGN_SEEDS
