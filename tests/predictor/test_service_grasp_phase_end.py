@@ -91,8 +91,16 @@ def test_an_approach_whose_window_opened_gets_no_second_verdict():
 
 
 def test_without_a_shared_phase_no_window_closes_at_an_end():
+    """Neither a motion from rest (the joint commands) nor a new episode (a reset) ends an
+    approach: only a shared phase does."""
     monitor, classifier = _monitor()
-    _feed(monitor, 0, _quiet(60))
+    ready = np.zeros(8)
+    for k in range(30):
+        monitor.command(k * FT_NS, ready)
+    _feed(monitor, 0, _quiet(30))
+    monitor.command(30 * FT_NS, ready + 0.1)
+    monitor.reset_history()
+    _feed(monitor, 31, _quiet(30))
     assert monitor.take_events() == [] and classifier.read == []
 
 
