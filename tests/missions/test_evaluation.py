@@ -184,8 +184,9 @@ def test_a_campaigns_approaches_are_paired_with_the_robots_own_confirmation():
 
     r = grasp_campaign(load_mission(bundled("grasp_campaign")), Obstruction(), (71,), 4)
     assert r["true"] == ["normal", "obstruction", "fr_collision", "collision"] and r["seeds"] == [71]
-    assert r["pred"] == ["normal", "obstruction", "obstruction", "normal"] and r["verdicts"] == 2
-    # the last collision did not happen (the robot's rule saw nothing), and the service saw none either
+    # every approach has its verdict: the normal one and the last (no onset) their windows closed at their ends
+    assert r["pred"] == ["obstruction"] * 4 and r["verdicts"] == 4
+    # the last collision did not happen (the robot's rule saw nothing)
     assert r["matched"] == [True, True, True, False]
 
 
