@@ -73,7 +73,9 @@ class GraspPairing:
         its approach (from the approach's start to the outcome): the service's own onset may
         come a few samples after the robot's, so its verdict may be decided after the outcome
         arrives, and the outcome waits for it while the monitor is collecting a window that
-        started at ``since`` (ns; None: none is). An outcome without a verdict of its approach
+        started at ``since`` (ns; None: none is), or an approach phase still under way will close
+        one at its end from ``since`` on (the cell reports an outcome before its phase changes).
+        An outcome without a verdict of its approach
         is paired with none; verdicts whose window started before the approach are left
         unpaired. Each problem the outcome is labelled for takes the verdict's class for it."""
         while self._awaiting:
