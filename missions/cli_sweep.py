@@ -14,7 +14,7 @@ from common.errors import UserError
 from missions.files import mission_path
 from missions.parallel import BACKENDS, run_tasks
 from missions.runner import load_mission
-from missions.sweep import parse_seeds, parse_sets, plan, run_task
+from missions.sweep import check_setup, parse_seeds, parse_sets, plan, run_task
 from missions.sweep_table import TABLE_FILES, headline, plot_spread, write_table
 
 __all__ = ["register", "sweep"]
@@ -32,7 +32,8 @@ def sweep(
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (default: start a local one)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no MCAP log (default: OUT/logs/<mission>-<seed>[-<point>].mcap)."),
 ) -> None:
-    """Run missions once per seed (a grid with --set) and write one table of every run and its aggregate."""
+    """Run missions once per seed (a grid with --set) and write one table of every run and its aggregate;
+    exit status 1 when a run failed."""
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     seed_list = parse_seeds(seeds)
@@ -44,6 +45,7 @@ def sweep(
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {out} is a file, not a folder")
     tasks = plan(specs, seed_list, overrides, out, no_log)
+    check_setup(tasks)
     try:
         (out / "logs" if not no_log else out).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -80,6 +82,12 @@ def sweep(
             typer.echo(f"failed: {r['error']}")
     typer.echo("\n".join(headline(agg)))
     typer.echo(f"table: {where}" + (f"\nplot: {plot}" if plot else "") + f"\nwall times: {out / 'wall_times.csv'}")
+    if failed:
+        raise typer.Exit(FAILED_RUNS)
+
+
+FAILED_RUNS = 1
+"""The exit status of a sweep in which a run failed (its row holds the error; the table is written)."""
 
 
 def _points(n: int) -> str:

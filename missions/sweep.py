@@ -19,6 +19,7 @@ The aggregate, its text and its files: :mod:`missions.sweep_table`.
 from __future__ import annotations
 
 import json
+import math
 import re
 import traceback
 from dataclasses import dataclass
@@ -31,10 +32,14 @@ from pydantic import ValidationError
 
 from common.errors import UserError
 from missions.files import with_suggestions
-from missions.runner import run_mission
+from missions.runner import build_twin, run_mission
 from missions.schema import MAX_SEED, LogSection, Mission
 
-__all__ = ["SweepTask", "label", "parse_seeds", "parse_sets", "plan", "run_task"]
+__all__ = ["MAX_RUNS", "SweepTask", "check_setup", "label", "parse_seeds", "parse_sets", "plan", "run_task"]
+
+MAX_RUNS = 100_000
+"""The most runs one sweep plans (missions × grid points × seeds): more is an error before any
+seed is expanded (100,000 runs of the bundled shift take days on one machine)."""
 
 
 YAML11_WORDS = frozenset({"on", "off", "yes", "no", "y", "n"})
@@ -46,7 +51,7 @@ def parse_seeds(text: str) -> list[int]:
     """Seeds from ``A..B`` (both included), ``A,B,C`` or a mix (``1..5,9``), in the order given."""
     if not text.strip():
         raise UserError("--seeds: none given; give A..B (both included) or A,B,C")
-    seeds: list[int] = []
+    ranges: list[range] = []
     for part in text.split(","):
         part = part.strip()
         if ".." in part:
@@ -54,9 +59,15 @@ def parse_seeds(text: str) -> list[int]:
             lo, hi = _seed(lo_text, part), _seed(hi_text, part)
             if hi < lo:
                 raise UserError(f"--seeds: {part} runs backwards; give the lower seed first ({hi}..{lo})")
-            seeds.extend(range(lo, hi + 1))
+            ranges.append(range(lo, hi + 1))
         else:
-            seeds.append(_seed(part, part))
+            seed = _seed(part, part)
+            ranges.append(range(seed, seed + 1))
+    count = sum(len(r) for r in ranges)  # counted before a range is expanded
+    if count > MAX_RUNS:
+        raise UserError(f"--seeds: {text.strip()} is {count:,} seeds, more than a sweep runs (at most "
+                        f"{MAX_RUNS:,} runs); split it into smaller sweeps")
+    seeds = [s for r in ranges for s in r]
     seen: set[int] = set()
     for s in seeds:
         if s in seen:
@@ -166,6 +177,11 @@ def plan(missions: Sequence[tuple[Mission, str]], seeds: Sequence[int], sets: Se
     validated once per grid point here (a bad ``--set`` is a UserError before anything runs).
     ``out``: the sweep's folder; each run logs to ``out/logs/<mission>-<seed>[-<point>].mcap``
     unless ``no_log``."""
+    runs = len(missions) * math.prod(len(v) for _, v in sets) * len(seeds)
+    if runs > MAX_RUNS:
+        raise UserError(f"sweep: {len(missions)} missions × {runs // (len(missions) * len(seeds)):,} grid points × "
+                        f"{len(seeds):,} seeds is {runs:,} runs, more than a sweep runs (at most {MAX_RUNS:,}); "
+                        "split it into smaller sweeps")
     keys = [k for k, _ in sets]
     points = [tuple(zip(keys, values)) for values in product(*(v for _, v in sets))]
     tasks: list[SweepTask] = []
@@ -184,6 +200,24 @@ def plan(missions: Sequence[tuple[Mission, str]], seeds: Sequence[int], sets: Se
                 tasks.append(SweepTask(len(tasks), spec.model_copy(update={"seed": seed, "log": section}), source,
                                        point, log))
     return tasks
+
+
+def check_setup(tasks: Sequence[SweepTask]) -> None:
+    """Each grid point's mission built once, as ``celltwin run`` builds it (units, faults, masker,
+    timeline, against the world), and closed: a value that fails every run's set-up (a part not
+    in the layout) is a UserError naming the ``--set`` and the mission file before anything runs."""
+    seen: set[tuple[str, str, str]] = set()
+    for task in tasks:
+        key = (task.source, task.mission.name, label(task.point))
+        if key in seen:
+            continue
+        seen.add(key)
+        spec = task.mission.model_copy(update={"log": LogSection(sink="none")})
+        try:
+            build_twin(spec, source=task.source).world.close()
+        except UserError as exc:
+            where = f"--set {label(task.point)}: " if task.point else ""
+            raise UserError(f"{where}{exc}") from None
 
 
 def run_task(task: SweepTask) -> dict[str, Any]:

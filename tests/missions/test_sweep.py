@@ -138,19 +138,44 @@ def test_the_table_files_hold_every_row_and_no_wall_time(tmp_path):
     assert table.plot_spread(tmp_path / "spread.png", rows).stat().st_size > 0
 
 
-def test_a_failed_run_is_a_row_with_its_error_and_the_others_complete(tmp_path, celltwin):
-    done = celltwin("sweep", "shift", "--seeds", "1,2", *SHORT, "--set", "arm.parts=[block1],[nowhere]",
+DROP_FIRST = "[{fault: dropout, stream: agv/wheel_cmd, end_s: 0.1}]"
+"""A fault that fails a run, not its set-up: the AGV's first wheel command missing, nothing to
+hold, and no masker to replace it (mode off)."""
+
+
+def test_a_failed_run_is_a_row_with_its_error_the_others_complete_and_the_sweep_exits_1(tmp_path, celltwin):
+    done = celltwin("sweep", "shift", "--seeds", "1,2", *SHORT, "--set", "predictor.mode=off",
+                    "--set", f"faults=[],{DROP_FIRST}",
                     "--out", tmp_path)
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 1, done.stderr
     doc = json.loads((tmp_path / "sweep.json").read_text())
     ok, bad = doc["runs"][:2], doc["runs"][2:]
     assert [r["status"] for r in ok] == ["stopped", "stopped"] and all(r["error"] is None for r in ok)
     assert all((tmp_path / r["log"]).is_file() for r in ok)
     assert [r["status"] for r in bad] == ["error", "error"]
-    assert bad[0]["error"].startswith("shift seed 1 [max_duration_s=0.5 arm.parts=[\"nowhere\"]]: ")
-    assert "nowhere" in bad[0]["error"] and "Traceback" not in bad[0]["error"]
+    assert bad[0]["error"].startswith('shift seed 1 [max_duration_s=0.5 predictor.mode=off faults=[{"fault":"dropout",')
+    assert "agv/wheel_cmd at t = 0.000 s" in bad[0]["error"] and "Traceback" not in bad[0]["error"]
     assert "4 runs (1 mission, 2 seeds, 2 grid points)" in done.stdout and "2 ran without an error, 2 failed" in done.stdout
     assert f"failed: {bad[1]['error']}" in done.stdout
+
+
+def test_a_value_that_fails_the_set_up_is_an_error_before_anything_runs(tmp_path, celltwin):
+    out = tmp_path / "sweep"
+    done = celltwin("sweep", "shift", "--seeds", "1", "--set", "arm.parts=[block1],[nowhere]", "--out", out, "--no-log")
+    assert done.returncode == 2 and not out.exists(), done.stdout
+    assert done.stderr.startswith('error: --set arm.parts=["nowhere"]: ') and done.stderr.count("\n") == 1
+    assert "shift.yaml: arm.parts.0: no part 'nowhere' in the layout" in done.stderr
+
+
+def test_an_absurd_number_of_runs_is_an_error_before_any_seed_is_expanded(tmp_path):
+    with pytest.raises(UserError, match=rf"--seeds: 1..100000000 is 100,000,000 seeds, more than a sweep runs "
+                                        rf"\(at most {sw.MAX_RUNS:,} runs\)"):
+        sw.parse_seeds("1..100000000")
+    assert len(sw.parse_seeds(f"1..{sw.MAX_RUNS}")) == sw.MAX_RUNS
+    shift = load_mission(bundled("shift"))
+    grid = sw.parse_sets(["predictor.mode=off,flag"])
+    with pytest.raises(UserError, match=r"sweep: 1 missions × 2 grid points × 60,000 seeds is 120,000 runs"):
+        sw.plan([(shift, "s")], list(range(60_000)), grid, tmp_path, no_log=True)
 
 
 def test_a_row_holds_plain_numbers_whatever_the_summary_holds():
