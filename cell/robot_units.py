@@ -280,10 +280,11 @@ class AgvUnit:
         pose = self.robot.pose()
         exp = self.expected_end
         dyaw = math.atan2(math.sin(pose[2] - exp[2]), math.cos(pose[2] - exp[2]))
+        heading = math.atan2(math.sin(exp[2]), math.cos(exp[2]))  # the model sums its turns: within ±pi
         return {
             "path": self._path_name(),
             "end_pose": pose.tolist(),
-            "model_end_pose": [float(exp[0]), float(exp[1]), float(exp[2])],
+            "model_end_pose": [float(exp[0]), float(exp[1]), heading],
             "position_error_m": float(math.hypot(pose[0] - exp[0], pose[1] - exp[1])),
             "yaw_error_rad": float(dyaw),
             "speed_clips": self.robot.clipped.count,

@@ -274,7 +274,6 @@ class RunSummary:
             mx, my, myaw = agv["model_end_pose"]
             out.append(f"agv path     {agv['path']}")
             out.append(f"agv end      x {x:+.4f} m  y {y:+.4f} m  yaw {math.degrees(yaw):+.2f} deg")
-            myaw = math.atan2(math.sin(myaw), math.cos(myaw))  # the model's heading sums its turns: within ±180 deg
             out.append(f"model end    x {mx:+.4f} m  y {my:+.4f} m  yaw {math.degrees(myaw):+.2f} deg")
             out.append(
                 f"difference   {agv['position_error_m'] * 1e3:.2f} mm, {math.degrees(agv['yaw_error_rad']):+.2f} deg"

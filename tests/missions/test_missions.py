@@ -134,12 +134,17 @@ def test_the_service_settings_errors_name_their_keys(tmp_path):
         f"{path}: predictor.params.flase_alarm: unknown key; did you mean 'false_alarm'?"]
 
 
-def test_the_model_end_heading_is_printed_within_a_turn():
-    # the model path's heading sums its turns (service_drift's square: 990 deg); the summary
-    # prints it as a heading, beside the robot's own
+def test_the_model_end_heading_is_within_a_turn_in_the_summary_and_its_json():
+    # the model path's heading sums its turns (service_drift's square: 990 deg, waypoints' 270):
+    # the unit's summary, which --json writes, gives it as a heading, as the printed line does
     import math
     from missions.runner import RunSummary
-    agv = {"path": "square", "end_pose": [-0.3, -1.2, math.radians(-90.1)], "model_end_pose": [-0.3, -1.2, math.radians(990.0)],
-           "position_error_m": 0.0, "yaw_error_rad": math.radians(-0.1), "speed_clips": 0}
-    lines = RunSummary("m", 3, 1, 0.1, 0.1, "completed", units={"agv": agv}).lines()
-    assert "model end    x -0.3000 m  y -1.2000 m  yaw -90.00 deg" in lines
+    for name, heading in (("service_drift", -90.0), ("waypoints", -90.0)):
+        twin = build_twin(load_mission(bundled(name)))
+        try:
+            agv = next(u for u in twin.units if u.name == "agv").summary()
+        finally:
+            twin.world.close()
+        assert math.degrees(agv["model_end_pose"][2]) == pytest.approx(heading), name
+        lines = RunSummary("m", 3, 1, 0.1, 0.1, "completed", units={"agv": agv}).lines()
+        assert any(line.startswith("model end") and line.endswith(f"yaw {heading:+.2f} deg") for line in lines)
