@@ -34,8 +34,12 @@ from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
+__all__ = ["NO_PREDICTOR", "RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
            "with_changes"]
+
+NO_PREDICTOR = "no predictor watches these streams"
+"""What the summary says where the masker is ``passthrough`` (a mission with no predictor, or one
+that names it): it flags nothing, so no detection figure would say anything of a service."""
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -227,7 +231,8 @@ class RunSummary:
     """The same for each other UCI problem the staged outcomes name (LP2..LP5 of a transfer
     campaign), by problem number (:func:`logs.detection.grasp_problems`)."""
     watch: str = ""
-    """Why :attr:`detection` is empty: ``not watched`` (mode off), ``no faults``; "" when it has figures."""
+    """Why :attr:`detection` is empty: ``not watched`` (mode off), :data:`NO_PREDICTOR` (the
+    ``passthrough`` masker), ``no faults``; "" when it has figures."""
 
     @property
     def completed(self) -> bool:
@@ -295,6 +300,8 @@ class RunSummary:
         """One line per watched stream (recall, false alarms, time to detect), then the grasp verdicts."""
         if self.watch == NOT_WATCHED:
             return [f"detection    {NOT_WATCHED} (predictor mode off)"]
+        if self.watch == NO_PREDICTOR:
+            return [f"detection    {NO_PREDICTOR} (predictor: passthrough)"]
         out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
         if self.grasps:
             out.append(f"verdicts     {describe_grasps(self.grasps)}")
@@ -331,7 +338,8 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     if sink is not None:
         sinks.append(sink)
     stages = None
-    if mission.predictor.mode != "off":  # what the detection figures are computed from
+    watching = mission.predictor.mode != "off" and mission.predictor.masker != "passthrough"
+    if watching:  # what the detection figures are computed from
         watched = watched_streams(mission.model_dump(mode="json"), CATALOGUE)
         stages = StageSink(watched if mission.faults else ())
         sinks.append(stages)
@@ -359,7 +367,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             digest=digest.hexdigest(),
         )
         if stages is None:
-            summary.watch = NOT_WATCHED
+            summary.watch = NOT_WATCHED if mission.predictor.mode == "off" else NO_PREDICTOR
         else:
             if mission.faults:
                 summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)

@@ -14,7 +14,7 @@ from logs.sink import DigestSink
 from missions.cli import main
 from missions.evaluation import with_changes
 from missions.files import mission_path
-from missions.runner import build_twin, load_mission, run_info, run_mission
+from missions.runner import NO_PREDICTOR, build_twin, load_mission, run_info, run_mission
 from missions.schema import Mission
 from predictor.service.protocol import WATCHERS, Watcher, register_watcher
 
@@ -138,15 +138,21 @@ def test_mode_off_prints_no_detection_figures(tmp_path):
     assert "detection    not watched (predictor mode off)" in lines
     assert not [line for line in lines if line.startswith("detection agv/")]
     assert log_detection(open_log(path)) == {"watch": "not watched", "detection": {}, "grasps": {}}
-    watched = run_mission(Mission.model_validate({**SMALL, "predictor": {"mode": "flag"}}))
-    assert set(watched.detection) == {IR.name, WHEEL_CMD.name, "agv/encoders"}
-    assert watched.detection[IR.name]["detectable"] > 0 and watched.detection[IR.name]["recall"] == 0.0  # passthrough
+
+
+@pytest.mark.parametrize("predictor", [{}, {"mode": "flag"}, {"masker": "passthrough", "mode": "mask"}])
+def test_a_passthrough_masker_gets_one_line_not_zero_figures(predictor):
+    summary = run_mission(Mission.model_validate({**SMALL, "predictor": predictor}))
+    assert summary.detection == {} and summary.watch == NO_PREDICTOR
+    lines = summary.lines()
+    assert "detection    no predictor watches these streams (predictor: passthrough)" in lines
+    assert not [line for line in lines if line.startswith("detection agv/") or "recall" in line]
 
 
 def test_run_json(tmp_path, capsys, monkeypatch):
     out = tmp_path / "summary.json"
     small = tmp_path / "small.yaml"
-    small.write_text(json.dumps({**SMALL, "predictor": {"mode": "flag"}}))
+    small.write_text(json.dumps({**SMALL, "predictor": {"mode": "flag", "masker": "service"}}))
     monkeypatch.setattr(sys, "argv", ["celltwin", "run", str(small), "--no-log", "--json", str(out)])
     try:
         main()
