@@ -19,6 +19,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from common.errors import ConfigError, UserError, format_validation_error
+from common.outputs import check_output, make_output
 from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
 from missions.cli_grasp import grasp_model
@@ -164,8 +165,10 @@ def run(
         except ValidationError as exc:
             raise ConfigError(format_validation_error(exc, "--seed")) from None
     spec = with_log(spec, log, no_log)
-    if json_out is not None and not json_out.parent.is_dir():  # said now, not after the run
-        raise UserError(f"--json: cannot write {json_out}: no folder {json_out.parent}")
+    if spec.log.path:  # said now, not after the run
+        check_output(spec.log.path, "--log")
+    if json_out is not None:
+        check_output(json_out, "--json")
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
 
     def lines(summary) -> str:
@@ -197,6 +200,7 @@ def run(
 
 def write_summary_json(summary, path: Path) -> None:
     """The run summary (:meth:`missions.runner.RunSummary.as_dict`) as JSON in ``path``."""
+    make_output(path, "--json")
     try:
         path.write_text(json.dumps(summary.as_dict(), indent=2) + "\n", encoding="utf-8")
     except OSError as exc:
@@ -266,6 +270,7 @@ def reproduce(
         },
         **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
     )
+    check_output(out, "--out", folder=True)
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
     _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
                                command=command, resume=resume)
@@ -300,6 +305,7 @@ def train(
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
     data = resolve_data_path(data, "lp1.data", option="--data")
+    check_output(out, "--out")
     with tqdm(total=1, desc=f"train {model}", unit="model", leave=False, disable=None,
               bar_format="{desc}: {elapsed}") as bar:  # no steps to count: the time it has taken
         summary = grasp.train_file(data, out, kind=model, seed=seed)

@@ -10,6 +10,7 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
+from common.outputs import check_output, make_output
 from missions.cli_dataset import dataset_app
 from missions.datasets_agv import generate_ir, generate_wheel, write_npz
 
@@ -24,9 +25,10 @@ ADDRESS = typer.Option(None, "--address", help="Ray cluster to join (ray.init ad
 
 def _run(name: str, generate: Callable, episodes: int, seed: int, out: Path, workers: int, backend: str,
          address: Optional[str]) -> dict[str, np.ndarray]:
+    check_output(out, "--out")  # before the work, not after it
     with tqdm(total=episodes, unit="episode", desc=f"dataset {name}", leave=False, disable=None) as bar:
         arrays = generate(episodes, seed, workers=workers, backend=backend, progress=bar.update, address=address)
-    write_npz(out, arrays)
+    write_npz(make_output(out, "--out"), arrays)
     return arrays
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from tqdm import tqdm
 
-from common.errors import UserError
+from common.outputs import check_output
 from missions.datasets_lp import check_problem
 from missions.grasp_model import RECIPE, RECIPES, build_grasp_model
 from predictor.bundled import DEFAULT_PROBLEM_MODELS
@@ -29,8 +29,7 @@ def grasp_model(
     that problem unless it names another; the package ships them in predictor/bundled/:
     grasp_twin_forest.npz for problem 1, lpN_twin_forest.npz for the others)."""
     check_problem(problem)
-    if not out.parent.is_dir():
-        raise UserError(f"--out: {out}: the folder {out.parent} does not exist")
+    check_output(out, "--out")
     recipe = RECIPE if problem == 1 else RECIPES[problem]
     total = recipe.total_for(problem)
     with tqdm(total=total, unit="instance", desc=f"grasp-model: twin LP{problem}", leave=False, disable=None) as bar:

@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from cell.gui import GuiView
 from common.errors import UserError
+from common.outputs import check_output, make_output
 from logs.export import export_lp
 from logs.mcap_sink import default_path
 from logs.reader import LogFile, open_log
@@ -120,7 +121,7 @@ def recover(
     good: Path = typer.Argument(..., help="The readable copy to write."),
 ) -> None:
     """Write a valid log from a truncated one: every record up to the damage (completed chunks)."""
-    result = recover_log(bad, good)
+    result = recover_log(bad, make_output(good, "GOOD"))
     typer.echo("\n".join([*result.lines(), f"written      {good}"]))
 
 
@@ -133,6 +134,7 @@ def report(
     desired against actual AGV path, fault timeline (each where the log has its topics)."""
     from logs.report import SECTIONS, write_report  # deferred: matplotlib, which the other commands do not need
 
+    check_output(out, "--out", folder=True)
     log = open_log(file)
     with tqdm(total=len(SECTIONS), unit="section", desc="logs report", leave=False, disable=None) as bar:
         result = write_report(log, out, progress=lambda title: bar.update())
@@ -162,7 +164,8 @@ def export(
         raise typer.BadParameter(f"the UCI problems are 1 to 5, got {lp}", param_hint="--lp")
     else:
         problem, target = lp, out
-    n, labels = export_lp(open_log(file), target, problem)
+    log = open_log(file)
+    n, labels = export_lp(log, make_output(target, "--lp1" if lp1 is not None else "--out"), problem)
     what = "grasp windows" if problem == 1 else f"windows of problem {problem}"
     typer.echo(f"exported {n} {what} ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {target}")
 
@@ -214,6 +217,8 @@ def replay(
 ) -> None:
     """Re-run a predictor service over a log's observed values (and desired commands and the arm's
     skill phases) and list where its flags and predictor events differ from the recorded ones."""
+    if out is not None:
+        check_output(out, "--out")
     log = open_log(file)
     section = recorded_predictor(log)
     service, label = replay_service(model, log)
@@ -233,5 +238,5 @@ def replay(
     lines = [f"file         {log.path}", f"recorded     {recorded}", f"replayed     {label}", *result.lines()]
     if out is not None:
         n = len(result.differences) + len(result.event_differences)
-        lines.append(f"written      {result.write_csv(out)} ({n} differences)")
+        lines.append(f"written      {result.write_csv(make_output(out, '--out'))} ({n} differences)")
     typer.echo("\n".join(lines))

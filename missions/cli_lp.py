@@ -11,6 +11,7 @@ import typer
 from tqdm import tqdm
 
 from common.errors import UserError
+from common.outputs import check_output, make_output
 from missions.cli_dataset import dataset_app
 from missions.datasets_lp import REAL_COUNTS, check_problem, generate, plan_tasks, write_dataset
 from missions.parallel import BACKENDS
@@ -38,8 +39,7 @@ def lp(
         raise UserError(f"--workers: must be at least 1, got {workers}")
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
-    if not out.parent.is_dir():
-        raise UserError(f"--out: {out}: the folder {out.parent} does not exist")
+    check_output(out, "--out")
     if problem == 1:
         total = REAL_COUNTS[1] if instances is None else instances
     else:
@@ -49,7 +49,7 @@ def lp(
         results = generate(problem, instances, seed, workers=workers, backend=backend, progress=bar.update,
                            address=address)
     elapsed = time.perf_counter() - start
-    written = write_dataset(out, problem, results, seed)
+    written = write_dataset(make_output(out, "--out"), problem, results, seed)
     counts = ", ".join(f"{k} {v}" for k, v in written.counts.items())
     typer.echo(f"wrote {len(results)} instances of lp{problem} ({counts}) to {written.data}\narrays: {written.arrays}")
     typer.echo(f"rate: {len(results) / elapsed:.1f} instances/s")

@@ -13,6 +13,7 @@ import typer
 from tqdm import tqdm
 
 from common.errors import UserError
+from common.outputs import check_output, make_output
 from missions.cli_dataset import dataset_app
 from missions.datasets_lp1 import DEFAULT_MIX, generate, parse_mix, plan_tasks, replay, write_dataset
 from missions.evaluation.lp import (DEFAULT_MODEL, FIGURES, ClassStats, classes_of, compare_classes, plot_windows,
@@ -77,12 +78,11 @@ def lp1(
         typer.echo("\n".join("\t" + "\t".join(str(v) for v in row) for row in instance.window))
         return
     plan_tasks(instances, seed, parsed)  # checks before any worker starts
-    if not out.parent.is_dir():
-        raise UserError(f"--out: {out}: the folder {out.parent} does not exist")
+    check_output(out, "--out")
     with tqdm(total=instances, unit="instance", desc="lp1", leave=False, disable=None) as bar:
         results = generate(instances, seed, parsed, workers=workers, backend=backend, progress=bar.update,
                            address=address)
-    written = write_dataset(out, results, seed, parsed, errors)
+    written = write_dataset(make_output(out, "--out"), results, seed, parsed, errors)
     counts = ", ".join(f"{k} {v}" for k, v in written.counts.items())
     typer.echo(f"wrote {len(results)} instances ({counts}) to {written.data}\narrays: {written.arrays}")
     if written.corrupted:

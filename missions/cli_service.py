@@ -11,6 +11,8 @@ from typing import Any, Optional
 import typer
 from tqdm import tqdm
 
+from common.errors import UserError
+from common.outputs import check_output
 from common.streams import IR, WHEEL_CMD
 from missions.evaluation import SCORED, evaluate
 from missions.files import mission_path
@@ -50,6 +52,10 @@ def fit(
 
     An input it cannot use (a wheel dataset for a service that also watches the encoders, an IR
     dataset too small to train on) is said in a ``warning: OPTION: ...`` line."""
+    if ir is None and wheel is None and lp1 is None:
+        raise UserError("service fit: nothing to fit; give at least one dataset: --ir ir.npz (`celltwin dataset ir`), "
+                        "--wheel wheel.npz (`celltwin dataset wheel`) or --lp1 FILE (UCI LP windows, real or twin)")
+    check_output(out, "--out")
     service = _load_or_new(start) if start is not None else PredictorService({"seed": seed})
     parts = []  # every input read and checked before the first (slow) fit
     if ir is not None:

@@ -11,6 +11,7 @@ import typer
 from tqdm import tqdm
 
 from common.errors import UserError
+from common.outputs import check_output, make_output
 from missions.files import mission_path
 from missions.parallel import BACKENDS, run_tasks
 from missions.runner import load_mission
@@ -42,14 +43,10 @@ def sweep(
     for given in missions:
         path = mission_path(given)
         specs.append((load_mission(path), str(path)))
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out: {out} is a file, not a folder")
+    check_output(out, "--out", folder=True)
     tasks = plan(specs, seed_list, overrides, out, no_log)
     check_setup(tasks)
-    try:
-        (out / "logs" if not no_log else out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out: cannot create {out}: {exc}") from None
+    make_output(out / "logs" if not no_log else out, "--out", folder=True)
     info: dict[str, Any] = {"missions": [s.name for s, _ in specs], "sources": list(missions),
                             "seeds_text": seeds, "seeds": seed_list, "set": list(sets), "planned": len(tasks),
                             "log": not no_log, "interrupted": False}

@@ -30,8 +30,8 @@ def test_a_bound_checked_by_typer_reads_like_one_checked_by_hand(tmp_path, cellt
     (("dataset", "lp1"), "error: --out: required, not given (see `celltwin dataset lp1 --help`)"),
     (("run", "--speed", "2"), "error: --speed: only with --gui (a headless run is never paced)"),
     (("run", "m_shaped", "--log", "x.mcap", "--no-log"), "error: --log x.mcap and --no-log: give one of them"),
-    (("run", "--no-log", "--json", "/no/such/folder/x.json"),
-     "error: --json: cannot write /no/such/folder/x.json: no folder /no/such/folder"),
+    (("run", "--no-log", "--json", "/dev/null/x.json"),
+     "error: --json: cannot write /dev/null/x.json: /dev/null is a file, not a folder"),
 ])
 def test_usage_errors(args, expected, celltwin):
     assert _one_error(celltwin(*args)) == expected

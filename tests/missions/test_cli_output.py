@@ -165,6 +165,7 @@ def test_grasp_model_is_the_same_for_any_number_of_workers(tmp_path, monkeypatch
     assert one.stdout.splitlines()[0].endswith(f"generation seeds 3, fit seed 0) to {tmp_path / 'one.npz'}")
     assert one.stdout.splitlines()[1] == (f"digest: {digest}, not the shipped default's (another recipe or package "
                                           "version)")
-    missing = celltwin("grasp-model", "--out", tmp_path / "no" / "such.npz")
-    assert missing.returncode == 2
-    assert missing.stderr.strip() == f"error: --out: {tmp_path / 'no' / 'such.npz'}: the folder {tmp_path / 'no'} does not exist"
+    blocked = celltwin("grasp-model", "--out", tmp_path / "one.npz" / "such.npz")
+    assert blocked.returncode == 2
+    assert blocked.stderr.strip() == (f"error: --out: cannot write {tmp_path / 'one.npz' / 'such.npz'}: "
+                                      f"{tmp_path / 'one.npz'} is a file, not a folder")
