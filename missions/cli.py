@@ -42,6 +42,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # click's plain help: a flag shown as a flag (typer's panels give every flag a <bool>)
     help="celltwin: a digital twin of a manufacturing cell.",
 )
 

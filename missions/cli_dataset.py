@@ -9,4 +9,4 @@ import typer
 
 __all__ = ["dataset_app"]
 
-dataset_app = typer.Typer(no_args_is_help=True, help="Generate training datasets in the twin; compare them with real data.")
+dataset_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Generate training datasets in the twin; compare them with real data.")

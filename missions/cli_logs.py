@@ -33,7 +33,7 @@ from predictor.service import PredictorService, ServiceModelError, load_service
 
 __all__ = ["display_problem", "gui_view", "logs_app", "require_display", "with_log"]
 
-logs_app = typer.Typer(no_args_is_help=True, help="Inspect, recover, report on and export run logs (MCAP).")
+logs_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Inspect, recover, report on and export run logs (MCAP).")
 
 
 def with_log(spec: Mission, log: Optional[Path], no_log: bool) -> Mission:

@@ -12,7 +12,7 @@ from missions.schema import Mission
 
 __all__ = ["missions_app"]
 
-missions_app = typer.Typer(no_args_is_help=True, help="The bundled missions: list them, show one with its defaults.")
+missions_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="The bundled missions: list them, show one with its defaults.")
 
 
 @missions_app.command("list")

@@ -23,7 +23,7 @@ from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
 __all__ = ["fit_summary", "register", "report_lines", "serve", "service_app", "stopped_message"]
 
-service_app = typer.Typer(no_args_is_help=True, help="Warm-start the predictor service from datasets (fit) and "
+service_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Warm-start the predictor service from datasets (fit) and "
                           "score it in a mission's loop (eval); `celltwin serve` serves it to another process.")
 
 

@@ -66,3 +66,31 @@ def test_gui_without_a_display_is_a_located_error_naming_the_headless_way(displa
     line = _one_error(celltwin("run", "m_shaped", "--gui", "--no-log"))
     assert line.startswith(f"error: --gui: no display for pybullet's window: {why}")
     assert "leave out --gui to run headless" in line
+
+
+def _commands():
+    import typer.main
+
+    from missions.cli import app
+
+    def walk(command, path):
+        subs = getattr(command, "commands", None)
+        if subs:
+            for name, sub in subs.items():
+                yield from walk(sub, (*path, name))
+        else:
+            yield path, command
+
+    return list(walk(typer.main.get_command(app), ()))
+
+
+def test_every_flag_is_shown_as_a_flag_in_help(celltwin):
+    commands = _commands()
+    assert len(commands) > 20
+    for path, command in commands:
+        flags = [o for p in command.params if getattr(p, "is_flag", False) for o in p.opts]
+        done = celltwin(*path, "--help")
+        assert done.returncode == 0, (path, done.stderr)
+        for flag in [*flags, "--help"]:
+            line = next(line.strip() for line in done.stdout.splitlines() if line.strip().startswith(flag + " "))
+            assert not line[len(flag):].lstrip().startswith("<"), (path, line)  # no value shown after it
