@@ -341,6 +341,11 @@ class FaultLayer:
             kind[hit] = code
         return failed, kind
 
+    def under_way(self, stream: str) -> list[int]:
+        """The positions in the mission's ``faults:`` of the entries with an occurrence under way
+        on ``stream`` (what a located error names: ``faults.2``)."""
+        return [i for i, f in enumerate(self.faults) if f.active and f.spec.stream == stream]
+
     def counts(self) -> dict[str, int]:
         """Fault occurrences that started in the run so far, by fault kind."""
         out: dict[str, int] = {}

@@ -18,7 +18,7 @@ import typer
 from pydantic import ValidationError
 from tqdm import tqdm
 
-from common.errors import ConfigError, UserError, format_validation_error
+from common.errors import ConfigError, UserError
 from common.outputs import check_output, make_output
 from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
@@ -105,6 +105,19 @@ def _either(names: list[str]) -> str:
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
 
 
+def value_message(err: dict) -> str:
+    """One pydantic error of an option's value in the command line's words: ``must be at least 0,
+    got -1``, ``'x' is not a whole number``."""
+    bound = _PYDANTIC_BOUNDS.get(err["type"])
+    if bound and bound[0] in err.get("ctx", {}):
+        return f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
+    if err["type"] in ("int_parsing", "int_from_float"):
+        return f"{err.get('input')!r} is not a whole number"
+    if err["type"] == "float_parsing":
+        return f"{err.get('input')!r} is not a number"
+    return err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+
+
 def usage_message(exc: Exception) -> str:
     """A usage or parameter error of typer in the form of every other error: ``WHERE: WHAT``,
     WHERE the option (``--instances: must be at least 1, got -5``), or the command for an
@@ -124,16 +137,7 @@ def usage_message(exc: Exception) -> str:
         cause = exc.__cause__
         message = getattr(exc, "message", None) or exc.format_message()
         if isinstance(cause, ValidationError) and cause.errors():
-            err = cause.errors()[0]
-            bound = _PYDANTIC_BOUNDS.get(err["type"])
-            if bound and bound[0] in err.get("ctx", {}):
-                message = f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
-            elif err["type"] in ("int_parsing", "int_from_float"):
-                message = f"{err.get('input')!r} is not a whole number"
-            elif err["type"] == "float_parsing":
-                message = f"{err.get('input')!r} is not a number"
-            else:
-                message = err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+            message = value_message(cause.errors()[0])
         return f"{hint}: {message}"
     message = exc.format_message().rstrip(".")
     message = re.sub(r"\s*\(Possible options: (.*)\)$", lambda m: f"; did you mean {_either(m[1].split(', '))}?",
@@ -164,7 +168,7 @@ def run(
         try:  # validated like the file's own seed
             spec = with_changes(spec, seed)
         except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, "--seed")) from None
+            raise ConfigError(f"--seed: {value_message(exc.errors()[0])}") from None
     spec = with_log(spec, log, no_log)
     if spec.log.path:  # said now, not after the run
         check_output(spec.log.path, "--log")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import difflib
 import typing
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
 
 from common.errors import ConfigError, format_validation_error
+from faults import FAULTS, FaultSpec
 
 __all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model", "mission_path", "with_suggestions"]
 
@@ -62,12 +63,14 @@ def load_model(path: str | Path, model: type[M]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(with_suggestions(exc, model, str(path))) from exc
+        raise ConfigError(with_suggestions(exc, model, str(path), data=data)) from exc
 
 
-def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str, prefix: str = "") -> str:
+def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str, prefix: str = "",
+                     data: Any = None) -> str:
     """The located error lines, an unknown key followed by the known key it most resembles
-    (``agv.sequnce: unknown key; did you mean 'sequence'?``)."""
+    (``agv.sequnce: unknown key; did you mean 'sequence'?``); ``data``, the validated input,
+    gives the keys of a mapping whose schema depends on it (a fault's ``params``, by its ``fault``)."""
     lines = format_validation_error(exc, source, prefix).split("\n")
     errors = exc.errors()
     if len(lines) != len(errors):
@@ -75,16 +78,18 @@ def with_suggestions(exc: ValidationError, model: type[BaseModel], source: str, 
     for i, err in enumerate(errors):
         if err["type"] != "extra_forbidden" or not err["loc"]:
             continue
-        close = difflib.get_close_matches(str(err["loc"][-1]), sorted(_keys_at(model, err["loc"][:-1])), n=1)
+        close = difflib.get_close_matches(str(err["loc"][-1]), sorted(_keys_at(model, err["loc"][:-1], data)), n=1)
         if close:
             lines[i] += f"; did you mean {close[0]!r}?"
     return "\n".join(lines)
 
 
-def _keys_at(model: type[BaseModel], loc: tuple) -> set[str]:
-    """The keys the models at ``loc`` (a validation error's location, below ``model``) accept."""
+def _keys_at(model: type[BaseModel], loc: tuple, data: Any = None) -> set[str]:
+    """The keys the models at ``loc`` (a validation error's location, below ``model``) accept;
+    ``data``, the input at ``model``, followed along ``loc``."""
     models = [model]
     for part in loc:
+        node, data = data, _child(data, part)
         if isinstance(part, int):
             continue  # an element of a list or tuple: the element models were taken already
         nxt = []
@@ -92,10 +97,21 @@ def _keys_at(model: type[BaseModel], loc: tuple) -> set[str]:
             field = m.model_fields.get(part)
             if field is None:
                 nxt.append(m)  # a union member's tag in the location, or a mapping's key
+            elif m is FaultSpec and part == "params" and isinstance(node, dict) and node.get("fault") in FAULTS:
+                nxt.append(FAULTS[node["fault"]][0])  # the fault model's own parameters
             else:
                 nxt += _models_in(field.annotation)
         models = nxt
     return {name for m in models for name in m.model_fields}
+
+
+def _child(node: Any, part: Any) -> Any:
+    """``node[part]`` where it is there (a mapping's key, a list's index), else None."""
+    if isinstance(node, dict):
+        return node.get(part)
+    if isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+        return node[part]
+    return None
 
 
 def _models_in(annotation) -> list[type[BaseModel]]:

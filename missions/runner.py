@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from cell.campaign import CampaignUnit
 from cell.poses import PoseProbe
 from cell.timeline import Timeline
-from cell.twin import Twin
+from cell.twin import MissingValueError, Twin
 from cell.robot_units import AgvUnit, ArmUnit
 from cell.seeds import Seeds
 from cell.world import World
@@ -380,5 +380,16 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
         if before_close is not None:
             before_close(twin, summary)
         return summary
+    except MissingValueError as exc:  # the mission's file and the fault entries that made it
+        raise MissingValueError(missing_value_message(str(exc), mission, twin.faults, source)) from None
     finally:
         world.close()
+
+
+def missing_value_message(message: str, mission: Mission, faults: FaultLayer, source: str | None) -> str:
+    """A missing-value error (``STREAM at t = ...: ...``, the Twin's) located as a mission's errors
+    are: the mission file, then the fault entries under way on the stream, ``shift.yaml: faults.3
+    (dropout on agv/wheel_cmd): agv/wheel_cmd at t = 0.000 s: ...``."""
+    stream = message.split(" at t = ", 1)[0]
+    entries = [f"faults.{i} ({mission.faults[i].fault} on {stream})" for i in faults.under_way(stream)]
+    return ": ".join([source or f"mission {mission.name!r}", *entries, message])

@@ -155,7 +155,7 @@ def _changed(mission: Mission, point: Iterable[tuple[str, Any]], where: str) -> 
         return Mission.model_validate(data)
     except ValidationError as exc:
         shown = " ".join(f"{k}={v}" for k, v in point)
-        raise UserError(with_suggestions(exc, Mission, f"--set {shown}: {where}")) from None
+        raise UserError(with_suggestions(exc, Mission, f"--set {shown}: {where}", data=data)) from None
 
 
 def label(point: Sequence[tuple[str, Any]]) -> str:

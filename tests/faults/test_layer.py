@@ -123,16 +123,16 @@ def test_the_same_mission_and_seed_give_the_same_faults():
     ("- {fault: bias, stream: agv/ir, params: {offset: 3, x: 1}}", "faults.0.params.x: unknown key"),
     ("- {fault: spike, stream: agv/ir, params: {magnitude: -5}}", "faults.0.params.magnitude: Input should be greater than 0"),
     ("- {fault: bias, stream: agv/irr, params: {offset: 3}}", "faults.0.stream: stream 'agv/irr' is not one of"),
-    ("- {fault: dead, stream: agv/ir, indices: [8]}", "faults.0: indices: [8] outside 0..7 of agv/ir"),
-    ("- {fault: dead, stream: agv/ir, targets: {k_of: [0, 1], k: 3}}", "faults.0.targets: k: must satisfy"),
+    ("- {fault: dead, stream: agv/ir, indices: [8]}", "faults.0.indices: [8] outside 0..7 of agv/ir"),
+    ("- {fault: dead, stream: agv/ir, targets: {k_of: [0, 1], k: 3}}", "faults.0.targets.k: must satisfy"),
     ("- {fault: dead, stream: agv/ir, indices: [1], targets: {k_of: [0, 1, 2]}}", "faults.0: give indices or targets"),
-    ("- {fault: dead, stream: agv/ir, schedule: {rate_per_s: 1, duration_s: [2, 1]}}", "faults.0.schedule: duration_s"),
+    ("- {fault: dead, stream: agv/ir, schedule: {rate_per_s: 1, duration_s: [2, 1]}}", "faults.0.schedule.duration_s"),
     ("- {fault: dead, stream: agv/ir, schedule: {rate: 1}}", "faults.0.schedule.rate: unknown key"),
     ("- {fault: dead, stream: agv/ir, start_s: 2, end_s: 1}", "faults.0: end_s (1.0) must be after start_s"),
     ("- {fault: sign_flip, stream: agv/ir}", "faults.0: sign_flip needs a signed stream"),
     ("- {fault: covered, stream: agv/wheel_cmd}", "faults.0: covered applies to the IR ring"),
     ("- {fault: delay, stream: agv/ir, params: {samples: 0}}", "faults.0.params.samples"),
-    ("- {fault: stuck, stream: agv/ir, params: {value: 2000}}", "faults.0: params.value: 2000 is outside"),
+    ("- {fault: stuck, stream: agv/ir, params: {value: 2000}}", "faults.0.params.value: 2000 is outside"),
 ])
 def test_malformed_fault_sections_give_located_errors(tmp_path, faults, message):
     path = tmp_path / "mission.yaml"

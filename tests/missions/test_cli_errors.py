@@ -94,3 +94,32 @@ def test_every_flag_is_shown_as_a_flag_in_help(celltwin):
         for flag in [*flags, "--help"]:
             line = next(line.strip() for line in done.stdout.splitlines() if line.strip().startswith(flag + " "))
             assert not line[len(flag):].lstrip().startswith("<"), (path, line)  # no value shown after it
+
+
+def _mission(tmp_path, faults) -> str:
+    import json
+
+    path = tmp_path / "m.yaml"
+    path.write_text(json.dumps({"name": "m", "max_duration_s": 0.2, "agv": {"sequence": "m_shaped"}, "faults": faults}))
+    return path
+
+
+def test_a_fault_entry_error_names_its_key_and_the_key_it_resembles(tmp_path, celltwin):
+    path = _mission(tmp_path, [{"fault": "bias", "stream": "agv/ir", "indices": [9], "params": {"offset": 3}},
+                               {"fault": "spike", "stream": "agv/ir", "params": {"magnitud": 3}}])
+    done = celltwin("run", path, "--no-log")
+    assert done.returncode == 2
+    assert f"error: {path}: faults.0.indices: [9] outside 0..7 of agv/ir" in done.stderr.splitlines()
+    assert f"{path}: faults.1.params.magnitud: unknown key; did you mean 'magnitude'?" in done.stderr.splitlines()
+
+
+def test_a_dropout_that_reaches_an_actuator_names_the_mission_file_and_the_fault_entry(tmp_path, celltwin):
+    path = _mission(tmp_path, [{"fault": "bias", "stream": "agv/ir", "params": {"offset": 3}},
+                               {"fault": "dropout", "stream": "agv/wheel_cmd", "end_s": 0.1}])
+    line = _one_error(celltwin("run", path, "--no-log"))
+    assert line.startswith(f"error: {path}: faults.1 (dropout on agv/wheel_cmd): agv/wheel_cmd at t = 0.000 s: "
+                           "a missing value (NaN) reached the agv's actuators"), line
+
+
+def test_a_seed_out_of_range_is_said_once_in_the_command_lines_words(celltwin):
+    assert _one_error(celltwin("run", "--seed", "-1", "--no-log")) == "error: --seed: must be at least 0, got -1"

@@ -57,9 +57,9 @@ def test_summary_and_report_agree(logged, tmp_path):
 
 @pytest.mark.parametrize("arm", [True, False])
 def test_a_run_without_faults_and_its_report_say_the_same(arm, tmp_path):
-    # the default mission: no faults, the service on, an arm: the summary prints the verdicts
+    # the default mission with the service on: no faults, an arm: the summary prints the verdicts
     # line alone, and the report of its log the same line; with the AGV only, neither prints one
-    mission = with_changes(load_mission(mission_path("default")), **{"max_duration_s": 1.0,
+    mission = with_changes(load_mission(mission_path("default")), **{"max_duration_s": 1.0, "predictor.masker": "service",
                                                                       "log.sink": "mcap", "log.path": str(tmp_path / "d.mcap")})
     if not arm:  # the same run without an arm: nothing to say at all
         mission = with_changes(mission, arm=None)

@@ -179,7 +179,7 @@ def test_the_grasp_campaign_shares_approach_phases(recording_sink):
 
 
 @pytest.mark.parametrize("section, where", [
-    ({"place": {"episodes": 1, "mix": {"obstructoin": 1}}}, "transfer_campaign: place.mix: 'obstructoin'"),
+    ({"place": {"episodes": 1, "mix": {"obstructoin": 1}}}, "transfer_campaign.place.mix: 'obstructoin'"),
     ({"transfer": {"episodes": -1}}, "transfer_campaign.transfer.episodes"),
     ({"approach": {"episodes": 0}, "transfer": {"episodes": 0}, "place": {"episodes": 0}}, "no episodes"),
     ({"cycles": 3}, "transfer_campaign.cycles"),
