@@ -153,13 +153,18 @@ def run(
     gui: bool = typer.Option(False, "--gui", help="Watch the run in pybullet's window, camera on the cell."),
     speed: Optional[str] = typer.Option(
         None, "--speed", help="With --gui: simulated seconds per wall second (default 1, real time; max: unpaced)."),
-    hold: bool = typer.Option(True, "--hold/--no-hold", help="With --gui: keep the window open after the run until closed."),
+    hold: Optional[bool] = typer.Option(None, "--hold/--no-hold",
+                                        help="With --gui: keep the window open after the run until closed (the default)."),
     log: Optional[Path] = typer.Option(None, "--log", help="MCAP log to write (default runs/<mission>-<seed>.mcap)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no log."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the run summary, every figure, to this JSON file."),
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
+    if hold is not None and not gui:
+        raise typer.BadParameter("only with --gui (a headless run has no window to keep open)",
+                                 param_hint="--hold" if hold else "--no-hold")
+    hold = True if hold is None else hold
     if gui:
         require_display()  # pybullet's C library would end the process without one
     path = mission_path(mission)

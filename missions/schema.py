@@ -131,3 +131,17 @@ class Mission(Strict):
                 f"keeping the robot's {margin:g} m radius clear of the walls)"
             )
         return self
+
+    @model_validator(mode="after")
+    def _timeline_in_the_run(self) -> "Mission":
+        """Every timeline entry happens within the run, and every placement inside the arena."""
+        arena = self.world.layout.arena
+        (cx, cy), (sx, sy) = arena.center_xy, arena.size
+        for i, entry in enumerate(self.timeline):
+            if entry.at_s > self.max_duration_s:
+                raise ValueError(f"timeline.{i}.at_s: {entry.at_s:g} s is after max_duration_s ({self.max_duration_s:g} "
+                                 f"s): the run ends before this {entry.do} happens")
+            if entry.xy is not None and not (abs(entry.xy[0] - cx) <= sx / 2 and abs(entry.xy[1] - cy) <= sy / 2):
+                raise ValueError(f"timeline.{i}.xy: ({entry.xy[0]:g}, {entry.xy[1]:g}) is not inside the arena "
+                                 f"(centre {arena.center_xy}, size {arena.size} m)")
+        return self

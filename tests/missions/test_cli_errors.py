@@ -29,6 +29,7 @@ def test_a_bound_checked_by_typer_reads_like_one_checked_by_hand(tmp_path, cellt
     (("logs", "inf"), "error: celltwin logs: no such command 'inf'; did you mean 'info'? (see `celltwin logs --help`)"),
     (("dataset", "lp1"), "error: --out: required, not given (see `celltwin dataset lp1 --help`)"),
     (("run", "--speed", "2"), "error: --speed: only with --gui (a headless run is never paced)"),
+    (("run", "--no-hold"), "error: --no-hold: only with --gui (a headless run has no window to keep open)"),
     (("run", "m_shaped", "--log", "x.mcap", "--no-log"), "error: --log x.mcap and --no-log: give one of them"),
     (("run", "--no-log", "--json", "/dev/null/x.json"),
      "error: --json: cannot write /dev/null/x.json: /dev/null is a file, not a folder"),

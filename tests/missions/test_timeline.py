@@ -52,7 +52,7 @@ def test_entries_happen_at_their_time_act_on_the_world_and_reach_the_log(tmp_pat
 
 
 def test_an_unknown_obstacle_is_named_by_key():
-    mission = Mission.model_validate({**BASE, "timeline": [{"at_s": 1, "do": "place", "body": "crate", "xy": [0, 0]}]})
+    mission = Mission.model_validate({**BASE, "timeline": [{"at_s": 1, "do": "place", "body": "crate", "xy": [0, -1.2]}]})
     with pytest.raises(ConfigError, match=r"timeline\.0\.body: no obstacle 'crate' in the layout \(obstacles: \['box'\]\)"):
         build_twin(mission)
 
@@ -62,6 +62,10 @@ def test_an_unknown_obstacle_is_named_by_key():
     ({"at_s": 1, "do": "place", "body": "box"}, "place needs a body"),
     ({"at_s": -1, "do": "note", "text": "x"}, "greater than or equal to 0"),
     ({"at_s": 1, "do": "explode"}, "note"),
+    ({"at_s": 5, "do": "note", "text": "x"}, r"timeline\.0\.at_s: 5 s is after max_duration_s \(1\.5 s\): the run ends "
+                                             "before this note happens"),
+    ({"at_s": 1, "do": "place", "body": "box", "xy": [9, 9]},
+     r"timeline\.0\.xy: \(9, 9\) is not inside the arena \(centre \(0\.0, -1\.2\), size \(1\.2, 1\.2\) m\)"),
 ])
 def test_malformed_entries_are_refused(entry, message):
     with pytest.raises(ValidationError, match=message):
