@@ -6,6 +6,7 @@ import typer
 import yaml
 
 from common.errors import ConfigError
+from missions.cli_logs import with_log
 from missions.files import BUNDLED, RUN_DEFAULT, mission_path
 from missions.runner import load_mission
 from missions.schema import Mission
@@ -32,8 +33,9 @@ def list_() -> None:
 
 @missions_app.command()
 def show(name: str = typer.Argument(..., help="A bundled mission's name, or a mission file.")) -> None:
-    """A mission as it runs: the file with every default filled in (YAML)."""
-    typer.echo(show_yaml(load_mission(mission_path(name))), nl=False)
+    """A mission as it runs: the file with every default filled in (YAML), its log the one
+    `celltwin run` writes (runs/<mission>-<seed>.mcap unless the file names one)."""
+    typer.echo(show_yaml(with_log(load_mission(mission_path(name)), None, False)), nl=False)
 
 
 class _InlineLists(yaml.SafeDumper):

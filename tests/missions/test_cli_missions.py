@@ -2,6 +2,7 @@
 
 import yaml
 
+from missions.cli_logs import with_log
 from missions.files import bundled
 from missions.runner import load_mission
 from missions.schema import Mission
@@ -15,10 +16,10 @@ def test_list_and_show(celltwin):
     out = celltwin("missions", "show", "m_shaped")
     assert out.returncode == 0, out.stderr
     shown = yaml.safe_load(out.stdout)
-    assert Mission.model_validate(shown) == load_mission(bundled("m_shaped"))
+    assert Mission.model_validate(shown) == with_log(load_mission(bundled("m_shaped")), None, False)
     # the defaults are spelled out: what the file leaves out is there
     assert shown["world"]["physics"]["rate_hz"] == 240 and "solver_iterations" in shown["world"]["physics"]
-    assert shown["agv"]["ir"]["period_ms"] and shown["arm"] is None and shown["log"] == {"sink": "none", "path": None}
+    assert shown["agv"]["ir"]["period_ms"] and shown["arm"] is None
 
 
 def test_show_unknown_mission_is_one_line_exit_2(celltwin):
@@ -40,4 +41,10 @@ def test_show_keeps_numeric_lists_inline_and_loads_back(celltwin):
     assert "    home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]" in out.stdout
     assert not any(line.strip().startswith("- ") and line.strip()[2:].replace(".", "").lstrip("-").isdigit()
                    for line in out.stdout.splitlines()), "no number alone on a line"
-    assert Mission.model_validate(yaml.safe_load(out.stdout)) == load_mission(bundled("shift"))
+    assert Mission.model_validate(yaml.safe_load(out.stdout)) == with_log(load_mission(bundled("shift")), None, False)
+
+
+def test_show_gives_the_log_a_run_of_the_mission_writes(celltwin):
+    shown = yaml.safe_load(celltwin("missions", "show", "shift").stdout)
+    assert shown["log"] == {"sink": "mcap", "path": "runs/shift-17.mcap"}
+    assert with_log(Mission.model_validate(shown), None, False).log == with_log(load_mission(bundled("shift")), None, False).log
