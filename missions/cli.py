@@ -261,7 +261,8 @@ def reproduce(
     second_order_repeats: Optional[int] = typer.Option(
         None, "--second-order-repeats", min=1, help="Fewer repeats for LM and BR, the expensive cells (default: R)."
     ),
-    arch: list[str] = typer.Option([], "--arch", help="Only this hidden-layer list, e.g. 10-8-5-4 (repeatable)."),
+    arch: list[str] = typer.Option([], "--arch", help="Only this hidden-layer list, e.g. 10-8-5-4 (repeatable); the "
+                                   "Elman network, one hidden layer, trains on the single-layer lists among them."),
     max_iter: int = typer.Option(1000, "--max-iter", min=1, help="Iteration limit of every trainer."),
     slow_repeats: Optional[int] = typer.Option(
         None, "--slow-repeats", min=1, help="Fewer repeats for BPnet's per-sample training (default: R)."
@@ -278,14 +279,21 @@ def reproduce(
             **({m: second_order_repeats for m in ("lm", "br")} if second_order_repeats else {}),
             **({"bpnet": slow_repeats} if slow_repeats else {}),
         },
-        **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
+        **(_architectures([_architecture(a) for a in arch]) if arch else {}),
     )
     check_output(out, "--out", folder=True)
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
     _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
                                command=command, resume=resume)
-    typer.echo("\n".join([*paths.headline, f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
+    one = ["one repeat: the ± figures are no spread (the spread is over repeats; give --repeats 2 or more)"]
+    typer.echo("\n".join([*paths.headline, *(one if repeats == 1 else []), f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
                           f"summary: {paths.summary_csv}", f"plot: {paths.plot}"]))
+
+
+def _architectures(hidden: list[tuple[int, ...]]) -> dict[str, tuple]:
+    """The study's settings for ``--arch``: those hidden-layer lists and no other, for the MLP
+    methods and for the Elman network (its single-layer ones: none is no Elman run)."""
+    return {"architectures": tuple(hidden), "elman_architectures": tuple(h for h in hidden if len(h) == 1)}
 
 
 def _architecture(text: str) -> tuple[int, ...]:

@@ -34,3 +34,36 @@ def test_reproduce_does_not_default_to_the_tracked_report():
     default = inspect.signature(reproduce).parameters["out"].default.default
     assert not str(default).startswith("docs"), default
 
+
+
+def _study_config(monkeypatch, celltwin, tmp_path, *args):
+    """The StudyConfig ``celltwin reproduce ARGS`` hands the study, and what it prints (the study not run)."""
+    from predictor import study
+    from predictor.study.report import ReportPaths
+
+    seen = []
+
+    def fake(data, out, config, **kwargs):
+        seen.append(config)
+        return None, ReportPaths(out / "report.md", out / "runs.csv", out / "summary.csv", out / "rates.png",
+                                 ("best cell, random split: BR [8 4] 62.63 ± 0.00 %",))
+
+    monkeypatch.setattr(study, "reproduce", fake)
+    monkeypatch.setattr("missions.cli.resolve_data_path", lambda *a, **k: tmp_path / "lp1.data")
+    done = celltwin("reproduce", "--out", tmp_path / "out", *args)
+    assert done.returncode == 0, done.stderr
+    return seen[0], done.stdout
+
+
+def test_reproduce_arch_trains_those_architectures_and_no_other(monkeypatch, celltwin, tmp_path):
+    config, _ = _study_config(monkeypatch, celltwin, tmp_path, "--arch", "10-8-5-4")
+    assert config.architectures == ((10, 8, 5, 4),) and config.elman_architectures == ()
+    config, _ = _study_config(monkeypatch, celltwin, tmp_path, "--arch", "10-8-5-4", "--arch", "10")
+    assert config.architectures == ((10, 8, 5, 4), (10,)) and config.elman_architectures == ((10,),)
+
+
+def test_reproduce_with_one_repeat_says_its_figures_have_no_spread(monkeypatch, celltwin, tmp_path):
+    note = "one repeat: the ± figures are no spread (the spread is over repeats; give --repeats 2 or more)"
+    _, one = _study_config(monkeypatch, celltwin, tmp_path, "--repeats", "1")
+    _, two = _study_config(monkeypatch, celltwin, tmp_path, "--repeats", "2")
+    assert note in one.splitlines() and note not in two
