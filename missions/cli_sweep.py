@@ -18,7 +18,10 @@ from missions.runner import load_mission
 from missions.sweep import check_setup, parse_seeds, parse_sets, plan, run_task
 from missions.sweep_table import TABLE_FILES, headline, plot_spread, write_table
 
-__all__ = ["register", "sweep"]
+__all__ = ["FAILED_RUNS", "register", "sweep"]
+
+FAILED_RUNS = 1
+"""The exit status of a sweep in which a run failed (its row holds the error; the table is written)."""
 
 
 def sweep(
@@ -81,10 +84,6 @@ def sweep(
     typer.echo(f"table: {where}" + (f"\nplot: {plot}" if plot else "") + f"\nwall times: {out / 'wall_times.csv'}")
     if failed:
         raise typer.Exit(FAILED_RUNS)
-
-
-FAILED_RUNS = 1
-"""The exit status of a sweep in which a run failed (its row holds the error; the table is written)."""
 
 
 def _points(n: int) -> str:

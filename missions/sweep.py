@@ -179,7 +179,8 @@ def plan(missions: Sequence[tuple[Mission, str]], seeds: Sequence[int], sets: Se
     unless ``no_log``."""
     runs = len(missions) * math.prod(len(v) for _, v in sets) * len(seeds)
     if runs > MAX_RUNS:
-        raise UserError(f"sweep: {len(missions)} missions × {runs // (len(missions) * len(seeds)):,} grid points × "
+        n = len(missions)
+        raise UserError(f"sweep: {n} mission{'s' * (n != 1)} × {runs // (n * len(seeds)):,} grid points × "
                         f"{len(seeds):,} seeds is {runs:,} runs, more than a sweep runs (at most {MAX_RUNS:,}); "
                         "split it into smaller sweeps")
     keys = [k for k, _ in sets]

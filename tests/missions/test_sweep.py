@@ -174,7 +174,7 @@ def test_an_absurd_number_of_runs_is_an_error_before_any_seed_is_expanded(tmp_pa
     assert len(sw.parse_seeds(f"1..{sw.MAX_RUNS}")) == sw.MAX_RUNS
     shift = load_mission(bundled("shift"))
     grid = sw.parse_sets(["predictor.mode=off,flag"])
-    with pytest.raises(UserError, match=r"sweep: 1 missions × 2 grid points × 60,000 seeds is 120,000 runs"):
+    with pytest.raises(UserError, match=r"sweep: 1 mission × 2 grid points × 60,000 seeds is 120,000 runs"):
         sw.plan([(shift, "s")], list(range(60_000)), grid, tmp_path, no_log=True)
 
 
