@@ -34,8 +34,8 @@ from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["NO_PREDICTOR", "RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
-           "with_changes"]
+__all__ = ["NO_PREDICTOR", "RunSummary", "build_twin", "load_mission", "masker_params", "missing_value_message",
+           "mission_yaml", "run_info", "run_mission", "with_changes"]
 
 NO_PREDICTOR = "no predictor watches these streams"
 """What the summary says where the masker is ``passthrough`` (a mission with no predictor, or one
