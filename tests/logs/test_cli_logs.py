@@ -170,7 +170,7 @@ def test_a_log_that_cannot_be_written_is_a_located_error(tmp_path, celltwin):
     done = celltwin("run", mission, "--log", tmp_path)
     err = done.stderr
     assert done.returncode == 2 and "Traceback" not in err
-    assert err.strip() == f"error: {tmp_path}: cannot write the log: Is a directory"
+    assert err.strip() == f"error: --log: {tmp_path} is a folder; give the path of a file to write"
 
 
 def test_recover_of_an_intact_log_loses_nothing_and_says_only_that(small_run, tmp_path, celltwin):
