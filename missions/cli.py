@@ -18,7 +18,8 @@ import typer
 from pydantic import ValidationError
 from tqdm import tqdm
 
-from common.errors import ConfigError, UserError, format_validation_error
+from common.errors import ConfigError, UserError
+from common.outputs import check_output, make_output
 from logs.reader import LogError, describe_messages, open_log
 from missions.cli_dataset import dataset_app
 from missions.cli_grasp import grasp_model
@@ -41,6 +42,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # click's plain help: a flag shown as a flag (typer's panels give every flag a <bool>)
     help="celltwin: a digital twin of a manufacturing cell.",
 )
 
@@ -103,6 +105,19 @@ def _either(names: list[str]) -> str:
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
 
 
+def value_message(err: dict) -> str:
+    """One pydantic error of an option's value in the command line's words: ``must be at least 0,
+    got -1``, ``'x' is not a whole number``."""
+    bound = _PYDANTIC_BOUNDS.get(err["type"])
+    if bound and bound[0] in err.get("ctx", {}):
+        return f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
+    if err["type"] in ("int_parsing", "int_from_float"):
+        return f"{err.get('input')!r} is not a whole number"
+    if err["type"] == "float_parsing":
+        return f"{err.get('input')!r} is not a number"
+    return err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+
+
 def usage_message(exc: Exception) -> str:
     """A usage or parameter error of typer in the form of every other error: ``WHERE: WHAT``,
     WHERE the option (``--instances: must be at least 1, got -5``), or the command for an
@@ -122,16 +137,7 @@ def usage_message(exc: Exception) -> str:
         cause = exc.__cause__
         message = getattr(exc, "message", None) or exc.format_message()
         if isinstance(cause, ValidationError) and cause.errors():
-            err = cause.errors()[0]
-            bound = _PYDANTIC_BOUNDS.get(err["type"])
-            if bound and bound[0] in err.get("ctx", {}):
-                message = f"{bound[1]} {err['ctx'][bound[0]]}, got {err.get('input')}"
-            elif err["type"] in ("int_parsing", "int_from_float"):
-                message = f"{err.get('input')!r} is not a whole number"
-            elif err["type"] == "float_parsing":
-                message = f"{err.get('input')!r} is not a number"
-            else:
-                message = err["msg"][:1].lower() + err["msg"][1:] + f", got {err.get('input')!r}"
+            message = value_message(cause.errors()[0])
         return f"{hint}: {message}"
     message = exc.format_message().rstrip(".")
     message = re.sub(r"\s*\(Possible options: (.*)\)$", lambda m: f"; did you mean {_either(m[1].split(', '))}?",
@@ -147,13 +153,18 @@ def run(
     gui: bool = typer.Option(False, "--gui", help="Watch the run in pybullet's window, camera on the cell."),
     speed: Optional[str] = typer.Option(
         None, "--speed", help="With --gui: simulated seconds per wall second (default 1, real time; max: unpaced)."),
-    hold: bool = typer.Option(True, "--hold/--no-hold", help="With --gui: keep the window open after the run until closed."),
+    hold: Optional[bool] = typer.Option(None, "--hold/--no-hold",
+                                        help="With --gui: keep the window open after the run until closed (the default)."),
     log: Optional[Path] = typer.Option(None, "--log", help="MCAP log to write (default runs/<mission>-<seed>.mcap)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no log."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the run summary, every figure, to this JSON file."),
 ) -> None:
     """Run a mission in the twin, write its MCAP log and print a summary."""
     view = gui_view(gui, speed)
+    if hold is not None and not gui:
+        raise typer.BadParameter("only with --gui (a headless run has no window to keep open)",
+                                 param_hint="--hold" if hold else "--no-hold")
+    hold = True if hold is None else hold
     if gui:
         require_display()  # pybullet's C library would end the process without one
     path = mission_path(mission)
@@ -162,10 +173,12 @@ def run(
         try:  # validated like the file's own seed
             spec = with_changes(spec, seed)
         except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, "--seed")) from None
+            raise ConfigError(f"--seed: {value_message(exc.errors()[0])}") from None
     spec = with_log(spec, log, no_log)
-    if json_out is not None and not json_out.parent.is_dir():  # said now, not after the run
-        raise UserError(f"--json: cannot write {json_out}: no folder {json_out.parent}")
+    if spec.log.path:  # said now, not after the run
+        check_output(spec.log.path, "--log")
+    if json_out is not None:
+        check_output(json_out, "--json")
     total = math.ceil(spec.max_duration_s * spec.world.physics.rate_hz)
 
     def lines(summary) -> str:
@@ -197,6 +210,7 @@ def run(
 
 def write_summary_json(summary, path: Path) -> None:
     """The run summary (:meth:`missions.runner.RunSummary.as_dict`) as JSON in ``path``."""
+    make_output(path, "--json")
     try:
         path.write_text(json.dumps(summary.as_dict(), indent=2) + "\n", encoding="utf-8")
     except OSError as exc:
@@ -247,7 +261,8 @@ def reproduce(
     second_order_repeats: Optional[int] = typer.Option(
         None, "--second-order-repeats", min=1, help="Fewer repeats for LM and BR, the expensive cells (default: R)."
     ),
-    arch: list[str] = typer.Option([], "--arch", help="Only this hidden-layer list, e.g. 10-8-5-4 (repeatable)."),
+    arch: list[str] = typer.Option([], "--arch", help="Only this hidden-layer list, e.g. 10-8-5-4 (repeatable); the "
+                                   "Elman network, one hidden layer, trains on the single-layer lists among them."),
     max_iter: int = typer.Option(1000, "--max-iter", min=1, help="Iteration limit of every trainer."),
     slow_repeats: Optional[int] = typer.Option(
         None, "--slow-repeats", min=1, help="Fewer repeats for BPnet's per-sample training (default: R)."
@@ -264,13 +279,21 @@ def reproduce(
             **({m: second_order_repeats for m in ("lm", "br")} if second_order_repeats else {}),
             **({"bpnet": slow_repeats} if slow_repeats else {}),
         },
-        **({"architectures": tuple(_architecture(a) for a in arch)} if arch else {}),
+        **(_architectures([_architecture(a) for a in arch]) if arch else {}),
     )
+    check_output(out, "--out", folder=True)
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
     _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
                                command=command, resume=resume)
-    typer.echo("\n".join([*paths.headline, f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
+    one = ["one repeat: the ± figures are no spread (the spread is over repeats; give --repeats 2 or more)"]
+    typer.echo("\n".join([*paths.headline, *(one if repeats == 1 else []), f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
                           f"summary: {paths.summary_csv}", f"plot: {paths.plot}"]))
+
+
+def _architectures(hidden: list[tuple[int, ...]]) -> dict[str, tuple]:
+    """The study's settings for ``--arch``: those hidden-layer lists and no other, for the MLP
+    methods and for the Elman network (its single-layer ones: none is no Elman run)."""
+    return {"architectures": tuple(hidden), "elman_architectures": tuple(h for h in hidden if len(h) == 1)}
 
 
 def _architecture(text: str) -> tuple[int, ...]:
@@ -300,6 +323,7 @@ def train(
     if model not in grasp.MODEL_KINDS:
         raise typer.BadParameter(f"{model!r} is not one of {', '.join(grasp.MODEL_KINDS)}", param_hint="--model")
     data = resolve_data_path(data, "lp1.data", option="--data")
+    check_output(out, "--out")
     with tqdm(total=1, desc=f"train {model}", unit="model", leave=False, disable=None,
               bar_format="{desc}: {elapsed}") as bar:  # no steps to count: the time it has taken
         summary = grasp.train_file(data, out, kind=model, seed=seed)

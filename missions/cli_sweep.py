@@ -11,13 +11,17 @@ import typer
 from tqdm import tqdm
 
 from common.errors import UserError
+from common.outputs import check_output, make_output
 from missions.files import mission_path
 from missions.parallel import BACKENDS, run_tasks
 from missions.runner import load_mission
-from missions.sweep import parse_seeds, parse_sets, plan, run_task
+from missions.sweep import check_setup, parse_seeds, parse_sets, plan, run_task
 from missions.sweep_table import TABLE_FILES, headline, plot_spread, write_table
 
-__all__ = ["register", "sweep"]
+__all__ = ["FAILED_RUNS", "register", "sweep"]
+
+FAILED_RUNS = 1
+"""The exit status of a sweep in which a run failed (its row holds the error; the table is written)."""
 
 
 def sweep(
@@ -32,7 +36,8 @@ def sweep(
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (default: start a local one)."),
     no_log: bool = typer.Option(False, "--no-log", help="Write no MCAP log (default: OUT/logs/<mission>-<seed>[-<point>].mcap)."),
 ) -> None:
-    """Run missions once per seed (a grid with --set) and write one table of every run and its aggregate."""
+    """Run missions once per seed (a grid with --set) and write one table of every run and its aggregate;
+    exit status 1 when a run failed."""
     if backend not in BACKENDS:
         raise UserError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     seed_list = parse_seeds(seeds)
@@ -41,13 +46,10 @@ def sweep(
     for given in missions:
         path = mission_path(given)
         specs.append((load_mission(path), str(path)))
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out: {out} is a file, not a folder")
+    check_output(out, "--out", folder=True)
     tasks = plan(specs, seed_list, overrides, out, no_log)
-    try:
-        (out / "logs" if not no_log else out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out: cannot create {out}: {exc}") from None
+    check_setup(tasks)
+    make_output(out / "logs" if not no_log else out, "--out", folder=True)
     info: dict[str, Any] = {"missions": [s.name for s, _ in specs], "sources": list(missions),
                             "seeds_text": seeds, "seeds": seed_list, "set": list(sets), "planned": len(tasks),
                             "log": not no_log, "interrupted": False}
@@ -80,6 +82,8 @@ def sweep(
             typer.echo(f"failed: {r['error']}")
     typer.echo("\n".join(headline(agg)))
     typer.echo(f"table: {where}" + (f"\nplot: {plot}" if plot else "") + f"\nwall times: {out / 'wall_times.csv'}")
+    if failed:
+        raise typer.Exit(FAILED_RUNS)
 
 
 def _points(n: int) -> str:

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from cell.campaign import CampaignUnit
 from cell.poses import PoseProbe
 from cell.timeline import Timeline
-from cell.twin import Twin
+from cell.twin import MissingValueError, Twin
 from cell.robot_units import AgvUnit, ArmUnit
 from cell.seeds import Seeds
 from cell.world import World
@@ -34,8 +34,12 @@ from missions.schema import Mission
 from missions.transfer_campaign import TransferCampaignUnit
 from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
-__all__ = ["RunSummary", "build_twin", "load_mission", "masker_params", "mission_yaml", "run_info", "run_mission",
-           "with_changes"]
+__all__ = ["NO_PREDICTOR", "RunSummary", "build_twin", "load_mission", "masker_params", "missing_value_message",
+           "mission_yaml", "run_info", "run_mission", "with_changes"]
+
+NO_PREDICTOR = "no predictor watches these streams"
+"""What the summary says where the masker is ``passthrough`` (a mission with no predictor, or one
+that names it): it flags nothing, so no detection figure would say anything of a service."""
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""
@@ -227,7 +231,8 @@ class RunSummary:
     """The same for each other UCI problem the staged outcomes name (LP2..LP5 of a transfer
     campaign), by problem number (:func:`logs.detection.grasp_problems`)."""
     watch: str = ""
-    """Why :attr:`detection` is empty: ``not watched`` (mode off), ``no faults``; "" when it has figures."""
+    """Why :attr:`detection` is empty: ``not watched`` (mode off), :data:`NO_PREDICTOR` (the
+    ``passthrough`` masker), ``no faults``; "" when it has figures."""
 
     @property
     def completed(self) -> bool:
@@ -274,7 +279,6 @@ class RunSummary:
             mx, my, myaw = agv["model_end_pose"]
             out.append(f"agv path     {agv['path']}")
             out.append(f"agv end      x {x:+.4f} m  y {y:+.4f} m  yaw {math.degrees(yaw):+.2f} deg")
-            myaw = math.atan2(math.sin(myaw), math.cos(myaw))  # the model's heading sums its turns: within ±180 deg
             out.append(f"model end    x {mx:+.4f} m  y {my:+.4f} m  yaw {math.degrees(myaw):+.2f} deg")
             out.append(
                 f"difference   {agv['position_error_m'] * 1e3:.2f} mm, {math.degrees(agv['yaw_error_rad']):+.2f} deg"
@@ -296,6 +300,8 @@ class RunSummary:
         """One line per watched stream (recall, false alarms, time to detect), then the grasp verdicts."""
         if self.watch == NOT_WATCHED:
             return [f"detection    {NOT_WATCHED} (predictor mode off)"]
+        if self.watch == NO_PREDICTOR:
+            return [f"detection    {NO_PREDICTOR} (predictor: passthrough)"]
         out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
         if self.grasps:
             out.append(f"verdicts     {describe_grasps(self.grasps)}")
@@ -332,7 +338,8 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     if sink is not None:
         sinks.append(sink)
     stages = None
-    if mission.predictor.mode != "off":  # what the detection figures are computed from
+    watching = mission.predictor.mode != "off" and mission.predictor.masker != "passthrough"
+    if watching:  # what the detection figures are computed from
         watched = watched_streams(mission.model_dump(mode="json"), CATALOGUE)
         stages = StageSink(watched if mission.faults else ())
         sinks.append(stages)
@@ -360,7 +367,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             digest=digest.hexdigest(),
         )
         if stages is None:
-            summary.watch = NOT_WATCHED
+            summary.watch = NOT_WATCHED if mission.predictor.mode == "off" else NO_PREDICTOR
         else:
             if mission.faults:
                 summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)
@@ -373,5 +380,16 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
         if before_close is not None:
             before_close(twin, summary)
         return summary
+    except MissingValueError as exc:  # the mission's file and the fault entries that made it
+        raise MissingValueError(missing_value_message(str(exc), mission, twin.faults, source)) from None
     finally:
         world.close()
+
+
+def missing_value_message(message: str, mission: Mission, faults: FaultLayer, source: str | None) -> str:
+    """A missing-value error (``STREAM at t = ...: ...``, the Twin's) located as a mission's errors
+    are: the mission file, then the fault entries under way on the stream, ``shift.yaml: faults.3
+    (dropout on agv/wheel_cmd): agv/wheel_cmd at t = 0.000 s: ...``."""
+    stream = message.split(" at t = ", 1)[0]
+    entries = [f"faults.{i} ({mission.faults[i].fault} on {stream})" for i in faults.under_way(stream)]
+    return ": ".join([source or f"mission {mission.name!r}", *entries, message])
