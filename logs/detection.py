@@ -36,10 +36,15 @@ from common.events import Event
 from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
 from logs.reader import pair_faults
 
-__all__ = ["NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "grasp_problems", "noise_and_span", "stream_detection", "watched_streams"]
+__all__ = ["NO_PREDICTOR", "NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "grasp_problems", "noise_and_span", "stream_detection", "watched_streams"]
 
 NOT_WATCHED = "not watched"
 """What the summary and the report say of a run whose masker is off (``predictor.mode: off``)."""
+
+NO_PREDICTOR = "no predictor watches these streams"
+"""Why a run with faults has no detection figures where its masker is ``passthrough`` (a mission
+with no predictor, or one that names it): it flags nothing, so no figure would say anything of a
+predictor. The run summary and the report both say it."""
 
 _OPEN_END = 2**63 - 1
 """The end of an occurrence still open when the run ended: it fails every value after its start."""

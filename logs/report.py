@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, IR, PREDICTOR_EVENTS, WRENCH  # noqa: E402
-from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures,  # noqa: E402
+from logs.detection import (NO_PREDICTOR, NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures,  # noqa: E402
                             grasp_problems, watched_streams)
 from logs.export import GraspWindow, grasp_windows  # noqa: E402
 from logs.reader import LogError, LogFile, describe_faults, describe_messages  # noqa: E402
@@ -365,8 +365,11 @@ def log_detection(log: LogFile) -> dict:
     present = [s for s in CATALOGUE if all(CATALOGUE[s].topic(st) in log.topics for st in ("true", "observed", "flags"))]
     mission = log.mission()
     watched = watched_streams(mission, present) if mission else present
-    if mission and (mission.get("predictor") or {}).get("mode", "off") == "off":
+    predictor = (mission or {}).get("predictor") or {}
+    if mission and predictor.get("mode", "off") == "off":
         return {"watch": NOT_WATCHED, "detection": {}, "grasps": {}}
+    if present and mission and mission.get("faults") and predictor.get("masker", "passthrough") == "passthrough":
+        return {"watch": NO_PREDICTOR, "detection": {}, "grasps": {}}
     out: dict = {"watch": "", "detection": {}, "grasps": {}}
     if mission and not mission.get("faults"):
         out["watch"] = "no faults"
@@ -426,6 +429,9 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if figures["watch"] == NOT_WATCHED:
         report.metrics.append(f"detection    {NOT_WATCHED} (predictor mode off)")
         return ["The run's masker was off (`predictor.mode: off`): nothing was watched, no flags to score."]
+    if figures["watch"] == NO_PREDICTOR:
+        report.metrics.append(f"detection    {NO_PREDICTOR} (predictor: passthrough)")
+        return ["The run's masker was `passthrough` (no predictor): it flags nothing, so there are no flags to score."]
     lines = ["A value is *failed* while a fault occurrence targets its element (from its start to its end "
              "event), *detectable* when also its error |observed - true| exceeds min(3 noise, 2% of the span) "
              "or it is missing, *clean* when no occurrence targets it. Time to detect: from an occurrence's "

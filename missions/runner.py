@@ -25,7 +25,7 @@ from cell.world import World
 from common.errors import ConfigError, format_validation_error
 from faults import FaultLayer
 from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_EVENTS, PREDICTOR_EVENTS, WRENCH
-from logs.detection import (NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, grasp_problems,
+from logs.detection import (NO_PREDICTOR, NOT_WATCHED, describe_detection, describe_grasps, detection, grasp_figures, grasp_problems,
                             watched_streams)
 from logs.reader import describe_faults, describe_records
 from logs.sink import SINKS, DigestSink, RunInfo, Sink, StageSink, TeeSink
@@ -36,10 +36,6 @@ from predictor.maskers import MASKERS, FlagOnly, PassThrough
 
 __all__ = ["NO_PREDICTOR", "RunSummary", "build_twin", "load_mission", "masker_params", "missing_value_message",
            "mission_yaml", "run_info", "run_mission", "with_changes"]
-
-NO_PREDICTOR = "no predictor watches these streams"
-"""What the summary says where the masker is ``passthrough`` (a mission with no predictor, or one
-that names it): it flags nothing, so no detection figure would say anything of a service."""
 
 VERSIONED = ("celltwin", "pybullet", "numpy", "scipy", "pydantic", "mcap")
 """Packages whose versions are recorded with every run."""

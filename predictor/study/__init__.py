@@ -47,7 +47,8 @@ def reproduce(
     if len(dataset.classes) < 2:
         raise DatasetError(f"{path}: the study needs at least two classes, found {list(dataset.classes)}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if resume:  # the journal is written as runs finish; otherwise the folder is made with the report
+        out.mkdir(parents=True, exist_ok=True)
     journal = out / "runs.jsonl" if resume else None
     try:
         result = run_study(dataset, config, jobs=jobs, progress=progress, journal=journal)

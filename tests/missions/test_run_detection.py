@@ -141,12 +141,16 @@ def test_mode_off_prints_no_detection_figures(tmp_path):
 
 
 @pytest.mark.parametrize("predictor", [{}, {"mode": "flag"}, {"masker": "passthrough", "mode": "mask"}])
-def test_a_passthrough_masker_gets_one_line_not_zero_figures(predictor):
-    summary = run_mission(Mission.model_validate({**SMALL, "predictor": predictor}))
+def test_a_passthrough_masker_gets_one_line_not_zero_figures(predictor, tmp_path):
+    path = tmp_path / "passthrough.mcap"
+    summary = run_mission(Mission.model_validate({**SMALL, "predictor": predictor,
+                                                  "log": {"sink": "mcap", "path": str(path)}}))
     assert summary.detection == {} and summary.watch == NO_PREDICTOR
     lines = summary.lines()
     assert "detection    no predictor watches these streams (predictor: passthrough)" in lines
     assert not [line for line in lines if line.startswith("detection agv/") or "recall" in line]
+    # the report of its log says the same
+    assert log_detection(open_log(path)) == {"watch": NO_PREDICTOR, "detection": {}, "grasps": {}}
 
 
 def test_run_json(tmp_path, capsys, monkeypatch):

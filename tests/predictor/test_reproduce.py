@@ -76,3 +76,21 @@ def test_cli_reproduce_writes_the_report(tmp_path, celltwin) -> None:
     first = done.stdout.splitlines()[0]
     assert first.startswith("best cell, ") and first.endswith("(dissertation: BR [10 8 5 4] 95.45 %)"), first
     assert "issue" not in (out / "report.md").read_text()
+
+
+def test_a_stopped_study_leaves_no_empty_report_folder(tmp_path, monkeypatch) -> None:
+    # Ctrl-C (or a timeout) during the sweep: nothing written, so no folder made; with --resume the
+    # folder holds the journal from the start
+    import predictor.study as study
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study, "run_study", stopped)
+    data = _fixture(tmp_path / "lp1.data")
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(data, tmp_path / "report", StudyConfig(repeats=1), progress=False)
+    assert not (tmp_path / "report").exists()
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(data, tmp_path / "resumed", StudyConfig(repeats=1), progress=False, resume=True)
+    assert (tmp_path / "resumed").is_dir()
