@@ -9,11 +9,13 @@ option then, not after the work.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from common.errors import UserError
 
-__all__ = ["check_output", "make_output"]
+__all__ = ["check_output", "make_output", "output_for"]
 
 
 def check_output(path: str | os.PathLike, option: str, folder: bool = False) -> Path:
@@ -44,3 +46,25 @@ def make_output(path: str | os.PathLike, option: str, folder: bool = False) -> P
     except OSError as exc:
         raise UserError(f"{option}: cannot write {path}: {exc.strerror or exc}") from None
     return path
+
+
+@contextmanager
+def output_for(path: str | os.PathLike, option: str, folder: bool = False) -> Iterator[Path]:
+    """:func:`make_output` for a command that may still fail after it (an export that finds
+    nothing to write): the folders it made are removed again, if still empty, when the body raises."""
+    path = check_output(path, option, folder)
+    missing = []
+    step = path if folder else path.parent
+    while not step.exists():
+        missing.append(step)
+        step = step.parent
+    made = make_output(path, option, folder)
+    try:
+        yield made
+    except BaseException:
+        for p in missing:  # innermost first
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        raise

@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from cell.gui import GuiView
 from common.errors import UserError
-from common.outputs import check_output, make_output
+from common.outputs import check_output, make_output, output_for
 from logs.export import export_lp
 from logs.mcap_sink import default_path
 from logs.reader import LogFile, open_log
@@ -165,7 +165,8 @@ def export(
     else:
         problem, target = lp, out
     log = open_log(file)
-    n, labels = export_lp(log, make_output(target, "--lp1" if lp1 is not None else "--out"), problem)
+    with output_for(target, "--lp1" if lp1 is not None else "--out") as path:
+        n, labels = export_lp(log, path, problem)
     what = "grasp windows" if problem == 1 else f"windows of problem {problem}"
     typer.echo(f"exported {n} {what} ({', '.join(f'{k} {v}' for k, v in sorted(labels.items()))})\nwritten: {target}")
 

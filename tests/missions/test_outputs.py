@@ -8,7 +8,7 @@ import pytest
 
 import missions.cli_agv
 from common.errors import UserError
-from common.outputs import check_output, make_output
+from common.outputs import check_output, make_output, output_for
 
 TINY = {"name": "tiny", "seed": 3, "max_duration_s": 0.2, "agv": {"sequence": "m_shaped"}}
 
@@ -18,6 +18,19 @@ def test_a_missing_folder_is_made_only_when_the_output_is_written(tmp_path):
     assert check_output(target, "--out") == target and not (tmp_path / "a").exists()
     assert make_output(target, "--out") == target and target.parent.is_dir() and not target.exists()
     assert make_output(tmp_path / "r" / "s", "--out", folder=True).is_dir()
+
+
+def test_a_command_that_fails_after_making_its_folders_takes_them_back(tmp_path):
+    (tmp_path / "kept").mkdir()
+    target = tmp_path / "kept" / "a" / "b" / "x.lp"
+    with pytest.raises(UserError, match="nothing"):
+        with output_for(target, "--lp1") as path:
+            assert path.parent.is_dir()
+            raise UserError("nothing to export")
+    assert list((tmp_path / "kept").iterdir()) == []
+    with output_for(target, "--lp1") as path:
+        path.write_text("windows")
+    assert target.read_text() == "windows"
 
 
 @pytest.mark.parametrize("given, folder, message", [
