@@ -51,7 +51,15 @@ class FaultLayer(Protocol):
 
 class MissingValueError(UserError):
     """A missing value (NaN, a fault's dropout) reached a unit's controllers or actuators: the
-    masker let it through (the pass-through masker does), and no controller can act on it."""
+    masker let it through (the pass-through masker does), and no controller can act on it.
+    :attr:`stream` names the stream it came on."""
+
+    def __init__(self, message: str, stream: str) -> None:
+        super().__init__(message)
+        self.stream = stream
+
+    def __reduce__(self):  # whole across processes (a sweep's workers)
+        return type(self), (str(self), self.stream)
 
 
 def _missing(unit: "Unit", stream: str, t_ns: int, what: str) -> str:
@@ -268,7 +276,8 @@ class Twin:
                 except ValueError as exc:
                     if np.isfinite(value).all():
                         raise
-                    raise MissingValueError(f"{_missing(unit, stages.stream, t_ns, 'controllers')} ({exc})") from None
+                    raise MissingValueError(f"{_missing(unit, stages.stream, t_ns, 'controllers')} ({exc})",
+                                            stages.stream) from None
         for hook in self.hooks:
             hook.after_step(self)
         if self._phases:
@@ -284,7 +293,8 @@ class Twin:
         last = self._applied.get(stream)
         if last is None:
             upstream = "" if np.isfinite(desired).all() else " (planned from a missing reading)"
-            raise MissingValueError(_missing(unit, stream, t_ns, "actuators before any command it could hold" + upstream))
+            raise MissingValueError(_missing(unit, stream, t_ns, "actuators before any command it could hold" + upstream),
+                                    stream)
         if stream not in self._held:
             self._held.add(stream)
             self.emit(Event(MISSION_EVENTS, t_ns, "held", unit.name,

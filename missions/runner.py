@@ -377,15 +377,14 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
             before_close(twin, summary)
         return summary
     except MissingValueError as exc:  # the mission's file and the fault entries that made it
-        raise MissingValueError(missing_value_message(str(exc), mission, twin.faults, source)) from None
+        raise MissingValueError(missing_value_message(exc, mission, twin.faults, source), exc.stream) from None
     finally:
         world.close()
 
 
-def missing_value_message(message: str, mission: Mission, faults: FaultLayer, source: str | None) -> str:
-    """A missing-value error (``STREAM at t = ...: ...``, the Twin's) located as a mission's errors
-    are: the mission file, then the fault entries under way on the stream, ``shift.yaml: faults.3
-    (dropout on agv/wheel_cmd): agv/wheel_cmd at t = 0.000 s: ...``."""
-    stream = message.split(" at t = ", 1)[0]
-    entries = [f"faults.{i} ({mission.faults[i].fault} on {stream})" for i in faults.under_way(stream)]
-    return ": ".join([source or f"mission {mission.name!r}", *entries, message])
+def missing_value_message(exc: MissingValueError, mission: Mission, faults: FaultLayer, source: str | None) -> str:
+    """The Twin's missing-value error located as a mission's errors are: the mission file, then the
+    fault entries under way on its stream, ``shift.yaml: faults.3 (dropout on agv/wheel_cmd):
+    agv/wheel_cmd at t = 0.000 s: ...``."""
+    entries = [f"faults.{i} ({mission.faults[i].fault} on {exc.stream})" for i in faults.under_way(exc.stream)]
+    return ": ".join([source or f"mission {mission.name!r}", *entries, str(exc)])
