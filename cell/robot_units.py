@@ -129,6 +129,8 @@ class ArmUnit:
         self.skill = skill(self.arm)
         self.hooks = (self.arm.interpolator(),) if interpolate else ()
         """The arm's per-step target interpolator (and finger mimic), unless ``interpolate`` is off."""
+        self._told = (0, 0)
+        """(segments ended, outcomes taken) at the last :meth:`take_outcomes`."""
 
     wrench_stream = WRENCH.name
 
@@ -171,6 +173,18 @@ class ArmUnit:
         if not isinstance(self.skill, GraspApproach):
             return None
         return APPROACH_PHASE if self.skill.phase == "approach" else IDLE_PHASE
+
+    def take_outcomes(self) -> list[dict]:
+        """The skill's own outcomes (:attr:`robots.grasp_skill.GraspApproach.outcomes`) of the
+        approaches ended since the last call; none for a skill without grasp approaches."""
+        if not isinstance(self.skill, GraspApproach):
+            return []
+        ended, taken = self._told
+        if len(self.skill.path.records) == ended:
+            return []
+        outcomes = self.skill.outcomes
+        self._told = (len(self.skill.path.records), len(outcomes))
+        return outcomes[taken:]
 
     def summary(self) -> dict:
         return self.skill.summary()

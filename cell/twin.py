@@ -28,7 +28,7 @@ import numpy as np
 from cell.world import World
 from common.errors import UserError
 from common.events import Event
-from common.streams import EXPECTED_STAGES, GRASP_EVENTS, MISSION_EVENTS, PHASE_EVENTS, STAGES, stream as catalogue_stream
+from common.streams import EXPECTED_STAGES, GRASP_EVENTS, GRASP_OUTCOME, MISSION_EVENTS, PHASE_EVENTS, STAGES, stream as catalogue_stream
 from logs.sink import NullSink, RunInfo, Sink
 from predictor.maskers import PassThrough
 
@@ -154,7 +154,10 @@ class Unit(Protocol):
 
     A unit whose controller runs skill phases also has ``phase``: ``(name, problems)``, the phase
     under way and the UCI problems its windows serve (``("transfer", (2, 3, 5))``); the Twin
-    emits each change on :data:`common.streams.PHASE_EVENTS` (see :meth:`Twin.tick`).
+    emits each change on :data:`common.streams.PHASE_EVENTS` (see :meth:`Twin.tick`). A unit
+    whose skill judges its own grasps also has ``take_outcomes()``: the outcomes of the approaches
+    ended since the last call, which the Twin emits on :data:`common.streams.GRASP_EVENTS` (kind
+    :data:`common.streams.GRASP_OUTCOME`); they are the robot's own, not a staged truth, and reach no masker.
     """
 
     name: str
@@ -230,6 +233,8 @@ class Twin:
         self._phases: dict[str, tuple | None] = {
             unit.name: None for unit in self.units if getattr(unit, "phase", None) is not None}
         """The last phase emitted, per unit that has phases (a unit whose ``phase`` is None shares none)."""
+        self._judges = tuple(unit for unit in self.units if hasattr(unit, "take_outcomes"))
+        """The units that judge their own grasps (``take_outcomes``)."""
         self.status: str | None = None
         """How the last :meth:`run_episode` ended (one of ``logs.sink.END_STATES``)."""
 
@@ -282,6 +287,9 @@ class Twin:
             hook.after_step(self)
         if self._phases:
             self._share_phases(t_ns)
+        for unit in self._judges:
+            for outcome in unit.take_outcomes():
+                self.sink.event(Event(GRASP_EVENTS, t_ns, GRASP_OUTCOME, unit.name, outcome))
         for event in self.masker.take_events():
             self.sink.event(event)
 

@@ -24,6 +24,7 @@ __all__ = [
     "EVENT_TOPICS",
     "FAULT_EVENTS",
     "GRASP_EVENTS",
+    "GRASP_OUTCOME",
     "IR",
     "JOINT_CMD",
     "MISSION_EVENTS",
@@ -210,7 +211,12 @@ CATALOGUE: dict[str, Stream] = {s.name: s for s in (WRENCH, JOINT_CMD, IR, ENCOD
 FAULT_EVENTS = "faults/events"
 """Ground truth of the fault layer: a fault's start and end, with the values it failed."""
 GRASP_EVENTS = "arm/grasp"
-"""Grasp outcomes: the staged class of an approach and its window (ground truth)."""
+"""Grasp outcomes: the staged class of an approach and its window (ground truth, kind ``window``),
+and the robot's own outcome of an approach its skill ended (kind :data:`GRASP_OUTCOME`)."""
+GRASP_OUTCOME = "outcome"
+"""The kind of a :data:`GRASP_EVENTS` event that gives the robot's own outcome of an approach:
+``{"index", "part", "start_ns", "made", "stopped"}`` (:attr:`robots.grasp_skill.GraspApproach.outcomes`);
+what the robot knows (the grasp made, the guard stopped it), not a staged class."""
 PREDICTOR_EVENTS = "predictor/events"
 """What the predictor service decided: grasp verdicts, detector state changes."""
 MISSION_EVENTS = "mission/events"

@@ -33,7 +33,7 @@ import numpy as np
 
 from common.devices import WRIST_FT, ir_noise_std
 from common.events import Event
-from common.streams import CATALOGUE, FAULT_EVENTS, IR, WRENCH
+from common.streams import CATALOGUE, FAULT_EVENTS, GRASP_OUTCOME, IR, WRENCH
 from logs.reader import pair_faults
 
 __all__ = ["NO_PREDICTOR", "NOT_WATCHED", "describe_detection", "describe_grasps", "detection", "grasp_figures", "grasp_problems", "noise_and_span", "stream_detection", "watched_streams"]
@@ -85,6 +85,10 @@ def describe_detection(d: dict) -> str:
 def describe_grasps(g: dict) -> str:
     """The grasp verdicts' figures (:func:`grasp_figures`) in the words the summary and the report share."""
     said = ", ".join(f"{c} {n}" for c, n in g["per_class"].items()) or "no window opened"
+    own = g.get("own") or {}
+    if not g["judged"] and own.get("approaches"):
+        return (f"{g['verdicts']} grasp verdicts ({said}); {_pct(own['agreement'], 1)} agree with the robot's own "
+                f"outcome of its {own['approaches']} approaches (grasp made: {NO_VERDICT}; not made: a failure)")
     if not g["judged"]:
         return f"{g['verdicts']} grasp verdicts ({said}); no staged outcomes to judge them by"
     return (f"{g['verdicts']} grasp verdicts ({said}); {_pct(g['accuracy'], 1)} agree with the {g['judged']} "
@@ -272,8 +276,37 @@ def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Itera
         row = confusion.setdefault(truth, {})
         row[said] = row.get(said, 0) + 1
         right += said == truth
-    return {"verdicts": len(vs), "per_class": dict(sorted(per_class.items())), "staged": len(staged),
-            "judged": len(staged), "accuracy": _ratio(right, len(staged)), "no_verdict": NO_VERDICT_OF.get(problem, NO_VERDICT),
+    out = {"verdicts": len(vs), "per_class": dict(sorted(per_class.items())), "staged": len(staged),
+           "judged": len(staged), "accuracy": _ratio(right, len(staged)), "no_verdict": NO_VERDICT_OF.get(problem, NO_VERDICT),
+           "confusion": {k: dict(sorted(v.items())) for k, v in sorted(confusion.items())}}
+    if problem == 1:
+        out["own"] = _against_own(vs, _events(outcomes))
+    return out
+
+
+def _against_own(vs: list[tuple[Event, str]], events: list[Event]) -> dict[str, Any]:
+    """LP1 verdicts ``vs`` (sorted by window start) against the robot's own outcomes
+    (:data:`common.streams.GRASP_OUTCOME` events), paired as staged outcomes are: a verdict agrees
+    when it says ``normal`` of an approach whose grasp was made, or a failure class of one that was
+    not (the guard stopped it, or the fingers closed on nothing). ``{"approaches": n, "agree": k,
+    "agreement": k / n | None, "confusion": {"made" | "not made": {verdict class: n}}}``."""
+    own = sorted((e for e in events if e.kind == GRASP_OUTCOME), key=lambda e: e.t_ns)
+    confusion: dict[str, dict[str, int]] = {}
+    agree, i = 0, 0
+    for e in own:
+        start = int(e.data.get("start_ns", -1))
+        while i < len(vs) and int(vs[i][0].data.get("window_start_ns", vs[i][0].t_ns)) < start:
+            i += 1
+        if i < len(vs) and int(vs[i][0].data.get("window_start_ns", vs[i][0].t_ns)) <= e.t_ns:
+            said = vs[i][1]
+            i += 1
+        else:
+            said = NO_VERDICT
+        made = bool(e.data.get("made"))
+        row = confusion.setdefault("made" if made else "not made", {})
+        row[said] = row.get(said, 0) + 1
+        agree += (said == NO_VERDICT) == made and said != "unclassified"
+    return {"approaches": len(own), "agree": agree, "agreement": _ratio(agree, len(own)),
             "confusion": {k: dict(sorted(v.items())) for k, v in sorted(confusion.items())}}
 
 

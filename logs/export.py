@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
-from common.streams import GRASP_EVENTS, WRENCH
+from common.streams import GRASP_EVENTS, GRASP_OUTCOME, WRENCH
 from logs.reader import LogError, LogFile
 from predictor.datasets import write_lp
 
@@ -53,6 +53,8 @@ def grasp_windows(log: LogFile) -> list[GraspWindow]:
     out = []
     previous_ns = 0
     for e in events:
+        if e.kind == GRASP_OUTCOME:  # the robot's own outcome of an approach: no class, no window
+            continue
         data = e.data
         span = (int(data.get("start_ns", previous_ns)), max(e.t_ns, int(data.get("end_ns", e.t_ns))))
         previous_ns = e.t_ns
@@ -109,12 +111,17 @@ def export_lp(log: LogFile, out: str | Path, problem: int = 1) -> tuple[int, dic
         raise LogError(f"problem {problem}: the UCI problems are 1 to 5")
     windows = problem_windows(log, problem)
     if not windows:
-        n = len(log.events(GRASP_EVENTS)) if GRASP_EVENTS in log.topics else 0
+        events = log.events(GRASP_EVENTS) if GRASP_EVENTS in log.topics else []
+        own = sum(e.kind == GRASP_OUTCOME for e in events)
+        n = len(events) - own
         others = problems_in(log)
         has = f"; it has windows of problem{'s' if len(others) > 1 else ''} {', '.join(map(str, others))}"
         if problem == 1:
-            raise LogError(f"{log.path}: no grasp windows to export (the log has {n} {GRASP_EVENTS} events, "
-                           f"none with a label and a window){has if others else ''}")
+            said = f"{n} {GRASP_EVENTS} events, none with a label and a window"
+            if own:
+                said = (f"{own} {GRASP_EVENTS} events, the robot's own outcomes, which carry no class" if not n
+                        else f"{said}, and {own} of the robot's own outcomes, which carry no class")
+            raise LogError(f"{log.path}: no grasp windows to export (the log has {said}){has if others else ''}")
         raise LogError(f"{log.path}: no windows of problem {problem} to export"
                        + (has if others else f"; it has no labelled windows ({n} {GRASP_EVENTS} events)"))
     lengths = Counter(len(w.values) for w in windows)

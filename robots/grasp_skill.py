@@ -159,16 +159,27 @@ class GraspApproach:
     def grasps(self) -> list[bool]:
         """Per target whose grasp phase has ended (or whose approach the guard stopped): the
         fingers closed on the part."""
-        out = []
-        n = len(self.PHASES)
+        return [o["made"] for o in self.outcomes]
+
+    @property
+    def outcomes(self) -> list[dict]:
+        """The skill's own outcome of each approach ended so far, in order: ``index`` (from 1),
+        ``part``, ``start_ns`` (when its approach segment began), ``made`` (the fingers closed on
+        the part) and ``stopped`` (the guard ended the approach); known when the grasp segment
+        ends, or when the guard stops the approach."""
+        out, starts = [], {}
+        n, c = len(self.PHASES), self.config
         for record in self.path.records:
             target = record.index // n
-            if record.name == "grasp":
+            if record.name == "approach":
+                starts[target] = record.t_start_ns
+            stopped = record.name == "approach" and target in self.blocked
+            if record.name == "grasp" or stopped:
                 width, opening = self.targets[target].width, record.state.opening
-                c = self.config
-                out.append(c.min_grip_fraction * width <= opening <= width + c.max_grip_excess)
-            elif record.name == "approach" and target in self.blocked:
-                out.append(False)
+                made = not stopped and c.min_grip_fraction * width <= opening <= width + c.max_grip_excess
+                out.append({"index": len(out) + 1, "part": self.targets[target].name,
+                            "start_ns": int(starts.get(target, record.t_start_ns)), "made": bool(made),
+                            "stopped": stopped})
         return out
 
     def summary(self) -> dict:

@@ -311,3 +311,22 @@ def test_an_arm_without_a_sensor_period_reads_at_the_nearest_whole_step(rate_hz,
     else:
         with pytest.raises(ConfigError, match=r"arm\.robot\.ft\.period_ms: 21.0 ms is not a whole multiple"):
             _sensor_steps(given)
+
+
+class Judging(FakeUnit):
+    """A unit whose skill judges its own grasp: one approach ends at tick 4."""
+
+    def take_outcomes(self):
+        if self.world.tick != 4:
+            return []
+        return [{"index": 1, "part": "p", "start_ns": 0, "made": True, "stopped": False}]
+
+
+def test_a_units_own_grasp_outcomes_reach_the_sink_once_and_no_masker(recording_sink, recording_masker):
+    with World() as world:
+        sink, masker = recording_sink(), recording_masker()
+        Twin(world, (Judging(world),), sink=sink, masker=masker, feedback=True).run(10)
+        dt = world.dt_ns
+    own = [e for e in sink.events if e.topic == "arm/grasp"]
+    assert [(e.t_ns, e.kind, e.source, e.data["made"]) for e in own] == [(4 * dt, "outcome", "fake", True)]
+    assert not [c for c in masker.calls if c[0] == "feedback" and c[1] == "arm/grasp"]

@@ -7,7 +7,7 @@ import numpy as np
 
 from common.events import Event
 from common.streams import FAULT_EVENTS, IR, WHEEL_CMD, WRENCH
-from logs.detection import grasp_figures, noise_and_span, stream_detection, watched_streams
+from logs.detection import describe_grasps, grasp_figures, noise_and_span, stream_detection, watched_streams
 
 MS = 1_000_000
 
@@ -106,3 +106,27 @@ def test_grasp_verdicts_against_staged_outcomes():
     assert g["confusion"] == {"collision": {"collision": 1}, "obstruction": {"normal": 1}, "normal": {"normal": 1}}
     assert math.isclose(g["accuracy"], 2 / 3)
     assert grasp_figures(verdicts, [])["accuracy"] is None
+
+
+def test_grasp_verdicts_against_the_robots_own_outcomes():
+    """Where nothing is staged, each approach's verdict is judged by what the robot knows of it:
+    ``normal`` agrees with a grasp made, a failure class with one not made; an approach without a
+    verdict reads ``normal``; a staged outcome is judged by its class alone."""
+    def verdict(start_ms, label):
+        return {"t_ns": (start_ms + 300) * MS, "kind": "grasp_verdict", "source": "predictor/service",
+                "data": {"window_start_ns": start_ms * MS, "class": label}}
+
+    def own(start_ms, t_ms, made):
+        return {"t_ns": t_ms * MS, "kind": "outcome", "source": "arm",
+                "data": {"index": 1, "part": "p", "start_ns": start_ms * MS, "made": made, "stopped": not made}}
+
+    verdicts = [verdict(100, "normal"), verdict(1100, "collision"), verdict(2100, "normal"), verdict(4100, "obstruction")]
+    outcomes = [own(0, 1000, True), own(1000, 2000, False), own(2000, 3000, False), own(3000, 4000, True),
+                own(4000, 5000, False)]
+    g = grasp_figures(verdicts, outcomes)
+    assert g["staged"] == 0 and g["accuracy"] is None
+    assert g["own"]["approaches"] == 5 and g["own"]["agree"] == 4 and math.isclose(g["own"]["agreement"], 0.8)
+    assert g["own"]["confusion"] == {"made": {"normal": 2}, "not made": {"collision": 1, "normal": 1, "obstruction": 1}}
+    assert "80.0% agree with the robot's own outcome of its 5 approaches" in describe_grasps(g)
+    assert grasp_figures(verdicts, [])["own"]["approaches"] == 0
+    assert "no staged outcomes" in describe_grasps(grasp_figures(verdicts, []))

@@ -195,6 +195,8 @@ def test_guard_stops_an_approach_that_lands_on_the_part():
     assert skill.blocked == [0] and skill.grasps == [False]
     approach = next(r for r in skill.path.records if r.name == "approach")
     assert not approach.reached
+    assert skill.outcomes == [{"index": 1, "part": "block1", "start_ns": approach.t_start_ns, "made": False,
+                               "stopped": True}]
     assert approach.state.tool_xyz[2] > z + BLOCK - 0.02 + 0.005, "stopped above the grasp depth"
     # the stop takes effect at the next control period (50 ms at 50 mm/s against one 5 kN/m pad)
     assert 15.0 < push.max() < 40.0, f"peak push {push.max():.1f} N against a 15 N guard"
@@ -211,6 +213,9 @@ def test_guard_is_quiet_on_a_clean_approach_and_can_be_off():
         skill = GraspApproach(arm, _targets(world, ("s1",)), GraspConfig(guard_force=5.0))
         _run(world, arm, skill, sensor=sensor)
     assert skill.blocked == [] and skill.grasps == [True]
+    approach = next(r for r in skill.path.records if r.name == "approach")
+    assert skill.outcomes == [{"index": 1, "part": "at_s1", "start_ns": approach.t_start_ns, "made": True,
+                               "stopped": False}]
 
 
 @pytest.mark.parametrize(("guard", "blocked"), [(5.0, [0]), (None, [])])
