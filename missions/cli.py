@@ -285,7 +285,7 @@ def reproduce(
     command = " ".join(["celltwin reproduce", *sys.argv[2:]])
     _, paths = study.reproduce(resolve_data_path(data, "lp1.data", option="--data"), out, config, jobs=jobs,
                                command=command, resume=resume)
-    one = ["one repeat: the ± figures are no spread (the spread is over repeats; give --repeats 2 or more)"]
+    one = ["one repeat: its figures have no spread, so none is shown (the spread is over repeats; give --repeats 2 or more)"]
     typer.echo("\n".join([*paths.headline, *(one if repeats == 1 else []), f"report: {paths.markdown}", f"runs: {paths.runs_csv}",
                           f"summary: {paths.summary_csv}", f"plot: {paths.plot}"]))
 

@@ -59,7 +59,7 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     a = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
     if len(a) == 0:
         return float("nan"), float("nan")
-    return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0
+    return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else float("nan")  # one value: no spread
 
 
 def _median(values: list[float]) -> float:
@@ -94,6 +94,8 @@ def _method_average(records, split: str, method: str, metric: str = "rate") -> t
 def _fmt(mean: float, std: float, digits: int = 2) -> str:
     if math.isnan(mean):
         return "–"
+    if math.isnan(std):  # one repeat: a figure without a spread
+        return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 

@@ -68,7 +68,7 @@ def test_reproduce_arch_trains_those_architectures_and_no_other(monkeypatch, cel
 
 
 def test_reproduce_with_one_repeat_says_its_figures_have_no_spread(monkeypatch, celltwin, tmp_path):
-    note = "one repeat: the ± figures are no spread (the spread is over repeats; give --repeats 2 or more)"
+    note = "one repeat: its figures have no spread, so none is shown (the spread is over repeats; give --repeats 2 or more)"
     _, one = _study_config(monkeypatch, celltwin, tmp_path, "--repeats", "1")
     _, two = _study_config(monkeypatch, celltwin, tmp_path, "--repeats", "2")
     assert note in one.splitlines() and note not in two
