@@ -237,7 +237,7 @@ class ServiceSettings(Strict):
     wrench_servo_hz: float = Field(240.0, gt=0)
     """The arm's joint servo rate (Hz; the twin's physics rate)."""
     wrench_servo_frequency_hz: float = Field(4.0, gt=0)
-    """The arm's joint servo natural frequency (Hz; :class:`robots.arm.ArmConfig`'s)."""
+    """The arm's joint servo natural frequency (Hz; :class:`robots.arm_config.ArmConfig`'s)."""
     wrench_servo_damping: float = Field(1.0, gt=0)
     """The arm's joint servo damping ratio."""
     wrench_interpolated: bool = False
