@@ -31,7 +31,7 @@ def log_detection(log: LogFile) -> dict:
     predictor = (mission or {}).get("predictor") or {}
     if mission and predictor.get("mode", "off") == "off":
         return {"watch": NOT_WATCHED, "detection": {}, "grasps": {}}
-    if present and mission and mission.get("faults") and predictor.get("masker", "passthrough") == "passthrough":
+    if present and mission and predictor.get("masker", "passthrough") == "passthrough":  # as the run summary: faults or not
         return {"watch": NO_PREDICTOR, "detection": {}, "grasps": {}}
     out: dict = {"watch": "", "detection": {}, "grasps": {}}
     if mission and not mission.get("faults"):

@@ -70,6 +70,21 @@ def test_a_run_without_faults_and_its_report_say_the_same(arm, tmp_path):
     assert said == ([] if not arm else ["verdicts     0 grasp verdicts (no window opened); no staged outcomes to judge them by"])
 
 
+@pytest.mark.parametrize("arm", [True, False])
+def test_a_passthrough_run_without_faults_and_its_report_say_the_same_one_line(arm, tmp_path):
+    mission = with_changes(load_mission(mission_path("default")), **{"max_duration_s": 1.0, "log.sink": "mcap",
+                                                                      "log.path": str(tmp_path / "d.mcap")})
+    if not arm:
+        mission = with_changes(mission, arm=None)
+    summary = run_mission(mission)
+    said = [line for line in summary.lines() if line.startswith(("detection", "verdicts"))]
+    report = write_report(open_log(tmp_path / "d.mcap"), tmp_path / "rep")
+    assert [line for line in report.metrics if line.startswith(("detection", "verdicts"))] == said
+    assert said == ["detection    no predictor watches these streams (predictor: passthrough)"]
+    figures = json.loads((tmp_path / "rep" / "detection.json").read_text())
+    assert figures["watch"] == summary.watch and figures["grasps"] == summary.grasps == {}
+
+
 def test_summary_shape(logged):
     summary, _ = logged
     keys = {"detectable", "flagged", "recall", "clean", "false_alarms", "false_alarm", "median_ms_to_detect",
