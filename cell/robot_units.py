@@ -301,6 +301,7 @@ class AgvUnit:
             "model_end_pose": [float(exp[0]), float(exp[1]), heading],
             "position_error_m": float(math.hypot(pose[0] - exp[0], pose[1] - exp[1])),
             "yaw_error_rad": float(dyaw),
+            "finished": self.done,
             "speed_clips": self.robot.clipped.count,
             **self._localisation(),
         }

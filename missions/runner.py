@@ -276,9 +276,9 @@ class RunSummary:
             out.append(f"agv path     {agv['path']}")
             out.append(f"agv end      x {x:+.4f} m  y {y:+.4f} m  yaw {math.degrees(yaw):+.2f} deg")
             out.append(f"model end    x {mx:+.4f} m  y {my:+.4f} m  yaw {math.degrees(myaw):+.2f} deg")
-            out.append(
-                f"difference   {agv['position_error_m'] * 1e3:.2f} mm, {math.degrees(agv['yaw_error_rad']):+.2f} deg"
-            )
+            short = "" if agv.get("finished", True) else " (the path not finished: from the path's end)"
+            out.append(f"difference   {agv['position_error_m'] * 1e3:.2f} mm, "
+                       f"{math.degrees(agv['yaw_error_rad']):+.2f} deg{short}")
             loc = agv.get("localisation_error_m")
             if loc:
                 dead = agv["dead_reckoning_error_m"]

@@ -28,6 +28,15 @@ def test_bundled_missions_run_to_completion(name):
         # the simulated robot ends where the kinematic model says, within a few millimetres
         assert agv["position_error_m"] < 0.005
         assert abs(agv["yaw_error_rad"]) < 0.02
+        assert agv["finished"] and not any("not finished" in line for line in summary.lines())
+
+
+def test_an_agv_stopped_at_the_time_limit_says_its_difference_is_from_the_paths_end():
+    summary = run_mission(Mission.model_validate({"name": "short", "seed": 1, "max_duration_s": 1.0,
+                                                  "agv": {"sequence": "m_shaped"}, "log": {"sink": "none"}}))
+    assert summary.status == "stopped" and not summary.units["agv"]["finished"]
+    line = next(line for line in summary.lines() if line.startswith("difference"))
+    assert line.endswith("(the path not finished: from the path's end)")
 
 
 def _write(tmp_path: Path, text: str) -> Path:
