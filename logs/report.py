@@ -241,8 +241,8 @@ def _wrench(log: LogFile, out: Path, report: Report) -> list[str]:
         if verdicts is not None:
             agree = sum(_agrees(v, w.label) for v, w in zip(verdicts, windows))
             judged = f"; the service's verdict agrees with the staged label on {agree} of {n} windows"
-        report.metrics.append(f"grasps       {n} windows ({', '.join(labels)}){judged}")
-        lines += [f"{n} grasp windows, classes: {', '.join(labels)}{judged}; {_missing_text(missing)}.", ""]
+        report.metrics.append(f"grasps       {n} LP1 windows ({', '.join(labels)}){judged}")
+        lines += [f"{n} LP1 grasp windows, classes: {', '.join(labels)}{judged}; {_missing_text(missing)}.", ""]
         if verdicts is not None:
             lines += ["| window | time (s) | staged label | service verdict |", "|---|---|---|---|",
                       *(f"| {k + 1} | {w.t_ns * 1e-9:.3f} | {w.label} | {v} |"
@@ -366,8 +366,6 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     figures = log_detection(log)
     if not figures["watch"] and not figures["detection"] and not figures["grasps"]:
         return None  # faults, but none of the watched streams' stages in the log: no figure to give
-    if figures["watch"] == "no faults" and not figures["grasps"]:
-        return None
     (out / "detection.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     lines = detection_lines(figures, report.metrics)
     if figures["watch"]:

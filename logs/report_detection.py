@@ -34,16 +34,13 @@ def log_detection(log: LogFile) -> dict:
     if present and mission and predictor.get("masker", "passthrough") == "passthrough":  # as the run summary: faults or not
         return {"watch": NO_PREDICTOR, "detection": {}, "grasps": {}}
     out: dict = {"watch": "", "detection": {}, "grasps": {}}
-    if mission and not mission.get("faults"):
-        out["watch"] = "no faults"
-    else:
-        faults = [e.as_dict() for e in log.events(FAULT_EVENTS)] if FAULT_EVENTS in log.topics else []
-        stages = {}
-        for s in watched:
-            t, true = log.stream(CATALOGUE[s].topic("true"))
-            stages[s] = {"t_ns": t, "true": true, "observed": log.stream(CATALOGUE[s].topic("observed"))[1],
-                         "flags": log.stream(CATALOGUE[s].topic("flags"))[1]}
-        out["detection"] = detection(stages, faults, watched)
+    faults = [e.as_dict() for e in log.events(FAULT_EVENTS)] if FAULT_EVENTS in log.topics else []
+    stages = {}
+    for s in watched:
+        t, true = log.stream(CATALOGUE[s].topic("true"))
+        stages[s] = {"t_ns": t, "true": true, "observed": log.stream(CATALOGUE[s].topic("observed"))[1],
+                     "flags": log.stream(CATALOGUE[s].topic("flags"))[1]}
+    out["detection"] = detection(stages, faults, watched)  # without faults: every value clean
     verdicts = [e.as_dict() for e in log.events(PREDICTOR_EVENTS) if e.kind == "grasp_verdict"] \
         if PREDICTOR_EVENTS in log.topics else []
     staged = [e.as_dict() for e in log.events(GRASP_EVENTS)] if GRASP_EVENTS in log.topics else []
@@ -63,7 +60,7 @@ def _problem_verdicts(figures: dict, metrics: list[str]) -> list[str]:
     summary prints them (:func:`logs.detection.grasp_problems`)."""
     lines = []
     for n, g in (figures.get("grasps_by_problem") or {}).items():
-        metrics.append(f"verdicts LP{n}  {describe_grasps(g)}")
+        metrics.append(f"verdicts LP{n} {describe_grasps(g)}")
         lines += ["", f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}."]
     return lines
 
@@ -71,12 +68,6 @@ def _problem_verdicts(figures: dict, metrics: list[str]) -> list[str]:
 def detection_lines(figures: dict, metrics: list[str]) -> list[str]:
     """The section's markdown lines for a log's figures (:func:`log_detection`, with faults or
     grasp verdicts to say), appending the lines ``celltwin run`` prints to ``metrics``."""
-    no_faults = figures["watch"] == "no faults"
-    if no_faults:
-        g = figures["grasps"]
-        metrics.append(f"verdicts     {describe_grasps(g)}")
-        return ["The mission stages no faults: no flags to score against them.", "",
-                f"Grasp verdicts: {describe_grasps(g)}.", *_problem_verdicts(figures, metrics)]
     if figures["watch"] == NOT_WATCHED:
         metrics.append(f"detection    {NOT_WATCHED} (predictor mode off)")
         return ["The run's masker was off (`predictor.mode: off`): nothing was watched, no flags to score."]

@@ -228,7 +228,8 @@ class RunSummary:
     campaign), by problem number (:func:`logs.detection.grasp_problems`)."""
     watch: str = ""
     """Why :attr:`detection` is empty: ``not watched`` (mode off), :data:`NO_PREDICTOR` (the
-    ``passthrough`` masker), ``no faults``; "" when it has figures."""
+    ``passthrough`` masker); "" when it has figures (a run without faults has them too: every value
+    is clean, and its flags are false alarms)."""
 
     @property
     def completed(self) -> bool:
@@ -301,7 +302,7 @@ class RunSummary:
         out = [f"detection {stream:<14}{describe_detection(d)}" for stream, d in self.detection.items()]
         if self.grasps:
             out.append(f"verdicts     {describe_grasps(self.grasps)}")
-        out += [f"verdicts LP{n}  {describe_grasps(g)}" for n, g in self.grasps_by_problem.items()]
+        out += [f"verdicts LP{n} {describe_grasps(g)}" for n, g in self.grasps_by_problem.items()]
         return out
 
 
@@ -337,7 +338,7 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
     watching = mission.predictor.mode != "off" and mission.predictor.masker != "passthrough"
     if watching:  # what the detection figures are computed from
         watched = watched_streams(mission.model_dump(mode="json"), CATALOGUE)
-        stages = StageSink(watched if mission.faults else ())
+        stages = StageSink(watched)
         sinks.append(stages)
     twin = build_twin(mission, gui=gui, sink=TeeSink(*sinks), source=source)
     world = twin.world
@@ -365,10 +366,8 @@ def run_mission(mission: Mission, gui: bool = False, sink: Sink | None = None,
         if stages is None:
             summary.watch = NOT_WATCHED if mission.predictor.mode == "off" else NO_PREDICTOR
         else:
-            if mission.faults:
-                summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)
-            else:
-                summary.watch = "no faults"
+            # without faults every value is clean: the figures are the masker's false alarms
+            summary.detection = detection(stages.stages(), stages.events[FAULT_EVENTS], watched)
             verdicts = [e for e in stages.events[PREDICTOR_EVENTS] if e["kind"] == "grasp_verdict"]
             if verdicts or stages.events[GRASP_EVENTS] or (WRENCH.name in watched and "arm" in summary.units):
                 summary.grasps = grasp_figures(verdicts, stages.events[GRASP_EVENTS])

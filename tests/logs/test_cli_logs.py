@@ -133,7 +133,7 @@ def test_report_plots_grasp_windows_when_the_log_has_them(tmp_path):
     report = write_report(open_log(tmp_path / "g.mcap"), tmp_path / "rep")
     assert report.sections == ["Wrist force/torque"], "only the wrench is in this log"
     assert (tmp_path / "rep" / "grasp_windows.png").stat().st_size > 1000
-    assert "2 grasp windows, classes: collision, normal; no values missing." in (tmp_path / "rep" / "report.md").read_text()
+    assert "2 LP1 grasp windows, classes: collision, normal; no values missing." in (tmp_path / "rep" / "report.md").read_text()
 
 
 def test_a_corrupt_chunk_is_named_and_recover_keeps_what_precedes_it(tmp_path, small_run, celltwin):

@@ -117,5 +117,5 @@ def test_the_report_gives_every_problem_s_verdicts_after_the_wrench_in_the_run_s
         sink.event(Event(GRASP_EVENTS, k * 10**9 + 5 * 10**8, "window", "transfer_campaign", data))
     sink.close("completed")
     metrics = write_report(open_log(path), tmp_path / "rep").metrics
-    heads = [m.split("  ")[0].strip() for m in metrics if m.startswith(("wrench", "verdicts"))]
+    heads = [m[:13].strip() for m in metrics if m.startswith(("wrench", "verdicts"))]  # the 13-column label
     assert heads == ["wrench", "verdicts", "verdicts LP2", "verdicts LP3", "verdicts LP4", "verdicts LP5"]

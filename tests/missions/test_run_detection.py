@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from common.streams import IR, WHEEL_CMD, WRENCH
+from common.streams import ENCODERS, IR, JOINT_CMD, WHEEL_CMD, WRENCH
 from logs.reader import open_log
 from logs.report import log_detection, write_report
 from logs.sink import DigestSink
@@ -57,17 +57,24 @@ def test_summary_and_report_agree(logged, tmp_path):
 
 @pytest.mark.parametrize("arm", [True, False])
 def test_a_run_without_faults_and_its_report_say_the_same(arm, tmp_path):
-    # the default mission with the service on: no faults, an arm: the summary prints the verdicts
-    # line alone, and the report of its log the same line; with the AGV only, neither prints one
+    # the default mission with the service on and no faults: every value is clean, so the summary
+    # gives each watched stream's false alarms (and, with an arm, the verdicts line), and the
+    # report of its log the same lines
     mission = with_changes(load_mission(mission_path("default")), **{"max_duration_s": 1.0, "predictor.masker": "service",
                                                                       "log.sink": "mcap", "log.path": str(tmp_path / "d.mcap")})
-    if not arm:  # the same run without an arm: nothing to say at all
+    if not arm:  # the same run without an arm: the AGV's streams alone, no verdicts
         mission = with_changes(mission, arm=None)
     summary = run_mission(mission)
     said = [line for line in summary.lines() if line.startswith(("detection", "verdicts"))]
     report = write_report(open_log(tmp_path / "d.mcap"), tmp_path / "rep")
     assert [line for line in report.metrics if line.startswith(("detection", "verdicts"))] == said
-    assert said == ([] if not arm else ["verdicts     0 grasp verdicts (no window opened); no staged outcomes to judge them by"])
+    streams = [WRENCH.name, JOINT_CMD.name] if arm else []
+    streams += [IR.name, ENCODERS.name, WHEEL_CMD.name]
+    assert list(summary.detection) == streams and summary.watch == ""
+    for stream, d in summary.detection.items():
+        assert d["detectable"] == d["flagged"] == 0 and d["clean"] > 0, stream
+    assert [line for line in said if line.startswith("verdicts")] == (
+        ["verdicts     0 grasp verdicts (no window opened); no staged outcomes to judge them by"] if arm else [])
 
 
 @pytest.mark.parametrize("arm", [True, False])
