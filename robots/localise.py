@@ -6,7 +6,8 @@ post the ring itself measures the distance across to it far more finely than tha
 extended Kalman filter on the pose (x, y, yaw):
 
 * **predicts** from the encoders, the odometry's arc since the last update, with process noise
-  growing with the distance driven and the angle turned (:class:`LocaliserConfig`);
+  a random walk in the distance driven and the angle turned, its variance growing with them
+  whatever the encoders' rate (:class:`LocaliserConfig`);
 * **expects** the next IR reading from the predicted pose and the map: the ring's own model
   (:meth:`robots.ir.IRRing.predict_at`, the rays cast from that pose against the world's
   bodies), with the derivative of every sensor's counts with respect to the pose, so the
@@ -40,22 +41,27 @@ __all__ = ["IRLocaliser", "LocaliserConfig"]
 class LocaliserConfig(Strict):
     """Noise levels and the gate of :class:`IRLocaliser` (SI units)."""
 
-    start_std_m: float = Field(0.0005, ge=0)
-    """Standard deviation of the start pose's position (m)."""
-    start_std_rad: float = Field(0.002, ge=0)
+    start_std_m: float = Field(0.0001, ge=0)
+    """Standard deviation of the start pose's position (m): the twin builds the robot at its start
+    pose; a robot placed by hand needs more."""
+    start_std_rad: float = Field(0.0005, ge=0)
     """Standard deviation of the start pose's yaw (rad)."""
-    per_metre: float = Field(0.01, ge=0)
-    """Position noise of the odometry per metre driven (standard deviation, m per m)."""
-    turn_per_rad: float = Field(0.01, ge=0)
-    """Yaw noise per radian turned (rad per rad)."""
-    turn_per_metre: float = Field(0.02, ge=0)
-    """Yaw noise per metre driven (rad per m): wheel slip on a straight line."""
+    position_walk: float = Field(0.0002, ge=0)
+    """Position noise of the odometry, a random walk in the distance driven: the standard deviation
+    along each axis after one metre (m per sqrt(m)); the variance grows with the distance, the same
+    for any encoder rate (the twin's dead reckoning: 0.18 mm per sqrt(m), docs/agv.md)."""
+    turn_walk: float = Field(0.001, ge=0)
+    """Yaw noise of the odometry, a random walk in the angle turned (rad per sqrt(rad); the twin's
+    dead reckoning: 0.9 mrad per sqrt(rad))."""
+    slip_walk: float = Field(0.0002, ge=0)
+    """Yaw noise of the odometry, a random walk in the distance driven: wheel slip on a straight
+    line (rad per sqrt(m))."""
     model_counts: float = Field(1.0, ge=0)
     """Standard deviation of the ring model's own error (counts), beside the sensor's noise."""
     linear_m: float = Field(0.0002, ge=0)
     """Position change over which a steep sensor's counts stop being linear in the pose (m): its
     weight in the correction is capped by the counts it would change over that distance."""
-    gate: float = Field(3.5, gt=0)
+    gate: float = Field(2.5, gt=0)
     """Innovations beyond this many standard deviations are not used to correct."""
     max_step_m: float = Field(0.05, gt=0)
     """A wheel's travel per encoder reading beyond which its count is a counter's fault that
@@ -111,8 +117,8 @@ class IRLocaliser:
         self.pose = self.pose + np.array([cy * forward - sy * left, sy * forward + cy * left, turn])
         f = np.array([[1.0, 0.0, -sy * forward - cy * left], [0.0, 1.0, cy * forward - sy * left], [0.0, 0.0, 1.0]])
         dist = np.hypot(forward, left)
-        q_pos = (c.per_metre * dist) ** 2
-        q = np.diag([q_pos, q_pos, (c.turn_per_rad * abs(turn) + c.turn_per_metre * dist) ** 2])
+        q_pos = c.position_walk**2 * dist
+        q = np.diag([q_pos, q_pos, c.turn_walk**2 * abs(turn) + c.slip_walk**2 * dist])
         self.cov = f @ self.cov @ f.T + q
         self._expected = None
 

@@ -32,10 +32,17 @@ def with_map():
     return evaluate(localised(41), mode="mask")["ir"]
 
 
-def test_a_localised_run_finds_the_failed_ir_values_within_the_false_alarm_budget(with_map):
-    assert with_map["detectable"] > 100
-    assert with_map["recall"] >= 0.98, with_map
-    assert with_map["false_alarm"] <= 0.005, with_map
+def test_localised_runs_find_the_failed_ir_values_within_the_false_alarm_budget(with_map):
+    # the budget is a rate over runs, as the targets pool them: three seeds neither the bench nor
+    # the tuning uses (one run's 1,200 clean values hold 6 false alarms at 0.5 %)
+    runs = [with_map] + [evaluate(localised(seed), mode="mask")["ir"] for seed in (42, 43)]
+    detectable = sum(r["detectable"] for r in runs)
+    found = sum(round(r["recall"] * r["detectable"]) for r in runs)
+    clean = sum(r["values"] - r["failed"] for r in runs)
+    false = sum(round(r["false_alarm"] * (r["values"] - r["failed"])) for r in runs)
+    assert detectable > 300
+    assert found / detectable >= 0.98, runs
+    assert false / clean <= 0.005, runs
 
 
 def test_the_map_is_what_finds_them(with_map):

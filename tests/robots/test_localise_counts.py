@@ -48,3 +48,20 @@ def test_a_counter_that_jumped_for_good_is_followed_from_its_new_count():
     lost = 3 * 30 * b.odometry.pulse_m
     assert b.pose[2] - a.pose[2] == pytest.approx(lost / AXLE, rel=1e-6)
     assert np.sqrt(b.cov[0, 0]) < 0.01
+
+
+@pytest.mark.parametrize("wheels", [(1.0, 1.0), (-1.0, 1.0)], ids=["straight", "in place"])
+def test_the_process_noise_grows_with_the_motion_not_with_the_encoder_rate(wheels):
+    # the same 2,400 pulses a wheel read 40 or 160 times: the same covariance, the odometry's random
+    # walk in the distance driven and the angle turned
+    config = LocaliserConfig()
+    total = 2400.0 * np.array(wheels)
+    coarse = driven(np.linspace(0.0, 1.0, 41)[:, None] * total, config)
+    fine = driven(np.linspace(0.0, 1.0, 161)[:, None] * total, config)
+    assert fine.cov == pytest.approx(coarse.cov, rel=1e-3, abs=1e-15)  # the yaw-to-y coupling is summed per step
+    travel = 2400.0 * coarse.odometry.pulse_m
+    if wheels[0] == wheels[1]:  # along x from yaw 0: x is the start's doubt plus the walk over the distance
+        assert coarse.cov[0, 0] == pytest.approx(config.start_std_m**2 + config.position_walk**2 * travel)
+    else:
+        turned = 2 * travel / AXLE
+        assert coarse.cov[2, 2] == pytest.approx(config.start_std_rad**2 + config.turn_walk**2 * turned)

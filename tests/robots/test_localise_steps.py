@@ -54,8 +54,8 @@ class PlainSteps:
         f[0, 2] = -sy * forward - cy * left
         f[1, 2] = cy * forward - sy * left
         dist = np.hypot(forward, left)
-        q_pos = (c.per_metre * dist) ** 2
-        q = np.diag([q_pos, q_pos, (c.turn_per_rad * abs(turn) + c.turn_per_metre * dist) ** 2])
+        q_pos = c.position_walk**2 * dist
+        q = np.diag([q_pos, q_pos, c.turn_walk**2 * abs(turn) + c.slip_walk**2 * dist])
         self.cov = f @ self.cov @ f.T + q
 
 
