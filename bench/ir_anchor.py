@@ -242,17 +242,24 @@ def protocol_data(d: dict, rows: np.ndarray, observed: np.ndarray, kind: np.ndar
             "fault": fault[rows], "episode": d["episode"][rows], "kind": kind[rows]}
 
 
-def run_anchor(train: dict, validation: dict, tests: dict[str, dict], seed: int) -> tuple[dict[str, dict], float]:
-    """The anchor fitted on ``train``, its threshold set on ``validation``, scored on each test."""
+def fit_on(train: dict, seed: int) -> HistGradientBoostingClassifier:
+    """The anchor fitted on the protocol arrays ``train`` (:func:`protocol_data`)."""
     x = anchor_features(train["observed"], train["episode"])
-    failed = train["failed"].reshape(-1)
-    model = fit_anchor(x, found_of(train["true"], train["observed"], train["failed"]).reshape(-1), failed, seed)
-    xv = anchor_features(validation["observed"], validation["episode"])
-    threshold = threshold_for(model.predict_proba(xv)[:, 1], ~validation["failed"].reshape(-1))
-    out = {}
-    for name, t in tests.items():
-        p = model.predict_proba(anchor_features(t["observed"], t["episode"]))[:, 1].reshape(t["observed"].shape)
-        out[name] = score(p > threshold, t["true"], t["observed"], t["kind"])
+    found = found_of(train["true"], train["observed"], train["failed"]).reshape(-1)
+    return fit_anchor(x, found, train["failed"].reshape(-1), seed)
+
+
+def scores_of(model: HistGradientBoostingClassifier, p: dict) -> np.ndarray:
+    """The anchor's scores ((n, 8)) on the protocol arrays ``p``."""
+    return model.predict_proba(anchor_features(p["observed"], p["episode"]))[:, 1].reshape(p["observed"].shape)
+
+
+def run_anchor(model: HistGradientBoostingClassifier, validation: dict, tests: dict[str, dict],
+               rate: float = FALSE_ALARM) -> tuple[dict[str, dict], float]:
+    """``model``'s figures on each test, flagged above the threshold for ``rate`` false alarms per
+    clean value on ``validation``; and that threshold."""
+    threshold = threshold_for(scores_of(model, validation).reshape(-1), ~validation["failed"].reshape(-1), rate)
+    out = {name: score(scores_of(model, t) > threshold, t["true"], t["observed"], t["kind"]) for name, t in tests.items()}
     return out, threshold
 
 
@@ -301,18 +308,22 @@ def figures(args: argparse.Namespace) -> None:
     a = {name: protocol_data(d, rows, d["observed"].astype(float), persistent) for name, rows in parts.items()}
     b = {name: protocol_data(d, rows, observed_b, kind_b) for name, rows in parts.items()}
     results, thresholds = {}, {}
-    on_a, thresholds["trained_persistent"] = run_anchor(a["train"], a["validation"],
-                                                        {"persistent": a["test"], "independent": b["test"]},
-                                                        args.model_seed)
-    on_b, thresholds["trained_independent"] = run_anchor(b["train"], b["validation"],
-                                                         {"independent": b["test"], "persistent": a["test"]},
-                                                         args.model_seed)
+    fitted = {"persistent": fit_on(a["train"], args.model_seed), "independent": fit_on(b["train"], args.model_seed)}
+    on_a, thresholds["trained_persistent"] = run_anchor(fitted["persistent"], a["validation"],
+                                                        {"persistent": a["test"], "independent": b["test"]})
+    on_b, thresholds["trained_independent"] = run_anchor(fitted["independent"], b["validation"],
+                                                         {"independent": b["test"], "persistent": a["test"]})
     results["anchor_persistent"] = on_a["persistent"]
     results["anchor_independent"] = on_b["independent"]
     results["anchor_trained_independent_on_persistent"] = on_b["persistent"]
     results["anchor_trained_persistent_on_independent"] = on_a["independent"]
     results["service_persistent"] = run_service(a["test"])
     results["service_independent"] = run_service(b["test"])
+    # the anchor at the false alarms the service gives on the same readings, its threshold set on validation
+    rate = results["service_persistent"]["false_alarm"]
+    at_rate, thresholds["trained_persistent_at_service_rate"] = run_anchor(
+        fitted["persistent"], a["validation"], {"persistent": a["test"]}, rate)
+    results["anchor_persistent_at_service_rate"] = at_rate["persistent"]
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     episodes = {name: int(np.unique(d["episode"][rows]).size) for name, rows in parts.items()}
