@@ -17,7 +17,7 @@ Protocol (printed with the figures):
   of a kind drawn uniformly from :data:`KINDS`, on that reading alone: ``covered_white`` reads
   1023; ``covered_black`` reads ``round(60 + 4.2 n)`` (n standard normal, 4.2 the device's noise
   deviation at 60 counts); ``dead`` 0; ``replace`` ``floor(uniform(0, 1024))``; ``spike`` the true
-  reading plus a random sign times ``uniform(300, 800)``; ``stuck`` the sensor's true reading
+  reading plus a random sign times ``round(uniform(300, 800))``; ``stuck`` the sensor's true reading
   10-40 readings before (0.5-2 s at 20 Hz, uniform, clamped to the episode's first reading).
   Every result is clipped to 0..1023. One ``numpy.random.default_rng(--inject-seed)`` draws it all.
 * **Anchor detector** (:func:`anchor_features`): per sensor value, its reading, its two previous
@@ -156,7 +156,7 @@ def inject_independent(true: np.ndarray, episode: np.ndarray, rng: np.random.Gen
             elif name == "replace":
                 v = float(np.floor(rng.uniform(0, 1024)))
             elif name == "spike":
-                v = true[i, j] + rng.choice((-1.0, 1.0)) * rng.uniform(300, 800)
+                v = true[i, j] + rng.choice((-1.0, 1.0)) * np.round(rng.uniform(300, 800))
             else:  # stuck at the sensor's reading 0.5-2 s before
                 v = float(true[max(i - int(rng.integers(10, 41)), first[i]), j])
             observed[i, j] = min(max(v, 0.0), 1023.0)
