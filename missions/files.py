@@ -13,7 +13,8 @@ from pydantic import BaseModel, ValidationError
 from common.errors import ConfigError, format_validation_error
 from faults import FAULTS, FaultSpec
 
-__all__ = ["BUNDLED", "RUN_DEFAULT", "bundled", "load_model", "mission_path", "with_suggestions"]
+__all__ = ["BUNDLED", "RUN_DEFAULT", "DuplicateKeyError", "StrictLoader", "bundled", "load_model", "load_yaml",
+           "mission_path", "with_suggestions"]
 
 BUNDLED = Path(__file__).parent / "bundled"
 """The folder of mission files shipped with celltwin."""
@@ -22,6 +23,44 @@ RUN_DEFAULT = "shift"
 fault kind, the predictor service masking and learning online."""
 
 M = TypeVar("M", bound=BaseModel)
+
+MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+class DuplicateKeyError(yaml.constructor.ConstructorError):
+    """A mapping of a YAML text that gives one key twice; ``line`` and ``first`` are 1-based."""
+
+    def __init__(self, key: Any, line: int, first: int, mark) -> None:
+        super().__init__(None, None, f"key {key!r} given twice (first at line {first})", mark)
+        self.key, self.line, self.first = key, line, first
+
+
+class StrictLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a mapping that gives a key twice (plain YAML keeps the last
+    one silently, so ``seed: 1`` ... ``seed: 2`` would run as seed 2). Keys merged in with ``<<``
+    may still be overridden, as YAML means them to be."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == MERGE_TAG:
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                line = key_node.start_mark.line + 1
+                try:
+                    if key in first:
+                        raise DuplicateKeyError(key, line, first[key], key_node.start_mark)
+                    first[key] = line
+                except TypeError:  # an unhashable key: the safe loader's own error says so
+                    pass
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml(text: str):
+    """The value of a YAML text, read safely and with no key given twice in a mapping
+    (:class:`StrictLoader`; a repeated key raises :class:`DuplicateKeyError`)."""
+    return yaml.load(text, Loader=StrictLoader)
 
 
 def bundled(name: str) -> Path:
@@ -50,7 +89,9 @@ def load_model(path: str | Path, model: type[M]) -> M:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read: {exc}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"{path}: line {exc.line}: {exc.problem}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)

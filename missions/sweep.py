@@ -31,7 +31,7 @@ import yaml
 from pydantic import ValidationError
 
 from common.errors import UserError
-from missions.files import with_suggestions
+from missions.files import DuplicateKeyError, load_yaml, with_suggestions
 from missions.runner import build_twin, run_mission
 from missions.schema import MAX_SEED, LogSection, Mission
 
@@ -106,9 +106,10 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, list[Any]]]:
                 values.append(piece)
                 continue
             try:
-                values.append(yaml.safe_load(piece))
-            except yaml.YAMLError:
-                raise UserError(f"--set {item}: {piece!r} is not a value") from None
+                values.append(load_yaml(piece))
+            except yaml.YAMLError as exc:
+                problem = exc.problem if isinstance(exc, DuplicateKeyError) else None
+                raise UserError(f"--set {item}: {piece!r} is not a value" + (f": {problem}" if problem else "")) from None
         out.append((key, values))
     return out
 
