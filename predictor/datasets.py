@@ -140,7 +140,17 @@ UCI_SOURCE = ("the UCI \"Robot Execution Failures\" dataset (lp1.data .. lp5.dat
 
 WITHOUT_UCI = ("without them, a twin-generated LP file serves as well (`celltwin dataset lp1 --out twin.data`, "
                "then name twin.data)")
-"""What works without the real files, for messages."""
+"""What works without the real files, for messages (of LP1, or of no problem in particular)."""
+
+
+def without_uci(name: str) -> str:
+    """What works without the real file ``name``: the twin's generator of its problem
+    (``dataset lp1`` for lp1.data, ``dataset lp --problem N`` for lpN.data)."""
+    match = re.fullmatch(r"lp([2-5])\.data", name)
+    if match is None:
+        return WITHOUT_UCI
+    return (f"without them, a twin-generated LP file serves as well (`celltwin dataset lp --problem {match[1]} "
+            "--out twin.data`, then name twin.data)")
 
 
 def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data", option: str | None = None) -> Path:
@@ -156,7 +166,7 @@ def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data", op
         folder = default_data_dir()
         if folder is None:
             raise DatasetError(f"no LP data file given: pass {flag}, or set ${DATA_ENV} to the folder holding {name} "
-                               f"from {UCI_SOURCE}; {WITHOUT_UCI}")
+                               f"from {UCI_SOURCE}; {without_uci(name)}")
         candidate = folder / name
     else:
         candidate = Path(path)
@@ -164,7 +174,8 @@ def resolve_data_path(path: str | os.PathLike | None, name: str = "lp1.data", op
             candidate = candidate / name
     if not candidate.is_file():
         where = f" (${DATA_ENV} names {candidate.parent})" if path is None else ""
-        raise DatasetError(f"{candidate}: no such data file{where}; the real LP files are {UCI_SOURCE}; {WITHOUT_UCI}")
+        raise DatasetError(f"{candidate}: no such data file{where}; the real LP files are {UCI_SOURCE}; "
+                           f"{without_uci(candidate.name if candidate.name in LP_CLASSES else name)}")
     return candidate
 
 
