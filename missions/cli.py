@@ -6,39 +6,97 @@ one-paragraph message naming where it is, and exit status 2; never a bare traceb
 
 from __future__ import annotations
 
-import json
-import math
-import re
+import signal
 import sys
-import traceback
-from pathlib import Path
-from typing import Optional
+import threading
 
-import typer
-from pydantic import ValidationError
-from tqdm import tqdm
 
-from common.errors import ConfigError, UserError
-from common.outputs import check_output, make_output
-from logs.reader import LogError, describe_messages, open_log
-from missions.cli_dataset import dataset_app
-from missions.cli_grasp import grasp_model
-import missions.cli_lp1  # noqa: F401  (registers `dataset lp1` and `dataset compare`)
-import missions.cli_lp  # noqa: F401  (registers `dataset lp`)
-import missions.cli_agv  # noqa: F401  (registers `dataset ir` and `dataset wheel`)
-from missions.cli_logs import gui_view, logs_app, require_display, with_log
-from missions.cli_missions import missions_app
-from missions.cli_service import register as register_service
-from missions.cli_sweep import register as register_sweep
-from missions.files import mission_path
-from predictor.datasets import resolve_data_path
-from missions.runner import load_mission, run_mission, with_changes
-from missions.schema import Mission
-from missions.service_model import register as register_service_model
+def _interrupted_while_starting(signum, frame) -> None:
+    sys.stderr.write("interrupted (Ctrl-C) while starting: nothing was done\n")
+    raise SystemExit(130)
+
+
+def _guard_start() -> object:
+    """Ctrl-C while the command line is still importing (seconds: scipy, pybullet) exits 130 with
+    one line instead of a traceback of the imports; the handler it replaced, to put back once
+    they are done (None where there is nothing to guard: not the main thread, SIGINT ignored)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return None
+    return signal.signal(signal.SIGINT, _interrupted_while_starting)
+
+
+_BEFORE_START = _guard_start()
+
+import json  # noqa: E402  (every import below comes after the guard of Ctrl-C)
+import math  # noqa: E402
+import re  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Optional  # noqa: E402
+
+import typer  # noqa: E402
+from pydantic import ValidationError  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from common.errors import ConfigError, UserError  # noqa: E402
+from common.outputs import check_output, make_output  # noqa: E402
+from logs.reader import LogError, describe_messages, open_log  # noqa: E402
+from missions.cli_dataset import dataset_app  # noqa: E402
+from missions.cli_grasp import grasp_model  # noqa: E402
+import missions.cli_lp1  # noqa: E402, F401  (registers `dataset lp1` and `dataset compare`)
+import missions.cli_lp  # noqa: E402, F401  (registers `dataset lp`)
+import missions.cli_agv  # noqa: E402, F401  (registers `dataset ir` and `dataset wheel`)
+from missions.cli_logs import gui_view, logs_app, require_display, with_log  # noqa: E402
+from missions.cli_missions import missions_app  # noqa: E402
+from missions.cli_service import register as register_service  # noqa: E402
+from missions.cli_sweep import register as register_sweep  # noqa: E402
+from missions.files import mission_path  # noqa: E402
+from predictor.datasets import resolve_data_path  # noqa: E402
+from missions.runner import load_mission, run_mission, with_changes  # noqa: E402
+from missions.schema import Mission  # noqa: E402
+from missions.service_model import register as register_service_model  # noqa: E402
 
 __all__ = ["app", "main"]
 
+class Interrupted(Exception):
+    """Ctrl-C in a command that does not report it itself: what :func:`main` tells the user."""
+
+
+class _Commands(typer.core.TyperGroup):
+    """The root group of commands: Ctrl-C in a command that does not report it itself comes out
+    as :class:`Interrupted` (typer would turn it into exit status 130 without a word)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            sys.unraisablehook = _after_interrupt
+            words = " ".join([PROG, *_command_words(self, sys.argv[1:])])
+            raise Interrupted(f"interrupted (Ctrl-C): `{words}` stopped before it finished") from None
+
+
+def _after_interrupt(report) -> None:
+    """Python's report of an error in a finaliser, after Ctrl-C stopped the command: an object the
+    interrupt left half-built (a pybullet client stopped in its ``__init__`` fails in its
+    ``__del__``), not a word for the user, who is told of the interrupt."""
+
+
+def _command_words(group, args: list[str]) -> list[str]:
+    """The words of ``args`` that name a command of ``group`` and its sub-groups
+    (``dataset wheel`` of ``dataset wheel --episodes 40``)."""
+    words, commands = [], getattr(group, "commands", None)
+    for arg in args:
+        if not commands or arg not in commands:
+            break
+        words.append(arg)
+        commands = getattr(commands[arg], "commands", None)
+    return words
+
+
 app = typer.Typer(
+    cls=_Commands,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -78,8 +136,11 @@ def main() -> None:
         _fail(usage_message(exc))
     except typer.Abort:  # end of input at a prompt
         _fail("aborted")
+    except Interrupted as exc:  # in a command that does not say what it left behind itself
+        typer.echo(str(exc), err=True)
+        sys.exit(130)
     except KeyboardInterrupt:  # outside a command (a run says what it left behind itself)
-        typer.echo("interrupted", err=True)
+        typer.echo("interrupted (Ctrl-C)", err=True)
         sys.exit(130)
     except Exception:
         typer.echo("internal error (a bug in celltwin, not in your input):", err=True)
@@ -343,3 +404,7 @@ def predict(
     """Print the predicted class of every instance of an LP file, and the accuracy."""
     from predictor import classifier_files as grasp  # deferred: torch
     typer.echo("\n".join(grasp.predict_file(model, data).lines()))
+
+
+if _BEFORE_START is not None:  # imported: Ctrl-C is the caller's again
+    signal.signal(signal.SIGINT, _BEFORE_START)

@@ -37,6 +37,7 @@ import hashlib
 import io
 import json
 import math
+import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -350,16 +351,24 @@ def generate_wheel(episodes: int, seed: int, workers: int = 1, backend: str = "l
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:
     """Write ``arrays`` as an ``.npz`` archive (``numpy.load`` reads it) in the given key order,
-    every member stamped 1980-01-01 and stored uncompressed: the same arrays, the same bytes."""
+    every member stamped 1980-01-01 and stored uncompressed: the same arrays, the same bytes.
+    The archive is written beside ``path`` and renamed onto it: stopped on the way (Ctrl-C, a full
+    disk), it leaves no half-written file."""
     path = Path(path)
+    part = path.with_name(f".{path.name}.part")
     try:
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as archive:
+        with zipfile.ZipFile(part, "w", compression=zipfile.ZIP_STORED) as archive:
             for key, value in arrays.items():
                 buffer = io.BytesIO()
                 np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
                 info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.external_attr = 0o644 << 16
                 archive.writestr(info, buffer.getvalue())
+        os.replace(part, path)
     except OSError as exc:
+        part.unlink(missing_ok=True)
         raise UserError(f"--out: cannot write {path}: {exc}") from exc
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
     return path

@@ -11,6 +11,12 @@ of workers, so a generated dataset is the same bytes for any of them; only speed
   parent's physics is used in a worker, and a fork starts in milliseconds where a spawned
   interpreter takes about a second to import the cell (88 LP1 instances on 2 workers: parallel
   efficiency 0.91 forked, 0.75 spawned, the same bytes).
+- Ctrl-C (SIGINT, to this process or to the whole process group as a terminal sends it) stops a
+  local pool promptly: no chunk starts after it, the chunks under way are interrupted (their
+  ``KeyboardInterrupt`` closes what they opened, a run's log as ``interrupted``), and every chunk
+  that finished before is still handed to ``done`` before the interrupt goes on to the caller.
+  A worker takes the signal only while it runs a chunk: between chunks it notes it and starts no
+  further one (an idle worker interrupted in its queue's read would break the pool).
 - ``backend="ray"``: one Ray task per chunk on the cluster that ``ray.init(address)`` joins
   (``address=None`` starts a local one). Ray is an optional extra, ``celltwin[ray]``.
 """
@@ -18,8 +24,12 @@ of workers, so a generated dataset is the same bytes for any of them; only speed
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Sequence, TypeVar
+import os
+import signal
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed, wait
+from contextlib import contextmanager
+from typing import Callable, Iterator, Sequence, TypeVar
 
 from common.errors import UserError
 
@@ -38,8 +48,81 @@ def _chunks(n: int, size: int) -> list[range]:
     return [range(i, min(n, i + size)) for i in range(0, n, size)]
 
 
+class _WorkerState:
+    """What a local worker process knows of Ctrl-C: whether it came (``stopped``), whether a
+    chunk is running now (``busy``), the one time it raises ``KeyboardInterrupt``, and whether
+    that is still to do (``owed``: the signal came inside a finaliser, which would swallow it)."""
+
+    stopped = False
+    busy = False
+    owed = False
+
+
+def _worker_start() -> None:
+    """A local worker's initializer: SIGINT goes to :func:`_on_interrupt`, then is let through
+    (the pool starts its workers with it held, :func:`_sigint_held`)."""
+    signal.signal(signal.SIGINT, _on_interrupt)
+    sys.unraisablehook = _unraisable
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _on_interrupt(signum, frame) -> None:
+    first = not _WorkerState.stopped  # a second SIGINT (the terminal's and the pool's) changes nothing
+    _WorkerState.stopped = True
+    if not _WorkerState.busy or not (first or _WorkerState.owed):
+        return
+    if _in_finaliser(frame):  # Python would print the interrupt as "ignored" and go on with the chunk
+        _WorkerState.owed = True
+        os.kill(os.getpid(), signal.SIGINT)  # again, at the first instruction past the finaliser
+        return
+    _WorkerState.owed = False
+    raise KeyboardInterrupt
+
+
+def _unraisable(report) -> None:
+    """Python's report of an error in a finaliser, except once Ctrl-C came: then it is an object
+    the interrupt left half-built (a pybullet client stopped in its ``__init__`` fails in its
+    ``__del__``), and the user is told of the interrupt alone."""
+    if not _WorkerState.stopped:
+        sys.__unraisablehook__(report)
+
+
+def _in_finaliser(frame) -> bool:
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _run_chunk(fn: Callable[[T], R], tasks: Sequence[T]) -> list[R]:
-    return [fn(task) for task in tasks]
+    """``[fn(task) for task in tasks]``; in a local worker interrupted by Ctrl-C, not started
+    (``KeyboardInterrupt``, which the pool counts as not finished)."""
+    out = []
+    for task in tasks:
+        if _WorkerState.stopped:
+            raise KeyboardInterrupt
+        _WorkerState.busy = True
+        try:
+            out.append(fn(task))
+        finally:
+            _WorkerState.busy = False
+    return out
+
+
+@contextmanager
+def _sigint_held() -> Iterator[None]:
+    """SIGINT held (blocked) in this thread for the body, then let through: a worker forked or
+    spawned in the body starts with it held until its initializer handles it."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def run_tasks(
@@ -85,17 +168,50 @@ def run_tasks(
                 progress(1)
         return out
     context = multiprocessing.get_context(START_METHOD)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = {pool.submit(_run_chunk, fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
-        try:
-            for future in as_completed(futures):
-                k = futures[future]
-                results[k] = future.result()
-                _finished(groups[k], results[k], done, progress)
-        except BaseException:  # Ctrl-C or a task's error: start no further chunk
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    pool = None
+    futures: dict = {}
+    try:
+        with _sigint_held():
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_start)
+            futures = {pool.submit(_run_chunk, fn, [tasks[i] for i in g]): k for k, g in enumerate(groups)}
+        for future in as_completed(futures):
+            k = futures.pop(future)
+            results[k] = future.result()
+            _finished(groups[k], results[k], done, progress)
+    except BaseException:  # Ctrl-C or a task's error: start no further chunk, stop those under way
+        if pool is not None:
+            _stop(pool, futures, groups, done, progress)
+        raise
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     return [r for group in results for r in group]
+
+
+def _stop(pool: ProcessPoolExecutor, pending: dict, groups: list[range], done, progress) -> None:
+    """Stop a pool whose caller is leaving: the chunks no worker took are cancelled, the workers
+    get SIGINT (the chunks under way stop; a worker that had it already ignores it), and every
+    chunk that finished meanwhile is handed to ``done``. A second Ctrl-C here ends the workers."""
+    for future in pending:
+        future.cancel()
+    workers = list(getattr(pool, "_processes", None) or {})  # concurrent.futures names its processes nowhere else
+    for pid in workers:
+        try:
+            os.kill(pid, signal.SIGINT)
+        except OSError:  # gone already
+            pass
+    try:
+        wait(pending)
+    except KeyboardInterrupt:
+        for pid in workers:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+        return
+    for future, k in pending.items():
+        if not future.cancelled() and future.exception() is None:
+            _finished(groups[k], future.result(), done, progress)
 
 
 def _finished(group: range, results: list, done, progress) -> None:
