@@ -7,17 +7,18 @@ Works with any file in the UCI LP format: the real UCI files or twin-generated o
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from predictor.datasets import DatasetError, lp_files_of, read_lp, resolve_data_path
-from predictor.modelio import data_sha256, load_model, save_model
+from predictor.datasets import DatasetError, LP_CLASSES, lp_files_of, read_lp, resolve_data_path
+from predictor.modelio import data_sha256, load_model, read_metadata, save_model
 from predictor.window import build_named, model_names
 
-__all__ = ["MODEL_KINDS", "Prediction", "TrainSummary", "predict_file", "train_file"]
+__all__ = ["MODEL_KINDS", "Prediction", "TrainSummary", "model_problem", "predict_file", "problem_files", "train_file"]
 
 MODEL_KINDS: tuple[str, ...] = model_names()
 """Names accepted by :func:`train_file`: the window model kinds and the named ensembles
@@ -110,23 +111,53 @@ def train_file(data: str | os.PathLike, out: str | os.PathLike, kind: str = "fea
     return TrainSummary(kind, path, len(dataset), dataset.classes, train_accuracy)
 
 
+def problem_files(classes, said: str | None = None) -> list[str]:
+    """The UCI files (``lp1.data`` ...) of the problem ``classes`` belong to: the one ``said``
+    names where they fit it (a file's own name, a model's record of its problem), else every file
+    whose classes include them all (LP4's classes are also LP1's: both, where nothing says)."""
+    fits = lp_files_of(classes)
+    return [said] if said in fits else fits
+
+
+TRAINED_ON = (re.compile(r"(lp[1-5]\.data)"), re.compile(r"twin LP([1-5]) only"))
+"""A model's ``training_data`` that names its problem: a UCI file (``celltwin train``) or the twin's
+data of one problem (``celltwin grasp-model``)."""
+
+
+def model_problem(model_path: str | os.PathLike) -> str | None:
+    """The UCI file of the problem a saved model says it is of (its metadata's ``problem``, or
+    the UCI file or twin problem it was trained on), or None where it says nothing."""
+    extra = read_metadata(model_path).get("extra")
+    if not isinstance(extra, dict):
+        return None
+    if isinstance(extra.get("problem"), int) and f"lp{extra['problem']}.data" in LP_CLASSES:
+        return f"lp{extra['problem']}.data"
+    trained = str(extra.get("training_data", ""))
+    if match := TRAINED_ON[0].fullmatch(trained):
+        return match[1]
+    if match := TRAINED_ON[1].fullmatch(trained):
+        return f"lp{match[1]}.data"
+    return None
+
+
 def predict_file(model_path: str | os.PathLike, data: str | os.PathLike | None) -> Prediction:
     """Predict every instance of the LP file ``data`` with the saved model at ``model_path``.
 
-    ``data`` a folder (or None: ``$CELLTWIN_UCI_DATA``): the UCI file of the problem the model's
-    classes belong to (``lp1.data`` where they fit several). Raises ModelFormatError for an
-    unusable model file, DatasetError for a malformed data file or one of another problem than the
-    model's (its classes fit none of the files the model's fit).
+    ``data`` a folder (or None: ``$CELLTWIN_UCI_DATA``): the UCI file of the model's problem, as
+    its metadata says it (:func:`model_problem`) or else as its classes tell (``lp1.data`` where
+    they fit several). Raises ModelFormatError for an unusable model file, DatasetError for a
+    malformed data file or one of another problem than the model's (a file's problem: its name
+    where it is a UCI file's and its classes fit it, else its classes; :func:`problem_files`).
     """
     model = load_model(model_path)
-    problems = lp_files_of(model.classes)
+    problems = problem_files(model.classes, model_problem(model_path))
     data = resolve_data_path(data, problems[0] if problems else "lp1.data", option="--data")
     dataset = read_lp(data)
-    theirs = lp_files_of(dataset.classes)
+    theirs = problem_files(dataset.classes, Path(data).name)
     if problems and theirs and not set(problems) & set(theirs):
         raise DatasetError(
             f"{data}: its classes ({', '.join(dataset.classes)}) are those of {' or '.join(theirs)}, and the model "
-            f"{model_path} knows those of {' or '.join(problems)} ({', '.join(model.classes)}); classify it with a "
+            f"{model_path} is one of {' or '.join(problems)} ({', '.join(model.classes)}); classify it with a "
             f"model trained on the same problem (celltwin train --data {theirs[0]})")
     proba = model.predict_proba(dataset.windows)
     index = proba.argmax(axis=1)
