@@ -17,8 +17,8 @@ from common.streams import IR, WHEEL_CMD
 from missions.evaluation import SCORED, evaluate
 from missions.files import mission_path
 from missions.runner import load_mission, with_changes
-from predictor.datasets import read_lp
-from predictor.service import PredictorService, load_service, save_service, service_masker
+from predictor.datasets import DatasetError, read_lp, resolve_data_path
+from predictor.service import PredictorService, ServiceError, load_service, save_service, service_masker
 from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
 __all__ = ["fit_summary", "register", "report_lines", "serve", "service_app", "stopped_message"]
@@ -65,7 +65,10 @@ def fit(
         d = read_dataset(wheel, ("observed", "failed"), WHEEL_CMD.size)
         parts.append(("wheel", lambda d=d: fit_wheel(service, d["observed"], d["failed"], d.get("episode"))))
     if lp1 is not None:
-        data = read_lp(lp1)
+        try:  # a folder: its lp1.data, as every command that reads real LP data takes it
+            data = read_lp(resolve_data_path(lp1, "lp1.data", option="--lp1"))
+        except DatasetError as exc:
+            raise DatasetError(f"--lp1: {exc}") from None
         parts.append(("grasp", lambda: fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model,
                                                  seed=seed)))
     lines, warnings = [], []
@@ -200,7 +203,11 @@ def serve(
     if (socket_path is None) == (port is None):
         raise typer.BadParameter("give exactly one of --socket and --port", param_hint="--socket/--port")
     # the service a mission gets: the shipped warm start (or --model) and the default grasp classifier
-    server = ServiceServer(service_masker({} if model is None else {"model": str(model)}), path=socket_path, port=port, max_sessions=sessions, idle_timeout=idle_timeout)
+    service = service_masker({} if model is None else {"model": str(model)})
+    try:
+        server = ServiceServer(service, path=socket_path, port=port, max_sessions=sessions, idle_timeout=idle_timeout)
+    except ServiceError as exc:  # the address: a missing folder, a file there, a port in use
+        raise ServiceError(f"{'--socket' if socket_path is not None else '--port'} {exc}") from None
     where = server.address if socket_path is not None else f"127.0.0.1:{server.address[1]}"
     typer.echo(f"serving {', '.join(server.streams)} on {where}", err=True)
     try:
