@@ -399,7 +399,7 @@ def test_a_path_or_port_it_cannot_serve_on_is_a_located_error_and_nothing_is_rem
         ServiceServer(PredictorService(), path=kept)
     done = celltwin("serve", "--socket", kept)  # (would serve, not return, had it taken the path)
     assert done.returncode == 2 and "Traceback" not in done.stderr
-    assert done.stderr.strip() == f"error: {kept}: exists and is not a socket; give a new path (it is left as it is)"
+    assert done.stderr.strip() == f"error: --socket {kept}: exists and is not a socket; give a new path (it is left as it is)"
     assert kept.read_text() == "not a socket"
     with pytest.raises(ServiceError, match="cannot serve on it: No such file or directory"):
         ServiceServer(PredictorService(), path=tmp_path / "missing" / "s.sock")
