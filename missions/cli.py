@@ -45,6 +45,7 @@ from common.outputs import check_output, make_output  # noqa: E402
 from logs.reader import LogError, describe_messages, open_log  # noqa: E402
 from missions.cli_dataset import dataset_app  # noqa: E402
 from missions.cli_grasp import grasp_model  # noqa: E402
+from missions.cli_interrupts import Commands, Interrupted  # noqa: E402
 import missions.cli_lp1  # noqa: E402, F401  (registers `dataset lp1` and `dataset compare`)
 import missions.cli_lp  # noqa: E402, F401  (registers `dataset lp`)
 import missions.cli_agv  # noqa: E402, F401  (registers `dataset ir` and `dataset wheel`)
@@ -60,43 +61,8 @@ from missions.service_model import register as register_service_model  # noqa: E
 
 __all__ = ["app", "main"]
 
-class Interrupted(Exception):
-    """Ctrl-C in a command that does not report it itself: what :func:`main` tells the user."""
-
-
-class _Commands(typer.core.TyperGroup):
-    """The root group of commands: Ctrl-C in a command that does not report it itself comes out
-    as :class:`Interrupted` (typer would turn it into exit status 130 without a word)."""
-
-    def invoke(self, ctx):
-        try:
-            return super().invoke(ctx)
-        except KeyboardInterrupt:
-            sys.unraisablehook = _after_interrupt
-            words = " ".join([PROG, *_command_words(self, sys.argv[1:])])
-            raise Interrupted(f"interrupted (Ctrl-C): `{words}` stopped before it finished") from None
-
-
-def _after_interrupt(report) -> None:
-    """Python's report of an error in a finaliser, after Ctrl-C stopped the command: an object the
-    interrupt left half-built (a pybullet client stopped in its ``__init__`` fails in its
-    ``__del__``), not a word for the user, who is told of the interrupt."""
-
-
-def _command_words(group, args: list[str]) -> list[str]:
-    """The words of ``args`` that name a command of ``group`` and its sub-groups
-    (``dataset wheel`` of ``dataset wheel --episodes 40``)."""
-    words, commands = [], getattr(group, "commands", None)
-    for arg in args:
-        if not commands or arg not in commands:
-            break
-        words.append(arg)
-        commands = getattr(commands[arg], "commands", None)
-    return words
-
-
 app = typer.Typer(
-    cls=_Commands,
+    cls=Commands,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
