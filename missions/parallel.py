@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 from contextlib import contextmanager
 from typing import Callable, Iterator, Sequence, TypeVar
@@ -180,7 +181,10 @@ def run_tasks(
             _finished(groups[k], results[k], done, progress)
     except BaseException:  # Ctrl-C or a task's error: start no further chunk, stop those under way
         if pool is not None:
-            _stop(pool, futures, groups, done, progress)
+            with _sigint_ignored():  # a second SIGINT (`timeout -s INT` sends two) must not cut the stop short
+                _stop(pool, futures, groups, done, progress)
+                pool.shutdown(wait=True, cancel_futures=True)
+            pool = None
         raise
     finally:
         if pool is not None:
@@ -188,30 +192,46 @@ def run_tasks(
     return [r for group in results for r in group]
 
 
+STOP_GRACE_S = 30.0
+"""How long a stopped pool waits for the chunks under way to end (a run closes its log within a
+tick of SIGINT) before it kills their workers."""
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored in this process for the body (in the main thread, where handlers are set)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _stop(pool: ProcessPoolExecutor, pending: dict, groups: list[range], done, progress) -> None:
     """Stop a pool whose caller is leaving: the chunks no worker took are cancelled, the workers
     get SIGINT (the chunks under way stop; a worker that had it already ignores it), and every
-    chunk that finished meanwhile is handed to ``done``. A second Ctrl-C here ends the workers."""
+    chunk that finished meanwhile is handed to ``done``. A worker still busy after
+    :data:`STOP_GRACE_S` is killed."""
     for future in pending:
         future.cancel()
     workers = list(getattr(pool, "_processes", None) or {})  # concurrent.futures names its processes nowhere else
-    for pid in workers:
+    _signal(workers, signal.SIGINT)
+    if wait(pending, timeout=STOP_GRACE_S).not_done:
+        _signal(workers, signal.SIGKILL)
+    for future, k in pending.items():
+        if future.done() and not future.cancelled() and future.exception() is None:
+            _finished(groups[k], future.result(), done, progress)
+
+
+def _signal(pids: list[int], signum: int) -> None:
+    for pid in pids:
         try:
-            os.kill(pid, signal.SIGINT)
+            os.kill(pid, signum)
         except OSError:  # gone already
             pass
-    try:
-        wait(pending)
-    except KeyboardInterrupt:
-        for pid in workers:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except OSError:
-                pass
-        return
-    for future, k in pending.items():
-        if not future.cancelled() and future.exception() is None:
-            _finished(groups[k], future.result(), done, progress)
 
 
 def _finished(group: range, results: list, done, progress) -> None:

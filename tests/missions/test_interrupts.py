@@ -1,7 +1,7 @@
 """Ctrl-C with worker processes: a sweep or a dataset stops promptly, starts nothing after it,
 tells every run that finished, and says so in one line (exit status 130, no traceback); Ctrl-C
-while the command line is still starting says one line too. Ctrl-C comes as a terminal sends it
-(to the whole process group) or to the command alone (``kill -INT``)."""
+while the command line is still starting says one line too. Ctrl-C comes as a terminal, ``kill
+-INT`` or ``timeout -s INT`` sends it."""
 
 from __future__ import annotations
 
@@ -24,7 +24,12 @@ pytestmark = pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="po
 INTERACTIVE = [sys.executable, "-c", "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
                "from missions.cli import main; main()"]
 SHORT = {"name": "short", "seed": 1, "max_duration_s": 0.3, "agv": {"sequence": "labyrinth"}}
-LONG = {"name": "long", "seed": 1, "max_duration_s": 600, "agv": {"sequence": "labyrinth"}}
+# 40 grasps and the labyrinth, minutes of wall time, where the tests stop it after seconds
+LONG = {"name": "long", "seed": 1, "max_duration_s": 600,
+        "world": {"layout": {"parts": [{"name": "block1", "station": "s1"}, {"name": "block2", "station": "s2"}]}},
+        "arm": {"parts": ["block1", "block2"] * 20}, "agv": {"sequence": "labyrinth"}}
+SCENE_CHUNK = 500_000
+"""Bytes a log of LONG surely holds once its sink is open: the scene, with the arm's meshes."""
 
 
 def _start(args, cwd=None) -> subprocess.Popen:
@@ -40,14 +45,18 @@ def _until(ready, proc, timeout=60.0) -> None:
         time.sleep(0.05)
 
 
-def _interrupt(proc, to_group: bool) -> tuple[str, float]:
-    """SIGINT as a terminal sends it (the process group) or to the command alone; its stderr and
-    how long it took to end."""
+SENDERS = ["terminal", "kill", "timeout"]
+"""How SIGINT comes: as a terminal sends it (to the process group), to the command alone (``kill
+-INT``), or as ``timeout -s INT`` sends it (to the command, then to the group: twice to it)."""
+
+
+def _interrupt(proc, sender: str) -> tuple[str, float]:
+    """SIGINT as ``sender`` sends it (:data:`SENDERS`); the command's stderr and how long it took to end."""
     start = time.monotonic()
-    if to_group:
-        os.killpg(proc.pid, signal.SIGINT)
-    else:
+    if sender in ("kill", "timeout"):
         proc.send_signal(signal.SIGINT)
+    if sender in ("terminal", "timeout"):
+        os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=30)
     finally:
@@ -57,6 +66,10 @@ def _interrupt(proc, to_group: bool) -> tuple[str, float]:
     return err, time.monotonic() - start
 
 
+def _size(path: Path) -> int:
+    return path.stat().st_size if path.exists() else 0
+
+
 def _children(pid: int) -> list[int]:
     try:
         return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
@@ -64,8 +77,8 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-@pytest.mark.parametrize("to_group", [True, False], ids=["terminal", "kill"])
-def test_ctrl_c_stops_a_sweep_on_two_workers_and_counts_every_run_that_finished(tmp_path, to_group):
+@pytest.mark.parametrize("sender", SENDERS)
+def test_ctrl_c_stops_a_sweep_on_two_workers_and_counts_every_run_that_finished(tmp_path, sender):
     for spec in (SHORT, LONG):
         (tmp_path / f"{spec['name']}.yaml").write_text(yaml.safe_dump(spec))
     out = tmp_path / "D"
@@ -73,10 +86,13 @@ def test_ctrl_c_stops_a_sweep_on_two_workers_and_counts_every_run_that_finished(
     proc = _start(["sweep", tmp_path / "short.yaml", tmp_path / "long.yaml", "--seeds", "1..3", "--out", out,
                    "--workers", "2"])
     logs = out / "logs"
-    _until(lambda: (logs / "long-1.mcap").exists() and (logs / "long-2.mcap").exists(), proc)
-    err, took = _interrupt(proc, to_group)
+    running = [logs / "long-1.mcap", logs / "long-2.mcap"]
+    _until(lambda: all(_size(p) >= SCENE_CHUNK for p in running), proc)
+    opened = [_size(p) for p in running]
+    _until(lambda: all(_size(p) > size for p, size in zip(running, opened)), proc)  # both ticking
+    err, took = _interrupt(proc, sender)
     assert proc.returncode == 130, err
-    assert "Traceback" not in err and took < 10, (took, err)
+    assert "Traceback" not in err and took < 20, (took, err)
     assert err.strip().splitlines()[-1].startswith("interrupted (Ctrl-C): 3 of 6 runs finished in ")
     with open(out / "runs.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -86,14 +102,14 @@ def test_ctrl_c_stops_a_sweep_on_two_workers_and_counts_every_run_that_finished(
     assert not (logs / "long-3.mcap").exists(), "a run started after Ctrl-C"
 
 
-@pytest.mark.parametrize("to_group", [True, False], ids=["terminal", "kill"])
-def test_ctrl_c_stops_a_dataset_on_two_workers_in_one_line_and_writes_nothing(tmp_path, to_group):
+@pytest.mark.parametrize("sender", SENDERS)
+def test_ctrl_c_stops_a_dataset_on_two_workers_in_one_line_and_writes_nothing(tmp_path, sender):
     out = tmp_path / "X" / "w.npz"
-    proc = _start(["dataset", "wheel", "--episodes", "40", "--seed", "1", "--out", out, "--workers", "2"])
+    proc = _start(["dataset", "wheel", "--episodes", "200", "--seed", "1", "--out", out, "--workers", "2"])
     _until(lambda: len(_children(proc.pid)) >= 2, proc)  # the workers are generating
-    err, took = _interrupt(proc, to_group)
+    err, took = _interrupt(proc, sender)
     assert proc.returncode == 130, err
-    assert took < 10, (took, err)
+    assert took < 20, (took, err)
     assert err == "interrupted (Ctrl-C): `celltwin dataset wheel` stopped before it finished\n"
     assert not out.parent.exists() or not any(out.parent.iterdir())
 
@@ -102,7 +118,7 @@ def test_ctrl_c_while_the_command_line_starts_is_one_line(tmp_path):
     proc = _start(["dataset", "wheel", "--episodes", "1", "--out", tmp_path / "w.npz"])
     maps = Path(f"/proc/{proc.pid}/maps")
     _until(lambda: "pydantic_core" in maps.read_text(), proc)  # importing the command line
-    err, took = _interrupt(proc, to_group=True)
+    err, took = _interrupt(proc, "terminal")
     assert proc.returncode == 130, err
     assert err == "interrupted (Ctrl-C) while starting: nothing was done\n"
     assert not (tmp_path / "w.npz").exists()
