@@ -378,11 +378,12 @@ class Twin:
                     until: Callable[["Twin"], bool] | None = None) -> int:
         """:meth:`run` inside the sink's lifecycle: open with ``run``, close with how it ended
         (``completed``, ``stopped`` at ``max_ticks``, ``error``, ``interrupted`` on Ctrl-C), the
-        close in a ``finally``. Returns the ticks run; :attr:`status` says how it ended."""
-        self.sink.open(run)
+        close in a ``finally`` (an open that Ctrl-C or an error cut short is closed too, so a log
+        stopped while it opens ends cleanly). Returns the ticks run; :attr:`status` says how it ended."""
         self.status = "error"
         self._applied, self._held = {}, set()
         try:
+            self.sink.open(run)
             self.emit(Event(MISSION_EVENTS, self.world.t_ns, "start", run.mission, {"seed": run.seed}))
             ticks = self.run(max_ticks, progress=progress, until=until)
             finished = until(self) if until is not None else self.done

@@ -330,3 +330,17 @@ def test_a_units_own_grasp_outcomes_reach_the_sink_once_and_no_masker(recording_
     own = [e for e in sink.events if e.topic == "arm/grasp"]
     assert [(e.t_ns, e.kind, e.source, e.data["made"]) for e in own] == [(4 * dt, "outcome", "fake", True)]
     assert not [c for c in masker.calls if c[0] == "feedback" and c[1] == "arm/grasp"]
+
+
+def test_a_ctrl_c_while_the_sink_opens_still_closes_it(recording_sink):
+    class SlowToOpen(type(recording_sink())):
+        def open(self, run):
+            super().open(run)
+            raise KeyboardInterrupt  # Ctrl-C while the log writes its scene
+
+    with World() as world:
+        sink = SlowToOpen()
+        twin = Twin(world, (FakeUnit(world),), sink=sink)
+        with pytest.raises(KeyboardInterrupt):
+            twin.run_episode(RunInfo("m", 0, world.dt_ns), max_ticks=10)
+    assert sink.calls == [("open", "m"), ("close", "interrupted")] and twin.status == "interrupted"
