@@ -285,13 +285,13 @@ def describe(key: str, r: dict) -> list[str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--episodes", type=int, default=1500, help="episodes of celltwin dataset ir")
-    parser.add_argument("--dataset-seed", type=int, default=31)
+    parser.add_argument("--dataset-seed", type=int, default=31, help="the seed of celltwin dataset ir")
     parser.add_argument("--inject-seed", type=int, default=7, help="the generator of protocol (b)'s faults")
     parser.add_argument("--model-seed", type=int, default=0, help="the anchor classifier's random_state")
     parser.add_argument("--cache", type=Path, default=Path("runs/ir_anchor"), help="folder of the cached dataset")
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="write the figures as JSON to this file")
     args = parser.parse_args()
     try:
         figures(args)

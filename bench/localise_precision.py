@@ -194,12 +194,12 @@ def parse_set(items: list[str], parser: argparse.ArgumentParser) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--seeds", default=",".join(map(str, TUNING)), help="comma-separated (default: the tuning seeds)")
     parser.add_argument("--missions", default=None, help="comma-separated (default: every IR mission)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a mission change (repeatable)")
     parser.add_argument("--oracle", action="store_true", help="leave the failed values out of the correction")
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="write the figures as JSON to this file")
     args = parser.parse_args()
     try:
         seeds = [int(s) for s in args.seeds.split(",")]

@@ -297,10 +297,14 @@ def _agv_path(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if len(desired) >= 2 and len(actual):
         end_err = float(np.hypot(*(actual[-1] - desired[-1])))
         dev = float(_distance_to_polyline(actual, desired).max())
+        status = log.info().metadata.get("result", {}).get("status", "not closed")
+        ended = {"stopped": "stopped at its time limit", "interrupted": "was interrupted", "error": "ended in an error",
+                 "recovered": "was recovered from a damaged log"}.get(status, "was not closed")
+        short = "" if status == "completed" else f" (the run {ended}: the AGV may not have finished its path)"
         report.metrics.append(f"agv path     end {end_err * 1e3:.2f} mm from the desired end at {t[-1] * 1e-9:.3f} s, "
-                              f"largest deviation {dev * 1e3:.1f} mm")
+                              f"largest deviation {dev * 1e3:.1f} mm{short}")
         lines = [f"{len(t)} pose samples; the AGV ends {end_err * 1e3:.2f} mm from the desired end (its last pose, "
-                 f"at {t[-1] * 1e-9:.3f} s); its largest distance from the desired path is {dev * 1e3:.1f} mm."]
+                 f"at {t[-1] * 1e-9:.3f} s{short}); its largest distance from the desired path is {dev * 1e3:.1f} mm."]
     return [*lines, "", _save(fig, out, "agv_path.png", report)]
 
 
@@ -371,6 +375,4 @@ def _detection(log: LogFile, out: Path, report: Report) -> list[str] | None:
     if figures["watch"]:
         return lines
     fig = detection_figure(figures["detection"])
-    if fig is None:
-        return [*lines, "", "No fault occurrence on a watched stream."]
-    return [*lines, "", _save(fig, out, "detection.png", report)]
+    return lines if fig is None else [*lines, "", _save(fig, out, "detection.png", report)]

@@ -50,8 +50,16 @@ def log_detection(log: LogFile) -> dict:
     return out
 
 
-def _pct(v) -> str:
-    return "n/a" if v is None else f"{100 * v:.1f}%"
+def _pct(v, digits: int = 1) -> str:
+    return "n/a" if v is None else f"{100 * v:.{digits}f}%"
+
+
+def _confusion_table(confusion: dict[str, dict[str, int]], rows: str) -> list[str]:
+    """A confusion ``{row: {verdict: n}}`` as a markdown table, rows ``rows`` (staged classes, or
+    the robot's own outcomes), a column per verdict class."""
+    said = sorted({c for row in confusion.values() for c in row})
+    return ["", f"| {rows} \\ verdict | {' | '.join(said)} |", "|---" * (len(said) + 1) + "|",
+            *(f"| {r} | {' | '.join(str(row.get(c, 0)) for c in said)} |" for r, row in confusion.items())]
 
 
 def _problem_verdicts(figures: dict, metrics: list[str]) -> list[str]:
@@ -61,7 +69,7 @@ def _problem_verdicts(figures: dict, metrics: list[str]) -> list[str]:
     lines = []
     for n, g in (figures.get("grasps_by_problem") or {}).items():
         metrics.append(f"verdicts LP{n} {describe_grasps(g)}")
-        lines += ["", f"LP{n}: {describe_grasps(g)}; confusion, staged: verdicts {g['confusion']}."]
+        lines += ["", f"LP{n}: {describe_grasps(g)}.", *_confusion_table(g["confusion"], "staged")]
     return lines
 
 
@@ -86,19 +94,27 @@ def detection_lines(figures: dict, metrics: list[str]) -> list[str]:
         metrics.append(f"detection {stream:<14}{describe_detection(d)}")
         ms = "-" if d["median_ms_to_detect"] is None else f"{d['median_ms_to_detect']:.0f}"
         lines.append(f"| {stream} | {d['detectable']} | {d['flagged']} | {_pct(d['recall'])} | {d['clean']} | "
-                     f"{d['false_alarms']} ({_pct(d['false_alarm'])}) | {ms} | {d['missed_occurrences']} of "
+                     f"{d['false_alarms']} ({_pct(d['false_alarm'], 2)}) | {ms} | {d['missed_occurrences']} of "
                      f"{d['occurrences']} |")
-    lines += ["", "Per fault kind (recall of the detectable values each kind failed):", "",
-              "| stream | kind | detectable | flagged | recall |", "|---|---|---|---|---|"]
-    lines += [f"| {stream} | {kind} | {k['detectable']} | {k['flagged']} | {_pct(k['recall'])} |"
-              for stream, d in det.items() for kind, k in d["per_kind"].items()]
+    kinds = [(stream, kind, k) for stream, d in det.items() for kind, k in d["per_kind"].items()]
+    if kinds:
+        lines += ["", "Occurrences never flagged: of those with a detectable value. Per fault kind (recall of the "
+                  "detectable values each kind failed):", "",
+                  "| stream | kind | detectable | flagged | recall |", "|---|---|---|---|---|"]
+        lines += [f"| {stream} | {kind} | {k['detectable']} | {k['flagged']} | {_pct(k['recall'])} |"
+                  for stream, kind, k in kinds]
+    else:
+        lines += ["", "No fault occurrence on a watched stream: every value is clean, every flag a false alarm."]
     g = figures["grasps"]
     if g:
         metrics.append(f"verdicts     {describe_grasps(g)}")
+        lines += ["", f"Grasp verdicts: {describe_grasps(g)}."]
         own = (g.get("own") or {}).get("confusion")
-        confusion = (f"; confusion, staged: verdicts {g['confusion']}" if g["judged"]
-                     else f"; confusion, the robot's own outcome: verdicts {own}" if own else "")
-        lines += ["", f"Grasp verdicts: {describe_grasps(g)}{confusion}.", *_problem_verdicts(figures, metrics)]
+        if g["judged"]:
+            lines += _confusion_table(g["confusion"], "staged")
+        elif own:
+            lines += _confusion_table(own, "the robot's own outcome")
+        lines += _problem_verdicts(figures, metrics)
     return lines
 
 

@@ -17,7 +17,7 @@ from common.streams import IR, WHEEL_CMD
 from missions.evaluation import SCORED, evaluate
 from missions.files import mission_path
 from missions.runner import load_mission, with_changes
-from predictor.datasets import DatasetError, read_lp, resolve_data_path
+from predictor.datasets import LP_CLASSES, DatasetError, lp_files_of, read_lp, resolve_data_path
 from predictor.service import PredictorService, ServiceError, load_service, save_service, service_masker
 from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
@@ -43,7 +43,7 @@ def fit(
     out: Path = typer.Option(..., "--out", help="Service model file to write (.npz arrays + JSON metadata)."),
     ir: Optional[Path] = typer.Option(None, "--ir", help="IR dataset (.npz: observed, failed, episode)."),
     wheel: Optional[Path] = typer.Option(None, "--wheel", help="Wheel-command dataset (.npz: observed, failed, episode)."),
-    lp1: Optional[Path] = typer.Option(None, "--lp1", help="LP file of grasp windows (UCI format, real or twin)."),
+    lp1: Optional[Path] = typer.Option(None, "--lp1", help="LP1 file of grasp windows (UCI format, real or twin), or a folder: its lp1.data."),
     grasp_model: str = typer.Option("rocket_extra_trees", "--grasp-model", help=GRASP_MODEL_HELP),
     start: Optional[Path] = typer.Option(None, "--from", help="A service model to continue from (default: cold)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the learned detectors' initial weights."),
@@ -66,9 +66,16 @@ def fit(
         parts.append(("wheel", lambda d=d: fit_wheel(service, d["observed"], d["failed"], d.get("episode"))))
     if lp1 is not None:
         try:  # a folder: its lp1.data, as every command that reads real LP data takes it
-            data = read_lp(resolve_data_path(lp1, "lp1.data", option="--lp1"))
+            path = resolve_data_path(lp1, "lp1.data", option="--lp1")
+            data = read_lp(path)
         except DatasetError as exc:
             raise DatasetError(f"--lp1: {exc}") from None
+        named = path.name if path.name in LP_CLASSES else None
+        if "lp1.data" not in lp_files_of(data.classes) or named not in (None, "lp1.data"):
+            raise DatasetError(f"--lp1: {path}: its windows are {named[:-5].upper() if named else 'another problem'}'s "
+                               f"(classes {', '.join(data.classes)}), not LP1's ({', '.join(LP_CLASSES['lp1.data'])}): "
+                               f"the service's grasp classifier is LP1's; another problem's comes from "
+                               f"`celltwin grasp-model --problem N`")
         parts.append(("grasp", lambda: fit_grasp(service, data.windows, data.y, data.classes, kind=grasp_model,
                                                  seed=seed)))
     lines, warnings = [], []

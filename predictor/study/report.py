@@ -214,7 +214,9 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
     parts.append("## Protocol\n")
     parts.append(
         f"- Repeats: {reps}; study seed {cfg.seed}. Every figure is mean ± std over the repeats "
-        "(a per-algorithm average is first averaged over the architectures within each repeat).\n"
+        "(a per-algorithm average is first averaged over the architectures within each repeat)"
+        + ("; a method of one repeat has no spread, and its figures are that repeat's, without a ±"
+           if any(cfg.repeats_of(m) == 1 for m, _ in cfg.methods()) else "") + ".\n"
         "- Samples: each of an instance's 15 time steps is one example: 6 inputs (Fx..Tz), "
         "4 one-hot outputs, prediction = the largest output.\n"
         f"- Corruption: per repeat a rate drawn uniformly from [0, 3%]; that many input values, chosen at random, "
@@ -284,7 +286,7 @@ def _markdown(result: StudyResult, summary, command: str, paths: ReportPaths) ->
     for s in cfg.splits:
         parts.append(f"## Tables 7–9 analogue: test MSE, {SPLIT_TITLES[s]}\n")
         parts.append("celltwin holds none of the dissertation's per-cell test MSEs, so none are shown beside these. "
-                     "Each cell: mean ± std, and the median in brackets. The test MSE is heavy-tailed: a network with "
+                     "Each cell: mean ± std (the mean alone for one repeat), and the median in brackets. The test MSE is heavy-tailed: a network with "
                      "large weights can map a test input outside the training range (a corrupted value, or an extreme "
                      "of an unseen grasp) to outputs far from any target, and one such run can dominate the mean.\n")
         rows = [[a] + [_cell(summary, s, m, a, "test_mse", 4, median=True) for m in algos] for a in archs]

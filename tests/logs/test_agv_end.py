@@ -24,3 +24,12 @@ def test_the_report_ends_the_agv_path_where_the_run_ended_it(tmp_path):
     report = write_report(log, tmp_path / "rep")
     [line] = [m for m in report.metrics if m.startswith("agv path")]
     assert f"end {agv['position_error_m'] * 1e3:.2f} mm from the desired end" in line
+    assert "may not have finished" not in line
+
+
+def test_the_report_of_a_run_stopped_at_its_time_limit_says_so(tmp_path):
+    path = tmp_path / "stopped.mcap"
+    summary = run_mission(Mission.model_validate({**SHORT, "max_duration_s": 0.5, "log": {"sink": "mcap", "path": str(path)}}))
+    assert summary.status == "stopped"
+    [line] = [m for m in write_report(open_log(path), tmp_path / "rep").metrics if m.startswith("agv path")]
+    assert line.endswith("(the run stopped at its time limit: the AGV may not have finished its path)")

@@ -54,3 +54,16 @@ def test_serve_on_a_port_in_use_names_port(celltwin):
         done = celltwin("serve", "--port", port)
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.startswith(f"error: --port 127.0.0.1:{port}: cannot serve on it: ")
+
+
+def test_service_fit_lp1_refuses_another_problems_windows(tmp_path, celltwin):
+    # LP2's classes, and LP4's (all of them LP1 names) under LP4's file name: not LP1's windows
+    x, y = separable_windows(4, seed=62)
+    lp2 = ("normal", "front_col", "back_col")
+    write_lp(tmp_path / "twin2.data", x, [lp2[i] for i in y])
+    write_lp(tmp_path / "lp4.data", x, [CLASSES[i] for i in y])
+    for path, problem in ((tmp_path / "twin2.data", "another problem"), (tmp_path / "lp4.data", "LP4")):
+        done = celltwin("service", "fit", "--lp1", path, "--out", tmp_path / "s.model")
+        assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+        assert done.stderr.startswith(f"error: --lp1: {path}: its windows are {problem}'s"), done.stderr
+        assert not (tmp_path / "s.model").exists()

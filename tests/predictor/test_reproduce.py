@@ -40,6 +40,7 @@ def test_report_runs_end_to_end_on_a_tiny_fixture(tmp_path) -> None:
     assert "95.45" in md and "74.14" in md and "70.83" in md and "0.0539" in md
     assert "Wall time of the sweep" in md and "celltwin reproduce --test" in md
     assert "±" not in "".join(paths.headline) and " ± 0.00" not in md, "one repeat has no spread to show"
+    assert "a method of one repeat has no spread" in md
     assert paths.plot.stat().st_size > 10_000 and paths.plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with paths.summary_csv.open() as f:
         assert len(list(csv.DictReader(f))) == 2 * (6 * 2 + 2 + 1)
