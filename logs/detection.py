@@ -27,7 +27,7 @@ Pure: arrays and event dicts in (``{"t_ns", "kind", "source", "data"}``, as
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, Iterable, Optional
+from typing import Any, Iterable, Iterator, Optional
 
 import numpy as np
 
@@ -239,6 +239,28 @@ def _truth(e: Event, problem: int) -> str | None:
     return None if c is None else str(c)
 
 
+def _start_of(v: Event) -> int:
+    """When verdict ``v``'s window started."""
+    return int(v.data.get("window_start_ns", v.t_ns))
+
+
+def _paired(vs: list[tuple[Event, str]], outcomes: list[Event], none: str) -> Iterator[str]:
+    """The class said of each of ``outcomes`` (oldest first), as the service pairs them: the first
+    verdict of ``vs`` (sorted by window start) not yet taken whose window started between the
+    outcome's episode start (``start_ns``) and the outcome; ``none`` where there is no such verdict."""
+    i = 0
+    for e in outcomes:
+        start_ns = e.data.get("start_ns")
+        start = -1 if start_ns is None else int(start_ns)
+        while i < len(vs) and _start_of(vs[i][0]) < start:
+            i += 1
+        if i < len(vs) and _start_of(vs[i][0]) <= e.t_ns:
+            yield vs[i][1]
+            i += 1
+        else:
+            yield none
+
+
 def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Iterable[Mapping[str, Any] | Event],
                   problem: int = 1) -> dict[str, Any]:
     """The service's grasp verdicts (``grasp_verdict`` events on ``predictor/events``) for UCI
@@ -252,27 +274,15 @@ def grasp_figures(verdicts: Iterable[Mapping[str, Any] | Event], outcomes: Itera
     Returns ``{"verdicts": n, "per_class": {verdict class: n}, "staged": n, "judged": n,
     "accuracy": float | None, "no_verdict": the class an outcome without a verdict reads,
     "confusion": {staged class: {verdict class: n}}}``."""
-    def start_of(v: Event) -> int:
-        return int(v.data.get("window_start_ns", v.t_ns))
-
     said_by = [(v, _says(v, problem)) for v in _events(verdicts) if v.kind == "grasp_verdict"]
-    vs = sorted(((v, c) for v, (serves, c) in said_by if serves), key=lambda vc: (start_of(vc[0]), vc[0].t_ns))
+    vs = sorted(((v, c) for v, (serves, c) in said_by if serves), key=lambda vc: (_start_of(vc[0]), vc[0].t_ns))
     staged = sorted(((e, t) for e in _events(outcomes) if (t := _truth(e, problem)) is not None), key=lambda et: et[0].t_ns)
     per_class: dict[str, int] = {}
     for _, c in vs:
         per_class[c] = per_class.get(c, 0) + 1
     confusion: dict[str, dict[str, int]] = {}
-    right, i = 0, 0
-    for e, truth in staged:
-        start_ns = e.data.get("start_ns")
-        start = -1 if start_ns is None else int(start_ns)
-        while i < len(vs) and start_of(vs[i][0]) < start:
-            i += 1
-        if i < len(vs) and start_of(vs[i][0]) <= e.t_ns:
-            said = vs[i][1]
-            i += 1
-        else:
-            said = NO_VERDICT_OF.get(problem, NO_VERDICT)
+    right = 0
+    for (e, truth), said in zip(staged, _paired(vs, [e for e, _ in staged], NO_VERDICT_OF.get(problem, NO_VERDICT))):
         row = confusion.setdefault(truth, {})
         row[said] = row.get(said, 0) + 1
         right += said == truth
@@ -292,16 +302,8 @@ def _against_own(vs: list[tuple[Event, str]], events: list[Event]) -> dict[str, 
     "agreement": k / n | None, "confusion": {"made" | "not made": {verdict class: n}}}``."""
     own = sorted((e for e in events if e.kind == GRASP_OUTCOME), key=lambda e: e.t_ns)
     confusion: dict[str, dict[str, int]] = {}
-    agree, i = 0, 0
-    for e in own:
-        start = int(e.data.get("start_ns", -1))
-        while i < len(vs) and int(vs[i][0].data.get("window_start_ns", vs[i][0].t_ns)) < start:
-            i += 1
-        if i < len(vs) and int(vs[i][0].data.get("window_start_ns", vs[i][0].t_ns)) <= e.t_ns:
-            said = vs[i][1]
-            i += 1
-        else:
-            said = NO_VERDICT
+    agree = 0
+    for e, said in zip(own, _paired(vs, own, NO_VERDICT)):
         made = bool(e.data.get("made"))
         row = confusion.setdefault("made" if made else "not made", {})
         row[said] = row.get(said, 0) + 1

@@ -17,7 +17,7 @@ from common.streams import IR, WHEEL_CMD
 from missions.evaluation import SCORED, evaluate
 from missions.files import mission_path
 from missions.runner import load_mission, with_changes
-from predictor.datasets import LP_CLASSES, DatasetError, lp_files_of, read_lp, resolve_data_path
+from predictor.datasets import LP_CLASSES, DatasetError, problem_files, read_lp, resolve_data_path
 from predictor.service import PredictorService, ServiceError, load_service, save_service, service_masker
 from predictor.service.fit import fit_grasp, fit_ir, fit_wheel, read_dataset
 
@@ -70,8 +70,9 @@ def fit(
             data = read_lp(path)
         except DatasetError as exc:
             raise DatasetError(f"--lp1: {exc}") from None
-        named = path.name if path.name in LP_CLASSES else None
-        if "lp1.data" not in lp_files_of(data.classes) or named not in (None, "lp1.data"):
+        theirs = problem_files(data.classes, path.name)  # its name where its classes fit it, else its classes
+        if "lp1.data" not in theirs:
+            named = path.name if path.name in theirs else None
             raise DatasetError(f"--lp1: {path}: its windows are {named[:-5].upper() if named else 'another problem'}'s "
                                f"(classes {', '.join(data.classes)}), not LP1's ({', '.join(LP_CLASSES['lp1.data'])}): "
                                f"the service's grasp classifier is LP1's; another problem's comes from "

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from predictor.datasets import DatasetError, LP_CLASSES, lp_files_of, read_lp, resolve_data_path
+from predictor.datasets import DatasetError, LP_CLASSES, problem_files, read_lp, resolve_data_path
 from predictor.modelio import data_sha256, load_model, read_metadata, save_model
 from predictor.window import build_named, model_names
 
-__all__ = ["MODEL_KINDS", "Prediction", "TrainSummary", "model_problem", "predict_file", "problem_files", "train_file"]
+__all__ = ["MODEL_KINDS", "Prediction", "TrainSummary", "model_problem", "predict_file", "train_file"]
 
 MODEL_KINDS: tuple[str, ...] = model_names()
 """Names accepted by :func:`train_file`: the window model kinds and the named ensembles
@@ -109,14 +109,6 @@ def train_file(data: str | os.PathLike, out: str | os.PathLike, kind: str = "fea
         extra={"training_data": Path(data).name, "n_instances": len(dataset)},
     )
     return TrainSummary(kind, path, len(dataset), dataset.classes, train_accuracy)
-
-
-def problem_files(classes, said: str | None = None) -> list[str]:
-    """The UCI files (``lp1.data`` ...) of the problem ``classes`` belong to: the one ``said``
-    names where they fit it (a file's own name, a model's record of its problem), else every file
-    whose classes include them all (LP4's classes are also LP1's: both, where nothing says)."""
-    fits = lp_files_of(classes)
-    return [said] if said in fits else fits
 
 
 TRAINED_ON = (re.compile(r"(lp[1-5]\.data)"), re.compile(r"twin LP([1-5]) only"))

@@ -30,6 +30,7 @@ __all__ = [
     "LP1_CLASSES",
     "LP_CLASSES",
     "lp_files_of",
+    "problem_files",
     "MAX_COUNT",
     "UCI_CLASSES",
     "WINDOW",
@@ -67,6 +68,14 @@ def lp_files_of(classes) -> list[str]:
     """The UCI files (``lp1.data`` ...) whose classes include every one of ``classes``."""
     wanted = set(classes)
     return [name for name, names in LP_CLASSES.items() if wanted <= set(names)]
+
+
+def problem_files(classes, said: str | None = None) -> list[str]:
+    """The UCI files (``lp1.data`` ...) of the problem ``classes`` belong to: the one ``said``
+    names where they fit it (a file's own name, a model's record of its problem), else every file
+    whose classes include them all (LP4's classes are also LP1's: both, where nothing says)."""
+    fits = lp_files_of(classes)
+    return [said] if said in fits else fits
 
 MAX_COUNT = 10**6
 """Largest magnitude (counts) read as a sensor value. The UCI files peak at 3617; a value beyond
